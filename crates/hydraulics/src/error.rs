@@ -1,0 +1,43 @@
+//! Typed errors: every message names the component and field, and says what to do.
+
+use std::path::PathBuf;
+
+/// A value or a piece of topology the model rejects.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("component '{component}', field '{field}': {message}")]
+pub struct ModelError {
+    pub component: String,
+    pub field: String,
+    pub message: String,
+}
+
+impl ModelError {
+    pub fn new(component: &str, field: &str, message: impl Into<String>) -> Self {
+        ModelError { component: component.to_string(), field: field.to_string(), message: message.into() }
+    }
+}
+
+/// A network file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum NetworkFileError {
+    #[error("{path}: cannot read the file: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}: {source}")]
+    Invalid { path: PathBuf, source: ModelError },
+}
+
+/// The solver could not find a state.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SolveError {
+    #[error(
+        "the hydraulic solver did not converge in {iterations} iterations (largest energy-balance residual {residual:.3e} bar); \
+         check for a network that cannot carry its demands, or raise max_iterations"
+    )]
+    NotConverged { iterations: usize, residual: f64 },
+    #[error("the head equations became singular at node '{node}': is it cut off from every fixed-head node?")]
+    Singular { node: String },
+    #[error("setting of link '{link}' is not a finite number ({value})")]
+    BadSetting { link: String, value: f64 },
+}

@@ -1,0 +1,387 @@
+//! The network model: a directed graph of nodes and links, plain data apart from the solver.
+//!
+//! Built only through [`Network::new`], which checks every value and the topology, so a
+//! `Network` in hand is always one the solver can work on.
+
+use std::collections::HashMap;
+
+use crate::components::{Pipe, Pump, Valve};
+use crate::error::ModelError;
+use crate::units::BAR_PER_METRE;
+
+/// What a node is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum NodeKind {
+    /// A junction: head unknown; `demand` (m³/h) leaves the network here.
+    Junction { demand: f64 },
+    /// A reservoir or break tank: fixed head, free surface at the node's elevation plus a gauge
+    /// `pressure` (bar) above it (0 for an open tank).
+    Reservoir { pressure: f64 },
+    /// An outlet to the atmosphere at the node's elevation (gauge pressure 0).
+    Outlet,
+}
+
+/// A node of the network.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Node {
+    pub id: String,
+    /// Height z (m).
+    pub elevation: f64,
+    pub kind: NodeKind,
+}
+
+impl Node {
+    /// The fixed piezometric head H = p + ρ g z (bar) of a reservoir or outlet; `None` for a
+    /// junction, whose head the solver finds.
+    pub fn fixed_head(&self) -> Option<f64> {
+        match self.kind {
+            NodeKind::Junction { .. } => None,
+            NodeKind::Reservoir { pressure } => Some(pressure + self.elevation * BAR_PER_METRE),
+            NodeKind::Outlet => Some(self.elevation * BAR_PER_METRE),
+        }
+    }
+
+    /// Demand drawn at the node (m³/h); 0 for fixed-head nodes.
+    pub fn demand(&self) -> f64 {
+        match self.kind {
+            NodeKind::Junction { demand } => demand,
+            _ => 0.0,
+        }
+    }
+
+    /// Gauge pressure p = H − ρ g z (bar) for a piezometric head H (bar).
+    pub fn pressure(&self, head: f64) -> f64 {
+        head - self.elevation * BAR_PER_METRE
+    }
+}
+
+/// What a link is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LinkKind {
+    Pipe(Pipe),
+    Pump(Pump),
+    Valve(Valve),
+    /// A resistance that closes against reverse flow (Q ≥ 0).
+    CheckValve(Pipe),
+}
+
+impl LinkKind {
+    /// The name of the kind as the network file spells it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            LinkKind::Pipe(_) => "pipe",
+            LinkKind::Pump(_) => "pump",
+            LinkKind::Valve(_) => "valve",
+            LinkKind::CheckValve(_) => "check_valve",
+        }
+    }
+
+    /// What a controller sets on this kind of link, if anything.
+    pub fn settable(&self) -> Option<Quantity> {
+        match self {
+            LinkKind::Pump(_) => Some(Quantity::Speed),
+            LinkKind::Valve(_) => Some(Quantity::Opening),
+            LinkKind::Pipe(_) | LinkKind::CheckValve(_) => None,
+        }
+    }
+
+    /// The link's water-column inertance (bar·s/(m³/h)); pumps and valves are taken as lumped.
+    pub fn inertance(&self) -> f64 {
+        match self {
+            LinkKind::Pipe(p) | LinkKind::CheckValve(p) => p.inertance,
+            LinkKind::Pump(_) | LinkKind::Valve(_) => 0.0,
+        }
+    }
+}
+
+/// A link from node `from` to node `to` (indices into [`Network::nodes`]); positive flow runs
+/// from → to.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Link {
+    pub id: String,
+    pub from: usize,
+    pub to: usize,
+    pub kind: LinkKind,
+    /// The setting the network file gives: speed command of a pump, opening of a valve, 1
+    /// otherwise.
+    pub initial_setting: f64,
+}
+
+/// A link as written in an input, its ends named by node id.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkDef {
+    pub id: String,
+    pub from: String,
+    pub to: String,
+    pub kind: LinkKind,
+    pub initial_setting: f64,
+}
+
+/// What can be set on a link: a pump's speed or a valve's opening.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Quantity {
+    Speed,
+    Opening,
+}
+
+impl Quantity {
+    pub fn name(self) -> &'static str {
+        match self {
+            Quantity::Speed => "speed",
+            Quantity::Opening => "opening",
+        }
+    }
+}
+
+/// A validated hydraulic network.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Network {
+    pub name: String,
+    pub nodes: Vec<Node>,
+    pub links: Vec<Link>,
+    node_index: HashMap<String, usize>,
+    link_index: HashMap<String, usize>,
+}
+
+impl Network {
+    /// Build and validate a network: ids unique (over nodes and links), link ends known, every
+    /// value physical, at least one reservoir, and every node connected to one.
+    pub fn new(name: impl Into<String>, nodes: Vec<Node>, link_defs: Vec<LinkDef>) -> Result<Self, ModelError> {
+        let mut node_index = HashMap::new();
+        for (i, node) in nodes.iter().enumerate() {
+            if node_index.insert(node.id.clone(), i).is_some() {
+                return Err(ModelError::new(&node.id, "id", "duplicate node id"));
+            }
+            validate_node(node)?;
+        }
+        let mut link_index = HashMap::new();
+        let mut links = Vec::with_capacity(link_defs.len());
+        for def in link_defs {
+            if node_index.contains_key(&def.id) || link_index.contains_key(&def.id) {
+                return Err(ModelError::new(&def.id, "id", "duplicate id (ids are unique over nodes and links)"));
+            }
+            let end = |field: &str, id: &str| {
+                node_index
+                    .get(id)
+                    .copied()
+                    .ok_or_else(|| ModelError::new(&def.id, field, format!("unknown node '{id}'")))
+            };
+            let from = end("from", &def.from)?;
+            let to = end("to", &def.to)?;
+            if from == to {
+                return Err(ModelError::new(&def.id, "to", "a link must join two different nodes"));
+            }
+            validate_link_kind(&def.id, &def.kind)?;
+            link_index.insert(def.id.clone(), links.len());
+            let link = Link { id: def.id, from, to, kind: def.kind, initial_setting: def.initial_setting };
+            if let Some(q) = link.kind.settable() {
+                validate_setting(&link, q, link.initial_setting, q.name())?;
+            }
+            links.push(link);
+        }
+        let net = Network { name: name.into(), nodes, links, node_index, link_index };
+        net.check_connected()?;
+        Ok(net)
+    }
+
+    /// Index of the node with this id.
+    pub fn node(&self, id: &str) -> Option<usize> {
+        self.node_index.get(id).copied()
+    }
+
+    /// Index of the link with this id.
+    pub fn link(&self, id: &str) -> Option<usize> {
+        self.link_index.get(id).copied()
+    }
+
+    /// Indices of the pumps, in file order.
+    pub fn pumps(&self) -> impl Iterator<Item = (usize, &Pump)> {
+        self.links.iter().enumerate().filter_map(|(i, l)| match &l.kind {
+            LinkKind::Pump(p) => Some((i, p)),
+            _ => None,
+        })
+    }
+
+    /// Indices of the valves, in file order.
+    pub fn valves(&self) -> impl Iterator<Item = (usize, &Valve)> {
+        self.links.iter().enumerate().filter_map(|(i, l)| match &l.kind {
+            LinkKind::Valve(v) => Some((i, v)),
+            _ => None,
+        })
+    }
+
+    /// The settings the file gives, one per link (speed for pumps, opening for valves, 1 else).
+    pub fn initial_settings(&self) -> Vec<f64> {
+        self.links.iter().map(|l| l.initial_setting).collect()
+    }
+
+    /// Check a setting for link `link` and return it: a pump speed in [0, n_max], a valve
+    /// opening in [0, 1], finite. The error names the link and the quantity.
+    pub fn check_setting(&self, link: usize, quantity: Quantity, value: f64) -> Result<f64, ModelError> {
+        let l = &self.links[link];
+        match l.kind.settable() {
+            Some(q) if q == quantity => validate_setting(l, q, value, q.name()).map(|_| value),
+            Some(q) => Err(ModelError::new(
+                &l.id,
+                quantity.name(),
+                format!("a {} has no {}; set its {} instead", l.kind.name(), quantity.name(), q.name()),
+            )),
+            None => Err(ModelError::new(&l.id, quantity.name(), format!("a {} has nothing to set", l.kind.name()))),
+        }
+    }
+
+    /// Parse and apply `ID.QUANTITY=VALUE` (e.g. `pump1.speed=0.8`, `valve3.opening=0.5`).
+    pub fn apply_setting(&self, settings: &mut [f64], spec: &str) -> Result<(), ModelError> {
+        let bad = |msg: &str| ModelError::new(spec, "setting", msg.to_string());
+        let (target, value) = spec.split_once('=').ok_or_else(|| bad("expected ID.QUANTITY=VALUE, e.g. pump1.speed=0.8"))?;
+        let (id, quantity) = target.trim().rsplit_once('.').ok_or_else(|| bad("expected ID.QUANTITY=VALUE, e.g. valve1.opening=0.5"))?;
+        let link = self.link(id).ok_or_else(|| ModelError::new(id, "id", "no link with this id in the network"))?;
+        let quantity = match quantity {
+            "speed" => Quantity::Speed,
+            "opening" => Quantity::Opening,
+            other => return Err(ModelError::new(id, other, "unknown quantity; use speed (pumps) or opening (valves)")),
+        };
+        let value: f64 = value
+            .trim()
+            .parse()
+            .map_err(|_| ModelError::new(id, quantity.name(), format!("'{}' is not a number", value.trim())))?;
+        settings[link] = self.check_setting(link, quantity, value)?;
+        Ok(())
+    }
+
+    fn check_connected(&self) -> Result<(), ModelError> {
+        let sources: Vec<usize> =
+            (0..self.nodes.len()).filter(|&i| matches!(self.nodes[i].kind, NodeKind::Reservoir { .. })).collect();
+        if sources.is_empty() {
+            return Err(ModelError::new(&self.name, "nodes", "the network has no source: add a node of type \"reservoir\""));
+        }
+        let mut adjacency = vec![Vec::new(); self.nodes.len()];
+        for l in &self.links {
+            adjacency[l.from].push(l.to);
+            adjacency[l.to].push(l.from);
+        }
+        let mut seen = vec![false; self.nodes.len()];
+        let mut stack = sources;
+        for &s in &stack {
+            seen[s] = true;
+        }
+        while let Some(n) = stack.pop() {
+            for &m in &adjacency[n] {
+                if !seen[m] {
+                    seen[m] = true;
+                    stack.push(m);
+                }
+            }
+        }
+        match seen.iter().position(|s| !s) {
+            Some(i) => Err(ModelError::new(&self.nodes[i].id, "links", "not connected to any reservoir")),
+            None => Ok(()),
+        }
+    }
+}
+
+fn validate_setting(link: &Link, quantity: Quantity, value: f64, field: &str) -> Result<(), ModelError> {
+    let max = match (&link.kind, quantity) {
+        (LinkKind::Pump(p), Quantity::Speed) => p.speed_max,
+        _ => 1.0,
+    };
+    if !value.is_finite() || !(0.0..=max).contains(&value) {
+        return Err(ModelError::new(&link.id, field, format!("must be in [0, {max}], got {value}")));
+    }
+    Ok(())
+}
+
+/// A check that a value is finite and satisfies `ok`, else an error naming component and field.
+fn require(id: &str, field: &str, value: f64, ok: bool, rule: &str) -> Result<(), ModelError> {
+    if value.is_finite() && ok {
+        Ok(())
+    } else {
+        Err(ModelError::new(id, field, format!("{rule}, got {value}")))
+    }
+}
+
+fn validate_node(node: &Node) -> Result<(), ModelError> {
+    let id = &node.id;
+    require(id, "elevation", node.elevation, true, "must be a finite number (m)")?;
+    match node.kind {
+        NodeKind::Junction { demand } => require(id, "demand", demand, true, "must be a finite number (m³/h)"),
+        NodeKind::Reservoir { pressure } => require(id, "pressure", pressure, true, "must be a finite number (bar)"),
+        NodeKind::Outlet => Ok(()),
+    }
+}
+
+fn validate_pipe(id: &str, p: &Pipe) -> Result<(), ModelError> {
+    require(id, "resistance", p.resistance, p.resistance > 0.0, "must be > 0 (bar/(m³/h)²)")?;
+    require(id, "exponent", p.exponent, (1.0..=3.0).contains(&p.exponent), "must be in [1, 3]")?;
+    require(id, "inertance", p.inertance, p.inertance >= 0.0, "must be ≥ 0")
+}
+
+fn validate_actuator(id: &str, a: &crate::components::Actuator, tau: &str, rate: &str) -> Result<(), ModelError> {
+    require(id, tau, a.time_constant, a.time_constant >= 0.0, "must be ≥ 0 (s)")?;
+    if a.rate_limit.is_nan() || a.rate_limit <= 0.0 {
+        return Err(ModelError::new(id, rate, format!("must be > 0 (1/s), got {}", a.rate_limit)));
+    }
+    Ok(())
+}
+
+fn validate_link_kind(id: &str, kind: &LinkKind) -> Result<(), ModelError> {
+    match kind {
+        LinkKind::Pipe(p) | LinkKind::CheckValve(p) => validate_pipe(id, p),
+        LinkKind::Pump(p) => {
+            let [a1, a2, a3] = p.alpha;
+            require(id, "alpha", a1, a1 < 0.0, "alpha[0] (Q² term) must be < 0: head must fall at high flow")?;
+            require(id, "alpha", a2, true, "alpha[1] must be finite")?;
+            require(id, "alpha", a3, a3 > 0.0, "alpha[2] (shut-off head at n = 1) must be > 0")?;
+            for (k, b) in p.beta.iter().enumerate() {
+                require(id, "beta", *b, true, &format!("beta[{k}] must be finite"))?;
+            }
+            require(id, "n_min", p.speed_min, p.speed_min >= 0.0, "must be ≥ 0")?;
+            require(id, "n_max", p.speed_max, p.speed_max > 0.0, "must be > 0")?;
+            if p.speed_min > p.speed_max {
+                return Err(ModelError::new(id, "n_min", format!("n_min = {} exceeds n_max = {}", p.speed_min, p.speed_max)));
+            }
+            require(id, "p_min", p.power_min, p.power_min >= 0.0, "must be ≥ 0 (W)")?;
+            require(id, "p_max", p.power_max, p.power_max > p.power_min, "must exceed p_min (W)")?;
+            validate_actuator(id, &p.actuator, "tau", "rate_limit")
+        }
+        LinkKind::Valve(v) => {
+            require(id, "kvs", v.kvs, v.kvs > 0.0, "must be > 0 (m³/h/√bar)")?;
+            if let crate::components::ValveCharacteristic::EqualPercentage { rangeability } = v.characteristic {
+                require(id, "rangeability", rangeability, rangeability > 1.0, "must be > 1")?;
+            }
+            validate_actuator(id, &v.actuator, "tau", "rate_limit")
+        }
+    }
+}
+
+impl LinkKind {
+    /// The link law at flow `flow` (m³/h) for the link's actual `setting` (pump speed, valve
+    /// opening): h_L (bar) and dh_L/dQ. `None` when the setting closes the link (valve at v = 0).
+    pub fn law(&self, setting: f64, flow: f64) -> Option<crate::components::LinkLaw> {
+        use crate::components::LinkLaw;
+        match self {
+            LinkKind::Pipe(p) | LinkKind::CheckValve(p) => {
+                let (head_loss, slope) = p.head_loss(flow);
+                Some(LinkLaw { head_loss, slope })
+            }
+            LinkKind::Pump(p) => Some(LinkLaw {
+                head_loss: -p.pump_head(flow, setting),
+                slope: -p.pump_head_slope(flow, setting),
+            }),
+            LinkKind::Valve(v) => v.valve_resistance(setting).map(|l| LinkLaw {
+                head_loss: l * flow * flow.abs(),
+                slope: 2.0 * l * flow.abs(),
+            }),
+        }
+    }
+
+    /// For a link that only passes forward flow (pump, check valve): the head it adds at zero
+    /// flow, so that it opens when H_from − H_to + that head > 0. `None` for two-way links.
+    pub fn opening_head(&self, setting: f64) -> Option<f64> {
+        match self {
+            LinkKind::Pump(p) => Some(p.shutoff_head(setting)),
+            LinkKind::CheckValve(_) => Some(0.0),
+            LinkKind::Pipe(_) | LinkKind::Valve(_) => None,
+        }
+    }
+}
