@@ -30,13 +30,19 @@ pub struct SolverOptions {
     pub head_tolerance: f64,
     /// Newton trials before giving up with [`SolveError::NotConverged`].
     pub max_iterations: usize,
-    /// Status changes (pumps, check valves) are allowed in the first this many trials.
-    pub status_iterations: usize,
+    /// Energy residual (bar) below which a trial checks pump and check-valve statuses.
+    pub status_tolerance: f64,
+    /// Most trials that may change a status in one solve.
+    pub status_rounds: usize,
     /// Smallest slope dh_L/dQ used in the linearisation (bar/(m³/h)).
     pub gradient_floor: f64,
     /// Conductance of a closed link (m³/h per bar).
     pub closed_conductance: f64,
-    /// Mass imbalance (m³/h) above which a warm start is not taken as converged.
+    /// Proximal term ε (m³/h per bar): each trial adds ε (H' − H) to every junction's mass
+    /// balance. It vanishes at convergence, and it keeps the heads of a zone cut off by closed
+    /// links where they were (they are undetermined there) instead of making A singular.
+    pub head_damping: f64,
+    /// Converged only when no junction's mass imbalance exceeds this (m³/h).
     pub mass_tolerance: f64,
 }
 
@@ -45,9 +51,11 @@ impl Default for SolverOptions {
         SolverOptions {
             head_tolerance: 1e-9,
             max_iterations: 200,
-            status_iterations: 60,
-            gradient_floor: 1e-6,
+            status_tolerance: 1e-4,
+            status_rounds: 30,
+            gradient_floor: 1e-4,
             closed_conductance: 1e-12,
+            head_damping: 1e-7,
             mass_tolerance: 1e-10,
         }
     }
@@ -108,6 +116,7 @@ pub struct Solver {
     unknown: Vec<Option<usize>>,
     junction_of: Vec<usize>,
     slots: Vec<LinkSlots>,
+    diagonal: Vec<Slot>,
     ldl: SparseLdl,
     rhs: Vec<f64>,
     conductance: Vec<f64>,
@@ -147,7 +156,9 @@ impl Solver {
             })
             .collect();
         let (n, m) = (junction_of.len(), network.links.len());
+        let diagonal = (0..n).map(|j| slot(j, j)).collect();
         Solver {
+            diagonal,
             options,
             unknown,
             junction_of,
@@ -201,10 +212,11 @@ impl Solver {
         }
         let opts = self.options;
         let mut status_changed = false;
+        let mut status_rounds = 0;
         let mut residual = f64::INFINITY;
         for iteration in 0..=opts.max_iterations {
             residual = self.linearise(network, settings, inertia, state);
-            let mass_ok = iteration > 0 || self.imbalance.iter().all(|r| r.abs() <= opts.mass_tolerance);
+            let mass_ok = self.imbalance.iter().all(|r| r.abs() <= opts.mass_tolerance);
             if residual <= opts.head_tolerance && mass_ok && !status_changed {
                 return Ok(SolveStats { iterations: iteration, residual });
             }
@@ -224,7 +236,12 @@ impl Solver {
                 // (the imbalance this leaves is below closed_conductance × Δh ≈ 1e-12 m³/h).
                 state.flows[k] = if self.passing[k] { self.constant[k] + self.conductance[k] * dh } else { 0.0 };
             }
-            status_changed = iteration < opts.status_iterations && update_status(network, settings, state);
+            // Status checks as EPANET schedules them: every second trial at first, then only once
+            // the trial has nearly converged for the present statuses, so that a link does not
+            // chatter on the way; a bounded number of changes so that it ends.
+            let due = (iteration < 10 && iteration % 2 == 1) || residual <= opts.status_tolerance;
+            status_changed = due && status_rounds < opts.status_rounds && update_status(network, settings, state);
+            status_rounds += usize::from(status_changed);
         }
         Err(SolveError::NotConverged { iterations: opts.max_iterations, residual })
     }
@@ -243,8 +260,9 @@ impl Solver {
         self.ldl.clear();
         for (j, &node) in self.junction_of.iter().enumerate() {
             let d = network.nodes[node].demand();
-            self.rhs[j] = -d;
+            self.rhs[j] = opts.head_damping * state.heads[node] - d;
             self.imbalance[j] = d;
+            self.ldl.add(self.diagonal[j], opts.head_damping);
         }
         let mut residual: f64 = 0.0;
         for (k, link) in network.links.iter().enumerate() {
@@ -340,4 +358,258 @@ pub fn mass_imbalance(network: &Network, flows: &[f64]) -> f64 {
         .filter(|(n, _)| n.fixed_head().is_none())
         .map(|(n, inflow)| (inflow - n.demand()).abs())
         .fold(0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::file::parse_network;
+    use crate::units::BAR_PER_METRE;
+    use std::path::Path;
+
+    const GF80: &str = r#"alpha_m = [-0.065158, 0.34196, 8.1602]
+beta = [-0.14637, 1.1881, 23.0824, 53.0304, 6.0431]
+n_min = 0.4
+p_max = 250.0"#;
+
+    fn net(toml: &str) -> Network {
+        parse_network(toml, Path::new("test.toml")).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    fn steady(net: &Network, settings: &[f64]) -> (HydraulicState, SolveStats) {
+        let mut state = HydraulicState::cold(net);
+        let stats = Solver::new(net).solve_steady(net, settings, &mut state).unwrap_or_else(|e| panic!("{e}"));
+        assert!(mass_imbalance(net, &state.flows) < 1e-9);
+        (state, stats)
+    }
+
+    fn flow(net: &Network, state: &HydraulicState, id: &str) -> f64 {
+        state.flows[net.link(id).unwrap()]
+    }
+
+    #[test]
+    fn pipe_between_two_reservoirs() {
+        // Two pipes in series through a junction: Q = sqrt(ΔH / (l1 + l2)).
+        let n = net(r#"name = "t"
+[[nodes]]
+id = "a"
+type = "reservoir"
+elevation = 10.0
+[[nodes]]
+id = "m"
+type = "junction"
+elevation = 3.0
+[[nodes]]
+id = "b"
+type = "reservoir"
+elevation = 0.0
+pressure = 0.2
+[[links]]
+id = "p1"
+type = "pipe"
+from = "a"
+to = "m"
+resistance = 0.01
+[[links]]
+id = "p2"
+type = "pipe"
+from = "m"
+to = "b"
+resistance = 0.03
+[[links]]
+id = "direct"
+type = "pipe"
+from = "b"
+to = "a"
+resistance = 0.5
+"#);
+        let (s, _) = steady(&n, &n.initial_settings());
+        let dh = 10.0 * BAR_PER_METRE - 0.2;
+        let q = (dh / 0.04).sqrt();
+        assert!((flow(&n, &s, "p1") - q).abs() < 1e-9);
+        assert!((flow(&n, &s, "p2") - q).abs() < 1e-9);
+        assert!((flow(&n, &s, "direct") + (dh / 0.5).sqrt()).abs() < 1e-9, "reverse flow b → a");
+        let hm = s.heads[n.node("m").unwrap()];
+        assert!((hm - (10.0 * BAR_PER_METRE - 0.01 * q * q)).abs() < 1e-9);
+    }
+
+    fn pumps_into_riser(count: usize) -> Network {
+        let mut t = String::from(
+            r#"name = "parallel"
+[[nodes]]
+id = "sump"
+type = "reservoir"
+elevation = 0.0
+[[nodes]]
+id = "header"
+type = "junction"
+elevation = 0.0
+[[nodes]]
+id = "top"
+type = "reservoir"
+elevation = 3.0
+[[links]]
+id = "riser"
+type = "pipe"
+from = "header"
+to = "top"
+resistance = 0.002
+"#,
+        );
+        for k in 0..count {
+            t += &format!("[[links]]\nid = \"pump{k}\"\ntype = \"pump\"\nfrom = \"sump\"\nto = \"header\"\n{GF80}\n");
+        }
+        net(&t)
+    }
+
+    #[test]
+    fn two_identical_pumps_in_parallel() {
+        // Each pump: α1 Q² + α2 Q n + α3 n² = Δz + l (2Q)² → a quadratic in Q.
+        let n = pumps_into_riser(2);
+        let (s, _) = steady(&n, &n.initial_settings());
+        let [a1, a2, a3] = [-0.065158, 0.34196, 8.1602].map(|x| x * BAR_PER_METRE);
+        let (a, b, c) = (a1 - 4.0 * 0.002, a2, a3 - 3.0 * BAR_PER_METRE);
+        let q = (-b - (b * b - 4.0 * a * c).sqrt()) / (2.0 * a);
+        assert!((flow(&n, &s, "pump0") - q).abs() < 1e-8, "{} vs {q}", flow(&n, &s, "pump0"));
+        assert!((flow(&n, &s, "pump1") - q).abs() < 1e-8);
+        assert!((flow(&n, &s, "riser") - 2.0 * q).abs() < 1e-8);
+        // A single pump working against the same header head delivers half the flow.
+        let head = s.heads[n.node("header").unwrap()];
+        let single = (-b - (b * b - 4.0 * a1 * (a3 - head)).sqrt()) / (2.0 * a1);
+        assert!((single - q).abs() < 1e-8);
+    }
+
+    #[test]
+    fn affinity_laws_against_a_pure_friction_system() {
+        // Static head 0: the system curve Δp = k Q² passes through the origin, so the operating
+        // point scales as Q ∝ n and Δp ∝ n².
+        let n = net(&format!(
+            r#"name = "affinity"
+[[nodes]]
+id = "sump"
+type = "reservoir"
+elevation = 0.0
+[[nodes]]
+id = "j"
+type = "junction"
+elevation = 0.0
+[[nodes]]
+id = "out"
+type = "outlet"
+elevation = 0.0
+[[links]]
+id = "pump"
+type = "pump"
+from = "sump"
+to = "j"
+{GF80}
+[[links]]
+id = "load"
+type = "pipe"
+from = "j"
+to = "out"
+resistance = 0.02
+"#
+        ));
+        let pump = n.link("pump").unwrap();
+        let at = |speed: f64| {
+            let mut settings = n.initial_settings();
+            settings[pump] = speed;
+            let (s, _) = steady(&n, &settings);
+            (s.flows[pump], s.heads[n.node("j").unwrap()])
+        };
+        let (q1, h1) = at(1.0);
+        for speed in [0.4, 0.6, 0.85] {
+            let (q, h) = at(speed);
+            assert!((q / q1 - speed).abs() < 1e-9, "Q ratio {} at n = {speed}", q / q1);
+            assert!((h / h1 - speed * speed).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn a_pump_that_cannot_lift_passes_no_flow() {
+        // Lift 9 m > shut-off head 8.16 m: the non-return valve holds, flow exactly 0.
+        let n = pumps_into_riser(1);
+        let mut n2 = n.clone();
+        let top = n2.node("top").unwrap();
+        n2.nodes[top].elevation = 9.0;
+        let (s, _) = steady(&n2, &n2.initial_settings());
+        assert_eq!(flow(&n2, &s, "pump0"), 0.0);
+        assert_eq!(s.status[n2.link("pump0").unwrap()], LinkStatus::Closed);
+        assert!(flow(&n2, &s, "riser").abs() < 1e-9);
+        // At 8 m it lifts.
+        n2.nodes[top].elevation = 8.0;
+        let (s, _) = steady(&n2, &n2.initial_settings());
+        assert!(flow(&n2, &s, "pump0") > 0.1);
+    }
+
+    #[test]
+    fn a_check_valve_blocks_reverse_flow() {
+        let n = net(r#"name = "cv"
+[[nodes]]
+id = "low"
+type = "reservoir"
+elevation = 0.0
+[[nodes]]
+id = "high"
+type = "reservoir"
+elevation = 5.0
+[[nodes]]
+id = "j"
+type = "junction"
+elevation = 0.0
+[[links]]
+id = "cv"
+type = "check_valve"
+from = "low"
+to = "j"
+resistance = 0.01
+[[links]]
+id = "pipe"
+type = "pipe"
+from = "j"
+to = "high"
+resistance = 0.01
+"#);
+        let (s, _) = steady(&n, &n.initial_settings());
+        assert_eq!(flow(&n, &s, "cv"), 0.0);
+        assert!(flow(&n, &s, "pipe").abs() < 1e-9);
+        // The junction sits at the high reservoir's head.
+        assert!((s.heads[n.node("j").unwrap()] - 5.0 * BAR_PER_METRE).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_warm_start_at_the_solution_takes_no_iteration() {
+        let n = pumps_into_riser(2);
+        let settings = n.initial_settings();
+        let (mut s, stats) = steady(&n, &settings);
+        assert!(stats.iterations > 2);
+        let again = Solver::new(&n).solve_steady(&n, &settings, &mut s).unwrap();
+        assert_eq!(again.iterations, 0);
+    }
+
+    #[test]
+    fn a_nan_setting_is_a_typed_error() {
+        let n = pumps_into_riser(1);
+        let mut settings = n.initial_settings();
+        settings[n.link("pump0").unwrap()] = f64::NAN;
+        let mut s = HydraulicState::cold(&n);
+        let err = Solver::new(&n).solve_steady(&n, &settings, &mut s).unwrap_err();
+        assert!(matches!(err, SolveError::BadSetting { ref link, .. } if link == "pump0"), "{err}");
+    }
+
+    #[test]
+    fn non_convergence_is_a_typed_error_with_the_residual() {
+        let n = pumps_into_riser(2);
+        let options = SolverOptions { max_iterations: 1, ..SolverOptions::default() };
+        let mut s = HydraulicState::cold(&n);
+        let err = Solver::with_options(&n, options).solve_steady(&n, &n.initial_settings(), &mut s).unwrap_err();
+        match err {
+            SolveError::NotConverged { iterations, residual } => {
+                assert_eq!(iterations, 1);
+                assert!(residual.is_finite() && residual > 0.0);
+            }
+            other => panic!("{other}"),
+        }
+    }
 }
