@@ -150,8 +150,14 @@ impl Actuator {
             gap
         };
         let max_step = self.rate_limit * dt;
-        position + lag.clamp(-max_step, max_step)
+        let next = position + lag.clamp(-max_step, max_step);
+        // A positioner has a dead band: within it the actuator is at its command. Without it an
+        // exponential lag would leave a "closed" valve at v = 1e-11, a resistance of 1e21.
+        if (command - next).abs() <= Self::DEAD_BAND { command } else { next }
     }
+
+    /// Distance from the command (relative units) within which the actuator is at it.
+    pub const DEAD_BAND: f64 = 1e-9;
 }
 
 /// What the solver needs of one link at its current flow: h_L (bar) and dh_L/dQ (bar/(m³/h)).

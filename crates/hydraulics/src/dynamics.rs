@@ -179,3 +179,154 @@ pub enum SimulationError {
     #[error(transparent)]
     Solve(#[from] SolveError),
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::file::{load_network, parse_network};
+    use crate::units::{BAR_PER_METRE, pipe_inertance};
+    use std::path::Path;
+
+    fn booster() -> Network {
+        load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml")).unwrap()
+    }
+
+    fn command(sim: &mut Simulator, specs: &[&str]) {
+        for s in specs {
+            sim.apply_setting(s).unwrap();
+        }
+    }
+
+    #[test]
+    fn rigid_water_column_accelerates_as_tanh() {
+        // I dQ/dt = ΔH − L Q²  ⇒  Q(t) = Q∞ tanh(t √(ΔH L) / I), Q∞ = √(ΔH / L).
+        let n = parse_network(
+            r#"name = "column"
+[[nodes]]
+id = "high"
+type = "reservoir"
+elevation = 10.0
+[[nodes]]
+id = "j"
+type = "junction"
+elevation = 0.0
+[[nodes]]
+id = "out"
+type = "outlet"
+elevation = 0.0
+[[links]]
+id = "pipe"
+type = "pipe"
+from = "high"
+to = "j"
+resistance = 0.02
+length = 20.0
+area = 4.91e-4
+[[links]]
+id = "valve"
+type = "valve"
+from = "j"
+to = "out"
+kvs = 5.0
+opening = 0.0
+"#,
+            Path::new("column.toml"),
+        )
+        .unwrap();
+        let dt = 1e-3;
+        let mut sim = Simulator::new(n, dt).unwrap();
+        assert!(sim.state().flows.iter().all(|q| q.abs() < 1e-9));
+        sim.apply_setting("valve.opening=1").unwrap();
+        let dh = 10.0 * BAR_PER_METRE;
+        let l_total = 0.02 + 1.0 / 25.0;
+        let i = pipe_inertance(20.0, 4.91e-4);
+        let q_inf = (dh / l_total).sqrt();
+        for _ in 0..4 {
+            sim.advance(0.05).unwrap();
+            let exact = q_inf * (sim.time() * (dh * l_total).sqrt() / i).tanh();
+            let q = sim.state().flows[0];
+            assert!((q - exact).abs() < 0.005 * q_inf, "t = {}: {q} vs {exact}", sim.time());
+        }
+        sim.advance(10.0).unwrap();
+        // settled to the steady state, to the solver tolerance (1e-9 bar ⇒ ~1e-9 m³/h here)
+        assert!((sim.state().flows[0] - q_inf).abs() < 1e-8 * q_inf, "{} vs {q_inf}", sim.state().flows[0]);
+    }
+
+    #[test]
+    fn settles_to_the_steady_state_after_a_step_in_commands() {
+        let mut sim = Simulator::new(booster(), DEFAULT_DT).unwrap();
+        command(
+            &mut sim,
+            &["pump1.speed=0.8", "pump2.speed=0.6", "valve1.opening=0.3", "valve2.opening=0.7", "valve4.opening=0.5"],
+        );
+        sim.advance(30.0).unwrap();
+        let net = sim.network().clone();
+        let mut steady = HydraulicState::cold(&net);
+        Solver::new(&net).solve_steady(&net, sim.actual_settings(), &mut steady).unwrap();
+        for (a, c) in sim.actual_settings().iter().zip(sim.commands()) {
+            assert!((a - c).abs() < 1e-12, "actuators have arrived");
+        }
+        for (k, (&a, &b)) in sim.state().flows.iter().zip(&steady.flows).enumerate() {
+            assert!((a - b).abs() <= 1e-6 * b.abs().max(1e-3), "{}: {a} vs {b}", net.links[k].id);
+        }
+    }
+
+    #[test]
+    fn stays_bounded_for_steps_from_a_millisecond_to_a_second() {
+        for dt in [0.001, 0.01, 0.025, 0.1, 0.5, 1.0] {
+            let mut sim = Simulator::new(booster(), dt).unwrap();
+            command(&mut sim, &["pump1.speed=0", "valve3.opening=0", "valve5.opening=0.2"]);
+            sim.advance(10.0).unwrap();
+            command(&mut sim, &["pump1.speed=1", "pump2.speed=0.4", "valve1.opening=0", "valve3.opening=1"]);
+            for _ in 0..(20.0 / dt) as usize {
+                sim.step().unwrap_or_else(|e| panic!("dt = {dt}: {e}"));
+                let s = sim.state();
+                assert!(s.flows.iter().chain(&s.heads).all(|x| x.is_finite() && x.abs() < 20.0), "dt = {dt}");
+            }
+            let net = sim.network().clone();
+            let mut steady = HydraulicState::cold(&net);
+            Solver::new(&net).solve_steady(&net, sim.actual_settings(), &mut steady).unwrap();
+            for (a, b) in sim.state().flows.iter().zip(&steady.flows) {
+                assert!((a - b).abs() < 1e-6, "dt = {dt}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn pump_speed_follows_its_rate_limited_lag() {
+        let net = booster();
+        let mut settings = net.initial_settings();
+        let p1 = net.link("pump1").unwrap();
+        let p2 = net.link("pump2").unwrap();
+        settings[p1] = 0.0;
+        settings[p2] = 0.0;
+        let mut sim = Simulator::with_settings(net, &settings, DEFAULT_DT).unwrap();
+        // Both pumps stopped and every outlet above the tank: nothing flows.
+        assert!(sim.state().flows.iter().all(|q| q.abs() < 1e-9), "{:?}", sim.state().flows);
+        sim.apply_setting("pump1.speed=1").unwrap();
+        sim.advance(0.5).unwrap();
+        // rate limit 1/s: at most 0.5 after 0.5 s, and the lag alone would give 1 − e^{−1} = 0.63
+        let n = sim.actual_settings()[p1];
+        assert!(n <= 0.5 + 1e-12 && n > 0.45, "{n}");
+        sim.advance(10.0).unwrap();
+        assert!((sim.actual_settings()[p1] - 1.0).abs() < 1e-6);
+        assert!(sim.state().flows[p1] > 5.0);
+    }
+
+    #[test]
+    fn a_command_below_n_min_stops_the_drive_and_bad_commands_are_rejected() {
+        let mut sim = Simulator::new(booster(), DEFAULT_DT).unwrap();
+        sim.apply_setting("pump2.speed=0.3").unwrap();
+        sim.advance(20.0).unwrap();
+        let p2 = sim.network().link("pump2").unwrap();
+        assert!(sim.actual_settings()[p2] < 1e-12, "the drive runs down to a stop");
+        for bad in ["pump2.speed=1.5", "pump2.speed=-0.1", "valve1.opening=NaN", "valve1.speed=0.5", "nope.speed=1"] {
+            let err = sim.apply_setting(bad).unwrap_err();
+            assert!(!err.to_string().is_empty(), "{bad}");
+        }
+        let err = sim.apply_setting("valve1.opening=2").unwrap_err();
+        assert_eq!((err.component.as_str(), err.field.as_str()), ("valve1", "opening"));
+        assert!(Simulator::new(booster(), 0.0).is_err());
+        assert!(Simulator::new(booster(), f64::NAN).is_err());
+    }
+}

@@ -76,6 +76,29 @@ impl LinkKind {
         }
     }
 
+    /// The flow Q at which the link's head loss equals `head_loss` (bar): the inverse of
+    /// [`LinkKind::law`]. For a pump the operating point on the falling branch of its curve
+    /// (Q ≥ 0; 0 if the pump cannot reach that head); 0 for a closed valve.
+    pub fn flow_for_head_loss(&self, setting: f64, head_loss: f64) -> f64 {
+        match self {
+            LinkKind::Pipe(p) | LinkKind::CheckValve(p) => {
+                (head_loss.abs() / p.resistance).powf(1.0 / p.exponent).copysign(head_loss)
+            }
+            LinkKind::Valve(v) => match v.valve_resistance(setting) {
+                Some(l) => (head_loss.abs() / l).sqrt().copysign(head_loss),
+                None => 0.0,
+            },
+            LinkKind::Pump(p) => {
+                // α1 Q² + α2 n Q + α3 n² = −h_L, larger root (α1 < 0).
+                let [a1, a2, a3] = p.alpha;
+                let b = a2 * setting;
+                let c = a3 * setting * setting + head_loss;
+                let disc = b * b - 4.0 * a1 * c;
+                if disc < 0.0 { 0.0 } else { ((-b - disc.sqrt()) / (2.0 * a1)).max(0.0) }
+            }
+        }
+    }
+
     /// What a controller sets on this kind of link, if anything.
     pub fn settable(&self) -> Option<Quantity> {
         match self {
@@ -105,6 +128,22 @@ pub struct Link {
     /// The setting the network file gives: speed command of a pump, opening of a valve, 1
     /// otherwise.
     pub initial_setting: f64,
+    /// Whether the link passes forward flow only: pumps and check valves by their non-return
+    /// valve, and every link that discharges into an outlet (nothing flows back in from the
+    /// atmosphere).
+    pub one_way: bool,
+}
+
+impl Link {
+    /// For a one-way link: the head it adds at zero flow, so that it opens when
+    /// H_from − H_to + that head > 0 (a pump's shut-off head α3 n², 0 otherwise). `None` for a
+    /// two-way link.
+    pub fn opening_head(&self, setting: f64) -> Option<f64> {
+        match &self.kind {
+            LinkKind::Pump(p) => Some(p.shutoff_head(setting)),
+            _ => self.one_way.then_some(0.0),
+        }
+    }
 }
 
 /// A link as written in an input, its ends named by node id.
@@ -172,8 +211,17 @@ impl Network {
                 return Err(ModelError::new(&def.id, "to", "a link must join two different nodes"));
             }
             validate_link_kind(&def.id, &def.kind)?;
+            if nodes[from].kind == NodeKind::Outlet {
+                return Err(ModelError::new(
+                    &def.id,
+                    "from",
+                    format!("'{}' is an outlet: links lead into an outlet (to = \"{}\"), never out of it", def.from, def.from),
+                ));
+            }
+            let discharges = nodes[to].kind == NodeKind::Outlet;
+            let one_way = discharges || matches!(def.kind, LinkKind::Pump(_) | LinkKind::CheckValve(_));
             link_index.insert(def.id.clone(), links.len());
-            let link = Link { id: def.id, from, to, kind: def.kind, initial_setting: def.initial_setting };
+            let link = Link { id: def.id, from, to, kind: def.kind, initial_setting: def.initial_setting, one_way };
             if let Some(q) = link.kind.settable() {
                 validate_setting(&link, q, link.initial_setting, q.name())?;
             }
@@ -372,16 +420,6 @@ impl LinkKind {
                 head_loss: l * flow * flow.abs(),
                 slope: 2.0 * l * flow.abs(),
             }),
-        }
-    }
-
-    /// For a link that only passes forward flow (pump, check valve): the head it adds at zero
-    /// flow, so that it opens when H_from − H_to + that head > 0. `None` for two-way links.
-    pub fn opening_head(&self, setting: f64) -> Option<f64> {
-        match self {
-            LinkKind::Pump(p) => Some(p.shutoff_head(setting)),
-            LinkKind::CheckValve(_) => Some(0.0),
-            LinkKind::Pipe(_) | LinkKind::Valve(_) => None,
         }
     }
 }

@@ -6,12 +6,15 @@
 //! plus I/Δt (Q' − Q_old) for a link of inertance I in a time step (implicit Euler), so that
 //! Q' = c + P (H_a − H_b) with P = 1/g and c = Q − P h(Q). Mass balance at every junction then
 //! gives the symmetric positive definite system A H = F (A_ii = Σ P, A_ij = −P), solved by a
-//! sparse LDLᵀ; the flows follow from the heads and balance mass exactly. Closed links keep a tiny
-//! conductance so A stays definite.
+//! sparse LDLᵀ; the flows follow from the heads and balance mass exactly. A closed link carries
+//! exactly no flow and adds nothing to A; a small proximal term (see
+//! [`SolverOptions::head_damping`]) keeps A definite where closures cut a zone off.
 //!
 //! Status logic as EPANET's: a pump or check valve closes when its flow would reverse, and reopens
 //! when the head across it falls below what it can push at zero flow (shut-off head α3 n²); a
-//! valve at v = 0 is closed. So a pump that cannot deliver the head passes exactly no flow.
+//! valve at v = 0 is closed. So a pump that cannot deliver the head passes exactly no flow. A link
+//! that discharges into an outlet is one-way too: an open tap lets water out, never air-side
+//! water in.
 //!
 //! Departure from EPANET: our pump curves (paper Eq. 1) rise at low flow (α2 > 0), where
 //! dh_L/dQ < 0 would make A indefinite. There the slope is floored at a small positive value, which
@@ -36,12 +39,13 @@ pub struct SolverOptions {
     pub status_rounds: usize,
     /// Smallest slope dh_L/dQ used in the linearisation (bar/(m³/h)).
     pub gradient_floor: f64,
-    /// Conductance of a closed link (m³/h per bar).
-    pub closed_conductance: f64,
-    /// Proximal term ε (m³/h per bar): each trial adds ε (H' − H) to every junction's mass
-    /// balance. It vanishes at convergence, and it keeps the heads of a zone cut off by closed
-    /// links where they were (they are undetermined there) instead of making A singular.
+    /// Proximal term, relative part δ and absolute part ε₀ (m³/h per bar): each trial adds
+    /// (δ A_ii + ε₀)(H'_i − H_i) to junction i's mass balance. It vanishes at convergence, and it
+    /// keeps A definite where closed links (which add nothing to A) cut a zone off from every
+    /// fixed head; there it keeps the zone's heads where they were, which is all that can be
+    /// said of them, so the statuses around it do not chatter.
     pub head_damping: f64,
+    pub head_anchor: f64,
     /// Converged only when no junction's mass imbalance exceeds this (m³/h).
     pub mass_tolerance: f64,
 }
@@ -52,10 +56,10 @@ impl Default for SolverOptions {
             head_tolerance: 1e-9,
             max_iterations: 200,
             status_tolerance: 1e-4,
-            status_rounds: 30,
+            status_rounds: 50,
             gradient_floor: 1e-4,
-            closed_conductance: 1e-12,
-            head_damping: 1e-7,
+            head_damping: 1e-10,
+            head_anchor: 1e-10,
             mass_tolerance: 1e-10,
         }
     }
@@ -117,11 +121,11 @@ pub struct Solver {
     junction_of: Vec<usize>,
     slots: Vec<LinkSlots>,
     diagonal: Vec<Slot>,
+    diagonal_sum: Vec<f64>,
     ldl: SparseLdl,
     rhs: Vec<f64>,
     conductance: Vec<f64>,
     constant: Vec<f64>,
-    passing: Vec<bool>,
     imbalance: Vec<f64>,
 }
 
@@ -159,6 +163,7 @@ impl Solver {
         let diagonal = (0..n).map(|j| slot(j, j)).collect();
         Solver {
             diagonal,
+            diagonal_sum: vec![0.0; n],
             options,
             unknown,
             junction_of,
@@ -167,7 +172,6 @@ impl Solver {
             rhs: vec![0.0; n],
             conductance: vec![0.0; m],
             constant: vec![0.0; m],
-            passing: vec![false; m],
             imbalance: vec![0.0; n],
         }
     }
@@ -217,7 +221,18 @@ impl Solver {
         for iteration in 0..=opts.max_iterations {
             residual = self.linearise(network, settings, inertia, state);
             let mass_ok = self.imbalance.iter().all(|r| r.abs() <= opts.mass_tolerance);
-            if residual <= opts.head_tolerance && mass_ok && !status_changed {
+            let spent = status_rounds >= opts.status_rounds;
+            let settled = if spent {
+                network.links.iter().zip(&state.flows).all(|(l, &q)| !l.one_way || q >= -REVERSE_FLOW)
+            } else {
+                !status_update(network, settings, state, StatusCheck::Test)
+            };
+            if residual <= opts.head_tolerance && mass_ok && !status_changed && settled {
+                for (k, link) in network.links.iter().enumerate() {
+                    if link.one_way && state.flows[k] < 0.0 {
+                        state.flows[k] = 0.0; // within the hysteresis: no reverse flow
+                    }
+                }
                 return Ok(SolveStats { iterations: iteration, residual });
             }
             if iteration == opts.max_iterations {
@@ -232,15 +247,20 @@ impl Solver {
             }
             for (k, link) in network.links.iter().enumerate() {
                 let dh = state.heads[link.from] - state.heads[link.to];
-                // A closed link carries exactly no flow; its tiny conductance only keeps A definite
-                // (the imbalance this leaves is below closed_conductance × Δh ≈ 1e-12 m³/h).
-                state.flows[k] = if self.passing[k] { self.constant[k] + self.conductance[k] * dh } else { 0.0 };
+                state.flows[k] = self.constant[k] + self.conductance[k] * dh;
             }
             // Status checks as EPANET schedules them: every second trial at first, then only once
             // the trial has nearly converged for the present statuses, so that a link does not
-            // chatter on the way; a bounded number of changes so that it ends.
+            // chatter on the way; a bounded number of rounds, then closing only, so that it ends.
             let due = (iteration < 10 && iteration % 2 == 1) || residual <= opts.status_tolerance;
-            status_changed = due && status_rounds < opts.status_rounds && update_status(network, settings, state);
+            let mode = if spent {
+                StatusCheck::CloseOnly
+            } else if status_rounds < ROUNDS_ALL_AT_ONCE {
+                StatusCheck::All
+            } else {
+                StatusCheck::Worst
+            };
+            status_changed = due && status_update(network, settings, state, mode);
             status_rounds += usize::from(status_changed);
         }
         Err(SolveError::NotConverged { iterations: opts.max_iterations, residual })
@@ -260,9 +280,9 @@ impl Solver {
         self.ldl.clear();
         for (j, &node) in self.junction_of.iter().enumerate() {
             let d = network.nodes[node].demand();
-            self.rhs[j] = opts.head_damping * state.heads[node] - d;
+            self.rhs[j] = -d;
             self.imbalance[j] = d;
-            self.ldl.add(self.diagonal[j], opts.head_damping);
+            self.diagonal_sum[j] = 0.0;
         }
         let mut residual: f64 = 0.0;
         for (k, link) in network.links.iter().enumerate() {
@@ -284,14 +304,14 @@ impl Solver {
                     let p = 1.0 / g.max(opts.gradient_floor);
                     (p, q - p * h)
                 }
-                None => (opts.closed_conductance, 0.0),
+                None => (0.0, 0.0),
             };
             self.conductance[k] = p;
             self.constant[k] = c;
-            self.passing[k] = law.is_some();
             let s = self.slots[k];
             if let Some((i, d)) = s.from {
                 self.ldl.add(d, p);
+                self.diagonal_sum[i] += p;
                 self.rhs[i] -= c;
                 self.imbalance[i] += q;
                 if s.to.is_none() {
@@ -300,6 +320,7 @@ impl Solver {
             }
             if let Some((j, d)) = s.to {
                 self.ldl.add(d, p);
+                self.diagonal_sum[j] += p;
                 self.rhs[j] += c;
                 self.imbalance[j] -= q;
                 if s.from.is_none() {
@@ -310,6 +331,11 @@ impl Solver {
                 self.ldl.add(b, -p);
             }
         }
+        for (j, &node) in self.junction_of.iter().enumerate() {
+            let eps = opts.head_damping * self.diagonal_sum[j] + opts.head_anchor;
+            self.ldl.add(self.diagonal[j], eps);
+            self.rhs[j] += eps * state.heads[node];
+        }
         residual
     }
 
@@ -319,29 +345,78 @@ impl Solver {
     }
 }
 
-/// EPANET-style status check of pumps and check valves after a trial; true if any changed.
-/// Valves closed by their setting are handled by the link law itself.
-fn update_status(network: &Network, settings: &[f64], state: &mut HydraulicState) -> bool {
-    const OPEN_MARGIN: f64 = 1e-9; // bar: hysteresis against chattering at exactly zero flow
+/// Hysteresis of the status check, against chattering where a one-way link sits at exactly zero
+/// flow with exactly its opening head across it (both statuses are then right, and rounding
+/// would flip it every check): it closes only below −REVERSE_FLOW (m³/h) and opens only above
+/// OPEN_MARGIN (bar). A converged open link's flow in [−REVERSE_FLOW, 0) is then set to 0.
+const REVERSE_FLOW: f64 = 1e-10;
+const OPEN_MARGIN: f64 = 1e-9;
+
+/// What a status check does with the links whose status is wrong.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StatusCheck {
+    /// Only tell whether any is wrong.
+    Test,
+    /// Change all of them (the first rounds: most changes are plain).
+    All,
+    /// Change the worst one only, a reversed flow before a closed link that would open. Several
+    /// changes at once can cycle, as one change alters what the others should be.
+    Worst,
+    /// Close every link with reversed flow, open none: once the rounds are spent. Closing only
+    /// is monotone, so the solve ends, with no reverse flow, at worst with a link closed that a
+    /// degenerate zero-flow zone would let open (rare: stopped pumps, zones without a source).
+    CloseOnly,
+}
+
+/// Rounds of a solve that change every wrong status at once before [`StatusCheck::Worst`].
+const ROUNDS_ALL_AT_ONCE: usize = 5;
+
+/// EPANET-style status check of one-way links (pumps, check valves, links into outlets) after
+/// a trial; true if any status is (`Test`) or was changed. Valves closed by their setting are
+/// handled by the link law itself.
+fn status_update(network: &Network, settings: &[f64], state: &mut HydraulicState, mode: StatusCheck) -> bool {
+    let mut worst: Option<(usize, bool, f64)> = None;
     let mut changed = false;
     for (k, link) in network.links.iter().enumerate() {
-        let Some(push) = link.kind.opening_head(settings[k]) else { continue };
+        let Some(push) = link.opening_head(settings[k]) else { continue };
         let dh = state.heads[link.from] - state.heads[link.to];
-        match state.status[k] {
-            LinkStatus::Open if state.flows[k] < 0.0 => {
-                state.status[k] = LinkStatus::Closed;
-                state.flows[k] = 0.0;
+        let (close, score) = match state.status[k] {
+            LinkStatus::Open if state.flows[k] < -REVERSE_FLOW => (true, -state.flows[k]),
+            LinkStatus::Closed if dh + push > OPEN_MARGIN && mode != StatusCheck::CloseOnly => (false, dh + push),
+            _ => continue,
+        };
+        match mode {
+            StatusCheck::Test => return true,
+            StatusCheck::All | StatusCheck::CloseOnly => {
+                set_status(network, settings, state, k, close);
                 changed = true;
             }
-            LinkStatus::Closed if dh + push > OPEN_MARGIN => {
-                state.status[k] = LinkStatus::Open;
-                state.flows[k] = 0.0;
-                changed = true;
+            StatusCheck::Worst => {
+                if worst.is_none_or(|(_, c, s)| (close, score) > (c, s)) {
+                    worst = Some((k, close, score));
+                }
             }
-            _ => {}
         }
     }
+    if let Some((k, close, _)) = worst {
+        set_status(network, settings, state, k, close);
+        changed = true;
+    }
     changed
+}
+
+fn set_status(network: &Network, settings: &[f64], state: &mut HydraulicState, k: usize, close: bool) {
+    if close {
+        state.status[k] = LinkStatus::Closed;
+        state.flows[k] = 0.0;
+    } else {
+        let link = &network.links[k];
+        let dh = state.heads[link.from] - state.heads[link.to];
+        state.status[k] = LinkStatus::Open;
+        // Start from the flow the present head difference would drive: from Q = 0 a Newton
+        // step on a quadratic law would overshoot by orders of magnitude.
+        state.flows[k] = link.kind.flow_for_head_loss(settings[k], dh).max(0.0);
+    }
 }
 
 /// Largest mass imbalance |Σ Q_in − Σ Q_out − demand| over junctions (m³/h).
