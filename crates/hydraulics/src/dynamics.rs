@@ -118,13 +118,9 @@ impl Simulator {
         self.network.apply_setting(&mut self.commands, spec)
     }
 
-    /// The position the actuator of link `k` moves toward: the drive speed of a pump command
-    /// (0 below n_min), the commanded opening of a valve.
+    /// The position the actuator of link `k` moves toward.
     fn target(&self, k: usize) -> f64 {
-        match &self.network.links[k].kind {
-            LinkKind::Pump(p) => p.drive_speed(self.commands[k]),
-            _ => self.commands[k],
-        }
+        self.network.links[k].actuator_target(self.commands[k])
     }
 
     /// Advance one physics step: actuators move, then one implicit solve. On failure the state

@@ -20,12 +20,12 @@ impl ModelError {
 /// A network file that cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum NetworkFileError {
-    #[error("{path}: cannot read the file: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: cannot read the file: {error}")]
+    Io { path: PathBuf, error: std::io::Error },
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
-    #[error("{path}: {source}")]
-    Invalid { path: PathBuf, source: ModelError },
+    #[error("{path}: {error}")]
+    Invalid { path: PathBuf, error: ModelError },
 }
 
 /// The solver could not find a state.

@@ -202,7 +202,7 @@ impl LinkRecord {
 pub fn parse_network(text: &str, origin: &Path) -> Result<Network, NetworkFileError> {
     let file: NetworkFile = toml::from_str(text)
         .map_err(|e| NetworkFileError::Parse { path: origin.to_path_buf(), message: e.to_string() })?;
-    let invalid = |source| NetworkFileError::Invalid { path: origin.to_path_buf(), source };
+    let invalid = |error| NetworkFileError::Invalid { path: origin.to_path_buf(), error };
     let nodes = file.nodes.into_iter().map(NodeRecord::into_node).collect();
     let links = file.links.into_iter().map(LinkRecord::into_def).collect::<Result<Vec<_>, _>>().map_err(invalid)?;
     Network::new(file.name, nodes, links).map_err(invalid)
@@ -211,6 +211,112 @@ pub fn parse_network(text: &str, origin: &Path) -> Result<Network, NetworkFileEr
 /// Read and validate a network file.
 pub fn load_network(path: impl AsRef<Path>) -> Result<Network, NetworkFileError> {
     let path = path.as_ref();
-    let text = std::fs::read_to_string(path).map_err(|source| NetworkFileError::Io { path: path.to_path_buf(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|error| NetworkFileError::Io { path: path.to_path_buf(), error })?;
     parse_network(&text, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SHIPPED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml");
+
+    fn shipped() -> String {
+        std::fs::read_to_string(SHIPPED).unwrap()
+    }
+
+    /// Parse a variant of the shipped file and return the error message.
+    fn error_of(text: &str) -> String {
+        match parse_network(text, Path::new("bad.toml")) {
+            Ok(_) => panic!("accepted:\n{text}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    fn assert_names(msg: &str, parts: &[&str]) {
+        for p in parts {
+            assert!(msg.contains(p), "message '{msg}' does not name '{p}'");
+        }
+    }
+
+    #[test]
+    fn the_shipped_booster_station_loads() {
+        let net = load_network(SHIPPED).unwrap();
+        assert_eq!(net.pumps().count(), 2);
+        assert_eq!(net.valves().count(), 5);
+        let p = net.pumps().next().unwrap().1;
+        assert!((p.alpha[2] - 8.1602 * BAR_PER_METRE).abs() < 1e-12);
+        assert_eq!(p.power_min, 6.0431);
+    }
+
+    #[test]
+    fn rejects_an_unknown_node_reference() {
+        let msg = error_of(&shipped().replacen("to = \"tap3\"", "to = \"tap33\"", 1));
+        assert_names(&msg, &["bad.toml", "valve3", "to", "tap33"]);
+    }
+
+    #[test]
+    fn rejects_duplicate_ids() {
+        let msg = error_of(&shipped().replacen("id = \"valve2\"", "id = \"valve1\"", 1));
+        assert_names(&msg, &["bad.toml", "valve1", "duplicate"]);
+        let msg = error_of(&shipped().replacen("id = \"j2\"", "id = \"j1\"", 1));
+        assert_names(&msg, &["j1", "duplicate"]);
+    }
+
+    #[test]
+    fn rejects_non_physical_values() {
+        let cases = [
+            ("length = 0.5 ", "length = -0.5 ", "riser2", "length"),
+            ("kvs = 3.0", "kvs = 0.0", "valve1", "kvs"),
+            ("kvs = 3.0", "kvs = -1.0", "valve1", "kvs"),
+            ("n_min = 0.4", "n_min = 1.4", "pump1", "n_min"),
+            ("resistance = 0.005", "resistance = -0.005", "riser1", "resistance"),
+            ("area = 4.91e-4", "area = 0.0", "riser1", "area"),
+            ("opening = 1.0", "opening = 1.5", "valve1", "opening"),
+            ("speed = 1.0", "speed = nan", "pump1", "speed"),
+            ("tau = 0.5", "tau = -0.5", "pump1", "tau"),
+        ];
+        for (from, to, component, field) in cases {
+            let text = shipped().replacen(from, to, 1);
+            assert_ne!(text, shipped(), "pattern {from} not in the file");
+            assert_names(&error_of(&text), &["bad.toml", component, field]);
+        }
+    }
+
+    #[test]
+    fn rejects_a_network_without_a_source() {
+        let msg = error_of(&shipped().replacen("type = \"reservoir\"", "type = \"junction\"", 1));
+        assert_names(&msg, &["bad.toml", "no source", "reservoir"]);
+    }
+
+    #[test]
+    fn rejects_parts_not_connected_to_a_source() {
+        let island = "\n[[nodes]]\nid = \"island\"\ntype = \"junction\"\nelevation = 1.0\n\n[[nodes]]\nid = \"island_out\"\ntype = \"outlet\"\nelevation = 0.0\n\n[[links]]\nid = \"island_pipe\"\ntype = \"pipe\"\nfrom = \"island\"\nto = \"island_out\"\nresistance = 0.1\n";
+        let msg = error_of(&(shipped() + island));
+        assert_names(&msg, &["bad.toml", "island", "not connected"]);
+    }
+
+    #[test]
+    fn rejects_typos_and_syntax_errors_with_the_place() {
+        let msg = error_of(&shipped().replacen("kvs = 3.0", "kvz = 3.0", 1));
+        assert_names(&msg, &["bad.toml", "kvz"]);
+        let msg = error_of(&shipped().replacen("type = \"pipe\"", "type = \"pipe_line\"", 1));
+        assert_names(&msg, &["bad.toml", "pipe_line"]);
+        let msg = error_of("name = \"x\"\n[[nodes]\n");
+        assert_names(&msg, &["bad.toml", "line"]);
+    }
+
+    #[test]
+    fn rejects_a_link_out_of_an_outlet_and_a_pump_with_two_curves() {
+        let msg = error_of(&shipped().replacen("from = \"tap1\"\nto = \"out1\"", "from = \"out1\"\nto = \"tap1\"", 1));
+        assert_names(&msg, &["consumer1", "from", "outlet"]);
+        let msg = error_of(&shipped().replacen("alpha_m = ", "alpha = [-0.006, 0.03, 0.8]\nalpha_m = ", 1));
+        assert_names(&msg, &["pump1", "alpha"]);
+    }
+
+    #[test]
+    fn a_missing_file_names_the_path() {
+        let err = load_network("/nonexistent/net.toml").unwrap_err();
+        assert_names(&err.to_string(), &["/nonexistent/net.toml"]);
+    }
 }

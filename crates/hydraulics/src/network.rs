@@ -135,6 +135,15 @@ pub struct Link {
 }
 
 impl Link {
+    /// Where the link's actuator settles for a command: a pump's drive speed (0 below n_min,
+    /// at most n_max), a valve's commanded opening.
+    pub fn actuator_target(&self, command: f64) -> f64 {
+        match &self.kind {
+            LinkKind::Pump(p) => p.drive_speed(command),
+            _ => command,
+        }
+    }
+
     /// For a one-way link: the head it adds at zero flow, so that it opens when
     /// H_from − H_to + that head > 0 (a pump's shut-off head α3 n², 0 otherwise). `None` for a
     /// two-way link.
@@ -263,6 +272,11 @@ impl Network {
         self.links.iter().map(|l| l.initial_setting).collect()
     }
 
+    /// The actual settings that commands settle to in steady state (see [`Link::actuator_target`]).
+    pub fn steady_settings(&self, commands: &[f64]) -> Vec<f64> {
+        self.links.iter().zip(commands).map(|(l, &c)| l.actuator_target(c)).collect()
+    }
+
     /// Check a setting for link `link` and return it: a pump speed in [0, n_max], a valve
     /// opening in [0, 1], finite. The error names the link and the quantity.
     pub fn check_setting(&self, link: usize, quantity: Quantity, value: f64) -> Result<f64, ModelError> {
@@ -283,7 +297,11 @@ impl Network {
         let bad = |msg: &str| ModelError::new(spec, "setting", msg.to_string());
         let (target, value) = spec.split_once('=').ok_or_else(|| bad("expected ID.QUANTITY=VALUE, e.g. pump1.speed=0.8"))?;
         let (id, quantity) = target.trim().rsplit_once('.').ok_or_else(|| bad("expected ID.QUANTITY=VALUE, e.g. valve1.opening=0.5"))?;
-        let link = self.link(id).ok_or_else(|| ModelError::new(id, "id", "no link with this id in the network"))?;
+        let link = self.link(id).ok_or_else(|| {
+            let settable: Vec<&str> =
+                self.links.iter().filter(|l| l.kind.settable().is_some()).map(|l| l.id.as_str()).collect();
+            ModelError::new(id, "id", format!("no such link; links with a setting: {}", settable.join(", ")))
+        })?;
         let quantity = match quantity {
             "speed" => Quantity::Speed,
             "opening" => Quantity::Opening,

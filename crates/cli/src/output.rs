@@ -1,0 +1,105 @@
+//! Writing results for people (tables, progress) and for programs (CSV).
+
+use std::fmt::Write as _;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use hydraulics::{LinkKind, Network, Report, Simulator};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// A steady state as aligned text tables.
+pub fn table(net: &Network, r: &Report) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{}: converged in {} iterations (largest energy residual {:.1e} bar)\n",
+        net.name, r.iterations, r.residual
+    );
+    let _ = writeln!(s, "{:<12} {:>7} {:>11} {:>9} {:>9}", "pump", "speed", "flow m³/h", "head bar", "power W");
+    for (id, p) in &r.pumps {
+        let _ = writeln!(s, "{id:<12} {:>7.3} {:>11.4} {:>9.4} {:>9.2}", p.speed, p.flow, p.head, p.power);
+    }
+    let _ = writeln!(s, "\n{:<12} {:>7} {:>11} {:>9}", "valve", "opening", "flow m³/h", "Δp bar");
+    for (id, v) in &r.valves {
+        let _ = writeln!(s, "{id:<12} {:>7.3} {:>11.4} {:>9.4}", v.opening, v.flow, v.pressure_drop);
+    }
+    let _ = writeln!(s, "\n{:<12} {:>9} {:>12}", "node", "head m", "pressure bar");
+    for n in &net.nodes {
+        let nr = &r.nodes[&n.id];
+        let _ = writeln!(s, "{:<12} {:>9.4} {:>12.4}", n.id, nr.head, nr.pressure);
+    }
+    s
+}
+
+/// A progress bar on standard error for runs of many steps; hidden when stderr is no terminal.
+pub fn progress(steps: u64) -> ProgressBar {
+    if steps < 200_000 {
+        return ProgressBar::hidden(); // well under a second
+    }
+    let bar = ProgressBar::new(steps);
+    if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {eta} left") {
+        bar.set_style(style);
+    }
+    bar
+}
+
+/// The CSV time series of a dynamic run: time, then every node pressure, link flow, pump
+/// speed and power, valve opening.
+pub struct TimeSeries {
+    out: Box<dyn Write>,
+    line: String,
+}
+
+impl TimeSeries {
+    pub fn create(path: Option<&PathBuf>, net: &Network) -> Result<Self> {
+        let out: Box<dyn Write> = match path {
+            Some(p) => Box::new(BufWriter::new(File::create(p).with_context(|| format!("cannot create {}", p.display()))?)),
+            None => Box::new(BufWriter::new(std::io::stdout().lock())),
+        };
+        let mut header = vec!["time_s".to_string()];
+        header.extend(net.nodes.iter().map(|n| format!("{}.pressure_bar", n.id)));
+        header.extend(net.links.iter().map(|l| format!("{}.flow_m3h", l.id)));
+        for l in &net.links {
+            match l.kind {
+                LinkKind::Pump(_) => header.extend([format!("{}.speed", l.id), format!("{}.power_w", l.id)]),
+                LinkKind::Valve(_) => header.push(format!("{}.opening", l.id)),
+                _ => {}
+            }
+        }
+        let mut ts = TimeSeries { out, line: String::new() };
+        writeln!(ts.out, "{}", header.join(","))?;
+        Ok(ts)
+    }
+
+    pub fn row(&mut self, sim: &Simulator) -> Result<()> {
+        let (net, state, actual) = (sim.network(), sim.state(), sim.actual_settings());
+        self.line.clear();
+        let _ = write!(self.line, "{:.6}", sim.time());
+        for (n, &h) in net.nodes.iter().zip(&state.heads) {
+            let _ = write!(self.line, ",{:.9}", n.pressure(h));
+        }
+        for q in &state.flows {
+            let _ = write!(self.line, ",{q:.9}");
+        }
+        for (k, l) in net.links.iter().enumerate() {
+            match &l.kind {
+                LinkKind::Pump(p) => {
+                    let _ = write!(self.line, ",{:.9},{:.6}", actual[k], p.pump_power(state.flows[k], actual[k]));
+                }
+                LinkKind::Valve(_) => {
+                    let _ = write!(self.line, ",{:.9}", actual[k]);
+                }
+                _ => {}
+            }
+        }
+        writeln!(self.out, "{}", self.line)?;
+        Ok(())
+    }
+
+    pub fn finish(mut self) -> Result<()> {
+        self.out.flush()?;
+        Ok(())
+    }
+}
