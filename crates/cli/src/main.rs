@@ -11,7 +11,11 @@ use clap::{Parser, Subcommand, ValueEnum};
 use hydraulics::{DEFAULT_DT, HydraulicState, Network, Report, Simulator, Solver, load_network};
 
 #[derive(Parser)]
-#[command(name = "fluidmas", version, about = "Simulate and control pump-and-valve networks with software agents")]
+#[command(
+    name = "fluidmas",
+    version,
+    about = "Simulate and control pump-and-valve networks with software agents"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -68,10 +72,19 @@ fn main() {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Solve { network, set, format } => solve(&network, &set, format),
-        Command::Simulate { network, duration, dt, set, interval, out } => {
-            simulate(&network, duration, dt, &set, interval, out.as_ref())
-        }
+        Command::Solve {
+            network,
+            set,
+            format,
+        } => solve(&network, &set, format),
+        Command::Simulate {
+            network,
+            duration,
+            dt,
+            set,
+            interval,
+            out,
+        } => simulate(&network, duration, dt, &set, interval, out.as_ref()),
     }
 }
 
@@ -83,7 +96,8 @@ fn solve(path: &PathBuf, set: &[String], format: Format) -> Result<()> {
     let net = load(path)?;
     let mut commands = net.initial_settings();
     for spec in set {
-        net.apply_setting(&mut commands, spec).with_context(|| format!("--set {spec}"))?;
+        net.apply_setting(&mut commands, spec)
+            .with_context(|| format!("--set {spec}"))?;
     }
     let settings = net.steady_settings(&commands);
     let mut state = HydraulicState::cold(&net);
@@ -96,7 +110,14 @@ fn solve(path: &PathBuf, set: &[String], format: Format) -> Result<()> {
     Ok(())
 }
 
-fn simulate(path: &PathBuf, duration: f64, dt: f64, set: &[String], interval: f64, out: Option<&PathBuf>) -> Result<()> {
+fn simulate(
+    path: &PathBuf,
+    duration: f64,
+    dt: f64,
+    set: &[String],
+    interval: f64,
+    out: Option<&PathBuf>,
+) -> Result<()> {
     if !(duration.is_finite() && duration >= 0.0) {
         bail!("--duration must be a non-negative number of seconds, got {duration}");
     }
@@ -106,7 +127,8 @@ fn simulate(path: &PathBuf, duration: f64, dt: f64, set: &[String], interval: f6
     let net = load(path)?;
     let mut sim = Simulator::new(net, dt)?;
     for spec in set {
-        sim.apply_setting(spec).with_context(|| format!("--set {spec}"))?;
+        sim.apply_setting(spec)
+            .with_context(|| format!("--set {spec}"))?;
     }
     let steps = (duration / dt).round() as u64;
     let every = ((interval / dt).round() as u64).max(1);
@@ -115,7 +137,8 @@ fn simulate(path: &PathBuf, duration: f64, dt: f64, set: &[String], interval: f6
     let progress = output::progress(steps);
     let started = Instant::now();
     for step in 1..=steps {
-        sim.step().with_context(|| format!("at t = {:.3} s", sim.time()))?;
+        sim.step()
+            .with_context(|| format!("at t = {:.3} s", sim.time()))?;
         if step % every == 0 || step == steps {
             writer.row(&sim)?;
         }

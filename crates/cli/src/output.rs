@@ -17,13 +17,29 @@ pub fn table(net: &Network, r: &Report) -> String {
         "{}: converged in {} iterations (largest energy residual {:.1e} bar)\n",
         net.name, r.iterations, r.residual
     );
-    let _ = writeln!(s, "{:<12} {:>7} {:>11} {:>9} {:>9}", "pump", "speed", "flow m³/h", "head bar", "power W");
+    let _ = writeln!(
+        s,
+        "{:<12} {:>7} {:>11} {:>9} {:>9}",
+        "pump", "speed", "flow m³/h", "head bar", "power W"
+    );
     for (id, p) in &r.pumps {
-        let _ = writeln!(s, "{id:<12} {:>7.3} {:>11.4} {:>9.4} {:>9.2}", p.speed, p.flow, p.head, p.power);
+        let _ = writeln!(
+            s,
+            "{id:<12} {:>7.3} {:>11.4} {:>9.4} {:>9.2}",
+            p.speed, p.flow, p.head, p.power
+        );
     }
-    let _ = writeln!(s, "\n{:<12} {:>7} {:>11} {:>9}", "valve", "opening", "flow m³/h", "Δp bar");
+    let _ = writeln!(
+        s,
+        "\n{:<12} {:>7} {:>11} {:>9}",
+        "valve", "opening", "flow m³/h", "Δp bar"
+    );
     for (id, v) in &r.valves {
-        let _ = writeln!(s, "{id:<12} {:>7.3} {:>11.4} {:>9.4}", v.opening, v.flow, v.pressure_drop);
+        let _ = writeln!(
+            s,
+            "{id:<12} {:>7.3} {:>11.4} {:>9.4}",
+            v.opening, v.flow, v.pressure_drop
+        );
     }
     let _ = writeln!(s, "\n{:<12} {:>9} {:>12}", "node", "head m", "pressure bar");
     for n in &net.nodes {
@@ -55,7 +71,9 @@ pub struct TimeSeries {
 impl TimeSeries {
     pub fn create(path: Option<&PathBuf>, net: &Network) -> Result<Self> {
         let out: Box<dyn Write> = match path {
-            Some(p) => Box::new(BufWriter::new(File::create(p).with_context(|| format!("cannot create {}", p.display()))?)),
+            Some(p) => Box::new(BufWriter::new(
+                File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
+            )),
             None => Box::new(BufWriter::new(std::io::stdout().lock())),
         };
         let mut header = vec!["time_s".to_string()];
@@ -63,12 +81,17 @@ impl TimeSeries {
         header.extend(net.links.iter().map(|l| format!("{}.flow_m3h", l.id)));
         for l in &net.links {
             match l.kind {
-                LinkKind::Pump(_) => header.extend([format!("{}.speed", l.id), format!("{}.power_w", l.id)]),
+                LinkKind::Pump(_) => {
+                    header.extend([format!("{}.speed", l.id), format!("{}.power_w", l.id)])
+                }
                 LinkKind::Valve(_) => header.push(format!("{}.opening", l.id)),
                 _ => {}
             }
         }
-        let mut ts = TimeSeries { out, line: String::new() };
+        let mut ts = TimeSeries {
+            out,
+            line: String::new(),
+        };
         writeln!(ts.out, "{}", header.join(","))?;
         Ok(ts)
     }
@@ -86,7 +109,12 @@ impl TimeSeries {
         for (k, l) in net.links.iter().enumerate() {
             match &l.kind {
                 LinkKind::Pump(p) => {
-                    let _ = write!(self.line, ",{:.9},{:.6}", actual[k], p.pump_power(state.flows[k], actual[k]));
+                    let _ = write!(
+                        self.line,
+                        ",{:.9},{:.6}",
+                        actual[k],
+                        p.pump_power(state.flows[k], actual[k])
+                    );
                 }
                 LinkKind::Valve(_) => {
                     let _ = write!(self.line, ",{:.9}", actual[k]);

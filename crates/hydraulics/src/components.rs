@@ -49,7 +49,8 @@ impl Pump {
         }
         let [b1, b2, b3, b4, b5] = self.beta;
         let q = flow.max(0.0);
-        let p = b1 * q * q * q + b2 * q * q * speed + b3 * q * speed * speed + b4 * speed.powi(3) + b5;
+        let p =
+            b1 * q * q * q + b2 * q * q * speed + b3 * q * speed * speed + b4 * speed.powi(3) + b5;
         p.max(self.power_min)
     }
 
@@ -125,7 +126,10 @@ impl Pipe {
             (self.resistance * flow * a, 2.0 * self.resistance * a)
         } else {
             let h = self.resistance * a.powf(self.exponent);
-            (h.copysign(flow), self.exponent * self.resistance * a.powf(self.exponent - 1.0))
+            (
+                h.copysign(flow),
+                self.exponent * self.resistance * a.powf(self.exponent - 1.0),
+            )
         }
     }
 }
@@ -153,7 +157,11 @@ impl Actuator {
         let next = position + lag.clamp(-max_step, max_step);
         // A positioner has a dead band: within it the actuator is at its command. Without it an
         // exponential lag would leave a "closed" valve at v = 1e-11, a resistance of 1e21.
-        if (command - next).abs() <= Self::DEAD_BAND { command } else { next }
+        if (command - next).abs() <= Self::DEAD_BAND {
+            command
+        } else {
+            next
+        }
     }
 
     /// Distance from the command (relative units) within which the actuator is at it.
@@ -174,13 +182,20 @@ mod tests {
 
     fn gf80() -> Pump {
         Pump {
-            alpha: [-0.065158 * BAR_PER_METRE, 0.34196 * BAR_PER_METRE, 8.1602 * BAR_PER_METRE],
+            alpha: [
+                -0.065158 * BAR_PER_METRE,
+                0.34196 * BAR_PER_METRE,
+                8.1602 * BAR_PER_METRE,
+            ],
             beta: [-0.14637, 1.1881, 23.0824, 53.0304, 6.0431],
             speed_min: 0.4,
             speed_max: 1.0,
             power_min: 6.0431,
             power_max: 250.0,
-            actuator: Actuator { time_constant: 0.5, rate_limit: 1.0 },
+            actuator: Actuator {
+                time_constant: 0.5,
+                rate_limit: 1.0,
+            },
         }
     }
 
@@ -220,12 +235,18 @@ mod tests {
         let lin = Valve {
             kvs: 3.0,
             characteristic: ValveCharacteristic::Linear,
-            actuator: Actuator { time_constant: 0.2, rate_limit: 2.0 },
+            actuator: Actuator {
+                time_constant: 0.2,
+                rate_limit: 2.0,
+            },
         };
         assert!((lin.valve_resistance(1.0).unwrap() - 1.0 / 9.0).abs() < 1e-15);
         assert!((lin.valve_resistance(0.5).unwrap() - 4.0 / 9.0).abs() < 1e-15);
         assert_eq!(lin.valve_resistance(0.0), None);
-        let eq = Valve { characteristic: ValveCharacteristic::EqualPercentage { rangeability: 50.0 }, ..lin };
+        let eq = Valve {
+            characteristic: ValveCharacteristic::EqualPercentage { rangeability: 50.0 },
+            ..lin
+        };
         assert!((eq.kv(1.0) - 3.0).abs() < 1e-15);
         assert!((eq.kv(0.5) - 3.0 / 50f64.sqrt()).abs() < 1e-12);
         assert_eq!(eq.valve_resistance(0.0), None);
@@ -233,10 +254,17 @@ mod tests {
 
     #[test]
     fn pipe_head_loss_is_odd_and_its_slope_is_right() {
-        let p = Pipe { resistance: 0.005, exponent: 2.0, inertance: 0.0 };
+        let p = Pipe {
+            resistance: 0.005,
+            exponent: 2.0,
+            inertance: 0.0,
+        };
         assert_eq!(p.head_loss(2.0), (0.02, 0.02));
         assert_eq!(p.head_loss(-2.0), (-0.02, 0.02));
-        let hw = Pipe { exponent: 1.852, ..p };
+        let hw = Pipe {
+            exponent: 1.852,
+            ..p
+        };
         let (h, s) = hw.head_loss(3.0);
         let eps = 1e-6;
         let numeric = (hw.head_loss(3.0 + eps).0 - hw.head_loss(3.0 - eps).0) / (2.0 * eps);
@@ -245,13 +273,19 @@ mod tests {
 
     #[test]
     fn actuator_lag_and_rate_limit() {
-        let a = Actuator { time_constant: 0.5, rate_limit: 1.0 };
+        let a = Actuator {
+            time_constant: 0.5,
+            rate_limit: 1.0,
+        };
         // rate limited: at most 0.025 per 25 ms step
         assert!((a.advance(0.0, 1.0, 0.025) - 0.025).abs() < 1e-15);
         // small gaps follow the lag exactly
         let x = a.advance(0.99, 1.0, 0.025);
         assert!((x - (0.99 + 0.01 * (1.0 - (-0.05f64).exp()))).abs() < 1e-15);
-        let free = Actuator { time_constant: 0.0, rate_limit: f64::INFINITY };
+        let free = Actuator {
+            time_constant: 0.0,
+            rate_limit: f64::INFINITY,
+        };
         assert_eq!(free.advance(0.2, 0.7, 0.01), 0.7);
     }
 }

@@ -26,9 +26,10 @@ pub struct SparseLdl {
     row_ptr: Vec<usize>,
     row_pos: Vec<usize>,
     row_col: Vec<usize>,
-    /// The assembled matrix A on the factor's pattern (diagonal and strictly lower part).
-    a_diag: Vec<f64>,
-    a_low: Vec<f64>,
+    /// The assembled matrix A on the factor's pattern: the diagonal (n entries), the strictly
+    /// lower part (in the order of `row_idx`), then one scratch entry that [`Slot`]s of
+    /// entries outside the matrix point to, so that assembly needs no branch.
+    a: Vec<f64>,
     /// The factor: unit lower L (strict part) and D.
     l: Vec<f64>,
     d: Vec<f64>,
@@ -37,10 +38,7 @@ pub struct SparseLdl {
 
 /// A place in the matrix that assembly adds to, found once.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Slot {
-    Diagonal(usize),
-    OffDiagonal(usize),
-}
+pub struct Slot(usize);
 
 impl SparseLdl {
     /// Analyse the pattern of an n × n symmetric matrix with off-diagonal entries at `edges`
@@ -115,8 +113,7 @@ impl SparseLdl {
             row_ptr,
             row_pos,
             row_col,
-            a_diag: vec![0.0; n],
-            a_low: vec![0.0; nnz],
+            a: vec![0.0; n + nnz + 1],
             l: vec![0.0; nnz],
             d: vec![0.0; n],
             work: vec![0.0; n],
@@ -141,27 +138,31 @@ impl SparseLdl {
     /// The slot of entry (i, j) in original numbering; `None` if it is not in the pattern.
     pub fn slot(&self, i: usize, j: usize) -> Option<Slot> {
         if i == j {
-            return Some(Slot::Diagonal(self.iperm[i]));
+            return Some(Slot(self.iperm[i]));
         }
         let (a, b) = (self.iperm[i], self.iperm[j]);
         let (row, col) = if a > b { (a, b) } else { (b, a) };
         let range = self.col_ptr[col]..self.col_ptr[col + 1];
-        self.row_idx[range.clone()].binary_search(&row).ok().map(|p| Slot::OffDiagonal(range.start + p))
+        self.row_idx[range.clone()]
+            .binary_search(&row)
+            .ok()
+            .map(|p| Slot(self.n + range.start + p))
+    }
+
+    /// A slot outside the matrix: adding to it changes nothing.
+    pub fn nowhere(&self) -> Slot {
+        Slot(self.a.len() - 1)
     }
 
     /// Set A to zero before assembly.
     pub fn clear(&mut self) {
-        self.a_diag.fill(0.0);
-        self.a_low.fill(0.0);
+        self.a.fill(0.0);
     }
 
     /// A[slot] += value.
     #[inline]
     pub fn add(&mut self, slot: Slot, value: f64) {
-        match slot {
-            Slot::Diagonal(k) => self.a_diag[k] += value,
-            Slot::OffDiagonal(p) => self.a_low[p] += value,
-        }
+        self.a[slot.0] += value;
     }
 
     /// Factor A = L D Lᵀ. Returns the original index of the first unknown whose pivot is not
@@ -169,9 +170,9 @@ impl SparseLdl {
     pub fn factor(&mut self) -> Result<(), usize> {
         for j in 0..self.n {
             for p in self.col_ptr[j]..self.col_ptr[j + 1] {
-                self.work[self.row_idx[p]] = self.a_low[p];
+                self.work[self.row_idx[p]] = self.a[self.n + p];
             }
-            let mut dj = self.a_diag[j];
+            let mut dj = self.a[j];
             for r in self.row_ptr[j]..self.row_ptr[j + 1] {
                 let (k, pos) = (self.row_col[r], self.row_pos[r]);
                 let ljk = self.l[pos];
@@ -182,7 +183,7 @@ impl SparseLdl {
                     self.work[self.row_idx[p]] -= self.l[p] * t;
                 }
             }
-            if !(dj > 0.0) || !dj.is_finite() {
+            if dj.is_nan() || dj <= 0.0 || dj.is_infinite() {
                 return Err(self.perm[j]);
             }
             self.d[j] = dj;
@@ -207,8 +208,8 @@ impl SparseLdl {
                 y[self.row_idx[p]] -= self.l[p] * yj;
             }
         }
-        for j in 0..self.n {
-            y[j] /= self.d[j];
+        for (yj, dj) in y.iter_mut().zip(&self.d) {
+            *yj /= dj;
         }
         for j in (0..self.n).rev() {
             let mut s = y[j];
@@ -226,13 +227,13 @@ impl SparseLdl {
     /// r = b − A x for the assembled A (original numbering); for iterative refinement.
     pub fn residual(&self, x: &[f64], b: &[f64], r: &mut [f64]) {
         for i in 0..self.n {
-            r[i] = b[i] - self.a_diag[self.iperm[i]] * x[i];
+            r[i] = b[i] - self.a[self.iperm[i]] * x[i];
         }
         for j in 0..self.n {
             let xj = x[self.perm[j]];
             for p in self.col_ptr[j]..self.col_ptr[j + 1] {
                 let i = self.perm[self.row_idx[p]];
-                let a = self.a_low[p];
+                let a = self.a[self.n + p];
                 r[i] -= a * xj;
                 r[self.perm[j]] -= a * x[i];
             }
@@ -245,7 +246,12 @@ mod tests {
     use super::*;
 
     /// A dense reference: the Laplacian-plus-diagonal of a graph.
-    fn assemble(ldl: &mut SparseLdl, n: usize, edges: &[(usize, usize, f64)], diag: &[f64]) -> Vec<Vec<f64>> {
+    fn assemble(
+        ldl: &mut SparseLdl,
+        n: usize,
+        edges: &[(usize, usize, f64)],
+        diag: &[f64],
+    ) -> Vec<Vec<f64>> {
         let mut dense = vec![vec![0.0; n]; n];
         ldl.clear();
         for &(a, b, w) in edges {
@@ -259,7 +265,8 @@ mod tests {
             dense[b][a] -= w;
         }
         for (i, &d) in diag.iter().enumerate() {
-            ldl.add(Slot::Diagonal(ldl.iperm[i]), d);
+            let s = ldl.slot(i, i).unwrap();
+            ldl.add(s, d);
             dense[i][i] += d;
         }
         dense
@@ -285,7 +292,9 @@ mod tests {
         let pattern: Vec<(usize, usize)> = edges.iter().map(|&(a, b, _)| (a, b)).collect();
         let mut ldl = SparseLdl::new(n, &pattern);
         assert!(ldl.factor_nonzeros() > edges.len(), "a grid needs fill");
-        let diag: Vec<f64> = (0..n).map(|i| if i == 0 { 2.0 } else { 0.01 * i as f64 }).collect();
+        let diag: Vec<f64> = (0..n)
+            .map(|i| if i == 0 { 2.0 } else { 0.01 * i as f64 })
+            .collect();
         let dense = assemble(&mut ldl, n, &edges, &diag);
         ldl.factor().expect("SPD");
         let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin()).collect();
