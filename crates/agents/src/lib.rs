@@ -1,0 +1,15 @@
+//! # agents
+//!
+//! The agents of a fluid system (paper §2.2): one per pump and one per valve, derived from the
+//! network, never hard-coded. Each agent has its sensors ([`Observation`]), its actuator driven by
+//! an [`Action`] — a direct speed or opening, or a set point for a local controller — and its
+//! cost (paper Eq. 3 and 4). [`LocalLoops`] runs the agents' local controllers (PI flow control
+//! k_valve / k_pump, PI pressure control of pumps) between the decisions of a system controller.
+
+pub mod agent;
+pub mod cost;
+pub mod local;
+
+pub use agent::{Action, Agent, AgentKind, Agents, Observation};
+pub use cost::{CostWeights, pump_cost, valve_cost};
+pub use local::{LocalGains, LocalLoops, Pid};
