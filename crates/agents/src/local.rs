@@ -108,8 +108,8 @@ pub struct LocalLoops {
 }
 
 impl LocalLoops {
-    /// Loops for `agents`, starting from the network's initial settings.
-    pub fn new(network: &Network, agents: &Agents, gains: LocalGains) -> Self {
+    /// Loops for `agents`, starting from `initial` commands (one per link).
+    pub fn new(network: &Network, agents: &Agents, gains: LocalGains, initial: &[f64]) -> Self {
         let range: Vec<(f64, f64)> = agents
             .list
             .iter()
@@ -118,7 +118,7 @@ impl LocalLoops {
                 _ => (0.0, 1.0),
             })
             .collect();
-        let commands: Vec<f64> = agents.list.iter().map(|a| network.links[a.link].initial_setting).collect();
+        let commands: Vec<f64> = agents.list.iter().map(|a| initial[a.link]).collect();
         LocalLoops {
             gains,
             actions: commands.iter().map(|&c| Action::Direct(c)).collect(),

@@ -3,7 +3,7 @@
 
 mod output;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -11,11 +11,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use hydraulics::{DEFAULT_DT, HydraulicState, Network, Report, Simulator, Solver, load_network};
 
 #[derive(Parser)]
-#[command(
-    name = "fluidmas",
-    version,
-    about = "Simulate and control pump-and-valve networks with software agents"
-)]
+#[command(name = "fluidmas", version, about = "Simulate and control pump-and-valve networks with software agents")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -55,6 +51,47 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Run a scenario with a controller: writes timeseries.csv, summary.json and
+    /// timeseries.svg/.png into the output folder.
+    Run {
+        /// Scenario file (TOML), e.g. data/scenarios/day30min.toml.
+        scenario: PathBuf,
+        /// Controller (see `fluidmas controllers`); the scenario's own if absent.
+        #[arg(long)]
+        controller: Option<String>,
+        /// A controller parameter KEY=VALUE, e.g. safety_factor=1.2 (repeatable).
+        #[arg(long = "param", value_name = "KEY=VALUE")]
+        param: Vec<String>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// List the available controllers and their parameters.
+    Controllers,
+    /// Generate a demand profile as CSV (the shipped profiles are made with this).
+    Profile {
+        #[arg(value_enum)]
+        kind: ProfileKind,
+        /// Seed of the random parts.
+        #[arg(long, default_value_t = 2024)]
+        seed: u64,
+        /// Number of episodes (training profiles).
+        #[arg(long, default_value_t = 100)]
+        episodes: usize,
+        /// CSV file; standard output if absent.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ProfileKind {
+    /// The 30-minute, 5-valve day profile (KY4 diurnal curve, seeded zones and fluctuations).
+    Day,
+    /// The 30-second start-up: valves 1, 3, 5 start demanding 0.5 m³/h at 1, 11, 21 s.
+    Startup,
+    /// MADRL training episodes: 4 s each, random demands held 0.5 s.
+    Training,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -72,19 +109,18 @@ fn main() {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Solve {
-            network,
-            set,
-            format,
-        } => solve(&network, &set, format),
-        Command::Simulate {
-            network,
-            duration,
-            dt,
-            set,
-            interval,
-            out,
-        } => simulate(&network, duration, dt, &set, interval, out.as_ref()),
+        Command::Solve { network, set, format } => solve(&network, &set, format),
+        Command::Simulate { network, duration, dt, set, interval, out } => {
+            simulate(&network, duration, dt, &set, interval, out.as_ref())
+        }
+        Command::Run { scenario, controller, param, out } => {
+            run_scenario(&scenario, controller.as_deref(), &param, &out)
+        }
+        Command::Controllers => {
+            print!("{}", output::controllers(&control::catalogue()));
+            Ok(())
+        }
+        Command::Profile { kind, seed, episodes, out } => profile(kind, seed, episodes, out.as_ref()),
     }
 }
 
@@ -96,8 +132,7 @@ fn solve(path: &PathBuf, set: &[String], format: Format) -> Result<()> {
     let net = load(path)?;
     let mut commands = net.initial_settings();
     for spec in set {
-        net.apply_setting(&mut commands, spec)
-            .with_context(|| format!("--set {spec}"))?;
+        net.apply_setting(&mut commands, spec).with_context(|| format!("--set {spec}"))?;
     }
     let settings = net.steady_settings(&commands);
     let mut state = HydraulicState::cold(&net);
@@ -127,8 +162,7 @@ fn simulate(
     let net = load(path)?;
     let mut sim = Simulator::new(net, dt)?;
     for spec in set {
-        sim.apply_setting(spec)
-            .with_context(|| format!("--set {spec}"))?;
+        sim.apply_setting(spec).with_context(|| format!("--set {spec}"))?;
     }
     let steps = (duration / dt).round() as u64;
     let every = ((interval / dt).round() as u64).max(1);
@@ -137,8 +171,7 @@ fn simulate(
     let progress = output::progress(steps);
     let started = Instant::now();
     for step in 1..=steps {
-        sim.step()
-            .with_context(|| format!("at t = {:.3} s", sim.time()))?;
+        sim.step().with_context(|| format!("at t = {:.3} s", sim.time()))?;
         if step % every == 0 || step == steps {
             writer.row(&sim)?;
         }
@@ -157,5 +190,53 @@ fn simulate(
         wall,
         sim.time() / wall.max(1e-9)
     );
+    Ok(())
+}
+
+fn run_scenario(path: &Path, controller: Option<&str>, params: &[String], out: &Path) -> Result<()> {
+    let mut scenario = experiments::Scenario::load(path)?;
+    let mut parsed = Vec::new();
+    for p in params {
+        let (key, value) = p.split_once('=').with_context(|| format!("--param {p}: expected KEY=VALUE"))?;
+        let value: f64 = value.trim().parse().with_context(|| format!("--param {p}: '{value}' is not a number"))?;
+        parsed.push((key.trim().to_string(), value));
+    }
+    if controller.is_some() || !parsed.is_empty() {
+        let name = controller.unwrap_or(&scenario.controller).to_string();
+        scenario = scenario.with_controller(&name, &parsed)?;
+    }
+    let bar = output::progress_for_run(scenario.duration / scenario.dt);
+    let result = experiments::run(&scenario, &mut |f| bar.set_position((f * 1000.0) as u64))?;
+    bar.finish_and_clear();
+    experiments::write_outputs(&result, out)?;
+    let s = &result.summary;
+    eprintln!(
+        "{} / {}: total cost {:.3}, energy {:.5} kWh, flow deviation {:.4} ± {:.4} m³/h ({:.2} s) → {}",
+        s.scenario,
+        s.controller,
+        s.total_cost,
+        s.energy_kwh,
+        s.flow_deviation_mean,
+        s.flow_deviation_std,
+        s.timing.wall_s,
+        out.display()
+    );
+    Ok(())
+}
+
+fn profile(kind: ProfileKind, seed: u64, episodes: usize, out: Option<&PathBuf>) -> Result<()> {
+    use experiments::profile::{DayProfileParams, day_profile, startup_profile, training_profile};
+    let p = match kind {
+        ProfileKind::Day => day_profile(&DayProfileParams { seed, ..DayProfileParams::default() }),
+        ProfileKind::Startup => startup_profile(0.5),
+        ProfileKind::Training => {
+            let valves: Vec<String> = (1..=5).map(|k| format!("valve{k}")).collect();
+            training_profile(&valves, episodes, 4.0, 0.5, 0.8, seed)
+        }
+    };
+    match out {
+        Some(path) => std::fs::write(path, p.to_csv()).with_context(|| format!("cannot write {}", path.display()))?,
+        None => print!("{}", p.to_csv()),
+    }
     Ok(())
 }

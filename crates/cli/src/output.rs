@@ -17,29 +17,13 @@ pub fn table(net: &Network, r: &Report) -> String {
         "{}: converged in {} iterations (largest energy residual {:.1e} bar)\n",
         net.name, r.iterations, r.residual
     );
-    let _ = writeln!(
-        s,
-        "{:<12} {:>7} {:>11} {:>9} {:>9}",
-        "pump", "speed", "flow m³/h", "head bar", "power W"
-    );
+    let _ = writeln!(s, "{:<12} {:>7} {:>11} {:>9} {:>9}", "pump", "speed", "flow m³/h", "head bar", "power W");
     for (id, p) in &r.pumps {
-        let _ = writeln!(
-            s,
-            "{id:<12} {:>7.3} {:>11.4} {:>9.4} {:>9.2}",
-            p.speed, p.flow, p.head, p.power
-        );
+        let _ = writeln!(s, "{id:<12} {:>7.3} {:>11.4} {:>9.4} {:>9.2}", p.speed, p.flow, p.head, p.power);
     }
-    let _ = writeln!(
-        s,
-        "\n{:<12} {:>7} {:>11} {:>9}",
-        "valve", "opening", "flow m³/h", "Δp bar"
-    );
+    let _ = writeln!(s, "\n{:<12} {:>7} {:>11} {:>9}", "valve", "opening", "flow m³/h", "Δp bar");
     for (id, v) in &r.valves {
-        let _ = writeln!(
-            s,
-            "{id:<12} {:>7.3} {:>11.4} {:>9.4}",
-            v.opening, v.flow, v.pressure_drop
-        );
+        let _ = writeln!(s, "{id:<12} {:>7.3} {:>11.4} {:>9.4}", v.opening, v.flow, v.pressure_drop);
     }
     let _ = writeln!(s, "\n{:<12} {:>9} {:>12}", "node", "head m", "pressure bar");
     for n in &net.nodes {
@@ -47,6 +31,31 @@ pub fn table(net: &Network, r: &Report) -> String {
         let _ = writeln!(s, "{:<12} {:>9.4} {:>12.4}", n.id, nr.head, nr.pressure);
     }
     s
+}
+
+/// The controller catalogue as text.
+pub fn controllers(catalogue: &[control::ControllerInfo]) -> String {
+    let mut s = String::new();
+    for c in catalogue {
+        let _ = writeln!(s, "{:<24} {}", c.name, c.description);
+        for p in &c.parameters {
+            let _ = writeln!(s, "    --param {}=VALUE   (default {}) {}", p.name, p.default, p.description);
+        }
+    }
+    s
+}
+
+/// A progress bar for a scenario run (in thousandths), shown for runs of a million steps and
+/// more (about a second); hidden when stderr is no terminal.
+pub fn progress_for_run(steps: f64) -> ProgressBar {
+    if steps < 1e6 {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(1000);
+    if let Ok(style) = ProgressStyle::with_template("{bar:40} {percent}% of the run, {eta} left") {
+        bar.set_style(style);
+    }
+    bar
 }
 
 /// A progress bar on standard error for runs of many steps; hidden when stderr is no terminal.
@@ -71,9 +80,9 @@ pub struct TimeSeries {
 impl TimeSeries {
     pub fn create(path: Option<&PathBuf>, net: &Network) -> Result<Self> {
         let out: Box<dyn Write> = match path {
-            Some(p) => Box::new(BufWriter::new(
-                File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
-            )),
+            Some(p) => {
+                Box::new(BufWriter::new(File::create(p).with_context(|| format!("cannot create {}", p.display()))?))
+            }
             None => Box::new(BufWriter::new(std::io::stdout().lock())),
         };
         let mut header = vec!["time_s".to_string()];
@@ -81,17 +90,12 @@ impl TimeSeries {
         header.extend(net.links.iter().map(|l| format!("{}.flow_m3h", l.id)));
         for l in &net.links {
             match l.kind {
-                LinkKind::Pump(_) => {
-                    header.extend([format!("{}.speed", l.id), format!("{}.power_w", l.id)])
-                }
+                LinkKind::Pump(_) => header.extend([format!("{}.speed", l.id), format!("{}.power_w", l.id)]),
                 LinkKind::Valve(_) => header.push(format!("{}.opening", l.id)),
                 _ => {}
             }
         }
-        let mut ts = TimeSeries {
-            out,
-            line: String::new(),
-        };
+        let mut ts = TimeSeries { out, line: String::new() };
         writeln!(ts.out, "{}", header.join(","))?;
         Ok(ts)
     }
@@ -109,12 +113,7 @@ impl TimeSeries {
         for (k, l) in net.links.iter().enumerate() {
             match &l.kind {
                 LinkKind::Pump(p) => {
-                    let _ = write!(
-                        self.line,
-                        ",{:.9},{:.6}",
-                        actual[k],
-                        p.pump_power(state.flows[k], actual[k])
-                    );
+                    let _ = write!(self.line, ",{:.9},{:.6}", actual[k], p.pump_power(state.flows[k], actual[k]));
                 }
                 LinkKind::Valve(_) => {
                     let _ = write!(self.line, ",{:.9}", actual[k]);

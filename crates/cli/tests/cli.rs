@@ -2,26 +2,16 @@
 
 use std::process::Command;
 
-const NET: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/../../data/networks/booster_station.toml"
-);
+const NET: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml");
 
 fn fluidmas(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_fluidmas"))
-        .args(args)
-        .output()
-        .expect("runs")
+    Command::new(env!("CARGO_BIN_EXE_fluidmas")).args(args).output().expect("runs")
 }
 
 #[test]
 fn solve_json_keeps_its_interface() {
     let out = fluidmas(&["solve", NET, "--set", "pump2.speed=0", "--format", "json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["converged"], true);
     assert!(v["iterations"].as_u64().unwrap() > 0);
@@ -32,10 +22,7 @@ fn solve_json_keeps_its_interface() {
     assert!((pump["power"].as_f64().unwrap() - 6.0431).abs() < 1e-9);
     assert!(pump["flow"].is_f64() && pump["head"].is_f64());
     let v4 = v["valves"]["valve4"]["flow"].as_f64().unwrap();
-    assert!(
-        (v4 - 1.000).abs() < 0.005,
-        "DESIGN §3: ≈ 1.000 m³/h through the stopped pump, got {v4}"
-    );
+    assert!((v4 - 1.000).abs() < 0.005, "DESIGN §3: ≈ 1.000 m³/h through the stopped pump, got {v4}");
     assert_eq!(v["valves"]["valve4"]["opening"], 1.0);
 }
 
@@ -48,10 +35,7 @@ fn solve_table_and_errors() {
     let bad = fluidmas(&["solve", NET, "--set", "valve1.opening=1.5"]);
     assert!(!bad.status.success());
     let err = String::from_utf8_lossy(&bad.stderr);
-    assert!(
-        err.contains("valve1") && err.contains("opening") && err.contains("1.5"),
-        "{err}"
-    );
+    assert!(err.contains("valve1") && err.contains("opening") && err.contains("1.5"), "{err}");
     let missing = fluidmas(&["solve", "no/such/net.toml"]);
     assert!(String::from_utf8_lossy(&missing.stderr).contains("no/such/net.toml"));
 }
@@ -73,36 +57,20 @@ fn simulate_writes_a_time_series() {
         "--out",
         csv.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    for col in [
-        "time_s",
-        "j1.pressure_bar",
-        "valve2.flow_m3h",
-        "pump1.speed",
-        "pump1.power_w",
-        "valve2.opening",
-    ] {
+    for col in ["time_s", "j1.pressure_bar", "valve2.flow_m3h", "pump1.speed", "pump1.power_w", "valve2.opening"] {
         assert!(header.contains(&col), "no column {col}");
     }
-    let rows: Vec<Vec<f64>> = lines
-        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
-        .collect();
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
     assert_eq!(rows.len(), 21, "t = 0, 0.5, …, 10 s");
     let speed = header.iter().position(|c| *c == "pump1.speed").unwrap();
     let opening = header.iter().position(|c| *c == "valve2.opening").unwrap();
     assert_eq!(rows[0][speed], 1.0, "starts at the file's settings");
     let last = rows.last().unwrap();
     assert!((last[0] - 10.0).abs() < 1e-9);
-    assert!(
-        (last[speed] - 0.7).abs() < 1e-6 && (last[opening] - 0.2).abs() < 1e-6,
-        "actuators arrived"
-    );
+    assert!((last[speed] - 0.7).abs() < 1e-6 && (last[opening] - 0.2).abs() < 1e-6, "actuators arrived");
     std::fs::remove_dir_all(&dir).unwrap();
 }

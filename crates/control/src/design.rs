@@ -126,9 +126,10 @@ impl<'a> DesignPlant<'a> {
             let (lo, hi) = (self.speed_min(p), self.speed_max(p));
             let short = |plant: &mut Self, n: f64| -> Result<bool, SolveError> {
                 plant.settings[link] = n;
-                Ok(plant.throttle(design_flows)?.iter().any(|&(valve, deficit)| {
-                    plant.served_by[valve] == Some(p) && deficit > 1e-6
-                }))
+                Ok(plant
+                    .throttle(design_flows)?
+                    .iter()
+                    .any(|&(valve, deficit)| plant.served_by[valve] == Some(p) && deficit > 1e-6))
             };
             let feasible = !short(self, hi)?;
             let speed = if !feasible {
@@ -224,7 +225,13 @@ fn shortest_path_tree(network: &Network) -> (Vec<Option<usize>>, Vec<usize>) {
     }
     while let Some(u) = queue.pop_front() {
         for (k, l) in network.links.iter().enumerate() {
-            let v = if l.from == u { l.to } else if l.to == u { l.from } else { continue };
+            let v = if l.from == u {
+                l.to
+            } else if l.to == u {
+                l.from
+            } else {
+                continue;
+            };
             if depth[v] == usize::MAX {
                 depth[v] = depth[u] + 1;
                 parent[v] = Some(k);

@@ -48,11 +48,10 @@ pub enum ControlError {
     Design { controller: String, error: SolveError },
 }
 
-const SAFETY_FACTOR: ParameterInfo = ParameterInfo {
-    name: "safety_factor",
-    default: 1.0,
-    description: "S in Q_design = S · Q_max, 1.0 … 1.5 typical",
-};
+const SAFETY_FACTOR: ParameterInfo =
+    ParameterInfo {
+        name: "safety_factor", default: 1.0, description: "S in Q_design = S · Q_max, 1.0 … 1.5 typical"
+    };
 
 /// Names taken by controllers of later issues.
 const PLANNED: [&str; 6] = ["mpc", "dmpc", "optimal", "madrl-central", "madrl-partial", "market"];
@@ -83,7 +82,11 @@ fn available() -> String {
 }
 
 /// Make the controller `name` with `parameters` (others at their defaults), designed for `ctx`.
-pub fn build(name: &str, parameters: &[(String, f64)], ctx: &DesignContext) -> Result<Box<dyn Controller>, ControlError> {
+pub fn build(
+    name: &str,
+    parameters: &[(String, f64)],
+    ctx: &DesignContext,
+) -> Result<Box<dyn Controller>, ControlError> {
     let Some(info) = catalogue().into_iter().find(|c| c.name == name) else {
         return Err(if PLANNED.contains(&name) {
             ControlError::NotYetImplemented { name: name.to_string(), available: available() }

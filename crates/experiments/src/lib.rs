@@ -1,14 +1,17 @@
-pub fn add(left: u64, right: u64) -> u64 {
-    left + right
-}
+//! # experiments
+//!
+//! Scenarios as data, demand profiles, the runner and its metrics, and the outputs of a run:
+//! `timeseries.csv`, `summary.json` and `timeseries.svg`/`.png`.
+//!
+//! Pipeline: [`Scenario::load`] → [`run`] → [`write_outputs`].
 
-#[cfg(test)]
-mod tests {
-    use super::*;
+pub mod output;
+pub mod plot;
+pub mod profile;
+pub mod runner;
+pub mod scenario;
 
-    #[test]
-    fn it_works() {
-        let result = add(2, 2);
-        assert_eq!(result, 4);
-    }
-}
+pub use output::write_outputs;
+pub use profile::DemandProfile;
+pub use runner::{Record, RunError, RunResult, Summary, run};
+pub use scenario::{Scenario, ScenarioError};

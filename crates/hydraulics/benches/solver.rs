@@ -13,23 +13,14 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use hydraulics::{DEFAULT_DT, HydraulicState, Network, Simulator, Solver, load_network};
 
 fn booster() -> Network {
-    load_network(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../data/networks/booster_station.toml"
-    ))
-    .expect("ships valid")
+    load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml")).expect("ships valid")
 }
 
 /// Two nearby command sets, as one control period apart: the warm start alternates between them.
 fn two_commands(net: &Network) -> [Vec<f64>; 2] {
     let mut a = net.initial_settings();
     let mut b = a.clone();
-    for (id, x, y) in [
-        ("pump1", 0.80, 0.82),
-        ("pump2", 0.60, 0.61),
-        ("valve1", 0.50, 0.52),
-        ("valve4", 0.40, 0.38),
-    ] {
+    for (id, x, y) in [("pump1", 0.80, 0.82), ("pump2", 0.60, 0.61), ("valve1", 0.50, 0.52), ("valve4", 0.40, 0.38)] {
         let k = net.link(id).expect("booster ids");
         a[k] = x;
         b[k] = y;
@@ -42,20 +33,14 @@ fn steady(c: &mut Criterion) {
     let mut solver = Solver::new(&net);
     let [a, b] = two_commands(&net);
     let mut state = HydraulicState::cold(&net);
-    solver
-        .solve_steady(&net, &a, &mut state)
-        .expect("converges");
+    solver.solve_steady(&net, &a, &mut state).expect("converges");
     let mut group = c.benchmark_group("steady");
     let mut flip = false;
     group.bench_function("warm", |bench| {
         bench.iter(|| {
             flip = !flip;
             let settings = if flip { &b } else { &a };
-            black_box(
-                solver
-                    .solve_steady(&net, settings, &mut state)
-                    .expect("converges"),
-            )
+            black_box(solver.solve_steady(&net, settings, &mut state).expect("converges"))
         })
     });
     group.bench_function("cold", |bench| {
@@ -64,17 +49,9 @@ fn steady(c: &mut Criterion) {
             black_box(solver.solve_steady(&net, &a, &mut s).expect("converges"))
         })
     });
-    solver
-        .solve_steady(&net, &a, &mut state)
-        .expect("converges");
+    solver.solve_steady(&net, &a, &mut state).expect("converges");
     group.bench_function("unchanged", |bench| {
-        bench.iter(|| {
-            black_box(
-                solver
-                    .solve_steady(&net, &a, &mut state)
-                    .expect("converges"),
-            )
-        })
+        bench.iter(|| black_box(solver.solve_steady(&net, &a, &mut state).expect("converges")))
     });
     group.finish();
 }

@@ -49,19 +49,14 @@ impl Pump {
         }
         let [b1, b2, b3, b4, b5] = self.beta;
         let q = flow.max(0.0);
-        let p =
-            b1 * q * q * q + b2 * q * q * speed + b3 * q * speed * speed + b4 * speed.powi(3) + b5;
+        let p = b1 * q * q * q + b2 * q * q * speed + b3 * q * speed * speed + b4 * speed.powi(3) + b5;
         p.max(self.power_min)
     }
 
     /// The speed a drive runs at for a command: 0 below n_min (a drive cannot run slower, it
     /// stops), else the command limited to n_max.
     pub fn drive_speed(&self, command: f64) -> f64 {
-        if command < self.speed_min || command <= 0.0 {
-            0.0
-        } else {
-            command.min(self.speed_max)
-        }
+        if command < self.speed_min || command <= 0.0 { 0.0 } else { command.min(self.speed_max) }
     }
 }
 
@@ -94,9 +89,7 @@ impl Valve {
         let v = opening.min(1.0);
         match self.characteristic {
             ValveCharacteristic::Linear => self.kvs * v,
-            ValveCharacteristic::EqualPercentage { rangeability } => {
-                self.kvs * rangeability.powf(v - 1.0)
-            }
+            ValveCharacteristic::EqualPercentage { rangeability } => self.kvs * rangeability.powf(v - 1.0),
         }
     }
 
@@ -126,10 +119,7 @@ impl Pipe {
             (self.resistance * flow * a, 2.0 * self.resistance * a)
         } else {
             let h = self.resistance * a.powf(self.exponent);
-            (
-                h.copysign(flow),
-                self.exponent * self.resistance * a.powf(self.exponent - 1.0),
-            )
+            (h.copysign(flow), self.exponent * self.resistance * a.powf(self.exponent - 1.0))
         }
     }
 }
@@ -148,20 +138,12 @@ impl Actuator {
     /// the step, then clamped to the rate limit.
     pub fn advance(&self, position: f64, command: f64, dt: f64) -> f64 {
         let gap = command - position;
-        let lag = if self.time_constant > 0.0 {
-            gap * (1.0 - (-dt / self.time_constant).exp())
-        } else {
-            gap
-        };
+        let lag = if self.time_constant > 0.0 { gap * (1.0 - (-dt / self.time_constant).exp()) } else { gap };
         let max_step = self.rate_limit * dt;
         let next = position + lag.clamp(-max_step, max_step);
         // A positioner has a dead band: within it the actuator is at its command. Without it an
         // exponential lag would leave a "closed" valve at v = 1e-11, a resistance of 1e21.
-        if (command - next).abs() <= Self::DEAD_BAND {
-            command
-        } else {
-            next
-        }
+        if (command - next).abs() <= Self::DEAD_BAND { command } else { next }
     }
 
     /// Distance from the command (relative units) within which the actuator is at it.
@@ -182,20 +164,13 @@ mod tests {
 
     fn gf80() -> Pump {
         Pump {
-            alpha: [
-                -0.065158 * BAR_PER_METRE,
-                0.34196 * BAR_PER_METRE,
-                8.1602 * BAR_PER_METRE,
-            ],
+            alpha: [-0.065158 * BAR_PER_METRE, 0.34196 * BAR_PER_METRE, 8.1602 * BAR_PER_METRE],
             beta: [-0.14637, 1.1881, 23.0824, 53.0304, 6.0431],
             speed_min: 0.4,
             speed_max: 1.0,
             power_min: 6.0431,
             power_max: 250.0,
-            actuator: Actuator {
-                time_constant: 0.5,
-                rate_limit: 1.0,
-            },
+            actuator: Actuator { time_constant: 0.5, rate_limit: 1.0 },
         }
     }
 
@@ -235,18 +210,12 @@ mod tests {
         let lin = Valve {
             kvs: 3.0,
             characteristic: ValveCharacteristic::Linear,
-            actuator: Actuator {
-                time_constant: 0.2,
-                rate_limit: 2.0,
-            },
+            actuator: Actuator { time_constant: 0.2, rate_limit: 2.0 },
         };
         assert!((lin.valve_resistance(1.0).unwrap() - 1.0 / 9.0).abs() < 1e-15);
         assert!((lin.valve_resistance(0.5).unwrap() - 4.0 / 9.0).abs() < 1e-15);
         assert_eq!(lin.valve_resistance(0.0), None);
-        let eq = Valve {
-            characteristic: ValveCharacteristic::EqualPercentage { rangeability: 50.0 },
-            ..lin
-        };
+        let eq = Valve { characteristic: ValveCharacteristic::EqualPercentage { rangeability: 50.0 }, ..lin };
         assert!((eq.kv(1.0) - 3.0).abs() < 1e-15);
         assert!((eq.kv(0.5) - 3.0 / 50f64.sqrt()).abs() < 1e-12);
         assert_eq!(eq.valve_resistance(0.0), None);
@@ -254,17 +223,10 @@ mod tests {
 
     #[test]
     fn pipe_head_loss_is_odd_and_its_slope_is_right() {
-        let p = Pipe {
-            resistance: 0.005,
-            exponent: 2.0,
-            inertance: 0.0,
-        };
+        let p = Pipe { resistance: 0.005, exponent: 2.0, inertance: 0.0 };
         assert_eq!(p.head_loss(2.0), (0.02, 0.02));
         assert_eq!(p.head_loss(-2.0), (-0.02, 0.02));
-        let hw = Pipe {
-            exponent: 1.852,
-            ..p
-        };
+        let hw = Pipe { exponent: 1.852, ..p };
         let (h, s) = hw.head_loss(3.0);
         let eps = 1e-6;
         let numeric = (hw.head_loss(3.0 + eps).0 - hw.head_loss(3.0 - eps).0) / (2.0 * eps);
@@ -273,19 +235,13 @@ mod tests {
 
     #[test]
     fn actuator_lag_and_rate_limit() {
-        let a = Actuator {
-            time_constant: 0.5,
-            rate_limit: 1.0,
-        };
+        let a = Actuator { time_constant: 0.5, rate_limit: 1.0 };
         // rate limited: at most 0.025 per 25 ms step
         assert!((a.advance(0.0, 1.0, 0.025) - 0.025).abs() < 1e-15);
         // small gaps follow the lag exactly
         let x = a.advance(0.99, 1.0, 0.025);
         assert!((x - (0.99 + 0.01 * (1.0 - (-0.05f64).exp()))).abs() < 1e-15);
-        let free = Actuator {
-            time_constant: 0.0,
-            rate_limit: f64::INFINITY,
-        };
+        let free = Actuator { time_constant: 0.0, rate_limit: f64::INFINITY };
         assert_eq!(free.advance(0.2, 0.7, 0.01), 0.7);
     }
 }

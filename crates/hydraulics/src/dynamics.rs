@@ -38,23 +38,14 @@ impl Simulator {
     }
 
     /// Start at the steady state of `commands` (one per link, checked like any command).
-    pub fn with_settings(
-        network: Network,
-        commands: &[f64],
-        dt: f64,
-    ) -> Result<Self, SimulationError> {
+    pub fn with_settings(network: Network, commands: &[f64], dt: f64) -> Result<Self, SimulationError> {
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(ModelError::new(
-                "simulation",
-                "dt",
-                format!("must be a positive time step (s), got {dt}"),
-            )
-            .into());
+            return Err(
+                ModelError::new("simulation", "dt", format!("must be a positive time step (s), got {dt}")).into()
+            );
         }
         if commands.len() != network.links.len() {
-            return Err(
-                ModelError::new("simulation", "settings", "need one setting per link").into(),
-            );
+            return Err(ModelError::new("simulation", "settings", "need one setting per link").into());
         }
         let mut sim = Simulator {
             solver: Solver::new(&network),
@@ -64,10 +55,7 @@ impl Simulator {
             saved_actual: vec![1.0; network.links.len()],
             saved_state: HydraulicState::cold(&network),
             previous_flows: vec![0.0; network.links.len()],
-            last_stats: SolveStats {
-                iterations: 0,
-                residual: 0.0,
-            },
+            last_stats: SolveStats { iterations: 0, residual: 0.0 },
             time: 0.0,
             dt,
             steps: 0,
@@ -79,9 +67,7 @@ impl Simulator {
                 sim.actual[k] = sim.target(k);
             }
         }
-        sim.last_stats = sim
-            .solver
-            .solve_steady(&sim.network, &sim.actual, &mut sim.state)?;
+        sim.last_stats = sim.solver.solve_steady(&sim.network, &sim.actual, &mut sim.state)?;
         Ok(sim)
     }
 
@@ -124,12 +110,7 @@ impl Simulator {
     }
 
     /// Command link `link`'s speed (pump) or opening (valve); rejected if out of range or NaN.
-    pub fn set_command(
-        &mut self,
-        link: usize,
-        quantity: Quantity,
-        value: f64,
-    ) -> Result<(), ModelError> {
+    pub fn set_command(&mut self, link: usize, quantity: Quantity, value: f64) -> Result<(), ModelError> {
         self.commands[link] = self.network.check_setting(link, quantity, value)?;
         Ok(())
     }
@@ -158,13 +139,7 @@ impl Simulator {
             self.actual[k] = actuator.advance(self.actual[k], self.target(k), self.dt);
         }
         self.previous_flows.copy_from_slice(&self.state.flows);
-        match self.solver.solve_step(
-            &self.network,
-            &self.actual,
-            self.dt,
-            &self.previous_flows,
-            &mut self.state,
-        ) {
+        match self.solver.solve_step(&self.network, &self.actual, self.dt, &self.previous_flows, &mut self.state) {
             Ok(stats) => {
                 self.steps += 1;
                 self.time = self.steps as f64 * self.dt;
@@ -211,11 +186,7 @@ mod tests {
     use std::path::Path;
 
     fn booster() -> Network {
-        load_network(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../data/networks/booster_station.toml"
-        ))
-        .unwrap()
+        load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml")).unwrap()
     }
 
     fn command(sim: &mut Simulator, specs: &[&str]) {
@@ -272,19 +243,11 @@ opening = 0.0
             sim.advance(0.05).unwrap();
             let exact = q_inf * (sim.time() * (dh * l_total).sqrt() / i).tanh();
             let q = sim.state().flows[0];
-            assert!(
-                (q - exact).abs() < 0.005 * q_inf,
-                "t = {}: {q} vs {exact}",
-                sim.time()
-            );
+            assert!((q - exact).abs() < 0.005 * q_inf, "t = {}: {q} vs {exact}", sim.time());
         }
         sim.advance(10.0).unwrap();
         // settled to the steady state, to the solver tolerance (1e-9 bar ⇒ ~1e-9 m³/h here)
-        assert!(
-            (sim.state().flows[0] - q_inf).abs() < 1e-8 * q_inf,
-            "{} vs {q_inf}",
-            sim.state().flows[0]
-        );
+        assert!((sim.state().flows[0] - q_inf).abs() < 1e-8 * q_inf, "{} vs {q_inf}", sim.state().flows[0]);
     }
 
     #[test]
@@ -292,29 +255,17 @@ opening = 0.0
         let mut sim = Simulator::new(booster(), DEFAULT_DT).unwrap();
         command(
             &mut sim,
-            &[
-                "pump1.speed=0.8",
-                "pump2.speed=0.6",
-                "valve1.opening=0.3",
-                "valve2.opening=0.7",
-                "valve4.opening=0.5",
-            ],
+            &["pump1.speed=0.8", "pump2.speed=0.6", "valve1.opening=0.3", "valve2.opening=0.7", "valve4.opening=0.5"],
         );
         sim.advance(30.0).unwrap();
         let net = sim.network().clone();
         let mut steady = HydraulicState::cold(&net);
-        Solver::new(&net)
-            .solve_steady(&net, sim.actual_settings(), &mut steady)
-            .unwrap();
+        Solver::new(&net).solve_steady(&net, sim.actual_settings(), &mut steady).unwrap();
         for (a, c) in sim.actual_settings().iter().zip(sim.commands()) {
             assert!((a - c).abs() < 1e-12, "actuators have arrived");
         }
         for (k, (&a, &b)) in sim.state().flows.iter().zip(&steady.flows).enumerate() {
-            assert!(
-                (a - b).abs() <= 1e-6 * b.abs().max(1e-3),
-                "{}: {a} vs {b}",
-                net.links[k].id
-            );
+            assert!((a - b).abs() <= 1e-6 * b.abs().max(1e-3), "{}: {a} vs {b}", net.links[k].id);
         }
     }
 
@@ -322,36 +273,17 @@ opening = 0.0
     fn stays_bounded_for_steps_from_a_millisecond_to_a_second() {
         for dt in [0.001, 0.01, 0.025, 0.1, 0.5, 1.0] {
             let mut sim = Simulator::new(booster(), dt).unwrap();
-            command(
-                &mut sim,
-                &["pump1.speed=0", "valve3.opening=0", "valve5.opening=0.2"],
-            );
+            command(&mut sim, &["pump1.speed=0", "valve3.opening=0", "valve5.opening=0.2"]);
             sim.advance(10.0).unwrap();
-            command(
-                &mut sim,
-                &[
-                    "pump1.speed=1",
-                    "pump2.speed=0.4",
-                    "valve1.opening=0",
-                    "valve3.opening=1",
-                ],
-            );
+            command(&mut sim, &["pump1.speed=1", "pump2.speed=0.4", "valve1.opening=0", "valve3.opening=1"]);
             for _ in 0..(20.0 / dt) as usize {
                 sim.step().unwrap_or_else(|e| panic!("dt = {dt}: {e}"));
                 let s = sim.state();
-                assert!(
-                    s.flows
-                        .iter()
-                        .chain(&s.heads)
-                        .all(|x| x.is_finite() && x.abs() < 20.0),
-                    "dt = {dt}"
-                );
+                assert!(s.flows.iter().chain(&s.heads).all(|x| x.is_finite() && x.abs() < 20.0), "dt = {dt}");
             }
             let net = sim.network().clone();
             let mut steady = HydraulicState::cold(&net);
-            Solver::new(&net)
-                .solve_steady(&net, sim.actual_settings(), &mut steady)
-                .unwrap();
+            Solver::new(&net).solve_steady(&net, sim.actual_settings(), &mut steady).unwrap();
             for (a, b) in sim.state().flows.iter().zip(&steady.flows) {
                 assert!((a - b).abs() < 1e-6, "dt = {dt}: {a} vs {b}");
             }
@@ -368,11 +300,7 @@ opening = 0.0
         settings[p2] = 0.0;
         let mut sim = Simulator::with_settings(net, &settings, DEFAULT_DT).unwrap();
         // Both pumps stopped and every outlet above the tank: nothing flows.
-        assert!(
-            sim.state().flows.iter().all(|q| q.abs() < 1e-9),
-            "{:?}",
-            sim.state().flows
-        );
+        assert!(sim.state().flows.iter().all(|q| q.abs() < 1e-9), "{:?}", sim.state().flows);
         sim.apply_setting("pump1.speed=1").unwrap();
         sim.advance(0.5).unwrap();
         // rate limit 1/s: at most 0.5 after 0.5 s, and the lag alone would give 1 − e^{−1} = 0.63
@@ -389,25 +317,13 @@ opening = 0.0
         sim.apply_setting("pump2.speed=0.3").unwrap();
         sim.advance(20.0).unwrap();
         let p2 = sim.network().link("pump2").unwrap();
-        assert!(
-            sim.actual_settings()[p2] < 1e-12,
-            "the drive runs down to a stop"
-        );
-        for bad in [
-            "pump2.speed=1.5",
-            "pump2.speed=-0.1",
-            "valve1.opening=NaN",
-            "valve1.speed=0.5",
-            "nope.speed=1",
-        ] {
+        assert!(sim.actual_settings()[p2] < 1e-12, "the drive runs down to a stop");
+        for bad in ["pump2.speed=1.5", "pump2.speed=-0.1", "valve1.opening=NaN", "valve1.speed=0.5", "nope.speed=1"] {
             let err = sim.apply_setting(bad).unwrap_err();
             assert!(!err.to_string().is_empty(), "{bad}");
         }
         let err = sim.apply_setting("valve1.opening=2").unwrap_err();
-        assert_eq!(
-            (err.component.as_str(), err.field.as_str()),
-            ("valve1", "opening")
-        );
+        assert_eq!((err.component.as_str(), err.field.as_str()), ("valve1", "opening"));
         assert!(Simulator::new(booster(), 0.0).is_err());
         assert!(Simulator::new(booster(), f64::NAN).is_err());
     }

@@ -13,11 +13,7 @@ pub struct ModelError {
 
 impl ModelError {
     pub fn new(component: &str, field: &str, message: impl Into<String>) -> Self {
-        ModelError {
-            component: component.to_string(),
-            field: field.to_string(),
-            message: message.into(),
-        }
+        ModelError { component: component.to_string(), field: field.to_string(), message: message.into() }
     }
 }
 
@@ -25,10 +21,7 @@ impl ModelError {
 #[derive(Debug, thiserror::Error)]
 pub enum NetworkFileError {
     #[error("{path}: cannot read the file: {error}")]
-    Io {
-        path: PathBuf,
-        error: std::io::Error,
-    },
+    Io { path: PathBuf, error: std::io::Error },
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("{path}: {error}")]
@@ -43,9 +36,7 @@ pub enum SolveError {
          check for a network that cannot carry its demands, or raise max_iterations"
     )]
     NotConverged { iterations: usize, residual: f64 },
-    #[error(
-        "the head equations became singular at node '{node}': is it cut off from every fixed-head node?"
-    )]
+    #[error("the head equations became singular at node '{node}': is it cut off from every fixed-head node?")]
     Singular { node: String },
     #[error("setting of link '{link}' is not a finite number ({value})")]
     BadSetting { link: String, value: f64 },

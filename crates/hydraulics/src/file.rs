@@ -126,76 +126,38 @@ fn default_rangeability() -> f64 {
 impl PipeRecord {
     fn into_def(self, kind: fn(Pipe) -> LinkKind) -> Result<LinkDef, ModelError> {
         let pipe = self.pipe()?;
-        Ok(LinkDef {
-            id: self.id,
-            from: self.from,
-            to: self.to,
-            kind: kind(pipe),
-            initial_setting: 1.0,
-        })
+        Ok(LinkDef { id: self.id, from: self.from, to: self.to, kind: kind(pipe), initial_setting: 1.0 })
     }
 
     fn pipe(&self) -> Result<Pipe, ModelError> {
         let id = &self.id;
         if self.length.is_nan() || self.length < 0.0 || self.length.is_infinite() {
-            return Err(ModelError::new(
-                id,
-                "length",
-                format!("must be ≥ 0 (m), got {}", self.length),
-            ));
+            return Err(ModelError::new(id, "length", format!("must be ≥ 0 (m), got {}", self.length)));
         }
         let inertance = match (self.length > 0.0, self.area) {
             (false, _) => 0.0,
             (true, Some(a)) if a > 0.0 && a.is_finite() => pipe_inertance(self.length, a),
             (true, Some(a)) => {
-                return Err(ModelError::new(
-                    id,
-                    "area",
-                    format!("must be > 0 (m²), got {a}"),
-                ));
+                return Err(ModelError::new(id, "area", format!("must be > 0 (m²), got {a}")));
             }
             (true, None) => {
-                return Err(ModelError::new(
-                    id,
-                    "area",
-                    "a pipe with a length needs its cross-section area (m²)",
-                ));
+                return Err(ModelError::new(id, "area", "a pipe with a length needs its cross-section area (m²)"));
             }
         };
-        Ok(Pipe {
-            resistance: self.resistance,
-            exponent: self.exponent,
-            inertance,
-        })
+        Ok(Pipe { resistance: self.resistance, exponent: self.exponent, inertance })
     }
 }
 
 impl NodeRecord {
     fn into_node(self) -> Node {
         match self {
-            NodeRecord::Junction {
-                id,
-                elevation,
-                demand,
-            } => Node {
-                id,
-                elevation,
-                kind: NodeKind::Junction { demand },
-            },
-            NodeRecord::Reservoir {
-                id,
-                elevation,
-                pressure,
-            } => Node {
-                id,
-                elevation,
-                kind: NodeKind::Reservoir { pressure },
-            },
-            NodeRecord::Outlet { id, elevation } => Node {
-                id,
-                elevation,
-                kind: NodeKind::Outlet,
-            },
+            NodeRecord::Junction { id, elevation, demand } => {
+                Node { id, elevation, kind: NodeKind::Junction { demand } }
+            }
+            NodeRecord::Reservoir { id, elevation, pressure } => {
+                Node { id, elevation, kind: NodeKind::Reservoir { pressure } }
+            }
+            NodeRecord::Outlet { id, elevation } => Node { id, elevation, kind: NodeKind::Outlet },
         }
     }
 }
@@ -238,51 +200,17 @@ impl LinkRecord {
                     speed_max: n_max,
                     power_min: p_min.unwrap_or(beta[4]),
                     power_max: p_max,
-                    actuator: Actuator {
-                        time_constant: tau,
-                        rate_limit,
-                    },
+                    actuator: Actuator { time_constant: tau, rate_limit },
                 };
-                LinkDef {
-                    id,
-                    from,
-                    to,
-                    kind: LinkKind::Pump(pump),
-                    initial_setting: speed.unwrap_or(n_max),
-                }
+                LinkDef { id, from, to, kind: LinkKind::Pump(pump), initial_setting: speed.unwrap_or(n_max) }
             }
-            LinkRecord::Valve {
-                id,
-                from,
-                to,
-                kvs,
-                characteristic,
-                rangeability,
-                tau,
-                rate_limit,
-                opening,
-            } => {
+            LinkRecord::Valve { id, from, to, kvs, characteristic, rangeability, tau, rate_limit, opening } => {
                 let characteristic = match characteristic {
                     Characteristic::Linear => ValveCharacteristic::Linear,
-                    Characteristic::EqualPercentage => {
-                        ValveCharacteristic::EqualPercentage { rangeability }
-                    }
+                    Characteristic::EqualPercentage => ValveCharacteristic::EqualPercentage { rangeability },
                 };
-                let valve = Valve {
-                    kvs,
-                    characteristic,
-                    actuator: Actuator {
-                        time_constant: tau,
-                        rate_limit,
-                    },
-                };
-                LinkDef {
-                    id,
-                    from,
-                    to,
-                    kind: LinkKind::Valve(valve),
-                    initial_setting: opening,
-                }
+                let valve = Valve { kvs, characteristic, actuator: Actuator { time_constant: tau, rate_limit } };
+                LinkDef { id, from, to, kind: LinkKind::Valve(valve), initial_setting: opening }
             }
         })
     }
@@ -290,31 +218,19 @@ impl LinkRecord {
 
 /// Parse a network from TOML text; `origin` names the source in errors.
 pub fn parse_network(text: &str, origin: &Path) -> Result<Network, NetworkFileError> {
-    let file: NetworkFile = toml::from_str(text).map_err(|e| NetworkFileError::Parse {
-        path: origin.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    let invalid = |error| NetworkFileError::Invalid {
-        path: origin.to_path_buf(),
-        error,
-    };
+    let file: NetworkFile = toml::from_str(text)
+        .map_err(|e| NetworkFileError::Parse { path: origin.to_path_buf(), message: e.to_string() })?;
+    let invalid = |error| NetworkFileError::Invalid { path: origin.to_path_buf(), error };
     let nodes = file.nodes.into_iter().map(NodeRecord::into_node).collect();
-    let links = file
-        .links
-        .into_iter()
-        .map(LinkRecord::into_def)
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(invalid)?;
+    let links = file.links.into_iter().map(LinkRecord::into_def).collect::<Result<Vec<_>, _>>().map_err(invalid)?;
     Network::new(file.name, nodes, links).map_err(invalid)
 }
 
 /// Read and validate a network file.
 pub fn load_network(path: impl AsRef<Path>) -> Result<Network, NetworkFileError> {
     let path = path.as_ref();
-    let text = std::fs::read_to_string(path).map_err(|error| NetworkFileError::Io {
-        path: path.to_path_buf(),
-        error,
-    })?;
+    let text =
+        std::fs::read_to_string(path).map_err(|error| NetworkFileError::Io { path: path.to_path_buf(), error })?;
     parse_network(&text, path)
 }
 
@@ -322,10 +238,7 @@ pub fn load_network(path: impl AsRef<Path>) -> Result<Network, NetworkFileError>
 mod tests {
     use super::*;
 
-    const SHIPPED: &str = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../data/networks/booster_station.toml"
-    );
+    const SHIPPED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml");
 
     fn shipped() -> String {
         std::fs::read_to_string(SHIPPED).unwrap()
@@ -376,12 +289,7 @@ mod tests {
             ("kvs = 3.0", "kvs = 0.0", "valve1", "kvs"),
             ("kvs = 3.0", "kvs = -1.0", "valve1", "kvs"),
             ("n_min = 0.4", "n_min = 1.4", "pump1", "n_min"),
-            (
-                "resistance = 0.005",
-                "resistance = -0.005",
-                "riser1",
-                "resistance",
-            ),
+            ("resistance = 0.005", "resistance = -0.005", "riser1", "resistance"),
             ("area = 4.91e-4", "area = 0.0", "riser1", "area"),
             ("opening = 1.0", "opening = 1.5", "valve1", "opening"),
             ("speed = 1.0", "speed = nan", "pump1", "speed"),
@@ -419,17 +327,9 @@ mod tests {
 
     #[test]
     fn rejects_a_link_out_of_an_outlet_and_a_pump_with_two_curves() {
-        let msg = error_of(&shipped().replacen(
-            "from = \"tap1\"\nto = \"out1\"",
-            "from = \"out1\"\nto = \"tap1\"",
-            1,
-        ));
+        let msg = error_of(&shipped().replacen("from = \"tap1\"\nto = \"out1\"", "from = \"out1\"\nto = \"tap1\"", 1));
         assert_names(&msg, &["consumer1", "from", "outlet"]);
-        let msg = error_of(&shipped().replacen(
-            "alpha_m = ",
-            "alpha = [-0.006, 0.03, 0.8]\nalpha_m = ",
-            1,
-        ));
+        let msg = error_of(&shipped().replacen("alpha_m = ", "alpha = [-0.006, 0.03, 0.8]\nalpha_m = ", 1));
         assert_names(&msg, &["pump1", "alpha"]);
     }
 

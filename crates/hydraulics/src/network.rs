@@ -81,9 +81,9 @@ impl LinkKind {
     /// (Q ≥ 0; 0 if the pump cannot reach that head); 0 for a closed valve.
     pub fn flow_for_head_loss(&self, setting: f64, head_loss: f64) -> f64 {
         match self {
-            LinkKind::Pipe(p) | LinkKind::CheckValve(p) => (head_loss.abs() / p.resistance)
-                .powf(1.0 / p.exponent)
-                .copysign(head_loss),
+            LinkKind::Pipe(p) | LinkKind::CheckValve(p) => {
+                (head_loss.abs() / p.resistance).powf(1.0 / p.exponent).copysign(head_loss)
+            }
             LinkKind::Valve(v) => match v.valve_resistance(setting) {
                 Some(l) => (head_loss.abs() / l).sqrt().copysign(head_loss),
                 None => 0.0,
@@ -94,11 +94,7 @@ impl LinkKind {
                 let b = a2 * setting;
                 let c = a3 * setting * setting + head_loss;
                 let disc = b * b - 4.0 * a1 * c;
-                if disc < 0.0 {
-                    0.0
-                } else {
-                    ((-b - disc.sqrt()) / (2.0 * a1)).max(0.0)
-                }
+                if disc < 0.0 { 0.0 } else { ((-b - disc.sqrt()) / (2.0 * a1)).max(0.0) }
             }
         }
     }
@@ -198,11 +194,7 @@ pub struct Network {
 impl Network {
     /// Build and validate a network: ids unique (over nodes and links), link ends known, every
     /// value physical, at least one reservoir, and every node connected to one.
-    pub fn new(
-        name: impl Into<String>,
-        nodes: Vec<Node>,
-        link_defs: Vec<LinkDef>,
-    ) -> Result<Self, ModelError> {
+    pub fn new(name: impl Into<String>, nodes: Vec<Node>, link_defs: Vec<LinkDef>) -> Result<Self, ModelError> {
         let mut node_index = HashMap::new();
         for (i, node) in nodes.iter().enumerate() {
             if node_index.insert(node.id.clone(), i).is_some() {
@@ -214,11 +206,7 @@ impl Network {
         let mut links = Vec::with_capacity(link_defs.len());
         for def in link_defs {
             if node_index.contains_key(&def.id) || link_index.contains_key(&def.id) {
-                return Err(ModelError::new(
-                    &def.id,
-                    "id",
-                    "duplicate id (ids are unique over nodes and links)",
-                ));
+                return Err(ModelError::new(&def.id, "id", "duplicate id (ids are unique over nodes and links)"));
             }
             let end = |field: &str, id: &str| {
                 node_index
@@ -229,11 +217,7 @@ impl Network {
             let from = end("from", &def.from)?;
             let to = end("to", &def.to)?;
             if from == to {
-                return Err(ModelError::new(
-                    &def.id,
-                    "to",
-                    "a link must join two different nodes",
-                ));
+                return Err(ModelError::new(&def.id, "to", "a link must join two different nodes"));
             }
             validate_link_kind(&def.id, &def.kind)?;
             if nodes[from].kind == NodeKind::Outlet {
@@ -247,29 +231,15 @@ impl Network {
                 ));
             }
             let discharges = nodes[to].kind == NodeKind::Outlet;
-            let one_way =
-                discharges || matches!(def.kind, LinkKind::Pump(_) | LinkKind::CheckValve(_));
+            let one_way = discharges || matches!(def.kind, LinkKind::Pump(_) | LinkKind::CheckValve(_));
             link_index.insert(def.id.clone(), links.len());
-            let link = Link {
-                id: def.id,
-                from,
-                to,
-                kind: def.kind,
-                initial_setting: def.initial_setting,
-                one_way,
-            };
+            let link = Link { id: def.id, from, to, kind: def.kind, initial_setting: def.initial_setting, one_way };
             if let Some(q) = link.kind.settable() {
                 validate_setting(&link, q, link.initial_setting, q.name())?;
             }
             links.push(link);
         }
-        let net = Network {
-            name: name.into(),
-            nodes,
-            links,
-            node_index,
-            link_index,
-        };
+        let net = Network { name: name.into(), nodes, links, node_index, link_index };
         net.check_connected()?;
         Ok(net)
     }
@@ -286,24 +256,18 @@ impl Network {
 
     /// Indices of the pumps, in file order.
     pub fn pumps(&self) -> impl Iterator<Item = (usize, &Pump)> {
-        self.links
-            .iter()
-            .enumerate()
-            .filter_map(|(i, l)| match &l.kind {
-                LinkKind::Pump(p) => Some((i, p)),
-                _ => None,
-            })
+        self.links.iter().enumerate().filter_map(|(i, l)| match &l.kind {
+            LinkKind::Pump(p) => Some((i, p)),
+            _ => None,
+        })
     }
 
     /// Indices of the valves, in file order.
     pub fn valves(&self) -> impl Iterator<Item = (usize, &Valve)> {
-        self.links
-            .iter()
-            .enumerate()
-            .filter_map(|(i, l)| match &l.kind {
-                LinkKind::Valve(v) => Some((i, v)),
-                _ => None,
-            })
+        self.links.iter().enumerate().filter_map(|(i, l)| match &l.kind {
+            LinkKind::Valve(v) => Some((i, v)),
+            _ => None,
+        })
     }
 
     /// The settings the file gives, one per link (speed for pumps, opening for valves, 1 else).
@@ -313,94 +277,54 @@ impl Network {
 
     /// The actual settings that commands settle to in steady state (see [`Link::actuator_target`]).
     pub fn steady_settings(&self, commands: &[f64]) -> Vec<f64> {
-        self.links
-            .iter()
-            .zip(commands)
-            .map(|(l, &c)| l.actuator_target(c))
-            .collect()
+        self.links.iter().zip(commands).map(|(l, &c)| l.actuator_target(c)).collect()
     }
 
     /// Check a setting for link `link` and return it: a pump speed in [0, n_max], a valve
     /// opening in [0, 1], finite. The error names the link and the quantity.
-    pub fn check_setting(
-        &self,
-        link: usize,
-        quantity: Quantity,
-        value: f64,
-    ) -> Result<f64, ModelError> {
+    pub fn check_setting(&self, link: usize, quantity: Quantity, value: f64) -> Result<f64, ModelError> {
         let l = &self.links[link];
         match l.kind.settable() {
             Some(q) if q == quantity => validate_setting(l, q, value, q.name()).map(|_| value),
             Some(q) => Err(ModelError::new(
                 &l.id,
                 quantity.name(),
-                format!(
-                    "a {} has no {}; set its {} instead",
-                    l.kind.name(),
-                    quantity.name(),
-                    q.name()
-                ),
+                format!("a {} has no {}; set its {} instead", l.kind.name(), quantity.name(), q.name()),
             )),
-            None => Err(ModelError::new(
-                &l.id,
-                quantity.name(),
-                format!("a {} has nothing to set", l.kind.name()),
-            )),
+            None => Err(ModelError::new(&l.id, quantity.name(), format!("a {} has nothing to set", l.kind.name()))),
         }
     }
 
     /// Parse and apply `ID.QUANTITY=VALUE` (e.g. `pump1.speed=0.8`, `valve3.opening=0.5`).
     pub fn apply_setting(&self, settings: &mut [f64], spec: &str) -> Result<(), ModelError> {
         let bad = |msg: &str| ModelError::new(spec, "setting", msg.to_string());
-        let (target, value) = spec
-            .split_once('=')
-            .ok_or_else(|| bad("expected ID.QUANTITY=VALUE, e.g. pump1.speed=0.8"))?;
-        let (id, quantity) = target
-            .trim()
-            .rsplit_once('.')
-            .ok_or_else(|| bad("expected ID.QUANTITY=VALUE, e.g. valve1.opening=0.5"))?;
+        let (target, value) =
+            spec.split_once('=').ok_or_else(|| bad("expected ID.QUANTITY=VALUE, e.g. pump1.speed=0.8"))?;
+        let (id, quantity) =
+            target.trim().rsplit_once('.').ok_or_else(|| bad("expected ID.QUANTITY=VALUE, e.g. valve1.opening=0.5"))?;
         let link = self.link(id).ok_or_else(|| {
-            let settable: Vec<&str> = self
-                .links
-                .iter()
-                .filter(|l| l.kind.settable().is_some())
-                .map(|l| l.id.as_str())
-                .collect();
-            ModelError::new(
-                id,
-                "id",
-                format!(
-                    "no such link; links with a setting: {}",
-                    settable.join(", ")
-                ),
-            )
+            let settable: Vec<&str> =
+                self.links.iter().filter(|l| l.kind.settable().is_some()).map(|l| l.id.as_str()).collect();
+            ModelError::new(id, "id", format!("no such link; links with a setting: {}", settable.join(", ")))
         })?;
         let quantity = match quantity {
             "speed" => Quantity::Speed,
             "opening" => Quantity::Opening,
             other => {
-                return Err(ModelError::new(
-                    id,
-                    other,
-                    "unknown quantity; use speed (pumps) or opening (valves)",
-                ));
+                return Err(ModelError::new(id, other, "unknown quantity; use speed (pumps) or opening (valves)"));
             }
         };
-        let value: f64 = value.trim().parse().map_err(|_| {
-            ModelError::new(
-                id,
-                quantity.name(),
-                format!("'{}' is not a number", value.trim()),
-            )
-        })?;
+        let value: f64 = value
+            .trim()
+            .parse()
+            .map_err(|_| ModelError::new(id, quantity.name(), format!("'{}' is not a number", value.trim())))?;
         settings[link] = self.check_setting(link, quantity, value)?;
         Ok(())
     }
 
     fn check_connected(&self) -> Result<(), ModelError> {
-        let sources: Vec<usize> = (0..self.nodes.len())
-            .filter(|&i| matches!(self.nodes[i].kind, NodeKind::Reservoir { .. }))
-            .collect();
+        let sources: Vec<usize> =
+            (0..self.nodes.len()).filter(|&i| matches!(self.nodes[i].kind, NodeKind::Reservoir { .. })).collect();
         if sources.is_empty() {
             return Err(ModelError::new(
                 &self.name,
@@ -427,112 +351,48 @@ impl Network {
             }
         }
         match seen.iter().position(|s| !s) {
-            Some(i) => Err(ModelError::new(
-                &self.nodes[i].id,
-                "links",
-                "not connected to any reservoir",
-            )),
+            Some(i) => Err(ModelError::new(&self.nodes[i].id, "links", "not connected to any reservoir")),
             None => Ok(()),
         }
     }
 }
 
-fn validate_setting(
-    link: &Link,
-    quantity: Quantity,
-    value: f64,
-    field: &str,
-) -> Result<(), ModelError> {
+fn validate_setting(link: &Link, quantity: Quantity, value: f64, field: &str) -> Result<(), ModelError> {
     let max = match (&link.kind, quantity) {
         (LinkKind::Pump(p), Quantity::Speed) => p.speed_max,
         _ => 1.0,
     };
     if !value.is_finite() || !(0.0..=max).contains(&value) {
-        return Err(ModelError::new(
-            &link.id,
-            field,
-            format!("must be in [0, {max}], got {value}"),
-        ));
+        return Err(ModelError::new(&link.id, field, format!("must be in [0, {max}], got {value}")));
     }
     Ok(())
 }
 
 /// A check that a value is finite and satisfies `ok`, else an error naming component and field.
 fn require(id: &str, field: &str, value: f64, ok: bool, rule: &str) -> Result<(), ModelError> {
-    if value.is_finite() && ok {
-        Ok(())
-    } else {
-        Err(ModelError::new(id, field, format!("{rule}, got {value}")))
-    }
+    if value.is_finite() && ok { Ok(()) } else { Err(ModelError::new(id, field, format!("{rule}, got {value}"))) }
 }
 
 fn validate_node(node: &Node) -> Result<(), ModelError> {
     let id = &node.id;
-    require(
-        id,
-        "elevation",
-        node.elevation,
-        true,
-        "must be a finite number (m)",
-    )?;
+    require(id, "elevation", node.elevation, true, "must be a finite number (m)")?;
     match node.kind {
-        NodeKind::Junction { demand } => {
-            require(id, "demand", demand, true, "must be a finite number (m³/h)")
-        }
-        NodeKind::Reservoir { pressure } => require(
-            id,
-            "pressure",
-            pressure,
-            true,
-            "must be a finite number (bar)",
-        ),
+        NodeKind::Junction { demand } => require(id, "demand", demand, true, "must be a finite number (m³/h)"),
+        NodeKind::Reservoir { pressure } => require(id, "pressure", pressure, true, "must be a finite number (bar)"),
         NodeKind::Outlet => Ok(()),
     }
 }
 
 fn validate_pipe(id: &str, p: &Pipe) -> Result<(), ModelError> {
-    require(
-        id,
-        "resistance",
-        p.resistance,
-        p.resistance > 0.0,
-        "must be > 0 (bar/(m³/h)²)",
-    )?;
-    require(
-        id,
-        "exponent",
-        p.exponent,
-        (1.0..=3.0).contains(&p.exponent),
-        "must be in [1, 3]",
-    )?;
-    require(
-        id,
-        "inertance",
-        p.inertance,
-        p.inertance >= 0.0,
-        "must be ≥ 0",
-    )
+    require(id, "resistance", p.resistance, p.resistance > 0.0, "must be > 0 (bar/(m³/h)²)")?;
+    require(id, "exponent", p.exponent, (1.0..=3.0).contains(&p.exponent), "must be in [1, 3]")?;
+    require(id, "inertance", p.inertance, p.inertance >= 0.0, "must be ≥ 0")
 }
 
-fn validate_actuator(
-    id: &str,
-    a: &crate::components::Actuator,
-    tau: &str,
-    rate: &str,
-) -> Result<(), ModelError> {
-    require(
-        id,
-        tau,
-        a.time_constant,
-        a.time_constant >= 0.0,
-        "must be ≥ 0 (s)",
-    )?;
+fn validate_actuator(id: &str, a: &crate::components::Actuator, tau: &str, rate: &str) -> Result<(), ModelError> {
+    require(id, tau, a.time_constant, a.time_constant >= 0.0, "must be ≥ 0 (s)")?;
     if a.rate_limit.is_nan() || a.rate_limit <= 0.0 {
-        return Err(ModelError::new(
-            id,
-            rate,
-            format!("must be > 0 (1/s), got {}", a.rate_limit),
-        ));
+        return Err(ModelError::new(id, rate, format!("must be > 0 (1/s), got {}", a.rate_limit)));
     }
     Ok(())
 }
@@ -542,21 +402,9 @@ fn validate_link_kind(id: &str, kind: &LinkKind) -> Result<(), ModelError> {
         LinkKind::Pipe(p) | LinkKind::CheckValve(p) => validate_pipe(id, p),
         LinkKind::Pump(p) => {
             let [a1, a2, a3] = p.alpha;
-            require(
-                id,
-                "alpha",
-                a1,
-                a1 < 0.0,
-                "alpha[0] (Q² term) must be < 0: head must fall at high flow",
-            )?;
+            require(id, "alpha", a1, a1 < 0.0, "alpha[0] (Q² term) must be < 0: head must fall at high flow")?;
             require(id, "alpha", a2, true, "alpha[1] must be finite")?;
-            require(
-                id,
-                "alpha",
-                a3,
-                a3 > 0.0,
-                "alpha[2] (shut-off head at n = 1) must be > 0",
-            )?;
+            require(id, "alpha", a3, a3 > 0.0, "alpha[2] (shut-off head at n = 1) must be > 0")?;
             for (k, b) in p.beta.iter().enumerate() {
                 require(id, "beta", *b, true, &format!("beta[{k}] must be finite"))?;
             }
@@ -569,34 +417,14 @@ fn validate_link_kind(id: &str, kind: &LinkKind) -> Result<(), ModelError> {
                     format!("n_min = {} exceeds n_max = {}", p.speed_min, p.speed_max),
                 ));
             }
-            require(
-                id,
-                "p_min",
-                p.power_min,
-                p.power_min >= 0.0,
-                "must be ≥ 0 (W)",
-            )?;
-            require(
-                id,
-                "p_max",
-                p.power_max,
-                p.power_max > p.power_min,
-                "must exceed p_min (W)",
-            )?;
+            require(id, "p_min", p.power_min, p.power_min >= 0.0, "must be ≥ 0 (W)")?;
+            require(id, "p_max", p.power_max, p.power_max > p.power_min, "must exceed p_min (W)")?;
             validate_actuator(id, &p.actuator, "tau", "rate_limit")
         }
         LinkKind::Valve(v) => {
             require(id, "kvs", v.kvs, v.kvs > 0.0, "must be > 0 (m³/h/√bar)")?;
-            if let crate::components::ValveCharacteristic::EqualPercentage { rangeability } =
-                v.characteristic
-            {
-                require(
-                    id,
-                    "rangeability",
-                    rangeability,
-                    rangeability > 1.0,
-                    "must be > 1",
-                )?;
+            if let crate::components::ValveCharacteristic::EqualPercentage { rangeability } = v.characteristic {
+                require(id, "rangeability", rangeability, rangeability > 1.0, "must be > 1")?;
             }
             validate_actuator(id, &v.actuator, "tau", "rate_limit")
         }
@@ -613,14 +441,12 @@ impl LinkKind {
                 let (head_loss, slope) = p.head_loss(flow);
                 Some(LinkLaw { head_loss, slope })
             }
-            LinkKind::Pump(p) => Some(LinkLaw {
-                head_loss: -p.pump_head(flow, setting),
-                slope: -p.pump_head_slope(flow, setting),
-            }),
-            LinkKind::Valve(v) => v.valve_resistance(setting).map(|l| LinkLaw {
-                head_loss: l * flow * flow.abs(),
-                slope: 2.0 * l * flow.abs(),
-            }),
+            LinkKind::Pump(p) => {
+                Some(LinkLaw { head_loss: -p.pump_head(flow, setting), slope: -p.pump_head_slope(flow, setting) })
+            }
+            LinkKind::Valve(v) => v
+                .valve_resistance(setting)
+                .map(|l| LinkLaw { head_loss: l * flow * flow.abs(), slope: 2.0 * l * flow.abs() }),
         }
     }
 }

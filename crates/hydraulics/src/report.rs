@@ -65,25 +65,12 @@ pub struct Report {
 
 impl Report {
     /// Report `state`, reached with actual `settings` (one per link) after `stats`.
-    pub fn new(
-        network: &Network,
-        settings: &[f64],
-        state: &HydraulicState,
-        stats: SolveStats,
-    ) -> Self {
+    pub fn new(network: &Network, settings: &[f64], state: &HydraulicState, stats: SolveStats) -> Self {
         let nodes = network
             .nodes
             .iter()
             .zip(&state.heads)
-            .map(|(n, &h)| {
-                (
-                    n.id.clone(),
-                    NodeReport {
-                        head: bar_to_metres(h),
-                        pressure: n.pressure(h),
-                    },
-                )
-            })
+            .map(|(n, &h)| (n.id.clone(), NodeReport { head: bar_to_metres(h), pressure: n.pressure(h) }))
             .collect();
         let mut links = BTreeMap::new();
         let mut pumps = BTreeMap::new();
@@ -95,48 +82,22 @@ impl Report {
                 LinkStatus::Open => "open",
                 LinkStatus::Closed => "closed",
             };
-            links.insert(
-                link.id.clone(),
-                LinkReport {
-                    flow,
-                    head_loss,
-                    status,
-                },
-            );
+            links.insert(link.id.clone(), LinkReport { flow, head_loss, status });
             match &link.kind {
                 LinkKind::Pump(p) => {
                     let speed = settings[k];
                     pumps.insert(
                         link.id.clone(),
-                        PumpReport {
-                            speed,
-                            flow,
-                            head: -head_loss,
-                            power: p.pump_power(flow, speed),
-                        },
+                        PumpReport { speed, flow, head: -head_loss, power: p.pump_power(flow, speed) },
                     );
                 }
                 LinkKind::Valve(_) => {
-                    valves.insert(
-                        link.id.clone(),
-                        ValveReport {
-                            opening: settings[k],
-                            flow,
-                            pressure_drop: head_loss,
-                        },
-                    );
+                    valves
+                        .insert(link.id.clone(), ValveReport { opening: settings[k], flow, pressure_drop: head_loss });
                 }
                 LinkKind::Pipe(_) | LinkKind::CheckValve(_) => {}
             }
         }
-        Report {
-            converged: true,
-            iterations: stats.iterations,
-            residual: stats.residual,
-            nodes,
-            links,
-            pumps,
-            valves,
-        }
+        Report { converged: true, iterations: stats.iterations, residual: stats.residual, nodes, links, pumps, valves }
     }
 }

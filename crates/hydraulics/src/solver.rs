@@ -86,17 +86,9 @@ pub struct HydraulicState {
 impl HydraulicState {
     /// A cold start: 1 m³/h in every link, junction heads at the highest fixed head.
     pub fn cold(network: &Network) -> Self {
-        let top = network
-            .nodes
-            .iter()
-            .filter_map(|n| n.fixed_head())
-            .fold(f64::MIN, f64::max);
+        let top = network.nodes.iter().filter_map(|n| n.fixed_head()).fold(f64::MIN, f64::max);
         HydraulicState {
-            heads: network
-                .nodes
-                .iter()
-                .map(|n| n.fixed_head().unwrap_or(top))
-                .collect(),
+            heads: network.nodes.iter().map(|n| n.fixed_head().unwrap_or(top)).collect(),
             flows: vec![1.0; network.links.len()],
             status: vec![LinkStatus::Open; network.links.len()],
         }
@@ -157,11 +149,8 @@ impl Solver {
                 junction_of.push(i);
             }
         }
-        let edges: Vec<(usize, usize)> = network
-            .links
-            .iter()
-            .filter_map(|l| Some((unknown[l.from]?, unknown[l.to]?)))
-            .collect();
+        let edges: Vec<(usize, usize)> =
+            network.links.iter().filter_map(|l| Some((unknown[l.from]?, unknown[l.to]?))).collect();
         let ldl = SparseLdl::new(junction_of.len(), &edges);
         let n = junction_of.len();
         let slot = |i: usize, j: usize| ldl.slot(i, j).expect("pattern holds every link");
@@ -236,10 +225,7 @@ impl Solver {
         state: &mut HydraulicState,
     ) -> Result<SolveStats, SolveError> {
         if let Some((k, &value)) = settings.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(SolveError::BadSetting {
-                link: network.links[k].id.clone(),
-                value,
-            });
+            return Err(SolveError::BadSetting { link: network.links[k].id.clone(), value });
         }
         let opts = self.options;
         let mut status_changed = false;
@@ -248,16 +234,10 @@ impl Solver {
         for iteration in 0..=opts.max_iterations {
             residual = self.linearise(network, settings, inertia, state);
             let n = self.junction_of.len();
-            let mass_ok = self.imbalance[..n]
-                .iter()
-                .all(|r| r.abs() <= opts.mass_tolerance);
+            let mass_ok = self.imbalance[..n].iter().all(|r| r.abs() <= opts.mass_tolerance);
             let spent = status_rounds >= opts.status_rounds;
             let settled = if spent {
-                network
-                    .links
-                    .iter()
-                    .zip(&state.flows)
-                    .all(|(l, &q)| !l.one_way || q >= -REVERSE_FLOW)
+                network.links.iter().zip(&state.flows).all(|(l, &q)| !l.one_way || q >= -REVERSE_FLOW)
             } else {
                 !status_update(network, settings, state, StatusCheck::Test)
             };
@@ -267,17 +247,14 @@ impl Solver {
                         state.flows[k] = 0.0; // within the hysteresis: no reverse flow
                     }
                 }
-                return Ok(SolveStats {
-                    iterations: iteration,
-                    residual,
-                });
+                return Ok(SolveStats { iterations: iteration, residual });
             }
             if iteration == opts.max_iterations {
                 break;
             }
-            self.ldl.factor().map_err(|k| SolveError::Singular {
-                node: network.nodes[self.junction_of[k]].id.clone(),
-            })?;
+            self.ldl
+                .factor()
+                .map_err(|k| SolveError::Singular { node: network.nodes[self.junction_of[k]].id.clone() })?;
             self.ldl.solve(&mut self.rhs[..n]);
             for (j, &node) in self.junction_of.iter().enumerate() {
                 state.heads[node] = self.rhs[j];
@@ -300,10 +277,7 @@ impl Solver {
             status_changed = due && status_update(network, settings, state, mode);
             status_rounds += usize::from(status_changed);
         }
-        Err(SolveError::NotConverged {
-            iterations: opts.max_iterations,
-            residual,
-        })
+        Err(SolveError::NotConverged { iterations: opts.max_iterations, residual })
     }
 
     /// Assemble A and F about the current flows; return the largest energy residual of an open
@@ -406,12 +380,7 @@ const ROUNDS_ALL_AT_ONCE: usize = 5;
 /// EPANET-style status check of one-way links (pumps, check valves, links into outlets) after
 /// a trial; true if any status is (`Test`) or was changed. Valves closed by their setting are
 /// handled by the link law itself.
-fn status_update(
-    network: &Network,
-    settings: &[f64],
-    state: &mut HydraulicState,
-    mode: StatusCheck,
-) -> bool {
+fn status_update(network: &Network, settings: &[f64], state: &mut HydraulicState, mode: StatusCheck) -> bool {
     let mut worst: Option<(usize, bool, f64)> = None;
     let mut changed = false;
     for (k, link) in network.links.iter().enumerate() {
@@ -421,9 +390,7 @@ fn status_update(
         let dh = state.heads[link.from] - state.heads[link.to];
         let (close, score) = match state.status[k] {
             LinkStatus::Open if state.flows[k] < -REVERSE_FLOW => (true, -state.flows[k]),
-            LinkStatus::Closed if dh + push > OPEN_MARGIN && mode != StatusCheck::CloseOnly => {
-                (false, dh + push)
-            }
+            LinkStatus::Closed if dh + push > OPEN_MARGIN && mode != StatusCheck::CloseOnly => (false, dh + push),
             _ => continue,
         };
         match mode {
@@ -446,13 +413,7 @@ fn status_update(
     changed
 }
 
-fn set_status(
-    network: &Network,
-    settings: &[f64],
-    state: &mut HydraulicState,
-    k: usize,
-    close: bool,
-) {
+fn set_status(network: &Network, settings: &[f64], state: &mut HydraulicState, k: usize, close: bool) {
     if close {
         state.status[k] = LinkStatus::Closed;
         state.flows[k] = 0.0;
@@ -500,9 +461,7 @@ p_max = 250.0"#;
 
     fn steady(net: &Network, settings: &[f64]) -> (HydraulicState, SolveStats) {
         let mut state = HydraulicState::cold(net);
-        let stats = Solver::new(net)
-            .solve_steady(net, settings, &mut state)
-            .unwrap_or_else(|e| panic!("{e}"));
+        let stats = Solver::new(net).solve_steady(net, settings, &mut state).unwrap_or_else(|e| panic!("{e}"));
         assert!(mass_imbalance(net, &state.flows) < 1e-9);
         (state, stats)
     }
@@ -552,10 +511,7 @@ resistance = 0.5
         let q = (dh / 0.04).sqrt();
         assert!((flow(&n, &s, "p1") - q).abs() < 1e-9);
         assert!((flow(&n, &s, "p2") - q).abs() < 1e-9);
-        assert!(
-            (flow(&n, &s, "direct") + (dh / 0.5).sqrt()).abs() < 1e-9,
-            "reverse flow b → a"
-        );
+        assert!((flow(&n, &s, "direct") + (dh / 0.5).sqrt()).abs() < 1e-9, "reverse flow b → a");
         let hm = s.heads[n.node("m").unwrap()];
         assert!((hm - (10.0 * BAR_PER_METRE - 0.01 * q * q)).abs() < 1e-9);
     }
@@ -584,9 +540,7 @@ resistance = 0.002
 "#,
         );
         for k in 0..count {
-            t += &format!(
-                "[[links]]\nid = \"pump{k}\"\ntype = \"pump\"\nfrom = \"sump\"\nto = \"header\"\n{GF80}\n"
-            );
+            t += &format!("[[links]]\nid = \"pump{k}\"\ntype = \"pump\"\nfrom = \"sump\"\nto = \"header\"\n{GF80}\n");
         }
         net(&t)
     }
@@ -599,11 +553,7 @@ resistance = 0.002
         let [a1, a2, a3] = [-0.065158, 0.34196, 8.1602].map(|x| x * BAR_PER_METRE);
         let (a, b, c) = (a1 - 4.0 * 0.002, a2, a3 - 3.0 * BAR_PER_METRE);
         let q = (-b - (b * b - 4.0 * a * c).sqrt()) / (2.0 * a);
-        assert!(
-            (flow(&n, &s, "pump0") - q).abs() < 1e-8,
-            "{} vs {q}",
-            flow(&n, &s, "pump0")
-        );
+        assert!((flow(&n, &s, "pump0") - q).abs() < 1e-8, "{} vs {q}", flow(&n, &s, "pump0"));
         assert!((flow(&n, &s, "pump1") - q).abs() < 1e-8);
         assert!((flow(&n, &s, "riser") - 2.0 * q).abs() < 1e-8);
         // A single pump working against the same header head delivers half the flow.
@@ -654,11 +604,7 @@ resistance = 0.02
         let (q1, h1) = at(1.0);
         for speed in [0.4, 0.6, 0.85] {
             let (q, h) = at(speed);
-            assert!(
-                (q / q1 - speed).abs() < 1e-9,
-                "Q ratio {} at n = {speed}",
-                q / q1
-            );
+            assert!((q / q1 - speed).abs() < 1e-9, "Q ratio {} at n = {speed}", q / q1);
             assert!((h / h1 - speed * speed).abs() < 1e-9);
         }
     }
@@ -731,31 +677,18 @@ resistance = 0.01
         let mut settings = n.initial_settings();
         settings[n.link("pump0").unwrap()] = f64::NAN;
         let mut s = HydraulicState::cold(&n);
-        let err = Solver::new(&n)
-            .solve_steady(&n, &settings, &mut s)
-            .unwrap_err();
-        assert!(
-            matches!(err, SolveError::BadSetting { ref link, .. } if link == "pump0"),
-            "{err}"
-        );
+        let err = Solver::new(&n).solve_steady(&n, &settings, &mut s).unwrap_err();
+        assert!(matches!(err, SolveError::BadSetting { ref link, .. } if link == "pump0"), "{err}");
     }
 
     #[test]
     fn non_convergence_is_a_typed_error_with_the_residual() {
         let n = pumps_into_riser(2);
-        let options = SolverOptions {
-            max_iterations: 1,
-            ..SolverOptions::default()
-        };
+        let options = SolverOptions { max_iterations: 1, ..SolverOptions::default() };
         let mut s = HydraulicState::cold(&n);
-        let err = Solver::with_options(&n, options)
-            .solve_steady(&n, &n.initial_settings(), &mut s)
-            .unwrap_err();
+        let err = Solver::with_options(&n, options).solve_steady(&n, &n.initial_settings(), &mut s).unwrap_err();
         match err {
-            SolveError::NotConverged {
-                iterations,
-                residual,
-            } => {
+            SolveError::NotConverged { iterations, residual } => {
                 assert_eq!(iterations, 1);
                 assert!(residual.is_finite() && residual > 0.0);
             }

@@ -143,10 +143,7 @@ impl SparseLdl {
         let (a, b) = (self.iperm[i], self.iperm[j]);
         let (row, col) = if a > b { (a, b) } else { (b, a) };
         let range = self.col_ptr[col]..self.col_ptr[col + 1];
-        self.row_idx[range.clone()]
-            .binary_search(&row)
-            .ok()
-            .map(|p| Slot(self.n + range.start + p))
+        self.row_idx[range.clone()].binary_search(&row).ok().map(|p| Slot(self.n + range.start + p))
     }
 
     /// A slot outside the matrix: adding to it changes nothing.
@@ -246,12 +243,7 @@ mod tests {
     use super::*;
 
     /// A dense reference: the Laplacian-plus-diagonal of a graph.
-    fn assemble(
-        ldl: &mut SparseLdl,
-        n: usize,
-        edges: &[(usize, usize, f64)],
-        diag: &[f64],
-    ) -> Vec<Vec<f64>> {
+    fn assemble(ldl: &mut SparseLdl, n: usize, edges: &[(usize, usize, f64)], diag: &[f64]) -> Vec<Vec<f64>> {
         let mut dense = vec![vec![0.0; n]; n];
         ldl.clear();
         for &(a, b, w) in edges {
@@ -292,9 +284,7 @@ mod tests {
         let pattern: Vec<(usize, usize)> = edges.iter().map(|&(a, b, _)| (a, b)).collect();
         let mut ldl = SparseLdl::new(n, &pattern);
         assert!(ldl.factor_nonzeros() > edges.len(), "a grid needs fill");
-        let diag: Vec<f64> = (0..n)
-            .map(|i| if i == 0 { 2.0 } else { 0.01 * i as f64 })
-            .collect();
+        let diag: Vec<f64> = (0..n).map(|i| if i == 0 { 2.0 } else { 0.01 * i as f64 }).collect();
         let dense = assemble(&mut ldl, n, &edges, &diag);
         ldl.factor().expect("SPD");
         let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin()).collect();

@@ -3,11 +3,7 @@
 use hydraulics::{HydraulicState, Network, Report, Solver, load_network, mass_imbalance};
 
 fn booster() -> Network {
-    load_network(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../data/networks/booster_station.toml"
-    ))
-    .expect("ships valid")
+    load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml")).expect("ships valid")
 }
 
 fn solve(net: &Network, speeds: [f64; 2], openings: [f64; 5]) -> Report {
@@ -19,25 +15,18 @@ fn solve(net: &Network, speeds: [f64; 2], openings: [f64; 5]) -> Report {
         settings[net.link(&format!("valve{}", k + 1)).unwrap()] = *v;
     }
     let mut state = HydraulicState::cold(net);
-    let stats = Solver::new(net)
-        .solve_steady(net, &settings, &mut state)
-        .expect("converges");
+    let stats = Solver::new(net).solve_steady(net, &settings, &mut state).expect("converges");
     assert!(mass_imbalance(net, &state.flows) < 1e-9);
     Report::new(net, &settings, &state, stats)
 }
 
 fn outflows(r: &Report) -> Vec<f64> {
-    (1..=5)
-        .map(|k| r.valves[&format!("valve{k}")].flow)
-        .collect()
+    (1..=5).map(|k| r.valves[&format!("valve{k}")].flow).collect()
 }
 
 fn assert_within(actual: &[f64], expected: &[f64], rel: f64, what: &str) {
     for (a, e) in actual.iter().zip(expected) {
-        assert!(
-            (a - e).abs() <= rel * e.abs(),
-            "{what}: got {actual:?}, expected {expected:?} within {rel}"
-        );
+        assert!((a - e).abs() <= rel * e.abs(), "{what}: got {actual:?}, expected {expected:?} within {rel}");
     }
 }
 
@@ -46,24 +35,9 @@ fn all_open_both_pumps_full_speed() {
     let net = booster();
     let r = solve(&net, [1.0, 1.0], [1.0; 5]);
     eprintln!("{:?} {:?}", outflows(&r), r.pumps);
-    assert_within(
-        &outflows(&r),
-        &[1.585, 1.100, 0.511, 2.101, 1.952],
-        0.005,
-        "outflows",
-    );
-    assert_within(
-        &[r.pumps["pump1"].flow, r.pumps["pump2"].flow],
-        &[7.249, 4.053],
-        0.005,
-        "pump flows",
-    );
-    assert_within(
-        &[r.pumps["pump1"].power, r.pumps["pump2"].power],
-        &[233.1, 162.4],
-        0.005,
-        "powers",
-    );
+    assert_within(&outflows(&r), &[1.585, 1.100, 0.511, 2.101, 1.952], 0.005, "outflows");
+    assert_within(&[r.pumps["pump1"].flow, r.pumps["pump2"].flow], &[7.249, 4.053], 0.005, "pump flows");
+    assert_within(&[r.pumps["pump1"].power, r.pumps["pump2"].power], &[233.1, 162.4], 0.005, "powers");
 }
 
 #[test]
@@ -71,12 +45,7 @@ fn half_open_valves_can_all_get_their_demand() {
     let net = booster();
     let r = solve(&net, [1.0, 1.0], [0.5; 5]);
     eprintln!("{:?}", outflows(&r));
-    assert_within(
-        &outflows(&r),
-        &[1.088, 0.934, 0.800, 1.450, 1.388],
-        0.005,
-        "outflows",
-    );
+    assert_within(&outflows(&r), &[1.088, 0.934, 0.800, 1.450, 1.388], 0.005, "outflows");
 }
 
 #[test]
@@ -84,18 +53,8 @@ fn water_reaches_the_upper_zone_through_a_stopped_pump() {
     let net = booster();
     let r = solve(&net, [1.0, 0.0], [1.0; 5]);
     eprintln!("{:?} {:?}", outflows(&r), r.pumps);
-    assert_within(
-        &outflows(&r),
-        &[1.793, 1.509, 1.301, 1.000, 0.707],
-        0.005,
-        "outflows",
-    );
-    assert_within(
-        &[r.pumps["pump1"].power, r.pumps["pump2"].power],
-        &[215.3, 6.0431],
-        0.005,
-        "powers",
-    );
+    assert_within(&outflows(&r), &[1.793, 1.509, 1.301, 1.000, 0.707], 0.005, "outflows");
+    assert_within(&[r.pumps["pump1"].power, r.pumps["pump2"].power], &[215.3, 6.0431], 0.005, "powers");
 }
 
 #[test]
@@ -116,9 +75,7 @@ fn all_valves_closed_no_flow_and_shutoff_power() {
 fn independent_head_loss(net: &Network, k: usize, setting: f64, q: f64) -> Option<f64> {
     use hydraulics::LinkKind::*;
     match &net.links[k].kind {
-        Pump(p) => {
-            Some(-(p.alpha[0] * q * q + p.alpha[1] * q * setting + p.alpha[2] * setting * setting))
-        }
+        Pump(p) => Some(-(p.alpha[0] * q * q + p.alpha[1] * q * setting + p.alpha[2] * setting * setting)),
         Pipe(p) | CheckValve(p) => Some(p.resistance * q * q.abs()),
         Valve(v) => (setting > 0.0).then(|| q * q.abs() / (v.kvs * setting).powi(2)),
     }
@@ -167,37 +124,26 @@ fn paths_to_outlets(net: &Network) -> Vec<(usize, Vec<(usize, f64)>)> {
 fn assert_energy_balance(net: &Network, settings: &[f64], state: &HydraulicState, tol: f64) {
     let tank = net.node("tank").unwrap();
     for (outlet, path) in paths_to_outlets(net) {
-        if path.iter().any(|&(k, _)| {
-            state.status[k] == hydraulics::LinkStatus::Closed || state.flows[k] == 0.0
-        }) {
+        if path.iter().any(|&(k, _)| state.status[k] == hydraulics::LinkStatus::Closed || state.flows[k] == 0.0) {
             continue; // a closed link: no equality along this path
         }
         let Some(sum) = path
             .iter()
-            .map(|&(k, sign)| {
-                independent_head_loss(net, k, settings[k], state.flows[k]).map(|h| sign * h)
-            })
+            .map(|&(k, sign)| independent_head_loss(net, k, settings[k], state.flows[k]).map(|h| sign * h))
             .sum::<Option<f64>>()
         else {
             continue;
         };
         let expected = state.heads[tank] - state.heads[outlet];
-        assert!(
-            (sum - expected).abs() < tol,
-            "path to {}: Σ h_L = {sum}, ΔH = {expected}",
-            net.nodes[outlet].id
-        );
+        assert!((sum - expected).abs() < tol, "path to {}: Σ h_L = {sum}, ΔH = {expected}", net.nodes[outlet].id);
     }
 }
 
 #[test]
 fn energy_balance_on_every_path_at_the_sanity_points() {
     let net = booster();
-    for (speeds, openings) in [
-        ([1.0, 1.0], [1.0; 5]),
-        ([1.0, 0.0], [1.0; 5]),
-        ([0.7, 0.5], [0.3, 1.0, 0.6, 0.2, 0.9]),
-    ] {
+    for (speeds, openings) in [([1.0, 1.0], [1.0; 5]), ([1.0, 0.0], [1.0; 5]), ([0.7, 0.5], [0.3, 1.0, 0.6, 0.2, 0.9])]
+    {
         let mut settings = net.initial_settings();
         settings[net.link("pump1").unwrap()] = speeds[0];
         settings[net.link("pump2").unwrap()] = speeds[1];
@@ -205,9 +151,7 @@ fn energy_balance_on_every_path_at_the_sanity_points() {
             settings[net.link(&format!("valve{}", k + 1)).unwrap()] = *v;
         }
         let mut state = HydraulicState::cold(&net);
-        Solver::new(&net)
-            .solve_steady(&net, &settings, &mut state)
-            .unwrap();
+        Solver::new(&net).solve_steady(&net, &settings, &mut state).unwrap();
         assert_energy_balance(&net, &settings, &state, 1e-8);
     }
 }

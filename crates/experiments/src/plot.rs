@@ -1,0 +1,119 @@
+//! Time-series figures (SVG and PNG) with plotters: stacked panels sharing the time axis.
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+/// One line of a panel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    pub label: String,
+    pub values: Vec<f64>,
+    /// Drawn dashed-looking (thin, light) — for set points and demands.
+    pub reference: bool,
+}
+
+/// One panel: a title, a y-axis label and its lines.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Panel {
+    pub title: String,
+    pub y_label: String,
+    pub series: Vec<Series>,
+}
+
+/// Why a figure could not be drawn.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw {path}: {message}")]
+pub struct PlotError {
+    pub path: String,
+    pub message: String,
+}
+
+/// The font that every figure uses, shipped with the crate (DejaVu Sans, its licence beside it),
+/// so figures look the same on every machine and need no system fonts.
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+fn register_font() {
+    REGISTER.call_once(|| {
+        // A failure here would only lose the text: the font is ours and known to load.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+const PANEL_HEIGHT: u32 = 190;
+const WIDTH: u32 = 1100;
+
+/// Draw `panels` over `time` to an SVG and a PNG file.
+pub fn draw_timeseries(title: &str, time: &[f64], panels: &[Panel], svg: &Path, png: &Path) -> Result<(), PlotError> {
+    register_font();
+    let size = (WIDTH, 40 + PANEL_HEIGHT * panels.len() as u32);
+    let err = |path: &Path| {
+        let p = path.display().to_string();
+        move |e: String| PlotError { path: p.clone(), message: e }
+    };
+    draw(SVGBackend::new(svg, size).into_drawing_area(), title, time, panels).map_err(err(svg))?;
+    draw(BitMapBackend::new(png, size).into_drawing_area(), title, time, panels).map_err(err(png))?;
+    Ok(())
+}
+
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    time: &[f64],
+    panels: &[Panel],
+) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let root = root.titled(title, ("sans-serif", 22)).map_err(e)?;
+    let (t0, t1) = (time.first().copied().unwrap_or(0.0), time.last().copied().unwrap_or(1.0).max(1e-9));
+    for (area, panel) in root.split_evenly((panels.len().max(1), 1)).iter().zip(panels) {
+        let (lo, hi) = panel
+            .series
+            .iter()
+            .flat_map(|s| s.values.iter().copied())
+            .filter(|v| v.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+        let (lo, hi) = if lo.is_finite() { (lo.min(0.0), hi.max(lo + 1e-6)) } else { (0.0, 1.0) };
+        let pad = 0.05 * (hi - lo);
+        let mut chart = ChartBuilder::on(area)
+            .caption(&panel.title, ("sans-serif", 15))
+            .margin(6)
+            .x_label_area_size(26)
+            .y_label_area_size(60)
+            .build_cartesian_2d(t0..t1, lo..hi + pad)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("time (s)")
+            .y_desc(panel.y_label.as_str())
+            .label_style(("sans-serif", 11))
+            .light_line_style(WHITE.mix(0.0))
+            .draw()
+            .map_err(e)?;
+        for (k, s) in panel.series.iter().enumerate() {
+            let style = if s.reference {
+                BLACK.mix(0.55).stroke_width(1)
+            } else {
+                Palette99::pick(k).to_rgba().stroke_width(if panel.series.len() > 2 { 1 } else { 2 })
+            };
+            chart
+                .draw_series(LineSeries::new(time.iter().zip(&s.values).map(|(&t, &v)| (t, v)), style))
+                .map_err(e)?
+                .label(s.label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], style));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK.mix(0.3))
+            .label_font(("sans-serif", 11))
+            .draw()
+            .map_err(e)?;
+    }
+    root.present().map_err(e)?;
+    Ok(())
+}

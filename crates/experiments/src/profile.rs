@@ -1,0 +1,372 @@
+//! Demand profiles: per-valve flow demands (m³/h) on a uniform time grid, read from and written
+//! to CSV, and the generators of the standard profiles (DESIGN.md §6).
+//!
+//! CSV: `#` comment lines (source and generator parameters), a header `time_s,ID,ID,…`, then one
+//! row per grid time, starting at 0. The demand is held from one row to the next (zero-order
+//! hold), so steps are exact.
+
+use std::path::{Path, PathBuf};
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Hourly demand factors of the KY4 network (University of Kentucky benchmark set, as shipped
+/// with WNTR), hours 00 … 23.
+pub const KY4_HOURLY_FACTORS: [f64; 24] = [
+    0.33, 0.25, 0.209, 0.209, 0.259, 0.36, 0.529, 0.91, 1.2, 1.299, 1.34, 1.34, 1.32, 1.269, 1.25, 1.25, 1.279, 1.37,
+    1.519, 1.7, 1.75, 1.669, 0.899, 0.479,
+];
+
+/// Demands per valve on a uniform grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DemandProfile {
+    /// Grid step (s).
+    pub step: f64,
+    /// Valve ids, one per column.
+    pub valves: Vec<String>,
+    /// `rows[k][j]`: demand of valve j from t = k·step (m³/h).
+    pub rows: Vec<Vec<f64>>,
+    /// Comment lines (without `# `): where the data comes from.
+    pub notes: Vec<String>,
+}
+
+/// A profile file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ProfileError {
+    #[error("{path}: cannot read the file: {error}")]
+    Io { path: PathBuf, error: std::io::Error },
+    #[error("{path}, line {line}: {message}")]
+    Invalid { path: PathBuf, line: usize, message: String },
+}
+
+impl DemandProfile {
+    /// Length of the profile (s).
+    pub fn duration(&self) -> f64 {
+        self.step * self.rows.len() as f64
+    }
+
+    /// Demands at time `t` (s): the row in force (the last one after the end).
+    pub fn at(&self, t: f64) -> &[f64] {
+        let k = ((t / self.step + 1e-9).floor().max(0.0) as usize).min(self.rows.len().saturating_sub(1));
+        &self.rows[k]
+    }
+
+    /// Largest demand of each valve (m³/h).
+    pub fn max_per_valve(&self) -> Vec<f64> {
+        (0..self.valves.len()).map(|j| self.rows.iter().map(|r| r[j]).fold(0.0, f64::max)).collect()
+    }
+
+    /// The profile as CSV text.
+    pub fn to_csv(&self) -> String {
+        let mut s = String::new();
+        for n in &self.notes {
+            s += &format!("# {n}\n");
+        }
+        s += &format!("time_s,{}\n", self.valves.join(","));
+        for (k, row) in self.rows.iter().enumerate() {
+            s += &fmt_time(k as f64 * self.step);
+            for v in row {
+                s += &format!(",{v:.6}");
+            }
+            s.push('\n');
+        }
+        s
+    }
+
+    /// Parse CSV text; `origin` names the source in errors.
+    pub fn parse_csv(text: &str, origin: &Path) -> Result<Self, ProfileError> {
+        let err = |line: usize, message: String| ProfileError::Invalid { path: origin.to_path_buf(), line, message };
+        let mut notes = Vec::new();
+        let mut header: Option<Vec<String>> = None;
+        let mut times = Vec::new();
+        let mut rows = Vec::new();
+        for (i, raw) in text.lines().enumerate() {
+            let line = raw.trim();
+            if line.is_empty() {
+                continue;
+            }
+            if let Some(note) = line.strip_prefix('#') {
+                notes.push(note.trim().to_string());
+                continue;
+            }
+            let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+            let Some(h) = &header else {
+                if cells.first() != Some(&"time_s") || cells.len() < 2 {
+                    return Err(err(i + 1, "the header must be time_s,VALVE_ID,… ".into()));
+                }
+                header = Some(cells[1..].iter().map(|c| c.to_string()).collect());
+                continue;
+            };
+            if cells.len() != h.len() + 1 {
+                return Err(err(i + 1, format!("expected {} values, found {}", h.len() + 1, cells.len())));
+            }
+            let mut values = Vec::with_capacity(h.len());
+            for (j, c) in cells.iter().enumerate() {
+                let v: f64 = c.parse().map_err(|_| err(i + 1, format!("'{c}' is not a number")))?;
+                let column = if j == 0 { "time_s" } else { &h[j - 1] };
+                if !v.is_finite() || (j > 0 && v < 0.0) {
+                    return Err(err(i + 1, format!("column {column}: demand must be a finite number ≥ 0, got {v}")));
+                }
+                values.push(v);
+            }
+            times.push(values[0]);
+            rows.push(values[1..].to_vec());
+        }
+        let valves = header.ok_or_else(|| err(1, "no header line time_s,VALVE_ID,…".into()))?;
+        if times.len() < 2 {
+            return Err(err(1, "a profile needs at least two rows".into()));
+        }
+        let step = times[1] - times[0];
+        for (k, &t) in times.iter().enumerate() {
+            if (t - k as f64 * step).abs() > 1e-6 * step.max(1.0) || step <= 0.0 {
+                return Err(err(0, format!("times must start at 0 on a uniform grid; row {} has t = {t}", k + 1)));
+            }
+        }
+        if times[0] != 0.0 {
+            return Err(err(0, format!("the first row must be at t = 0, got {}", times[0])));
+        }
+        Ok(DemandProfile { step, valves, rows, notes })
+    }
+
+    /// Read a profile file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, ProfileError> {
+        let path = path.as_ref();
+        let text =
+            std::fs::read_to_string(path).map_err(|error| ProfileError::Io { path: path.to_path_buf(), error })?;
+        Self::parse_csv(&text, path)
+    }
+}
+
+fn fmt_time(t: f64) -> String {
+    let s = format!("{t:.3}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+/// Parameters of the 30-minute day profile (DESIGN.md §6).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DayProfileParams {
+    pub valves: Vec<String>,
+    /// Simulated seconds per hour of the day (75 s: 24 h → 30 min).
+    pub seconds_per_hour: f64,
+    /// Grid step (s).
+    pub step: f64,
+    /// Peak of an average zone (m³/h).
+    pub peak: f64,
+    /// Per-zone scale spread: each zone × U(1 − spread, 1 + spread).
+    pub zone_spread: f64,
+    /// Per-zone time shift: U(−shift, +shift) hours.
+    pub zone_shift_hours: f64,
+    /// Short fluctuations: standard deviation (m³/h) and correlation time (s) of an AR(1) noise.
+    pub noise_std: f64,
+    pub noise_correlation: f64,
+    /// Demands are clipped to [0, max_demand] (m³/h).
+    pub max_demand: f64,
+    pub seed: u64,
+}
+
+impl Default for DayProfileParams {
+    fn default() -> Self {
+        DayProfileParams {
+            valves: (1..=5).map(|k| format!("valve{k}")).collect(),
+            seconds_per_hour: 75.0,
+            step: 0.5,
+            peak: 0.6,
+            zone_spread: 0.2,
+            zone_shift_hours: 0.5,
+            noise_std: 0.05,
+            noise_correlation: 15.0,
+            max_demand: 0.8,
+            seed: 2024,
+        }
+    }
+}
+
+/// The KY4 diurnal curve at hour `h` (periodic, smooth): a Catmull-Rom spline through the hourly
+/// factors placed at the middle of each hour.
+pub fn ky4_factor(h: f64) -> f64 {
+    let f = &KY4_HOURLY_FACTORS;
+    let x = (h - 0.5).rem_euclid(24.0);
+    let i = x.floor() as usize;
+    let u = x - i as f64;
+    let p = |k: isize| f[(i as isize + k).rem_euclid(24) as usize];
+    let (p0, p1, p2, p3) = (p(-1), p(0), p(1), p(2));
+    0.5 * (2.0 * p1
+        + (p2 - p0) * u
+        + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * u * u
+        + (3.0 * p1 - p0 - 3.0 * p2 + p3) * u * u * u)
+}
+
+/// The 30-minute day profile: the KY4 curve compressed (1 h → 75 s), scaled so that an average
+/// zone peaks near `peak`, with a seeded scale and time shift per zone and short AR(1)
+/// fluctuations, clipped to [0, max_demand].
+pub fn day_profile(p: &DayProfileParams) -> DemandProfile {
+    let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
+    let peak_factor = (0..2400).map(|k| ky4_factor(k as f64 / 100.0)).fold(0.0, f64::max);
+    let zones: Vec<(f64, f64)> = p
+        .valves
+        .iter()
+        .map(|_| {
+            let scale = 1.0 + p.zone_spread * (2.0 * rng.random::<f64>() - 1.0);
+            let shift = p.zone_shift_hours * (2.0 * rng.random::<f64>() - 1.0);
+            (scale, shift)
+        })
+        .collect();
+    let n = (24.0 * p.seconds_per_hour / p.step).round() as usize;
+    let a = (-p.step / p.noise_correlation).exp();
+    let innovation = p.noise_std * (1.0 - a * a).sqrt();
+    let mut noise = vec![0.0; p.valves.len()];
+    let rows = (0..n)
+        .map(|k| {
+            let hour = k as f64 * p.step / p.seconds_per_hour;
+            zones
+                .iter()
+                .zip(noise.iter_mut())
+                .map(|(&(scale, shift), e)| {
+                    *e = a * *e + innovation * standard_normal(&mut rng);
+                    let base = p.peak * scale * ky4_factor(hour - shift) / peak_factor;
+                    (base + *e).clamp(0.0, p.max_demand)
+                })
+                .collect()
+        })
+        .collect();
+    let notes = vec![
+        "fluidmas demand profile: 24-hour residential demand compressed to 30 minutes (1 h -> 75 s)".to_string(),
+        "source: hourly demand factors of the KY4 network (University of Kentucky benchmark set, as shipped with WNTR)"
+            .to_string(),
+        format!(
+            "generator: day_profile seconds_per_hour={} step={} peak={} zone_spread={} zone_shift_hours={} noise_std={} noise_correlation={} max_demand={} seed={}",
+            p.seconds_per_hour,
+            p.step,
+            p.peak,
+            p.zone_spread,
+            p.zone_shift_hours,
+            p.noise_std,
+            p.noise_correlation,
+            p.max_demand,
+            p.seed
+        ),
+        "units: time s, demand m3/h; each row holds until the next".to_string(),
+    ];
+    DemandProfile { step: p.step, valves: p.valves.clone(), rows, notes }
+}
+
+/// The 30-second start-up profile: valves 1, 3, 5 start demanding `demand` at 1, 11 and 21 s
+/// and keep demanding to the end; valves 2 and 4 demand nothing.
+pub fn startup_profile(demand: f64) -> DemandProfile {
+    let valves: Vec<String> = (1..=5).map(|k| format!("valve{k}")).collect();
+    let starts = [Some(1.0), None, Some(11.0), None, Some(21.0)];
+    let step = 0.5;
+    let rows = (0..60)
+        .map(|k| {
+            let t = k as f64 * step;
+            starts.iter().map(|s| if s.is_some_and(|s| t >= s) { demand } else { 0.0 }).collect()
+        })
+        .collect();
+    let notes = vec![
+        "fluidmas demand profile: 30-second start-up (paper Fig. 3c-ii)".to_string(),
+        format!("generator: startup_profile demand={demand}: valves 1, 3, 5 start at 1, 11, 21 s"),
+        "units: time s, demand m3/h; each row holds until the next".to_string(),
+    ];
+    DemandProfile { step, valves, rows, notes }
+}
+
+/// A training profile for MADRL: `episodes` episodes of `episode` seconds, each valve's demand
+/// drawn from U(0, max_demand) and held for `hold` seconds.
+pub fn training_profile(
+    valves: &[String],
+    episodes: usize,
+    episode: f64,
+    hold: f64,
+    max_demand: f64,
+    seed: u64,
+) -> DemandProfile {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let n = (episodes as f64 * episode / hold).round() as usize;
+    let rows = (0..n).map(|_| valves.iter().map(|_| max_demand * rng.random::<f64>()).collect()).collect();
+    let notes = vec![format!(
+        "generator: training_profile episodes={episodes} episode={episode} hold={hold} max_demand={max_demand} seed={seed}"
+    )];
+    DemandProfile { step: hold, valves: valves.to_vec(), rows, notes }
+}
+
+/// A standard normal sample by Box–Muller from two uniforms.
+fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = 1.0 - rng.random::<f64>(); // (0, 1]
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_spline_passes_through_the_hourly_factors() {
+        for (h, f) in KY4_HOURLY_FACTORS.iter().enumerate() {
+            assert!((ky4_factor(h as f64 + 0.5) - f).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn day_profile_is_seeded_bounded_and_peaks_near_the_target() {
+        let p = day_profile(&DayProfileParams::default());
+        assert_eq!(p.rows.len(), 3600);
+        assert_eq!(p, day_profile(&DayProfileParams::default()), "same seed, same numbers");
+        assert_ne!(p, day_profile(&DayProfileParams { seed: 7, ..DayProfileParams::default() }));
+        assert!(p.rows.iter().flatten().all(|&q| (0.0..=0.8).contains(&q)));
+        let peaks = p.max_per_valve();
+        let mean_peak = peaks.iter().sum::<f64>() / peaks.len() as f64;
+        assert!((0.5..0.8).contains(&mean_peak), "{peaks:?}");
+        // night demand is far below the evening peak
+        let night: f64 = p.at(3.0 * 75.0).iter().sum();
+        let evening: f64 = p.at(20.0 * 75.0).iter().sum();
+        assert!(evening > 3.0 * night, "{night} vs {evening}");
+    }
+
+    #[test]
+    fn csv_round_trip_and_hold() {
+        let p = startup_profile(0.5);
+        let q = DemandProfile::parse_csv(&p.to_csv(), Path::new("p.csv")).unwrap();
+        assert_eq!(p, q);
+        assert_eq!(q.at(0.99)[0], 0.0);
+        assert_eq!(q.at(1.0)[0], 0.5);
+        assert_eq!(q.at(10.9)[2], 0.0);
+        assert_eq!(q.at(11.2)[2], 0.5);
+        assert_eq!(q.at(100.0)[4], 0.5, "holds the last row");
+        assert!((q.duration() - 30.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_csv_names_the_line() {
+        let e = DemandProfile::parse_csv("time_s,valve1\n0,0.1\n0.5,-2\n", Path::new("p.csv")).unwrap_err();
+        assert!(e.to_string().contains("p.csv, line 3") && e.to_string().contains("valve1"), "{e}");
+        let e = DemandProfile::parse_csv("time_s,valve1\n0,0.1\n0.7,0.1\n1.0,0.1\n", Path::new("p.csv")).unwrap_err();
+        assert!(e.to_string().contains("uniform"), "{e}");
+    }
+
+    #[test]
+    fn training_profile_holds_each_draw_for_half_a_second() {
+        let v = vec!["valve1".to_string(), "valve2".to_string()];
+        let p = training_profile(&v, 3, 4.0, 0.5, 0.8, 1);
+        assert_eq!(p.rows.len(), 24);
+        assert!((p.duration() - 12.0).abs() < 1e-12);
+        assert_eq!(p, training_profile(&v, 3, 4.0, 0.5, 0.8, 1));
+    }
+}
+
+#[cfg(test)]
+mod shipped {
+    use super::*;
+
+    fn shipped(name: &str) -> String {
+        std::fs::read_to_string(format!("{}/../../data/profiles/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap()
+    }
+
+    /// The shipped profiles are exactly what the generators make, so the data never silently
+    /// changes: regenerate with `fluidmas profile day --seed 2024 --out data/profiles/day30min.csv`.
+    #[test]
+    fn shipped_profiles_match_their_generators() {
+        assert_eq!(shipped("day30min.csv"), day_profile(&DayProfileParams::default()).to_csv());
+        assert_eq!(shipped("startup30s.csv"), startup_profile(0.5).to_csv());
+    }
+}

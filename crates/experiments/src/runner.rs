@@ -1,0 +1,259 @@
+//! The runner: one scenario, one controller, start to end, and the metrics of the run.
+//!
+//! Each physics step: the demand in force; every control period the controller decides every
+//! agent's action from their observations; every local period the local loops turn actions into
+//! speed and opening commands; the plant steps. Every 0.5 s (a fixed grid, whatever the
+//! controller's period) the costs of all agents are sampled and a row is recorded.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use agents::{AgentKind, Agents, LocalLoops, Observation};
+use control::{ControlError, ControlInput, DesignContext};
+use hydraulics::{LinkKind, Quantity, SimulationError, Simulator, SolveError};
+use serde::Serialize;
+
+use crate::scenario::{METRIC_PERIOD, Scenario};
+
+/// Every sampled quantity of a run: `[agent][row]` for per-agent series.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Record {
+    /// Sample times (s): 0.5, 1.0, … , duration.
+    pub time: Vec<f64>,
+    pub demand: Vec<Vec<f64>>,
+    pub flow: Vec<Vec<f64>>,
+    /// Command sent to the actuator (speed or opening).
+    pub command: Vec<Vec<f64>>,
+    /// Actual speed or opening.
+    pub setting: Vec<Vec<f64>>,
+    /// Pressure difference (bar): rise across a pump, drop across a valve.
+    pub pressure: Vec<Vec<f64>>,
+    pub power: Vec<Vec<f64>>,
+    pub cost: Vec<Vec<f64>>,
+    pub global_cost: Vec<f64>,
+    /// Messages sent since the previous row.
+    pub messages: Vec<u64>,
+    /// Controller computation time since the previous row (s).
+    pub compute_time: Vec<f64>,
+}
+
+/// Wall-clock figures: the only fields that differ between two runs of the same seed.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Timing {
+    pub wall_s: f64,
+    pub controller_compute_s: f64,
+}
+
+/// The figures of merit of a run (`summary.json`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub controller: String,
+    pub parameters: BTreeMap<String, f64>,
+    pub seed: u64,
+    pub software_version: String,
+    pub duration_s: f64,
+    pub dt_s: f64,
+    pub control_period_s: f64,
+    /// Σ over the 0.5 s grid of the global cost Σ_agents c.
+    pub total_cost: f64,
+    /// Electrical energy of all pumps (kWh).
+    pub energy_kwh: f64,
+    /// Mean and standard deviation of |Q_demand − Q_actual| over valves and samples (m³/h).
+    pub flow_deviation_mean: f64,
+    pub flow_deviation_std: f64,
+    /// Each agent's cost summed over the grid.
+    pub agent_costs: BTreeMap<String, f64>,
+    pub messages: u64,
+    pub bytes: u64,
+    pub timing: Timing,
+}
+
+/// A finished run.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    pub agents: Agents,
+    pub record: Record,
+    pub summary: Summary,
+}
+
+/// Why a run stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Control(#[from] ControlError),
+    #[error("cannot start the simulation: {0}")]
+    Start(#[from] SimulationError),
+    #[error("at t = {time:.3} s: {error}")]
+    Solve { time: f64, error: SolveError },
+    #[error("at t = {time:.3} s: {error}")]
+    Command { time: f64, error: hydraulics::ModelError },
+}
+
+/// Run `scenario` to its end; `progress` is told the fraction done now and then.
+pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<RunResult, RunError> {
+    let started = Instant::now();
+    let net = &scenario.network;
+    let agents = Agents::from_network(net, &scenario.weights);
+    let n = agents.len();
+    // Profile column of each valve agent; a valve without one demands nothing.
+    let column: Vec<Option<usize>> = agents
+        .list
+        .iter()
+        .map(
+            |a| if a.kind == AgentKind::Valve { scenario.profile.valves.iter().position(|v| *v == a.id) } else { None },
+        )
+        .collect();
+    let peak = scenario.profile.max_per_valve();
+    let max_demands: Vec<f64> = column.iter().map(|c| c.map_or(0.0, |j| peak[j])).collect();
+    let mut controller = control::build(
+        &scenario.controller,
+        &scenario.parameters,
+        &DesignContext { network: net, agents: &agents, max_demands: &max_demands },
+    )?;
+
+    let mut initial = net.initial_settings();
+    for a in &agents.list {
+        initial[a.link] = match a.kind {
+            AgentKind::Valve => scenario.initial.valve_opening,
+            AgentKind::Pump => scenario.initial.pump_speed.unwrap_or(initial[a.link]),
+        };
+    }
+    let mut sim = Simulator::with_settings(net.clone(), &initial, scenario.dt)?;
+    let mut loops = LocalLoops::new(net, &agents, scenario.local, &initial);
+
+    let dt = scenario.dt;
+    let steps = (scenario.duration / dt).round() as u64;
+    let every = |period: f64| ((period / dt).round() as u64).max(1);
+    let (control_every, local_every, metric_every) =
+        (every(scenario.control_period), every(scenario.local.period), every(METRIC_PERIOD));
+    let rows = (steps / metric_every) as usize;
+    let series = || vec![Vec::with_capacity(rows); n];
+    let mut rec = Record {
+        demand: series(),
+        flow: series(),
+        command: series(),
+        setting: series(),
+        pressure: series(),
+        power: series(),
+        cost: series(),
+        ..Record::default()
+    };
+    let mut obs: Vec<Observation> = Vec::with_capacity(n);
+    let mut costs = Vec::with_capacity(n);
+    let mut demands = vec![0.0; n];
+    let mut commands: Vec<f64> = agents.list.iter().map(|a| initial[a.link]).collect();
+    let (mut energy_ws, mut messages, mut bytes, mut compute, mut compute_total) = (0.0, 0u64, 0u64, 0.0, 0.0);
+    let mut row_messages = 0u64;
+    let report_every = (steps / 100).max(1);
+
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        fill_demands(&mut demands, &column, scenario.profile.at(t));
+        let decide = k % control_every == 0;
+        let local = k % local_every == 0;
+        if decide || local {
+            agents.observe(&sim, &mut obs);
+        }
+        if decide {
+            let clock = Instant::now();
+            let out = controller.control(&ControlInput { time: t, observations: &obs, demands: &demands });
+            let spent = clock.elapsed().as_secs_f64();
+            compute += spent;
+            compute_total += spent;
+            messages += out.messages;
+            row_messages += out.messages;
+            bytes += out.bytes;
+            loops.set_actions(&out.actions);
+        }
+        if local {
+            commands.copy_from_slice(loops.step(&agents, &obs));
+            for (a, &c) in agents.list.iter().zip(&commands) {
+                let q = if a.kind == AgentKind::Pump { Quantity::Speed } else { Quantity::Opening };
+                sim.set_command(a.link, q, c).map_err(|error| RunError::Command { time: t, error })?;
+            }
+        }
+        sim.step().map_err(|error| RunError::Solve { time: t, error })?;
+        energy_ws += pump_power(&sim) * dt;
+        if (k + 1) % metric_every == 0 {
+            let ts = (k + 1) as f64 * dt;
+            fill_demands(&mut demands, &column, scenario.profile.at(ts));
+            agents.observe(&sim, &mut obs);
+            agents.costs(&obs, &demands, &mut costs);
+            rec.time.push(ts);
+            for i in 0..n {
+                rec.demand[i].push(demands[i]);
+                rec.flow[i].push(obs[i].flow);
+                rec.command[i].push(commands[i]);
+                rec.setting[i].push(obs[i].setting);
+                rec.pressure[i].push(obs[i].pressure_difference);
+                rec.power[i].push(obs[i].power);
+                rec.cost[i].push(costs[i]);
+            }
+            rec.global_cost.push(costs.iter().sum());
+            rec.messages.push(row_messages);
+            rec.compute_time.push(compute);
+            row_messages = 0;
+            compute = 0.0;
+        }
+        if k % report_every == 0 {
+            progress(k as f64 / steps as f64);
+        }
+    }
+    progress(1.0);
+
+    let deviations: Vec<f64> = agents
+        .valves()
+        .flat_map(|i| rec.demand[i].iter().zip(&rec.flow[i]).map(|(d, q)| (d - q).abs()).collect::<Vec<_>>())
+        .collect();
+    let (mean, std) = mean_std(&deviations);
+    let summary = Summary {
+        scenario: scenario.name.clone(),
+        controller: controller.name().to_string(),
+        parameters: controller.parameters().into_iter().collect(),
+        seed: scenario.seed,
+        software_version: format!("fluidmas {}", env!("CARGO_PKG_VERSION")),
+        duration_s: steps as f64 * dt,
+        dt_s: dt,
+        control_period_s: scenario.control_period,
+        total_cost: rec.global_cost.iter().sum(),
+        energy_kwh: energy_ws / 3.6e6,
+        flow_deviation_mean: mean,
+        flow_deviation_std: std,
+        agent_costs: agents.list.iter().zip(&rec.cost).map(|(a, c)| (a.id.clone(), c.iter().sum())).collect(),
+        messages,
+        bytes,
+        timing: Timing { wall_s: started.elapsed().as_secs_f64(), controller_compute_s: compute_total },
+    };
+    Ok(RunResult { agents, record: rec, summary })
+}
+
+fn fill_demands(demands: &mut [f64], column: &[Option<usize>], row: &[f64]) {
+    for (d, c) in demands.iter_mut().zip(column) {
+        *d = c.map_or(0.0, |j| row[j]);
+    }
+}
+
+/// Electrical power of all pumps now (W).
+fn pump_power(sim: &Simulator) -> f64 {
+    let (net, state, actual) = (sim.network(), sim.state(), sim.actual_settings());
+    net.links
+        .iter()
+        .enumerate()
+        .map(|(k, l)| match &l.kind {
+            LinkKind::Pump(p) => p.pump_power(state.flows[k], actual[k]),
+            _ => 0.0,
+        })
+        .sum()
+}
+
+/// Mean and (population) standard deviation.
+fn mean_std(x: &[f64]) -> (f64, f64) {
+    if x.is_empty() {
+        return (0.0, 0.0);
+    }
+    let n = x.len() as f64;
+    let mean = x.iter().sum::<f64>() / n;
+    let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}

@@ -1,0 +1,283 @@
+//! Scenarios as data (TOML): the network, the demand profile, the controller with its
+//! parameters, duration, physics step, control period, seed, cost weights, local loop gains and
+//! initial state. Paths are relative to the scenario file. Documented in `docs/scenarios.md`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use agents::{CostWeights, LocalGains};
+use hydraulics::Network;
+use serde::Deserialize;
+
+use crate::profile::DemandProfile;
+
+/// The grid on which costs are sampled, whatever a controller's period (DESIGN.md §4), s.
+pub const METRIC_PERIOD: f64 = 0.5;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScenarioFile {
+    name: String,
+    #[serde(default)]
+    description: String,
+    network: PathBuf,
+    profile: PathBuf,
+    duration: Option<f64>,
+    #[serde(default = "default_dt")]
+    dt: f64,
+    #[serde(default = "default_control_period")]
+    control_period: f64,
+    #[serde(default)]
+    seed: u64,
+    controller: ControllerSection,
+    #[serde(default)]
+    weights: CostWeights,
+    #[serde(default)]
+    local: LocalGains,
+    #[serde(default)]
+    initial: Initial,
+}
+
+fn default_dt() -> f64 {
+    hydraulics::DEFAULT_DT
+}
+fn default_control_period() -> f64 {
+    0.5
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ControllerSection {
+    name: String,
+    #[serde(default)]
+    parameters: BTreeMap<String, f64>,
+}
+
+/// The state a run starts from: the steady state of these settings.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Initial {
+    /// Opening of every valve (0: consumers idle before their demand starts).
+    pub valve_opening: f64,
+    /// Speed of every pump; the network file's own speeds if absent.
+    pub pump_speed: Option<f64>,
+}
+
+impl Default for Initial {
+    fn default() -> Self {
+        Initial { valve_opening: 0.0, pump_speed: None }
+    }
+}
+
+/// A validated scenario.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    pub path: PathBuf,
+    pub network_path: PathBuf,
+    pub profile_path: PathBuf,
+    pub network: Network,
+    pub profile: DemandProfile,
+    /// Simulated time (s).
+    pub duration: f64,
+    /// Physics step (s).
+    pub dt: f64,
+    /// Control period of the system controller (s).
+    pub control_period: f64,
+    pub seed: u64,
+    pub controller: String,
+    pub parameters: Vec<(String, f64)>,
+    pub weights: CostWeights,
+    pub local: LocalGains,
+    pub initial: Initial,
+}
+
+/// A scenario file that cannot be used: names the file and the field.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: field '{field}': {message}")]
+pub struct ScenarioError {
+    pub path: PathBuf,
+    pub field: String,
+    pub message: String,
+}
+
+impl Scenario {
+    /// Read and validate a scenario file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, ScenarioError> {
+        let path = path.as_ref();
+        let fail =
+            |field: &str, message: String| ScenarioError { path: path.to_path_buf(), field: field.into(), message };
+        let text = std::fs::read_to_string(path).map_err(|e| fail("-", format!("cannot read the file: {e}")))?;
+        let file: ScenarioFile = toml::from_str(&text).map_err(|e| fail("-", e.to_string()))?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let network_path = dir.join(&file.network);
+        let network = hydraulics::load_network(&network_path).map_err(|e| fail("network", e.to_string()))?;
+        let profile_path = dir.join(&file.profile);
+        let profile = DemandProfile::load(&profile_path).map_err(|e| fail("profile", e.to_string()))?;
+        let scenario = Scenario {
+            name: file.name,
+            description: file.description,
+            path: path.to_path_buf(),
+            network_path,
+            profile_path,
+            duration: file.duration.unwrap_or(profile.duration()),
+            network,
+            profile,
+            dt: file.dt,
+            control_period: file.control_period,
+            seed: file.seed,
+            controller: file.controller.name,
+            parameters: file.controller.parameters.into_iter().collect(),
+            weights: file.weights,
+            local: file.local,
+            initial: file.initial,
+        };
+        scenario.validate().map_err(|(field, message)| fail(&field, message))?;
+        Ok(scenario)
+    }
+
+    /// Use controller `name` with `parameters` instead of the file's (the file's parameters are
+    /// kept only if it names the same controller; `parameters` override them).
+    pub fn with_controller(mut self, name: &str, parameters: &[(String, f64)]) -> Result<Self, ScenarioError> {
+        if name != self.controller {
+            self.controller = name.to_string();
+            self.parameters.clear();
+        }
+        for (k, v) in parameters {
+            match self.parameters.iter_mut().find(|(key, _)| key == k) {
+                Some(slot) => slot.1 = *v,
+                None => self.parameters.push((k.clone(), *v)),
+            }
+        }
+        self.validate().map_err(|(field, message)| ScenarioError { path: self.path.clone(), field, message })?;
+        Ok(self)
+    }
+
+    fn validate(&self) -> Result<(), (String, String)> {
+        let fail = |field: &str, message: String| Err((field.to_string(), message));
+        let positive = |field: &str, v: f64| -> Result<(), (String, String)> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                fail(field, format!("must be a positive number of seconds, got {v}"))
+            }
+        };
+        positive("duration", self.duration)?;
+        positive("dt", self.dt)?;
+        positive("control_period", self.control_period)?;
+        positive("local.period", self.local.period)?;
+        for (field, period) in [("control_period", self.control_period), ("local.period", self.local.period)] {
+            if period < self.dt || !is_multiple(period, self.dt) {
+                return fail(field, format!("must be a whole multiple of dt = {} s, got {period}", self.dt));
+            }
+        }
+        if !is_multiple(METRIC_PERIOD, self.dt) {
+            return fail("dt", format!("must divide the {METRIC_PERIOD} s cost grid, got {}", self.dt));
+        }
+        let known: Vec<&str> = control::catalogue().iter().map(|c| c.name).collect();
+        if !known.contains(&self.controller.as_str()) {
+            return fail(
+                "controller.name",
+                format!("unknown controller '{}'; available: {}", self.controller, known.join(", ")),
+            );
+        }
+        for column in &self.profile.valves {
+            let is_valve = self
+                .network
+                .link(column)
+                .is_some_and(|k| matches!(self.network.links[k].kind, hydraulics::LinkKind::Valve(_)));
+            if !is_valve {
+                return fail("profile", format!("column '{column}' is not a valve of network '{}'", self.network.name));
+            }
+        }
+        for (field, w) in [("weights.pump", self.weights.pump), ("weights.valve", self.weights.valve)] {
+            if !(w.is_finite() && w >= 0.0) {
+                return fail(field, format!("must be ≥ 0, got {w}"));
+            }
+        }
+        let v = self.initial.valve_opening;
+        if !(0.0..=1.0).contains(&v) {
+            return fail("initial.valve_opening", format!("must be in [0, 1], got {v}"));
+        }
+        if let Some(n) = self.initial.pump_speed
+            && !(n.is_finite() && n >= 0.0)
+        {
+            return fail("initial.pump_speed", format!("must be ≥ 0, got {n}"));
+        }
+        Ok(())
+    }
+}
+
+/// Whether `x` is a whole multiple of `step` (to rounding).
+pub fn is_multiple(x: f64, step: f64) -> bool {
+    let r = x / step;
+    (r - r.round()).abs() < 1e-6
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DAY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/day30min.toml");
+
+    /// A variant of the shipped day scenario written beside it (so its relative paths hold).
+    fn variant(tag: &str, edit: impl Fn(String) -> String) -> Result<Scenario, ScenarioError> {
+        let text = edit(std::fs::read_to_string(DAY).unwrap());
+        let path = Path::new(DAY).with_file_name(format!(".test-{tag}-{}.toml", std::process::id()));
+        std::fs::write(&path, text).unwrap();
+        let result = Scenario::load(&path);
+        std::fs::remove_file(&path).unwrap();
+        result
+    }
+
+    fn field_of(tag: &str, edit: impl Fn(String) -> String) -> (String, String) {
+        let e = variant(tag, edit).expect_err("must be rejected");
+        (e.field.clone(), e.to_string())
+    }
+
+    #[test]
+    fn the_shipped_scenarios_load() {
+        let s = Scenario::load(DAY).unwrap();
+        assert_eq!((s.duration, s.dt, s.control_period), (1800.0, 0.025, 0.5));
+        assert_eq!(s.controller, "constant-pressure");
+        let s = Scenario::load(Path::new(DAY).with_file_name("startup30s.toml")).unwrap();
+        assert_eq!(s.duration, 30.0);
+    }
+
+    #[test]
+    fn rejects_an_unknown_controller() {
+        let (field, msg) = field_of("ctl", |t| t.replace("name = \"constant-pressure\"", "name = \"pid-magic\""));
+        assert_eq!(field, "controller.name");
+        assert!(msg.contains("pid-magic") && msg.contains("constant-pressure"), "{msg}");
+    }
+
+    #[test]
+    fn rejects_a_profile_for_a_valve_that_does_not_exist() {
+        let csv = "time_s,valve1,valve9\n0,0.1,0.2\n0.5,0.1,0.2\n";
+        let path = Path::new(DAY).with_file_name(format!(".test-profile-{}.csv", std::process::id()));
+        std::fs::write(&path, csv).unwrap();
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        let (field, msg) = field_of("prof", |t| t.replace("../profiles/day30min.csv", &name));
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(field, "profile");
+        assert!(msg.contains("valve9"), "{msg}");
+    }
+
+    #[test]
+    fn rejects_bad_times_and_values() {
+        let (field, msg) = field_of("dur", |t| t.replace("duration = 1800.0", "duration = -5.0"));
+        assert_eq!(field, "duration");
+        assert!(msg.contains("-5"), "{msg}");
+        let (field, _) = field_of("cp", |t| t.replace("control_period = 0.5", "control_period = 0.03"));
+        assert_eq!(field, "control_period");
+        let (field, _) = field_of("dt", |t| t.replace("dt = 0.025", "dt = 0.0"));
+        assert_eq!(field, "dt");
+        let (field, _) = field_of("init", |t| t.replace("valve_opening = 0.0", "valve_opening = 2.0"));
+        assert_eq!(field, "initial.valve_opening");
+        let (field, msg) = field_of("typo", |t| t.replace("seed = 2024", "sead = 2024"));
+        assert!(field == "-" && msg.contains("sead"), "{msg}");
+        let (field, _) = field_of("net", |t| t.replace("booster_station.toml", "nowhere.toml"));
+        assert_eq!(field, "network");
+    }
+}

@@ -1,0 +1,107 @@
+//! Slow end-to-end tests: whole scenarios through the runner (about a second in release mode).
+//! They check the paper's qualitative results for the conventional strategies and the contract
+//! of the outputs.
+
+use std::path::PathBuf;
+
+use experiments::{RunResult, Scenario, run, write_outputs};
+
+fn data(rel: &str) -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/")).join(rel)
+}
+
+fn run_with(scenario: &str, controller: &str, params: &[(&str, f64)]) -> RunResult {
+    let params: Vec<(String, f64)> = params.iter().map(|(k, v)| (k.to_string(), *v)).collect();
+    let s = Scenario::load(data(scenario)).unwrap().with_controller(controller, &params).unwrap();
+    run(&s, &mut |_| {}).unwrap()
+}
+
+#[test]
+fn end_to_end_conventional_strategies_rank_as_in_the_paper() {
+    let day = "scenarios/day30min.toml";
+    let unc = run_with(day, "uncontrolled", &[]).summary;
+    let cp = run_with(day, "constant-pressure", &[]).summary;
+    let pp = run_with(day, "proportional-pressure", &[]).summary;
+    // uncontrolled: most energy, least deviation
+    assert!(unc.energy_kwh > cp.energy_kwh && unc.energy_kwh > pp.energy_kwh, "{unc:?}");
+    assert!(unc.flow_deviation_mean < cp.flow_deviation_mean && unc.flow_deviation_mean < pp.flow_deviation_mean);
+    // constant pressure uses more energy than proportional pressure
+    assert!(cp.energy_kwh > pp.energy_kwh, "{} vs {}", cp.energy_kwh, pp.energy_kwh);
+    // raising the safety factor lowers deviation and raises energy (Fig. 7's conventional curve)
+    let sweep: Vec<_> =
+        [1.0, 1.25, 1.5].iter().map(|&s| run_with(day, "constant-pressure", &[("safety_factor", s)]).summary).collect();
+    for w in sweep.windows(2) {
+        assert!(w[1].energy_kwh > w[0].energy_kwh, "energy {} → {}", w[0].energy_kwh, w[1].energy_kwh);
+        assert!(
+            w[1].flow_deviation_mean < w[0].flow_deviation_mean,
+            "deviation {} → {}",
+            w[0].flow_deviation_mean,
+            w[1].flow_deviation_mean
+        );
+    }
+}
+
+#[test]
+fn end_to_end_startup_every_valve_reaches_its_demand_within_two_seconds() {
+    let r = run_with("scenarios/startup30s.toml", "constant-pressure", &[("safety_factor", 1.2)]);
+    for (valve, start) in [("valve1", 1.0), ("valve3", 11.0), ("valve5", 21.0)] {
+        let i = r.agents.index(valve).unwrap();
+        for (k, &t) in r.record.time.iter().enumerate() {
+            let (q, d) = (r.record.flow[i][k], r.record.demand[i][k]);
+            if t >= start + 2.0 {
+                assert!((q - 0.5).abs() <= 0.05 * 0.5, "{valve} at t = {t}: {q}");
+            } else if t < start {
+                assert_eq!(d, 0.0);
+                assert!(q.abs() < 1e-6, "{valve} flows before its demand: {q} at {t}");
+            }
+        }
+    }
+}
+
+#[test]
+fn end_to_end_outputs_are_consistent_and_deterministic() {
+    let dir = std::env::temp_dir().join(format!("fluidmas-e2e-{}", std::process::id()));
+    let summaries: Vec<serde_json::Value> = (0..2)
+        .map(|k| {
+            let r = run_with("scenarios/startup30s.toml", "proportional-pressure", &[]);
+            let out = dir.join(k.to_string());
+            write_outputs(&r, &out).unwrap();
+            for f in ["timeseries.csv", "summary.json", "timeseries.svg", "timeseries.png"] {
+                assert!(std::fs::metadata(out.join(f)).unwrap().len() > 100, "{f}");
+            }
+            let mut v: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+            // total_cost = Σ over rows of every agent's cost column in timeseries.csv
+            let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
+            let mut lines = csv.lines();
+            let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+            let cost_cols: Vec<usize> = (0..header.len()).filter(|&j| header[j].ends_with(".cost")).collect();
+            assert_eq!(cost_cols.len(), 7);
+            let total: f64 = lines
+                .map(|l| {
+                    let cells: Vec<f64> = l.split(',').map(|c| c.parse().unwrap()).collect();
+                    cost_cols.iter().map(|&j| cells[j]).sum::<f64>()
+                })
+                .sum();
+            let reported = v["total_cost"].as_f64().unwrap();
+            assert!((total - reported).abs() < 1e-6 * reported.max(1.0), "{total} vs {reported}");
+            let per_agent: f64 = v["agent_costs"].as_object().unwrap().values().map(|x| x.as_f64().unwrap()).sum();
+            assert!((per_agent - reported).abs() < 1e-9 * reported.max(1.0));
+            for key in
+                ["energy_kwh", "flow_deviation_mean", "flow_deviation_std", "controller", "seed", "software_version"]
+            {
+                assert!(!v[key].is_null(), "summary lacks {key}");
+            }
+            v.as_object_mut().unwrap().remove("timing");
+            v
+        })
+        .collect();
+    assert_eq!(summaries[0], summaries[1], "same seed, same summary (timing aside)");
+    let a = std::fs::read(dir.join("0/timeseries.csv")).unwrap();
+    let b = std::fs::read(dir.join("1/timeseries.csv")).unwrap();
+    let strip = |x: &[u8]| -> Vec<String> {
+        String::from_utf8_lossy(x).lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect()
+    };
+    assert_eq!(strip(&a), strip(&b), "time series identical apart from compute time");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
