@@ -74,3 +74,40 @@ fn simulate_writes_a_time_series() {
     assert!((last[speed] - 0.7).abs() < 1e-6 && (last[opening] - 0.2).abs() < 1e-6, "actuators arrived");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn run_writes_its_outputs_and_controllers_lists_them() {
+    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/startup30s.toml");
+    let dir = std::env::temp_dir().join(format!("fluidmas-run-{}", std::process::id()));
+    let out = fluidmas(&[
+        "run",
+        scenario,
+        "--controller",
+        "proportional-pressure",
+        "--param",
+        "safety_factor=1.3",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["controller"], "proportional-pressure");
+    assert_eq!(summary["parameters"]["safety_factor"], 1.3);
+    for f in ["timeseries.csv", "timeseries.svg", "timeseries.png"] {
+        assert!(dir.join(f).exists(), "{f}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+
+    let list = fluidmas(&["controllers"]);
+    let text = String::from_utf8_lossy(&list.stdout);
+    for name in ["uncontrolled", "constant-pressure", "proportional-pressure", "safety_factor"] {
+        assert!(text.contains(name), "{name} missing from:\n{text}");
+    }
+    let bad = fluidmas(&["run", scenario, "--controller", "market", "--out", "/tmp/never"]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("market") && err.contains("controller"), "{err}");
+    let bad = fluidmas(&["run", scenario, "--param", "gain=2", "--out", "/tmp/never"]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("gain") && err.contains("safety_factor"), "{err}");
+}

@@ -234,14 +234,16 @@ impl Solver {
         for iteration in 0..=opts.max_iterations {
             residual = self.linearise(network, settings, inertia, state);
             let n = self.junction_of.len();
-            let mass_ok = self.imbalance[..n].iter().all(|r| r.abs() <= opts.mass_tolerance);
             let spent = status_rounds >= opts.status_rounds;
-            let settled = if spent {
-                network.links.iter().zip(&state.flows).all(|(l, &q)| !l.one_way || q >= -REVERSE_FLOW)
-            } else {
-                !status_update(network, settings, state, StatusCheck::Test)
-            };
-            if residual <= opts.head_tolerance && mass_ok && !status_changed && settled {
+            let converged = residual <= opts.head_tolerance
+                && !status_changed
+                && self.imbalance[..n].iter().all(|r| r.abs() <= opts.mass_tolerance)
+                && if spent {
+                    network.links.iter().zip(&state.flows).all(|(l, &q)| !l.one_way || q >= -REVERSE_FLOW)
+                } else {
+                    !status_update(network, settings, state, StatusCheck::Test)
+                };
+            if converged {
                 for (k, link) in network.links.iter().enumerate() {
                     if link.one_way && state.flows[k] < 0.0 {
                         state.flows[k] = 0.0; // within the hysteresis: no reverse flow
