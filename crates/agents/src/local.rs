@@ -224,3 +224,67 @@ mod tests {
         assert!((pid.update(0.0, 0.1) - 0.37).abs() < 1e-15);
     }
 }
+
+#[cfg(test)]
+mod loop_tests {
+    use super::*;
+    use crate::{CostWeights, Observation};
+
+    fn setup() -> (Network, Agents, LocalLoops) {
+        let net =
+            hydraulics::load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml"))
+                .unwrap();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let loops = LocalLoops::new(&net, &agents, LocalGains::default(), &net.initial_settings());
+        (net, agents, loops)
+    }
+
+    fn obs(flow: f64, dp: f64, setting: f64) -> Observation {
+        Observation { flow, pressure_difference: dp, power: 0.0, setting }
+    }
+
+    #[test]
+    fn k_pump_stops_the_pump_for_no_flow_and_runs_it_within_its_range_otherwise() {
+        let (_, agents, mut loops) = setup();
+        let p1 = agents.index("pump1").unwrap();
+        let mut actions = vec![Action::Hold; agents.len()];
+        actions[p1] = Action::Flow(0.0);
+        loops.set_actions(&actions);
+        let o = vec![obs(1.0, 0.5, 0.8); agents.len()];
+        assert_eq!(loops.step(&agents, &o)[p1], 0.0, "no flow wanted: off, not n_min");
+        actions[p1] = Action::Flow(0.01);
+        loops.set_actions(&actions);
+        let o = vec![obs(0.0, 0.0, 0.0); agents.len()];
+        let n = loops.step(&agents, &o)[p1];
+        assert!((0.4..=1.0).contains(&n), "a running pump is at least at n_min: {n}");
+        // a flow far above what it delivers: full speed, and no wind-up beyond it
+        actions[p1] = Action::Flow(50.0);
+        loops.set_actions(&actions);
+        for _ in 0..100 {
+            loops.step(&agents, &o);
+        }
+        assert_eq!(loops.step(&agents, &o)[p1], 1.0);
+    }
+
+    #[test]
+    fn k_valve_opens_for_more_flow_and_pressure_control_follows_its_curve() {
+        let (_, agents, mut loops) = setup();
+        let (v1, p1) = (agents.index("valve1").unwrap(), agents.index("pump1").unwrap());
+        let mut actions = vec![Action::Hold; agents.len()];
+        actions[v1] = Action::Flow(0.5);
+        actions[p1] = Action::PressureCurve { constant: 0.2, slope: 0.05 };
+        loops.set_actions(&actions);
+        let mut o = vec![obs(0.2, 0.3, 0.3); agents.len()];
+        o[p1] = obs(2.0, 0.25, 0.7); // set point 0.2 + 0.05·2 = 0.3 > 0.25: speed up
+        let c = loops.step(&agents, &o).to_vec();
+        assert!(c[v1] > 0.3, "short of flow: opens ({})", c[v1]);
+        assert!(c[p1] > 0.7, "short of pressure: speeds up ({})", c[p1]);
+        o[p1] = obs(2.0, 0.35, c[p1]);
+        let c2 = loops.step(&agents, &o)[p1];
+        assert!(c2 < c[p1], "over pressure: slows down");
+        // a direct command is passed through, limited to the range
+        actions[v1] = Action::Direct(1.7);
+        loops.set_actions(&actions);
+        assert_eq!(loops.step(&agents, &o)[v1], 1.0);
+    }
+}

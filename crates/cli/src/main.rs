@@ -205,9 +205,9 @@ fn run_scenario(path: &Path, controller: Option<&str>, params: &[String], out: &
         let name = controller.unwrap_or(&scenario.controller).to_string();
         scenario = scenario.with_controller(&name, &parsed)?;
     }
-    let bar = output::progress_for_run(scenario.duration / scenario.dt);
-    let result = experiments::run(&scenario, &mut |f| bar.set_position((f * 1000.0) as u64))?;
-    bar.finish_and_clear();
+    let mut bar = output::RunProgress::new();
+    let result = experiments::run(&scenario, &mut |f| bar.update(f))?;
+    bar.finish();
     experiments::write_outputs(&result, out)?;
     let s = &result.summary;
     eprintln!(

@@ -4,10 +4,11 @@ use std::fmt::Write as _;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
+use std::time::Instant;
 
 use anyhow::{Context, Result};
 use hydraulics::{LinkKind, Network, Report, Simulator};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// A steady state as aligned text tables.
 pub fn table(net: &Network, r: &Report) -> String {
@@ -45,17 +46,36 @@ pub fn controllers(catalogue: &[control::ControllerInfo]) -> String {
     s
 }
 
-/// A progress bar for a scenario run (in thousandths), shown for runs of a million steps and
-/// more (about a second); hidden when stderr is no terminal.
-pub fn progress_for_run(steps: f64) -> ProgressBar {
-    if steps < 1e6 {
-        return ProgressBar::hidden();
+/// A progress bar for a scenario run that appears once the run has taken a second (runs that
+/// end sooner print nothing); hidden when stderr is no terminal.
+pub struct RunProgress {
+    bar: ProgressBar,
+    started: Instant,
+    shown: bool,
+}
+
+impl RunProgress {
+    pub fn new() -> Self {
+        let bar = ProgressBar::hidden();
+        bar.set_length(1000);
+        if let Ok(style) = ProgressStyle::with_template("{bar:40} {percent}% of the run, {eta} left") {
+            bar.set_style(style);
+        }
+        RunProgress { bar, started: Instant::now(), shown: false }
     }
-    let bar = ProgressBar::new(1000);
-    if let Ok(style) = ProgressStyle::with_template("{bar:40} {percent}% of the run, {eta} left") {
-        bar.set_style(style);
+
+    /// The run is `fraction` done.
+    pub fn update(&mut self, fraction: f64) {
+        if !self.shown && self.started.elapsed().as_secs_f64() > 1.0 {
+            self.bar.set_draw_target(ProgressDrawTarget::stderr());
+            self.shown = true;
+        }
+        self.bar.set_position((fraction * 1000.0) as u64);
     }
-    bar
+
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
 }
 
 /// A progress bar on standard error for runs of many steps; hidden when stderr is no terminal.
