@@ -5,11 +5,18 @@
 //! an [`Action`] — a direct speed or opening, or a set point for a local controller — and its
 //! cost (paper Eq. 3 and 4). [`LocalLoops`] runs the agents' local controllers (PI flow control
 //! k_valve / k_pump, PI pressure control of pumps) between the decisions of a system controller.
+//! Everything agents tell each other goes through the message [`Bus`], counted, under a
+//! [`Topology`] and the scenario's communication [`Disruption`]s.
 
 pub mod agent;
+pub mod bus;
 pub mod cost;
 pub mod local;
+pub mod topology;
 
 pub use agent::{Action, Agent, AgentKind, Agents, Observation};
+pub use bus::{
+    Bus, BusError, BusStats, CENTRAL, Disruption, DisruptionKind, Message, NoTransport, Topology, Transport,
+};
 pub use cost::{CostWeights, pump_cost, valve_cost};
 pub use local::{LocalGains, LocalLoops, Pid};

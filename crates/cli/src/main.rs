@@ -62,9 +62,17 @@ enum Command {
         /// A controller parameter KEY=VALUE, e.g. safety_factor=1.2 (repeatable).
         #[arg(long = "param", value_name = "KEY=VALUE")]
         param: Vec<String>,
+        /// Put the controller behind a central unit that talks to the agents over the bus.
+        #[arg(long)]
+        central: bool,
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Parameter sweeps, in parallel across cores.
+    Sweep {
+        #[command(subcommand)]
+        sweep: Sweep,
     },
     /// List the available controllers and their parameters.
     Controllers,
@@ -81,6 +89,31 @@ enum Command {
         /// CSV file; standard output if absent.
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+enum Sweep {
+    /// The communication disruption (paper Fig. 10): one run per failure time, partitioned from
+    /// then on, and one undisrupted; writes DIR/sweep.csv and a result folder per run.
+    Disruption {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// Controller; the scenario's own if absent.
+        #[arg(long)]
+        controller: Option<String>,
+        /// A controller parameter KEY=VALUE (repeatable).
+        #[arg(long = "param", value_name = "KEY=VALUE")]
+        param: Vec<String>,
+        /// Put the controller behind a central unit that talks to the agents over the bus.
+        #[arg(long)]
+        central: bool,
+        /// Failure times (minutes), comma separated.
+        #[arg(long = "t-fail", value_delimiter = ',', default_value = "1,2,3,5,7.5,10,12.5,15,20,25")]
+        t_fail: Vec<f64>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 
@@ -113,8 +146,18 @@ fn run(cli: Cli) -> Result<()> {
         Command::Simulate { network, duration, dt, set, interval, out } => {
             simulate(&network, duration, dt, &set, interval, out.as_ref())
         }
-        Command::Run { scenario, controller, param, out } => {
-            run_scenario(&scenario, controller.as_deref(), &param, &out)
+        Command::Run { scenario, controller, param, central, out } => {
+            run_scenario(&scenario, controller.as_deref(), &param, central, &out)
+        }
+        Command::Sweep { sweep: Sweep::Disruption { scenario, controller, param, central, t_fail, out } } => {
+            let scenario = load_scenario(&scenario, controller.as_deref(), &param)?;
+            let rows = experiments::sweep::disruption_sweep(&scenario, &t_fail, &wrapper(central), &out)?;
+            println!("t_fail_min  total_cost  relative_cost");
+            for r in rows {
+                println!("{:>10}  {:>10.3}  {:>13.4}", r.t_fail_min, r.total_cost, r.relative_cost);
+            }
+            eprintln!("→ {}", out.join("sweep.csv").display());
+            Ok(())
         }
         Command::Controllers => {
             print!("{}", output::controllers(&control::catalogue()));
@@ -193,7 +236,8 @@ fn simulate(
     Ok(())
 }
 
-fn run_scenario(path: &Path, controller: Option<&str>, params: &[String], out: &Path) -> Result<()> {
+/// A scenario with the controller and parameters of the command line.
+fn load_scenario(path: &Path, controller: Option<&str>, params: &[String]) -> Result<experiments::Scenario> {
     let mut scenario = experiments::Scenario::load(path)?;
     let mut parsed = Vec::new();
     for p in params {
@@ -205,8 +249,27 @@ fn run_scenario(path: &Path, controller: Option<&str>, params: &[String], out: &
         let name = controller.unwrap_or(&scenario.controller).to_string();
         scenario = scenario.with_controller(&name, &parsed)?;
     }
+    Ok(scenario)
+}
+
+type Wrapped = Result<Box<dyn control::Controller>, experiments::RunError>;
+
+/// The controller as built, or behind a central unit (`--central`).
+fn wrapper(central: bool) -> impl Fn(Box<dyn control::Controller>, &agents::Agents) -> Wrapped + Sync {
+    move |c, agents| {
+        if central {
+            let ids = agents.list.iter().map(|a| a.id.clone()).collect();
+            Ok(Box::new(control::CentralUnit::new(c, ids)))
+        } else {
+            Ok(c)
+        }
+    }
+}
+
+fn run_scenario(path: &Path, controller: Option<&str>, params: &[String], central: bool, out: &Path) -> Result<()> {
+    let scenario = load_scenario(path, controller, params)?;
     let mut bar = output::RunProgress::new();
-    let result = experiments::run(&scenario, &mut |f| bar.update(f))?;
+    let result = experiments::run_with(&scenario, &wrapper(central), &mut |f| bar.update(f))?;
     bar.finish();
     experiments::write_outputs(&result, out)?;
     let s = &result.summary;

@@ -111,3 +111,25 @@ fn run_writes_its_outputs_and_controllers_lists_them() {
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success() && err.contains("gain") && err.contains("safety_factor"), "{err}");
 }
+
+#[test]
+fn sweep_disruption_writes_sweep_csv() {
+    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/startup30s.toml");
+    let dir = std::env::temp_dir().join(format!("fluidmas-sweep-cli-{}", std::process::id()));
+    let out = fluidmas(&[
+        "sweep",
+        "disruption",
+        scenario,
+        "--central",
+        "--t-fail",
+        "0.2,0.4",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let csv = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    let bad = fluidmas(&["sweep", "disruption", scenario, "--t-fail", "99", "--out", dir.to_str().unwrap()]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("99"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

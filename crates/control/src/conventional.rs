@@ -1,4 +1,5 @@
-//! Conventional control (paper §2.3.4): no communication; every valve runs a local PI flow loop
+//! Conventional control (paper §2.3.4): no communication — each agent acts on its own demand and
+//! observation, so the bus stays silent; every valve runs a local PI flow loop
 //! on its own demand; the pumps run uncontrolled (n_max), at constant pressure
 //! (Δp = Δp_const) or at proportional pressure (Δp = l_prop Q + Δp_const), with set points
 //! designed from the model (see [`crate::design`]).
@@ -41,7 +42,7 @@ impl Controller for Conventional {
         self.parameters.clone()
     }
 
-    fn control(&mut self, input: &ControlInput) -> ControlOutput {
+    fn control(&mut self, input: &ControlInput, _bus: &mut dyn agents::Transport) -> ControlOutput {
         let mut pump = 0;
         let actions = self
             .kinds
@@ -61,6 +62,6 @@ impl Controller for Conventional {
                 }
             })
             .collect();
-        ControlOutput { actions, messages: 0, bytes: 0 }
+        ControlOutput { actions }
     }
 }

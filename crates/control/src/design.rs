@@ -79,25 +79,12 @@ struct DesignPlant<'a> {
 
 impl<'a> DesignPlant<'a> {
     fn new(network: &'a Network, agents: &'a Agents) -> Self {
-        let (parent, depth) = shortest_path_tree(network);
-        let pump_agent_of_link = |link: usize| agents.list.iter().position(|a| a.link == link);
+        let (_, depth) = agents::topology::shortest_path_tree(network);
         let served_by = agents
-            .list
-            .iter()
-            .map(|a| {
-                if a.kind != AgentKind::Valve {
-                    return None;
-                }
-                let mut node = network.links[a.link].from;
-                while let Some(link) = parent[node] {
-                    if matches!(network.links[link].kind, LinkKind::Pump(_)) {
-                        return pump_agent_of_link(link);
-                    }
-                    let l = &network.links[link];
-                    node = if l.to == node { l.from } else { l.to };
-                }
-                None
-            })
+            .serving_pumps(network)
+            .into_iter()
+            .zip(&agents.list)
+            .map(|(p, a)| if a.kind == AgentKind::Valve { p } else { None })
             .collect();
         let mut pump_order: Vec<usize> = agents.pumps().collect();
         pump_order.sort_by_key(|&i| depth[network.links[agents.list[i].link].from]);
@@ -208,38 +195,6 @@ impl<'a> DesignPlant<'a> {
             _ => unreachable!("pump agents drive pumps"),
         }
     }
-}
-
-/// Breadth-first tree from the reservoirs over links in either direction: each node's parent
-/// link and its depth (links from a reservoir).
-fn shortest_path_tree(network: &Network) -> (Vec<Option<usize>>, Vec<usize>) {
-    let n = network.nodes.len();
-    let mut parent = vec![None; n];
-    let mut depth = vec![usize::MAX; n];
-    let mut queue = std::collections::VecDeque::new();
-    for (i, node) in network.nodes.iter().enumerate() {
-        if matches!(node.kind, hydraulics::NodeKind::Reservoir { .. }) {
-            depth[i] = 0;
-            queue.push_back(i);
-        }
-    }
-    while let Some(u) = queue.pop_front() {
-        for (k, l) in network.links.iter().enumerate() {
-            let v = if l.from == u {
-                l.to
-            } else if l.to == u {
-                l.from
-            } else {
-                continue;
-            };
-            if depth[v] == usize::MAX {
-                depth[v] = depth[u] + 1;
-                parent[v] = Some(k);
-                queue.push_back(v);
-            }
-        }
-    }
-    (parent, depth)
 }
 
 #[cfg(test)]

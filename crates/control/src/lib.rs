@@ -2,20 +2,23 @@
 //!
 //! The system controllers of fluidmas behind one trait, [`Controller`]: each control period a
 //! controller sees every agent's observation and every valve's demand and returns one
-//! [`Action`](agents::Action) per agent, with the messages it sent. The runner, metrics and
-//! plots never change when a controller is added.
+//! [`Action`](agents::Action) per agent; whatever crosses agents goes through the message bus.
+//! The runner, metrics and plots never change when a controller is added. [`CentralUnit`] puts
+//! any controller behind a central unit that talks to the agents only through the bus.
 //!
 //! Now: the conventional strategies of paper §2.3.4 ([`conventional`]): valves under local PI
 //! flow control, pumps uncontrolled, at constant pressure or at proportional pressure, designed
 //! from the model at Q_design = S · Q_max. [`catalogue`] lists them and [`build`] makes one by
 //! name, as `fluidmas controllers` and `fluidmas run` do.
 
+pub mod central;
 pub mod conventional;
 pub mod design;
 mod registry;
 
-use agents::{Action, Observation};
+use agents::{Action, Observation, Topology, Transport};
 
+pub use central::CentralUnit;
 pub use registry::{ControlError, ControllerInfo, DesignContext, ParameterInfo, build, catalogue};
 
 /// What a controller sees each control period.
@@ -32,20 +35,25 @@ pub struct ControlInput<'a> {
 /// What a controller returns each control period.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlOutput {
-    /// One per agent.
+    /// One per agent; [`Action::Hold`] where an agent got no new decision.
     pub actions: Vec<Action>,
-    /// Messages sent between agents (or to and from a central unit) in this period.
-    pub messages: u64,
-    /// Their payload (bytes).
-    pub bytes: u64,
 }
 
 /// A system controller: conventional, MPC, DMPC, MADRL, market … all behind this trait.
+///
+/// A controller stands for all the agents' decision logic (and a central unit's, if it has
+/// one). Whatever one agent learns of another — an observation, a proposal, an offer, a command
+/// — must cross the `bus`, where it is counted and where disruptions act; only an agent's own
+/// observation and demand may be used without it.
 pub trait Controller {
     /// The name under which [`build`] makes it (`constant-pressure`, …).
     fn name(&self) -> &str;
     /// Its parameters after defaults and design, for the run summary.
     fn parameters(&self) -> Vec<(String, f64)>;
+    /// Who talks to whom; the bus refuses anything else.
+    fn topology(&self) -> Topology {
+        Topology::AllToAll
+    }
     /// Decide the actions of one control period.
-    fn control(&mut self, input: &ControlInput) -> ControlOutput;
+    fn control(&mut self, input: &ControlInput, bus: &mut dyn Transport) -> ControlOutput;
 }

@@ -3,15 +3,16 @@
 //! Scenarios as data, demand profiles, the runner and its metrics, and the outputs of a run:
 //! `timeseries.csv`, `summary.json` and `timeseries.svg`/`.png`.
 //!
-//! Pipeline: [`Scenario::load`] → [`run`] → [`write_outputs`].
+//! Pipeline: [`Scenario::load`] → [`run`] → [`write_outputs`]; [`sweep`] runs many in parallel.
 
 pub mod output;
 pub mod plot;
 pub mod profile;
 pub mod runner;
 pub mod scenario;
+pub mod sweep;
 
 pub use output::write_outputs;
 pub use profile::DemandProfile;
-pub use runner::{Record, RunError, RunResult, Summary, run};
+pub use runner::{Record, RunError, RunResult, Summary, Traffic, run, run_with};
 pub use scenario::{Scenario, ScenarioError};

@@ -40,21 +40,26 @@ pub fn write_outputs(result: &RunResult, dir: &Path) -> Result<(), OutputError> 
 }
 
 /// One row per 0.5 s sample: for every valve agent demand, flow, command, setting, pressure
-/// (drop, bar) and cost; for every pump agent flow, command, setting, pressure (rise, bar),
-/// power (W) and cost; then the global cost, the messages and the controller's compute time.
+/// (drop, bar), cost, messages and bytes sent; for every pump agent flow, command, setting,
+/// pressure (rise, bar), power (W), cost, messages and bytes; then the global cost, all messages
+/// and bytes (the central unit's included) and the controller's compute time.
 pub fn timeseries_csv(result: &RunResult) -> String {
     let (agents, r) = (&result.agents, &result.record);
     let mut s = String::from("time_s");
     for a in &agents.list {
         let cols: &[&str] = match a.kind {
-            AgentKind::Valve => &["demand_m3h", "flow_m3h", "command", "setting", "pressure_bar", "cost"],
-            AgentKind::Pump => &["flow_m3h", "command", "setting", "pressure_bar", "power_w", "cost"],
+            AgentKind::Valve => {
+                &["demand_m3h", "flow_m3h", "command", "setting", "pressure_bar", "cost", "messages", "bytes"]
+            }
+            AgentKind::Pump => {
+                &["flow_m3h", "command", "setting", "pressure_bar", "power_w", "cost", "messages", "bytes"]
+            }
         };
         for c in cols {
             let _ = write!(s, ",{}.{c}", a.id);
         }
     }
-    s += ",global_cost,messages,compute_time_s\n";
+    s += ",global_cost,messages,bytes,compute_time_s\n";
     for k in 0..r.time.len() {
         let _ = write!(s, "{}", r.time[k]);
         for (i, a) in agents.list.iter().enumerate() {
@@ -69,8 +74,9 @@ pub fn timeseries_csv(result: &RunResult) -> String {
             for v in cols {
                 let _ = write!(s, ",{v:.9}");
             }
+            let _ = write!(s, ",{},{}", r.agent_messages[i][k], r.agent_bytes[i][k]);
         }
-        let _ = writeln!(s, ",{:.9},{},{:.3e}", r.global_cost[k], r.messages[k], r.compute_time[k]);
+        let _ = writeln!(s, ",{:.9},{},{},{:.3e}", r.global_cost[k], r.messages[k], r.bytes[k], r.compute_time[k]);
     }
     s
 }

@@ -8,8 +8,8 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use agents::{AgentKind, Agents, LocalLoops, Observation};
-use control::{ControlError, ControlInput, DesignContext};
+use agents::{AgentKind, Agents, Bus, LocalLoops, Observation};
+use control::{ControlError, ControlInput, Controller, DesignContext};
 use hydraulics::{LinkKind, Quantity, SimulationError, Simulator, SolveError};
 use serde::Serialize;
 
@@ -31,8 +31,12 @@ pub struct Record {
     pub power: Vec<Vec<f64>>,
     pub cost: Vec<Vec<f64>>,
     pub global_cost: Vec<f64>,
-    /// Messages sent since the previous row.
+    /// Messages and bytes each agent sent since the previous row (`[agent][row]`).
+    pub agent_messages: Vec<Vec<u64>>,
+    pub agent_bytes: Vec<Vec<u64>>,
+    /// Messages and bytes sent by everyone, the central unit included, since the previous row.
     pub messages: Vec<u64>,
+    pub bytes: Vec<u64>,
     /// Controller computation time since the previous row (s).
     pub compute_time: Vec<f64>,
 }
@@ -64,9 +68,20 @@ pub struct Summary {
     pub flow_deviation_std: f64,
     /// Each agent's cost summed over the grid.
     pub agent_costs: BTreeMap<String, f64>,
+    /// Messages and bytes sent over the bus, in total and per sender (agents and `central`),
+    /// and messages lost to disruptions.
     pub messages: u64,
     pub bytes: u64,
+    pub messages_dropped: u64,
+    pub agent_messages: BTreeMap<String, Traffic>,
     pub timing: Timing,
+}
+
+/// What one address sent over the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Traffic {
+    pub messages: u64,
+    pub bytes: u64,
 }
 
 /// A finished run.
@@ -82,6 +97,8 @@ pub struct RunResult {
 pub enum RunError {
     #[error(transparent)]
     Control(#[from] ControlError),
+    #[error(transparent)]
+    Disruption(#[from] agents::bus::DisruptionError),
     #[error("cannot start the simulation: {0}")]
     Start(#[from] SimulationError),
     #[error("at t = {time:.3} s: {error}")]
@@ -90,8 +107,19 @@ pub enum RunError {
     Command { time: f64, error: hydraulics::ModelError },
 }
 
-/// Run `scenario` to its end; `progress` is told the fraction done now and then.
+/// Run `scenario` with its controller to its end; `progress` is told the fraction done now and
+/// then.
 pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<RunResult, RunError> {
+    run_with(scenario, &|controller, _| Ok(controller), progress)
+}
+
+/// Run `scenario`, its controller first passed through `wrap` (e.g. into a
+/// [`control::CentralUnit`]), which also gets the agents.
+pub fn run_with(
+    scenario: &Scenario,
+    wrap: &dyn Fn(Box<dyn Controller>, &Agents) -> Result<Box<dyn Controller>, RunError>,
+    progress: &mut dyn FnMut(f64),
+) -> Result<RunResult, RunError> {
     let started = Instant::now();
     let net = &scenario.network;
     let agents = Agents::from_network(net, &scenario.weights);
@@ -106,11 +134,14 @@ pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<RunResu
         .collect();
     let peak = scenario.profile.max_per_valve();
     let max_demands: Vec<f64> = column.iter().map(|c| c.map_or(0.0, |j| peak[j])).collect();
-    let mut controller = control::build(
+    let controller = control::build(
         &scenario.controller,
         &scenario.parameters,
         &DesignContext { network: net, agents: &agents, max_demands: &max_demands },
     )?;
+    let mut controller = wrap(controller, &agents)?;
+    let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+    let mut bus = Bus::new(&ids, controller.topology(), &scenario.bus_disruptions(&agents), scenario.seed)?;
 
     let mut initial = net.initial_settings();
     for a in &agents.list {
@@ -137,14 +168,16 @@ pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<RunResu
         pressure: series(),
         power: series(),
         cost: series(),
+        agent_messages: vec![Vec::with_capacity(rows); n],
+        agent_bytes: vec![Vec::with_capacity(rows); n],
         ..Record::default()
     };
+    let mut counted = bus.stats().clone();
     let mut obs: Vec<Observation> = Vec::with_capacity(n);
     let mut costs = Vec::with_capacity(n);
     let mut demands = vec![0.0; n];
     let mut commands: Vec<f64> = agents.list.iter().map(|a| initial[a.link]).collect();
-    let (mut energy_ws, mut messages, mut bytes, mut compute, mut compute_total) = (0.0, 0u64, 0u64, 0.0, 0.0);
-    let mut row_messages = 0u64;
+    let (mut energy_ws, mut compute, mut compute_total) = (0.0, 0.0, 0.0);
     let report_every = (steps / 100).max(1);
 
     for k in 0..steps {
@@ -156,14 +189,12 @@ pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<RunResu
             agents.observe(&sim, &mut obs);
         }
         if decide {
+            bus.set_time(t);
             let clock = Instant::now();
-            let out = controller.control(&ControlInput { time: t, observations: &obs, demands: &demands });
+            let out = controller.control(&ControlInput { time: t, observations: &obs, demands: &demands }, &mut bus);
             let spent = clock.elapsed().as_secs_f64();
             compute += spent;
             compute_total += spent;
-            messages += out.messages;
-            row_messages += out.messages;
-            bytes += out.bytes;
             loops.set_actions(&out.actions);
         }
         if local {
@@ -191,9 +222,15 @@ pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<RunResu
                 rec.cost[i].push(costs[i]);
             }
             rec.global_cost.push(costs.iter().sum());
-            rec.messages.push(row_messages);
+            let now = bus.stats();
+            for i in 0..n {
+                rec.agent_messages[i].push(now.sent[i] - counted.sent[i]);
+                rec.agent_bytes[i].push(now.sent_bytes[i] - counted.sent_bytes[i]);
+            }
+            rec.messages.push(now.messages() - counted.messages());
+            rec.bytes.push(now.bytes() - counted.bytes());
+            counted = now.clone();
             rec.compute_time.push(compute);
-            row_messages = 0;
             compute = 0.0;
         }
         if k % report_every == 0 {
@@ -221,8 +258,15 @@ pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<RunResu
         flow_deviation_mean: mean,
         flow_deviation_std: std,
         agent_costs: agents.list.iter().zip(&rec.cost).map(|(a, c)| (a.id.clone(), c.iter().sum())).collect(),
-        messages,
-        bytes,
+        messages: bus.stats().messages(),
+        bytes: bus.stats().bytes(),
+        messages_dropped: bus.stats().dropped,
+        agent_messages: bus
+            .addresses()
+            .iter()
+            .enumerate()
+            .map(|(i, a)| (a.clone(), Traffic { messages: bus.stats().sent[i], bytes: bus.stats().sent_bytes[i] }))
+            .collect(),
         timing: Timing { wall_s: started.elapsed().as_secs_f64(), controller_compute_s: compute_total },
     };
     Ok(RunResult { agents, record: rec, summary })

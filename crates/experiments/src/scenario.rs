@@ -36,6 +36,33 @@ struct ScenarioFile {
     local: LocalGains,
     #[serde(default)]
     initial: Initial,
+    #[serde(default)]
+    disruptions: Vec<DisruptionRecord>,
+}
+
+/// A communication disruption as the scenario file writes it (see `docs/scenarios.md`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum DisruptionRecord {
+    /// The agents split into groups at `at` (s), healed at `heal` (s) if given. Without
+    /// `groups`, the subsystems of the network: each pump with the valves it serves (the
+    /// paper's lower and upper subsystem); the central unit stays with the first group.
+    Partition { at: f64, heal: Option<f64>, groups: Option<Vec<Vec<String>>> },
+    /// Loss with probability `loss` and a delay of `delay` + U(0, `jitter`) seconds, on the
+    /// `links` given (pairs of ids, `central` for the central unit) or on all.
+    Impairment {
+        #[serde(default)]
+        at: f64,
+        heal: Option<f64>,
+        #[serde(default)]
+        loss: f64,
+        #[serde(default)]
+        delay: f64,
+        #[serde(default)]
+        jitter: f64,
+        #[serde(default)]
+        links: Vec<(String, String)>,
+    },
 }
 
 fn default_dt() -> f64 {
@@ -91,6 +118,7 @@ pub struct Scenario {
     pub weights: CostWeights,
     pub local: LocalGains,
     pub initial: Initial,
+    pub disruptions: Vec<DisruptionRecord>,
 }
 
 /// A scenario file that cannot be used: names the file and the field.
@@ -132,6 +160,7 @@ impl Scenario {
             weights: file.weights,
             local: file.local,
             initial: file.initial,
+            disruptions: file.disruptions,
         };
         scenario.validate().map_err(|(field, message)| fail(&field, message))?;
         Ok(scenario)
@@ -200,12 +229,89 @@ impl Scenario {
         if !(0.0..=1.0).contains(&v) {
             return fail("initial.valve_opening", format!("must be in [0, 1], got {v}"));
         }
+        let ids: Vec<&str> = self
+            .network
+            .links
+            .iter()
+            .filter(|l| l.kind.settable().is_some())
+            .map(|l| l.id.as_str())
+            .chain([agents::CENTRAL])
+            .collect();
+        for (k, d) in self.disruptions.iter().enumerate() {
+            let field = |f: &str| format!("disruptions[{k}].{f}");
+            let (at, heal) = match d {
+                DisruptionRecord::Partition { at, heal, .. } | DisruptionRecord::Impairment { at, heal, .. } => {
+                    (*at, *heal)
+                }
+            };
+            if !(at.is_finite() && at >= 0.0) {
+                return fail(&field("at"), format!("must be a time ≥ 0 (s), got {at}"));
+            }
+            if let Some(h) = heal
+                && !(h.is_finite() && h > at)
+            {
+                return fail(&field("heal"), format!("must be a time after at = {at} s, got {h}"));
+            }
+            let named: Vec<&String> = match d {
+                DisruptionRecord::Partition { groups, .. } => groups.iter().flatten().flatten().collect(),
+                DisruptionRecord::Impairment { links, .. } => links.iter().flat_map(|(a, b)| [a, b]).collect(),
+            };
+            let what = if matches!(d, DisruptionRecord::Partition { .. }) { "groups" } else { "links" };
+            if let Some(bad) = named.iter().find(|id| !ids.contains(&id.as_str())) {
+                return fail(&field(what), format!("'{bad}' is no agent (agents: {})", ids.join(", ")));
+            }
+            if let DisruptionRecord::Impairment { loss, delay, jitter, .. } = d {
+                if !(0.0..=1.0).contains(loss) {
+                    return fail(&field("loss"), format!("must be a probability in [0, 1], got {loss}"));
+                }
+                for (f, v) in [("delay", delay), ("jitter", jitter)] {
+                    if !(v.is_finite() && *v >= 0.0) {
+                        return fail(&field(f), format!("must be ≥ 0 (s), got {v}"));
+                    }
+                }
+            }
+        }
         if let Some(n) = self.initial.pump_speed
             && !(n.is_finite() && n >= 0.0)
         {
             return fail("initial.pump_speed", format!("must be ≥ 0, got {n}"));
         }
         Ok(())
+    }
+}
+
+impl Scenario {
+    /// The disruptions for the bus, with the default partition groups resolved for `agents`.
+    pub fn bus_disruptions(&self, agents: &agents::Agents) -> Vec<agents::Disruption> {
+        use agents::{Disruption, DisruptionKind};
+        self.disruptions
+            .iter()
+            .map(|d| match d {
+                DisruptionRecord::Partition { at, heal, groups } => Disruption {
+                    from: *at,
+                    until: *heal,
+                    kind: DisruptionKind::Partition {
+                        groups: groups.clone().unwrap_or_else(|| {
+                            agents
+                                .subsystems(&self.network)
+                                .iter()
+                                .map(|g| g.iter().map(|&i| agents.list[i].id.clone()).collect())
+                                .collect()
+                        }),
+                    },
+                },
+                DisruptionRecord::Impairment { at, heal, loss, delay, jitter, links } => Disruption {
+                    from: *at,
+                    until: *heal,
+                    kind: DisruptionKind::Impairment {
+                        loss: *loss,
+                        delay: *delay,
+                        jitter: *jitter,
+                        links: links.clone(),
+                    },
+                },
+            })
+            .collect()
     }
 }
 
@@ -279,5 +385,27 @@ mod tests {
         assert!(field == "-" && msg.contains("sead"), "{msg}");
         let (field, _) = field_of("net", |t| t.replace("booster_station.toml", "nowhere.toml"));
         assert_eq!(field, "network");
+    }
+
+    #[test]
+    fn reads_and_checks_disruptions() {
+        let partition = "\n[[disruptions]]\ntype = \"partition\"\nat = 300.0\nheal = 600.0\n";
+        let s = variant("dis", |t| t + partition).unwrap();
+        assert_eq!(s.disruptions, vec![DisruptionRecord::Partition { at: 300.0, heal: Some(600.0), groups: None }]);
+        let agents = agents::Agents::from_network(&s.network, &s.weights);
+        let bus = s.bus_disruptions(&agents);
+        let agents::DisruptionKind::Partition { groups } = &bus[0].kind else { panic!() };
+        assert_eq!(groups[1], ["pump2", "valve4", "valve5"]);
+        let (field, msg) = field_of("dis2", |t| t + &partition.replace("heal = 600.0", "heal = 100.0"));
+        assert_eq!(field, "disruptions[0].heal", "{msg}");
+        let (field, msg) =
+            field_of("dis3", |t| t + &partition.replace("heal = 600.0", "groups = [[\"pump1\"], [\"pump7\"]]"));
+        assert_eq!(field, "disruptions[0].groups");
+        assert!(msg.contains("pump7"));
+        let loss = "\n[[disruptions]]\ntype = \"impairment\"\nloss = 1.5\n";
+        let (field, _) = field_of("dis4", |t| t + loss);
+        assert_eq!(field, "disruptions[0].loss");
+        let delay = "\n[[disruptions]]\ntype = \"impairment\"\ndelay = 0.1\nlinks = [[\"pump1\", \"central\"]]\n";
+        assert!(variant("dis5", |t| t + delay).is_ok());
     }
 }

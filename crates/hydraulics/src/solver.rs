@@ -23,7 +23,7 @@
 //! operating point means.
 
 use crate::error::SolveError;
-use crate::network::Network;
+use crate::network::{LinkKind, Network};
 use crate::sparse::{Slot, SparseLdl};
 
 /// Tolerances and limits of the Newton iteration.
@@ -37,6 +37,9 @@ pub struct SolverOptions {
     pub status_tolerance: f64,
     /// Most trials that may change a status in one solve.
     pub status_rounds: usize,
+    /// From this trial on, each step is relaxed by `damping` (0 < damping ≤ 1).
+    pub damp_after: usize,
+    pub damping: f64,
     /// Smallest slope dh_L/dQ used in the linearisation (bar/(m³/h)).
     pub gradient_floor: f64,
     /// Proximal term, relative part δ and absolute part ε₀ (m³/h per bar): each trial adds
@@ -57,6 +60,8 @@ impl Default for SolverOptions {
             max_iterations: 200,
             status_tolerance: 1e-4,
             status_rounds: 50,
+            damp_after: 40,
+            damping: 0.5,
             gradient_floor: 1e-4,
             head_damping: 1e-10,
             head_anchor: 1e-10,
@@ -258,17 +263,28 @@ impl Solver {
                 .factor()
                 .map_err(|k| SolveError::Singular { node: network.nodes[self.junction_of[k]].id.clone() })?;
             self.ldl.solve(&mut self.rhs[..n]);
-            for (j, &node) in self.junction_of.iter().enumerate() {
-                state.heads[node] = self.rhs[j];
-            }
+            // A long solve is damped: the full step of a fixed-point iteration (the rising branch
+            // of a pump curve, see the module docs) can overshoot back and forth near zero flow.
+            // A convex combination of two mass-balanced states balances mass too.
+            // (A status change leaves mass unbalanced; the step after it is taken in full.)
+            let step = if iteration < opts.damp_after || status_changed { 1.0 } else { opts.damping };
             for (k, link) in network.links.iter().enumerate() {
-                let dh = state.heads[link.from] - state.heads[link.to];
-                state.flows[k] = self.constant[k] + self.conductance[k] * dh;
+                let head = |node: usize| self.unknown[node].map_or(state.heads[node], |j| self.rhs[j]);
+                let full = self.constant[k] + self.conductance[k] * (head(link.from) - head(link.to));
+                state.flows[k] += step * (full - state.flows[k]);
+            }
+            for (j, &node) in self.junction_of.iter().enumerate() {
+                state.heads[node] += step * (self.rhs[j] - state.heads[node]);
+            }
+            if !state.flows.iter().chain(&state.heads).all(|x| x.is_finite()) {
+                return Err(SolveError::NotConverged { iterations: iteration + 1, residual: f64::INFINITY });
             }
             // Status checks as EPANET schedules them: every second trial at first, then only once
             // the trial has nearly converged for the present statuses, so that a link does not
             // chatter on the way; a bounded number of rounds, then closing only, so that it ends.
-            let due = (iteration < 10 && iteration % 2 == 1) || residual <= opts.status_tolerance;
+            let due = (iteration < 10 && iteration % 2 == 1)
+                || residual <= opts.status_tolerance
+                || iteration % STATUS_EVERY == STATUS_EVERY - 1;
             let mode = if spent {
                 StatusCheck::CloseOnly
             } else if status_rounds < ROUNDS_ALL_AT_ONCE {
@@ -278,6 +294,14 @@ impl Solver {
             };
             status_changed = due && status_update(network, settings, state, mode);
             status_rounds += usize::from(status_changed);
+            if iteration + 1 == opts.max_iterations * 3 / 4 && close_marginal_pump(network, settings, state) {
+                // Last resort, rarely reached: a pump on the rising branch of its curve near zero
+                // flow, at the fold where it can just about lift, keeps the iteration swinging.
+                // It is taken as not lifting (its non-return valve shut), and statuses may only
+                // close from here on.
+                status_changed = true;
+                status_rounds = opts.status_rounds;
+            }
         }
         Err(SolveError::NotConverged { iterations: opts.max_iterations, residual })
     }
@@ -376,6 +400,10 @@ enum StatusCheck {
     CloseOnly,
 }
 
+/// A status check every this many trials, whatever the residual: a solve that does not settle
+/// for the present statuses may be waiting for one to change.
+const STATUS_EVERY: usize = 10;
+
 /// Rounds of a solve that change every wrong status at once before [`StatusCheck::Worst`].
 const ROUNDS_ALL_AT_ONCE: usize = 5;
 
@@ -413,6 +441,30 @@ fn status_update(network: &Network, settings: &[f64], state: &mut HydraulicState
         changed = true;
     }
     changed
+}
+
+/// Close the open pump with the least flow among those on the rising branch of their curve
+/// (Q < α2 n / (2 |α1|)); true if there was one.
+fn close_marginal_pump(network: &Network, settings: &[f64], state: &mut HydraulicState) -> bool {
+    let candidate = network
+        .links
+        .iter()
+        .enumerate()
+        .filter(|&(k, _)| state.status[k] == LinkStatus::Open)
+        .filter_map(|(k, l)| match &l.kind {
+            LinkKind::Pump(p) if p.pump_head_slope(state.flows[k], settings[k]) > 0.0 => {
+                Some((k, state.flows[k].abs()))
+            }
+            _ => None,
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1));
+    match candidate {
+        Some((k, _)) => {
+            set_status(network, settings, state, k, true);
+            true
+        }
+        None => false,
+    }
 }
 
 fn set_status(network: &Network, settings: &[f64], state: &mut HydraulicState, k: usize, close: bool) {

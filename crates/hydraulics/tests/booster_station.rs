@@ -169,7 +169,13 @@ mod random_commands {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig { cases: 10_000, ..ProptestConfig::default() })]
+        // A fixed seed: the same 10,000 commands on every run (the project is deterministic).
+        #![proptest_config(ProptestConfig {
+            cases: 10_000,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(20261213),
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        })]
 
         /// Any command within the actuator ranges: no error, no NaN, no negative pump flow, mass
         /// balance at every junction and energy balance on every path (cold start each time).

@@ -1,0 +1,111 @@
+//! Parameter sweeps, run in parallel across cores (rayon), one result folder per run and a
+//! `sweep.csv` beside them.
+//!
+//! The disruption sweep (paper Fig. 10): the scenario once without a partition, then once per
+//! failure time t_fail with the partition from t_fail to the end — the scenario's own partition
+//! groups if it declares one, else the subsystems of the network (each pump with the valves it
+//! serves: the paper's lower and upper subsystem).
+
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+
+use crate::output::{OutputError, write_outputs};
+use crate::runner::{RunError, RunResult, run_with};
+use crate::scenario::{DisruptionRecord, Scenario};
+
+/// One line of `sweep.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepRow {
+    pub t_fail_min: f64,
+    pub total_cost: f64,
+    pub energy_kwh: f64,
+    pub flow_deviation_mean: f64,
+    /// Total cost relative to the undisrupted run of the same controller.
+    pub relative_cost: f64,
+}
+
+/// Why a sweep stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    #[error("run with t_fail = {t_fail_min} min: {error}")]
+    Run { t_fail_min: f64, error: RunError },
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    #[error("cannot write {path}: {error}")]
+    Io { path: PathBuf, error: std::io::Error },
+    #[error("--t-fail {0} min is not a time within the scenario")]
+    BadTime(f64),
+}
+
+/// Whether runs put the controller behind a central unit.
+pub type Wrap =
+    dyn Fn(Box<dyn control::Controller>, &agents::Agents) -> Result<Box<dyn control::Controller>, RunError> + Sync;
+
+/// Run the disruption sweep and write `out/undisrupted/`, `out/t_fail_<T>min/` and
+/// `out/sweep.csv`.
+pub fn disruption_sweep(
+    scenario: &Scenario,
+    t_fail_min: &[f64],
+    wrap: &Wrap,
+    out: &Path,
+) -> Result<Vec<SweepRow>, SweepError> {
+    if let Some(&bad) = t_fail_min.iter().find(|&&t| !(t.is_finite() && t >= 0.0 && t * 60.0 < scenario.duration)) {
+        return Err(SweepError::BadTime(bad));
+    }
+    let groups = scenario.disruptions.iter().find_map(|d| match d {
+        DisruptionRecord::Partition { groups, .. } => Some(groups.clone()),
+        _ => None,
+    });
+    let others: Vec<DisruptionRecord> =
+        scenario.disruptions.iter().filter(|d| !matches!(d, DisruptionRecord::Partition { .. })).cloned().collect();
+    let variant = |t_fail: Option<f64>| {
+        let mut s = scenario.clone();
+        s.disruptions = others.clone();
+        if let Some(t) = t_fail {
+            s.disruptions.push(DisruptionRecord::Partition {
+                at: t * 60.0,
+                heal: None,
+                groups: groups.clone().flatten(),
+            });
+        }
+        s
+    };
+    let cases: Vec<Option<f64>> = std::iter::once(None).chain(t_fail_min.iter().map(|&t| Some(t))).collect();
+    let results: Vec<RunResult> = cases
+        .par_iter()
+        .map(|&t| {
+            run_with(&variant(t), wrap, &mut |_| {})
+                .map_err(|error| SweepError::Run { t_fail_min: t.unwrap_or(f64::INFINITY), error })
+        })
+        .collect::<Result<_, _>>()?;
+    let folder = |t: Option<f64>| match t {
+        None => out.join("undisrupted"),
+        Some(t) => out.join(format!("t_fail_{t}min")),
+    };
+    for (t, r) in cases.iter().zip(&results) {
+        write_outputs(r, &folder(*t))?;
+    }
+    let base = results[0].summary.total_cost;
+    let rows: Vec<SweepRow> = cases[1..]
+        .iter()
+        .zip(&results[1..])
+        .map(|(t, r)| SweepRow {
+            t_fail_min: t.unwrap_or(0.0),
+            total_cost: r.summary.total_cost,
+            energy_kwh: r.summary.energy_kwh,
+            flow_deviation_mean: r.summary.flow_deviation_mean,
+            relative_cost: if base > 0.0 { r.summary.total_cost / base } else { 1.0 },
+        })
+        .collect();
+    let mut csv = String::from("t_fail_min,total_cost,energy_kwh,flow_deviation_mean,relative_cost\n");
+    for r in &rows {
+        csv += &format!(
+            "{},{:.9},{:.9},{:.9},{:.9}\n",
+            r.t_fail_min, r.total_cost, r.energy_kwh, r.flow_deviation_mean, r.relative_cost
+        );
+    }
+    let path = out.join("sweep.csv");
+    std::fs::write(&path, csv).map_err(|error| SweepError::Io { path, error })?;
+    Ok(rows)
+}

@@ -1,0 +1,87 @@
+//! The message bus in whole runs: a perfect bus changes nothing, a partition cuts a central unit
+//! off half the plant, and conventional control (no communication) does not notice it.
+
+use std::path::PathBuf;
+
+use experiments::scenario::DisruptionRecord;
+use experiments::{RunError, RunResult, Scenario, run, run_with};
+
+fn startup() -> Scenario {
+    let path = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/startup30s.toml"));
+    Scenario::load(path).unwrap()
+}
+
+fn central(c: Box<dyn control::Controller>, agents: &agents::Agents) -> Result<Box<dyn control::Controller>, RunError> {
+    Ok(Box::new(control::CentralUnit::new(c, agents.list.iter().map(|a| a.id.clone()).collect())))
+}
+
+fn partitioned(mut s: Scenario, at: f64) -> Scenario {
+    s.disruptions.push(DisruptionRecord::Partition { at, heal: None, groups: None });
+    s
+}
+
+fn same_physics(a: &RunResult, b: &RunResult) {
+    assert_eq!(a.record.flow, b.record.flow);
+    assert_eq!(a.record.setting, b.record.setting);
+    assert_eq!(a.summary.total_cost, b.summary.total_cost);
+    assert_eq!(a.summary.energy_kwh, b.summary.energy_kwh);
+}
+
+#[test]
+fn a_perfect_bus_gives_the_bus_free_result_and_counts_every_message() {
+    let s = startup();
+    let direct = run(&s, &mut |_| {}).unwrap();
+    let via_bus = run_with(&s, &central, &mut |_| {}).unwrap();
+    same_physics(&direct, &via_bus);
+    assert_eq!(direct.summary.messages, 0, "conventional control does not communicate");
+    // 60 control periods: 7 observations up and 7 actions down each
+    assert_eq!(via_bus.summary.messages, 60 * 14);
+    assert_eq!(via_bus.summary.agent_messages["central"].messages, 60 * 7);
+    assert_eq!(via_bus.summary.agent_messages["valve3"].messages, 60);
+    assert_eq!(via_bus.record.messages.iter().sum::<u64>(), via_bus.summary.messages);
+    assert_eq!(via_bus.record.agent_messages[0].iter().sum::<u64>(), 60);
+    assert!(via_bus.summary.bytes > via_bus.summary.messages * 16);
+    assert_eq!(via_bus.summary.messages_dropped, 0);
+}
+
+#[test]
+fn conventional_control_does_not_notice_a_partition() {
+    let s = startup();
+    let calm = run(&s, &mut |_| {}).unwrap();
+    let cut = run(&partitioned(s, 5.0), &mut |_| {}).unwrap();
+    same_physics(&calm, &cut);
+}
+
+#[test]
+fn a_central_unit_cut_off_the_upper_subsystem_leaves_it_at_its_last_command() {
+    // Valve 5 starts demanding at 21 s; cut at 15 s, the unit's "flow 0" stays in force there.
+    let s = startup();
+    let calm = run_with(&s, &central, &mut |_| {}).unwrap();
+    let cut = run_with(&partitioned(s, 15.0), &central, &mut |_| {}).unwrap();
+    let v5 = cut.agents.index("valve5").unwrap();
+    let last = cut.record.flow[v5].last().copied().unwrap();
+    assert!(last.abs() < 1e-6, "valve 5 never hears of its demand: {last}");
+    assert!((calm.record.flow[v5].last().unwrap() - 0.5).abs() < 0.025);
+    assert!(cut.summary.total_cost > calm.summary.total_cost);
+    assert!(cut.summary.messages_dropped > 0);
+    // the lower subsystem, still with the unit, is served as before
+    let v3 = cut.agents.index("valve3").unwrap();
+    assert!((cut.record.flow[v3].last().unwrap() - 0.5).abs() < 0.025);
+}
+
+#[test]
+fn the_disruption_sweep_writes_its_table() {
+    let dir = std::env::temp_dir().join(format!("fluidmas-sweep-{}", std::process::id()));
+    let conventional = |c, _: &agents::Agents| -> Result<Box<dyn control::Controller>, RunError> { Ok(c) };
+    let rows = experiments::sweep::disruption_sweep(&startup(), &[0.1, 0.3], &conventional, &dir).unwrap();
+    assert_eq!(rows.len(), 2);
+    assert!(rows.iter().all(|r| r.relative_cost == 1.0), "flat for conventional control: {rows:?}");
+    let csv = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
+    assert!(csv.starts_with("t_fail_min,total_cost,energy_kwh,flow_deviation_mean,relative_cost\n0.1,"), "{csv}");
+    for d in ["undisrupted", "t_fail_0.1min", "t_fail_0.3min"] {
+        assert!(dir.join(d).join("summary.json").exists(), "{d}");
+    }
+    let rows = experiments::sweep::disruption_sweep(&startup(), &[0.3], &central, &dir).unwrap();
+    assert!(rows[0].relative_cost > 1.0, "{rows:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
