@@ -141,9 +141,9 @@ mod tests {
         assert!(at("pump1", "valve1") && at("valve1", "valve3") && at("pump1", "pump2") && at("pump2", "valve5"));
         assert!(!at("pump1", "valve4"), "pump 2 stands between them");
         assert!(!at("valve3", "valve4"));
-        for i in 0..agents.len() {
-            for j in 0..agents.len() {
-                assert_eq!(nb[i][j], nb[j][i], "symmetric");
+        for (i, row) in nb.iter().enumerate() {
+            for (j, &x) in row.iter().enumerate() {
+                assert_eq!(x, nb[j][i], "symmetric");
             }
         }
     }

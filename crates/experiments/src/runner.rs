@@ -113,13 +113,12 @@ pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<RunResu
     run_with(scenario, &|controller, _| Ok(controller), progress)
 }
 
-/// Run `scenario`, its controller first passed through `wrap` (e.g. into a
-/// [`control::CentralUnit`]), which also gets the agents.
-pub fn run_with(
-    scenario: &Scenario,
-    wrap: &dyn Fn(Box<dyn Controller>, &Agents) -> Result<Box<dyn Controller>, RunError>,
-    progress: &mut dyn FnMut(f64),
-) -> Result<RunResult, RunError> {
+/// What a run does with its controller before it starts: nothing, or e.g. put it behind a
+/// [`control::CentralUnit`]; it also gets the agents.
+pub type Wrap = dyn Fn(Box<dyn Controller>, &Agents) -> Result<Box<dyn Controller>, RunError> + Sync;
+
+/// Run `scenario`, its controller first passed through `wrap`.
+pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64)) -> Result<RunResult, RunError> {
     let started = Instant::now();
     let net = &scenario.network;
     let agents = Agents::from_network(net, &scenario.weights);

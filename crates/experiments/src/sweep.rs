@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 
 use crate::output::{OutputError, write_outputs};
-use crate::runner::{RunError, RunResult, run_with};
+use crate::runner::{RunError, RunResult, Wrap, run_with};
 use crate::scenario::{DisruptionRecord, Scenario};
 
 /// One line of `sweep.csv`.
@@ -37,10 +37,6 @@ pub enum SweepError {
     #[error("--t-fail {0} min is not a time within the scenario")]
     BadTime(f64),
 }
-
-/// Whether runs put the controller behind a central unit.
-pub type Wrap =
-    dyn Fn(Box<dyn control::Controller>, &agents::Agents) -> Result<Box<dyn control::Controller>, RunError> + Sync;
 
 /// Run the disruption sweep and write `out/undisrupted/`, `out/t_fail_<T>min/` and
 /// `out/sweep.csv`.
