@@ -80,6 +80,17 @@ pub enum Topology {
 }
 
 impl Topology {
+    /// Hydraulic neighbours only (see [`Agents::neighbours`](crate::Agents::neighbours)).
+    pub fn hydraulic_neighbours(network: &hydraulics::Network, agents: &crate::Agents) -> Self {
+        let mut allowed = agents.neighbours(network);
+        // the central unit's row and column: nobody
+        for row in &mut allowed {
+            row.push(false);
+        }
+        allowed.push(vec![false; agents.len() + 1]);
+        Topology::Neighbours { allowed }
+    }
+
     pub fn name(&self) -> &'static str {
         match self {
             Topology::AllToAll => "all-to-all",
@@ -439,6 +450,19 @@ mod tests {
         let sigma = (p * (1.0 - p) / n as f64).sqrt();
         assert!((fraction - (1.0 - p)).abs() < 3.0 * sigma, "delivered {fraction}");
         assert_eq!(bus.stats().delivered as usize + bus.stats().dropped as usize, n);
+    }
+
+    #[test]
+    fn hydraulic_neighbours_allow_pump1_valve1_but_not_pump1_valve4() {
+        let net = hydraulics::load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml"))
+            .unwrap();
+        let agents = crate::Agents::from_network(&net, &crate::CostWeights::default());
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let mut bus = Bus::new(&ids, Topology::hydraulic_neighbours(&net, &agents), &[], 0).unwrap();
+        assert!(bus.send("pump1", "valve1", "offer", vec![]).is_ok());
+        assert!(bus.send("valve4", "pump2", "bid", vec![]).is_ok());
+        assert!(bus.send("pump1", "valve4", "offer", vec![]).is_err());
+        assert!(bus.send("pump1", CENTRAL, "offer", vec![]).is_err());
     }
 
     #[test]
