@@ -133,6 +133,8 @@ pub struct BusStats {
     pub sent_bytes: Vec<u64>,
     pub delivered: u64,
     pub dropped: u64,
+    /// Sends the topology refused (a controller that breaks its own rules shows up here).
+    pub refused: u64,
 }
 
 impl BusStats {
@@ -233,7 +235,7 @@ impl Bus {
             in_flight: BinaryHeap::new(),
             slots: Vec::new(),
             free: Vec::new(),
-            stats: BusStats { sent: vec![0; n], sent_bytes: vec![0; n], delivered: 0, dropped: 0 },
+            stats: BusStats { sent: vec![0; n], sent_bytes: vec![0; n], delivered: 0, dropped: 0, refused: 0 },
         })
     }
 
@@ -271,9 +273,16 @@ impl Bus {
 
 impl Transport for Bus {
     fn send(&mut self, from: &str, to: &str, topic: &str, payload: Vec<u8>) -> Result<(), BusError> {
-        let addr = |s: &str| self.index.get(s).copied().ok_or_else(|| BusError::UnknownAddress(s.to_string()));
-        let (a, b) = (addr(from)?, addr(to)?);
+        let (a, b) = match (self.index.get(from), self.index.get(to)) {
+            (Some(&a), Some(&b)) => (a, b),
+            (None, _) | (_, None) => {
+                self.stats.refused += 1;
+                let unknown = if self.index.contains_key(from) { to } else { from };
+                return Err(BusError::UnknownAddress(unknown.to_string()));
+            }
+        };
         if a == b || !self.allowed(a, b) {
+            self.stats.refused += 1;
             return Err(BusError::NotAllowed { from: from.into(), to: to.into(), topology: self.topology.name() });
         }
         let message = Message { from: from.into(), to: to.into(), topic: topic.into(), payload, sent_at: self.now };
@@ -481,7 +490,8 @@ mod tests {
         assert!(matches!(market.send("pump1", "valve4", "offer", vec![]), Err(BusError::NotAllowed { .. })));
         assert!(matches!(market.send("pump1", CENTRAL, "x", vec![]), Err(BusError::NotAllowed { .. })));
         assert!(matches!(market.send("nobody", "pump1", "x", vec![]), Err(BusError::UnknownAddress(_))));
-        assert_eq!(market.stats().messages(), 1, "refused messages are not counted");
+        assert_eq!(market.stats().messages(), 1, "refused messages are not counted as sent");
+        assert_eq!(market.stats().refused, 3);
     }
 
     #[test]

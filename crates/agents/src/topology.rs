@@ -80,6 +80,26 @@ impl Agents {
         groups
     }
 
+    /// Depth of each agent in the network: links from a reservoir to its component's inlet.
+    pub fn depths(&self, network: &Network) -> Vec<usize> {
+        let (_, depth) = shortest_path_tree(network);
+        self.list.iter().map(|a| depth[network.links[a.link].from]).collect()
+    }
+
+    /// For each agent, its upstream neighbours: the pump agents among its hydraulic neighbours
+    /// whose inlet lies nearer a reservoir than its own (for the booster station: pump 1 for
+    /// valves 1–3 and pump 2, pump 2 for valves 4–5, none for pump 1).
+    pub fn upstream_pumps(&self, network: &Network) -> Vec<Vec<usize>> {
+        let (depth, neighbours) = (self.depths(network), self.neighbours(network));
+        (0..self.len())
+            .map(|i| {
+                (0..self.len())
+                    .filter(|&j| neighbours[i][j] && self.list[j].kind == AgentKind::Pump && depth[j] < depth[i])
+                    .collect()
+            })
+            .collect()
+    }
+
     /// Hydraulic neighbours: two agents whose links are joined through passive links (pipes,
     /// check valves) only, without passing another agent's component.
     pub fn neighbours(&self, network: &Network) -> Vec<Vec<bool>> {
@@ -131,6 +151,18 @@ mod tests {
         let groups = agents.subsystems(&net);
         assert_eq!(ids(&groups[0]), ["pump1", "valve1", "valve2", "valve3"]);
         assert_eq!(ids(&groups[1]), ["pump2", "valve4", "valve5"]);
+    }
+
+    #[test]
+    fn upstream_neighbours_are_the_feeding_pumps() {
+        let (net, agents) = booster();
+        let up = agents.upstream_pumps(&net);
+        let ids = |i: usize| up[i].iter().map(|&j| agents.list[j].id.as_str()).collect::<Vec<_>>();
+        let at = |id: &str| agents.index(id).unwrap();
+        assert!(ids(at("pump1")).is_empty());
+        assert_eq!(ids(at("pump2")), ["pump1"]);
+        assert_eq!(ids(at("valve3")), ["pump1"]);
+        assert_eq!(ids(at("valve5")), ["pump2"]);
     }
 
     #[test]

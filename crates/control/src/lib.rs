@@ -8,12 +8,13 @@
 //!
 //! Now: the conventional strategies of paper §2.3.4 ([`conventional`]): valves under local PI
 //! flow control, pumps uncontrolled, at constant pressure or at proportional pressure, designed
-//! from the model at Q_design = S · Q_max. [`catalogue`] lists them and [`build`] makes one by
+//! from the model at Q_design = S · Q_max; and the market mechanism of §2.3.3 ([`market`]). [`catalogue`] lists them and [`build`] makes one by
 //! name, as `fluidmas controllers` and `fluidmas run` do.
 
 pub mod central;
 pub mod conventional;
 pub mod design;
+pub mod market;
 mod registry;
 
 use agents::{Action, Observation, Topology, Transport};
@@ -56,4 +57,25 @@ pub trait Controller {
     }
     /// Decide the actions of one control period.
     fn control(&mut self, input: &ControlInput, bus: &mut dyn Transport) -> ControlOutput;
+    /// What it leaves beside the run's results: files (e.g. a negotiation log) and panels for
+    /// the run's figure.
+    fn report(&self) -> ControllerReport {
+        ControllerReport::default()
+    }
+}
+
+/// Files and figure panels a controller adds to the outputs of a run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ControllerReport {
+    /// (file name, contents)
+    pub files: Vec<(String, String)>,
+    pub panels: Vec<ReportPanel>,
+}
+
+/// One panel of the run figure: lines of (time s, value) points.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReportPanel {
+    pub title: String,
+    pub y_label: String,
+    pub series: Vec<(String, Vec<(f64, f64)>)>,
 }

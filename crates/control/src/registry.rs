@@ -54,7 +54,7 @@ const SAFETY_FACTOR: ParameterInfo =
     };
 
 /// Names taken by controllers of later issues.
-const PLANNED: [&str; 6] = ["mpc", "dmpc", "optimal", "madrl-central", "madrl-partial", "market"];
+const PLANNED: [&str; 5] = ["mpc", "dmpc", "optimal", "madrl-central", "madrl-partial"];
 
 /// Every available controller with its parameters and defaults.
 pub fn catalogue() -> Vec<ControllerInfo> {
@@ -68,6 +68,38 @@ pub fn catalogue() -> Vec<ControllerInfo> {
             name: "constant-pressure",
             description: "pumps hold Δp = const designed at Q_design = S·Q_max, valves under local PI flow control",
             parameters: vec![SAFETY_FACTOR],
+        },
+        ControllerInfo {
+            name: "market",
+            description: "agents buy and sell flow guarantees from hydraulic neighbours; PI flow control, artificial scarcity",
+            parameters: vec![
+                ParameterInfo {
+                    name: "bidding_rounds",
+                    default: 1.0,
+                    description: "bidding rounds per negotiation, 1 … 5",
+                },
+                ParameterInfo {
+                    name: "scarcity",
+                    default: 0.02,
+                    description: "pumps deliver this fraction less than sold",
+                },
+                ParameterInfo { name: "n_offers", default: 20.0, description: "flow levels per pump offer" },
+                ParameterInfo {
+                    name: "negotiation_period",
+                    default: 0.5,
+                    description: "time between negotiations (s)",
+                },
+                ParameterInfo {
+                    name: "d_power",
+                    default: 1e-4,
+                    description: "price of a watt of estimated pump power",
+                },
+                ParameterInfo {
+                    name: "downstream_first",
+                    default: 1.0,
+                    description: "1: buy from downstream to upstream (rule 5), 0: upstream first (Algorithm 1's comment)",
+                },
+            ],
         },
         ControllerInfo {
             name: "proportional-pressure",
@@ -149,6 +181,38 @@ pub fn build(
             let name: &'static str = if proportional { "proportional-pressure" } else { "constant-pressure" };
             let curves = designed.into_iter().map(|(c, _)| c).collect();
             Ok(Box::new(Conventional::new(name, ctx.agents, PumpMode::Pressure { curves }, params)))
+        }
+        "market" => {
+            let p = |k: &str| get(k).unwrap_or(0.0);
+            let bad = |key: &str, rule: &str| ControlError::BadParameter {
+                controller: name.to_string(),
+                name: key.into(),
+                value: p(key),
+                rule: rule.into(),
+            };
+            let whole = |key: &str, lo: f64, hi: f64| {
+                let v = p(key);
+                if v.fract() == 0.0 && (lo..=hi).contains(&v) {
+                    Ok(v as usize)
+                } else {
+                    Err(bad(key, &format!("must be a whole number in {lo} … {hi}")))
+                }
+            };
+            let params = crate::market::MarketParams {
+                bidding_rounds: whole("bidding_rounds", 1.0, 20.0)?,
+                n_offers: whole("n_offers", 1.0, 1000.0)?,
+                scarcity: Some(p("scarcity"))
+                    .filter(|s| (0.0..0.5).contains(s))
+                    .ok_or_else(|| bad("scarcity", "must be in [0, 0.5)"))?,
+                negotiation_period: Some(p("negotiation_period"))
+                    .filter(|t| t.is_finite() && *t > 0.0)
+                    .ok_or_else(|| bad("negotiation_period", "must be a positive time (s)"))?,
+                d_power: Some(p("d_power"))
+                    .filter(|d| d.is_finite() && *d > 0.0)
+                    .ok_or_else(|| bad("d_power", "must be > 0"))?,
+                downstream_first: whole("downstream_first", 0.0, 1.0)? == 1,
+            };
+            Ok(Box::new(crate::market::Market::new(ctx.network, ctx.agents, params)))
         }
         _ => unreachable!("every catalogue entry is built above"),
     }

@@ -28,14 +28,12 @@ pub fn write_outputs(result: &RunResult, dir: &Path) -> Result<(), OutputError> 
     std::fs::create_dir_all(dir).map_err(|error| OutputError::Io { path: dir.to_path_buf(), error })?;
     write(&dir.join("timeseries.csv"), &timeseries_csv(result))?;
     write(&dir.join("summary.json"), &(serde_json::to_string_pretty(&result.summary)? + "\n"))?;
+    for (name, contents) in &result.report.files {
+        write(&dir.join(name), contents)?;
+    }
     let title = format!("{} — {}", result.summary.scenario, result.summary.controller);
-    draw_timeseries(
-        &title,
-        &result.record.time,
-        &panels(result),
-        &dir.join("timeseries.svg"),
-        &dir.join("timeseries.png"),
-    )?;
+    let span = (0.0, result.record.time.last().copied().unwrap_or(1.0));
+    draw_timeseries(&title, span, &panels(result), &dir.join("timeseries.svg"), &dir.join("timeseries.png"))?;
     Ok(())
 }
 
@@ -82,10 +80,14 @@ pub fn timeseries_csv(result: &RunResult) -> String {
 }
 
 /// The panels of the run figure: demand and supply per valve, pump speeds, valve openings,
-/// pump powers and the global cost.
+/// pump powers, the global cost, and the controller's own panels.
 fn panels(result: &RunResult) -> Vec<Panel> {
     let (agents, r) = (&result.agents, &result.record);
-    let line = |label: String, values: &Vec<f64>, reference: bool| Series { label, values: values.clone(), reference };
+    let line = |label: String, values: &Vec<f64>, reference: bool| Series {
+        label,
+        points: r.time.iter().copied().zip(values.iter().copied()).collect(),
+        reference,
+    };
     let mut panels: Vec<Panel> = agents
         .valves()
         .map(|i| {
@@ -122,5 +124,16 @@ fn panels(result: &RunResult) -> Vec<Panel> {
         y_label: "c (–)".into(),
         series: vec![line("Σ agents".into(), &r.global_cost, false)],
     });
+    panels.extend(result.report.panels.iter().map(|p| {
+        Panel {
+            title: p.title.clone(),
+            y_label: p.y_label.clone(),
+            series: p
+                .series
+                .iter()
+                .map(|(label, points)| Series { label: label.clone(), points: points.clone(), reference: false })
+                .collect(),
+        }
+    }));
     panels
 }

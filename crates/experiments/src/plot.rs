@@ -6,11 +6,11 @@ use std::sync::Once;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-/// One line of a panel.
+/// One line of a panel: (time s, value) points.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Series {
     pub label: String,
-    pub values: Vec<f64>,
+    pub points: Vec<(f64, f64)>,
     /// Drawn dashed-looking (thin, light) — for set points and demands.
     pub reference: bool,
 }
@@ -46,8 +46,14 @@ fn register_font() {
 const PANEL_HEIGHT: u32 = 190;
 const WIDTH: u32 = 1100;
 
-/// Draw `panels` over `time` to an SVG and a PNG file.
-pub fn draw_timeseries(title: &str, time: &[f64], panels: &[Panel], svg: &Path, png: &Path) -> Result<(), PlotError> {
+/// Draw `panels` over the time span `time` (first and last s) to an SVG and a PNG file.
+pub fn draw_timeseries(
+    title: &str,
+    time: (f64, f64),
+    panels: &[Panel],
+    svg: &Path,
+    png: &Path,
+) -> Result<(), PlotError> {
     register_font();
     let size = (WIDTH, 40 + PANEL_HEIGHT * panels.len() as u32);
     let err = |path: &Path| {
@@ -62,18 +68,18 @@ pub fn draw_timeseries(title: &str, time: &[f64], panels: &[Panel], svg: &Path, 
 fn draw<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     title: &str,
-    time: &[f64],
+    time: (f64, f64),
     panels: &[Panel],
 ) -> Result<(), String> {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
     root.fill(&WHITE).map_err(e)?;
     let root = root.titled(title, ("sans-serif", 22)).map_err(e)?;
-    let (t0, t1) = (time.first().copied().unwrap_or(0.0), time.last().copied().unwrap_or(1.0).max(1e-9));
+    let (t0, t1) = (time.0, time.1.max(time.0 + 1e-9));
     for (area, panel) in root.split_evenly((panels.len().max(1), 1)).iter().zip(panels) {
         let (lo, hi) = panel
             .series
             .iter()
-            .flat_map(|s| s.values.iter().copied())
+            .flat_map(|s| s.points.iter().map(|p| p.1))
             .filter(|v| v.is_finite())
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
         let (lo, hi) = if lo.is_finite() { (lo.min(0.0), hi.max(lo + 1e-6)) } else { (0.0, 1.0) };
@@ -100,7 +106,7 @@ fn draw<DB: DrawingBackend>(
                 Palette99::pick(k).to_rgba().stroke_width(if panel.series.len() > 2 { 1 } else { 2 })
             };
             chart
-                .draw_series(LineSeries::new(time.iter().zip(&s.values).map(|(&t, &v)| (t, v)), style))
+                .draw_series(LineSeries::new(s.points.iter().copied(), style))
                 .map_err(e)?
                 .label(s.label.as_str())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], style));

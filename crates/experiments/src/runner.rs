@@ -73,6 +73,8 @@ pub struct Summary {
     pub messages: u64,
     pub bytes: u64,
     pub messages_dropped: u64,
+    /// Sends the bus refused because they broke the controller's topology (should be 0).
+    pub messages_refused: u64,
     pub agent_messages: BTreeMap<String, Traffic>,
     pub timing: Timing,
 }
@@ -90,6 +92,8 @@ pub struct RunResult {
     pub agents: Agents,
     pub record: Record,
     pub summary: Summary,
+    /// What the controller adds to the outputs (e.g. the market's negotiation log).
+    pub report: control::ControllerReport,
 }
 
 /// Why a run stopped.
@@ -260,6 +264,7 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
         messages: bus.stats().messages(),
         bytes: bus.stats().bytes(),
         messages_dropped: bus.stats().dropped,
+        messages_refused: bus.stats().refused,
         agent_messages: bus
             .addresses()
             .iter()
@@ -268,7 +273,8 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
             .collect(),
         timing: Timing { wall_s: started.elapsed().as_secs_f64(), controller_compute_s: compute_total },
     };
-    Ok(RunResult { agents, record: rec, summary })
+    let report = controller.report();
+    Ok(RunResult { agents, record: rec, summary, report })
 }
 
 fn fill_demands(demands: &mut [f64], column: &[Option<usize>], row: &[f64]) {

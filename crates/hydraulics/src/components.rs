@@ -81,9 +81,14 @@ pub struct Valve {
 }
 
 impl Valve {
-    /// Flow coefficient Kv(v) (m³/h/√bar); 0 when closed.
+    /// Openings below this are closed: a plug this close to its seat passes next to nothing
+    /// (Kv < 1e-6 Kvs), and its resistance (≥ 1e12 Kvs⁻²) would leave the energy balance at the
+    /// mercy of rounding.
+    pub const MIN_OPENING: f64 = 1e-6;
+
+    /// Flow coefficient Kv(v) (m³/h/√bar); 0 when closed (v < [`Valve::MIN_OPENING`]).
     pub fn kv(&self, opening: f64) -> f64 {
-        if opening <= 0.0 {
+        if opening < Self::MIN_OPENING {
             return 0.0;
         }
         let v = opening.min(1.0);

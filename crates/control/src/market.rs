@@ -1,0 +1,430 @@
+//! The market mechanism (paper §2.3.3): agents buy and sell volume-flow guarantees, talking only
+//! to hydraulic neighbours through the bus; no system model, simple rules, every decision
+//! written to a negotiation log.
+//!
+//! Every negotiation period a round (paper Algorithm 1) starts from nothing sold: agents with a
+//! demand buy in order — **downstream first** by default (the paper's rule 5; its Algorithm 1's
+//! comment says upstream first, which starves the upper zone: a pump would buy before it has
+//! sold; both orders are available as `downstream_first` = 1 / 0). A buyer's budget is the cost of
+//! not meeting its goal, λ_valve · Q_demand² for a valve, and what it has earned for a pump. It
+//! asks its upstream neighbours for offers and buys the cheapest that covers its remaining demand
+//! within budget, else the largest it can afford; `bidding_rounds` repeat this for what is left.
+//! A pump asked for offers (Algorithm 2) prices flow levels j · Q_max / n_offers and the flow
+//! asked for: its own cost d_power · P_est at the total it would then deliver, P_est from the
+//! system curve l_est = Δp/Q² through its measured operating point, the speed that gives that
+//! pressure (a quadratic) and the power curve; plus what it would pay upstream for that flow
+//! (pump 2 buys from pump 1); minus what it has already earned in this round. Flows it could
+//! not deliver at n_max, or not buy upstream, get no offer.
+//!
+//! Between rounds the local PI loops drive each valve to what it bought and each pump to what it
+//! sold less the artificial scarcity, so that valves open fully instead of throttling against
+//! the pump.
+
+use std::fmt::Write as _;
+
+use agents::bus::{decode_values, encode_values};
+use agents::{Action, AgentKind, Agents, Topology, Transport};
+use hydraulics::{LinkKind, Network, Pump};
+
+use crate::{ControlInput, ControlOutput, Controller, ControllerReport, ReportPanel};
+
+/// Parameters of the market (`fluidmas run --controller market --param …`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MarketParams {
+    /// Bidding rounds per negotiation.
+    pub bidding_rounds: usize,
+    /// Artificial scarcity: pumps deliver this fraction less than they sold.
+    pub scarcity: f64,
+    /// Flow levels a pump offers.
+    pub n_offers: usize,
+    /// Time between negotiations (s).
+    pub negotiation_period: f64,
+    /// Price of a watt of estimated pump power (1/W).
+    pub d_power: f64,
+    /// Buying order: downstream first (true) or upstream first.
+    pub downstream_first: bool,
+}
+
+impl Default for MarketParams {
+    fn default() -> Self {
+        MarketParams {
+            bidding_rounds: 1,
+            scarcity: 0.02,
+            n_offers: 20,
+            negotiation_period: 0.5,
+            d_power: 1e-4,
+            downstream_first: true,
+        }
+    }
+}
+
+/// Operating points below this flow (m³/h) are taken as "no operating point yet".
+const NO_FLOW: f64 = 0.05;
+/// Demands below this (m³/h) are met.
+const MET: f64 = 1e-9;
+
+/// One offer: a flow guarantee (m³/h) and its price.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Offer {
+    pub flow: f64,
+    pub price: f64,
+}
+
+/// What a pump agent knows of itself: its curves (its own data sheet) and its measured state.
+#[derive(Debug, Clone)]
+struct PumpSelf {
+    pump: Pump,
+    /// Largest flow it would offer: its flow at n_max against no head (m³/h).
+    q_max: f64,
+}
+
+/// The market controller.
+pub struct Market {
+    params: MarketParams,
+    topology: Topology,
+    valve_weight: Vec<f64>,
+    ids: Vec<String>,
+    kinds: Vec<AgentKind>,
+    order: Vec<usize>,
+    upstream: Vec<Vec<usize>>,
+    pumps: Vec<Option<PumpSelf>>,
+    next_round: f64,
+    // State of the current round, per agent.
+    sold: Vec<f64>,
+    earned: Vec<f64>,
+    bought: Vec<f64>,
+    spent: Vec<f64>,
+    // The operating point each pump measured at the start of the round.
+    operating: Vec<(f64, f64)>,
+    round: u64,
+    log: String,
+    sold_series: Vec<Vec<(f64, f64)>>,
+    price_series: Vec<(f64, f64)>,
+}
+
+impl Market {
+    pub fn new(network: &Network, agents: &Agents, params: MarketParams) -> Self {
+        let n = agents.len();
+        let depth = agents.depths(network);
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by_key(|&i| (std::cmp::Reverse(depth[i]), i));
+        if !params.downstream_first {
+            order.reverse();
+        }
+        let pumps = agents
+            .list
+            .iter()
+            .map(|a| match &network.links[a.link].kind {
+                LinkKind::Pump(p) => {
+                    let [a1, a2, a3] = p.alpha;
+                    let n = p.speed_max;
+                    let q_max = (-a2 * n - ((a2 * n).powi(2) - 4.0 * a1 * a3 * n * n).sqrt()) / (2.0 * a1);
+                    Some(PumpSelf { pump: p.clone(), q_max })
+                }
+                _ => None,
+            })
+            .collect();
+        Market {
+            params,
+            topology: Topology::hydraulic_neighbours(network, agents),
+            valve_weight: agents.list.iter().map(|a| a.weight).collect(),
+            ids: agents.list.iter().map(|a| a.id.clone()).collect(),
+            kinds: agents.list.iter().map(|a| a.kind).collect(),
+            order,
+            upstream: agents.upstream_pumps(network),
+            pumps,
+            next_round: 0.0,
+            sold: vec![0.0; n],
+            earned: vec![0.0; n],
+            bought: vec![0.0; n],
+            spent: vec![0.0; n],
+            operating: vec![(0.0, 0.0); n],
+            round: 0,
+            log: String::from("time_s,round,bidding_round,buyer,seller,flow_m3h,price,budget,accepted\n"),
+            sold_series: vec![Vec::new(); n],
+            price_series: Vec::new(),
+        }
+    }
+
+    /// Individual cost b_ind = d_power · P_est of pump agent `i` delivering `total` (m³/h) in
+    /// all, by the rule-based estimate from its operating point; `None` if out of its reach.
+    fn individual_cost(&self, i: usize, total: f64) -> Option<f64> {
+        let me = self.pumps[i].as_ref()?;
+        let p = &me.pump;
+        let [a1, a2, a3] = p.alpha;
+        let (q, dp) = self.operating[i];
+        // The pressure the offered total needs: on the system curve l_est = Δp/Q² through the
+        // measured operating point (Eq. 5); without one (a stopped pump, or one against closed
+        // valves) the curve is unknown, and the pump assumes it must keep its present pressure.
+        let known = q >= NO_FLOW;
+        let needed = if known { dp.max(0.0) / (q * q) * total * total } else { dp.max(0.0) };
+        // α3 n² + α2 Q n + α1 Q² = needed
+        let (b, c) = (a2 * total, a1 * total * total - needed);
+        let disc = b * b - 4.0 * a3 * c;
+        if disc < 0.0 {
+            return None;
+        }
+        let n_est = ((-b + disc.sqrt()) / (2.0 * a3)).max(p.speed_min);
+        if n_est > p.speed_max + 1e-12 && known {
+            return None; // out of reach on the estimated system curve
+        }
+        let n_est = n_est.min(p.speed_max);
+        let [b1, b2, b3, b4, b5] = p.beta;
+        let power =
+            b1 * total.powi(3) + b2 * total * total * n_est + b3 * total * n_est * n_est + b4 * n_est.powi(3) + b5;
+        Some(self.params.d_power * power.max(p.power_min))
+    }
+
+    /// Pump agent `i`'s offers for the flows `wanted` and its own levels (Algorithm 2), after
+    /// asking its upstream neighbours through the bus.
+    fn offers(&mut self, i: usize, wanted: &[f64], time: f64, bus: &mut dyn Transport) -> Vec<Offer> {
+        let Some(q_max) = self.pumps[i].as_ref().map(|p| p.q_max) else { return Vec::new() };
+        let levels = self.params.n_offers.max(1);
+        let mut flows: Vec<f64> = (1..=levels).map(|j| j as f64 * q_max / levels as f64).collect();
+        flows.extend(wanted.iter().copied().filter(|&q| q > MET && q <= q_max));
+        flows.sort_by(f64::total_cmp);
+        flows.dedup();
+        let upstream = self.upstream[i].clone();
+        let from_upstream: Option<Vec<(usize, Offer)>> = if upstream.is_empty() {
+            None
+        } else {
+            Some(self.collect_offers(i, &upstream, &flows, f64::INFINITY, time, bus))
+        };
+        // More flow never costs less: the power polynomial can fall at high flow for a fixed
+        // speed, so the price is the running maximum over the flows.
+        let mut floor: f64 = 0.0;
+        flows
+            .into_iter()
+            .filter_map(|q| {
+                let own = self.individual_cost(i, self.sold[i] + q)?;
+                let purchase = match &from_upstream {
+                    None => 0.0,
+                    Some(o) => cheapest_covering(o, q, f64::INFINITY)?.price,
+                };
+                floor = floor.max(own + purchase - self.earned[i]).max(0.0);
+                Some(Offer { flow: q, price: floor })
+            })
+            .collect()
+    }
+
+    /// Buyer `b` asks each of `sellers` for offers covering `wanted` over the bus; the sellers'
+    /// answers as they arrive.
+    fn collect_offers(
+        &mut self,
+        b: usize,
+        sellers: &[usize],
+        wanted: &[f64],
+        budget: f64,
+        time: f64,
+        bus: &mut dyn Transport,
+    ) -> Vec<(usize, Offer)> {
+        let mut all = Vec::new();
+        for &s in sellers {
+            let mut request = vec![self.round as f64];
+            request.extend_from_slice(wanted);
+            if bus.send(&self.ids[b], &self.ids[s], "request", encode_values(&request)).is_err() {
+                continue; // not a neighbour: the topology is derived so that this does not happen
+            }
+            // Seller side: answer the requests that reached it.
+            for m in bus.receive(&self.ids[s]) {
+                let Some(v) = decode_values(&m.payload) else { continue };
+                if m.topic != "request" || v.first() != Some(&(self.round as f64)) {
+                    continue;
+                }
+                let offers = self.offers(s, &v[1..], time, bus);
+                let flat: Vec<f64> =
+                    std::iter::once(self.round as f64).chain(offers.iter().flat_map(|o| [o.flow, o.price])).collect();
+                let _ = bus.send(&self.ids[s], &m.from, "offers", encode_values(&flat));
+            }
+            // Buyer side: the offers that came back.
+            for m in bus.receive(&self.ids[b]) {
+                let Some(v) = decode_values(&m.payload) else { continue };
+                if m.topic != "offers" || v.first() != Some(&(self.round as f64)) {
+                    continue;
+                }
+                for pair in v[1..].chunks_exact(2) {
+                    let offer = Offer { flow: pair[0], price: pair[1] };
+                    let _ = writeln!(
+                        self.log,
+                        "{time},{},,{},{},{:.6},{:.9},{:.9},0",
+                        self.round, self.ids[b], m.from, offer.flow, offer.price, budget
+                    );
+                    all.push((s, offer));
+                }
+            }
+        }
+        all
+    }
+
+    /// One negotiation round (Algorithm 1) at `time`.
+    fn negotiate(&mut self, input: &ControlInput, bus: &mut dyn Transport) {
+        self.round += 1;
+        let time = input.time;
+        for v in [&mut self.sold, &mut self.earned, &mut self.bought, &mut self.spent] {
+            v.fill(0.0);
+        }
+        for (i, o) in input.observations.iter().enumerate() {
+            self.operating[i] = (o.flow, o.pressure_difference);
+        }
+        for bidding in 1..=self.params.bidding_rounds.max(1) {
+            for k in 0..self.order.len() {
+                let i = self.order[k];
+                let goal = match self.kinds[i] {
+                    AgentKind::Valve => input.demands[i],
+                    AgentKind::Pump => self.sold[i],
+                };
+                let remaining = goal - self.bought[i];
+                if remaining <= MET || self.upstream[i].is_empty() {
+                    continue;
+                }
+                let budget = match self.kinds[i] {
+                    // the cost of not meeting its goal at all, less what it has paid already
+                    AgentKind::Valve => self.valve_weight[i] * goal * goal - self.spent[i],
+                    // a pump passes on what it was paid
+                    AgentKind::Pump => self.earned[i] - self.spent[i] + 1e-12,
+                };
+                let sellers = self.upstream[i].clone();
+                let offers = self.collect_offers(i, &sellers, &[remaining], budget, time, bus);
+                let Some((seller, offer)) = best_offer(&offers, remaining, budget) else { continue };
+                let accept = encode_values(&[self.round as f64, offer.flow, offer.price]);
+                if bus.send(&self.ids[i], &self.ids[seller], "accept", accept).is_err() {
+                    continue;
+                }
+                self.bought[i] += offer.flow;
+                self.spent[i] += offer.price;
+                let _ = writeln!(
+                    self.log,
+                    "{time},{},{bidding},{},{},{:.6},{:.9},{:.9},1",
+                    self.round, self.ids[i], self.ids[seller], offer.flow, offer.price, budget
+                );
+                // Seller side: book the sale if the acceptance reached it.
+                for m in bus.receive(&self.ids[seller]) {
+                    let Some(v) = decode_values(&m.payload) else { continue };
+                    if m.topic == "accept" && v.len() == 3 && v[0] == self.round as f64 {
+                        self.sold[seller] += v[1];
+                        self.earned[seller] += v[2];
+                    }
+                }
+            }
+        }
+        for i in 0..self.ids.len() {
+            if self.kinds[i] == AgentKind::Pump {
+                self.sold_series[i].push((time, self.sold[i]));
+            }
+        }
+        let paid: f64 = (0..self.ids.len()).filter(|&i| self.kinds[i] == AgentKind::Valve).map(|i| self.spent[i]).sum();
+        self.price_series.push((time, paid));
+    }
+}
+
+/// The cheapest offer that covers `need` within `budget`, else the largest one within budget.
+fn best_offer(offers: &[(usize, Offer)], need: f64, budget: f64) -> Option<(usize, Offer)> {
+    let affordable = offers.iter().filter(|(_, o)| o.price <= budget);
+    let covering = affordable
+        .clone()
+        .filter(|(_, o)| o.flow >= need - MET)
+        .min_by(|a, b| a.1.price.total_cmp(&b.1.price).then(a.1.flow.total_cmp(&b.1.flow)));
+    covering.or_else(|| affordable.max_by(|a, b| a.1.flow.total_cmp(&b.1.flow))).copied()
+}
+
+/// The cheapest offer of at least `flow` within `budget`.
+fn cheapest_covering(offers: &[(usize, Offer)], flow: f64, budget: f64) -> Option<Offer> {
+    offers
+        .iter()
+        .filter(|(_, o)| o.flow >= flow - MET && o.price <= budget)
+        .min_by(|a, b| a.1.price.total_cmp(&b.1.price))
+        .map(|&(_, o)| o)
+}
+
+impl Controller for Market {
+    fn name(&self) -> &str {
+        "market"
+    }
+
+    fn parameters(&self) -> Vec<(String, f64)> {
+        let p = &self.params;
+        vec![
+            ("bidding_rounds".into(), p.bidding_rounds as f64),
+            ("scarcity".into(), p.scarcity),
+            ("n_offers".into(), p.n_offers as f64),
+            ("negotiation_period".into(), p.negotiation_period),
+            ("d_power".into(), p.d_power),
+            ("downstream_first".into(), if p.downstream_first { 1.0 } else { 0.0 }),
+        ]
+    }
+
+    fn topology(&self) -> Topology {
+        self.topology.clone()
+    }
+
+    fn control(&mut self, input: &ControlInput, bus: &mut dyn Transport) -> ControlOutput {
+        if input.time + 1e-9 < self.next_round {
+            return ControlOutput { actions: vec![Action::Hold; self.ids.len()] };
+        }
+        self.next_round = input.time + self.params.negotiation_period;
+        self.negotiate(input, bus);
+        let actions = (0..self.ids.len())
+            .map(|i| match self.kinds[i] {
+                AgentKind::Valve => Action::Flow(self.bought[i]),
+                AgentKind::Pump => Action::Flow(self.sold[i] * (1.0 - self.params.scarcity)),
+            })
+            .collect();
+        ControlOutput { actions }
+    }
+
+    fn report(&self) -> ControllerReport {
+        let series = (0..self.ids.len())
+            .filter(|&i| self.kinds[i] == AgentKind::Pump)
+            .map(|i| (self.ids[i].clone(), self.sold_series[i].clone()))
+            .collect();
+        ControllerReport {
+            files: vec![("negotiation.csv".into(), self.log.clone())],
+            panels: vec![
+                ReportPanel {
+                    title: "market: flow guarantees sold per pump".into(),
+                    y_label: "Q (m³/h)".into(),
+                    series,
+                },
+                ReportPanel {
+                    title: "market: paid by the valves per round".into(),
+                    y_label: "price (–)".into(),
+                    series: vec![("Σ valves".into(), self.price_series.clone())],
+                },
+            ],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::{Bus, CostWeights, Observation};
+
+    fn setup() -> (Network, Agents) {
+        let net =
+            hydraulics::load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml"))
+                .unwrap();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        (net, agents)
+    }
+
+    #[test]
+    fn pump_offers_rise_with_the_offered_flow() {
+        let (net, agents) = setup();
+        let mut m = Market::new(&net, &agents, MarketParams::default());
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let mut bus = Bus::new(&ids, m.topology(), &[], 0).unwrap();
+        let p1 = agents.index("pump1").unwrap();
+        for (q, dp) in [(0.0, 0.0), (0.0, 0.8), (2.0, 0.3)] {
+            m.operating[p1] = (q, dp);
+            let offers = m.offers(p1, &[0.5], 0.0, &mut bus);
+            eprintln!("{q} {dp}: {offers:?}");
+            assert!(!offers.is_empty(), "operating point ({q}, {dp})");
+            for w in offers.windows(2) {
+                assert!(w[1].flow > w[0].flow && w[1].price >= w[0].price, "{w:?}");
+            }
+            assert!(offers.iter().any(|o| (o.flow - 0.5).abs() < 1e-12), "an offer for exactly what was asked");
+        }
+        let _ = Observation::default();
+    }
+}
