@@ -43,6 +43,8 @@ pub struct MarketParams {
     pub d_power: f64,
     /// Buying order: downstream first (true) or upstream first.
     pub downstream_first: bool,
+    /// Keep the negotiation log (every offer and purchase).
+    pub log: bool,
 }
 
 impl Default for MarketParams {
@@ -54,6 +56,7 @@ impl Default for MarketParams {
             negotiation_period: 0.5,
             d_power: 1e-4,
             downstream_first: true,
+            log: true,
         }
     }
 }
@@ -78,6 +81,19 @@ struct PumpSelf {
     q_max: f64,
 }
 
+/// One line of the negotiation log.
+#[derive(Debug, Clone, Copy)]
+struct LogRow {
+    time: f64,
+    round: u64,
+    /// 0 for an offer seen, else the bidding round of a purchase.
+    bidding: usize,
+    buyer: usize,
+    seller: usize,
+    offer: Offer,
+    budget: f64,
+}
+
 /// The market controller.
 pub struct Market {
     params: MarketParams,
@@ -97,7 +113,8 @@ pub struct Market {
     // The operating point each pump measured at the start of the round.
     operating: Vec<(f64, f64)>,
     round: u64,
-    log: String,
+    /// Every offer seen and every purchase made, formatted only for the report.
+    log: Vec<LogRow>,
     sold_series: Vec<Vec<(f64, f64)>>,
     price_series: Vec<(f64, f64)>,
 }
@@ -140,7 +157,7 @@ impl Market {
             spent: vec![0.0; n],
             operating: vec![(0.0, 0.0); n],
             round: 0,
-            log: String::from("time_s,round,bidding_round,buyer,seller,flow_m3h,price,budget,accepted\n"),
+            log: Vec::new(),
             sold_series: vec![Vec::new(); n],
             price_series: Vec::new(),
         }
@@ -244,11 +261,17 @@ impl Market {
                 }
                 for pair in v[1..].chunks_exact(2) {
                     let offer = Offer { flow: pair[0], price: pair[1] };
-                    let _ = writeln!(
-                        self.log,
-                        "{time},{},,{},{},{:.6},{:.9},{:.9},0",
-                        self.round, self.ids[b], m.from, offer.flow, offer.price, budget
-                    );
+                    if self.params.log {
+                        self.log.push(LogRow {
+                            time,
+                            round: self.round,
+                            bidding: 0,
+                            buyer: b,
+                            seller: s,
+                            offer,
+                            budget,
+                        });
+                    }
                     all.push((s, offer));
                 }
             }
@@ -292,11 +315,9 @@ impl Market {
                 }
                 self.bought[i] += offer.flow;
                 self.spent[i] += offer.price;
-                let _ = writeln!(
-                    self.log,
-                    "{time},{},{bidding},{},{},{:.6},{:.9},{:.9},1",
-                    self.round, self.ids[i], self.ids[seller], offer.flow, offer.price, budget
-                );
+                if self.params.log {
+                    self.log.push(LogRow { time, round: self.round, bidding, buyer: i, seller, offer, budget });
+                }
                 // Seller side: book the sale if the acceptance reached it.
                 for m in bus.receive(&self.ids[seller]) {
                     let Some(v) = decode_values(&m.payload) else { continue };
@@ -377,8 +398,25 @@ impl Controller for Market {
             .filter(|&i| self.kinds[i] == AgentKind::Pump)
             .map(|i| (self.ids[i].clone(), self.sold_series[i].clone()))
             .collect();
+        let mut log = String::from("time_s,round,bidding_round,buyer,seller,flow_m3h,price,budget,accepted\n");
+        for r in &self.log {
+            // bidding 0: an offer seen; 1, 2, …: the purchase of that bidding round
+            let bidding = if r.bidding == 0 { String::new() } else { r.bidding.to_string() };
+            let _ = writeln!(
+                log,
+                "{},{},{bidding},{},{},{:.6},{:.9},{:.9},{}",
+                r.time,
+                r.round,
+                self.ids[r.buyer],
+                self.ids[r.seller],
+                r.offer.flow,
+                r.offer.price,
+                r.budget,
+                u8::from(r.bidding > 0)
+            );
+        }
         ControllerReport {
-            files: vec![("negotiation.csv".into(), self.log.clone())],
+            files: vec![("negotiation.csv".into(), log)],
             panels: vec![
                 ReportPanel {
                     title: "market: flow guarantees sold per pump".into(),

@@ -211,6 +211,7 @@ pub fn build(
                     .filter(|d| d.is_finite() && *d > 0.0)
                     .ok_or_else(|| bad("d_power", "must be > 0"))?,
                 downstream_first: whole("downstream_first", 0.0, 1.0)? == 1,
+                log: true,
             };
             Ok(Box::new(crate::market::Market::new(ctx.network, ctx.agents, params)))
         }
