@@ -82,7 +82,8 @@ fn draw<DB: DrawingBackend>(
             .flat_map(|s| s.points.iter().map(|p| p.1))
             .filter(|v| v.is_finite())
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
-        let (lo, hi) = if lo.is_finite() { (lo.min(0.0), hi.max(lo + 1e-6)) } else { (0.0, 1.0) };
+        let (lo, hi) = if lo.is_finite() { (lo.min(0.0), hi) } else { (0.0, 1.0) };
+        let hi = if hi - lo < 1e-9 { lo + 1.0 } else { hi }; // a flat line: a unit range, not rounding noise
         let pad = 0.05 * (hi - lo);
         let mut chart = ChartBuilder::on(area)
             .caption(&panel.title, ("sans-serif", 15))
