@@ -101,12 +101,12 @@ fn run_writes_its_outputs_and_controllers_lists_them() {
 
     let list = fluidmas(&["controllers"]);
     let text = String::from_utf8_lossy(&list.stdout);
-    for name in ["uncontrolled", "constant-pressure", "proportional-pressure", "safety_factor"] {
+    for name in ["uncontrolled", "constant-pressure", "proportional-pressure", "safety_factor", "market", "scarcity"] {
         assert!(text.contains(name), "{name} missing from:\n{text}");
     }
-    let bad = fluidmas(&["run", scenario, "--controller", "market", "--out", "/tmp/never"]);
+    let bad = fluidmas(&["run", scenario, "--controller", "mpc", "--out", "/tmp/never"]);
     let err = String::from_utf8_lossy(&bad.stderr);
-    assert!(!bad.status.success() && err.contains("market") && err.contains("controller"), "{err}");
+    assert!(!bad.status.success() && err.contains("mpc") && err.contains("controller"), "{err}");
     let bad = fluidmas(&["run", scenario, "--param", "gain=2", "--out", "/tmp/never"]);
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success() && err.contains("gain") && err.contains("safety_factor"), "{err}");
