@@ -107,7 +107,7 @@ fn draw<DB: DrawingBackend>(
                 Palette99::pick(k).to_rgba().stroke_width(if panel.series.len() > 2 { 1 } else { 2 })
             };
             chart
-                .draw_series(LineSeries::new(s.points.iter().copied(), style))
+                .draw_series(LineSeries::new(envelope(&s.points, WIDTH as usize), style))
                 .map_err(e)?
                 .label(s.label.as_str())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], style));
@@ -123,4 +123,44 @@ fn draw<DB: DrawingBackend>(
     }
     root.present().map_err(e)?;
     Ok(())
+}
+
+/// At most about 2 · `buckets` points with the same look: each bucket of consecutive points is
+/// replaced by its lowest and highest, in time order (a line plot cannot show more than a few
+/// points per pixel column, and drawing them all is most of the cost of a figure).
+fn envelope(points: &[(f64, f64)], buckets: usize) -> Vec<(f64, f64)> {
+    let per = points.len().div_ceil(buckets.max(1));
+    if per <= 2 {
+        return points.to_vec();
+    }
+    let mut out = Vec::with_capacity(2 * buckets);
+    for chunk in points.chunks(per) {
+        let lo = chunk.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1));
+        let hi = chunk.iter().copied().max_by(|a, b| a.1.total_cmp(&b.1));
+        if let (Some(lo), Some(hi)) = (lo, hi) {
+            if lo.0 <= hi.0 {
+                out.extend([lo, hi]);
+            } else {
+                out.extend([hi, lo]);
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_envelope_keeps_extremes_and_order() {
+        let pts: Vec<(f64, f64)> = (0..10_000).map(|k| (k as f64, ((k * 7919) % 101) as f64)).collect();
+        let e = envelope(&pts, 1000);
+        assert!(e.len() <= 2000);
+        assert!(e.windows(2).all(|w| w[0].0 <= w[1].0), "time order");
+        let max = e.iter().map(|p| p.1).fold(f64::MIN, f64::max);
+        let min = e.iter().map(|p| p.1).fold(f64::MAX, f64::min);
+        assert_eq!((min, max), (0.0, 100.0));
+        assert_eq!(envelope(&pts[..50], 1000), pts[..50].to_vec());
+    }
 }

@@ -268,13 +268,23 @@ impl Solver {
             // A convex combination of two mass-balanced states balances mass too.
             // (A status change leaves mass unbalanced; the step after it is taken in full.)
             let step = if iteration < opts.damp_after || status_changed { 1.0 } else { opts.damping };
-            for (k, link) in network.links.iter().enumerate() {
-                let head = |node: usize| self.unknown[node].map_or(state.heads[node], |j| self.rhs[j]);
-                let full = self.constant[k] + self.conductance[k] * (head(link.from) - head(link.to));
-                state.flows[k] += step * (full - state.flows[k]);
-            }
-            for (j, &node) in self.junction_of.iter().enumerate() {
-                state.heads[node] += step * (self.rhs[j] - state.heads[node]);
+            if step == 1.0 {
+                for (j, &node) in self.junction_of.iter().enumerate() {
+                    state.heads[node] = self.rhs[j];
+                }
+                for (k, link) in network.links.iter().enumerate() {
+                    let dh = state.heads[link.from] - state.heads[link.to];
+                    state.flows[k] = self.constant[k] + self.conductance[k] * dh;
+                }
+            } else {
+                for (k, link) in network.links.iter().enumerate() {
+                    let head = |node: usize| self.unknown[node].map_or(state.heads[node], |j| self.rhs[j]);
+                    let full = self.constant[k] + self.conductance[k] * (head(link.from) - head(link.to));
+                    state.flows[k] += step * (full - state.flows[k]);
+                }
+                for (j, &node) in self.junction_of.iter().enumerate() {
+                    state.heads[node] += step * (self.rhs[j] - state.heads[node]);
+                }
             }
             if !state.flows.iter().chain(&state.heads).all(|x| x.is_finite()) {
                 return Err(SolveError::NotConverged { iterations: iteration + 1, residual: f64::INFINITY });
