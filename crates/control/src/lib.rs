@@ -15,6 +15,7 @@ pub mod central;
 pub mod conventional;
 pub mod design;
 pub mod market;
+pub mod optimal;
 mod registry;
 
 use agents::{Action, Observation, Topology, Transport};

@@ -54,7 +54,7 @@ const SAFETY_FACTOR: ParameterInfo =
     };
 
 /// Names taken by controllers of later issues.
-const PLANNED: [&str; 5] = ["mpc", "dmpc", "optimal", "madrl-central", "madrl-partial"];
+const PLANNED: [&str; 4] = ["mpc", "dmpc", "madrl-central", "madrl-partial"];
 
 /// Every available controller with its parameters and defaults.
 pub fn catalogue() -> Vec<ControllerInfo> {
@@ -68,6 +68,11 @@ pub fn catalogue() -> Vec<ControllerInfo> {
             name: "constant-pressure",
             description: "pumps hold Δp = const designed at Q_design = S·Q_max, valves under local PI flow control",
             parameters: vec![SAFETY_FACTOR],
+        },
+        ControllerInfo {
+            name: "optimal",
+            description: "benchmark: the steady-state optimum of the global cost on the exact model, every pump on/off pattern",
+            parameters: vec![],
         },
         ControllerInfo {
             name: "market",
@@ -182,6 +187,7 @@ pub fn build(
             let curves = designed.into_iter().map(|(c, _)| c).collect();
             Ok(Box::new(Conventional::new(name, ctx.agents, PumpMode::Pressure { curves }, params)))
         }
+        "optimal" => Ok(Box::new(crate::optimal::Optimal::new(ctx.network, ctx.agents))),
         "market" => {
             let p = |k: &str| get(k).unwrap_or(0.0);
             let bad = |key: &str, rule: &str| ControlError::BadParameter {

@@ -105,3 +105,17 @@ fn end_to_end_outputs_are_consistent_and_deterministic() {
     assert_eq!(strip(&a), strip(&b), "time series identical apart from compute time");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn end_to_end_optimal_has_the_lowest_cost_on_the_day_profile() {
+    let day = |controller: &str| {
+        let s = Scenario::load(data("scenarios/day30min.toml")).unwrap().with_controller(controller, &[]).unwrap();
+        run(&s, &mut |_| {}).unwrap().summary
+    };
+    let optimal = day("optimal");
+    for other in ["uncontrolled", "constant-pressure", "proportional-pressure", "market"] {
+        let s = day(other);
+        assert!(optimal.total_cost < s.total_cost, "optimal {} vs {other} {}", optimal.total_cost, s.total_cost);
+        assert!(optimal.energy_kwh < s.energy_kwh, "optimal {} kWh vs {other} {}", optimal.energy_kwh, s.energy_kwh);
+    }
+}

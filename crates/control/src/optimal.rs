@@ -1,0 +1,321 @@
+//! The optimal benchmark (new, not in the paper): every control period, the steady state that
+//! minimises the global cost Σ c_i for the present demands, on the exact hydraulic model — every
+//! on/off pattern of the pumps, from more than one start each. It is the floor against which the
+//! other controllers are measured: no controller acting through the same actuators can do better
+//! in steady state.
+//!
+//! For a pattern, the cost is a sum of squares, Σ r_i² with r = √λ_valve (Q_i − Q_demand,i) for
+//! valves and √λ_pump (P − P_min)/P_max for running pumps, over the box n ∈ [n_min, n_max] (pumps
+//! on), v ∈ [0, 1]; it is minimised by a projected Levenberg–Marquardt method with a
+//! forward-difference Jacobian, each residual one steady solve (warm-started). Hand-written: the
+//! problem is 7 variables and small, and a dense 7 × 7 solve per step is all it needs.
+
+use agents::{Action, AgentKind, Agents, pump_cost, valve_cost};
+use hydraulics::{HydraulicState, LinkKind, Network, Solver};
+
+use crate::{ControlInput, ControlOutput, Controller};
+
+/// The optimal benchmark controller.
+pub struct Optimal {
+    network: Network,
+    solver: Solver,
+    state: HydraulicState,
+    settings: Vec<f64>,
+    links: Vec<usize>,
+    kinds: Vec<AgentKind>,
+    weights: Vec<f64>,
+    power_min: Vec<f64>,
+    power_max: Vec<f64>,
+    bounds: Vec<(f64, f64)>,
+    /// The best command vector found last period (warm start), and its pump pattern.
+    last: Vec<f64>,
+    /// Evaluations of the last period.
+    pub evaluations: usize,
+}
+
+const MAX_ITERATIONS: usize = 40;
+/// Quasi-random start points per pump pattern, and local searches from the best of all starts.
+const SAMPLES: usize = 16;
+const LOCAL_SEARCHES: usize = 2;
+const PRIMES: [usize; 8] = [2, 3, 5, 7, 11, 13, 17, 19];
+
+/// The k-th element of the van der Corput sequence in `base`, in (0, 1).
+fn halton(mut k: usize, base: usize) -> f64 {
+    let (mut x, mut f) = (0.0, 1.0);
+    while k > 0 {
+        f /= base as f64;
+        x += f * (k % base) as f64;
+        k /= base;
+    }
+    x
+}
+const FD_STEP: f64 = 1e-5;
+
+impl Optimal {
+    pub fn new(network: &Network, agents: &Agents) -> Self {
+        let bounds = agents
+            .list
+            .iter()
+            .map(|a| match &network.links[a.link].kind {
+                LinkKind::Pump(p) => (p.speed_min.max(1e-3), p.speed_max),
+                _ => (0.0, 1.0),
+            })
+            .collect();
+        let mut solver = Solver::new(network);
+        let settings = network.initial_settings();
+        let mut state = HydraulicState::cold(network);
+        let _ = solver.solve_steady(network, &settings, &mut state);
+        Optimal {
+            network: network.clone(),
+            solver,
+            state,
+            settings,
+            links: agents.list.iter().map(|a| a.link).collect(),
+            kinds: agents.list.iter().map(|a| a.kind).collect(),
+            weights: agents.list.iter().map(|a| a.weight).collect(),
+            power_min: agents.list.iter().map(|a| a.power_min).collect(),
+            power_max: agents.list.iter().map(|a| a.power_max).collect(),
+            bounds,
+            last: agents.list.iter().map(|a| if a.kind == AgentKind::Pump { 0.7 } else { 0.5 }).collect(),
+            evaluations: 0,
+        }
+    }
+
+    /// The global cost of commands `u` (one per agent; a pump at 0 is off) for `demands`, from
+    /// the exact steady state; infinite where the solver fails.
+    pub fn global_cost(&mut self, u: &[f64], demands: &[f64]) -> f64 {
+        let mut r = vec![0.0; u.len()];
+        if self.residuals(u, demands, &mut r) { r.iter().map(|x| x * x).sum() } else { f64::INFINITY }
+    }
+
+    /// The residuals r (Σ r² = global cost); false if the steady state cannot be found.
+    fn residuals(&mut self, u: &[f64], demands: &[f64], r: &mut [f64]) -> bool {
+        self.evaluations += 1;
+        for (&link, &x) in self.links.iter().zip(u) {
+            self.settings[link] = x;
+        }
+        let mut trial = self.state.clone();
+        if self.solver.solve_steady(&self.network, &self.settings, &mut trial).is_err() {
+            return false;
+        }
+        for (i, &link) in self.links.iter().enumerate() {
+            let q = trial.flows[link];
+            r[i] = match (self.kinds[i], &self.network.links[link].kind) {
+                (AgentKind::Pump, LinkKind::Pump(p)) => {
+                    pump_cost(self.weights[i], p.pump_power(q, u[i]), self.power_min[i], self.power_max[i]).sqrt()
+                }
+                _ => valve_cost(self.weights[i], demands[i], q).sqrt() * (q - demands[i]).signum(),
+            };
+        }
+        self.state = trial;
+        true
+    }
+
+    /// Projected Levenberg–Marquardt from `u` with the pumps of `off` held at 0.
+    fn minimise(&mut self, mut u: Vec<f64>, off: &[bool], demands: &[f64]) -> (Vec<f64>, f64) {
+        let n = u.len();
+        let free: Vec<usize> = (0..n).filter(|&i| !off[i]).collect();
+        for i in 0..n {
+            u[i] = if off[i] { 0.0 } else { u[i].clamp(self.bounds[i].0, self.bounds[i].1) };
+        }
+        let mut r = vec![0.0; n];
+        if !self.residuals(&u, demands, &mut r) {
+            return (u, f64::INFINITY);
+        }
+        let mut cost: f64 = r.iter().map(|x| x * x).sum();
+        let mut mu = 1e-3;
+        let m = free.len();
+        let mut jac = vec![vec![0.0; n]; m]; // jac[k][i] = ∂r_i/∂u_free[k]
+        let mut rp = vec![0.0; n];
+        for _ in 0..MAX_ITERATIONS {
+            for (k, &i) in free.iter().enumerate() {
+                let (lo, hi) = self.bounds[i];
+                let h = if u[i] + FD_STEP <= hi { FD_STEP } else { -FD_STEP };
+                let mut up = u.clone();
+                up[i] = (u[i] + h).clamp(lo, hi);
+                if !self.residuals(&up, demands, &mut rp) {
+                    return (u, cost);
+                }
+                for j in 0..n {
+                    jac[k][j] = (rp[j] - r[j]) / h;
+                }
+            }
+            // (JᵀJ + μ diag) δ = −Jᵀ r
+            let mut a = vec![vec![0.0; m]; m];
+            let mut g = vec![0.0; m];
+            for p in 0..m {
+                for q in 0..m {
+                    a[p][q] = (0..n).map(|j| jac[p][j] * jac[q][j]).sum();
+                }
+                g[p] = -(0..n).map(|j| jac[p][j] * r[j]).sum::<f64>();
+            }
+            let mut improved = false;
+            for _ in 0..8 {
+                let mut damped = a.clone();
+                for p in 0..m {
+                    damped[p][p] += mu * (a[p][p] + 1e-9);
+                }
+                let Some(delta) = solve_dense(damped, g.clone()) else { break };
+                let mut trial = u.clone();
+                for (k, &i) in free.iter().enumerate() {
+                    trial[i] = (u[i] + delta[k]).clamp(self.bounds[i].0, self.bounds[i].1);
+                }
+                let mut rt = vec![0.0; n];
+                if self.residuals(&trial, demands, &mut rt) {
+                    let c: f64 = rt.iter().map(|x| x * x).sum();
+                    if c < cost {
+                        let gain = cost - c;
+                        u = trial;
+                        r = rt;
+                        cost = c;
+                        mu = (mu / 3.0).max(1e-9);
+                        improved = gain > 1e-12 * cost.max(1e-12);
+                        break;
+                    }
+                }
+                mu *= 4.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+        (u, cost)
+    }
+}
+
+/// Solve A x = b (small, dense, symmetric positive definite) by Gaussian elimination with
+/// partial pivoting; `None` if singular.
+fn solve_dense(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
+    let n = b.len();
+    for c in 0..n {
+        let p = (c..n).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
+        if a[p][c].abs() < 1e-300 {
+            return None;
+        }
+        a.swap(c, p);
+        b.swap(c, p);
+        let (top, rest) = a.split_at_mut(c + 1);
+        let pivot = &top[c];
+        for (r, row) in rest.iter_mut().enumerate() {
+            let f = row[c] / pivot[c];
+            for (x, p) in row[c..].iter_mut().zip(&pivot[c..]) {
+                *x -= f * p;
+            }
+            b[c + 1 + r] -= f * b[c];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for c in (0..n).rev() {
+        x[c] = (b[c] - (c + 1..n).map(|k| a[c][k] * x[k]).sum::<f64>()) / a[c][c];
+    }
+    Some(x)
+}
+
+impl Controller for Optimal {
+    fn name(&self) -> &str {
+        "optimal"
+    }
+
+    fn parameters(&self) -> Vec<(String, f64)> {
+        Vec::new()
+    }
+
+    fn control(&mut self, input: &ControlInput, _bus: &mut dyn agents::Transport) -> ControlOutput {
+        self.evaluations = 0;
+        let pumps: Vec<usize> = (0..self.kinds.len()).filter(|&i| self.kinds[i] == AgentKind::Pump).collect();
+        let mut best: Option<(Vec<f64>, f64)> = None;
+        for pattern in 0..(1usize << pumps.len()) {
+            let mut off = vec![false; self.kinds.len()];
+            for (b, &i) in pumps.iter().enumerate() {
+                off[i] = pattern & (1 << b) != 0;
+            }
+            // Starts: last period's optimum, full speed with open valves, and a fixed set of
+            // quasi-random points (Halton); the local search runs from the best two of them, since
+            // the landscape has flat parts (a pump too slow to lift gives no gradient at all).
+            let n = self.kinds.len();
+            let mut starts: Vec<Vec<f64>> = vec![self.last.clone(), self.bounds.iter().map(|b| b.1).collect()];
+            for k in 1..=SAMPLES {
+                starts.push(
+                    (0..n)
+                        .map(|i| {
+                            self.bounds[i].0
+                                + halton(k, PRIMES[i % PRIMES.len()]) * (self.bounds[i].1 - self.bounds[i].0)
+                        })
+                        .collect(),
+                );
+            }
+            let mut scored: Vec<(f64, Vec<f64>)> = starts
+                .into_iter()
+                .map(|mut u| {
+                    for i in 0..n {
+                        if off[i] {
+                            u[i] = 0.0;
+                        }
+                    }
+                    (self.global_cost(&u, input.demands), u)
+                })
+                .collect();
+            scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+            for (_, start) in scored.into_iter().take(LOCAL_SEARCHES) {
+                let (u, c) = self.minimise(start, &off, input.demands);
+                if best.as_ref().is_none_or(|b| c < b.1) {
+                    best = Some((u, c));
+                }
+            }
+        }
+        let actions = match best {
+            Some((u, c)) if c.is_finite() => {
+                self.last = u.iter().enumerate().map(|(i, &x)| if x == 0.0 { self.bounds[i].0 } else { x }).collect();
+                u.into_iter().map(Action::Direct).collect()
+            }
+            _ => vec![Action::Hold; self.kinds.len()],
+        };
+        ControlOutput { actions }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::CostWeights;
+
+    #[test]
+    fn no_random_command_beats_the_optimum() {
+        let net =
+            hydraulics::load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml"))
+                .unwrap();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let mut opt = Optimal::new(&net, &agents);
+        let mut rng: u64 = 7;
+        let mut uniform = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for case in 0..4 {
+            let demands: Vec<f64> =
+                agents.list.iter().map(|a| if a.kind == AgentKind::Valve { 0.8 * uniform() } else { 0.0 }).collect();
+            let obs = vec![agents::Observation::default(); agents.len()];
+            let out = opt
+                .control(&ControlInput { time: 0.0, observations: &obs, demands: &demands }, &mut agents::NoTransport);
+            let u: Vec<f64> =
+                out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect();
+            let best = opt.global_cost(&u, &demands);
+            assert!(best.is_finite());
+            for _ in 0..300 {
+                let v: Vec<f64> = agents
+                    .list
+                    .iter()
+                    .map(|a| match a.kind {
+                        AgentKind::Pump if uniform() < 0.2 => 0.0,
+                        AgentKind::Pump => 0.4 + 0.6 * uniform(),
+                        AgentKind::Valve => uniform(),
+                    })
+                    .collect();
+                let c = opt.global_cost(&v, &demands);
+                assert!(c >= best - 1e-9, "case {case}: random {v:?} costs {c} < optimum {best} at {u:?}");
+            }
+        }
+    }
+}
