@@ -463,9 +463,7 @@ mod tests {
 
     #[test]
     fn hydraulic_neighbours_allow_pump1_valve1_but_not_pump1_valve4() {
-        let net =
-            hydraulics::load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml"))
-                .unwrap();
+        let net = hydraulics::booster_station();
         let agents = crate::Agents::from_network(&net, &crate::CostWeights::default());
         let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
         let mut bus = Bus::new(&ids, Topology::hydraulic_neighbours(&net, &agents), &[], 0).unwrap();

@@ -231,9 +231,7 @@ mod loop_tests {
     use crate::{CostWeights, Observation};
 
     fn setup() -> (Network, Agents, LocalLoops) {
-        let net =
-            hydraulics::load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml"))
-                .unwrap();
+        let net = hydraulics::booster_station();
         let agents = Agents::from_network(&net, &CostWeights::default());
         let loops = LocalLoops::new(&net, &agents, LocalGains::default(), &net.initial_settings());
         (net, agents, loops)

@@ -56,15 +56,8 @@ enum Command {
     Run {
         /// Scenario file (TOML), e.g. data/scenarios/day30min.toml.
         scenario: PathBuf,
-        /// Controller (see `fluidmas controllers`); the scenario's own if absent.
-        #[arg(long)]
-        controller: Option<String>,
-        /// A controller parameter KEY=VALUE, e.g. safety_factor=1.2 (repeatable).
-        #[arg(long = "param", value_name = "KEY=VALUE")]
-        param: Vec<String>,
-        /// Put the controller behind a central unit that talks to the agents over the bus.
-        #[arg(long)]
-        central: bool,
+        #[command(flatten)]
+        controller: ControllerArgs,
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
@@ -99,15 +92,8 @@ enum Sweep {
     Disruption {
         /// Scenario file (TOML).
         scenario: PathBuf,
-        /// Controller; the scenario's own if absent.
-        #[arg(long)]
-        controller: Option<String>,
-        /// A controller parameter KEY=VALUE (repeatable).
-        #[arg(long = "param", value_name = "KEY=VALUE")]
-        param: Vec<String>,
-        /// Put the controller behind a central unit that talks to the agents over the bus.
-        #[arg(long)]
-        central: bool,
+        #[command(flatten)]
+        controller: ControllerArgs,
         /// Failure times (minutes), comma separated.
         #[arg(long = "t-fail", value_delimiter = ',', default_value = "1,2,3,5,7.5,10,12.5,15,20,25")]
         t_fail: Vec<f64>,
@@ -115,6 +101,20 @@ enum Sweep {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// Which controller a run uses, and how.
+#[derive(clap::Args)]
+struct ControllerArgs {
+    /// Controller (see `fluidmas controllers`); the scenario's own if absent.
+    #[arg(long)]
+    controller: Option<String>,
+    /// A controller parameter KEY=VALUE, e.g. safety_factor=1.2 (repeatable).
+    #[arg(long = "param", value_name = "KEY=VALUE")]
+    param: Vec<String>,
+    /// Put the controller behind a central unit that talks to the agents over the bus.
+    #[arg(long)]
+    central: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -146,12 +146,10 @@ fn run(cli: Cli) -> Result<()> {
         Command::Simulate { network, duration, dt, set, interval, out } => {
             simulate(&network, duration, dt, &set, interval, out.as_ref())
         }
-        Command::Run { scenario, controller, param, central, out } => {
-            run_scenario(&scenario, controller.as_deref(), &param, central, &out)
-        }
-        Command::Sweep { sweep: Sweep::Disruption { scenario, controller, param, central, t_fail, out } } => {
-            let scenario = load_scenario(&scenario, controller.as_deref(), &param)?;
-            let rows = experiments::sweep::disruption_sweep(&scenario, &t_fail, &wrapper(central), &out)?;
+        Command::Run { scenario, controller, out } => run_scenario(&scenario, &controller, &out),
+        Command::Sweep { sweep: Sweep::Disruption { scenario, controller, t_fail, out } } => {
+            let scenario = load_scenario(&scenario, &controller)?;
+            let rows = experiments::sweep::disruption_sweep(&scenario, &t_fail, &wrapper(controller.central), &out)?;
             println!("t_fail_min  total_cost  relative_cost");
             for r in rows {
                 println!("{:>10}  {:>10.3}  {:>13.4}", r.t_fail_min, r.total_cost, r.relative_cost);
@@ -237,10 +235,11 @@ fn simulate(
 }
 
 /// A scenario with the controller and parameters of the command line.
-fn load_scenario(path: &Path, controller: Option<&str>, params: &[String]) -> Result<experiments::Scenario> {
+fn load_scenario(path: &Path, args: &ControllerArgs) -> Result<experiments::Scenario> {
     let mut scenario = experiments::Scenario::load(path)?;
+    let controller = args.controller.as_deref();
     let mut parsed = Vec::new();
-    for p in params {
+    for p in &args.param {
         let (key, value) = p.split_once('=').with_context(|| format!("--param {p}: expected KEY=VALUE"))?;
         let value: f64 = value.trim().parse().with_context(|| format!("--param {p}: '{value}' is not a number"))?;
         parsed.push((key.trim().to_string(), value));
@@ -266,10 +265,10 @@ fn wrapper(central: bool) -> impl Fn(Box<dyn control::Controller>, &agents::Agen
     }
 }
 
-fn run_scenario(path: &Path, controller: Option<&str>, params: &[String], central: bool, out: &Path) -> Result<()> {
-    let scenario = load_scenario(path, controller, params)?;
+fn run_scenario(path: &Path, controller: &ControllerArgs, out: &Path) -> Result<()> {
+    let scenario = load_scenario(path, controller)?;
     let mut bar = output::RunProgress::new();
-    let result = experiments::run_with(&scenario, &wrapper(central), &mut |f| bar.update(f))?;
+    let result = experiments::run_with(&scenario, &wrapper(controller.central), &mut |f| bar.update(f))?;
     bar.finish();
     experiments::write_outputs(&result, out)?;
     let s = &result.summary;

@@ -107,9 +107,7 @@ fn round(c: &mut Criterion, name: &str, net: &Network) {
 }
 
 fn benches(c: &mut Criterion) {
-    let booster =
-        hydraulics::load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml"))
-            .expect("ships valid");
+    let booster = hydraulics::booster_station();
     round(c, "market/round/booster_station", &booster);
     round(c, "market/round/tree_10_pumps_100_valves", &tree(10, 10));
 }

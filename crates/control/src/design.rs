@@ -203,8 +203,7 @@ mod tests {
     use agents::CostWeights;
 
     fn booster() -> Network {
-        hydraulics::load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml"))
-            .unwrap()
+        hydraulics::booster_station()
     }
 
     fn flows(agents: &Agents, q: f64) -> Vec<f64> {

@@ -439,9 +439,7 @@ mod tests {
     use agents::{Bus, CostWeights, Observation};
 
     fn setup() -> (Network, Agents) {
-        let net =
-            hydraulics::load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml"))
-                .unwrap();
+        let net = hydraulics::booster_station();
         let agents = Agents::from_network(&net, &CostWeights::default());
         (net, agents)
     }

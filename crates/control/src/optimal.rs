@@ -281,9 +281,7 @@ mod tests {
 
     #[test]
     fn no_random_command_beats_the_optimum() {
-        let net =
-            hydraulics::load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml"))
-                .unwrap();
+        let net = hydraulics::booster_station();
         let agents = Agents::from_network(&net, &CostWeights::default());
         let mut opt = Optimal::new(&net, &agents);
         let mut rng: u64 = 7;

@@ -10,10 +10,10 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use hydraulics::{DEFAULT_DT, HydraulicState, Network, Simulator, Solver, load_network};
+use hydraulics::{DEFAULT_DT, HydraulicState, Network, Simulator, Solver};
 
 fn booster() -> Network {
-    load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml")).expect("ships valid")
+    hydraulics::booster_station()
 }
 
 /// Two nearby command sets, as one control period apart: the warm start alternates between them.

@@ -181,12 +181,12 @@ pub enum SimulationError {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::file::{load_network, parse_network};
+    use crate::file::parse_network;
     use crate::units::{BAR_PER_METRE, pipe_inertance};
     use std::path::Path;
 
     fn booster() -> Network {
-        load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml")).unwrap()
+        crate::booster_station()
     }
 
     fn command(sim: &mut Simulator, specs: &[&str]) {

@@ -226,6 +226,18 @@ pub fn parse_network(text: &str, origin: &Path) -> Result<Network, NetworkFileEr
     Network::new(file.name, nodes, links).map_err(invalid)
 }
 
+/// The text of the reference booster station (DESIGN.md §3), `data/networks/booster_station.toml`
+/// built into the crate.
+pub const BOOSTER_STATION_TOML: &str = include_str!("../../../data/networks/booster_station.toml");
+
+/// The built-in reference booster station (two pumps, five valves); the same network as the
+/// shipped file.
+pub fn booster_station() -> Network {
+    // Built-in data, checked by the tests: not something a user can break.
+    parse_network(BOOSTER_STATION_TOML, Path::new("booster_station.toml (built in)"))
+        .expect("the built-in network is valid")
+}
+
 /// Read and validate a network file.
 pub fn load_network(path: impl AsRef<Path>) -> Result<Network, NetworkFileError> {
     let path = path.as_ref();
@@ -261,6 +273,7 @@ mod tests {
     #[test]
     fn the_shipped_booster_station_loads() {
         let net = load_network(SHIPPED).unwrap();
+        assert_eq!(net, booster_station(), "the built-in network is the shipped file");
         assert_eq!(net.pumps().count(), 2);
         assert_eq!(net.valves().count(), 5);
         let p = net.pumps().next().unwrap().1;

@@ -1,9 +1,9 @@
 //! The reference booster station against the sanity figures of DESIGN.md §3.
 
-use hydraulics::{HydraulicState, Network, Report, Solver, load_network, mass_imbalance};
+use hydraulics::{HydraulicState, Network, Report, Solver, mass_imbalance};
 
 fn booster() -> Network {
-    load_network(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/booster_station.toml")).expect("ships valid")
+    hydraulics::booster_station()
 }
 
 fn solve(net: &Network, speeds: [f64; 2], openings: [f64; 5]) -> Report {
