@@ -6,7 +6,8 @@
 //! demand buy in order — **downstream first** by default (the paper's rule 5; its Algorithm 1's
 //! comment says upstream first, which starves the upper zone: a pump would buy before it has
 //! sold; both orders are available as `downstream_first` = 1 / 0). A buyer's budget is the cost of
-//! not meeting its goal, λ_valve · Q_demand² for a valve, and what it has earned for a pump. It
+//! not meeting its goal: λ_valve · Q_demand² for a valve; for a pump, which must deliver what it
+//! sold, whatever its upstream asks. It
 //! asks its upstream neighbours for offers and buys the cheapest that covers its remaining demand
 //! within budget, else the largest it can afford; `bidding_rounds` repeat this for what is left.
 //! A pump asked for offers (Algorithm 2) prices flow levels j · Q_max / n_offers and the flow
@@ -303,8 +304,11 @@ impl Market {
                 let budget = match self.kinds[i] {
                     // the cost of not meeting its goal at all, less what it has paid already
                     AgentKind::Valve => self.valve_weight[i] * goal * goal - self.spent[i],
-                    // a pump passes on what it was paid
-                    AgentKind::Pump => self.earned[i] - self.spent[i] + 1e-12,
+                    // A pump must deliver what it sold (rule 2), so it pays what its upstream
+                    // asks. (With its earnings as budget, an intermediate pump serving many
+                    // buyers cannot afford the whole: each buyer's quote priced its share as if
+                    // alone, and the cost of flow grows faster than the flow.)
+                    AgentKind::Pump => f64::INFINITY,
                 };
                 let sellers = self.upstream[i].clone();
                 let offers = self.collect_offers(i, &sellers, &[remaining], budget, time, bus);
@@ -442,6 +446,29 @@ mod tests {
         let net = hydraulics::booster_station();
         let agents = Agents::from_network(&net, &CostWeights::default());
         (net, agents)
+    }
+
+    #[test]
+    fn on_a_generated_chain_of_ten_pumps_every_demand_is_bought_from_the_neighbour_upstream() {
+        let net = hydraulics::generate::booster_chain(10, 10, 0.05);
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let mut m = Market::new(&net, &agents, MarketParams::default());
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let mut bus = Bus::new(&ids, m.topology(), &[], 0).unwrap();
+        let obs = vec![Observation::default(); agents.len()];
+        // 0.1 m³/h each: 10 m³/h through the first pump, within what one GF80 can deliver.
+        let demands: Vec<f64> =
+            agents.list.iter().map(|a| if a.kind == AgentKind::Valve { 0.1 } else { 0.0 }).collect();
+        m.control(&ControlInput { time: 0.0, observations: &obs, demands: &demands }, &mut bus);
+        assert_eq!(bus.stats().refused, 0);
+        for i in agents.valves() {
+            assert!((m.bought[i] - 0.1).abs() < 1e-9, "{} bought {}", agents.list[i].id, m.bought[i]);
+        }
+        // each pump sells its own zone's 10 valves plus everything downstream of it
+        for (k, i) in agents.pumps().enumerate() {
+            let expected = 0.1 * 10.0 * (10 - k) as f64;
+            assert!((m.sold[i] - expected).abs() < 1e-9, "{} sold {} ≠ {expected}", agents.list[i].id, m.sold[i]);
+        }
     }
 
     #[test]

@@ -25,6 +25,7 @@ pub mod components;
 pub mod dynamics;
 pub mod error;
 pub mod file;
+pub mod generate;
 pub mod network;
 pub mod report;
 pub mod solver;
