@@ -86,11 +86,11 @@ mod tests {
         assert_eq!(net.valves().count(), 100);
         let mut settings = net.initial_settings();
         for (k, _) in net.valves().collect::<Vec<_>>() {
-            settings[k] = 0.3;
+            settings[k] = 0.02; // about 0.04 m³/h each: 4 m³/h in all, within one GF80
         }
         let mut state = HydraulicState::cold(&net);
         Solver::new(&net).solve_steady(&net, &settings, &mut state).unwrap();
         assert!(mass_imbalance(&net, &state.flows) < 1e-9);
-        assert!(net.valves().all(|(k, _)| state.flows[k] > 0.01), "every valve is served");
+        assert!(net.valves().all(|(k, _)| state.flows[k] > 0.005), "every valve is served");
     }
 }
