@@ -1,39 +1,36 @@
 //! Generated networks, for scale tests and benchmarks: any number of pumps and valves in the
-//! booster station's pattern.
+//! booster station's pattern, built from the reference station's own components (its pump,
+//! riser, valve and consumer resistance), so no parameter is written twice.
 
-use crate::components::{Actuator, Pipe, Pump, Valve, ValveCharacteristic};
+use crate::file::booster_station;
 use crate::network::{LinkDef, LinkKind, Network, Node, NodeKind};
-use crate::units::BAR_PER_METRE;
 
-/// A chain of `pumps` GF80 pumps in series from a break tank, each feeding a riser with
+/// A chain of `pumps` pumps in series from a break tank, each feeding a riser with
 /// `valves_per_pump` valves (each behind a consumer resistance into an outlet); every riser
-/// segment lifts `step_m` metres. The booster station is `booster_chain(2, …)`'s shape.
+/// segment lifts `step_m` metres. Components as in the reference booster station.
 pub fn booster_chain(pumps: usize, valves_per_pump: usize, step_m: f64) -> Network {
+    let reference = booster_station();
+    let part = |id: &str| -> LinkKind {
+        let k = reference.link(id).expect("the reference station has it");
+        reference.links[k].kind.clone()
+    };
+    let (pump, riser, valve, consumer) = (part("pump1"), part("riser1"), part("valve1"), part("consumer1"));
     let mut nodes = vec![Node { id: "tank".into(), elevation: 0.0, kind: NodeKind::Reservoir { pressure: 0.0 } }];
     let mut links = Vec::new();
     let junction = |id: String, z: f64| Node { id, elevation: z, kind: NodeKind::Junction { demand: 0.0 } };
-    let pipe = |l: f64| LinkKind::Pipe(Pipe { resistance: l, exponent: 2.0, inertance: 0.0 });
+    let link = |id: String, from: &str, to: &str, kind: &LinkKind| LinkDef {
+        id,
+        from: from.to_string(),
+        to: to.to_string(),
+        kind: kind.clone(),
+        initial_setting: 1.0,
+    };
     let mut upstream = "tank".to_string();
     let mut z = 0.0;
     for p in 0..pumps {
         let outlet = format!("p{p}_out");
         nodes.push(junction(outlet.clone(), z));
-        let pump = LinkKind::Pump(Pump {
-            alpha: [-0.065158, 0.34196, 8.1602].map(|a| a * BAR_PER_METRE),
-            beta: [-0.14637, 1.1881, 23.0824, 53.0304, 6.0431],
-            speed_min: 0.4,
-            speed_max: 1.0,
-            power_min: 6.0431,
-            power_max: 250.0,
-            actuator: Actuator { time_constant: 0.5, rate_limit: 1.0 },
-        });
-        links.push(LinkDef {
-            id: format!("pump{p}"),
-            from: upstream.clone(),
-            to: outlet.clone(),
-            kind: pump,
-            initial_setting: 1.0,
-        });
+        links.push(link(format!("pump{p}"), &upstream, &outlet, &pump));
         let mut at = outlet;
         for v in 0..valves_per_pump {
             z += step_m;
@@ -41,32 +38,9 @@ pub fn booster_chain(pumps: usize, valves_per_pump: usize, step_m: f64) -> Netwo
             nodes.push(junction(j.clone(), z));
             nodes.push(junction(tap.clone(), z));
             nodes.push(Node { id: out.clone(), elevation: z, kind: NodeKind::Outlet });
-            links.push(LinkDef {
-                id: format!("z{p}_riser{v}"),
-                from: at,
-                to: j.clone(),
-                kind: pipe(0.001),
-                initial_setting: 1.0,
-            });
-            let valve = LinkKind::Valve(Valve {
-                kvs: 3.0,
-                characteristic: ValveCharacteristic::Linear,
-                actuator: Actuator { time_constant: 0.2, rate_limit: 2.0 },
-            });
-            links.push(LinkDef {
-                id: format!("z{p}_valve{v}"),
-                from: j.clone(),
-                to: tap.clone(),
-                kind: valve,
-                initial_setting: 1.0,
-            });
-            links.push(LinkDef {
-                id: format!("z{p}_consumer{v}"),
-                from: tap,
-                to: out,
-                kind: pipe(0.05),
-                initial_setting: 1.0,
-            });
+            links.push(link(format!("z{p}_riser{v}"), &at, &j, &riser));
+            links.push(link(format!("z{p}_valve{v}"), &j, &tap, &valve));
+            links.push(link(format!("z{p}_consumer{v}"), &tap, &out, &consumer));
             at = j;
         }
         upstream = at;
@@ -91,6 +65,18 @@ mod tests {
         let mut state = HydraulicState::cold(&net);
         Solver::new(&net).solve_steady(&net, &settings, &mut state).unwrap();
         assert!(mass_imbalance(&net, &state.flows) < 1e-9);
-        assert!(net.valves().all(|(k, _)| state.flows[k] > 0.005), "every valve is served");
+        // The reference riser loses 0.1 bar per segment at these flows, more than a pump adds
+        // over ten segments: each zone's first valves are served, its last may be dry (no
+        // pressure left), and nothing flows back in from an outlet.
+        for p in 0..10 {
+            let first = net.link(&format!("z{p}_valve0")).unwrap();
+            assert!(state.flows[first] > 0.01, "zone {p}'s first valve is served");
+        }
+        for (k, l) in net.links.iter().enumerate() {
+            if matches!(net.nodes[l.to].kind, NodeKind::Outlet) {
+                assert!(state.flows[k] >= 0.0, "{} flows back", l.id);
+            }
+        }
+        assert!(net.pumps().all(|(k, _)| state.flows[k] > 0.5), "every pump delivers");
     }
 }
