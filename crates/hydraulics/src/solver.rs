@@ -380,11 +380,6 @@ impl Solver {
         }
         residual
     }
-
-    /// Unknown index of a node, `None` for fixed-head nodes.
-    pub fn unknown_of(&self, node: usize) -> Option<usize> {
-        self.unknown[node]
-    }
 }
 
 /// Hysteresis of the status check, against chattering where a one-way link sits at exactly zero

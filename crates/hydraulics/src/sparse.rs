@@ -220,22 +220,6 @@ impl SparseLdl {
             y[k] = 0.0;
         }
     }
-
-    /// r = b − A x for the assembled A (original numbering); for iterative refinement.
-    pub fn residual(&self, x: &[f64], b: &[f64], r: &mut [f64]) {
-        for i in 0..self.n {
-            r[i] = b[i] - self.a[self.iperm[i]] * x[i];
-        }
-        for j in 0..self.n {
-            let xj = x[self.perm[j]];
-            for p in self.col_ptr[j]..self.col_ptr[j + 1] {
-                let i = self.perm[self.row_idx[p]];
-                let a = self.a[self.n + p];
-                r[i] -= a * xj;
-                r[self.perm[j]] -= a * x[i];
-            }
-        }
-    }
 }
 
 #[cfg(test)]
@@ -294,9 +278,6 @@ mod tests {
             let ax: f64 = (0..n).map(|j| dense[i][j] * x[j]).sum();
             assert!((ax - b[i]).abs() < 1e-10, "row {i}: {ax} vs {}", b[i]);
         }
-        let mut r = vec![0.0; n];
-        ldl.residual(&x, &b, &mut r);
-        assert!(r.iter().all(|v| v.abs() < 1e-10));
     }
 
     #[test]
