@@ -209,7 +209,7 @@ fn simulate(
     let every = ((interval / dt).round() as u64).max(1);
     let mut writer = output::TimeSeries::create(out, sim.network())?;
     writer.row(&sim)?;
-    let progress = output::progress(steps);
+    let mut progress = output::RunProgress::new();
     let started = Instant::now();
     for step in 1..=steps {
         sim.step().with_context(|| format!("at t = {:.3} s", sim.time()))?;
@@ -217,10 +217,10 @@ fn simulate(
             writer.row(&sim)?;
         }
         if step % 4096 == 0 {
-            progress.set_position(step);
+            progress.update(step as f64 / steps as f64);
         }
     }
-    progress.finish_and_clear();
+    progress.finish();
     writer.finish()?;
     let wall = started.elapsed().as_secs_f64();
     eprintln!(

@@ -46,8 +46,8 @@ pub fn controllers(catalogue: &[control::ControllerInfo]) -> String {
     s
 }
 
-/// A progress bar for a scenario run that appears once the run has taken a second (runs that
-/// end sooner print nothing); hidden when stderr is no terminal.
+/// A progress bar for a long run (a scenario, a simulation) that appears once the run has taken a
+/// second (runs that end sooner print nothing); hidden when stderr is no terminal.
 pub struct RunProgress {
     bar: ProgressBar,
     started: Instant,
@@ -76,18 +76,6 @@ impl RunProgress {
     pub fn finish(&self) {
         self.bar.finish_and_clear();
     }
-}
-
-/// A progress bar on standard error for runs of many steps; hidden when stderr is no terminal.
-pub fn progress(steps: u64) -> ProgressBar {
-    if steps < 200_000 {
-        return ProgressBar::hidden(); // well under a second
-    }
-    let bar = ProgressBar::new(steps);
-    if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {eta} left") {
-        bar.set_style(style);
-    }
-    bar
 }
 
 /// The CSV time series of a dynamic run: time, then every node pressure, link flow, pump

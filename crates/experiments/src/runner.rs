@@ -155,6 +155,9 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
     }
     let mut sim = Simulator::with_settings(net.clone(), &initial, scenario.dt)?;
     let mut loops = LocalLoops::new(net, &agents, scenario.local, &initial);
+    // What each agent's command sets (every agent drives a pump or a valve, which have one).
+    let quantities: Vec<Quantity> =
+        agents.list.iter().map(|a| net.links[a.link].kind.settable().expect("agents drive settable links")).collect();
 
     let dt = scenario.dt;
     let steps = (scenario.duration / dt).round() as u64;
@@ -202,8 +205,7 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
         }
         if local {
             commands.copy_from_slice(loops.step(&agents, &obs));
-            for (a, &c) in agents.list.iter().zip(&commands) {
-                let q = if a.kind == AgentKind::Pump { Quantity::Speed } else { Quantity::Opening };
+            for ((a, &q), &c) in agents.list.iter().zip(&quantities).zip(&commands) {
                 sim.set_command(a.link, q, c).map_err(|error| RunError::Command { time: t, error })?;
             }
         }
