@@ -217,7 +217,7 @@ impl Market {
                 let own = self.individual_cost(i, self.sold[i] + q)?;
                 let purchase = match &from_upstream {
                     None => 0.0,
-                    Some(o) => cheapest_covering(o, q, f64::INFINITY)?.price,
+                    Some(o) => cheapest_covering(o, q, f64::INFINITY)?.1.price,
                 };
                 floor = floor.max(own + purchase - self.earned[i]).max(0.0);
                 Some(Offer { flow: q, price: floor })
@@ -344,21 +344,19 @@ impl Market {
 
 /// The cheapest offer that covers `need` within `budget`, else the largest one within budget.
 fn best_offer(offers: &[(usize, Offer)], need: f64, budget: f64) -> Option<(usize, Offer)> {
-    let affordable = offers.iter().filter(|(_, o)| o.price <= budget);
-    let covering = affordable
-        .clone()
-        .filter(|(_, o)| o.flow >= need - MET)
-        .min_by(|a, b| a.1.price.total_cmp(&b.1.price).then(a.1.flow.total_cmp(&b.1.flow)));
-    covering.or_else(|| affordable.max_by(|a, b| a.1.flow.total_cmp(&b.1.flow))).copied()
+    cheapest_covering(offers, need, budget).or_else(|| {
+        offers.iter().filter(|(_, o)| o.price <= budget).max_by(|a, b| a.1.flow.total_cmp(&b.1.flow)).copied()
+    })
 }
 
-/// The cheapest offer of at least `flow` within `budget`.
-fn cheapest_covering(offers: &[(usize, Offer)], flow: f64, budget: f64) -> Option<Offer> {
+/// The cheapest offer (with its seller) of at least `flow` within `budget`; of equal prices the
+/// smallest flow.
+fn cheapest_covering(offers: &[(usize, Offer)], flow: f64, budget: f64) -> Option<(usize, Offer)> {
     offers
         .iter()
         .filter(|(_, o)| o.flow >= flow - MET && o.price <= budget)
-        .min_by(|a, b| a.1.price.total_cmp(&b.1.price))
-        .map(|&(_, o)| o)
+        .min_by(|a, b| a.1.price.total_cmp(&b.1.price).then(a.1.flow.total_cmp(&b.1.flow)))
+        .copied()
 }
 
 impl Controller for Market {
