@@ -1,0 +1,1 @@
+//! The learned steady-state surrogate (work in progress).
