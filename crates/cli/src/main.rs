@@ -67,6 +67,11 @@ enum Command {
         #[command(subcommand)]
         sweep: Sweep,
     },
+    /// The learned steady-state surrogate g(u) that MPC and DMPC optimise on.
+    Surrogate {
+        #[command(subcommand)]
+        action: SurrogateAction,
+    },
     /// List the available controllers and their parameters.
     Controllers,
     /// Generate a demand profile as CSV (the shipped profiles are made with this).
@@ -100,6 +105,79 @@ enum Sweep {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// DMPC's communication rounds (paper Fig. 9): one DMPC run per number of rounds beside
+    /// central MPC and the optimal benchmark; writes DIR/sweep.csv and a result folder per run.
+    DmpcRounds {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// Rounds: a range A..B (inclusive) or a comma-separated list.
+        #[arg(long, default_value = "0..9")]
+        rounds: String,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+/// `0..9` (inclusive) or `0,2,4`.
+fn parse_rounds(spec: &str) -> Result<Vec<usize>> {
+    let number = |s: &str| -> Result<usize> {
+        s.trim().parse().with_context(|| format!("--rounds {spec}: '{s}' is not a whole number"))
+    };
+    let rounds: Vec<usize> = match spec.split_once("..") {
+        Some((a, b)) => {
+            let (a, b) = (number(a)?, number(b.trim_start_matches('='))?);
+            if a > b {
+                bail!("--rounds {spec}: the range is empty");
+            }
+            (a..=b).collect()
+        }
+        None => spec.split(',').map(number).collect::<Result<_>>()?,
+    };
+    if rounds.is_empty() {
+        bail!("--rounds {spec}: no rounds given");
+    }
+    Ok(rounds)
+}
+
+#[derive(Subcommand)]
+enum SurrogateAction {
+    /// Sample random commands, solve their steady states, train the sigmoid MLP on 80 % and
+    /// write the weights with the R² of every output on the held-out 20 %.
+    Train {
+        /// Network file (TOML); the built-in booster station if absent.
+        #[arg(long)]
+        network: Option<PathBuf>,
+        /// Number of samples.
+        #[arg(long, default_value_t = learning::Sampling::default().samples)]
+        samples: usize,
+        /// Seed of the sampling and of the training.
+        #[arg(long, default_value_t = learning::Sampling::default().seed)]
+        seed: u64,
+        /// Training epochs.
+        #[arg(long, default_value_t = learning::TrainOptions::default().epochs)]
+        epochs: usize,
+        /// Hidden layer widths, comma separated.
+        #[arg(long, value_delimiter = ',', default_value = "64,64")]
+        hidden: Vec<usize>,
+        /// Also write the sampled data set as CSV here.
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+        /// Weights file (JSON).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The R² of every output of a surrogate on its held-out 20 % (sampled again, seeded).
+    Evaluate {
+        /// Surrogate file; the shipped one for the network if absent.
+        #[arg(long)]
+        surrogate: Option<PathBuf>,
+        /// Network file (TOML); the built-in booster station if absent.
+        #[arg(long)]
+        network: Option<PathBuf>,
+        #[arg(long, value_enum, default_value_t = Format::Table)]
+        format: Format,
     },
 }
 
@@ -153,6 +231,21 @@ fn run(cli: Cli) -> Result<()> {
             println!("t_fail_min  total_cost  relative_cost");
             for r in rows {
                 println!("{:>10}  {:>10.3}  {:>13.4}", r.t_fail_min, r.total_cost, r.relative_cost);
+            }
+            eprintln!("→ {}", out.join("sweep.csv").display());
+            Ok(())
+        }
+        Command::Surrogate { action } => surrogate(action),
+        Command::Sweep { sweep: Sweep::DmpcRounds { scenario, rounds, out } } => {
+            let scenario = experiments::Scenario::load(&scenario)?;
+            let rounds = parse_rounds(&rounds)?;
+            let rows = experiments::sweep::dmpc_rounds_sweep(&scenario, &rounds, &out)?;
+            println!("rounds  total_cost  relative_to_mpc  relative_to_optimal");
+            for r in rows {
+                println!(
+                    "{:>6}  {:>10.3}  {:>15.4}  {:>19.4}",
+                    r.rounds, r.total_cost, r.relative_to_mpc, r.relative_to_optimal
+                );
             }
             eprintln!("→ {}", out.join("sweep.csv").display());
             Ok(())
@@ -283,6 +376,64 @@ fn run_scenario(path: &Path, controller: &ControllerArgs, out: &Path) -> Result<
         s.timing.wall_s,
         out.display()
     );
+    Ok(())
+}
+
+/// The network of `--network`, or the built-in booster station.
+fn network_or_booster(path: Option<&PathBuf>) -> Result<Network> {
+    path.map_or_else(|| Ok(hydraulics::booster_station()), load)
+}
+
+fn surrogate(action: SurrogateAction) -> Result<()> {
+    let weights = agents::CostWeights::default();
+    match action {
+        SurrogateAction::Train { network, samples, seed, epochs, hidden, dataset, out } => {
+            let net = network_or_booster(network.as_ref())?;
+            let agents = agents::Agents::from_network(&net, &weights);
+            let sampling = learning::Sampling { samples, seed, ..learning::Sampling::default() };
+            if let Some(path) = &dataset {
+                learning::Dataset::sample(&net, &agents, &sampling).write_csv(path)?;
+            }
+            let options = learning::TrainOptions { hidden, epochs, seed, ..learning::TrainOptions::default() };
+            let started = Instant::now();
+            let mut bar = output::RunProgress::new();
+            let s = learning::Surrogate::fit(&net, &agents, &sampling, &options, &mut |epoch, _| {
+                bar.update((epoch + 1) as f64 / epochs.max(1) as f64)
+            });
+            bar.finish();
+            s.save(&out)?;
+            print!("{}", output::r2_table(&s));
+            eprintln!("trained in {:.1} s → {}", started.elapsed().as_secs_f64(), out.display());
+        }
+        SurrogateAction::Evaluate { surrogate, network, format } => {
+            let net = network_or_booster(network.as_ref())?;
+            let agents = agents::Agents::from_network(&net, &weights);
+            let (s, origin) = match &surrogate {
+                Some(path) => (learning::Surrogate::load(path)?, path.display().to_string()),
+                None => (
+                    learning::Surrogate::shipped(&net.name).with_context(|| {
+                        format!("no shipped surrogate for network '{}'; pass --surrogate", net.name)
+                    })?,
+                    "shipped".to_string(),
+                ),
+            };
+            s.check(&net, &agents, &origin)?;
+            let r2 = s.r2(&s.validation_set(&net, &agents));
+            let names = learning::surrogate::output_names(&agents);
+            let evaluated = learning::Surrogate {
+                r2: names.into_iter().zip(r2.iter().copied()).collect(),
+                r2_min: r2.iter().copied().fold(f64::INFINITY, f64::min),
+                ..s
+            };
+            match format {
+                Format::Json => println!(
+                    "{}",
+                    serde_json::to_string_pretty(&serde_json::json!({"r2": evaluated.r2, "r2_min": evaluated.r2_min}))?
+                ),
+                Format::Table => print!("{}", output::r2_table(&evaluated)),
+            }
+        }
+    }
     Ok(())
 }
 

@@ -46,6 +46,16 @@ pub fn controllers(catalogue: &[control::ControllerInfo]) -> String {
     s
 }
 
+/// A surrogate's validation R² per output, and the smallest.
+pub fn r2_table(s: &learning::Surrogate) -> String {
+    let mut out = format!("surrogate of '{}', MLP {:?}, R² on the held-out 20 %:\n", s.network, s.mlp.sizes);
+    for (name, r2) in &s.r2 {
+        let _ = writeln!(out, "  {name:<24} {r2:.5}");
+    }
+    let _ = writeln!(out, "  {:<24} {:.5}", "minimum", s.r2_min);
+    out
+}
+
 /// A progress bar for a long run (a scenario, a simulation) that appears once the run has taken a
 /// second (runs that end sooner print nothing); hidden when stderr is no terminal.
 pub struct RunProgress {

@@ -133,3 +133,53 @@ fn sweep_disruption_writes_sweep_csv() {
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("99"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn surrogate_evaluate_json_reports_r2_per_output() {
+    let out = fluidmas(&["surrogate", "evaluate", "--format", "json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let r2 = v["r2"].as_object().expect("r2 is an object");
+    assert_eq!(r2.len(), 7);
+    let min = v["r2_min"].as_f64().unwrap();
+    assert!(min >= 0.995, "R² min {min}");
+    assert!(r2.values().all(|r| r.as_f64().unwrap() >= min));
+    assert!(r2.contains_key("pump1.power") && r2.contains_key("valve5.flow"));
+    let bad = fluidmas(&["surrogate", "evaluate", "--surrogate", "no/such/weights.json"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("no/such/weights.json"));
+}
+
+#[test]
+fn surrogate_train_writes_weights_that_evaluate_reads() {
+    let path = std::env::temp_dir().join(format!("fluidmas-surrogate-{}.json", std::process::id()));
+    let p = path.to_str().unwrap();
+    let out = fluidmas(&["surrogate", "train", "--samples", "2000", "--epochs", "3", "--hidden", "8", "--out", p]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("valve3.flow"));
+    let eval = fluidmas(&["surrogate", "evaluate", "--surrogate", p, "--format", "json"]);
+    assert!(eval.status.success(), "{}", String::from_utf8_lossy(&eval.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let stored: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    assert_eq!(v["r2"], stored["r2"], "evaluate recomputes exactly the stored R²");
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn sweep_dmpc_rounds_writes_sweep_csv() {
+    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/startup30s.toml");
+    let dir = std::env::temp_dir().join(format!("fluidmas-rounds-cli-{}", std::process::id()));
+    let out = fluidmas(&["sweep", "dmpc-rounds", scenario, "--rounds", "0..1", "--out", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let csv = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "rounds,total_cost,energy_kwh,flow_deviation_mean,relative_to_mpc,relative_to_optimal");
+    assert_eq!(lines.len(), 3, "{csv}");
+    for line in &lines[1..] {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        assert!(v[1] > 0.0 && v[4] > 0.0 && v[5] > 0.0, "{line}");
+    }
+    assert!(dir.join("mpc/summary.json").exists() && dir.join("dmpc_rounds_1/summary.json").exists());
+    let bad = fluidmas(&["sweep", "dmpc-rounds", scenario, "--rounds", "5..2", "--out", dir.to_str().unwrap()]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("5..2"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -6,16 +6,26 @@
 //! The runner, metrics and plots never change when a controller is added. [`CentralUnit`] puts
 //! any controller behind a central unit that talks to the agents only through the bus.
 //!
-//! Now: the conventional strategies of paper §2.3.4 ([`conventional`]): valves under local PI
-//! flow control, pumps uncontrolled, at constant pressure or at proportional pressure, designed
-//! from the model at Q_design = S · Q_max; and the market mechanism of §2.3.3 ([`market`]). [`catalogue`] lists them and [`build`] makes one by
-//! name, as `fluidmas controllers` and `fluidmas run` do.
+//! - the conventional strategies of paper §2.3.4 ([`conventional`]): valves under local PI flow
+//!   control, pumps uncontrolled, at constant pressure or at proportional pressure, designed from
+//!   the model at Q_design = S · Q_max;
+//! - central MPC ([`mpc`]) and cooperative distributed MPC ([`dmpc`]) of §2.3.1 on the learned
+//!   surrogate, with their plan objective ([`prediction`]) and NLP solvers ([`nlp`]);
+//! - the market mechanism of §2.3.3 ([`market`]);
+//! - the optimal benchmark on the exact model ([`optimal`]).
+//!
+//! [`catalogue`] lists them and [`build`] makes one by name, as `fluidmas controllers` and
+//! `fluidmas run` do.
 
 pub mod central;
 pub mod conventional;
 pub mod design;
+pub mod dmpc;
 pub mod market;
+pub mod mpc;
+pub mod nlp;
 pub mod optimal;
+pub mod prediction;
 mod registry;
 
 use agents::{Action, Observation, Topology, Transport};

@@ -9,15 +9,22 @@
 //! on), v ∈ [0, 1]; it is minimised by a projected Levenberg–Marquardt method with a
 //! forward-difference Jacobian, each residual one steady solve (warm-started). Hand-written: the
 //! problem is 7 variables and small, and a dense 7 × 7 solve per step is all it needs.
+//!
+//! Where a surrogate of the plant is at hand, its optimum for each pattern (smooth, so found by a
+//! gradient method where the exact model has flat parts — a pump too slow to lift gives no
+//! gradient at all) is one more start of the exact search; the result is still the exact model's.
 
 use agents::{Action, AgentKind, Agents, pump_cost, valve_cost};
 use hydraulics::{HydraulicState, LinkKind, Network, Solver};
 
+use crate::nlp::{Nlp, NlpSolver};
+use crate::prediction::PlanObjective;
 use crate::{ControlInput, ControlOutput, Controller};
 
 /// The optimal benchmark controller.
 pub struct Optimal {
     network: Network,
+    agents: Agents,
     solver: Solver,
     state: HydraulicState,
     settings: Vec<f64>,
@@ -31,9 +38,14 @@ pub struct Optimal {
     last: Vec<f64>,
     /// Evaluations of the last period.
     pub evaluations: usize,
+    /// The surrogate's one-step objective (no rate limit), for starts.
+    guide: Option<(PlanObjective, Nlp)>,
 }
 
 const MAX_ITERATIONS: usize = 40;
+/// Surrogate optima, each corrected by the exact model's offset at the last (see
+/// [`Optimal::guided_start`]).
+const GUIDE_ITERATIONS: usize = 3;
 /// Quasi-random start points per pump pattern, and local searches from the best of all starts.
 const SAMPLES: usize = 16;
 const LOCAL_SEARCHES: usize = 2;
@@ -52,7 +64,8 @@ fn halton(mut k: usize, base: usize) -> f64 {
 const FD_STEP: f64 = 1e-5;
 
 impl Optimal {
-    pub fn new(network: &Network, agents: &Agents) -> Self {
+    /// The benchmark; `surrogate`, if given, adds its optimum to the starts.
+    pub fn new(network: &Network, agents: &Agents, surrogate: Option<learning::Surrogate>) -> Self {
         let bounds = agents
             .list
             .iter()
@@ -67,6 +80,7 @@ impl Optimal {
         let _ = solver.solve_steady(network, &settings, &mut state);
         Optimal {
             network: network.clone(),
+            agents: agents.clone(),
             solver,
             state,
             settings,
@@ -78,7 +92,50 @@ impl Optimal {
             bounds,
             last: agents.list.iter().map(|a| if a.kind == AgentKind::Pump { 0.7 } else { 0.5 }).collect(),
             evaluations: 0,
+            guide: surrogate
+                .map(|s| (PlanObjective::new(s, network, agents, 1), Nlp::new(NlpSolver::Panoc, agents.len(), 200))),
         }
+    }
+
+    /// The surrogate's optimum for the pattern `off` and `demands`, if there is a surrogate,
+    /// corrected for the surrogate's error as offset-free MPC does: the offset d = y − g(u) of
+    /// the exact steady state at the optimum is added to the model and the optimum sought again
+    /// ([`GUIDE_ITERATIONS`] times).
+    fn guided_start(&mut self, off: &[bool], demands: &[f64]) -> Option<Vec<f64>> {
+        let (objective, nlp) = self.guide.as_mut()?;
+        let n = off.len();
+        let on: Vec<bool> = off.iter().map(|o| !o).collect();
+        // From mid-range commands with a full-range "rate limit": one step reaches anything.
+        let mid: Vec<f64> = self.bounds.iter().map(|b| 0.5 * (b.0 + b.1)).collect();
+        let (mut lower, mut upper) = (vec![0.0; n], vec![0.0; n]);
+        objective.set_pattern(&on, &mid, 1.0, &mut lower, &mut upper);
+        objective.demands.copy_from_slice(demands);
+        objective.bias.fill(0.0);
+        let mut x = vec![0.0; n];
+        let mut y = vec![0.0; n];
+        let mut state = self.state.clone();
+        let mut u = mid;
+        for _ in 0..GUIDE_ITERATIONS {
+            nlp.minimise(&mut |x, g| objective.value(x, g), &mut x, &lower, &upper);
+            u = objective.commands(&x, 0);
+            let exact = learning::dataset::steady_outputs(
+                &self.network,
+                &self.agents,
+                &mut self.solver,
+                &mut self.settings,
+                &mut state,
+                &u,
+                &mut y,
+            );
+            if exact.is_none() {
+                break;
+            }
+            let predicted = objective.predict(&u);
+            for i in 0..n {
+                objective.bias[i] = if off[i] { 0.0 } else { y[i] - predicted[i] };
+            }
+        }
+        Some(u)
     }
 
     /// The global cost of commands `u` (one per agent; a pump at 0 is off) for `demands`, from
@@ -256,7 +313,11 @@ impl Controller for Optimal {
                 })
                 .collect();
             scored.sort_by(|a, b| a.0.total_cmp(&b.0));
-            for (_, start) in scored.into_iter().take(LOCAL_SEARCHES) {
+            scored.truncate(LOCAL_SEARCHES);
+            if let Some(u) = self.guided_start(&off, input.demands) {
+                scored.push((0.0, u));
+            }
+            for (_, start) in scored {
                 let (u, c) = self.minimise(start, &off, input.demands);
                 if best.as_ref().is_none_or(|b| c < b.1) {
                     best = Some((u, c));
@@ -283,7 +344,7 @@ mod tests {
     fn no_random_command_beats_the_optimum() {
         let net = hydraulics::booster_station();
         let agents = Agents::from_network(&net, &CostWeights::default());
-        let mut opt = Optimal::new(&net, &agents);
+        let mut opt = Optimal::new(&net, &agents, learning::Surrogate::shipped(&net.name));
         let mut rng: u64 = 7;
         let mut uniform = || {
             rng ^= rng << 13;

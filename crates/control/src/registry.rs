@@ -46,6 +46,8 @@ pub enum ControlError {
     BadParameter { controller: String, name: String, value: f64, rule: String },
     #[error("designing controller '{controller}': {error}")]
     Design { controller: String, error: SolveError },
+    #[error("controller '{controller}': {error}")]
+    Model { controller: String, error: String },
 }
 
 const SAFETY_FACTOR: ParameterInfo =
@@ -54,7 +56,109 @@ const SAFETY_FACTOR: ParameterInfo =
     };
 
 /// Names taken by controllers of later issues.
-const PLANNED: [&str; 4] = ["mpc", "dmpc", "madrl-central", "madrl-partial"];
+const PLANNED: [&str; 2] = ["madrl-central", "madrl-partial"];
+
+/// The parameters of central MPC (DMPC shares them).
+fn mpc_parameters() -> Vec<ParameterInfo> {
+    let d = crate::mpc::MpcParams::default();
+    vec![
+        ParameterInfo {
+            name: "horizon",
+            default: d.horizon as f64,
+            description: "prediction horizon L (control steps)",
+        },
+        ParameterInfo {
+            name: "delta",
+            default: d.delta,
+            description: "rate limit δ per control step (speed, opening)",
+        },
+        ParameterInfo {
+            name: "random_starts",
+            default: d.random_starts as f64,
+            description: "seeded random starts per pump pattern (besides the previous plan and hold)",
+        },
+        ParameterInfo {
+            name: "offset_gain",
+            default: d.offset_gain,
+            description: "β of the model-offset filter (offset-free MPC); 0: the surrogate alone",
+        },
+        ParameterInfo { name: "solver", default: 0.0, description: "0: PANOC (optimization_engine), 1: SLSQP (slsqp)" },
+        ParameterInfo {
+            name: "max_iterations",
+            default: d.max_iterations as f64,
+            description: "solver iterations per plan",
+        },
+        ParameterInfo { name: "seed", default: d.seed as f64, description: "seed of the random starts" },
+    ]
+}
+
+/// A parameter that must be a whole number in lo … hi.
+fn whole(controller: &str, key: &str, value: f64, lo: f64, hi: f64) -> Result<usize, ControlError> {
+    if value.fract() == 0.0 && (lo..=hi).contains(&value) {
+        Ok(value as usize)
+    } else {
+        Err(ControlError::BadParameter {
+            controller: controller.to_string(),
+            name: key.into(),
+            value,
+            rule: format!("must be a whole number in {lo} … {hi}"),
+        })
+    }
+}
+
+/// A parameter that must lie in the range `ok`, described by `rule`.
+fn within(controller: &str, key: &str, value: f64, ok: impl Fn(f64) -> bool, rule: &str) -> Result<f64, ControlError> {
+    if value.is_finite() && ok(value) {
+        Ok(value)
+    } else {
+        Err(ControlError::BadParameter {
+            controller: controller.to_string(),
+            name: key.into(),
+            value,
+            rule: rule.into(),
+        })
+    }
+}
+
+/// MPC settings from the parameter values.
+fn mpc_params(controller: &str, get: &dyn Fn(&str) -> f64) -> Result<crate::mpc::MpcParams, ControlError> {
+    Ok(crate::mpc::MpcParams {
+        horizon: whole(controller, "horizon", get("horizon"), 1.0, 50.0)?,
+        delta: within(controller, "delta", get("delta"), |d| d > 0.0 && d <= 1.0, "must be in (0, 1]")?,
+        random_starts: whole(controller, "random_starts", get("random_starts"), 0.0, 100.0)?,
+        offset_gain: within(
+            controller,
+            "offset_gain",
+            get("offset_gain"),
+            |b| (0.0..=1.0).contains(&b),
+            "must be in [0, 1]",
+        )?,
+        solver: crate::nlp::NlpSolver::from_code(get("solver")).ok_or_else(|| ControlError::BadParameter {
+            controller: controller.to_string(),
+            name: "solver".into(),
+            value: get("solver"),
+            rule: "must be 0 (PANOC) or 1 (SLSQP)".into(),
+        })?,
+        max_iterations: whole(controller, "max_iterations", get("max_iterations"), 1.0, 10_000.0)?,
+        seed: whole(controller, "seed", get("seed"), 0.0, 9.0e15)? as u64,
+    })
+}
+
+/// The shipped surrogate for the network of `ctx`, checked against its agents.
+fn surrogate_for(controller: &str, ctx: &DesignContext) -> Result<learning::Surrogate, ControlError> {
+    let model = |error: learning::LearningError| ControlError::Model {
+        controller: controller.to_string(),
+        error: error.to_string(),
+    };
+    let s = learning::Surrogate::shipped(&ctx.network.name).ok_or_else(|| {
+        model(learning::LearningError::Mismatch {
+            origin: format!("network '{}'", ctx.network.name),
+            message: "no shipped surrogate for this network; train one with `fluidmas surrogate train`".into(),
+        })
+    })?;
+    s.check(ctx.network, ctx.agents, "the shipped surrogate").map_err(model)?;
+    Ok(s)
+}
 
 /// Every available controller with its parameters and defaults.
 pub fn catalogue() -> Vec<ControllerInfo> {
@@ -73,6 +177,22 @@ pub fn catalogue() -> Vec<ControllerInfo> {
             name: "optimal",
             description: "benchmark: the steady-state optimum of the global cost on the exact model, every pump on/off pattern",
             parameters: vec![],
+        },
+        ControllerInfo {
+            name: "mpc",
+            description: "central MPC on the learned surrogate: horizon L, rate limit δ, every pump on/off pattern, multi-start",
+            parameters: mpc_parameters(),
+        },
+        ControllerInfo {
+            name: "dmpc",
+            description: "cooperative distributed MPC: each agent optimises its own plan on the surrogate, proposals exchanged over the bus",
+            parameters: std::iter::once(ParameterInfo {
+                name: "rounds",
+                default: 4.0,
+                description: "communication rounds per control step, 0 … 9 typical",
+            })
+            .chain(mpc_parameters().into_iter().filter(|p| !matches!(p.name, "random_starts" | "seed")))
+            .collect(),
         },
         ControllerInfo {
             name: "market",
@@ -187,7 +307,27 @@ pub fn build(
             let curves = designed.into_iter().map(|(c, _)| c).collect();
             Ok(Box::new(Conventional::new(name, ctx.agents, PumpMode::Pressure { curves }, params)))
         }
-        "optimal" => Ok(Box::new(crate::optimal::Optimal::new(ctx.network, ctx.agents))),
+        "optimal" => {
+            let guide = surrogate_for(name, ctx).ok();
+            Ok(Box::new(crate::optimal::Optimal::new(ctx.network, ctx.agents, guide)))
+        }
+        "mpc" => {
+            let params = mpc_params(name, &|k| get(k).unwrap_or(f64::NAN))?;
+            let mpc = crate::mpc::Mpc::new(ctx.network, ctx.agents, surrogate_for(name, ctx)?, params);
+            let ids = ctx.agents.list.iter().map(|a| a.id.clone()).collect();
+            Ok(Box::new(crate::central::CentralUnit::new(Box::new(mpc), ids)))
+        }
+        "dmpc" => {
+            let defaults = crate::mpc::MpcParams::default();
+            let value = |k: &str| match k {
+                "random_starts" => defaults.random_starts as f64,
+                "seed" => defaults.seed as f64,
+                _ => get(k).unwrap_or(f64::NAN),
+            };
+            let params = mpc_params(name, &value)?;
+            let rounds = whole(name, "rounds", value("rounds"), 0.0, 100.0)?;
+            Ok(Box::new(crate::dmpc::Dmpc::new(ctx.network, ctx.agents, surrogate_for(name, ctx)?, params, rounds)))
+        }
         "market" => {
             let p = |k: &str| get(k).unwrap_or(0.0);
             let bad = |key: &str, rule: &str| ControlError::BadParameter {
@@ -196,14 +336,7 @@ pub fn build(
                 value: p(key),
                 rule: rule.into(),
             };
-            let whole = |key: &str, lo: f64, hi: f64| {
-                let v = p(key);
-                if v.fract() == 0.0 && (lo..=hi).contains(&v) {
-                    Ok(v as usize)
-                } else {
-                    Err(bad(key, &format!("must be a whole number in {lo} … {hi}")))
-                }
-            };
+            let whole = |key: &str, lo: f64, hi: f64| whole(name, key, p(key), lo, hi);
             let params = crate::market::MarketParams {
                 bidding_rounds: whole("bidding_rounds", 1.0, 20.0)?,
                 n_offers: whole("n_offers", 1.0, 1000.0)?,

@@ -5,6 +5,9 @@
 //! failure time t_fail with the partition from t_fail to the end — the scenario's own partition
 //! groups if it declares one, else the subsystems of the network (each pump with the valves it
 //! serves: the paper's lower and upper subsystem).
+//!
+//! The DMPC communication sweep (paper Fig. 9): DMPC once per number of rounds, beside central
+//! MPC and the optimal benchmark on the same scenario, each cost also relative to theirs.
 
 use std::path::{Path, PathBuf};
 
@@ -36,6 +39,71 @@ pub enum SweepError {
     Io { path: PathBuf, error: std::io::Error },
     #[error("--t-fail {0} min is not a time within the scenario")]
     BadTime(f64),
+    #[error("run '{label}': {error}")]
+    Case { label: String, error: RunError },
+    #[error("{0}")]
+    Scenario(#[from] crate::scenario::ScenarioError),
+}
+
+/// One line of the DMPC rounds sweep's `sweep.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RoundsRow {
+    pub rounds: usize,
+    pub total_cost: f64,
+    pub energy_kwh: f64,
+    pub flow_deviation_mean: f64,
+    pub relative_to_mpc: f64,
+    pub relative_to_optimal: f64,
+}
+
+/// Run DMPC with each number of `rounds`, central MPC and the optimal benchmark on `scenario`
+/// (in parallel), and write `out/dmpc_rounds_<k>/`, `out/mpc/`, `out/optimal/` and
+/// `out/sweep.csv`.
+pub fn dmpc_rounds_sweep(scenario: &Scenario, rounds: &[usize], out: &Path) -> Result<Vec<RoundsRow>, SweepError> {
+    let mut cases: Vec<(String, Scenario)> = vec![
+        ("mpc".into(), scenario.clone().with_controller("mpc", &[])?),
+        ("optimal".into(), scenario.clone().with_controller("optimal", &[])?),
+    ];
+    for &k in rounds {
+        cases.push((
+            format!("dmpc_rounds_{k}"),
+            scenario.clone().with_controller("dmpc", &[("rounds".into(), k as f64)])?,
+        ));
+    }
+    let results: Vec<RunResult> = cases
+        .par_iter()
+        .map(|(label, s)| {
+            run_with(s, &|c, _| Ok(c), &mut |_| {}).map_err(|error| SweepError::Case { label: label.clone(), error })
+        })
+        .collect::<Result<_, _>>()?;
+    for ((label, _), r) in cases.iter().zip(&results) {
+        write_outputs(r, &out.join(label))?;
+    }
+    let (mpc, optimal) = (results[0].summary.total_cost, results[1].summary.total_cost);
+    let relative = |c: f64, base: f64| if base > 0.0 { c / base } else { f64::NAN };
+    let rows: Vec<RoundsRow> = rounds
+        .iter()
+        .zip(&results[2..])
+        .map(|(&k, r)| RoundsRow {
+            rounds: k,
+            total_cost: r.summary.total_cost,
+            energy_kwh: r.summary.energy_kwh,
+            flow_deviation_mean: r.summary.flow_deviation_mean,
+            relative_to_mpc: relative(r.summary.total_cost, mpc),
+            relative_to_optimal: relative(r.summary.total_cost, optimal),
+        })
+        .collect();
+    let mut csv =
+        String::from("rounds,total_cost,energy_kwh,flow_deviation_mean,relative_to_mpc,relative_to_optimal\n");
+    for r in &rows {
+        csv += &format!(
+            "{},{:.9},{:.9},{:.9},{:.9},{:.9}\n",
+            r.rounds, r.total_cost, r.energy_kwh, r.flow_deviation_mean, r.relative_to_mpc, r.relative_to_optimal
+        );
+    }
+    let path = out.join("sweep.csv");
+    std::fs::write(&path, csv).map_err(|error| SweepError::Io { path, error })?;
+    Ok(rows)
 }
 
 /// Run the disruption sweep and write `out/undisrupted/`, `out/t_fail_<T>min/` and

@@ -106,16 +106,46 @@ fn end_to_end_outputs_are_consistent_and_deterministic() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The day profile under each controller, two at a time.
+fn day_summaries(controllers: &[(&str, &[(&str, f64)])]) -> Vec<experiments::Summary> {
+    let chunks: Vec<Vec<experiments::Summary>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = controllers
+            .chunks(controllers.len().div_ceil(2))
+            .map(|chunk| {
+                scope.spawn(move || {
+                    chunk.iter().map(|(c, p)| run_with("scenarios/day30min.toml", c, p).summary).collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().expect("run")).collect()
+    });
+    chunks.into_iter().flatten().collect()
+}
+
 #[test]
-fn end_to_end_optimal_has_the_lowest_cost_on_the_day_profile() {
-    let day = |controller: &str| {
-        let s = Scenario::load(data("scenarios/day30min.toml")).unwrap().with_controller(controller, &[]).unwrap();
-        run(&s, &mut |_| {}).unwrap().summary
-    };
-    let optimal = day("optimal");
-    for other in ["uncontrolled", "constant-pressure", "proportional-pressure", "market"] {
-        let s = day(other);
-        assert!(optimal.total_cost < s.total_cost, "optimal {} vs {other} {}", optimal.total_cost, s.total_cost);
-        assert!(optimal.energy_kwh < s.energy_kwh, "optimal {} kWh vs {other} {}", optimal.energy_kwh, s.energy_kwh);
+fn slow_end_to_end_model_based_controllers_rank_as_in_the_paper_on_the_day_profile() {
+    let names: [(&str, &[(&str, f64)]); 7] = [
+        ("optimal", &[]),
+        ("mpc", &[]),
+        ("dmpc", &[("rounds", 0.0)]),
+        ("uncontrolled", &[]),
+        ("constant-pressure", &[]),
+        ("proportional-pressure", &[]),
+        ("market", &[]),
+    ];
+    let s = day_summaries(&names);
+    let (optimal, mpc, dmpc0) = (&s[0], &s[1], &s[2]);
+    eprintln!("optimal {} mpc {} dmpc(0) {}", optimal.total_cost, mpc.total_cost, dmpc0.total_cost);
+    for (other, (name, _)) in s[3..].iter().zip(&names[3..]) {
+        assert!(mpc.total_cost < other.total_cost, "mpc {} vs {name} {}", mpc.total_cost, other.total_cost);
+        assert!(optimal.total_cost < other.total_cost, "optimal {} vs {name} {}", optimal.total_cost, other.total_cost);
+        assert!(
+            optimal.energy_kwh < other.energy_kwh,
+            "optimal {} kWh vs {name} {}",
+            optimal.energy_kwh,
+            other.energy_kwh
+        );
     }
+    assert!(optimal.total_cost <= mpc.total_cost, "optimal {} vs mpc {}", optimal.total_cost, mpc.total_cost);
+    assert!(mpc.total_cost <= dmpc0.total_cost, "mpc {} vs dmpc(0) {}", mpc.total_cost, dmpc0.total_cost);
 }

@@ -1,9 +1,38 @@
 //! Neural networks for fluidmas.
 //!
-//! - [`surrogate`]: the learned steady-state model g(u) of a plant (commands → valve flows and pump
-//!   powers) that central and distributed MPC optimise on, with its training data set, a
-//!   hand-written sigmoid MLP and an allocation-free forward pass with the gradient w.r.t. u.
+//! - [`dataset`]: random commands u within the actuator ranges and their exact steady states
+//!   y = g(u) (valve flows, pump powers), sampled in parallel and seeded.
+//! - [`mlp`]: a hand-written sigmoid multi-layer perceptron with Adam training and an
+//!   allocation-free forward pass and vector–Jacobian product (the MPC inner loop's fast path).
+//! - [`surrogate`]: the learned steady-state model g(u) of a plant that central and distributed
+//!   MPC optimise on — scaling, validation R² per output, weights files, the shipped model of the
+//!   booster station.
 //!
 //! This is the only crate of the workspace with a deep-learning dependency (DESIGN.md §8).
 
+use std::path::{Path, PathBuf};
+
+pub mod dataset;
+pub mod mlp;
 pub mod surrogate;
+
+pub use dataset::{Dataset, Sampling};
+pub use mlp::{Mlp, TrainOptions};
+pub use surrogate::{Surrogate, SurrogateWorkspace};
+
+/// Why a learned model could not be read, written or used.
+#[derive(Debug, thiserror::Error)]
+pub enum LearningError {
+    #[error("{path}: {error}")]
+    Io { path: PathBuf, error: std::io::Error },
+    #[error("{origin}: not a valid {what} file: {message}")]
+    Format { origin: String, what: &'static str, message: String },
+    #[error("{origin}: {message}")]
+    Mismatch { origin: String, message: String },
+}
+
+impl LearningError {
+    pub(crate) fn io(path: &Path, error: std::io::Error) -> Self {
+        LearningError::Io { path: path.to_path_buf(), error }
+    }
+}

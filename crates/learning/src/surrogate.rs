@@ -1,1 +1,315 @@
-//! The learned steady-state surrogate (work in progress).
+//! The learned steady-state model ŷ = g(u) of a plant (paper section 2.3.1): commands u (pump
+//! speeds, valve openings; one per agent, pumps first) → outputs y (pump powers in W, valve flows
+//! in m³/h; one per agent). An [`Mlp`] on standardised inputs and outputs, trained on a sampled
+//! [`Dataset`] (80 % training, 20 % validation), with the validation R² of every output stored
+//! beside the weights.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use agents::{AgentKind, Agents};
+use hydraulics::Network;
+use serde::{Deserialize, Serialize};
+
+use crate::LearningError;
+use crate::dataset::{Dataset, Sampling};
+use crate::mlp::{Mlp, TrainOptions, Workspace, train};
+
+/// Share of the samples used for training; the rest validates.
+pub const TRAINING_FRACTION: f64 = 0.8;
+
+/// The shipped surrogate of the built-in booster station (made by `fluidmas surrogate train`,
+/// see docs/mpc.md).
+pub const BOOSTER_STATION_SURROGATE: &str = include_str!("../../../data/surrogate/booster_station.json");
+
+/// A trained surrogate and how it was made.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Surrogate {
+    /// Name of the network it models.
+    pub network: String,
+    /// Agent ids, in input and output order.
+    pub agents: Vec<String>,
+    pub input_mean: Vec<f64>,
+    pub input_std: Vec<f64>,
+    pub output_mean: Vec<f64>,
+    pub output_std: Vec<f64>,
+    pub mlp: Mlp,
+    /// Validation R² per output, keyed `<agent>.power` or `<agent>.flow`.
+    pub r2: BTreeMap<String, f64>,
+    pub r2_min: f64,
+    pub sampling: Sampling,
+    pub training: TrainOptions,
+}
+
+/// Scratch space for [`Surrogate::predict`] and [`Surrogate::input_gradient`].
+#[derive(Debug, Clone)]
+pub struct SurrogateWorkspace {
+    mlp: Workspace,
+    scaled: Vec<f64>,
+    y: Vec<f64>,
+    signal: Vec<f64>,
+}
+
+/// The name of agent output j: `<id>.power` for a pump, `<id>.flow` for a valve.
+pub fn output_names(agents: &Agents) -> Vec<String> {
+    agents
+        .list
+        .iter()
+        .map(|a| format!("{}.{}", a.id, if a.kind == AgentKind::Pump { "power" } else { "flow" }))
+        .collect()
+}
+
+/// Column means and standard deviations of row-major `data` with `width` columns (a constant
+/// column gets σ = 1).
+fn standardisation(data: &[f64], width: usize) -> (Vec<f64>, Vec<f64>) {
+    let rows = (data.len() / width).max(1) as f64;
+    let mean: Vec<f64> = (0..width).map(|j| data.iter().skip(j).step_by(width).sum::<f64>() / rows).collect();
+    let std = (0..width)
+        .map(|j| {
+            let var = data.iter().skip(j).step_by(width).map(|x| (x - mean[j]).powi(2)).sum::<f64>() / rows;
+            if var > 1e-24 { var.sqrt() } else { 1.0 }
+        })
+        .collect();
+    (mean, std)
+}
+
+fn standardise(data: &[f64], mean: &[f64], std: &[f64]) -> Vec<f64> {
+    let w = mean.len();
+    data.iter().enumerate().map(|(i, x)| (x - mean[i % w]) / std[i % w]).collect()
+}
+
+impl Surrogate {
+    /// Sample a data set for `network`, train on 80 % of it and validate on the rest.
+    /// `on_epoch(epoch, training MSE of the standardised outputs)` reports progress.
+    pub fn fit(
+        network: &Network,
+        agents: &Agents,
+        sampling: &Sampling,
+        options: &TrainOptions,
+        on_epoch: &mut dyn FnMut(usize, f64),
+    ) -> Self {
+        let data = Dataset::sample(network, agents, sampling);
+        let (training, validation) = data.split(TRAINING_FRACTION);
+        let n = agents.len();
+        let (input_mean, input_std) = standardisation(&training.x, n);
+        let (output_mean, output_std) = standardisation(&training.y, n);
+        let x = standardise(&training.x, &input_mean, &input_std);
+        let y = standardise(&training.y, &output_mean, &output_std);
+        let mlp = train(&x, &y, n, n, options, on_epoch);
+        let mut surrogate = Surrogate {
+            network: network.name.clone(),
+            agents: agents.list.iter().map(|a| a.id.clone()).collect(),
+            input_mean,
+            input_std,
+            output_mean,
+            output_std,
+            mlp,
+            r2: BTreeMap::new(),
+            r2_min: f64::NAN,
+            sampling: *sampling,
+            training: options.clone(),
+        };
+        let r2 = surrogate.r2(&validation);
+        surrogate.r2_min = r2.iter().copied().fold(f64::INFINITY, f64::min);
+        surrogate.r2 = output_names(agents).into_iter().zip(r2).collect();
+        surrogate
+    }
+
+    /// The held-out 20 % of the data set the surrogate was trained from (sampled again: the
+    /// sampling is deterministic).
+    pub fn validation_set(&self, network: &Network, agents: &Agents) -> Dataset {
+        Dataset::sample(network, agents, &self.sampling).split(TRAINING_FRACTION).1
+    }
+
+    /// R² = 1 − Σ (y − ŷ)² / Σ (y − ȳ)² of every output on `data`.
+    pub fn r2(&self, data: &Dataset) -> Vec<f64> {
+        let n = self.agents.len();
+        let mut ws = self.workspace();
+        let (mut sse, mut sum, mut sum2) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        for k in 0..data.len() {
+            let y = self.predict(&data.x[k * n..(k + 1) * n], &mut ws);
+            for j in 0..n {
+                let t = data.y[k * n + j];
+                sse[j] += (t - y[j]).powi(2);
+                sum[j] += t;
+                sum2[j] += t * t;
+            }
+        }
+        let rows = data.len().max(1) as f64;
+        (0..n)
+            .map(|j| {
+                let sst = sum2[j] - sum[j] * sum[j] / rows;
+                if sst > 0.0 { 1.0 - sse[j] / sst } else { f64::NAN }
+            })
+            .collect()
+    }
+
+    pub fn workspace(&self) -> SurrogateWorkspace {
+        let n = self.agents.len();
+        SurrogateWorkspace { mlp: self.mlp.workspace(), scaled: vec![0.0; n], y: vec![0.0; n], signal: vec![0.0; n] }
+    }
+
+    /// ŷ = g(u): pump powers (W) and valve flows (m³/h) for commands `u`, one per agent.
+    pub fn predict<'w>(&self, u: &[f64], ws: &'w mut SurrogateWorkspace) -> &'w [f64] {
+        for (((s, &u), m), sd) in ws.scaled.iter_mut().zip(u).zip(&self.input_mean).zip(&self.input_std) {
+            *s = (u - m) / sd;
+        }
+        let out = self.mlp.forward(&ws.scaled, &mut ws.mlp);
+        for (((y, &o), m), sd) in ws.y.iter_mut().zip(out).zip(&self.output_mean).zip(&self.output_std) {
+            *y = m + sd * o;
+        }
+        &ws.y
+    }
+
+    /// du = (∂g/∂u)ᵀ dy at the point of the last [`Surrogate::predict`]: the gradient w.r.t. the
+    /// commands of any scalar L(ŷ) whose ∂L/∂ŷ is `dy`.
+    pub fn input_gradient(&self, ws: &mut SurrogateWorkspace, dy: &[f64], du: &mut [f64]) {
+        for ((s, &d), sd) in ws.signal.iter_mut().zip(dy).zip(&self.output_std) {
+            *s = d * sd;
+        }
+        self.mlp.input_gradient(&mut ws.mlp, &ws.signal, du);
+        for (d, sd) in du.iter_mut().zip(&self.input_std) {
+            *d /= sd;
+        }
+    }
+
+    /// Parse a surrogate file's text; `origin` names it in errors.
+    pub fn from_json(text: &str, origin: &str) -> Result<Self, LearningError> {
+        let s: Surrogate = serde_json::from_str(text).map_err(|e| LearningError::Format {
+            origin: origin.to_string(),
+            what: "surrogate",
+            message: e.to_string(),
+        })?;
+        let n = s.agents.len();
+        let sizes_ok = s.mlp.sizes.len() >= 2 && s.mlp.inputs() == n && s.mlp.outputs() == n;
+        let lengths_ok = [&s.input_mean, &s.input_std, &s.output_mean, &s.output_std].iter().all(|v| v.len() == n);
+        let finite = s.mlp.params.iter().chain(&s.input_mean).chain(&s.output_mean).all(|x| x.is_finite())
+            && s.input_std.iter().chain(&s.output_std).all(|x| x.is_finite() && *x > 0.0);
+        if !sizes_ok || !lengths_ok || s.mlp.params.len() != Mlp::parameter_count(&s.mlp.sizes) || !finite {
+            return Err(LearningError::Format {
+                origin: origin.to_string(),
+                what: "surrogate",
+                message: format!(
+                    "layer sizes {:?}, {} parameters and scalings do not fit {} agents (or are not finite)",
+                    s.mlp.sizes,
+                    s.mlp.params.len(),
+                    n
+                ),
+            });
+        }
+        Ok(s)
+    }
+
+    pub fn load(path: &Path) -> Result<Self, LearningError> {
+        let text = std::fs::read_to_string(path).map_err(|e| LearningError::io(path, e))?;
+        Self::from_json(&text, &path.display().to_string())
+    }
+
+    pub fn save(&self, path: &Path) -> Result<(), LearningError> {
+        let text = serde_json::to_string(self).map_err(|e| LearningError::Format {
+            origin: path.display().to_string(),
+            what: "surrogate",
+            message: e.to_string(),
+        })?;
+        std::fs::write(path, text).map_err(|e| LearningError::io(path, e))
+    }
+
+    /// The shipped surrogate for a network of this name, if there is one.
+    pub fn shipped(network: &str) -> Option<Self> {
+        (network == "booster_station")
+            .then(|| Self::from_json(BOOSTER_STATION_SURROGATE, "data/surrogate/booster_station.json").ok())
+            .flatten()
+    }
+
+    /// Check that the surrogate models `network` with exactly these agents, in this order.
+    pub fn check(&self, network: &Network, agents: &Agents, origin: &str) -> Result<(), LearningError> {
+        let ids: Vec<&str> = agents.list.iter().map(|a| a.id.as_str()).collect();
+        if self.network != network.name || self.agents != ids {
+            return Err(LearningError::Mismatch {
+                origin: origin.to_string(),
+                message: format!(
+                    "the surrogate models network '{}' with agents {:?}, not network '{}' with agents {:?}; \
+                     train one for it with `fluidmas surrogate train`",
+                    self.network, self.agents, network.name, ids
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::CostWeights;
+
+    fn booster() -> (Network, Agents) {
+        let net = hydraulics::booster_station();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        (net, agents)
+    }
+
+    #[test]
+    fn input_gradient_of_the_scaled_model_matches_finite_differences() {
+        let (net, agents) = booster();
+        let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
+        let mut ws = s.workspace();
+        let u = [0.8, 0.6, 0.5, 0.3, 0.9, 0.7, 0.2];
+        let dy = [1.0, -0.5, 0.3, 0.2, -0.7, 0.4, 0.9];
+        let f = |u: &[f64], ws: &mut SurrogateWorkspace| -> f64 {
+            s.predict(u, ws).iter().zip(&dy).map(|(a, b)| a * b).sum()
+        };
+        f(&u, &mut ws);
+        let mut du = [0.0; 7];
+        s.input_gradient(&mut ws, &dy, &mut du);
+        for i in 0..7 {
+            let (mut up, mut down) = (u, u);
+            up[i] += 1e-6;
+            down[i] -= 1e-6;
+            let fd = (f(&up, &mut ws) - f(&down, &mut ws)) / 2e-6;
+            assert!((fd - du[i]).abs() < 1e-5 * (1.0 + fd.abs()), "input {i}: {fd} vs {}", du[i]);
+        }
+        assert!(s.check(&net, &agents, "shipped").is_ok());
+        assert_eq!(output_names(&agents)[0], "pump1.power");
+    }
+
+    #[test]
+    fn shipped_surrogate_has_r2_of_at_least_0_995_on_every_held_out_output() {
+        let (net, agents) = booster();
+        let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
+        let validation = s.validation_set(&net, &agents);
+        assert_eq!(validation.len(), s.sampling.samples / 5);
+        let r2 = s.r2(&validation);
+        for (name, r) in output_names(&agents).iter().zip(&r2) {
+            assert!(*r >= 0.995, "{name}: R² = {r}");
+            assert!((s.r2[name] - r).abs() < 1e-12, "{name}: stored {} vs recomputed {r}", s.r2[name]);
+        }
+    }
+
+    #[test]
+    fn bad_files_are_typed_errors() {
+        let (net, _) = booster();
+        let e = Surrogate::from_json("{\"network\": 3}", "x.json").unwrap_err();
+        assert!(e.to_string().starts_with("x.json: not a valid surrogate file"), "{e}");
+        let mut s = Surrogate::shipped(&net.name).expect("shipped surrogate");
+        s.mlp.params.pop();
+        let text = serde_json::to_string(&s).expect("serialises");
+        let e = Surrogate::from_json(&text, "y.json").unwrap_err();
+        assert!(e.to_string().contains("do not fit 7 agents"), "{e}");
+        let chain = hydraulics::generate::booster_chain(3, 2, 1.0);
+        let agents = Agents::from_network(&chain, &CostWeights::default());
+        let e = Surrogate::shipped(&net.name).expect("shipped").check(&chain, &agents, "shipped").unwrap_err();
+        assert!(e.to_string().contains("fluidmas surrogate train"), "{e}");
+        assert!(Surrogate::load(Path::new("/nonexistent/s.json")).is_err());
+    }
+
+    #[test]
+    fn a_small_fit_reaches_a_useful_r2() {
+        let (net, agents) = booster();
+        let sampling = Sampling { samples: 4000, seed: 3, pump_off_probability: 0.2 };
+        let options = TrainOptions { hidden: vec![24, 24], epochs: 40, batch: 64, ..TrainOptions::default() };
+        let s = Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {});
+        assert!(s.r2_min > 0.9, "{:?}", s.r2);
+    }
+}

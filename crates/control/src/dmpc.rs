@@ -1,0 +1,309 @@
+//! Cooperative distributed MPC (paper §2.3.1, after Stewart et al. and Pannocchia): every agent
+//! optimises only its own plan u_i over the horizon, the others' held at the values it last
+//! heard, all minimising the common objective V = Σ_i ρ_i Ĉ_i on the same surrogate.
+//!
+//! Each control step, agent by agent on what it knows (its *view*):
+//! 1. its own offset d_i from its measurement, its own demand, its own command in force;
+//! 2. `rounds` times: a local solve (a pump agent tries itself on and off), the proposals
+//!    exchanged over the bus, then the Jacobi update u_j ← (1 − w) u_j + w u_j* with the
+//!    longest of w = 1, ½, 1/A (A agents: Stewart's convex weights) that does not raise V —
+//!    kept only then, the surrogate is not convex;
+//! 3. a last local solve, whose first move the agent applies; then it sends its command, its
+//!    shifted plan, its demand and its offset to every agent — the warm start of the next step.
+//!
+//! With 0 rounds an agent answers the others' plans of the last step. Messages cut by a
+//! partition leave the receiver with what it heard before.
+
+use agents::{Action, AgentKind, Agents, Observation, Topology, Transport, bus::decode_values, bus::encode_values};
+use hydraulics::Network;
+use learning::Surrogate;
+
+use crate::mpc::{MpcParams, commands_from, measured_outputs, shifted};
+use crate::nlp::Nlp;
+use crate::prediction::PlanObjective;
+use crate::{ControlInput, ControlOutput, Controller};
+
+const PROPOSAL: &str = "proposal";
+const PLAN: &str = "plan";
+/// Cost differences below this count as none (the surrogate's flat regions are not exactly flat).
+const FLAT: f64 = 1e-5;
+
+/// What one agent believes about every agent (itself included).
+#[derive(Debug, Clone, PartialEq)]
+struct View {
+    command: Vec<f64>,
+    /// Increments, step-major (L × n).
+    plan: Vec<f64>,
+    on: Vec<bool>,
+    demands: Vec<f64>,
+    bias: Vec<f64>,
+}
+
+/// Cooperative DMPC.
+pub struct Dmpc {
+    objective: PlanObjective,
+    nlp: Nlp,
+    params: MpcParams,
+    rounds: usize,
+    ids: Vec<String>,
+    views: Option<Vec<View>>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    /// Local solves in the last step.
+    pub solves: usize,
+}
+
+impl Dmpc {
+    pub fn new(network: &Network, agents: &Agents, surrogate: Surrogate, params: MpcParams, rounds: usize) -> Self {
+        let n = agents.len();
+        let size = n * params.horizon;
+        Dmpc {
+            objective: PlanObjective::new(surrogate, network, agents, params.horizon),
+            nlp: Nlp::new(params.solver, size, params.max_iterations),
+            params,
+            rounds,
+            ids: agents.list.iter().map(|a| a.id.clone()).collect(),
+            views: None,
+            lower: vec![0.0; size],
+            upper: vec![0.0; size],
+            solves: 0,
+        }
+    }
+
+    /// Set the objective up for `view` with agent `i` free (pattern `on`) and the others fixed
+    /// at their plans.
+    fn configure(&mut self, view: &View, on: &[bool]) {
+        self.objective.demands.copy_from_slice(&view.demands);
+        self.objective.bias.copy_from_slice(&view.bias);
+        self.objective.set_pattern(on, &view.command, self.params.delta, &mut self.lower, &mut self.upper);
+    }
+
+    /// The common objective of the plans in `view`.
+    fn value(&mut self, view: &View) -> f64 {
+        self.configure(view, &view.on.clone());
+        self.objective.value(&view.plan, None)
+    }
+
+    /// Agent `i`'s best plan against the others in `view`: (its on/off, the full plan vector with
+    /// its own increments replaced).
+    fn local_solve(&mut self, i: usize, view: &View) -> (bool, Vec<f64>) {
+        let n = self.ids.len();
+        let options: &[bool] = if self.objective.kind(i) == AgentKind::Pump { &[true, false] } else { &[true] };
+        let mut best: Option<(f64, bool, Vec<f64>)> = None;
+        for &own in options {
+            let mut on = view.on.clone();
+            on[i] = own;
+            self.configure(view, &on);
+            for j in 0..self.params.horizon {
+                for k in (0..n).filter(|&k| k != i) {
+                    self.lower[j * n + k] = view.plan[j * n + k];
+                    self.upper[j * n + k] = view.plan[j * n + k];
+                }
+            }
+            let mut starts = vec![own_set(&view.plan, i, n, None), own_set(&view.plan, i, n, Some(0.0))];
+            let valve = self.objective.kind(i) == AgentKind::Valve;
+            if valve {
+                starts.push(own_set(&view.plan, i, n, Some(self.params.delta)));
+            }
+            // The local search runs from the best start. A valve that can open at no cost opens
+            // (the last start): where its pump cannot lift, the cost is flat in its opening, and
+            // a closed valve would leave the pump no reason to start — a deadlock no agent could
+            // break alone.
+            let mut chosen: Option<(f64, Vec<f64>)> = None;
+            for (s, x) in starts.into_iter().enumerate() {
+                let v = self.objective.value(&x, None);
+                let opening = valve && s == 2;
+                if chosen.as_ref().is_none_or(|c| if opening { v <= c.0 + FLAT } else { v < c.0 }) {
+                    chosen = Some((v, x));
+                }
+            }
+            let Some((_, mut x)) = chosen else { continue };
+            let objective = &mut self.objective;
+            let v = self.nlp.minimise(&mut |x, g| objective.value(x, g), &mut x, &self.lower, &self.upper);
+            self.solves += 1;
+            if best.as_ref().is_none_or(|b| v < b.0) {
+                best = Some((v, own, x));
+            }
+        }
+        let (_, own, x) = best.unwrap_or((f64::INFINITY, view.on[i], view.plan.clone()));
+        (own, x)
+    }
+
+    fn payload(&self, i: usize, view: &View) -> Vec<u8> {
+        let n = self.ids.len();
+        let mut v = vec![f64::from(u8::from(view.on[i])), view.command[i], view.demands[i], view.bias[i]];
+        v.extend((0..self.params.horizon).map(|j| view.plan[j * n + i]));
+        encode_values(&v)
+    }
+
+    /// Read what reached agent `i` into its view (`topic` only).
+    fn hear(&self, i: usize, view: &mut View, topic: &str, bus: &mut dyn Transport) {
+        let n = self.ids.len();
+        for m in bus.receive(&self.ids[i]) {
+            let (Some(j), Some(v)) = (self.ids.iter().position(|id| *id == m.from), decode_values(&m.payload)) else {
+                continue;
+            };
+            if m.topic != topic || v.len() != 4 + self.params.horizon || j == i {
+                continue;
+            }
+            view.on[j] = v[0] != 0.0;
+            view.command[j] = v[1];
+            view.demands[j] = v[2];
+            view.bias[j] = v[3];
+            for step in 0..self.params.horizon {
+                view.plan[step * n + j] = v[4 + step];
+            }
+        }
+    }
+
+    fn broadcast(&self, i: usize, view: &View, topic: &str, bus: &mut dyn Transport) {
+        let payload = self.payload(i, view);
+        for (j, to) in self.ids.iter().enumerate() {
+            if j != i {
+                let _ = bus.send(&self.ids[i], to, topic, payload.clone());
+            }
+        }
+    }
+}
+
+/// `plan` with agent i's increments set to `step` each (`None`: as they are).
+fn own_set(plan: &[f64], i: usize, n: usize, step: Option<f64>) -> Vec<f64> {
+    let mut x = plan.to_vec();
+    if let Some(step) = step {
+        for j in 0..plan.len() / n {
+            x[j * n + i] = step;
+        }
+    }
+    x
+}
+
+impl Controller for Dmpc {
+    fn name(&self) -> &str {
+        "dmpc"
+    }
+
+    fn parameters(&self) -> Vec<(String, f64)> {
+        let p = &self.params;
+        vec![
+            ("rounds".into(), self.rounds as f64),
+            ("horizon".into(), p.horizon as f64),
+            ("delta".into(), p.delta),
+            ("offset_gain".into(), p.offset_gain),
+            ("max_iterations".into(), p.max_iterations as f64),
+        ]
+    }
+
+    fn topology(&self) -> Topology {
+        Topology::AllToAll
+    }
+
+    fn control(&mut self, input: &ControlInput, bus: &mut dyn Transport) -> ControlOutput {
+        let n = self.ids.len();
+        let size = n * self.params.horizon;
+        self.solves = 0;
+        let mut views = self.views.take().unwrap_or_else(|| {
+            let command = commands_from(&self.objective, input.observations);
+            let on = command
+                .iter()
+                .enumerate()
+                .map(|(i, &u)| self.objective.kind(i) != AgentKind::Pump || u > 0.0)
+                .collect();
+            let view = View { command, plan: vec![0.0; size], on, demands: vec![0.0; n], bias: vec![0.0; n] };
+            vec![view; n]
+        });
+        // 1. What each agent knows of itself, and the last step's plans of the others.
+        let measured = measured_outputs(&self.objective, input.observations);
+        for (i, view) in views.iter_mut().enumerate() {
+            self.hear(i, view, PLAN, bus);
+            view.demands[i] = input.demands[i];
+            update_own_offset(
+                &mut self.objective,
+                view,
+                i,
+                &input.observations[i],
+                measured[i],
+                self.params.offset_gain,
+            );
+        }
+        // 2. Rounds of proposals.
+        let w = 1.0 / n as f64;
+        for _ in 0..self.rounds {
+            let proposals: Vec<(bool, Vec<f64>)> = (0..n).map(|i| self.local_solve(i, &views[i].clone())).collect();
+            for (i, (on, plan)) in proposals.iter().enumerate() {
+                let mut mine = views[i].clone();
+                mine.on[i] = *on;
+                copy_own(&mut mine.plan, plan, i, n);
+                self.broadcast(i, &mine, PROPOSAL, bus);
+            }
+            for (i, proposal) in proposals.iter().enumerate() {
+                let mut heard = views[i].clone();
+                heard.on[i] = proposal.0;
+                copy_own(&mut heard.plan, &proposal.1, i, n);
+                self.hear(i, &mut heard, PROPOSAL, bus);
+                // Jacobi step towards every proposal, the longest of w = 1, ½, 1/A that does not
+                // raise the common cost (none if all do).
+                let now = self.value(&views[i].clone());
+                for step in [1.0, 0.5, w] {
+                    let mut next = views[i].clone();
+                    for k in 0..size {
+                        next.plan[k] = (1.0 - step) * views[i].plan[k] + step * heard.plan[k];
+                    }
+                    next.on = heard.on.clone();
+                    if self.value(&next) <= now {
+                        views[i] = next;
+                        break;
+                    }
+                }
+            }
+        }
+        // 3. Each agent's last answer, applied; its new state sent to all.
+        let mut actions = vec![Action::Hold; n];
+        for i in 0..n {
+            let view = views[i].clone();
+            let (on, plan) = self.local_solve(i, &view);
+            let mut on_all = view.on.clone();
+            on_all[i] = on;
+            self.configure(&view, &on_all);
+            let u = self.objective.commands(&plan, 0)[i];
+            let v = &mut views[i];
+            v.on[i] = on;
+            v.command[i] = u;
+            let mut own = view.plan.clone();
+            copy_own(&mut own, &shifted(&plan, n), i, n);
+            v.plan = own;
+            actions[i] = Action::Direct(u);
+        }
+        for (i, view) in views.iter().enumerate() {
+            self.broadcast(i, view, PLAN, bus);
+        }
+        self.views = Some(views);
+        ControlOutput { actions }
+    }
+}
+
+/// Copy agent i's increments of `from` into `to`.
+fn copy_own(to: &mut [f64], from: &[f64], i: usize, n: usize) {
+    for j in 0..to.len() / n {
+        to[j * n + i] = from[j * n + i];
+    }
+}
+
+/// d_i ← (1 − β) d_i + β (y_i − g_i(u)), u: the agent's own actual setting and the others'
+/// commands as it knows them.
+fn update_own_offset(
+    objective: &mut PlanObjective,
+    view: &mut View,
+    i: usize,
+    observation: &Observation,
+    measured: f64,
+    beta: f64,
+) {
+    let stopped = objective.kind(i) == AgentKind::Pump && observation.setting <= 0.0;
+    if beta <= 0.0 || stopped || !measured.is_finite() {
+        return;
+    }
+    let mut u = view.command.clone();
+    u[i] = observation.setting;
+    let predicted = objective.predict(&u)[i];
+    view.bias[i] = (1.0 - beta) * view.bias[i] + beta * (measured - predicted);
+}

@@ -1,0 +1,209 @@
+//! Central model predictive control on the learned surrogate (paper §2.3.1): one agent optimises
+//! every command over the horizon L with the rate limit |u(t+1) − u(t)| ≤ δ per step and applies
+//! the first move (receding horizon).
+//!
+//! The pumps' on/off discontinuity, n ∈ {0} ∪ [n_min, n_max], is handled explicitly: every on/off
+//! pattern of the pumps is optimised on its own (continuous in [n_min, n_max] for the running
+//! pumps), from the best of several starts — the shifted previous plan, "hold", and seeded random
+//! plans (the paper's multi-start) — and the best plan of all patterns wins. With more than
+//! [`FULL_ENUMERATION_PUMPS`] pumps only the patterns one switch away from the present one are
+//! tried.
+
+use agents::{Action, AgentKind, Agents, Observation};
+use hydraulics::Network;
+use learning::Surrogate;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::nlp::{Nlp, NlpSolver};
+use crate::prediction::PlanObjective;
+use crate::{ControlInput, ControlOutput, Controller};
+
+/// Up to this many pumps every on/off pattern is tried.
+pub const FULL_ENUMERATION_PUMPS: usize = 4;
+
+/// Settings of (D)MPC.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MpcParams {
+    /// Prediction horizon L (control steps).
+    pub horizon: usize,
+    /// Rate limit δ: the most a command (speed or opening) moves per control step.
+    pub delta: f64,
+    /// Seeded random starts per pattern, besides the shifted previous plan and "hold".
+    pub random_starts: usize,
+    /// Gain β of the offset filter d ← (1 − β) d + β (y_measured − g(u_actual)); 0 disables it.
+    pub offset_gain: f64,
+    pub solver: NlpSolver,
+    pub max_iterations: usize,
+    pub seed: u64,
+}
+
+impl Default for MpcParams {
+    fn default() -> Self {
+        MpcParams {
+            horizon: 3,
+            delta: 0.1,
+            random_starts: 1,
+            offset_gain: 0.5,
+            solver: NlpSolver::Panoc,
+            max_iterations: 60,
+            seed: 1,
+        }
+    }
+}
+
+/// The measured output of each agent: pump power (W), valve flow (m³/h).
+pub(crate) fn measured_outputs(objective: &PlanObjective, observations: &[Observation]) -> Vec<f64> {
+    observations
+        .iter()
+        .enumerate()
+        .map(|(i, o)| if objective.kind(i) == AgentKind::Pump { o.power } else { o.flow })
+        .collect()
+}
+
+/// Commands in force at the first call: the actual settings (a pump below n_min is stopped).
+pub(crate) fn commands_from(objective: &PlanObjective, observations: &[Observation]) -> Vec<f64> {
+    observations
+        .iter()
+        .enumerate()
+        .map(|(i, o)| if o.setting < objective.speed_min(i) { 0.0 } else { o.setting })
+        .collect()
+}
+
+/// The increments shifted one step forward: Δu(1) … Δu(L−1), 0 — the warm start of the next step.
+pub(crate) fn shifted(plan: &[f64], n: usize) -> Vec<f64> {
+    let mut x = plan[n.min(plan.len())..].to_vec();
+    x.resize(plan.len(), 0.0);
+    x
+}
+
+/// Central MPC.
+pub struct Mpc {
+    objective: PlanObjective,
+    nlp: Nlp,
+    params: MpcParams,
+    pumps: Vec<usize>,
+    rng: ChaCha8Rng,
+    /// Commands in force, the plan behind them and the pumps' on/off pattern.
+    command: Option<Vec<f64>>,
+    plan: Vec<f64>,
+    on: Vec<bool>,
+    /// Plans optimised in the last step.
+    pub solves: usize,
+}
+
+impl Mpc {
+    pub fn new(network: &Network, agents: &Agents, surrogate: Surrogate, params: MpcParams) -> Self {
+        let n = agents.len();
+        let objective = PlanObjective::new(surrogate, network, agents, params.horizon);
+        Mpc {
+            objective,
+            nlp: Nlp::new(params.solver, n * params.horizon, params.max_iterations),
+            pumps: agents.pumps().collect(),
+            rng: ChaCha8Rng::seed_from_u64(params.seed),
+            command: None,
+            plan: vec![0.0; n * params.horizon],
+            on: vec![true; n],
+            params,
+            solves: 0,
+        }
+    }
+
+    /// The pump patterns to try this step: all, or (many pumps) the present one and one switch
+    /// away from it.
+    fn patterns(&self) -> Vec<Vec<bool>> {
+        let n = self.objective.agents();
+        let pattern = |bits: &dyn Fn(usize) -> bool| {
+            let mut on = vec![true; n];
+            for (b, &i) in self.pumps.iter().enumerate() {
+                on[i] = bits(b);
+            }
+            on
+        };
+        if self.pumps.len() <= FULL_ENUMERATION_PUMPS {
+            (0..1usize << self.pumps.len()).map(|p| pattern(&|b| p & (1 << b) == 0)).collect()
+        } else {
+            std::iter::once(self.on.clone())
+                .chain((0..self.pumps.len()).map(|flip| pattern(&|b| self.on[self.pumps[b]] != (b == flip))))
+                .collect()
+        }
+    }
+
+    /// Update the model offset d from what the agents measure.
+    fn update_offset(&mut self, observations: &[Observation]) {
+        let beta = self.params.offset_gain;
+        if beta <= 0.0 {
+            return;
+        }
+        let actual: Vec<f64> = observations.iter().map(|o| o.setting).collect();
+        let predicted = self.objective.predict(&actual);
+        let measured = measured_outputs(&self.objective, observations);
+        for i in 0..actual.len() {
+            let stopped = self.objective.kind(i) == AgentKind::Pump && actual[i] <= 0.0;
+            if !stopped && measured[i].is_finite() {
+                let b = &mut self.objective.bias[i];
+                *b = (1.0 - beta) * *b + beta * (measured[i] - predicted[i]);
+            }
+        }
+    }
+}
+
+impl Controller for Mpc {
+    fn name(&self) -> &str {
+        "mpc"
+    }
+
+    fn parameters(&self) -> Vec<(String, f64)> {
+        let p = &self.params;
+        vec![
+            ("horizon".into(), p.horizon as f64),
+            ("delta".into(), p.delta),
+            ("random_starts".into(), p.random_starts as f64),
+            ("offset_gain".into(), p.offset_gain),
+            ("solver".into(), if p.solver == NlpSolver::Panoc { 0.0 } else { 1.0 }),
+            ("max_iterations".into(), p.max_iterations as f64),
+            ("seed".into(), p.seed as f64),
+        ]
+    }
+
+    fn control(&mut self, input: &ControlInput, _bus: &mut dyn agents::Transport) -> ControlOutput {
+        let n = self.objective.agents();
+        let command = self.command.clone().unwrap_or_else(|| commands_from(&self.objective, input.observations));
+        self.update_offset(input.observations);
+        self.objective.demands.copy_from_slice(input.demands);
+        let size = n * self.params.horizon;
+        let (mut lower, mut upper) = (vec![0.0; size], vec![0.0; size]);
+        let mut best: Option<(f64, Vec<bool>, Vec<f64>)> = None;
+        self.solves = 0;
+        for on in self.patterns() {
+            self.objective.set_pattern(&on, &command, self.params.delta, &mut lower, &mut upper);
+            let mut starts = vec![vec![0.0; size]];
+            if on == self.on {
+                starts.push(shifted(&self.plan, n));
+            }
+            for _ in 0..self.params.random_starts {
+                starts
+                    .push(lower.iter().zip(&upper).map(|(lo, hi)| lo + (hi - lo) * self.rng.random::<f64>()).collect());
+            }
+            // The local search runs from the best start of the pattern (one evaluation each).
+            let scored = starts.into_iter().map(|x| (self.objective.value(&x, None), x));
+            let Some((_, mut x)) = scored.min_by(|a, b| a.0.total_cmp(&b.0)) else { continue };
+            let objective = &mut self.objective;
+            let v = self.nlp.minimise(&mut |x, g| objective.value(x, g), &mut x, &lower, &upper);
+            self.solves += 1;
+            if best.as_ref().is_none_or(|b| v < b.0) {
+                best = Some((v, on.clone(), x));
+            }
+        }
+        let Some((_, on, plan)) = best else {
+            return ControlOutput { actions: vec![Action::Hold; n] };
+        };
+        // Re-establish the winner's pattern to read its first move.
+        self.objective.set_pattern(&on, &command, self.params.delta, &mut lower, &mut upper);
+        let first = self.objective.commands(&plan, 0);
+        self.on = on;
+        self.plan = plan;
+        self.command = Some(first.clone());
+        ControlOutput { actions: first.into_iter().map(Action::Direct).collect() }
+    }
+}

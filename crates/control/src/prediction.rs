@@ -1,0 +1,225 @@
+//! The (D)MPC prediction and objective on the learned surrogate (paper §2.3.1).
+//!
+//! A plan covers the horizon of L control steps: commands u(0) … u(L−1), written as increments
+//! Δu(j) = u(j) − u(j−1) from the commands u(−1) in force, each in [−δ, δ] — the rate limit, as a
+//! box, so that a projection method applies. The steady-state surrogate predicts each step,
+//! ŷ(j) = g(u(j)) + d, with d the measured offset of the model (offset-free MPC: d is filtered
+//! from y_measured − g(u_actual)); the objective is
+//!
+//! V = Σ_j Σ_i ρ_i c_i(ŷ_i(j)) + κ Σ_j Σ_i dist(u_i(j), [lo_i, hi_i])²,
+//!
+//! with c_i the pump and valve costs (paper Eq. 3, 4; ρ_i = 1) and the exterior penalty κ keeping
+//! the sum of increments within the actuator range [lo_i, hi_i] (the surrogate is evaluated at
+//! the range's nearest point). A stopped pump (u = 0) draws exactly P_min: cost 0, no gradient.
+
+use agents::{AgentKind, Agents, pump_cost, valve_cost};
+use hydraulics::Network;
+use learning::{Surrogate, SurrogateWorkspace};
+
+/// κ of the range penalty (cost units per unit of command squared).
+const RANGE_PENALTY: f64 = 1e3;
+
+/// The plan objective V(Δu) and its gradient.
+pub struct PlanObjective {
+    surrogate: Surrogate,
+    ws: SurrogateWorkspace,
+    pub horizon: usize,
+    kinds: Vec<AgentKind>,
+    /// The actuator range of each agent: (n_min, n_max) for a pump, (0, 1) for a valve.
+    ranges: Vec<(f64, f64)>,
+    weights: Vec<f64>,
+    power_min: Vec<f64>,
+    power_max: Vec<f64>,
+    /// Commands in force, u(−1), one per agent.
+    pub start: Vec<f64>,
+    /// The range of each agent's command for the pattern being optimised: a running pump
+    /// [n_min, n_max], a stopped one [0, 0], a valve [0, 1].
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+    /// Valve demands (m³/h; 0 for pumps).
+    pub demands: Vec<f64>,
+    /// Model offset d per agent (W for pumps, m³/h for valves).
+    pub bias: Vec<f64>,
+    cumulative: Vec<f64>,
+    clamped: Vec<f64>,
+    dy: Vec<f64>,
+    du: Vec<f64>,
+    gu: Vec<f64>,
+}
+
+impl PlanObjective {
+    pub fn new(surrogate: Surrogate, network: &Network, agents: &Agents, horizon: usize) -> Self {
+        let n = agents.len();
+        let ws = surrogate.workspace();
+        PlanObjective {
+            surrogate,
+            ws,
+            horizon,
+            kinds: agents.list.iter().map(|a| a.kind).collect(),
+            ranges: learning::dataset::command_ranges(network, agents),
+            weights: agents.list.iter().map(|a| a.weight).collect(),
+            power_min: agents.list.iter().map(|a| a.power_min).collect(),
+            power_max: agents.list.iter().map(|a| a.power_max).collect(),
+            start: vec![0.0; n],
+            lower: vec![0.0; n],
+            upper: vec![1.0; n],
+            demands: vec![0.0; n],
+            bias: vec![0.0; n],
+            cumulative: vec![0.0; n],
+            clamped: vec![0.0; n],
+            dy: vec![0.0; n],
+            du: vec![0.0; n],
+            gu: vec![0.0; n * horizon],
+        }
+    }
+
+    pub fn agents(&self) -> usize {
+        self.kinds.len()
+    }
+
+    pub fn kind(&self, i: usize) -> AgentKind {
+        self.kinds[i]
+    }
+
+    /// n_min of agent i if it is a pump (0 for a valve).
+    pub fn speed_min(&self, i: usize) -> f64 {
+        if self.kinds[i] == AgentKind::Pump { self.ranges[i].0 } else { 0.0 }
+    }
+
+    /// Set up the plan for a pump on/off pattern (`on[i]`, ignored for valves) from the commands
+    /// in force, with the rate limit δ per step, and write the bounds of the increments into
+    /// `x_lower`, `x_upper` (L × n). A pump switched on starts from n_min (so u(0) ≤ n_min + δ);
+    /// switching a pump on or off is a discrete event that the rate limit does not restrict.
+    pub fn set_pattern(&mut self, on: &[bool], command: &[f64], delta: f64, x_lower: &mut [f64], x_upper: &mut [f64]) {
+        let n = self.kinds.len();
+        for i in 0..n {
+            let (lo, hi) = self.ranges[i];
+            let (start, lower, upper, step) = match self.kinds[i] {
+                AgentKind::Pump if !on[i] => (0.0, 0.0, 0.0, 0.0),
+                AgentKind::Pump => (if command[i] > 0.0 { command[i].clamp(lo, hi) } else { lo }, lo, hi, delta),
+                AgentKind::Valve => (command[i].clamp(lo, hi), lo, hi, delta),
+            };
+            self.start[i] = start;
+            self.lower[i] = lower;
+            self.upper[i] = upper;
+            for j in 0..self.horizon {
+                x_lower[j * n + i] = -step;
+                x_upper[j * n + i] = step;
+            }
+        }
+    }
+
+    /// The surrogate's outputs for commands `u`, without the offset.
+    pub fn predict(&mut self, u: &[f64]) -> Vec<f64> {
+        self.surrogate.predict(u, &mut self.ws).to_vec()
+    }
+
+    /// Σ_i ρ_i c_i(g(u) + d) for commands `u`; with `grad`, also its gradient w.r.t. u.
+    pub fn stage_cost(&mut self, u: &[f64], grad: Option<&mut [f64]>) -> f64 {
+        let y = self.surrogate.predict(u, &mut self.ws);
+        let mut cost = 0.0;
+        for i in 0..self.kinds.len() {
+            let (c, slope) = match self.kinds[i] {
+                AgentKind::Pump if u[i] <= 0.0 => (0.0, 0.0),
+                AgentKind::Pump => {
+                    let p = y[i] + self.bias[i];
+                    let w = self.weights[i];
+                    let slope = 2.0 * w * (p - self.power_min[i]) / (self.power_max[i] * self.power_max[i]);
+                    (pump_cost(w, p, self.power_min[i], self.power_max[i]), slope)
+                }
+                AgentKind::Valve => {
+                    let q = y[i] + self.bias[i];
+                    let w = self.weights[i];
+                    (valve_cost(w, self.demands[i], q), -2.0 * w * (self.demands[i] - q))
+                }
+            };
+            cost += c;
+            self.dy[i] = slope;
+        }
+        if let Some(g) = grad {
+            self.surrogate.input_gradient(&mut self.ws, &self.dy, g);
+        }
+        cost
+    }
+
+    /// V for the increments `x` (step-major: x[j·n + i] = Δu_i(j)); with `grad`, ∇V.
+    pub fn value(&mut self, x: &[f64], mut grad: Option<&mut [f64]>) -> f64 {
+        let n = self.kinds.len();
+        self.cumulative.copy_from_slice(&self.start);
+        let mut total = 0.0;
+        for j in 0..self.horizon {
+            for i in 0..n {
+                self.cumulative[i] += x[j * n + i];
+                self.clamped[i] = self.cumulative[i].clamp(self.lower[i], self.upper[i]);
+            }
+            let clamped = std::mem::take(&mut self.clamped);
+            let mut du = std::mem::take(&mut self.du);
+            total += self.stage_cost(&clamped, grad.is_some().then_some(&mut du[..]));
+            for i in 0..n {
+                let outside = self.cumulative[i] - clamped[i];
+                total += RANGE_PENALTY * outside * outside;
+                if grad.is_some() {
+                    self.gu[j * n + i] = if outside == 0.0 { du[i] } else { 2.0 * RANGE_PENALTY * outside };
+                }
+            }
+            self.clamped = clamped;
+            self.du = du;
+        }
+        if let Some(g) = grad.as_deref_mut() {
+            // ∂V/∂Δu(k) = Σ_{j ≥ k} ∂V/∂u(j): suffix sums over the horizon.
+            for i in 0..n {
+                let mut acc = 0.0;
+                for j in (0..self.horizon).rev() {
+                    acc += self.gu[j * n + i];
+                    g[j * n + i] = acc;
+                }
+            }
+        }
+        total
+    }
+
+    /// The commands of step `j` of a plan: u(j) = clamp(u(j−1) + Δu(j)), from the start, so each
+    /// step moves at most δ and stays in the range.
+    pub fn commands(&self, x: &[f64], j: usize) -> Vec<f64> {
+        let n = self.kinds.len();
+        let mut u = self.start.clone();
+        for step in 0..=j {
+            for i in 0..n {
+                u[i] = (u[i] + x[step * n + i]).clamp(self.lower[i], self.upper[i]);
+            }
+        }
+        u
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::CostWeights;
+
+    #[test]
+    fn plan_gradient_matches_finite_differences() {
+        let net = hydraulics::booster_station();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let surrogate = Surrogate::shipped(&net.name).expect("shipped surrogate");
+        let mut v = PlanObjective::new(surrogate, &net, &agents, 3);
+        v.start = vec![0.8, 0.6, 0.5, 0.4, 0.3, 0.6, 0.95];
+        v.lower = vec![0.4, 0.4, 0.0, 0.0, 0.0, 0.0, 0.0];
+        v.demands = vec![0.0, 0.0, 0.3, 0.2, 0.4, 0.1, 0.3];
+        v.bias = vec![1.0, -2.0, 0.01, 0.0, -0.02, 0.0, 0.01];
+        // Some steps leave the range (valve 5 above 1, pump 2 below n_min): the penalty acts.
+        let x: Vec<f64> = (0..21).map(|k| 0.1 * ((k as f64 * 0.7).sin())).collect();
+        let mut g = vec![0.0; 21];
+        let f0 = v.value(&x, Some(&mut g));
+        assert!(f0.is_finite());
+        for k in 0..21 {
+            let (mut up, mut down) = (x.clone(), x.clone());
+            up[k] += 1e-7;
+            down[k] -= 1e-7;
+            let fd = (v.value(&up, None) - v.value(&down, None)) / 2e-7;
+            assert!((fd - g[k]).abs() < 1e-4 * (1.0 + fd.abs()), "Δu {k}: {fd} vs {}", g[k]);
+        }
+        let u2 = v.commands(&x, 2);
+        assert!(u2.iter().zip(&v.lower).zip(&v.upper).all(|((u, lo), hi)| (lo..=hi).contains(&u)));
+    }
+}

@@ -1,0 +1,149 @@
+//! MPC and DMPC against the optimal benchmark on the steady plant: for random constant demand
+//! vectors the closed loop (controller → commands → exact steady state → observations) settles
+//! to a cost within 2 % (MPC) and 5 % (DMPC, 9 rounds) of the per-step optimum; commands never
+//! leave the actuator ranges or break the rate limit.
+
+use agents::{Action, AgentKind, Agents, Bus, CostWeights, Observation, Topology};
+use control::{ControlInput, Controller, DesignContext};
+use hydraulics::{LinkKind, Network, Simulator};
+
+fn booster() -> (Network, Agents) {
+    let net = hydraulics::booster_station();
+    let agents = Agents::from_network(&net, &CostWeights::default());
+    (net, agents)
+}
+
+/// The steady observations of the plant under `commands` (one per agent).
+fn observe(net: &Network, agents: &Agents, commands: &[f64]) -> Vec<Observation> {
+    let mut settings = net.initial_settings();
+    for (a, &u) in agents.list.iter().zip(commands) {
+        settings[a.link] = u;
+    }
+    let sim = Simulator::with_settings(net.clone(), &settings, 0.025).expect("valid commands");
+    let mut obs = Vec::new();
+    agents.observe(&sim, &mut obs);
+    obs
+}
+
+fn global_cost(agents: &Agents, obs: &[Observation], demands: &[f64]) -> f64 {
+    let mut c = Vec::new();
+    agents.costs(obs, demands, &mut c);
+    c.iter().sum()
+}
+
+struct Settled {
+    cost: f64,
+    /// Largest move of a running pump or a valve between steps, and the worst range violation.
+    largest_move: f64,
+    range_violation: f64,
+}
+
+/// Run `controller` for `steps` control periods on the steady plant from all valves closed and
+/// pumps at n_min.
+fn settle(controller: &mut dyn Controller, net: &Network, agents: &Agents, demands: &[f64], steps: usize) -> Settled {
+    let mut commands: Vec<f64> =
+        agents.list.iter().map(|a| if a.kind == AgentKind::Pump { 0.4 } else { 0.0 }).collect();
+    let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+    let mut bus = Bus::new(&ids, controller.topology(), &[], 1).expect("no disruptions");
+    let (mut largest_move, mut range_violation) = (0.0f64, 0.0f64);
+    for step in 0..steps {
+        bus.set_time(step as f64 * 0.5);
+        let obs = observe(net, agents, &commands);
+        let out = controller.control(&ControlInput { time: step as f64 * 0.5, observations: &obs, demands }, &mut bus);
+        for (i, a) in out.actions.iter().enumerate() {
+            let Action::Direct(u) = *a else { continue };
+            let (lo, hi) = match &net.links[agents.list[i].link].kind {
+                LinkKind::Pump(p) => (p.speed_min, p.speed_max),
+                _ => (0.0, 1.0),
+            };
+            let pump = agents.list[i].kind == AgentKind::Pump;
+            if !(pump && (u == 0.0 || commands[i] == 0.0)) {
+                largest_move = largest_move.max((u - commands[i]).abs());
+            }
+            let outside = if pump && u == 0.0 { 0.0 } else { (lo - u).max(u - hi).max(0.0) };
+            range_violation = range_violation.max(outside);
+            commands[i] = u;
+        }
+    }
+    let obs = observe(net, agents, &commands);
+    if std::env::var("DEBUG").is_ok() {
+        eprintln!(
+            "commands {commands:.3?} demands {demands:.3?} flows {:.3?}",
+            obs.iter().map(|o| o.flow).collect::<Vec<_>>()
+        );
+    }
+    Settled { cost: global_cost(agents, &obs, demands), largest_move, range_violation }
+}
+
+fn build(name: &str, params: &[(&str, f64)], net: &Network, agents: &Agents) -> Box<dyn Controller> {
+    let max_demands = vec![0.8; agents.len()];
+    let params: Vec<(String, f64)> = params.iter().map(|(k, v)| (k.to_string(), *v)).collect();
+    control::build(name, &params, &DesignContext { network: net, agents, max_demands: &max_demands })
+        .expect("controller builds")
+}
+
+/// Random demand vectors, 0 … 0.8 m³/h per valve, seeded.
+fn demand_cases(agents: &Agents, count: usize) -> Vec<Vec<f64>> {
+    let mut state: u64 = 20261213;
+    let mut uniform = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    (0..count)
+        .map(|_| agents.list.iter().map(|a| if a.kind == AgentKind::Valve { 0.8 * uniform() } else { 0.0 }).collect())
+        .collect()
+}
+
+fn optimum(net: &Network, agents: &Agents, demands: &[f64]) -> f64 {
+    let mut opt = control::optimal::Optimal::new(net, agents, learning::Surrogate::shipped(&net.name));
+    let obs = vec![Observation::default(); agents.len()];
+    let out = opt.control(&ControlInput { time: 0.0, observations: &obs, demands }, &mut agents::NoTransport);
+    let u: Vec<f64> = out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect();
+    if std::env::var("DEBUG").is_ok() {
+        eprintln!("optimum {u:.3?}");
+    }
+    global_cost(agents, &observe(net, agents, &u), demands)
+}
+
+fn check(name: &str, params: &[(&str, f64)], tolerance: f64, cases: usize) {
+    let (net, agents) = booster();
+    let mut worst: f64 = 0.0;
+    let mut report = String::new();
+    for (k, demands) in demand_cases(&agents, cases).iter().enumerate() {
+        let mut c = build(name, params, &net, &agents);
+        let steps = std::env::var("STEPS").ok().and_then(|c| c.parse().ok()).unwrap_or(60);
+        let s = settle(c.as_mut(), &net, &agents, demands, steps);
+        let best = optimum(&net, &agents, demands);
+        // 2 % of the optimum, or 1e-4 absolute where the optimum itself is ~0 (no demand).
+        let excess = (s.cost - best) / best.max(5e-3);
+        worst = worst.max(excess);
+        report.push_str(&format!("case {k}: {name} {:.5} optimum {:.5} ({:+.2} %)\n", s.cost, best, 100.0 * excess));
+        assert!(s.largest_move <= 0.1 + 1e-12, "case {k}: a command moved {} > δ", s.largest_move);
+        assert!(s.range_violation <= 1e-12, "case {k}: a command left its range by {}", s.range_violation);
+    }
+    eprintln!("{report}worst excess over the optimum: {:.2} %", 100.0 * worst);
+    assert!(
+        worst <= tolerance,
+        "{name} settles {:.2} % above the optimum (allowed {:.0} %)",
+        100.0 * worst,
+        100.0 * tolerance
+    );
+}
+
+#[test]
+fn slow_mpc_settles_within_2_percent_of_the_optimum_for_100_demand_vectors() {
+    check("mpc", &[], 0.02, std::env::var("CASES").ok().and_then(|c| c.parse().ok()).unwrap_or(100));
+}
+
+#[test]
+fn topology_of_mpc_is_central() {
+    let (net, agents) = booster();
+    assert_eq!(build("mpc", &[], &net, &agents).topology(), Topology::Central);
+}
+
+#[test]
+fn slow_dmpc_with_9_rounds_settles_within_5_percent_of_the_optimum_for_100_demand_vectors() {
+    check("dmpc", &[("rounds", 9.0)], 0.05, std::env::var("CASES").ok().and_then(|c| c.parse().ok()).unwrap_or(100));
+}

@@ -1,0 +1,332 @@
+//! A multi-layer perceptron with logistic-sigmoid hidden layers and a linear output layer,
+//! y = W_L σ(… σ(W_1 x + b_1) …) + b_L, σ(z) = 1 / (1 + e^−z) — the paper's surrogate (a
+//! scikit-learn `MLPRegressor` with `activation="logistic"`) — trained by Adam on the mean
+//! squared error.
+//!
+//! Written by hand, not on a deep-learning framework: the MPC's inner loop evaluates g(u) and
+//! ∂c/∂u thousands of times per control step, and a framework's per-call overhead (≈ 16 µs for
+//! a single-sample forward pass, issue #6) is eight times the 2 µs budget. Here a forward pass
+//! and a vector–Jacobian product run in a preallocated [`Workspace`] without allocating.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// The network: layer sizes and all parameters in one flat vector (layer by layer: weights row
+/// by row, outputs × inputs, then biases).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Mlp {
+    pub sizes: Vec<usize>,
+    pub params: Vec<f64>,
+}
+
+/// Activations and back-propagated signals of one evaluation.
+#[derive(Debug, Clone)]
+pub struct Workspace {
+    /// a[0] = input, a[l] = output of layer l.
+    a: Vec<Vec<f64>>,
+    /// δ[l] = ∂(output signal)/∂z_l for layer l (index l − 1).
+    delta: Vec<Vec<f64>>,
+}
+
+/// σ(z) = 1 / (1 + e^−z).
+fn sigmoid(z: f64) -> f64 {
+    1.0 / (1.0 + (-z).exp())
+}
+
+impl Mlp {
+    /// Glorot-uniform weights, zero biases, from `seed`.
+    pub fn new(sizes: &[usize], seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut params = Vec::new();
+        for w in sizes.windows(2) {
+            let limit = (6.0 / (w[0] + w[1]) as f64).sqrt();
+            params.extend((0..w[0] * w[1]).map(|_| limit * (2.0 * rng.random::<f64>() - 1.0)));
+            params.extend(std::iter::repeat_n(0.0, w[1]));
+        }
+        Mlp { sizes: sizes.to_vec(), params }
+    }
+
+    /// Number of parameters the layer sizes call for.
+    pub fn parameter_count(sizes: &[usize]) -> usize {
+        sizes.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
+    }
+
+    pub fn inputs(&self) -> usize {
+        self.sizes[0]
+    }
+
+    pub fn outputs(&self) -> usize {
+        self.sizes[self.sizes.len() - 1]
+    }
+
+    pub fn workspace(&self) -> Workspace {
+        Workspace {
+            a: self.sizes.iter().map(|&n| vec![0.0; n]).collect(),
+            delta: self.sizes[1..].iter().map(|&n| vec![0.0; n]).collect(),
+        }
+    }
+
+    /// y = f(x); the activations stay in `ws` for [`Mlp::input_gradient`].
+    pub fn forward<'w>(&self, x: &[f64], ws: &'w mut Workspace) -> &'w [f64] {
+        ws.a[0].copy_from_slice(x);
+        let layers = self.sizes.len() - 1;
+        let mut offset = 0;
+        for l in 0..layers {
+            let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
+            let (w, rest) = self.params[offset..].split_at(n_in * n_out);
+            let b = &rest[..n_out];
+            offset += n_in * n_out + n_out;
+            let (before, after) = ws.a.split_at_mut(l + 1);
+            let (input, out) = (&before[l], &mut after[0]);
+            for (j, o) in out.iter_mut().enumerate() {
+                let z = b[j] + dot(&w[j * n_in..(j + 1) * n_in], input);
+                *o = if l + 1 < layers { sigmoid(z) } else { z };
+            }
+        }
+        &ws.a[layers]
+    }
+
+    /// Back-propagate the output signal `dy` (∂L/∂y) of the last [`Mlp::forward`] into the
+    /// deltas δ_l of every layer.
+    fn back_propagate(&self, ws: &mut Workspace, dy: &[f64]) {
+        let layers = self.sizes.len() - 1;
+        ws.delta[layers - 1].copy_from_slice(dy);
+        let mut offset = self.params.len();
+        for l in (1..layers).rev() {
+            // δ_l = (W_{l+1}ᵀ δ_{l+1}) ⊙ a_l (1 − a_l), σ' = σ (1 − σ)
+            let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
+            offset -= n_in * n_out + n_out;
+            let w = &self.params[offset..offset + n_in * n_out];
+            let (lower, upper) = ws.delta.split_at_mut(l);
+            let (below, above) = (&mut lower[l - 1], &upper[0]);
+            below.fill(0.0);
+            for (j, &d) in above.iter().enumerate() {
+                axpy(d, &w[j * n_in..(j + 1) * n_in], below);
+            }
+            for (d, &a) in below.iter_mut().zip(&ws.a[l]) {
+                *d *= a * (1.0 - a);
+            }
+        }
+    }
+
+    /// The vector–Jacobian product dx = (∂y/∂x)ᵀ dy at the point of the last forward pass: the
+    /// gradient w.r.t. the input of any scalar L(y) whose ∂L/∂y is `dy`.
+    pub fn input_gradient(&self, ws: &mut Workspace, dy: &[f64], dx: &mut [f64]) {
+        self.back_propagate(ws, dy);
+        let (n_in, n_out) = (self.sizes[0], self.sizes[1]);
+        dx.fill(0.0);
+        for (j, &d) in ws.delta[0].iter().enumerate() {
+            axpy(d, &self.params[j * n_in..(j + 1) * n_in], dx);
+        }
+        debug_assert_eq!(ws.delta[0].len(), n_out);
+    }
+
+    /// Add ∂L/∂θ for the output signal `dy` of the last forward pass to `grad` (one per
+    /// parameter).
+    fn accumulate_gradient(&self, ws: &mut Workspace, dy: &[f64], grad: &mut [f64]) {
+        self.back_propagate(ws, dy);
+        let mut offset = 0;
+        for l in 0..self.sizes.len() - 1 {
+            let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
+            let (gw, rest) = grad[offset..].split_at_mut(n_in * n_out);
+            for (j, &d) in ws.delta[l].iter().enumerate() {
+                axpy(d, &ws.a[l], &mut gw[j * n_in..(j + 1) * n_in]);
+                rest[j] += d;
+            }
+            offset += n_in * n_out + n_out;
+        }
+    }
+}
+
+/// Σ a_k b_k with eight independent partial sums: a single running sum is a chain of dependent
+/// additions that the compiler may not reorder, and was 4× slower (the surrogate bench).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    acc.iter().sum::<f64>() + tail
+}
+
+/// y += α x
+fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+    for (y, x) in y.iter_mut().zip(x) {
+        *y += alpha * x;
+    }
+}
+
+/// Adam on the mean squared error, with a cosine-decaying learning rate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainOptions {
+    /// Hidden layer widths.
+    pub hidden: Vec<usize>,
+    pub epochs: usize,
+    pub batch: usize,
+    pub learning_rate: f64,
+    /// Learning rate at the last epoch (cosine schedule from `learning_rate`).
+    pub final_learning_rate: f64,
+    pub seed: u64,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        TrainOptions {
+            hidden: vec![64, 64],
+            epochs: 150,
+            batch: 128,
+            learning_rate: 3e-3,
+            final_learning_rate: 3e-5,
+            seed: 1,
+        }
+    }
+}
+
+/// Rows of a batch handled by one task; fixed, so the summed gradient — and the trained network —
+/// do not depend on the number of threads.
+const CHUNK: usize = 32;
+
+/// Train an MLP on rows `x` (n_in each) → `y` (n_out each), already scaled. `on_epoch(epoch,
+/// training MSE)` is called after every epoch.
+pub fn train(
+    x: &[f64],
+    y: &[f64],
+    n_in: usize,
+    n_out: usize,
+    options: &TrainOptions,
+    on_epoch: &mut dyn FnMut(usize, f64),
+) -> Mlp {
+    let sizes: Vec<usize> = std::iter::once(n_in).chain(options.hidden.iter().copied()).chain([n_out]).collect();
+    let mut mlp = Mlp::new(&sizes, options.seed);
+    let rows = x.len() / n_in;
+    let p = mlp.params.len();
+    let (mut m, mut v) = (vec![0.0; p], vec![0.0; p]);
+    let (beta1, beta2, eps) = (0.9f64, 0.999f64, 1e-8);
+    let mut order: Vec<usize> = (0..rows).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed.wrapping_add(1));
+    let mut t = 0i32;
+    for epoch in 0..options.epochs {
+        // Fisher–Yates shuffle.
+        for i in (1..rows).rev() {
+            order.swap(i, rng.random_range(0..=i));
+        }
+        let progress = epoch as f64 / (options.epochs.max(2) - 1) as f64;
+        let lr = options.final_learning_rate
+            + 0.5
+                * (options.learning_rate - options.final_learning_rate)
+                * (1.0 + (std::f64::consts::PI * progress).cos());
+        let mut sse = 0.0;
+        for batch in order.chunks(options.batch) {
+            let parts: Vec<(Vec<f64>, f64)> = batch
+                .par_chunks(CHUNK)
+                .map(|rows| {
+                    let mut ws = mlp.workspace();
+                    let mut grad = vec![0.0; p];
+                    let mut dy = vec![0.0; n_out];
+                    let mut sse = 0.0;
+                    for &r in rows {
+                        let out = mlp.forward(&x[r * n_in..(r + 1) * n_in], &mut ws);
+                        for ((d, &o), &target) in dy.iter_mut().zip(out).zip(&y[r * n_out..(r + 1) * n_out]) {
+                            *d = o - target;
+                            sse += *d * *d;
+                        }
+                        mlp.accumulate_gradient(&mut ws, &dy, &mut grad);
+                    }
+                    (grad, sse)
+                })
+                .collect();
+            let mut grad = vec![0.0; p];
+            for (g, s) in parts {
+                axpy(1.0, &g, &mut grad);
+                sse += s;
+            }
+            // ∂/∂θ of the batch's mean of ½ Σ (y − t)², one Adam step.
+            t += 1;
+            let scale = 1.0 / batch.len() as f64;
+            let (c1, c2) = (1.0 - beta1.powi(t), 1.0 - beta2.powi(t));
+            for i in 0..p {
+                let g = grad[i] * scale;
+                m[i] = beta1 * m[i] + (1.0 - beta1) * g;
+                v[i] = beta2 * v[i] + (1.0 - beta2) * g * g;
+                mlp.params[i] -= lr * (m[i] / c1) / ((v[i] / c2).sqrt() + eps);
+            }
+        }
+        on_epoch(epoch, sse / (rows * n_out) as f64);
+    }
+    mlp
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn input_gradient_matches_finite_differences() {
+        let mlp = Mlp::new(&[3, 5, 4, 2], 3);
+        let mut ws = mlp.workspace();
+        let x = [0.3, -0.7, 1.1];
+        let dy = [0.6, -1.3];
+        let loss = |x: &[f64], ws: &mut Workspace| -> f64 {
+            let y = mlp.forward(x, ws);
+            dy[0] * y[0] + dy[1] * y[1]
+        };
+        loss(&x, &mut ws);
+        let mut dx = [0.0; 3];
+        mlp.input_gradient(&mut ws, &dy, &mut dx);
+        for i in 0..3 {
+            let h = 1e-6;
+            let (mut up, mut down) = (x, x);
+            up[i] += h;
+            down[i] -= h;
+            let fd = (loss(&up, &mut ws) - loss(&down, &mut ws)) / (2.0 * h);
+            assert!((fd - dx[i]).abs() < 1e-8, "input {i}: {fd} vs {}", dx[i]);
+        }
+    }
+
+    #[test]
+    fn parameter_gradient_matches_finite_differences() {
+        let mut mlp = Mlp::new(&[2, 3, 2], 4);
+        let x = [0.4, -0.2];
+        let target = [0.5, 1.5];
+        let loss = |mlp: &Mlp| -> f64 {
+            let mut ws = mlp.workspace();
+            let y = mlp.forward(&x, &mut ws);
+            0.5 * y.iter().zip(&target).map(|(a, b)| (a - b) * (a - b)).sum::<f64>()
+        };
+        let mut ws = mlp.workspace();
+        let y = mlp.forward(&x, &mut ws).to_vec();
+        let dy: Vec<f64> = y.iter().zip(&target).map(|(a, b)| a - b).collect();
+        let mut grad = vec![0.0; mlp.params.len()];
+        mlp.accumulate_gradient(&mut ws, &dy, &mut grad);
+        for i in 0..mlp.params.len() {
+            let h = 1e-6;
+            let keep = mlp.params[i];
+            mlp.params[i] = keep + h;
+            let up = loss(&mlp);
+            mlp.params[i] = keep - h;
+            let down = loss(&mlp);
+            mlp.params[i] = keep;
+            assert!(((up - down) / (2.0 * h) - grad[i]).abs() < 1e-8, "parameter {i}");
+        }
+        assert_eq!(mlp.params.len(), Mlp::parameter_count(&mlp.sizes));
+    }
+
+    #[test]
+    fn learns_a_smooth_function_deterministically() {
+        // y = (sin 3x₁ · x₂, x₁ + x₂²) on [0, 1]²
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let x: Vec<f64> = (0..4000).map(|_| rng.random::<f64>()).collect();
+        let y: Vec<f64> = x.chunks(2).flat_map(|p| [(3.0 * p[0]).sin() * p[1], p[0] + p[1] * p[1]]).collect();
+        let options = TrainOptions { hidden: vec![16, 16], epochs: 60, batch: 64, ..TrainOptions::default() };
+        let mut last = f64::NAN;
+        let a = train(&x, &y, 2, 2, &options, &mut |_, mse| last = mse);
+        assert!(last < 2e-4, "training MSE {last}");
+        let b = train(&x, &y, 2, 2, &options, &mut |_, _| {});
+        assert_eq!(a, b);
+    }
+}
