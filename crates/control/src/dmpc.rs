@@ -28,6 +28,12 @@ const PLAN: &str = "plan";
 /// Cost differences below this count as none (the surrogate's flat regions are not exactly flat).
 const FLAT: f64 = 1e-5;
 
+/// DMPC's defaults: those of MPC, but SLSQP, which needs about 13 evaluations of V per local
+/// solve against PANOC's 61 (docs/mpc.md).
+pub fn default_params() -> MpcParams {
+    MpcParams { solver: crate::nlp::NlpSolver::Slsqp, ..MpcParams::default() }
+}
+
 /// What one agent believes about every agent (itself included).
 #[derive(Debug, Clone, PartialEq)]
 struct View {
@@ -54,6 +60,17 @@ pub struct Dmpc {
 }
 
 impl Dmpc {
+    /// Solver iterations and evaluations of V per local solve since the last call (diagnostics,
+    /// docs/mpc.md).
+    pub fn take_counts(&mut self) -> (f64, f64) {
+        let runs = self.nlp.runs.max(1) as f64;
+        let counts = (self.nlp.iterations as f64 / runs, self.objective.evaluations as f64 / runs);
+        self.nlp.iterations = 0;
+        self.nlp.runs = 0;
+        self.objective.evaluations = 0;
+        counts
+    }
+
     pub fn new(network: &Network, agents: &Agents, surrogate: Surrogate, params: MpcParams, rounds: usize) -> Self {
         let n = agents.len();
         let size = n * params.horizon;

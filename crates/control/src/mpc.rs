@@ -4,8 +4,8 @@
 //!
 //! The pumps' on/off discontinuity, n ∈ {0} ∪ [n_min, n_max], is handled explicitly: every on/off
 //! pattern of the pumps is optimised on its own (continuous in [n_min, n_max] for the running
-//! pumps), from the best of several starts — the shifted previous plan, "hold", and seeded random
-//! plans (the paper's multi-start) — and the best plan of all patterns wins. With more than
+//! pumps), from the better of the shifted previous plan and "hold", and from seeded random plans
+//! (the paper's multi-start), and the best plan of all patterns wins. With more than
 //! [`FULL_ENUMERATION_PUMPS`] pumps only the patterns one switch away from the present one are
 //! tried.
 
@@ -177,22 +177,27 @@ impl Controller for Mpc {
         self.solves = 0;
         for on in self.patterns() {
             self.objective.set_pattern(&on, &command, self.params.delta, &mut lower, &mut upper);
+            // Local searches: from the better of "hold" and the shifted previous plan (one
+            // evaluation each), and from every random start — in flat parts of the landscape
+            // (a pump too slow to lift) only a start elsewhere finds the way out.
             let mut starts = vec![vec![0.0; size]];
             if on == self.on {
                 starts.push(shifted(&self.plan, n));
             }
+            let scored = starts.into_iter().map(|x| (self.objective.value(&x, None), x));
+            let mut searches: Vec<Vec<f64>> =
+                scored.min_by(|a, b| a.0.total_cmp(&b.0)).map(|(_, x)| x).into_iter().collect();
             for _ in 0..self.params.random_starts {
-                starts
+                searches
                     .push(lower.iter().zip(&upper).map(|(lo, hi)| lo + (hi - lo) * self.rng.random::<f64>()).collect());
             }
-            // The local search runs from the best start of the pattern (one evaluation each).
-            let scored = starts.into_iter().map(|x| (self.objective.value(&x, None), x));
-            let Some((_, mut x)) = scored.min_by(|a, b| a.0.total_cmp(&b.0)) else { continue };
-            let objective = &mut self.objective;
-            let v = self.nlp.minimise(&mut |x, g| objective.value(x, g), &mut x, &lower, &upper);
-            self.solves += 1;
-            if best.as_ref().is_none_or(|b| v < b.0) {
-                best = Some((v, on.clone(), x));
+            for mut x in searches {
+                let objective = &mut self.objective;
+                let v = self.nlp.minimise(&mut |x, g| objective.value(x, g), &mut x, &lower, &upper);
+                self.solves += 1;
+                if best.as_ref().is_none_or(|b| v < b.0) {
+                    best = Some((v, on.clone(), x));
+                }
             }
         }
         let Some((_, on, plan)) = best else {

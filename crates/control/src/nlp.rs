@@ -29,27 +29,33 @@ impl NlpSolver {
 const TOLERANCE: f64 = 1e-6;
 const LBFGS_MEMORY: usize = 8;
 
+/// An objective f(x) that, given `Some(g)`, also writes ∇f(x) into g.
+pub type Objective<'a> = dyn FnMut(&[f64], Option<&mut [f64]>) -> f64 + 'a;
+
 /// A solver with its cache for problems of one size.
 pub struct Nlp {
     pub solver: NlpSolver,
     pub max_iterations: usize,
     cache: PANOCCache,
+    /// Solver iterations and runs since the counters were last read (PANOC only).
+    pub iterations: usize,
+    pub runs: usize,
 }
 
 impl Nlp {
     pub fn new(solver: NlpSolver, size: usize, max_iterations: usize) -> Self {
-        Nlp { solver, max_iterations, cache: PANOCCache::new(size.max(1), TOLERANCE, LBFGS_MEMORY) }
+        Nlp {
+            solver,
+            max_iterations,
+            cache: PANOCCache::new(size.max(1), TOLERANCE, LBFGS_MEMORY),
+            iterations: 0,
+            runs: 0,
+        }
     }
 
     /// Minimise `f` from `x` (overwritten with the solution) over the box; `f(x, Some(g))` also
     /// writes ∇f into g. Returns f at the solution (∞ if the solver gave up without a point).
-    pub fn minimise(
-        &mut self,
-        f: &mut dyn FnMut(&[f64], Option<&mut [f64]>) -> f64,
-        x: &mut [f64],
-        lower: &[f64],
-        upper: &[f64],
-    ) -> f64 {
+    pub fn minimise(&mut self, f: &mut Objective, x: &mut [f64], lower: &[f64], upper: &[f64]) -> f64 {
         for ((x, lo), hi) in x.iter_mut().zip(lower).zip(upper) {
             *x = x.clamp(*lo, *hi);
         }
@@ -74,7 +80,10 @@ impl Nlp {
                 let problem = Problem::new(&bounds, gradient, cost);
                 let mut optimizer = PANOCOptimizer::new(problem, &mut self.cache).with_max_iter(self.max_iterations);
                 // A run that stops at the iteration limit still leaves its best point in x.
-                let _ = optimizer.solve(x);
+                if let Ok(status) = optimizer.solve(x) {
+                    self.iterations += status.iterations();
+                }
+                self.runs += 1;
             }
             NlpSolver::Slsqp => {
                 let bounds: Vec<(f64, f64)> = lower.iter().zip(upper).map(|(&a, &b)| (a, b)).collect();
@@ -84,6 +93,7 @@ impl Nlp {
                 let result =
                     slsqp::minimize(objective, x, &bounds, &no_constraints, (), self.max_iterations, Some(tolerances));
                 let (Ok((_, best, _)) | Err((_, best, _))) = result;
+                self.runs += 1;
                 if best.len() == x.len() && best.iter().all(|v| v.is_finite()) {
                     x.copy_from_slice(&best);
                 }

@@ -45,6 +45,8 @@ pub struct PlanObjective {
     dy: Vec<f64>,
     du: Vec<f64>,
     gu: Vec<f64>,
+    /// Evaluations of V since the counter was last reset (diagnostics).
+    pub evaluations: usize,
 }
 
 impl PlanObjective {
@@ -70,6 +72,7 @@ impl PlanObjective {
             dy: vec![0.0; n],
             du: vec![0.0; n],
             gu: vec![0.0; n * horizon],
+            evaluations: 0,
         }
     }
 
@@ -143,7 +146,8 @@ impl PlanObjective {
     }
 
     /// V for the increments `x` (step-major: x[j·n + i] = Δu_i(j)); with `grad`, ∇V.
-    pub fn value(&mut self, x: &[f64], mut grad: Option<&mut [f64]>) -> f64 {
+    pub fn value(&mut self, x: &[f64], grad: Option<&mut [f64]>) -> f64 {
+        self.evaluations += 1;
         let n = self.kinds.len();
         self.cumulative.copy_from_slice(&self.start);
         let mut total = 0.0;
@@ -165,7 +169,7 @@ impl PlanObjective {
             self.clamped = clamped;
             self.du = du;
         }
-        if let Some(g) = grad.as_deref_mut() {
+        if let Some(g) = grad {
             // ∂V/∂Δu(k) = Σ_{j ≥ k} ∂V/∂u(j): suffix sums over the horizon.
             for i in 0..n {
                 let mut acc = 0.0;

@@ -58,9 +58,8 @@ const SAFETY_FACTOR: ParameterInfo =
 /// Names taken by controllers of later issues.
 const PLANNED: [&str; 2] = ["madrl-central", "madrl-partial"];
 
-/// The parameters of central MPC (DMPC shares them).
-fn mpc_parameters() -> Vec<ParameterInfo> {
-    let d = crate::mpc::MpcParams::default();
+/// The parameters of central MPC (DMPC shares them), with these defaults.
+fn mpc_parameters(d: crate::mpc::MpcParams) -> Vec<ParameterInfo> {
     vec![
         ParameterInfo {
             name: "horizon",
@@ -82,7 +81,11 @@ fn mpc_parameters() -> Vec<ParameterInfo> {
             default: d.offset_gain,
             description: "β of the model-offset filter (offset-free MPC); 0: the surrogate alone",
         },
-        ParameterInfo { name: "solver", default: 0.0, description: "0: PANOC (optimization_engine), 1: SLSQP (slsqp)" },
+        ParameterInfo {
+            name: "solver",
+            default: if d.solver == crate::nlp::NlpSolver::Panoc { 0.0 } else { 1.0 },
+            description: "1: SLSQP (slsqp), 0: PANOC (optimization_engine); see docs/mpc.md",
+        },
         ParameterInfo {
             name: "max_iterations",
             default: d.max_iterations as f64,
@@ -181,7 +184,7 @@ pub fn catalogue() -> Vec<ControllerInfo> {
         ControllerInfo {
             name: "mpc",
             description: "central MPC on the learned surrogate: horizon L, rate limit δ, every pump on/off pattern, multi-start",
-            parameters: mpc_parameters(),
+            parameters: mpc_parameters(crate::mpc::MpcParams::default()),
         },
         ControllerInfo {
             name: "dmpc",
@@ -191,7 +194,11 @@ pub fn catalogue() -> Vec<ControllerInfo> {
                 default: 4.0,
                 description: "communication rounds per control step, 0 … 9 typical",
             })
-            .chain(mpc_parameters().into_iter().filter(|p| !matches!(p.name, "random_starts" | "seed")))
+            .chain(
+                mpc_parameters(crate::dmpc::default_params())
+                    .into_iter()
+                    .filter(|p| !matches!(p.name, "random_starts" | "seed")),
+            )
             .collect(),
         },
         ControllerInfo {
@@ -318,7 +325,7 @@ pub fn build(
             Ok(Box::new(crate::central::CentralUnit::new(Box::new(mpc), ids)))
         }
         "dmpc" => {
-            let defaults = crate::mpc::MpcParams::default();
+            let defaults = crate::dmpc::default_params();
             let value = |k: &str| match k {
                 "random_starts" => defaults.random_starts as f64,
                 "seed" => defaults.seed as f64,

@@ -303,7 +303,7 @@ mod tests {
         let dy: Vec<f64> = y.iter().zip(&target).map(|(a, b)| a - b).collect();
         let mut grad = vec![0.0; mlp.params.len()];
         mlp.accumulate_gradient(&mut ws, &dy, &mut grad);
-        for i in 0..mlp.params.len() {
+        for (i, &expected) in grad.iter().enumerate() {
             let h = 1e-6;
             let keep = mlp.params[i];
             mlp.params[i] = keep + h;
@@ -311,7 +311,7 @@ mod tests {
             mlp.params[i] = keep - h;
             let down = loss(&mlp);
             mlp.params[i] = keep;
-            assert!(((up - down) / (2.0 * h) - grad[i]).abs() < 1e-8, "parameter {i}");
+            assert!(((up - down) / (2.0 * h) - expected).abs() < 1e-8, "parameter {i}");
         }
         assert_eq!(mlp.params.len(), Mlp::parameter_count(&mlp.sizes));
     }
