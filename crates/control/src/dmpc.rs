@@ -76,7 +76,7 @@ impl Dmpc {
         let size = n * params.horizon;
         Dmpc {
             objective: PlanObjective::new(surrogate, network, agents, params.horizon),
-            nlp: Nlp::new(params.solver, size, params.max_iterations),
+            nlp: Nlp::new(params.solver, params.horizon, params.max_iterations),
             params,
             rounds,
             ids: agents.list.iter().map(|a| a.id.clone()).collect(),
@@ -111,12 +111,6 @@ impl Dmpc {
             let mut on = view.on.clone();
             on[i] = own;
             self.configure(view, &on);
-            for j in 0..self.params.horizon {
-                for k in (0..n).filter(|&k| k != i) {
-                    self.lower[j * n + k] = view.plan[j * n + k];
-                    self.upper[j * n + k] = view.plan[j * n + k];
-                }
-            }
             let mut starts = vec![own_set(&view.plan, i, n, None), own_set(&view.plan, i, n, Some(0.0))];
             let valve = self.objective.kind(i) == AgentKind::Valve;
             if valve {
@@ -134,12 +128,39 @@ impl Dmpc {
                     chosen = Some((v, x));
                 }
             }
-            let Some((_, mut x)) = chosen else { continue };
+            let Some((_, mut plan)) = chosen else { continue };
+            // The search is over the agent's own L increments only; the others' stay in `plan`.
+            let horizon = self.params.horizon;
+            let own_index = |j: usize| j * n + i;
+            let mut x: Vec<f64> = (0..horizon).map(|j| plan[own_index(j)]).collect();
+            let lower: Vec<f64> = (0..horizon).map(|j| self.lower[own_index(j)]).collect();
+            let upper: Vec<f64> = (0..horizon).map(|j| self.upper[own_index(j)]).collect();
             let objective = &mut self.objective;
-            let v = self.nlp.minimise(&mut |x, g| objective.value(x, g), &mut x, &self.lower, &self.upper);
+            let mut full_gradient = vec![0.0; plan.len()];
+            let mut full = plan.clone();
+            let v = self.nlp.minimise(
+                &mut |x, g| {
+                    for (j, &xj) in x.iter().enumerate() {
+                        full[own_index(j)] = xj;
+                    }
+                    let v = objective.value(&full, g.is_some().then_some(&mut full_gradient[..]));
+                    if let Some(g) = g {
+                        for (j, gj) in g.iter_mut().enumerate() {
+                            *gj = full_gradient[own_index(j)];
+                        }
+                    }
+                    v
+                },
+                &mut x,
+                &lower,
+                &upper,
+            );
+            for (j, &xj) in x.iter().enumerate() {
+                plan[own_index(j)] = xj;
+            }
             self.solves += 1;
             if best.as_ref().is_none_or(|b| v < b.0) {
-                best = Some((v, own, x));
+                best = Some((v, own, plan));
             }
         }
         let (_, own, x) = best.unwrap_or((f64::INFINITY, view.on[i], view.plan.clone()));
