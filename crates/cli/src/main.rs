@@ -255,14 +255,7 @@ type Wrapped = Result<Box<dyn control::Controller>, experiments::RunError>;
 
 /// The controller as built, or behind a central unit (`--central`).
 fn wrapper(central: bool) -> impl Fn(Box<dyn control::Controller>, &agents::Agents) -> Wrapped + Sync {
-    move |c, agents| {
-        if central {
-            let ids = agents.list.iter().map(|a| a.id.clone()).collect();
-            Ok(Box::new(control::CentralUnit::new(c, ids)))
-        } else {
-            Ok(c)
-        }
-    }
+    move |c, agents| if central { experiments::runner::behind_central_unit(c, agents) } else { Ok(c) }
 }
 
 fn run_scenario(path: &Path, controller: &ControllerArgs, out: &Path) -> Result<()> {

@@ -1,4 +1,6 @@
-//! Time-series figures (SVG and PNG) with plotters: stacked panels sharing the time axis.
+//! Figures (SVG and PNG) with plotters, all in one style and the embedded font: time series
+//! (stacked panels sharing the time axis), x–y charts (lines, markers, dashed references) and
+//! horizontal bar charts.
 
 use std::path::Path;
 use std::sync::Once;
@@ -21,6 +23,46 @@ pub struct Panel {
     pub title: String,
     pub y_label: String,
     pub series: Vec<Series>,
+}
+
+/// How a curve of an x–y [`Chart`] is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Style {
+    /// A line through the points.
+    Line,
+    /// One marker per point, no line (a scatter).
+    Markers,
+    /// A line with a marker on each point.
+    LineMarkers,
+    /// A thin dashed line: references and fronts.
+    Dashed,
+}
+
+/// One curve of an x–y chart.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Curve {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    pub style: Style,
+}
+
+/// An x–y chart: axis labels (with units) and curves.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Chart {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub curves: Vec<Curve>,
+}
+
+/// One panel of a horizontal bar chart: a bar per category (`None`: no bar, the category is
+/// labelled "n/a"), an optional dashed reference value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BarPanel {
+    pub title: String,
+    pub x_label: String,
+    pub values: Vec<Option<f64>>,
+    pub reference: Option<f64>,
 }
 
 /// Why a figure could not be drawn.
@@ -56,12 +98,170 @@ pub fn draw_timeseries(
 ) -> Result<(), PlotError> {
     register_font();
     let size = (WIDTH, 40 + PANEL_HEIGHT * panels.len() as u32);
+    both(svg, png, size, &|area| draw(area, title, time, panels), &|area| draw(area, title, time, panels))
+}
+
+/// Draw an x–y chart to an SVG and a PNG file.
+pub fn draw_chart(chart: &Chart, svg: &Path, png: &Path) -> Result<(), PlotError> {
+    register_font();
+    let size = (900, 560);
+    both(svg, png, size, &|area| draw_xy(area, chart), &|area| draw_xy(area, chart))
+}
+
+/// Draw horizontal bar panels side by side, one bar per category (labelled on the left), to an
+/// SVG and a PNG file.
+pub fn draw_bars(
+    title: &str,
+    categories: &[String],
+    panels: &[BarPanel],
+    svg: &Path,
+    png: &Path,
+) -> Result<(), PlotError> {
+    register_font();
+    let size = (WIDTH, 80 + 34 * categories.len() as u32);
+    both(svg, png, size, &|area| draw_bar_panels(area, title, categories, panels), &|area| {
+        draw_bar_panels(area, title, categories, panels)
+    })
+}
+
+type SvgArea<'a> = DrawingArea<SVGBackend<'a>, Shift>;
+type PngArea<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+
+/// Draw one figure with both backends, errors naming the file.
+fn both(
+    svg: &Path,
+    png: &Path,
+    size: (u32, u32),
+    draw_svg: &dyn Fn(SvgArea) -> Result<(), String>,
+    draw_png: &dyn Fn(PngArea) -> Result<(), String>,
+) -> Result<(), PlotError> {
     let err = |path: &Path| {
         let p = path.display().to_string();
-        move |e: String| PlotError { path: p.clone(), message: e }
+        move |message: String| PlotError { path: p.clone(), message }
     };
-    draw(SVGBackend::new(svg, size).into_drawing_area(), title, time, panels).map_err(err(svg))?;
-    draw(BitMapBackend::new(png, size).into_drawing_area(), title, time, panels).map_err(err(png))?;
+    draw_svg(SVGBackend::new(svg, size).into_drawing_area()).map_err(err(svg))?;
+    draw_png(BitMapBackend::new(png, size).into_drawing_area()).map_err(err(png))?;
+    Ok(())
+}
+
+/// The range of finite values, padded by 5 % on each side; a unit range where all are equal.
+fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) =
+        values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let (lo, hi) = if hi - lo < 1e-12 { (lo - 0.5, hi + 0.5) } else { (lo, hi) };
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+fn draw_xy<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, chart: &Chart) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let points = || chart.curves.iter().flat_map(|c| c.points.iter());
+    let (x0, x1) = padded_range(points().map(|p| p.0));
+    let (y0, y1) = padded_range(points().map(|p| p.1));
+    let mut plot = ChartBuilder::on(&root)
+        .caption(&chart.title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(e)?;
+    plot.configure_mesh()
+        .x_desc(chart.x_label.as_str())
+        .y_desc(chart.y_label.as_str())
+        .label_style(("sans-serif", 12))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+        .map_err(e)?;
+    for (k, c) in chart.curves.iter().enumerate() {
+        let color = if c.style == Style::Dashed { BLACK.mix(0.6) } else { Palette99::pick(k).to_rgba() };
+        let line = color.stroke_width(2);
+        let filled = color.filled();
+        let points = c.points.iter().copied();
+        let series = match c.style {
+            Style::Line => plot.draw_series(LineSeries::new(points, line)),
+            Style::Dashed => plot.draw_series(DashedLineSeries::new(points, 6, 4, color.stroke_width(1))),
+            Style::Markers => plot.draw_series(points.map(|p| Circle::new(p, 5, filled))),
+            Style::LineMarkers => {
+                plot.draw_series(LineSeries::new(points.clone(), line)).map_err(e)?;
+                plot.draw_series(points.map(|p| Circle::new(p, 4, filled)))
+            }
+        };
+        let series = series.map_err(e)?.label(c.label.as_str());
+        if matches!(c.style, Style::Markers | Style::LineMarkers) {
+            series.legend(move |(x, y)| Circle::new((x + 8, y), 4, filled));
+        } else {
+            series.legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], line));
+        }
+    }
+    plot.configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .label_font(("sans-serif", 12))
+        .draw()
+        .map_err(e)?;
+    root.present().map_err(e)?;
+    Ok(())
+}
+
+fn draw_bar_panels<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    categories: &[String],
+    panels: &[BarPanel],
+) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let root = root.titled(title, ("sans-serif", 20)).map_err(e)?;
+    let n = categories.len().max(1);
+    for (k, (area, panel)) in root.split_evenly((1, panels.len().max(1))).iter().zip(panels).enumerate() {
+        let hi = panel.values.iter().flatten().chain(&panel.reference).fold(0.0_f64, |a, &v| a.max(v));
+        let hi = if hi > 0.0 && hi.is_finite() { 1.15 * hi } else { 1.0 };
+        let mut plot = ChartBuilder::on(area)
+            .caption(&panel.title, ("sans-serif", 15))
+            .margin(8)
+            .x_label_area_size(36)
+            .y_label_area_size(if k == 0 { 210 } else { 10 })
+            .build_cartesian_2d(0.0..hi, (0..n).into_segmented())
+            .map_err(e)?;
+        let label = |v: &SegmentValue<usize>| match v {
+            SegmentValue::CenterOf(i) if k == 0 => categories.get(*i).cloned().unwrap_or_default(),
+            _ => String::new(),
+        };
+        plot.configure_mesh()
+            .x_desc(panel.x_label.as_str())
+            .y_labels(n)
+            .y_label_formatter(&label)
+            .label_style(("sans-serif", 12))
+            .light_line_style(WHITE.mix(0.0))
+            .disable_y_mesh()
+            .draw()
+            .map_err(e)?;
+        let color = Palette99::pick(k).to_rgba();
+        plot.draw_series(panel.values.iter().enumerate().filter_map(|(i, v)| {
+            v.map(|v| Rectangle::new([(0.0, SegmentValue::Exact(i)), (v, SegmentValue::Exact(i + 1))], color.filled()))
+        }))
+        .map_err(e)?;
+        plot.draw_series(panel.values.iter().enumerate().map(|(i, v)| {
+            let text = v.map_or("n/a".to_string(), |v| format!("{v:.3}"));
+            Text::new(text, (v.unwrap_or(0.0) + 0.01 * hi, SegmentValue::CenterOf(i)), ("sans-serif", 12))
+        }))
+        .map_err(e)?;
+        if let Some(r) = panel.reference {
+            plot.draw_series(DashedLineSeries::new(
+                [(r, SegmentValue::Exact(0)), (r, SegmentValue::Exact(n))],
+                6,
+                4,
+                BLACK.mix(0.6).stroke_width(1),
+            ))
+            .map_err(e)?;
+        }
+    }
+    root.present().map_err(e)?;
     Ok(())
 }
 

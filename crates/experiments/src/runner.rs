@@ -44,8 +44,14 @@ pub struct Record {
 /// Wall-clock figures: the only fields that differ between two runs of the same seed.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Timing {
+    /// The whole run, set-up and outputs excluded (s).
     pub wall_s: f64,
+    /// The controller's computation time, all control steps together (s).
     pub controller_compute_s: f64,
+    /// Median and 99th percentile (nearest rank) of the controller's computation time per
+    /// control step (ms).
+    pub compute_ms_median: f64,
+    pub compute_ms_p99: f64,
 }
 
 /// The figures of merit of a run (`summary.json`).
@@ -121,6 +127,12 @@ pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<RunResu
 /// [`control::CentralUnit`]; it also gets the agents.
 pub type Wrap = dyn Fn(Box<dyn Controller>, &Agents) -> Result<Box<dyn Controller>, RunError> + Sync;
 
+/// A [`Wrap`]: `controller` behind a [`control::CentralUnit`] that talks to every agent over the
+/// bus, so that a partition cuts the agents it separates from the unit off their commands.
+pub fn behind_central_unit(controller: Box<dyn Controller>, agents: &Agents) -> Result<Box<dyn Controller>, RunError> {
+    Ok(Box::new(control::CentralUnit::new(controller, agents.list.iter().map(|a| a.id.clone()).collect())))
+}
+
 /// Run `scenario`, its controller first passed through `wrap`.
 pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64)) -> Result<RunResult, RunError> {
     let started = Instant::now();
@@ -183,7 +195,8 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
     let mut costs = Vec::with_capacity(n);
     let mut demands = vec![0.0; n];
     let mut commands: Vec<f64> = agents.list.iter().map(|a| initial[a.link]).collect();
-    let (mut energy_ws, mut compute, mut compute_total) = (0.0, 0.0, 0.0);
+    let (mut energy_ws, mut compute) = (0.0, 0.0);
+    let mut step_times: Vec<f64> = Vec::with_capacity((steps / control_every) as usize + 1);
     let report_every = (steps / 100).max(1);
 
     for k in 0..steps {
@@ -200,7 +213,7 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
             let out = controller.control(&ControlInput { time: t, observations: &obs, demands: &demands }, &mut bus);
             let spent = clock.elapsed().as_secs_f64();
             compute += spent;
-            compute_total += spent;
+            step_times.push(spent);
             loops.set_actions(&out.actions);
         }
         if local {
@@ -273,7 +286,12 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
             .enumerate()
             .map(|(i, a)| (a.clone(), Traffic { messages: bus.stats().sent[i], bytes: bus.stats().sent_bytes[i] }))
             .collect(),
-        timing: Timing { wall_s: started.elapsed().as_secs_f64(), controller_compute_s: compute_total },
+        timing: Timing {
+            wall_s: started.elapsed().as_secs_f64(),
+            controller_compute_s: step_times.iter().sum(),
+            compute_ms_median: 1e3 * percentile(&mut step_times, 0.5),
+            compute_ms_p99: 1e3 * percentile(&mut step_times, 0.99),
+        },
     };
     let report = controller.report();
     Ok(RunResult { agents, record: rec, summary, report })
@@ -298,6 +316,14 @@ fn pump_power(sim: &Simulator) -> f64 {
         .sum()
 }
 
+/// The `p`-quantile (0 < p ≤ 1) of `x` by nearest rank, the smallest value with at least a share
+/// `p` of the values at or below it; 0 for no values. Sorts `x`.
+fn percentile(x: &mut [f64], p: f64) -> f64 {
+    x.sort_by(f64::total_cmp);
+    let rank = ((p * x.len() as f64).ceil() as usize).clamp(1, x.len().max(1));
+    x.get(rank - 1).copied().unwrap_or(0.0)
+}
+
 /// Mean and (population) standard deviation.
 fn mean_std(x: &[f64]) -> (f64, f64) {
     if x.is_empty() {
@@ -307,4 +333,19 @@ fn mean_std(x: &[f64]) -> (f64, f64) {
     let mean = x.iter().sum::<f64>() / n;
     let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
     (mean, var.sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_by_nearest_rank() {
+        let mut x: Vec<f64> = (1..=100).rev().map(f64::from).collect();
+        assert_eq!(percentile(&mut x, 0.5), 50.0);
+        assert_eq!(percentile(&mut x, 0.99), 99.0);
+        assert_eq!(percentile(&mut x, 1.0), 100.0);
+        assert_eq!(percentile(&mut [3.0], 0.99), 3.0);
+        assert_eq!(percentile(&mut [], 0.5), 0.0);
+    }
 }

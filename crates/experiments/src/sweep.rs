@@ -38,6 +38,22 @@ pub enum SweepError {
     BadTime(f64),
 }
 
+/// `scenario` without its partitions, then, for a failure time `t_fail_min` (minutes),
+/// partitioned from then to the end: into the scenario's own partition groups if it declares
+/// any, else into the subsystems of the network. Its other disruptions are kept.
+pub fn disrupted(scenario: &Scenario, t_fail_min: Option<f64>) -> Scenario {
+    let groups = scenario.disruptions.iter().find_map(|d| match d {
+        DisruptionRecord::Partition { groups, .. } => groups.clone(),
+        _ => None,
+    });
+    let mut s = scenario.clone();
+    s.disruptions.retain(|d| !matches!(d, DisruptionRecord::Partition { .. }));
+    if let Some(t) = t_fail_min {
+        s.disruptions.push(DisruptionRecord::Partition { at: t * 60.0, heal: None, groups });
+    }
+    s
+}
+
 /// Run the disruption sweep and write `out/undisrupted/`, `out/t_fail_<T>min/` and
 /// `out/sweep.csv`.
 pub fn disruption_sweep(
@@ -49,29 +65,11 @@ pub fn disruption_sweep(
     if let Some(&bad) = t_fail_min.iter().find(|&&t| !(t.is_finite() && t >= 0.0 && t * 60.0 < scenario.duration)) {
         return Err(SweepError::BadTime(bad));
     }
-    let groups = scenario.disruptions.iter().find_map(|d| match d {
-        DisruptionRecord::Partition { groups, .. } => Some(groups.clone()),
-        _ => None,
-    });
-    let others: Vec<DisruptionRecord> =
-        scenario.disruptions.iter().filter(|d| !matches!(d, DisruptionRecord::Partition { .. })).cloned().collect();
-    let variant = |t_fail: Option<f64>| {
-        let mut s = scenario.clone();
-        s.disruptions = others.clone();
-        if let Some(t) = t_fail {
-            s.disruptions.push(DisruptionRecord::Partition {
-                at: t * 60.0,
-                heal: None,
-                groups: groups.clone().flatten(),
-            });
-        }
-        s
-    };
     let cases: Vec<Option<f64>> = std::iter::once(None).chain(t_fail_min.iter().map(|&t| Some(t))).collect();
     let results: Vec<RunResult> = cases
         .par_iter()
         .map(|&t| {
-            run_with(&variant(t), wrap, &mut |_| {})
+            run_with(&disrupted(scenario, t), wrap, &mut |_| {})
                 .map_err(|error| SweepError::Run { t_fail_min: t.unwrap_or(f64::INFINITY), error })
         })
         .collect::<Result<_, _>>()?;
