@@ -67,6 +67,23 @@ enum Command {
         #[command(subcommand)]
         sweep: Sweep,
     },
+    /// The whole study of the paper's section 3 in one command, in parallel across cores: writes
+    /// DIR/report.html (self-contained), DIR/results.json, DIR/figures/ and a folder per run in
+    /// DIR/runs/.
+    Reproduce {
+        /// Output folder.
+        #[arg(long, default_value = "out/report")]
+        out: PathBuf,
+        /// Shorter sweeps on the first 10 minutes of the day profile (for CI).
+        #[arg(long)]
+        quick: bool,
+        /// Rebuild the MPC/DMPC surrogate and the MADRL policies before the runs.
+        #[arg(long)]
+        retrain: bool,
+        /// Data folder with scenarios/day30min.toml and scenarios/startup30s.toml.
+        #[arg(long, default_value = "data")]
+        data: PathBuf,
+    },
     /// List the available controllers and their parameters.
     Controllers,
     /// Generate a demand profile as CSV (the shipped profiles are made with this).
@@ -157,6 +174,7 @@ fn run(cli: Cli) -> Result<()> {
             eprintln!("→ {}", out.join("sweep.csv").display());
             Ok(())
         }
+        Command::Reproduce { out, quick, retrain, data } => reproduce(data, out, quick, retrain),
         Command::Controllers => {
             print!("{}", output::controllers(&control::catalogue()));
             Ok(())
@@ -275,6 +293,27 @@ fn run_scenario(path: &Path, controller: &ControllerArgs, out: &Path) -> Result<
         s.flow_deviation_std,
         s.timing.wall_s,
         out.display()
+    );
+    Ok(())
+}
+
+fn reproduce(data: PathBuf, out: PathBuf, quick: bool, retrain: bool) -> Result<()> {
+    use experiments::reproduce::{Options, Reproduction};
+    let started = Instant::now();
+    let study = Reproduction::new(Options { data, out: out.clone(), quick, retrain })?;
+    let bar = output::StudyProgress::new(study.simulated_s(), study.plan.runs.len());
+    let results = study.run(&|p| bar.update(p))?;
+    bar.finish();
+    let count = |v: Option<bool>| results.claims.iter().filter(|c| c.holds == v).count();
+    let ran = results.runs.iter().filter(|r| r.available).count();
+    eprintln!(
+        "{ran} of {} runs in {:.1} s; claims: {} hold, {} do not hold, {} not tested → {}",
+        results.runs.len(),
+        started.elapsed().as_secs_f64(),
+        count(Some(true)),
+        count(Some(false)),
+        count(None),
+        out.join("report.html").display()
     );
     Ok(())
 }

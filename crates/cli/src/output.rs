@@ -78,6 +78,37 @@ impl RunProgress {
     }
 }
 
+/// The progress bar of `fluidmas reproduce`: simulated seconds of all runs together, and the
+/// runs finished; hidden when stderr is no terminal.
+pub struct StudyProgress {
+    bar: ProgressBar,
+}
+
+impl StudyProgress {
+    /// A bar for `simulated_s` seconds of simulation in `runs` runs.
+    pub fn new(simulated_s: f64, runs: usize) -> Self {
+        let bar = ProgressBar::new((simulated_s * 1e3) as u64);
+        if let Ok(style) =
+            ProgressStyle::with_template("{bar:40} {percent}% simulated, {msg}, {elapsed} elapsed, {eta} left")
+        {
+            bar.set_style(style);
+        }
+        bar.set_message(format!("0 of {runs} runs"));
+        StudyProgress { bar }
+    }
+
+    pub fn update(&self, p: experiments::reproduce::Progress) {
+        self.bar.inc((p.simulated_s * 1e3) as u64);
+        if p.runs_done > 0 {
+            self.bar.set_message(format!("{} of {} runs", p.runs_done, p.runs));
+        }
+    }
+
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
 /// The CSV time series of a dynamic run: time, then every node pressure, link flow, pump
 /// speed and power, valve opening.
 pub struct TimeSeries {

@@ -4,10 +4,17 @@
 //! `timeseries.csv`, `summary.json` and `timeseries.svg`/`.png`.
 //!
 //! Pipeline: [`Scenario::load`] → [`run`] → [`write_outputs`]; [`sweep`] runs many in parallel.
+//! [`reproduce`] runs the whole study and writes [`results`] (`results.json`), [`claims`],
+//! [`figures`] and [`report`] (`report.html`).
 
+pub mod claims;
+pub mod figures;
 pub mod output;
 pub mod plot;
 pub mod profile;
+pub mod report;
+pub mod reproduce;
+pub mod results;
 pub mod runner;
 pub mod scenario;
 pub mod sweep;

@@ -226,10 +226,13 @@ fn draw_bar_panels<DB: DrawingBackend>(
             .margin(8)
             .x_label_area_size(36)
             .y_label_area_size(if k == 0 { 210 } else { 10 })
-            .build_cartesian_2d(0.0..hi, (0..n).into_segmented())
+            .build_cartesian_2d(0.0..hi, (0..n - 1).into_segmented())
             .map_err(e)?;
+        // The first category on top: category i sits in segment n − 1 − i.
+        let slot = |i: usize| n - 1 - i;
+        let edge = |j: usize| if j < n { SegmentValue::Exact(j) } else { SegmentValue::Last };
         let label = |v: &SegmentValue<usize>| match v {
-            SegmentValue::CenterOf(i) if k == 0 => categories.get(*i).cloned().unwrap_or_default(),
+            SegmentValue::CenterOf(j) if k == 0 && *j < n => categories.get(n - 1 - j).cloned().unwrap_or_default(),
             _ => String::new(),
         };
         plot.configure_mesh()
@@ -243,17 +246,18 @@ fn draw_bar_panels<DB: DrawingBackend>(
             .map_err(e)?;
         let color = Palette99::pick(k).to_rgba();
         plot.draw_series(panel.values.iter().enumerate().filter_map(|(i, v)| {
-            v.map(|v| Rectangle::new([(0.0, SegmentValue::Exact(i)), (v, SegmentValue::Exact(i + 1))], color.filled()))
+            let j = slot(i);
+            v.map(|v| Rectangle::new([(0.0, edge(j)), (v, edge(j + 1))], color.mix(0.8).filled()))
         }))
         .map_err(e)?;
         plot.draw_series(panel.values.iter().enumerate().map(|(i, v)| {
             let text = v.map_or("n/a".to_string(), |v| format!("{v:.3}"));
-            Text::new(text, (v.unwrap_or(0.0) + 0.01 * hi, SegmentValue::CenterOf(i)), ("sans-serif", 12))
+            Text::new(text, (v.unwrap_or(0.0) + 0.01 * hi, SegmentValue::CenterOf(slot(i))), ("sans-serif", 12))
         }))
         .map_err(e)?;
         if let Some(r) = panel.reference {
             plot.draw_series(DashedLineSeries::new(
-                [(r, SegmentValue::Exact(0)), (r, SegmentValue::Exact(n))],
+                [(r, SegmentValue::Exact(0)), (r, SegmentValue::Last)],
                 6,
                 4,
                 BLACK.mix(0.6).stroke_width(1),
