@@ -346,15 +346,16 @@ fn definitions(r: &Results) -> Vec<Definition> {
                             others.push((label.clone(), day(r, &label)?));
                         }
                     }
-                    let min_dev = others.iter().map(|o| o.1.deviation).fold(f64::MAX, f64::min);
-                    let max_energy = others.iter().map(|o| o.1.energy).fold(f64::MIN, f64::max);
-                    let ok = u.deviation < min_dev && u.energy > max_energy;
+                    let least = extreme(&others, |m| m.deviation, true);
+                    let most = extreme(&others, |m| m.energy, false);
+                    let (l, m) = (day(r, &least)?, day(r, &most)?);
+                    let ok = u.deviation < l.deviation && u.energy > m.energy;
                     Ok((
                         ok,
                         format!(
-                            "uncontrolled {:.5} kWh, {:.4} m³/h; the others at most {max_energy:.5} kWh, at least \
-                             {min_dev:.4} m³/h",
-                            u.energy, u.deviation
+                            "uncontrolled {:.5} kWh, {:.5} m³/h; least deviation of the others {least} {:.5} m³/h, \
+                             most energy {most} {:.5} kWh",
+                            u.energy, u.deviation, l.deviation, m.energy
                         ),
                     ))
                 }

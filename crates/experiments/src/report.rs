@@ -25,7 +25,11 @@ pub fn shown(field: &str, v: f64) -> String {
     match field {
         "energy_kwh" => format!("{v:.5}"),
         "flow_deviation_mean" | "flow_deviation_std" => format!("{v:.4}"),
-        "compute_ms_median" | "compute_ms_p99" => format!("{v:.3}"),
+        // three significant digits: a conventional step takes about 0.0001 ms, the optimum's 10 ms
+        "compute_ms_median" | "compute_ms_p99" => {
+            let digits = if v > 0.0 { (2 - v.log10().floor() as i32).clamp(0, 8) as usize } else { 0 };
+            format!("{v:.digits$}")
+        }
         f if f.starts_with("relative") || f.starts_with("cost_relative") => format!("{v:.3}"),
         _ => format!("{v:.2}"),
     }
