@@ -76,6 +76,25 @@ fn disrupted(r: &Results, name: &str) -> Result<Vec<(f64, f64, f64)>, String> {
         .collect()
 }
 
+/// Whether disrupted `higher` costs more than each of `lower` at every failure time.
+fn above_at_every_failure(r: &Results, higher: &str, lower: &[&str]) -> Result<(bool, String), String> {
+    let h = disrupted(r, higher)?;
+    let mut broken = Vec::new();
+    for other in lower {
+        for (a, b) in h.iter().zip(&disrupted(r, other)?) {
+            if a.1 <= b.1 {
+                broken.push(format!("at {} min {higher} {:.2} ≤ {other} {:.2}", a.0, a.1, b.1));
+            }
+        }
+    }
+    Ok(verdict(broken, format!("{higher} costs more than {} at all {} failure times", lower.join(", "), h.len())))
+}
+
+/// Holds when nothing is `broken`: then the evidence is `fine`, else what broke.
+fn verdict(broken: Vec<String>, fine: String) -> (bool, String) {
+    if broken.is_empty() { (true, fine) } else { (false, broken.join("; ")) }
+}
+
 /// `a` dominates `b`: no worse in energy and flow deviation, better in one.
 fn dominates(a: Metrics, b: Metrics) -> bool {
     a.energy <= b.energy && a.deviation <= b.deviation && (a.energy < b.energy || a.deviation < b.deviation)
@@ -269,7 +288,7 @@ fn definitions(r: &Results) -> Vec<Definition> {
                         "at S = {:.1}: constant {:.5} kWh, {:.4} m³/h; proportional {:.5} kWh, {:.4} m³/h",
                         factors[0], c.energy, c.deviation, p.energy, p.deviation
                     );
-                    Ok((broken.is_empty(), if broken.is_empty() { at } else { broken.join("; ") }))
+                    Ok(verdict(broken, at))
                 }
             }),
         ),
@@ -301,8 +320,7 @@ fn definitions(r: &Results) -> Vec<Definition> {
                             }
                         }
                     }
-                    let ok = broken.is_empty();
-                    Ok((ok, if ok { format!("monotone over S = {factors:?}") } else { broken.join("; ") }))
+                    Ok(verdict(broken, format!("monotone over S = {factors:?}")))
                 }
             }),
         ),
@@ -326,8 +344,7 @@ fn definitions(r: &Results) -> Vec<Definition> {
                         }
                     }
                 }
-                let ok = broken.is_empty();
-                Ok((ok, if ok { "both dominated by both".into() } else { broken.join("; ") }))
+                Ok(verdict(broken, "both dominated by both".into()))
             }),
         ),
         def(
@@ -491,15 +508,7 @@ fn definitions(r: &Results) -> Vec<Definition> {
                         }
                     }
                 }
-                let ok = broken.is_empty();
-                Ok((
-                    ok,
-                    if ok {
-                        "every disrupted run costs more than its undisrupted run".into()
-                    } else {
-                        broken.join("; ")
-                    },
-                ))
+                Ok(verdict(broken, "every disrupted run costs more than its undisrupted run".into()))
             }),
         ),
         def(
@@ -507,20 +516,7 @@ fn definitions(r: &Results) -> Vec<Definition> {
             "Under disruption DMPC costs less than MPC at every failure time (central control is hurt more).",
             "§3.3, Fig. 10",
             &[mpc, dmpc],
-            Box::new(move |r| {
-                let (m, d) = (disrupted(r, mpc)?, disrupted(r, dmpc)?);
-                let broken: Vec<String> = m
-                    .iter()
-                    .zip(&d)
-                    .filter(|(a, b)| b.1 >= a.1)
-                    .map(|(a, b)| format!("at {} min DMPC {:.2} ≥ MPC {:.2}", a.0, b.1, a.1))
-                    .collect();
-                let ok = broken.is_empty();
-                Ok((
-                    ok,
-                    if ok { format!("DMPC below MPC at all {} failure times", m.len()) } else { broken.join("; ") },
-                ))
-            }),
+            Box::new(move |r| above_at_every_failure(r, mpc, &[dmpc])),
         ),
         def(
             "disruption-later-cheaper",
@@ -546,44 +542,34 @@ fn definitions(r: &Results) -> Vec<Definition> {
              observable MADRL at every failure time.",
             "§3.3, Fig. 10",
             &[mpc, dmpc, madrl_p, market],
-            Box::new(move |r| {
-                let m = disrupted(r, market)?;
-                let mut broken = Vec::new();
-                for other in [mpc, dmpc, madrl_p] {
-                    for (a, b) in m.iter().zip(&disrupted(r, other)?) {
-                        if a.1 <= b.1 {
-                            broken.push(format!("at {} min the market {:.2} ≤ {other} {:.2}", a.0, a.1, b.1));
-                        }
-                    }
-                }
-                let ok = broken.is_empty();
-                Ok((ok, if ok { "the market costs most at every failure time".into() } else { broken.join("; ") }))
-            }),
+            Box::new(move |r| above_at_every_failure(r, market, &[mpc, dmpc, madrl_p])),
         ),
         def(
             "disruption-madrl-central-worse",
             "Under disruption central MADRL costs more than partially observable MADRL at every failure time.",
             "§3.3, Fig. 10",
             &[madrl_c, madrl_p],
-            Box::new(move |r| {
-                let (c, p) = (disrupted(r, madrl_c)?, disrupted(r, madrl_p)?);
-                let broken: Vec<String> = c
-                    .iter()
-                    .zip(&p)
-                    .filter(|(a, b)| a.1 <= b.1)
-                    .map(|(a, b)| format!("at {} min central {:.2} ≤ partial {:.2}", a.0, a.1, b.1))
-                    .collect();
-                let ok = broken.is_empty();
-                Ok((
-                    ok,
-                    if ok {
-                        format!("central above partial at all {} failure times", c.len())
-                    } else {
-                        broken.join("; ")
-                    },
-                ))
-            }),
+            Box::new(move |r| above_at_every_failure(r, madrl_c, &[madrl_p])),
         ),
     ]);
     d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dominance_needs_one_strict_improvement() {
+        let m = |energy, deviation| Metrics { cost: 0.0, energy, deviation };
+        assert!(dominates(m(1.0, 1.0), m(1.0, 2.0)));
+        assert!(!dominates(m(1.0, 1.0), m(1.0, 1.0)));
+        assert!(!dominates(m(0.5, 3.0), m(1.0, 2.0)));
+    }
+
+    #[test]
+    fn a_verdict_names_what_broke() {
+        assert_eq!(verdict(vec![], "fine".into()), (true, "fine".to_string()));
+        assert_eq!(verdict(vec!["a".into(), "b".into()], "fine".into()), (false, "a; b".to_string()));
+    }
 }

@@ -37,9 +37,16 @@ enum Drawing {
     Timeseries(Vec<Panel>, (f64, f64)),
 }
 
-/// Draw every figure into `out/figures/`.
+/// Draw every figure into `out/figures/`, emptied first.
 pub fn draw_all(r: &Results, plan: &Plan, outcomes: &[Outcome], out: &Path) -> Result<Vec<FigureInfo>, ReproduceError> {
     let dir = out.join("figures");
+    // No figure of an earlier study may stay behind (one not drawn this time, say).
+    match std::fs::remove_dir_all(&dir) {
+        Err(error) if error.kind() != std::io::ErrorKind::NotFound => {
+            return Err(ReproduceError::Io { path: dir.clone(), error });
+        }
+        _ => {}
+    }
     std::fs::create_dir_all(&dir).map_err(|error| ReproduceError::Io { path: dir.clone(), error })?;
     let fig = |id: &str, title: &str, paper: &'static str, d: Result<Drawing, String>| {
         (id.to_string(), title.to_string(), paper, d)

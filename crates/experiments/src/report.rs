@@ -154,12 +154,12 @@ fn plant(h: &mut String, r: &Results) {
         h,
         "<section id=\"plant\"><h2>The plant and its parameters</h2><p>Network <code>{}</code> ({}). Pumps: head \
          Δp = α1 Q² + α2 Q n + α3 n² (bar, Q in m³/h), power P = β1 Q³ + β2 Q² n + β3 Q n² + β4 n³ + β5 (W). \
-         Valves: Δp = Q|Q| / (Kvs v)².</p>\n<table id=\"pumps-table\"><tr><th>pump</th><th>z (m)</th><th>α1, α2, \
-         α3</th><th>β1 … β5 (W)</th><th>n_min</th><th>n_max</th><th>P_min (W)</th><th>P_max (W)</th></tr>\n",
+         Valves: Δp = Q|Q| / (Kvs v)².</p>\n<table id=\"pumps-table\"><tr><th>pump</th><th>z (m)</th><th>α1 (bar/(m³/h)²), \
+         α2 (bar/(m³/h)), α3 (bar)</th><th>β1 … β5 (W)</th><th>n_min</th><th>n_max</th><th>P_min (W)</th><th>P_max (W)</th></tr>\n",
         escape(&p.name),
         escape(&p.file)
     );
-    let join = |v: &[f64]| v.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(", ");
+    let join = |v: &[f64]| v.iter().map(|x| format!("{x:.6}")).collect::<Vec<_>>().join(", ");
     for u in &p.pumps {
         let _ = writeln!(
             h,
