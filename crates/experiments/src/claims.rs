@@ -325,29 +325,6 @@ fn definitions(r: &Results) -> Vec<Definition> {
             }),
         ),
         def(
-            "conventional-dominated",
-            "Without a safety factor (S = 1.0) the conventional strategies are dominated by MPC and by the market \
-             (each uses less energy with less flow deviation).",
-            "§3.1, Fig. 7",
-            &[cp, pp, mpc, market],
-            Box::new(move |r| {
-                let mut broken = Vec::new();
-                for name in [cp, pp] {
-                    let c = day(r, &conventional_label(name, 1.0))?;
-                    for by in [mpc, market] {
-                        let m = day(r, by)?;
-                        if !dominates(m, c) {
-                            broken.push(format!(
-                                "{by} ({:.5} kWh, {:.4} m³/h) does not dominate {name} ({:.5} kWh, {:.4} m³/h)",
-                                m.energy, m.deviation, c.energy, c.deviation
-                            ));
-                        }
-                    }
-                }
-                Ok(verdict(broken, "both dominated by both".into()))
-            }),
-        ),
-        def(
             "uncontrolled-extreme",
             "Uncontrolled has the lowest flow deviation and the highest energy of the conventional strategies.",
             "§3.1, Fig. 7",
@@ -379,6 +356,31 @@ fn definitions(r: &Results) -> Vec<Definition> {
             }),
         ),
     ];
+    for by in [mpc, market] {
+        d.push(def(
+            &format!("conventional-dominated-by-{by}"),
+            &format!(
+                "Without a safety factor (S = 1.0) both conventional strategies are dominated by {by} (it uses less \
+                 energy with less flow deviation)."
+            ),
+            "§3.1, Fig. 7",
+            &[cp, pp, by],
+            Box::new(move |r| {
+                let m = day(r, by)?;
+                let mut broken = Vec::new();
+                for name in [cp, pp] {
+                    let c = day(r, &conventional_label(name, 1.0))?;
+                    if !dominates(m, c) {
+                        broken.push(format!(
+                            "{by} ({:.5} kWh, {:.4} m³/h) does not dominate {name} ({:.5} kWh, {:.4} m³/h)",
+                            m.energy, m.deviation, c.energy, c.deviation
+                        ));
+                    }
+                }
+                Ok(verdict(broken, format!("{by} ({:.5} kWh, {:.4} m³/h) dominates both", m.energy, m.deviation)))
+            }),
+        ));
+    }
     for name in STARTUP {
         d.push(def(
             &format!("startup-quick-{name}"),
