@@ -11,7 +11,7 @@ use crate::plot::{BarPanel, Chart, Curve, Panel, Series, Style, draw_bars, draw_
 use crate::reproduce::{
     CONVENTIONAL, DMPC, NEW_APPROACHES, OPTIMAL, Outcome, Plan, ReproduceError, conventional_label,
 };
-use crate::results::{MPC, Results};
+use crate::results::{ControllerRow, MPC, Results};
 use crate::runner::Record;
 
 /// One figure of the report.
@@ -132,22 +132,20 @@ fn costs(r: &Results) -> Result<Drawing, String> {
     }
     let rows: Vec<_> = labels.iter().map(|l| r.controllers.get(l)).collect();
     let mut panels = Vec::new();
-    let per = |f: fn(&crate::results::ControllerRow) -> Option<f64>| rows.iter().map(|c| c.and_then(f)).collect();
-    if r.controllers.get(MPC).is_some_and(|c| c.available) {
-        panels.push(BarPanel {
-            title: "÷ MPC".into(),
-            x_label: "total cost / MPC's".into(),
-            values: per(|c| c.cost_relative_to_mpc),
-            reference: Some(1.0),
-        });
-    }
-    if r.controllers.get(OPTIMAL).is_some_and(|c| c.available) {
-        panels.push(BarPanel {
-            title: "÷ optimum".into(),
-            x_label: "total cost / the optimum's".into(),
-            values: per(|c| c.cost_relative_to_optimal),
-            reference: Some(1.0),
-        });
+    type Relative = fn(&ControllerRow) -> Option<f64>;
+    let normalisations: [(&str, &str, &str, Relative); 2] = [
+        (MPC, "÷ MPC", "total cost / MPC's", |c| c.cost_relative_to_mpc),
+        (OPTIMAL, "÷ optimum", "total cost / the optimum's", |c| c.cost_relative_to_optimal),
+    ];
+    for (by, title, x_label, relative) in normalisations {
+        if r.controllers.get(by).is_some_and(|c| c.available) {
+            panels.push(BarPanel {
+                title: title.into(),
+                x_label: x_label.into(),
+                values: rows.iter().map(|c| c.and_then(relative)).collect(),
+                reference: Some(1.0),
+            });
+        }
     }
     if panels.is_empty() {
         return Err("neither MPC nor the optimal benchmark ran".into());

@@ -288,7 +288,7 @@ impl Scenarios {
 }
 
 /// The simulated seconds of every run of `plan`: the progress bar's length.
-pub fn total_simulated_s(plan: &Plan, scenarios: &Scenarios, study: &Study) -> f64 {
+fn total_simulated_s(plan: &Plan, scenarios: &Scenarios, study: &Study) -> f64 {
     plan.runs
         .iter()
         .map(|(s, _)| match s.profile {
@@ -360,7 +360,7 @@ pub fn run_plan(
 
 /// Rebuild the trained parts the study uses (the MPC/DMPC surrogate, the MADRL policies).
 /// This build has no training for them yet: the error says so.
-pub fn retrain(_data: &Path) -> Result<(), ReproduceError> {
+pub fn retrain() -> Result<(), ReproduceError> {
     Err(ReproduceError::RetrainUnavailable {
         part: "the MPC/DMPC surrogate and the MADRL policies".into(),
         reason: "this build has no training for them yet (crates/learning)".into(),
@@ -394,7 +394,7 @@ impl Reproduction {
     /// into the output folder.
     pub fn run(&self, progress: &(dyn Fn(Progress) + Sync)) -> Result<crate::results::Results, ReproduceError> {
         if self.options.retrain {
-            retrain(&self.options.data)?;
+            retrain()?;
         }
         let out = &self.options.out;
         std::fs::create_dir_all(out).map_err(|error| ReproduceError::Io { path: out.clone(), error })?;
@@ -448,7 +448,7 @@ mod tests {
 
     #[test]
     fn retrain_says_what_is_missing() {
-        let e = retrain(Path::new("data")).unwrap_err().to_string();
+        let e = retrain().unwrap_err().to_string();
         assert!(e.contains("--retrain") && e.contains("surrogate"), "{e}");
     }
 }
