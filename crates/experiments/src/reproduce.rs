@@ -358,12 +358,12 @@ pub fn run_plan(
         .collect()
 }
 
-/// Rebuild the trained parts the study uses (the MPC/DMPC surrogate, the MADRL policies).
-/// This build has no training for them yet: the error says so.
+/// Rebuild the trained parts the study uses (the MPC/DMPC surrogate, the MADRL policies), or
+/// say which one this build cannot train; nothing is rebuilt unless all can be.
 pub fn retrain() -> Result<(), ReproduceError> {
     Err(ReproduceError::RetrainUnavailable {
-        part: "the MPC/DMPC surrogate and the MADRL policies".into(),
-        reason: "this build has no training for them yet (crates/learning)".into(),
+        part: "the MADRL policies".into(),
+        reason: "this build has no MADRL training yet (the surrogate alone: `fluidmas surrogate train`)".into(),
     })
 }
 
@@ -449,6 +449,6 @@ mod tests {
     #[test]
     fn retrain_says_what_is_missing() {
         let e = retrain().unwrap_err().to_string();
-        assert!(e.contains("--retrain") && e.contains("surrogate"), "{e}");
+        assert!(e.contains("--retrain") && e.contains("MADRL"), "{e}");
     }
 }
