@@ -74,7 +74,7 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "out/report")]
         out: PathBuf,
-        /// Shorter sweeps on the first 10 minutes of the day profile (for CI).
+        /// Shorter sweeps on the first 2 minutes of the day profile (for CI).
         #[arg(long)]
         quick: bool,
         /// Rebuild the MPC/DMPC surrogate and the MADRL policies before the runs.

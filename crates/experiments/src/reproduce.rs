@@ -81,15 +81,17 @@ impl Study {
         }
     }
 
-    /// For CI: the first 10 minutes of the day (night and the morning rise), failure times within
-    /// them, four round counts.
+    /// For CI: the first 2 minutes of the day (night), two failure times within them, DMPC with
+    /// 0 and its default 4 rounds, the market with 1 and 5 (DMPC takes about 0.15 s per control
+    /// step, so each of its runs is the most expensive job).
     pub fn quick() -> Self {
         Study {
             quick: true,
-            day_duration_s: 600.0,
-            dmpc_rounds: vec![0, 2, 4, 9],
-            t_fail_min: vec![1.0, 3.0, 5.0, 7.5],
-            ..Study::full(600.0)
+            day_duration_s: 120.0,
+            dmpc_rounds: vec![0, 4],
+            bidding_rounds: vec![1, 5],
+            t_fail_min: vec![0.5, 1.0],
+            ..Study::full(120.0)
         }
     }
 }
