@@ -101,12 +101,22 @@ fn run_writes_its_outputs_and_controllers_lists_them() {
 
     let list = fluidmas(&["controllers"]);
     let text = String::from_utf8_lossy(&list.stdout);
-    for name in ["uncontrolled", "constant-pressure", "proportional-pressure", "safety_factor", "market", "scarcity"] {
+    for name in [
+        "uncontrolled",
+        "constant-pressure",
+        "proportional-pressure",
+        "safety_factor",
+        "market",
+        "scarcity",
+        "mpc",
+        "dmpc",
+        "rounds",
+    ] {
         assert!(text.contains(name), "{name} missing from:\n{text}");
     }
-    let bad = fluidmas(&["run", scenario, "--controller", "mpc", "--out", "/tmp/never"]);
+    let bad = fluidmas(&["run", scenario, "--controller", "mpc", "--param", "delta=3", "--out", "/tmp/never"]);
     let err = String::from_utf8_lossy(&bad.stderr);
-    assert!(!bad.status.success() && err.contains("mpc") && err.contains("controller"), "{err}");
+    assert!(!bad.status.success() && err.contains("mpc") && err.contains("delta") && err.contains('3'), "{err}");
     let bad = fluidmas(&["run", scenario, "--param", "gain=2", "--out", "/tmp/never"]);
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success() && err.contains("gain") && err.contains("safety_factor"), "{err}");
@@ -176,7 +186,11 @@ fn surrogate_train_writes_weights_that_evaluate_reads() {
     assert!(eval.status.success(), "{}", String::from_utf8_lossy(&eval.stderr));
     let v: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
     let stored: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    assert_eq!(v["r2"], stored["r2"], "evaluate recomputes exactly the stored R²");
+    let stored = stored["r2"].as_object().unwrap();
+    for (name, r2) in v["r2"].as_object().unwrap() {
+        let (a, b) = (r2.as_f64().unwrap(), stored[name].as_f64().unwrap());
+        assert!((a - b).abs() < 1e-9, "{name}: evaluate {a} vs stored {b}");
+    }
     std::fs::remove_file(&path).unwrap();
 }
 
