@@ -1,0 +1,51 @@
+//! Environment throughput: agent-steps per second of the MADRL environment on the booster
+//! station (7 agents, one step = one 0.5 s control period = 20 physics steps), one environment
+//! and a set stepped in parallel with rayon as training does; and one MAAC update.
+//! Run: `cargo bench -p learning --bench env`.
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use learning::env::{EnvConfig, MultiAgentEnv, ObservationSet};
+use learning::maac::Task;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+fn envs(k: usize, set: ObservationSet) -> Vec<MultiAgentEnv> {
+    let config = EnvConfig { observation: set, ..EnvConfig::default() };
+    (0..k)
+        .map(|e| {
+            let mut env = MultiAgentEnv::new(hydraulics::booster_station(), config).expect("env");
+            env.reset(e as u64).expect("reset");
+            env
+        })
+        .collect()
+}
+
+/// Random actions, resetting at the end of each episode.
+fn step(env: &mut MultiAgentEnv, rng: &mut ChaCha8Rng) {
+    let a: Vec<usize> = (0..7).map(|_| rng.random_range(0..10)).collect();
+    if env.step(&a).expect("step").done {
+        env.reset(rng.random()).expect("reset");
+    }
+}
+
+fn bench(c: &mut Criterion) {
+    let mut g = c.benchmark_group("env");
+    for set in [ObservationSet::Partial, ObservationSet::Central] {
+        let mut one = envs(1, set);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        g.throughput(Throughput::Elements(7));
+        g.bench_function(format!("one/{}", set.name()), |b| b.iter(|| step(&mut one[0], &mut rng)));
+        let k = 12;
+        let mut many = envs(k, set);
+        let mut rngs: Vec<ChaCha8Rng> = (0..k).map(|e| ChaCha8Rng::seed_from_u64(e as u64)).collect();
+        g.throughput(Throughput::Elements(7 * k as u64));
+        g.bench_function(format!("parallel{k}/{}", set.name()), |b| {
+            b.iter(|| many.par_iter_mut().zip(rngs.par_iter_mut()).for_each(|(e, r)| step(e, r)))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,363 @@
+//! The multi-agent environment of MADRL (paper §2.3.2) over the dynamic simulator: one agent
+//! per pump and valve, discrete actions ([`ActionLevels`]), observations assembled over the
+//! message bus ([`Exchange`]), the global reward r = −c_global, and the training profile —
+//! episodes of 4 s with every valve's demand drawn from U(0, Q_max) and held 0.5 s.
+//!
+//! One step = one control period (0.5 s): the agents' commands are set, the plant advances
+//! `control_period / dt` physics steps, and the reward is −Σ_i c_i (paper Eq. 3, 4, with
+//! [`Agents::costs`]) at the end of the period against the demands that were in force during it.
+//! An episode starts at the steady state of random action levels, so that the policy learns to
+//! act from any state; its end is a time limit, not a terminal state.
+
+pub mod actions;
+pub mod exchange;
+
+use agents::{Agents, Bus, CostWeights, Observation, Topology};
+use hydraulics::{ModelError, Network, Quantity, SimulationError, Simulator, SolveError};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+pub use actions::ActionLevels;
+pub use exchange::{Exchange, ObservationSet};
+
+use crate::maac::{Outcome, Task};
+
+/// Settings of the environment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EnvConfig {
+    pub observation: ObservationSet,
+    /// Action levels M per agent.
+    pub levels: usize,
+    /// Episode length (s).
+    pub episode: f64,
+    /// Each random demand is held this long (s).
+    pub hold: f64,
+    /// Time between decisions (s).
+    pub control_period: f64,
+    /// Physics step (s).
+    pub dt: f64,
+    /// Demands are drawn from U(0, max_demand) (m³/h).
+    pub max_demand: f64,
+    pub weights: CostWeights,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            observation: ObservationSet::Partial,
+            levels: 10,
+            episode: 4.0,
+            hold: 0.5,
+            control_period: 0.5,
+            dt: hydraulics::DEFAULT_DT,
+            max_demand: 0.8,
+            weights: CostWeights::default(),
+        }
+    }
+}
+
+/// Why the environment cannot be made or stepped.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EnvError {
+    #[error("environment setting '{field}' = {value}: {rule}")]
+    Config { field: &'static str, value: String, rule: &'static str },
+    #[error("cannot start the simulation: {0}")]
+    Start(#[from] SimulationError),
+    #[error("at t = {time:.3} s of the episode: {error}")]
+    Solve { time: f64, error: SolveError },
+    #[error("command rejected: {0}")]
+    Command(#[from] ModelError),
+    #[error("expected one action per agent ({expected}), got {got}")]
+    Actions { expected: usize, got: usize },
+}
+
+/// Random demands of one or more training episodes: `rows` rows of one demand per valve, each
+/// drawn from U(0, `max_demand`) (m³/h). The training profile and the environment both draw
+/// here.
+pub fn training_demands(valves: usize, rows: usize, max_demand: f64, rng: &mut ChaCha8Rng) -> Vec<Vec<f64>> {
+    (0..rows).map(|_| (0..valves).map(|_| max_demand * rng.random::<f64>()).collect()).collect()
+}
+
+/// The environment: one plant, its agents, their bus.
+#[derive(Debug, Clone)]
+pub struct MultiAgentEnv {
+    config: EnvConfig,
+    network: Network,
+    agents: Agents,
+    levels: ActionLevels,
+    quantities: Vec<Quantity>,
+    exchange: Exchange,
+    bus: Bus,
+    sim: Simulator,
+    /// Demand rows of the episode, one every `hold` seconds, one per valve.
+    rows: Vec<Vec<f64>>,
+    /// Demand column of each agent (`None` for pumps).
+    column: Vec<Option<usize>>,
+    demands: Vec<f64>,
+    observed: Vec<Observation>,
+    costs: Vec<f64>,
+    substeps: usize,
+    steps_per_episode: usize,
+    step: usize,
+    /// Bus time over all episodes (s): the bus clock never goes back.
+    clock: f64,
+}
+
+impl MultiAgentEnv {
+    pub fn new(network: Network, config: EnvConfig) -> Result<Self, EnvError> {
+        let bad = |field, value: f64, rule| EnvError::Config { field, value: value.to_string(), rule };
+        let whole = |a: f64, b: f64| (a / b - (a / b).round()).abs() < 1e-9 && a / b >= 1.0 - 1e-9;
+        if !(config.dt.is_finite() && config.dt > 0.0) {
+            return Err(bad("dt", config.dt, "must be a positive time (s)"));
+        }
+        if !(config.control_period.is_finite() && whole(config.control_period, config.dt)) {
+            return Err(bad("control_period", config.control_period, "must be a whole multiple of dt"));
+        }
+        if !(config.episode.is_finite() && whole(config.episode, config.control_period)) {
+            return Err(bad("episode", config.episode, "must be a whole multiple of the control period"));
+        }
+        if !(config.hold.is_finite() && config.hold > 0.0) {
+            return Err(bad("hold", config.hold, "must be a positive time (s)"));
+        }
+        if !(config.max_demand.is_finite() && config.max_demand >= 0.0) {
+            return Err(bad("max_demand", config.max_demand, "must be a flow ≥ 0 (m³/h)"));
+        }
+        let agents = Agents::from_network(&network, &config.weights);
+        if agents.len() < 2 {
+            return Err(bad("agents", agents.len() as f64, "MADRL needs at least two agents (pumps and valves)"));
+        }
+        let levels = ActionLevels::new(&network, &agents, config.levels)?;
+        let quantities = agents
+            .list
+            .iter()
+            .map(|a| network.links[a.link].kind.settable())
+            .collect::<Option<Vec<_>>>()
+            .ok_or(EnvError::Config { field: "agents", value: "-".into(), rule: "every agent must drive a pump or a valve" })?;
+        let mut column = Vec::with_capacity(agents.len());
+        let mut valves = 0;
+        for a in &agents.list {
+            column.push((a.kind == agents::AgentKind::Valve).then(|| {
+                valves += 1;
+                valves - 1
+            }));
+        }
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let bus = Bus::new(&ids, Topology::AllToAll, &[], 0).map_err(|e| EnvError::Config {
+            field: "bus",
+            value: e.address,
+            rule: "unknown address",
+        })?;
+        let sim = Simulator::new(network.clone(), config.dt)?;
+        let n = agents.len();
+        Ok(MultiAgentEnv {
+            exchange: Exchange::new(&agents, config.observation),
+            substeps: (config.control_period / config.dt).round() as usize,
+            steps_per_episode: (config.episode / config.control_period).round() as usize,
+            config,
+            network,
+            levels,
+            quantities,
+            bus,
+            sim,
+            rows: Vec::new(),
+            column,
+            demands: vec![0.0; n],
+            observed: Vec::with_capacity(n),
+            costs: Vec::with_capacity(n),
+            agents,
+            step: 0,
+            clock: 0.0,
+        })
+    }
+
+    pub fn agents(&self) -> &Agents {
+        &self.agents
+    }
+
+    pub fn levels(&self) -> &ActionLevels {
+        &self.levels
+    }
+
+    pub fn config(&self) -> &EnvConfig {
+        &self.config
+    }
+
+    pub fn bus(&self) -> &Bus {
+        &self.bus
+    }
+
+    pub fn simulator(&self) -> &Simulator {
+        &self.sim
+    }
+
+    /// Time into the episode (s).
+    pub fn time(&self) -> f64 {
+        self.step as f64 * self.config.control_period
+    }
+
+    /// Each agent's demand now (m³/h, 0 for pumps).
+    pub fn demands(&self) -> &[f64] {
+        &self.demands
+    }
+
+    fn fill_demands(&mut self, t: f64) {
+        let k = ((t / self.config.hold + 1e-9).floor() as usize).min(self.rows.len().saturating_sub(1));
+        for (d, c) in self.demands.iter_mut().zip(&self.column) {
+            *d = c.map_or(0.0, |j| self.rows[k][j]);
+        }
+    }
+
+    /// Observe the plant and exchange observations over the bus.
+    fn observe(&mut self) {
+        self.agents.observe(&self.sim, &mut self.observed);
+        self.bus.set_time(self.clock + self.time());
+        self.exchange.exchange(&self.observed, &self.demands, &mut self.bus);
+    }
+}
+
+impl Task for MultiAgentEnv {
+    fn agents(&self) -> usize {
+        self.agents.len()
+    }
+
+    fn obs_dim(&self) -> usize {
+        self.exchange.dim()
+    }
+
+    fn actions(&self) -> usize {
+        self.levels.levels()
+    }
+
+    fn observations(&self) -> &[f32] {
+        self.exchange.observations()
+    }
+
+    /// A new episode: random demands, a random start, all drawn from `seed`.
+    fn reset(&mut self, seed: u64) -> Result<(), EnvError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let valves = self.column.iter().flatten().count();
+        let rows = (self.config.episode / self.config.hold).ceil() as usize + 1;
+        self.rows = training_demands(valves, rows, self.config.max_demand, &mut rng);
+        let mut settings = self.network.initial_settings();
+        for (i, a) in self.agents.list.iter().enumerate() {
+            let level = rng.random_range(0..self.levels.levels());
+            settings[a.link] = self.levels.command(i, level);
+        }
+        self.clock += self.time() + self.config.control_period;
+        self.sim = Simulator::with_settings(self.network.clone(), &settings, self.config.dt)?;
+        self.step = 0;
+        self.exchange.clear();
+        self.fill_demands(0.0);
+        self.observe();
+        Ok(())
+    }
+
+    fn step(&mut self, actions: &[usize]) -> Result<Outcome, EnvError> {
+        if actions.len() != self.agents.len() {
+            return Err(EnvError::Actions { expected: self.agents.len(), got: actions.len() });
+        }
+        for (i, &a) in actions.iter().enumerate() {
+            let link = self.agents.list[i].link;
+            self.sim.set_command(link, self.quantities[i], self.levels.command(i, a))?;
+        }
+        for _ in 0..self.substeps {
+            self.sim.step().map_err(|error| EnvError::Solve { time: self.sim.time(), error })?;
+        }
+        self.agents.observe(&self.sim, &mut self.observed);
+        self.agents.costs(&self.observed, &self.demands, &mut self.costs);
+        let reward = -self.costs.iter().sum::<f64>();
+        self.step += 1;
+        self.fill_demands(self.time());
+        self.observe();
+        Ok(Outcome { reward, done: self.step >= self.steps_per_episode, terminal: false })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn env(set: ObservationSet) -> MultiAgentEnv {
+        MultiAgentEnv::new(hydraulics::booster_station(), EnvConfig { observation: set, ..EnvConfig::default() })
+            .unwrap()
+    }
+
+    #[test]
+    fn an_episode_is_eight_steps_and_the_reward_is_minus_the_global_cost() {
+        let mut e = env(ObservationSet::Partial);
+        e.reset(3).unwrap();
+        assert_eq!((Task::agents(&e), e.obs_dim(), e.actions()), (7, 4 + 5, 10));
+        let mut n = 0;
+        loop {
+            let out = e.step(&[9, 9, 9, 9, 9, 9, 9]).unwrap();
+            n += 1;
+            assert!(out.reward < 0.0 && out.reward.is_finite());
+            if out.done {
+                break;
+            }
+        }
+        assert_eq!(n, 8);
+        // all open, both pumps full: the pumps cost ((P − P_min)/P_max)²·2 each
+        let (obs, demands) = (&e.observed, &e.demands);
+        let mut c = Vec::new();
+        e.agents.costs(obs, demands, &mut c);
+        assert!(c[0] > 0.5 && c[1] > 0.1, "{c:?}");
+    }
+
+    #[test]
+    fn partial_agents_see_their_own_outputs_and_every_demand_central_ones_everything() {
+        let mut p = env(ObservationSet::Partial);
+        let mut c = env(ObservationSet::Central);
+        p.reset(5).unwrap();
+        c.reset(5).unwrap();
+        p.step(&[5; 7]).unwrap();
+        c.step(&[5; 7]).unwrap();
+        assert_eq!(c.obs_dim(), 4 * 7 + 5);
+        let (po, co) = (p.observations(), c.observations());
+        let (pd, cd) = (p.obs_dim(), c.obs_dim());
+        for i in 0..7 {
+            // own outputs: the first four of the partial vector, slot i of the central one
+            assert_eq!(&po[i * pd..i * pd + 4], &co[i * cd + 4 * i..i * cd + 4 * i + 4]);
+            // every agent sees every valve demand, the same as the environment's
+            for (slot, v) in p.agents.valves().enumerate() {
+                assert_eq!(po[i * pd + 4 + slot], p.demands[v] as f32);
+                assert_eq!(co[i * cd + 28 + slot], c.demands[v] as f32);
+            }
+            // every central agent sees the same vector
+            assert_eq!(&co[i * cd..(i + 1) * cd], &co[..cd]);
+        }
+        // valve flows are observed: flow / 2 m³/h
+        let v = p.agents.valves().next().unwrap();
+        assert!((po[v * pd] as f64 - p.observed[v].flow / 2.0).abs() < 1e-6);
+        // what crossed the bus: per step, partial 5 valves × 6; central 7 × 6 (reset and one step)
+        assert_eq!(p.bus().stats().messages(), 2 * 30);
+        assert_eq!(c.bus().stats().messages(), 2 * 42);
+    }
+
+    #[test]
+    fn same_seed_same_episode() {
+        let run = |seed| {
+            let mut e = env(ObservationSet::Central);
+            e.reset(seed).unwrap();
+            let mut r = vec![e.observations().to_vec()];
+            for k in 0..8 {
+                let out = e.step(&[k % 10, 3, 7, k, 2, 9, 0]).unwrap();
+                r.push(vec![out.reward as f32]);
+            }
+            r
+        };
+        assert_eq!(run(11), run(11));
+        assert_ne!(run(11), run(12));
+    }
+
+    #[test]
+    fn bad_settings_are_named() {
+        let e = MultiAgentEnv::new(hydraulics::booster_station(), EnvConfig { levels: 1, ..EnvConfig::default() });
+        assert!(e.unwrap_err().to_string().contains("levels"));
+        let e = MultiAgentEnv::new(hydraulics::booster_station(), EnvConfig { episode: 4.2, ..EnvConfig::default() });
+        assert!(e.unwrap_err().to_string().contains("episode"));
+        let mut e = env(ObservationSet::Partial);
+        e.reset(0).unwrap();
+        assert!(matches!(e.step(&[1, 2]), Err(EnvError::Actions { expected: 7, got: 2 })));
+    }
+}

@@ -1,0 +1,216 @@
+//! Trained policies as files, and tensor files in general.
+//!
+//! A policy file is a safetensors file holding every agent's actor (`actor.*`, f32, stacked
+//! over agents) and, in its metadata, what it was trained for: `format` =
+//! `fluidmas-maac-policy`, `version`, `observation` (`central` | `partial`), `levels` (M),
+//! `agents` (ids, comma-separated, in agent order), `obs_dim`, `actor_hidden`, `note` (how it was
+//! made). Checkpoints use the same container with more tensors.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{Device, Tensor};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use safetensors::tensor::{Dtype, TensorView};
+
+use super::nets::{Actors, Params, Shape, greedy};
+use crate::env::ObservationSet;
+
+pub const POLICY_FORMAT: &str = "fluidmas-maac-policy";
+pub const POLICY_VERSION: &str = "1";
+
+/// A file that cannot be used: names the file, the field and the value.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    #[error("{path}: {message}")]
+    Io { path: PathBuf, message: String },
+    #[error("{path}: field '{field}' = '{value}': {rule}")]
+    Field { path: PathBuf, field: String, value: String, rule: String },
+    #[error("{path}: neural network: {error}")]
+    Net { path: PathBuf, error: candle_core::Error },
+}
+
+/// Named f32 tensors and string metadata, as read from a file.
+#[derive(Debug, Clone, Default)]
+pub struct TensorFile {
+    pub tensors: HashMap<String, (Vec<usize>, Vec<f32>)>,
+    pub metadata: HashMap<String, String>,
+}
+
+impl TensorFile {
+    pub fn insert(&mut self, name: &str, t: &Tensor) -> candle_core::Result<()> {
+        let data: Vec<f32> = t.flatten_all()?.to_vec1()?;
+        self.tensors.insert(name.to_string(), (t.dims().to_vec(), data));
+        Ok(())
+    }
+
+    pub fn insert_params(&mut self, prefix: &str, p: &Params) -> candle_core::Result<()> {
+        for (name, v) in &p.vars {
+            self.insert(&format!("{prefix}{name}"), v.as_tensor())?;
+        }
+        Ok(())
+    }
+
+    pub fn meta(&mut self, key: &str, value: impl ToString) {
+        self.metadata.insert(key.to_string(), value.to_string());
+    }
+
+    pub fn write(&self, path: &Path) -> Result<(), PolicyError> {
+        let io = |message: String| PolicyError::Io { path: path.to_path_buf(), message };
+        let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = self
+            .tensors
+            .iter()
+            .map(|(k, (shape, data))| (k.clone(), shape.clone(), data.iter().flat_map(|x| x.to_le_bytes()).collect()))
+            .collect();
+        let views = bytes
+            .iter()
+            .map(|(k, shape, b)| TensorView::new(Dtype::F32, shape.clone(), b).map(|v| (k.clone(), v)))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| io(format!("cannot encode: {e}")))?;
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| io(format!("cannot create the folder: {e}")))?;
+        }
+        let tmp = path.with_extension("partial");
+        safetensors::serialize_to_file(views, Some(self.metadata.clone()), &tmp)
+            .map_err(|e| io(format!("cannot write: {e}")))?;
+        std::fs::rename(&tmp, path).map_err(|e| io(format!("cannot write: {e}")))
+    }
+
+    pub fn read(path: &Path) -> Result<Self, PolicyError> {
+        let io = |message: String| PolicyError::Io { path: path.to_path_buf(), message };
+        let bytes = std::fs::read(path).map_err(|e| io(format!("cannot read the file: {e}")))?;
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
+            .map_err(|e| io(format!("not a safetensors file: {e}")))?;
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| io(format!("not a safetensors file: {e}")))?;
+        let mut out = TensorFile { metadata: header.metadata().clone().unwrap_or_default(), ..Default::default() };
+        for (name, view) in st.tensors() {
+            if view.dtype() != Dtype::F32 {
+                return Err(PolicyError::Field {
+                    path: path.to_path_buf(),
+                    field: name,
+                    value: format!("{:?}", view.dtype()),
+                    rule: "tensors must be F32".into(),
+                });
+            }
+            let data = view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+            out.tensors.insert(name, (view.shape().to_vec(), data));
+        }
+        Ok(out)
+    }
+
+    /// Metadata field `key`, parsed.
+    pub fn field<T: std::str::FromStr>(&self, path: &Path, key: &str) -> Result<T, PolicyError> {
+        let value = self.metadata.get(key).cloned().unwrap_or_default();
+        value.parse().map_err(|_| PolicyError::Field {
+            path: path.to_path_buf(),
+            field: key.into(),
+            value,
+            rule: "missing or not of the right kind".into(),
+        })
+    }
+
+    /// Set every tensor of `p` from the tensors named `prefix + name`.
+    pub fn load_params(&self, path: &Path, prefix: &str, p: &Params) -> Result<(), PolicyError> {
+        for (name, v) in &p.vars {
+            let key = format!("{prefix}{name}");
+            let field = |value: String, rule: String| PolicyError::Field { path: path.to_path_buf(), field: key.clone(), value, rule };
+            let Some((shape, data)) = self.tensors.get(&key) else {
+                return Err(field("absent".into(), "the file lacks this tensor".into()));
+            };
+            if shape.as_slice() != v.dims() {
+                return Err(field(format!("{shape:?}"), format!("expected shape {:?}", v.dims())));
+            }
+            let t = Tensor::from_slice(data, shape.as_slice(), &Device::Cpu)
+                .map_err(|error| PolicyError::Net { path: path.to_path_buf(), error })?;
+            v.set(&t).map_err(|error| PolicyError::Net { path: path.to_path_buf(), error })?;
+        }
+        Ok(())
+    }
+}
+
+/// What a policy was trained for.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyMeta {
+    pub observation: ObservationSet,
+    pub levels: usize,
+    pub agents: Vec<String>,
+    pub obs_dim: usize,
+    pub actor_hidden: usize,
+    pub note: String,
+}
+
+/// Trained actors, for acting greedily.
+#[derive(Debug, Clone)]
+pub struct Policy {
+    pub meta: PolicyMeta,
+    actors: Actors,
+}
+
+impl Policy {
+    pub fn new(meta: PolicyMeta, actors: Actors) -> Self {
+        Policy { meta, actors }
+    }
+
+    pub fn save(&self, path: &Path) -> Result<(), PolicyError> {
+        let net = |error| PolicyError::Net { path: path.to_path_buf(), error };
+        let mut f = TensorFile::default();
+        f.insert_params("", &self.actors.params).map_err(net)?;
+        f.meta("format", POLICY_FORMAT);
+        f.meta("version", POLICY_VERSION);
+        f.meta("observation", self.meta.observation.name());
+        f.meta("levels", self.meta.levels);
+        f.meta("agents", self.meta.agents.join(","));
+        f.meta("obs_dim", self.meta.obs_dim);
+        f.meta("actor_hidden", self.meta.actor_hidden);
+        f.meta("note", &self.meta.note);
+        f.write(path)
+    }
+
+    pub fn load(path: &Path) -> Result<Self, PolicyError> {
+        let f = TensorFile::read(path)?;
+        let bad = |field: &str, value: &str, rule: &str| PolicyError::Field {
+            path: path.to_path_buf(),
+            field: field.into(),
+            value: value.into(),
+            rule: rule.into(),
+        };
+        let format: String = f.field(path, "format")?;
+        if format != POLICY_FORMAT {
+            return Err(bad("format", &format, &format!("must be {POLICY_FORMAT}")));
+        }
+        let version: String = f.field(path, "version")?;
+        if version != POLICY_VERSION {
+            return Err(bad("version", &version, &format!("this build reads version {POLICY_VERSION}")));
+        }
+        let observation: String = f.field(path, "observation")?;
+        let observation =
+            ObservationSet::parse(&observation).ok_or_else(|| bad("observation", &observation, "must be central or partial"))?;
+        let agents: Vec<String> = f.field::<String>(path, "agents")?.split(',').map(str::to_string).collect();
+        let meta = PolicyMeta {
+            observation,
+            levels: f.field(path, "levels")?,
+            obs_dim: f.field(path, "obs_dim")?,
+            actor_hidden: f.field(path, "actor_hidden")?,
+            note: f.metadata.get("note").cloned().unwrap_or_default(),
+            agents,
+        };
+        for (field, v) in [("levels", meta.levels), ("obs_dim", meta.obs_dim), ("actor_hidden", meta.actor_hidden)] {
+            if v == 0 || v > 100_000 {
+                return Err(bad(field, &v.to_string(), "must be a size in 1 … 100000"));
+            }
+        }
+        let shape = Shape { agents: meta.agents.len(), obs_dim: meta.obs_dim, actions: meta.levels };
+        let actors = Actors::new(shape, meta.actor_hidden, &mut ChaCha8Rng::seed_from_u64(0))
+            .map_err(|error| PolicyError::Net { path: path.to_path_buf(), error })?;
+        f.load_params(path, "", &actors.params)?;
+        Ok(Policy { meta, actors })
+    }
+
+    /// Each agent's most probable action for observations `agents × obs_dim`.
+    pub fn act(&self, observations: &[f32]) -> candle_core::Result<Vec<usize>> {
+        let n = self.meta.agents.len();
+        let obs = Tensor::from_slice(observations, (n, 1, self.meta.obs_dim), &Device::Cpu)?;
+        Ok(greedy(&self.actors.logits(&obs)?)?.into_iter().map(|a| a as usize).collect())
+    }
+}

@@ -1,0 +1,111 @@
+//! MAAC on a task whose optimum is known, determinism, and exact resumption.
+
+use candle_core::{Device, Tensor};
+use learning::env::EnvError;
+use learning::maac::nets::greedy;
+use learning::maac::train::Trainer;
+use learning::maac::{MaacConfig, Outcome, Task};
+
+/// A one-shot two-agent coordination game: both get R[a₁][a₂]. Three equilibria: the optimum
+/// (0, 0) pays 1, (1, 1) and (2, 2) pay 0.6; miscoordination pays nothing or costs.
+#[derive(Debug, Clone)]
+struct CoordinationGame {
+    obs: [f32; 2],
+}
+
+const PAYOFF: [[f64; 3]; 3] = [[1.0, -0.2, 0.0], [-0.2, 0.6, 0.0], [0.0, 0.0, 0.6]];
+
+impl Task for CoordinationGame {
+    fn agents(&self) -> usize {
+        2
+    }
+    fn obs_dim(&self) -> usize {
+        1
+    }
+    fn actions(&self) -> usize {
+        3
+    }
+    fn reset(&mut self, _seed: u64) -> Result<(), EnvError> {
+        Ok(())
+    }
+    fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+    fn step(&mut self, a: &[usize]) -> Result<Outcome, EnvError> {
+        Ok(Outcome { reward: PAYOFF[a[0]][a[1]], done: true, terminal: true })
+    }
+}
+
+fn config(seed: u64) -> MaacConfig {
+    MaacConfig {
+        envs: 8,
+        buffer: 4096,
+        batch: 64,
+        steps_per_update: 8,
+        updates_per_cycle: 2,
+        pi_lr: 0.0003,
+        q_lr: 0.01,
+        tau: 0.05,
+        actor_hidden: 16,
+        critic_hidden: 16,
+        reward_scale: 2.0,
+        seed,
+        ..MaacConfig::default()
+    }
+}
+
+fn trainer(seed: u64) -> Trainer<CoordinationGame> {
+    let envs = vec![CoordinationGame { obs: [1.0, 1.0] }; 8];
+    Trainer::new(envs, config(seed)).unwrap()
+}
+
+fn greedy_actions(t: &Trainer<CoordinationGame>) -> Vec<u32> {
+    let obs = Tensor::ones((2, 1, 1), candle_core::DType::F32, &Device::Cpu).unwrap();
+    greedy(&t.maac.actors.logits(&obs).unwrap()).unwrap()
+}
+
+#[test]
+fn maac_finds_the_optimum_of_a_coordination_game_for_every_seed() {
+    for seed in 0..5 {
+        let mut t = trainer(seed);
+        for _ in 0..300 {
+            t.round().unwrap();
+        }
+        let last: f64 = t.curve.iter().rev().take(10).map(|p| p.reward).sum::<f64>() / 10.0;
+        assert_eq!(greedy_actions(&t), vec![0, 0], "seed {seed}: mean reward of the last rounds {last}");
+        // the other equilibria pay at most 0.6, even played without exploration
+        assert!(last > 0.6, "seed {seed}: the exploring policies play the optimum mostly: {last}");
+    }
+}
+
+#[test]
+fn training_is_deterministic_and_resumes_exactly() {
+    let dir = std::env::temp_dir().join(format!("fluidmas-maac-test-{}", std::process::id()));
+    let path = dir.join("checkpoint.safetensors");
+    let mut straight = trainer(7);
+    for _ in 0..40 {
+        straight.round().unwrap();
+    }
+    let mut again = trainer(7);
+    for _ in 0..20 {
+        again.round().unwrap();
+    }
+    again.save_checkpoint(&path).unwrap();
+    drop(again);
+    let mut resumed = Trainer::resume(vec![CoordinationGame { obs: [1.0, 1.0] }; 8], &path).unwrap();
+    for _ in 0..20 {
+        resumed.round().unwrap();
+    }
+    let rewards = |t: &Trainer<CoordinationGame>| t.curve.iter().map(|p| (p.reward, p.critic_loss)).collect::<Vec<_>>();
+    assert_eq!(rewards(&straight), rewards(&resumed));
+    let params = |t: &Trainer<CoordinationGame>| -> Vec<f32> {
+        t.maac.actors.params.tensors().iter().flat_map(|x| x.flatten_all().unwrap().to_vec1::<f32>().unwrap()).collect()
+    };
+    assert_eq!(params(&straight), params(&resumed));
+    let mut other = trainer(8);
+    for _ in 0..40 {
+        other.round().unwrap();
+    }
+    assert_ne!(rewards(&straight), rewards(&other), "another seed, another run");
+    std::fs::remove_dir_all(&dir).ok();
+}
