@@ -69,6 +69,11 @@ enum Command {
     },
     /// List the available controllers and their parameters.
     Controllers,
+    /// Train controllers.
+    Train {
+        #[command(subcommand)]
+        train: Train,
+    },
     /// Generate a demand profile as CSV (the shipped profiles are made with this).
     Profile {
         #[arg(value_enum)]
@@ -100,6 +105,32 @@ enum Sweep {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum Train {
+    /// MAAC agents on the training profile (4-s episodes, random demands held 0.5 s); writes
+    /// DIR/policy.safetensors, curve.csv, curve.svg/.png, checkpoint.safetensors, training.json.
+    Madrl {
+        /// Observation set: central (all agents' outputs) or partial (own outputs); both see
+        /// every valve's demand.
+        #[arg(long, value_parser = ["central", "partial"])]
+        observation: String,
+        /// Episodes in all, over the parallel environments.
+        #[arg(long, default_value_t = 4000)]
+        episodes: u64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Network file (TOML).
+        #[arg(long, default_value = "data/networks/booster_station.toml")]
+        network: PathBuf,
+        /// Output folder.
+        #[arg(long, default_value = "out/train-madrl")]
+        out: PathBuf,
+        /// Continue from DIR/checkpoint.safetensors.
+        #[arg(long)]
+        resume: bool,
     },
 }
 
@@ -162,6 +193,9 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Profile { kind, seed, episodes, out } => profile(kind, seed, episodes, out.as_ref()),
+        Command::Train { train: Train::Madrl { observation, episodes, seed, network, out, resume } } => {
+            train_madrl(&observation, episodes, seed, &network, out, resume)
+        }
     }
 }
 
@@ -238,15 +272,18 @@ fn simulate(
 fn load_scenario(path: &Path, args: &ControllerArgs) -> Result<experiments::Scenario> {
     let mut scenario = experiments::Scenario::load(path)?;
     let controller = args.controller.as_deref();
-    let mut parsed = Vec::new();
+    let (mut parsed, mut text) = (Vec::new(), Vec::new());
     for p in &args.param {
         let (key, value) = p.split_once('=').with_context(|| format!("--param {p}: expected KEY=VALUE"))?;
-        let value: f64 = value.trim().parse().with_context(|| format!("--param {p}: '{value}' is not a number"))?;
-        parsed.push((key.trim().to_string(), value));
+        // A value that reads as a number is one; anything else is a text parameter (a path).
+        match value.trim().parse::<f64>() {
+            Ok(v) => parsed.push((key.trim().to_string(), v)),
+            Err(_) => text.push((key.trim().to_string(), value.trim().to_string())),
+        }
     }
-    if controller.is_some() || !parsed.is_empty() {
+    if controller.is_some() || !parsed.is_empty() || !text.is_empty() {
         let name = controller.unwrap_or(&scenario.controller).to_string();
-        scenario = scenario.with_controller(&name, &parsed)?;
+        scenario = scenario.with_controller(&name, &parsed)?.with_text_parameters(&text);
     }
     Ok(scenario)
 }
@@ -300,5 +337,41 @@ fn profile(kind: ProfileKind, seed: u64, episodes: usize, out: Option<&PathBuf>)
         Some(path) => std::fs::write(path, p.to_csv()).with_context(|| format!("cannot write {}", path.display()))?,
         None => print!("{}", p.to_csv()),
     }
+    Ok(())
+}
+
+fn train_madrl(observation: &str, episodes: u64, seed: u64, network: &PathBuf, out: PathBuf, resume: bool) -> Result<()> {
+    use learning::env::{EnvConfig, ObservationSet};
+    let observation = ObservationSet::parse(observation).context("--observation must be central or partial")?;
+    let net = load(network)?;
+    let options = experiments::madrl::TrainOptions {
+        observation,
+        episodes,
+        seed,
+        out,
+        resume,
+        checkpoint_every: 25,
+        env: EnvConfig::default(),
+        maac: experiments::madrl::default_maac(seed),
+    };
+    let bar = indicatif::ProgressBar::new(episodes);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} episodes, {elapsed} (eta {eta}) {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let s = experiments::madrl::train(&net, &options, &mut |p, _| {
+        bar.set_position(p.episode);
+        bar.set_message(format!("reward {:.3}", p.reward));
+    })?;
+    bar.finish();
+    eprintln!(
+        "trained {} MADRL: {} episodes, {} updates, {:.0} s wall, final episode reward {:.4} → {}",
+        s.observation,
+        s.episodes,
+        s.updates,
+        s.wall_s,
+        s.final_reward,
+        options.out.join("policy.safetensors").display()
+    );
     Ok(())
 }

@@ -42,6 +42,9 @@ pub fn controllers(catalogue: &[control::ControllerInfo]) -> String {
         for p in &c.parameters {
             let _ = writeln!(s, "    --param {}=VALUE   (default {}) {}", p.name, p.default, p.description);
         }
+        for p in &c.text_parameters {
+            let _ = writeln!(s, "    --param {}=TEXT   (default {}) {}", p.name, p.default, p.description);
+        }
     }
     s
 }

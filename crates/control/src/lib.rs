@@ -8,12 +8,14 @@
 //!
 //! Now: the conventional strategies of paper §2.3.4 ([`conventional`]): valves under local PI
 //! flow control, pumps uncontrolled, at constant pressure or at proportional pressure, designed
-//! from the model at Q_design = S · Q_max; and the market mechanism of §2.3.3 ([`market`]). [`catalogue`] lists them and [`build`] makes one by
+//! from the model at Q_design = S · Q_max; the market mechanism of §2.3.3 ([`market`]); and the
+//! trained MAAC agents of §2.3.2, centralised and partially observable ([`madrl`]). [`catalogue`] lists them and [`build`] makes one by
 //! name, as `fluidmas controllers` and `fluidmas run` do.
 
 pub mod central;
 pub mod conventional;
 pub mod design;
+pub mod madrl;
 pub mod market;
 pub mod optimal;
 mod registry;
@@ -21,7 +23,9 @@ mod registry;
 use agents::{Action, Observation, Topology, Transport};
 
 pub use central::CentralUnit;
-pub use registry::{ControlError, ControllerInfo, DesignContext, ParameterInfo, build, catalogue};
+pub use registry::{
+    ControlError, ControllerInfo, DesignContext, ParameterInfo, TextParameterInfo, build, build_with, catalogue,
+};
 
 /// What a controller sees each control period.
 #[derive(Debug, Clone, Copy)]

@@ -16,12 +16,22 @@ pub struct ParameterInfo {
     pub description: &'static str,
 }
 
+/// A text-valued parameter of a controller (e.g. a file path).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TextParameterInfo {
+    pub name: &'static str,
+    pub default: &'static str,
+    pub description: &'static str,
+}
+
 /// One controller of the catalogue.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControllerInfo {
     pub name: &'static str,
     pub description: &'static str,
     pub parameters: Vec<ParameterInfo>,
+    /// Parameters whose values are text, not numbers.
+    pub text_parameters: Vec<TextParameterInfo>,
 }
 
 /// What a controller may be designed from: the plant model and the expected demands.
@@ -46,6 +56,8 @@ pub enum ControlError {
     BadParameter { controller: String, name: String, value: f64, rule: String },
     #[error("designing controller '{controller}': {error}")]
     Design { controller: String, error: SolveError },
+    #[error("controller '{controller}', parameter '{name}' = '{value}': {message}")]
+    BadText { controller: String, name: String, value: String, message: String },
 }
 
 const SAFETY_FACTOR: ParameterInfo =
@@ -54,7 +66,7 @@ const SAFETY_FACTOR: ParameterInfo =
     };
 
 /// Names taken by controllers of later issues.
-const PLANNED: [&str; 4] = ["mpc", "dmpc", "madrl-central", "madrl-partial"];
+const PLANNED: [&str; 2] = ["mpc", "dmpc"];
 
 /// Every available controller with its parameters and defaults.
 pub fn catalogue() -> Vec<ControllerInfo> {
@@ -63,16 +75,19 @@ pub fn catalogue() -> Vec<ControllerInfo> {
             name: "uncontrolled",
             description: "pumps at full speed, valves under local PI flow control",
             parameters: vec![],
+            text_parameters: vec![],
         },
         ControllerInfo {
             name: "constant-pressure",
             description: "pumps hold Δp = const designed at Q_design = S·Q_max, valves under local PI flow control",
             parameters: vec![SAFETY_FACTOR],
+            text_parameters: vec![],
         },
         ControllerInfo {
             name: "optimal",
             description: "benchmark: the steady-state optimum of the global cost on the exact model, every pump on/off pattern",
             parameters: vec![],
+            text_parameters: vec![],
         },
         ControllerInfo {
             name: "market",
@@ -105,11 +120,33 @@ pub fn catalogue() -> Vec<ControllerInfo> {
                     description: "1: buy from downstream to upstream (rule 5), 0: upstream first (Algorithm 1's comment)",
                 },
             ],
+            text_parameters: vec![],
+        },
+        ControllerInfo {
+            name: "madrl-central",
+            description: "MAAC agents (trained actors), each sees every agent's outputs and every valve's demand over the bus",
+            parameters: vec![],
+            text_parameters: vec![TextParameterInfo {
+                name: "policy",
+                default: crate::madrl::CENTRAL_POLICY,
+                description: "policy file (fluidmas train madrl --observation central)",
+            }],
+        },
+        ControllerInfo {
+            name: "madrl-partial",
+            description: "MAAC agents (trained actors), each sees its own outputs and every valve's demand over the bus",
+            parameters: vec![],
+            text_parameters: vec![TextParameterInfo {
+                name: "policy",
+                default: crate::madrl::PARTIAL_POLICY,
+                description: "policy file (fluidmas train madrl --observation partial)",
+            }],
         },
         ControllerInfo {
             name: "proportional-pressure",
             description: "pumps hold Δp = l_prop·Q + const designed at Q_design = S·Q_max, valves under local PI flow control",
             parameters: vec![SAFETY_FACTOR],
+            text_parameters: vec![],
         },
     ]
 }
@@ -122,6 +159,16 @@ fn available() -> String {
 pub fn build(
     name: &str,
     parameters: &[(String, f64)],
+    ctx: &DesignContext,
+) -> Result<Box<dyn Controller>, ControlError> {
+    build_with(name, parameters, &[], ctx)
+}
+
+/// [`build`] with text-valued parameters too (`text`: name, value).
+pub fn build_with(
+    name: &str,
+    parameters: &[(String, f64)],
+    text: &[(String, String)],
     ctx: &DesignContext,
 ) -> Result<Box<dyn Controller>, ControlError> {
     let Some(info) = catalogue().into_iter().find(|c| c.name == name) else {
@@ -143,7 +190,22 @@ pub fn build(
         };
         slot.1 = *value;
     }
+    let mut texts: Vec<(String, String)> =
+        info.text_parameters.iter().map(|p| (p.name.to_string(), p.default.to_string())).collect();
+    for (key, value) in text {
+        let Some(slot) = texts.iter_mut().find(|(k, _)| k == key) else {
+            let known = info.parameters.iter().map(|p| p.name).chain(info.text_parameters.iter().map(|p| p.name));
+            let known = known.collect::<Vec<_>>();
+            return Err(ControlError::UnknownParameter {
+                controller: name.to_string(),
+                name: key.clone(),
+                known: if known.is_empty() { "none".to_string() } else { known.join(", ") },
+            });
+        };
+        slot.1 = value.clone();
+    }
     let get = |key: &str| values.iter().find(|(k, _)| k == key).map(|(_, v)| *v);
+    let get_text = |key: &str| texts.iter().find(|(k, _)| k == key).map(|(_, v)| v.clone()).unwrap_or_default();
     match name {
         "uncontrolled" => {
             let speed = ctx
@@ -220,6 +282,26 @@ pub fn build(
                 log: true,
             };
             Ok(Box::new(crate::market::Market::new(ctx.network, ctx.agents, params)))
+        }
+        "madrl-central" | "madrl-partial" => {
+            let name: &'static str = if name == "madrl-central" { "madrl-central" } else { "madrl-partial" };
+            let path = get_text("policy");
+            let bad = |message: String| ControlError::BadText {
+                controller: name.to_string(),
+                name: "policy".into(),
+                value: path.clone(),
+                message,
+            };
+            let policy = learning::maac::policy::Policy::load(&crate::madrl::resolve(&path)).map_err(|e| bad(e.to_string()))?;
+            let wanted = if name == "madrl-central" { "central" } else { "partial" };
+            if policy.meta.observation.name() != wanted {
+                return Err(bad(format!(
+                    "the policy was trained with {} observations, this controller needs {wanted}",
+                    policy.meta.observation.name()
+                )));
+            }
+            let c = crate::madrl::Madrl::new(name, ctx.network, ctx.agents, policy).map_err(bad)?;
+            Ok(Box::new(c))
         }
         _ => unreachable!("every catalogue entry is built above"),
     }

@@ -3,8 +3,10 @@
 //! Scenarios as data, demand profiles, the runner and its metrics, and the outputs of a run:
 //! `timeseries.csv`, `summary.json` and `timeseries.svg`/`.png`.
 //!
-//! Pipeline: [`Scenario::load`] → [`run`] → [`write_outputs`]; [`sweep`] runs many in parallel.
+//! Pipeline: [`Scenario::load`] → [`run`] → [`write_outputs`]; [`sweep`] runs many in parallel;
+//! [`madrl`] trains the MADRL agents.
 
+pub mod madrl;
 pub mod output;
 pub mod plot;
 pub mod profile;

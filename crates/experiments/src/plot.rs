@@ -54,20 +54,33 @@ pub fn draw_timeseries(
     svg: &Path,
     png: &Path,
 ) -> Result<(), PlotError> {
+    draw_lines(title, "time (s)", time, panels, svg, png)
+}
+
+/// [`draw_timeseries`] with another quantity than time on the shared x axis.
+pub fn draw_lines(
+    title: &str,
+    x_label: &str,
+    time: (f64, f64),
+    panels: &[Panel],
+    svg: &Path,
+    png: &Path,
+) -> Result<(), PlotError> {
     register_font();
     let size = (WIDTH, 40 + PANEL_HEIGHT * panels.len() as u32);
     let err = |path: &Path| {
         let p = path.display().to_string();
         move |e: String| PlotError { path: p.clone(), message: e }
     };
-    draw(SVGBackend::new(svg, size).into_drawing_area(), title, time, panels).map_err(err(svg))?;
-    draw(BitMapBackend::new(png, size).into_drawing_area(), title, time, panels).map_err(err(png))?;
+    draw(SVGBackend::new(svg, size).into_drawing_area(), title, x_label, time, panels).map_err(err(svg))?;
+    draw(BitMapBackend::new(png, size).into_drawing_area(), title, x_label, time, panels).map_err(err(png))?;
     Ok(())
 }
 
 fn draw<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     title: &str,
+    x_label: &str,
     time: (f64, f64),
     panels: &[Panel],
 ) -> Result<(), String> {
@@ -94,7 +107,7 @@ fn draw<DB: DrawingBackend>(
             .map_err(e)?;
         chart
             .configure_mesh()
-            .x_desc("time (s)")
+            .x_desc(x_label)
             .y_desc(panel.y_label.as_str())
             .label_style(("sans-serif", 11))
             .light_line_style(WHITE.mix(0.0))

@@ -282,7 +282,7 @@ pub fn training_profile(
 ) -> DemandProfile {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let n = (episodes as f64 * episode / hold).round() as usize;
-    let rows = (0..n).map(|_| valves.iter().map(|_| max_demand * rng.random::<f64>()).collect()).collect();
+    let rows = learning::env::training_demands(valves.len(), n, max_demand, &mut rng);
     let notes = vec![format!(
         "generator: training_profile episodes={episodes} episode={episode} hold={hold} max_demand={max_demand} seed={seed}"
     )];

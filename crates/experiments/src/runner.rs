@@ -54,6 +54,9 @@ pub struct Summary {
     pub scenario: String,
     pub controller: String,
     pub parameters: BTreeMap<String, f64>,
+    /// Text-valued parameters as given (e.g. a policy file); absent if none.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub text_parameters: BTreeMap<String, String>,
     pub seed: u64,
     pub software_version: String,
     pub duration_s: f64,
@@ -137,9 +140,10 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
         .collect();
     let peak = scenario.profile.max_per_valve();
     let max_demands: Vec<f64> = column.iter().map(|c| c.map_or(0.0, |j| peak[j])).collect();
-    let controller = control::build(
+    let controller = control::build_with(
         &scenario.controller,
         &scenario.parameters,
+        &scenario.text_parameters,
         &DesignContext { network: net, agents: &agents, max_demands: &max_demands },
     )?;
     let mut controller = wrap(controller, &agents)?;
@@ -253,6 +257,7 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
         scenario: scenario.name.clone(),
         controller: controller.name().to_string(),
         parameters: controller.parameters().into_iter().collect(),
+        text_parameters: scenario.text_parameters.iter().cloned().collect(),
         seed: scenario.seed,
         software_version: format!("fluidmas {}", env!("CARGO_PKG_VERSION")),
         duration_s: steps as f64 * dt,

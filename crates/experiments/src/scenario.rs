@@ -76,8 +76,16 @@ fn default_control_period() -> f64 {
 #[serde(deny_unknown_fields)]
 struct ControllerSection {
     name: String,
+    /// Numbers, or text for text-valued parameters (e.g. `policy = "FILE"`).
     #[serde(default)]
-    parameters: BTreeMap<String, f64>,
+    parameters: BTreeMap<String, ParameterValue>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum ParameterValue {
+    Number(f64),
+    Text(String),
 }
 
 /// The state a run starts from: the steady state of these settings.
@@ -115,6 +123,8 @@ pub struct Scenario {
     pub seed: u64,
     pub controller: String,
     pub parameters: Vec<(String, f64)>,
+    /// Text-valued controller parameters (name, value), e.g. a policy file.
+    pub text_parameters: Vec<(String, String)>,
     pub weights: CostWeights,
     pub local: LocalGains,
     pub initial: Initial,
@@ -143,6 +153,13 @@ impl Scenario {
         let network = hydraulics::load_network(&network_path).map_err(|e| fail("network", e.to_string()))?;
         let profile_path = dir.join(&file.profile);
         let profile = DemandProfile::load(&profile_path).map_err(|e| fail("profile", e.to_string()))?;
+        let (mut parameters, mut text_parameters) = (Vec::new(), Vec::new());
+        for (k, v) in file.controller.parameters {
+            match v {
+                ParameterValue::Number(x) => parameters.push((k, x)),
+                ParameterValue::Text(t) => text_parameters.push((k, t)),
+            }
+        }
         let scenario = Scenario {
             name: file.name,
             description: file.description,
@@ -156,7 +173,8 @@ impl Scenario {
             control_period: file.control_period,
             seed: file.seed,
             controller: file.controller.name,
-            parameters: file.controller.parameters.into_iter().collect(),
+            parameters,
+            text_parameters,
             weights: file.weights,
             local: file.local,
             initial: file.initial,
@@ -172,6 +190,7 @@ impl Scenario {
         if name != self.controller {
             self.controller = name.to_string();
             self.parameters.clear();
+            self.text_parameters.clear();
         }
         for (k, v) in parameters {
             match self.parameters.iter_mut().find(|(key, _)| key == k) {
@@ -181,6 +200,17 @@ impl Scenario {
         }
         self.validate().map_err(|(field, message)| ScenarioError { path: self.path.clone(), field, message })?;
         Ok(self)
+    }
+
+    /// Set text-valued controller parameters (they override the file's).
+    pub fn with_text_parameters(mut self, parameters: &[(String, String)]) -> Self {
+        for (k, v) in parameters {
+            match self.text_parameters.iter_mut().find(|(key, _)| key == k) {
+                Some(slot) => slot.1 = v.clone(),
+                None => self.text_parameters.push((k.clone(), v.clone())),
+            }
+        }
+        self
     }
 
     fn validate(&self) -> Result<(), (String, String)> {

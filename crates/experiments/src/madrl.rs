@@ -1,0 +1,182 @@
+//! Training MADRL agents (`fluidmas train madrl`): MAAC on the environment of
+//! [`learning::env`] over the scenario's network, with checkpoints that resume, the training
+//! curve as CSV and figure, the wall time, and the trained policy file.
+//!
+//! Files in the output folder: `checkpoint.safetensors` (everything to resume), `curve.csv`
+//! (one row per round of parallel episodes), `curve.svg`/`.png`, `policy.safetensors` (the
+//! actors, what `madrl-central`/`madrl-partial` load) and `training.json` (settings, episodes,
+//! wall time, final reward).
+
+use std::path::{Path, PathBuf};
+
+use hydraulics::Network;
+use learning::env::{EnvConfig, MultiAgentEnv, ObservationSet};
+use learning::maac::policy::{Policy, PolicyMeta};
+use learning::maac::train::{CurvePoint, TrainError, Trainer};
+use learning::maac::MaacConfig;
+use serde::Serialize;
+
+use crate::plot::{Panel, PlotError, Series, draw_lines};
+
+/// What to train.
+#[derive(Debug, Clone)]
+pub struct TrainOptions {
+    pub observation: ObservationSet,
+    /// Episodes in all (counted over the parallel environments, as the reference does).
+    pub episodes: u64,
+    pub seed: u64,
+    pub out: PathBuf,
+    /// Continue from `out/checkpoint.safetensors`.
+    pub resume: bool,
+    /// Write a checkpoint every this many rounds.
+    pub checkpoint_every: u64,
+    pub env: EnvConfig,
+    pub maac: MaacConfig,
+}
+
+/// The hyperparameters fluidmas trains with: the reference's, with the changes
+/// `docs/madrl.md` gives reasons for (fewer, larger steps for a 15-minute budget on 2 cores).
+pub fn default_maac(seed: u64) -> MaacConfig {
+    MaacConfig {
+        envs: 12,
+        batch: 128,
+        steps_per_update: 12,
+        updates_per_cycle: 1,
+        actor_hidden: 64,
+        critic_hidden: 64,
+        tau: 0.01,
+        gamma: 0.9,
+        reward_scale: 100.0,
+        seed,
+        ..MaacConfig::default()
+    }
+}
+
+/// Why training failed.
+#[derive(Debug, thiserror::Error)]
+pub enum MadrlError {
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+    #[error("{path}: {message}")]
+    Io { path: PathBuf, message: String },
+}
+
+/// The record of a training run (`training.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct TrainSummary {
+    pub observation: &'static str,
+    pub episodes: u64,
+    pub env_steps: u64,
+    pub updates: u64,
+    pub seed: u64,
+    pub wall_s: f64,
+    /// Mean episode return of the last 10 % of the rounds.
+    pub final_reward: f64,
+    pub maac: MaacConfig,
+    pub levels: usize,
+    pub threads: usize,
+}
+
+fn write(path: &Path, text: &str) -> Result<(), MadrlError> {
+    std::fs::write(path, text).map_err(|e| MadrlError::Io { path: path.to_path_buf(), message: e.to_string() })
+}
+
+/// Train as `options` say; `progress` hears every round and the episode target.
+pub fn train(
+    network: &Network,
+    options: &TrainOptions,
+    progress: &mut dyn FnMut(&CurvePoint, u64),
+) -> Result<TrainSummary, MadrlError> {
+    let out = &options.out;
+    std::fs::create_dir_all(out).map_err(|e| MadrlError::Io { path: out.clone(), message: e.to_string() })?;
+    let env = EnvConfig { observation: options.observation, ..options.env };
+    let envs = (0..options.maac.envs)
+        .map(|_| MultiAgentEnv::new(network.clone(), env))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(TrainError::from)?;
+    let agents = envs.first().map(|e| e.agents().clone());
+    let checkpoint = out.join("checkpoint.safetensors");
+    let mut trainer =
+        if options.resume { Trainer::resume(envs, &checkpoint)? } else { Trainer::new(envs, options.maac)? };
+    while trainer.episodes() < options.episodes {
+        let point = trainer.round()?;
+        progress(&point, options.episodes);
+        if trainer.round.is_multiple_of(options.checkpoint_every.max(1)) {
+            trainer.save_checkpoint(&checkpoint)?;
+            write_curve(&trainer.curve, options.observation, out)?;
+        }
+    }
+    trainer.save_checkpoint(&checkpoint)?;
+    write_curve(&trainer.curve, options.observation, out)?;
+    let config = trainer.config();
+    let tail = (trainer.curve.len() / 10).max(1);
+    let final_reward = trainer.curve.iter().rev().take(tail).map(|p| p.reward).sum::<f64>() / tail as f64;
+    let summary = TrainSummary {
+        observation: options.observation.name(),
+        episodes: trainer.episodes(),
+        env_steps: trainer.env_steps,
+        updates: trainer.updates,
+        seed: config.seed,
+        wall_s: trainer.wall_s,
+        final_reward,
+        maac: config,
+        levels: env.levels,
+        threads: rayon::current_num_threads(),
+    };
+    let ids = agents.map(|a| a.list.iter().map(|x| x.id.clone()).collect()).unwrap_or_default();
+    let note = format!(
+        "fluidmas train madrl --observation {} --episodes {} --seed {}: {} updates, {:.0} s wall on {} threads, final episode reward {:.4}",
+        summary.observation, summary.episodes, summary.seed, summary.updates, summary.wall_s, summary.threads, final_reward
+    );
+    let meta = PolicyMeta {
+        observation: options.observation,
+        levels: env.levels,
+        agents: ids,
+        obs_dim: trainer.maac.shape.obs_dim,
+        actor_hidden: config.actor_hidden,
+        note,
+    };
+    Policy::new(meta, trainer.maac.actors.clone()).save(&out.join("policy.safetensors")).map_err(TrainError::from)?;
+    let json = serde_json::to_string_pretty(&summary).map_err(|e| MadrlError::Io { path: out.clone(), message: e.to_string() })?;
+    write(&out.join("training.json"), &json)?;
+    Ok(summary)
+}
+
+/// `curve.csv` and its figure: episode reward and losses over episodes.
+fn write_curve(curve: &[CurvePoint], set: ObservationSet, out: &Path) -> Result<(), MadrlError> {
+    let mut csv = format!("{}\n", CurvePoint::CSV_HEADER);
+    for p in curve {
+        csv += &p.csv_row();
+        csv.push('\n');
+    }
+    write(&out.join("curve.csv"), &csv)?;
+    let line = |label: &str, f: &dyn Fn(&CurvePoint) -> f64| Series {
+        label: label.into(),
+        points: curve.iter().map(|p| (p.episode as f64, f(p))).collect(),
+        reference: false,
+    };
+    let panels = vec![
+        Panel {
+            title: "episode reward (mean over the parallel episodes)".into(),
+            y_label: "Σ r = −Σ c_global".into(),
+            series: vec![line("reward", &|p| p.reward)],
+        },
+        Panel {
+            title: "losses".into(),
+            y_label: "loss".into(),
+            series: vec![line("critic", &|p| p.critic_loss), line("policy", &|p| p.policy_loss)],
+        },
+    ];
+    let last = curve.last().map_or(1.0, |p| p.episode as f64);
+    draw_lines(
+        &format!("MAAC training, {} observations", set.name()),
+        "episode",
+        (0.0, last),
+        &panels,
+        &out.join("curve.svg"),
+        &out.join("curve.png"),
+    )?;
+    Ok(())
+}
