@@ -34,8 +34,10 @@ impl Adam {
         for (k, ((_, var), g)) in vars.iter().zip(grads).enumerate() {
             let theta = var.as_tensor();
             let g = if self.weight_decay > 0.0 { (g + (theta * self.weight_decay)?)? } else { g.clone() };
-            self.m[k] = ((&self.m[k] * self.beta1)? + (&g * (1.0 - self.beta1))?)?;
-            self.v[k] = ((&self.v[k] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
+            // Detached: the moments must not keep the history of every step's graph alive.
+            let g = g.detach();
+            self.m[k] = ((&self.m[k] * self.beta1)? + (&g * (1.0 - self.beta1))?)?.detach();
+            self.v[k] = ((&self.v[k] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?.detach();
             let step = ((&self.m[k] / c1)? / ((&self.v[k] / c2)?.sqrt()? + self.eps)?)?;
             var.set(&(theta - (step * self.lr)?)?)?;
         }
