@@ -340,7 +340,14 @@ fn profile(kind: ProfileKind, seed: u64, episodes: usize, out: Option<&PathBuf>)
     Ok(())
 }
 
-fn train_madrl(observation: &str, episodes: u64, seed: u64, network: &PathBuf, out: PathBuf, resume: bool) -> Result<()> {
+fn train_madrl(
+    observation: &str,
+    episodes: u64,
+    seed: u64,
+    network: &PathBuf,
+    out: PathBuf,
+    resume: bool,
+) -> Result<()> {
     use learning::env::{EnvConfig, ObservationSet};
     let observation = ObservationSet::parse(observation).context("--observation must be central or partial")?;
     let net = load(network)?;

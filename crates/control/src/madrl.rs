@@ -26,7 +26,11 @@ impl Madrl {
     pub fn new(name: &'static str, network: &Network, agents: &Agents, policy: Policy) -> Result<Self, String> {
         let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
         if policy.meta.agents != ids {
-            return Err(format!("trained for agents {}, the network has {}", policy.meta.agents.join(","), ids.join(",")));
+            return Err(format!(
+                "trained for agents {}, the network has {}",
+                policy.meta.agents.join(","),
+                ids.join(",")
+            ));
         }
         let exchange = Exchange::new(agents, policy.meta.observation);
         if exchange.dim() != policy.meta.obs_dim {

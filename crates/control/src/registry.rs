@@ -292,7 +292,8 @@ pub fn build_with(
                 value: path.clone(),
                 message,
             };
-            let policy = learning::maac::policy::Policy::load(&crate::madrl::resolve(&path)).map_err(|e| bad(e.to_string()))?;
+            let policy =
+                learning::maac::policy::Policy::load(&crate::madrl::resolve(&path)).map_err(|e| bad(e.to_string()))?;
             let wanted = if name == "madrl-central" { "central" } else { "partial" };
             if policy.meta.observation.name() != wanted {
                 return Err(bad(format!(

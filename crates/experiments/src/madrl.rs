@@ -11,9 +11,9 @@ use std::path::{Path, PathBuf};
 
 use hydraulics::Network;
 use learning::env::{EnvConfig, MultiAgentEnv, ObservationSet};
+use learning::maac::MaacConfig;
 use learning::maac::policy::{Policy, PolicyMeta};
 use learning::maac::train::{CurvePoint, TrainError, Trainer};
-use learning::maac::MaacConfig;
 use serde::Serialize;
 
 use crate::plot::{Panel, PlotError, Series, draw_lines};
@@ -128,7 +128,13 @@ pub fn train(
     let ids = agents.map(|a| a.list.iter().map(|x| x.id.clone()).collect()).unwrap_or_default();
     let note = format!(
         "fluidmas train madrl --observation {} --episodes {} --seed {}: {} updates, {:.0} s wall on {} threads, final episode reward {:.4}",
-        summary.observation, summary.episodes, summary.seed, summary.updates, summary.wall_s, summary.threads, final_reward
+        summary.observation,
+        summary.episodes,
+        summary.seed,
+        summary.updates,
+        summary.wall_s,
+        summary.threads,
+        final_reward
     );
     let meta = PolicyMeta {
         observation: options.observation,
@@ -139,7 +145,8 @@ pub fn train(
         note,
     };
     Policy::new(meta, trainer.maac.actors.clone()).save(&out.join("policy.safetensors")).map_err(TrainError::from)?;
-    let json = serde_json::to_string_pretty(&summary).map_err(|e| MadrlError::Io { path: out.clone(), message: e.to_string() })?;
+    let json = serde_json::to_string_pretty(&summary)
+        .map_err(|e| MadrlError::Io { path: out.clone(), message: e.to_string() })?;
     write(&out.join("training.json"), &json)?;
     Ok(summary)
 }

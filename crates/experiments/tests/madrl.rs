@@ -9,24 +9,25 @@ fn data(rel: &str) -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/")).join(rel)
 }
 
-fn scenario(controller: &str, text: &[(&str, &str)]) -> Scenario {
+fn scenario_on(file: &str, controller: &str, text: &[(&str, &str)]) -> Scenario {
     let text: Vec<(String, String)> = text.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
-    Scenario::load(data("scenarios/startup30s.toml"))
-        .unwrap()
-        .with_controller(controller, &[])
-        .unwrap()
-        .with_text_parameters(&text)
+    Scenario::load(data(file)).unwrap().with_controller(controller, &[]).unwrap().with_text_parameters(&text)
+}
+
+fn scenario(controller: &str, text: &[(&str, &str)]) -> Scenario {
+    scenario_on("scenarios/startup30s.toml", controller, text)
 }
 
 #[test]
 fn end_to_end_madrl_agents_meet_the_demands_far_better_than_doing_nothing_and_talk_over_the_bus() {
-    let none = run(&scenario("uncontrolled", &[]), &mut |_| {}).unwrap().summary;
+    let day = "scenarios/day30min.toml";
+    let none = run(&scenario_on(day, "uncontrolled", &[]), &mut |_| {}).unwrap().summary;
     for (name, per_step) in [("madrl-central", 42), ("madrl-partial", 30)] {
-        let r = run(&scenario(name, &[]), &mut |_| {}).unwrap().summary;
-        assert!(r.total_cost < 0.5 * none.total_cost, "{name}: {} vs uncontrolled {}", r.total_cost, none.total_cost);
+        let r = run(&scenario_on(day, name, &[]), &mut |_| {}).unwrap().summary;
+        assert!(r.total_cost < 0.3 * none.total_cost, "{name}: {} vs uncontrolled {}", r.total_cost, none.total_cost);
         // every 0.5 s: central agents send their outputs (and demands) to all six others;
         // partial ones only the five valves their demand
-        assert_eq!(r.messages, per_step * 60, "{name}");
+        assert_eq!(r.messages, per_step * 3600, "{name}");
         assert_eq!(r.messages_refused, 0);
     }
 }

@@ -127,12 +127,14 @@ impl MultiAgentEnv {
             return Err(bad("agents", agents.len() as f64, "MADRL needs at least two agents (pumps and valves)"));
         }
         let levels = ActionLevels::new(&network, &agents, config.levels)?;
-        let quantities = agents
-            .list
-            .iter()
-            .map(|a| network.links[a.link].kind.settable())
-            .collect::<Option<Vec<_>>>()
-            .ok_or(EnvError::Config { field: "agents", value: "-".into(), rule: "every agent must drive a pump or a valve" })?;
+        let quantities =
+            agents.list.iter().map(|a| network.links[a.link].kind.settable()).collect::<Option<Vec<_>>>().ok_or(
+                EnvError::Config {
+                    field: "agents",
+                    value: "-".into(),
+                    rule: "every agent must drive a pump or a valve",
+                },
+            )?;
         let mut column = Vec::with_capacity(agents.len());
         let mut valves = 0;
         for a in &agents.list {

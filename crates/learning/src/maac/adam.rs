@@ -77,7 +77,8 @@ pub fn clip_per_agent(grads: &mut [Tensor], max: f64) -> Result<()> {
         sq = (sq + g.sqr()?.flatten_from(1)?.sum(1)?)?;
     }
     let norms: Vec<f32> = sq.sqrt()?.to_vec1()?;
-    let scale: Vec<f32> = norms.iter().map(|&x| if x as f64 > max { (max / (x as f64 + 1e-6)) as f32 } else { 1.0 }).collect();
+    let scale: Vec<f32> =
+        norms.iter().map(|&x| if x as f64 > max { (max / (x as f64 + 1e-6)) as f32 } else { 1.0 }).collect();
     let scale = Tensor::from_vec(scale, n, first.device())?;
     for g in grads.iter_mut() {
         let mut shape = vec![1usize; g.rank()];

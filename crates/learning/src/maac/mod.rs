@@ -175,7 +175,8 @@ impl Maac {
         let next_obs = tensor(&batch.next_obs, (n, b, d))?;
         let taken = one_hot(&batch.actions, n, b, m)?;
         let rewards = Tensor::from_slice(&batch.rewards, (1, b, 1), &Device::Cpu)?;
-        let continues = Tensor::from_vec(batch.terminal.iter().map(|t| 1.0 - t).collect::<Vec<f32>>(), (1, b, 1), &Device::Cpu)?;
+        let continues =
+            Tensor::from_vec(batch.terminal.iter().map(|t| 1.0 - t).collect::<Vec<f32>>(), (1, b, 1), &Device::Cpu)?;
 
         // critic
         let next_logits = self.target_actors.logits(&next_obs)?;

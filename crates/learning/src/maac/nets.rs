@@ -161,7 +161,9 @@ impl Critic {
     pub fn new(shape: Shape, hidden: usize, heads: usize, rng: &mut ChaCha8Rng) -> Result<Self> {
         let Shape { agents: n, obs_dim, actions } = shape;
         if n < 2 || heads == 0 || !hidden.is_multiple_of(heads) {
-            candle_core::bail!("the attention critic needs ≥ 2 agents and hidden ({hidden}) a multiple of heads ({heads})");
+            candle_core::bail!(
+                "the attention critic needs ≥ 2 agents and hidden ({hidden}) a multiple of heads ({heads})"
+            );
         }
         let mut p = Params::default();
         let sa_encoder = Stacked::new(&mut p, "critic.sa_encoder", n, obs_dim + actions, hidden, rng)?;
@@ -209,7 +211,9 @@ impl Critic {
         let split = |x: Tensor| -> Result<Tensor> { x.reshape((n, b, h, d))?.permute((1, 2, 0, 3))?.contiguous() };
         let keys = split(e.broadcast_matmul(self.key.as_tensor())?)?;
         let queries = split(s.broadcast_matmul(self.query.as_tensor())?)?;
-        let values = split(leaky_relu(&e.broadcast_matmul(self.value_w.as_tensor())?.broadcast_add(self.value_b.as_tensor())?)?)?;
+        let values = split(leaky_relu(
+            &e.broadcast_matmul(self.value_w.as_tensor())?.broadcast_add(self.value_b.as_tensor())?,
+        )?)?;
         let logits = (queries.matmul(&keys.transpose(2, 3)?.contiguous()?)? / (d as f64).sqrt())?;
         let weights = softmax(&logits.broadcast_add(&self.mask)?)?;
         let attended = weights.matmul(&values)?.permute((2, 0, 1, 3))?.reshape((n, b, hidden))?;

@@ -80,9 +80,10 @@ impl TensorFile {
     pub fn read(path: &Path) -> Result<Self, PolicyError> {
         let io = |message: String| PolicyError::Io { path: path.to_path_buf(), message };
         let bytes = std::fs::read(path).map_err(|e| io(format!("cannot read the file: {e}")))?;
-        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
-            .map_err(|e| io(format!("not a safetensors file: {e}")))?;
-        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| io(format!("not a safetensors file: {e}")))?;
+        let (_, header) =
+            safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| io(format!("not a safetensors file: {e}")))?;
+        let st =
+            safetensors::SafeTensors::deserialize(&bytes).map_err(|e| io(format!("not a safetensors file: {e}")))?;
         let mut out = TensorFile { metadata: header.metadata().clone().unwrap_or_default(), ..Default::default() };
         for (name, view) in st.tensors() {
             if view.dtype() != Dtype::F32 {
@@ -114,7 +115,12 @@ impl TensorFile {
     pub fn load_params(&self, path: &Path, prefix: &str, p: &Params) -> Result<(), PolicyError> {
         for (name, v) in &p.vars {
             let key = format!("{prefix}{name}");
-            let field = |value: String, rule: String| PolicyError::Field { path: path.to_path_buf(), field: key.clone(), value, rule };
+            let field = |value: String, rule: String| PolicyError::Field {
+                path: path.to_path_buf(),
+                field: key.clone(),
+                value,
+                rule,
+            };
             let Some((shape, data)) = self.tensors.get(&key) else {
                 return Err(field("absent".into(), "the file lacks this tensor".into()));
             };
@@ -184,8 +190,8 @@ impl Policy {
             return Err(bad("version", &version, &format!("this build reads version {POLICY_VERSION}")));
         }
         let observation: String = f.field(path, "observation")?;
-        let observation =
-            ObservationSet::parse(&observation).ok_or_else(|| bad("observation", &observation, "must be central or partial"))?;
+        let observation = ObservationSet::parse(&observation)
+            .ok_or_else(|| bad("observation", &observation, "must be central or partial"))?;
         let agents: Vec<String> = f.field::<String>(path, "agents")?.split(',').map(str::to_string).collect();
         let meta = PolicyMeta {
             observation,

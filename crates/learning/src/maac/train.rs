@@ -142,7 +142,8 @@ impl<T: Task> Trainer<T> {
                 }
             }
             let chosen = self.maac.explore(&batch_obs, b, &mut rng)?;
-            let per_env: Vec<Vec<usize>> = (0..b).map(|j| (0..n).map(|i| chosen[i * b + j] as usize).collect()).collect();
+            let per_env: Vec<Vec<usize>> =
+                (0..b).map(|j| (0..n).map(|i| chosen[i * b + j] as usize).collect()).collect();
             let mut stepping: Vec<&mut T> = Vec::with_capacity(b);
             let mut wanted = active.iter().peekable();
             for (e, env) in self.envs.iter_mut().enumerate() {
@@ -242,13 +243,23 @@ impl<T: Task> Trainer<T> {
     pub fn resume(envs: Vec<T>, path: &Path) -> Result<Self, TrainError> {
         let f = TensorFile::read(path)?;
         let field = |field: &str, value: String, rule: &str| {
-            TrainError::File(PolicyError::Field { path: path.to_path_buf(), field: field.into(), value, rule: rule.into() })
+            TrainError::File(PolicyError::Field {
+                path: path.to_path_buf(),
+                field: field.into(),
+                value,
+                rule: rule.into(),
+            })
         };
         let text: String = f.field(path, "config")?;
-        let config: MaacConfig = serde_json::from_str(&text).map_err(|e| field("config", text.clone(), &e.to_string()))?;
+        let config: MaacConfig =
+            serde_json::from_str(&text).map_err(|e| field("config", text.clone(), &e.to_string()))?;
         let count: usize = f.field(path, "envs")?;
         if count != envs.len() {
-            return Err(field("envs", count.to_string(), &format!("resume with the same number of environments, not {}", envs.len())));
+            return Err(field(
+                "envs",
+                count.to_string(),
+                &format!("resume with the same number of environments, not {}", envs.len()),
+            ));
         }
         let mut t = Trainer::new(envs, config)?;
         let m = &mut t.maac;
@@ -262,7 +273,8 @@ impl<T: Task> Trainer<T> {
             for k in 0..opt.m.len() {
                 for (which, slot) in [("m", &mut opt.m[k]), ("v", &mut opt.v[k])] {
                     let key = format!("{prefix}/{which}/{k}");
-                    let (shape, data) = f.tensors.get(&key).ok_or_else(|| field(&key, "absent".into(), "missing tensor"))?;
+                    let (shape, data) =
+                        f.tensors.get(&key).ok_or_else(|| field(&key, "absent".into(), "missing tensor"))?;
                     if shape.as_slice() != slot.dims() {
                         return Err(field(&key, format!("{shape:?}"), "wrong shape"));
                     }
@@ -280,7 +292,11 @@ impl<T: Task> Trainer<T> {
         b.pushed = f.field(path, "buffer.pushed")?;
         let len = b.rewards.len();
         let (n, d) = (b.agents, b.dim);
-        if b.obs.len() != len * n * d || b.next_obs.len() != len * n * d || b.actions.len() != len * n || b.terminal.len() != len {
+        if b.obs.len() != len * n * d
+            || b.next_obs.len() != len * n * d
+            || b.actions.len() != len * n
+            || b.terminal.len() != len
+        {
             return Err(field("buffer", len.to_string(), "inconsistent replay buffer"));
         }
         t.round = f.field(path, "round")?;
