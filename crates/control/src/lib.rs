@@ -12,6 +12,7 @@
 //! - central MPC ([`mpc`]) and cooperative distributed MPC ([`dmpc`]) of §2.3.1 on the learned
 //!   surrogate, with their plan objective ([`prediction`]) and NLP solvers ([`nlp`]);
 //! - the market mechanism of §2.3.3 ([`market`]);
+//! - the trained MAAC agents of §2.3.2, centralised and partially observable ([`madrl`]);
 //! - the optimal benchmark on the exact model ([`optimal`]).
 //!
 //! [`catalogue`] lists them and [`build`] makes one by name, as `fluidmas controllers` and
@@ -21,6 +22,7 @@ pub mod central;
 pub mod conventional;
 pub mod design;
 pub mod dmpc;
+pub mod madrl;
 pub mod market;
 pub mod mpc;
 pub mod nlp;
@@ -31,7 +33,9 @@ mod registry;
 use agents::{Action, Observation, Topology, Transport};
 
 pub use central::CentralUnit;
-pub use registry::{ControlError, ControllerInfo, DesignContext, ParameterInfo, build, catalogue};
+pub use registry::{
+    ControlError, ControllerInfo, DesignContext, ParameterInfo, TextParameterInfo, build, build_with, catalogue,
+};
 
 /// What a controller sees each control period.
 #[derive(Debug, Clone, Copy)]

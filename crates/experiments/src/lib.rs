@@ -3,12 +3,13 @@
 //! Scenarios as data, demand profiles, the runner and its metrics, and the outputs of a run:
 //! `timeseries.csv`, `summary.json` and `timeseries.svg`/`.png`.
 //!
-//! Pipeline: [`Scenario::load`] → [`run`] → [`write_outputs`]; [`sweep`] runs many in parallel.
-//! [`reproduce`] runs the whole study and writes [`results`] (`results.json`), [`claims`],
-//! [`figures`] and [`report`] (`report.html`).
+//! Pipeline: [`Scenario::load`] → [`run`] → [`write_outputs`]; [`sweep`] runs many in parallel;
+//! [`madrl`] trains the MADRL agents. [`reproduce`] runs the whole study and writes [`results`]
+//! (`results.json`), [`claims`], [`figures`] and [`report`] (`report.html`).
 
 pub mod claims;
 pub mod figures;
+pub mod madrl;
 pub mod output;
 pub mod plot;
 pub mod profile;

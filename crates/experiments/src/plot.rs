@@ -96,9 +96,23 @@ pub fn draw_timeseries(
     svg: &Path,
     png: &Path,
 ) -> Result<(), PlotError> {
+    draw_lines(title, "time (s)", time, panels, svg, png)
+}
+
+/// [`draw_timeseries`] with another quantity than time on the shared x axis.
+pub fn draw_lines(
+    title: &str,
+    x_label: &str,
+    time: (f64, f64),
+    panels: &[Panel],
+    svg: &Path,
+    png: &Path,
+) -> Result<(), PlotError> {
     register_font();
     let size = (WIDTH, 40 + PANEL_HEIGHT * panels.len() as u32);
-    both(svg, png, size, &|area| draw(area, title, time, panels), &|area| draw(area, title, time, panels))
+    both(svg, png, size, &|area| draw(area, title, x_label, time, panels), &|area| {
+        draw(area, title, x_label, time, panels)
+    })
 }
 
 /// Draw an x–y chart to an SVG and a PNG file.
@@ -272,6 +286,7 @@ fn draw_bar_panels<DB: DrawingBackend>(
 fn draw<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     title: &str,
+    x_label: &str,
     time: (f64, f64),
     panels: &[Panel],
 ) -> Result<(), String> {
@@ -298,7 +313,7 @@ fn draw<DB: DrawingBackend>(
             .map_err(e)?;
         chart
             .configure_mesh()
-            .x_desc("time (s)")
+            .x_desc(x_label)
             .y_desc(panel.y_label.as_str())
             .label_style(("sans-serif", 11))
             .light_line_style(WHITE.mix(0.0))

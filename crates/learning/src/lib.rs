@@ -7,12 +7,19 @@
 //! - [`surrogate`]: the learned steady-state model g(u) of a plant that central and distributed
 //!   MPC optimise on — scaling, validation R² per output, weights files, the shipped model of the
 //!   booster station.
+//! - [`env`]: the multi-agent environment of MADRL (paper §2.3.2) over the simulator — discrete
+//!   actions, centralised or partially observable observations exchanged over the message bus,
+//!   global reward r = −c_global, the 4-s training episodes.
+//! - [`maac`]: MAAC (actor-attention-critic, Iqbal & Sha 2019) on candle: per-agent actors, the
+//!   attention critic, soft targets, replay, parallel rollouts, checkpoints, policy files.
 //!
 //! This is the only crate of the workspace with a deep-learning dependency (DESIGN.md §8).
 
 use std::path::{Path, PathBuf};
 
 pub mod dataset;
+pub mod env;
+pub mod maac;
 pub mod mlp;
 pub mod surrogate;
 
