@@ -55,8 +55,6 @@ pub struct Dmpc {
     views: Option<Vec<View>>,
     lower: Vec<f64>,
     upper: Vec<f64>,
-    /// Local solves in the last step.
-    pub solves: usize,
 }
 
 impl Dmpc {
@@ -83,12 +81,10 @@ impl Dmpc {
             views: None,
             lower: vec![0.0; size],
             upper: vec![0.0; size],
-            solves: 0,
         }
     }
 
-    /// Set the objective up for `view` with agent `i` free (pattern `on`) and the others fixed
-    /// at their plans.
+    /// Set the objective up for `view`'s demands, offsets and commands, with the pump pattern `on`.
     fn configure(&mut self, view: &View, on: &[bool]) {
         self.objective.demands.copy_from_slice(&view.demands);
         self.objective.bias.copy_from_slice(&view.bias);
@@ -97,7 +93,7 @@ impl Dmpc {
 
     /// The common objective of the plans in `view`.
     fn value(&mut self, view: &View) -> f64 {
-        self.configure(view, &view.on.clone());
+        self.configure(view, &view.on);
         self.objective.value(&view.plan, None)
     }
 
@@ -158,7 +154,6 @@ impl Dmpc {
             for (j, &xj) in x.iter().enumerate() {
                 plan[own_index(j)] = xj;
             }
-            self.solves += 1;
             if best.as_ref().is_none_or(|b| v < b.0) {
                 best = Some((v, own, plan));
             }
@@ -238,7 +233,6 @@ impl Controller for Dmpc {
     fn control(&mut self, input: &ControlInput, bus: &mut dyn Transport) -> ControlOutput {
         let n = self.ids.len();
         let size = n * self.params.horizon;
-        self.solves = 0;
         let mut views = self.views.take().unwrap_or_else(|| {
             let command = commands_from(&self.objective, input.observations);
             let on = command

@@ -88,8 +88,6 @@ pub struct Mpc {
     command: Option<Vec<f64>>,
     plan: Vec<f64>,
     on: Vec<bool>,
-    /// Plans optimised in the last step.
-    pub solves: usize,
 }
 
 impl Mpc {
@@ -105,7 +103,6 @@ impl Mpc {
             plan: vec![0.0; n * params.horizon],
             on: vec![true; n],
             params,
-            solves: 0,
         }
     }
 
@@ -174,7 +171,6 @@ impl Controller for Mpc {
         let size = n * self.params.horizon;
         let (mut lower, mut upper) = (vec![0.0; size], vec![0.0; size]);
         let mut best: Option<(f64, Vec<bool>, Vec<f64>)> = None;
-        self.solves = 0;
         for on in self.patterns() {
             self.objective.set_pattern(&on, &command, self.params.delta, &mut lower, &mut upper);
             // Local searches: from the better of "hold" and the shifted previous plan (one
@@ -194,7 +190,6 @@ impl Controller for Mpc {
             for mut x in searches {
                 let objective = &mut self.objective;
                 let v = self.nlp.minimise(&mut |x, g| objective.value(x, g), &mut x, &lower, &upper);
-                self.solves += 1;
                 if best.as_ref().is_none_or(|b| v < b.0) {
                     best = Some((v, on.clone(), x));
                 }
