@@ -43,7 +43,7 @@ impl Default for MpcParams {
         MpcParams {
             horizon: 3,
             delta: 0.1,
-            random_starts: 1,
+            random_starts: 2,
             offset_gain: 0.5,
             solver: NlpSolver::Panoc,
             max_iterations: 60,

@@ -2,8 +2,9 @@
 //!
 //! - [`dataset`]: random commands u within the actuator ranges and their exact steady states
 //!   y = g(u) (valve flows, pump powers), sampled in parallel and seeded.
-//! - [`mlp`]: a hand-written sigmoid multi-layer perceptron with Adam training and an
-//!   allocation-free forward pass and vector–Jacobian product (the MPC inner loop's fast path).
+//! - [`mlp`]: a hand-written sigmoid multi-layer perceptron with Adam training.
+//! - [`inference`]: a trained network laid out for the MPC's inner loop — an allocation-free,
+//!   vectorised forward pass and vector–Jacobian product.
 //! - [`surrogate`]: the learned steady-state model g(u) of a plant that central and distributed
 //!   MPC optimise on — scaling, validation R² per output, weights files, the shipped model of the
 //!   booster station.
@@ -19,6 +20,8 @@ use std::path::{Path, PathBuf};
 
 pub mod dataset;
 pub mod env;
+pub mod inference;
+mod kernels;
 pub mod maac;
 pub mod mlp;
 pub mod surrogate;

@@ -5,13 +5,15 @@
 //!
 //! Written by hand, not on a deep-learning framework: the MPC's inner loop evaluates g(u) and
 //! ∂c/∂u thousands of times per control step, and a framework's per-call overhead (≈ 16 µs for
-//! a single-sample forward pass, issue #6) is eight times the 2 µs budget. Here a forward pass
-//! and a vector–Jacobian product run in a preallocated [`Workspace`] without allocating.
+//! a single-sample forward pass, issue #6) is eight times the 2 µs budget. This module trains;
+//! [`crate::inference`] evaluates a trained network fast.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+
+use crate::kernels::{accumulate_rows, affine, axpy, sigmoid_in_place};
 
 /// The network: layer sizes and all parameters in one flat vector (layer by layer: weights row
 /// by row, outputs × inputs, then biases).
@@ -28,11 +30,6 @@ pub struct Workspace {
     a: Vec<Vec<f64>>,
     /// δ[l] = ∂(output signal)/∂z_l for layer l (index l − 1).
     delta: Vec<Vec<f64>>,
-}
-
-/// σ(z) = 1 / (1 + e^−z).
-fn sigmoid(z: f64) -> f64 {
-    1.0 / (1.0 + (-z).exp())
 }
 
 impl Mlp {
@@ -80,9 +77,9 @@ impl Mlp {
             offset += n_in * n_out + n_out;
             let (before, after) = ws.a.split_at_mut(l + 1);
             let (input, out) = (&before[l], &mut after[0]);
-            for (j, o) in out.iter_mut().enumerate() {
-                let z = b[j] + dot(&w[j * n_in..(j + 1) * n_in], input);
-                *o = if l + 1 < layers { sigmoid(z) } else { z };
+            affine(w, b, input, out);
+            if l + 1 < layers {
+                sigmoid_in_place(out);
             }
         }
         &ws.a[layers]
@@ -102,25 +99,11 @@ impl Mlp {
             let (lower, upper) = ws.delta.split_at_mut(l);
             let (below, above) = (&mut lower[l - 1], &upper[0]);
             below.fill(0.0);
-            for (j, &d) in above.iter().enumerate() {
-                axpy(d, &w[j * n_in..(j + 1) * n_in], below);
-            }
+            accumulate_rows(w, n_in, above, below);
             for (d, &a) in below.iter_mut().zip(&ws.a[l]) {
                 *d *= a * (1.0 - a);
             }
         }
-    }
-
-    /// The vector–Jacobian product dx = (∂y/∂x)ᵀ dy at the point of the last forward pass: the
-    /// gradient w.r.t. the input of any scalar L(y) whose ∂L/∂y is `dy`.
-    pub fn input_gradient(&self, ws: &mut Workspace, dy: &[f64], dx: &mut [f64]) {
-        self.back_propagate(ws, dy);
-        let (n_in, n_out) = (self.sizes[0], self.sizes[1]);
-        dx.fill(0.0);
-        for (j, &d) in ws.delta[0].iter().enumerate() {
-            axpy(d, &self.params[j * n_in..(j + 1) * n_in], dx);
-        }
-        debug_assert_eq!(ws.delta[0].len(), n_out);
     }
 
     /// Add ∂L/∂θ for the output signal `dy` of the last forward pass to `grad` (one per
@@ -137,27 +120,6 @@ impl Mlp {
             }
             offset += n_in * n_out + n_out;
         }
-    }
-}
-
-/// Σ a_k b_k with eight independent partial sums: a single running sum is a chain of dependent
-/// additions that the compiler may not reorder, and was 4× slower (the surrogate bench).
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut acc = [0.0; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
-    for (x, y) in ca.zip(cb) {
-        for k in 0..8 {
-            acc[k] += x[k] * y[k];
-        }
-    }
-    acc.iter().sum::<f64>() + tail
-}
-
-/// y += α x
-fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
-    for (y, x) in y.iter_mut().zip(x) {
-        *y += alpha * x;
     }
 }
 
@@ -264,29 +226,6 @@ pub fn train(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn input_gradient_matches_finite_differences() {
-        let mlp = Mlp::new(&[3, 5, 4, 2], 3);
-        let mut ws = mlp.workspace();
-        let x = [0.3, -0.7, 1.1];
-        let dy = [0.6, -1.3];
-        let loss = |x: &[f64], ws: &mut Workspace| -> f64 {
-            let y = mlp.forward(x, ws);
-            dy[0] * y[0] + dy[1] * y[1]
-        };
-        loss(&x, &mut ws);
-        let mut dx = [0.0; 3];
-        mlp.input_gradient(&mut ws, &dy, &mut dx);
-        for i in 0..3 {
-            let h = 1e-6;
-            let (mut up, mut down) = (x, x);
-            up[i] += h;
-            down[i] -= h;
-            let fd = (loss(&up, &mut ws) - loss(&down, &mut ws)) / (2.0 * h);
-            assert!((fd - dx[i]).abs() < 1e-8, "input {i}: {fd} vs {}", dx[i]);
-        }
-    }
 
     #[test]
     fn parameter_gradient_matches_finite_differences() {

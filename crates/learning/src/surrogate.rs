@@ -13,7 +13,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::LearningError;
 use crate::dataset::{Dataset, Sampling};
-use crate::mlp::{Mlp, TrainOptions, Workspace, train};
+use crate::inference::{Inference, InferenceWorkspace};
+use crate::mlp::{Mlp, TrainOptions, train};
 
 /// Share of the samples used for training; the rest validates.
 pub const TRAINING_FRACTION: f64 = 0.8;
@@ -40,16 +41,15 @@ pub struct Surrogate {
     pub r2_min: f64,
     pub sampling: Sampling,
     pub training: TrainOptions,
+    /// The network with the scalings folded in, laid out for [`Surrogate::predict`]; made from
+    /// the fields above by [`Surrogate::fit`] and [`Surrogate::from_json`].
+    #[serde(skip)]
+    inference: Inference,
 }
 
 /// Scratch space for [`Surrogate::predict`] and [`Surrogate::input_gradient`].
 #[derive(Debug, Clone)]
-pub struct SurrogateWorkspace {
-    mlp: Workspace,
-    scaled: Vec<f64>,
-    y: Vec<f64>,
-    signal: Vec<f64>,
-}
+pub struct SurrogateWorkspace(InferenceWorkspace);
 
 /// The name of agent output j: `<id>.power` for a pump, `<id>.flow` for a valve.
 pub fn output_names(agents: &Agents) -> Vec<String> {
@@ -109,7 +109,9 @@ impl Surrogate {
             r2_min: f64::NAN,
             sampling: *sampling,
             training: options.clone(),
-        };
+            inference: Inference::default(),
+        }
+        .compiled();
         let r2 = surrogate.r2(&validation);
         surrogate.r2_min = r2.iter().copied().fold(f64::INFINITY, f64::min);
         surrogate.r2 = output_names(agents).into_iter().zip(r2).collect();
@@ -145,33 +147,26 @@ impl Surrogate {
             .collect()
     }
 
+    /// Lay out the network for evaluation (after its fields were set or read).
+    fn compiled(mut self) -> Self {
+        self.inference =
+            Inference::new(&self.mlp, (&self.input_mean, &self.input_std), (&self.output_mean, &self.output_std));
+        self
+    }
+
     pub fn workspace(&self) -> SurrogateWorkspace {
-        let n = self.agents.len();
-        SurrogateWorkspace { mlp: self.mlp.workspace(), scaled: vec![0.0; n], y: vec![0.0; n], signal: vec![0.0; n] }
+        SurrogateWorkspace(self.inference.workspace())
     }
 
     /// ŷ = g(u): pump powers (W) and valve flows (m³/h) for commands `u`, one per agent.
     pub fn predict<'w>(&self, u: &[f64], ws: &'w mut SurrogateWorkspace) -> &'w [f64] {
-        for (((s, &u), m), sd) in ws.scaled.iter_mut().zip(u).zip(&self.input_mean).zip(&self.input_std) {
-            *s = (u - m) / sd;
-        }
-        let out = self.mlp.forward(&ws.scaled, &mut ws.mlp);
-        for (((y, &o), m), sd) in ws.y.iter_mut().zip(out).zip(&self.output_mean).zip(&self.output_std) {
-            *y = m + sd * o;
-        }
-        &ws.y
+        self.inference.forward(u, &mut ws.0)
     }
 
     /// du = (∂g/∂u)ᵀ dy at the point of the last [`Surrogate::predict`]: the gradient w.r.t. the
     /// commands of any scalar L(ŷ) whose ∂L/∂ŷ is `dy`.
     pub fn input_gradient(&self, ws: &mut SurrogateWorkspace, dy: &[f64], du: &mut [f64]) {
-        for ((s, &d), sd) in ws.signal.iter_mut().zip(dy).zip(&self.output_std) {
-            *s = d * sd;
-        }
-        self.mlp.input_gradient(&mut ws.mlp, &ws.signal, du);
-        for (d, sd) in du.iter_mut().zip(&self.input_std) {
-            *d /= sd;
-        }
+        self.inference.input_gradient(&mut ws.0, dy, du);
     }
 
     /// Parse a surrogate file's text; `origin` names it in errors.
@@ -198,7 +193,7 @@ impl Surrogate {
                 ),
             });
         }
-        Ok(s)
+        Ok(s.compiled())
     }
 
     pub fn load(path: &Path) -> Result<Self, LearningError> {

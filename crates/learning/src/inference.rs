@@ -1,0 +1,209 @@
+//! The fast path of a trained [`Mlp`]: y = f(x) and the vector–Jacobian product (∂y/∂x)ᵀ dy,
+//! for the MPC's inner loop, which calls them thousands of times per control step (target: both
+//! together ≤ 2 µs for the booster station's 7-64-64-7 surrogate, `cargo bench -p learning
+//! --bench surrogate`).
+//!
+//! What makes it fast, against [`Mlp::forward`] which training uses:
+//! - every layer is stored twice, as Wᵀ for the forward pass and as W for the backward pass, so
+//!   that both are the column-by-column product [`accumulate_rows`] — one broadcast and a few
+//!   vector multiply-adds per input, no horizontal sums;
+//! - rows are padded to a multiple of eight entries, so that the 7-wide input and output layers
+//!   vectorise as well as the 64-wide hidden ones;
+//! - an affine scaling of the inputs and outputs (the surrogate's standardisation) is folded into
+//!   the first and last layers;
+//! - the sigmoid is the vectorisable one of [`crate::kernels`].
+
+use crate::kernels::{accumulate_rows, sigmoid_in_place};
+use crate::mlp::Mlp;
+
+/// Rows padded to a multiple of this many entries (one AVX-512 register of f64).
+const LANES: usize = 8;
+
+fn padded(n: usize) -> usize {
+    n.div_ceil(LANES) * LANES
+}
+
+/// One layer: z = W x + b, with W of n_out rows and n_in columns.
+#[derive(Debug, Clone, PartialEq)]
+struct Layer {
+    n_in: usize,
+    n_out: usize,
+    /// Wᵀ: n_in rows, padded(n_out) apart.
+    forward: Vec<f64>,
+    /// W: n_out rows, padded(n_in) apart.
+    backward: Vec<f64>,
+    /// b, padded with zeros.
+    bias: Vec<f64>,
+}
+
+/// A trained network laid out for evaluation, with the affine input and output scalings
+/// x_scaled = (x − x_mean) / x_std and y = y_mean + y_std · y_scaled folded in.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Inference {
+    layers: Vec<Layer>,
+}
+
+/// An affine scaling per entry: (mean, standard deviation).
+pub type Scaling<'a> = (&'a [f64], &'a [f64]);
+
+/// Activations and back-propagated signals of one evaluation, padded.
+#[derive(Debug, Clone)]
+pub struct InferenceWorkspace {
+    /// a[0] = input, a[l] = output of layer l.
+    a: Vec<Vec<f64>>,
+    /// δ[l] = ∂(output signal)/∂z of layer l.
+    delta: Vec<Vec<f64>>,
+    dx: Vec<f64>,
+}
+
+impl Inference {
+    /// The network `mlp` applied to (x − input.0) / input.1, its result scaled back to
+    /// output.0 + output.1 · y.
+    pub fn new(mlp: &Mlp, input: Scaling, output: Scaling) -> Self {
+        let count = mlp.sizes.len() - 1;
+        let mut offset = 0;
+        let mut layers = Vec::with_capacity(count);
+        for l in 0..count {
+            let (n_in, n_out) = (mlp.sizes[l], mlp.sizes[l + 1]);
+            let mut w = mlp.params[offset..offset + n_in * n_out].to_vec();
+            let mut b = mlp.params[offset + n_in * n_out..offset + n_in * n_out + n_out].to_vec();
+            offset += n_in * n_out + n_out;
+            if l == 0 {
+                // W (x − m)/s + b = (W/s) x + (b − Σ_i W_ji m_i / s_i)
+                for j in 0..n_out {
+                    for i in 0..n_in {
+                        w[j * n_in + i] /= input.1[i];
+                        b[j] -= w[j * n_in + i] * input.0[i];
+                    }
+                }
+            }
+            if l + 1 == count {
+                // m + s (W a + b)
+                for j in 0..n_out {
+                    for i in 0..n_in {
+                        w[j * n_in + i] *= output.1[j];
+                    }
+                    b[j] = output.0[j] + output.1[j] * b[j];
+                }
+            }
+            let (p_in, p_out) = (padded(n_in), padded(n_out));
+            let mut forward = vec![0.0; n_in * p_out];
+            let mut backward = vec![0.0; n_out * p_in];
+            for j in 0..n_out {
+                for i in 0..n_in {
+                    forward[i * p_out + j] = w[j * n_in + i];
+                    backward[j * p_in + i] = w[j * n_in + i];
+                }
+            }
+            b.resize(p_out, 0.0);
+            layers.push(Layer { n_in, n_out, forward, backward, bias: b });
+        }
+        Inference { layers }
+    }
+
+    pub fn workspace(&self) -> InferenceWorkspace {
+        let widths = || self.layers.iter().map(|l| vec![0.0; padded(l.n_out)]);
+        let p_in = padded(self.layers.first().map_or(0, |l| l.n_in));
+        InferenceWorkspace {
+            a: std::iter::once(vec![0.0; p_in]).chain(widths()).collect(),
+            delta: widths().collect(),
+            dx: vec![0.0; p_in],
+        }
+    }
+
+    /// y = f(x); the activations stay in `ws` for [`Inference::input_gradient`].
+    pub fn forward<'w>(&self, x: &[f64], ws: &'w mut InferenceWorkspace) -> &'w [f64] {
+        ws.a[0][..x.len()].copy_from_slice(x);
+        let count = self.layers.len();
+        for (l, layer) in self.layers.iter().enumerate() {
+            let (before, after) = ws.a.split_at_mut(l + 1);
+            let z = &mut after[0];
+            z.copy_from_slice(&layer.bias);
+            accumulate_rows(&layer.forward, z.len(), &before[l][..layer.n_in], z);
+            if l + 1 < count {
+                sigmoid_in_place(z);
+            }
+        }
+        &ws.a[count][..self.layers[count - 1].n_out]
+    }
+
+    /// dx = (∂y/∂x)ᵀ dy at the point of the last [`Inference::forward`]: the gradient w.r.t. the
+    /// input of any scalar L(y) whose ∂L/∂y is `dy`.
+    pub fn input_gradient(&self, ws: &mut InferenceWorkspace, dy: &[f64], dx: &mut [f64]) {
+        let count = self.layers.len();
+        let last = &mut ws.delta[count - 1];
+        last.fill(0.0);
+        last[..dy.len()].copy_from_slice(dy);
+        for l in (1..count).rev() {
+            // δ_{l−1} = (W_lᵀ δ_l) ⊙ a_l (1 − a_l), σ' = σ (1 − σ)
+            let layer = &self.layers[l];
+            let (lower, upper) = ws.delta.split_at_mut(l);
+            let below = &mut lower[l - 1];
+            below.fill(0.0);
+            accumulate_rows(&layer.backward, below.len(), &upper[0][..layer.n_out], below);
+            for (d, &a) in below.iter_mut().zip(&ws.a[l]) {
+                *d *= a * (1.0 - a);
+            }
+        }
+        let first = &self.layers[0];
+        ws.dx.fill(0.0);
+        accumulate_rows(&first.backward, ws.dx.len(), &ws.delta[0][..first.n_out], &mut ws.dx);
+        dx.copy_from_slice(&ws.dx[..first.n_in]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const INPUT: ([f64; 3], [f64; 3]) = ([0.2, -1.0, 3.0], [0.5, 2.0, 1.5]);
+    const OUTPUT: ([f64; 2], [f64; 2]) = ([10.0, -4.0], [3.0, 0.25]);
+
+    fn network() -> (Mlp, Inference) {
+        let mlp = Mlp::new(&[3, 5, 6, 2], 3);
+        let fast = Inference::new(&mlp, (&INPUT.0, &INPUT.1), (&OUTPUT.0, &OUTPUT.1));
+        (mlp, fast)
+    }
+
+    #[test]
+    fn forward_equals_the_scaled_training_network() {
+        let (mlp, fast) = network();
+        let (mut ws, mut fast_ws) = (mlp.workspace(), fast.workspace());
+        for x in [[0.3, -0.7, 1.1], [2.0, 0.0, -3.0], [-0.2, 5.0, 0.4]] {
+            let scaled: Vec<f64> = (0..3).map(|i| (x[i] - INPUT.0[i]) / INPUT.1[i]).collect();
+            let y = mlp.forward(&scaled, &mut ws).to_vec();
+            let fast_y = fast.forward(&x, &mut fast_ws);
+            for j in 0..2 {
+                let expected = OUTPUT.0[j] + OUTPUT.1[j] * y[j];
+                assert!((fast_y[j] - expected).abs() < 1e-12 * (1.0 + expected.abs()), "{j}: {}", fast_y[j]);
+            }
+        }
+    }
+
+    #[test]
+    fn input_gradient_matches_finite_differences() {
+        let (_, fast) = network();
+        let mut ws = fast.workspace();
+        let x = [0.3, -0.7, 1.1];
+        let dy = [0.6, -1.3];
+        let mut loss = |x: &[f64]| -> f64 {
+            let y = fast.forward(x, &mut ws);
+            dy[0] * y[0] + dy[1] * y[1]
+        };
+        let mut fd = [0.0; 3];
+        for (i, g) in fd.iter_mut().enumerate() {
+            let h = 1e-6;
+            let (mut up, mut down) = (x, x);
+            up[i] += h;
+            down[i] -= h;
+            *g = (loss(&up) - loss(&down)) / (2.0 * h);
+        }
+        let mut ws = fast.workspace();
+        fast.forward(&x, &mut ws);
+        let mut dx = [0.0; 3];
+        fast.input_gradient(&mut ws, &dy, &mut dx);
+        for i in 0..3 {
+            assert!((fd[i] - dx[i]).abs() < 1e-7 * (1.0 + fd[i].abs()), "input {i}: {} vs {}", fd[i], dx[i]);
+        }
+    }
+}
