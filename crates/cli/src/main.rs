@@ -489,11 +489,9 @@ fn surrogate(action: SurrogateAction) -> Result<()> {
             s.check(&net, &agents, &origin)?;
             let r2 = s.r2(&s.validation_set(&net, &agents));
             let names = learning::surrogate::output_names(&agents);
-            let evaluated = learning::Surrogate {
-                r2: names.into_iter().zip(r2.iter().copied()).collect(),
-                r2_min: r2.iter().copied().fold(f64::INFINITY, f64::min),
-                ..s
-            };
+            let mut evaluated = s;
+            evaluated.r2 = names.into_iter().zip(r2.iter().copied()).collect();
+            evaluated.r2_min = r2.iter().copied().fold(f64::INFINITY, f64::min);
             match format {
                 Format::Json => println!(
                     "{}",
