@@ -77,7 +77,8 @@ enum Command {
         /// Shorter sweeps on the first 2 minutes of the day profile (for CI).
         #[arg(long)]
         quick: bool,
-        /// Rebuild the MPC/DMPC surrogate and the MADRL policies before the runs.
+        /// Rebuild the MPC/DMPC surrogate and the MADRL policies into OUT/models first, and run on
+        /// them (about 20 minutes more; with --quick, seconds and toy models).
         #[arg(long)]
         retrain: bool,
         /// Data folder with scenarios/day30min.toml and scenarios/startup30s.toml.
@@ -432,7 +433,7 @@ fn reproduce(data: PathBuf, out: PathBuf, quick: bool, retrain: bool) -> Result<
     let started = Instant::now();
     let study = Reproduction::new(Options { data, out: out.clone(), quick, retrain })?;
     let bar = output::StudyProgress::new(study.simulated_s(), study.plan.runs.len());
-    let results = study.run(&|p| bar.update(p))?;
+    let results = study.run(&|p| bar.update(p), &|note| bar.note(&format!("--retrain: {note} …")))?;
     bar.finish();
     let count = |v: Option<bool>| results.claims.iter().filter(|c| c.holds == v).count();
     let ran = results.runs.iter().filter(|r| r.available).count();

@@ -117,6 +117,11 @@ impl StudyProgress {
         }
     }
 
+    /// A line above the bar (printed whether or not the bar is shown).
+    pub fn note(&self, text: &str) {
+        self.bar.suspend(|| eprintln!("{text}"));
+    }
+
     pub fn finish(&self) {
         self.bar.finish_and_clear();
     }

@@ -146,13 +146,8 @@ fn sweep_disruption_writes_sweep_csv() {
 
 #[test]
 fn reproduce_errors_name_what_is_missing() {
-    let data = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data");
     let out = std::env::temp_dir().join(format!("fluidmas-cli-reproduce-{}", std::process::id()));
     let out = out.to_str().unwrap();
-    let retrain = fluidmas(&["reproduce", "--retrain", "--data", data, "--out", out]);
-    assert!(!retrain.status.success());
-    let err = String::from_utf8_lossy(&retrain.stderr);
-    assert!(err.contains("--retrain") && err.contains("MADRL"), "{err}");
     let missing = fluidmas(&["reproduce", "--quick", "--data", "no/such/data", "--out", out]);
     assert!(!missing.status.success());
     let err = String::from_utf8_lossy(&missing.stderr);

@@ -55,6 +55,8 @@ pub struct Dmpc {
     views: Option<Vec<View>>,
     lower: Vec<f64>,
     upper: Vec<f64>,
+    /// For each valve, the pumps its water passes ([`supply_chains`]).
+    supply: Vec<Vec<usize>>,
 }
 
 impl Dmpc {
@@ -81,6 +83,7 @@ impl Dmpc {
             views: None,
             lower: vec![0.0; size],
             upper: vec![0.0; size],
+            supply: supply_chains(network, agents),
         }
     }
 
@@ -106,6 +109,13 @@ impl Dmpc {
         for &own in options {
             let mut on = view.on.clone();
             on[i] = own;
+            // A valve behind a stopped pump has no flow whatever its opening: its cost is flat
+            // (up to the surrogate's noise), and it would give that pump no reason to start — a
+            // deadlock no agent could break alone. It plans as if its pumps ran (at their
+            // commands, or n_min): it anticipates, and the pump then sees what starting gains.
+            for &p in &self.supply[i] {
+                on[p] = true;
+            }
             self.configure(view, &on);
             let mut starts = vec![own_set(&view.plan, i, n, None), own_set(&view.plan, i, n, Some(0.0))];
             let valve = self.objective.kind(i) == AgentKind::Valve;
@@ -197,6 +207,27 @@ impl Dmpc {
             }
         }
     }
+}
+
+/// For each agent: for a valve, the pumps its water passes — its serving pump and, in turn, the
+/// pumps upstream of that one; for a pump, none.
+fn supply_chains(network: &Network, agents: &Agents) -> Vec<Vec<usize>> {
+    let (serving, upstream) = (agents.serving_pumps(network), agents.upstream_pumps(network));
+    (0..agents.len())
+        .map(|i| {
+            let mut chain = Vec::new();
+            if agents.list[i].kind == AgentKind::Valve {
+                let mut next: Vec<usize> = serving[i].into_iter().collect();
+                while let Some(p) = next.pop() {
+                    if !chain.contains(&p) {
+                        chain.push(p);
+                        next.extend(&upstream[p]);
+                    }
+                }
+            }
+            chain
+        })
+        .collect()
 }
 
 /// `plan` with agent i's increments set to `step` each (`None`: as they are).
@@ -338,4 +369,27 @@ fn update_own_offset(
     u[i] = observation.setting;
     let predicted = objective.predict(&u)[i];
     view.bias[i] = (1.0 - beta) * view.bias[i] + beta * (measured - predicted);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::CostWeights;
+
+    #[test]
+    fn valves_of_the_upper_subsystem_depend_on_both_pumps() {
+        let net = hydraulics::booster_station();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let chains = supply_chains(&net, &agents);
+        let pumps: Vec<usize> = agents.pumps().collect();
+        for (i, chain) in chains.iter().enumerate() {
+            if agents.list[i].kind == AgentKind::Pump {
+                assert!(chain.is_empty());
+            } else {
+                // pump 1 feeds every valve; pump 2 only the upper subsystem (after pump 1)
+                assert!(chain.contains(&pumps[0]), "{}: {chain:?}", agents.list[i].id);
+            }
+        }
+        assert_eq!(chains.iter().filter(|c| c.len() == 2).count(), 2, "{chains:?}");
+    }
 }

@@ -159,19 +159,34 @@ fn mpc_params(controller: &str, get: &dyn Fn(&str) -> f64) -> Result<crate::mpc:
     })
 }
 
-/// The shipped surrogate for the network of `ctx`, checked against its agents.
-fn surrogate_for(controller: &str, ctx: &DesignContext) -> Result<learning::Surrogate, ControlError> {
+/// The text parameter of the model-based controllers: a surrogate file, or the shipped one.
+const SURROGATE: TextParameterInfo = TextParameterInfo {
+    name: "surrogate",
+    default: "",
+    description: "surrogate file (fluidmas surrogate train); empty: the one shipped for the network",
+};
+
+/// The surrogate file `path`, or where it is empty the shipped surrogate for the network of
+/// `ctx`; checked against its agents.
+fn surrogate_for(controller: &str, path: &str, ctx: &DesignContext) -> Result<learning::Surrogate, ControlError> {
     let model = |error: learning::LearningError| ControlError::Model {
         controller: controller.to_string(),
         error: error.to_string(),
     };
-    let s = learning::Surrogate::shipped(&ctx.network.name).ok_or_else(|| {
-        model(learning::LearningError::Mismatch {
-            origin: format!("network '{}'", ctx.network.name),
-            message: "no shipped surrogate for this network; train one with `fluidmas surrogate train`".into(),
-        })
-    })?;
-    s.check(ctx.network, ctx.agents, "the shipped surrogate").map_err(model)?;
+    let (s, origin) = if path.is_empty() {
+        let s = learning::Surrogate::shipped(&ctx.network.name).ok_or_else(|| {
+            model(learning::LearningError::Mismatch {
+                origin: format!("network '{}'", ctx.network.name),
+                message: "no shipped surrogate for this network; train one with `fluidmas surrogate train` and \
+                          pass it as surrogate=FILE"
+                    .into(),
+            })
+        })?;
+        (s, "the shipped surrogate".to_string())
+    } else {
+        (learning::Surrogate::load(std::path::Path::new(path)).map_err(model)?, path.to_string())
+    };
+    s.check(ctx.network, ctx.agents, &origin).map_err(model)?;
     Ok(s)
 }
 
@@ -194,13 +209,16 @@ pub fn catalogue() -> Vec<ControllerInfo> {
             name: "optimal",
             description: "benchmark: the steady-state optimum of the global cost on the exact model, every pump on/off pattern",
             parameters: vec![],
-            text_parameters: vec![],
+            text_parameters: vec![TextParameterInfo {
+                description: "surrogate file whose optimum guides the starts; empty: the shipped one (none: no guide)",
+                ..SURROGATE
+            }],
         },
         ControllerInfo {
             name: "mpc",
             description: "central MPC on the learned surrogate: horizon L, rate limit δ, every pump on/off pattern, multi-start",
             parameters: mpc_parameters(crate::mpc::MpcParams::default()),
-            text_parameters: vec![],
+            text_parameters: vec![SURROGATE],
         },
         ControllerInfo {
             name: "dmpc",
@@ -216,7 +234,7 @@ pub fn catalogue() -> Vec<ControllerInfo> {
                     .filter(|p| !matches!(p.name, "random_starts" | "seed")),
             )
             .collect(),
-            text_parameters: vec![],
+            text_parameters: vec![SURROGATE],
         },
         ControllerInfo {
             name: "market",
@@ -379,12 +397,23 @@ pub fn build_with(
             Ok(Box::new(Conventional::new(name, ctx.agents, PumpMode::Pressure { curves }, params)))
         }
         "optimal" => {
-            let guide = surrogate_for(name, ctx).ok();
+            // Without a surrogate the benchmark still runs, from its own starts only.
+            let path = get_text("surrogate");
+            let guide = match surrogate_for(name, &path, ctx) {
+                Ok(s) => Some(s),
+                Err(e) if !path.is_empty() => return Err(e),
+                Err(_) => None,
+            };
             Ok(Box::new(crate::optimal::Optimal::new(ctx.network, ctx.agents, guide)))
         }
         "mpc" => {
             let params = mpc_params(name, &|k| get(k).unwrap_or(f64::NAN))?;
-            let mpc = crate::mpc::Mpc::new(ctx.network, ctx.agents, surrogate_for(name, ctx)?, params);
+            let mpc = crate::mpc::Mpc::new(
+                ctx.network,
+                ctx.agents,
+                surrogate_for(name, &get_text("surrogate"), ctx)?,
+                params,
+            );
             let ids = ctx.agents.list.iter().map(|a| a.id.clone()).collect();
             Ok(Box::new(crate::central::CentralUnit::new(Box::new(mpc), ids)))
         }
@@ -397,7 +426,13 @@ pub fn build_with(
             };
             let params = mpc_params(name, &value)?;
             let rounds = whole(name, "rounds", value("rounds"), 0.0, 100.0)?;
-            Ok(Box::new(crate::dmpc::Dmpc::new(ctx.network, ctx.agents, surrogate_for(name, ctx)?, params, rounds)))
+            Ok(Box::new(crate::dmpc::Dmpc::new(
+                ctx.network,
+                ctx.agents,
+                surrogate_for(name, &get_text("surrogate"), ctx)?,
+                params,
+                rounds,
+            )))
         }
         "market" => {
             let p = |k: &str| get(k).unwrap_or(0.0);
@@ -447,5 +482,34 @@ pub fn build_with(
             Ok(Box::new(c))
         }
         _ => unreachable!("every catalogue entry is built above"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::CostWeights;
+
+    #[test]
+    fn a_surrogate_file_is_loaded_checked_and_named_in_errors() {
+        let net = hydraulics::booster_station();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let max = vec![0.8; agents.len()];
+        let ctx = DesignContext { network: &net, agents: &agents, max_demands: &max };
+        let dir = std::env::temp_dir().join(format!("fluidmas-registry-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("surrogate.json");
+        std::fs::write(&good, learning::surrogate::BOOSTER_STATION_SURROGATE).unwrap();
+        let bad = dir.join("bad.json");
+        std::fs::write(&bad, "{\"network\": 3}").unwrap();
+        let with = |path: &std::path::Path| vec![("surrogate".to_string(), path.display().to_string())];
+        for name in ["mpc", "dmpc", "optimal"] {
+            assert!(build_with(name, &[], &with(&good), &ctx).is_ok(), "{name}");
+            let err = build_with(name, &[], &with(&bad), &ctx).err().expect("a bad file").to_string();
+            assert!(err.contains("bad.json") && err.contains(name), "{err}");
+            let err = build_with(name, &[], &with(&dir.join("none.json")), &ctx).err().expect("no file").to_string();
+            assert!(err.contains("none.json"), "{err}");
+        }
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

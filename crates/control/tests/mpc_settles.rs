@@ -113,8 +113,8 @@ fn optimum(net: &Network, agents: &Agents, demands: &[f64]) -> f64 {
 /// cases).
 const COST_FLOOR: f64 = 0.0125;
 
-/// `share` of the cases must settle within `tolerance` of the optimum; every case must keep the
-/// ranges and the rate limit.
+/// `share` of the cases (all: 1.0) must settle within `tolerance` of the optimum; every case must
+/// keep the ranges and the rate limit.
 fn check(name: &str, params: &[(&str, f64)], tolerance: f64, share: f64, cases: usize, steps: usize) {
     let (net, agents) = booster();
     let mut worst: f64 = 0.0;
@@ -163,10 +163,9 @@ fn topology_of_mpc_is_central() {
 
 #[test]
 fn slow_dmpc_with_9_rounds_settles_within_5_percent_of_the_optimum_for_100_demand_vectors() {
-    // Measured (2026-12-13): 97 of 100 within 5 %; in one case the agents stay in the from-rest
-    // deadlock (cost 0.64, docs/mpc.md), in two they settle 7 % and 36 % above. The issue asks
-    // for all 100: a known gap.
-    check("dmpc", &[("rounds", 9.0)], 0.05, 0.95, cases(), 60);
+    // Measured (2026-12-13): worst 4.2 % above the optimum, since valves behind a stopped pump
+    // anticipate it running (docs/mpc.md); before, 3 of 100 cases missed.
+    check("dmpc", &[("rounds", 9.0)], 0.05, 1.0, cases(), 60);
 }
 
 /// How much work a DMPC local solve is, by solver: `SLSQP=1` for SLSQP (docs/mpc.md).

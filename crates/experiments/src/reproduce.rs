@@ -48,8 +48,53 @@ pub struct Options {
     pub out: PathBuf,
     /// Shorter sweeps and a truncated day (see [`Study::quick`]).
     pub quick: bool,
-    /// Rebuild the surrogate and the MADRL policies first.
+    /// Rebuild the surrogate and the MADRL policies first (into `out/models/`), and run with
+    /// them: [`Retrain::shipped`], or [`Retrain::quick`] with `quick`.
     pub retrain: bool,
+}
+
+/// How `--retrain` rebuilds the trained parts of the study.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Retrain {
+    /// Samples and training epochs of the surrogate (its sampling seed and layer sizes: those
+    /// of the shipped surrogate, where there is one).
+    pub surrogate_samples: usize,
+    pub surrogate_epochs: usize,
+    /// Training episodes of the partially observable and of the centralised MADRL policy.
+    pub partial_episodes: u64,
+    pub central_episodes: u64,
+    /// Seed of the MADRL trainings.
+    pub seed: u64,
+}
+
+impl Retrain {
+    /// The recipes of the shipped models (docs/mpc.md, docs/madrl.md): about 6 + 5 + 10 minutes
+    /// on 2 cores.
+    pub fn shipped() -> Self {
+        Retrain {
+            surrogate_samples: 150_000,
+            surrogate_epochs: 150,
+            partial_episodes: 6_000,
+            central_episodes: 10_000,
+            seed: 1,
+        }
+    }
+
+    /// For CI: seconds, and models good for nothing but checking that the pipeline holds.
+    pub fn quick() -> Self {
+        Retrain { surrogate_samples: 3_000, surrogate_epochs: 10, partial_episodes: 24, central_episodes: 24, seed: 1 }
+    }
+}
+
+/// The models the runs use in place of the shipped ones: (controller, text parameter, value).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Models(pub Vec<(String, String, String)>);
+
+impl Models {
+    /// The text parameters that point `controller` at its models.
+    pub fn for_controller(&self, controller: &str) -> Vec<(String, String)> {
+        self.0.iter().filter(|(c, ..)| c == controller).map(|(_, k, v)| (k.clone(), v.clone())).collect()
+    }
 }
 
 /// What the study runs: the length of the day runs and the sweeps.
@@ -245,7 +290,7 @@ pub enum ReproduceError {
     #[error("cannot encode {what}: {error}")]
     Json { what: String, error: serde_json::Error },
     #[error("--retrain: cannot rebuild {part}: {reason}")]
-    RetrainUnavailable { part: String, reason: String },
+    Retrain { part: String, reason: String },
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),
 }
@@ -275,8 +320,9 @@ impl Scenarios {
         })
     }
 
-    /// The scenario of `spec`, its controller set, truncated or partitioned as `spec` says.
-    fn of(&self, spec: &RunSpec, study: &Study) -> Result<Scenario, ScenarioError> {
+    /// The scenario of `spec`, its controller set (on `models`), truncated or partitioned as
+    /// `spec` says.
+    fn of(&self, spec: &RunSpec, study: &Study, models: &Models) -> Result<Scenario, ScenarioError> {
         let mut base = match spec.profile {
             Profile::Day => self.day.clone(),
             Profile::Startup => self.startup.clone(),
@@ -284,7 +330,9 @@ impl Scenarios {
         if spec.profile == Profile::Day {
             base.duration = study.day_duration_s.min(base.duration);
         }
-        let s = base.with_controller(&spec.controller, &spec.parameters)?;
+        let s = base
+            .with_controller(&spec.controller, &spec.parameters)?
+            .with_text_parameters(&models.for_controller(&spec.controller));
         Ok(disrupted(&s, spec.t_fail_min))
     }
 }
@@ -316,12 +364,13 @@ fn availability(controller: &str, scenario: &Scenario) -> Result<Result<(), Stri
     }
 }
 
-/// Run every run of `plan` in parallel, each writing its folder below `out`; `progress` is told
-/// of each step.
+/// Run every run of `plan` in parallel, the longest first (by [`expected_work`]), each writing
+/// its folder below `out`; `progress` is told of each step.
 pub fn run_plan(
     plan: &Plan,
     scenarios: &Scenarios,
     study: &Study,
+    models: &Models,
     out: &Path,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Vec<Outcome>, ReproduceError> {
@@ -334,39 +383,134 @@ pub fn run_plan(
             Ok(c)
         }
     };
-    plan.runs
-        .par_iter()
-        .with_max_len(1)
-        .map(|(spec, folder)| {
-            let finished =
-                || Progress { simulated_s: 0.0, runs_done: done.fetch_add(1, Ordering::Relaxed) + 1, runs: total };
-            if let Err(why) = availability(&spec.controller, &scenarios.day)? {
-                progress(finished());
-                return Ok(Outcome::Unavailable(why));
-            }
-            let scenario = scenarios.of(spec, study)?;
-            let mut last = 0.0;
-            let mut tick = |f: f64| {
-                progress(Progress { simulated_s: (f - last) * scenario.duration, runs_done: 0, runs: total });
-                last = f;
-            };
-            let result = run_with(&scenario, &wrap, &mut tick)
-                .map_err(|error| ReproduceError::Run { folder: folder.clone(), error })?;
-            write_outputs(&result, &out.join(folder))?;
+    let one = |spec: &RunSpec, folder: &String| -> Result<Outcome, ReproduceError> {
+        let finished =
+            || Progress { simulated_s: 0.0, runs_done: done.fetch_add(1, Ordering::Relaxed) + 1, runs: total };
+        if let Err(why) = availability(&spec.controller, &scenarios.day)? {
             progress(finished());
-            let trace = (spec.profile == Profile::Startup).then(|| Box::new((result.agents, result.record)));
-            Ok(Outcome::Ran { summary: Box::new(result.summary), trace })
+            return Ok(Outcome::Unavailable(why));
+        }
+        let scenario = scenarios.of(spec, study, models)?;
+        let mut last = 0.0;
+        let mut tick = |f: f64| {
+            progress(Progress { simulated_s: (f - last) * scenario.duration, runs_done: 0, runs: total });
+            last = f;
+        };
+        let result = run_with(&scenario, &wrap, &mut tick)
+            .map_err(|error| ReproduceError::Run { folder: folder.clone(), error })?;
+        write_outputs(&result, &out.join(folder))?;
+        progress(finished());
+        let trace = (spec.profile == Profile::Startup).then(|| Box::new((result.agents, result.record)));
+        Ok(Outcome::Ran { summary: Box::new(result.summary), trace })
+    };
+    // Longest first, each worker taking the next run when it is free: the study ends when its
+    // longest run does, not when a worker that drew several long ones does.
+    let mut order: Vec<usize> = (0..total).collect();
+    order.sort_by(|&a, &b| expected_work(&plan.runs[b].0, study).total_cmp(&expected_work(&plan.runs[a].0, study)));
+    let next = AtomicUsize::new(0);
+    let workers = rayon::current_num_threads().min(total).max(1);
+    let mut done_runs: Vec<(usize, Result<Outcome, ReproduceError>)> = (0..workers)
+        .into_par_iter()
+        .map(|_| {
+            let mut mine = Vec::new();
+            while let Some(&k) = order.get(next.fetch_add(1, Ordering::Relaxed)) {
+                let (spec, folder) = &plan.runs[k];
+                let outcome = one(spec, folder);
+                let failed = outcome.is_err();
+                mine.push((k, outcome));
+                if failed {
+                    // Let the other workers stop too.
+                    next.store(total, Ordering::Relaxed);
+                }
+            }
+            mine
         })
-        .collect()
+        .flatten()
+        .collect();
+    done_runs.sort_by_key(|(k, _)| *k);
+    if let Some(pos) = done_runs.iter().position(|(_, r)| r.is_err()) {
+        let (_, Err(e)) = done_runs.swap_remove(pos) else { unreachable!("position found an error") };
+        return Err(e);
+    }
+    Ok(done_runs.into_iter().filter_map(|(_, r)| r.ok()).collect())
 }
 
-/// Rebuild the trained parts the study uses (the MPC/DMPC surrogate, the MADRL policies), or
-/// say which one this build cannot train; nothing is rebuilt unless all can be.
-pub fn retrain() -> Result<(), ReproduceError> {
-    Err(ReproduceError::RetrainUnavailable {
-        part: "the MADRL policies".into(),
-        reason: "this build has no MADRL training yet (the surrogate alone: `fluidmas surrogate train`)".into(),
-    })
+/// A rough measure of a run's computing time (seconds of a 2-core machine, measured on the
+/// booster station, docs/report.md), to start the longest runs first: the model-based
+/// controllers dominate, DMPC in proportion to its rounds.
+pub fn expected_work(spec: &RunSpec, study: &Study) -> f64 {
+    let simulated = match spec.profile {
+        Profile::Day => study.day_duration_s,
+        Profile::Startup => 30.0,
+    };
+    let rounds = spec.parameters.iter().find(|(k, _)| k == DMPC.1).map_or(4.0, |(_, v)| *v);
+    let per_simulated_s = match spec.controller.as_str() {
+        "optimal" => 0.02,
+        "mpc" => 0.008,
+        "dmpc" => 0.002 + 0.003 * rounds,
+        "madrl-central" | "madrl-partial" => 0.0015,
+        _ => 0.0005,
+    };
+    simulated * per_simulated_s
+}
+
+/// Rebuild the trained parts the study uses — the MPC/DMPC surrogate and the two MADRL policies
+/// — into `out/models/`, as `recipe` says; `note` is told what is being trained. The models
+/// returned point the runs at them.
+pub fn retrain(
+    scenarios: &Scenarios,
+    recipe: &Retrain,
+    out: &Path,
+    note: &(dyn Fn(&str) + Sync),
+) -> Result<Models, ReproduceError> {
+    let network = &scenarios.day.network;
+    let agents = Agents::from_network(network, &scenarios.day.weights);
+    let dir = out.join("models");
+    std::fs::create_dir_all(&dir).map_err(|error| ReproduceError::Io { path: dir.clone(), error })?;
+    let failed = |part: &str| {
+        let part = part.to_string();
+        move |e: &dyn std::fmt::Display| ReproduceError::Retrain { part: part.clone(), reason: e.to_string() }
+    };
+    let mut models = Models::default();
+
+    let shipped = learning::Surrogate::shipped(&network.name);
+    let sampling = learning::Sampling {
+        samples: recipe.surrogate_samples,
+        ..shipped.as_ref().map_or_else(learning::Sampling::default, |s| s.sampling)
+    };
+    let training = learning::TrainOptions {
+        epochs: recipe.surrogate_epochs,
+        ..shipped.map_or_else(learning::TrainOptions::default, |s| s.training)
+    };
+    note(&format!("training the surrogate: {} samples, {} epochs", sampling.samples, training.epochs));
+    let surrogate = learning::Surrogate::fit(network, &agents, &sampling, &training, &mut |_, _| {});
+    let path = dir.join("surrogate.json");
+    surrogate.save(&path).map_err(|e| failed("the surrogate")(&e))?;
+    for controller in ["mpc", "dmpc", "optimal"] {
+        models.0.push((controller.into(), "surrogate".into(), path.display().to_string()));
+    }
+
+    for (observation, episodes) in [
+        (learning::env::ObservationSet::Partial, recipe.partial_episodes),
+        (learning::env::ObservationSet::Central, recipe.central_episodes),
+    ] {
+        let controller = format!("madrl-{}", observation.name());
+        note(&format!("training {controller}: {episodes} episodes"));
+        let options = crate::madrl::TrainOptions {
+            observation,
+            episodes,
+            seed: recipe.seed,
+            out: dir.join(&controller),
+            resume: false,
+            checkpoint_every: 25,
+            env: learning::env::EnvConfig::default(),
+            maac: crate::madrl::default_maac(recipe.seed),
+        };
+        crate::madrl::train(network, &options, &mut |_, _| {}).map_err(|e| failed(&controller)(&e))?;
+        let policy = options.out.join("policy.safetensors");
+        models.0.push((controller, "policy".into(), policy.display().to_string()));
+    }
+    Ok(models)
 }
 
 /// The study, ready to run: its scenarios, sweeps and runs.
@@ -392,15 +536,22 @@ impl Reproduction {
         total_simulated_s(&self.plan, &self.scenarios, &self.study)
     }
 
-    /// Retrain if asked, run everything, and write `results.json`, the figures and `report.html`
-    /// into the output folder.
-    pub fn run(&self, progress: &(dyn Fn(Progress) + Sync)) -> Result<crate::results::Results, ReproduceError> {
-        if self.options.retrain {
-            retrain()?;
-        }
+    /// Retrain if asked (`note` is told what is being trained), run everything, and write
+    /// `results.json`, the figures and `report.html` into the output folder.
+    pub fn run(
+        &self,
+        progress: &(dyn Fn(Progress) + Sync),
+        note: &(dyn Fn(&str) + Sync),
+    ) -> Result<crate::results::Results, ReproduceError> {
         let out = &self.options.out;
         std::fs::create_dir_all(out).map_err(|error| ReproduceError::Io { path: out.clone(), error })?;
-        let outcomes = run_plan(&self.plan, &self.scenarios, &self.study, out, progress)?;
+        let models = if self.options.retrain {
+            let recipe = if self.options.quick { Retrain::quick() } else { Retrain::shipped() };
+            retrain(&self.scenarios, &recipe, out, note)?
+        } else {
+            Models::default()
+        };
+        let outcomes = run_plan(&self.plan, &self.scenarios, &self.study, &models, out, progress)?;
         let mut results = crate::results::Results::gather(self, &outcomes);
         results.claims = crate::claims::evaluate(&results);
         results.figures = crate::figures::draw_all(&results, &self.plan, &outcomes, out)?;
@@ -449,8 +600,50 @@ mod tests {
     }
 
     #[test]
-    fn retrain_says_what_is_missing() {
-        let e = retrain().unwrap_err().to_string();
-        assert!(e.contains("--retrain") && e.contains("MADRL"), "{e}");
+    fn the_longest_runs_are_expected_to_be_the_model_based_ones() {
+        let study = Study::full(1800.0);
+        let plan = Plan::new(&study);
+        let work = |name: &str, rounds: Option<f64>| {
+            let spec = plan
+                .runs
+                .iter()
+                .map(|(s, _)| s)
+                .find(|s| {
+                    s.controller == name
+                        && s.t_fail_min.is_none()
+                        && s.profile == Profile::Day
+                        && rounds.is_none_or(|r| s.parameters.contains(&(DMPC.1.to_string(), r)))
+                })
+                .unwrap();
+            expected_work(spec, &study)
+        };
+        assert!(work("dmpc", Some(9.0)) > work("dmpc", Some(1.0)));
+        assert!(work("optimal", None) > work("mpc", None) && work("mpc", None) > work("market", None));
+    }
+
+    #[test]
+    fn retrained_models_are_written_and_the_runs_use_them() {
+        let data = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data"));
+        let scenarios = Scenarios::load(&data).unwrap();
+        let out = std::env::temp_dir().join(format!("fluidmas-retrain-{}", std::process::id()));
+        let notes = std::sync::Mutex::new(Vec::new());
+        let models =
+            retrain(&scenarios, &Retrain::quick(), &out, &|n| notes.lock().unwrap().push(n.to_string())).unwrap();
+        assert_eq!(notes.lock().unwrap().len(), 3);
+        let surrogate = out.join("models/surrogate.json");
+        assert!(learning::Surrogate::load(&surrogate).is_ok());
+        for name in ["partial", "central"] {
+            let policy = out.join(format!("models/madrl-{name}/policy.safetensors"));
+            assert!(learning::maac::policy::Policy::load(&policy).is_ok(), "{}", policy.display());
+            assert_eq!(
+                models.for_controller(&format!("madrl-{name}")),
+                [("policy".into(), policy.display().to_string())]
+            );
+        }
+        let study = Study::quick();
+        let spec = RunSpec { profile: Profile::Day, controller: "mpc".into(), parameters: vec![], t_fail_min: None };
+        let scenario = scenarios.of(&spec, &study, &models).unwrap();
+        assert_eq!(scenario.text_parameters, [("surrogate".into(), surrogate.display().to_string())]);
+        std::fs::remove_dir_all(&out).ok();
     }
 }

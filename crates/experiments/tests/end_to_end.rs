@@ -107,19 +107,43 @@ fn end_to_end_outputs_are_consistent_and_deterministic() {
 }
 
 /// The day profile under each controller, two at a time.
-fn day_summaries(controllers: &[(&str, &[(&str, f64)])]) -> Vec<experiments::Summary> {
-    let chunks: Vec<Vec<experiments::Summary>> = std::thread::scope(|scope| {
+fn day_runs(controllers: &[(&str, &[(&str, f64)])]) -> Vec<RunResult> {
+    let chunks: Vec<Vec<RunResult>> = std::thread::scope(|scope| {
         let handles: Vec<_> = controllers
             .chunks(controllers.len().div_ceil(2))
             .map(|chunk| {
                 scope.spawn(move || {
-                    chunk.iter().map(|(c, p)| run_with("scenarios/day30min.toml", c, p).summary).collect::<Vec<_>>()
+                    chunk.iter().map(|(c, p)| run_with("scenarios/day30min.toml", c, p)).collect::<Vec<_>>()
                 })
             })
             .collect();
         handles.into_iter().map(|h| h.join().expect("run")).collect()
     });
     chunks.into_iter().flatten().collect()
+}
+
+/// Over a whole run: the largest move of a command between control periods (a running pump's
+/// speed, a valve's opening; switching a pump on or off is not a move), and the largest
+/// excursion of a command out of its actuator range (a pump: 0 or [n_min, n_max]).
+fn rate_and_range(r: &RunResult) -> (f64, f64) {
+    let network = Scenario::load(data("scenarios/day30min.toml")).unwrap().network;
+    let (mut largest_move, mut outside) = (0.0f64, 0.0f64);
+    for (i, agent) in r.agents.list.iter().enumerate() {
+        let (lo, hi, pump) = match &network.links[agent.link].kind {
+            hydraulics::LinkKind::Pump(p) => (p.speed_min, p.speed_max, true),
+            _ => (0.0, 1.0, false),
+        };
+        let commands = &r.record.command[i];
+        for (k, &u) in commands.iter().enumerate() {
+            if !(pump && u == 0.0) {
+                outside = outside.max((lo - u).max(u - hi).max(0.0));
+            }
+            if k > 0 && !(pump && (u == 0.0 || commands[k - 1] == 0.0)) {
+                largest_move = largest_move.max((u - commands[k - 1]).abs());
+            }
+        }
+    }
+    (largest_move, outside)
 }
 
 #[test]
@@ -133,8 +157,16 @@ fn slow_end_to_end_model_based_controllers_rank_as_in_the_paper_on_the_day_profi
         ("proportional-pressure", &[]),
         ("market", &[]),
     ];
-    let s = day_summaries(&names);
-    let (optimal, mpc, dmpc0) = (&s[0], &s[1], &s[2]);
+    let runs = day_runs(&names);
+    // MPC and DMPC keep the rate limit δ = 0.1 per control step and the actuator ranges over
+    // the whole day (the optimum is a benchmark without a rate limit).
+    for (r, (name, _)) in runs[1..3].iter().zip(&names[1..3]) {
+        let (largest_move, outside) = rate_and_range(r);
+        assert!(largest_move <= 0.1 + 1e-9, "{name}: a command moved {largest_move} in one control period");
+        assert!(outside <= 1e-12, "{name}: a command left its range by {outside}");
+    }
+    let s: Vec<&experiments::Summary> = runs.iter().map(|r| &r.summary).collect();
+    let (optimal, mpc, dmpc0) = (s[0], s[1], s[2]);
     eprintln!("optimal {} mpc {} dmpc(0) {}", optimal.total_cost, mpc.total_cost, dmpc0.total_cost);
     for (other, (name, _)) in s[3..].iter().zip(&names[3..]) {
         assert!(mpc.total_cost < other.total_cost, "mpc {} vs {name} {}", mpc.total_cost, other.total_cost);

@@ -22,7 +22,7 @@ fn report() -> &'static Path {
         let _ = std::fs::remove_dir_all(&out);
         let data = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data"));
         let study = Reproduction::new(Options { data, out: out.clone(), quick: true, retrain: false }).unwrap();
-        study.run(&|_| {}).unwrap();
+        study.run(&|_| {}, &|_| {}).unwrap();
         out
     })
 }
