@@ -181,7 +181,7 @@ fn slow_end_to_end_model_based_controllers_rank_as_in_the_paper_on_the_day_profi
     // The benchmark is the per-step steady-state optimum, not a floor for the dynamic run: it
     // jumps to each new optimum through the actuator lags, and at night it sits on the cliff edge
     // where pump 2 just lifts water to valve 5, while MPC moves by δ and corrects its model from
-    // the measurements (docs/mpc.md). Measured: optimal 59.4, MPC 57.5 — within 5 %.
+    // the measurements (docs/mpc.md). Measured: optimal 59.17, MPC 57.47 — within 5 %.
     assert!(optimal.total_cost <= 1.05 * mpc.total_cost, "optimal {} vs mpc {}", optimal.total_cost, mpc.total_cost);
     assert!(mpc.total_cost <= dmpc0.total_cost, "mpc {} vs dmpc(0) {}", mpc.total_cost, dmpc0.total_cost);
 }
