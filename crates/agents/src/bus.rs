@@ -174,8 +174,13 @@ pub struct Bus {
     sequence: u64,
     /// (arrival, sequence, message)
     in_flight: BinaryHeap<Reverse<(u64, u64, usize)>>,
-    slots: Vec<Option<Message>>,
+    /// Messages under way: (sender, recipient, message).
+    slots: Vec<Option<(usize, usize, Message)>>,
     free: Vec<usize>,
+    /// Per address, the messages that have arrived and wait for `receive`, in order of arrival
+    /// (each with its arrival in ns and its sender): one pass over the arrivals serves every
+    /// recipient.
+    arrived: Vec<Vec<(u64, usize, Message)>>,
     stats: BusStats,
 }
 
@@ -235,6 +240,7 @@ impl Bus {
             in_flight: BinaryHeap::new(),
             slots: Vec::new(),
             free: Vec::new(),
+            arrived: vec![Vec::new(); n],
             stats: BusStats { sent: vec![0; n], sent_bytes: vec![0; n], delivered: 0, dropped: 0, refused: 0 },
         })
     }
@@ -309,11 +315,11 @@ impl Transport for Bus {
         }
         let slot = match self.free.pop() {
             Some(s) => {
-                self.slots[s] = Some(message);
+                self.slots[s] = Some((a, b, message));
                 s
             }
             None => {
-                self.slots.push(Some(message));
+                self.slots.push(Some((a, b, message)));
                 self.slots.len() - 1
             }
         };
@@ -325,22 +331,19 @@ impl Transport for Bus {
     fn receive(&mut self, to: &str) -> Vec<Message> {
         let Some(&b) = self.index.get(to) else { return Vec::new() };
         let now = nanos(self.now);
-        let mut due = Vec::new();
-        let mut keep = Vec::new();
-        while let Some(&Reverse((arrival, seq, slot))) = self.in_flight.peek() {
+        while let Some(&Reverse((arrival, _, slot))) = self.in_flight.peek() {
             if arrival > now {
                 break;
             }
             self.in_flight.pop();
-            let for_me = self.slots[slot].as_ref().is_some_and(|m| m.to == to);
-            if !for_me {
-                keep.push(Reverse((arrival, seq, slot)));
-                continue;
-            }
-            let message = self.slots[slot].take().expect("in flight");
+            let (sender, recipient, message) = self.slots[slot].take().expect("in flight");
             self.free.push(slot);
+            self.arrived[recipient].push((arrival, sender, message));
+        }
+        let mut arrived = std::mem::take(&mut self.arrived[b]);
+        let mut due = Vec::with_capacity(arrived.len());
+        for (arrival, a, message) in arrived.drain(..) {
             // A partition that started while the message was under way stops it too.
-            let a = self.index[&message.from];
             if self.reachable(a, b, arrival as f64 * 1e-9) {
                 self.stats.delivered += 1;
                 due.push(message);
@@ -348,7 +351,7 @@ impl Transport for Bus {
                 self.stats.dropped += 1;
             }
         }
-        self.in_flight.extend(keep);
+        self.arrived[b] = arrived;
         due
     }
 
