@@ -7,8 +7,8 @@ use multiversion::target::target_cfg_f;
 
 // The kernels are compiled for AVX-512 and AVX2 (with and without FMA) too and chosen at run
 // time (`multiversion`): eight or four lanes instead of SSE2's two, and one fused multiply-add
-// instead of two instructions. The order of every sum is fixed by the code, so machines with the same
-// instruction set give the same bits (FMA rounds once where a·b + c rounds twice).
+// instead of two instructions. The order of every sum is fixed by the code, so machines with
+// the same instruction set give the same bits (FMA rounds once where a·b + c rounds twice).
 
 /// [`exp_with`] without FMA.
 #[cfg(test)]
@@ -21,8 +21,8 @@ fn exp(x: f64) -> f64 {
 ///
 /// Written by hand because `f64::exp` is a libm call that stops the compiler from vectorising
 /// the sigmoid layer: this function is plain arithmetic and bit operations, so a loop over it
-/// runs two or four lanes at a time (the surrogate bench: the sigmoids were half of a forward
-/// pass).
+/// runs two to eight lanes at a time (perf, on the surrogate bench: the sigmoids are now 13 % of
+/// a forward pass with gradient).
 #[inline(always)]
 fn exp_with<const FUSED: bool>(x: f64) -> f64 {
     // 1.5 · 2⁵²: adding it rounds to an integer, which then sits in the low mantissa bits.
