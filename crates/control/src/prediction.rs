@@ -196,10 +196,31 @@ impl PlanObjective {
     }
 }
 
+/// How far the command `u` of an agent breaks the plan's limits after `previous`: (its move,
+/// its distance outside `range`). A pump switched on or off (either command 0) makes no move —
+/// the rate limit restricts a running pump and a valve — and a stopped pump is in range.
+pub fn command_violation(kind: AgentKind, range: (f64, f64), previous: f64, u: f64) -> (f64, f64) {
+    let pump = kind == AgentKind::Pump;
+    let moved = if pump && (u == 0.0 || previous == 0.0) { 0.0 } else { (u - previous).abs() };
+    let outside = if pump && u == 0.0 { 0.0 } else { (range.0 - u).max(u - range.1).max(0.0) };
+    (moved, outside)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use agents::CostWeights;
+
+    #[test]
+    fn switching_a_pump_is_no_move_and_a_stopped_pump_is_in_range() {
+        let pump = (0.4, 1.0);
+        assert_eq!(command_violation(AgentKind::Pump, pump, 0.0, 0.4), (0.0, 0.0));
+        assert_eq!(command_violation(AgentKind::Pump, pump, 0.7, 0.0), (0.0, 0.0));
+        let (moved, outside) = command_violation(AgentKind::Pump, pump, 0.5, 0.3);
+        assert!((moved - 0.2).abs() < 1e-12 && (outside - 0.1).abs() < 1e-12);
+        let (moved, outside) = command_violation(AgentKind::Valve, (0.0, 1.0), 0.0, 1.25);
+        assert!((moved - 1.25).abs() < 1e-12 && (outside - 0.25).abs() < 1e-12);
+    }
 
     #[test]
     fn plan_gradient_matches_finite_differences() {

@@ -6,8 +6,9 @@
 use agents::{Action, AgentKind, Agents, Bus, CostWeights, Observation, Topology};
 use control::mpc::MpcParams;
 use control::nlp::NlpSolver;
+use control::prediction::command_violation;
 use control::{ControlInput, Controller, DesignContext};
-use hydraulics::{LinkKind, Network, Simulator};
+use hydraulics::{Network, Simulator};
 
 fn booster() -> (Network, Agents) {
     let net = hydraulics::booster_station();
@@ -48,21 +49,15 @@ fn settle(controller: &mut dyn Controller, net: &Network, agents: &Agents, deman
     let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
     let mut bus = Bus::new(&ids, controller.topology(), &[], 1).expect("no disruptions");
     let (mut largest_move, mut range_violation) = (0.0f64, 0.0f64);
+    let ranges = learning::dataset::command_ranges(net, agents);
     for step in 0..steps {
         bus.set_time(step as f64 * 0.5);
         let obs = observe(net, agents, &commands);
         let out = controller.control(&ControlInput { time: step as f64 * 0.5, observations: &obs, demands }, &mut bus);
         for (i, a) in out.actions.iter().enumerate() {
             let Action::Direct(u) = *a else { continue };
-            let (lo, hi) = match &net.links[agents.list[i].link].kind {
-                LinkKind::Pump(p) => (p.speed_min, p.speed_max),
-                _ => (0.0, 1.0),
-            };
-            let pump = agents.list[i].kind == AgentKind::Pump;
-            if !(pump && (u == 0.0 || commands[i] == 0.0)) {
-                largest_move = largest_move.max((u - commands[i]).abs());
-            }
-            let outside = if pump && u == 0.0 { 0.0 } else { (lo - u).max(u - hi).max(0.0) };
+            let (moved, outside) = command_violation(agents.list[i].kind, ranges[i], commands[i], u);
+            largest_move = largest_move.max(moved);
             range_violation = range_violation.max(outside);
             commands[i] = u;
         }

@@ -428,11 +428,7 @@ pub fn run_plan(
         .flatten()
         .collect();
     done_runs.sort_by_key(|(k, _)| *k);
-    if let Some(pos) = done_runs.iter().position(|(_, r)| r.is_err()) {
-        let (_, Err(e)) = done_runs.swap_remove(pos) else { unreachable!("position found an error") };
-        return Err(e);
-    }
-    Ok(done_runs.into_iter().filter_map(|(_, r)| r.ok()).collect())
+    done_runs.into_iter().map(|(_, r)| r).collect()
 }
 
 /// A rough measure of a run's computing time (seconds of a 2-core machine, measured on the
@@ -467,10 +463,8 @@ pub fn retrain(
     let agents = Agents::from_network(network, &scenarios.day.weights);
     let dir = out.join("models");
     std::fs::create_dir_all(&dir).map_err(|error| ReproduceError::Io { path: dir.clone(), error })?;
-    let failed = |part: &str| {
-        let part = part.to_string();
-        move |e: &dyn std::fmt::Display| ReproduceError::Retrain { part: part.clone(), reason: e.to_string() }
-    };
+    let failed =
+        |part: &str, e: &dyn std::fmt::Display| ReproduceError::Retrain { part: part.into(), reason: e.to_string() };
     let mut models = Models::default();
 
     let shipped = learning::Surrogate::shipped(&network.name);
@@ -485,7 +479,7 @@ pub fn retrain(
     note(&format!("training the surrogate: {} samples, {} epochs", sampling.samples, training.epochs));
     let surrogate = learning::Surrogate::fit(network, &agents, &sampling, &training, &mut |_, _| {});
     let path = dir.join("surrogate.json");
-    surrogate.save(&path).map_err(|e| failed("the surrogate")(&e))?;
+    surrogate.save(&path).map_err(|e| failed("the surrogate", &e))?;
     for controller in ["mpc", "dmpc", "optimal"] {
         models.0.push((controller.into(), "surrogate".into(), path.display().to_string()));
     }
@@ -506,7 +500,7 @@ pub fn retrain(
             env: learning::env::EnvConfig::default(),
             maac: crate::madrl::default_maac(recipe.seed),
         };
-        crate::madrl::train(network, &options, &mut |_, _| {}).map_err(|e| failed(&controller)(&e))?;
+        crate::madrl::train(network, &options, &mut |_, _| {}).map_err(|e| failed(&controller, &e))?;
         let policy = options.out.join("policy.safetensors");
         models.0.push((controller, "policy".into(), policy.display().to_string()));
     }

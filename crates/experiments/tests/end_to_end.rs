@@ -127,20 +127,16 @@ fn day_runs(controllers: &[(&str, &[(&str, f64)])]) -> Vec<RunResult> {
 /// excursion of a command out of its actuator range (a pump: 0 or [n_min, n_max]).
 fn rate_and_range(r: &RunResult) -> (f64, f64) {
     let network = Scenario::load(data("scenarios/day30min.toml")).unwrap().network;
+    let ranges = learning::dataset::command_ranges(&network, &r.agents);
     let (mut largest_move, mut outside) = (0.0f64, 0.0f64);
     for (i, agent) in r.agents.list.iter().enumerate() {
-        let (lo, hi, pump) = match &network.links[agent.link].kind {
-            hydraulics::LinkKind::Pump(p) => (p.speed_min, p.speed_max, true),
-            _ => (0.0, 1.0, false),
-        };
         let commands = &r.record.command[i];
+        // The first command counts for its range only (from itself: no move).
         for (k, &u) in commands.iter().enumerate() {
-            if !(pump && u == 0.0) {
-                outside = outside.max((lo - u).max(u - hi).max(0.0));
-            }
-            if k > 0 && !(pump && (u == 0.0 || commands[k - 1] == 0.0)) {
-                largest_move = largest_move.max((u - commands[k - 1]).abs());
-            }
+            let previous = if k > 0 { commands[k - 1] } else { u };
+            let (moved, out) = control::prediction::command_violation(agent.kind, ranges[i], previous, u);
+            largest_move = largest_move.max(moved);
+            outside = outside.max(out);
         }
     }
     (largest_move, outside)
