@@ -224,9 +224,14 @@ enum Train {
         /// Output folder.
         #[arg(long, default_value = "out/train-madrl")]
         out: PathBuf,
-        /// Continue from DIR/checkpoint.safetensors.
-        #[arg(long)]
+        /// Continue from DIR/checkpoint.safetensors (its hyperparameters).
+        #[arg(long, conflicts_with = "param")]
         resume: bool,
+        /// A hyperparameter KEY=VALUE: levels (action levels M) or a MAAC setting such as
+        /// batch, gamma, tau, reward_scale, pi_lr, q_lr, actor_hidden (repeatable; see
+        /// docs/madrl.md).
+        #[arg(long = "param", value_name = "KEY=VALUE")]
+        param: Vec<String>,
     },
 }
 
@@ -305,8 +310,8 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Profile { kind, seed, episodes, out } => profile(kind, seed, episodes, out.as_ref()),
-        Command::Train { train: Train::Madrl { observation, episodes, seed, network, out, resume } } => {
-            train_madrl(&observation, episodes, seed, &network, out, resume)
+        Command::Train { train: Train::Madrl { observation, episodes, seed, network, out, resume, param } } => {
+            train_madrl(&observation, episodes, seed, &network, out, resume, &param)
         }
     }
 }
@@ -529,6 +534,7 @@ fn train_madrl(
     network: &PathBuf,
     out: PathBuf,
     resume: bool,
+    params: &[String],
 ) -> Result<()> {
     use learning::env::{EnvConfig, ObservationSet};
     let observation = ObservationSet::parse(observation).context("--observation must be central or partial")?;
@@ -542,6 +548,7 @@ fn train_madrl(
         checkpoint_every: 25,
         env: EnvConfig::default(),
         maac: experiments::madrl::default_maac(seed),
+        params: params.to_vec(),
     };
     let bar = indicatif::ProgressBar::new(episodes);
     bar.set_style(

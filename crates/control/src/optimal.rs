@@ -13,9 +13,17 @@
 //! Where a surrogate of the plant is at hand, its optimum for each pattern (smooth, so found by a
 //! gradient method where the exact model has flat parts — a pump too slow to lift gives no
 //! gradient at all) is one more start of the exact search; the result is still the exact model's.
+//!
+//! With M action levels (`levels = M`, the MADRL agents' discrete action set, paper Eq. 8) the
+//! benchmark is the best command on that grid instead: the continuous optimum rounded to the
+//! nearest levels, then improved one agent at a time (each agent takes the level that lowers the
+//! exact cost most, until no single change does) — a local optimum of the grid, the floor a
+//! discrete policy is measured against.
 
 use agents::{Action, AgentKind, Agents, pump_cost, valve_cost};
 use hydraulics::{HydraulicState, LinkKind, Network, Solver};
+
+use learning::env::actions::ActionLevels;
 
 use crate::nlp::{Nlp, NlpSolver};
 use crate::prediction::PlanObjective;
@@ -40,6 +48,8 @@ pub struct Optimal {
     pub evaluations: usize,
     /// The surrogate's one-step objective (no rate limit), for starts.
     guide: Option<(PlanObjective, Nlp)>,
+    /// The discrete action set the optimum is restricted to, if any.
+    levels: Option<ActionLevels>,
 }
 
 const MAX_ITERATIONS: usize = 40;
@@ -94,6 +104,41 @@ impl Optimal {
             evaluations: 0,
             guide: surrogate
                 .map(|s| (PlanObjective::new(s, network, agents, 1), Nlp::new(NlpSolver::Panoc, agents.len(), 200))),
+            levels: None,
+        }
+    }
+
+    /// The benchmark restricted to the discrete commands of `levels`.
+    pub fn with_levels(mut self, levels: ActionLevels) -> Self {
+        self.levels = Some(levels);
+        self
+    }
+
+    /// The best grid command near the continuous optimum `u`: the nearest levels,
+    /// then single-agent level changes while any lowers the exact cost.
+    fn snap(&mut self, levels: &ActionLevels, u: &[f64], demands: &[f64]) -> (Vec<f64>, f64) {
+        let mut grid: Vec<f64> = u.iter().enumerate().map(|(i, &x)| levels.command(i, levels.nearest(i, x))).collect();
+        let mut cost = self.global_cost(&grid, demands);
+        loop {
+            let mut improved = false;
+            for i in 0..grid.len() {
+                for a in 0..levels.levels() {
+                    let mut trial = grid.clone();
+                    trial[i] = levels.command(i, a);
+                    if trial[i] == grid[i] {
+                        continue;
+                    }
+                    // A gain beyond the solver's tolerance (the steady states are warm-started,
+                    // so one command's cost varies in its last digits).
+                    let c = self.global_cost(&trial, demands);
+                    if c < cost - 1e-9 * (1.0 + cost) {
+                        (grid, cost, improved) = (trial, c, true);
+                    }
+                }
+            }
+            if !improved {
+                return (grid, cost);
+            }
         }
     }
 
@@ -274,7 +319,7 @@ impl Controller for Optimal {
     }
 
     fn parameters(&self) -> Vec<(String, f64)> {
-        Vec::new()
+        vec![("levels".into(), self.levels.as_ref().map_or(0, ActionLevels::levels) as f64)]
     }
 
     fn control(&mut self, input: &ControlInput, _bus: &mut dyn agents::Transport) -> ControlOutput {
@@ -323,6 +368,10 @@ impl Controller for Optimal {
                     best = Some((u, c));
                 }
             }
+        }
+        if let (Some(levels), Some((u, _))) = (self.levels.take(), &best) {
+            best = Some(self.snap(&levels, u, input.demands));
+            self.levels = Some(levels);
         }
         let actions = match best {
             Some((u, c)) if c.is_finite() => {
@@ -376,5 +425,37 @@ mod tests {
                 assert!(c >= best - 1e-9, "case {case}: random {v:?} costs {c} < optimum {best} at {u:?}");
             }
         }
+    }
+
+    #[test]
+    fn the_grid_optimum_is_on_the_grid_and_no_single_level_change_beats_it() {
+        let net = hydraulics::booster_station();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let levels = ActionLevels::new(&net, &agents, 10).unwrap();
+        let mut continuous = Optimal::new(&net, &agents, None);
+        let mut grid = Optimal::new(&net, &agents, None).with_levels(levels.clone());
+        let demands = [0.0, 0.0, 0.35, 0.6, 0.1, 0.45, 0.7];
+        let demands: Vec<f64> =
+            agents.list.iter().zip(demands).map(|(a, d)| if a.kind == AgentKind::Valve { d } else { 0.0 }).collect();
+        let obs = vec![agents::Observation::default(); agents.len()];
+        let input = ControlInput { time: 0.0, observations: &obs, demands: &demands };
+        let commands = |out: ControlOutput| -> Vec<f64> {
+            out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect()
+        };
+        let u = commands(continuous.control(&input, &mut agents::NoTransport));
+        let g = commands(grid.control(&input, &mut agents::NoTransport));
+        let best = grid.global_cost(&g, &demands);
+        for (i, &x) in g.iter().enumerate() {
+            assert_eq!(x, levels.command(i, levels.nearest(i, x)), "agent {i}: {x} is not a level");
+            for a in 0..levels.levels() {
+                let mut v = g.clone();
+                v[i] = levels.command(i, a);
+                let c = grid.global_cost(&v, &demands);
+                assert!(c >= best - 1e-8, "agent {i} level {a} ({c}) beats the grid optimum ({best})");
+            }
+        }
+        let floor = continuous.global_cost(&u, &demands);
+        assert!(best >= floor - 1e-12, "the grid ({best}) cannot beat the continuous optimum ({floor})");
+        assert!(best > floor * 1.01, "ten levels cost something: {best} vs {floor}");
     }
 }

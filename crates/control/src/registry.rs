@@ -208,7 +208,11 @@ pub fn catalogue() -> Vec<ControllerInfo> {
         ControllerInfo {
             name: "optimal",
             description: "benchmark: the steady-state optimum of the global cost on the exact model, every pump on/off pattern",
-            parameters: vec![],
+            parameters: vec![ParameterInfo {
+                name: "levels",
+                default: 0.0,
+                description: "0: continuous commands; M ≥ 2: the best on the MADRL agents' grid of M levels",
+            }],
             text_parameters: vec![TextParameterInfo {
                 description: "surrogate file whose optimum guides the starts; empty: the shipped one (none: no guide)",
                 ..SURROGATE
@@ -404,7 +408,22 @@ pub fn build_with(
                 Err(e) if !path.is_empty() => return Err(e),
                 Err(_) => None,
             };
-            Ok(Box::new(crate::optimal::Optimal::new(ctx.network, ctx.agents, guide)))
+            let optimal = crate::optimal::Optimal::new(ctx.network, ctx.agents, guide);
+            Ok(Box::new(match whole(name, "levels", get("levels").unwrap_or(0.0), 0.0, 1000.0)? {
+                0 => optimal,
+                1 => {
+                    return Err(ControlError::BadParameter {
+                        controller: name.to_string(),
+                        name: "levels".into(),
+                        value: 1.0,
+                        rule: "must be 0 (continuous) or at least 2".into(),
+                    });
+                }
+                m => optimal.with_levels(
+                    learning::env::actions::ActionLevels::new(ctx.network, ctx.agents, m)
+                        .map_err(|e| ControlError::Model { controller: name.to_string(), error: e.to_string() })?,
+                ),
+            }))
         }
         "mpc" => {
             let params = mpc_params(name, &|k| get(k).unwrap_or(f64::NAN))?;
@@ -511,5 +530,20 @@ mod tests {
             assert!(err.contains("none.json"), "{err}");
         }
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn the_optimal_benchmark_takes_a_grid_of_levels() {
+        let net = hydraulics::booster_station();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let max = vec![0.8; agents.len()];
+        let ctx = DesignContext { network: &net, agents: &agents, max_demands: &max };
+        let levels = |m: f64| build_with("optimal", &[("levels".to_string(), m)], &[], &ctx);
+        let c = levels(10.0).expect("10 levels");
+        assert_eq!(c.parameters(), vec![("levels".to_string(), 10.0)]);
+        for bad in [1.0, 2.5, -3.0] {
+            let err = levels(bad).err().expect("rejected").to_string();
+            assert!(err.contains("levels"), "{err}");
+        }
     }
 }

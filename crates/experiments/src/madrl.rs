@@ -32,6 +32,9 @@ pub struct TrainOptions {
     pub checkpoint_every: u64,
     pub env: EnvConfig,
     pub maac: MaacConfig,
+    /// `KEY=VALUE` settings applied over `env` and `maac` ([`apply_params`]); kept in
+    /// `out/params.txt`, which a resumed run reads instead.
+    pub params: Vec<String>,
 }
 
 /// The hyperparameters fluidmas trains with: the reference's, with the changes
@@ -61,6 +64,61 @@ pub enum MadrlError {
     Plot(#[from] PlotError),
     #[error("{path}: {message}")]
     Io { path: PathBuf, message: String },
+    #[error("--param {param}: {message}")]
+    Param { param: String, message: String },
+}
+
+/// Apply `KEY=VALUE` texts (`fluidmas train madrl --param`) to the settings: the
+/// environment's `levels` (action levels M), `episode` and `hold` (s) and `max_demand` (m³/h),
+/// or any field of [`MaacConfig`] by its name (`batch`,
+/// `gamma`, `reward_scale`, …). Unknown keys and values of the wrong kind are errors that list
+/// what is accepted.
+pub fn apply_params(env: &mut EnvConfig, maac: &mut MaacConfig, params: &[String]) -> Result<(), MadrlError> {
+    for param in params {
+        let fail = |message: String| MadrlError::Param { param: param.clone(), message };
+        let (key, text) = param.split_once('=').ok_or_else(|| fail("expected KEY=VALUE".into()))?;
+        let (key, text) = (key.trim(), text.trim());
+        let number = || text.parse::<f64>().ok().filter(|x| x.is_finite() && *x > 0.0);
+        match key {
+            "levels" => {
+                env.levels = text.parse().map_err(|_| fail("levels must be a whole number ≥ 2".into()))?;
+                continue;
+            }
+            "episode" | "hold" | "max_demand" => {
+                let x = number().ok_or_else(|| fail(format!("{key} must be a positive number")))?;
+                match key {
+                    "episode" => env.episode = x,
+                    "hold" => env.hold = x,
+                    _ => env.max_demand = x,
+                }
+                continue;
+            }
+            _ => {}
+        }
+        if key == "seed" {
+            return Err(fail("the seed is set with --seed".into()));
+        }
+        let mut fields = serde_json::to_value(*maac).map_err(|e| fail(e.to_string()))?;
+        let map = fields.as_object_mut().ok_or_else(|| fail("hyperparameters are not a table".into()))?;
+        if !map.contains_key(key) {
+            let mut names: Vec<&str> = map.keys().map(String::as_str).filter(|k| *k != "seed").collect();
+            names.extend(["levels", "episode", "hold", "max_demand"]);
+            return Err(fail(format!("unknown hyperparameter '{key}'; known: {}", names.join(", "))));
+        }
+        let Some(slot) = map.get_mut(key) else { continue };
+        *slot = if slot.is_u64() {
+            serde_json::Value::from(text.parse::<u64>().map_err(|_| fail(format!("{key} must be a whole number")))?)
+        } else {
+            let x: f64 = text.parse().map_err(|_| fail(format!("{key} must be a number")))?;
+            if !x.is_finite() {
+                return Err(fail(format!("{key} must be finite")));
+            }
+            serde_json::Value::from(x)
+        };
+        *maac = serde_json::from_value(fields).map_err(|e| fail(e.to_string()))?;
+        maac.check().map_err(fail)?;
+    }
+    Ok(())
 }
 
 /// The record of a training run (`training.json`).
@@ -76,6 +134,12 @@ pub struct TrainSummary {
     pub final_reward: f64,
     pub maac: MaacConfig,
     pub levels: usize,
+    /// Episode length and demand hold (s), largest demand (m³/h).
+    pub episode: f64,
+    pub hold: f64,
+    pub max_demand: f64,
+    /// The `--param` settings this run was made with.
+    pub params: Vec<String>,
     pub threads: usize,
 }
 
@@ -91,15 +155,28 @@ pub fn train(
 ) -> Result<TrainSummary, MadrlError> {
     let out = &options.out;
     std::fs::create_dir_all(out).map_err(|e| MadrlError::Io { path: out.clone(), message: e.to_string() })?;
-    let env = EnvConfig { observation: options.observation, ..options.env };
+    let params_file = out.join("params.txt");
+    let params = if options.resume {
+        match std::fs::read_to_string(&params_file) {
+            Ok(text) => text.lines().map(str::trim).filter(|l| !l.is_empty()).map(String::from).collect(),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
+            Err(e) => return Err(MadrlError::Io { path: params_file, message: e.to_string() }),
+        }
+    } else {
+        options.params.clone()
+    };
+    let (mut env, mut maac) = (EnvConfig { observation: options.observation, ..options.env }, options.maac);
+    apply_params(&mut env, &mut maac, &params)?;
+    if !options.resume {
+        write(&params_file, &params.iter().map(|p| format!("{p}\n")).collect::<String>())?;
+    }
     let envs = (0..options.maac.envs)
         .map(|_| MultiAgentEnv::new(network.clone(), env))
         .collect::<Result<Vec<_>, _>>()
         .map_err(TrainError::from)?;
     let agents = envs.first().map(|e| e.agents().clone());
     let checkpoint = out.join("checkpoint.safetensors");
-    let mut trainer =
-        if options.resume { Trainer::resume(envs, &checkpoint)? } else { Trainer::new(envs, options.maac)? };
+    let mut trainer = if options.resume { Trainer::resume(envs, &checkpoint)? } else { Trainer::new(envs, maac)? };
     while trainer.episodes() < options.episodes {
         let point = trainer.round()?;
         progress(&point, options.episodes);
@@ -123,14 +200,19 @@ pub fn train(
         final_reward,
         maac: config,
         levels: env.levels,
+        episode: env.episode,
+        hold: env.hold,
+        max_demand: env.max_demand,
+        params,
         threads: rayon::current_num_threads(),
     };
     let ids = agents.map(|a| a.list.iter().map(|x| x.id.clone()).collect()).unwrap_or_default();
     let note = format!(
-        "fluidmas train madrl --observation {} --episodes {} --seed {}: {} updates, {:.0} s wall on {} threads, final episode reward {:.4}",
+        "fluidmas train madrl --observation {} --episodes {} --seed {}{}: {} updates, {:.0} s wall on {} threads, final episode reward {:.4}",
         summary.observation,
         summary.episodes,
         summary.seed,
+        summary.params.iter().map(|p| format!(" --param {p}")).collect::<String>(),
         summary.updates,
         summary.wall_s,
         summary.threads,
@@ -186,4 +268,27 @@ fn write_curve(curve: &[CurvePoint], set: ObservationSet, out: &Path) -> Result<
         &out.join("curve.png"),
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn params_set_environment_and_maac_settings_or_name_what_is_wrong() {
+        let (mut env, mut maac) = (EnvConfig::default(), default_maac(1));
+        let params = ["levels=20", "hold = 2", "batch=256", "gamma=0.95", "reward_scale=30"].map(String::from);
+        apply_params(&mut env, &mut maac, &params).unwrap();
+        assert_eq!((env.levels, env.hold), (20, 2.0));
+        assert_eq!((maac.batch, maac.gamma, maac.reward_scale), (256, 0.95, 30.0));
+        let mut error = |p: &str| apply_params(&mut env, &mut maac, &[p.to_string()]).unwrap_err().to_string();
+        let e = error("bogus=1");
+        assert!(e.contains("bogus") && e.contains("batch") && e.contains("levels"), "{e}");
+        assert!(error("batch=2.5").contains("whole number"));
+        assert!(error("gamma=2").contains("gamma"));
+        assert!(error("hold=-1").contains("hold"));
+        assert!(error("seed=3").contains("--seed"));
+        assert!(error("tau").contains("KEY=VALUE"));
+        assert!(error("critic_hidden=30").contains("multiple of heads"));
+    }
 }

@@ -499,6 +499,7 @@ pub fn retrain(
             checkpoint_every: 25,
             env: learning::env::EnvConfig::default(),
             maac: crate::madrl::default_maac(recipe.seed),
+            params: Vec::new(),
         };
         crate::madrl::train(network, &options, &mut |_, _| {}).map_err(|e| failed(&controller, &e))?;
         let policy = options.out.join("policy.safetensors");

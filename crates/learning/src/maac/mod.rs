@@ -115,6 +115,55 @@ impl Default for MaacConfig {
     }
 }
 
+impl MaacConfig {
+    /// Every hyperparameter within its meaningful range; the first one that is not, named.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        let whole = [
+            ("envs", self.envs),
+            ("batch", self.batch),
+            ("steps_per_update", self.steps_per_update),
+            ("updates_per_cycle", self.updates_per_cycle),
+            ("heads", self.heads),
+            ("actor_hidden", self.actor_hidden),
+            ("critic_hidden", self.critic_hidden),
+        ];
+        if let Some((name, _)) = whole.iter().find(|(_, v)| *v == 0) {
+            return Err(format!("{name} must be at least 1"));
+        }
+        if self.buffer < self.batch {
+            return Err(format!("buffer ({}) must hold at least one batch ({})", self.buffer, self.batch));
+        }
+        if !self.critic_hidden.is_multiple_of(self.heads) {
+            return Err(format!("critic_hidden ({}) must be a multiple of heads ({})", self.critic_hidden, self.heads));
+        }
+        let unit = [("gamma", self.gamma, false), ("tau", self.tau, true)];
+        for (name, v, open_at_zero) in unit {
+            if !(v <= 1.0 && (v > 0.0 || (!open_at_zero && v == 0.0))) {
+                return Err(format!("{name} must lie in {}0, 1], got {v}", if open_at_zero { "(" } else { "[" }));
+            }
+        }
+        let positive = [
+            ("pi_lr", self.pi_lr),
+            ("q_lr", self.q_lr),
+            ("reward_scale", self.reward_scale),
+            ("policy_clip", self.policy_clip),
+            ("critic_clip", self.critic_clip),
+        ];
+        if let Some((name, v)) = positive.iter().find(|(_, v)| !(*v > 0.0 && v.is_finite())) {
+            return Err(format!("{name} must be a positive number, got {v}"));
+        }
+        let non_negative = [
+            ("critic_weight_decay", self.critic_weight_decay),
+            ("attention_penalty", self.attention_penalty),
+            ("logit_penalty", self.logit_penalty),
+        ];
+        if let Some((name, v)) = non_negative.iter().find(|(_, v)| !(*v >= 0.0 && v.is_finite())) {
+            return Err(format!("{name} must be zero or positive, got {v}"));
+        }
+        Ok(())
+    }
+}
+
 /// Losses of one update, for the log.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Losses {

@@ -86,12 +86,7 @@ impl<T: Task> Trainer<T> {
     pub fn new(envs: Vec<T>, config: MaacConfig) -> Result<Self, TrainError> {
         let Some(first) = envs.first() else { return Err(TrainError::Setup("no environments".into())) };
         let shape = Shape { agents: first.agents(), obs_dim: first.obs_dim(), actions: first.actions() };
-        if config.batch == 0 || config.buffer < config.batch || config.steps_per_update == 0 {
-            return Err(TrainError::Setup(format!(
-                "need batch ≥ 1, buffer ≥ batch and steps_per_update ≥ 1; got batch {}, buffer {}, steps_per_update {}",
-                config.batch, config.buffer, config.steps_per_update
-            )));
-        }
+        config.check().map_err(TrainError::Setup)?;
         Ok(Trainer {
             maac: Maac::new(shape, config)?,
             buffer: Buffer::new(config.buffer, shape.agents, shape.obs_dim),
