@@ -22,6 +22,9 @@ pub struct Simulator {
     actual: Vec<f64>,
     state: HydraulicState,
     previous_flows: Vec<f64>,
+    /// Flows one step before `previous_flows`, for the extrapolated first guess; `None` until
+    /// two states of a run are known.
+    older_flows: Option<Vec<f64>>,
     saved_actual: Vec<f64>,
     saved_state: HydraulicState,
     last_stats: SolveStats,
@@ -55,6 +58,7 @@ impl Simulator {
             saved_actual: vec![1.0; network.links.len()],
             saved_state: HydraulicState::cold(&network),
             previous_flows: vec![0.0; network.links.len()],
+            older_flows: None,
             last_stats: SolveStats { iterations: 0, residual: 0.0 },
             time: 0.0,
             dt,
@@ -139,8 +143,21 @@ impl Simulator {
             self.actual[k] = actuator.advance(self.actual[k], self.target(k), self.dt);
         }
         self.previous_flows.copy_from_slice(&self.state.flows);
+        // First guess q ≈ 2 q(t) − q(t − dt) (linear extrapolation; a one-way link not below 0):
+        // the flows change smoothly between steps, and the guess saves about one Newton
+        // iteration against starting from q(t).
+        if let Some(older) = &self.older_flows {
+            for (k, link) in self.network.links.iter().enumerate() {
+                let guess = 2.0 * self.previous_flows[k] - older[k];
+                self.state.flows[k] = if link.one_way { guess.max(0.0) } else { guess };
+            }
+        }
         match self.solver.solve_step(&self.network, &self.actual, self.dt, &self.previous_flows, &mut self.state) {
             Ok(stats) => {
+                match &mut self.older_flows {
+                    Some(older) => older.copy_from_slice(&self.previous_flows),
+                    None => self.older_flows = Some(self.previous_flows.clone()),
+                }
                 self.steps += 1;
                 self.time = self.steps as f64 * self.dt;
                 self.last_stats = stats;
