@@ -509,11 +509,17 @@ mod tests {
     use super::*;
     use agents::CostWeights;
 
-    #[test]
-    fn a_surrogate_file_is_loaded_checked_and_named_in_errors() {
+    /// The booster station, its agents and their largest demands.
+    fn booster() -> (hydraulics::Network, Agents, Vec<f64>) {
         let net = hydraulics::booster_station();
         let agents = Agents::from_network(&net, &CostWeights::default());
         let max = vec![0.8; agents.len()];
+        (net, agents, max)
+    }
+
+    #[test]
+    fn a_surrogate_file_is_loaded_checked_and_named_in_errors() {
+        let (net, agents, max) = booster();
         let ctx = DesignContext { network: &net, agents: &agents, max_demands: &max };
         let dir = std::env::temp_dir().join(format!("fluidmas-registry-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -534,9 +540,7 @@ mod tests {
 
     #[test]
     fn the_optimal_benchmark_takes_a_grid_of_levels() {
-        let net = hydraulics::booster_station();
-        let agents = Agents::from_network(&net, &CostWeights::default());
-        let max = vec![0.8; agents.len()];
+        let (net, agents, max) = booster();
         let ctx = DesignContext { network: &net, agents: &agents, max_demands: &max };
         let levels = |m: f64| build_with("optimal", &[("levels".to_string(), m)], &[], &ctx);
         let c = levels(10.0).expect("10 levels");

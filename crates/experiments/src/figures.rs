@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use crate::plot::{BarPanel, Chart, Curve, Panel, Series, Style, draw_bars, draw_chart, draw_timeseries};
 use crate::reproduce::{
-    CONVENTIONAL, DMPC, NEW_APPROACHES, OPTIMAL, Outcome, Plan, ReproduceError, conventional_label,
+    CONVENTIONAL, DMPC, NEW_APPROACHES, OPTIMAL, Outcome, Plan, ReproduceError, conventional_label, optimal_grid,
 };
 use crate::results::{ControllerRow, MPC, Results};
 use crate::runner::Record;
@@ -127,6 +127,7 @@ fn caption(id: &str, r: &Results) -> String {
 
 fn costs(r: &Results) -> Result<Drawing, String> {
     let mut labels: Vec<String> = NEW_APPROACHES.iter().chain(&[OPTIMAL]).map(|s| s.to_string()).collect();
+    labels.push(optimal_grid().0);
     if let Some(&s) = r.study.safety_factors.first() {
         labels.extend(CONVENTIONAL.iter().map(|c| conventional_label(c, s)));
     }

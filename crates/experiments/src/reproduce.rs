@@ -34,6 +34,12 @@ pub const CONVENTIONAL: [&str; 2] = ["constant-pressure", "proportional-pressure
 pub const CENTRAL: [&str; 2] = ["mpc", "optimal"];
 /// The exact per-step optimum: the second normalisation of Fig. 6.
 pub const OPTIMAL: &str = "optimal";
+/// The optimum on the MADRL agents' grid of M action levels (`optimal` with `levels = M`): the
+/// floor of any discrete policy, which MADRL is measured against beside MPC.
+pub fn optimal_grid() -> (String, f64) {
+    let m = learning::env::EnvConfig::default().levels;
+    (format!("{OPTIMAL} levels={m}"), m as f64)
+}
 /// The controller of the communication-round sweep, and its parameter.
 pub const DMPC: (&str, &str) = ("dmpc", "rounds");
 /// The market and its bidding-round parameter (the paper found it has no influence).
@@ -203,6 +209,8 @@ impl Plan {
         for name in NEW_APPROACHES.iter().chain(&[OPTIMAL]) {
             day_entry(&mut plan, name.to_string(), day(name, &[]));
         }
+        let (grid, levels) = optimal_grid();
+        day_entry(&mut plan, grid, day(OPTIMAL, &[("levels", levels)]));
         for name in STARTUP {
             let spec = RunSpec { profile: Profile::Startup, ..day(name, &[]) };
             let k = plan.add(spec, format!("runs/startup/{name}"));
@@ -580,7 +588,7 @@ mod tests {
         assert_eq!(*undisrupted, market);
         assert_eq!(plan.bidding_rounds[0], (1, market));
         assert_eq!(failures.len(), 10);
-        assert_eq!(plan.day.len(), 1 + 12 + 6);
+        assert_eq!(plan.day.len(), 1 + 12 + 6 + 1);
         let folders: Vec<&String> = plan.runs.iter().map(|(_, f)| f).collect();
         assert!(folders.contains(&&"runs/day/constant-pressure_S1.2".to_string()), "{folders:?}");
     }
