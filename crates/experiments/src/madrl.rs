@@ -44,7 +44,7 @@ pub fn default_maac(seed: u64) -> MaacConfig {
         envs: 12,
         batch: 128,
         steps_per_update: 12,
-        updates_per_cycle: 1,
+        updates_per_cycle: 3,
         actor_hidden: 64,
         critic_hidden: 64,
         tau: 0.01,
