@@ -14,6 +14,9 @@
 //! gradient method where the exact model has flat parts — a pump too slow to lift gives no
 //! gradient at all) is one more start of the exact search; the result is still the exact model's.
 //!
+//! The patterns are searched in parallel (rayon), each on its own copy of the model,
+//! warm-started from its own last solution: the results do not depend on the thread count.
+//!
 //! With M action levels (`levels = M`, the MADRL agents' discrete action set, paper Eq. 8) the
 //! benchmark is the best command on that grid instead: the continuous optimum rounded to the
 //! nearest levels, then improved one agent at a time (each agent takes the level that lowers the
@@ -22,6 +25,7 @@
 
 use agents::{Action, AgentKind, Agents, pump_cost, valve_cost};
 use hydraulics::{HydraulicState, LinkKind, Network, Solver};
+use rayon::prelude::*;
 
 use learning::env::actions::ActionLevels;
 
@@ -31,6 +35,23 @@ use crate::{ControlInput, ControlOutput, Controller};
 
 /// The optimal benchmark controller.
 pub struct Optimal {
+    /// One search per pump on/off pattern (pattern k: pump b off where bit b of k is set), each
+    /// with its own exact model warm-started from its own last solution, so that the patterns
+    /// run in parallel and give the same results on any number of threads.
+    searches: Vec<Search>,
+    kinds: Vec<AgentKind>,
+    bounds: Vec<(f64, f64)>,
+    /// The best command vector found last period (warm start).
+    last: Vec<f64>,
+    /// Evaluations of the last period.
+    pub evaluations: usize,
+    /// The discrete action set the optimum is restricted to, if any.
+    levels: Option<ActionLevels>,
+}
+
+/// What the search of one pump pattern needs: the exact steady-state model with its solver and
+/// warm start, and the surrogate guide.
+struct Search {
     network: Network,
     agents: Agents,
     solver: Solver,
@@ -42,14 +63,11 @@ pub struct Optimal {
     power_min: Vec<f64>,
     power_max: Vec<f64>,
     bounds: Vec<(f64, f64)>,
-    /// The best command vector found last period (warm start), and its pump pattern.
-    last: Vec<f64>,
-    /// Evaluations of the last period.
-    pub evaluations: usize,
+    /// The pumps this search holds off.
+    off: Vec<bool>,
+    evaluations: usize,
     /// The surrogate's one-step objective (no rate limit), for starts.
     guide: Option<(PlanObjective, Nlp)>,
-    /// The discrete action set the optimum is restricted to, if any.
-    levels: Option<ActionLevels>,
 }
 
 const MAX_ITERATIONS: usize = 40;
@@ -73,37 +91,38 @@ fn halton(mut k: usize, base: usize) -> f64 {
 }
 const FD_STEP: f64 = 1e-5;
 
+/// The box of each agent's command: [n_min, n_max] for a running pump, [0, 1] for a valve.
+fn command_bounds(network: &Network, agents: &Agents) -> Vec<(f64, f64)> {
+    agents
+        .list
+        .iter()
+        .map(|a| match &network.links[a.link].kind {
+            LinkKind::Pump(p) => (p.speed_min.max(1e-3), p.speed_max),
+            _ => (0.0, 1.0),
+        })
+        .collect()
+}
+
 impl Optimal {
     /// The benchmark; `surrogate`, if given, adds its optimum to the starts.
     pub fn new(network: &Network, agents: &Agents, surrogate: Option<learning::Surrogate>) -> Self {
-        let bounds = agents
-            .list
-            .iter()
-            .map(|a| match &network.links[a.link].kind {
-                LinkKind::Pump(p) => (p.speed_min.max(1e-3), p.speed_max),
-                _ => (0.0, 1.0),
+        let kinds: Vec<AgentKind> = agents.list.iter().map(|a| a.kind).collect();
+        let pumps: Vec<usize> = (0..kinds.len()).filter(|&i| kinds[i] == AgentKind::Pump).collect();
+        let searches = (0..1usize << pumps.len())
+            .map(|pattern| {
+                let mut off = vec![false; kinds.len()];
+                for (b, &i) in pumps.iter().enumerate() {
+                    off[i] = pattern & (1 << b) != 0;
+                }
+                Search::new(network, agents, surrogate.clone(), off)
             })
             .collect();
-        let mut solver = Solver::new(network);
-        let settings = network.initial_settings();
-        let mut state = HydraulicState::cold(network);
-        let _ = solver.solve_steady(network, &settings, &mut state);
         Optimal {
-            network: network.clone(),
-            agents: agents.clone(),
-            solver,
-            state,
-            settings,
-            links: agents.list.iter().map(|a| a.link).collect(),
-            kinds: agents.list.iter().map(|a| a.kind).collect(),
-            weights: agents.list.iter().map(|a| a.weight).collect(),
-            power_min: agents.list.iter().map(|a| a.power_min).collect(),
-            power_max: agents.list.iter().map(|a| a.power_max).collect(),
-            bounds,
+            searches,
+            bounds: command_bounds(network, agents),
             last: agents.list.iter().map(|a| if a.kind == AgentKind::Pump { 0.7 } else { 0.5 }).collect(),
+            kinds,
             evaluations: 0,
-            guide: surrogate
-                .map(|s| (PlanObjective::new(s, network, agents, 1), Nlp::new(NlpSolver::Panoc, agents.len(), 200))),
             levels: None,
         }
     }
@@ -114,8 +133,84 @@ impl Optimal {
         self
     }
 
-    /// The best grid command near the continuous optimum `u`: the nearest levels,
-    /// then single-agent level changes while any lowers the exact cost.
+    /// The global cost of commands `u` (one per agent; a pump at 0 is off) for `demands`, from
+    /// the exact steady state; infinite where the solver fails.
+    pub fn global_cost(&mut self, u: &[f64], demands: &[f64]) -> f64 {
+        self.searches[0].global_cost(u, demands)
+    }
+}
+
+impl Search {
+    fn new(network: &Network, agents: &Agents, surrogate: Option<learning::Surrogate>, off: Vec<bool>) -> Self {
+        let mut solver = Solver::new(network);
+        let settings = network.initial_settings();
+        let mut state = HydraulicState::cold(network);
+        let _ = solver.solve_steady(network, &settings, &mut state);
+        Search {
+            network: network.clone(),
+            agents: agents.clone(),
+            solver,
+            state,
+            settings,
+            links: agents.list.iter().map(|a| a.link).collect(),
+            kinds: agents.list.iter().map(|a| a.kind).collect(),
+            weights: agents.list.iter().map(|a| a.weight).collect(),
+            power_min: agents.list.iter().map(|a| a.power_min).collect(),
+            power_max: agents.list.iter().map(|a| a.power_max).collect(),
+            bounds: command_bounds(network, agents),
+            off,
+            evaluations: 0,
+            guide: surrogate
+                .map(|s| (PlanObjective::new(s, network, agents, 1), Nlp::new(NlpSolver::Panoc, agents.len(), 200))),
+        }
+    }
+
+    /// The best command vector of this pattern for `demands`, and its cost. Starts: last
+    /// period's optimum `last`, full speed with open valves, and a fixed set of quasi-random
+    /// points (Halton); the local search runs from the best two of them and from the
+    /// surrogate's optimum, since the landscape has flat parts (a pump too slow to lift gives no
+    /// gradient at all).
+    fn best(&mut self, last: &[f64], demands: &[f64]) -> (Vec<f64>, f64) {
+        self.evaluations = 0;
+        let n = self.kinds.len();
+        let mut starts: Vec<Vec<f64>> = vec![last.to_vec(), self.bounds.iter().map(|b| b.1).collect()];
+        for k in 1..=SAMPLES {
+            starts.push(
+                (0..n)
+                    .map(|i| {
+                        self.bounds[i].0 + halton(k, PRIMES[i % PRIMES.len()]) * (self.bounds[i].1 - self.bounds[i].0)
+                    })
+                    .collect(),
+            );
+        }
+        let mut scored: Vec<(f64, Vec<f64>)> = starts
+            .into_iter()
+            .map(|mut u| {
+                for (x, &off) in u.iter_mut().zip(&self.off) {
+                    if off {
+                        *x = 0.0;
+                    }
+                }
+                (self.global_cost(&u, demands), u)
+            })
+            .collect();
+        scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+        scored.truncate(LOCAL_SEARCHES);
+        if let Some(u) = self.guided_start(demands) {
+            scored.push((0.0, u));
+        }
+        let mut best = (Vec::new(), f64::INFINITY);
+        for (_, start) in scored {
+            let (u, c) = self.minimise(start, demands);
+            if best.0.is_empty() || c < best.1 {
+                best = (u, c);
+            }
+        }
+        best
+    }
+
+    /// The best grid command near the continuous optimum `u`: the nearest levels, then
+    /// single-agent level changes while any lowers the exact cost.
     fn snap(&mut self, levels: &ActionLevels, u: &[f64], demands: &[f64]) -> (Vec<f64>, f64) {
         let mut grid: Vec<f64> = u.iter().enumerate().map(|(i, &x)| levels.command(i, levels.nearest(i, x))).collect();
         let mut cost = self.global_cost(&grid, demands);
@@ -146,8 +241,9 @@ impl Optimal {
     /// corrected for the surrogate's error as offset-free MPC does: the offset d = y − g(u) of
     /// the exact steady state at the optimum is added to the model and the optimum sought again
     /// ([`GUIDE_ITERATIONS`] times).
-    fn guided_start(&mut self, off: &[bool], demands: &[f64]) -> Option<Vec<f64>> {
+    fn guided_start(&mut self, demands: &[f64]) -> Option<Vec<f64>> {
         let (objective, nlp) = self.guide.as_mut()?;
+        let off = &self.off;
         let n = off.len();
         let on: Vec<bool> = off.iter().map(|o| !o).collect();
         // From mid-range commands with a full-range "rate limit": one step reaches anything.
@@ -185,7 +281,7 @@ impl Optimal {
 
     /// The global cost of commands `u` (one per agent; a pump at 0 is off) for `demands`, from
     /// the exact steady state; infinite where the solver fails.
-    pub fn global_cost(&mut self, u: &[f64], demands: &[f64]) -> f64 {
+    fn global_cost(&mut self, u: &[f64], demands: &[f64]) -> f64 {
         let mut r = vec![0.0; u.len()];
         if self.residuals(u, demands, &mut r) { r.iter().map(|x| x * x).sum() } else { f64::INFINITY }
     }
@@ -213,8 +309,9 @@ impl Optimal {
         true
     }
 
-    /// Projected Levenberg–Marquardt from `u` with the pumps of `off` held at 0.
-    fn minimise(&mut self, mut u: Vec<f64>, off: &[bool], demands: &[f64]) -> (Vec<f64>, f64) {
+    /// Projected Levenberg–Marquardt from `u` with the pumps of this pattern held at 0.
+    fn minimise(&mut self, mut u: Vec<f64>, demands: &[f64]) -> (Vec<f64>, f64) {
+        let off = self.off.clone();
         let n = u.len();
         let free: Vec<usize> = (0..n).filter(|&i| !off[i]).collect();
         for i in 0..n {
@@ -323,55 +420,21 @@ impl Controller for Optimal {
     }
 
     fn control(&mut self, input: &ControlInput, _bus: &mut dyn agents::Transport) -> ControlOutput {
-        self.evaluations = 0;
-        let pumps: Vec<usize> = (0..self.kinds.len()).filter(|&i| self.kinds[i] == AgentKind::Pump).collect();
-        let mut best: Option<(Vec<f64>, f64)> = None;
-        for pattern in 0..(1usize << pumps.len()) {
-            let mut off = vec![false; self.kinds.len()];
-            for (b, &i) in pumps.iter().enumerate() {
-                off[i] = pattern & (1 << b) != 0;
-            }
-            // Starts: last period's optimum, full speed with open valves, and a fixed set of
-            // quasi-random points (Halton); the local search runs from the best two of them, since
-            // the landscape has flat parts (a pump too slow to lift gives no gradient at all).
-            let n = self.kinds.len();
-            let mut starts: Vec<Vec<f64>> = vec![self.last.clone(), self.bounds.iter().map(|b| b.1).collect()];
-            for k in 1..=SAMPLES {
-                starts.push(
-                    (0..n)
-                        .map(|i| {
-                            self.bounds[i].0
-                                + halton(k, PRIMES[i % PRIMES.len()]) * (self.bounds[i].1 - self.bounds[i].0)
-                        })
-                        .collect(),
-                );
-            }
-            let mut scored: Vec<(f64, Vec<f64>)> = starts
-                .into_iter()
-                .map(|mut u| {
-                    for i in 0..n {
-                        if off[i] {
-                            u[i] = 0.0;
-                        }
-                    }
-                    (self.global_cost(&u, input.demands), u)
-                })
-                .collect();
-            scored.sort_by(|a, b| a.0.total_cmp(&b.0));
-            scored.truncate(LOCAL_SEARCHES);
-            if let Some(u) = self.guided_start(&off, input.demands) {
-                scored.push((0.0, u));
-            }
-            for (_, start) in scored {
-                let (u, c) = self.minimise(start, &off, input.demands);
-                if best.as_ref().is_none_or(|b| c < b.1) {
-                    best = Some((u, c));
-                }
-            }
-        }
-        if let (Some(levels), Some((u, _))) = (self.levels.take(), &best) {
-            best = Some(self.snap(&levels, u, input.demands));
-            self.levels = Some(levels);
+        let last = &self.last;
+        let found: Vec<(Vec<f64>, f64)> =
+            self.searches.par_iter_mut().map(|search| search.best(last, input.demands)).collect();
+        self.evaluations = self.searches.iter().map(|s| s.evaluations).sum();
+        // The cheapest pattern; on a tie the first, as a sequential search would keep it.
+        let mut best = found.into_iter().fold(None, |best: Option<(Vec<f64>, f64)>, (u, c)| match best {
+            Some(b) if b.1 <= c => Some(b),
+            _ if u.is_empty() => best,
+            _ => Some((u, c)),
+        });
+        if let (Some(levels), Some((u, _))) = (&self.levels, &best) {
+            let search = &mut self.searches[0];
+            let before = search.evaluations;
+            best = Some(search.snap(levels, u, input.demands));
+            self.evaluations += search.evaluations - before;
         }
         let actions = match best {
             Some((u, c)) if c.is_finite() => {
