@@ -14,18 +14,18 @@
 //! gradient method where the exact model has flat parts — a pump too slow to lift gives no
 //! gradient at all) is one more start of the exact search; the result is still the exact model's.
 //!
-//! The patterns are searched in parallel (rayon), each on its own copy of the model,
-//! warm-started from its own last solution: the results do not depend on the thread count.
+//! Each pattern is searched on its own copy of the model, warm-started from its own last
+//! solution (not from whatever the pattern before it left), so the patterns are independent:
+//! they could run in parallel, but on this project's two vCPUs that gained nothing (docs/mpc.md).
 //!
 //! With M action levels (`levels = M`, the MADRL agents' discrete action set, paper Eq. 8) the
-//! benchmark is the best command on that grid instead: the continuous optimum rounded to the
-//! nearest levels, then improved one agent at a time (each agent takes the level that lowers the
+//! benchmark is the best command on that grid instead: each pattern's continuous optimum rounded
+//! to the nearest levels, then improved one agent at a time (each agent takes the level that lowers the
 //! exact cost most, until no single change does) — a local optimum of the grid, the floor a
 //! discrete policy is measured against.
 
 use agents::{Action, AgentKind, Agents, pump_cost, valve_cost};
 use hydraulics::{HydraulicState, LinkKind, Network, Solver};
-use rayon::prelude::*;
 
 use learning::env::actions::ActionLevels;
 
@@ -36,8 +36,7 @@ use crate::{ControlInput, ControlOutput, Controller};
 /// The optimal benchmark controller.
 pub struct Optimal {
     /// One search per pump on/off pattern (pattern k: pump b off where bit b of k is set), each
-    /// with its own exact model warm-started from its own last solution, so that the patterns
-    /// run in parallel and give the same results on any number of threads.
+    /// with its own exact model warm-started from its own last solution.
     searches: Vec<Search>,
     kinds: Vec<AgentKind>,
     bounds: Vec<(f64, f64)>,
@@ -420,22 +419,27 @@ impl Controller for Optimal {
     }
 
     fn control(&mut self, input: &ControlInput, _bus: &mut dyn agents::Transport) -> ControlOutput {
-        let last = &self.last;
-        let found: Vec<(Vec<f64>, f64)> =
-            self.searches.par_iter_mut().map(|search| search.best(last, input.demands)).collect();
+        let (last, levels) = (&self.last, &self.levels);
+        // Each pattern's optimum, and on a grid the best grid point near each of them (a local
+        // search on the grid, so more than one start).
+        let found: Vec<(Vec<f64>, f64)> = self
+            .searches
+            .iter_mut()
+            .map(|search| {
+                let (u, c) = search.best(last, input.demands);
+                match levels {
+                    Some(levels) if c.is_finite() => search.snap(levels, &u, input.demands),
+                    _ => (u, c),
+                }
+            })
+            .collect();
         self.evaluations = self.searches.iter().map(|s| s.evaluations).sum();
         // The cheapest pattern; on a tie the first, as a sequential search would keep it.
-        let mut best = found.into_iter().fold(None, |best: Option<(Vec<f64>, f64)>, (u, c)| match best {
+        let best = found.into_iter().fold(None, |best: Option<(Vec<f64>, f64)>, (u, c)| match best {
             Some(b) if b.1 <= c => Some(b),
             _ if u.is_empty() => best,
             _ => Some((u, c)),
         });
-        if let (Some(levels), Some((u, _))) = (&self.levels, &best) {
-            let search = &mut self.searches[0];
-            let before = search.evaluations;
-            best = Some(search.snap(levels, u, input.demands));
-            self.evaluations += search.evaluations - before;
-        }
         let actions = match best {
             Some((u, c)) if c.is_finite() => {
                 self.last = u.iter().enumerate().map(|(i, &x)| if x == 0.0 { self.bounds[i].0 } else { x }).collect();

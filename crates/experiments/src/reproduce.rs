@@ -74,14 +74,14 @@ pub struct Retrain {
 }
 
 impl Retrain {
-    /// The recipes of the shipped models (docs/mpc.md, docs/madrl.md): about 6 + 5 + 10 minutes
-    /// on 2 cores.
+    /// The recipes of the shipped models (docs/mpc.md, docs/madrl.md): about 6 minutes for the
+    /// surrogate and 15–30 for each policy on 2 cores.
     pub fn shipped() -> Self {
         Retrain {
             surrogate_samples: 150_000,
             surrogate_epochs: 150,
             partial_episodes: 6_000,
-            central_episodes: 10_000,
+            central_episodes: 6_000,
             seed: 1,
         }
     }
