@@ -208,3 +208,24 @@ fn sweep_dmpc_rounds_writes_sweep_csv() {
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("5..2"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn train_madrl_takes_hyperparameters_and_resumes_with_them() {
+    let dir = std::env::temp_dir().join(format!("fluidmas-cli-train-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let base = ["train", "madrl", "--observation", "partial", "--seed", "1", "--network", NET, "--out", d];
+    let first = fluidmas(&[&base[..], &["--episodes", "24", "--param", "levels=5", "--param", "batch=32"]].concat());
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    assert_eq!(std::fs::read_to_string(dir.join("params.txt")).unwrap(), "levels=5\nbatch=32\n");
+    // The checkpoint's networks have 5 actions: resuming must take the levels from params.txt.
+    let resumed = fluidmas(&[&base[..], &["--episodes", "36", "--resume"]].concat());
+    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("training.json")).unwrap()).unwrap();
+    assert_eq!((summary["levels"].as_u64(), summary["episodes"].as_u64()), (Some(5), Some(36)));
+    assert_eq!(summary["maac"]["batch"].as_u64(), Some(32));
+    let bad = fluidmas(&[&base[..], &["--episodes", "12", "--param", "bogus=1"]].concat());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("bogus") && err.contains("reward_scale"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
