@@ -38,8 +38,6 @@ pub struct Optimal {
     /// One search per pump on/off pattern (pattern k: pump b off where bit b of k is set), each
     /// with its own exact model warm-started from its own last solution.
     searches: Vec<Search>,
-    kinds: Vec<AgentKind>,
-    bounds: Vec<(f64, f64)>,
     /// The best command vector found last period (warm start).
     last: Vec<f64>,
     /// Evaluations of the last period.
@@ -90,16 +88,18 @@ fn halton(mut k: usize, base: usize) -> f64 {
 }
 const FD_STEP: f64 = 1e-5;
 
-/// The box of each agent's command: [n_min, n_max] for a running pump, [0, 1] for a valve.
+/// The box of each agent's command: its actuator range, with a running pump's speed above 0.
 fn command_bounds(network: &Network, agents: &Agents) -> Vec<(f64, f64)> {
-    agents
-        .list
-        .iter()
-        .map(|a| match &network.links[a.link].kind {
-            LinkKind::Pump(p) => (p.speed_min.max(1e-3), p.speed_max),
-            _ => (0.0, 1.0),
-        })
+    learning::dataset::command_ranges(network, agents)
+        .into_iter()
+        .zip(&agents.list)
+        .map(|((lo, hi), a)| if a.kind == AgentKind::Pump { (lo.max(1e-3), hi) } else { (lo, hi) })
         .collect()
+}
+
+/// The cheaper of two (commands, cost); on a tie the first, as a sequential search keeps it.
+fn cheaper(a: (Vec<f64>, f64), b: (Vec<f64>, f64)) -> (Vec<f64>, f64) {
+    if b.1 < a.1 { b } else { a }
 }
 
 impl Optimal {
@@ -118,9 +118,7 @@ impl Optimal {
             .collect();
         Optimal {
             searches,
-            bounds: command_bounds(network, agents),
             last: agents.list.iter().map(|a| if a.kind == AgentKind::Pump { 0.7 } else { 0.5 }).collect(),
-            kinds,
             evaluations: 0,
             levels: None,
         }
@@ -169,7 +167,7 @@ impl Search {
     /// points (Halton); the local search runs from the best two of them and from the
     /// surrogate's optimum, since the landscape has flat parts (a pump too slow to lift gives no
     /// gradient at all).
-    fn best(&mut self, last: &[f64], demands: &[f64]) -> (Vec<f64>, f64) {
+    fn best(&mut self, last: &[f64], demands: &[f64]) -> Option<(Vec<f64>, f64)> {
         self.evaluations = 0;
         let n = self.kinds.len();
         let mut starts: Vec<Vec<f64>> = vec![last.to_vec(), self.bounds.iter().map(|b| b.1).collect()];
@@ -198,14 +196,7 @@ impl Search {
         if let Some(u) = self.guided_start(demands) {
             scored.push((0.0, u));
         }
-        let mut best = (Vec::new(), f64::INFINITY);
-        for (_, start) in scored {
-            let (u, c) = self.minimise(start, demands);
-            if best.0.is_empty() || c < best.1 {
-                best = (u, c);
-            }
-        }
-        best
+        scored.into_iter().map(|(_, start)| self.minimise(start, demands)).reduce(cheaper)
     }
 
     /// The best grid command near the continuous optimum `u`: the nearest levels, then
@@ -425,27 +416,22 @@ impl Controller for Optimal {
         let found: Vec<(Vec<f64>, f64)> = self
             .searches
             .iter_mut()
-            .map(|search| {
-                let (u, c) = search.best(last, input.demands);
-                match levels {
+            .filter_map(|search| {
+                let (u, c) = search.best(last, input.demands)?;
+                Some(match levels {
                     Some(levels) if c.is_finite() => search.snap(levels, &u, input.demands),
                     _ => (u, c),
-                }
+                })
             })
             .collect();
         self.evaluations = self.searches.iter().map(|s| s.evaluations).sum();
-        // The cheapest pattern; on a tie the first, as a sequential search would keep it.
-        let best = found.into_iter().fold(None, |best: Option<(Vec<f64>, f64)>, (u, c)| match best {
-            Some(b) if b.1 <= c => Some(b),
-            _ if u.is_empty() => best,
-            _ => Some((u, c)),
-        });
-        let actions = match best {
+        let bounds = &self.searches[0].bounds;
+        let actions = match found.into_iter().reduce(cheaper) {
             Some((u, c)) if c.is_finite() => {
-                self.last = u.iter().enumerate().map(|(i, &x)| if x == 0.0 { self.bounds[i].0 } else { x }).collect();
+                self.last = u.iter().zip(bounds).map(|(&x, b)| if x == 0.0 { b.0 } else { x }).collect();
                 u.into_iter().map(Action::Direct).collect()
             }
-            _ => vec![Action::Hold; self.kinds.len()],
+            _ => vec![Action::Hold; self.last.len()],
         };
         ControlOutput { actions }
     }

@@ -78,48 +78,46 @@ pub fn apply_params(env: &mut EnvConfig, maac: &mut MaacConfig, params: &[String
         let fail = |message: String| MadrlError::Param { param: param.clone(), message };
         let (key, text) = param.split_once('=').ok_or_else(|| fail("expected KEY=VALUE".into()))?;
         let (key, text) = (key.trim(), text.trim());
-        let number = || text.parse::<f64>().ok().filter(|x| x.is_finite() && *x > 0.0);
-        match key {
-            "levels" => {
-                env.levels = text.parse().map_err(|_| fail("levels must be a whole number ≥ 2".into()))?;
-                continue;
-            }
-            "episode" | "hold" | "max_demand" => {
-                let x = number().ok_or_else(|| fail(format!("{key} must be a positive number")))?;
-                match key {
-                    "episode" => env.episode = x,
-                    "hold" => env.hold = x,
-                    _ => env.max_demand = x,
-                }
-                continue;
-            }
-            _ => {}
-        }
-        if key == "seed" {
-            return Err(fail("the seed is set with --seed".into()));
-        }
-        let mut fields = serde_json::to_value(*maac).map_err(|e| fail(e.to_string()))?;
-        let map = fields.as_object_mut().ok_or_else(|| fail("hyperparameters are not a table".into()))?;
-        if !map.contains_key(key) {
-            let mut names: Vec<&str> = map.keys().map(String::as_str).filter(|k| *k != "seed").collect();
-            names.extend(["levels", "episode", "hold", "max_demand"]);
-            return Err(fail(format!("unknown hyperparameter '{key}'; known: {}", names.join(", "))));
-        }
-        let Some(slot) = map.get_mut(key) else { continue };
-        *slot = if slot.is_u64() {
-            serde_json::Value::from(text.parse::<u64>().map_err(|_| fail(format!("{key} must be a whole number")))?)
-        } else {
-            let x: f64 = text.parse().map_err(|_| fail(format!("{key} must be a number")))?;
-            if !x.is_finite() {
-                return Err(fail(format!("{key} must be finite")));
-            }
-            serde_json::Value::from(x)
+        let positive = || {
+            text.parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite() && *x > 0.0)
+                .ok_or_else(|| fail(format!("{key} must be a positive number")))
         };
-        *maac = serde_json::from_value(fields).map_err(|e| fail(e.to_string()))?;
-        maac.check().map_err(fail)?;
+        match key {
+            "levels" => env.levels = text.parse().map_err(|_| fail("levels must be a whole number ≥ 2".into()))?,
+            "episode" => env.episode = positive()?,
+            "hold" => env.hold = positive()?,
+            "max_demand" => env.max_demand = positive()?,
+            "seed" => return Err(fail("the seed is set with --seed".into())),
+            _ => {
+                let mut fields = serde_json::to_value(*maac).map_err(|e| fail(e.to_string()))?;
+                let map = fields.as_object_mut().ok_or_else(|| fail("hyperparameters are not a table".into()))?;
+                let Some(slot) = map.get_mut(key) else {
+                    let mut names: Vec<&str> = map.keys().map(String::as_str).filter(|k| *k != "seed").collect();
+                    names.extend(ENV_PARAMS);
+                    return Err(fail(format!("unknown hyperparameter '{key}'; known: {}", names.join(", "))));
+                };
+                *slot = if slot.is_u64() {
+                    let whole = text.parse::<u64>().map_err(|_| fail(format!("{key} must be a whole number")))?;
+                    serde_json::Value::from(whole)
+                } else {
+                    let x: f64 = text.parse().map_err(|_| fail(format!("{key} must be a number")))?;
+                    if !x.is_finite() {
+                        return Err(fail(format!("{key} must be finite")));
+                    }
+                    serde_json::Value::from(x)
+                };
+                *maac = serde_json::from_value(fields).map_err(|e| fail(e.to_string()))?;
+                maac.check().map_err(fail)?;
+            }
+        }
     }
     Ok(())
 }
+
+/// The environment's settings that `--param` takes besides the fields of [`MaacConfig`].
+const ENV_PARAMS: [&str; 4] = ["levels", "episode", "hold", "max_demand"];
 
 /// The record of a training run (`training.json`).
 #[derive(Debug, Clone, Serialize)]
