@@ -8,7 +8,8 @@
 //!   that both are the column-by-column product [`accumulate_rows`] — one broadcast and a few
 //!   vector multiply-adds per input, no horizontal sums;
 //! - rows are padded to a multiple of eight entries, so that the 7-wide input and output layers
-//!   vectorise as well as the 64-wide hidden ones;
+//!   vectorise as well as the 64-wide hidden ones, and every matrix starts on a cache line
+//!   ([`Aligned`]), so that no vector load of a row spans two lines;
 //! - an affine scaling of the inputs and outputs (the surrogate's standardisation) is folded into
 //!   the first and last layers;
 //! - the sigmoid is the vectorisable one of [`crate::kernels`].
@@ -23,15 +24,59 @@ fn padded(n: usize) -> usize {
     n.div_ceil(LANES) * LANES
 }
 
+/// Numbers that start on a 64-byte boundary (a cache line, one AVX-512 register). A vector load
+/// that spans two lines costs two: the 64 × 64 layer product took 30 % longer from a buffer
+/// that `Vec` happened to place 32 bytes off a line (`cargo bench -p learning --bench
+/// surrogate`). The data sit at the first aligned entry of a slightly longer `Vec`; a clone
+/// re-aligns in its own buffer.
+#[derive(Debug)]
+struct Aligned {
+    buffer: Vec<f64>,
+    len: usize,
+}
+
+impl Aligned {
+    fn new(data: &[f64]) -> Self {
+        let mut buffer = vec![0.0; data.len() + LANES];
+        let start = Self::start_of(&buffer);
+        buffer[start..start + data.len()].copy_from_slice(data);
+        Aligned { buffer, len: data.len() }
+    }
+
+    /// The first entry of `buffer` on a 64-byte boundary (0 where there is none, which is only
+    /// slower).
+    fn start_of(buffer: &[f64]) -> usize {
+        let offset = buffer.as_ptr().align_offset(64);
+        if offset < LANES { offset } else { 0 }
+    }
+
+    fn as_slice(&self) -> &[f64] {
+        let start = Self::start_of(&self.buffer);
+        &self.buffer[start..start + self.len]
+    }
+}
+
+impl Clone for Aligned {
+    fn clone(&self) -> Self {
+        Aligned::new(self.as_slice())
+    }
+}
+
+impl PartialEq for Aligned {
+    fn eq(&self, other: &Self) -> bool {
+        self.as_slice() == other.as_slice()
+    }
+}
+
 /// One layer: z = W x + b, with W of n_out rows and n_in columns.
 #[derive(Debug, Clone, PartialEq)]
 struct Layer {
     n_in: usize,
     n_out: usize,
     /// Wᵀ: n_in rows, padded(n_out) apart.
-    forward: Vec<f64>,
+    forward: Aligned,
     /// W: n_out rows, padded(n_in) apart.
-    backward: Vec<f64>,
+    backward: Aligned,
     /// b, padded with zeros.
     bias: Vec<f64>,
 }
@@ -96,7 +141,13 @@ impl Inference {
                 }
             }
             b.resize(p_out, 0.0);
-            layers.push(Layer { n_in, n_out, forward, backward, bias: b });
+            layers.push(Layer {
+                n_in,
+                n_out,
+                forward: Aligned::new(&forward),
+                backward: Aligned::new(&backward),
+                bias: b,
+            });
         }
         Inference { layers }
     }
@@ -119,7 +170,7 @@ impl Inference {
             let (before, after) = ws.a.split_at_mut(l + 1);
             let z = &mut after[0];
             z.copy_from_slice(&layer.bias);
-            accumulate_rows(&layer.forward, z.len(), &before[l][..layer.n_in], z);
+            accumulate_rows(layer.forward.as_slice(), z.len(), &before[l][..layer.n_in], z);
             if l + 1 < count {
                 sigmoid_in_place(z);
             }
@@ -140,14 +191,14 @@ impl Inference {
             let (lower, upper) = ws.delta.split_at_mut(l);
             let below = &mut lower[l - 1];
             below.fill(0.0);
-            accumulate_rows(&layer.backward, below.len(), &upper[0][..layer.n_out], below);
+            accumulate_rows(layer.backward.as_slice(), below.len(), &upper[0][..layer.n_out], below);
             for (d, &a) in below.iter_mut().zip(&ws.a[l]) {
                 *d *= a * (1.0 - a);
             }
         }
         let first = &self.layers[0];
         ws.dx.fill(0.0);
-        accumulate_rows(&first.backward, ws.dx.len(), &ws.delta[0][..first.n_out], &mut ws.dx);
+        accumulate_rows(first.backward.as_slice(), ws.dx.len(), &ws.delta[0][..first.n_out], &mut ws.dx);
         dx.copy_from_slice(&ws.dx[..first.n_in]);
     }
 }
@@ -163,6 +214,18 @@ mod tests {
         let mlp = Mlp::new(&[3, 5, 6, 2], 3);
         let fast = Inference::new(&mlp, (&INPUT.0, &INPUT.1), (&OUTPUT.0, &OUTPUT.1));
         (mlp, fast)
+    }
+
+    #[test]
+    fn matrices_start_on_a_cache_line_and_keep_their_numbers_when_cloned() {
+        let data: Vec<f64> = (0..100).map(|k| k as f64 * 0.5).collect();
+        let a = Aligned::new(&data);
+        let b = a.clone();
+        for x in [&a, &b] {
+            assert_eq!(x.as_slice(), &data[..]);
+            assert_eq!(x.as_slice().as_ptr() as usize % 64, 0);
+        }
+        assert_eq!(a, b);
     }
 
     #[test]

@@ -92,8 +92,15 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// out += Σ_r v_r M_r, with M_r = m[r·stride .. r·stride + out.len()] the rows of a row-major
-/// matrix (v.len() rows, `stride` ≥ out.len() apart): out += Mᵀ v. Four rows at a time, so that
-/// `out` is loaded and stored once per four rows rather than once per row.
+/// matrix (v.len() rows, `stride` ≥ out.len() apart): out += Mᵀ v.
+///
+/// Four rows at a time: out_k += (v₀ M₀ₖ + v₁ M₁ₖ) + (v₂ M₂ₖ + v₃ M₃ₖ), a short chain per row
+/// block, then the rows past the last block one by one. Register-blocked: a strip of 32 (then
+/// 8, then 1) entries of `out` stays in registers while every row passes over it, so that `out`
+/// is loaded and stored once per call; the same loop updating `out` in memory once per block
+/// waited on those stores (with the aligned weights of [`crate::inference`], the surrogate's
+/// forward pass with gradient went 2.9 → 1.8 µs, docs/mpc.md). The order of the operations
+/// on each entry is the same either way, so the results did not change by a bit.
 #[multiversion(targets("x86_64+avx512f+fma", "x86_64+avx2+fma", "x86_64+avx2"))]
 pub fn accumulate_rows(m: &[f64], stride: usize, v: &[f64], out: &mut [f64]) {
     if target_cfg_f!(target_feature = "fma") {
@@ -105,23 +112,56 @@ pub fn accumulate_rows(m: &[f64], stride: usize, v: &[f64], out: &mut [f64]) {
 
 #[inline(always)]
 fn accumulate_rows_with<const FUSED: bool>(m: &[f64], stride: usize, v: &[f64], out: &mut [f64]) {
-    let n = out.len();
-    let (blocks, quads) = (m.chunks_exact(4 * stride), v.chunks_exact(4));
-    let (tail_m, tail_v) = (blocks.remainder(), quads.remainder());
-    for (block, v) in blocks.zip(quads) {
-        let (r0, r1, r2, r3) =
-            (&block[..n], &block[stride..][..n], &block[2 * stride..][..n], &block[3 * stride..][..n]);
-        for k in 0..n {
+    let mut column = 0;
+    let mut strips = out.chunks_exact_mut(32);
+    for strip in &mut strips {
+        accumulate_strip::<FUSED, 32>(m, stride, column, v, strip);
+        column += 32;
+    }
+    let mut strips = strips.into_remainder().chunks_exact_mut(8);
+    for strip in &mut strips {
+        accumulate_strip::<FUSED, 8>(m, stride, column, v, strip);
+        column += 8;
+    }
+    for strip in strips.into_remainder().chunks_exact_mut(1) {
+        accumulate_strip::<FUSED, 1>(m, stride, column, v, strip);
+        column += 1;
+    }
+}
+
+/// out[k] += Σ_r v_r m[r·stride + column + k] for the W entries k of the strip `out`, in the
+/// order of [`accumulate_rows`]. Every index into `acc` is a constant, so that it lives in
+/// registers.
+#[inline(always)]
+fn accumulate_strip<const FUSED: bool, const W: usize>(
+    m: &[f64],
+    stride: usize,
+    column: usize,
+    v: &[f64],
+    out: &mut [f64],
+) {
+    let mut acc = [0.0; W];
+    acc.copy_from_slice(&out[..W]);
+    let (blocks, rest) = v.as_chunks::<4>();
+    let mut base = column;
+    for v in blocks {
+        let (r0, r1) = (&m[base..][..W], &m[base + stride..][..W]);
+        let (r2, r3) = (&m[base + 2 * stride..][..W], &m[base + 3 * stride..][..W]);
+        for k in 0..W {
             let sum = mul_add::<FUSED>(v[0], r0[k], v[1] * r1[k]);
             let sum = mul_add::<FUSED>(v[2], r2[k], mul_add::<FUSED>(v[3], r3[k], sum));
-            out[k] += sum;
+            acc[k] += sum;
         }
+        base += 4 * stride;
     }
-    for (row, &v) in tail_m.chunks(stride).zip(tail_v) {
-        for (o, &r) in out.iter_mut().zip(&row[..n]) {
-            *o = mul_add::<FUSED>(v, r, *o);
+    for &v in rest {
+        let row = &m[base..][..W];
+        for k in 0..W {
+            acc[k] = mul_add::<FUSED>(v, row[k], acc[k]);
         }
+        base += stride;
     }
+    out[..W].copy_from_slice(&acc);
 }
 
 /// a·b + c: one fused instruction (one rounding) where the CPU has FMA — `f64::mul_add` without
@@ -168,6 +208,17 @@ mod tests {
         accumulate_rows(&m, 4, &v, &mut out);
         for (k, o) in out.iter().enumerate() {
             let expected = (k + 1) as f64 + (0..5).map(|r| v[r] * m[r * 4 + k]).sum::<f64>();
+            assert!((o - expected).abs() < 1e-12, "{k}: {o} vs {expected}");
+        }
+        // Every strip width (32, 8, 1) and rows past the last full group of partial sums: 43
+        // entries, 13 rows, 48 apart.
+        let (rows, n, stride) = (13, 43, 48);
+        let m: Vec<f64> = (0..rows * stride).map(|k| ((k * 37) % 101) as f64 / 50.0 - 1.0).collect();
+        let v: Vec<f64> = (0..rows).map(|r| 0.3 * r as f64 - 1.7).collect();
+        let mut out: Vec<f64> = (0..n).map(|k| k as f64).collect();
+        accumulate_rows(&m, stride, &v, &mut out);
+        for (k, o) in out.iter().enumerate() {
+            let expected = k as f64 + (0..rows).map(|r| v[r] * m[r * stride + k]).sum::<f64>();
             assert!((o - expected).abs() < 1e-12, "{k}: {o} vs {expected}");
         }
         let w = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
