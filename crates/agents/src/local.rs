@@ -228,11 +228,10 @@ mod tests {
 #[cfg(test)]
 mod loop_tests {
     use super::*;
-    use crate::{CostWeights, Observation};
+    use crate::Observation;
 
     fn setup() -> (Network, Agents, LocalLoops) {
-        let net = hydraulics::booster_station();
-        let agents = Agents::from_network(&net, &CostWeights::default());
+        let (net, agents) = crate::booster_station();
         let loops = LocalLoops::new(&net, &agents, LocalGains::default(), &net.initial_settings());
         (net, agents, loops)
     }

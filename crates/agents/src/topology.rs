@@ -133,18 +133,10 @@ impl Agents {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
-    use crate::CostWeights;
-
-    fn booster() -> (Network, Agents) {
-        let net = hydraulics::booster_station();
-        let agents = Agents::from_network(&net, &CostWeights::default());
-        (net, agents)
-    }
 
     #[test]
     fn the_booster_station_splits_into_the_papers_two_subsystems() {
-        let (net, agents) = booster();
+        let (net, agents) = crate::booster_station();
         let ids = |g: &Vec<usize>| g.iter().map(|&i| agents.list[i].id.as_str()).collect::<Vec<_>>();
         let groups = agents.subsystems(&net);
         assert_eq!(ids(&groups[0]), ["pump1", "valve1", "valve2", "valve3"]);
@@ -153,7 +145,7 @@ mod tests {
 
     #[test]
     fn upstream_neighbours_are_the_feeding_pumps() {
-        let (net, agents) = booster();
+        let (net, agents) = crate::booster_station();
         let up = agents.upstream_pumps(&net);
         let ids = |i: usize| up[i].iter().map(|&j| agents.list[j].id.as_str()).collect::<Vec<_>>();
         let at = |id: &str| agents.index(id).unwrap();
@@ -165,7 +157,7 @@ mod tests {
 
     #[test]
     fn neighbours_meet_through_pipes_only() {
-        let (net, agents) = booster();
+        let (net, agents) = crate::booster_station();
         let nb = agents.neighbours(&net);
         let at = |a: &str, b: &str| nb[agents.index(a).unwrap()][agents.index(b).unwrap()];
         assert!(at("pump1", "valve1") && at("valve1", "valve3") && at("pump1", "pump2") && at("pump2", "valve5"));

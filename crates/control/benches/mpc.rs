@@ -7,7 +7,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use agents::{Action, AgentKind, Agents, Bus, CostWeights, Observation};
+use agents::{Action, AgentKind, Agents, Bus, Observation};
 use control::{ControlInput, Controller, DesignContext};
 use criterion::Criterion;
 use hydraulics::{Network, Simulator};
@@ -54,8 +54,7 @@ fn build(name: &str, params: &[(&str, f64)], net: &Network, agents: &Agents) -> 
 
 /// Per-step controller times (ms) over `steps` closed-loop steps.
 fn step_times(name: &str, params: &[(&str, f64)], steps: usize) -> Vec<f64> {
-    let net = hydraulics::booster_station();
-    let agents = Agents::from_network(&net, &CostWeights::default());
+    let (net, agents) = agents::booster_station();
     let mut c = build(name, params, &net, &agents);
     let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
     let mut bus = Bus::new(&ids, c.topology(), &[], 1).expect("no disruptions");
@@ -111,8 +110,7 @@ fn main() {
     report("optimal step", step_times("optimal", &[], 60), 1.0);
 
     let mut criterion = Criterion::default().configure_from_args().sample_size(20);
-    let net = hydraulics::booster_station();
-    let agents = Agents::from_network(&net, &CostWeights::default());
+    let (net, agents) = agents::booster_station();
     let mut mpc = build("mpc", &[], &net, &agents);
     let obs = observe(&net, &agents, &[0.6, 0.5, 0.4, 0.4, 0.5, 0.5, 0.5]);
     let demands = [0.0, 0.0, 0.3, 0.3, 0.4, 0.3, 0.3];

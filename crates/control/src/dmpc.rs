@@ -374,12 +374,10 @@ fn update_own_offset(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agents::CostWeights;
 
     #[test]
     fn valves_of_the_upper_subsystem_depend_on_both_pumps() {
-        let net = hydraulics::booster_station();
-        let agents = Agents::from_network(&net, &CostWeights::default());
+        let (net, agents) = agents::booster_station();
         let chains = supply_chains(&net, &agents);
         let pumps: Vec<usize> = agents.pumps().collect();
         for (i, chain) in chains.iter().enumerate() {

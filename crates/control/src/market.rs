@@ -441,8 +441,7 @@ mod tests {
     use agents::{Bus, CostWeights, Observation};
 
     fn setup() -> (Network, Agents) {
-        let net = hydraulics::booster_station();
-        let agents = Agents::from_network(&net, &CostWeights::default());
+        let (net, agents) = agents::booster_station();
         (net, agents)
     }
 

@@ -440,12 +440,10 @@ impl Controller for Optimal {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agents::CostWeights;
 
     #[test]
     fn no_random_command_beats_the_optimum() {
-        let net = hydraulics::booster_station();
-        let agents = Agents::from_network(&net, &CostWeights::default());
+        let (net, agents) = agents::booster_station();
         let mut opt = Optimal::new(&net, &agents, learning::Surrogate::shipped(&net.name));
         let mut rng: u64 = 7;
         let mut uniform = || {
@@ -482,8 +480,7 @@ mod tests {
 
     #[test]
     fn the_grid_optimum_is_on_the_grid_and_no_single_level_change_beats_it() {
-        let net = hydraulics::booster_station();
-        let agents = Agents::from_network(&net, &CostWeights::default());
+        let (net, agents) = agents::booster_station();
         let levels = ActionLevels::new(&net, &agents, 10).unwrap();
         let mut continuous = Optimal::new(&net, &agents, None);
         let mut grid = Optimal::new(&net, &agents, None).with_levels(levels.clone());

@@ -209,7 +209,6 @@ pub fn command_violation(kind: AgentKind, range: (f64, f64), previous: f64, u: f
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agents::CostWeights;
 
     #[test]
     fn switching_a_pump_is_no_move_and_a_stopped_pump_is_in_range() {
@@ -224,8 +223,7 @@ mod tests {
 
     #[test]
     fn plan_gradient_matches_finite_differences() {
-        let net = hydraulics::booster_station();
-        let agents = Agents::from_network(&net, &CostWeights::default());
+        let (net, agents) = agents::booster_station();
         let surrogate = Surrogate::shipped(&net.name).expect("shipped surrogate");
         let mut v = PlanObjective::new(surrogate, &net, &agents, 3);
         v.start = vec![0.8, 0.6, 0.5, 0.4, 0.3, 0.6, 0.95];

@@ -507,12 +507,10 @@ pub fn build_with(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agents::CostWeights;
 
     /// The booster station, its agents and their largest demands.
     fn booster() -> (hydraulics::Network, Agents, Vec<f64>) {
-        let net = hydraulics::booster_station();
-        let agents = Agents::from_network(&net, &CostWeights::default());
+        let (net, agents) = agents::booster_station();
         let max = vec![0.8; agents.len()];
         (net, agents, max)
     }

@@ -3,18 +3,12 @@
 //! to a cost within 2 % (MPC) and 5 % (DMPC, 9 rounds) of the per-step optimum; commands never
 //! leave the actuator ranges or break the rate limit.
 
-use agents::{Action, AgentKind, Agents, Bus, CostWeights, Observation, Topology};
+use agents::{Action, AgentKind, Agents, Bus, Observation, Topology};
 use control::mpc::MpcParams;
 use control::nlp::NlpSolver;
 use control::prediction::command_violation;
 use control::{ControlInput, Controller, DesignContext};
 use hydraulics::{Network, Simulator};
-
-fn booster() -> (Network, Agents) {
-    let net = hydraulics::booster_station();
-    let agents = Agents::from_network(&net, &CostWeights::default());
-    (net, agents)
-}
 
 /// The steady observations of the plant under `commands` (one per agent).
 fn observe(net: &Network, agents: &Agents, commands: &[f64]) -> Vec<Observation> {
@@ -111,7 +105,7 @@ const COST_FLOOR: f64 = 0.0125;
 /// `share` of the cases (all: 1.0) must settle within `tolerance` of the optimum; every case must
 /// keep the ranges and the rate limit.
 fn check(name: &str, params: &[(&str, f64)], tolerance: f64, share: f64, cases: usize, steps: usize) {
-    let (net, agents) = booster();
+    let (net, agents) = agents::booster_station();
     let mut worst: f64 = 0.0;
     let mut below = 0;
     let mut within = 0;
@@ -152,7 +146,7 @@ fn slow_mpc_settles_within_2_percent_of_the_optimum_for_100_demand_vectors() {
 
 #[test]
 fn topology_of_mpc_is_central() {
-    let (net, agents) = booster();
+    let (net, agents) = agents::booster_station();
     assert_eq!(build("mpc", &[], &net, &agents).topology(), Topology::Central);
 }
 
@@ -167,7 +161,7 @@ fn slow_dmpc_with_9_rounds_settles_within_5_percent_of_the_optimum_for_100_deman
 #[test]
 #[ignore = "diagnostics"]
 fn dmpc_solver_work() {
-    let (net, agents) = booster();
+    let (net, agents) = agents::booster_station();
     let s = learning::Surrogate::shipped(&net.name).expect("shipped surrogate");
     let solver = if std::env::var("SLSQP").is_ok() { NlpSolver::Slsqp } else { NlpSolver::Panoc };
     let mut d = control::dmpc::Dmpc::new(&net, &agents, s, MpcParams { solver, ..MpcParams::default() }, 4);

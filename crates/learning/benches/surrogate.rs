@@ -5,13 +5,11 @@
 
 use std::hint::black_box;
 
-use agents::{Agents, CostWeights};
 use criterion::{Criterion, criterion_group, criterion_main};
 use learning::{Dataset, Sampling, Surrogate};
 
 fn benches(c: &mut Criterion) {
-    let net = hydraulics::booster_station();
-    let agents = Agents::from_network(&net, &CostWeights::default());
+    let (net, agents) = agents::booster_station();
     let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
     let mut ws = s.workspace();
     let u = [0.8, 0.6, 0.5, 0.3, 0.9, 0.7, 0.2];

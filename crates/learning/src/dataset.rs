@@ -173,17 +173,10 @@ impl Dataset {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agents::CostWeights;
-
-    fn booster() -> (Network, Agents) {
-        let net = hydraulics::booster_station();
-        let agents = Agents::from_network(&net, &CostWeights::default());
-        (net, agents)
-    }
 
     #[test]
     fn sampling_is_deterministic_and_within_ranges() {
-        let (net, agents) = booster();
+        let (net, agents) = agents::booster_station();
         let s = Sampling { samples: 3000, seed: 5, pump_off_probability: 0.25 };
         let a = Dataset::sample(&net, &agents, &s);
         let b = Dataset::sample(&net, &agents, &s);
@@ -206,7 +199,7 @@ mod tests {
 
     #[test]
     fn outputs_are_the_exact_steady_state() {
-        let (net, agents) = booster();
+        let (net, agents) = agents::booster_station();
         let d = Dataset::sample(&net, &agents, &Sampling { samples: 50, seed: 1, pump_off_probability: 0.2 });
         let n = d.width();
         let mut solver = Solver::new(&net);
@@ -233,7 +226,7 @@ mod tests {
 
     #[test]
     fn split_keeps_every_sample_once() {
-        let (net, agents) = booster();
+        let (net, agents) = agents::booster_station();
         let d = Dataset::sample(&net, &agents, &Sampling { samples: 101, seed: 2, pump_off_probability: 0.2 });
         let (t, v) = d.split(0.8);
         assert_eq!((t.len(), v.len()), (81, 20));

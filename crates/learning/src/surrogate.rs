@@ -239,15 +239,9 @@ mod tests {
     use super::*;
     use agents::CostWeights;
 
-    fn booster() -> (Network, Agents) {
-        let net = hydraulics::booster_station();
-        let agents = Agents::from_network(&net, &CostWeights::default());
-        (net, agents)
-    }
-
     #[test]
     fn input_gradient_of_the_scaled_model_matches_finite_differences() {
-        let (net, agents) = booster();
+        let (net, agents) = agents::booster_station();
         let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
         let mut ws = s.workspace();
         let u = [0.8, 0.6, 0.5, 0.3, 0.9, 0.7, 0.2];
@@ -271,7 +265,7 @@ mod tests {
 
     #[test]
     fn shipped_surrogate_has_r2_of_at_least_0_995_on_every_held_out_output() {
-        let (net, agents) = booster();
+        let (net, agents) = agents::booster_station();
         let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
         let validation = s.validation_set(&net, &agents);
         assert_eq!(validation.len(), s.sampling.samples / 5);
@@ -284,7 +278,7 @@ mod tests {
 
     #[test]
     fn bad_files_are_typed_errors() {
-        let (net, _) = booster();
+        let (net, _) = agents::booster_station();
         let e = Surrogate::from_json("{\"network\": 3}", "x.json").unwrap_err();
         assert!(e.to_string().starts_with("x.json: not a valid surrogate file"), "{e}");
         let mut s = Surrogate::shipped(&net.name).expect("shipped surrogate");
@@ -301,7 +295,7 @@ mod tests {
 
     #[test]
     fn a_small_fit_reaches_a_useful_r2() {
-        let (net, agents) = booster();
+        let (net, agents) = agents::booster_station();
         let sampling = Sampling { samples: 4000, seed: 3, pump_off_probability: 0.2 };
         let options = TrainOptions { hidden: vec![24, 24], epochs: 40, batch: 64, ..TrainOptions::default() };
         let s = Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {});
