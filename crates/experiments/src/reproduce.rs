@@ -13,7 +13,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use agents::{Agents, Topology};
+use agents::Agents;
 use control::{ControlError, DesignContext};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -385,11 +385,7 @@ pub fn run_plan(
     let done = AtomicUsize::new(0);
     let total = plan.runs.len();
     let wrap = |c: Box<dyn control::Controller>, agents: &Agents| {
-        if CENTRAL.contains(&c.name()) && c.topology() != Topology::Central {
-            behind_central_unit(c, agents)
-        } else {
-            Ok(c)
-        }
+        if CENTRAL.contains(&c.name()) { behind_central_unit(c, agents) } else { Ok(c) }
     };
     let one = |spec: &RunSpec, folder: &String| -> Result<Outcome, ReproduceError> {
         let finished =

@@ -131,8 +131,14 @@ pub fn run(scenario: &Scenario, progress: &mut dyn FnMut(f64)) -> Result<RunResu
 pub type Wrap = dyn Fn(Box<dyn Controller>, &Agents) -> Result<Box<dyn Controller>, RunError> + Sync;
 
 /// A [`Wrap`]: `controller` behind a [`control::CentralUnit`] that talks to every agent over the
-/// bus, so that a partition cuts the agents it separates from the unit off their commands.
+/// bus, so that a partition cuts the agents it separates from the unit off their commands. A
+/// controller that already talks as a central unit (MPC) is left as it is: behind a second
+/// unit a partition changed nothing (measured: MPC's day cost under the partition from 5 min was
+/// 1.000 of the undisrupted run wrapped, 3.69 unwrapped).
 pub fn behind_central_unit(controller: Box<dyn Controller>, agents: &Agents) -> Result<Box<dyn Controller>, RunError> {
+    if controller.topology() == agents::Topology::Central {
+        return Ok(controller);
+    }
     Ok(Box::new(control::CentralUnit::new(controller, agents.list.iter().map(|a| a.id.clone()).collect())))
 }
 

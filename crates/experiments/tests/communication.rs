@@ -85,3 +85,25 @@ fn the_disruption_sweep_writes_its_table() {
     assert!(rows[0].relative_cost > 1.0, "{rows:?}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Paper Fig. 10 on the 30-minute day: the partition (from 5 min on) cuts the MPC, a central
+/// unit that talks to the agents over the bus itself, off the upper subsystem, while the DMPC agents of each subsystem go on optimising among
+/// themselves, so MPC's cost rises by more (the full study, `fluidmas reproduce`, measures 4.84×
+/// against 1.94× at 1 min and 1.30× against 1.03× at 25 min; docs/mpc.md). About a minute.
+#[test]
+fn slow_end_to_end_a_partition_of_the_day_raises_the_cost_of_central_mpc_more_than_of_dmpc() {
+    let day = Scenario::load(PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/day30min.toml")))
+        .unwrap();
+    let dir = std::env::temp_dir().join(format!("fluidmas-partition-{}", std::process::id()));
+    let direct = |c, _: &agents::Agents| -> Result<Box<dyn control::Controller>, RunError> { Ok(c) };
+    let sweep = |name: &str, wrap: &experiments::runner::Wrap| {
+        let s = day.clone().with_controller(name, &[]).unwrap();
+        experiments::sweep::disruption_sweep(&s, &[5.0], wrap, &dir.join(name)).unwrap()[0].relative_cost
+    };
+    // MPC as `--central` and the study run it: it talks as a central unit already, so it is not
+    // put behind a second one (which made it blind to the partition: 1.000).
+    let (mpc, dmpc) = (sweep("mpc", &experiments::runner::behind_central_unit), sweep("dmpc", &direct));
+    eprintln!("cost under the partition from 5 min, relative to undisrupted: mpc {mpc:.3}, dmpc {dmpc:.3}");
+    assert!(mpc > 1.5 * dmpc && dmpc > 1.0, "mpc {mpc} vs dmpc {dmpc}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
