@@ -1,6 +1,6 @@
 //! Agents, their observations and their actions.
 
-use hydraulics::{LinkKind, Network, Simulator};
+use hydraulics::{LinkKind, Network, SimulationError, Simulator};
 
 use crate::cost::{CostWeights, pump_cost, valve_cost};
 
@@ -118,6 +118,20 @@ impl Agents {
         (0..self.list.len()).filter(|&i| self.list[i].kind == AgentKind::Pump)
     }
 
+    /// The sensors of every agent (one per agent) on the plant `network` settled at rest with
+    /// each agent's link at its command in `commands` (one per agent; the other links at their
+    /// initial settings): a steady-state plant for tests and benchmarks of controllers.
+    pub fn observe_steady(&self, network: &Network, commands: &[f64]) -> Result<Vec<Observation>, SimulationError> {
+        let mut settings = network.initial_settings();
+        for (a, &u) in self.list.iter().zip(commands) {
+            settings[a.link] = u;
+        }
+        let sim = Simulator::with_settings(network.clone(), &settings, 0.025)?;
+        let mut out = Vec::new();
+        self.observe(&sim, &mut out);
+        Ok(out)
+    }
+
     /// Read every agent's sensors into `out` (one per agent).
     pub fn observe(&self, sim: &Simulator, out: &mut Vec<Observation>) {
         let (net, state, actual) = (sim.network(), sim.state(), sim.actual_settings());
@@ -146,5 +160,21 @@ impl Agents {
             AgentKind::Pump => pump_cost(a.weight, o.power, a.power_min, a.power_max),
             AgentKind::Valve => valve_cost(a.weight, d, o.flow),
         }));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_steady_plant_under_commands_is_observed_and_a_bad_command_is_an_error() {
+        let (net, agents) = crate::booster_station();
+        let obs = agents.observe_steady(&net, &[0.8, 0.8, 0.5, 0.5, 0.5, 0.5, 0.5]).unwrap();
+        assert_eq!(obs.len(), 7);
+        // Every valve open and both pumps running: flow through all, and what pump 1 lifts
+        // leaves through the five valves.
+        assert!(obs.iter().all(|o| o.flow > 0.0), "{obs:?}");
+        let out: f64 = obs[2..].iter().map(|o| o.flow).sum();
+        assert!((obs[0].flow - out).abs() < 1e-6 * out, "pump 1 {} vs valves {out}", obs[0].flow);
+        assert!(agents.observe_steady(&net, &[f64::NAN; 7]).is_err());
     }
 }

@@ -7,21 +7,10 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use agents::{Action, AgentKind, Agents, Bus, Observation};
+use agents::{Action, AgentKind, Agents, Bus};
 use control::{ControlInput, Controller, DesignContext};
 use criterion::Criterion;
-use hydraulics::{Network, Simulator};
-
-fn observe(net: &Network, agents: &Agents, commands: &[f64]) -> Vec<Observation> {
-    let mut settings = net.initial_settings();
-    for (a, &u) in agents.list.iter().zip(commands) {
-        settings[a.link] = u;
-    }
-    let sim = Simulator::with_settings(net.clone(), &settings, 0.025).expect("valid commands");
-    let mut obs = Vec::new();
-    agents.observe(&sim, &mut obs);
-    obs
-}
+use hydraulics::Network;
 
 fn demand_sequence(agents: &Agents, steps: usize) -> Vec<Vec<f64>> {
     let mut state: u64 = 7;
@@ -62,7 +51,7 @@ fn step_times(name: &str, params: &[(&str, f64)], steps: usize) -> Vec<f64> {
         agents.list.iter().map(|a| if a.kind == AgentKind::Pump { 0.6 } else { 0.3 }).collect();
     let mut times = Vec::with_capacity(steps);
     for (k, demands) in demand_sequence(&agents, steps).iter().enumerate() {
-        let obs = observe(&net, &agents, &commands);
+        let obs = agents.observe_steady(&net, &commands).expect("valid commands");
         bus.set_time(k as f64 * 0.5);
         let started = Instant::now();
         let out = c.control(&ControlInput { time: k as f64 * 0.5, observations: &obs, demands }, &mut bus);
@@ -112,7 +101,7 @@ fn main() {
     let mut criterion = Criterion::default().configure_from_args().sample_size(20);
     let (net, agents) = agents::booster_station();
     let mut mpc = build("mpc", &[], &net, &agents);
-    let obs = observe(&net, &agents, &[0.6, 0.5, 0.4, 0.4, 0.5, 0.5, 0.5]);
+    let obs = agents.observe_steady(&net, &[0.6, 0.5, 0.4, 0.4, 0.5, 0.5, 0.5]).expect("valid commands");
     let demands = [0.0, 0.0, 0.3, 0.3, 0.4, 0.3, 0.3];
     let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
     let mut bus = Bus::new(&ids, mpc.topology(), &[], 1).expect("no disruptions");

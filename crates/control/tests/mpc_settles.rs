@@ -8,19 +8,7 @@ use control::mpc::MpcParams;
 use control::nlp::NlpSolver;
 use control::prediction::command_violation;
 use control::{ControlInput, Controller, DesignContext};
-use hydraulics::{Network, Simulator};
-
-/// The steady observations of the plant under `commands` (one per agent).
-fn observe(net: &Network, agents: &Agents, commands: &[f64]) -> Vec<Observation> {
-    let mut settings = net.initial_settings();
-    for (a, &u) in agents.list.iter().zip(commands) {
-        settings[a.link] = u;
-    }
-    let sim = Simulator::with_settings(net.clone(), &settings, 0.025).expect("valid commands");
-    let mut obs = Vec::new();
-    agents.observe(&sim, &mut obs);
-    obs
-}
+use hydraulics::Network;
 
 fn global_cost(agents: &Agents, obs: &[Observation], demands: &[f64]) -> f64 {
     let mut c = Vec::new();
@@ -46,7 +34,7 @@ fn settle(controller: &mut dyn Controller, net: &Network, agents: &Agents, deman
     let ranges = learning::dataset::command_ranges(net, agents);
     for step in 0..steps {
         bus.set_time(step as f64 * 0.5);
-        let obs = observe(net, agents, &commands);
+        let obs = agents.observe_steady(net, &commands).expect("valid commands");
         let out = controller.control(&ControlInput { time: step as f64 * 0.5, observations: &obs, demands }, &mut bus);
         for (i, a) in out.actions.iter().enumerate() {
             let Action::Direct(u) = *a else { continue };
@@ -56,7 +44,7 @@ fn settle(controller: &mut dyn Controller, net: &Network, agents: &Agents, deman
             commands[i] = u;
         }
     }
-    let obs = observe(net, agents, &commands);
+    let obs = agents.observe_steady(net, &commands).expect("valid commands");
     if std::env::var("DEBUG").is_ok() {
         eprintln!(
             "commands {commands:.3?} demands {demands:.3?} flows {:.3?}",
@@ -95,7 +83,7 @@ fn optimum(net: &Network, agents: &Agents, demands: &[f64]) -> f64 {
     if std::env::var("DEBUG").is_ok() {
         eprintln!("optimum {u:.3?}");
     }
-    global_cost(agents, &observe(net, agents, &u), demands)
+    global_cost(agents, &agents.observe_steady(net, &u).expect("valid commands"), demands)
 }
 
 /// The smallest cost a relative excess is measured against (about the median optimum of the 100
