@@ -24,7 +24,7 @@ fn end_to_end_madrl_agents_meet_the_demands_far_better_than_doing_nothing_and_ta
     let none = run(&scenario_on(day, "uncontrolled", &[]), &mut |_| {}).unwrap().summary;
     for (name, per_step) in [("madrl-central", 42), ("madrl-partial", 30)] {
         let r = run(&scenario_on(day, name, &[]), &mut |_| {}).unwrap().summary;
-        // The shipped policies: 162.6 (central) and 184.3 (partial) against 1631 uncontrolled,
+        // The shipped policies: 162.4 (central) and 186.0 (partial) against 1631 uncontrolled,
         // docs/madrl.md.
         assert!(r.total_cost < 0.15 * none.total_cost, "{name}: {} vs uncontrolled {}", r.total_cost, none.total_cost);
         // every 0.5 s: central agents send their outputs (and demands) to all six others;

@@ -39,10 +39,37 @@ impl Adam {
             self.m[k] = ((&self.m[k] * self.beta1)? + (&g * (1.0 - self.beta1))?)?.detach();
             self.v[k] = ((&self.v[k] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?.detach();
             let step = ((&self.m[k] / c1)? / ((&self.v[k] / c2)?.sqrt()? + self.eps)?)?;
-            var.set(&(theta - (step * self.lr)?)?)?;
+            let theta = (theta - (step * self.lr)?)?;
+            if self.t.is_multiple_of(FLUSH_EVERY) {
+                self.m[k] = flush_subnormals(&self.m[k])?;
+                self.v[k] = flush_subnormals(&self.v[k])?;
+                var.set(&flush_subnormals(&theta)?)?;
+            } else {
+                var.set(&theta)?;
+            }
         }
         Ok(())
     }
+}
+
+/// Steps between two flushes of subnormal parameters and moments ([`flush_subnormals`]; also of
+/// the target networks, which decay towards flushed weights by 1 − τ per step): they
+/// take thousands of steps to decay that far, and flushing at every step made training 1.7
+/// times slower at its start.
+pub const FLUSH_EVERY: u64 = 25;
+
+/// `x` with its subnormal entries (0 < |x| < f32::MIN_POSITIVE ≈ 1.2·10⁻³⁸) set to 0.
+///
+/// A weight whose input is always 0 (a valve's power in the central observation, for one) gets
+/// no gradient but the weight decay, and shrinks by a constant factor per step into the
+/// subnormal range, where every multiply-add on it takes a slow microcode path. Measured on the
+/// central variant (fourth-session code): a quarter of the critic's key and query weights were
+/// subnormal after 2,100 episodes, the matrix products had grown from 16 % to 76 % of the time,
+/// and 300 episodes took 85 s against 22 s at the start. Flushing them is what the CPU's
+/// flush-to-zero mode would do, without setting it per thread.
+pub fn flush_subnormals(x: &Tensor) -> Result<Tensor> {
+    let normal = x.abs()?.ge(f32::MIN_POSITIVE as f64)?;
+    normal.where_cond(x, &x.zeros_like()?)
 }
 
 /// The gradients of `vars` in `store` (zero where a parameter got none).
@@ -86,4 +113,29 @@ pub fn clip_per_agent(grads: &mut [Tensor], max: f64) -> Result<()> {
         *g = g.broadcast_mul(&scale.reshape(shape)?)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    fn subnormal_parameters_are_flushed_to_zero_every_few_steps_and_normal_ones_kept() {
+        let tiny = f32::MIN_POSITIVE / 4.0;
+        assert!(tiny > 0.0 && !tiny.is_normal());
+        let x = Tensor::new(&[tiny, -tiny, 0.5, -1e-30, 0.0], &Device::Cpu).unwrap();
+        let flushed: Vec<f32> = flush_subnormals(&x).unwrap().to_vec1().unwrap();
+        assert_eq!(flushed, vec![0.0, 0.0, 0.5, -1e-30, 0.0]);
+        // A parameter with no gradient but the weight decay, once it has decayed that far: it
+        // is 0 after the next flush, and a normal one moves as Adam says.
+        let vars = vec![("w".to_string(), Var::new(&[tiny, 1.0], &Device::Cpu).unwrap())];
+        let mut adam = Adam::new(&vars, 1e-3, 0.0).unwrap();
+        let zero = vec![Tensor::new(&[0.0f32, 0.0], &Device::Cpu).unwrap()];
+        for _ in 0..FLUSH_EVERY {
+            adam.step(&vars, &zero).unwrap();
+        }
+        let w: Vec<f32> = vars[0].1.as_tensor().to_vec1().unwrap();
+        assert_eq!(w, vec![0.0, 1.0]);
+    }
 }

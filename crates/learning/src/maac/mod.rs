@@ -263,8 +263,9 @@ impl Maac {
         clip_per_agent(&mut grads, c.policy_clip)?;
         self.actor_opt.step(&self.actors.params.vars, &grads)?;
 
-        self.target_critic.params.soft_update(&self.critic.params, c.tau)?;
-        self.target_actors.params.soft_update(&self.actors.params, c.tau)?;
+        let flush = self.critic_opt.t.is_multiple_of(adam::FLUSH_EVERY);
+        self.target_critic.params.soft_update(&self.critic.params, c.tau, flush)?;
+        self.target_actors.params.soft_update(&self.actors.params, c.tau, flush)?;
         Ok(Losses { critic: td.to_scalar::<f32>()? as f64, policy: policy_loss.to_scalar::<f32>()? as f64 })
     }
 }

@@ -61,9 +61,12 @@ impl Params {
     }
 
     /// θ̄ ← (1 − τ) θ̄ + τ θ.
-    pub fn soft_update(&self, source: &Params, tau: f64) -> Result<()> {
+    /// θ' ← (1 − τ) θ' + τ θ, with subnormal entries set to 0 where `flush` (see
+    /// [`crate::maac::adam::flush_subnormals`]).
+    pub fn soft_update(&self, source: &Params, tau: f64, flush: bool) -> Result<()> {
         for ((_, t), (_, s)) in self.vars.iter().zip(&source.vars) {
-            t.set(&((t.as_tensor() * (1.0 - tau))? + (s.as_tensor() * tau)?)?)?;
+            let mixed = ((t.as_tensor() * (1.0 - tau))? + (s.as_tensor() * tau)?)?;
+            t.set(&if flush { super::adam::flush_subnormals(&mixed)? } else { mixed })?;
         }
         Ok(())
     }
