@@ -1,6 +1,6 @@
 //! Agents, their observations and their actions.
 
-use hydraulics::{LinkKind, Network, SimulationError, Simulator};
+use hydraulics::{DEFAULT_DT, LinkKind, Network, SimulationError, Simulator};
 
 use crate::cost::{CostWeights, pump_cost, valve_cost};
 
@@ -126,7 +126,7 @@ impl Agents {
         for (a, &u) in self.list.iter().zip(commands) {
             settings[a.link] = u;
         }
-        let sim = Simulator::with_settings(network.clone(), &settings, 0.025)?;
+        let sim = Simulator::with_settings(network.clone(), &settings, DEFAULT_DT)?;
         let mut out = Vec::new();
         self.observe(&sim, &mut out);
         Ok(out)

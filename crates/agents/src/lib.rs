@@ -19,6 +19,7 @@ pub use bus::{
     Bus, BusError, BusStats, CENTRAL, Disruption, DisruptionKind, Message, NoTransport, Topology, Transport,
 };
 pub use cost::{CostWeights, pump_cost, valve_cost};
+pub use local::{LocalGains, LocalLoops, Pid};
 
 /// The built-in booster station (`hydraulics::booster_station`, DESIGN.md) and its seven agents
 /// with the default cost weights: the plant that the examples, tests and benchmarks start from.
@@ -27,4 +28,3 @@ pub fn booster_station() -> (hydraulics::Network, Agents) {
     let agents = Agents::from_network(&network, &CostWeights::default());
     (network, agents)
 }
-pub use local::{LocalGains, LocalLoops, Pid};

@@ -75,7 +75,7 @@ pub struct Retrain {
 
 impl Retrain {
     /// The recipes of the shipped models (docs/mpc.md, docs/madrl.md): about 6 minutes for the
-    /// surrogate and 15–30 for each policy on 2 cores.
+    /// surrogate and 8–9 for each policy (the two side by side on 2 cores).
     pub fn shipped() -> Self {
         Retrain {
             surrogate_samples: 150_000,

@@ -60,8 +60,7 @@ impl Params {
         Ok(())
     }
 
-    /// θ̄ ← (1 − τ) θ̄ + τ θ.
-    /// θ' ← (1 − τ) θ' + τ θ, with subnormal entries set to 0 where `flush` (see
+    /// θ̄ ← (1 − τ) θ̄ + τ θ, with subnormal entries set to 0 where `flush` (see
     /// [`crate::maac::adam::flush_subnormals`]).
     pub fn soft_update(&self, source: &Params, tau: f64, flush: bool) -> Result<()> {
         for ((_, t), (_, s)) in self.vars.iter().zip(&source.vars) {
