@@ -38,7 +38,7 @@ fn demand_sequence(agents: &Agents, steps: usize) -> Vec<Vec<f64>> {
 fn build(name: &str, params: &[(&str, f64)], net: &Network, agents: &Agents) -> Box<dyn Controller> {
     let max = vec![0.8; agents.len()];
     let params: Vec<(String, f64)> = params.iter().map(|(k, v)| (k.to_string(), *v)).collect();
-    control::build(name, &params, &DesignContext { network: net, agents, max_demands: &max }).expect("builds")
+    control::build(name, &params, &DesignContext::new(net, agents, &max)).expect("builds")
 }
 
 /// Per-step controller times (ms) over `steps` closed-loop steps.

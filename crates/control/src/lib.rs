@@ -34,7 +34,8 @@ use agents::{Action, Observation, Topology, Transport};
 
 pub use central::CentralUnit;
 pub use registry::{
-    ControlError, ControllerInfo, DesignContext, ParameterInfo, TextParameterInfo, build, build_with, catalogue,
+    ControlError, ControllerInfo, DEFAULT_CONTROL_PERIOD, DesignContext, ParameterInfo, TextParameterInfo, build,
+    build_with, catalogue,
 };
 
 /// What a controller sees each control period.

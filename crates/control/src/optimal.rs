@@ -4,11 +4,21 @@
 //! other controllers are measured: no controller acting through the same actuators can do better
 //! in steady state.
 //!
+//! As a controller of the dynamic plant ([`Optimal::reaching`], what `optimal` in the registry
+//! is) it seeks that optimum among the settings the actuators can reach by the next sample of the
+//! cost — each actuator's first-order lag and rate limit bound what one period can do — and
+//! commands what gets them there (a lag is led by its command). A jump to the steady optimum from
+//! far away is otherwise paid for in every sample the actuators take to follow: from the file's
+//! settings (pumps at full speed, valves shut) the valves opened at once while the pumps still
+//! ran fast, and the first second of the day cost more than the optimum's whole lead over MPC.
+//!
 //! For a pattern, the cost is a sum of squares, Σ r_i² with r = √λ_valve (Q_i − Q_demand,i) for
-//! valves and √λ_pump (P − P_min)/P_max for running pumps, over the box n ∈ [n_min, n_max] (pumps
-//! on), v ∈ [0, 1]; it is minimised by a projected Levenberg–Marquardt method with a
-//! forward-difference Jacobian, each residual one steady solve (warm-started). Hand-written: the
-//! problem is 7 variables and small, and a dense 7 × 7 solve per step is all it needs.
+//! valves and √λ_pump (P − P_min)/P_max for running pumps, over a box of settings (n ∈ [n_min,
+//! n_max] for the pumps on, v ∈ [0, 1], or what the actuators reach); it is minimised by a
+//! projected Levenberg–Marquardt method with a forward-difference Jacobian, each residual one
+//! steady solve (warm-started), the variables at a bound that the descent pushes against held
+//! for the iteration. Hand-written: the problem is 7 variables and small, and a dense 7 × 7 solve
+//! per step is all it needs.
 //!
 //! Where a surrogate of the plant is at hand, its optimum for each pattern (smooth, so found by a
 //! gradient method where the exact model has flat parts — a pump too slow to lift gives no
@@ -19,9 +29,10 @@
 //! they could run in parallel, but on this project's two vCPUs that gained nothing (docs/mpc.md).
 //!
 //! With M action levels (`levels = M`, the MADRL agents' discrete action set, paper Eq. 8) the
-//! benchmark is the best command on that grid instead: each pattern's continuous optimum rounded
-//! to the nearest levels, then improved one agent at a time (each agent takes the level that lowers the
-//! exact cost most, until no single change does) — a local optimum of the grid, the floor a
+//! benchmark is the best command on that grid instead: the commands that reach each pattern's
+//! continuous optimum rounded to the nearest levels, then improved one agent at a time (each
+//! agent takes the level that lowers the exact cost most, until no single change does), every
+//! grid command scored at the settings it reaches — a local optimum of the grid, the floor a
 //! discrete policy is measured against.
 
 use agents::{Action, AgentKind, Agents, pump_cost, valve_cost};
@@ -44,6 +55,19 @@ pub struct Optimal {
     pub evaluations: usize,
     /// The discrete action set the optimum is restricted to, if any.
     levels: Option<ActionLevels>,
+    /// The actuators' reach in one control period, if the optimum is sought among the settings
+    /// they can reach by the next sample (the controller); `None`: among all settings (the
+    /// steady optimum).
+    reach: Option<Reach>,
+}
+
+/// One control period as the plant's actuators see it.
+#[derive(Debug, Clone, Copy)]
+struct Reach {
+    /// Control period (s): the time to the next sample of the cost.
+    period: f64,
+    /// Physics step (s), with which the simulator moves the actuators.
+    dt: f64,
 }
 
 /// What the search of one pump pattern needs: the exact steady-state model with its solver and
@@ -59,9 +83,19 @@ struct Search {
     weights: Vec<f64>,
     power_min: Vec<f64>,
     power_max: Vec<f64>,
+    /// Each agent's command range.
+    range: Vec<(f64, f64)>,
+    /// Each agent's box of settings this period: its command range, or what it can reach.
     bounds: Vec<(f64, f64)>,
     /// The pumps this search holds off.
     off: Vec<bool>,
+    /// The pump that serves each agent (itself for a pump; `Agents::serving_pumps`).
+    serving: Vec<Option<usize>>,
+    /// The speed of each pump held off this period: 0, or where it spins down to.
+    parked: Vec<f64>,
+    /// The actuators' reach this period and where each stands (its observed setting; NaN where
+    /// unknown), if settings are sought among those reachable by the next sample.
+    reach: Option<(Reach, Vec<f64>)>,
     evaluations: usize,
     /// The surrogate's one-step objective (no rate limit), for starts.
     guide: Option<(PlanObjective, Nlp)>,
@@ -87,6 +121,12 @@ fn halton(mut k: usize, base: usize) -> f64 {
     x
 }
 const FD_STEP: f64 = 1e-5;
+/// A valve is dry where it passes at most `DRY_FLOW` (m³/h) against a demand above `DRY_DEMAND`
+/// (m³/h).
+const DRY_FLOW: f64 = 1e-6;
+const DRY_DEMAND: f64 = 1e-3;
+/// Halvings of the speed interval in which a pump's lift meets a demand (0.6 · 2⁻²⁰ ≈ 6·10⁻⁷).
+const LIFT_BISECTIONS: usize = 20;
 
 /// The box of each agent's command: its actuator range, with a running pump's speed above 0.
 fn command_bounds(network: &Network, agents: &Agents) -> Vec<(f64, f64)> {
@@ -97,8 +137,8 @@ fn command_bounds(network: &Network, agents: &Agents) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// The cheaper of two (commands, cost); on a tie the first, as a sequential search keeps it.
-fn cheaper(a: (Vec<f64>, f64), b: (Vec<f64>, f64)) -> (Vec<f64>, f64) {
+/// The cheaper of two (result, cost); on a tie the first, as a sequential search keeps it.
+fn cheaper<T>(a: (T, f64), b: (T, f64)) -> (T, f64) {
     if b.1 < a.1 { b } else { a }
 }
 
@@ -121,7 +161,18 @@ impl Optimal {
             last: agents.list.iter().map(|a| if a.kind == AgentKind::Pump { 0.7 } else { 0.5 }).collect(),
             evaluations: 0,
             levels: None,
+            reach: None,
         }
+    }
+
+    /// The benchmark as a controller of the dynamic plant: each period the optimum among the
+    /// settings the actuators can reach by the next sample, `period` (s) ahead (first-order lags
+    /// and rate limits stepped at the physics step `dt`, s), commanded so that they get there.
+    /// Without it the optimum is the steady one, and a jump to it from far away is paid for in
+    /// the samples the actuators take to follow (docs/mpc.md).
+    pub fn reaching(mut self, period: f64, dt: f64) -> Self {
+        self.reach = Some(Reach { period, dt });
+        self
     }
 
     /// The benchmark restricted to the discrete commands of `levels`.
@@ -134,6 +185,32 @@ impl Optimal {
     /// the exact steady state; infinite where the solver fails.
     pub fn global_cost(&mut self, u: &[f64], demands: &[f64]) -> f64 {
         self.searches[0].global_cost(u, demands)
+    }
+
+    /// Every search's box this period: the settings each actuator reaches from where it is
+    /// (`observations`) under the ends of its command range, and where a pump held off spins
+    /// down to.
+    fn set_reach(&mut self, reach: Reach, observations: &[agents::Observation]) {
+        let search = &self.searches[0];
+        let positions: Vec<f64> =
+            (0..search.links.len()).map(|i| observations.get(i).map_or(f64::NAN, |o| o.setting)).collect();
+        let mut bounds = search.range.clone();
+        let mut parked = vec![0.0; bounds.len()];
+        for (i, &link) in search.links.iter().enumerate() {
+            if !positions[i].is_finite() {
+                continue;
+            }
+            let to = |command| search.network.links[link].setting_after(positions[i], command, reach.period, reach.dt);
+            bounds[i] = (to(search.range[i].0), to(search.range[i].1));
+            if search.kinds[i] == AgentKind::Pump {
+                parked[i] = to(0.0);
+            }
+        }
+        for search in &mut self.searches {
+            search.bounds.clone_from(&bounds);
+            search.parked.clone_from(&parked);
+            search.reach = Some((reach, positions.clone()));
+        }
     }
 }
 
@@ -154,8 +231,12 @@ impl Search {
             weights: agents.list.iter().map(|a| a.weight).collect(),
             power_min: agents.list.iter().map(|a| a.power_min).collect(),
             power_max: agents.list.iter().map(|a| a.power_max).collect(),
+            range: command_bounds(network, agents),
             bounds: command_bounds(network, agents),
+            parked: vec![0.0; off.len()],
+            reach: None,
             off,
+            serving: agents.serving_pumps(network),
             evaluations: 0,
             guide: surrogate
                 .map(|s| (PlanObjective::new(s, network, agents, 1), Nlp::new(NlpSolver::Panoc, agents.len(), 200))),
@@ -183,9 +264,9 @@ impl Search {
         let mut scored: Vec<(f64, Vec<f64>)> = starts
             .into_iter()
             .map(|mut u| {
-                for (x, &off) in u.iter_mut().zip(&self.off) {
+                for ((x, &off), &parked) in u.iter_mut().zip(&self.off).zip(&self.parked) {
                     if off {
-                        *x = 0.0;
+                        *x = parked;
                     }
                 }
                 (self.global_cost(&u, demands), u)
@@ -196,14 +277,112 @@ impl Search {
         if let Some(u) = self.guided_start(demands) {
             scored.push((0.0, u));
         }
-        scored.into_iter().map(|(_, start)| self.minimise(start, demands)).reduce(cheaper)
+        let best = scored.into_iter().map(|(_, start)| self.minimise(start, demands)).reduce(cheaper)?;
+        Some(match self.lift(&best.0, demands) {
+            Some(lifted) => cheaper(best, lifted),
+            None => best,
+        })
+    }
+
+    /// Where `u` leaves valves with a demand dry behind a pump that runs: the local search once
+    /// more, from that pump's speed at which they get their demands fully open (found by
+    /// bisection), the other commands first fitted with that speed held. Past a lift threshold
+    /// the cost drops into a valley narrower than a Levenberg–Marquardt step, and below it the
+    /// cost is flat in the pump's speed, so no gradient leads back (docs/mpc.md). `None` where no
+    /// valve is dry.
+    fn lift(&mut self, u: &[f64], demands: &[f64]) -> Option<(Vec<f64>, f64)> {
+        let n = u.len();
+        let mut r = vec![0.0; n];
+        if !self.residuals(u, demands, &mut r) {
+            return None;
+        }
+        let dry: Vec<usize> = (0..n)
+            .filter(|&i| {
+                self.kinds[i] == AgentKind::Valve
+                    && demands[i] > DRY_DEMAND
+                    && self.state.flows[self.links[i]] <= DRY_FLOW
+            })
+            .collect();
+        let mut found: Option<(Vec<f64>, f64)> = None;
+        let running: Vec<usize> = (0..n).filter(|&p| self.kinds[p] == AgentKind::Pump && !self.off[p]).collect();
+        for p in running {
+            let served: Vec<usize> = dry.iter().copied().filter(|&i| self.serving[i] == Some(p)).collect();
+            if served.is_empty() || u[p] >= self.bounds[p].1 {
+                continue;
+            }
+            let mut start = u.to_vec();
+            for &i in &served {
+                start[i] = self.bounds[i].1;
+            }
+            let (mut lo, mut hi) = (u[p], self.bounds[p].1);
+            for _ in 0..LIFT_BISECTIONS {
+                let mid = 0.5 * (lo + hi);
+                start[p] = mid;
+                let fed = self.residuals(&start, demands, &mut r)
+                    && served.iter().all(|&i| self.state.flows[self.links[i]] >= demands[i]);
+                if fed {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            start[p] = hi;
+            let bounds = self.bounds[p];
+            self.bounds[p] = (hi, hi);
+            let (held, _) = self.minimise(start, demands);
+            self.bounds[p] = bounds;
+            let lifted = self.minimise(held, demands);
+            found = Some(match found {
+                Some(f) => cheaper(f, lifted),
+                None => lifted,
+            });
+        }
+        found
+    }
+
+    /// The commands that bring the actuators from where they stand to the settings `u` by the
+    /// next sample (`u` itself without a reach); 0 for the pumps this pattern holds off.
+    fn commands_reaching(&self, u: &[f64]) -> Vec<f64> {
+        let Some((reach, positions)) = &self.reach else { return u.to_vec() };
+        (0..u.len())
+            .map(|i| match positions[i] {
+                _ if self.off[i] => 0.0,
+                position if position.is_finite() => self.network.links[self.links[i]].command_reaching(
+                    position,
+                    u[i],
+                    self.range[i],
+                    reach.period,
+                    reach.dt,
+                ),
+                _ => u[i],
+            })
+            .collect()
+    }
+
+    /// The settings that `commands` reach by the next sample (`commands` themselves without a
+    /// reach).
+    fn reached(&self, commands: &[f64]) -> Vec<f64> {
+        let Some((reach, positions)) = &self.reach else { return commands.to_vec() };
+        (0..commands.len())
+            .map(|i| match positions[i] {
+                position if position.is_finite() => {
+                    self.network.links[self.links[i]].setting_after(position, commands[i], reach.period, reach.dt)
+                }
+                _ => self.network.links[self.links[i]].actuator_target(commands[i]),
+            })
+            .collect()
     }
 
     /// The best grid command near the continuous optimum `u`: the nearest levels, then
     /// single-agent level changes while any lowers the exact cost.
     fn snap(&mut self, levels: &ActionLevels, u: &[f64], demands: &[f64]) -> (Vec<f64>, f64) {
-        let mut grid: Vec<f64> = u.iter().enumerate().map(|(i, &x)| levels.command(i, levels.nearest(i, x))).collect();
-        let mut cost = self.global_cost(&grid, demands);
+        let mut grid: Vec<f64> = self
+            .commands_reaching(u)
+            .iter()
+            .enumerate()
+            .map(|(i, &x)| levels.command(i, levels.nearest(i, x)))
+            .collect();
+        let mut cost = self.global_cost(&self.reached(&grid), demands);
         loop {
             let mut improved = false;
             for i in 0..grid.len() {
@@ -215,7 +394,7 @@ impl Search {
                     }
                     // A gain beyond the solver's tolerance (the steady states are warm-started,
                     // so one command's cost varies in its last digits).
-                    let c = self.global_cost(&trial, demands);
+                    let c = self.global_cost(&self.reached(&trial), demands);
                     if c < cost - 1e-9 * (1.0 + cost) {
                         (grid, cost, improved) = (trial, c, true);
                     }
@@ -237,7 +416,7 @@ impl Search {
         let n = off.len();
         let on: Vec<bool> = off.iter().map(|o| !o).collect();
         // From mid-range commands with a full-range "rate limit": one step reaches anything.
-        let mid: Vec<f64> = self.bounds.iter().map(|b| 0.5 * (b.0 + b.1)).collect();
+        let mid: Vec<f64> = self.range.iter().map(|b| 0.5 * (b.0 + b.1)).collect();
         let (mut lower, mut upper) = (vec![0.0; n], vec![0.0; n]);
         objective.set_pattern(&on, &mid, 1.0, &mut lower, &mut upper);
         objective.demands.copy_from_slice(demands);
@@ -299,13 +478,13 @@ impl Search {
         true
     }
 
-    /// Projected Levenberg–Marquardt from `u` with the pumps of this pattern held at 0.
+    /// Projected Levenberg–Marquardt from `u` with the pumps of this pattern held off.
     fn minimise(&mut self, mut u: Vec<f64>, demands: &[f64]) -> (Vec<f64>, f64) {
         let off = self.off.clone();
         let n = u.len();
         let free: Vec<usize> = (0..n).filter(|&i| !off[i]).collect();
         for i in 0..n {
-            u[i] = if off[i] { 0.0 } else { u[i].clamp(self.bounds[i].0, self.bounds[i].1) };
+            u[i] = if off[i] { self.parked[i] } else { u[i].clamp(self.bounds[i].0, self.bounds[i].1) };
         }
         let mut r = vec![0.0; n];
         if !self.residuals(&u, demands, &mut r) {
@@ -329,25 +508,37 @@ impl Search {
                     jac[k][j] = (rp[j] - r[j]) / h;
                 }
             }
-            // (JᵀJ + μ diag) δ = −Jᵀ r
-            let mut a = vec![vec![0.0; m]; m];
-            let mut g = vec![0.0; m];
-            for p in 0..m {
-                for q in 0..m {
-                    a[p][q] = (0..n).map(|j| jac[p][j] * jac[q][j]).sum();
-                }
-                g[p] = -(0..n).map(|j| jac[p][j] * r[j]).sum::<f64>();
+            // The descent direction −Jᵀ r, and the variables it moves: not those at a bound it
+            // pushes against (held this iteration; a step solved with them free and then cut
+            // back at the bound points the wrong way for the others).
+            let descent: Vec<f64> = (0..m).map(|k| -(0..n).map(|j| jac[k][j] * r[j]).sum::<f64>()).collect();
+            let moving: Vec<usize> = (0..m)
+                .filter(|&k| {
+                    let (lo, hi) = self.bounds[free[k]];
+                    let x = u[free[k]];
+                    lo < hi && !((x <= lo && descent[k] < 0.0) || (x >= hi && descent[k] > 0.0))
+                })
+                .collect();
+            if moving.is_empty() {
+                break;
             }
+            // (JᵀJ + μ diag) δ = −Jᵀ r over the moving variables
+            let a: Vec<Vec<f64>> = moving
+                .iter()
+                .map(|&p| moving.iter().map(|&q| (0..n).map(|j| jac[p][j] * jac[q][j]).sum()).collect())
+                .collect();
+            let g: Vec<f64> = moving.iter().map(|&k| descent[k]).collect();
             let mut improved = false;
             for _ in 0..8 {
                 let mut damped = a.clone();
-                for p in 0..m {
+                for p in 0..moving.len() {
                     damped[p][p] += mu * (a[p][p] + 1e-9);
                 }
                 let Some(delta) = solve_dense(damped, g.clone()) else { break };
                 let mut trial = u.clone();
-                for (k, &i) in free.iter().enumerate() {
-                    trial[i] = (u[i] + delta[k]).clamp(self.bounds[i].0, self.bounds[i].1);
+                for (&k, d) in moving.iter().zip(&delta) {
+                    let i = free[k];
+                    trial[i] = (u[i] + d).clamp(self.bounds[i].0, self.bounds[i].1);
                 }
                 let mut rt = vec![0.0; n];
                 if self.residuals(&trial, demands, &mut rt) {
@@ -410,26 +601,33 @@ impl Controller for Optimal {
     }
 
     fn control(&mut self, input: &ControlInput, _bus: &mut dyn agents::Transport) -> ControlOutput {
+        if let Some(reach) = self.reach {
+            self.set_reach(reach, input.observations);
+        }
         let (last, levels) = (&self.last, &self.levels);
         // Each pattern's optimum, and on a grid the best grid point near each of them (a local
         // search on the grid, so more than one start).
-        let found: Vec<(Vec<f64>, f64)> = self
+        let found: Vec<((usize, Vec<f64>), f64)> = self
             .searches
             .iter_mut()
-            .filter_map(|search| {
+            .enumerate()
+            .filter_map(|(k, search)| {
+                // The best settings, and the commands that reach them (on a grid: the best grid
+                // commands near them).
                 let (u, c) = search.best(last, input.demands)?;
-                Some(match levels {
+                let (commands, c) = match levels {
                     Some(levels) if c.is_finite() => search.snap(levels, &u, input.demands),
-                    _ => (u, c),
-                })
+                    _ => (search.commands_reaching(&u), c),
+                };
+                Some(((k, commands), c))
             })
             .collect();
         self.evaluations = self.searches.iter().map(|s| s.evaluations).sum();
-        let bounds = &self.searches[0].bounds;
         let actions = match found.into_iter().reduce(cheaper) {
-            Some((u, c)) if c.is_finite() => {
-                self.last = u.iter().zip(bounds).map(|(&x, b)| if x == 0.0 { b.0 } else { x }).collect();
-                u.into_iter().map(Action::Direct).collect()
+            Some(((k, commands), c)) if c.is_finite() => {
+                let search = &self.searches[k];
+                self.last = search.reached(&commands).iter().zip(&search.range).map(|(&x, b)| x.max(b.0)).collect();
+                commands.into_iter().map(Action::Direct).collect()
             }
             _ => vec![Action::Hold; self.last.len()],
         };
@@ -476,6 +674,109 @@ mod tests {
                 assert!(c >= best - 1e-9, "case {case}: random {v:?} costs {c} < optimum {best} at {u:?}");
             }
         }
+    }
+
+    /// The global cost sampled on `sim` after `commands` have been held for one period (0.5 s).
+    fn cost_after_one_period(sim: &hydraulics::Simulator, agents: &Agents, commands: &[f64], demands: &[f64]) -> f64 {
+        let mut sim = sim.clone();
+        for (a, &c) in agents.list.iter().zip(commands) {
+            let quantity = sim.network().links[a.link].kind.settable().unwrap();
+            sim.set_command(a.link, quantity, c).unwrap();
+        }
+        sim.advance(0.5).unwrap();
+        let (mut obs, mut costs) = (Vec::new(), Vec::new());
+        agents.observe(&sim, &mut obs);
+        agents.costs(&obs, demands, &mut costs);
+        costs.iter().sum()
+    }
+
+    #[test]
+    fn reaching_the_optimum_by_the_next_sample_beats_jumping_to_it_and_agrees_once_there() {
+        let (net, agents) = agents::booster_station();
+        let demands = [0.0, 0.0, 0.35, 0.6, 0.1, 0.45, 0.7];
+        let demands: Vec<f64> =
+            agents.list.iter().zip(demands).map(|(a, d)| if a.kind == AgentKind::Valve { d } else { 0.0 }).collect();
+        let commands = |opt: &mut Optimal, obs: &[agents::Observation]| -> Vec<f64> {
+            let out = opt
+                .control(&ControlInput { time: 0.0, observations: obs, demands: &demands }, &mut agents::NoTransport);
+            out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect()
+        };
+        // From the file's settings (pumps at full speed, valves shut) to a daytime demand.
+        let sim = hydraulics::Simulator::new(net.clone(), hydraulics::DEFAULT_DT).unwrap();
+        let mut obs = Vec::new();
+        agents.observe(&sim, &mut obs);
+        let mut steady = Optimal::new(&net, &agents, None);
+        let mut reaching = Optimal::new(&net, &agents, None).reaching(0.5, hydraulics::DEFAULT_DT);
+        let jump = commands(&mut steady, &obs);
+        let lead = commands(&mut reaching, &obs);
+        let (c_jump, c_lead) = (
+            cost_after_one_period(&sim, &agents, &jump, &demands),
+            cost_after_one_period(&sim, &agents, &lead, &demands),
+        );
+        // Measured: 0.071 against 1.02 — jumping opens the valves while the pumps still spin fast.
+        assert!(c_lead < 0.2 * c_jump, "reaching {c_lead} vs jumping {c_jump}");
+        // Every command within its actuator range.
+        for ((&c, a), (lo, hi)) in lead.iter().zip(&agents.list).zip(learning::dataset::command_ranges(&net, &agents)) {
+            assert!(c == 0.0 && a.kind == AgentKind::Pump || (lo..=hi).contains(&c), "{}: {c}", a.id);
+        }
+        // On the MADRL agents' grid too: grid commands, scored where they get to.
+        let levels = ActionLevels::new(&net, &agents, 10).unwrap();
+        let mut grid_jump = Optimal::new(&net, &agents, None).with_levels(levels.clone());
+        let mut grid_lead =
+            Optimal::new(&net, &agents, None).with_levels(levels.clone()).reaching(0.5, hydraulics::DEFAULT_DT);
+        let (g_jump, g_lead) = (commands(&mut grid_jump, &obs), commands(&mut grid_lead, &obs));
+        for (i, &x) in g_lead.iter().enumerate() {
+            assert_eq!(x, levels.command(i, levels.nearest(i, x)), "agent {i}: {x} is not a level");
+        }
+        let (c_jump, c_lead) = (
+            cost_after_one_period(&sim, &agents, &g_jump, &demands),
+            cost_after_one_period(&sim, &agents, &g_lead, &demands),
+        );
+        // Measured: 0.071 against 0.93.
+        assert!(c_lead < 0.2 * c_jump, "grid: reaching {c_lead} vs jumping {c_jump}");
+        // At rest at the steady optimum, both command it.
+        let settled = hydraulics::Simulator::with_settings(
+            net.clone(),
+            &{
+                let mut settings = net.initial_settings();
+                for (a, &u) in agents.list.iter().zip(&jump) {
+                    settings[a.link] = u;
+                }
+                settings
+            },
+            hydraulics::DEFAULT_DT,
+        )
+        .unwrap();
+        agents.observe(&settled, &mut obs);
+        let again = commands(&mut reaching, &obs);
+        for (i, (x, y)) in again.iter().zip(&jump).enumerate() {
+            assert!((x - y).abs() < 2e-3, "agent {i}: {x} at rest vs the steady optimum {y}");
+        }
+    }
+
+    #[test]
+    fn a_valve_left_dry_below_a_lift_threshold_is_lifted() {
+        // Case 70 of the settle test (control/tests/mpc_settles.rs), demands to 3 decimals: the
+        // local searches end with valve 3 shut and dry, pump 1 too slow to lift water to it, at
+        // a cost of 0.0302; MPC's settled commands (for the unrounded demands) cost 0.00953 here.
+        let (net, agents) = agents::booster_station();
+        let demands = [0.0, 0.0, 0.459, 0.026, 0.148, 0.690, 0.361];
+        let mut opt = Optimal::new(&net, &agents, learning::Surrogate::shipped(&net.name));
+        let obs = vec![agents::Observation::default(); agents.len()];
+        let out =
+            opt.control(&ControlInput { time: 0.0, observations: &obs, demands: &demands }, &mut agents::NoTransport);
+        let u: Vec<f64> = out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect();
+        let best = opt.global_cost(&u, &demands);
+        let mpc = opt.global_cost(&[0.450, 0.460, 0.467, 0.030, 0.825, 0.828, 1.000], &demands);
+        assert!(best <= mpc, "optimum {best} at {u:?}, MPC's commands {mpc}");
+        let mut steady = opt.searches[0].state.clone();
+        let mut settings = net.initial_settings();
+        for (a, &x) in agents.list.iter().zip(&u) {
+            settings[a.link] = x;
+        }
+        hydraulics::Solver::new(&net).solve_steady(&net, &settings, &mut steady).unwrap();
+        let q3 = steady.flows[agents.list[4].link];
+        assert!((q3 - 0.148).abs() < 0.03, "valve 3 gets {q3} of 0.148 m³/h");
     }
 
     #[test]

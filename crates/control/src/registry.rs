@@ -41,6 +41,27 @@ pub struct DesignContext<'a> {
     pub agents: &'a Agents,
     /// Largest expected demand of each valve agent (m³/h), Q_max; 0 for pumps.
     pub max_demands: &'a [f64],
+    /// Control period (s): how often the controller decides.
+    pub control_period: f64,
+    /// Physics step (s) of the simulated plant.
+    pub dt: f64,
+}
+
+/// Default control period (s), the paper's (DESIGN.md §2).
+pub const DEFAULT_CONTROL_PERIOD: f64 = 0.5;
+
+impl<'a> DesignContext<'a> {
+    /// The context for the default timing: control period [`DEFAULT_CONTROL_PERIOD`], physics
+    /// step [`hydraulics::DEFAULT_DT`].
+    pub fn new(network: &'a Network, agents: &'a Agents, max_demands: &'a [f64]) -> Self {
+        DesignContext {
+            network,
+            agents,
+            max_demands,
+            control_period: DEFAULT_CONTROL_PERIOD,
+            dt: hydraulics::DEFAULT_DT,
+        }
+    }
 }
 
 /// Why a controller could not be made.
@@ -207,7 +228,7 @@ pub fn catalogue() -> Vec<ControllerInfo> {
         },
         ControllerInfo {
             name: "optimal",
-            description: "benchmark: the steady-state optimum of the global cost on the exact model, every pump on/off pattern",
+            description: "benchmark: the optimum of the global cost on the exact model, every pump on/off pattern, among the settings the actuators reach by the next sample",
             parameters: vec![ParameterInfo {
                 name: "levels",
                 default: 0.0,
@@ -408,7 +429,8 @@ pub fn build_with(
                 Err(e) if !path.is_empty() => return Err(e),
                 Err(_) => None,
             };
-            let optimal = crate::optimal::Optimal::new(ctx.network, ctx.agents, guide);
+            let optimal =
+                crate::optimal::Optimal::new(ctx.network, ctx.agents, guide).reaching(ctx.control_period, ctx.dt);
             Ok(Box::new(match whole(name, "levels", get("levels").unwrap_or(0.0), 0.0, 1000.0)? {
                 0 => optimal,
                 1 => {
@@ -518,7 +540,7 @@ mod tests {
     #[test]
     fn a_surrogate_file_is_loaded_checked_and_named_in_errors() {
         let (net, agents, max) = booster();
-        let ctx = DesignContext { network: &net, agents: &agents, max_demands: &max };
+        let ctx = DesignContext::new(&net, &agents, &max);
         let dir = std::env::temp_dir().join(format!("fluidmas-registry-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let good = dir.join("surrogate.json");
@@ -539,7 +561,7 @@ mod tests {
     #[test]
     fn the_optimal_benchmark_takes_a_grid_of_levels() {
         let (net, agents, max) = booster();
-        let ctx = DesignContext { network: &net, agents: &agents, max_demands: &max };
+        let ctx = DesignContext::new(&net, &agents, &max);
         let levels = |m: f64| build_with("optimal", &[("levels".to_string(), m)], &[], &ctx);
         let c = levels(10.0).expect("10 levels");
         assert_eq!(c.parameters(), vec![("levels".to_string(), 10.0)]);

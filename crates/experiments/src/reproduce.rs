@@ -364,7 +364,13 @@ fn availability(controller: &str, scenario: &Scenario) -> Result<Result<(), Stri
     }
     let agents = Agents::from_network(&scenario.network, &scenario.weights);
     let zeros = vec![0.0; agents.len()];
-    let ctx = DesignContext { network: &scenario.network, agents: &agents, max_demands: &zeros };
+    let ctx = DesignContext {
+        network: &scenario.network,
+        agents: &agents,
+        max_demands: &zeros,
+        control_period: scenario.control_period,
+        dt: scenario.dt,
+    };
     match control::build(controller, &[], &ctx) {
         Err(e @ ControlError::NotYetImplemented { .. }) => Ok(Err(e.to_string())),
         Err(error) => Err(ReproduceError::Run { folder: controller.to_string(), error: error.into() }),

@@ -162,7 +162,13 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
         &scenario.controller,
         &scenario.parameters,
         &scenario.text_parameters,
-        &DesignContext { network: net, agents: &agents, max_demands: &max_demands },
+        &DesignContext {
+            network: net,
+            agents: &agents,
+            max_demands: &max_demands,
+            control_period: scenario.control_period,
+            dt: scenario.dt,
+        },
     )?;
     let mut controller = wrap(controller, &agents)?;
     let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();

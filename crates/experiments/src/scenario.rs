@@ -69,7 +69,7 @@ fn default_dt() -> f64 {
     hydraulics::DEFAULT_DT
 }
 fn default_control_period() -> f64 {
-    0.5
+    control::DEFAULT_CONTROL_PERIOD
 }
 
 #[derive(Debug, Deserialize)]

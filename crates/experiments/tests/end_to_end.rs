@@ -155,7 +155,8 @@ fn slow_end_to_end_model_based_controllers_rank_as_in_the_paper_on_the_day_profi
     ];
     let runs = day_runs(&names);
     // MPC and DMPC keep the rate limit δ = 0.1 per control step and the actuator ranges over
-    // the whole day (the optimum is a benchmark without a rate limit).
+    // the whole day (the optimum is a benchmark without that rate limit: only the actuators'
+    // own lags and rate limits bound it).
     for (r, (name, _)) in runs[1..3].iter().zip(&names[1..3]) {
         let (largest_move, outside) = rate_and_range(r);
         assert!(largest_move <= 0.1 + 1e-9, "{name}: a command moved {largest_move} in one control period");
@@ -174,10 +175,9 @@ fn slow_end_to_end_model_based_controllers_rank_as_in_the_paper_on_the_day_profi
             other.energy_kwh
         );
     }
-    // The benchmark is the per-step steady-state optimum, not a floor for the dynamic run: it
-    // jumps to each new optimum through the actuator lags, and at night it sits on the cliff edge
-    // where pump 2 just lifts water to valve 5, while MPC moves by δ and corrects its model from
-    // the measurements (docs/mpc.md). Measured: optimal 59.17, MPC 57.47 — within 5 %.
-    assert!(optimal.total_cost <= 1.05 * mpc.total_cost, "optimal {} vs mpc {}", optimal.total_cost, mpc.total_cost);
+    // The benchmark is the optimum among the settings the actuators reach by each sample
+    // (docs/mpc.md). Measured: optimal 56.02 (56.14 behind the central unit), MPC 57.41. (Jumping to each steady optimum instead
+    // cost 59.13, above MPC: the first second of the day alone cost 2.1.)
+    assert!(optimal.total_cost <= mpc.total_cost, "optimal {} vs mpc {}", optimal.total_cost, mpc.total_cost);
     assert!(mpc.total_cost <= dmpc0.total_cost, "mpc {} vs dmpc(0) {}", mpc.total_cost, dmpc0.total_cost);
 }

@@ -6,7 +6,7 @@
 //! for; actual speeds and openings follow them through the actuator lags.
 
 use crate::error::{ModelError, SolveError};
-use crate::network::{LinkKind, Network, Quantity};
+use crate::network::{Network, Quantity};
 use crate::report::Report;
 use crate::solver::{HydraulicState, SolveStats, Solver};
 
@@ -135,12 +135,9 @@ impl Simulator {
         self.saved_actual.copy_from_slice(&self.actual);
         self.saved_state.clone_from(&self.state);
         for k in 0..self.actual.len() {
-            let actuator = match &self.network.links[k].kind {
-                LinkKind::Pump(p) => p.actuator,
-                LinkKind::Valve(v) => v.actuator,
-                _ => continue,
-            };
-            self.actual[k] = actuator.advance(self.actual[k], self.target(k), self.dt);
+            if let Some(actuator) = self.network.links[k].actuator() {
+                self.actual[k] = actuator.advance(self.actual[k], self.target(k), self.dt);
+            }
         }
         self.previous_flows.copy_from_slice(&self.state.flows);
         // First guess q ≈ 2 q(t) − q(t − dt) (linear extrapolation; a one-way link not below 0):
@@ -326,6 +323,42 @@ opening = 0.0
         sim.advance(10.0).unwrap();
         assert!((sim.actual_settings()[p1] - 1.0).abs() < 1e-6);
         assert!(sim.state().flows[p1] > 5.0);
+    }
+
+    #[test]
+    fn setting_after_predicts_the_simulators_actuators_and_command_reaching_inverts_it() {
+        let net = booster();
+        let (p1, v5) = (net.link("pump1").unwrap(), net.link("valve5").unwrap());
+        let mut sim = Simulator::new(net.clone(), DEFAULT_DT).unwrap();
+        let start = sim.actual_settings().to_vec();
+        sim.apply_setting("pump1.speed=0.45").unwrap();
+        sim.apply_setting("valve5.opening=0.8").unwrap();
+        sim.advance(0.5).unwrap();
+        for (link, command) in [(p1, 0.45), (v5, 0.8)] {
+            let predicted = net.links[link].setting_after(start[link], command, 0.5, DEFAULT_DT);
+            assert_eq!(predicted, sim.actual_settings()[link], "{}", net.links[link].id);
+        }
+        // The pump from rest: the rate limit (1/s) allows 0.5 in 0.5 s; the lag alone, from
+        // 0 to 0.4 (n_min), 0.4 (1 − e^{−1}) = 0.2528.
+        let pump = &net.links[p1];
+        let range = (0.4, 1.0);
+        assert!((pump.setting_after(0.0, 0.4, 0.5, DEFAULT_DT) - 0.2528).abs() < 2e-3);
+        for target in [0.3, 0.45] {
+            let c = pump.command_reaching(0.0, target, range, 0.5, DEFAULT_DT);
+            assert!((pump.setting_after(0.0, c, 0.5, DEFAULT_DT) - target).abs() < 1e-9, "{target}: {c}");
+            assert!(c > target, "a lag is led by its command: {c} for {target}");
+        }
+        // Out of reach: the end of the range that comes nearest (the rate limit holds it at 0.5).
+        assert_eq!(pump.command_reaching(0.0, 0.9, range, 0.5, DEFAULT_DT), 1.0);
+        // Down: 0.7 is led by a command below it; 0.6 is out of reach (n_min = 0.4 gets to
+        // 1 − 0.6 (1 − e^{−1}) = 0.62).
+        let c = pump.command_reaching(1.0, 0.7, range, 0.5, DEFAULT_DT);
+        assert!((pump.setting_after(1.0, c, 0.5, DEFAULT_DT) - 0.7).abs() < 1e-9, "{c}");
+        assert!(c < 0.7, "{c}");
+        assert_eq!(pump.command_reaching(1.0, 0.6, range, 0.5, DEFAULT_DT), 0.4);
+        // Held where it is, an actuator is commanded where it is.
+        let valve = &net.links[v5];
+        assert!((valve.command_reaching(0.7, 0.7, (0.0, 1.0), 0.5, DEFAULT_DT) - 0.7).abs() < 1e-12);
     }
 
     #[test]

@@ -5,7 +5,7 @@
 
 use std::collections::HashMap;
 
-use crate::components::{Pipe, Pump, Valve};
+use crate::components::{Actuator, Pipe, Pump, Valve};
 use crate::error::ModelError;
 use crate::units::BAR_PER_METRE;
 
@@ -142,6 +142,48 @@ impl Link {
             LinkKind::Pump(p) => p.drive_speed(command),
             _ => command,
         }
+    }
+
+    /// The actuator that moves the link's setting: a pump's speed or a valve's opening.
+    pub fn actuator(&self) -> Option<Actuator> {
+        match &self.kind {
+            LinkKind::Pump(p) => Some(p.actuator),
+            LinkKind::Valve(v) => Some(v.actuator),
+            LinkKind::Pipe(_) | LinkKind::CheckValve(_) => None,
+        }
+    }
+
+    /// Where the actuator at `position` stands after `command` has been held for `duration` (s),
+    /// stepped as the simulator steps it (physics step `dt`, s); [`Link::actuator_target`] at
+    /// once for a link without an actuator.
+    pub fn setting_after(&self, position: f64, command: f64, duration: f64, dt: f64) -> f64 {
+        let target = self.actuator_target(command);
+        let Some(actuator) = self.actuator() else { return target };
+        let steps = (duration / dt).round().max(0.0) as u64;
+        (0..steps).fold(position, |x, _| actuator.advance(x, target, dt))
+    }
+
+    /// The command in `range` that brings the actuator from `position` to `setting` in
+    /// `duration` (s), the inverse of [`Link::setting_after`] found by bisection (the setting
+    /// reached rises with the command). Of the commands that get there (a rate limit makes
+    /// several do), the one nearest `position`; where `setting` is out of reach, the end of
+    /// `range` nearest it.
+    pub fn command_reaching(&self, position: f64, setting: f64, range: (f64, f64), duration: f64, dt: f64) -> f64 {
+        let reached = |command: f64| self.setting_after(position, command, duration, dt);
+        let (mut lo, mut hi) = range;
+        // Moving up: the least command that gets there (kept in `hi`); moving down: the
+        // greatest (kept in `lo`).
+        let up = setting >= position;
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            let too_high = if up { reached(mid) >= setting } else { reached(mid) > setting };
+            if too_high {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        if up { hi } else { lo }
     }
 
     /// For a one-way link: the head it adds at zero flow, so that it opens when
