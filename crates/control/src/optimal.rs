@@ -10,7 +10,7 @@
 //! commands what gets them there (a lag is led by its command). A jump to the steady optimum from
 //! far away is otherwise paid for in every sample the actuators take to follow: from the file's
 //! settings (pumps at full speed, valves shut) the valves opened at once while the pumps still
-//! ran fast, and the first second of the day cost more than the optimum's whole lead over MPC.
+//! ran fast, and the day's first two seconds cost 2.1, more than the whole day's gap to MPC.
 //!
 //! For a pattern, the cost is a sum of squares, Σ r_i² with r = √λ_valve (Q_i − Q_demand,i) for
 //! valves and √λ_pump (P − P_min)/P_max for running pumps, over a box of settings (n ∈ [n_min,

@@ -356,6 +356,9 @@ opening = 0.0
         assert!((pump.setting_after(1.0, c, 0.5, DEFAULT_DT) - 0.7).abs() < 1e-9, "{c}");
         assert!(c < 0.7, "{c}");
         assert_eq!(pump.command_reaching(1.0, 0.6, range, 0.5, DEFAULT_DT), 0.4);
+        // Without a time to move in, the actuator is taken to be at its target.
+        assert_eq!(pump.setting_after(0.0, 0.7, 0.5, 0.0), 0.7);
+        assert_eq!(pump.setting_after(0.0, 0.7, f64::NAN, DEFAULT_DT), 0.7);
         // Held where it is, an actuator is commanded where it is.
         let valve = &net.links[v5];
         assert!((valve.command_reaching(0.7, 0.7, (0.0, 1.0), 0.5, DEFAULT_DT) - 0.7).abs() < 1e-12);

@@ -155,10 +155,12 @@ impl Link {
 
     /// Where the actuator at `position` stands after `command` has been held for `duration` (s),
     /// stepped as the simulator steps it (physics step `dt`, s); [`Link::actuator_target`] at
-    /// once for a link without an actuator.
+    /// once for a link without an actuator, or where `duration` or `dt` is not a time.
     pub fn setting_after(&self, position: f64, command: f64, duration: f64, dt: f64) -> f64 {
         let target = self.actuator_target(command);
-        let Some(actuator) = self.actuator() else { return target };
+        let Some(actuator) = self.actuator().filter(|_| dt > 0.0 && duration.is_finite() && duration / dt < 1e9) else {
+            return target;
+        };
         let steps = (duration / dt).round().max(0.0) as u64;
         (0..steps).fold(position, |x, _| actuator.advance(x, target, dt))
     }
