@@ -125,6 +125,10 @@ const FD_STEP: f64 = 1e-5;
 /// (m³/h).
 const DRY_FLOW: f64 = 1e-6;
 const DRY_DEMAND: f64 = 1e-3;
+/// A valve within `OPEN` of its full opening that passes less than (1 − `SHORT`) of its demand is
+/// short of what its pump lifts.
+const SHORT: f64 = 0.1;
+const OPEN: f64 = 0.01;
 /// Halvings of the speed interval in which a pump's lift meets a demand (0.6 · 2⁻²⁰ ≈ 6·10⁻⁷).
 const LIFT_BISECTIONS: usize = 20;
 
@@ -277,16 +281,22 @@ impl Search {
         if let Some(u) = self.guided_start(demands) {
             scored.push((0.0, u));
         }
-        let best = scored.into_iter().map(|(_, start)| self.minimise(start, demands)).reduce(cheaper)?;
-        Some(match self.lift(&best.0, demands) {
-            Some(lifted) => cheaper(best, lifted),
-            None => best,
-        })
+        let mut best = scored.into_iter().map(|(_, start)| self.minimise(start, demands)).reduce(cheaper)?;
+        // Lifting one valve's water can leave a valve behind another pump dry (the pumps are in
+        // series): lift again from there, once per pump at most.
+        let mut from = best.0.clone();
+        for _ in 0..self.kinds.iter().filter(|&&k| k == AgentKind::Pump).count() {
+            let Some(lifted) = self.lift(&from, demands) else { break };
+            from.clone_from(&lifted.0);
+            best = cheaper(best, lifted);
+        }
+        Some(best)
     }
 
-    /// Where `u` leaves valves with a demand dry behind a pump that runs: the local search once
-    /// more, from that pump's speed at which they get their demands fully open (found by
-    /// bisection), the other commands first fitted with that speed held. Past a lift threshold
+    /// Where `u` leaves valves with a demand dry, or short although fully open, behind a pump
+    /// that runs: the local search once more, from that pump's speed at which they get their
+    /// demands fully open (found by bisection), the other commands first fitted with that speed
+    /// held. Past a lift threshold
     /// the cost drops into a valley narrower than a Levenberg–Marquardt step, and below it the
     /// cost is flat in the pump's speed, so no gradient leads back (docs/mpc.md). `None` where no
     /// valve is dry.
@@ -296,17 +306,19 @@ impl Search {
         if !self.residuals(u, demands, &mut r) {
             return None;
         }
-        let dry: Vec<usize> = (0..n)
+        // Dry, or short of the demand although (nearly) fully open: the pump cannot lift enough.
+        let starved: Vec<usize> = (0..n)
             .filter(|&i| {
+                let q = self.state.flows[self.links[i]];
                 self.kinds[i] == AgentKind::Valve
                     && demands[i] > DRY_DEMAND
-                    && self.state.flows[self.links[i]] <= DRY_FLOW
+                    && (q <= DRY_FLOW || (q < (1.0 - SHORT) * demands[i] && u[i] >= self.bounds[i].1 - OPEN))
             })
             .collect();
         let mut found: Option<(Vec<f64>, f64)> = None;
         let running: Vec<usize> = (0..n).filter(|&p| self.kinds[p] == AgentKind::Pump && !self.off[p]).collect();
         for p in running {
-            let served: Vec<usize> = dry.iter().copied().filter(|&i| self.serving[i] == Some(p)).collect();
+            let served: Vec<usize> = starved.iter().copied().filter(|&i| self.serving[i] == Some(p)).collect();
             if served.is_empty() || u[p] >= self.bounds[p].1 {
                 continue;
             }

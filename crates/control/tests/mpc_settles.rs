@@ -139,7 +139,7 @@ fn cases() -> usize {
 fn slow_mpc_settles_within_2_percent_of_the_optimum_for_97_of_100_demand_vectors() {
     // The issue asks for all 100 within 2 %. Measured (2026-12-14, the benchmark with its lift
     // search and active bounds): 97, the other three at +2.13, +2.41 and +2.44 %, where the
-    // optimum holds pump 2 at n_min and MPC's surrogate puts it near 0.44; median +0.19 %, no
+    // optimum holds pump 2 at n_min and MPC's surrogate puts it near 0.44; median +0.21 %, no
     // case below the benchmark (docs/mpc.md).
     check("mpc", &[], (0.02, 0.97, 0.025), cases(), 120);
 }
@@ -153,8 +153,9 @@ fn topology_of_mpc_is_central() {
 #[test]
 fn slow_dmpc_with_9_rounds_settles_within_5_percent_of_the_optimum_for_99_of_100_demand_vectors() {
     // The issue asks for all 100 within 5 %. Measured (2026-12-14, the benchmark with its lift
-    // search): 99, case 9 at +8.97 % (0.00441 against 0.00329: it stays on the flat side of the
-    // speed at which pump 2 lifts to valve 5); median +0.13 % (docs/mpc.md). Valves behind a
+    // search): 99, case 9 at +8.97 % (0.00441 against 0.00329: valve 5 gets 0.064 m³/h for a
+    // demand of 0.034 near pump 2's lift threshold, where the surrogate is least accurate);
+    // median +0.13 % (docs/mpc.md). Valves behind a
     // stopped pump anticipate it running; before that rule, 3 cases missed by far more.
     check("dmpc", &[("rounds", 9.0)], (0.05, 0.99, 0.10), cases(), 60);
 }
