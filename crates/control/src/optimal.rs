@@ -247,11 +247,11 @@ impl Search {
         }
     }
 
-    /// The best command vector of this pattern for `demands`, and its cost. Starts: last
-    /// period's optimum `last`, full speed with open valves, and a fixed set of quasi-random
-    /// points (Halton); the local search runs from the best two of them and from the
-    /// surrogate's optimum, since the landscape has flat parts (a pump too slow to lift gives no
-    /// gradient at all).
+    /// The best settings of this pattern for `demands`, and their cost. Starts: last period's
+    /// optimum `last`, full speed with open valves, and a fixed set of quasi-random points
+    /// (Halton); the local search runs from the best two of them and from the surrogate's
+    /// optimum, since the landscape has flat parts (a pump too slow to lift gives no gradient at
+    /// all), and then from where [`Search::lift`] puts the pumps.
     fn best(&mut self, last: &[f64], demands: &[f64]) -> Option<(Vec<f64>, f64)> {
         self.evaluations = 0;
         let n = self.kinds.len();
@@ -296,10 +296,9 @@ impl Search {
     /// Where `u` leaves valves with a demand dry, or short although fully open, behind a pump
     /// that runs: the local search once more, from that pump's speed at which they get their
     /// demands fully open (found by bisection), the other commands first fitted with that speed
-    /// held. Past a lift threshold
-    /// the cost drops into a valley narrower than a Levenberg–Marquardt step, and below it the
-    /// cost is flat in the pump's speed, so no gradient leads back (docs/mpc.md). `None` where no
-    /// valve is dry.
+    /// held. Past a lift threshold the cost drops into a valley narrower than a
+    /// Levenberg–Marquardt step, and below it the cost is flat in the pump's speed, so no
+    /// gradient leads back (docs/mpc.md). `None` where no valve is dry.
     fn lift(&mut self, u: &[f64], demands: &[f64]) -> Option<(Vec<f64>, f64)> {
         let n = u.len();
         let mut r = vec![0.0; n];
