@@ -193,27 +193,22 @@ impl Optimal {
 
     /// Every search's box this period: the settings each actuator reaches from where it is
     /// (`observations`) under the ends of its command range, and where a pump held off spins
-    /// down to.
+    /// down to (as [`Search::reached`] finds them).
     fn set_reach(&mut self, reach: Reach, observations: &[agents::Observation]) {
-        let search = &self.searches[0];
         let positions: Vec<f64> =
-            (0..search.links.len()).map(|i| observations.get(i).map_or(f64::NAN, |o| o.setting)).collect();
-        let mut bounds = search.range.clone();
-        let mut parked = vec![0.0; bounds.len()];
-        for (i, &link) in search.links.iter().enumerate() {
-            if !positions[i].is_finite() {
-                continue;
-            }
-            let to = |command| search.network.links[link].setting_after(positions[i], command, reach.period, reach.dt);
-            bounds[i] = (to(search.range[i].0), to(search.range[i].1));
-            if search.kinds[i] == AgentKind::Pump {
-                parked[i] = to(0.0);
-            }
-        }
+            (0..self.last.len()).map(|i| observations.get(i).map_or(f64::NAN, |o| o.setting)).collect();
+        let search = &mut self.searches[0];
+        search.reach = Some((reach, positions));
+        let (lowest, highest): (Vec<f64>, Vec<f64>) = search.range.iter().copied().unzip();
+        let bounds: Vec<(f64, f64)> = search.reached(&lowest).into_iter().zip(search.reached(&highest)).collect();
+        let stopped = search.reached(&vec![0.0; bounds.len()]);
+        let parked: Vec<f64> =
+            stopped.iter().zip(&search.kinds).map(|(&x, &k)| if k == AgentKind::Pump { x } else { 0.0 }).collect();
+        let reach = search.reach.clone();
         for search in &mut self.searches {
             search.bounds.clone_from(&bounds);
             search.parked.clone_from(&parked);
-            search.reach = Some((reach, positions.clone()));
+            search.reach.clone_from(&reach);
         }
     }
 }

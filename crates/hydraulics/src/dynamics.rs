@@ -170,8 +170,7 @@ impl Simulator {
 
     /// Step until `duration` (s) more has passed (rounded to whole steps).
     pub fn advance(&mut self, duration: f64) -> Result<(), SolveError> {
-        let steps = (duration / self.dt).round().max(0.0) as u64;
-        for _ in 0..steps {
+        for _ in 0..steps_in(duration, self.dt) {
             self.step()?;
         }
         Ok(())
@@ -181,6 +180,11 @@ impl Simulator {
     pub fn report(&self) -> Report {
         Report::new(&self.network, &self.actual, &self.state, self.last_stats)
     }
+}
+
+/// The whole physics steps of `dt` (s) in `duration` (s), rounded; 0 for a negative duration.
+pub(crate) fn steps_in(duration: f64, dt: f64) -> u64 {
+    (duration / dt).round().max(0.0) as u64
 }
 
 /// Why a simulation could not start or go on.

@@ -161,8 +161,7 @@ impl Link {
         let Some(actuator) = self.actuator().filter(|_| dt > 0.0 && duration.is_finite() && duration / dt < 1e9) else {
             return target;
         };
-        let steps = (duration / dt).round().max(0.0) as u64;
-        (0..steps).fold(position, |x, _| actuator.advance(x, target, dt))
+        (0..crate::dynamics::steps_in(duration, dt)).fold(position, |x, _| actuator.advance(x, target, dt))
     }
 
     /// The command in `range` that brings the actuator from `position` to `setting` in
