@@ -117,15 +117,17 @@ impl Dmpc {
                 on[p] = true;
             }
             self.configure(view, &on);
-            let mut starts = vec![own_set(&view.plan, i, n, None), own_set(&view.plan, i, n, Some(0.0))];
+            // Starts: the plan, holding the command, and moving up as fast as it may. The local
+            // search runs from the best. A valve that can open at no cost opens (the last
+            // start): where its pump cannot lift, the cost is flat in its opening, and a closed
+            // valve would leave the pump no reason to speed up — a deadlock no agent could break
+            // alone. A running pump below the lift threshold of an open valve sits on the same
+            // flat (up to the surrogate's noise); moving up shows it what lifting gains.
             let valve = self.objective.kind(i) == AgentKind::Valve;
-            if valve {
+            let mut starts = vec![own_set(&view.plan, i, n, None), own_set(&view.plan, i, n, Some(0.0))];
+            if own {
                 starts.push(own_set(&view.plan, i, n, Some(self.params.delta)));
             }
-            // The local search runs from the best start. A valve that can open at no cost opens
-            // (the last start): where its pump cannot lift, the cost is flat in its opening, and
-            // a closed valve would leave the pump no reason to start — a deadlock no agent could
-            // break alone.
             let mut chosen: Option<(f64, Vec<f64>)> = None;
             for (s, x) in starts.into_iter().enumerate() {
                 let v = self.objective.value(&x, None);

@@ -333,10 +333,13 @@ impl Search {
                 }
             }
             start[p] = hi;
-            let bounds = self.bounds[p];
-            self.bounds[p] = (hi, hi);
+            // Every pump held: an upstream pump that slowed down would undo the lift.
+            let bounds = self.bounds.clone();
+            for q in (0..n).filter(|&q| self.kinds[q] == AgentKind::Pump) {
+                self.bounds[q] = (start[q], start[q]);
+            }
             let (held, _) = self.minimise(start, demands);
-            self.bounds[p] = bounds;
+            self.bounds = bounds;
             let lifted = self.minimise(held, demands);
             found = Some(match found {
                 Some(f) => cheaper(f, lifted),
@@ -760,29 +763,41 @@ mod tests {
         }
     }
 
+    /// The steady optimum for `demands` from the benchmark, its cost, and the exact flow of
+    /// agent `valve` there; the cost of `other` commands too.
+    fn optimum_and_flow(demands: &[f64], valve: usize, other: &[f64]) -> (Vec<f64>, f64, f64, f64) {
+        let (net, agents) = agents::booster_station();
+        let mut opt = Optimal::new(&net, &agents, learning::Surrogate::shipped(&net.name));
+        let obs = vec![agents::Observation::default(); agents.len()];
+        let out = opt.control(&ControlInput { time: 0.0, observations: &obs, demands }, &mut agents::NoTransport);
+        let u: Vec<f64> = out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect();
+        let (best, other) = (opt.global_cost(&u, demands), opt.global_cost(other, demands));
+        let q = agents.observe_steady(&net, &u).unwrap()[valve].flow;
+        (u, best, q, other)
+    }
+
     #[test]
     fn a_valve_left_dry_below_a_lift_threshold_is_lifted() {
         // Case 70 of the settle test (control/tests/mpc_settles.rs), demands to 3 decimals: the
         // local searches end with valve 3 shut and dry, pump 1 too slow to lift water to it, at
         // a cost of 0.0302; MPC's settled commands (for the unrounded demands) cost 0.00953 here.
-        let (net, agents) = agents::booster_station();
         let demands = [0.0, 0.0, 0.459, 0.026, 0.148, 0.690, 0.361];
-        let mut opt = Optimal::new(&net, &agents, learning::Surrogate::shipped(&net.name));
-        let obs = vec![agents::Observation::default(); agents.len()];
-        let out =
-            opt.control(&ControlInput { time: 0.0, observations: &obs, demands: &demands }, &mut agents::NoTransport);
-        let u: Vec<f64> = out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect();
-        let best = opt.global_cost(&u, &demands);
-        let mpc = opt.global_cost(&[0.450, 0.460, 0.467, 0.030, 0.825, 0.828, 1.000], &demands);
+        let mpc = [0.450, 0.460, 0.467, 0.030, 0.825, 0.828, 1.000];
+        let (u, best, q3, mpc) = optimum_and_flow(&demands, 4, &mpc);
         assert!(best <= mpc, "optimum {best} at {u:?}, MPC's commands {mpc}");
-        let mut steady = opt.searches[0].state.clone();
-        let mut settings = net.initial_settings();
-        for (a, &x) in agents.list.iter().zip(&u) {
-            settings[a.link] = x;
-        }
-        hydraulics::Solver::new(&net).solve_steady(&net, &settings, &mut steady).unwrap();
-        let q3 = steady.flows[agents.list[4].link];
         assert!((q3 - 0.148).abs() < 0.03, "valve 3 gets {q3} of 0.148 m³/h");
+    }
+
+    #[test]
+    fn a_lift_holds_the_pump_upstream() {
+        // Case 61 of the settle test's `SEED=99` set, demands to 3 decimals: lifting valve 5's
+        // water with pump 2, the fit with pump 2 held let pump 1 slow down, which left valve 5
+        // dry again (0.00744). DMPC's settled commands cost 0.00439; the optimum is 0.00422.
+        let demands = [0.0, 0.0, 0.727, 0.073, 0.062, 0.351, 0.063];
+        let dmpc = [0.422, 0.442, 0.874, 0.104, 0.427, 0.416, 0.255];
+        let (u, best, q5, dmpc) = optimum_and_flow(&demands, 6, &dmpc);
+        assert!(best <= dmpc, "optimum {best} at {u:?}, DMPC's commands {dmpc}");
+        assert!((q5 - 0.063).abs() < 0.01, "valve 5 gets {q5} of 0.063 m³/h");
     }
 
     #[test]

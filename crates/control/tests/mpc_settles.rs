@@ -1,7 +1,8 @@
 //! MPC and DMPC against the optimal benchmark on the steady plant: for random constant demand
 //! vectors the closed loop (controller → commands → exact steady state → observations) settles
 //! to a cost within 2 % (MPC) and 5 % (DMPC, 9 rounds) of the per-step optimum; commands never
-//! leave the actuator ranges or break the rate limit.
+//! leave the actuator ranges or break the rate limit. `CASES=N` runs the first N cases, `SEED=S`
+//! another set of demand vectors, `DEBUG=1` prints each case's commands.
 
 use agents::{Action, AgentKind, Agents, Bus, Observation, Topology};
 use control::mpc::MpcParams;
@@ -60,9 +61,9 @@ fn build(name: &str, params: &[(&str, f64)], net: &Network, agents: &Agents) -> 
     control::build(name, &params, &DesignContext::new(net, agents, &max_demands)).expect("controller builds")
 }
 
-/// Random demand vectors, 0 … 0.8 m³/h per valve, seeded.
+/// Random demand vectors, 0 … 0.8 m³/h per valve, seeded (20261213, or `SEED`).
 fn demand_cases(agents: &Agents, count: usize) -> Vec<Vec<f64>> {
-    let mut state: u64 = 20261213;
+    let mut state: u64 = std::env::var("SEED").ok().and_then(|c| c.parse().ok()).unwrap_or(20261213);
     let mut uniform = move || {
         state ^= state << 13;
         state ^= state >> 7;
@@ -130,18 +131,17 @@ fn check(name: &str, params: &[(&str, f64)], (tolerance, share, cap): (f64, f64,
     );
 }
 
-/// 100 demand vectors, or `CASES` (for a quicker look).
+/// 100 demand vectors, or `CASES` (for a quicker look); `SEED` draws another set of them.
 fn cases() -> usize {
     std::env::var("CASES").ok().and_then(|c| c.parse().ok()).unwrap_or(100)
 }
 
 #[test]
-fn slow_mpc_settles_within_2_percent_of_the_optimum_for_97_of_100_demand_vectors() {
-    // The issue asks for all 100 within 2 %. Measured (2026-12-14, the benchmark with its lift
-    // search and active bounds): 97, the other three at +2.13, +2.41 and +2.44 %, where the
-    // optimum holds pump 2 at n_min and MPC's surrogate puts it near 0.44; median +0.21 %, no
-    // case below the benchmark (docs/mpc.md).
-    check("mpc", &[], (0.02, 0.97, 0.025), cases(), 120);
+fn slow_mpc_settles_within_2_percent_of_the_optimum_for_all_100_demand_vectors() {
+    // Measured (2026-12-14, the surrogate with gated valve flows and fully open valves in its
+    // data): worst +1.82 %, no case below the benchmark; with `SEED=99`, another 100 vectors,
+    // 99 within 2 %, the other at +2.55 % (docs/mpc.md).
+    check("mpc", &[], (0.02, 1.0, 0.02), cases(), 120);
 }
 
 #[test]
@@ -151,13 +151,12 @@ fn topology_of_mpc_is_central() {
 }
 
 #[test]
-fn slow_dmpc_with_9_rounds_settles_within_5_percent_of_the_optimum_for_99_of_100_demand_vectors() {
-    // The issue asks for all 100 within 5 %. Measured (2026-12-14, the benchmark with its lift
-    // search): 99, case 9 at +8.97 % (0.00441 against 0.00329: valve 5 gets 0.064 m³/h for a
-    // demand of 0.034 near pump 2's lift threshold, where the surrogate is least accurate);
-    // median +0.13 % (docs/mpc.md). Valves behind a
-    // stopped pump anticipate it running; before that rule, 3 cases missed by far more.
-    check("dmpc", &[("rounds", 9.0)], (0.05, 0.99, 0.10), cases(), 60);
+fn slow_dmpc_with_9_rounds_settles_within_5_percent_of_the_optimum_for_all_100_demand_vectors() {
+    // Measured (2026-12-14): worst +1.71 %, median +0.04 %; with `SEED=99` worst +1.88 %
+    // (docs/mpc.md). 120 steps, as for MPC: after 60, one case (9) was still on its way down.
+    // Valves behind a stopped pump anticipate it running, and a running pump tries moving up:
+    // before those rules, cases missed by far more (deadlocks at lift thresholds).
+    check("dmpc", &[("rounds", 9.0)], (0.05, 1.0, 0.05), cases(), 120);
 }
 
 /// How much work a DMPC local solve is, by solver: `SLSQP=1` for SLSQP (docs/mpc.md).

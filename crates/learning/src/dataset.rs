@@ -25,11 +25,15 @@ pub struct Sampling {
     pub seed: u64,
     /// Probability that a pump is stopped (n = 0) in a sample.
     pub pump_off_probability: f64,
+    /// Probability that a valve is fully open (v = 1) in a sample: where an energy-optimal
+    /// controller holds the valve that needs the most head (files without it: 0).
+    #[serde(default)]
+    pub valve_open_probability: f64,
 }
 
 impl Default for Sampling {
     fn default() -> Self {
-        Sampling { samples: 150_000, seed: 2026, pump_off_probability: 0.2 }
+        Sampling { samples: 150_000, seed: 2026, pump_off_probability: 0.2, valve_open_probability: 0.1 }
     }
 }
 
@@ -107,8 +111,17 @@ impl Dataset {
                 let (mut u, mut y) = (vec![0.0; n], vec![0.0; n]);
                 while xs.len() < count * n {
                     for ((a, x), &(lo, hi)) in agents.list.iter().zip(u.iter_mut()).zip(&ranges) {
-                        let off = a.kind == AgentKind::Pump && rng.random::<f64>() < sampling.pump_off_probability;
-                        *x = if off { 0.0 } else { lo + (hi - lo) * rng.random::<f64>() };
+                        let pump = a.kind == AgentKind::Pump;
+                        let off = pump && rng.random::<f64>() < sampling.pump_off_probability;
+                        // (No draw where the probability is 0: older data sets stay as they were.)
+                        let open = !pump
+                            && sampling.valve_open_probability > 0.0
+                            && rng.random::<f64>() < sampling.valve_open_probability;
+                        *x = match (off, open) {
+                            (true, _) => 0.0,
+                            (_, true) => hi,
+                            _ => lo + (hi - lo) * rng.random::<f64>(),
+                        };
                     }
                     // A sample the solver cannot settle is drawn again (none did in testing).
                     if steady_outputs(network, agents, &mut solver, &mut settings, &mut state, &u, &mut y).is_some() {
@@ -177,7 +190,7 @@ mod tests {
     #[test]
     fn sampling_is_deterministic_and_within_ranges() {
         let (net, agents) = agents::booster_station();
-        let s = Sampling { samples: 3000, seed: 5, pump_off_probability: 0.25 };
+        let s = Sampling { samples: 3000, seed: 5, pump_off_probability: 0.25, valve_open_probability: 0.1 };
         let a = Dataset::sample(&net, &agents, &s);
         let b = Dataset::sample(&net, &agents, &s);
         assert_eq!(a, b);
@@ -193,6 +206,16 @@ mod tests {
         }
         // 2 pumps × 3000 samples × 0.25, binomial: ± 4 σ ≈ ± 100.
         assert!((stopped as f64 - 1500.0).abs() < 100.0, "{stopped} stopped pumps");
+        // 5 valves × 3000 samples × 0.1 fully open (and a uniform opening of exactly 1 never):
+        // ± 4 σ ≈ ± 150.
+        let open = (0..a.len() * a.width()).filter(|&k| k % a.width() >= 2 && a.x[k] == 1.0).count();
+        assert!((open as f64 - 1500.0).abs() < 150.0, "{open} fully open valves");
+        // A file from before the fully open valves draws none, and its numbers stay as drawn.
+        let old: Sampling =
+            serde_json::from_str(r#"{"samples": 10, "seed": 5, "pump_off_probability": 0.25}"#).unwrap();
+        assert_eq!(old.valve_open_probability, 0.0);
+        let before = Dataset::sample(&net, &agents, &old);
+        assert!(before.x.iter().all(|&u| u < 1.0));
         let other = Dataset::sample(&net, &agents, &Sampling { seed: 6, ..s });
         assert_ne!(a.x, other.x);
     }
@@ -200,7 +223,11 @@ mod tests {
     #[test]
     fn outputs_are_the_exact_steady_state() {
         let (net, agents) = agents::booster_station();
-        let d = Dataset::sample(&net, &agents, &Sampling { samples: 50, seed: 1, pump_off_probability: 0.2 });
+        let d = Dataset::sample(
+            &net,
+            &agents,
+            &Sampling { samples: 50, seed: 1, pump_off_probability: 0.2, ..Sampling::default() },
+        );
         let n = d.width();
         let mut solver = Solver::new(&net);
         for k in 0..d.len() {
@@ -227,7 +254,11 @@ mod tests {
     #[test]
     fn split_keeps_every_sample_once() {
         let (net, agents) = agents::booster_station();
-        let d = Dataset::sample(&net, &agents, &Sampling { samples: 101, seed: 2, pump_off_probability: 0.2 });
+        let d = Dataset::sample(
+            &net,
+            &agents,
+            &Sampling { samples: 101, seed: 2, pump_off_probability: 0.2, ..Sampling::default() },
+        );
         let (t, v) = d.split(0.8);
         assert_eq!((t.len(), v.len()), (81, 20));
         assert_eq!([t.x.clone(), v.x.clone()].concat(), d.x);

@@ -153,11 +153,13 @@ impl Default for TrainOptions {
 /// do not depend on the number of threads.
 const CHUNK: usize = 32;
 
-/// Train an MLP on rows `x` (n_in each) → `y` (n_out each), already scaled. `on_epoch(epoch,
+/// Train an MLP on rows `x` (n_in each) → `y` (n_out each), already scaled, on the squared error
+/// weighted entry by entry with `weights` (shaped as `y`; all 1 if `None`). `on_epoch(epoch,
 /// training MSE)` is called after every epoch.
 pub fn train(
     x: &[f64],
     y: &[f64],
+    weights: Option<&[f64]>,
     n_in: usize,
     n_out: usize,
     options: &TrainOptions,
@@ -193,9 +195,12 @@ pub fn train(
                     let mut sse = 0.0;
                     for &r in rows {
                         let out = mlp.forward(&x[r * n_in..(r + 1) * n_in], &mut ws);
-                        for ((d, &o), &target) in dy.iter_mut().zip(out).zip(&y[r * n_out..(r + 1) * n_out]) {
-                            *d = o - target;
-                            sse += *d * *d;
+                        for (j, (d, &o)) in dy.iter_mut().zip(out).enumerate() {
+                            let k = r * n_out + j;
+                            let w = weights.map_or(1.0, |w| w[k]);
+                            let e = o - y[k];
+                            *d = w * e;
+                            sse += w * e * e;
                         }
                         mlp.accumulate_gradient(&mut ws, &dy, &mut grad);
                     }
@@ -207,7 +212,7 @@ pub fn train(
                 axpy(1.0, &g, &mut grad);
                 sse += s;
             }
-            // ∂/∂θ of the batch's mean of ½ Σ (y − t)², one Adam step.
+            // ∂/∂θ of the batch's mean of ½ Σ w (y − t)², one Adam step.
             t += 1;
             let scale = 1.0 / batch.len() as f64;
             let (c1, c2) = (1.0 - beta1.powi(t), 1.0 - beta2.powi(t));
@@ -263,11 +268,11 @@ mod tests {
         let y: Vec<f64> = x.chunks(2).flat_map(|p| [(3.0 * p[0]).sin() * p[1], p[0] + p[1] * p[1]]).collect();
         let options = TrainOptions { hidden: vec![16, 16], epochs: 100, batch: 32, ..TrainOptions::default() };
         let mut curve = Vec::new();
-        let a = train(&x, &y, 2, 2, &options, &mut |_, mse| curve.push(mse));
+        let a = train(&x, &y, None, 2, 2, &options, &mut |_, mse| curve.push(mse));
         // The targets' variance is about 0.16; the first epoch ends near it.
         let (first, last) = (curve[0], curve[curve.len() - 1]);
         assert!(last < 0.1 * first && last < 0.03, "training MSE {first} → {last}");
-        let b = train(&x, &y, 2, 2, &options, &mut |_, _| {});
+        let b = train(&x, &y, None, 2, 2, &options, &mut |_, _| {});
         assert_eq!(a, b);
     }
 }

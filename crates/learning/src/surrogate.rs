@@ -3,6 +3,11 @@
 //! in m³/h; one per agent). An [`Mlp`] on standardised inputs and outputs, trained on a sampled
 //! [`Dataset`] (80 % training, 20 % validation), with the validation R² of every output stored
 //! beside the weights.
+//!
+//! The flow of a valve with a linear characteristic is modelled as its opening times the MLP's
+//! output, q̂_i = v_i · r̂_i(u) (m³/h): a closed valve passes nothing, exactly, and at small
+//! openings the error shrinks with the flow. Without this, a closed valve's predicted flow was off
+//! by up to 0.05 m³/h (docs/mpc.md).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -41,15 +46,60 @@ pub struct Surrogate {
     pub r2_min: f64,
     pub sampling: Sampling,
     pub training: TrainOptions,
+    /// Outputs modelled as input j (a linear valve's opening) times the MLP's output j; the
+    /// scalings of such an output are those of q/v. Empty in files from before: none.
+    #[serde(default)]
+    pub gated: Vec<bool>,
     /// The network with the scalings folded in, laid out for [`Surrogate::predict`]; made from
     /// the fields above by [`Surrogate::fit`] and [`Surrogate::from_json`].
     #[serde(skip)]
     inference: Inference,
 }
 
-/// Scratch space for [`Surrogate::predict`] and [`Surrogate::input_gradient`].
+/// Scratch space for [`Surrogate::predict`] and [`Surrogate::input_gradient`]: the network's,
+/// the last commands, the network's outputs r̂, the gated outputs ŷ and ∂L/∂r̂.
 #[derive(Debug, Clone)]
-pub struct SurrogateWorkspace(InferenceWorkspace);
+pub struct SurrogateWorkspace {
+    inference: InferenceWorkspace,
+    u: Vec<f64>,
+    r: Vec<f64>,
+    y: Vec<f64>,
+    dr: Vec<f64>,
+}
+
+/// Openings below this are left out of a gated output's scalings (q/v is 0/0 at a closed valve).
+const GATE_SCALING_MIN: f64 = 0.05;
+
+/// Which outputs are gated: those of valve agents on linear valves.
+fn gated_outputs(network: &Network, agents: &Agents) -> Vec<bool> {
+    agents
+        .list
+        .iter()
+        .map(|a| {
+            a.kind == AgentKind::Valve
+                && matches!(&network.links[a.link].kind, hydraulics::LinkKind::Valve(v)
+                    if v.characteristic == hydraulics::ValveCharacteristic::Linear)
+        })
+        .collect()
+}
+
+/// The MLP's training targets and per-entry loss weights for outputs `y` at inputs `x`: a gated
+/// output j becomes r = q/v with weight v², so that the loss is the squared error of q = v·r;
+/// the others stay, with weight 1.
+fn gated_targets(x: &[f64], y: &[f64], gated: &[bool]) -> (Vec<f64>, Vec<f64>) {
+    let n = gated.len();
+    let mut targets = y.to_vec();
+    let mut weights = vec![1.0; y.len()];
+    for (k, (t, w)) in targets.iter_mut().zip(weights.iter_mut()).enumerate() {
+        let j = k % n;
+        if gated[j] {
+            let v = x[k];
+            *t = if v > 0.0 { *t / v } else { 0.0 };
+            *w = v * v;
+        }
+    }
+    (targets, weights)
+}
 
 /// The name of agent output j: `<id>.power` for a pump, `<id>.flow` for a valve.
 pub fn output_names(agents: &Agents) -> Vec<String> {
@@ -92,11 +142,22 @@ impl Surrogate {
         let data = Dataset::sample(network, agents, sampling);
         let (training, validation) = data.split(TRAINING_FRACTION);
         let n = agents.len();
+        let gated = gated_outputs(network, agents);
         let (input_mean, input_std) = standardisation(&training.x, n);
-        let (output_mean, output_std) = standardisation(&training.y, n);
+        let (targets, weights) = gated_targets(&training.x, &training.y, &gated);
+        let (mut output_mean, mut output_std) = standardisation(&targets, n);
+        // A gated output's scalings: those of q/v where the valve is open enough to define it.
+        for j in (0..n).filter(|&j| gated[j]) {
+            let open: Vec<f64> = (0..training.len())
+                .filter(|&k| training.x[k * n + j] >= GATE_SCALING_MIN)
+                .map(|k| targets[k * n + j])
+                .collect();
+            let (mean, std) = standardisation(&open, 1);
+            (output_mean[j], output_std[j]) = (mean[0], std[0]);
+        }
         let x = standardise(&training.x, &input_mean, &input_std);
-        let y = standardise(&training.y, &output_mean, &output_std);
-        let mlp = train(&x, &y, n, n, options, on_epoch);
+        let y = standardise(&targets, &output_mean, &output_std);
+        let mlp = train(&x, &y, Some(&weights), n, n, options, on_epoch);
         let mut surrogate = Surrogate {
             network: network.name.clone(),
             agents: agents.list.iter().map(|a| a.id.clone()).collect(),
@@ -109,6 +170,7 @@ impl Surrogate {
             r2_min: f64::NAN,
             sampling: *sampling,
             training: options.clone(),
+            gated,
             inference: Inference::default(),
         }
         .compiled();
@@ -155,18 +217,44 @@ impl Surrogate {
     }
 
     pub fn workspace(&self) -> SurrogateWorkspace {
-        SurrogateWorkspace(self.inference.workspace())
+        let n = self.agents.len();
+        SurrogateWorkspace {
+            inference: self.inference.workspace(),
+            u: vec![0.0; n],
+            r: vec![0.0; n],
+            y: vec![0.0; n],
+            dr: vec![0.0; n],
+        }
     }
 
-    /// ŷ = g(u): pump powers (W) and valve flows (m³/h) for commands `u`, one per agent.
+    fn is_gated(&self, j: usize) -> bool {
+        self.gated.get(j).copied().unwrap_or(false)
+    }
+
+    /// ŷ = g(u): pump powers (W) and valve flows (m³/h) for commands `u`, one per agent; a gated
+    /// output is u_j · r̂_j(u).
     pub fn predict<'w>(&self, u: &[f64], ws: &'w mut SurrogateWorkspace) -> &'w [f64] {
-        self.inference.forward(u, &mut ws.0)
+        ws.r.copy_from_slice(self.inference.forward(u, &mut ws.inference));
+        ws.u.copy_from_slice(u);
+        for (j, (y, &r)) in ws.y.iter_mut().zip(&ws.r).enumerate() {
+            *y = if self.is_gated(j) { u[j] * r } else { r };
+        }
+        &ws.y
     }
 
     /// du = (∂g/∂u)ᵀ dy at the point of the last [`Surrogate::predict`]: the gradient w.r.t. the
-    /// commands of any scalar L(ŷ) whose ∂L/∂ŷ is `dy`.
+    /// commands of any scalar L(ŷ) whose ∂L/∂ŷ is `dy`. For a gated output, ∂(u_j r̂_j)/∂u =
+    /// u_j ∂r̂_j/∂u + r̂_j e_j.
     pub fn input_gradient(&self, ws: &mut SurrogateWorkspace, dy: &[f64], du: &mut [f64]) {
-        self.inference.input_gradient(&mut ws.0, dy, du);
+        for (j, (d, &g)) in ws.dr.iter_mut().zip(dy).enumerate() {
+            *d = if self.is_gated(j) { ws.u[j] * g } else { g };
+        }
+        self.inference.input_gradient(&mut ws.inference, &ws.dr, du);
+        for (j, &g) in dy.iter().enumerate() {
+            if self.is_gated(j) {
+                du[j] += g * ws.r[j];
+            }
+        }
     }
 
     /// Parse a surrogate file's text; `origin` names it in errors.
@@ -178,7 +266,8 @@ impl Surrogate {
         })?;
         let n = s.agents.len();
         let sizes_ok = s.mlp.sizes.len() >= 2 && s.mlp.inputs() == n && s.mlp.outputs() == n;
-        let lengths_ok = [&s.input_mean, &s.input_std, &s.output_mean, &s.output_std].iter().all(|v| v.len() == n);
+        let lengths_ok = [&s.input_mean, &s.input_std, &s.output_mean, &s.output_std].iter().all(|v| v.len() == n)
+            && (s.gated.is_empty() || s.gated.len() == n);
         let finite = s.mlp.params.iter().chain(&s.input_mean).chain(&s.output_mean).all(|x| x.is_finite())
             && s.input_std.iter().chain(&s.output_std).all(|x| x.is_finite() && *x > 0.0);
         if !sizes_ok || !lengths_ok || s.mlp.params.len() != Mlp::parameter_count(&s.mlp.sizes) || !finite {
@@ -244,7 +333,8 @@ mod tests {
         let (net, agents) = agents::booster_station();
         let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
         let mut ws = s.workspace();
-        let u = [0.8, 0.6, 0.5, 0.3, 0.9, 0.7, 0.2];
+        // Valve 2 shut: the gate's own term r̂ e_j is all its gradient has there.
+        let u = [0.8, 0.6, 0.5, 0.0, 0.9, 0.7, 0.2];
         let dy = [1.0, -0.5, 0.3, 0.2, -0.7, 0.4, 0.9];
         let f = |u: &[f64], ws: &mut SurrogateWorkspace| -> f64 {
             s.predict(u, ws).iter().zip(&dy).map(|(a, b)| a * b).sum()
@@ -261,6 +351,34 @@ mod tests {
         }
         assert!(s.check(&net, &agents, "shipped").is_ok());
         assert_eq!(output_names(&agents)[0], "pump1.power");
+    }
+
+    #[test]
+    fn a_closed_valve_passes_nothing_exactly() {
+        let (net, agents) = agents::booster_station();
+        let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
+        assert_eq!(s.gated, [false, false, true, true, true, true, true]);
+        let mut ws = s.workspace();
+        for u in [[0.5, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.3, 0.0, 1.0, 0.0]] {
+            let y = s.predict(&u, &mut ws).to_vec();
+            for j in 2..7 {
+                assert!(u[j] > 0.0 || y[j] == 0.0, "valve {} shut passes {}", j - 1, y[j]);
+            }
+            let exact = agents.observe_steady(&net, &u).unwrap();
+            // (All valves shut is a corner of the data: a few watts off.)
+            assert!(
+                (y[0] - exact[0].power).abs() < 0.03 * exact[0].power,
+                "pump 1: {} W, exact {} W",
+                y[0],
+                exact[0].power
+            );
+        }
+        // A file from before the gate models every output as the network's own.
+        let mut old: serde_json::Value = serde_json::from_str(BOOSTER_STATION_SURROGATE).unwrap();
+        old.as_object_mut().unwrap().remove("gated");
+        let old = Surrogate::from_json(&old.to_string(), "old.json").unwrap();
+        assert!(old.gated.is_empty());
+        assert!(old.predict(&[0.5, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0], &mut old.workspace())[2] != 0.0);
     }
 
     #[test]
@@ -296,7 +414,7 @@ mod tests {
     #[test]
     fn a_small_fit_reaches_a_useful_r2() {
         let (net, agents) = agents::booster_station();
-        let sampling = Sampling { samples: 4000, seed: 3, pump_off_probability: 0.2 };
+        let sampling = Sampling { samples: 4000, seed: 3, pump_off_probability: 0.2, ..Sampling::default() };
         let options = TrainOptions { hidden: vec![24, 24], epochs: 40, batch: 64, ..TrainOptions::default() };
         let s = Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {});
         assert!(s.r2_min > 0.9, "{:?}", s.r2);
