@@ -22,6 +22,9 @@ const RANGE_PENALTY: f64 = 1e3;
 /// The plan objective V(Δu) and its gradient.
 pub struct PlanObjective {
     surrogate: Surrogate,
+    /// One workspace per step of the horizon, so that each keeps its step's activations for the
+    /// gradient that follows a cost at the same plan; and one for [`PlanObjective::predict`].
+    stages: Vec<SurrogateWorkspace>,
     ws: SurrogateWorkspace,
     pub horizon: usize,
     kinds: Vec<AgentKind>,
@@ -54,6 +57,7 @@ impl PlanObjective {
         let n = agents.len();
         let ws = surrogate.workspace();
         PlanObjective {
+            stages: (0..horizon).map(|_| surrogate.workspace()).collect(),
             surrogate,
             ws,
             horizon,
@@ -117,9 +121,10 @@ impl PlanObjective {
         self.surrogate.predict(u, &mut self.ws).to_vec()
     }
 
-    /// Σ_i ρ_i c_i(g(u) + d) for commands `u`; with `grad`, also its gradient w.r.t. u.
-    pub fn stage_cost(&mut self, u: &[f64], grad: Option<&mut [f64]>) -> f64 {
-        let y = self.surrogate.predict(u, &mut self.ws);
+    /// Σ_i ρ_i c_i(g(u) + d) for commands `u` at step `j` of the horizon; with `grad`, also its
+    /// gradient w.r.t. u.
+    fn stage_cost(&mut self, j: usize, u: &[f64], grad: Option<&mut [f64]>) -> f64 {
+        let y = self.surrogate.predict(u, &mut self.stages[j]);
         let mut cost = 0.0;
         for i in 0..self.kinds.len() {
             let (c, slope) = match self.kinds[i] {
@@ -140,7 +145,7 @@ impl PlanObjective {
             self.dy[i] = slope;
         }
         if let Some(g) = grad {
-            self.surrogate.input_gradient(&mut self.ws, &self.dy, g);
+            self.surrogate.input_gradient(&mut self.stages[j], &self.dy, g);
         }
         cost
     }
@@ -158,7 +163,7 @@ impl PlanObjective {
             }
             let clamped = std::mem::take(&mut self.clamped);
             let mut du = std::mem::take(&mut self.du);
-            total += self.stage_cost(&clamped, grad.is_some().then_some(&mut du[..]));
+            total += self.stage_cost(j, &clamped, grad.is_some().then_some(&mut du[..]));
             for i in 0..n {
                 let outside = self.cumulative[i] - clamped[i];
                 total += RANGE_PENALTY * outside * outside;

@@ -12,13 +12,21 @@ fn benches(c: &mut Criterion) {
     let (net, agents) = agents::booster_station();
     let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
     let mut ws = s.workspace();
-    let u = [0.8, 0.6, 0.5, 0.3, 0.9, 0.7, 0.2];
+    // Two inputs in turn: a workspace returns its last result again without a pass.
+    let inputs = [[0.8, 0.6, 0.5, 0.3, 0.9, 0.7, 0.2], [0.7, 0.5, 0.4, 0.2, 0.8, 0.6, 0.1]];
     let dy = [1.0, -0.5, 0.3, 0.2, -0.7, 0.4, 0.9];
     let mut du = [0.0; 7];
-    c.bench_function("surrogate/forward", |b| b.iter(|| black_box(s.predict(black_box(&u), &mut ws)[0])));
+    let mut k = 0;
+    c.bench_function("surrogate/forward", |b| {
+        b.iter(|| {
+            k ^= 1;
+            black_box(s.predict(black_box(&inputs[k]), &mut ws)[0])
+        })
+    });
     c.bench_function("surrogate/forward_with_gradient", |b| {
         b.iter(|| {
-            let y = s.predict(black_box(&u), &mut ws)[0];
+            k ^= 1;
+            let y = s.predict(black_box(&inputs[k]), &mut ws)[0];
             s.input_gradient(&mut ws, black_box(&dy), &mut du);
             black_box(y + du[0])
         })

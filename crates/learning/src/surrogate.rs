@@ -220,7 +220,8 @@ impl Surrogate {
         let n = self.agents.len();
         SurrogateWorkspace {
             inference: self.inference.workspace(),
-            u: vec![0.0; n],
+            // (No input yet: NaN equals nothing.)
+            u: vec![f64::NAN; n],
             r: vec![0.0; n],
             y: vec![0.0; n],
             dr: vec![0.0; n],
@@ -232,8 +233,13 @@ impl Surrogate {
     }
 
     /// ŷ = g(u): pump powers (W) and valve flows (m³/h) for commands `u`, one per agent; a gated
-    /// output is u_j · r̂_j(u).
+    /// output is u_j · r̂_j(u). Where `u` is the workspace's last input, its last result (and
+    /// its activations, for [`Surrogate::input_gradient`]) stand: PANOC asks for the gradient at
+    /// the point whose cost it has just evaluated, nearly always.
     pub fn predict<'w>(&self, u: &[f64], ws: &'w mut SurrogateWorkspace) -> &'w [f64] {
+        if ws.u == u {
+            return &ws.y;
+        }
         ws.r.copy_from_slice(self.inference.forward(u, &mut ws.inference));
         ws.u.copy_from_slice(u);
         for (j, (y, &r)) in ws.y.iter_mut().zip(&ws.r).enumerate() {
@@ -351,6 +357,25 @@ mod tests {
         }
         assert!(s.check(&net, &agents, "shipped").is_ok());
         assert_eq!(output_names(&agents)[0], "pump1.power");
+    }
+
+    #[test]
+    fn a_workspace_gives_the_same_result_and_gradient_for_its_last_input() {
+        let (net, _) = agents::booster_station();
+        let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
+        let (a, b) = ([0.8, 0.6, 0.5, 0.0, 0.9, 0.7, 0.2], [0.5, 0.0, 0.1, 0.2, 0.3, 0.4, 1.0]);
+        let dy = [1.0, -0.5, 0.3, 0.2, -0.7, 0.4, 0.9];
+        let (mut fresh, mut reused) = (s.workspace(), s.workspace());
+        let expect = s.predict(&a, &mut fresh).to_vec();
+        let mut g_fresh = [0.0; 7];
+        s.input_gradient(&mut fresh, &dy, &mut g_fresh);
+        for u in [&a, &b, &a, &a] {
+            s.predict(u, &mut reused);
+        }
+        assert_eq!(s.predict(&a, &mut reused), &expect[..]);
+        let mut g = [0.0; 7];
+        s.input_gradient(&mut reused, &dy, &mut g);
+        assert_eq!(g, g_fresh);
     }
 
     #[test]
