@@ -763,17 +763,18 @@ mod tests {
         }
     }
 
-    /// The steady optimum for `demands` from the benchmark, its cost, and the exact flow of
-    /// agent `valve` there; the cost of `other` commands too.
-    fn optimum_and_flow(demands: &[f64], valve: usize, other: &[f64]) -> (Vec<f64>, f64, f64, f64) {
+    /// The steady optimum for `demands` costs no more than a controller's settled `commands`,
+    /// and agent `valve` (dry without the lift) gets its demand there within `tolerance` (m³/h).
+    fn assert_lifted(demands: &[f64], commands: &[f64], valve: usize, tolerance: f64) {
         let (net, agents) = agents::booster_station();
         let mut opt = Optimal::new(&net, &agents, learning::Surrogate::shipped(&net.name));
         let obs = vec![agents::Observation::default(); agents.len()];
         let out = opt.control(&ControlInput { time: 0.0, observations: &obs, demands }, &mut agents::NoTransport);
         let u: Vec<f64> = out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect();
-        let (best, other) = (opt.global_cost(&u, demands), opt.global_cost(other, demands));
+        let (best, settled) = (opt.global_cost(&u, demands), opt.global_cost(commands, demands));
+        assert!(best <= settled, "optimum {best} at {u:?}, the controller's commands {settled}");
         let q = agents.observe_steady(&net, &u).unwrap()[valve].flow;
-        (u, best, q, other)
+        assert!((q - demands[valve]).abs() < tolerance, "agent {valve} gets {q} of {} m³/h", demands[valve]);
     }
 
     #[test]
@@ -781,11 +782,8 @@ mod tests {
         // Case 70 of the settle test (control/tests/mpc_settles.rs), demands to 3 decimals: the
         // local searches end with valve 3 shut and dry, pump 1 too slow to lift water to it, at
         // a cost of 0.0302; MPC's settled commands (for the unrounded demands) cost 0.00953 here.
-        let demands = [0.0, 0.0, 0.459, 0.026, 0.148, 0.690, 0.361];
         let mpc = [0.450, 0.460, 0.467, 0.030, 0.825, 0.828, 1.000];
-        let (u, best, q3, mpc) = optimum_and_flow(&demands, 4, &mpc);
-        assert!(best <= mpc, "optimum {best} at {u:?}, MPC's commands {mpc}");
-        assert!((q3 - 0.148).abs() < 0.03, "valve 3 gets {q3} of 0.148 m³/h");
+        assert_lifted(&[0.0, 0.0, 0.459, 0.026, 0.148, 0.690, 0.361], &mpc, 4, 0.03);
     }
 
     #[test]
@@ -793,11 +791,8 @@ mod tests {
         // Case 61 of the settle test's `SEED=99` set, demands to 3 decimals: lifting valve 5's
         // water with pump 2, the fit with pump 2 held let pump 1 slow down, which left valve 5
         // dry again (0.00744). DMPC's settled commands cost 0.00439; the optimum is 0.00422.
-        let demands = [0.0, 0.0, 0.727, 0.073, 0.062, 0.351, 0.063];
         let dmpc = [0.422, 0.442, 0.874, 0.104, 0.427, 0.416, 0.255];
-        let (u, best, q5, dmpc) = optimum_and_flow(&demands, 6, &dmpc);
-        assert!(best <= dmpc, "optimum {best} at {u:?}, DMPC's commands {dmpc}");
-        assert!((q5 - 0.063).abs() < 0.01, "valve 5 gets {q5} of 0.063 m³/h");
+        assert_lifted(&[0.0, 0.0, 0.727, 0.073, 0.062, 0.351, 0.063], &dmpc, 6, 0.01);
     }
 
     #[test]

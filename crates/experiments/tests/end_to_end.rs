@@ -176,8 +176,8 @@ fn slow_end_to_end_model_based_controllers_rank_as_in_the_paper_on_the_day_profi
         );
     }
     // The benchmark is the optimum among the settings the actuators reach by each sample
-    // (docs/mpc.md). Measured: optimal 55.98, MPC 57.41. (Jumping to each steady optimum instead
-    // cost 59.13, above MPC: the first second of the day alone cost 2.1.)
+    // (docs/mpc.md). Measured: optimal 55.68, MPC 56.25. (Jumping to each steady optimum instead
+    // cost 59.13, above the MPC of then, 57.41: the first second of the day alone cost 2.1.)
     assert!(optimal.total_cost <= mpc.total_cost, "optimal {} vs mpc {}", optimal.total_cost, mpc.total_cost);
     assert!(mpc.total_cost <= dmpc0.total_cost, "mpc {} vs dmpc(0) {}", mpc.total_cost, dmpc0.total_cost);
 }
