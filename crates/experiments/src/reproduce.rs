@@ -74,7 +74,7 @@ pub struct Retrain {
 }
 
 impl Retrain {
-    /// The recipes of the shipped models (docs/mpc.md, docs/madrl.md): about 6 minutes for the
+    /// The recipes of the shipped models (docs/mpc.md, docs/madrl.md): about 2 minutes for the
     /// surrogate and 8–9 for each policy (the two side by side on 2 cores).
     pub fn shipped() -> Self {
         Retrain {
