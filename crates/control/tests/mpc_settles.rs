@@ -63,7 +63,7 @@ fn build(name: &str, params: &[(&str, f64)], net: &Network, agents: &Agents) -> 
 
 /// Random demand vectors, 0 … 0.8 m³/h per valve, seeded (20261213, or `SEED`).
 fn demand_cases(agents: &Agents, count: usize) -> Vec<Vec<f64>> {
-    let mut state: u64 = std::env::var("SEED").ok().and_then(|c| c.parse().ok()).unwrap_or(20261213);
+    let mut state: u64 = env_or("SEED", 20261213);
     let mut uniform = move || {
         state ^= state << 13;
         state ^= state >> 7;
@@ -131,9 +131,14 @@ fn check(name: &str, params: &[(&str, f64)], (tolerance, share, cap): (f64, f64,
     );
 }
 
+/// The environment variable `name` as a number, or `default` where it is not one.
+fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
+    std::env::var(name).ok().and_then(|c| c.parse().ok()).unwrap_or(default)
+}
+
 /// 100 demand vectors, or `CASES` (for a quicker look); `SEED` draws another set of them.
 fn cases() -> usize {
-    std::env::var("CASES").ok().and_then(|c| c.parse().ok()).unwrap_or(100)
+    env_or("CASES", 100)
 }
 
 #[test]
