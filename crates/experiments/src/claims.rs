@@ -1,39 +1,23 @@
 //! The qualitative findings of the paper's section 3, each checked against our numbers: "paper
-//! claim → our result". A claim holds (`holds: true`), does not hold (`false`, with the numbers
-//! that break it), or is not tested (`null`) when a controller it needs is not available; its
-//! evidence gives the numbers either way. Thresholds that make "a little" or "quickly" testable
-//! are part of the claim's text.
+//! claim → our result", a view of [`Results`]. A claim holds (`holds: true`), does not hold
+//! (`false`, with the numbers that break it), or is not tested (`null`) when a number it needs
+//! is missing — a controller not available, a run that did not happen, a sweep with too few
+//! points, two sweeps at different failure times, a number that is not finite. A claim with no
+//! data is never true. Its evidence gives the numbers either way. Thresholds that make "a
+//! little" or "quickly" testable are part of the claim's text.
 
-use serde::Serialize;
-
-use crate::reproduce::{CONVENTIONAL, MARKET, NEW_APPROACHES, STARTUP, conventional_label};
-use crate::results::{ControllerRow, Results, SETTLE_TOLERANCE};
+use crate::results::{Claim, ControllerRow, Results, SETTLE_TOLERANCE, StartupRow, SweepPoint};
+use crate::study::{CONVENTIONAL, MARKET, NEW_APPROACHES, STARTUP, UNCONTROLLED, conventional_label};
 
 /// "A little" above MPC (Fig. 6): at most 10 % more.
 const DMPC_MARGIN: f64 = 0.10;
-/// "Quickly" (Fig. 8): every demand met within this time of its start (s).
+/// "Quickly" (Fig. 8): every valve's settling time at most this (s).
 const QUICK_S: f64 = 3.0;
 /// "No influence" (§3.2): the bidding rounds change the market's cost by at most 1 %.
 const NO_INFLUENCE: f64 = 0.01;
 /// The pump that the start-up needs last "runs before it is needed" in more than half of the
 /// samples before its subsystem demands.
 const RUNS_SHARE: f64 = 0.5;
-
-/// One finding of the paper and what our numbers say of it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Claim {
-    pub id: String,
-    /// The finding, as a test.
-    pub claim: String,
-    /// Where the paper makes it.
-    pub paper: String,
-    /// The controllers it needs.
-    pub needs: Vec<String>,
-    /// `true` holds, `false` does not hold, `null` not tested.
-    pub holds: Option<bool>,
-    /// Our numbers, and why a claim does not hold or was not tested.
-    pub evidence: String,
-}
 
 /// A claim's test: whether it holds, and the evidence; `Err` if a number it needs is missing.
 type Test = Box<dyn Fn(&Results) -> Result<(bool, String), String>>;
@@ -46,11 +30,21 @@ struct Metrics {
     deviation: f64,
 }
 
-fn metrics_of(row: &ControllerRow, label: &str) -> Result<Metrics, String> {
-    match (row.total_cost, row.energy_kwh, row.flow_deviation_mean) {
-        (Some(cost), Some(energy), Some(deviation)) => Ok(Metrics { cost, energy, deviation }),
-        _ => Err(format!("{label} did not run")),
+/// `v` if it is a finite number; `what` names it in the error.
+fn finite(v: Option<f64>, what: impl Fn() -> String) -> Result<f64, String> {
+    match v {
+        Some(v) if v.is_finite() => Ok(v),
+        Some(v) => Err(format!("{} is {v}", what())),
+        None => Err(format!("{} did not run", what())),
     }
+}
+
+fn metrics_of(row: &ControllerRow, label: &str) -> Result<Metrics, String> {
+    Ok(Metrics {
+        cost: finite(row.total_cost, || format!("{label}'s total cost"))?,
+        energy: finite(row.energy_kwh, || format!("{label}'s energy"))?,
+        deviation: finite(row.flow_deviation_mean, || format!("{label}'s flow deviation"))?,
+    })
 }
 
 fn day(r: &Results, label: &str) -> Result<Metrics, String> {
@@ -62,28 +56,55 @@ fn days(r: &Results, labels: &[&str]) -> Result<Vec<(String, Metrics)>, String> 
     labels.iter().map(|l| Ok((l.to_string(), day(r, l)?))).collect()
 }
 
-/// Total cost of each disrupted run of `name`, with its failure time (min) and the cost over
-/// its undisrupted run.
-fn disrupted(r: &Results, name: &str) -> Result<Vec<(f64, f64, f64)>, String> {
-    let series = r.disruption.controllers.get(name).ok_or_else(|| format!("{name} has no disruption sweep"))?;
-    series
-        .points
-        .iter()
-        .map(|p| match (p.row.total_cost, p.relative_to_undisrupted) {
-            (Some(c), Some(rel)) => Ok((p.t_fail_min, c, rel)),
-            _ => Err(format!("{name} at t_fail = {} min did not run", p.t_fail_min)),
-        })
-        .collect()
+/// One disrupted run: its failure time (min), total cost, and total cost over the same
+/// controller's undisrupted run.
+#[derive(Debug, Clone, Copy)]
+struct Hit {
+    t_fail_min: f64,
+    cost: f64,
+    relative: f64,
 }
 
-/// Whether disrupted `higher` costs more than each of `lower` at every failure time.
+/// The disrupted runs of `name`, by failure time; an error if there are none or one did not run.
+fn disrupted(r: &Results, name: &str) -> Result<Vec<Hit>, String> {
+    let series = r.disruption.controllers.get(name).ok_or_else(|| format!("{name} has no disruption sweep"))?;
+    if series.points.is_empty() {
+        return Err(format!("{name}'s disruption sweep has no failure times"));
+    }
+    let mut hits = series
+        .points
+        .iter()
+        .map(|p| {
+            let at = || format!("{name} at t_fail = {} min", p.t_fail_min);
+            Ok(Hit {
+                t_fail_min: p.t_fail_min,
+                cost: finite(p.row.total_cost, at)?,
+                relative: finite(p.relative_to_undisrupted, || format!("{} over undisrupted", at()))?,
+            })
+        })
+        .collect::<Result<Vec<Hit>, String>>()?;
+    hits.sort_by(|a, b| a.t_fail_min.total_cmp(&b.t_fail_min));
+    Ok(hits)
+}
+
+/// Whether disrupted `higher` costs more than each of `lower` at every failure time, compared
+/// at equal failure times; an error if the sweeps were not run at the same failure times.
 fn above_at_every_failure(r: &Results, higher: &str, lower: &[&str]) -> Result<(bool, String), String> {
     let h = disrupted(r, higher)?;
+    let times = |s: &[Hit]| s.iter().map(|p| p.t_fail_min).collect::<Vec<f64>>();
     let mut broken = Vec::new();
     for other in lower {
-        for (a, b) in h.iter().zip(&disrupted(r, other)?) {
-            if a.1 <= b.1 {
-                broken.push(format!("at {} min {higher} {:.2} ≤ {other} {:.2}", a.0, a.1, b.1));
+        let o = disrupted(r, other)?;
+        if times(&h) != times(&o) {
+            return Err(format!(
+                "{higher} and {other} were disrupted at different failure times ({:?} and {:?} min)",
+                times(&h),
+                times(&o)
+            ));
+        }
+        for (a, b) in h.iter().zip(&o) {
+            if a.cost <= b.cost {
+                broken.push(format!("at {} min {higher} {:.2} ≤ {other} {:.2}", a.t_fail_min, a.cost, b.cost));
             }
         }
     }
@@ -116,17 +137,41 @@ fn extreme(entries: &[(String, Metrics)], key: fn(&Metrics) -> f64, lowest: bool
     pick.map(|(l, _)| l.clone()).unwrap_or_default()
 }
 
-/// The costs of a round sweep, `(rounds, cost)`.
-fn sweep(points: &[crate::results::SweepPoint], name: &str) -> Result<Vec<(u32, f64)>, String> {
-    points
+/// The costs of a round sweep, `(rounds, cost)` by rounds; an error if it has fewer than `least`
+/// points or one did not run.
+fn sweep(points: &[SweepPoint], name: &str, least: usize) -> Result<Vec<(u32, f64)>, String> {
+    if points.len() < least {
+        return Err(format!("{name}'s round sweep has {} points, {least} needed", points.len()));
+    }
+    let mut s = points
         .iter()
-        .map(|p| p.row.total_cost.map(|c| (p.rounds, c)).ok_or_else(|| format!("{name} did not run")))
-        .collect()
+        .map(|p| Ok((p.rounds, finite(p.row.total_cost, || format!("{name} with {} rounds", p.rounds))?)))
+        .collect::<Result<Vec<(u32, f64)>, String>>()?;
+    s.sort_by_key(|p| p.0);
+    Ok(s)
+}
+
+/// The safety factors of the study; an error if it has fewer than `least`.
+fn safety_factors(r: &Results, least: usize) -> Result<Vec<f64>, String> {
+    let f = &r.study.safety_factors;
+    if f.len() < least {
+        return Err(format!("the study has {} safety factors, {least} needed", f.len()));
+    }
+    Ok(f.clone())
+}
+
+/// The start-up row of `name`; an error if it did not run.
+fn startup<'a>(r: &'a Results, name: &str) -> Result<&'a StartupRow, String> {
+    let s = r.startup.get(name).ok_or_else(|| format!("{name} is not in the start-up study"))?;
+    if !s.row.available {
+        return Err(format!("{name}'s start-up did not run"));
+    }
+    Ok(s)
 }
 
 /// Every claim of the paper's section 3, evaluated on `r`.
 pub fn evaluate(r: &Results) -> Vec<Claim> {
-    definitions(r)
+    definitions()
         .into_iter()
         .map(|(id, claim, paper, needs, test)| {
             let missing: Vec<String> = needs
@@ -154,10 +199,9 @@ fn def(id: &str, claim: &str, paper: &'static str, needs: &[&str], test: Test) -
     (id.to_string(), claim.to_string(), paper, needs.iter().map(|s| s.to_string()).collect(), test)
 }
 
-fn definitions(r: &Results) -> Vec<Definition> {
+fn definitions() -> Vec<Definition> {
     let [mpc, dmpc, madrl_c, madrl_p, market] = NEW_APPROACHES;
     let [cp, pp] = CONVENTIONAL;
-    let factors = r.study.safety_factors.clone();
     let mut d = vec![
         def(
             "mpc-lowest-cost",
@@ -269,27 +313,25 @@ fn definitions(r: &Results) -> Vec<Definition> {
              every safety factor).",
             "§3.1, Fig. 7",
             &[cp, pp],
-            Box::new({
-                let factors = factors.clone();
-                move |r| {
-                    let mut broken = Vec::new();
-                    for &s in &factors {
-                        let (c, p) = (day(r, &conventional_label(cp, s))?, day(r, &conventional_label(pp, s))?);
-                        if c.energy <= p.energy {
-                            broken.push(format!("S = {s:.1}: energy {:.5} ≤ {:.5} kWh", c.energy, p.energy));
-                        }
-                        if c.deviation >= p.deviation {
-                            broken.push(format!("S = {s:.1}: deviation {:.4} ≥ {:.4} m³/h", c.deviation, p.deviation));
-                        }
+            Box::new(move |r| {
+                let factors = safety_factors(r, 1)?;
+                let mut broken = Vec::new();
+                for &s in &factors {
+                    let (c, p) = (day(r, &conventional_label(cp, s))?, day(r, &conventional_label(pp, s))?);
+                    if c.energy <= p.energy {
+                        broken.push(format!("S = {s:.1}: energy {:.5} ≤ {:.5} kWh", c.energy, p.energy));
                     }
-                    let (c, p) =
-                        (day(r, &conventional_label(cp, factors[0]))?, day(r, &conventional_label(pp, factors[0]))?);
-                    let at = format!(
-                        "at S = {:.1}: constant {:.5} kWh, {:.4} m³/h; proportional {:.5} kWh, {:.4} m³/h",
-                        factors[0], c.energy, c.deviation, p.energy, p.deviation
-                    );
-                    Ok(verdict(broken, at))
+                    if c.deviation >= p.deviation {
+                        broken.push(format!("S = {s:.1}: deviation {:.4} ≥ {:.4} m³/h", c.deviation, p.deviation));
+                    }
                 }
+                let (c, p) =
+                    (day(r, &conventional_label(cp, factors[0]))?, day(r, &conventional_label(pp, factors[0]))?);
+                let at = format!(
+                    "at S = {:.1}: constant {:.5} kWh, {:.4} m³/h; proportional {:.5} kWh, {:.4} m³/h",
+                    factors[0], c.energy, c.deviation, p.energy, p.deviation
+                );
+                Ok(verdict(broken, at))
             }),
         ),
         def(
@@ -298,61 +340,57 @@ fn definitions(r: &Results) -> Vec<Definition> {
              strategies.",
             "§3.1, Fig. 7",
             &[cp, pp],
-            Box::new({
-                let factors = factors.clone();
-                move |r| {
-                    let mut broken = Vec::new();
-                    for name in [cp, pp] {
-                        for w in factors.windows(2) {
-                            let (a, b) =
-                                (day(r, &conventional_label(name, w[0]))?, day(r, &conventional_label(name, w[1]))?);
-                            if b.energy <= a.energy {
-                                broken.push(format!(
-                                    "{name}: energy falls from {:.5} to {:.5} kWh between S = {:.1} and {:.1}",
-                                    a.energy, b.energy, w[0], w[1]
-                                ));
-                            }
-                            if b.deviation >= a.deviation {
-                                broken.push(format!(
-                                    "{name}: deviation rises from {:.4} to {:.4} m³/h between S = {:.1} and {:.1}",
-                                    a.deviation, b.deviation, w[0], w[1]
-                                ));
-                            }
+            Box::new(move |r| {
+                let factors = safety_factors(r, 2)?;
+                let mut broken = Vec::new();
+                for name in [cp, pp] {
+                    for w in factors.windows(2) {
+                        let (a, b) =
+                            (day(r, &conventional_label(name, w[0]))?, day(r, &conventional_label(name, w[1]))?);
+                        if b.energy <= a.energy {
+                            broken.push(format!(
+                                "{name}: energy falls from {:.5} to {:.5} kWh between S = {:.1} and {:.1}",
+                                a.energy, b.energy, w[0], w[1]
+                            ));
+                        }
+                        if b.deviation >= a.deviation {
+                            broken.push(format!(
+                                "{name}: deviation rises from {:.4} to {:.4} m³/h between S = {:.1} and {:.1}",
+                                a.deviation, b.deviation, w[0], w[1]
+                            ));
                         }
                     }
-                    Ok(verdict(broken, format!("monotone over S = {factors:?}")))
                 }
+                Ok(verdict(broken, format!("monotone over S = {factors:?}")))
             }),
         ),
         def(
             "uncontrolled-extreme",
             "Uncontrolled has the lowest flow deviation and the highest energy of the conventional strategies.",
             "§3.1, Fig. 7",
-            &["uncontrolled", cp, pp],
-            Box::new({
-                let factors = factors.clone();
-                move |r| {
-                    let u = day(r, "uncontrolled")?;
-                    let mut others = Vec::new();
-                    for name in [cp, pp] {
-                        for &s in &factors {
-                            let label = conventional_label(name, s);
-                            others.push((label.clone(), day(r, &label)?));
-                        }
+            &[UNCONTROLLED, cp, pp],
+            Box::new(move |r| {
+                let factors = safety_factors(r, 1)?;
+                let u = day(r, UNCONTROLLED)?;
+                let mut others = Vec::new();
+                for name in [cp, pp] {
+                    for &s in &factors {
+                        let label = conventional_label(name, s);
+                        others.push((label.clone(), day(r, &label)?));
                     }
-                    let least = extreme(&others, |m| m.deviation, true);
-                    let most = extreme(&others, |m| m.energy, false);
-                    let (l, m) = (day(r, &least)?, day(r, &most)?);
-                    let ok = u.deviation < l.deviation && u.energy > m.energy;
-                    Ok((
-                        ok,
-                        format!(
-                            "uncontrolled {:.5} kWh, {:.5} m³/h; least deviation of the others {least} {:.5} m³/h, \
-                             most energy {most} {:.5} kWh",
-                            u.energy, u.deviation, l.deviation, m.energy
-                        ),
-                    ))
                 }
+                let least = extreme(&others, |m| m.deviation, true);
+                let most = extreme(&others, |m| m.energy, false);
+                let (l, m) = (day(r, &least)?, day(r, &most)?);
+                let ok = u.deviation < l.deviation && u.energy > m.energy;
+                Ok((
+                    ok,
+                    format!(
+                        "uncontrolled {:.5} kWh, {:.5} m³/h; least deviation of the others {least} {:.5} m³/h, \
+                         most energy {most} {:.5} kWh",
+                        u.energy, u.deviation, l.deviation, m.energy
+                    ),
+                ))
             }),
         ),
     ];
@@ -385,20 +423,23 @@ fn definitions(r: &Results) -> Vec<Definition> {
         d.push(def(
             &format!("startup-quick-{name}"),
             &format!(
-                "On the 30-s start-up, {name} meets each demand quickly (within {:.0} % of it within {QUICK_S} s of \
-                 its start).",
+                "On the 30-s start-up, {name} meets each demand quickly (its flow within {:.0} % of it, to stay, \
+                 within {QUICK_S} s of its start).",
                 100.0 * SETTLE_TOLERANCE
             ),
             "§3.1, Fig. 8",
             &[name],
             Box::new(move |r| {
-                let s = r.startup.get(name).ok_or_else(|| format!("{name} is not in the start-up study"))?;
+                let s = startup(r, name)?;
+                if s.valves.is_empty() {
+                    return Err(format!("no valve demands in {name}'s start-up"));
+                }
                 let times: Vec<String> = s
                     .valves
                     .iter()
                     .map(|(v, t)| format!("{v} {}", t.settle_s.map_or("never".into(), |t| format!("{t:.1} s"))))
                     .collect();
-                let ok = !s.valves.is_empty() && s.valves.values().all(|v| v.settle_s.is_some_and(|t| t <= QUICK_S));
+                let ok = s.valves.values().all(|v| v.settle_s.is_some_and(|t| t <= QUICK_S));
                 Ok((ok, format!("settling times: {}", times.join(", "))))
             }),
         ));
@@ -413,7 +454,7 @@ fn definitions(r: &Results) -> Vec<Definition> {
             "§3.1, Fig. 8",
             &[name],
             Box::new(move |r| {
-                let s = r.startup.get(name).ok_or_else(|| format!("{name} is not in the start-up study"))?;
+                let s = startup(r, name)?;
                 let (pump, idle) = s
                     .pumps
                     .iter()
@@ -439,8 +480,8 @@ fn definitions(r: &Results) -> Vec<Definition> {
             "§3.2, Fig. 9",
             &[dmpc],
             Box::new(move |r| {
-                let s = sweep(&r.dmpc_rounds, dmpc)?;
-                let (first, last) = (s.first().ok_or("no rounds")?, s.last().ok_or("no rounds")?);
+                let s = sweep(&r.dmpc_rounds, dmpc, 2)?;
+                let (first, last) = (s[0], s[s.len() - 1]);
                 Ok((last.1 < first.1, format!("{} rounds {:.2}, {} rounds {:.2}", first.0, first.1, last.0, last.1)))
             }),
         ),
@@ -450,7 +491,7 @@ fn definitions(r: &Results) -> Vec<Definition> {
             "§3.2, Fig. 9",
             &[dmpc],
             Box::new(move |r| {
-                let s = sweep(&r.dmpc_rounds, dmpc)?;
+                let s = sweep(&r.dmpc_rounds, dmpc, 3)?;
                 let (k, best) = s
                     .iter()
                     .enumerate()
@@ -469,7 +510,7 @@ fn definitions(r: &Results) -> Vec<Definition> {
             &[mpc, dmpc],
             Box::new(move |r| {
                 let m = day(r, mpc)?.cost;
-                let s = sweep(&r.dmpc_rounds, dmpc)?;
+                let s = sweep(&r.dmpc_rounds, dmpc, 1)?;
                 let below: Vec<String> =
                     s.iter().filter(|p| p.1 <= m).map(|p| format!("{} rounds {:.2}", p.0, p.1)).collect();
                 let ok = below.is_empty();
@@ -489,7 +530,7 @@ fn definitions(r: &Results) -> Vec<Definition> {
             "§3.2",
             &[MARKET.0],
             Box::new(|r| {
-                let s = sweep(&r.bidding_rounds, MARKET.0)?;
+                let s = sweep(&r.bidding_rounds, MARKET.0, 2)?;
                 let lo = s.iter().map(|p| p.1).fold(f64::MAX, f64::min);
                 let hi = s.iter().map(|p| p.1).fold(f64::MIN, f64::max);
                 let all = list(&s.iter().map(|(n, c)| (format!("{n}:"), *c)).collect::<Vec<_>>(), 2);
@@ -504,9 +545,9 @@ fn definitions(r: &Results) -> Vec<Definition> {
             Box::new(|r| {
                 let mut broken = Vec::new();
                 for name in NEW_APPROACHES {
-                    for (t, _, rel) in disrupted(r, name)? {
-                        if rel <= 1.0 {
-                            broken.push(format!("{name} at {t} min: {rel:.3} of undisrupted"));
+                    for p in disrupted(r, name)? {
+                        if p.relative <= 1.0 {
+                            broken.push(format!("{name} at {} min: {:.3} of undisrupted", p.t_fail_min, p.relative));
                         }
                     }
                 }
@@ -531,9 +572,15 @@ fn definitions(r: &Results) -> Vec<Definition> {
                 let mut ok = true;
                 for name in NEW_APPROACHES {
                     let s = disrupted(r, name)?;
-                    let (first, last) = (s.first().ok_or("no failure times")?, s.last().ok_or("no failure times")?);
-                    ok &= last.2 < first.2;
-                    parts.push(format!("{name} {:.3} at {} min → {:.3} at {} min", first.2, first.0, last.2, last.0));
+                    if s.len() < 2 {
+                        return Err(format!("{name}'s disruption sweep has one failure time, 2 needed"));
+                    }
+                    let (first, last) = (s[0], s[s.len() - 1]);
+                    ok &= last.relative < first.relative;
+                    parts.push(format!(
+                        "{name} {:.3} at {} min → {:.3} at {} min",
+                        first.relative, first.t_fail_min, last.relative, last.t_fail_min
+                    ));
                 }
                 Ok((ok, parts.join("; ")))
             }),
@@ -560,6 +607,397 @@ fn definitions(r: &Results) -> Vec<Definition> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::results::{DisruptionPoint, not_run, synthetic};
+    use crate::study::{DMPC, MPC};
+
+    type Change<'a> = &'a dyn Fn(&mut Results);
+
+    fn claim(r: &Results, id: &str) -> Claim {
+        evaluate(r).into_iter().find(|c| c.id == id).unwrap_or_else(|| panic!("no claim {id}"))
+    }
+
+    /// `id` holds on the made-up study, does not hold after each of `fails`, and is not tested
+    /// after each of `missing`.
+    fn check(id: &str, fails: &[Change], missing: &[Change]) {
+        let c = claim(&synthetic(), id);
+        assert_eq!(c.holds, Some(true), "{id} on the made-up study: {}", c.evidence);
+        for (k, change) in fails.iter().enumerate() {
+            let mut r = synthetic();
+            change(&mut r);
+            let c = claim(&r, id);
+            assert_eq!(c.holds, Some(false), "{id}, failing change {k}: {}", c.evidence);
+            assert!(c.evidence.starts_with("does not hold: "), "{id}, failing change {k}: {}", c.evidence);
+        }
+        for (k, change) in missing.iter().enumerate() {
+            let mut r = synthetic();
+            change(&mut r);
+            let c = claim(&r, id);
+            assert_eq!(c.holds, None, "{id}, missing data {k}: {}", c.evidence);
+            assert!(c.evidence.starts_with("not tested: "), "{id}, missing data {k}: {}", c.evidence);
+        }
+    }
+
+    /// The day table entry `label`.
+    fn day_row<'a>(r: &'a mut Results, label: &str) -> &'a mut ControllerRow {
+        r.controllers.get_mut(label).unwrap_or_else(|| panic!("no {label}"))
+    }
+
+    /// `label` as a run that did not happen (its other runs still count as available).
+    fn not_ran(r: &mut Results, label: &str) {
+        let c = day_row(r, label);
+        *c = not_run(c);
+    }
+
+    fn set_cost(r: &mut Results, label: &str, v: f64) {
+        day_row(r, label).total_cost = Some(v);
+    }
+
+    fn set_energy(r: &mut Results, label: &str, v: f64) {
+        day_row(r, label).energy_kwh = Some(v);
+    }
+
+    fn set_deviation(r: &mut Results, label: &str, v: f64) {
+        day_row(r, label).flow_deviation_mean = Some(v);
+    }
+
+    fn cp(s: f64) -> String {
+        conventional_label(CONVENTIONAL[0], s)
+    }
+
+    fn pp(s: f64) -> String {
+        conventional_label(CONVENTIONAL[1], s)
+    }
+
+    fn startup_row<'a>(r: &'a mut Results, name: &str) -> &'a mut StartupRow {
+        r.startup.get_mut(name).unwrap()
+    }
+
+    fn points<'a>(r: &'a mut Results, name: &str) -> &'a mut Vec<DisruptionPoint> {
+        &mut r.disruption.controllers.get_mut(name).unwrap().points
+    }
+
+    /// `name`'s disrupted total cost at `t_fail_min`, with its ratios.
+    fn set_disrupted(r: &mut Results, name: &str, t_fail_min: f64, cost: f64) {
+        let series = r.disruption.controllers.get_mut(name).unwrap();
+        let base = series.undisrupted.total_cost.unwrap();
+        let p = series.points.iter_mut().find(|p| p.t_fail_min == t_fail_min).unwrap();
+        p.row.total_cost = Some(cost);
+        p.relative_to_undisrupted = Some(cost / base);
+    }
+
+    fn set_round_cost(points: &mut [SweepPoint], rounds: u32, cost: f64) {
+        points.iter_mut().find(|p| p.rounds == rounds).unwrap().row.total_cost = Some(cost);
+    }
+
+    /// Every claim, each checked by its test below.
+    const TESTED: [&str; 26] = [
+        "mpc-lowest-cost",
+        "dmpc-close-to-mpc",
+        "madrl-central-highest",
+        "madrl-partial-beats-central",
+        "model-based-cheapest",
+        "pareto-front",
+        "energy-deviation-extremes",
+        "constant-vs-proportional",
+        "safety-factor",
+        "uncontrolled-extreme",
+        "conventional-dominated-by-mpc",
+        "conventional-dominated-by-market",
+        "startup-quick-dmpc",
+        "startup-quick-madrl-partial",
+        "startup-quick-market",
+        "startup-idle-pump-dmpc",
+        "startup-idle-pump-market",
+        "dmpc-rounds-fall",
+        "dmpc-rounds-minimum",
+        "dmpc-above-mpc",
+        "bidding-rounds-no-influence",
+        "disruption-raises-cost",
+        "disruption-hurts-mpc-more",
+        "disruption-later-cheaper",
+        "market-most-vulnerable",
+        "disruption-madrl-central-worse",
+    ];
+
+    #[test]
+    fn every_claim_holds_on_the_made_up_study_and_has_a_test() {
+        let claims = evaluate(&synthetic());
+        let ids: Vec<&str> = claims.iter().map(|c| c.id.as_str()).collect();
+        assert_eq!(ids, TESTED);
+        for c in &claims {
+            assert_eq!(c.holds, Some(true), "{}: {}", c.id, c.evidence);
+        }
+    }
+
+    #[test]
+    fn a_claim_whose_controller_is_not_available_is_not_tested() {
+        let mut r = synthetic();
+        r.runs.iter_mut().filter(|run| run.controller == MARKET.0).for_each(|run| run.available = false);
+        for c in evaluate(&r) {
+            if c.needs.iter().any(|n| n == MARKET.0) {
+                assert_eq!(c.holds, None, "{}", c.id);
+                assert_eq!(c.evidence, "not tested: market not available in this build", "{}", c.id);
+            } else {
+                assert_eq!(c.holds, Some(true), "{}: {}", c.id, c.evidence);
+            }
+        }
+    }
+
+    #[test]
+    fn mpc_lowest_cost() {
+        check(
+            "mpc-lowest-cost",
+            &[&|r| set_cost(r, "dmpc", 49.0)],
+            &[&|r| not_ran(r, "market"), &|r| _ = r.controllers.remove(MPC), &|r| {
+                set_cost(r, "madrl-partial", f64::NAN)
+            }],
+        );
+    }
+
+    #[test]
+    fn dmpc_close_to_mpc() {
+        check(
+            "dmpc-close-to-mpc",
+            &[&|r| set_cost(r, "dmpc", 55.5), &|r| set_cost(r, "dmpc", 49.0)],
+            &[&|r| not_ran(r, "dmpc"), &|r| not_ran(r, MPC)],
+        );
+    }
+
+    #[test]
+    fn madrl_central_highest() {
+        check("madrl-central-highest", &[&|r| set_cost(r, "market", 75.0)], &[&|r| not_ran(r, "madrl-partial")]);
+    }
+
+    #[test]
+    fn madrl_partial_beats_central() {
+        check(
+            "madrl-partial-beats-central",
+            &[&|r| set_cost(r, "madrl-partial", 71.0), &|r| set_cost(r, "madrl-partial", 70.0)],
+            &[&|r| not_ran(r, "madrl-central")],
+        );
+    }
+
+    #[test]
+    fn model_based_cheapest() {
+        check(
+            "model-based-cheapest",
+            &[&|r| set_cost(r, "dmpc", 61.0), &|r| set_cost(r, "market", 52.0)],
+            &[&|r| not_ran(r, "dmpc")],
+        );
+    }
+
+    #[test]
+    fn pareto_front() {
+        check(
+            "pareto-front",
+            // the market dominated by DMPC (0.016 kWh, 0.018 m³/h); partial MADRL on the front
+            &[&|r| set_deviation(r, "market", 0.019), &|r| set_energy(r, "madrl-partial", 0.012)],
+            &[&|r| not_ran(r, "market"), &|r| set_energy(r, "mpc", f64::INFINITY)],
+        );
+    }
+
+    #[test]
+    fn energy_deviation_extremes() {
+        check(
+            "energy-deviation-extremes",
+            &[
+                &|r| set_energy(r, "market", 0.009),
+                &|r| set_deviation(r, "dmpc", 0.06),
+                &|r| set_energy(r, "madrl-partial", 0.021),
+                &|r| set_deviation(r, "mpc", 0.005),
+            ],
+            &[&|r| not_ran(r, "madrl-central")],
+        );
+    }
+
+    #[test]
+    fn constant_vs_proportional() {
+        check(
+            "constant-vs-proportional",
+            &[&|r| set_energy(r, &pp(1.2), 0.033), &|r| set_deviation(r, &cp(1.5), 0.030)],
+            &[&|r| not_ran(r, &pp(1.5)), &|r| r.study.safety_factors.clear()],
+        );
+    }
+
+    #[test]
+    fn safety_factor() {
+        check(
+            "safety-factor",
+            &[&|r| set_energy(r, &cp(1.5), 0.031), &|r| set_deviation(r, &pp(1.2), 0.032)],
+            &[&|r| r.study.safety_factors = vec![1.0], &|r| not_ran(r, &cp(1.2))],
+        );
+    }
+
+    #[test]
+    fn uncontrolled_extreme() {
+        check(
+            "uncontrolled-extreme",
+            &[&|r| set_energy(r, UNCONTROLLED, 0.034), &|r| set_deviation(r, UNCONTROLLED, 0.028)],
+            &[&|r| not_ran(r, UNCONTROLLED), &|r| r.study.safety_factors.clear()],
+        );
+    }
+
+    #[test]
+    fn conventional_dominated_by_mpc() {
+        check(
+            "conventional-dominated-by-mpc",
+            &[&|r| set_energy(r, &cp(1.0), 0.014), &|r| set_deviation(r, &pp(1.0), 0.019)],
+            &[&|r| not_ran(r, &pp(1.0)), &|r| _ = r.controllers.remove(&cp(1.0))],
+        );
+    }
+
+    #[test]
+    fn conventional_dominated_by_market() {
+        check(
+            "conventional-dominated-by-market",
+            &[&|r| set_deviation(r, &pp(1.0), 0.009), &|r| set_energy(r, "market", 0.031)],
+            &[&|r| not_ran(r, "market")],
+        );
+    }
+
+    #[test]
+    fn startup_quick() {
+        for name in STARTUP {
+            let settle = |valve: &'static str, t: Option<f64>| {
+                move |r: &mut Results| startup_row(r, name).valves.get_mut(valve).unwrap().settle_s = t
+            };
+            check(
+                &format!("startup-quick-{name}"),
+                &[&settle("valve5", Some(3.5)), &settle("valve3", None)],
+                &[
+                    &|r| startup_row(r, name).valves.clear(),
+                    &|r| startup_row(r, name).row = not_run(&startup_row(r, name).row),
+                    &|r| _ = r.startup.remove(name),
+                ],
+            );
+        }
+    }
+
+    #[test]
+    fn startup_idle_pump() {
+        for name in [DMPC.0, MARKET.0] {
+            let share = |v: f64| {
+                move |r: &mut Results| startup_row(r, name).pumps.get_mut("pump2").unwrap().running_share_before = v
+            };
+            check(
+                &format!("startup-idle-pump-{name}"),
+                &[&share(0.4), &share(RUNS_SHARE)],
+                &[&|r| startup_row(r, name).pumps.clear(), &|r| {
+                    startup_row(r, name).row = not_run(&startup_row(r, name).row)
+                }],
+            );
+        }
+    }
+
+    #[test]
+    fn dmpc_rounds_fall() {
+        check(
+            "dmpc-rounds-fall",
+            &[&|r| set_round_cost(&mut r.dmpc_rounds, 9, 95.0)],
+            &[&|r| r.dmpc_rounds.truncate(1), &|r| r.dmpc_rounds[1].row = not_run(&r.dmpc_rounds[1].row)],
+        );
+    }
+
+    #[test]
+    fn dmpc_rounds_minimum() {
+        check(
+            "dmpc-rounds-minimum",
+            &[&|r| set_round_cost(&mut r.dmpc_rounds, 9, 50.5), &|r| set_round_cost(&mut r.dmpc_rounds, 0, 50.5)],
+            &[&|r| r.dmpc_rounds.truncate(2)],
+        );
+    }
+
+    #[test]
+    fn round_sweeps_are_read_by_rounds() {
+        let mut r = synthetic();
+        r.dmpc_rounds.reverse();
+        r.bidding_rounds.reverse();
+        for id in ["dmpc-rounds-fall", "dmpc-rounds-minimum", "dmpc-above-mpc", "bidding-rounds-no-influence"] {
+            let c = claim(&r, id);
+            assert_eq!(c.holds, Some(true), "{id}: {}", c.evidence);
+        }
+    }
+
+    #[test]
+    fn dmpc_above_mpc() {
+        check(
+            "dmpc-above-mpc",
+            &[&|r| set_round_cost(&mut r.dmpc_rounds, 4, 50.0)],
+            &[&|r| r.dmpc_rounds.clear(), &|r| not_ran(r, MPC)],
+        );
+    }
+
+    #[test]
+    fn bidding_rounds_no_influence() {
+        check(
+            "bidding-rounds-no-influence",
+            &[&|r| set_round_cost(&mut r.bidding_rounds, 5, 61.0)],
+            &[&|r| r.bidding_rounds.truncate(1), &|r| r.bidding_rounds.clear()],
+        );
+    }
+
+    #[test]
+    fn disruption_raises_cost() {
+        check(
+            "disruption-raises-cost",
+            &[&|r| set_disrupted(r, "dmpc", 10.0, 51.0), &|r| set_disrupted(r, "market", 1.0, 60.0)],
+            &[
+                &|r| points(r, "market").clear(),
+                &|r| points(r, "mpc")[1].row = not_run(&points(r, "mpc")[1].row),
+                &|r| points(r, "mpc")[1].relative_to_undisrupted = None,
+            ],
+        );
+    }
+
+    #[test]
+    fn disruption_hurts_mpc_more() {
+        check(
+            "disruption-hurts-mpc-more",
+            &[&|r| set_disrupted(r, "mpc", 5.0, 60.0)],
+            &[&|r| points(r, "dmpc").truncate(2), &|r| points(r, "dmpc")[2].t_fail_min = 12.0, &|r| {
+                points(r, "mpc").clear()
+            }],
+        );
+    }
+
+    #[test]
+    fn disruption_later_cheaper() {
+        check(
+            "disruption-later-cheaper",
+            &[&|r| set_disrupted(r, "market", 10.0, 105.0)],
+            &[&|r| points(r, "dmpc").truncate(1), &|r| points(r, "dmpc").clear()],
+        );
+    }
+
+    #[test]
+    fn disruption_sweeps_are_compared_by_failure_time() {
+        let mut r = synthetic();
+        for name in NEW_APPROACHES {
+            points(&mut r, name).reverse();
+        }
+        for id in ["disruption-hurts-mpc-more", "disruption-later-cheaper", "market-most-vulnerable"] {
+            let c = claim(&r, id);
+            assert_eq!(c.holds, Some(true), "{id}: {}", c.evidence);
+        }
+    }
+
+    #[test]
+    fn market_most_vulnerable() {
+        check(
+            "market-most-vulnerable",
+            &[&|r| set_disrupted(r, "market", 1.0, 79.0), &|r| set_disrupted(r, "market", 10.0, 68.0)],
+            &[&|r| points(r, "madrl-partial")[0].t_fail_min = 2.0],
+        );
+    }
+
+    #[test]
+    fn disruption_madrl_central_worse() {
+        check(
+            "disruption-madrl-central-worse",
+            &[&|r| set_disrupted(r, "madrl-central", 10.0, 68.0)],
+            &[&|r| points(r, "madrl-partial")[2].row = not_run(&points(r, "madrl-partial")[2].row)],
+        );
+    }
 
     #[test]
     fn dominance_needs_one_strict_improvement() {

@@ -1,33 +1,20 @@
-//! The study's figures, each the counterpart of a paper figure (DESIGN.md §7), drawn from the
-//! numbers of [`Results`] (and, for the start-up, the runs' time series) into `figures/` as SVG
-//! and PNG. A figure whose controllers did not run is listed as not available, with why.
+//! The study's figures, each the counterpart of a paper figure (DESIGN.md §7), a view of
+//! [`Results`] (the start-up's from its [`StartupSeries`]) drawn into `figures/` as SVG and PNG.
+//! A figure whose controllers did not run is listed as not available, with why.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use agents::Agents;
-use serde::Serialize;
+use crate::plot::{BarPanel, Chart, Curve, Panel, PlotError, Series, Style, draw_bars, draw_chart, draw_timeseries};
+use crate::results::{ControllerRow, FigureInfo, Results, StartupSeries};
+use crate::study::{CONVENTIONAL, DMPC, MPC, NEW_APPROACHES, OPTIMAL, UNCONTROLLED, conventional_label, optimal_grid};
 
-use crate::plot::{BarPanel, Chart, Curve, Panel, Series, Style, draw_bars, draw_chart, draw_timeseries};
-use crate::reproduce::{
-    CONVENTIONAL, DMPC, NEW_APPROACHES, OPTIMAL, Outcome, Plan, ReproduceError, conventional_label, optimal_grid,
-};
-use crate::results::{ControllerRow, MPC, Results};
-use crate::runner::Record;
-
-/// One figure of the report.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct FigureInfo {
-    pub id: String,
-    pub title: String,
-    /// The paper's counterpart.
-    pub paper: String,
-    pub caption: String,
-    pub available: bool,
-    /// Why it was not drawn.
-    pub reason: Option<String>,
-    /// Files below the report folder.
-    pub svg: Option<String>,
-    pub png: Option<String>,
+/// Why a figure could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum FigureError {
+    #[error("cannot prepare the figure folder {path}: {error}")]
+    Io { path: PathBuf, error: std::io::Error },
+    #[error(transparent)]
+    Plot(#[from] PlotError),
 }
 
 /// What to draw for one figure.
@@ -38,16 +25,16 @@ enum Drawing {
 }
 
 /// Draw every figure into `out/figures/`, emptied first.
-pub fn draw_all(r: &Results, plan: &Plan, outcomes: &[Outcome], out: &Path) -> Result<Vec<FigureInfo>, ReproduceError> {
+pub fn draw_all(r: &Results, out: &Path) -> Result<Vec<FigureInfo>, FigureError> {
     let dir = out.join("figures");
     // No figure of an earlier study may stay behind (one not drawn this time, say).
     match std::fs::remove_dir_all(&dir) {
         Err(error) if error.kind() != std::io::ErrorKind::NotFound => {
-            return Err(ReproduceError::Io { path: dir.clone(), error });
+            return Err(FigureError::Io { path: dir.clone(), error });
         }
         _ => {}
     }
-    std::fs::create_dir_all(&dir).map_err(|error| ReproduceError::Io { path: dir.clone(), error })?;
+    std::fs::create_dir_all(&dir).map_err(|error| FigureError::Io { path: dir.clone(), error })?;
     let fig = |id: &str, title: &str, paper: &'static str, d: Result<Drawing, String>| {
         (id.to_string(), title.to_string(), paper, d)
     };
@@ -55,11 +42,11 @@ pub fn draw_all(r: &Results, plan: &Plan, outcomes: &[Outcome], out: &Path) -> R
         fig("costs", "Total cost on the day profile, normalised", "Fig. 6", costs(r)),
         fig("tradeoff", "Energy against flow deviation", "Fig. 7", tradeoff(r)),
     ];
-    for (name, k) in &plan.startup {
-        let drawing = match &outcomes[*k] {
-            Outcome::Ran { trace: Some(t), .. } => Ok(behaviour(r, &t.0, &t.1)),
-            Outcome::Ran { .. } => Err("its time series was not kept".to_string()),
-            Outcome::Unavailable(why) => Err(format!("{name} is not available: {why}")),
+    for (name, s) in &r.startup {
+        let drawing = match (&s.series, s.row.available) {
+            (Some(series), _) => Ok(behaviour(r, series)),
+            (None, true) => Err("its time series was not kept".to_string()),
+            (None, false) => Err(format!("{name} is not available: {}", s.row.reason.as_deref().unwrap_or(""))),
         };
         let title = format!("30-s start-up: local costs and commands, {name}");
         figures.push(fig(&format!("startup-{name}"), &title, "Fig. 8", drawing));
@@ -105,7 +92,7 @@ fn caption(id: &str, r: &Results) -> String {
             "Total cost of the new approaches, the optimal benchmark and the conventional strategies without safety \
              factor, divided by MPC's (left{}) and by the optimum's (right). Uncontrolled ({}) is in the table only.",
             if r.controllers.get(MPC).is_some_and(|c| c.available) { "" } else { ": MPC not available, so not drawn" },
-            r.controllers.get("uncontrolled").and_then(|c| c.total_cost).map_or("n/a".into(), |c| format!("{c:.1}"))
+            r.controllers.get(UNCONTROLLED).and_then(|c| c.total_cost).map_or("n/a".into(), |c| format!("{c:.1}"))
         ),
         "tradeoff" => "Mean flow deviation |Q_demand − Q_actual| (m³/h) and pump energy (kWh) of every controller on \
                        the day profile; the conventional strategies over their safety factor S as lines (S rises to \
@@ -171,7 +158,7 @@ fn tradeoff(r: &Results) -> Result<Drawing, String> {
             r.study.safety_factors.iter().filter_map(|&s| point(r, &conventional_label(name, s))).collect();
         curves.push(Curve { label: format!("{name}, S = 1.0 … 1.5"), points, style: Style::LineMarkers });
     }
-    for label in ["uncontrolled"].iter().chain(&NEW_APPROACHES).chain(&[OPTIMAL]) {
+    for label in [UNCONTROLLED].iter().chain(&NEW_APPROACHES).chain(&[OPTIMAL]) {
         if let Some(p) = point(r, label) {
             curves.push(Curve { label: label.to_string(), points: vec![p], style: Style::Markers });
         }
@@ -202,26 +189,26 @@ pub fn pareto_front(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
 }
 
 /// Local costs of every agent, then the commands of each subsystem (paper Fig. 8).
-fn behaviour(r: &Results, agents: &Agents, rec: &Record) -> Drawing {
-    let line = |i: usize, values: &Vec<Vec<f64>>| Series {
-        label: agents.list[i].id.clone(),
-        points: rec.time.iter().copied().zip(values[i].iter().copied()).collect(),
+fn behaviour(r: &Results, s: &StartupSeries) -> Drawing {
+    let line = |i: usize, values: &[Vec<f64>]| Series {
+        label: s.agents[i].clone(),
+        points: s.time.iter().copied().zip(values[i].iter().copied()).collect(),
         reference: false,
     };
     let mut panels = vec![Panel {
         title: "local costs".into(),
         y_label: "c (–)".into(),
-        series: (0..agents.len()).map(|i| line(i, &rec.cost)).collect(),
+        series: (0..s.agents.len()).map(|i| line(i, &s.cost)).collect(),
     }];
     for (k, group) in r.disruption.groups.iter().enumerate() {
-        let members: Vec<usize> = group.iter().filter_map(|id| agents.index(id)).collect();
+        let members: Vec<usize> = group.iter().filter_map(|id| s.agents.iter().position(|a| a == id)).collect();
         panels.push(Panel {
             title: format!("subsystem {}: commands of {}", k + 1, group.join(", ")),
             y_label: "n, v (–)".into(),
-            series: members.iter().map(|&i| line(i, &rec.command)).collect(),
+            series: members.iter().map(|&i| line(i, &s.command)).collect(),
         });
     }
-    Drawing::Timeseries(panels, (0.0, rec.time.last().copied().unwrap_or(1.0)))
+    Drawing::Timeseries(panels, (0.0, s.time.last().copied().unwrap_or(1.0)))
 }
 
 fn rounds(r: &Results) -> Result<Drawing, String> {

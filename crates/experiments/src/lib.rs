@@ -4,12 +4,15 @@
 //! `timeseries.csv`, `summary.json` and `timeseries.svg`/`.png`.
 //!
 //! Pipeline: [`Scenario::load`] → [`run`] → [`write_outputs`]; [`sweep`] runs many in parallel;
-//! [`madrl`] trains the MADRL agents. [`reproduce`] runs the whole study and writes [`results`]
-//! (`results.json`), [`claims`], [`figures`] and [`report`] (`report.html`).
+//! [`madrl`] trains the MADRL agents. The study is a pipeline: [`study`] defines it,
+//! [`reproduce`] runs it and gathers [`results`] (`results.json`), and the views of those —
+//! [`claims`], [`figures`], [`report`] (`report.html`) and [`markdown`] (`results.md`) — read
+//! nothing else (docs/architecture.md, "The modules of `experiments`").
 
 pub mod claims;
 pub mod figures;
 pub mod madrl;
+pub mod markdown;
 pub mod output;
 pub mod plot;
 pub mod profile;
@@ -18,6 +21,7 @@ pub mod reproduce;
 pub mod results;
 pub mod runner;
 pub mod scenario;
+pub mod study;
 pub mod sweep;
 
 pub use output::write_outputs;

@@ -1,5 +1,5 @@
 //! `report.html`: the study for a reader, self-contained (figures embedded as PNG data URIs,
-//! the SVG beside them in `figures/`), shown from [`Results`] alone, so that every number on the
+//! the SVG beside them in `figures/`), a view of [`Results`] alone, so that every number on the
 //! page is one in `results.json`. Each number's cell carries its exact value in `data-value`
 //! (the shortest decimal that reads back to the same `f64`) beside the rounded text.
 //!
@@ -8,31 +8,24 @@
 //! `data-figures`, `data-tables`), for a reader and for the end-to-end test in headless Chromium.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use base64::Engine as _;
 
-use crate::reproduce::ReproduceError;
-use crate::results::{ControllerRow, Results};
+use crate::results::{ControllerRow, MERITS, Results, shown};
+use crate::study::CENTRAL;
+
+/// A figure the page embeds could not be read.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot read the figure {path}: {error}")]
+pub struct ReportError {
+    pub path: PathBuf,
+    pub error: std::io::Error,
+}
 
 /// Escape text for HTML.
 pub fn escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
-}
-
-/// How a number of the report is shown: its field decides the digits.
-pub fn shown(field: &str, v: f64) -> String {
-    match field {
-        "energy_kwh" => format!("{v:.5}"),
-        "flow_deviation_mean" | "flow_deviation_std" => format!("{v:.4}"),
-        // three significant digits: a conventional step takes about 0.0001 ms, the optimum's 10 ms
-        "compute_ms_median" | "compute_ms_p99" => {
-            let digits = if v > 0.0 { (2 - v.log10().floor() as i32).clamp(0, 8) as usize } else { 0 };
-            format!("{v:.digits$}")
-        }
-        f if f.starts_with("relative") || f.starts_with("cost_relative") => format!("{v:.3}"),
-        _ => format!("{v:.2}"),
-    }
 }
 
 /// A table cell for a number: rounded text, exact value in `data-value`; "n/a" for none.
@@ -45,31 +38,15 @@ fn cell(field: &str, v: Option<f64>) -> String {
     }
 }
 
-/// The cells of a row's figures of merit, in the order of [`ROW_HEAD`].
+/// The cells of a row's figures of merit, in the order of [`MERITS`].
 fn row_cells(c: &ControllerRow) -> String {
-    let mut s = String::new();
-    for (field, v) in [
-        ("total_cost", c.total_cost),
-        ("cost_relative_to_mpc", c.cost_relative_to_mpc),
-        ("cost_relative_to_optimal", c.cost_relative_to_optimal),
-        ("energy_kwh", c.energy_kwh),
-        ("flow_deviation_mean", c.flow_deviation_mean),
-        ("flow_deviation_std", c.flow_deviation_std),
-    ] {
-        s += &cell(field, v);
-    }
-    s += &match c.messages {
-        Some(m) => format!("<td class=\"num\" data-field=\"messages\" data-value=\"{m}\">{m}</td>"),
-        None => "<td class=\"na\" data-field=\"messages\">n/a</td>".into(),
-    };
-    s += &cell("compute_ms_median", c.compute_ms_median);
-    s += &cell("compute_ms_p99", c.compute_ms_p99);
-    s
+    MERITS.iter().zip(c.merits()).map(|((field, _), v)| cell(field, v)).collect()
 }
 
-const ROW_HEAD: &str = "<th>total cost</th><th>÷ MPC</th><th>÷ optimum</th><th>energy (kWh)</th>\
-    <th>flow deviation mean (m³/h)</th><th>flow deviation std (m³/h)</th><th>messages</th>\
-    <th>compute per step, median (ms)</th><th>compute per step, p99 (ms)</th>";
+/// The headings of [`row_cells`].
+fn row_head() -> String {
+    MERITS.iter().map(|(_, heading)| format!("<th>{}</th>", escape(heading))).collect()
+}
 
 /// The name cell of a row: a link to its run folder, or "not available" with the reason.
 fn name_cell(label: &str, c: &ControllerRow) -> String {
@@ -92,14 +69,14 @@ figcaption{font-size:0.9em;color:#444}.holds{color:#060;font-weight:bold}.fails{
 .untested{color:#777;font-weight:bold}.note{background:#fff8e0;padding:0.5em 1em;border-left:4px solid #e0b000}";
 
 /// Read a figure file from the report folder as a data URI.
-fn data_uri(out: &Path, rel: &str) -> Result<String, ReproduceError> {
+fn data_uri(out: &Path, rel: &str) -> Result<String, ReportError> {
     let path = out.join(rel);
-    let bytes = std::fs::read(&path).map_err(|error| ReproduceError::Io { path, error })?;
+    let bytes = std::fs::read(&path).map_err(|error| ReportError { path, error })?;
     Ok(format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(bytes)))
 }
 
 /// The page for `r`; its figures are read from `out`.
-pub fn html(r: &Results, out: &Path) -> Result<String, ReproduceError> {
+pub fn html(r: &Results, out: &Path) -> Result<String, ReportError> {
     let mut h = String::new();
     let _ = write!(
         h,
@@ -217,8 +194,9 @@ fn controllers(h: &mut String, r: &Results) {
         "<section id=\"controllers\"><h2>Every controller on the day profile</h2><p>Compute time is the \
          controller's wall-clock time per control step on this machine (runs in parallel, so it varies between \
          runs). Central controllers ({}) run behind a central unit and count its messages.</p>\n<table \
-         id=\"controllers-table\"><tr><th>controller</th>{ROW_HEAD}</tr>\n",
-        crate::reproduce::CENTRAL.join(", ")
+         id=\"controllers-table\"><tr><th>controller</th>{}</tr>\n",
+        CENTRAL.join(", "),
+        row_head()
     );
     for label in &r.controller_order {
         let Some(c) = r.controllers.get(label) else { continue };
@@ -227,7 +205,7 @@ fn controllers(h: &mut String, r: &Results) {
     h.push_str("</table></section>\n");
 }
 
-fn figures(h: &mut String, r: &Results, out: &Path) -> Result<(), ReproduceError> {
+fn figures(h: &mut String, r: &Results, out: &Path) -> Result<(), ReportError> {
     h.push_str("<section id=\"figures\"><h2>Figures</h2>\n");
     for f in &r.figures {
         let _ = write!(
@@ -266,7 +244,7 @@ fn startup(h: &mut String, r: &Results) {
     h.push_str(
         "<section id=\"startup\"><h2>The 30-second start-up</h2><table id=\"startup-table\"><tr><th>controller</th>",
     );
-    h.push_str(ROW_HEAD);
+    h.push_str(&row_head());
     h.push_str("<th>settling time per valve (s)</th><th>pumps running before needed</th></tr>\n");
     for (name, s) in &r.startup {
         let settle: Vec<String> = s
@@ -304,7 +282,7 @@ fn sweeps(h: &mut String, r: &Results) {
         ("dmpc-rounds-table", "DMPC, communication rounds", &r.dmpc_rounds),
         ("bidding-rounds-table", "Market, bidding rounds", &r.bidding_rounds),
     ] {
-        let _ = writeln!(h, "<h3>{title}</h3><table id=\"{id}\"><tr><th>rounds</th>{ROW_HEAD}</tr>");
+        let _ = writeln!(h, "<h3>{title}</h3><table id=\"{id}\"><tr><th>rounds</th>{}</tr>", row_head());
         for p in points {
             let _ = writeln!(
                 h,

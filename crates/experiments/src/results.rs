@@ -1,7 +1,8 @@
-//! The numbers of the study (`results.json`), gathered from the runs of a [`Reproduction`]:
-//! every controller on the day profile, the 30-s start-up with its response times, the round
+//! The numbers of the study (`results.json`), plain data gathered from the outcomes of its runs:
+//! every controller on the day profile, the 30-s start-up with its settling times, the round
 //! sweeps and the disruption sweep, with the plant, the scenarios and every run's folder, seed
-//! and parameters. The report shows these numbers and no others.
+//! and parameters. The views — [`crate::claims`], [`crate::figures`], [`crate::report`] and
+//! [`crate::markdown`] — read these numbers and no others.
 //!
 //! A run whose controller is not available has `available: false`, its `reason`, and `null` for
 //! every number.
@@ -12,22 +13,29 @@ use agents::{AgentKind, Agents};
 use hydraulics::{LinkKind, Network};
 use serde::Serialize;
 
-use crate::claims::Claim;
-use crate::figures::FigureInfo;
-use crate::reproduce::{OPTIMAL, Outcome, Plan, Profile, Reproduction, Study};
-use crate::runner::Record;
+use crate::runner::{Record, Summary};
 use crate::scenario::Scenario;
+use crate::study::{MPC, OPTIMAL, Plan, Profile, Scenarios, Study};
 
-/// The controller every cost is normalised to when it is available (the paper's choice).
-pub const MPC: &str = "mpc";
-
-/// A valve has met its demand once its flow is within this share of it (10 %).
+/// A valve has met its demand once its flow stays within this share of it (10 %).
 pub const SETTLE_TOLERANCE: f64 = 0.1;
+
+/// What became of one run: what [`Results::gather`] reads.
+#[derive(Debug, Clone)]
+pub enum Outcome {
+    /// It ran; the start-up runs keep their time series for the settling times and the
+    /// behaviour figure.
+    Ran { summary: Box<Summary>, trace: Option<Box<(Agents, Record)>> },
+    /// Its controller is not in this build; why, in the registry's words.
+    Unavailable(String),
+}
 
 /// Everything the report shows.
 #[derive(Debug, Clone, Serialize)]
 pub struct Results {
     pub software_version: String,
+    /// The command that made these results.
+    pub command: String,
     pub study: Study,
     pub scenarios: Vec<ScenarioInfo>,
     pub plant: Plant,
@@ -44,9 +52,43 @@ pub struct Results {
     /// The market's total cost over its bidding rounds.
     pub bidding_rounds: Vec<SweepPoint>,
     pub disruption: Disruption,
+    /// The paper's findings, checked against these numbers ([`crate::claims::evaluate`]).
     pub claims: Vec<Claim>,
+    /// The figures drawn of these numbers ([`crate::figures::draw_all`]).
     pub figures: Vec<FigureInfo>,
     pub runs: Vec<RunInfo>,
+}
+
+/// One finding of the paper and what our numbers say of it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Claim {
+    pub id: String,
+    /// The finding, as a test.
+    pub claim: String,
+    /// Where the paper makes it.
+    pub paper: String,
+    /// The controllers it needs.
+    pub needs: Vec<String>,
+    /// `true` holds, `false` does not hold, `null` not tested.
+    pub holds: Option<bool>,
+    /// Our numbers, and why a claim does not hold or was not tested.
+    pub evidence: String,
+}
+
+/// One figure of the report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FigureInfo {
+    pub id: String,
+    pub title: String,
+    /// The paper's counterpart.
+    pub paper: String,
+    pub caption: String,
+    pub available: bool,
+    /// Why it was not drawn.
+    pub reason: Option<String>,
+    /// Files below the report folder.
+    pub svg: Option<String>,
+    pub png: Option<String>,
 }
 
 /// One run's figures of merit, as in its `summary.json`.
@@ -75,6 +117,36 @@ pub struct ControllerRow {
     pub run: String,
 }
 
+/// The figures of merit of a table row: its field in `results.json` and the column's heading.
+pub const MERITS: [(&str, &str); 9] = [
+    ("total_cost", "total cost"),
+    ("cost_relative_to_mpc", "÷ MPC"),
+    ("cost_relative_to_optimal", "÷ optimum"),
+    ("energy_kwh", "energy (kWh)"),
+    ("flow_deviation_mean", "flow deviation mean (m³/h)"),
+    ("flow_deviation_std", "flow deviation std (m³/h)"),
+    ("messages", "messages"),
+    ("compute_ms_median", "compute per step, median (ms)"),
+    ("compute_ms_p99", "compute per step, p99 (ms)"),
+];
+
+impl ControllerRow {
+    /// The values of [`MERITS`], in its order (messages as a number).
+    pub fn merits(&self) -> [Option<f64>; 9] {
+        [
+            self.total_cost,
+            self.cost_relative_to_mpc,
+            self.cost_relative_to_optimal,
+            self.energy_kwh,
+            self.flow_deviation_mean,
+            self.flow_deviation_std,
+            self.messages.map(|m| m as f64),
+            self.compute_ms_median,
+            self.compute_ms_p99,
+        ]
+    }
+}
+
 /// What the normalised costs are divided by.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Normalisation {
@@ -89,12 +161,30 @@ pub struct Normalisation {
 pub struct StartupRow {
     #[serde(flatten)]
     pub row: ControllerRow,
-    /// Per valve with a demand: when its demand starts (s) and how long it then takes to come
-    /// within [`SETTLE_TOLERANCE`] of it (s; `null` if it never does).
+    /// Per valve with a demand: when its demand starts (s) and how long after that its flow
+    /// comes within [`SETTLE_TOLERANCE`] of the demand to stay there to the end of the run
+    /// ([`settling_time`]; `null` if it never does).
     pub valves: BTreeMap<String, ValveResponse>,
     /// Per pump: from when its subsystem demands (s) and the share of the samples before that in
     /// which it runs (speed ≥ n_min).
     pub pumps: BTreeMap<String, PumpIdle>,
+    /// What the behaviour figure draws (not in `results.json`: each run's `timeseries.csv` has
+    /// it); `None` if the run did not happen.
+    #[serde(skip)]
+    pub series: Option<StartupSeries>,
+}
+
+/// The time series of a start-up run that its behaviour figure draws, per agent.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StartupSeries {
+    /// The agents' ids, pumps first, then valves.
+    pub agents: Vec<String>,
+    /// Sample times (s).
+    pub time: Vec<f64>,
+    /// Local cost (–), `[agent][sample]`.
+    pub cost: Vec<Vec<f64>>,
+    /// Command sent to the actuator: speed n or opening v (–), `[agent][sample]`.
+    pub command: Vec<Vec<f64>>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -221,9 +311,9 @@ pub struct RunInfo {
 }
 
 impl Results {
-    /// The numbers of `outcomes`, one per run of `r.plan`. Claims and figures come later.
-    pub fn gather(r: &Reproduction, outcomes: &[Outcome]) -> Self {
-        let plan = &r.plan;
+    /// The numbers of `outcomes`, one per run of `plan`, made by `command`. Claims and figures
+    /// are the views' to fill in.
+    pub fn gather(study: &Study, plan: &Plan, scenarios: &Scenarios, outcomes: &[Outcome], command: String) -> Self {
         let rows: Vec<ControllerRow> = (0..plan.runs.len()).map(|k| row(plan, outcomes, k)).collect();
         let day_cost = |name: &str| {
             plan.day.iter().find(|(l, _)| l == name).and_then(|(_, k)| rows[*k].total_cost).filter(|c| *c > 0.0)
@@ -245,18 +335,22 @@ impl Results {
             .startup
             .iter()
             .map(|(name, k)| {
-                let (valves, pumps) = match &outcomes[*k] {
-                    Outcome::Ran { trace: Some(t), .. } => response(&r.scenarios.startup.network, &t.0, &t.1),
-                    _ => Default::default(),
+                let row = rows[*k].clone();
+                let startup_row = match &outcomes[*k] {
+                    Outcome::Ran { trace: Some(t), .. } => {
+                        let (valves, pumps) = response(&scenarios.startup.network, &t.0, &t.1);
+                        StartupRow { row, valves, pumps, series: Some(startup_series(&t.0, &t.1)) }
+                    }
+                    _ => StartupRow { row, valves: BTreeMap::new(), pumps: BTreeMap::new(), series: None },
                 };
-                (name.clone(), StartupRow { row: rows[*k].clone(), valves, pumps })
+                (name.clone(), startup_row)
             })
             .collect();
         let sweep = |points: &[(u32, usize)]| -> Vec<SweepPoint> {
             points.iter().map(|&(rounds, k)| SweepPoint { rounds, row: normalised(rows[k].clone()) }).collect()
         };
         let disruption = Disruption {
-            groups: partition_groups(&r.scenarios.day),
+            groups: partition_groups(&scenarios.day),
             controllers: plan
                 .disruption
                 .iter()
@@ -292,8 +386,8 @@ impl Results {
                 },
                 t_fail_min: spec.t_fail_min,
                 seed: match spec.profile {
-                    Profile::Day => r.scenarios.day.seed,
-                    Profile::Startup => r.scenarios.startup.seed,
+                    Profile::Day => scenarios.day.seed,
+                    Profile::Startup => scenarios.startup.seed,
                 },
                 available: matches!(o, Outcome::Ran { .. }),
                 wall_s: match o {
@@ -302,13 +396,12 @@ impl Results {
                 },
             })
             .collect();
-        let mut day = r.scenarios.day.clone();
-        day.duration = r.study.day_duration_s.min(day.duration);
         Results {
             software_version: format!("fluidmas {}", env!("CARGO_PKG_VERSION")),
-            study: r.study.clone(),
-            scenarios: vec![scenario_info(&day), scenario_info(&r.scenarios.startup)],
-            plant: plant(&r.scenarios.day),
+            command,
+            study: study.clone(),
+            scenarios: vec![scenario_info(&scenarios.day_as_run(study)), scenario_info(&scenarios.startup)],
+            plant: plant(&scenarios.day),
             controller_order: plan.day.iter().map(|(l, _)| l.clone()).collect(),
             controllers,
             normalisation,
@@ -320,6 +413,23 @@ impl Results {
             figures: Vec::new(),
             runs,
         }
+    }
+}
+
+/// How a number of the study is shown in the report and in `results.md`: its field decides the
+/// digits.
+pub fn shown(field: &str, v: f64) -> String {
+    match field {
+        "energy_kwh" => format!("{v:.5}"),
+        "messages" => format!("{v:.0}"),
+        "flow_deviation_mean" | "flow_deviation_std" => format!("{v:.4}"),
+        // three significant digits: a conventional step takes about 0.0001 ms, the optimum's 10 ms
+        "compute_ms_median" | "compute_ms_p99" => {
+            let digits = if v > 0.0 { (2 - v.log10().floor() as i32).clamp(0, 8) as usize } else { 0 };
+            format!("{v:.digits$}")
+        }
+        f if f.starts_with("relative") || f.starts_with("cost_relative") => format!("{v:.3}"),
+        _ => format!("{v:.2}"),
     }
 }
 
@@ -370,14 +480,8 @@ fn response(
     let mut valves = BTreeMap::new();
     for i in agents.valves() {
         let Some(from) = start(i) else { continue };
-        let settle = rec.time.iter().enumerate().find(|&(k, &t)| {
-            let d = rec.demand[i][k];
-            t >= from && d > 0.0 && (rec.flow[i][k] - d).abs() <= SETTLE_TOLERANCE * d
-        });
-        valves.insert(
-            agents.list[i].id.clone(),
-            ValveResponse { demand_from_s: from, settle_s: settle.map(|(_, &t)| t - from) },
-        );
+        let settle_s = settling_time(&rec.time, &rec.demand[i], &rec.flow[i], from);
+        valves.insert(agents.list[i].id.clone(), ValveResponse { demand_from_s: from, settle_s });
     }
     let mut pumps = BTreeMap::new();
     for group in agents.subsystems(network) {
@@ -404,6 +508,31 @@ fn response(
         }
     }
     (valves, pumps)
+}
+
+/// How long after `from` (s) the flow comes within [`SETTLE_TOLERANCE`] of the demand to stay
+/// there to the end of the record: the time of the last entry into the band |Q − Q_demand| ≤
+/// 0.1 Q_demand (m³/h) that is never left, minus `from` (s). `None` if the last sample is outside
+/// the band, or no sample is at or after `from`. A sample with no demand is outside the band.
+pub fn settling_time(time: &[f64], demand: &[f64], flow: &[f64], from: f64) -> Option<f64> {
+    let within = |k: usize| demand[k] > 0.0 && (flow[k] - demand[k]).abs() <= SETTLE_TOLERANCE * demand[k];
+    let after: Vec<usize> = (0..time.len()).filter(|&k| time[k] >= from).collect();
+    let last_out = after.iter().rposition(|&k| !within(k));
+    let entry = match last_out {
+        None => after.first()?,
+        Some(j) => after.get(j + 1)?,
+    };
+    Some(time[*entry] - from)
+}
+
+/// The time series of a start-up run that its behaviour figure draws.
+fn startup_series(agents: &Agents, rec: &Record) -> StartupSeries {
+    StartupSeries {
+        agents: agents.list.iter().map(|a| a.id.clone()).collect(),
+        time: rec.time.clone(),
+        cost: rec.cost.clone(),
+        command: rec.command.clone(),
+    }
 }
 
 /// The groups the disruption sweep partitions into: the scenario's own, else the subsystems.
@@ -463,4 +592,243 @@ fn plant(s: &Scenario) -> Plant {
         }
     }
     Plant { name: net.name.clone(), file: s.network_path.display().to_string(), pumps, valves, pipes }
+}
+
+/// `c` as a run that did not happen: the same controller, parameters and folder, no numbers.
+#[cfg(test)]
+pub(crate) fn not_run(c: &ControllerRow) -> ControllerRow {
+    ControllerRow {
+        controller: c.controller.clone(),
+        parameters: c.parameters.clone(),
+        available: false,
+        reason: Some("not run in this made-up study".into()),
+        total_cost: None,
+        energy_kwh: None,
+        flow_deviation_mean: None,
+        flow_deviation_std: None,
+        messages: None,
+        compute_ms_median: None,
+        compute_ms_p99: None,
+        cost_relative_to_mpc: None,
+        cost_relative_to_optimal: None,
+        run: c.run.clone(),
+    }
+}
+
+/// A made-up study in which every claim of [`crate::claims`] holds: a day table of every
+/// controller (costs normalised to MPC's 50), the start-up, both round sweeps and the disruption
+/// sweep at 1, 5 and 10 min. The claims' tests change one number of it at a time.
+#[cfg(test)]
+pub(crate) fn synthetic() -> Results {
+    use crate::study::{CONVENTIONAL, DMPC, MARKET, NEW_APPROACHES, STARTUP, UNCONTROLLED, conventional_label};
+
+    const MPC_COST: f64 = 50.0;
+    const OPTIMAL_COST: f64 = 48.0;
+    let row = |controller: &str, run: &str, cost: f64, energy: f64, deviation: f64| ControllerRow {
+        controller: controller.into(),
+        parameters: BTreeMap::new(),
+        available: true,
+        reason: None,
+        total_cost: Some(cost),
+        energy_kwh: Some(energy),
+        flow_deviation_mean: Some(deviation),
+        flow_deviation_std: Some(deviation / 2.0),
+        messages: Some(100),
+        compute_ms_median: Some(0.5),
+        compute_ms_p99: Some(1.0),
+        cost_relative_to_mpc: Some(cost / MPC_COST),
+        cost_relative_to_optimal: Some(cost / OPTIMAL_COST),
+        run: format!("runs/{run}"),
+    };
+    let safety_factors = vec![1.0, 1.2, 1.5];
+    // (label, controller, total cost, energy (kWh), mean flow deviation (m³/h))
+    let mut day: Vec<(String, &str, f64, f64, f64)> = vec![(UNCONTROLLED.into(), UNCONTROLLED, 900.0, 0.090, 0.010)];
+    for &s in &safety_factors {
+        let (cp, pp) = (CONVENTIONAL[0], CONVENTIONAL[1]);
+        day.push((
+            conventional_label(cp, s),
+            cp,
+            120.0 + 100.0 * (s - 1.0),
+            0.030 + 0.01 * (s - 1.0),
+            0.030 - 0.005 * (s - 1.0),
+        ));
+        day.push((
+            conventional_label(pp, s),
+            pp,
+            80.0 + 50.0 * (s - 1.0),
+            0.025 + 0.01 * (s - 1.0),
+            0.032 - 0.005 * (s - 1.0),
+        ));
+    }
+    // MPC cheapest, DMPC 4 % above it, central MADRL dearest with the least energy and the most
+    // deviation, the market the most energy and the least deviation, partial MADRL dominated by MPC.
+    let new: [(f64, f64, f64); 5] = [
+        (MPC_COST, 0.015, 0.020),
+        (52.0, 0.016, 0.018),
+        (70.0, 0.010, 0.050),
+        (65.0, 0.017, 0.025),
+        (60.0, 0.020, 0.010),
+    ];
+    for (name, (c, e, d)) in NEW_APPROACHES.iter().zip(new) {
+        day.push((name.to_string(), name, c, e, d));
+    }
+    day.push((OPTIMAL.into(), OPTIMAL, OPTIMAL_COST, 0.014, 0.021));
+    let controllers: BTreeMap<String, ControllerRow> =
+        day.iter().map(|(l, c, cost, e, d)| (l.clone(), row(c, &format!("day/{l}"), *cost, *e, *d))).collect();
+    let valve = |from: f64, settle: f64| ValveResponse { demand_from_s: from, settle_s: Some(settle) };
+    let startup = STARTUP
+        .iter()
+        .map(|name| {
+            let s = StartupRow {
+                row: row(name, &format!("startup/{name}"), 1.5, 0.0004, 0.05),
+                valves: [("valve1", valve(1.0, 1.5)), ("valve3", valve(11.0, 2.0)), ("valve5", valve(21.0, 2.5))]
+                    .into_iter()
+                    .map(|(v, t)| (v.to_string(), t))
+                    .collect(),
+                pumps: [
+                    ("pump1", PumpIdle { needed_from_s: Some(1.0), running_share_before: 0.0 }),
+                    ("pump2", PumpIdle { needed_from_s: Some(21.0), running_share_before: 0.8 }),
+                ]
+                .into_iter()
+                .map(|(p, i)| (p.to_string(), i))
+                .collect(),
+                series: None,
+            };
+            (name.to_string(), s)
+        })
+        .collect();
+    let sweep = |name: &str, points: &[(u32, f64)]| -> Vec<SweepPoint> {
+        points
+            .iter()
+            .map(|&(rounds, c)| SweepPoint {
+                rounds,
+                row: row(name, &format!("{name}/rounds_{rounds}"), c, 0.016, 0.02),
+            })
+            .collect()
+    };
+    let t_fail_min = vec![1.0, 5.0, 10.0];
+    // the disrupted total costs at 1, 5 and 10 min, falling with t_fail
+    let disrupted: [[f64; 3]; 5] =
+        [[80.0, 70.0, 60.0], [70.0, 62.0, 56.0], [90.0, 85.0, 80.0], [75.0, 70.0, 68.0], [100.0, 95.0, 90.0]];
+    let disruption = Disruption {
+        groups: vec![vec!["pump1".into(), "valve1".into()], vec!["pump2".into(), "valve5".into()]],
+        controllers: NEW_APPROACHES
+            .iter()
+            .zip(disrupted)
+            .map(|(name, costs)| {
+                let undisrupted = controllers[*name].clone();
+                let base = undisrupted.total_cost.unwrap_or(f64::NAN);
+                let points = t_fail_min
+                    .iter()
+                    .zip(costs)
+                    .map(|(&t, c)| DisruptionPoint {
+                        t_fail_min: t,
+                        row: row(name, &format!("disruption/{name}/t_fail_{t}min"), c, 0.02, 0.03),
+                        relative_to_reference: Some(c / MPC_COST),
+                        relative_to_undisrupted: Some(c / base),
+                    })
+                    .collect();
+                (name.to_string(), DisruptionSeries { undisrupted, points })
+            })
+            .collect(),
+    };
+    let runs = controllers
+        .values()
+        .map(|c| RunInfo {
+            folder: c.run.clone(),
+            profile: Profile::Day,
+            controller: c.controller.clone(),
+            parameters: BTreeMap::new(),
+            t_fail_min: None,
+            seed: 1,
+            available: true,
+            wall_s: Some(1.0),
+        })
+        .collect();
+    Results {
+        software_version: "fluidmas 0.0.0".into(),
+        command: "fluidmas reproduce --data data --out out/made-up".into(),
+        study: Study {
+            quick: false,
+            day_duration_s: 1800.0,
+            safety_factors: safety_factors.clone(),
+            dmpc_rounds: vec![0, 4, 9],
+            bidding_rounds: vec![1, 3, 5],
+            t_fail_min,
+        },
+        scenarios: Vec::new(),
+        plant: Plant {
+            name: "made-up".into(),
+            file: String::new(),
+            pumps: Vec::new(),
+            valves: Vec::new(),
+            pipes: Vec::new(),
+        },
+        controller_order: day.iter().map(|d| d.0.clone()).collect(),
+        controllers,
+        normalisation: Normalisation { reference: Some(MPC.into()), reference_cost: Some(MPC_COST) },
+        startup,
+        dmpc_rounds: sweep(DMPC.0, &[(0, 90.0), (4, 51.0), (9, 53.0)]),
+        bidding_rounds: sweep(MARKET.0, &[(1, 60.0), (3, 60.2), (5, 60.1)]),
+        disruption,
+        claims: Vec::new(),
+        figures: Vec::new(),
+        runs,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Demand 1 m³/h from t = 1 s; the flow enters the 10 % band at 2 s, leaves it at 3 s and
+    /// re-enters at 4 s for good.
+    const TIME: [f64; 7] = [0.5, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+    const DEMAND: [f64; 7] = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0];
+    const FLOW: [f64; 7] = [0.0, 0.2, 0.95, 0.8, 1.05, 0.92, 1.0];
+
+    #[test]
+    fn the_settling_time_is_the_last_entry_into_the_band() {
+        assert_eq!(settling_time(&TIME, &DEMAND, &FLOW, 1.0), Some(3.0));
+    }
+
+    #[test]
+    fn a_flow_that_leaves_the_band_at_the_end_never_settles() {
+        let mut flow = FLOW;
+        flow[6] = 1.2;
+        assert_eq!(settling_time(&TIME, &DEMAND, &flow, 1.0), None);
+    }
+
+    #[test]
+    fn a_flow_within_the_band_from_the_start_settles_at_once() {
+        assert_eq!(settling_time(&TIME, &DEMAND, &[1.0; 7], 1.0), Some(0.0));
+        assert_eq!(settling_time(&TIME, &DEMAND, &FLOW, 7.0), None, "no sample after the start");
+    }
+
+    #[test]
+    fn a_start_up_record_gives_each_demanding_valve_its_settling_time() {
+        let network = hydraulics::booster_station();
+        let agents = Agents::from_network(&network, &agents::CostWeights::default());
+        let n = agents.len();
+        let v = agents.valves().next().unwrap();
+        let mut rec = Record { time: TIME.to_vec(), ..Record::default() };
+        for field in [&mut rec.demand, &mut rec.flow, &mut rec.setting] {
+            *field = vec![vec![0.0; TIME.len()]; n];
+        }
+        rec.demand[v] = DEMAND.to_vec();
+        rec.flow[v] = FLOW.to_vec();
+        let (valves, pumps) = response(&network, &agents, &rec);
+        let id = &agents.list[v].id;
+        assert_eq!(valves.len(), 1, "only {id} demands: {valves:?}");
+        assert_eq!(valves[id], ValveResponse { demand_from_s: 1.0, settle_s: Some(3.0) });
+        // the pumps stand still throughout: none runs before it is needed
+        assert!(pumps.values().all(|p| p.running_share_before == 0.0), "{pumps:?}");
+    }
+
+    #[test]
+    fn messages_are_shown_as_whole_numbers() {
+        assert_eq!(shown("messages", 1234.0), "1234");
+        assert_eq!(shown("energy_kwh", 0.0183216), "0.01832");
+        assert_eq!(shown("cost_relative_to_mpc", 1.04321), "1.043");
+    }
 }

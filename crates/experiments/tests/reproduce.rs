@@ -1,7 +1,9 @@
 //! `fluidmas reproduce --quick` end to end, run once for all tests here (about half a minute in
-//! release mode): every number of the report is the one in `results.json`, which is the one in
-//! each run's `summary.json`, a few of which are recomputed from `timeseries.csv`; and the page
-//! shows every figure and table in headless Chromium.
+//! release mode): every run of the study ran, every entry of the day table and every figure is
+//! there; every number of the report and of `results.md` is the one in `results.json`, which is
+//! the one in each run's `summary.json`, a few of which (and the start-up's settling times) are
+//! recomputed from `timeseries.csv`; and the page shows every figure and table in headless
+//! Chromium.
 //!
 //! The Chromium test needs Debian's `chromium` package. Without it the test says so and passes,
 //! unless `FLUIDMAS_REQUIRE_CHROMIUM=1` (as `.ci/run` sets it), when it fails.
@@ -53,28 +55,50 @@ fn summary_field<'a>(summary: &'a Value, metric: &str) -> &'a Value {
     }
 }
 
+/// The day table of the quick study: every entry, in the report's order.
+const DAY_TABLE: [&str; 20] = [
+    "uncontrolled",
+    "constant-pressure S=1.0",
+    "constant-pressure S=1.1",
+    "constant-pressure S=1.2",
+    "constant-pressure S=1.3",
+    "constant-pressure S=1.4",
+    "constant-pressure S=1.5",
+    "proportional-pressure S=1.0",
+    "proportional-pressure S=1.1",
+    "proportional-pressure S=1.2",
+    "proportional-pressure S=1.3",
+    "proportional-pressure S=1.4",
+    "proportional-pressure S=1.5",
+    "mpc",
+    "dmpc",
+    "madrl-central",
+    "madrl-partial",
+    "market",
+    "optimal",
+    "optimal levels=10",
+];
+
+/// The figures of the study, in the report's order.
+const FIGURES: [&str; 7] =
+    ["costs", "tradeoff", "startup-dmpc", "startup-madrl-partial", "startup-market", "dmpc-rounds", "disruption"];
+
 #[test]
 fn end_to_end_reproduce_results_equal_the_run_summaries() {
     let r = results();
+    let order: Vec<&str> = r["controller_order"].as_array().unwrap().iter().map(|l| l.as_str().unwrap()).collect();
+    assert_eq!(order, DAY_TABLE);
     let controllers = r["controllers"].as_object().unwrap();
-    assert_eq!(controllers.len(), r["controller_order"].as_array().unwrap().len());
-    let mut ran = 0;
-    for (name, c) in controllers {
+    assert_eq!(controllers.len(), DAY_TABLE.len());
+    for name in DAY_TABLE {
+        let c = &r["controllers"][name];
+        assert_eq!(c["available"], true, "{name} did not run: {}", c["reason"]);
+        let summary = json(&report().join(c["run"].as_str().unwrap()).join("summary.json"));
         for m in METRICS {
-            assert!(c.get(m).is_some(), "{name}: no field {m}");
-        }
-        if c["available"] == true {
-            ran += 1;
-            let summary = json(&report().join(c["run"].as_str().unwrap()).join("summary.json"));
-            for m in METRICS {
-                assert_eq!(&c[m], summary_field(&summary, m), "{name}.{m}");
-            }
-        } else {
-            assert!(c["reason"].as_str().is_some_and(|s| s.contains("not implemented")), "{name}: {}", c["reason"]);
-            assert!(METRICS.iter().all(|m| c[m].is_null()), "{name}: numbers without a run");
+            assert!(c[m].is_number(), "{name}: no number {m}");
+            assert_eq!(&c[m], summary_field(&summary, m), "{name}.{m}");
         }
     }
-    assert!(ran >= 15, "the conventional strategies, the market and the optimum run today: {ran}");
     for claim in r["claims"].as_array().unwrap() {
         assert!(claim["claim"].is_string() && claim["evidence"].is_string(), "{claim}");
         assert!(claim["holds"].is_boolean() || claim["holds"].is_null(), "{claim}");
@@ -84,7 +108,101 @@ fn end_to_end_reproduce_results_equal_the_run_summaries() {
     }
     assert_eq!(r["study"]["quick"], true);
     assert!(r["software_version"].as_str().unwrap().starts_with("fluidmas "));
+    assert!(r["command"].as_str().unwrap().starts_with("fluidmas reproduce --quick "), "{}", r["command"]);
     assert!(r["scenarios"][0]["seed"].is_u64() && r["runs"][0]["seed"].is_u64());
+}
+
+#[test]
+fn end_to_end_reproduce_every_run_ran_and_wrote_its_summary() {
+    let r = results();
+    let runs = r["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 35, "the quick study's runs");
+    for run in runs {
+        let folder = run["folder"].as_str().unwrap();
+        assert_eq!(run["available"], true, "{folder} did not run");
+        assert!(run["wall_s"].is_number(), "{folder}");
+        let summary = json(&report().join(folder).join("summary.json"));
+        assert_eq!(summary["timing"]["wall_s"], run["wall_s"], "{folder}");
+        assert_eq!(summary["parameters"], run["parameters"], "{folder}");
+    }
+    for (sweep, rounds) in [("dmpc_rounds", [0, 4]), ("bidding_rounds", [1, 5])] {
+        let points = r[sweep].as_array().unwrap();
+        assert_eq!(points.iter().map(|p| p["rounds"].as_u64().unwrap()).collect::<Vec<_>>(), rounds, "{sweep}");
+        assert!(points.iter().all(|p| p["total_cost"].is_number()), "{sweep}");
+    }
+    for name in ["mpc", "dmpc", "madrl-central", "madrl-partial", "market"] {
+        let points = r["disruption"]["controllers"][name]["points"].as_array().unwrap();
+        let times: Vec<f64> = points.iter().map(|p| p["t_fail_min"].as_f64().unwrap()).collect();
+        assert_eq!(times, [0.5, 1.0], "{name}");
+        assert!(points.iter().all(|p| p["relative_to_undisrupted"].is_number()), "{name}");
+    }
+}
+
+#[test]
+fn end_to_end_reproduce_draws_every_figure() {
+    let r = results();
+    let figures = r["figures"].as_array().unwrap();
+    assert_eq!(figures.iter().map(|f| f["id"].as_str().unwrap()).collect::<Vec<_>>(), FIGURES);
+    for f in figures {
+        assert_eq!(f["available"], true, "{f}");
+        for kind in ["svg", "png"] {
+            let file = report().join(f[kind].as_str().unwrap());
+            assert!(std::fs::metadata(&file).is_ok_and(|m| m.len() > 0), "{}", file.display());
+        }
+    }
+}
+
+/// When the flow of `valve` comes within 10 % of its demand to stay there, from `timeseries.csv`.
+fn settling_from_csv(csv: &str, valve: &str) -> (f64, Option<f64>) {
+    let time = column(csv, "time_s");
+    let demand = column(csv, &format!("{valve}.demand_m3h"));
+    let flow = column(csv, &format!("{valve}.flow_m3h"));
+    let start = demand.iter().position(|&d| d > 0.0).unwrap();
+    let within = |k: usize| demand[k] > 0.0 && (flow[k] - demand[k]).abs() <= 0.1 * demand[k];
+    let last_out = (start..time.len()).rev().find(|&k| !within(k));
+    let settled = match last_out {
+        None => Some(time[start]),
+        Some(k) => time.get(k + 1).copied(),
+    };
+    (time[start], settled.map(|t| t - time[start]))
+}
+
+#[test]
+fn end_to_end_reproduce_settling_times_follow_from_the_time_series() {
+    let r = results();
+    for name in ["dmpc", "madrl-partial", "market"] {
+        let s = &r["startup"][name];
+        assert_eq!(s["available"], true, "{name}");
+        let csv = std::fs::read_to_string(report().join(s["run"].as_str().unwrap()).join("timeseries.csv")).unwrap();
+        let valves = s["valves"].as_object().unwrap();
+        assert_eq!(valves.keys().collect::<Vec<_>>(), ["valve1", "valve3", "valve5"], "{name}");
+        for (valve, v) in valves {
+            let (from, settle) = settling_from_csv(&csv, valve);
+            assert_eq!(v["demand_from_s"].as_f64(), Some(from), "{name} {valve}");
+            assert_eq!(v["settle_s"].as_f64(), settle, "{name} {valve}");
+        }
+    }
+}
+
+#[test]
+fn end_to_end_reproduce_results_md_shows_the_whole_study() {
+    let r = results();
+    let md = std::fs::read_to_string(report().join("results.md")).unwrap();
+    assert!(md.starts_with("<!-- Generated by `fluidmas reproduce`"), "{}", &md[..100]);
+    assert!(md.contains(&format!("- Command: `{}`", r["command"].as_str().unwrap())));
+    assert!(md.contains("- Mode: **quick**"));
+    for name in DAY_TABLE {
+        let row = md.lines().find(|l| l.starts_with(&format!("| `{name}` |"))).unwrap_or_else(|| panic!("no {name}"));
+        let cost = r["controllers"][name]["total_cost"].as_f64().unwrap();
+        assert!(row.starts_with(&format!("| `{name}` | {cost:.2} |")), "{row}");
+    }
+    for claim in r["claims"].as_array().unwrap() {
+        let id = claim["id"].as_str().unwrap();
+        assert!(md.lines().any(|l| l.starts_with(&format!("| `{id}` |"))), "no claim {id}");
+    }
+    for f in FIGURES {
+        assert!(md.contains(&format!("`figures/{f}.svg`")), "no figure {f}");
+    }
 }
 
 /// A column of a run's `timeseries.csv`, by its header.
@@ -143,18 +261,12 @@ fn end_to_end_reproduce_report_shows_the_numbers_of_results_json() {
     let table = &html[html.find("id=\"controllers-table\"").unwrap()..];
     let table = &table[..table.find("</table>").unwrap()];
     let shown = [METRICS.as_slice(), &["cost_relative_to_mpc", "cost_relative_to_optimal"]].concat();
-    for name in r["controller_order"].as_array().unwrap() {
-        let name = name.as_str().unwrap();
+    for name in DAY_TABLE {
         let c = &r["controllers"][name];
         let values = row_values(table, &format!("<tr data-controller=\"{name}\">"));
-        if c["available"] == true {
-            let numbers = c.as_object().unwrap().iter().filter(|(k, v)| v.is_number() && shown.contains(&k.as_str()));
-            assert_eq!(values.len(), numbers.count(), "{name}: {values:?}");
-            for (field, v) in values {
-                assert_eq!(Some(v), c[&field].as_f64(), "{name}.{field}");
-            }
-        } else {
-            assert!(values.is_empty(), "{name}: numbers without a run");
+        assert_eq!(values.len(), shown.len(), "{name}: {values:?}");
+        for (field, v) in values {
+            assert_eq!(Some(v), c[&field].as_f64(), "{name}.{field}");
         }
     }
     for claim in r["claims"].as_array().unwrap() {
@@ -165,15 +277,10 @@ fn end_to_end_reproduce_report_shows_the_numbers_of_results_json() {
         let marker = format!("data-claim=\"{}\" data-holds=\"{holds}\"", claim["id"].as_str().unwrap());
         assert!(html.contains(&marker), "{marker}");
     }
-    for f in r["figures"].as_array().unwrap() {
-        let at = html.find(&format!("<figure id=\"fig-{}\">", f["id"].as_str().unwrap())).unwrap();
+    for id in FIGURES {
+        let at = html.find(&format!("<figure id=\"fig-{id}\">")).unwrap_or_else(|| panic!("no figure {id}"));
         let figure = &html[at..at + html[at..].find("</figure>").unwrap()];
-        if f["available"] == true {
-            assert!(figure.contains("<img class=\"plot\"") && figure.contains("src=\"data:image/png;base64,"), "{f}");
-            assert!(report().join(f["svg"].as_str().unwrap()).is_file());
-        } else {
-            assert!(figure.contains("Not drawn"), "{f}");
-        }
+        assert!(figure.contains("<img class=\"plot\"") && figure.contains("src=\"data:image/png;base64,"), "{id}");
     }
 }
 
@@ -237,7 +344,7 @@ fn slow_end_to_end_report_in_chromium() {
         v[..v.find('"').unwrap()].parse().unwrap()
     };
     let drawn = r["figures"].as_array().unwrap().iter().filter(|f| f["available"] == true).count();
-    assert!(drawn >= 4, "costs, trade-off, the market's start-up and the disruption are drawn today");
+    assert_eq!(drawn, FIGURES.len(), "every figure is drawn");
     assert_eq!(attr("data-figures"), drawn, "{check}");
     assert_eq!(attr("data-figures-ok"), drawn, "a figure did not render: {check}");
     let html = std::fs::read_to_string(&page).unwrap();
