@@ -68,8 +68,8 @@ enum Command {
         sweep: Sweep,
     },
     /// The whole study of the paper's section 3 in one command, in parallel across cores: writes
-    /// DIR/report.html (self-contained), DIR/results.json, DIR/figures/ and a folder per run in
-    /// DIR/runs/.
+    /// DIR/report.html (self-contained), DIR/results.json, DIR/results.md, DIR/figures/ and a
+    /// folder per run in DIR/runs/.
     Reproduce {
         /// Output folder.
         #[arg(long, default_value = "out/report")]

@@ -272,6 +272,16 @@ mod tests {
     }
 
     #[test]
+    fn docs_results_md_is_a_generated_file() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/results.md");
+        let md = std::fs::read_to_string(path).unwrap();
+        assert!(md.starts_with(GENERATED), "docs/results.md is not written by `fluidmas reproduce`");
+        for heading in ["## Every controller on the day profile", "## Paper claim → our result", "## Figures"] {
+            assert!(md.contains(heading), "docs/results.md has no {heading}");
+        }
+    }
+
+    #[test]
     fn a_row_that_did_not_run_says_why_and_shows_no_numbers() {
         let mut r = synthetic();
         let c = r.controllers.get_mut("market").unwrap();
