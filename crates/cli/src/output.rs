@@ -128,10 +128,10 @@ impl StudyProgress {
 }
 
 /// The CSV time series of a dynamic run: time, then every node pressure, link flow, pump
-/// speed and power, valve opening.
+/// speed and power, valve opening; an id holding a comma or a double quote is quoted.
 pub struct TimeSeries {
-    out: Box<dyn Write>,
-    line: String,
+    out: csv::Writer<Box<dyn Write>>,
+    fields: Vec<String>,
 }
 
 impl TimeSeries {
@@ -152,33 +152,29 @@ impl TimeSeries {
                 _ => {}
             }
         }
-        let mut ts = TimeSeries { out, line: String::new() };
-        writeln!(ts.out, "{}", header.join(","))?;
-        Ok(ts)
+        let mut out = csv::Writer::from_writer(out);
+        out.write_record(&header)?;
+        Ok(TimeSeries { out, fields: Vec::with_capacity(header.len()) })
     }
 
     pub fn row(&mut self, sim: &Simulator) -> Result<()> {
         let (net, state, actual) = (sim.network(), sim.state(), sim.actual_settings());
-        self.line.clear();
-        let _ = write!(self.line, "{:.6}", sim.time());
-        for (n, &h) in net.nodes.iter().zip(&state.heads) {
-            let _ = write!(self.line, ",{:.9}", n.pressure(h));
-        }
-        for q in &state.flows {
-            let _ = write!(self.line, ",{q:.9}");
-        }
+        let fields = &mut self.fields;
+        fields.clear();
+        fields.push(format!("{:.6}", sim.time()));
+        fields.extend(net.nodes.iter().zip(&state.heads).map(|(n, &h)| format!("{:.9}", n.pressure(h))));
+        fields.extend(state.flows.iter().map(|q| format!("{q:.9}")));
         for (k, l) in net.links.iter().enumerate() {
             match &l.kind {
                 LinkKind::Pump(p) => {
-                    let _ = write!(self.line, ",{:.9},{:.6}", actual[k], p.pump_power(state.flows[k], actual[k]));
+                    fields.push(format!("{:.9}", actual[k]));
+                    fields.push(format!("{:.6}", p.pump_power(state.flows[k], actual[k])));
                 }
-                LinkKind::Valve(_) => {
-                    let _ = write!(self.line, ",{:.9}", actual[k]);
-                }
+                LinkKind::Valve(_) => fields.push(format!("{:.9}", actual[k])),
                 _ => {}
             }
         }
-        writeln!(self.out, "{}", self.line)?;
+        self.out.write_record(&*fields)?;
         Ok(())
     }
 

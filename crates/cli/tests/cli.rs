@@ -58,13 +58,13 @@ fn simulate_writes_a_time_series() {
         csv.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let text = std::fs::read_to_string(&csv).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let mut reader = csv::Reader::from_path(&csv).unwrap();
+    let header: Vec<String> = reader.headers().unwrap().iter().map(str::to_string).collect();
     for col in ["time_s", "j1.pressure_bar", "valve2.flow_m3h", "pump1.speed", "pump1.power_w", "valve2.opening"] {
-        assert!(header.contains(&col), "no column {col}");
+        assert!(header.iter().any(|h| h == col), "no column {col}");
     }
-    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+    let rows: Vec<Vec<f64>> =
+        reader.records().map(|r| r.unwrap().iter().map(|x| x.parse().unwrap()).collect()).collect();
     assert_eq!(rows.len(), 21, "t = 0, 0.5, …, 10 s");
     let speed = header.iter().position(|c| *c == "pump1.speed").unwrap();
     let opening = header.iter().position(|c| *c == "valve2.opening").unwrap();
@@ -195,13 +195,14 @@ fn sweep_dmpc_rounds_writes_sweep_csv() {
     let dir = std::env::temp_dir().join(format!("fluidmas-rounds-cli-{}", std::process::id()));
     let out = fluidmas(&["sweep", "dmpc-rounds", scenario, "--rounds", "0..1", "--out", dir.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let csv = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
-    let lines: Vec<&str> = csv.lines().collect();
-    assert_eq!(lines[0], "rounds,total_cost,energy_kwh,flow_deviation_mean,relative_to_mpc,relative_to_optimal");
-    assert_eq!(lines.len(), 3, "{csv}");
-    for line in &lines[1..] {
-        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
-        assert!(v[1] > 0.0 && v[4] > 0.0 && v[5] > 0.0, "{line}");
+    let mut csv = csv::Reader::from_path(dir.join("sweep.csv")).unwrap();
+    let header =
+        ["rounds", "total_cost", "energy_kwh", "flow_deviation_mean", "relative_to_mpc", "relative_to_optimal"];
+    assert_eq!(csv.headers().unwrap(), header.as_slice());
+    let rows: Vec<Vec<f64>> = csv.records().map(|r| r.unwrap().iter().map(|x| x.parse().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), 2, "{rows:?}");
+    for v in &rows {
+        assert!(v[1] > 0.0 && v[4] > 0.0 && v[5] > 0.0, "{v:?}");
     }
     assert!(dir.join("mpc/summary.json").exists() && dir.join("dmpc_rounds_1/summary.json").exists());
     let bad = fluidmas(&["sweep", "dmpc-rounds", scenario, "--rounds", "5..2", "--out", dir.to_str().unwrap()]);

@@ -21,8 +21,6 @@
 //! sold less the artificial scarcity, so that valves open fully instead of throttling against
 //! the pump.
 
-use std::fmt::Write as _;
-
 use agents::bus::{decode_values, encode_values};
 use agents::{Action, AgentKind, Agents, Topology, Transport};
 use hydraulics::{LinkKind, Network, Pump};
@@ -340,6 +338,33 @@ impl Market {
         let paid: f64 = (0..self.ids.len()).filter(|&i| self.kinds[i] == AgentKind::Valve).map(|i| self.spent[i]).sum();
         self.price_series.push((time, paid));
     }
+
+    /// The negotiation log as CSV: one row per offer seen (empty `bidding_round`, accepted 0)
+    /// and per purchase (its bidding round 1, 2, …, accepted 1); ids holding a comma or a
+    /// double quote are quoted.
+    fn negotiation_csv(&self) -> String {
+        let header = ["time_s", "round", "bidding_round", "buyer", "seller", "flow_m3h", "price", "budget", "accepted"];
+        // A writer into memory: no I/O that could fail, and every field is UTF-8 text.
+        let mut w = csv::Writer::from_writer(Vec::new());
+        let mut write = |record: &[&str]| w.write_record(record).expect("CSV into memory");
+        write(&header);
+        for r in &self.log {
+            let bidding = if r.bidding == 0 { String::new() } else { r.bidding.to_string() };
+            write(&[
+                &r.time.to_string(),
+                &r.round.to_string(),
+                &bidding,
+                &self.ids[r.buyer],
+                &self.ids[r.seller],
+                &format!("{:.6}", r.offer.flow),
+                &format!("{:.9}", r.offer.price),
+                &format!("{:.9}", r.budget),
+                if r.bidding > 0 { "1" } else { "0" },
+            ]);
+        }
+        let bytes = w.into_inner().expect("CSV into memory");
+        String::from_utf8(bytes).expect("CSV of UTF-8 fields")
+    }
 }
 
 /// The cheapest offer that covers `need` within `budget`, else the largest one within budget.
@@ -400,23 +425,7 @@ impl Controller for Market {
             .filter(|&i| self.kinds[i] == AgentKind::Pump)
             .map(|i| (self.ids[i].clone(), self.sold_series[i].clone()))
             .collect();
-        let mut log = String::from("time_s,round,bidding_round,buyer,seller,flow_m3h,price,budget,accepted\n");
-        for r in &self.log {
-            // bidding 0: an offer seen; 1, 2, …: the purchase of that bidding round
-            let bidding = if r.bidding == 0 { String::new() } else { r.bidding.to_string() };
-            let _ = writeln!(
-                log,
-                "{},{},{bidding},{},{},{:.6},{:.9},{:.9},{}",
-                r.time,
-                r.round,
-                self.ids[r.buyer],
-                self.ids[r.seller],
-                r.offer.flow,
-                r.offer.price,
-                r.budget,
-                u8::from(r.bidding > 0)
-            );
-        }
+        let log = self.negotiation_csv();
         ControllerReport {
             files: vec![("negotiation.csv".into(), log)],
             panels: vec![

@@ -16,6 +16,7 @@ use learning::maac::policy::{Policy, PolicyMeta};
 use learning::maac::train::{CurvePoint, TrainError, Trainer};
 use serde::Serialize;
 
+use crate::output::write_csv;
 use crate::plot::{Panel, PlotError, Series, draw_lines};
 
 /// What to train.
@@ -233,12 +234,10 @@ pub fn train(
 
 /// `curve.csv` and its figure: episode reward and losses over episodes.
 fn write_curve(curve: &[CurvePoint], set: ObservationSet, out: &Path) -> Result<(), MadrlError> {
-    let mut csv = format!("{}\n", CurvePoint::CSV_HEADER);
-    for p in curve {
-        csv += &p.csv_row();
-        csv.push('\n');
-    }
-    write(&out.join("curve.csv"), &csv)?;
+    let path = out.join("curve.csv");
+    let header = CurvePoint::CSV_HEADER.map(String::from);
+    write_csv(&path, std::iter::once(header).chain(curve.iter().map(CurvePoint::csv_record)))
+        .map_err(|e| MadrlError::Io { path, message: e.to_string() })?;
     let line = |label: &str, f: &dyn Fn(&CurvePoint) -> f64| Series {
         label: label.into(),
         points: curve.iter().map(|p| (p.episode as f64, f(p))).collect(),

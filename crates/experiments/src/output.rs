@@ -1,6 +1,5 @@
 //! The files of a run: `timeseries.csv`, `summary.json`, `timeseries.svg` and `timeseries.png`.
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use agents::AgentKind;
@@ -26,7 +25,9 @@ fn write(path: &Path, text: &str) -> Result<(), OutputError> {
 /// Write all outputs of `result` into `dir` (created if needed).
 pub fn write_outputs(result: &RunResult, dir: &Path) -> Result<(), OutputError> {
     std::fs::create_dir_all(dir).map_err(|error| OutputError::Io { path: dir.to_path_buf(), error })?;
-    write(&dir.join("timeseries.csv"), &timeseries_csv(result))?;
+    let path = dir.join("timeseries.csv");
+    let records = std::iter::once(timeseries_header(result)).chain(timeseries_rows(result));
+    write_csv(&path, records).map_err(|error| OutputError::Io { path, error })?;
     write(&dir.join("summary.json"), &(serde_json::to_string_pretty(&result.summary)? + "\n"))?;
     for (name, contents) in &result.report.files {
         write(&dir.join(name), contents)?;
@@ -37,14 +38,28 @@ pub fn write_outputs(result: &RunResult, dir: &Path) -> Result<(), OutputError> 
     Ok(())
 }
 
-/// One row per 0.5 s sample: for every valve agent demand, flow, command, setting, pressure
-/// (drop, bar), cost, messages and bytes sent; for every pump agent flow, command, setting,
-/// pressure (rise, bar), power (W), cost, messages and bytes; then the global cost, all messages
-/// and bytes (the central unit's included) and the controller's compute time.
-pub fn timeseries_csv(result: &RunResult) -> String {
-    let (agents, r) = (&result.agents, &result.record);
-    let mut s = String::from("time_s");
-    for a in &agents.list {
+/// Write `records` (the header first, every record as long as the header) to the CSV file
+/// `path`; a field holding a comma, a double quote or a line break is quoted (RFC 4180).
+pub(crate) fn write_csv<R, F>(path: &Path, records: impl IntoIterator<Item = R>) -> std::io::Result<()>
+where
+    R: IntoIterator<Item = F>,
+    F: AsRef<[u8]>,
+{
+    let mut w = csv::Writer::from_path(path)?;
+    for record in records {
+        w.write_record(record)?;
+    }
+    w.flush()
+}
+
+/// The header of `timeseries.csv`, which has one row per 0.5 s sample: the time; for every
+/// valve agent demand, flow, command, setting, pressure (drop, bar), cost, messages and bytes
+/// sent; for every pump agent flow, command, setting, pressure (rise, bar), power (W), cost,
+/// messages and bytes; then the global cost, all messages and bytes (the central unit's
+/// included) and the controller's compute time (s).
+fn timeseries_header(result: &RunResult) -> Vec<String> {
+    let mut header = vec!["time_s".to_string()];
+    for a in &result.agents.list {
         let cols: &[&str] = match a.kind {
             AgentKind::Valve => {
                 &["demand_m3h", "flow_m3h", "command", "setting", "pressure_bar", "cost", "messages", "bytes"]
@@ -53,30 +68,37 @@ pub fn timeseries_csv(result: &RunResult) -> String {
                 &["flow_m3h", "command", "setting", "pressure_bar", "power_w", "cost", "messages", "bytes"]
             }
         };
-        for c in cols {
-            let _ = write!(s, ",{}.{c}", a.id);
-        }
+        header.extend(cols.iter().map(|c| format!("{}.{c}", a.id)));
     }
-    s += ",global_cost,messages,bytes,compute_time_s\n";
-    for k in 0..r.time.len() {
-        let _ = write!(s, "{}", r.time[k]);
+    header.extend(["global_cost", "messages", "bytes", "compute_time_s"].map(String::from));
+    header
+}
+
+/// The rows of `timeseries.csv` (columns: [`timeseries_header`]), the numbers as text.
+fn timeseries_rows(result: &RunResult) -> impl Iterator<Item = Vec<String>> + '_ {
+    let (agents, r) = (&result.agents, &result.record);
+    (0..r.time.len()).map(move |k| {
+        let mut row = vec![r.time[k].to_string()];
         for (i, a) in agents.list.iter().enumerate() {
-            let cols: Vec<f64> = match a.kind {
+            let cols = match a.kind {
                 AgentKind::Valve => {
-                    vec![r.demand[i][k], r.flow[i][k], r.command[i][k], r.setting[i][k], r.pressure[i][k], r.cost[i][k]]
+                    [r.demand[i][k], r.flow[i][k], r.command[i][k], r.setting[i][k], r.pressure[i][k], r.cost[i][k]]
                 }
                 AgentKind::Pump => {
-                    vec![r.flow[i][k], r.command[i][k], r.setting[i][k], r.pressure[i][k], r.power[i][k], r.cost[i][k]]
+                    [r.flow[i][k], r.command[i][k], r.setting[i][k], r.pressure[i][k], r.power[i][k], r.cost[i][k]]
                 }
             };
-            for v in cols {
-                let _ = write!(s, ",{v:.9}");
-            }
-            let _ = write!(s, ",{},{}", r.agent_messages[i][k], r.agent_bytes[i][k]);
+            row.extend(cols.iter().map(|v| format!("{v:.9}")));
+            row.extend([r.agent_messages[i][k].to_string(), r.agent_bytes[i][k].to_string()]);
         }
-        let _ = writeln!(s, ",{:.9},{},{},{:.3e}", r.global_cost[k], r.messages[k], r.bytes[k], r.compute_time[k]);
-    }
-    s
+        row.extend([
+            format!("{:.9}", r.global_cost[k]),
+            r.messages[k].to_string(),
+            r.bytes[k].to_string(),
+            format!("{:.3e}", r.compute_time[k]),
+        ]);
+        row
+    })
 }
 
 /// The panels of the run figure: demand and supply per valve, pump speeds, valve openings,

@@ -36,8 +36,13 @@ pub enum ProfileError {
     #[error("{path}: cannot read the file: {error}")]
     Io { path: PathBuf, error: std::io::Error },
     #[error("{path}, line {line}: {message}")]
-    Invalid { path: PathBuf, line: usize, message: String },
+    Invalid { path: PathBuf, line: u64, message: String },
 }
+
+/// The largest demand a profile may ask of a valve (m³/h): 10⁶ m³/h (about 280 m³/s) is beyond
+/// the flow of any water main, so a larger number is a mistake in the file, and it keeps every
+/// cost (quadratic in the demand) finite.
+pub const MAX_DEMAND_M3H: f64 = 1e6;
 
 impl DemandProfile {
     /// Length of the profile (s).
@@ -56,74 +61,97 @@ impl DemandProfile {
         (0..self.valves.len()).map(|j| self.rows.iter().map(|r| r[j]).fold(0.0, f64::max)).collect()
     }
 
-    /// The profile as CSV text.
+    /// The profile as CSV text: the notes as `# ` comment lines, the header, one row per grid
+    /// time; an id holding a comma, a double quote, a `#` or a line break is quoted.
     pub fn to_csv(&self) -> String {
-        let mut s = String::new();
+        let mut text = String::new();
         for n in &self.notes {
-            s += &format!("# {n}\n");
+            text += &format!("# {n}\n");
         }
-        s += &format!("time_s,{}\n", self.valves.join(","));
+        // A writer into memory: no I/O that could fail, and every field is UTF-8 text.
+        let mut w = csv::WriterBuilder::new().comment(Some(b'#')).from_writer(text.into_bytes());
+        let mut write = |record: Vec<String>| w.write_record(record).expect("CSV into memory");
+        write(std::iter::once("time_s".to_string()).chain(self.valves.iter().cloned()).collect());
         for (k, row) in self.rows.iter().enumerate() {
-            s += &fmt_time(k as f64 * self.step);
-            for v in row {
-                s += &format!(",{v:.6}");
-            }
-            s.push('\n');
+            write(
+                std::iter::once(fmt_time(k as f64 * self.step)).chain(row.iter().map(|v| format!("{v:.6}"))).collect(),
+            );
         }
-        s
+        let bytes = w.into_inner().expect("CSV into memory");
+        String::from_utf8(bytes).expect("CSV of UTF-8 fields")
     }
 
     /// Parse CSV text; `origin` names the source in errors.
+    ///
+    /// Lines starting with `#` are notes, blank lines are skipped, fields are trimmed. The
+    /// header is `time_s` and then one distinct valve id per column; every demand is a number
+    /// in [0, [`MAX_DEMAND_M3H`]].
     pub fn parse_csv(text: &str, origin: &Path) -> Result<Self, ProfileError> {
-        let err = |line: usize, message: String| ProfileError::Invalid { path: origin.to_path_buf(), line, message };
+        let err = |line: u64, message: String| ProfileError::Invalid { path: origin.to_path_buf(), line, message };
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .comment(Some(b'#'))
+            .from_reader(text.as_bytes());
         let mut notes = Vec::new();
         let mut header: Option<Vec<String>> = None;
         let mut times = Vec::new();
+        let mut lines = Vec::new();
         let mut rows = Vec::new();
-        for (i, raw) in text.lines().enumerate() {
-            let line = raw.trim();
-            if line.is_empty() {
+        let mut record = csv::StringRecord::new();
+        loop {
+            let start = reader.position().clone();
+            let more = reader.read_record(&mut record).map_err(|e| err(start.line(), e.to_string()))?;
+            // The reader skips the comment and blank lines before a record: count them, keep the notes.
+            let line = start.line() + skip_comments(text.get(start.byte() as usize..).unwrap_or(""), &mut notes);
+            if !more {
+                break;
+            }
+            if record.len() == 1 && record[0].is_empty() {
                 continue;
             }
-            if let Some(note) = line.strip_prefix('#') {
-                notes.push(note.trim().to_string());
-                continue;
-            }
-            let cells: Vec<&str> = line.split(',').map(str::trim).collect();
             let Some(h) = &header else {
-                if cells.first() != Some(&"time_s") || cells.len() < 2 {
-                    return Err(err(i + 1, "the header must be time_s,VALVE_ID,… ".into()));
-                }
-                header = Some(cells[1..].iter().map(|c| c.to_string()).collect());
+                header = Some(parse_header(&record).map_err(|message| err(line, message))?);
                 continue;
             };
-            if cells.len() != h.len() + 1 {
-                return Err(err(i + 1, format!("expected {} values, found {}", h.len() + 1, cells.len())));
+            if record.len() != h.len() + 1 {
+                return Err(err(line, format!("expected {} values, found {}", h.len() + 1, record.len())));
             }
             let mut values = Vec::with_capacity(h.len());
-            for (j, c) in cells.iter().enumerate() {
-                let v: f64 = c.parse().map_err(|_| err(i + 1, format!("'{c}' is not a number")))?;
+            for (j, c) in record.iter().enumerate() {
                 let column = if j == 0 { "time_s" } else { &h[j - 1] };
-                if !v.is_finite() || (j > 0 && v < 0.0) {
-                    return Err(err(i + 1, format!("column {column}: demand must be a finite number ≥ 0, got {v}")));
+                let v: f64 = c.parse().map_err(|_| err(line, format!("column '{column}': '{c}' is not a number")))?;
+                if j == 0 && !v.is_finite() {
+                    return Err(err(line, format!("column 'time_s': the time must be a finite number, got {c}")));
+                }
+                if j > 0 && !(0.0..=MAX_DEMAND_M3H).contains(&v) {
+                    return Err(err(
+                        line,
+                        format!(
+                            "column '{column}': a demand must be a number in [0, {MAX_DEMAND_M3H:e}] m³/h, got {c}"
+                        ),
+                    ));
                 }
                 values.push(v);
             }
             times.push(values[0]);
+            lines.push(line);
             rows.push(values[1..].to_vec());
         }
         let valves = header.ok_or_else(|| err(1, "no header line time_s,VALVE_ID,…".into()))?;
         if times.len() < 2 {
             return Err(err(1, "a profile needs at least two rows".into()));
         }
-        let step = times[1] - times[0];
-        for (k, &t) in times.iter().enumerate() {
-            if (t - k as f64 * step).abs() > 1e-6 * step.max(1.0) || step <= 0.0 {
-                return Err(err(0, format!("times must start at 0 on a uniform grid; row {} has t = {t}", k + 1)));
-            }
-        }
         if times[0] != 0.0 {
-            return Err(err(0, format!("the first row must be at t = 0, got {}", times[0])));
+            return Err(err(lines[0], format!("column 'time_s': the first row must be at t = 0, got {}", times[0])));
+        }
+        let step = times[1] - times[0];
+        for (k, (&t, &line)) in times.iter().zip(&lines).enumerate() {
+            if step <= 0.0 || (t - k as f64 * step).abs() > 1e-6 * step.max(1.0) {
+                let message = format!("column 'time_s': times must step uniformly from 0 by {step} s, got t = {t}");
+                return Err(err(line, message));
+            }
         }
         Ok(DemandProfile { step, valves, rows, notes })
     }
@@ -140,6 +168,40 @@ impl DemandProfile {
 fn fmt_time(t: f64) -> String {
     let s = format!("{t:.3}");
     s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+/// The valve ids of a profile's header `time_s,ID,ID,…`: each one named and named once.
+fn parse_header(record: &csv::StringRecord) -> Result<Vec<String>, String> {
+    if record.get(0) != Some("time_s") || record.len() < 2 {
+        return Err("the header must be time_s,VALVE_ID,…".into());
+    }
+    let mut valves: Vec<String> = Vec::with_capacity(record.len() - 1);
+    for (j, id) in record.iter().enumerate().skip(1) {
+        if id.is_empty() {
+            return Err(format!("column {}: the header names no valve", j + 1));
+        }
+        if valves.iter().any(|v| v == id) {
+            return Err(format!("column '{id}' appears twice; each valve has one column"));
+        }
+        valves.push(id.to_string());
+    }
+    Ok(valves)
+}
+
+/// The lines that a CSV reader skips at the start of `text` (blank lines and `#` comments):
+/// their number, the comments' text appended to `notes`.
+fn skip_comments(text: &str, notes: &mut Vec<String>) -> u64 {
+    let mut skipped = 0;
+    for line in text.split_inclusive('\n') {
+        let line = line.trim_end_matches(['\n', '\r']);
+        match line.strip_prefix('#') {
+            Some(note) => notes.push(note.trim().to_string()),
+            None if line.is_empty() => {}
+            None => break,
+        }
+        skipped += 1;
+    }
+    skipped
 }
 
 /// Parameters of the 30-minute day profile (DESIGN.md §6).
@@ -342,6 +404,57 @@ mod tests {
         assert!(e.to_string().contains("p.csv, line 3") && e.to_string().contains("valve1"), "{e}");
         let e = DemandProfile::parse_csv("time_s,valve1\n0,0.1\n0.7,0.1\n1.0,0.1\n", Path::new("p.csv")).unwrap_err();
         assert!(e.to_string().contains("uniform"), "{e}");
+    }
+
+    fn parse_error(text: &str) -> String {
+        DemandProfile::parse_csv(text, Path::new("p.csv")).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn demands_beyond_the_bound_or_not_finite_are_refused_with_file_line_column_and_value() {
+        let e = parse_error("# note\ntime_s,valve1,valve2\n0,0.1,0.2\n0.5,0.1,1e300\n");
+        assert!(e.starts_with("p.csv, line 4: column 'valve2'") && e.contains("got 1e300"), "{e}");
+        for bad in ["inf", "-inf", "NaN", "1000000.1", "-0.1"] {
+            let e = parse_error(&format!("time_s,valve1\n0,0.1\n0.5,{bad}\n"));
+            assert!(e.starts_with("p.csv, line 3: column 'valve1'") && e.ends_with(&format!("got {bad}")), "{e}");
+        }
+        let at_bound = DemandProfile::parse_csv("time_s,valve1\n0,0\n0.5,1e6\n", Path::new("p.csv")).unwrap();
+        assert_eq!(at_bound.rows, vec![vec![0.0], vec![MAX_DEMAND_M3H]]);
+        let e = parse_error("time_s,valve1\n0,0.1\ninf,0.1\n");
+        assert!(e.starts_with("p.csv, line 3: column 'time_s'") && e.ends_with("got inf"), "{e}");
+    }
+
+    #[test]
+    fn a_valve_named_twice_or_a_nameless_column_is_refused() {
+        let e = parse_error("# a\n# b\ntime_s,valve1,valve2,valve1\n0,0.1,0.2,0.3\n0.5,0.1,0.2,0.3\n");
+        assert!(e.starts_with("p.csv, line 3: column 'valve1' appears twice"), "{e}");
+        let e = parse_error("time_s,valve1,\"valve1\"\n0,0.1,0.3\n0.5,0.1,0.3\n");
+        assert!(e.contains("column 'valve1' appears twice"), "{e}");
+        let e = parse_error("time_s,valve1,,valve2\n0,0.1,0.2,0.3\n0.5,0.1,0.2,0.3\n");
+        assert!(e.starts_with("p.csv, line 1: column 3: the header names no valve"), "{e}");
+    }
+
+    #[test]
+    fn ids_with_commas_quotes_and_hashes_round_trip() {
+        let mut p = startup_profile(0.5);
+        p.valves = vec!["valve \"1\", upper".into(), "v,2".into(), "#3".into(), "v4".into(), "valve5".into()];
+        let text = p.to_csv();
+        assert!(text.contains("time_s,\"valve \"\"1\"\", upper\",\"v,2\",\"#3\",v4,valve5\n"), "{text}");
+        assert_eq!(DemandProfile::parse_csv(&text, Path::new("p.csv")).unwrap(), p);
+    }
+
+    #[test]
+    fn lines_are_counted_over_comments_blank_lines_and_crlf() {
+        let text = "# source\r\n\r\ntime_s,valve1\r\n# between\r\n0,0.1\r\n\r\n0.5,x\r\n";
+        let e = parse_error(text);
+        assert!(e.starts_with("p.csv, line 7: column 'valve1': 'x' is not a number"), "{e}");
+        let ok = DemandProfile::parse_csv(&text.replace('x', "0.2"), Path::new("p.csv")).unwrap();
+        assert_eq!(ok.notes, ["source", "between"]);
+        assert_eq!(ok.rows, vec![vec![0.1], vec![0.2]]);
+        let e = parse_error("time_s,valve1\n0,0.1\n0.5\n");
+        assert!(e.starts_with("p.csv, line 3: expected 2 values, found 1"), "{e}");
+        let e = parse_error("time_s,valve1\n0,0.1\n0.5,0.1\n1.1,0.1\n");
+        assert!(e.starts_with("p.csv, line 4: column 'time_s': times must step uniformly"), "{e}");
     }
 
     #[test]

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 
-use crate::output::{OutputError, write_outputs};
+use crate::output::{OutputError, write_csv, write_outputs};
 use crate::runner::{RunError, RunResult, Wrap, run_with};
 use crate::scenario::{DisruptionRecord, Scenario};
 
@@ -93,16 +93,13 @@ pub fn dmpc_rounds_sweep(scenario: &Scenario, rounds: &[usize], out: &Path) -> R
             relative_to_optimal: relative(r.summary.total_cost, optimal),
         })
         .collect();
-    let mut csv =
-        String::from("rounds,total_cost,energy_kwh,flow_deviation_mean,relative_to_mpc,relative_to_optimal\n");
-    for r in &rows {
-        csv += &format!(
-            "{},{:.9},{:.9},{:.9},{:.9},{:.9}\n",
-            r.rounds, r.total_cost, r.energy_kwh, r.flow_deviation_mean, r.relative_to_mpc, r.relative_to_optimal
-        );
-    }
-    let path = out.join("sweep.csv");
-    std::fs::write(&path, csv).map_err(|error| SweepError::Io { path, error })?;
+    let header =
+        ["rounds", "total_cost", "energy_kwh", "flow_deviation_mean", "relative_to_mpc", "relative_to_optimal"];
+    let records = rows.iter().map(|r| {
+        let numbers = [r.total_cost, r.energy_kwh, r.flow_deviation_mean, r.relative_to_mpc, r.relative_to_optimal];
+        std::iter::once(r.rounds.to_string()).chain(numbers.map(|v| format!("{v:.9}"))).collect::<Vec<_>>()
+    });
+    write_sweep_csv(out, &header, records)?;
     Ok(rows)
 }
 
@@ -160,14 +157,18 @@ pub fn disruption_sweep(
             relative_cost: if base > 0.0 { r.summary.total_cost / base } else { 1.0 },
         })
         .collect();
-    let mut csv = String::from("t_fail_min,total_cost,energy_kwh,flow_deviation_mean,relative_cost\n");
-    for r in &rows {
-        csv += &format!(
-            "{},{:.9},{:.9},{:.9},{:.9}\n",
-            r.t_fail_min, r.total_cost, r.energy_kwh, r.flow_deviation_mean, r.relative_cost
-        );
-    }
-    let path = out.join("sweep.csv");
-    std::fs::write(&path, csv).map_err(|error| SweepError::Io { path, error })?;
+    let header = ["t_fail_min", "total_cost", "energy_kwh", "flow_deviation_mean", "relative_cost"];
+    let records = rows.iter().map(|r| {
+        let numbers = [r.total_cost, r.energy_kwh, r.flow_deviation_mean, r.relative_cost];
+        std::iter::once(r.t_fail_min.to_string()).chain(numbers.map(|v| format!("{v:.9}"))).collect::<Vec<_>>()
+    });
+    write_sweep_csv(out, &header, records)?;
     Ok(rows)
+}
+
+/// Write `out/sweep.csv`: the header, then one record per sweep point.
+fn write_sweep_csv(out: &Path, header: &[&str], records: impl Iterator<Item = Vec<String>>) -> Result<(), SweepError> {
+    let path = out.join("sweep.csv");
+    let header = header.iter().map(|h| h.to_string()).collect();
+    write_csv(&path, std::iter::once(header).chain(records)).map_err(|error| SweepError::Io { path, error })
 }

@@ -72,15 +72,15 @@ fn end_to_end_outputs_are_consistent_and_deterministic() {
             let mut v: serde_json::Value =
                 serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
             // total_cost = Σ over rows of every agent's cost column in timeseries.csv
-            let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
-            let mut lines = csv.lines();
-            let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+            let mut csv = csv::Reader::from_path(out.join("timeseries.csv")).unwrap();
+            let header = csv.headers().unwrap().clone();
             let cost_cols: Vec<usize> = (0..header.len()).filter(|&j| header[j].ends_with(".cost")).collect();
             assert_eq!(cost_cols.len(), 7);
-            let total: f64 = lines
-                .map(|l| {
-                    let cells: Vec<f64> = l.split(',').map(|c| c.parse().unwrap()).collect();
-                    cost_cols.iter().map(|&j| cells[j]).sum::<f64>()
+            let total: f64 = csv
+                .records()
+                .map(|cells| {
+                    let cells = cells.unwrap();
+                    cost_cols.iter().map(|&j| cells[j].parse::<f64>().unwrap()).sum::<f64>()
                 })
                 .sum();
             let reported = v["total_cost"].as_f64().unwrap();

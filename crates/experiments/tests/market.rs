@@ -15,11 +15,17 @@ fn scenario(name: &str, params: &[(&str, f64)]) -> Scenario {
 /// The accepted purchases of the negotiation log: (time, buyer, seller, flow, price, budget).
 fn purchases(r: &RunResult) -> Vec<(f64, String, String, f64, f64, f64)> {
     let log = &r.report.files.iter().find(|(n, _)| n == "negotiation.csv").expect("a negotiation log").1;
-    log.lines()
-        .skip(1)
-        .filter(|l| l.ends_with(",1"))
-        .map(|l| {
-            let c: Vec<&str> = l.split(',').collect();
+    let mut reader = csv::Reader::from_reader(log.as_bytes());
+    let header = reader.headers().unwrap().clone();
+    assert_eq!(
+        &header,
+        vec!["time_s", "round", "bidding_round", "buyer", "seller", "flow_m3h", "price", "budget", "accepted"]
+    );
+    reader
+        .records()
+        .map(Result::unwrap)
+        .filter(|c| &c[8] == "1")
+        .map(|c| {
             let f = |k: usize| c[k].parse::<f64>().unwrap();
             (f(0), c[3].to_string(), c[4].to_string(), f(5), f(6), f(7))
         })

@@ -89,9 +89,9 @@ fn end_to_end_reproduce_results_equal_the_run_summaries() {
 
 /// A column of a run's `timeseries.csv`, by its header.
 fn column(csv: &str, header: &str) -> Vec<f64> {
-    let mut lines = csv.lines();
-    let k = lines.next().unwrap().split(',').position(|h| h == header).unwrap_or_else(|| panic!("no {header}"));
-    lines.map(|l| l.split(',').nth(k).unwrap().parse().unwrap()).collect()
+    let mut reader = csv::Reader::from_reader(csv.as_bytes());
+    let k = reader.headers().unwrap().iter().position(|h| h == header).unwrap_or_else(|| panic!("no {header}"));
+    reader.records().map(|r| r.unwrap()[k].parse().unwrap()).collect()
 }
 
 #[test]

@@ -6,7 +6,6 @@
 //! Samples are drawn in fixed blocks, each with its own random stream (ChaCha8, stream = block
 //! index) and its own solver, so the data set is the same for a seed whatever the thread count.
 
-use std::fmt::Write as _;
 use std::path::Path;
 
 use agents::{AgentKind, Agents};
@@ -113,7 +112,8 @@ impl Dataset {
                     for ((a, x), &(lo, hi)) in agents.list.iter().zip(u.iter_mut()).zip(&ranges) {
                         let pump = a.kind == AgentKind::Pump;
                         let off = pump && rng.random::<f64>() < sampling.pump_off_probability;
-                        // (No draw where the probability is 0: older data sets stay as they were.)
+                        // No draw where the probability is 0: a sampling without fully open
+                        // valves spends no random numbers on them.
                         let open = !pump
                             && sampling.valve_open_probability > 0.0
                             && rng.random::<f64>() < sampling.valve_open_probability;
@@ -165,21 +165,20 @@ impl Dataset {
         (part(0..cut), part(cut..self.x.len()))
     }
 
-    /// Write as CSV: `u_<agent>` columns then `y_<agent>` columns.
+    /// Write as CSV: `u_<agent>` columns then `y_<agent>` columns, one row per sample.
     pub fn write_csv(&self, path: &Path) -> Result<(), LearningError> {
         let n = self.width();
-        let mut out = String::with_capacity(self.x.len() * 24);
-        let header: Vec<String> =
-            self.agents.iter().map(|a| format!("u_{a}")).chain(self.agents.iter().map(|a| format!("y_{a}"))).collect();
-        out.push_str(&header.join(","));
-        out.push('\n');
-        for k in 0..self.len() {
-            for (j, v) in self.x[k * n..(k + 1) * n].iter().chain(&self.y[k * n..(k + 1) * n]).enumerate() {
-                let _ = write!(out, "{}{v}", if j == 0 { "" } else { "," });
+        let write = || -> Result<(), csv::Error> {
+            let mut w = csv::Writer::from_path(path)?;
+            let inputs = self.agents.iter().map(|a| format!("u_{a}"));
+            w.write_record(inputs.chain(self.agents.iter().map(|a| format!("y_{a}"))))?;
+            for k in 0..self.len() {
+                let (u, y) = (&self.x[k * n..(k + 1) * n], &self.y[k * n..(k + 1) * n]);
+                w.write_record(u.iter().chain(y).map(f64::to_string))?;
             }
-            out.push('\n');
-        }
-        std::fs::write(path, out).map_err(|e| LearningError::io(path, e))
+            Ok(w.flush()?)
+        };
+        write().map_err(|e| LearningError::io(path, e.into()))
     }
 }
 
@@ -210,7 +209,7 @@ mod tests {
         // ± 4 σ ≈ ± 150.
         let open = (0..a.len() * a.width()).filter(|&k| k % a.width() >= 2 && a.x[k] == 1.0).count();
         assert!((open as f64 - 1500.0).abs() < 150.0, "{open} fully open valves");
-        // A file from before the fully open valves draws none, and its numbers stay as drawn.
+        // A sampling file without `valve_open_probability` draws no fully open valve.
         let old: Sampling =
             serde_json::from_str(r#"{"samples": 10, "seed": 5, "pump_off_probability": 0.25}"#).unwrap();
         assert_eq!(old.valve_open_probability, 0.0);

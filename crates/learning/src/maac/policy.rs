@@ -3,8 +3,9 @@
 //! A policy file is a safetensors file holding every agent's actor (`actor.*`, f32, stacked
 //! over agents) and, in its metadata, what it was trained for: `format` =
 //! `fluidmas-maac-policy`, `version`, `observation` (`central` | `partial`), `levels` (M),
-//! `agents` (ids, comma-separated, in agent order), `obs_dim`, `actor_hidden`, `note` (how it was
-//! made). Checkpoints use the same container with more tensors.
+//! `agents` (ids in agent order as one CSV record: an id holding a comma or a double quote is
+//! quoted), `obs_dim`, `actor_hidden`, `note` (how it was made). Checkpoints use the same
+//! container with more tensors.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -166,7 +167,9 @@ impl Policy {
         f.meta("version", POLICY_VERSION);
         f.meta("observation", self.meta.observation.name());
         f.meta("levels", self.meta.levels);
-        f.meta("agents", self.meta.agents.join(","));
+        let agents = agents_record(&self.meta.agents)
+            .map_err(|e| PolicyError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        f.meta("agents", agents);
         f.meta("obs_dim", self.meta.obs_dim);
         f.meta("actor_hidden", self.meta.actor_hidden);
         f.meta("note", &self.meta.note);
@@ -192,7 +195,9 @@ impl Policy {
         let observation: String = f.field(path, "observation")?;
         let observation = ObservationSet::parse(&observation)
             .ok_or_else(|| bad("observation", &observation, "must be central or partial"))?;
-        let agents: Vec<String> = f.field::<String>(path, "agents")?.split(',').map(str::to_string).collect();
+        let agents: String = f.field(path, "agents")?;
+        let agents = parse_agents_record(&agents)
+            .ok_or_else(|| bad("agents", &agents, "must be the agent ids, one CSV record"))?;
         let meta = PolicyMeta {
             observation,
             levels: f.field(path, "levels")?,
@@ -218,5 +223,50 @@ impl Policy {
         let n = self.meta.agents.len();
         let obs = Tensor::from_slice(observations, (n, 1, self.meta.obs_dim), &Device::Cpu)?;
         Ok(greedy(&self.actors.logits(&obs)?)?.into_iter().map(|a| a as usize).collect())
+    }
+}
+
+/// The agent ids as one CSV record, without its line end.
+fn agents_record(ids: &[String]) -> Result<String, csv::Error> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(ids)?;
+    let bytes = w.into_inner().map_err(|e| csv::Error::from(e.into_error()))?;
+    Ok(String::from_utf8_lossy(&bytes).trim_end_matches('\n').to_string())
+}
+
+/// The agent ids of one CSV record; `None` unless `text` is exactly one record.
+fn parse_agents_record(text: &str) -> Option<Vec<String>> {
+    let mut reader = csv::ReaderBuilder::new().has_headers(false).from_reader(text.as_bytes());
+    let mut records = reader.records();
+    let ids = records.next()?.ok()?;
+    records.next().is_none().then(|| ids.iter().map(str::to_string).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn agent_ids_with_commas_and_quotes_survive_the_policy_file() {
+        let plain: Vec<String> = ["pump1", "pump2", "valve1"].map(String::from).to_vec();
+        assert_eq!(agents_record(&plain).unwrap(), "pump1,pump2,valve1", "plain ids: the shipped files' format");
+        let ids: Vec<String> = ["pump1", "pump \"2\", upper", "valve,1"].map(String::from).to_vec();
+        assert_eq!(agents_record(&ids).unwrap(), r#"pump1,"pump ""2"", upper","valve,1""#);
+        let shape = Shape { agents: ids.len(), obs_dim: 4, actions: 3 };
+        let actors = Actors::new(shape, 8, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let meta = PolicyMeta {
+            observation: ObservationSet::Partial,
+            levels: 3,
+            agents: ids.clone(),
+            obs_dim: 4,
+            actor_hidden: 8,
+            note: String::new(),
+        };
+        let path = std::env::temp_dir().join(format!("fluidmas-policy-ids-{}.safetensors", std::process::id()));
+        Policy::new(meta, actors).save(&path).unwrap();
+        let loaded = Policy::load(&path);
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(loaded.unwrap().meta.agents, ids);
+        assert_eq!(parse_agents_record("a,b\nc"), None, "two records");
     }
 }

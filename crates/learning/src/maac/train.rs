@@ -50,13 +50,21 @@ pub struct CurvePoint {
 }
 
 impl CurvePoint {
-    pub const CSV_HEADER: &str = "episode,reward,env_steps,updates,wall_s,critic_loss,policy_loss";
+    /// The columns of the curve's CSV file.
+    pub const CSV_HEADER: [&str; 7] =
+        ["episode", "reward", "env_steps", "updates", "wall_s", "critic_loss", "policy_loss"];
 
-    pub fn csv_row(&self) -> String {
-        format!(
-            "{},{:.6},{},{},{:.3},{:.6},{:.6}",
-            self.episode, self.reward, self.env_steps, self.updates, self.wall_s, self.critic_loss, self.policy_loss
-        )
+    /// The point as the fields of a CSV record (columns: [`Self::CSV_HEADER`]).
+    pub fn csv_record(&self) -> [String; 7] {
+        [
+            self.episode.to_string(),
+            format!("{:.6}", self.reward),
+            self.env_steps.to_string(),
+            self.updates.to_string(),
+            format!("{:.3}", self.wall_s),
+            format!("{:.6}", self.critic_loss),
+            format!("{:.6}", self.policy_loss),
+        ]
     }
 }
 
