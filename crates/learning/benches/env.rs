@@ -4,8 +4,8 @@
 //! Run: `cargo bench -p learning --bench env`.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use learning::env::Task;
 use learning::env::{EnvConfig, MultiAgentEnv, ObservationSet};
-use learning::maac::Task;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;

@@ -10,7 +10,7 @@ use learning::{Dataset, Sampling, Surrogate};
 
 fn benches(c: &mut Criterion) {
     let (net, agents) = agents::booster_station();
-    let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
+    let s = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
     let mut ws = s.workspace();
     // Two inputs in turn: a workspace returns its last result again without a pass.
     let inputs = [[0.8, 0.6, 0.5, 0.3, 0.9, 0.7, 0.2], [0.7, 0.5, 0.4, 0.2, 0.8, 0.6, 0.1]];

@@ -13,6 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::error::LearningError;
 use crate::kernels::{accumulate_rows, affine, axpy, sigmoid_in_place};
 
 /// The network: layer sizes and all parameters in one flat vector (layer by layer: weights row
@@ -155,7 +156,8 @@ const CHUNK: usize = 32;
 
 /// Train an MLP on rows `x` (n_in each) → `y` (n_out each), already scaled, on the squared error
 /// weighted entry by entry with `weights` (shaped as `y`; all 1 if `None`). `on_epoch(epoch,
-/// training MSE)` is called after every epoch.
+/// training MSE)` is called after every epoch. A batch whose loss or step is not finite (a NaN
+/// or ∞ in the rows, or a diverging step) stops training with [`LearningError::NotFinite`].
 pub fn train(
     x: &[f64],
     y: &[f64],
@@ -164,7 +166,7 @@ pub fn train(
     n_out: usize,
     options: &TrainOptions,
     on_epoch: &mut dyn FnMut(usize, f64),
-) -> Mlp {
+) -> Result<Mlp, LearningError> {
     let sizes: Vec<usize> = std::iter::once(n_in).chain(options.hidden.iter().copied()).chain([n_out]).collect();
     let mut mlp = Mlp::new(&sizes, options.seed);
     let rows = x.len() / n_in;
@@ -185,7 +187,7 @@ pub fn train(
                 * (options.learning_rate - options.final_learning_rate)
                 * (1.0 + (std::f64::consts::PI * progress).cos());
         let mut sse = 0.0;
-        for batch in order.chunks(options.batch) {
+        for (index, batch) in order.chunks(options.batch).enumerate() {
             let parts: Vec<(Vec<f64>, f64)> = batch
                 .par_chunks(CHUNK)
                 .map(|rows| {
@@ -208,9 +210,16 @@ pub fn train(
                 })
                 .collect();
             let mut grad = vec![0.0; p];
+            let mut batch_sse = 0.0;
             for (g, s) in parts {
                 axpy(1.0, &g, &mut grad);
                 sse += s;
+                batch_sse += s;
+            }
+            let not_finite = |what, value| LearningError::NotFinite { epoch, batch: index, what, value };
+            let batch_mse = batch_sse / (batch.len() * n_out) as f64;
+            if !batch_mse.is_finite() {
+                return Err(not_finite("training loss", batch_mse));
             }
             // ∂/∂θ of the batch's mean of ½ Σ w (y − t)², one Adam step.
             t += 1;
@@ -222,10 +231,13 @@ pub fn train(
                 v[i] = beta2 * v[i] + (1.0 - beta2) * g * g;
                 mlp.params[i] -= lr * (m[i] / c1) / ((v[i] / c2).sqrt() + eps);
             }
+            if let Some(&w) = mlp.params.iter().find(|w| !w.is_finite()) {
+                return Err(not_finite("updated weight", w));
+            }
         }
         on_epoch(epoch, sse / (rows * n_out) as f64);
     }
-    mlp
+    Ok(mlp)
 }
 
 #[cfg(test)]
@@ -268,11 +280,39 @@ mod tests {
         let y: Vec<f64> = x.chunks(2).flat_map(|p| [(3.0 * p[0]).sin() * p[1], p[0] + p[1] * p[1]]).collect();
         let options = TrainOptions { hidden: vec![16, 16], epochs: 100, batch: 32, ..TrainOptions::default() };
         let mut curve = Vec::new();
-        let a = train(&x, &y, None, 2, 2, &options, &mut |_, mse| curve.push(mse));
+        let a = train(&x, &y, None, 2, 2, &options, &mut |_, mse| curve.push(mse)).unwrap();
         // The targets' variance is about 0.16; the first epoch ends near it.
         let (first, last) = (curve[0], curve[curve.len() - 1]);
         assert!(last < 0.1 * first && last < 0.03, "training MSE {first} → {last}");
-        let b = train(&x, &y, None, 2, 2, &options, &mut |_, _| {});
+        let b = train(&x, &y, None, 2, 2, &options, &mut |_, _| {}).unwrap();
         assert_eq!(a, b);
+    }
+
+    #[test]
+    fn a_nan_in_the_data_stops_training_with_an_error_naming_where() {
+        let mut x: Vec<f64> = (0..400).map(|k| (k % 37) as f64 / 37.0).collect();
+        let y: Vec<f64> = x.iter().map(|v| 2.0 * v).collect();
+        let options = TrainOptions { hidden: vec![4], epochs: 3, batch: 400, ..TrainOptions::default() };
+        let mut epochs = 0;
+        assert!(train(&x, &y, None, 1, 1, &options, &mut |_, _| epochs += 1).is_ok());
+        assert_eq!(epochs, 3);
+        // one NaN input: the first batch's loss is NaN, and no epoch completes
+        x[123] = f64::NAN;
+        let mut epochs = 0;
+        let e = train(&x, &y, None, 1, 1, &options, &mut |_, _| epochs += 1).unwrap_err();
+        assert!(
+            matches!(e, LearningError::NotFinite { epoch: 0, batch: 0, what: "training loss", value } if value.is_nan()),
+            "{e}"
+        );
+        assert_eq!(epochs, 0);
+        // an infinite weight: the loss is not finite
+        let weights: Vec<f64> = (0..400).map(|k| if k == 7 { f64::INFINITY } else { 1.0 }).collect();
+        let x: Vec<f64> = (0..400).map(|k| (k % 37) as f64 / 37.0).collect();
+        let e = train(&x, &y, Some(&weights), 1, 1, &options, &mut |_, _| {}).unwrap_err();
+        assert!(e.to_string().contains("epoch 0, batch 0: the training loss is"), "{e}");
+        // a step that throws the weights out of range
+        let options = TrainOptions { learning_rate: f64::INFINITY, final_learning_rate: 1.0, ..options };
+        let e = train(&x, &y, None, 1, 1, &options, &mut |_, _| {}).unwrap_err();
+        assert!(matches!(e, LearningError::NotFinite { epoch: 0, batch: 0, what: "updated weight", .. }), "{e}");
     }
 }

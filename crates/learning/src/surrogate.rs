@@ -6,8 +6,8 @@
 //!
 //! The flow of a valve with a linear characteristic is modelled as its opening times the MLP's
 //! output, q̂_i = v_i · r̂_i(u) (m³/h): a closed valve passes nothing, exactly, and at small
-//! openings the error shrinks with the flow. Without this, a closed valve's predicted flow was off
-//! by up to 0.05 m³/h (docs/mpc.md).
+//! openings the error shrinks with the flow. An ungated MLP predicts a closed valve's flow to no
+//! better than 0.05 m³/h (docs/mpc.md).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -16,8 +16,8 @@ use agents::{AgentKind, Agents};
 use hydraulics::Network;
 use serde::{Deserialize, Serialize};
 
-use crate::LearningError;
 use crate::dataset::{Dataset, Sampling};
+use crate::error::LearningError;
 use crate::inference::{Inference, InferenceWorkspace};
 use crate::mlp::{Mlp, TrainOptions, train};
 
@@ -47,7 +47,7 @@ pub struct Surrogate {
     pub sampling: Sampling,
     pub training: TrainOptions,
     /// Outputs modelled as input j (a linear valve's opening) times the MLP's output j; the
-    /// scalings of such an output are those of q/v. Empty in files from before: none.
+    /// scalings of such an output are those of q/v. Absent or empty in a file: none.
     #[serde(default)]
     pub gated: Vec<bool>,
     /// The network with the scalings folded in, laid out for [`Surrogate::predict`]; made from
@@ -131,14 +131,15 @@ fn standardise(data: &[f64], mean: &[f64], std: &[f64]) -> Vec<f64> {
 
 impl Surrogate {
     /// Sample a data set for `network`, train on 80 % of it and validate on the rest.
-    /// `on_epoch(epoch, training MSE of the standardised outputs)` reports progress.
+    /// `on_epoch(epoch, training MSE of the standardised outputs)` reports progress; a loss that
+    /// is not finite stops training with [`LearningError::NotFinite`].
     pub fn fit(
         network: &Network,
         agents: &Agents,
         sampling: &Sampling,
         options: &TrainOptions,
         on_epoch: &mut dyn FnMut(usize, f64),
-    ) -> Self {
+    ) -> Result<Self, LearningError> {
         let data = Dataset::sample(network, agents, sampling);
         let (training, validation) = data.split(TRAINING_FRACTION);
         let n = agents.len();
@@ -157,7 +158,7 @@ impl Surrogate {
         }
         let x = standardise(&training.x, &input_mean, &input_std);
         let y = standardise(&targets, &output_mean, &output_std);
-        let mlp = train(&x, &y, Some(&weights), n, n, options, on_epoch);
+        let mlp = train(&x, &y, Some(&weights), n, n, options, on_epoch)?;
         let mut surrogate = Surrogate {
             network: network.name.clone(),
             agents: agents.list.iter().map(|a| a.id.clone()).collect(),
@@ -177,7 +178,7 @@ impl Surrogate {
         let r2 = surrogate.r2(&validation);
         surrogate.r2_min = r2.iter().copied().fold(f64::INFINITY, f64::min);
         surrogate.r2 = output_names(agents).into_iter().zip(r2).collect();
-        surrogate
+        Ok(surrogate)
     }
 
     /// The held-out 20 % of the data set the surrogate was trained from (sampled again: the
@@ -305,11 +306,15 @@ impl Surrogate {
         std::fs::write(path, text).map_err(|e| LearningError::io(path, e))
     }
 
-    /// The shipped surrogate for a network of this name, if there is one.
-    pub fn shipped(network: &str) -> Option<Self> {
-        (network == "booster_station")
-            .then(|| Self::from_json(BOOSTER_STATION_SURROGATE, "data/surrogate/booster_station.json").ok())
-            .flatten()
+    /// The shipped surrogate for a network of this name: `Ok(None)` where none is shipped for
+    /// it; an error where the compiled-in file does not parse.
+    pub fn shipped(network: &str) -> Result<Option<Self>, LearningError> {
+        match network {
+            "booster_station" => {
+                Self::from_json(BOOSTER_STATION_SURROGATE, "data/surrogate/booster_station.json").map(Some)
+            }
+            _ => Ok(None),
+        }
     }
 
     /// Check that the surrogate models `network` with exactly these agents, in this order.
@@ -337,7 +342,7 @@ mod tests {
     #[test]
     fn input_gradient_of_the_scaled_model_matches_finite_differences() {
         let (net, agents) = agents::booster_station();
-        let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
+        let s = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
         let mut ws = s.workspace();
         // Valve 2 shut: the gate's own term r̂ e_j is all its gradient has there.
         let u = [0.8, 0.6, 0.5, 0.0, 0.9, 0.7, 0.2];
@@ -362,7 +367,7 @@ mod tests {
     #[test]
     fn a_workspace_gives_the_same_result_and_gradient_for_its_last_input() {
         let (net, _) = agents::booster_station();
-        let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
+        let s = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
         let (a, b) = ([0.8, 0.6, 0.5, 0.0, 0.9, 0.7, 0.2], [0.5, 0.0, 0.1, 0.2, 0.3, 0.4, 1.0]);
         let dy = [1.0, -0.5, 0.3, 0.2, -0.7, 0.4, 0.9];
         let (mut fresh, mut reused) = (s.workspace(), s.workspace());
@@ -381,7 +386,7 @@ mod tests {
     #[test]
     fn a_closed_valve_passes_nothing_exactly() {
         let (net, agents) = agents::booster_station();
-        let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
+        let s = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
         assert_eq!(s.gated, [false, false, true, true, true, true, true]);
         let mut ws = s.workspace();
         for u in [[0.5, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.3, 0.0, 1.0, 0.0]] {
@@ -398,7 +403,7 @@ mod tests {
                 exact[0].power
             );
         }
-        // A file from before the gate models every output as the network's own.
+        // A file without `gated` models every output as the network's own.
         let mut old: serde_json::Value = serde_json::from_str(BOOSTER_STATION_SURROGATE).unwrap();
         old.as_object_mut().unwrap().remove("gated");
         let old = Surrogate::from_json(&old.to_string(), "old.json").unwrap();
@@ -409,7 +414,7 @@ mod tests {
     #[test]
     fn shipped_surrogate_has_r2_of_at_least_0_995_on_every_held_out_output() {
         let (net, agents) = agents::booster_station();
-        let s = Surrogate::shipped(&net.name).expect("shipped surrogate");
+        let s = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
         let validation = s.validation_set(&net, &agents);
         assert_eq!(validation.len(), s.sampling.samples / 5);
         let r2 = s.r2(&validation);
@@ -424,16 +429,24 @@ mod tests {
         let (net, _) = agents::booster_station();
         let e = Surrogate::from_json("{\"network\": 3}", "x.json").unwrap_err();
         assert!(e.to_string().starts_with("x.json: not a valid surrogate file"), "{e}");
-        let mut s = Surrogate::shipped(&net.name).expect("shipped surrogate");
+        let mut s = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
         s.mlp.params.pop();
         let text = serde_json::to_string(&s).expect("serialises");
         let e = Surrogate::from_json(&text, "y.json").unwrap_err();
         assert!(e.to_string().contains("do not fit 7 agents"), "{e}");
         let chain = hydraulics::generate::booster_chain(3, 2, 1.0);
         let agents = Agents::from_network(&chain, &CostWeights::default());
-        let e = Surrogate::shipped(&net.name).expect("shipped").check(&chain, &agents, "shipped").unwrap_err();
+        let e = Surrogate::shipped(&net.name).unwrap().expect("shipped").check(&chain, &agents, "shipped").unwrap_err();
         assert!(e.to_string().contains("fluidmas surrogate train"), "{e}");
         assert!(Surrogate::load(Path::new("/nonexistent/s.json")).is_err());
+    }
+
+    #[test]
+    fn the_shipped_surrogate_parses_and_other_networks_have_none() {
+        let s = Surrogate::shipped("booster_station").unwrap().expect("shipped for the booster station");
+        assert_eq!(s.network, "booster_station");
+        assert!(Surrogate::shipped("booster_chain").unwrap().is_none());
+        assert!(Surrogate::shipped("").unwrap().is_none());
     }
 
     #[test]
@@ -441,7 +454,7 @@ mod tests {
         let (net, agents) = agents::booster_station();
         let sampling = Sampling { samples: 4000, seed: 3, pump_off_probability: 0.2, ..Sampling::default() };
         let options = TrainOptions { hidden: vec![24, 24], epochs: 40, batch: 64, ..TrainOptions::default() };
-        let s = Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {});
+        let s = Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {}).unwrap();
         assert!(s.r2_min > 0.9, "{:?}", s.r2);
     }
 }

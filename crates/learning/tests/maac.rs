@@ -1,10 +1,10 @@
 //! MAAC on a task whose optimum is known, determinism, and exact resumption.
 
 use candle_core::{Device, Tensor};
-use learning::env::EnvError;
+use learning::env::{EnvError, Outcome, Task};
+use learning::maac::MaacConfig;
 use learning::maac::nets::greedy;
-use learning::maac::train::Trainer;
-use learning::maac::{MaacConfig, Outcome, Task};
+use learning::maac::train::{TrainError, Trainer};
 
 /// A one-shot two-agent coordination game: both get R[a₁][a₂]. Three equilibria: the optimum
 /// (0, 0) pays 1, (1, 1) and (2, 2) pay 0.6; miscoordination pays nothing or costs.
@@ -108,4 +108,74 @@ fn training_is_deterministic_and_resumes_exactly() {
     }
     assert_ne!(rewards(&straight), rewards(&other), "another seed, another run");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A one-step task that pays `reward` and shows `obs`: for what training does with numbers that
+/// are not finite.
+#[derive(Debug, Clone)]
+struct Fixed {
+    obs: [f32; 2],
+    reward: f64,
+}
+
+impl Task for Fixed {
+    fn agents(&self) -> usize {
+        2
+    }
+    fn obs_dim(&self) -> usize {
+        1
+    }
+    fn actions(&self) -> usize {
+        3
+    }
+    fn reset(&mut self, _seed: u64) -> Result<(), EnvError> {
+        Ok(())
+    }
+    fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+    fn step(&mut self, _: &[usize]) -> Result<Outcome, EnvError> {
+        Ok(Outcome { reward: self.reward, done: true, terminal: true })
+    }
+}
+
+/// The error of the first round that fails within `rounds`, that round and the transitions
+/// stored by then.
+fn first_failure<T: Task + Clone>(task: T, config: MaacConfig, rounds: usize) -> (usize, TrainError, usize) {
+    let mut t = Trainer::new(vec![task; 8], config).unwrap();
+    for k in 0..rounds {
+        if let Err(e) = t.round() {
+            return (k, e, t.buffer.len());
+        }
+    }
+    panic!("no round of {rounds} failed");
+}
+
+#[test]
+fn a_nan_reward_or_observation_stops_training_before_it_reaches_the_buffer() {
+    let fixed = |obs, reward| Fixed { obs, reward };
+    let (round, e, stored) = first_failure(fixed([1.0, 1.0], f64::NAN), config(1), 5);
+    assert_eq!((round, stored), (0, 0));
+    assert!(matches!(e, TrainError::NotFinite { round: 0, what: "reward", value } if value.is_nan()), "{e}");
+    // beyond f32, the buffer's precision: infinite there
+    let (_, e, _) = first_failure(fixed([1.0, 1.0], 1e300), config(1), 5);
+    assert!(matches!(e, TrainError::NotFinite { what: "reward", .. }), "{e}");
+    let (round, e, stored) = first_failure(fixed([1.0, f32::NAN], 0.5), config(1), 5);
+    assert_eq!((round, stored), (0, 0));
+    assert!(matches!(e, TrainError::NotFinite { what: "observation", .. }), "{e}");
+    assert!(e.to_string().contains("observation is NaN"), "{e}");
+}
+
+#[test]
+fn a_loss_that_is_not_finite_stops_training_with_an_error() {
+    // Steps of 10³⁰ throw the networks' weights out of f32's range: the losses of the next
+    // update are not finite. The first update cycle (two updates) falls due in round 7, when 8
+    // rounds of 8 transitions fill a batch of 64; measured: its policy loss is NaN.
+    let diverging = MaacConfig { pi_lr: 1e30, q_lr: 1e30, ..config(1) };
+    let (round, e, _) = first_failure(CoordinationGame { obs: [1.0, 1.0] }, diverging, 20);
+    assert_eq!(round, 7, "{e}");
+    assert!(
+        matches!(e, TrainError::NotFinite { what: "critic loss" | "policy loss", value, .. } if !value.is_finite()),
+        "{e}"
+    );
 }

@@ -5,7 +5,7 @@
 use agents::{AgentKind, Agents};
 use hydraulics::{LinkKind, Network};
 
-use super::EnvError;
+use super::error::EnvError;
 
 /// The command (relative speed or opening) of every level of every agent.
 #[derive(Debug, Clone, PartialEq)]

@@ -10,17 +10,17 @@
 //! act from any state; its end is a time limit, not a terminal state.
 
 pub mod actions;
+pub mod error;
 pub mod exchange;
 
 use agents::{Agents, Bus, CostWeights, Observation, Topology};
-use hydraulics::{ModelError, Network, Quantity, SimulationError, Simulator, SolveError};
+use hydraulics::{Network, Quantity, Simulator};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 pub use actions::ActionLevels;
+pub use error::EnvError;
 pub use exchange::{Exchange, ObservationSet};
-
-use crate::maac::{Outcome, Task};
 
 /// Settings of the environment.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -56,19 +56,31 @@ impl Default for EnvConfig {
     }
 }
 
-/// Why the environment cannot be made or stepped.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum EnvError {
-    #[error("environment setting '{field}' = {value}: {rule}")]
-    Config { field: &'static str, value: String, rule: &'static str },
-    #[error("cannot start the simulation: {0}")]
-    Start(#[from] SimulationError),
-    #[error("at t = {time:.3} s of the episode: {error}")]
-    Solve { time: f64, error: SolveError },
-    #[error("command rejected: {0}")]
-    Command(#[from] ModelError),
-    #[error("expected one action per agent ({expected}), got {got}")]
-    Actions { expected: usize, got: usize },
+/// What one step of a task returns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    /// The global reward, shared by every agent.
+    pub reward: f64,
+    /// The episode is over (reset before stepping again).
+    pub done: bool,
+    /// The episode ended in a terminal state (no value beyond it); a time limit is not one.
+    pub terminal: bool,
+}
+
+/// A cooperative multi-agent task with M discrete actions per agent: the environment API that
+/// [`crate::maac`] trains on; [`MultiAgentEnv`] is the plant's.
+pub trait Task: Send {
+    fn agents(&self) -> usize;
+    /// Length of each agent's observation vector.
+    fn obs_dim(&self) -> usize;
+    /// Actions per agent.
+    fn actions(&self) -> usize;
+    /// Start an episode; every random choice drawn from `seed`.
+    fn reset(&mut self, seed: u64) -> Result<(), EnvError>;
+    /// Every agent's observation vector, agent after agent.
+    fn observations(&self) -> &[f32];
+    /// One step with one action per agent.
+    fn step(&mut self, actions: &[usize]) -> Result<Outcome, EnvError>;
 }
 
 /// Random demands of one or more training episodes: `rows` rows of one demand per valve, each
@@ -254,6 +266,10 @@ impl Task for MultiAgentEnv {
         Ok(())
     }
 
+    /// One control period T: the commands of `actions` set, the plant advanced T, and the reward
+    /// r = −Σ_i c_i(o_i(t + T), d_i(t)) — every agent's cost ([`Agents::costs`], paper Eq. 3, 4)
+    /// on its observation at the end of the period and the demand in force during it, summed,
+    /// not scaled and not averaged over the period.
     fn step(&mut self, actions: &[usize]) -> Result<Outcome, EnvError> {
         if actions.len() != self.agents.len() {
             return Err(EnvError::Actions { expected: self.agents.len(), got: actions.len() });
@@ -304,6 +320,37 @@ mod tests {
         let mut c = Vec::new();
         e.agents.costs(obs, demands, &mut c);
         assert!(c[0] > 0.5 && c[1] > 0.1, "{c:?}");
+    }
+
+    #[test]
+    fn the_reward_is_minus_the_sum_of_the_agents_costs_at_the_end_of_the_period() {
+        let mut rng = ChaCha8Rng::seed_from_u64(17);
+        for set in [ObservationSet::Partial, ObservationSet::Central] {
+            let mut e = env(set);
+            let (mut observed, mut costs) = (Vec::new(), Vec::new());
+            let mut steps = 0;
+            for episode in 0..6 {
+                e.reset(100 + episode).unwrap();
+                loop {
+                    let demands = e.demands().to_vec();
+                    let actions: Vec<usize> = (0..Task::agents(&e)).map(|_| rng.random_range(0..e.actions())).collect();
+                    let out = e.step(&actions).unwrap();
+                    e.agents().observe(e.simulator(), &mut observed);
+                    e.agents().costs(&observed, &demands, &mut costs);
+                    let expected = -costs.iter().sum::<f64>();
+                    assert!(
+                        (out.reward - expected).abs() <= 1e-12,
+                        "{set:?} step {steps}: {} vs {expected}",
+                        out.reward
+                    );
+                    steps += 1;
+                    if out.done {
+                        break;
+                    }
+                }
+            }
+            assert_eq!(steps, 6 * 8);
+        }
     }
 
     #[test]

@@ -13,8 +13,8 @@
 //!   clipped at `policy_clip`;
 //! - target networks θ̄ ← (1 − τ) θ̄ + τ θ after every update.
 //!
-//! [`Task`] is any multi-agent task with discrete actions; [`train::Trainer`] collects
-//! experience from many copies in parallel and updates.
+//! [`train::Trainer`] trains on any [`Task`](crate::env::Task) (the environment API of [`crate::env`]): it
+//! collects experience from many copies in parallel and updates.
 
 pub mod adam;
 pub mod buffer;
@@ -26,36 +26,9 @@ use candle_core::{Device, Result, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::env::EnvError;
 use adam::{Adam, clip_global, clip_per_agent, gradients};
 use buffer::Batch;
 use nets::{Actors, Critic, Shape, log_softmax, one_hot, sample, softmax};
-
-/// What one step of a task returns.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Outcome {
-    /// The global reward, shared by every agent.
-    pub reward: f64,
-    /// The episode is over (reset before stepping again).
-    pub done: bool,
-    /// The episode ended in a terminal state (no value beyond it); a time limit is not one.
-    pub terminal: bool,
-}
-
-/// A cooperative multi-agent task with M discrete actions per agent.
-pub trait Task: Send {
-    fn agents(&self) -> usize;
-    /// Length of each agent's observation vector.
-    fn obs_dim(&self) -> usize;
-    /// Actions per agent.
-    fn actions(&self) -> usize;
-    /// Start an episode; every random choice drawn from `seed`.
-    fn reset(&mut self, seed: u64) -> std::result::Result<(), EnvError>;
-    /// Every agent's observation vector, agent after agent.
-    fn observations(&self) -> &[f32];
-    /// One step with one action per agent.
-    fn step(&mut self, actions: &[usize]) -> std::result::Result<Outcome, EnvError>;
-}
 
 /// The hyperparameters; defaults are the reference implementation's (`main.py`) except where
 /// noted in `docs/madrl.md`.

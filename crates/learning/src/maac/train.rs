@@ -18,8 +18,8 @@ use rayon::prelude::*;
 use super::buffer::Buffer;
 use super::nets::Shape;
 use super::policy::{PolicyError, TensorFile};
-use super::{Losses, Maac, MaacConfig, Task};
-use crate::env::EnvError;
+use super::{Losses, Maac, MaacConfig};
+use crate::env::{EnvError, Task};
 
 /// Why training stopped.
 #[derive(Debug, thiserror::Error)]
@@ -32,6 +32,10 @@ pub enum TrainError {
     File(#[from] PolicyError),
     #[error("{0}")]
     Setup(String),
+    /// A reward, an observation or a loss that is not finite: training stops instead of
+    /// carrying it into the replay buffer or the networks.
+    #[error("training stopped in round {round}: the {what} is {value}")]
+    NotFinite { round: u64, what: &'static str, value: f64 },
 }
 
 /// One point of the training curve: a round of parallel episodes.
@@ -127,9 +131,16 @@ impl<T: Task> Trainer<T> {
         let mut active: Vec<usize> = (0..e_count).collect();
         let mut losses = Losses::default();
         let mut counted = 0usize;
+        let round = self.round;
+        let not_finite = |what, value| TrainError::NotFinite { round, what, value };
+        let finite_observations = |o: &[f32]| match o.iter().find(|x| !x.is_finite()) {
+            Some(&x) => Err(not_finite("observation", f64::from(x))),
+            None => Ok(()),
+        };
         while !active.is_empty() {
             let b = active.len();
             let before: Vec<Vec<f32>> = active.iter().map(|&e| self.envs[e].observations().to_vec()).collect();
+            before.iter().try_for_each(|o| finite_observations(o))?;
             let mut batch_obs = vec![0.0f32; n * b * d];
             for (j, o) in before.iter().enumerate() {
                 for i in 0..n {
@@ -154,6 +165,11 @@ impl<T: Task> Trainer<T> {
                 .collect::<Result<Vec<_>, EnvError>>()?;
             let mut still = Vec::with_capacity(b);
             for (j, (&e, (out, after))) in active.iter().zip(&outcomes).enumerate() {
+                // (f32 in the buffer: a reward beyond its range is not finite there.)
+                if !(out.reward as f32).is_finite() {
+                    return Err(not_finite("reward", out.reward));
+                }
+                finite_observations(after)?;
                 let actions: Vec<u32> = per_env[j].iter().map(|&a| a as u32).collect();
                 self.buffer.push(&before[j], &actions, out.reward as f32, after, out.terminal);
                 returns[e] += out.reward;
@@ -169,6 +185,11 @@ impl<T: Task> Trainer<T> {
                 for _ in 0..c.updates_per_cycle {
                     let batch = self.buffer.sample(c.batch, &mut rng);
                     let l = self.maac.update(&batch, &mut rng)?;
+                    for (what, value) in [("critic loss", l.critic), ("policy loss", l.policy)] {
+                        if !value.is_finite() {
+                            return Err(not_finite(what, value));
+                        }
+                    }
                     losses.critic += l.critic;
                     losses.policy += l.policy;
                     counted += 1;
