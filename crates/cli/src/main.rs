@@ -474,7 +474,7 @@ fn surrogate(action: SurrogateAction) -> Result<()> {
             let mut bar = output::RunProgress::new();
             let s = learning::Surrogate::fit(&net, &agents, &sampling, &options, &mut |epoch, _| {
                 bar.update((epoch + 1) as f64 / epochs.max(1) as f64)
-            });
+            })?;
             bar.finish();
             s.save(&out)?;
             print!("{}", output::r2_table(&s));
@@ -486,7 +486,7 @@ fn surrogate(action: SurrogateAction) -> Result<()> {
             let (s, origin) = match &surrogate {
                 Some(path) => (learning::Surrogate::load(path)?, path.display().to_string()),
                 None => (
-                    learning::Surrogate::shipped(&net.name).with_context(|| {
+                    learning::Surrogate::shipped(&net.name)?.with_context(|| {
                         format!("no shipped surrogate for network '{}'; pass --surrogate", net.name)
                     })?,
                     "shipped".to_string(),

@@ -18,8 +18,8 @@ use agents::{Action, AgentKind, Agents, Observation, Topology, Transport, bus::d
 use hydraulics::Network;
 use learning::Surrogate;
 
-use crate::mpc::{MpcParams, commands_from, measured_outputs, shifted};
-use crate::nlp::Nlp;
+use crate::mpc::{MpcParams, commands_from, filtered_offset, measured_outputs, shifted};
+use crate::nlp::{Nlp, cost_or_infinity};
 use crate::prediction::PlanObjective;
 use crate::{ControlInput, ControlOutput, Controller};
 
@@ -94,10 +94,10 @@ impl Dmpc {
         self.objective.set_pattern(on, &view.command, self.params.delta, &mut self.lower, &mut self.upper);
     }
 
-    /// The common objective of the plans in `view`.
+    /// The common objective of the plans in `view` (∞ where it is not finite).
     fn value(&mut self, view: &View) -> f64 {
         self.configure(view, &view.on);
-        self.objective.value(&view.plan, None)
+        cost_or_infinity(self.objective.value(&view.plan, None))
     }
 
     /// Agent `i`'s best plan against the others in `view`: (its on/off, the full plan vector with
@@ -130,7 +130,7 @@ impl Dmpc {
             }
             let mut chosen: Option<(f64, Vec<f64>)> = None;
             for (s, x) in starts.into_iter().enumerate() {
-                let v = self.objective.value(&x, None);
+                let v = cost_or_infinity(self.objective.value(&x, None));
                 let opening = valve && s == 2;
                 if chosen.as_ref().is_none_or(|c| if opening { v <= c.0 + FLAT } else { v < c.0 }) {
                     chosen = Some((v, x));
@@ -181,14 +181,15 @@ impl Dmpc {
         encode_values(&v)
     }
 
-    /// Read what reached agent `i` into its view (`topic` only).
+    /// Read what reached agent `i` into its view (`topic` only; a message with a number that is
+    /// not finite is ignored).
     fn hear(&self, i: usize, view: &mut View, topic: &str, bus: &mut dyn Transport) {
         let n = self.ids.len();
         for m in bus.receive(&self.ids[i]) {
             let (Some(j), Some(v)) = (self.ids.iter().position(|id| *id == m.from), decode_values(&m.payload)) else {
                 continue;
             };
-            if m.topic != topic || v.len() != 4 + self.params.horizon || j == i {
+            if m.topic != topic || v.len() != 4 + self.params.horizon || j == i || !v.iter().all(|x| x.is_finite()) {
                 continue;
             }
             view.on[j] = v[0] != 0.0;
@@ -280,6 +281,10 @@ impl Controller for Dmpc {
         let measured = measured_outputs(&self.objective, input.observations);
         for (i, view) in views.iter_mut().enumerate() {
             self.hear(i, view, PLAN, bus);
+            if !view.command[i].is_finite() {
+                // not known before (an observed setting that was not a number): as observed now
+                view.command[i] = commands_from(&self.objective, input.observations)[i];
+            }
             view.demands[i] = input.demands[i];
             update_own_offset(
                 &mut self.objective,
@@ -314,7 +319,8 @@ impl Controller for Dmpc {
                         next.plan[k] = (1.0 - step) * views[i].plan[k] + step * heard.plan[k];
                     }
                     next.on = heard.on.clone();
-                    if self.value(&next) <= now {
+                    let value = self.value(&next);
+                    if value.is_finite() && value <= now {
                         views[i] = next;
                         break;
                     }
@@ -330,6 +336,11 @@ impl Controller for Dmpc {
             on_all[i] = on;
             self.configure(&view, &on_all);
             let u = self.objective.commands(&plan, 0)[i];
+            // Where the agent does not know its own command (an observed setting that is not a
+            // number), it holds.
+            if !u.is_finite() {
+                continue;
+            }
             let v = &mut views[i];
             v.on[i] = on;
             v.command[i] = u;
@@ -364,18 +375,60 @@ fn update_own_offset(
     beta: f64,
 ) {
     let stopped = objective.kind(i) == AgentKind::Pump && observation.setting <= 0.0;
-    if beta <= 0.0 || stopped || !measured.is_finite() {
+    if beta <= 0.0 || stopped {
         return;
     }
     let mut u = view.command.clone();
     u[i] = observation.setting;
     let predicted = objective.predict(&u)[i];
-    view.bias[i] = (1.0 - beta) * view.bias[i] + beta * (measured - predicted);
+    view.bias[i] = filtered_offset(view.bias[i], beta, measured, predicted);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::{booster_at_rest, finite};
+
+    #[test]
+    fn a_nan_observation_or_demand_gives_no_nan_command_and_leaves_no_nan_behind() {
+        let (net, agents, obs, demands) = booster_at_rest();
+        let surrogate = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let mut bus = agents::Bus::new(&ids, Topology::AllToAll, &[], 0).unwrap();
+        let mut dmpc = Dmpc::new(&net, &agents, surrogate, default_params(), 1);
+        let mut control = |dmpc: &mut Dmpc, obs: &[Observation], demands: &[f64], time: f64| {
+            bus.set_time(time);
+            dmpc.control(&ControlInput { time, observations: obs, demands }, &mut bus).actions
+        };
+        let valve = agents.valves().next().unwrap();
+        let all_direct = |out: &[Action]| out.iter().all(|a| matches!(a, Action::Direct(x) if x.is_finite()));
+        // A valve that does not know its setting at the start holds; the others act.
+        let mut blind = obs.clone();
+        blind[valve].setting = f64::NAN;
+        let out = control(&mut dmpc, &blind, &demands, 0.0);
+        assert!(finite(&out), "{out:?}");
+        assert_eq!(out[valve], Action::Hold);
+        assert!(out.iter().enumerate().all(|(i, a)| i == valve || matches!(a, Action::Direct(_))), "{out:?}");
+        let out = control(&mut dmpc, &obs, &demands, 0.5);
+        assert!(all_direct(&out), "{out:?}");
+        // A demand that is not a number, a measurement and a setting that are not: no NaN
+        // command, and every view as finite as before.
+        let mut unknown = demands.clone();
+        unknown[valve] = f64::NAN;
+        let mut broken = obs.clone();
+        broken[valve].flow = f64::NAN;
+        broken[0].setting = f64::NAN;
+        for (k, (o, d)) in [(&obs, &unknown), (&broken, &demands)].into_iter().enumerate() {
+            let out = control(&mut dmpc, o, d, 1.0 + 0.5 * k as f64);
+            assert!(finite(&out), "{out:?}");
+        }
+        let views = dmpc.views.as_ref().unwrap();
+        for (i, v) in views.iter().enumerate() {
+            let numbers = v.command.iter().chain(&v.plan).chain(&v.bias);
+            assert!(numbers.copied().all(f64::is_finite), "agent {i}: {v:?}");
+        }
+        assert!(all_direct(&control(&mut dmpc, &obs, &demands, 2.0)));
+    }
 
     #[test]
     fn valves_of_the_upper_subsystem_depend_on_both_pumps() {

@@ -95,3 +95,31 @@ pub struct ReportPanel {
     pub y_label: String,
     pub series: Vec<(String, Vec<(f64, f64)>)>,
 }
+
+/// What the controllers' tests share: the booster station at a steady state, and a check that
+/// no command is NaN.
+#[cfg(test)]
+pub(crate) mod testing {
+    use agents::{Action, Agents, Observation};
+    use hydraulics::Network;
+
+    /// Whether every number in `actions` is finite.
+    pub fn finite(actions: &[Action]) -> bool {
+        actions.iter().all(|a| match *a {
+            Action::Hold => true,
+            Action::Direct(x) | Action::Flow(x) => x.is_finite(),
+            Action::PressureCurve { constant, slope } => constant.is_finite() && slope.is_finite(),
+        })
+    }
+
+    /// The booster station, its agents observed at the steady state of pumps at 0.8 and valves
+    /// half open, and a demand of 0.4 m³/h at every valve.
+    pub fn booster_at_rest() -> (Network, Agents, Vec<Observation>, Vec<f64>) {
+        let (net, agents) = agents::booster_station();
+        let commands: Vec<f64> =
+            agents.list.iter().map(|a| if a.kind == agents::AgentKind::Pump { 0.8 } else { 0.5 }).collect();
+        let observations = agents.observe_steady(&net, &commands).expect("the booster station at rest");
+        let demands = agents.list.iter().map(|a| if a.kind == agents::AgentKind::Valve { 0.4 } else { 0.0 }).collect();
+        (net, agents, observations, demands)
+    }
+}

@@ -345,15 +345,20 @@ impl Market {
 /// The cheapest offer that covers `need` within `budget`, else the largest one within budget.
 fn best_offer(offers: &[(usize, Offer)], need: f64, budget: f64) -> Option<(usize, Offer)> {
     cheapest_covering(offers, need, budget).or_else(|| {
-        offers.iter().filter(|(_, o)| o.price <= budget).max_by(|a, b| a.1.flow.total_cmp(&b.1.flow)).copied()
+        valid(offers).filter(|(_, o)| o.price <= budget).max_by(|a, b| a.1.flow.total_cmp(&b.1.flow)).copied()
     })
+}
+
+/// The offers a buyer considers: those of a finite flow and price (one that is not a number
+/// is no offer; compared as it is, a NaN flow would be the largest of all).
+fn valid(offers: &[(usize, Offer)]) -> impl Iterator<Item = &(usize, Offer)> {
+    offers.iter().filter(|(_, o)| o.flow.is_finite() && o.price.is_finite())
 }
 
 /// The cheapest offer (with its seller) of at least `flow` within `budget`; of equal prices the
 /// smallest flow.
 fn cheapest_covering(offers: &[(usize, Offer)], flow: f64, budget: f64) -> Option<(usize, Offer)> {
-    offers
-        .iter()
+    valid(offers)
         .filter(|(_, o)| o.flow >= flow - MET && o.price <= budget)
         .min_by(|a, b| a.1.price.total_cmp(&b.1.price).then(a.1.flow.total_cmp(&b.1.flow)))
         .copied()
@@ -486,5 +491,45 @@ mod tests {
             assert!(offers.iter().any(|o| (o.flow - 0.5).abs() < 1e-12), "an offer for exactly what was asked");
         }
         let _ = Observation::default();
+    }
+
+    #[test]
+    fn an_offer_that_is_not_a_number_is_never_taken() {
+        let offer = |flow, price| Offer { flow, price };
+        let offers = [(0, offer(f64::NAN, 0.0)), (1, offer(0.5, f64::NAN)), (2, offer(0.4, 2.0)), (3, offer(0.6, 3.0))];
+        assert_eq!(best_offer(&offers, 0.5, 10.0), Some((3, offer(0.6, 3.0))));
+        // none covers 0.7: the largest within budget, not the NaN flow
+        assert_eq!(best_offer(&offers, 0.7, 10.0), Some((3, offer(0.6, 3.0))));
+        assert_eq!(best_offer(&offers, 0.7, 2.5), Some((2, offer(0.4, 2.0))));
+        assert_eq!(best_offer(&offers[..2], 0.1, f64::INFINITY), None);
+    }
+
+    #[test]
+    fn a_nan_observation_or_demand_gives_no_nan_set_point() {
+        let (net, agents, obs, demands) = crate::testing::booster_at_rest();
+        let mut m = Market::new(&net, &agents, MarketParams::default());
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let mut bus = Bus::new(&ids, m.topology(), &[], 0).unwrap();
+        let valve = agents.valves().next().unwrap();
+        let mut unknown = demands.clone();
+        unknown[valve] = f64::NAN;
+        let mut broken = obs.clone();
+        for o in &mut broken {
+            (o.flow, o.pressure_difference) = (f64::NAN, f64::NAN);
+        }
+        for (k, (o, d)) in [(&obs, &unknown), (&broken, &demands), (&obs, &demands)].into_iter().enumerate() {
+            let time = k as f64;
+            bus.set_time(time);
+            let out = m.control(&ControlInput { time, observations: o, demands: d }, &mut bus).actions;
+            assert!(crate::testing::finite(&out), "round {k}: {out:?}");
+            assert!(out.iter().all(|a| matches!(a, Action::Flow(_))), "round {k}: {out:?}");
+            if k == 0 {
+                assert_eq!(out[valve], Action::Flow(0.0), "a demand that is not a number buys nothing");
+            }
+            if k == 2 {
+                assert!((m.bought[valve] - 0.4).abs() < 1e-9, "{}", m.bought[valve]);
+            }
+        }
+        assert_eq!(bus.stats().refused, 0);
     }
 }

@@ -15,7 +15,7 @@ use learning::Surrogate;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::nlp::{Nlp, NlpSolver};
+use crate::nlp::{Nlp, NlpSolver, cost_or_infinity};
 use crate::prediction::PlanObjective;
 use crate::{ControlInput, ControlOutput, Controller};
 
@@ -59,6 +59,13 @@ pub(crate) fn measured_outputs(objective: &PlanObjective, observations: &[Observ
         .enumerate()
         .map(|(i, o)| if objective.kind(i) == AgentKind::Pump { o.power } else { o.flow })
         .collect()
+}
+
+/// The offset filter d ← (1 − β) d + β (y_measured − ŷ) (W for a pump, m³/h for a valve); d
+/// as it is where the update is not finite (a measurement or a setting that is not a number).
+pub(crate) fn filtered_offset(d: f64, beta: f64, measured: f64, predicted: f64) -> f64 {
+    let next = (1.0 - beta) * d + beta * (measured - predicted);
+    if next.is_finite() { next } else { d }
 }
 
 /// Commands in force at the first call: the actual settings (a pump below n_min is stopped).
@@ -126,7 +133,7 @@ impl Mpc {
         }
     }
 
-    /// Update the model offset d from what the agents measure.
+    /// Update the model offset d from what the agents measure ([`filtered_offset`]).
     fn update_offset(&mut self, observations: &[Observation]) {
         let beta = self.params.offset_gain;
         if beta <= 0.0 {
@@ -137,9 +144,9 @@ impl Mpc {
         let measured = measured_outputs(&self.objective, observations);
         for i in 0..actual.len() {
             let stopped = self.objective.kind(i) == AgentKind::Pump && actual[i] <= 0.0;
-            if !stopped && measured[i].is_finite() {
+            if !stopped {
                 let b = &mut self.objective.bias[i];
-                *b = (1.0 - beta) * *b + beta * (measured[i] - predicted[i]);
+                *b = filtered_offset(*b, beta, measured[i], predicted[i]);
             }
         }
     }
@@ -180,7 +187,7 @@ impl Controller for Mpc {
             if on == self.on {
                 starts.push(shifted(&self.plan, n));
             }
-            let scored = starts.into_iter().map(|x| (self.objective.value(&x, None), x));
+            let scored = starts.into_iter().map(|x| (cost_or_infinity(self.objective.value(&x, None)), x));
             let mut searches: Vec<Vec<f64>> =
                 scored.min_by(|a, b| a.0.total_cmp(&b.0)).map(|(_, x)| x).into_iter().collect();
             for _ in 0..self.params.random_starts {
@@ -195,7 +202,8 @@ impl Controller for Mpc {
                 }
             }
         }
-        let Some((_, on, plan)) = best else {
+        // No plan of finite cost (an observation or a demand that is not a number): hold.
+        let Some((_, on, plan)) = best.filter(|(v, ..)| v.is_finite()) else {
             return ControlOutput { actions: vec![Action::Hold; n] };
         };
         // Re-establish the winner's pattern to read its first move.
@@ -205,5 +213,51 @@ impl Controller for Mpc {
         self.plan = plan;
         self.command = Some(first.clone());
         ControlOutput { actions: first.into_iter().map(Action::Direct).collect() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::{booster_at_rest, finite};
+
+    #[test]
+    fn a_nan_observation_or_demand_gives_no_nan_command_and_leaves_no_nan_behind() {
+        let (net, agents, obs, demands) = booster_at_rest();
+        let surrogate = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
+        let valve = agents.valves().next().unwrap();
+        let mut mpc = Mpc::new(&net, &agents, surrogate, MpcParams::default());
+        let control = |mpc: &mut Mpc, obs: &[Observation], demands: &[f64], time: f64| {
+            mpc.control(&ControlInput { time, observations: obs, demands }, &mut agents::NoTransport).actions
+        };
+        let held = vec![Action::Hold; agents.len()];
+        // Where a valve's setting is unknown at the start, no plan has a finite cost: hold.
+        let mut blind = obs.clone();
+        blind[valve].setting = f64::NAN;
+        assert_eq!(control(&mut mpc, &blind, &demands, 0.0), held);
+        let out = control(&mut mpc, &obs, &demands, 0.5);
+        assert!(out.iter().all(|a| matches!(a, Action::Direct(x) if x.is_finite())), "{out:?}");
+        // A demand that is not a number: hold, and the plan in force stays.
+        let (plan, command) = (mpc.plan.clone(), mpc.command.clone());
+        let mut unknown = demands.clone();
+        unknown[valve] = f64::NAN;
+        assert_eq!(control(&mut mpc, &obs, &unknown, 1.0), held);
+        assert_eq!((&mpc.plan, &mpc.command), (&plan, &command));
+        // A measurement that is not a number leaves that agent's offset as it was; a setting
+        // that is not a number every offset (the model's prediction needs every setting).
+        let bias = mpc.objective.bias.clone();
+        let mut broken = obs.clone();
+        broken[valve].flow = f64::NAN;
+        let out = control(&mut mpc, &broken, &demands, 1.5);
+        assert!(out.iter().all(|a| matches!(a, Action::Direct(x) if x.is_finite())), "{out:?}");
+        assert!(mpc.objective.bias.iter().all(|b| b.is_finite()), "{:?}", mpc.objective.bias);
+        assert_eq!(mpc.objective.bias[valve], bias[valve]);
+        assert_ne!(mpc.objective.bias, bias, "the other offsets are filtered");
+        let bias = mpc.objective.bias.clone();
+        let mut broken = obs.clone();
+        broken[0].setting = f64::NAN;
+        let out = control(&mut mpc, &broken, &demands, 2.0);
+        assert!(finite(&out), "{out:?}");
+        assert_eq!(mpc.objective.bias, bias);
     }
 }

@@ -32,6 +32,13 @@ const LBFGS_MEMORY: usize = 8;
 /// An objective f(x) that, given `Some(g)`, also writes ∇f(x) into g.
 pub type Objective<'a> = dyn FnMut(&[f64], Option<&mut [f64]>) -> f64 + 'a;
 
+/// A cost as the searches compare it: one that is not finite (NaN, ±∞: the objective could not
+/// be evaluated there) counts as +∞, so that it never wins a comparison `<` and any finite cost
+/// beats it. A NaN compared as it is would never lose one either: `c < NaN` is false for every c.
+pub fn cost_or_infinity(cost: f64) -> f64 {
+    if cost.is_finite() { cost } else { f64::INFINITY }
+}
+
 /// A solver with its cache for problems of one size.
 pub struct Nlp {
     pub solver: NlpSolver,
@@ -54,11 +61,19 @@ impl Nlp {
     }
 
     /// Minimise `f` from `x` (overwritten with the solution) over the box; `f(x, Some(g))` also
-    /// writes ∇f into g. Returns f at the solution (∞ if the solver gave up without a point).
+    /// writes ∇f into g. Returns f at the solution, which is then finite with x finite in the
+    /// box. Where the solver leaves no point of finite cost (the objective or its gradient NaN
+    /// or infinite on its way), x is the start, moved into the box (an entry that is not finite
+    /// at the lower bound), and the value f there, or ∞ if that is not finite either — never
+    /// NaN. Bounds that are not finite or with lower > upper: ∞, x untouched.
     pub fn minimise(&mut self, f: &mut Objective, x: &mut [f64], lower: &[f64], upper: &[f64]) -> f64 {
-        for ((x, lo), hi) in x.iter_mut().zip(lower).zip(upper) {
-            *x = x.clamp(*lo, *hi);
+        if !lower.iter().zip(upper).all(|(lo, hi)| lo.is_finite() && hi.is_finite() && lo <= hi) {
+            return f64::INFINITY;
         }
+        for ((x, lo), hi) in x.iter_mut().zip(lower).zip(upper) {
+            *x = if x.is_finite() { x.clamp(*lo, *hi) } else { *lo };
+        }
+        let start = x.to_vec();
         // Both libraries take `Fn` callbacks; the objective keeps a workspace.
         let f = RefCell::new(f);
         match self.solver {
@@ -74,7 +89,11 @@ impl Nlp {
                 };
                 let gradient = |u: &[f64], g: &mut [f64]| -> Result<(), SolverError> {
                     (f.borrow_mut())(u, Some(g));
-                    Ok(())
+                    if g.iter().all(|v| v.is_finite()) {
+                        Ok(())
+                    } else {
+                        Err(SolverError::NotFiniteComputation("the MPC objective's gradient is not finite"))
+                    }
                 };
                 self.cache.reset();
                 let problem = Problem::new(&bounds, gradient, cost);
@@ -102,8 +121,15 @@ impl Nlp {
                 }
             }
         }
-        let value = (f.borrow_mut())(x, None);
-        if value.is_finite() { value } else { f64::INFINITY }
+        let f = f.into_inner();
+        if x.iter().all(|v| v.is_finite()) {
+            let value = f(x, None);
+            if value.is_finite() {
+                return value;
+            }
+        }
+        x.copy_from_slice(&start);
+        cost_or_infinity(f(x, None))
     }
 }
 
@@ -136,5 +162,71 @@ mod tests {
         }
         assert_eq!(NlpSolver::from_code(1.0), Some(NlpSolver::Slsqp));
         assert_eq!(NlpSolver::from_code(2.0), None);
+    }
+
+    /// Rosenbrock, NaN (value and gradient) beyond a = 0.5: the minimum (1, 1) lies in the NaN.
+    fn rosenbrock_nan_beyond_half(x: &[f64], g: Option<&mut [f64]>) -> f64 {
+        if x[0] > 0.5 {
+            if let Some(g) = g {
+                g.fill(f64::NAN);
+            }
+            return f64::NAN;
+        }
+        rosenbrock(x, g)
+    }
+
+    #[test]
+    fn a_nan_objective_is_never_the_result() {
+        for solver in [NlpSolver::Panoc, NlpSolver::Slsqp] {
+            let mut nlp = Nlp::new(solver, 2, 500);
+            for start in [[-1.0, 2.0], [0.4, 0.1], [f64::NAN, 0.0]] {
+                let mut x = start;
+                let v = nlp.minimise(&mut |x, g| rosenbrock_nan_beyond_half(x, g), &mut x, &[-2.0, -2.0], &[2.0, 2.0]);
+                assert!(v.is_finite() && x.iter().all(|x| x.is_finite()), "{solver:?} from {start:?}: {x:?} {v}");
+                assert_eq!(v, rosenbrock_nan_beyond_half(&x, None), "{solver:?}: the value is f at x");
+                // no better than the finite part's best, f(0.5, 0.25) = 0.25, and not worse than the start
+                let from = rosenbrock(&[if start[0].is_nan() { -2.0 } else { start[0] }, start[1]], None);
+                assert!(v >= 0.25 - 1e-9 && v <= from, "{solver:?} from {start:?}: {v}");
+            }
+            // NaN everywhere: no point has a cost; x is the start in the box
+            let mut x = [3.0, f64::NAN];
+            let v = nlp.minimise(&mut |_, _| f64::NAN, &mut x, &[-2.0, -2.0], &[2.0, 2.0]);
+            assert_eq!((v, x), (f64::INFINITY, [2.0, -2.0]), "{solver:?}");
+            // a finite objective with a NaN gradient: the start, at its cost
+            let mut x = [0.3, 0.3];
+            let v = nlp.minimise(
+                &mut |x, g| {
+                    if let Some(g) = g {
+                        g.fill(f64::NAN);
+                    }
+                    rosenbrock(x, None)
+                },
+                &mut x,
+                &[-2.0, -2.0],
+                &[2.0, 2.0],
+            );
+            assert!(v.is_finite() && v == rosenbrock(&x, None), "{solver:?}: {x:?} {v}");
+            // an objective that fails during the solve (NaN from its fifth evaluation on): no
+            // point has a finite cost any more, and x is the start
+            let mut calls = 0;
+            let mut x = [-1.0, 2.0];
+            let v = nlp.minimise(
+                &mut |x, g| {
+                    calls += 1;
+                    if calls < 5 { rosenbrock(x, g) } else { f64::NAN }
+                },
+                &mut x,
+                &[-2.0, -2.0],
+                &[2.0, 2.0],
+            );
+            assert_eq!((v, x), (f64::INFINITY, [-1.0, 2.0]), "{solver:?}");
+            // bounds that are no box
+            let mut x = [0.0, 0.0];
+            let v = nlp.minimise(&mut |x, g| rosenbrock(x, g), &mut x, &[0.0, f64::NAN], &[1.0, 1.0]);
+            assert_eq!((v, x), (f64::INFINITY, [0.0, 0.0]));
+        }
+        assert_eq!(cost_or_infinity(f64::NAN), f64::INFINITY);
+        assert_eq!(cost_or_infinity(f64::NEG_INFINITY), f64::INFINITY);
+        assert_eq!(cost_or_infinity(2.5), 2.5);
     }
 }

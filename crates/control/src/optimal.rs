@@ -40,7 +40,7 @@ use hydraulics::{HydraulicState, LinkKind, Network, Solver};
 
 use learning::env::actions::ActionLevels;
 
-use crate::nlp::{Nlp, NlpSolver};
+use crate::nlp::{Nlp, NlpSolver, cost_or_infinity};
 use crate::prediction::PlanObjective;
 use crate::{ControlInput, ControlOutput, Controller};
 
@@ -141,9 +141,10 @@ fn command_bounds(network: &Network, agents: &Agents) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// The cheaper of two (result, cost); on a tie the first, as a sequential search keeps it.
+/// The cheaper of two (result, cost); on a tie the first, as a sequential search keeps it. A
+/// cost that is not finite loses to any finite one ([`cost_or_infinity`]).
 fn cheaper<T>(a: (T, f64), b: (T, f64)) -> (T, f64) {
-    if b.1 < a.1 { b } else { a }
+    if cost_or_infinity(b.1) < cost_or_infinity(a.1) { b } else { a }
 }
 
 impl Optimal {
@@ -464,7 +465,8 @@ impl Search {
         if self.residuals(u, demands, &mut r) { r.iter().map(|x| x * x).sum() } else { f64::INFINITY }
     }
 
-    /// The residuals r (Σ r² = global cost); false if the steady state cannot be found.
+    /// The residuals r (Σ r² = global cost); false if the steady state cannot be found or a
+    /// residual is not finite (a command or a demand that is not a number).
     fn residuals(&mut self, u: &[f64], demands: &[f64], r: &mut [f64]) -> bool {
         self.evaluations += 1;
         for (&link, &x) in self.links.iter().zip(u) {
@@ -482,6 +484,9 @@ impl Search {
                 }
                 _ => valve_cost(self.weights[i], demands[i], q).sqrt() * (q - demands[i]).signum(),
             };
+        }
+        if !r.iter().all(|x| x.is_finite()) {
+            return false;
         }
         self.state = trial;
         true
@@ -647,11 +652,37 @@ impl Controller for Optimal {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::{booster_at_rest, finite};
+
+    #[test]
+    fn a_cost_that_is_not_a_number_is_never_the_optimum() {
+        assert_eq!(cheaper(("nan", f64::NAN), ("one", 1.0)).0, "one");
+        assert_eq!(cheaper(("one", 1.0), ("nan", f64::NAN)).0, "one");
+        assert_eq!(cheaper(("a", 1.0), ("b", 1.0)).0, "a");
+        let (net, agents, obs, demands) = booster_at_rest();
+        let mut opt = Optimal::new(&net, &agents, None).reaching(0.5, hydraulics::DEFAULT_DT);
+        let valve = agents.valves().next().unwrap();
+        let mut unknown = demands.clone();
+        unknown[valve] = f64::NAN;
+        let u: Vec<f64> = obs.iter().map(|o| o.setting).collect();
+        assert_eq!(opt.global_cost(&u, &unknown), f64::INFINITY);
+        assert!(opt.global_cost(&u, &demands).is_finite());
+        let control = |opt: &mut Optimal, obs: &[agents::Observation], demands: &[f64]| {
+            opt.control(&ControlInput { time: 0.0, observations: obs, demands }, &mut agents::NoTransport).actions
+        };
+        // A demand that is not a number: no settings have a cost, so hold.
+        assert_eq!(control(&mut opt, &obs, &unknown), vec![Action::Hold; agents.len()]);
+        // An observed setting that is not a number: that actuator's reach is its whole range.
+        let mut blind = obs.clone();
+        blind[valve].setting = f64::NAN;
+        let out = control(&mut opt, &blind, &demands);
+        assert!(finite(&out) && out.iter().all(|a| matches!(a, Action::Direct(_))), "{out:?}");
+    }
 
     #[test]
     fn no_random_command_beats_the_optimum() {
         let (net, agents) = agents::booster_station();
-        let mut opt = Optimal::new(&net, &agents, learning::Surrogate::shipped(&net.name));
+        let mut opt = Optimal::new(&net, &agents, learning::Surrogate::shipped(&net.name).unwrap());
         let mut rng: u64 = 7;
         let mut uniform = || {
             rng ^= rng << 13;
@@ -767,7 +798,7 @@ mod tests {
     /// and agent `valve` (dry without the lift) gets its demand there within `tolerance` (m³/h).
     fn assert_lifted(demands: &[f64], commands: &[f64], valve: usize, tolerance: f64) {
         let (net, agents) = agents::booster_station();
-        let mut opt = Optimal::new(&net, &agents, learning::Surrogate::shipped(&net.name));
+        let mut opt = Optimal::new(&net, &agents, learning::Surrogate::shipped(&net.name).unwrap());
         let obs = vec![agents::Observation::default(); agents.len()];
         let out = opt.control(&ControlInput { time: 0.0, observations: &obs, demands }, &mut agents::NoTransport);
         let u: Vec<f64> = out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect();

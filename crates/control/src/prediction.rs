@@ -229,7 +229,7 @@ mod tests {
     #[test]
     fn plan_gradient_matches_finite_differences() {
         let (net, agents) = agents::booster_station();
-        let surrogate = Surrogate::shipped(&net.name).expect("shipped surrogate");
+        let surrogate = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
         let mut v = PlanObjective::new(surrogate, &net, &agents, 3);
         v.start = vec![0.8, 0.6, 0.5, 0.4, 0.3, 0.6, 0.95];
         v.lower = vec![0.4, 0.4, 0.0, 0.0, 0.0, 0.0, 0.0];

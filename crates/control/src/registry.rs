@@ -195,7 +195,7 @@ fn surrogate_for(controller: &str, path: &str, ctx: &DesignContext) -> Result<le
         error: error.to_string(),
     };
     let (s, origin) = if path.is_empty() {
-        let s = learning::Surrogate::shipped(&ctx.network.name).ok_or_else(|| {
+        let s = learning::Surrogate::shipped(&ctx.network.name).map_err(model)?.ok_or_else(|| {
             model(learning::LearningError::Mismatch {
                 origin: format!("network '{}'", ctx.network.name),
                 message: "no shipped surrogate for this network; train one with `fluidmas surrogate train` and \

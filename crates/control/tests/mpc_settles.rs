@@ -76,7 +76,7 @@ fn demand_cases(agents: &Agents, count: usize) -> Vec<Vec<f64>> {
 }
 
 fn optimum(net: &Network, agents: &Agents, demands: &[f64]) -> f64 {
-    let mut opt = control::optimal::Optimal::new(net, agents, learning::Surrogate::shipped(&net.name));
+    let mut opt = control::optimal::Optimal::new(net, agents, learning::Surrogate::shipped(&net.name).unwrap());
     let obs = vec![Observation::default(); agents.len()];
     let out = opt.control(&ControlInput { time: 0.0, observations: &obs, demands }, &mut agents::NoTransport);
     let u: Vec<f64> = out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect();
@@ -169,7 +169,7 @@ fn slow_dmpc_with_9_rounds_settles_within_5_percent_of_the_optimum_for_all_100_d
 #[ignore = "diagnostics"]
 fn dmpc_solver_work() {
     let (net, agents) = agents::booster_station();
-    let s = learning::Surrogate::shipped(&net.name).expect("shipped surrogate");
+    let s = learning::Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
     let solver = if std::env::var("SLSQP").is_ok() { NlpSolver::Slsqp } else { NlpSolver::Panoc };
     let mut d = control::dmpc::Dmpc::new(&net, &agents, s, MpcParams { solver, ..MpcParams::default() }, 4);
     let started = std::time::Instant::now();

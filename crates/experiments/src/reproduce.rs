@@ -477,7 +477,7 @@ pub fn retrain(
         |part: &str, e: &dyn std::fmt::Display| ReproduceError::Retrain { part: part.into(), reason: e.to_string() };
     let mut models = Models::default();
 
-    let shipped = learning::Surrogate::shipped(&network.name);
+    let shipped = learning::Surrogate::shipped(&network.name).map_err(|e| failed("the shipped surrogate", &e))?;
     let sampling = learning::Sampling {
         samples: recipe.surrogate_samples,
         ..shipped.as_ref().map_or_else(learning::Sampling::default, |s| s.sampling)
@@ -487,7 +487,8 @@ pub fn retrain(
         ..shipped.map_or_else(learning::TrainOptions::default, |s| s.training)
     };
     note(&format!("training the surrogate: {} samples, {} epochs", sampling.samples, training.epochs));
-    let surrogate = learning::Surrogate::fit(network, &agents, &sampling, &training, &mut |_, _| {});
+    let surrogate = learning::Surrogate::fit(network, &agents, &sampling, &training, &mut |_, _| {})
+        .map_err(|e| failed("the surrogate", &e))?;
     let path = dir.join("surrogate.json");
     surrogate.save(&path).map_err(|e| failed("the surrogate", &e))?;
     for controller in ["mpc", "dmpc", "optimal"] {
