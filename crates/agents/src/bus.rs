@@ -131,9 +131,13 @@ pub struct BusStats {
     /// Messages and bytes sent by each address (index as in [`Bus::addresses`]).
     pub sent: Vec<u64>,
     pub sent_bytes: Vec<u64>,
+    /// Messages handed to their recipient.
     pub delivered: u64,
+    /// Messages sent and lost to a disruption (an impairment's loss, a partition): loss, which
+    /// a controller must live with.
     pub dropped: u64,
-    /// Sends the topology refused (a controller that breaks its own rules shows up here).
+    /// Sends refused because they break the topology or name an unknown address; never sent,
+    /// so in neither `sent` nor `dropped`. A controller that breaks its own rules shows up here.
     pub refused: u64,
 }
 
@@ -493,6 +497,33 @@ mod tests {
         assert!(matches!(market.send("nobody", "pump1", "x", vec![]), Err(BusError::UnknownAddress(_))));
         assert_eq!(market.stats().messages(), 1, "refused messages are not counted as sent");
         assert_eq!(market.stats().refused, 3);
+    }
+
+    #[test]
+    fn a_send_outside_the_topology_is_refused_and_counted_and_one_across_a_partition_is_dropped() {
+        // pump1 may talk to valve1 and pump2 only; from 10 s {pump1, valve1} | {pump2, valve4}
+        let mut allowed = vec![vec![false; 4]; 4];
+        for (a, b) in [(0, 1), (0, 2)] {
+            (allowed[a][b], allowed[b][a]) = (true, true);
+        }
+        let mut bus = Bus::new(&ids(), Topology::Neighbours { allowed }, &[partition(10.0, 20.0)], 0).unwrap();
+        let refused = |bus: &mut Bus, from: &str, to: &str| bus.send(from, to, "x", vec![1, 2]).is_err();
+        assert!(refused(&mut bus, "pump1", "valve4"), "not a neighbour");
+        assert!(refused(&mut bus, "valve1", "pump2"), "not a neighbour");
+        assert!(refused(&mut bus, "pump1", "pump1"), "to itself");
+        assert!(refused(&mut bus, "pump1", "nobody"), "unknown");
+        assert!(refused(&mut bus, CENTRAL, "pump1"), "the central unit is no neighbour");
+        assert!(bus.receive("valve4").is_empty() && bus.receive("pump2").is_empty() && bus.receive("pump1").is_empty());
+        let s = bus.stats().clone();
+        assert_eq!((s.refused, s.messages(), s.bytes(), s.delivered, s.dropped), (5, 0, 0, 0, 0));
+        // allowed by the topology but cut by the partition: sent and lost, not refused
+        bus.set_time(10.0);
+        bus.send("pump1", "pump2", "x", vec![1, 2]).unwrap();
+        bus.send("pump1", "valve1", "x", vec![1, 2]).unwrap();
+        assert!(bus.receive("pump2").is_empty());
+        assert_eq!(bus.receive("valve1").len(), 1);
+        let s = bus.stats();
+        assert_eq!((s.refused, s.messages(), s.delivered, s.dropped), (5, 2, 1, 1));
     }
 
     #[test]

@@ -9,8 +9,9 @@
 //! cost — each actuator's first-order lag and rate limit bound what one period can do — and
 //! commands what gets them there (a lag is led by its command). A jump to the steady optimum from
 //! far away is otherwise paid for in every sample the actuators take to follow: from the file's
-//! settings (pumps at full speed, valves shut) the valves opened at once while the pumps still
-//! ran fast, and the day's first two seconds cost 2.1, more than the whole day's gap to MPC.
+//! settings (pumps at full speed, valves shut) such a jump opens the valves at once while the
+//! pumps still run fast, and the day's first two seconds cost 2.1, more than the whole day's gap
+//! to MPC.
 //!
 //! For a pattern, the cost is a sum of squares, Σ r_i² with r = √λ_valve (Q_i − Q_demand,i) for
 //! valves and √λ_pump (P − P_min)/P_max for running pumps, over a box of settings (n ∈ [n_min,
@@ -26,7 +27,7 @@
 //!
 //! Each pattern is searched on its own copy of the model, warm-started from its own last
 //! solution (not from whatever the pattern before it left), so the patterns are independent:
-//! they could run in parallel, but on this project's two vCPUs that gained nothing (docs/mpc.md).
+//! they could run in parallel, but on two vCPUs that gains nothing (measured, docs/mpc.md).
 //!
 //! With M action levels (`levels = M`, the MADRL agents' discrete action set, paper Eq. 8) the
 //! benchmark is the best command on that grid instead: the commands that reach each pattern's

@@ -77,12 +77,14 @@ pub struct Summary {
     pub flow_deviation_std: f64,
     /// Each agent's cost summed over the grid.
     pub agent_costs: BTreeMap<String, f64>,
-    /// Messages and bytes sent over the bus, in total and per sender (agents and `central`),
-    /// and messages lost to disruptions.
+    /// Messages and bytes sent over the bus, in total and per sender (agents and `central`).
     pub messages: u64,
     pub bytes: u64,
+    /// Messages sent and lost to disruptions (a partition, a lossy link).
     pub messages_dropped: u64,
-    /// Sends the bus refused because they broke the controller's topology (should be 0).
+    /// Sends the bus refused because they broke the controller's own topology or named an
+    /// unknown address (never sent, not counted in `messages`): 0 for a controller that keeps
+    /// its rules, disrupted or not.
     pub messages_refused: u64,
     pub agent_messages: BTreeMap<String, Traffic>,
     pub timing: Timing,

@@ -42,6 +42,7 @@ fn a_perfect_bus_gives_the_bus_free_result_and_counts_every_message() {
     assert_eq!(via_bus.record.agent_messages[0].iter().sum::<u64>(), 60);
     assert!(via_bus.summary.bytes > via_bus.summary.messages * 16);
     assert_eq!(via_bus.summary.messages_dropped, 0);
+    assert_eq!(via_bus.summary.messages_refused, 0, "the unit keeps its central topology");
 }
 
 #[test]
@@ -63,10 +64,26 @@ fn a_central_unit_cut_off_the_upper_subsystem_leaves_it_at_its_last_command() {
     assert!(last.abs() < 1e-6, "valve 5 never hears of its demand: {last}");
     assert!((calm.record.flow[v5].last().unwrap() - 0.5).abs() < 0.025);
     assert!(cut.summary.total_cost > calm.summary.total_cost);
+    // what the partition cuts is lost (dropped), not refused: the topology allows it
     assert!(cut.summary.messages_dropped > 0);
+    assert_eq!((calm.summary.messages_refused, cut.summary.messages_refused), (0, 0));
     // the lower subsystem, still with the unit, is served as before
     let v3 = cut.agents.index("valve3").unwrap();
     assert!((cut.record.flow[v3].last().unwrap() - 0.5).abs() < 0.025);
+}
+
+/// Every summary.json under `dir`, read.
+fn summaries_under(dir: &std::path::Path) -> Vec<(PathBuf, serde_json::Value)> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            found.extend(summaries_under(&path));
+        } else if path.file_name().is_some_and(|n| n == "summary.json") {
+            found.push((path.clone(), serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()));
+        }
+    }
+    found
 }
 
 #[test]
@@ -102,9 +119,18 @@ fn slow_end_to_end_a_partition_of_the_day_raises_the_cost_of_central_mpc_more_th
         experiments::sweep::disruption_sweep(&s, &[5.0], wrap, &dir.join(name)).unwrap()[0].relative_cost
     };
     // MPC as `--central` and the study run it: it talks as a central unit already, so it is not
-    // put behind a second one (which made it blind to the partition: 1.000).
+    // put behind a second one (behind which the partition would not reach it: 1.000).
     let (mpc, dmpc) = (sweep("mpc", &experiments::runner::behind_central_unit), sweep("dmpc", &direct));
     eprintln!("cost under the partition from 5 min, relative to undisrupted: mpc {mpc:.3}, dmpc {dmpc:.3}");
     assert!(mpc > 1.5 * dmpc && dmpc > 1.0, "mpc {mpc} vs dmpc {dmpc}");
+    // Each run of the sweeps (undisrupted and partitioned, both controllers): no send refused;
+    // the partitioned ones lose messages.
+    let summaries = summaries_under(&dir);
+    assert_eq!(summaries.len(), 4, "{summaries:?}");
+    for (path, s) in &summaries {
+        assert_eq!(s["messages_refused"].as_u64(), Some(0), "{}", path.display());
+        let dropped = s["messages_dropped"].as_u64().unwrap();
+        assert_eq!(dropped > 0, !path.to_string_lossy().contains("undisrupted"), "{}: {dropped}", path.display());
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

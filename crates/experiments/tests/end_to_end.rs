@@ -22,6 +22,9 @@ fn end_to_end_conventional_strategies_rank_as_in_the_paper() {
     let unc = run_with(day, "uncontrolled", &[]).summary;
     let cp = run_with(day, "constant-pressure", &[]).summary;
     let pp = run_with(day, "proportional-pressure", &[]).summary;
+    for s in [&unc, &cp, &pp] {
+        assert_eq!((s.messages, s.messages_refused), (0, 0), "{}: local control sends nothing", s.controller);
+    }
     // uncontrolled: most energy, least deviation
     assert!(unc.energy_kwh > cp.energy_kwh && unc.energy_kwh > pp.energy_kwh, "{unc:?}");
     assert!(unc.flow_deviation_mean < cp.flow_deviation_mean && unc.flow_deviation_mean < pp.flow_deviation_mean);
@@ -87,6 +90,7 @@ fn end_to_end_outputs_are_consistent_and_deterministic() {
             assert!((total - reported).abs() < 1e-6 * reported.max(1.0), "{total} vs {reported}");
             let per_agent: f64 = v["agent_costs"].as_object().unwrap().values().map(|x| x.as_f64().unwrap()).sum();
             assert!((per_agent - reported).abs() < 1e-9 * reported.max(1.0));
+            assert_eq!(v["messages_refused"].as_u64(), Some(0), "summary.json counts refused sends");
             for key in
                 ["energy_kwh", "flow_deviation_mean", "flow_deviation_std", "controller", "seed", "software_version"]
             {
@@ -154,6 +158,11 @@ fn slow_end_to_end_model_based_controllers_rank_as_in_the_paper_on_the_day_profi
         ("market", &[]),
     ];
     let runs = day_runs(&names);
+    // Every controller keeps its own topology: the bus refuses none of its sends.
+    for (r, (name, _)) in runs.iter().zip(&names) {
+        assert_eq!(r.summary.messages_refused, 0, "{name}: sends refused by its own topology");
+        assert_eq!(r.summary.messages_dropped, 0, "{name}: a perfect bus loses nothing");
+    }
     // MPC and DMPC keep the rate limit δ = 0.1 per control step and the actuator ranges over
     // the whole day (the optimum is a benchmark without that rate limit: only the actuators'
     // own lags and rate limits bound it).
@@ -176,8 +185,8 @@ fn slow_end_to_end_model_based_controllers_rank_as_in_the_paper_on_the_day_profi
         );
     }
     // The benchmark is the optimum among the settings the actuators reach by each sample
-    // (docs/mpc.md). Measured: optimal 55.68, MPC 56.25. (Jumping to each steady optimum instead
-    // cost 59.13, above the MPC of then, 57.41: the first second of the day alone cost 2.1.)
+    // (docs/mpc.md); jumping to each steady optimum instead is dearer than MPC (the first
+    // seconds of the day alone cost 2.1). Measured: optimal 55.68, MPC 56.25.
     assert!(optimal.total_cost <= mpc.total_cost, "optimal {} vs mpc {}", optimal.total_cost, mpc.total_cost);
     assert!(mpc.total_cost <= dmpc0.total_cost, "mpc {} vs dmpc(0) {}", mpc.total_cost, dmpc0.total_cost);
 }

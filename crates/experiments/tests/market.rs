@@ -75,7 +75,11 @@ fn market_buying_order_downstream_first_is_the_one_that_works() {
 fn end_to_end_market_day_bidding_rounds_barely_matter_and_a_partition_hurts() {
     let costs: Vec<f64> = [1.0, 3.0, 5.0]
         .iter()
-        .map(|&b| run(&scenario("day30min.toml", &[("bidding_rounds", b)]), &mut |_| {}).unwrap().summary.total_cost)
+        .map(|&b| {
+            let s = run(&scenario("day30min.toml", &[("bidding_rounds", b)]), &mut |_| {}).unwrap().summary;
+            assert_eq!(s.messages_refused, 0, "{b} bidding rounds: the market talks to neighbours only");
+            s.total_cost
+        })
         .collect();
     for c in &costs {
         assert!((c - costs[0]).abs() < 0.02 * costs[0], "{costs:?}");
@@ -89,5 +93,7 @@ fn end_to_end_market_day_bidding_rounds_barely_matter_and_a_partition_hurts() {
         cut.total_cost,
         costs[0]
     );
+    // the partition loses messages (dropped); the market still never breaks its topology
     assert!(cut.messages_dropped > 0);
+    assert_eq!(cut.messages_refused, 0);
 }

@@ -113,7 +113,8 @@ impl Dataset {
                     for ((a, x), &(lo, hi)) in agents.list.iter().zip(u.iter_mut()).zip(&ranges) {
                         let pump = a.kind == AgentKind::Pump;
                         let off = pump && rng.random::<f64>() < sampling.pump_off_probability;
-                        // (No draw where the probability is 0: older data sets stay as they were.)
+                        // (No draw where the probability is 0: then every other draw is as if
+                        // the option did not exist.)
                         let open = !pump
                             && sampling.valve_open_probability > 0.0
                             && rng.random::<f64>() < sampling.valve_open_probability;
@@ -210,7 +211,7 @@ mod tests {
         // ± 4 σ ≈ ± 150.
         let open = (0..a.len() * a.width()).filter(|&k| k % a.width() >= 2 && a.x[k] == 1.0).count();
         assert!((open as f64 - 1500.0).abs() < 150.0, "{open} fully open valves");
-        // A file from before the fully open valves draws none, and its numbers stay as drawn.
+        // A sampling without `valve_open_probability` draws no fully open valves.
         let old: Sampling =
             serde_json::from_str(r#"{"samples": 10, "seed": 5, "pump_off_probability": 0.25}"#).unwrap();
         assert_eq!(old.valve_open_probability, 0.0);

@@ -21,8 +21,8 @@ fn exp(x: f64) -> f64 {
 ///
 /// Written by hand because `f64::exp` is a libm call that stops the compiler from vectorising
 /// the sigmoid layer: this function is plain arithmetic and bit operations, so a loop over it
-/// runs two to eight lanes at a time (perf, on the surrogate bench: the sigmoids are now 13 % of
-/// a forward pass with gradient).
+/// runs two to eight lanes at a time (perf, on the surrogate bench: the sigmoids are 13 % of a
+/// forward pass with gradient).
 #[inline(always)]
 fn exp_with<const FUSED: bool>(x: f64) -> f64 {
     // 1.5 · 2⁵²: adding it rounds to an integer, which then sits in the low mantissa bits.
@@ -77,7 +77,7 @@ pub fn affine(w: &[f64], b: &[f64], x: &[f64], out: &mut [f64]) {
 }
 
 /// Σ a_k b_k with eight independent partial sums: a single running sum is a chain of dependent
-/// additions that the compiler may not reorder, and was 4× slower (the surrogate bench).
+/// additions that the compiler may not reorder, and is 4× slower (the surrogate bench).
 #[inline(always)]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     let mut acc = [0.0; 8];

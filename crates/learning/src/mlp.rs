@@ -5,7 +5,7 @@
 //!
 //! Written by hand, not on a deep-learning framework: the MPC's inner loop evaluates g(u) and
 //! ∂c/∂u thousands of times per control step, and a framework's per-call overhead (≈ 16 µs for
-//! a single-sample forward pass, issue #6) is eight times the 2 µs budget. This module trains;
+//! a single-sample forward pass) is eight times the 2 µs budget. This module trains;
 //! [`crate::inference`] evaluates a trained network fast.
 
 use rand::{RngExt, SeedableRng};

@@ -54,7 +54,7 @@ impl Adam {
 
 /// Steps between two flushes of subnormal parameters and moments ([`flush_subnormals`]; also of
 /// the target networks, which decay towards flushed weights by 1 − τ per step): they
-/// take thousands of steps to decay that far, and flushing at every step made training 1.7
+/// take thousands of steps to decay that far, and flushing at every step makes training 1.7
 /// times slower at its start.
 pub const FLUSH_EVERY: u64 = 25;
 
@@ -63,9 +63,9 @@ pub const FLUSH_EVERY: u64 = 25;
 /// A weight whose input is always 0 (a valve's power in the central observation, for one) gets
 /// no gradient but the weight decay, and shrinks by a constant factor per step into the
 /// subnormal range, where every multiply-add on it takes a slow microcode path. Measured on the
-/// central variant (fourth-session code): a quarter of the critic's key and query weights were
-/// subnormal after 2,100 episodes, the matrix products had grown from 16 % to 76 % of the time,
-/// and 300 episodes took 85 s against 22 s at the start. Flushing them is what the CPU's
+/// central variant trained without flushing: a quarter of the critic's key and query weights
+/// are subnormal after 2,100 episodes, the matrix products take 76 % of the time against 16 %
+/// at the start, and 300 episodes take 85 s against 22 s. Flushing them is what the CPU's
 /// flush-to-zero mode would do, without setting it per thread.
 pub fn flush_subnormals(x: &Tensor) -> Result<Tensor> {
     let normal = x.abs()?.ge(f32::MIN_POSITIVE as f64)?;
