@@ -490,7 +490,6 @@ mod tests {
             }
             assert!(offers.iter().any(|o| (o.flow - 0.5).abs() < 1e-12), "an offer for exactly what was asked");
         }
-        let _ = Observation::default();
     }
 
     #[test]
