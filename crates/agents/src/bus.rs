@@ -14,8 +14,9 @@ use std::collections::{BinaryHeap, HashMap};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// The address of the central control unit (central MPC, a central MADRL policy).
-pub const CENTRAL: &str = "central";
+/// The address of the central control unit (central MPC, a central MADRL policy); no component
+/// of a network may take it as its id.
+pub const CENTRAL: &str = hydraulics::network::CENTRAL_UNIT_ID;
 
 /// One message.
 #[derive(Debug, Clone, PartialEq)]

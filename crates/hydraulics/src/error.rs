@@ -24,6 +24,10 @@ pub enum NetworkFileError {
     Io { path: PathBuf, error: std::io::Error },
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
+    /// A `[[nodes]]` or `[[links]]` table that cannot be read: `component` is its id, or its
+    /// place (`links[3]`) where it has none; `line` is the line of the table.
+    #[error("{path}, line {line}: component '{component}', field '{field}': {message}")]
+    Component { path: PathBuf, line: usize, component: String, field: String, message: String },
     #[error("{path}: {error}")]
     Invalid { path: PathBuf, error: ModelError },
 }

@@ -1,32 +1,35 @@
 //! The TOML network file format (documented field by field in `docs/network-format.md`).
 //!
 //! Parsing (serde) and physical validation ([`Network::new`]) are kept apart: this module maps
-//! file records onto the model and names the file in every error.
+//! file records onto the model and names the file in every error. Each `[[nodes]]` and
+//! `[[links]]` table is read on its own, so that an error in one names the component (its id,
+//! or its place `links[k]` without one), the field and the line of the table.
 
+use std::ops::Range;
 use std::path::Path;
 
 use serde::Deserialize;
+use toml::Spanned;
+use toml::de::{DeTable, DeValue, ValueDeserializer};
 
 use crate::components::{Actuator, Pipe, Pump, Valve, ValveCharacteristic};
 use crate::error::{ModelError, NetworkFileError};
 use crate::network::{LinkDef, LinkKind, Network, Node, NodeKind};
 use crate::units::{BAR_PER_METRE, pipe_inertance};
 
+/// The top level of a network file, its `nodes` and `links` taken out (read by [`records`]).
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct NetworkFile {
+struct Header {
     name: String,
     #[serde(default)]
     #[allow(dead_code)] // documentation for the reader of the file
     description: String,
-    #[serde(default)]
-    nodes: Vec<NodeRecord>,
-    #[serde(default)]
-    links: Vec<LinkRecord>,
 }
 
+/// A `[[nodes]]` table, its `type` the variant.
 #[derive(Debug, Deserialize)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 enum NodeRecord {
     Junction {
         id: String,
@@ -46,8 +49,9 @@ enum NodeRecord {
     },
 }
 
+/// A `[[links]]` table, its `type` the variant.
 #[derive(Debug, Deserialize)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 enum LinkRecord {
     Pipe(PipeRecord),
     CheckValve(PipeRecord),
@@ -218,12 +222,113 @@ impl LinkRecord {
 
 /// Parse a network from TOML text; `origin` names the source in errors.
 pub fn parse_network(text: &str, origin: &Path) -> Result<Network, NetworkFileError> {
-    let file: NetworkFile = toml::from_str(text)
-        .map_err(|e| NetworkFileError::Parse { path: origin.to_path_buf(), message: e.to_string() })?;
+    let syntax = |mut error: toml::de::Error| {
+        error.set_input(Some(text));
+        NetworkFileError::Parse { path: origin.to_path_buf(), message: error.to_string().trim_end().to_string() }
+    };
+    let mut root = DeTable::parse(text).map_err(syntax)?;
+    let source = Source { text, origin };
+    let node_tables = source.tables(root.get_mut(), "nodes")?;
+    let link_tables = source.tables(root.get_mut(), "links")?;
+    let header = Header::deserialize(toml::de::Deserializer::from(root)).map_err(syntax)?;
+    let nodes = source.records::<NodeRecord>("nodes", node_tables)?.into_iter().map(NodeRecord::into_node).collect();
     let invalid = |error| NetworkFileError::Invalid { path: origin.to_path_buf(), error };
-    let nodes = file.nodes.into_iter().map(NodeRecord::into_node).collect();
-    let links = file.links.into_iter().map(LinkRecord::into_def).collect::<Result<Vec<_>, _>>().map_err(invalid)?;
-    Network::new(file.name, nodes, links).map_err(invalid)
+    let links = source
+        .records::<LinkRecord>("links", link_tables)?
+        .into_iter()
+        .map(LinkRecord::into_def)
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(invalid)?;
+    Network::new(header.name, nodes, links).map_err(invalid)
+}
+
+/// The text of a network file and where it comes from, for errors that point into it.
+struct Source<'a> {
+    text: &'a str,
+    origin: &'a Path,
+}
+
+impl<'a> Source<'a> {
+    /// The line (from 1) at byte `offset`.
+    fn line(&self, offset: usize) -> usize {
+        self.text[..offset.min(self.text.len())].matches('\n').count() + 1
+    }
+
+    /// Take the array of tables `section` (`nodes`, `links`) out of the top-level table; empty
+    /// if absent.
+    fn tables(&self, root: &mut DeTable<'a>, section: &str) -> Result<Vec<Spanned<DeValue<'a>>>, NetworkFileError> {
+        let Some(value) = root.remove(section) else { return Ok(Vec::new()) };
+        let span = value.span();
+        match value.into_inner() {
+            DeValue::Array(items) => Ok(items.into_iter().collect()),
+            _ => Err(NetworkFileError::Parse {
+                path: self.origin.to_path_buf(),
+                message: format!(
+                    "line {}: '{section}' must be an array of tables ([[{section}]])",
+                    self.line(span.start)
+                ),
+            }),
+        }
+    }
+
+    /// Read every table of `section` as a record `R`, whose variant is the table's `type`.
+    fn records<R: Deserialize<'a>>(
+        &self,
+        section: &str,
+        tables: Vec<Spanned<DeValue<'a>>>,
+    ) -> Result<Vec<R>, NetworkFileError> {
+        tables.into_iter().enumerate().map(|(k, table)| self.record(section, k, table)).collect()
+    }
+
+    /// Read table `k` of `section`: its `type` picks the variant of `R`, its other keys the
+    /// variant's fields. An error names the component, the field and the table's line.
+    fn record<R: Deserialize<'a>>(
+        &self,
+        section: &str,
+        k: usize,
+        table: Spanned<DeValue<'a>>,
+    ) -> Result<R, NetworkFileError> {
+        let span = table.span();
+        let fail = |component: String, field: &str, message: String| NetworkFileError::Component {
+            path: self.origin.to_path_buf(),
+            line: self.line(span.start),
+            component,
+            field: field.to_string(),
+            message,
+        };
+        let DeValue::Table(mut fields) = table.into_inner() else {
+            return Err(fail(format!("{section}[{k}]"), "-", "must be a table".into()));
+        };
+        let component = match fields.get("id").map(|id| id.get_ref()) {
+            Some(DeValue::String(id)) => id.to_string(),
+            _ => format!("{section}[{k}]"),
+        };
+        let Some(kind) = fields.remove("type") else {
+            return Err(fail(component, "type", "missing field `type`".into()));
+        };
+        let kind_span = kind.span();
+        let DeValue::String(kind_name) = kind.into_inner() else {
+            return Err(fail(component, "type", "must be a string".into()));
+        };
+        // Where each field's key and value stand, to name the field an error points at.
+        let mut places: Vec<(String, Range<usize>)> = vec![("type".into(), kind_span.clone())];
+        for (key, value) in fields.iter() {
+            places.push((key.get_ref().to_string(), key.span()));
+            places.push((key.get_ref().to_string(), value.span()));
+        }
+        let mut variant = DeTable::new();
+        variant.insert(Spanned::new(kind_span, kind_name), Spanned::new(span.clone(), DeValue::Table(fields)));
+        R::deserialize(ValueDeserializer::from(Spanned::new(span.clone(), DeValue::Table(variant)))).map_err(|e| {
+            let message = e.message().trim_end().to_string();
+            let at = e.span().and_then(|s| places.iter().find(|(_, p)| p.start <= s.start && s.end <= p.end));
+            let field = match at {
+                Some((key, _)) => key.clone(),
+                // "missing field `kvs`": the field is named in the message.
+                None => message.split('`').nth(1).unwrap_or("-").to_string(),
+            };
+            fail(component.clone(), &field, message)
+        })
+    }
 }
 
 /// The text of the reference booster station (DESIGN.md §3), `data/networks/booster_station.toml`
@@ -344,6 +449,89 @@ mod tests {
         assert_names(&msg, &["consumer1", "from", "outlet"]);
         let msg = error_of(&shipped().replacen("alpha_m = ", "alpha = [-0.006, 0.03, 0.8]\nalpha_m = ", 1));
         assert_names(&msg, &["pump1", "alpha"]);
+    }
+
+    /// The text with the `[[links]]` table of `id` edited by `edit`, and that table's line.
+    fn with_link_edited(id: &str, edit: impl Fn(&str) -> String) -> (String, usize) {
+        let text = shipped();
+        let start = text.find(&format!("[[links]]\nid = \"{id}\"")).expect("the link is in the file");
+        let end = text[start + 1..].find("[[").map_or(text.len(), |e| start + 1 + e);
+        let line = text[..start].matches('\n').count() + 1;
+        (format!("{}{}{}", &text[..start], edit(&text[start..end]), &text[end..]), line)
+    }
+
+    fn component_error(text: &str) -> (usize, String, String, String) {
+        match parse_network(text, Path::new("bad.toml")) {
+            Err(NetworkFileError::Component { line, component, field, message, .. }) => {
+                (line, component, field, message)
+            }
+            other => panic!("expected an error in a component table, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_missing_or_mistyped_field_names_the_component_the_field_and_its_line() {
+        let (text, line) = with_link_edited("valve4", |t| t.replacen("kvs = 3.0", "", 1));
+        assert!(line > 200, "valve4 sits deep in the file (line {line})");
+        let (at, component, field, message) = component_error(&text);
+        assert_eq!((at, component.as_str(), field.as_str()), (line, "valve4", "kvs"), "{message}");
+        let shown = parse_network(&text, Path::new("bad.toml")).unwrap_err().to_string();
+        assert_names(&shown, &["bad.toml", &format!("line {line}"), "valve4", "kvs", "missing"]);
+
+        let (text, line) = with_link_edited("valve5", |t| t.replacen("tau = 0.2", "tau = \"fast\"", 1));
+        let (at, component, field, message) = component_error(&text);
+        assert_eq!((at, component.as_str(), field.as_str()), (line, "valve5", "tau"), "{message}");
+        assert!(message.contains("fast"), "{message}");
+
+        let (text, line) = with_link_edited("consumer4", |t| t.replacen("resistance", "resistanse", 1));
+        let (at, component, field, _) = component_error(&text);
+        assert_eq!((at, component.as_str(), field.as_str()), (line, "consumer4", "resistanse"));
+
+        let (text, line) = with_link_edited("riser5", |t| t.replacen("type = \"pipe\"", "type = \"pipe_line\"", 1));
+        let (at, component, field, message) = component_error(&text);
+        assert_eq!((at, component.as_str(), field.as_str()), (line, "riser5", "type"), "{message}");
+        assert!(message.contains("pipe_line"), "{message}");
+    }
+
+    #[test]
+    fn a_table_without_an_id_is_named_by_its_place() {
+        let (text, line) = with_link_edited("valve2", |t| t.replacen("id = \"valve2\"\n", "", 1));
+        let (at, component, field, _) = component_error(&text);
+        assert_eq!((at, component.as_str(), field.as_str()), (line, "links[9]", "id"));
+    }
+
+    #[test]
+    fn reserved_empty_and_unprintable_ids_are_refused() {
+        for (bad, shown) in [
+            ("central", "central"),
+            ("", "links[7]"),
+            (" valve1", " valve1"),
+            ("valve1 ", "valve1 "),
+            ("val\\tve1", "val\tve1"),
+            ("valve=1", "valve=1"),
+            ("a/b", "a/b"),
+        ] {
+            let text = shipped().replacen("id = \"valve1\"", &format!("id = \"{bad}\""), 1);
+            match parse_network(&text, Path::new("bad.toml")) {
+                Err(NetworkFileError::Invalid { error, .. }) => {
+                    assert_eq!((error.component.as_str(), error.field.as_str()), (shown, "id"), "{error}")
+                }
+                other => panic!("id {bad:?} accepted: {other:?}"),
+            }
+        }
+        let node = shipped().replace("\"tap1\"", "\"central\"");
+        assert_names(&error_of(&node), &["bad.toml", "central", "reserved"]);
+    }
+
+    #[test]
+    fn ids_with_commas_quotes_and_dots_are_accepted() {
+        let id = r#"valve "1", north.side"#;
+        let text = shipped().replacen("id = \"valve1\"", &format!("id = {id:?}"), 1);
+        let net = parse_network(&text, Path::new("ok.toml")).expect("a legal id");
+        let k = net.link(id).expect("the link under its id");
+        let mut settings = net.initial_settings();
+        net.apply_setting(&mut settings, &format!("{id}.opening=0.25")).unwrap();
+        assert_eq!(settings[k], 0.25);
     }
 
     #[test]

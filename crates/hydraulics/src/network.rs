@@ -224,6 +224,38 @@ impl Quantity {
     }
 }
 
+/// The address of the central control unit on the agents' message bus (`agents::CENTRAL`),
+/// which shares its address space with the components: no node or link may take it.
+pub const CENTRAL_UNIT_ID: &str = "central";
+
+/// Characters an id may not hold: `=` ends the id in `--set ID.QUANTITY=VALUE`, and `/`, `\`
+/// would make a path of an id that names a file or folder.
+const FORBIDDEN_IN_IDS: [char; 3] = ['=', '/', '\\'];
+
+/// Check the id of node or link `place` (`nodes[k]`, `links[k]`): not empty, not
+/// [`CENTRAL_UNIT_ID`], no control characters, no leading or trailing whitespace, none of
+/// [`FORBIDDEN_IN_IDS`]. Commas, quotes and dots are allowed: the CSV outputs quote them, and
+/// `--set` and the `ID.quantity` columns split at the last dot.
+pub fn check_id(id: &str, place: &str) -> Result<(), ModelError> {
+    let bad = |rule: &str| Err(ModelError::new(if id.is_empty() { place } else { id }, "id", rule));
+    if id.is_empty() {
+        return bad("must not be empty");
+    }
+    if id == CENTRAL_UNIT_ID {
+        return bad("'central' is reserved for the central control unit of the agents; choose another id");
+    }
+    if id.chars().any(char::is_control) {
+        return bad(&format!("must not hold control characters, got {id:?}"));
+    }
+    if id.trim() != id {
+        return bad(&format!("must not start or end with whitespace, got {id:?}"));
+    }
+    if let Some(c) = id.chars().find(|c| FORBIDDEN_IN_IDS.contains(c)) {
+        return bad(&format!("must not hold '{c}', got {id:?}"));
+    }
+    Ok(())
+}
+
 /// A validated hydraulic network.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Network {
@@ -235,11 +267,13 @@ pub struct Network {
 }
 
 impl Network {
-    /// Build and validate a network: ids unique (over nodes and links), link ends known, every
-    /// value physical, at least one reservoir, and every node connected to one.
+    /// Build and validate a network: ids valid ([`check_id`]) and unique (over nodes and links),
+    /// link ends known, every value physical, at least one reservoir, and every node connected
+    /// to one.
     pub fn new(name: impl Into<String>, nodes: Vec<Node>, link_defs: Vec<LinkDef>) -> Result<Self, ModelError> {
         let mut node_index = HashMap::new();
         for (i, node) in nodes.iter().enumerate() {
+            check_id(&node.id, &format!("nodes[{i}]"))?;
             if node_index.insert(node.id.clone(), i).is_some() {
                 return Err(ModelError::new(&node.id, "id", "duplicate node id"));
             }
@@ -247,7 +281,8 @@ impl Network {
         }
         let mut link_index = HashMap::new();
         let mut links = Vec::with_capacity(link_defs.len());
-        for def in link_defs {
+        for (k, def) in link_defs.into_iter().enumerate() {
+            check_id(&def.id, &format!("links[{k}]"))?;
             if node_index.contains_key(&def.id) || link_index.contains_key(&def.id) {
                 return Err(ModelError::new(&def.id, "id", "duplicate id (ids are unique over nodes and links)"));
             }
