@@ -87,6 +87,34 @@ impl Default for LocalGains {
     }
 }
 
+/// A local-loop setting that is negative, NaN or infinite: its field (e.g. `valve_flow.kp`) and
+/// value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("field '{field}': must be a finite number ≥ 0, got {value}")]
+pub struct GainError {
+    pub field: String,
+    pub value: f64,
+}
+
+impl LocalGains {
+    /// Check the gains of every loop and `pump_off_flow`: finite and ≥ 0 (a negative gain turns
+    /// the loop's feedback positive). The period is checked with the scenario's time step.
+    pub fn check(&self) -> Result<(), GainError> {
+        let loops =
+            [("valve_flow", self.valve_flow), ("pump_pressure", self.pump_pressure), ("pump_flow", self.pump_flow)];
+        let values = loops
+            .iter()
+            .flat_map(|(name, g)| [("kp", g.kp), ("ki", g.ki), ("kd", g.kd)].map(|(k, v)| (format!("{name}.{k}"), v)))
+            .chain([("pump_off_flow".to_string(), self.pump_off_flow)]);
+        for (field, value) in values {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(GainError { field, value });
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Which local loop an agent's PID is running, so that a change of mode restarts it bumplessly.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Mode {
@@ -215,6 +243,22 @@ mod tests {
         // the error reverses: without anti-windup the integral (≈ 1000) would hold u at 1
         let u = pid.update(-1.0, 0.1);
         assert!(u < 1.0 && (u - 0.9).abs() < 1e-12, "{u}");
+    }
+
+    #[test]
+    fn negative_nan_and_infinite_gains_are_refused_by_name() {
+        assert_eq!(LocalGains::default().check(), Ok(()));
+        let mut g = LocalGains::default();
+        g.pump_pressure.ki = -1.0;
+        assert_eq!(g.check(), Err(GainError { field: "pump_pressure.ki".into(), value: -1.0 }));
+        let mut g = LocalGains::default();
+        g.valve_flow.kp = f64::NAN;
+        assert_eq!(g.check().unwrap_err().field, "valve_flow.kp");
+        let mut g = LocalGains::default();
+        g.pump_flow.kd = f64::INFINITY;
+        assert_eq!(g.check().unwrap_err().field, "pump_flow.kd");
+        let g = LocalGains { pump_off_flow: -1e-3, ..LocalGains::default() };
+        assert_eq!(g.check().unwrap_err().field, "pump_off_flow");
     }
 
     #[test]

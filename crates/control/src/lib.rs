@@ -35,7 +35,7 @@ use agents::{Action, Observation, Topology, Transport};
 pub use central::CentralUnit;
 pub use registry::{
     ControlError, ControllerInfo, DEFAULT_CONTROL_PERIOD, DesignContext, ParameterInfo, TextParameterInfo, build,
-    build_with, catalogue,
+    build_with, catalogue, check_controller_parameters,
 };
 
 /// What a controller sees each control period.

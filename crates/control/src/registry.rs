@@ -73,6 +73,10 @@ pub enum ControlError {
     NotYetImplemented { name: String, available: String },
     #[error("controller '{controller}' has no parameter '{name}'; its parameters: {known}")]
     UnknownParameter { controller: String, name: String, known: String },
+    #[error("parameter '{name}' of {controller} must be a number, got '{value}'")]
+    NotANumber { controller: String, name: String, value: String },
+    #[error("parameter '{name}' of {controller} is text ({description}), got the number {value}")]
+    NotText { controller: String, name: String, value: f64, description: String },
     #[error("controller '{controller}', parameter '{name}': {rule}, got {value}")]
     BadParameter { controller: String, name: String, value: f64, rule: String },
     #[error("designing controller '{controller}': {error}")]
@@ -327,6 +331,68 @@ fn available() -> String {
     catalogue().iter().map(|c| c.name).collect::<Vec<_>>().join(", ")
 }
 
+/// The catalogue entry of controller `name`.
+fn controller_info(name: &str) -> Result<ControllerInfo, ControlError> {
+    catalogue().into_iter().find(|c| c.name == name).ok_or_else(|| {
+        if PLANNED.contains(&name) {
+            ControlError::NotYetImplemented { name: name.to_string(), available: available() }
+        } else {
+            ControlError::UnknownController { name: name.to_string(), available: available() }
+        }
+    })
+}
+
+/// Check `parameters` (numbers) and `text` (text-valued) against the catalogue entry of
+/// controller `name`: each names one of its parameters, of the right kind.
+pub fn check_controller_parameters(
+    name: &str,
+    parameters: &[(String, f64)],
+    text: &[(String, String)],
+) -> Result<(), ControlError> {
+    check_parameters(&controller_info(name)?, parameters, text)
+}
+
+fn check_parameters(
+    info: &ControllerInfo,
+    parameters: &[(String, f64)],
+    text: &[(String, String)],
+) -> Result<(), ControlError> {
+    let controller = info.name.to_string();
+    let number = |key: &str| info.parameters.iter().any(|p| p.name == key);
+    let text_parameter = |key: &str| info.text_parameters.iter().find(|p| p.name == key);
+    let unknown = |key: &str| {
+        let known: Vec<&str> =
+            info.parameters.iter().map(|p| p.name).chain(info.text_parameters.iter().map(|p| p.name)).collect();
+        ControlError::UnknownParameter {
+            controller: controller.clone(),
+            name: key.to_string(),
+            known: if known.is_empty() { "none".to_string() } else { known.join(", ") },
+        }
+    };
+    for (key, value) in parameters {
+        if let Some(p) = text_parameter(key) {
+            return Err(ControlError::NotText {
+                controller,
+                name: key.clone(),
+                value: *value,
+                description: p.description.to_string(),
+            });
+        }
+        if !number(key) {
+            return Err(unknown(key));
+        }
+    }
+    for (key, value) in text {
+        if number(key) {
+            return Err(ControlError::NotANumber { controller, name: key.clone(), value: value.clone() });
+        }
+        if text_parameter(key).is_none() {
+            return Err(unknown(key));
+        }
+    }
+    Ok(())
+}
+
 /// Make the controller `name` with `parameters` (others at their defaults), designed for `ctx`.
 pub fn build(
     name: &str,
@@ -343,38 +409,20 @@ pub fn build_with(
     text: &[(String, String)],
     ctx: &DesignContext,
 ) -> Result<Box<dyn Controller>, ControlError> {
-    let Some(info) = catalogue().into_iter().find(|c| c.name == name) else {
-        return Err(if PLANNED.contains(&name) {
-            ControlError::NotYetImplemented { name: name.to_string(), available: available() }
-        } else {
-            ControlError::UnknownController { name: name.to_string(), available: available() }
-        });
-    };
+    let info = controller_info(name)?;
+    check_parameters(&info, parameters, text)?;
     let mut values: Vec<(String, f64)> = info.parameters.iter().map(|p| (p.name.to_string(), p.default)).collect();
-    for (key, value) in parameters {
-        let Some(slot) = values.iter_mut().find(|(k, _)| k == key) else {
-            let known = info.parameters.iter().map(|p| p.name).collect::<Vec<_>>();
-            return Err(ControlError::UnknownParameter {
-                controller: name.to_string(),
-                name: key.clone(),
-                known: if known.is_empty() { "none".to_string() } else { known.join(", ") },
-            });
-        };
-        slot.1 = *value;
-    }
     let mut texts: Vec<(String, String)> =
         info.text_parameters.iter().map(|p| (p.name.to_string(), p.default.to_string())).collect();
+    for (key, value) in parameters {
+        if let Some(slot) = values.iter_mut().find(|(k, _)| k == key) {
+            slot.1 = *value;
+        }
+    }
     for (key, value) in text {
-        let Some(slot) = texts.iter_mut().find(|(k, _)| k == key) else {
-            let known = info.parameters.iter().map(|p| p.name).chain(info.text_parameters.iter().map(|p| p.name));
-            let known = known.collect::<Vec<_>>();
-            return Err(ControlError::UnknownParameter {
-                controller: name.to_string(),
-                name: key.clone(),
-                known: if known.is_empty() { "none".to_string() } else { known.join(", ") },
-            });
-        };
-        slot.1 = value.clone();
+        if let Some(slot) = texts.iter_mut().find(|(k, _)| k == key) {
+            slot.1 = value.clone();
+        }
     }
     let get = |key: &str| values.iter().find(|(k, _)| k == key).map(|(_, v)| *v);
     let get_text = |key: &str| texts.iter().find(|(k, _)| k == key).map(|(_, v)| v.clone()).unwrap_or_default();
@@ -556,6 +604,22 @@ mod tests {
             assert!(err.contains("none.json"), "{err}");
         }
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_parameter_of_the_wrong_kind_says_which_kind_it_needs() {
+        let (net, agents, max) = booster();
+        let ctx = DesignContext::new(&net, &agents, &max);
+        let text = |k: &str, v: &str| vec![(k.to_string(), v.to_string())];
+        let err = build_with("constant-pressure", &[], &text("safety_factor", "abc"), &ctx).err().expect("rejected");
+        assert_eq!(err.to_string(), "parameter 'safety_factor' of constant-pressure must be a number, got 'abc'");
+        let err = build_with("madrl-partial", &[("policy".into(), 3.0)], &[], &ctx).err().expect("rejected");
+        assert!(matches!(err, ControlError::NotText { .. }), "{err}");
+        assert!(err.to_string().contains("policy") && err.to_string().contains('3'), "{err}");
+        let err = build_with("constant-pressure", &[], &text("gain", "2"), &ctx).err().expect("rejected");
+        assert!(matches!(err, ControlError::UnknownParameter { .. }), "{err}");
+        assert!(err.to_string().contains("safety_factor"), "{err}");
+        assert!(check_controller_parameters("mpc", &[("horizon".into(), 5.0)], &text("surrogate", "")).is_ok());
     }
 
     #[test]

@@ -14,6 +14,56 @@ use crate::profile::DemandProfile;
 /// The grid on which costs are sampled, whatever a controller's period (DESIGN.md §4), s.
 pub const METRIC_PERIOD: f64 = 0.5;
 
+/// The most physics steps a run or a simulation may take: 10⁸ (about 29 days at the default
+/// 0.025 s; the 30-minute day takes 72,000).
+pub const MAX_PHYSICS_STEPS: f64 = 1e8;
+
+/// The most samples of a run's record on the [`METRIC_PERIOD`] grid: 10⁶, a duration of at most
+/// 500,000 s (about 5.8 days). The record holds nine numbers per agent and sample (about 0.5 kB
+/// a sample for the booster station's seven agents), all in memory.
+pub const MAX_SAMPLES: f64 = 1e6;
+
+/// A number as a message shows it: in exponent form when very large or very small (`1e300`,
+/// `1e-12`), as written otherwise.
+fn shown(x: f64) -> String {
+    if x != 0.0 && x.is_finite() && !(1e-4..1e9).contains(&x.abs()) { format!("{x:e}") } else { format!("{x}") }
+}
+
+/// The number of physics steps of `dt` (s) in `duration` (s, ≥ 0): `dt` must be a positive
+/// time that divides `duration` into whole steps, at most [`MAX_PHYSICS_STEPS`] of them. The
+/// error names the field at fault (`duration` or `dt`) and says why.
+pub fn physics_steps(duration: f64, dt: f64) -> Result<u64, (&'static str, String)> {
+    if !(duration.is_finite() && duration >= 0.0) {
+        return Err(("duration", format!("must be a time ≥ 0 (s), got {}", shown(duration))));
+    }
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(("dt", format!("must be a positive number of seconds, got {}", shown(dt))));
+    }
+    let steps = duration / dt;
+    if steps > MAX_PHYSICS_STEPS {
+        return Err((
+            "dt",
+            format!(
+                "{} s makes {steps:.3e} physics steps of the {} s; at most {MAX_PHYSICS_STEPS:.0e} (dt ≥ {:.3e} s)",
+                shown(dt),
+                shown(duration),
+                duration / MAX_PHYSICS_STEPS
+            ),
+        ));
+    }
+    if !is_multiple(duration, dt) {
+        return Err((
+            "duration",
+            format!(
+                "must be a whole number of physics steps of dt = {} s, got {} s ({steps:.4} steps)",
+                shown(dt),
+                shown(duration)
+            ),
+        ));
+    }
+    Ok(steps.round() as u64)
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ScenarioFile {
@@ -219,11 +269,22 @@ impl Scenario {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                fail(field, format!("must be a positive number of seconds, got {v}"))
+                fail(field, format!("must be a positive number of seconds, got {}", shown(v)))
             }
         };
         positive("duration", self.duration)?;
         positive("dt", self.dt)?;
+        let longest = MAX_SAMPLES * METRIC_PERIOD;
+        if self.duration > longest {
+            return fail(
+                "duration",
+                format!(
+                    "at most {longest} s (a record of {MAX_SAMPLES:.0e} samples of {METRIC_PERIOD} s), got {}",
+                    shown(self.duration)
+                ),
+            );
+        }
+        physics_steps(self.duration, self.dt).map_err(|(field, message)| (field.to_string(), message))?;
         positive("control_period", self.control_period)?;
         positive("local.period", self.local.period)?;
         for (field, period) in [("control_period", self.control_period), ("local.period", self.local.period)] {
@@ -241,6 +302,9 @@ impl Scenario {
                 format!("unknown controller '{}'; available: {}", self.controller, known.join(", ")),
             );
         }
+        control::check_controller_parameters(&self.controller, &self.parameters, &self.text_parameters)
+            .or_else(|e| fail("controller.parameters", e.to_string()))?;
+        self.local.check().or_else(|e| fail(&format!("local.{}", e.field), e.to_string()))?;
         for column in &self.profile.valves {
             let is_valve = self
                 .network
@@ -415,6 +479,35 @@ mod tests {
         assert!(field == "-" && msg.contains("sead"), "{msg}");
         let (field, _) = field_of("net", |t| t.replace("booster_station.toml", "nowhere.toml"));
         assert_eq!(field, "network");
+    }
+
+    #[test]
+    fn rejects_durations_and_steps_a_run_cannot_take() {
+        let (field, msg) = field_of("huge", |t| t.replace("duration = 1800.0", "duration = 1e300"));
+        assert_eq!(field, "duration");
+        assert!(msg.contains("1e300") && msg.contains("at most 500000"), "{msg}");
+        let (field, msg) = field_of("tiny", |t| t.replace("dt = 0.025", "dt = 1e-12"));
+        assert_eq!(field, "dt");
+        assert!(msg.contains("1e-12") && msg.contains("1e8"), "{msg}");
+        let (field, msg) = field_of("uneven", |t| t.replace("duration = 1800.0", "duration = 1800.01"));
+        assert_eq!(field, "duration");
+        assert!(msg.contains("whole number of physics steps"), "{msg}");
+        assert_eq!(physics_steps(1800.0, 0.025), Ok(72_000));
+        assert_eq!(physics_steps(0.0, 0.5), Ok(0));
+        assert_eq!(physics_steps(10.0, 0.3).unwrap_err().0, "duration");
+        assert_eq!(physics_steps(0.1, 0.5).unwrap_err().0, "duration");
+        assert_eq!(physics_steps(10.0, 1e-12).unwrap_err().0, "dt");
+    }
+
+    #[test]
+    fn rejects_negative_gains_and_parameters_of_the_wrong_kind() {
+        let local = "\n[local]\nvalve_flow = { kp = -0.1, ki = 2.0 }\n";
+        let (field, msg) = field_of("gain", |t| t + local);
+        assert_eq!(field, "local.valve_flow.kp");
+        assert!(msg.contains("-0.1"), "{msg}");
+        let (field, msg) = field_of("param", |t| t.replace("safety_factor = 1.0", "safety_factor = \"big\""));
+        assert_eq!(field, "controller.parameters");
+        assert!(msg.contains("parameter 'safety_factor' of constant-pressure must be a number, got 'big'"), "{msg}");
     }
 
     #[test]

@@ -39,6 +39,10 @@ pub enum SweepError {
     Io { path: PathBuf, error: std::io::Error },
     #[error("--t-fail {0} min is not a time within the scenario")]
     BadTime(f64),
+    #[error("--t-fail {0} min is given twice; each failure time is one run (folder t_fail_{0}min)")]
+    RepeatedTime(f64),
+    #[error("--rounds {0} is given twice; each number of rounds is one run (folder dmpc_rounds_{0})")]
+    RepeatedRounds(usize),
     #[error("run '{label}': {error}")]
     Case { label: String, error: RunError },
     #[error("{0}")]
@@ -60,6 +64,9 @@ pub struct RoundsRow {
 /// (in parallel), and write `out/dmpc_rounds_<k>/`, `out/mpc/`, `out/optimal/` and
 /// `out/sweep.csv`.
 pub fn dmpc_rounds_sweep(scenario: &Scenario, rounds: &[usize], out: &Path) -> Result<Vec<RoundsRow>, SweepError> {
+    if let Some(k) = first_repeated(rounds) {
+        return Err(SweepError::RepeatedRounds(*k));
+    }
     let mut cases: Vec<(String, Scenario)> = vec![
         ("mpc".into(), scenario.clone().with_controller("mpc", &[])?),
         ("optimal".into(), scenario.clone().with_controller("optimal", &[])?),
@@ -122,6 +129,23 @@ pub fn disrupted(scenario: &Scenario, t_fail_min: Option<f64>) -> Scenario {
     s
 }
 
+/// The first value of `values` that comes again later.
+fn first_repeated<T: PartialEq>(values: &[T]) -> Option<&T> {
+    values.iter().enumerate().find(|(k, v)| values[k + 1..].contains(v)).map(|(_, v)| v)
+}
+
+/// Check the failure times of a disruption sweep (minutes): each a time within the scenario,
+/// none twice.
+pub fn check_failure_times(scenario: &Scenario, t_fail_min: &[f64]) -> Result<(), SweepError> {
+    if let Some(&bad) = t_fail_min.iter().find(|&&t| !(t.is_finite() && t >= 0.0 && t * 60.0 < scenario.duration)) {
+        return Err(SweepError::BadTime(bad));
+    }
+    match first_repeated(t_fail_min) {
+        Some(&t) => Err(SweepError::RepeatedTime(t)),
+        None => Ok(()),
+    }
+}
+
 /// Run the disruption sweep and write `out/undisrupted/`, `out/t_fail_<T>min/` and
 /// `out/sweep.csv`.
 pub fn disruption_sweep(
@@ -130,9 +154,7 @@ pub fn disruption_sweep(
     wrap: &Wrap,
     out: &Path,
 ) -> Result<Vec<SweepRow>, SweepError> {
-    if let Some(&bad) = t_fail_min.iter().find(|&&t| !(t.is_finite() && t >= 0.0 && t * 60.0 < scenario.duration)) {
-        return Err(SweepError::BadTime(bad));
-    }
+    check_failure_times(scenario, t_fail_min)?;
     let cases: Vec<Option<f64>> = std::iter::once(None).chain(t_fail_min.iter().map(|&t| Some(t))).collect();
     let results: Vec<RunResult> = cases
         .par_iter()
@@ -170,4 +192,26 @@ pub fn disruption_sweep(
     let path = out.join("sweep.csv");
     std::fs::write(&path, csv).map_err(|error| SweepError::Io { path, error })?;
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const STARTUP: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/startup30s.toml");
+
+    #[test]
+    fn a_failure_time_or_a_number_of_rounds_given_twice_is_refused_before_any_run() {
+        let scenario = Scenario::load(STARTUP).unwrap();
+        let out = std::env::temp_dir().join(format!("fluidmas-sweep-twice-{}", std::process::id()));
+        let wrap = |c: Box<dyn control::Controller>, _: &agents::Agents| Ok(c);
+        let err = disruption_sweep(&scenario, &[0.1, 0.2, 0.1], &wrap, &out).unwrap_err();
+        assert!(matches!(err, SweepError::RepeatedTime(t) if t == 0.1), "{err}");
+        assert!(err.to_string().contains("0.1 min is given twice"), "{err}");
+        assert!(check_failure_times(&scenario, &[0.1, 0.2]).is_ok());
+        assert!(matches!(check_failure_times(&scenario, &[0.6]), Err(SweepError::BadTime(_))), "beyond 30 s");
+        let err = dmpc_rounds_sweep(&scenario, &[0, 2, 2], &out).unwrap_err();
+        assert!(matches!(err, SweepError::RepeatedRounds(2)), "{err}");
+        assert!(!out.exists(), "nothing was written");
+    }
 }
