@@ -2,11 +2,12 @@
 //! calls the library crates and writes their results.
 
 mod output;
+mod staging;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use hydraulics::{DEFAULT_DT, HydraulicState, Network, Report, Simulator, Solver, load_network};
 
@@ -35,10 +36,10 @@ enum Command {
     Simulate {
         /// Network file (TOML).
         network: PathBuf,
-        /// Simulated time (s).
+        /// Simulated time (s), a whole number of physics steps.
         #[arg(long)]
         duration: f64,
-        /// Physics step (s).
+        /// Physics step (s); must divide the duration.
         #[arg(long, default_value_t = DEFAULT_DT)]
         dt: f64,
         /// A command ID.QUANTITY=VALUE applied at t = 0 (repeatable).
@@ -47,7 +48,8 @@ enum Command {
         /// Time between output rows (s); rounded to whole physics steps.
         #[arg(long, default_value_t = 0.5)]
         interval: f64,
-        /// CSV file for the time series; standard output if absent.
+        /// CSV file for the time series (it appears when the run is complete); standard output
+        /// if absent.
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -58,9 +60,12 @@ enum Command {
         scenario: PathBuf,
         #[command(flatten)]
         controller: ControllerArgs,
-        /// Output folder.
+        /// Output folder; it appears when all its files are written.
         #[arg(long)]
         out: PathBuf,
+        /// Replace a non-empty output folder (everything in it is removed).
+        #[arg(long)]
+        force: bool,
     },
     /// Parameter sweeps, in parallel across cores.
     Sweep {
@@ -71,9 +76,13 @@ enum Command {
     /// DIR/report.html (self-contained), DIR/results.json, DIR/figures/ and a folder per run in
     /// DIR/runs/.
     Reproduce {
-        /// Output folder.
+        /// Output folder; it appears when the whole study is written.
         #[arg(long, default_value = "out/report")]
         out: PathBuf,
+        /// Replace a non-empty output folder (everything in it is removed).
+        #[arg(long)]
+        force: bool,
+
         /// Shorter sweeps on the first 2 minutes of the day profile (for CI).
         #[arg(long)]
         quick: bool,
@@ -122,24 +131,30 @@ enum Sweep {
         scenario: PathBuf,
         #[command(flatten)]
         controller: ControllerArgs,
-        /// Failure times (minutes), comma separated.
+        /// Failure times (minutes), comma separated, each once.
         #[arg(long = "t-fail", value_delimiter = ',', default_value = "1,2,3,5,7.5,10,12.5,15,20,25")]
         t_fail: Vec<f64>,
-        /// Output folder.
+        /// Output folder; it appears when all its runs are written.
         #[arg(long)]
         out: PathBuf,
+        /// Replace a non-empty output folder (everything in it is removed).
+        #[arg(long)]
+        force: bool,
     },
     /// DMPC's communication rounds (paper Fig. 9): one DMPC run per number of rounds beside
     /// central MPC and the optimal benchmark; writes DIR/sweep.csv and a result folder per run.
     DmpcRounds {
         /// Scenario file (TOML).
         scenario: PathBuf,
-        /// Rounds: a range A..B (inclusive) or a comma-separated list.
+        /// Rounds: a range A..B (inclusive) or a comma-separated list, each once.
         #[arg(long, default_value = "0..9")]
         rounds: String,
-        /// Output folder.
+        /// Output folder; it appears when all its runs are written.
         #[arg(long)]
         out: PathBuf,
+        /// Replace a non-empty output folder (everything in it is removed).
+        #[arg(long)]
+        force: bool,
     },
 }
 
@@ -160,6 +175,9 @@ fn parse_rounds(spec: &str) -> Result<Vec<usize>> {
     };
     if rounds.is_empty() {
         bail!("--rounds {spec}: no rounds given");
+    }
+    if let Some(k) = rounds.iter().enumerate().find(|(i, k)| rounds[i + 1..].contains(k)).map(|(_, k)| k) {
+        bail!("--rounds {spec}: {k} is given twice; each number of rounds is one run");
     }
     Ok(rounds)
 }
@@ -221,10 +239,14 @@ enum Train {
         /// Network file (TOML).
         #[arg(long, default_value = "data/networks/booster_station.toml")]
         network: PathBuf,
-        /// Output folder.
+        /// Output folder; a new training appears there when complete, and one interrupted is left
+        /// in OUT.partial-PID (rename it to OUT and pass --resume to continue it).
         #[arg(long, default_value = "out/train-madrl")]
         out: PathBuf,
-        /// Continue from DIR/checkpoint.safetensors (its hyperparameters).
+        /// Replace a non-empty output folder (everything in it is removed).
+        #[arg(long, conflicts_with = "resume")]
+        force: bool,
+        /// Continue from DIR/checkpoint.safetensors (its hyperparameters), in place.
         #[arg(long, conflicts_with = "param")]
         resume: bool,
         /// A hyperparameter KEY=VALUE: levels (action levels M) or a MAAC setting such as
@@ -278,10 +300,13 @@ fn run(cli: Cli) -> Result<()> {
         Command::Simulate { network, duration, dt, set, interval, out } => {
             simulate(&network, duration, dt, &set, interval, out.as_ref())
         }
-        Command::Run { scenario, controller, out } => run_scenario(&scenario, &controller, &out),
-        Command::Sweep { sweep: Sweep::Disruption { scenario, controller, t_fail, out } } => {
+        Command::Run { scenario, controller, out, force } => run_scenario(&scenario, &controller, &out, force),
+        Command::Sweep { sweep: Sweep::Disruption { scenario, controller, t_fail, out, force } } => {
             let scenario = load_scenario(&scenario, &controller)?;
-            let rows = experiments::sweep::disruption_sweep(&scenario, &t_fail, &wrapper(controller.central), &out)?;
+            experiments::sweep::check_failure_times(&scenario, &t_fail)?;
+            let rows = staging::staged(&out, force, |dir| {
+                Ok(experiments::sweep::disruption_sweep(&scenario, &t_fail, &wrapper(controller.central), dir)?)
+            })?;
             println!("t_fail_min  total_cost  relative_cost");
             for r in rows {
                 println!("{:>10}  {:>10.3}  {:>13.4}", r.t_fail_min, r.total_cost, r.relative_cost);
@@ -289,12 +314,14 @@ fn run(cli: Cli) -> Result<()> {
             eprintln!("→ {}", out.join("sweep.csv").display());
             Ok(())
         }
-        Command::Reproduce { out, quick, retrain, data } => reproduce(data, out, quick, retrain),
+        Command::Reproduce { out, force, quick, retrain, data } => reproduce(data, out, force, quick, retrain),
         Command::Surrogate { action } => surrogate(action),
-        Command::Sweep { sweep: Sweep::DmpcRounds { scenario, rounds, out } } => {
+        Command::Sweep { sweep: Sweep::DmpcRounds { scenario, rounds, out, force } } => {
             let scenario = experiments::Scenario::load(&scenario)?;
             let rounds = parse_rounds(&rounds)?;
-            let rows = experiments::sweep::dmpc_rounds_sweep(&scenario, &rounds, &out)?;
+            let rows = staging::staged(&out, force, |dir| {
+                Ok(experiments::sweep::dmpc_rounds_sweep(&scenario, &rounds, dir)?)
+            })?;
             println!("rounds  total_cost  relative_to_mpc  relative_to_optimal");
             for r in rows {
                 println!(
@@ -310,8 +337,9 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Profile { kind, seed, episodes, out } => profile(kind, seed, episodes, out.as_ref()),
-        Command::Train { train: Train::Madrl { observation, episodes, seed, network, out, resume, param } } => {
-            train_madrl(&observation, episodes, seed, &network, out, resume, &param)
+        Command::Train { train: Train::Madrl { observation, episodes, seed, network, out, force, resume, param } } => {
+            let options = TrainArgs { observation, episodes, seed, network, out, force, resume, param };
+            train_madrl(&options)
         }
     }
 }
@@ -345,9 +373,8 @@ fn simulate(
     interval: f64,
     out: Option<&PathBuf>,
 ) -> Result<()> {
-    if !(duration.is_finite() && duration >= 0.0) {
-        bail!("--duration must be a non-negative number of seconds, got {duration}");
-    }
+    let steps = experiments::scenario::physics_steps(duration, dt)
+        .map_err(|(field, message)| anyhow!("--{field}: {message}"))?;
     if !(interval.is_finite() && interval > 0.0) {
         bail!("--interval must be a positive number of seconds, got {interval}");
     }
@@ -356,16 +383,26 @@ fn simulate(
     for spec in set {
         sim.apply_setting(spec).with_context(|| format!("--set {spec}"))?;
     }
-    let steps = (duration / dt).round() as u64;
+    match out {
+        Some(path) => staging::staged_file(path, |partial| write_simulation(&mut sim, steps, interval, Some(partial))),
+        None => write_simulation(&mut sim, steps, interval, None),
+    }
+}
+
+/// Step `sim` `steps` times and write its time series (a row every `interval` s, rounded to
+/// whole steps) to `out`, or to standard output.
+fn write_simulation(sim: &mut Simulator, steps: u64, interval: f64, out: Option<&Path>) -> Result<()> {
+    let dt = sim.dt();
     let every = ((interval / dt).round() as u64).max(1);
-    let mut writer = output::TimeSeries::create(out, sim.network())?;
-    writer.row(&sim)?;
+    let out = out.map(Path::to_path_buf);
+    let mut writer = output::TimeSeries::create(out.as_ref(), sim.network())?;
+    writer.row(sim)?;
     let mut progress = output::RunProgress::new();
     let started = Instant::now();
     for step in 1..=steps {
         sim.step().with_context(|| format!("at t = {:.3} s", sim.time()))?;
         if step % every == 0 || step == steps {
-            writer.row(&sim)?;
+            writer.row(sim)?;
         }
         if step % 4096 == 0 {
             progress.update(step as f64 / steps as f64);
@@ -388,19 +425,27 @@ fn simulate(
 /// A scenario with the controller and parameters of the command line.
 fn load_scenario(path: &Path, args: &ControllerArgs) -> Result<experiments::Scenario> {
     let mut scenario = experiments::Scenario::load(path)?;
-    let controller = args.controller.as_deref();
+    let name = args.controller.clone().unwrap_or_else(|| scenario.controller.clone());
+    let text_parameters: Vec<&str> = control::catalogue()
+        .into_iter()
+        .find(|c| c.name == name)
+        .map(|c| c.text_parameters.iter().map(|p| p.name).collect())
+        .unwrap_or_default();
     let (mut parsed, mut text) = (Vec::new(), Vec::new());
     for p in &args.param {
         let (key, value) = p.split_once('=').with_context(|| format!("--param {p}: expected KEY=VALUE"))?;
-        // A value that reads as a number is one; anything else is a text parameter (a path).
-        match value.trim().parse::<f64>() {
-            Ok(v) => parsed.push((key.trim().to_string(), v)),
-            Err(_) => text.push((key.trim().to_string(), value.trim().to_string())),
+        let (key, value) = (key.trim().to_string(), value.trim().to_string());
+        // A text parameter of the controller (a path) takes the value as written; any other is
+        // a number if it reads as one (the controller refuses text for a numeric parameter).
+        match value.parse::<f64>() {
+            Ok(v) if !text_parameters.contains(&key.as_str()) => parsed.push((key, v)),
+            _ => text.push((key, value)),
         }
     }
-    if controller.is_some() || !parsed.is_empty() || !text.is_empty() {
-        let name = controller.unwrap_or(&scenario.controller).to_string();
+    if args.controller.is_some() || !parsed.is_empty() || !text.is_empty() {
         scenario = scenario.with_controller(&name, &parsed)?.with_text_parameters(&text);
+        control::check_controller_parameters(&name, &scenario.parameters, &scenario.text_parameters)
+            .context("--param")?;
     }
     Ok(scenario)
 }
@@ -412,12 +457,16 @@ fn wrapper(central: bool) -> impl Fn(Box<dyn control::Controller>, &agents::Agen
     move |c, agents| if central { experiments::runner::behind_central_unit(c, agents) } else { Ok(c) }
 }
 
-fn run_scenario(path: &Path, controller: &ControllerArgs, out: &Path) -> Result<()> {
+fn run_scenario(path: &Path, controller: &ControllerArgs, out: &Path, force: bool) -> Result<()> {
     let scenario = load_scenario(path, controller)?;
-    let mut bar = output::RunProgress::new();
-    let result = experiments::run_with(&scenario, &wrapper(controller.central), &mut |f| bar.update(f))?;
-    bar.finish();
-    experiments::write_outputs(&result, out)?;
+    let result = staging::staged(out, force, |dir| {
+        let mut bar = output::RunProgress::new();
+        let result = experiments::run_with(&scenario, &wrapper(controller.central), &mut |f| bar.update(f));
+        bar.finish();
+        let result = result?;
+        experiments::write_outputs(&result, dir)?;
+        Ok(result)
+    })?;
     let s = &result.summary;
     eprintln!(
         "{} / {}: total cost {:.3}, energy {:.5} kWh, flow deviation {:.4} ± {:.4} m³/h ({:.2} s) → {}",
@@ -433,13 +482,17 @@ fn run_scenario(path: &Path, controller: &ControllerArgs, out: &Path) -> Result<
     Ok(())
 }
 
-fn reproduce(data: PathBuf, out: PathBuf, quick: bool, retrain: bool) -> Result<()> {
+fn reproduce(data: PathBuf, out: PathBuf, force: bool, quick: bool, retrain: bool) -> Result<()> {
     use experiments::reproduce::{Options, Reproduction};
     let started = Instant::now();
-    let study = Reproduction::new(Options { data, out: out.clone(), quick, retrain })?;
-    let bar = output::StudyProgress::new(study.simulated_s(), study.plan.runs.len());
-    let results = study.run(&|p| bar.update(p), &|note| bar.note(&format!("--retrain: {note} …")))?;
-    bar.finish();
+    let mut study = Reproduction::new(Options { data, out: out.clone(), quick, retrain })?;
+    let results = staging::staged(&out, force, |dir| {
+        study.options.out = dir.to_path_buf();
+        let bar = output::StudyProgress::new(study.simulated_s(), study.plan.runs.len());
+        let results = study.run(&|p| bar.update(p), &|note| bar.note(&format!("--retrain: {note} …")));
+        bar.finish();
+        Ok(results?)
+    })?;
     let count = |v: Option<bool>| results.claims.iter().filter(|c| c.holds == v).count();
     let ran = results.runs.iter().filter(|r| r.available).count();
     eprintln!(
@@ -527,39 +580,56 @@ fn profile(kind: ProfileKind, seed: u64, episodes: usize, out: Option<&PathBuf>)
     Ok(())
 }
 
-fn train_madrl(
-    observation: &str,
+/// The arguments of `fluidmas train madrl`.
+struct TrainArgs {
+    observation: String,
     episodes: u64,
     seed: u64,
-    network: &PathBuf,
+    network: PathBuf,
     out: PathBuf,
+    force: bool,
     resume: bool,
-    params: &[String],
-) -> Result<()> {
+    param: Vec<String>,
+}
+
+/// Train MADRL: a new training into a staged `--out`, or `--resume` in place.
+fn train_madrl(args: &TrainArgs) -> Result<()> {
     use learning::env::{EnvConfig, ObservationSet};
-    let observation = ObservationSet::parse(observation).context("--observation must be central or partial")?;
-    let net = load(network)?;
-    let options = experiments::madrl::TrainOptions {
+    let observation = ObservationSet::parse(&args.observation).context("--observation must be central or partial")?;
+    let net = load(&args.network)?;
+    let options = |out: &Path| experiments::madrl::TrainOptions {
         observation,
-        episodes,
-        seed,
-        out,
-        resume,
+        episodes: args.episodes,
+        seed: args.seed,
+        out: out.to_path_buf(),
+        resume: args.resume,
         checkpoint_every: 25,
         env: EnvConfig::default(),
-        maac: experiments::madrl::default_maac(seed),
-        params: params.to_vec(),
+        maac: experiments::madrl::default_maac(args.seed),
+        params: args.param.clone(),
     };
-    let bar = indicatif::ProgressBar::new(episodes);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} episodes, {elapsed} (eta {eta}) {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    let s = experiments::madrl::train(&net, &options, &mut |p, _| {
-        bar.set_position(p.episode);
-        bar.set_message(format!("reward {:.3}", p.reward));
-    })?;
-    bar.finish();
+    let train = |out: &Path| -> Result<experiments::madrl::TrainSummary> {
+        let options = options(out);
+        let bar = indicatif::ProgressBar::new(args.episodes);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} episodes, {elapsed} (eta {eta}) {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        let summary = experiments::madrl::train(&net, &options, &mut |p, _| {
+            bar.set_position(p.episode);
+            bar.set_message(format!("reward {:.3}", p.reward));
+        });
+        bar.finish();
+        Ok(summary?)
+    };
+    let s = if args.resume {
+        train(&args.out)?
+    } else {
+        // The hyperparameters are checked before anything is written.
+        let (mut env, mut maac) = (EnvConfig::default(), experiments::madrl::default_maac(args.seed));
+        experiments::madrl::apply_params(&mut env, &mut maac, &args.param)?;
+        staging::staged(&args.out, args.force, |dir| train(dir))?
+    };
     eprintln!(
         "trained {} MADRL: {} episodes, {} updates, {:.0} s wall, final episode reward {:.4} → {}",
         s.observation,
@@ -567,7 +637,7 @@ fn train_madrl(
         s.updates,
         s.wall_s,
         s.final_reward,
-        options.out.join("policy.safetensors").display()
+        args.out.join("policy.safetensors").display()
     );
     Ok(())
 }
