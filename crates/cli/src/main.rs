@@ -82,7 +82,6 @@ enum Command {
         /// Replace a non-empty output folder (everything in it is removed).
         #[arg(long)]
         force: bool,
-
         /// Shorter sweeps on the first 2 minutes of the day profile (for CI).
         #[arg(long)]
         quick: bool,
@@ -175,9 +174,6 @@ fn parse_rounds(spec: &str) -> Result<Vec<usize>> {
     };
     if rounds.is_empty() {
         bail!("--rounds {spec}: no rounds given");
-    }
-    if let Some(k) = rounds.iter().enumerate().find(|(i, k)| rounds[i + 1..].contains(k)).map(|(_, k)| k) {
-        bail!("--rounds {spec}: {k} is given twice; each number of rounds is one run");
     }
     Ok(rounds)
 }
