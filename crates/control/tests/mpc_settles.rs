@@ -150,7 +150,7 @@ fn topology_of_mpc_is_central() {
 #[ignore = "diagnostics"]
 fn dmpc_solver_work() {
     let (net, agents) = agents::booster_station();
-    let s = learning::Surrogate::shipped(&net.name).unwrap().unwrap().expect("shipped surrogate");
+    let s = learning::Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
     let solver = if std::env::var("SLSQP").is_ok() { NlpSolver::Slsqp } else { NlpSolver::Panoc };
     let mut d = control::dmpc::Dmpc::new(&net, &agents, s, MpcParams { solver, ..MpcParams::default() }, 4);
     let started = std::time::Instant::now();
