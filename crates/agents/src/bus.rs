@@ -58,7 +58,8 @@ pub enum BusError {
     NotAllowed { from: String, to: String, topology: &'static str },
 }
 
-/// How agents exchange messages: the in-process [`Bus`], later a network transport.
+/// How agents exchange messages: the in-process [`Bus`] implements it, and so may a network
+/// transport.
 pub trait Transport {
     /// Send a message now. It may be lost or delayed by a disruption; breaking the topology is
     /// an error.

@@ -481,11 +481,10 @@ fn run_scenario(path: &Path, controller: &ControllerArgs, out: &Path, force: boo
 fn reproduce(data: PathBuf, out: PathBuf, force: bool, quick: bool, retrain: bool) -> Result<()> {
     use experiments::reproduce::{Options, Reproduction};
     let started = Instant::now();
-    let mut study = Reproduction::new(Options { data, out: out.clone(), quick, retrain })?;
+    let study = Reproduction::new(Options { data, out: out.clone(), quick, retrain })?;
     let results = staging::staged(&out, force, |dir| {
-        study.options.out = dir.to_path_buf();
         let bar = output::StudyProgress::new(study.simulated_s(), study.plan.runs.len());
-        let results = study.run(&|p| bar.update(p), &|note| bar.note(&format!("--retrain: {note} …")));
+        let results = study.run_into(dir, &|p| bar.update(p), &|note| bar.note(&format!("--retrain: {note} …")));
         bar.finish();
         Ok(results?)
     })?;

@@ -8,10 +8,9 @@
 //! is) it seeks that optimum among the settings the actuators can reach by the next sample of the
 //! cost — each actuator's first-order lag and rate limit bound what one period can do — and
 //! commands what gets them there (a lag is led by its command). A jump to the steady optimum from
-//! far away is otherwise paid for in every sample the actuators take to follow: from the file's
-//! settings (pumps at full speed, valves shut) such a jump opens the valves at once while the
-//! pumps still run fast, and the day's first two seconds cost 2.1, more than the whole day's gap
-//! to MPC.
+//! far away would be paid for in every sample the actuators take to follow: from the file's
+//! settings (pumps at full speed, valves shut) it opens the valves at once while the pumps still
+//! run fast ([`Optimal::new`], the steady benchmark, does this).
 //!
 //! For a pattern, the cost is a sum of squares, Σ r_i² with r = √λ_valve (Q_i − Q_demand,i) for
 //! valves and √λ_pump (P − P_min)/P_max for running pumps, over a box of settings (n ∈ [n_min,
@@ -26,8 +25,8 @@
 //! gradient at all) is one more start of the exact search; the result is still the exact model's.
 //!
 //! Each pattern is searched on its own copy of the model, warm-started from its own last
-//! solution (not from whatever the pattern before it left), so the patterns are independent:
-//! they could run in parallel, but on two vCPUs that gains nothing (measured, docs/mpc.md).
+//! solution (not from whatever the pattern before it left), so the patterns are independent of
+//! the order they are searched in; they are searched one after another.
 //!
 //! With M action levels (`levels = M`, the MADRL agents' discrete action set, paper Eq. 8) the
 //! benchmark is the best command on that grid instead: the commands that reach each pattern's
@@ -820,7 +819,7 @@ mod tests {
 
     #[test]
     fn a_lift_holds_the_pump_upstream() {
-        // Case 61 of the settle test's `SEED=99` set, demands to 3 decimals: lifting valve 5's
+        // Case 61 of the settle test's second set (seed 99), demands to 3 decimals: lifting valve 5's
         // water with pump 2, the fit with pump 2 held let pump 1 slow down, which left valve 5
         // dry again (0.00744). DMPC's settled commands cost 0.00439; the optimum is 0.00422.
         let dmpc = [0.422, 0.442, 0.874, 0.104, 0.427, 0.416, 0.255];

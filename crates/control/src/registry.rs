@@ -92,7 +92,8 @@ const SAFETY_FACTOR: ParameterInfo =
         name: "safety_factor", default: 1.0, description: "S in Q_design = S · Q_max, 1.0 … 1.5 typical"
     };
 
-/// Names taken by controllers of later issues.
+/// Names kept for controllers that are planned but not built: `build` answers
+/// `ControlError::NotYetImplemented` for them (none at present).
 const PLANNED: [&str; 0] = [];
 
 /// The parameters of central MPC (DMPC shares them), with these defaults.

@@ -72,7 +72,7 @@ pub struct Retrain {
 
 impl Retrain {
     /// The recipes of the shipped models (docs/mpc.md, docs/madrl.md): about 2 minutes for the
-    /// surrogate and 8–9 for each policy (the two side by side on 2 cores).
+    /// surrogate and 8–9 for each policy, trained one after the other.
     pub fn shipped() -> Self {
         Retrain {
             surrogate_samples: 150_000,
@@ -175,13 +175,15 @@ fn availability(controller: &str, scenario: &Scenario) -> Result<Result<(), Stri
 }
 
 /// Run every run of `plan` in parallel, the longest first (by [`expected_work`]), each writing
-/// its folder below `out`; `progress` is told of each step.
+/// its folder below `out`; `progress` is told of each step. `out` is renamed to `placed` once the
+/// study is complete (it is `out` itself where it is written in place): model paths below `out`
+/// go into the summaries as they will read then.
 pub fn run_plan(
     plan: &Plan,
     scenarios: &Scenarios,
     study: &Study,
     models: &Models,
-    out: &Path,
+    (out, placed): (&Path, &Path),
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Vec<Outcome>, ReproduceError> {
     let done = AtomicUsize::new(0);
@@ -202,8 +204,13 @@ pub fn run_plan(
             progress(Progress { simulated_s: (f - last) * scenario.duration, runs_done: 0, runs: total });
             last = f;
         };
-        let result = run_with(&scenario, &wrap, &mut tick)
+        let mut result = run_with(&scenario, &wrap, &mut tick)
             .map_err(|error| ReproduceError::Run { folder: folder.clone(), error })?;
+        for value in result.summary.text_parameters.values_mut() {
+            if let Ok(below) = Path::new(value.as_str()).strip_prefix(out) {
+                *value = placed.join(below).display().to_string();
+            }
+        }
         write_outputs(&result, &out.join(folder))?;
         progress(finished());
         let trace = (spec.profile == Profile::Startup).then(|| Box::new((result.agents, result.record)));
@@ -345,15 +352,27 @@ impl Reproduction {
         progress: &(dyn Fn(Progress) + Sync),
         note: &(dyn Fn(&str) + Sync),
     ) -> Result<Results, ReproduceError> {
-        let out = &self.options.out;
-        std::fs::create_dir_all(out).map_err(|error| ReproduceError::Io { path: out.clone(), error })?;
+        self.run_into(&self.options.out, progress, note)
+    }
+
+    /// [`Reproduction::run`], written into `out` (a staging folder that is renamed to
+    /// `options.out` when it is complete): the command and the model paths the outputs record
+    /// name `options.out`.
+    pub fn run_into(
+        &self,
+        out: &Path,
+        progress: &(dyn Fn(Progress) + Sync),
+        note: &(dyn Fn(&str) + Sync),
+    ) -> Result<Results, ReproduceError> {
+        std::fs::create_dir_all(out).map_err(|error| ReproduceError::Io { path: out.to_path_buf(), error })?;
         let models = if self.options.retrain {
             let recipe = if self.options.quick { Retrain::quick() } else { Retrain::shipped() };
             retrain(&self.scenarios, &recipe, out, note)?
         } else {
             Models::default()
         };
-        let outcomes = run_plan(&self.plan, &self.scenarios, &self.study, &models, out, progress)?;
+        let placed = (out, self.options.out.as_path());
+        let outcomes = run_plan(&self.plan, &self.scenarios, &self.study, &models, placed, progress)?;
         let mut results = Results::gather(&self.study, &self.plan, &self.scenarios, &outcomes, self.options.command());
         results.claims = claims::evaluate(&results);
         results.figures = figures::draw_all(&results, out)?;

@@ -134,9 +134,9 @@ pub type Wrap = dyn Fn(Box<dyn Controller>, &Agents) -> Result<Box<dyn Controlle
 
 /// A [`Wrap`]: `controller` behind a [`control::CentralUnit`] that talks to every agent over the
 /// bus, so that a partition cuts the agents it separates from the unit off their commands. A
-/// controller that already talks as a central unit (MPC) is left as it is: behind a second
-/// unit a partition changed nothing (measured: MPC's day cost under the partition from 5 min was
-/// 1.000 of the undisrupted run wrapped, 3.69 unwrapped).
+/// controller that already talks as a central unit (MPC) is left as it is: behind a second unit the
+/// partition would cut only the outer unit's links, which that controller does not use, so it
+/// would not see the partition at all.
 pub fn behind_central_unit(controller: Box<dyn Controller>, agents: &Agents) -> Result<Box<dyn Controller>, RunError> {
     if controller.topology() == agents::Topology::Central {
         return Ok(controller);
