@@ -158,22 +158,7 @@ fn startup(m: &mut String, r: &Results) {
         "pumps before needed",
     ]);
     for (name, s) in &r.startup {
-        let settle: Vec<String> = s
-            .valves
-            .iter()
-            .map(|(v, t)| format!("{v} {}", t.settle_s.map_or("never".to_string(), |x| format!("{x:.1}"))))
-            .collect();
-        let pumps: Vec<String> = s
-            .pumps
-            .iter()
-            .map(|(p, i)| {
-                let from = i.needed_from_s.map_or("never".to_string(), |t| format!("{t:.1} s"));
-                format!(
-                    "{p}: needed from {from}, running in {:.0} % of the samples before",
-                    100.0 * i.running_share_before
-                )
-            })
-            .collect();
+        let (settle, pumps) = (s.settling_texts(), s.pump_texts());
         let cells = merit_cells(name, &s.row);
         *m += &table_row(&[
             cells[0].clone(),

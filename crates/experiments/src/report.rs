@@ -247,22 +247,7 @@ fn startup(h: &mut String, r: &Results) {
     h.push_str(&row_head());
     h.push_str("<th>settling time per valve (s)</th><th>pumps running before needed</th></tr>\n");
     for (name, s) in &r.startup {
-        let settle: Vec<String> = s
-            .valves
-            .iter()
-            .map(|(v, t)| format!("{v} {}", t.settle_s.map_or("never".to_string(), |x| format!("{x:.1}"))))
-            .collect();
-        let pumps: Vec<String> = s
-            .pumps
-            .iter()
-            .map(|(p, i)| {
-                let from = i.needed_from_s.map_or("never".to_string(), |t| format!("{t:.1} s"));
-                format!(
-                    "{p}: needed from {from}, running in {:.0} % of the samples before",
-                    100.0 * i.running_share_before
-                )
-            })
-            .collect();
+        let (settle, pumps) = (s.settling_texts(), s.pump_texts());
         let _ = writeln!(
             h,
             "<tr data-controller=\"{}\">{}{}<td>{}</td><td>{}</td></tr>",

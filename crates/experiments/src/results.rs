@@ -145,6 +145,27 @@ impl ControllerRow {
             self.compute_ms_p99,
         ]
     }
+
+    /// A run of `controller` with `parameters` in folder `run` that did not happen (`reason`):
+    /// no numbers.
+    pub fn not_run(controller: &str, parameters: BTreeMap<String, f64>, run: &str, reason: Option<String>) -> Self {
+        ControllerRow {
+            controller: controller.to_string(),
+            parameters,
+            available: false,
+            reason,
+            total_cost: None,
+            energy_kwh: None,
+            flow_deviation_mean: None,
+            flow_deviation_std: None,
+            messages: None,
+            compute_ms_median: None,
+            compute_ms_p99: None,
+            cost_relative_to_mpc: None,
+            cost_relative_to_optimal: None,
+            run: run.to_string(),
+        }
+    }
 }
 
 /// What the normalised costs are divided by.
@@ -185,6 +206,30 @@ pub struct StartupSeries {
     pub cost: Vec<Vec<f64>>,
     /// Command sent to the actuator: speed n or opening v (–), `[agent][sample]`.
     pub command: Vec<Vec<f64>>,
+}
+
+impl StartupRow {
+    /// Each demanding valve's settling time, `valve1 2.5` (s) or `valve1 never`.
+    pub fn settling_texts(&self) -> Vec<String> {
+        self.valves
+            .iter()
+            .map(|(v, t)| format!("{v} {}", t.settle_s.map_or("never".to_string(), |x| format!("{x:.1}"))))
+            .collect()
+    }
+
+    /// Each pump's running before its subsystem demands, in words.
+    pub fn pump_texts(&self) -> Vec<String> {
+        self.pumps
+            .iter()
+            .map(|(p, i)| {
+                let from = i.needed_from_s.map_or("never".to_string(), |t| format!("{t:.1} s"));
+                format!(
+                    "{p}: needed from {from}, running in {:.0} % of the samples before",
+                    100.0 * i.running_share_before
+                )
+            })
+            .collect()
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -436,22 +481,7 @@ pub fn shown(field: &str, v: f64) -> String {
 /// The row of run `k`: its summary's numbers, or why it did not run.
 fn row(plan: &Plan, outcomes: &[Outcome], k: usize) -> ControllerRow {
     let (spec, folder) = &plan.runs[k];
-    let empty = ControllerRow {
-        controller: spec.controller.clone(),
-        parameters: spec.parameters.iter().cloned().collect(),
-        available: false,
-        reason: None,
-        total_cost: None,
-        energy_kwh: None,
-        flow_deviation_mean: None,
-        flow_deviation_std: None,
-        messages: None,
-        compute_ms_median: None,
-        compute_ms_p99: None,
-        cost_relative_to_mpc: None,
-        cost_relative_to_optimal: None,
-        run: folder.clone(),
-    };
+    let empty = ControllerRow::not_run(&spec.controller, spec.parameters.iter().cloned().collect(), folder, None);
     match &outcomes[k] {
         Outcome::Unavailable(why) => ControllerRow { reason: Some(why.clone()), ..empty },
         Outcome::Ran { summary: s, .. } => ControllerRow {
@@ -597,22 +627,7 @@ fn plant(s: &Scenario) -> Plant {
 /// `c` as a run that did not happen: the same controller, parameters and folder, no numbers.
 #[cfg(test)]
 pub(crate) fn not_run(c: &ControllerRow) -> ControllerRow {
-    ControllerRow {
-        controller: c.controller.clone(),
-        parameters: c.parameters.clone(),
-        available: false,
-        reason: Some("not run in this made-up study".into()),
-        total_cost: None,
-        energy_kwh: None,
-        flow_deviation_mean: None,
-        flow_deviation_std: None,
-        messages: None,
-        compute_ms_median: None,
-        compute_ms_p99: None,
-        cost_relative_to_mpc: None,
-        cost_relative_to_optimal: None,
-        run: c.run.clone(),
-    }
+    ControllerRow::not_run(&c.controller, c.parameters.clone(), &c.run, Some("not run in this made-up study".into()))
 }
 
 /// A made-up study in which every claim of [`crate::claims`] holds: a day table of every

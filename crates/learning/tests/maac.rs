@@ -7,10 +7,12 @@ use learning::maac::nets::greedy;
 use learning::maac::train::{TrainError, Trainer};
 
 /// A one-shot two-agent coordination game: both get R[a₁][a₂]. Three equilibria: the optimum
-/// (0, 0) pays 1, (1, 1) and (2, 2) pay 0.6; miscoordination pays nothing or costs.
+/// (0, 0) pays 1, (1, 1) and (2, 2) pay 0.6; miscoordination pays nothing or costs. With `fixed`
+/// it pays that whatever the agents do (for what training does with numbers that are not finite).
 #[derive(Debug, Clone)]
 struct CoordinationGame {
     obs: [f32; 2],
+    fixed: Option<f64>,
 }
 
 const PAYOFF: [[f64; 3]; 3] = [[1.0, -0.2, 0.0], [-0.2, 0.6, 0.0], [0.0, 0.0, 0.6]];
@@ -32,7 +34,7 @@ impl Task for CoordinationGame {
         &self.obs
     }
     fn step(&mut self, a: &[usize]) -> Result<Outcome, EnvError> {
-        Ok(Outcome { reward: PAYOFF[a[0]][a[1]], done: true, terminal: true })
+        Ok(Outcome { reward: self.fixed.unwrap_or(PAYOFF[a[0]][a[1]]), done: true, terminal: true })
     }
 }
 
@@ -55,7 +57,7 @@ fn config(seed: u64) -> MaacConfig {
 }
 
 fn trainer(seed: u64) -> Trainer<CoordinationGame> {
-    let envs = vec![CoordinationGame { obs: [1.0, 1.0] }; 8];
+    let envs = vec![CoordinationGame { obs: [1.0, 1.0], fixed: None }; 8];
     Trainer::new(envs, config(seed)).unwrap()
 }
 
@@ -92,7 +94,7 @@ fn training_is_deterministic_and_resumes_exactly() {
     }
     again.save_checkpoint(&path).unwrap();
     drop(again);
-    let mut resumed = Trainer::resume(vec![CoordinationGame { obs: [1.0, 1.0] }; 8], &path).unwrap();
+    let mut resumed = Trainer::resume(vec![CoordinationGame { obs: [1.0, 1.0], fixed: None }; 8], &path).unwrap();
     for _ in 0..20 {
         resumed.round().unwrap();
     }
@@ -110,35 +112,6 @@ fn training_is_deterministic_and_resumes_exactly() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// A one-step task that pays `reward` and shows `obs`: for what training does with numbers that
-/// are not finite.
-#[derive(Debug, Clone)]
-struct Fixed {
-    obs: [f32; 2],
-    reward: f64,
-}
-
-impl Task for Fixed {
-    fn agents(&self) -> usize {
-        2
-    }
-    fn obs_dim(&self) -> usize {
-        1
-    }
-    fn actions(&self) -> usize {
-        3
-    }
-    fn reset(&mut self, _seed: u64) -> Result<(), EnvError> {
-        Ok(())
-    }
-    fn observations(&self) -> &[f32] {
-        &self.obs
-    }
-    fn step(&mut self, _: &[usize]) -> Result<Outcome, EnvError> {
-        Ok(Outcome { reward: self.reward, done: true, terminal: true })
-    }
-}
-
 /// The error of the first round that fails within `rounds`, that round and the transitions
 /// stored by then.
 fn first_failure<T: Task + Clone>(task: T, config: MaacConfig, rounds: usize) -> (usize, TrainError, usize) {
@@ -153,7 +126,7 @@ fn first_failure<T: Task + Clone>(task: T, config: MaacConfig, rounds: usize) ->
 
 #[test]
 fn a_nan_reward_or_observation_stops_training_before_it_reaches_the_buffer() {
-    let fixed = |obs, reward| Fixed { obs, reward };
+    let fixed = |obs, reward| CoordinationGame { obs, fixed: Some(reward) };
     let (round, e, stored) = first_failure(fixed([1.0, 1.0], f64::NAN), config(1), 5);
     assert_eq!((round, stored), (0, 0));
     assert!(matches!(e, TrainError::NotFinite { round: 0, what: "reward", value } if value.is_nan()), "{e}");
@@ -172,7 +145,7 @@ fn a_loss_that_is_not_finite_stops_training_with_an_error() {
     // update are not finite. The first update cycle (two updates) falls due in round 7, when 8
     // rounds of 8 transitions fill a batch of 64; measured: its policy loss is NaN.
     let diverging = MaacConfig { pi_lr: 1e30, q_lr: 1e30, ..config(1) };
-    let (round, e, _) = first_failure(CoordinationGame { obs: [1.0, 1.0] }, diverging, 20);
+    let (round, e, _) = first_failure(CoordinationGame { obs: [1.0, 1.0], fixed: None }, diverging, 20);
     assert_eq!(round, 7, "{e}");
     assert!(
         matches!(e, TrainError::NotFinite { what: "critic loss" | "policy loss", value, .. } if !value.is_finite()),
