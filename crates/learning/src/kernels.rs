@@ -98,9 +98,9 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 /// block, then the rows past the last block one by one. Register-blocked: a strip of 32 (then
 /// 8, then 1) entries of `out` stays in registers while every row passes over it, so that `out`
 /// is loaded and stored once per call; the same loop updating `out` in memory once per block
-/// waited on those stores (with the aligned weights of [`crate::inference`], the surrogate's
-/// forward pass with gradient went 2.9 → 1.8 µs, docs/mpc.md). The order of the operations
-/// on each entry is the same either way, so the results did not change by a bit.
+/// waits on those stores (with the aligned weights of [`crate::inference`] this blocking makes
+/// the surrogate's forward pass with gradient about 1.6 times faster, docs/mpc.md). The order of
+/// the operations on each entry is the same either way, so the results are the same to the bit.
 #[multiversion(targets("x86_64+avx512f+fma", "x86_64+avx2+fma", "x86_64+avx2"))]
 pub fn accumulate_rows(m: &[f64], stride: usize, v: &[f64], out: &mut [f64]) {
     if target_cfg_f!(target_feature = "fma") {
