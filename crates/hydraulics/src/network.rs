@@ -5,7 +5,7 @@
 
 use std::collections::HashMap;
 
-use crate::components::{Actuator, Pipe, Pump, Valve};
+use crate::components::{Actuator, Pipe, Pump, Valve, ValveCharacteristic};
 use crate::error::ModelError;
 use crate::units::BAR_PER_METRE;
 
@@ -400,6 +400,54 @@ impl Network {
         Ok(())
     }
 
+    /// A content fingerprint of the plant: `fnv1a64:` and 16 hex digits of the 64-bit FNV-1a
+    /// hash of a canonical serialisation of everything that sets its hydraulics — the name, and
+    /// in file order every node (id, elevation, kind, demand or pressure) and every link (id,
+    /// the ids of its ends, kind and every coefficient, actuator lag and rate limit included).
+    /// The links' initial settings are left out: they are the state a run starts from, not the
+    /// plant. Strings are written as their UTF-8 length (u64) and bytes, numbers as the IEEE 754
+    /// bits of the f64 (−0 as +0), both little-endian, each field behind a one-byte tag.
+    ///
+    /// FNV-1a, hand-written here, because the fingerprint must not change with a dependency's
+    /// version or the platform (std's `Hasher`s promise neither) and tells models of different
+    /// plants apart — it guards against mistakes, not an adversary, so a cryptographic hash would
+    /// buy nothing.
+    pub fn fingerprint(&self) -> String {
+        let mut h = Fnv1a::default();
+        h.text(&self.name);
+        for node in &self.nodes {
+            h.text(&node.id);
+            h.number(node.elevation);
+            match node.kind {
+                NodeKind::Junction { demand } => h.tag(b'J').number(demand),
+                NodeKind::Reservoir { pressure } => h.tag(b'R').number(pressure),
+                NodeKind::Outlet => h.tag(b'O'),
+            };
+        }
+        for link in &self.links {
+            h.text(&link.id).text(&self.nodes[link.from].id).text(&self.nodes[link.to].id);
+            match &link.kind {
+                LinkKind::Pipe(p) => h.tag(b'p').numbers(&[p.resistance, p.exponent, p.inertance]),
+                LinkKind::CheckValve(p) => h.tag(b'c').numbers(&[p.resistance, p.exponent, p.inertance]),
+                LinkKind::Pump(p) => h
+                    .tag(b'P')
+                    .numbers(&p.alpha)
+                    .numbers(&p.beta)
+                    .numbers(&[p.speed_min, p.speed_max, p.power_min, p.power_max])
+                    .numbers(&[p.actuator.time_constant, p.actuator.rate_limit]),
+                LinkKind::Valve(v) => {
+                    h.tag(b'V').number(v.kvs);
+                    match v.characteristic {
+                        ValveCharacteristic::Linear => h.tag(b'l'),
+                        ValveCharacteristic::EqualPercentage { rangeability } => h.tag(b'e').number(rangeability),
+                    };
+                    h.numbers(&[v.actuator.time_constant, v.actuator.rate_limit])
+                }
+            };
+        }
+        format!("fnv1a64:{:016x}", h.0)
+    }
+
     fn check_connected(&self) -> Result<(), ModelError> {
         let sources: Vec<usize> =
             (0..self.nodes.len()).filter(|&i| matches!(self.nodes[i].kind, NodeKind::Reservoir { .. })).collect();
@@ -526,5 +574,109 @@ impl LinkKind {
                 .valve_resistance(setting)
                 .map(|l| LinkLaw { head_loss: l * flow * flow.abs(), slope: 2.0 * l * flow.abs() }),
         }
+    }
+}
+
+/// The 64-bit FNV-1a hash (offset basis 0xcbf29ce484222325, prime 0x100000001b3) of the fields
+/// fed to it, for [`Network::fingerprint`].
+struct Fnv1a(u64);
+
+impl Default for Fnv1a {
+    fn default() -> Self {
+        Fnv1a(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fnv1a {
+    fn bytes(&mut self, bytes: &[u8]) -> &mut Self {
+        for &b in bytes {
+            self.0 = (self.0 ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        self
+    }
+
+    fn tag(&mut self, tag: u8) -> &mut Self {
+        self.bytes(&[tag])
+    }
+
+    fn text(&mut self, text: &str) -> &mut Self {
+        self.tag(b's').bytes(&(text.len() as u64).to_le_bytes()).bytes(text.as_bytes())
+    }
+
+    fn number(&mut self, x: f64) -> &mut Self {
+        let x = if x == 0.0 { 0.0 } else { x };
+        self.tag(b'f').bytes(&x.to_bits().to_le_bytes())
+    }
+
+    fn numbers(&mut self, xs: &[f64]) -> &mut Self {
+        for &x in xs {
+            self.number(x);
+        }
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fnv1a_gives_the_published_test_vectors() {
+        // From the FNV reference (Fowler, Noll, Vo): "" and "a".
+        assert_eq!(Fnv1a::default().0, 0xcbf2_9ce4_8422_2325);
+        assert_eq!(Fnv1a::default().bytes(b"a").0, 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(Fnv1a::default().bytes(b"foobar").0, 0x8594_4171_f739_67e8);
+    }
+
+    #[test]
+    fn the_fingerprint_follows_every_hydraulic_number_and_id_but_not_the_initial_settings() {
+        let net = crate::booster_station();
+        let print = net.fingerprint();
+        assert!(print.starts_with("fnv1a64:") && print.len() == 24, "{print}");
+        assert_eq!(print, crate::booster_station().fingerprint(), "stable");
+        let rebuilt = |edit: &dyn Fn(&mut Vec<Node>, &mut Vec<LinkDef>)| {
+            let mut nodes = net.nodes.clone();
+            let mut defs: Vec<LinkDef> = net
+                .links
+                .iter()
+                .map(|l| LinkDef {
+                    id: l.id.clone(),
+                    from: net.nodes[l.from].id.clone(),
+                    to: net.nodes[l.to].id.clone(),
+                    kind: l.kind.clone(),
+                    initial_setting: l.initial_setting,
+                })
+                .collect();
+            edit(&mut nodes, &mut defs);
+            Network::new(net.name.clone(), nodes, defs).expect("still a network").fingerprint()
+        };
+        assert_eq!(rebuilt(&|_, _| {}), print, "the same content, rebuilt");
+        let pipe = net.links.iter().position(|l| matches!(l.kind, LinkKind::Pipe(_))).expect("a pipe");
+        let pump = net.pumps().next().expect("a pump").0;
+        let valve = net.valves().next().expect("a valve").0;
+        let changed = [
+            rebuilt(&|_, d| {
+                if let LinkKind::Pipe(p) = &mut d[pipe].kind {
+                    p.resistance *= 1.0 + 1e-12;
+                }
+            }),
+            rebuilt(&|_, d| {
+                if let LinkKind::Pump(p) = &mut d[pump].kind {
+                    p.actuator.rate_limit *= 2.0;
+                }
+            }),
+            rebuilt(&|_, d| {
+                if let LinkKind::Valve(v) = &mut d[valve].kind {
+                    v.kvs += 0.1;
+                }
+            }),
+            rebuilt(&|n, _| n[1].elevation += 0.5),
+            rebuilt(&|_, d| d[valve].id = format!("{}b", d[valve].id)),
+        ];
+        for (k, c) in changed.iter().enumerate() {
+            assert_ne!(*c, print, "change {k} leaves the fingerprint");
+        }
+        let started_elsewhere = rebuilt(&|_, d| d[valve].initial_setting = 0.25);
+        assert_eq!(started_elsewhere, print, "an initial setting is not the plant");
     }
 }
