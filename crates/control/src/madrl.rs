@@ -21,17 +21,10 @@ pub struct Madrl {
 }
 
 impl Madrl {
-    /// A controller for `agents` from a loaded policy; the policy must fit them (checked by
-    /// the registry).
+    /// A controller for `agents` from a loaded policy; an error, saying how to train one, where
+    /// the policy was trained for other agents or another plant ([`Policy::check`]).
     pub fn new(name: &'static str, network: &Network, agents: &Agents, policy: Policy) -> Result<Self, String> {
-        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
-        if policy.meta.agents != ids {
-            return Err(format!(
-                "trained for agents {}, the network has {}",
-                policy.meta.agents.join(","),
-                ids.join(",")
-            ));
-        }
+        policy.check(network, agents)?;
         let exchange = Exchange::new(agents, policy.meta.observation);
         if exchange.dim() != policy.meta.obs_dim {
             return Err(format!("observation length {} ≠ {} of this network", policy.meta.obs_dim, exchange.dim()));

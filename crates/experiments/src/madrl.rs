@@ -224,6 +224,7 @@ pub fn train(
         obs_dim: trainer.maac.shape.obs_dim,
         actor_hidden: config.actor_hidden,
         note,
+        network_fingerprint: Some(network.fingerprint()),
     };
     Policy::new(meta, trainer.maac.actors.clone()).save(&out.join("policy.safetensors")).map_err(TrainError::from)?;
     let json = serde_json::to_string_pretty(&summary)

@@ -50,6 +50,10 @@ pub struct Surrogate {
     /// scalings of such an output are those of q/v. Absent or empty in a file: none.
     #[serde(default)]
     pub gated: Vec<bool>,
+    /// [`Network::fingerprint`] of the plant it was trained on; absent in the shipped file and
+    /// in older files, which are checked by network name and agent ids alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub network_fingerprint: Option<String>,
     /// The network with the scalings folded in, laid out for [`Surrogate::predict`]; made from
     /// the fields above by [`Surrogate::fit`] and [`Surrogate::from_json`].
     #[serde(skip)]
@@ -172,6 +176,7 @@ impl Surrogate {
             sampling: *sampling,
             training: options.clone(),
             gated,
+            network_fingerprint: Some(network.fingerprint()),
             inference: Inference::default(),
         }
         .compiled();
@@ -317,7 +322,8 @@ impl Surrogate {
         }
     }
 
-    /// Check that the surrogate models `network` with exactly these agents, in this order.
+    /// Check that the surrogate models `network` with exactly these agents, in this order, and —
+    /// where the file records one — the plant of the same [`Network::fingerprint`].
     pub fn check(&self, network: &Network, agents: &Agents, origin: &str) -> Result<(), LearningError> {
         let ids: Vec<&str> = agents.list.iter().map(|a| a.id.as_str()).collect();
         if self.network != network.name || self.agents != ids {
@@ -325,10 +331,24 @@ impl Surrogate {
                 origin: origin.to_string(),
                 message: format!(
                     "the surrogate models network '{}' with agents {:?}, not network '{}' with agents {:?}; \
-                     train one for it with `fluidmas surrogate train`",
+                     train one for it with `fluidmas surrogate train --network NET --out FILE`",
                     self.network, self.agents, network.name, ids
                 ),
             });
+        }
+        if let Some(trained) = self.network_fingerprint.as_deref() {
+            let now = network.fingerprint();
+            if trained != now {
+                return Err(LearningError::Mismatch {
+                    origin: origin.to_string(),
+                    message: format!(
+                        "the surrogate was trained on network '{}' of fingerprint {trained}, but this network's \
+                         parameters give fingerprint {now}: it models another plant; retrain it with \
+                         `fluidmas surrogate train --network NET --out FILE`",
+                        network.name
+                    ),
+                });
+            }
         }
         Ok(())
     }
@@ -439,6 +459,64 @@ mod tests {
         let e = Surrogate::shipped(&net.name).unwrap().expect("shipped").check(&chain, &agents, "shipped").unwrap_err();
         assert!(e.to_string().contains("fluidmas surrogate train"), "{e}");
         assert!(Surrogate::load(Path::new("/nonexistent/s.json")).is_err());
+    }
+
+    /// The booster station with the resistance of its first pipe scaled by `factor`.
+    fn booster_with_pipe_resistance_scaled(factor: f64) -> Network {
+        let net = hydraulics::booster_station();
+        let defs = net
+            .links
+            .iter()
+            .map(|l| {
+                let mut kind = l.kind.clone();
+                if let hydraulics::LinkKind::Pipe(p) = &mut kind {
+                    p.resistance *= factor;
+                }
+                hydraulics::LinkDef {
+                    id: l.id.clone(),
+                    from: net.nodes[l.from].id.clone(),
+                    to: net.nodes[l.to].id.clone(),
+                    kind,
+                    initial_setting: l.initial_setting,
+                }
+            })
+            .collect();
+        Network::new(net.name.clone(), net.nodes.clone(), defs).unwrap()
+    }
+
+    #[test]
+    fn a_surrogate_with_a_fingerprint_is_refused_for_a_plant_whose_parameters_changed() {
+        let (net, agents) = agents::booster_station();
+        let mut s = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
+        assert_eq!(s.network_fingerprint, None, "the shipped file records none");
+        let changed = booster_with_pipe_resistance_scaled(1.5);
+        assert!(s.check(&changed, &agents, "shipped").is_ok(), "without a fingerprint: name and ids only");
+        // A file written by `fit` records the fingerprint and reads it back.
+        s.network_fingerprint = Some(net.fingerprint());
+        let text = serde_json::to_string(&s).unwrap();
+        assert!(
+            text.ends_with(&format!(",\"network_fingerprint\":\"{}\"}}", net.fingerprint())),
+            "{}",
+            &text[text.len() - 80..]
+        );
+        let s = Surrogate::from_json(&text, "trained.json").unwrap();
+        assert!(s.check(&net, &agents, "trained.json").is_ok());
+        let e = s.check(&changed, &agents, "trained.json").unwrap_err().to_string();
+        for part in [
+            "trained.json",
+            &net.fingerprint(),
+            &changed.fingerprint(),
+            "fluidmas surrogate train --network NET --out FILE",
+        ] {
+            assert!(e.contains(part), "{part} not in: {e}");
+        }
+        assert_ne!(net.fingerprint(), changed.fingerprint());
+    }
+
+    #[test]
+    fn the_shipped_surrogate_file_is_what_serialising_it_writes() {
+        let s = Surrogate::shipped("booster_station").unwrap().expect("shipped");
+        assert_eq!(serde_json::to_string(&s).unwrap(), BOOSTER_STATION_SURROGATE.trim_end());
     }
 
     #[test]

@@ -4,8 +4,9 @@
 //! over agents) and, in its metadata, what it was trained for: `format` =
 //! `fluidmas-maac-policy`, `version`, `observation` (`central` | `partial`), `levels` (M),
 //! `agents` (ids in agent order as one CSV record: an id holding a comma or a double quote is
-//! quoted), `obs_dim`, `actor_hidden`, `note` (how it was made). Checkpoints use the same
-//! container with more tensors.
+//! quoted), `obs_dim`, `actor_hidden`, `note` (how it was made) and, in files trained since it
+//! was added, `network_fingerprint` ([`hydraulics::Network::fingerprint`] of the plant trained
+//! on). Checkpoints use the same container with more tensors.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -145,6 +146,9 @@ pub struct PolicyMeta {
     pub obs_dim: usize,
     pub actor_hidden: usize,
     pub note: String,
+    /// [`hydraulics::Network::fingerprint`] of the plant it was trained on; `None` in the
+    /// shipped and older files, which are checked by agent ids alone.
+    pub network_fingerprint: Option<String>,
 }
 
 /// Trained actors, for acting greedily.
@@ -173,6 +177,9 @@ impl Policy {
         f.meta("obs_dim", self.meta.obs_dim);
         f.meta("actor_hidden", self.meta.actor_hidden);
         f.meta("note", &self.meta.note);
+        if let Some(print) = &self.meta.network_fingerprint {
+            f.meta("network_fingerprint", print);
+        }
         f.write(path)
     }
 
@@ -204,6 +211,7 @@ impl Policy {
             obs_dim: f.field(path, "obs_dim")?,
             actor_hidden: f.field(path, "actor_hidden")?,
             note: f.metadata.get("note").cloned().unwrap_or_default(),
+            network_fingerprint: f.metadata.get("network_fingerprint").cloned(),
             agents,
         };
         for (field, v) in [("levels", meta.levels), ("obs_dim", meta.obs_dim), ("actor_hidden", meta.actor_hidden)] {
@@ -216,6 +224,33 @@ impl Policy {
             .map_err(|error| PolicyError::Net { path: path.to_path_buf(), error })?;
         f.load_params(path, "", &actors.params)?;
         Ok(Policy { meta, actors })
+    }
+
+    /// Check that the policy was trained for `network` with exactly these agents, in this order,
+    /// and — where the file records one — for the plant of the same fingerprint; the error says
+    /// how to train one for it.
+    pub fn check(&self, network: &hydraulics::Network, agents: &agents::Agents) -> Result<(), String> {
+        let train = "train one for it with `fluidmas train madrl --network NET --out DIR`";
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        if self.meta.agents != ids {
+            return Err(format!(
+                "the policy was trained for agents {}, network '{}' has {}: it belongs to another plant; {train}",
+                self.meta.agents.join(","),
+                network.name,
+                ids.join(",")
+            ));
+        }
+        if let Some(trained) = self.meta.network_fingerprint.as_deref() {
+            let now = network.fingerprint();
+            if trained != now {
+                return Err(format!(
+                    "the policy was trained on a network of fingerprint {trained}, but the parameters of \
+                     network '{}' give fingerprint {now}: it belongs to another plant; retrain: {train}",
+                    network.name
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Each agent's most probable action for observations `agents × obs_dim`.
@@ -261,6 +296,7 @@ mod tests {
             obs_dim: 4,
             actor_hidden: 8,
             note: String::new(),
+            network_fingerprint: None,
         };
         let path = std::env::temp_dir().join(format!("fluidmas-policy-ids-{}.safetensors", std::process::id()));
         Policy::new(meta, actors).save(&path).unwrap();
@@ -268,5 +304,58 @@ mod tests {
         std::fs::remove_file(&path).unwrap();
         assert_eq!(loaded.unwrap().meta.agents, ids);
         assert_eq!(parse_agents_record("a,b\nc"), None, "two records");
+    }
+
+    #[test]
+    fn a_policy_is_refused_for_another_plant_or_one_whose_parameters_changed() {
+        let (net, agents) = agents::booster_station();
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let shape = Shape { agents: ids.len(), obs_dim: 4, actions: 3 };
+        let actors = Actors::new(shape, 8, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let meta = PolicyMeta {
+            observation: ObservationSet::Partial,
+            levels: 3,
+            agents: ids,
+            obs_dim: 4,
+            actor_hidden: 8,
+            note: String::new(),
+            network_fingerprint: Some(net.fingerprint()),
+        };
+        let path = std::env::temp_dir().join(format!("fluidmas-policy-print-{}.safetensors", std::process::id()));
+        Policy::new(meta, actors).save(&path).unwrap();
+        let policy = Policy::load(&path);
+        std::fs::remove_file(&path).unwrap();
+        let policy = policy.unwrap();
+        assert_eq!(policy.meta.network_fingerprint, Some(net.fingerprint()), "read back");
+        assert!(policy.check(&net, &agents).is_ok());
+        // One pipe resistance changed.
+        let mut defs: Vec<hydraulics::LinkDef> = net
+            .links
+            .iter()
+            .map(|l| hydraulics::LinkDef {
+                id: l.id.clone(),
+                from: net.nodes[l.from].id.clone(),
+                to: net.nodes[l.to].id.clone(),
+                kind: l.kind.clone(),
+                initial_setting: l.initial_setting,
+            })
+            .collect();
+        let pipe = defs.iter().position(|d| matches!(d.kind, hydraulics::LinkKind::Pipe(_))).unwrap();
+        if let hydraulics::LinkKind::Pipe(p) = &mut defs[pipe].kind {
+            p.resistance *= 2.0;
+        }
+        let changed = hydraulics::Network::new(net.name.clone(), net.nodes.clone(), defs).unwrap();
+        let e = policy.check(&changed, &agents).unwrap_err();
+        for part in [net.fingerprint(), changed.fingerprint(), "fluidmas train madrl --network NET".into()] {
+            assert!(e.contains(&part), "{part} not in: {e}");
+        }
+        // Without a fingerprint (the shipped files): agent ids alone.
+        let old = Policy { meta: PolicyMeta { network_fingerprint: None, ..policy.meta.clone() }, ..policy.clone() };
+        assert!(old.check(&changed, &agents).is_ok());
+        // Another plant's agents.
+        let chain = hydraulics::generate::booster_chain(3, 2, 1.0);
+        let chain_agents = agents::Agents::from_network(&chain, &agents::CostWeights::default());
+        let e = old.check(&chain, &chain_agents).unwrap_err();
+        assert!(e.contains("another plant") && e.contains("fluidmas train madrl --network NET"), "{e}");
     }
 }
