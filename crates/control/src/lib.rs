@@ -16,8 +16,9 @@
 //! - the optimal benchmark on the exact model ([`optimal`]).
 //!
 //! [`catalogue`] lists them and [`build`] makes one by name, as `fluidmas controllers` and
-//! `fluidmas run` do.
+//! `fluidmas run` do; [`applicability`] says whether one applies to a plant, and why not.
 
+pub mod applicability;
 pub mod central;
 pub mod conventional;
 pub mod design;
@@ -32,6 +33,7 @@ mod registry;
 
 use agents::{Action, Observation, Topology, Transport};
 
+pub use applicability::applicability;
 pub use central::CentralUnit;
 pub use registry::{
     ControlError, ControllerInfo, DEFAULT_CONTROL_PERIOD, DesignContext, ParameterInfo, TextParameterInfo, build,

@@ -20,6 +20,12 @@
 //! Between rounds the local PI loops drive each valve to what it bought and each pump to what it
 //! sold less the artificial scarcity, so that valves open fully instead of throttling against
 //! the pump.
+//!
+//! These rules assume consumers fed along a tree: every valve has one way back to the source,
+//! so that "upstream" is defined and a pump's sales are what lies downstream of it. On a meshed
+//! network (a ring main, a second source) water reaches a valve along several paths, the upstream
+//! order follows the nearest path only, and a valve can be left without any offer; the registry
+//! refuses to build the market there ([`supply_loop`] names the loop).
 
 use agents::bus::{decode_values, encode_values};
 use agents::{Action, AgentKind, Agents, Topology, Transport};
@@ -91,6 +97,64 @@ struct LogRow {
     seller: usize,
     offer: Offer,
     budget: f64,
+}
+
+/// A loop of the supply graph, or `None` where the consumers are fed along a tree: the indices
+/// of the links on it, in order around it. The supply graph holds every link but those that
+/// discharge into an outlet; the reservoirs count as one node, the source (two tanks joined
+/// through the network are a loop through it); links joining the same two nodes (pumps in
+/// parallel in one booster set, a doubled pipe) act as one branch and make no loop.
+pub fn supply_loop(network: &Network) -> Option<Vec<usize>> {
+    use hydraulics::NodeKind;
+    let source = network.nodes.iter().position(|n| matches!(n.kind, NodeKind::Reservoir { .. }))?;
+    let vertex = |i: usize| if matches!(network.nodes[i].kind, NodeKind::Reservoir { .. }) { source } else { i };
+    // A spanning forest grown link by link; the first link between two nodes it already joins
+    // (and not parallel to a link of the forest) closes a loop.
+    let mut forest: Vec<Vec<(usize, usize)>> = vec![Vec::new(); network.nodes.len()];
+    let mut root: Vec<usize> = (0..network.nodes.len()).collect();
+    fn find(root: &mut [usize], mut i: usize) -> usize {
+        while root[i] != i {
+            root[i] = root[root[i]];
+            i = root[i];
+        }
+        i
+    }
+    for (k, link) in network.links.iter().enumerate() {
+        if network.nodes[link.to].kind == NodeKind::Outlet {
+            continue;
+        }
+        let (a, b) = (vertex(link.from), vertex(link.to));
+        if a == b || forest[a].iter().any(|&(m, _)| m == b) {
+            continue;
+        }
+        let (ra, rb) = (find(&mut root, a), find(&mut root, b));
+        if ra != rb {
+            root[ra] = rb;
+            forest[a].push((b, k));
+            forest[b].push((a, k));
+            continue;
+        }
+        // The path from a to b in the forest, by a search that remembers how it came.
+        let mut came: Vec<Option<(usize, usize)>> = vec![None; network.nodes.len()];
+        let mut queue = std::collections::VecDeque::from([a]);
+        came[a] = Some((a, usize::MAX));
+        while let Some(u) = queue.pop_front() {
+            for &(m, l) in &forest[u] {
+                if came[m].is_none() {
+                    came[m] = Some((u, l));
+                    queue.push_back(m);
+                }
+            }
+        }
+        let mut ring = vec![k];
+        let mut at = b;
+        while let Some((prev, l)) = came[at].filter(|_| at != a) {
+            ring.push(l);
+            at = prev;
+        }
+        return Some(ring);
+    }
+    None
 }
 
 /// The market controller.

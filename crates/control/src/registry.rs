@@ -85,6 +85,16 @@ pub enum ControlError {
     Model { controller: String, error: String },
     #[error("controller '{controller}', parameter '{name}' = '{value}': {message}")]
     BadText { controller: String, name: String, value: String, message: String },
+    #[error(
+        "controller '{controller}' does not apply to network '{network}': its consumers are not fed along a \
+         tree, the links {} form a loop; the market's rules need one path from the source to each valve (who \
+         is upstream, what a pump sells), and on a loop a valve can be left without any offer. Run \
+         constant-pressure, proportional-pressure, mpc or dmpc on it instead",
+        links.join(" → ")
+    )]
+    MeshedNetwork { controller: String, network: String, links: Vec<String> },
+    #[error("controller '{controller}' does not apply to network '{network}': {reason}")]
+    NotApplicable { controller: String, network: String, reason: String },
 }
 
 const SAFETY_FACTOR: ParameterInfo =
@@ -193,20 +203,26 @@ const SURROGATE: TextParameterInfo = TextParameterInfo {
 };
 
 /// The surrogate file `path`, or where it is empty the shipped surrogate for the network of
-/// `ctx`; checked against its agents.
-fn surrogate_for(controller: &str, path: &str, ctx: &DesignContext) -> Result<learning::Surrogate, ControlError> {
+/// `ctx`; checked against its agents and, where the file records it, the plant's fingerprint.
+pub(crate) fn surrogate_for(
+    controller: &str,
+    path: &str,
+    ctx: &DesignContext,
+) -> Result<learning::Surrogate, ControlError> {
     let model = |error: learning::LearningError| ControlError::Model {
         controller: controller.to_string(),
         error: error.to_string(),
     };
     let (s, origin) = if path.is_empty() {
         let s = learning::Surrogate::shipped(&ctx.network.name).map_err(model)?.ok_or_else(|| {
-            model(learning::LearningError::Mismatch {
-                origin: format!("network '{}'", ctx.network.name),
-                message: "no shipped surrogate for this network; train one with `fluidmas surrogate train` and \
-                          pass it as surrogate=FILE"
+            ControlError::NotApplicable {
+                controller: controller.to_string(),
+                network: ctx.network.name.clone(),
+                reason: "it needs a surrogate for this network, and one is shipped only for the booster station; \
+                         train one with `fluidmas surrogate train --network NET --out FILE` and pass it as \
+                         `--param surrogate=FILE`"
                     .into(),
-            })
+            }
         })?;
         (s, "the shipped surrogate".to_string())
     } else {
@@ -214,6 +230,36 @@ fn surrogate_for(controller: &str, path: &str, ctx: &DesignContext) -> Result<le
     };
     s.check(ctx.network, ctx.agents, &origin).map_err(model)?;
     Ok(s)
+}
+
+/// The policy file `path` for MADRL controller `name` (`madrl-central` | `madrl-partial`):
+/// loaded, of the observation set the controller needs, and trained for the plant of `ctx`
+/// ([`learning::maac::policy::Policy::check`]).
+pub(crate) fn policy_for(
+    name: &str,
+    path: &str,
+    ctx: &DesignContext,
+) -> Result<learning::maac::policy::Policy, ControlError> {
+    let bad = |message: String| ControlError::BadText {
+        controller: name.to_string(),
+        name: "policy".into(),
+        value: path.to_string(),
+        message,
+    };
+    let policy = learning::maac::policy::Policy::load(&crate::madrl::resolve(path)).map_err(|e| bad(e.to_string()))?;
+    let wanted = if name == "madrl-central" { "central" } else { "partial" };
+    if policy.meta.observation.name() != wanted {
+        return Err(bad(format!(
+            "the policy was trained with {} observations, this controller needs {wanted}",
+            policy.meta.observation.name()
+        )));
+    }
+    policy.check(ctx.network, ctx.agents).map_err(|reason| ControlError::NotApplicable {
+        controller: name.to_string(),
+        network: ctx.network.name.clone(),
+        reason: format!("policy {path}: {reason}"),
+    })?;
+    Ok(policy)
 }
 
 /// Every available controller with its parameters and defaults.
@@ -333,7 +379,7 @@ fn available() -> String {
 }
 
 /// The catalogue entry of controller `name`.
-fn controller_info(name: &str) -> Result<ControllerInfo, ControlError> {
+pub(crate) fn controller_info(name: &str) -> Result<ControllerInfo, ControlError> {
     catalogue().into_iter().find(|c| c.name == name).ok_or_else(|| {
         if PLANNED.contains(&name) {
             ControlError::NotYetImplemented { name: name.to_string(), available: available() }
@@ -412,6 +458,7 @@ pub fn build_with(
 ) -> Result<Box<dyn Controller>, ControlError> {
     let info = controller_info(name)?;
     check_parameters(&info, parameters, text)?;
+    crate::applicability::pumps_and_valves(name, ctx)?;
     let mut values: Vec<(String, f64)> = info.parameters.iter().map(|p| (p.name.to_string(), p.default)).collect();
     let mut texts: Vec<(String, String)> =
         info.text_parameters.iter().map(|p| (p.name.to_string(), p.default.to_string())).collect();
@@ -548,27 +595,16 @@ pub fn build_with(
                 downstream_first: whole("downstream_first", 0.0, 1.0)? == 1,
                 log: true,
             };
+            crate::applicability::tree_fed(name, ctx)?;
             Ok(Box::new(crate::market::Market::new(ctx.network, ctx.agents, params)))
         }
         "madrl-central" | "madrl-partial" => {
             let name: &'static str = if name == "madrl-central" { "madrl-central" } else { "madrl-partial" };
             let path = get_text("policy");
-            let bad = |message: String| ControlError::BadText {
-                controller: name.to_string(),
-                name: "policy".into(),
-                value: path.clone(),
-                message,
-            };
-            let policy =
-                learning::maac::policy::Policy::load(&crate::madrl::resolve(&path)).map_err(|e| bad(e.to_string()))?;
-            let wanted = if name == "madrl-central" { "central" } else { "partial" };
-            if policy.meta.observation.name() != wanted {
-                return Err(bad(format!(
-                    "the policy was trained with {} observations, this controller needs {wanted}",
-                    policy.meta.observation.name()
-                )));
-            }
-            let c = crate::madrl::Madrl::new(name, ctx.network, ctx.agents, policy).map_err(bad)?;
+            let policy = policy_for(name, &path, ctx)?;
+            let c = crate::madrl::Madrl::new(name, ctx.network, ctx.agents, policy).map_err(|message| {
+                ControlError::BadText { controller: name.to_string(), name: "policy".into(), value: path, message }
+            })?;
             Ok(Box::new(c))
         }
         _ => unreachable!("every catalogue entry is built above"),
