@@ -98,8 +98,17 @@ enum Command {
         #[command(subcommand)]
         action: SurrogateAction,
     },
-    /// List the available controllers and their parameters.
-    Controllers,
+    /// List the available controllers and their parameters; with --network, whether each applies
+    /// to that network and, where it does not, why and how to make it apply.
+    Controllers {
+        /// Network file (TOML) to check every controller against.
+        #[arg(long)]
+        network: Option<PathBuf>,
+        /// A file parameter KEY=VALUE for the check, given to every controller that takes it:
+        /// surrogate=FILE (mpc, dmpc, optimal) or policy=FILE (madrl-*) (repeatable).
+        #[arg(long = "param", value_name = "KEY=VALUE", requires = "network")]
+        param: Vec<String>,
+    },
     /// Train controllers.
     Train {
         #[command(subcommand)]
@@ -232,9 +241,9 @@ enum Train {
         episodes: u64,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Network file (TOML).
-        #[arg(long, default_value = "data/networks/booster_station.toml")]
-        network: PathBuf,
+        /// Network file (TOML); the built-in booster station if absent.
+        #[arg(long)]
+        network: Option<PathBuf>,
         /// Output folder; a new training appears there when complete, and one interrupted is left
         /// in OUT.partial-PID (rename it to OUT and pass --resume to continue it).
         #[arg(long, default_value = "out/train-madrl")]
@@ -328,8 +337,11 @@ fn run(cli: Cli) -> Result<()> {
             eprintln!("→ {}", out.join("sweep.csv").display());
             Ok(())
         }
-        Command::Controllers => {
+        Command::Controllers { network, param } => {
             print!("{}", output::controllers(&control::catalogue()));
+            if let Some(path) = network {
+                print!("{}", applicability(&path, &param)?);
+            }
             Ok(())
         }
         Command::Profile { kind, seed, episodes, out } => profile(kind, seed, episodes, out.as_ref()),
@@ -338,6 +350,38 @@ fn run(cli: Cli) -> Result<()> {
             train_madrl(&options)
         }
     }
+}
+
+/// For `fluidmas controllers --network NET`: one line per controller of the catalogue, whether
+/// it applies to the network (with the file parameters `param`, KEY=VALUE) and, if not, why.
+fn applicability(path: &PathBuf, param: &[String]) -> Result<String> {
+    let net = load(path)?;
+    let agents = agents::Agents::from_network(&net, &agents::CostWeights::default());
+    let max_demands = vec![0.0; agents.len()];
+    let ctx = control::DesignContext::new(&net, &agents, &max_demands);
+    let mut text = Vec::new();
+    for p in param {
+        let (key, value) = p.split_once('=').with_context(|| format!("--param {p}: expected KEY=VALUE"))?;
+        text.push((key.trim().to_string(), value.trim().to_string()));
+    }
+    let catalogue = control::catalogue();
+    for (key, _) in &text {
+        if !catalogue.iter().any(|c| c.text_parameters.iter().any(|t| t.name == key)) {
+            bail!("--param {key}: no controller takes a file parameter of this name; use surrogate or policy");
+        }
+    }
+    let mut out =
+        format!("\napplies to network '{}' ({}, fingerprint {}):\n", net.name, path.display(), net.fingerprint());
+    for c in &catalogue {
+        let own: Vec<(String, String)> =
+            text.iter().filter(|(k, _)| c.text_parameters.iter().any(|t| t.name == k)).cloned().collect();
+        let verdict = match control::applicability(c.name, &own, &ctx) {
+            Ok(()) => "yes".to_string(),
+            Err(e) => format!("no: {e}"),
+        };
+        out.push_str(&format!("  {:<22} {verdict}\n", c.name));
+    }
+    Ok(out)
 }
 
 fn load(path: &PathBuf) -> Result<Network> {
@@ -580,7 +624,7 @@ struct TrainArgs {
     observation: String,
     episodes: u64,
     seed: u64,
-    network: PathBuf,
+    network: Option<PathBuf>,
     out: PathBuf,
     force: bool,
     resume: bool,
@@ -591,7 +635,7 @@ struct TrainArgs {
 fn train_madrl(args: &TrainArgs) -> Result<()> {
     use learning::env::{EnvConfig, ObservationSet};
     let observation = ObservationSet::parse(&args.observation).context("--observation must be central or partial")?;
-    let net = load(&args.network)?;
+    let net = network_or_booster(args.network.as_ref())?;
     let options = |out: &Path| experiments::madrl::TrainOptions {
         observation,
         episodes: args.episodes,

@@ -64,7 +64,8 @@ impl Controller for Madrl {
     }
 }
 
-/// The shipped policies (`fluidmas train madrl`, see `docs/madrl.md`).
+/// The shipped policies (`fluidmas train madrl`, see `docs/madrl.md`), trained on the built-in
+/// booster station, whose fingerprint their metadata records.
 pub const CENTRAL_POLICY: &str = "data/policies/madrl-central.safetensors";
 pub const PARTIAL_POLICY: &str = "data/policies/madrl-partial.safetensors";
 
@@ -78,4 +79,19 @@ pub fn resolve(path: &str) -> std::path::PathBuf {
     }
     let built = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(p);
     if built.exists() { built } else { p.to_path_buf() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_policies_record_the_booster_stations_fingerprint() {
+        let (net, agents) = agents::booster_station();
+        for path in [CENTRAL_POLICY, PARTIAL_POLICY] {
+            let policy = Policy::load(&resolve(path)).expect("the shipped policy loads");
+            assert_eq!(policy.meta.network_fingerprint, Some(net.fingerprint()), "{path}");
+            assert!(policy.check(&net, &agents).is_ok(), "{path}");
+        }
+    }
 }

@@ -4,9 +4,8 @@
 //! over agents) and, in its metadata, what it was trained for: `format` =
 //! `fluidmas-maac-policy`, `version`, `observation` (`central` | `partial`), `levels` (M),
 //! `agents` (ids in agent order as one CSV record: an id holding a comma or a double quote is
-//! quoted), `obs_dim`, `actor_hidden`, `note` (how it was made) and, in files trained since it
-//! was added, `network_fingerprint` ([`hydraulics::Network::fingerprint`] of the plant trained
-//! on). Checkpoints use the same container with more tensors.
+//! quoted), `obs_dim`, `actor_hidden`, `note` (how it was made) and `network_fingerprint`
+//! ([`hydraulics::Network::fingerprint`] of the plant trained on; absent in older files). Checkpoints use the same container with more tensors.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -146,8 +145,8 @@ pub struct PolicyMeta {
     pub obs_dim: usize,
     pub actor_hidden: usize,
     pub note: String,
-    /// [`hydraulics::Network::fingerprint`] of the plant it was trained on; `None` in the
-    /// shipped and older files, which are checked by agent ids alone.
+    /// [`hydraulics::Network::fingerprint`] of the plant it was trained on; `None` in older
+    /// files, which are checked by agent ids alone.
     pub network_fingerprint: Option<String>,
 }
 
@@ -349,7 +348,7 @@ mod tests {
         for part in [net.fingerprint(), changed.fingerprint(), "fluidmas train madrl --network NET".into()] {
             assert!(e.contains(&part), "{part} not in: {e}");
         }
-        // Without a fingerprint (the shipped files): agent ids alone.
+        // Without a fingerprint (an older file): agent ids alone.
         let old = Policy { meta: PolicyMeta { network_fingerprint: None, ..policy.meta.clone() }, ..policy.clone() };
         assert!(old.check(&changed, &agents).is_ok());
         // Another plant's agents.
