@@ -21,17 +21,10 @@ pub struct Madrl {
 }
 
 impl Madrl {
-    /// A controller for `agents` from a loaded policy; the policy must fit them (checked by
-    /// the registry).
+    /// A controller for `agents` from a loaded policy; an error, saying how to train one, where
+    /// the policy was trained for other agents or another plant ([`Policy::check`]).
     pub fn new(name: &'static str, network: &Network, agents: &Agents, policy: Policy) -> Result<Self, String> {
-        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
-        if policy.meta.agents != ids {
-            return Err(format!(
-                "trained for agents {}, the network has {}",
-                policy.meta.agents.join(","),
-                ids.join(",")
-            ));
-        }
+        policy.check(network, agents)?;
         let exchange = Exchange::new(agents, policy.meta.observation);
         if exchange.dim() != policy.meta.obs_dim {
             return Err(format!("observation length {} ≠ {} of this network", policy.meta.obs_dim, exchange.dim()));
@@ -71,7 +64,8 @@ impl Controller for Madrl {
     }
 }
 
-/// The shipped policies (`fluidmas train madrl`, see `docs/madrl.md`).
+/// The shipped policies (`fluidmas train madrl`, see `docs/madrl.md`), trained on the built-in
+/// booster station, whose fingerprint their metadata records.
 pub const CENTRAL_POLICY: &str = "data/policies/madrl-central.safetensors";
 pub const PARTIAL_POLICY: &str = "data/policies/madrl-partial.safetensors";
 
@@ -85,4 +79,19 @@ pub fn resolve(path: &str) -> std::path::PathBuf {
     }
     let built = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(p);
     if built.exists() { built } else { p.to_path_buf() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_policies_record_the_booster_stations_fingerprint() {
+        let (net, agents) = agents::booster_station();
+        for path in [CENTRAL_POLICY, PARTIAL_POLICY] {
+            let policy = Policy::load(&resolve(path)).expect("the shipped policy loads");
+            assert_eq!(policy.meta.network_fingerprint, Some(net.fingerprint()), "{path}");
+            assert!(policy.check(&net, &agents).is_ok(), "{path}");
+        }
+    }
 }
