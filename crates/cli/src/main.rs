@@ -475,6 +475,17 @@ fn run_scenario(path: &Path, controller: &ControllerArgs, out: &Path, force: boo
         s.timing.wall_s,
         out.display()
     );
+    if let Some(low) = s.lowest_pressure.as_ref().filter(|_| s.negative_pressure_samples > 0) {
+        eprintln!(
+            "warning: a junction's pressure fell below 0 bar in {} of {} samples; lowest {:.3} bar at {} \
+             (t = {:.1} s): the water there would vaporise (a pump's suction or a high zone running dry)",
+            s.negative_pressure_samples,
+            result.record.time.len(),
+            low.pressure_bar,
+            low.junction,
+            low.time_s
+        );
+    }
     Ok(())
 }
 

@@ -2,16 +2,23 @@
 //! must hold so that every valve it serves can pass its design flow Q_design = S · Q_max, found
 //! with the steady-state solver — never typed in by hand.
 //!
-//! Each valve is served by the nearest pump upstream of it. Pumps are designed from the source
-//! outwards: for a pump, with the pumps upstream at their designed speeds and those downstream
+//! Each valve is served by the nearest pump upstream of it. Pumps in parallel — those whose
+//! inlets meet through passive links (pipes, check valves) and whose outlets do too — form one
+//! group, which serves every valve any of its pumps serves and runs at one relative speed
+//! n = n_min + t (n_max − n_min), sharing the design flow. Groups are designed from the source
+//! outwards: for a group, with the groups upstream at their designed speeds and those downstream
 //! at full speed, every valve is throttled to its design flow (or opened fully if it cannot get
-//! it), and the pump's speed is bisected to the lowest at which none of its valves falls short.
-//! The pump's pressure rise there is its constant-pressure set point Δp_design; the same at a
-//! vanishing flow gives Δp_0, and the proportional curve is the line through (0, Δp_0) and
-//! (Q_pump,design, Δp_design), which lies above the (convex) system curve in between.
+//! it), and the group's speed is bisected to the lowest at which none of its valves falls short.
+//! Each pump's pressure rise there is its constant-pressure set point Δp_design (the same for
+//! identical pumps in parallel, so their pressure loops hold the same speed). At vanishing flow
+//! no link loses head, so Δp_0 is static: the lift from the pump's inlet head (the upstream
+//! group's outlet head at zero flow, or a reservoir's) to the highest fixed head any of its
+//! valves drains to, within the pump's shut-off heads at n_min and n_max. The proportional curve
+//! is the line through (0, Δp_0) and (Q_pump,design, Δp_design), which lies above the (convex)
+//! system curve in between.
 
 use agents::{AgentKind, Agents};
-use hydraulics::{HydraulicState, LinkKind, Network, SolveError, Solver};
+use hydraulics::{HydraulicState, LinkKind, Network, NodeKind, SolveError, Solver};
 
 /// A pump pressure set point Δp = slope · Q + constant (bar; Q in m³/h).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,9 +42,6 @@ pub struct PumpDesign {
     pub feasible: bool,
 }
 
-/// Flows below this fraction of the design flows stand for "vanishing flow".
-const VANISHING: f64 = 1e-3;
-
 /// Design the pump pressure curves for design flows `design_flows` (one per agent, m³/h, 0 for
 /// pumps). `proportional` selects Δp = l_prop Q + Δp_0 instead of Δp = Δp_design.
 pub fn design_pressure_curves(
@@ -51,15 +55,14 @@ pub fn design_pressure_curves(
     if !proportional {
         return Ok(full.into_iter().map(|d| (PressureCurve { constant: d.head, slope: 0.0 }, d)).collect());
     }
-    let small: Vec<f64> = design_flows.iter().map(|q| q * VANISHING).collect();
-    let zero = plant.design(&small)?;
+    let zero = plant.zero_flow_heads();
     Ok(full
         .into_iter()
-        .zip(zero)
-        .map(|(mut d, z)| {
-            d.zero_flow_head = z.head;
-            let slope = if d.flow > 0.0 { ((d.head - z.head) / d.flow).max(0.0) } else { 0.0 };
-            (PressureCurve { constant: z.head, slope }, d)
+        .map(|mut d| {
+            let dp0 = agents.index(&d.pump).map_or(0.0, |i| zero[i]);
+            d.zero_flow_head = dp0;
+            let slope = if d.flow > 0.0 { ((d.head - dp0) / d.flow).max(0.0) } else { 0.0 };
+            (PressureCurve { constant: dp0, slope }, d)
         })
         .collect())
 }
@@ -71,30 +74,37 @@ struct DesignPlant<'a> {
     solver: Solver,
     state: HydraulicState,
     settings: Vec<f64>,
-    /// Pump agents from the source outwards.
-    pump_order: Vec<usize>,
-    /// For each agent that is a valve: the agent index of its serving pump.
+    /// Each node's component of junctions joined by passive links (see [`passive_components`]).
+    components: Vec<usize>,
+    /// Groups of pump agents in parallel, from the source outwards.
+    groups: Vec<Vec<usize>>,
+    /// For each agent that is a valve: the index in `groups` of the group that serves it.
     served_by: Vec<Option<usize>>,
 }
 
 impl<'a> DesignPlant<'a> {
     fn new(network: &'a Network, agents: &'a Agents) -> Self {
         let (_, depth) = agents::topology::shortest_path_tree(network);
+        let components = passive_components(network, agents);
+        let mut groups = parallel_groups(network, agents, &components);
+        groups.sort_by_key(|g| g.iter().map(|&i| depth[network.links[agents.list[i].link].from]).min());
         let served_by = agents
             .serving_pumps(network)
             .into_iter()
             .zip(&agents.list)
-            .map(|(p, a)| if a.kind == AgentKind::Valve { p } else { None })
+            .map(|(p, a)| match (a.kind, p) {
+                (AgentKind::Valve, Some(p)) => groups.iter().position(|g| g.contains(&p)),
+                _ => None,
+            })
             .collect();
-        let mut pump_order: Vec<usize> = agents.pumps().collect();
-        pump_order.sort_by_key(|&i| depth[network.links[agents.list[i].link].from]);
         DesignPlant {
             network,
             agents,
             solver: Solver::new(network),
             state: HydraulicState::cold(network),
             settings: network.initial_settings(),
-            pump_order,
+            components,
+            groups,
             served_by,
         }
     }
@@ -105,47 +115,111 @@ impl<'a> DesignPlant<'a> {
             self.settings[agents.list[i].link] = self.speed_max(i);
         }
         let mut designs = Vec::new();
-        for (position, &p) in self.pump_order.clone().iter().enumerate() {
-            for &later in &self.pump_order[position + 1..] {
+        for (g, group) in self.groups.clone().iter().enumerate() {
+            for &later in self.groups[g + 1..].iter().flatten() {
                 self.settings[agents.list[later].link] = self.speed_max(later);
             }
-            let link = agents.list[p].link;
-            let (lo, hi) = (self.speed_min(p), self.speed_max(p));
-            let short = |plant: &mut Self, n: f64| -> Result<bool, SolveError> {
-                plant.settings[link] = n;
+            // Every pump of the group at n_min + t (n_max − n_min).
+            let set = |plant: &mut Self, t: f64| {
+                for &p in group {
+                    let (lo, hi) = (plant.speed_min(p), plant.speed_max(p));
+                    plant.settings[agents.list[p].link] = lo + t * (hi - lo);
+                }
+            };
+            let short = |plant: &mut Self, t: f64| -> Result<bool, SolveError> {
+                set(plant, t);
                 Ok(plant
                     .throttle(design_flows)?
                     .iter()
-                    .any(|&(valve, deficit)| plant.served_by[valve] == Some(p) && deficit > 1e-6))
+                    .any(|&(valve, deficit)| plant.served_by[valve] == Some(g) && deficit > 1e-6))
             };
-            let feasible = !short(self, hi)?;
-            let speed = if !feasible {
-                hi
-            } else if !short(self, lo)? {
-                lo
+            let feasible = !short(self, 1.0)?;
+            let t = if !feasible {
+                1.0
+            } else if !short(self, 0.0)? {
+                0.0
             } else {
-                let (mut a, mut b) = (lo, hi);
+                let (mut a, mut b) = (0.0, 1.0);
                 for _ in 0..40 {
                     let mid = 0.5 * (a + b);
                     if short(self, mid)? { a = mid } else { b = mid }
                 }
                 b
             };
-            self.settings[link] = speed;
+            set(self, t);
             self.throttle(design_flows)?;
-            let l = &self.network.links[link];
-            designs.push(PumpDesign {
-                pump: agents.list[p].id.clone(),
-                flow: self.state.flows[link],
-                head: self.state.heads[l.to] - self.state.heads[l.from],
-                zero_flow_head: 0.0,
-                speed,
-                feasible,
-            });
+            for &p in group {
+                let link = agents.list[p].link;
+                let l = &self.network.links[link];
+                designs.push(PumpDesign {
+                    pump: agents.list[p].id.clone(),
+                    flow: self.state.flows[link],
+                    head: self.state.heads[l.to] - self.state.heads[l.from],
+                    zero_flow_head: 0.0,
+                    speed: self.settings[link],
+                    feasible,
+                });
+            }
         }
         // Report in agent order.
         designs.sort_by_key(|d| agents.index(&d.pump));
         Ok(designs)
+    }
+
+    /// Δp_0 of every pump agent (bar; 0 for a valve): with no flow, every junction of a passive
+    /// component stands at one head; groups from the source outwards, each pump lifts its inlet
+    /// head to the highest fixed head its group's valves drain to, within its shut-off heads
+    /// α3 n_min² … α3 n_max².
+    fn zero_flow_heads(&self) -> Vec<f64> {
+        let (network, agents, component) = (self.network, self.agents, &self.components);
+        // The highest fixed head (reservoir, outlet) one passive link away from the component of
+        // `node`, or the node's own where it is fixed.
+        let fixed_near = |node: usize| -> Option<f64> {
+            if let Some(h) = network.nodes[node].fixed_head() {
+                return Some(h);
+            }
+            network
+                .links
+                .iter()
+                .enumerate()
+                .filter(|&(k, _)| !agents.list.iter().any(|a| a.link == k))
+                .filter_map(|(_, l)| {
+                    let (a, b) = (&network.nodes[l.from], &network.nodes[l.to]);
+                    match (a.fixed_head(), b.fixed_head()) {
+                        (None, Some(h)) if component[l.from] == component[node] => Some(h),
+                        (Some(h), None) if component[l.to] == component[node] => Some(h),
+                        _ => None,
+                    }
+                })
+                .reduce(f64::max)
+        };
+        let static_head = |node: usize| network.nodes[node].elevation * hydraulics::units::BAR_PER_METRE;
+        let mut dp0 = vec![0.0; agents.len()];
+        // (component of a designed pump's outlet, its head at zero flow)
+        let mut outlet_heads: Vec<(usize, f64)> = Vec::new();
+        for (g, group) in self.groups.iter().enumerate() {
+            let required = agents
+                .valves()
+                .filter(|&i| self.served_by[i] == Some(g))
+                .map(|i| {
+                    let to = network.links[agents.list[i].link].to;
+                    fixed_near(to).unwrap_or_else(|| static_head(to))
+                })
+                .fold(f64::NEG_INFINITY, f64::max);
+            for &p in group {
+                let l = &network.links[agents.list[p].link];
+                let inlet = network.nodes[l.from]
+                    .fixed_head()
+                    .or_else(|| outlet_heads.iter().find(|(c, _)| *c == component[l.from]).map(|&(_, h)| h))
+                    .or_else(|| fixed_near(l.from))
+                    .unwrap_or_else(|| static_head(l.from));
+                let pump = self.pump(p);
+                let lift = (required - inlet).max(pump.shutoff_head(self.speed_min(p)));
+                dp0[p] = lift.min(pump.shutoff_head(self.speed_max(p)));
+                outlet_heads.push((component[l.to], inlet + dp0[p]));
+            }
+        }
+        dp0
     }
 
     /// Throttle every valve to its design flow (multiplicative opening updates on the solved
@@ -195,6 +269,44 @@ impl<'a> DesignPlant<'a> {
             _ => unreachable!("pump agents drive pumps"),
         }
     }
+}
+
+/// Each node's component: junctions joined by passive links (pipes, check valves: no agent's
+/// component) share one. A fixed-head node (reservoir, outlet) joins nothing and is its own, so
+/// that two consumers draining to one outlet do not join their zones.
+fn passive_components(network: &Network, agents: &Agents) -> Vec<usize> {
+    fn find(root: &mut [usize], mut u: usize) -> usize {
+        while root[u] != u {
+            root[u] = root[root[u]];
+            u = root[u];
+        }
+        u
+    }
+    let mut root: Vec<usize> = (0..network.nodes.len()).collect();
+    let junction = |u: usize| matches!(network.nodes[u].kind, NodeKind::Junction { .. });
+    for (k, l) in network.links.iter().enumerate() {
+        if agents.list.iter().any(|a| a.link == k) || !junction(l.from) || !junction(l.to) {
+            continue;
+        }
+        let (a, b) = (find(&mut root, l.from), find(&mut root, l.to));
+        root[a] = b;
+    }
+    (0..network.nodes.len()).map(|u| find(&mut root, u)).collect()
+}
+
+/// The pump agents in groups of pumps in parallel: two pumps are in one group when their inlets
+/// share a passive component and so do their outlets. Groups in the order of their first pump.
+fn parallel_groups(network: &Network, agents: &Agents, component: &[usize]) -> Vec<Vec<usize>> {
+    let mut groups: Vec<((usize, usize), Vec<usize>)> = Vec::new();
+    for p in agents.pumps() {
+        let l = &network.links[agents.list[p].link];
+        let ends = (component[l.from], component[l.to]);
+        match groups.iter_mut().find(|(e, _)| *e == ends) {
+            Some((_, group)) => group.push(p),
+            None => groups.push((ends, vec![p])),
+        }
+    }
+    groups.into_iter().map(|(_, group)| group).collect()
 }
 
 #[cfg(test)]

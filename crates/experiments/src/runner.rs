@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use agents::{AgentKind, Agents, Bus, LocalLoops, Observation};
 use control::{ControlError, ControlInput, Controller, DesignContext};
-use hydraulics::{LinkKind, Quantity, SimulationError, Simulator, SolveError};
+use hydraulics::{LinkKind, NodeKind, Quantity, SimulationError, Simulator, SolveError};
 use serde::Serialize;
 
 use crate::scenario::{METRIC_PERIOD, Scenario};
@@ -87,7 +87,23 @@ pub struct Summary {
     /// its rules, disrupted or not.
     pub messages_refused: u64,
     pub agent_messages: BTreeMap<String, Traffic>,
+    /// Samples of the 0.5 s grid at which some junction's pressure is below 0 bar (gauge; below
+    /// [`NEGATIVE_PRESSURE`], the round-off of a junction at its outlet's head, not counted): a
+    /// pump's suction or a high zone running dry, where the model's water would be vapour.
+    pub negative_pressure_samples: u64,
+    /// The lowest junction pressure of those samples; absent when there are none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lowest_pressure: Option<LowestPressure>,
     pub timing: Timing,
+}
+
+/// Where and when a run's junction pressure was lowest.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LowestPressure {
+    pub junction: String,
+    /// Gauge pressure p = H − ρ g z (bar).
+    pub pressure_bar: f64,
+    pub time_s: f64,
 }
 
 /// What one address sent over the bus.
@@ -214,6 +230,7 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
     let mut demands = vec![0.0; n];
     let mut commands: Vec<f64> = agents.list.iter().map(|a| initial[a.link]).collect();
     let (mut energy_ws, mut compute) = (0.0, 0.0);
+    let (mut negative_pressure_samples, mut lowest_pressure) = (0, None::<LowestPressure>);
     let mut step_times: Vec<f64> = Vec::with_capacity((steps / control_every) as usize + 1);
     let report_every = (steps / 100).max(1);
 
@@ -258,6 +275,13 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
                 rec.cost[i].push(costs[i]);
             }
             rec.global_cost.push(costs.iter().sum());
+            if let Some((junction, pressure)) = lowest_junction_pressure(&sim).filter(|&(_, p)| p < NEGATIVE_PRESSURE) {
+                negative_pressure_samples += 1;
+                if lowest_pressure.as_ref().is_none_or(|l| pressure < l.pressure_bar) {
+                    let junction = net.nodes[junction].id.clone();
+                    lowest_pressure = Some(LowestPressure { junction, pressure_bar: pressure, time_s: ts });
+                }
+            }
             let now = bus.stats();
             for i in 0..n {
                 rec.agent_messages[i].push(now.sent[i] - counted.sent[i]);
@@ -305,6 +329,8 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
             .enumerate()
             .map(|(i, a)| (a.clone(), Traffic { messages: bus.stats().sent[i], bytes: bus.stats().sent_bytes[i] }))
             .collect(),
+        negative_pressure_samples,
+        lowest_pressure,
         timing: Timing {
             wall_s: started.elapsed().as_secs_f64(),
             controller_compute_s: step_times.iter().sum(),
@@ -335,6 +361,22 @@ fn pump_power(sim: &Simulator) -> f64 {
         .sum()
 }
 
+/// A junction's gauge pressure below this (bar) counts as below 0 bar: a junction at its
+/// outlet's head behind a closed valve reads −1e-17 bar of round-off.
+pub const NEGATIVE_PRESSURE: f64 = -1e-6;
+
+/// The junction with the lowest gauge pressure p = H − ρ g z now (bar), and that pressure;
+/// `None` in a network without junctions.
+fn lowest_junction_pressure(sim: &Simulator) -> Option<(usize, f64)> {
+    let (net, heads) = (sim.network(), &sim.state().heads);
+    net.nodes
+        .iter()
+        .enumerate()
+        .filter(|(_, node)| matches!(node.kind, NodeKind::Junction { .. }))
+        .map(|(j, node)| (j, node.pressure(heads[j])))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+}
+
 /// The `p`-quantile (0 < p ≤ 1) of `x` by nearest rank, the smallest value with at least a share
 /// `p` of the values at or below it; 0 for no values. Sorts `x`.
 fn percentile(x: &mut [f64], p: f64) -> f64 {
@@ -357,6 +399,32 @@ fn mean_std(x: &[f64]) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn day(duration: f64) -> Scenario {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/day30min.toml");
+        let mut scenario = Scenario::load(path).unwrap().with_controller("uncontrolled", &[]).unwrap();
+        scenario.duration = duration;
+        scenario
+    }
+
+    #[test]
+    fn a_suction_pulled_below_zero_is_counted_with_its_junction() {
+        // Pump 1 held at n_min lifts 1.3 m, short of pump 2's suction at 1.4 m: pump 2 at full
+        // speed pulls its suction (and the lower zone's top) below 0 bar.
+        let mut scenario = day(120.0);
+        let k = scenario.network.link("pump1").unwrap();
+        let LinkKind::Pump(pump) = &mut scenario.network.links[k].kind else { panic!("pump1 is a pump") };
+        pump.speed_max = pump.speed_min;
+        scenario.initial.pump_speed = Some(pump.speed_min);
+        let s = run(&scenario, &mut |_| {}).unwrap().summary;
+        let low = s.lowest_pressure.expect("a junction below 0 bar");
+        assert!(s.negative_pressure_samples > 100, "{} samples of 240", s.negative_pressure_samples);
+        assert!(low.pressure_bar < -0.01, "{low:?}");
+        assert!(["j3", "j3b", "j2"].contains(&low.junction.as_str()), "{low:?}");
+        // The booster station as it is keeps every junction at or above 0 bar.
+        let s = run(&day(120.0), &mut |_| {}).unwrap().summary;
+        assert_eq!((s.negative_pressure_samples, s.lowest_pressure), (0, None));
+    }
 
     #[test]
     fn percentiles_by_nearest_rank() {
