@@ -339,6 +339,20 @@ mod tests {
     }
 
     #[test]
+    fn the_proportional_curves_start_at_the_static_lift_of_each_zone() {
+        let net = booster();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let plant = DesignPlant::new(&net, &agents);
+        assert_eq!(plant.groups.len(), 2, "pumps 1 and 2 are in series: {:?}", plant.groups);
+        let curves = design_pressure_curves(&net, &agents, &flows(&agents, 0.8), true).unwrap();
+        // pump 1 lifts from the tank (0 m) to valve 3's outlet (1.4 m), pump 2 on to valve 5's (3.0 m)
+        let bar = hydraulics::units::BAR_PER_METRE;
+        assert!((curves[0].0.constant - 1.4 * bar).abs() < 1e-12, "{:?}", curves[0]);
+        assert!((curves[1].0.constant - 1.6 * bar).abs() < 1e-12, "{:?}", curves[1]);
+        assert!(curves.iter().all(|(c, d)| c.slope > 0.0 && d.zero_flow_head == c.constant));
+    }
+
+    #[test]
     fn a_larger_safety_factor_asks_for_more_pressure_and_proportional_starts_lower() {
         let net = booster();
         let agents = Agents::from_network(&net, &CostWeights::default());
