@@ -50,8 +50,8 @@ pub struct Surrogate {
     /// scalings of such an output are those of q/v. Absent or empty in a file: none.
     #[serde(default)]
     pub gated: Vec<bool>,
-    /// [`Network::fingerprint`] of the plant it was trained on; absent in the shipped file and
-    /// in older files, which are checked by network name and agent ids alone.
+    /// [`Network::fingerprint`] of the plant it was trained on; absent in older files, which are
+    /// checked by network name and agent ids alone.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub network_fingerprint: Option<String>,
     /// The network with the scalings folded in, laid out for [`Surrogate::predict`]; made from
@@ -488,12 +488,12 @@ mod tests {
     fn a_surrogate_with_a_fingerprint_is_refused_for_a_plant_whose_parameters_changed() {
         let (net, agents) = agents::booster_station();
         let mut s = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
-        assert_eq!(s.network_fingerprint, None, "the shipped file records none");
+        assert_eq!(s.network_fingerprint, Some(net.fingerprint()), "the shipped file records the station's");
         let changed = booster_with_pipe_resistance_scaled(1.5);
-        assert!(s.check(&changed, &agents, "shipped").is_ok(), "without a fingerprint: name and ids only");
-        // A file written by `fit` records the fingerprint and reads it back.
-        s.network_fingerprint = Some(net.fingerprint());
+        assert!(s.check(&changed, &agents, "shipped").is_err(), "the shipped surrogate is refused for a changed plant");
         let text = serde_json::to_string(&s).unwrap();
+        s.network_fingerprint = None;
+        assert!(s.check(&changed, &agents, "old").is_ok(), "without a fingerprint: name and ids only");
         assert!(
             text.ends_with(&format!(",\"network_fingerprint\":\"{}\"}}", net.fingerprint())),
             "{}",
