@@ -104,6 +104,8 @@ struct PipeRecord {
     #[serde(default)]
     length: f64,
     area: Option<f64>,
+    /// The water column's inertance (bar·s/(m³/h)) instead of `length` and `area`.
+    inertance: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -137,6 +139,15 @@ impl PipeRecord {
         let id = &self.id;
         if self.length.is_nan() || self.length < 0.0 || self.length.is_infinite() {
             return Err(ModelError::new(id, "length", format!("must be ≥ 0 (m), got {}", self.length)));
+        }
+        if let Some(i) = self.inertance {
+            if self.length > 0.0 || self.area.is_some() {
+                return Err(ModelError::new(id, "inertance", "give either inertance or length and area, not both"));
+            }
+            if !(i.is_finite() && i >= 0.0) {
+                return Err(ModelError::new(id, "inertance", format!("must be ≥ 0 (bar·s/(m³/h)), got {i}")));
+            }
+            return Ok(Pipe { resistance: self.resistance, exponent: self.exponent, inertance: i });
         }
         let inertance = match (self.length > 0.0, self.area) {
             (false, _) => 0.0,
@@ -240,6 +251,90 @@ pub fn parse_network(text: &str, origin: &Path) -> Result<Network, NetworkFileEr
         .collect::<Result<Vec<_>, _>>()
         .map_err(invalid)?;
     Network::new(header.name, nodes, links).map_err(invalid)
+}
+
+/// The network as network-file text, which [`parse_network`] reads back to the same network,
+/// every number exact: each node and link with all its fields, pump head curves as `alpha`
+/// (bar), pipe water columns as `inertance` (the file's `length` and `area` are not kept in a
+/// [`Network`]).
+pub fn write_network(net: &Network, description: &str) -> String {
+    let mut text = format!("name = {}\n", toml_string(&net.name));
+    if !description.is_empty() {
+        text += &format!("description = {}\n", toml_string(description));
+    }
+    for node in &net.nodes {
+        let (kind, extra) = match node.kind {
+            NodeKind::Junction { demand } => ("junction", (demand != 0.0).then(|| ("demand", demand))),
+            NodeKind::Reservoir { pressure } => ("reservoir", Some(("pressure", pressure))),
+            NodeKind::Outlet => ("outlet", None),
+        };
+        text += &format!("\n[[nodes]]\nid = {}\ntype = \"{kind}\"\n", toml_string(&node.id));
+        text += &field("elevation", node.elevation);
+        if let Some((name, value)) = extra {
+            text += &field(name, value);
+        }
+    }
+    for link in &net.links {
+        text += &format!(
+            "\n[[links]]\nid = {}\ntype = \"{}\"\nfrom = {}\nto = {}\n",
+            toml_string(&link.id),
+            link.kind.name(),
+            toml_string(&net.nodes[link.from].id),
+            toml_string(&net.nodes[link.to].id)
+        );
+        match &link.kind {
+            LinkKind::Pipe(p) | LinkKind::CheckValve(p) => {
+                text += &field("resistance", p.resistance);
+                text += &field("exponent", p.exponent);
+                if p.inertance != 0.0 {
+                    text += &field("inertance", p.inertance);
+                }
+            }
+            LinkKind::Pump(p) => {
+                text += &format!("alpha = {}\n", toml_floats(&p.alpha));
+                text += &format!("beta = {}\n", toml_floats(&p.beta));
+                text += &field("n_min", p.speed_min);
+                text += &field("n_max", p.speed_max);
+                text += &field("p_min", p.power_min);
+                text += &field("p_max", p.power_max);
+                text += &actuator(&p.actuator);
+                text += &field("speed", link.initial_setting);
+            }
+            LinkKind::Valve(v) => {
+                text += &field("kvs", v.kvs);
+                match v.characteristic {
+                    ValveCharacteristic::Linear => text += "characteristic = \"linear\"\n",
+                    ValveCharacteristic::EqualPercentage { rangeability } => {
+                        text += "characteristic = \"equal-percentage\"\n";
+                        text += &field("rangeability", rangeability);
+                    }
+                }
+                text += &actuator(&v.actuator);
+                text += &field("opening", link.initial_setting);
+            }
+        }
+    }
+    text
+}
+
+/// `name = VALUE` and a line break, the number as TOML writes it (shortest text that reads
+/// back to the same f64; `inf` for an infinite one).
+fn field(name: &str, value: f64) -> String {
+    format!("{name} = {}\n", toml::Value::Float(value))
+}
+
+fn toml_floats(values: &[f64]) -> String {
+    let items: Vec<String> = values.iter().map(|&x| toml::Value::Float(x).to_string()).collect();
+    format!("[{}]", items.join(", "))
+}
+
+/// A TOML basic string, quoted and escaped.
+fn toml_string(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
+}
+
+fn actuator(a: &Actuator) -> String {
+    field("tau", a.time_constant) + &field("rate_limit", a.rate_limit)
 }
 
 /// The text of a network file and where it comes from, for errors that point into it.
@@ -532,6 +627,50 @@ mod tests {
         let mut settings = net.initial_settings();
         net.apply_setting(&mut settings, &format!("{id}.opening=0.25")).unwrap();
         assert_eq!(settings[k], 0.25);
+    }
+
+    #[test]
+    fn written_networks_read_back_the_same_to_every_number() {
+        use crate::generate::{BuildingSpec, building, district};
+        let mut odd = booster_station();
+        let k = odd.link("valve2").unwrap();
+        if let LinkKind::Valve(v) = &mut odd.links[k].kind {
+            v.characteristic = ValveCharacteristic::EqualPercentage { rangeability: 37.5 };
+            v.actuator.rate_limit = f64::INFINITY;
+        }
+        odd.links[k].initial_setting = 0.123456789012345;
+        let nets = [
+            booster_station(),
+            odd,
+            building(&BuildingSpec::new(3, 4, 1)).unwrap(),
+            building(&BuildingSpec::new(2, 3, 2)).unwrap(),
+            district(3, &BuildingSpec::new(2, 2, 1)).unwrap(),
+        ];
+        for net in nets {
+            let text = write_network(&net, "round trip");
+            let back = parse_network(&text, Path::new("written.toml")).unwrap();
+            assert_eq!(back, net, "{}", net.name);
+            assert_eq!(write_network(&back, "round trip"), text, "{}: written twice, the same text", net.name);
+        }
+    }
+
+    #[test]
+    fn ids_that_need_quoting_are_written_so_they_read_back() {
+        let id = r#"valve "1", north.side"#;
+        let text = shipped().replacen("id = \"valve1\"", &format!("id = {id:?}"), 1);
+        let net = parse_network(&text, Path::new("ok.toml")).unwrap();
+        assert_eq!(parse_network(&write_network(&net, ""), Path::new("w.toml")).unwrap(), net);
+    }
+
+    #[test]
+    fn inertance_is_given_alone_and_non_negative() {
+        let (text, _) = with_link_edited("riser1", |t| t.replacen("length = 0.4 ", "inertance = 0.002 ", 1));
+        assert_names(&error_of(&text), &["bad.toml", "riser1", "inertance", "not both"]);
+        let (text, _) = with_link_edited("consumer1", |t| t.replacen("resistance", "inertance = -1.0\nresistance", 1));
+        assert_names(&error_of(&text), &["bad.toml", "consumer1", "inertance", "≥ 0"]);
+        let (text, _) = with_link_edited("consumer1", |t| t.replacen("resistance", "inertance = 0.003\nresistance", 1));
+        let net = parse_network(&text, Path::new("ok.toml")).unwrap();
+        assert_eq!(net.links[net.link("consumer1").unwrap()].kind.inertance(), 0.003);
     }
 
     #[test]

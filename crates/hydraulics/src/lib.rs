@@ -35,7 +35,7 @@ pub mod units;
 pub use components::{Actuator, LinkLaw, Pipe, Pump, Valve, ValveCharacteristic};
 pub use dynamics::{DEFAULT_DT, SimulationError, Simulator};
 pub use error::{ModelError, NetworkFileError, SolveError};
-pub use file::{BOOSTER_STATION_TOML, booster_station, load_network, parse_network};
+pub use file::{BOOSTER_STATION_TOML, booster_station, load_network, parse_network, write_network};
 pub use network::{Link, LinkDef, LinkKind, Network, Node, NodeKind, Quantity};
 pub use report::Report;
 pub use solver::{HydraulicState, LinkStatus, SolveStats, Solver, SolverOptions, mass_imbalance};
