@@ -243,6 +243,45 @@ impl Default for DayProfileParams {
     }
 }
 
+impl DayProfileParams {
+    /// The day profile's parameters for `valves` with an average consumer peaking near `peak`
+    /// (m³/h): the fluctuations and the clipping bound scaled with it (× peak / 0.6, the
+    /// default's peak), the rest as [`DayProfileParams::default`]; the default's own numbers at
+    /// `peak` = 0.6.
+    pub fn scaled(valves: Vec<String>, peak: f64, seed: u64) -> Self {
+        let reference = DayProfileParams::default();
+        let ratio = peak / reference.peak;
+        DayProfileParams {
+            valves,
+            peak,
+            noise_std: reference.noise_std * ratio,
+            max_demand: reference.max_demand * ratio,
+            seed,
+            ..reference
+        }
+    }
+
+    /// [`DayProfileParams::scaled`] for every consumer valve of `network`, in the order of its
+    /// links.
+    pub fn for_network(network: &hydraulics::Network, peak: f64, seed: u64) -> Self {
+        let valves = network.valves().map(|(k, _)| network.links[k].id.clone()).collect();
+        Self::scaled(valves, peak, seed)
+    }
+}
+
+/// The flow of the booster station's pump 1 at the day profile's peak (m³/h): its five
+/// consumers at the default peak of 0.6 m³/h.
+pub fn reference_pump_flow() -> f64 {
+    5.0 * DayProfileParams::default().peak
+}
+
+/// The peak of an average consumer (m³/h) for a plant where `consumers_per_pump` consumers draw
+/// through one pump at most: the default peak, lowered where needed so that that pump carries no
+/// more than [`reference_pump_flow`] at the peak, min(0.6, 3 / consumers_per_pump).
+pub fn scaled_peak(consumers_per_pump: f64) -> f64 {
+    DayProfileParams::default().peak.min(reference_pump_flow() / consumers_per_pump.max(1.0))
+}
+
 /// The KY4 diurnal curve at hour `h` (periodic, smooth): a Catmull-Rom spline through the hourly
 /// factors placed at the middle of each hour.
 pub fn ky4_factor(h: f64) -> f64 {
@@ -383,6 +422,30 @@ mod tests {
         let night: f64 = p.at(3.0 * 75.0).iter().sum();
         let evening: f64 = p.at(20.0 * 75.0).iter().sum();
         assert!(evening > 3.0 * night, "{night} vs {evening}");
+    }
+
+    #[test]
+    fn the_day_profile_of_a_generated_building_has_a_column_per_valve_within_bounds() {
+        let spec = hydraulics::generate::BuildingSpec::new(3, 4, 1);
+        let net = hydraulics::generate::building(&spec).unwrap();
+        let peak = scaled_peak(spec.consumers_per_pump());
+        assert!((peak - 0.25).abs() < 1e-12, "3 m³/h over 12 consumers: {peak}");
+        let params = DayProfileParams::for_network(&net, peak, 9);
+        let p = day_profile(&params);
+        let ids: Vec<String> = net.valves().map(|(k, _)| net.links[k].id.clone()).collect();
+        assert_eq!(p.valves, ids);
+        assert_eq!(p.valves[0], "zone1.valve1");
+        assert_eq!(p.rows.len(), 3600);
+        assert!(p.rows.iter().flatten().all(|q| q.is_finite() && (0.0..=params.max_demand).contains(q)));
+        assert!((params.max_demand - 0.8 * 0.25 / 0.6).abs() < 1e-12);
+        let peaks = p.max_per_valve();
+        let mean_peak = peaks.iter().sum::<f64>() / peaks.len() as f64;
+        assert!((0.8 * peak..1.34 * peak).contains(&mean_peak), "{peaks:?}");
+        assert_eq!(p, day_profile(&DayProfileParams::for_network(&net, peak, 9)), "same seed, same numbers");
+        assert_ne!(p, day_profile(&DayProfileParams::for_network(&net, peak, 10)));
+        // The booster station's valves at the default peak: the default profile itself.
+        let booster = DayProfileParams::for_network(&hydraulics::booster_station(), 0.6, 2024);
+        assert_eq!(booster, DayProfileParams::default());
     }
 
     #[test]

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use agents::{CostWeights, LocalGains};
 use hydraulics::Network;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::profile::DemandProfile;
 
@@ -91,18 +91,25 @@ struct ScenarioFile {
 }
 
 /// A communication disruption as the scenario file writes it (see `docs/scenarios.md`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum DisruptionRecord {
     /// The agents split into groups at `at` (s), healed at `heal` (s) if given. Without
     /// `groups`, the subsystems of the network: each pump with the valves it serves (the
     /// paper's lower and upper subsystem); the central unit stays with the first group.
-    Partition { at: f64, heal: Option<f64>, groups: Option<Vec<Vec<String>>> },
+    Partition {
+        at: f64,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        heal: Option<f64>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        groups: Option<Vec<Vec<String>>>,
+    },
     /// Loss with probability `loss` and a delay of `delay` + U(0, `jitter`) seconds, on the
     /// `links` given (pairs of ids, `central` for the central unit) or on all.
     Impairment {
         #[serde(default)]
         at: f64,
+        #[serde(skip_serializing_if = "Option::is_none")]
         heal: Option<f64>,
         #[serde(default)]
         loss: f64,
@@ -139,7 +146,7 @@ enum ParameterValue {
 }
 
 /// The state a run starts from: the steady state of these settings.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Initial {
     /// Opening of every valve (0: consumers idle before their demand starts).
@@ -191,6 +198,98 @@ pub struct ScenarioError {
 }
 
 impl Scenario {
+    /// A scenario for `network` through `profile` (read from the files `network_path` and
+    /// `profile_path`, relative to the scenario file `path`): `duration` s (the profile's length
+    /// if `None`), constant pressure at safety factor 1, the default physics step, control
+    /// period, cost weights and local loops, consumers idle at the start (as
+    /// `data/scenarios/day30min.toml`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn for_plant(
+        name: &str,
+        description: &str,
+        path: PathBuf,
+        network_path: PathBuf,
+        profile_path: PathBuf,
+        network: Network,
+        profile: DemandProfile,
+        duration: Option<f64>,
+        seed: u64,
+    ) -> Result<Self, ScenarioError> {
+        let scenario = Scenario {
+            name: name.to_string(),
+            description: description.to_string(),
+            duration: duration.unwrap_or(profile.duration()),
+            path,
+            network_path,
+            profile_path,
+            network,
+            profile,
+            dt: default_dt(),
+            control_period: default_control_period(),
+            seed,
+            controller: "constant-pressure".into(),
+            parameters: vec![("safety_factor".into(), 1.0)],
+            text_parameters: Vec::new(),
+            weights: CostWeights::default(),
+            local: LocalGains::default(),
+            initial: Initial::default(),
+            disruptions: Vec::new(),
+        };
+        scenario.validate().map_err(|(field, message)| ScenarioError {
+            path: scenario.path.clone(),
+            field,
+            message,
+        })?;
+        Ok(scenario)
+    }
+
+    /// The scenario as scenario-file text, every field explicit, naming its network and profile
+    /// files as `network` and `profile` (paths relative to where the file is written);
+    /// [`Scenario::load`] reads it back to the same scenario.
+    pub fn to_toml(&self, network: &Path, profile: &Path) -> String {
+        #[derive(Serialize)]
+        struct File<'a> {
+            name: &'a str,
+            description: &'a str,
+            network: &'a Path,
+            profile: &'a Path,
+            duration: f64,
+            dt: f64,
+            control_period: f64,
+            seed: u64,
+            controller: Controller<'a>,
+            weights: CostWeights,
+            local: LocalGains,
+            initial: Initial,
+            disruptions: &'a [DisruptionRecord],
+        }
+        #[derive(Serialize)]
+        struct Controller<'a> {
+            name: &'a str,
+            parameters: BTreeMap<&'a str, toml::Value>,
+        }
+        let numbers = self.parameters.iter().map(|(k, v)| (k.as_str(), toml::Value::Float(*v)));
+        let texts = self.text_parameters.iter().map(|(k, v)| (k.as_str(), toml::Value::String(v.clone())));
+        let file = File {
+            name: &self.name,
+            description: &self.description,
+            network,
+            profile,
+            duration: self.duration,
+            dt: self.dt,
+            control_period: self.control_period,
+            seed: self.seed,
+            controller: Controller { name: &self.controller, parameters: numbers.chain(texts).collect() },
+            weights: self.weights,
+            local: self.local,
+            initial: self.initial,
+            disruptions: &self.disruptions,
+        };
+        // Plain data of numbers, strings and tables: nothing TOML cannot hold.
+        let text = toml::to_string(&file).expect("a scenario is TOML data");
+        format!("# Field reference: docs/scenarios.md. Run: fluidmas run THIS_FILE --out DIR\n{text}")
+    }
+
     /// Read and validate a scenario file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, ScenarioError> {
         let path = path.as_ref();
@@ -434,6 +533,42 @@ mod tests {
     fn field_of(tag: &str, edit: impl Fn(String) -> String) -> (String, String) {
         let e = variant(tag, edit).expect_err("must be rejected");
         (e.field.clone(), e.to_string())
+    }
+
+    #[test]
+    fn a_written_scenario_reads_back_the_same() {
+        let mut day = Scenario::load(DAY).unwrap();
+        day.disruptions = vec![
+            DisruptionRecord::Partition { at: 300.0, heal: Some(600.0), groups: None },
+            DisruptionRecord::Impairment {
+                at: 0.0,
+                heal: None,
+                loss: 0.25,
+                delay: 0.1,
+                jitter: 0.05,
+                links: vec![("pump1".into(), "valve2".into())],
+            },
+        ];
+        day.description = "a \"quoted\" description".into();
+        day.weights.valve = 0.75;
+        day.initial.pump_speed = Some(0.8);
+        let text = day.to_toml(Path::new("../networks/booster_station.toml"), Path::new("../profiles/day30min.csv"));
+        let path = Path::new(DAY).with_file_name(format!(".test-written-{}.toml", std::process::id()));
+        std::fs::write(&path, &text).unwrap();
+        let back = Scenario::load(&path);
+        std::fs::remove_file(&path).unwrap();
+        let back = back.unwrap();
+        assert_eq!(back.network, day.network);
+        assert_eq!(back.profile, day.profile);
+        assert_eq!((back.name, back.description, back.controller), (day.name, day.description, day.controller));
+        assert_eq!(
+            (back.duration, back.dt, back.control_period, back.seed),
+            (day.duration, day.dt, day.control_period, day.seed)
+        );
+        assert_eq!(back.parameters, day.parameters);
+        assert_eq!(back.text_parameters, day.text_parameters);
+        assert_eq!((back.weights, back.local, back.initial), (day.weights, day.local, day.initial));
+        assert_eq!(back.disruptions, day.disruptions);
     }
 
     #[test]
