@@ -105,6 +105,12 @@ enum Command {
         #[command(subcommand)]
         train: Train,
     },
+    /// Generate a plant: its network file, a day profile for every consumer and a scenario that
+    /// runs it (DIR/network.toml, DIR/profile.csv, DIR/scenario.toml).
+    Generate {
+        #[command(subcommand)]
+        plant: Plant,
+    },
     /// Generate a demand profile as CSV (the shipped profiles are made with this).
     Profile {
         #[arg(value_enum)]
@@ -115,10 +121,71 @@ enum Command {
         /// Number of episodes (training profiles).
         #[arg(long, default_value_t = 100)]
         episodes: usize,
+        /// Network file (TOML) whose valves get a column (day and training profiles); the
+        /// built-in booster station if absent.
+        #[arg(long)]
+        network: Option<PathBuf>,
+        /// Peak demand of an average consumer (m³/h), day profiles; the fluctuations and the
+        /// upper bound scale with it.
+        #[arg(long, default_value_t = 0.6)]
+        peak: f64,
         /// CSV file; standard output if absent.
         #[arg(long)]
         out: Option<PathBuf>,
     },
+}
+
+#[derive(Subcommand)]
+enum Plant {
+    /// A building: zones stacked above a break tank, one pump set per zone, the pumps in series.
+    Building {
+        #[command(flatten)]
+        building: BuildingArgs,
+        #[command(flatten)]
+        output: GenerateArgs,
+    },
+    /// A district: buildings on a ring main fed from one source (a meshed network).
+    District {
+        /// Buildings on the ring main (at least 2).
+        #[arg(long, default_value_t = 3)]
+        buildings: usize,
+        #[command(flatten)]
+        building: BuildingArgs,
+        #[command(flatten)]
+        output: GenerateArgs,
+    },
+}
+
+/// What each generated building is made of.
+#[derive(clap::Args)]
+struct BuildingArgs {
+    /// Pressure zones per building, stacked.
+    #[arg(long, default_value_t = 2)]
+    zones: usize,
+    /// Consumers (valves) per zone.
+    #[arg(long, default_value_t = 3)]
+    valves_per_zone: usize,
+    /// Pumps in parallel per zone (a redundant booster set).
+    #[arg(long, default_value_t = 1)]
+    parallel_pumps: usize,
+}
+
+/// Where a generated plant goes, and its scenario's seed and length.
+#[derive(clap::Args)]
+struct GenerateArgs {
+    /// Seed of the day profile (and of the scenario).
+    #[arg(long, default_value_t = 2024)]
+    seed: u64,
+    /// Scenario duration (s); the whole 30-minute day profile if absent.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Output folder for network.toml, scenario.toml and profile.csv; it appears when all are
+    /// written.
+    #[arg(long)]
+    out: PathBuf,
+    /// Replace a non-empty output folder (everything in it is removed).
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Subcommand)]
@@ -332,7 +399,10 @@ fn run(cli: Cli) -> Result<()> {
             print!("{}", output::controllers(&control::catalogue()));
             Ok(())
         }
-        Command::Profile { kind, seed, episodes, out } => profile(kind, seed, episodes, out.as_ref()),
+        Command::Profile { kind, seed, episodes, network, peak, out } => {
+            profile(kind, seed, episodes, network.as_ref(), peak, out.as_ref())
+        }
+        Command::Generate { plant } => generate(plant),
         Command::Train { train: Train::Madrl { observation, episodes, seed, network, out, force, resume, param } } => {
             let options = TrainArgs { observation, episodes, seed, network, out, force, resume, param };
             train_madrl(&options)
@@ -558,20 +628,97 @@ fn surrogate(action: SurrogateAction) -> Result<()> {
     Ok(())
 }
 
-fn profile(kind: ProfileKind, seed: u64, episodes: usize, out: Option<&PathBuf>) -> Result<()> {
-    use experiments::profile::{DayProfileParams, day_profile, startup_profile, training_profile};
+fn profile(
+    kind: ProfileKind,
+    seed: u64,
+    episodes: usize,
+    network: Option<&PathBuf>,
+    peak: f64,
+    out: Option<&PathBuf>,
+) -> Result<()> {
+    use experiments::profile::{DayProfileParams, MAX_DEMAND_M3H, day_profile, startup_profile, training_profile};
+    if !(peak > 0.0 && peak <= MAX_DEMAND_M3H) {
+        bail!("--peak must be a demand in (0, {MAX_DEMAND_M3H:e}] m³/h, got {peak}");
+    }
+    let net = network_or_booster(network)?;
+    let valves: Vec<String> = net.valves().map(|(k, _)| net.links[k].id.clone()).collect();
+    if valves.is_empty() {
+        bail!("network '{}' has no valves to make a profile for", net.name);
+    }
     let p = match kind {
-        ProfileKind::Day => day_profile(&DayProfileParams { seed, ..DayProfileParams::default() }),
-        ProfileKind::Startup => startup_profile(0.5),
-        ProfileKind::Training => {
-            let valves: Vec<String> = (1..=5).map(|k| format!("valve{k}")).collect();
-            training_profile(&valves, episodes, 4.0, 0.5, 0.8, seed)
+        ProfileKind::Day => day_profile(&DayProfileParams::for_network(&net, peak, seed)),
+        ProfileKind::Startup if network.is_some() => {
+            bail!(
+                "the start-up profile is the booster station's (valves 1, 3, 5); --network applies to day and training"
+            )
         }
+        ProfileKind::Startup => startup_profile(0.5),
+        ProfileKind::Training => training_profile(&valves, episodes, 4.0, 0.5, 0.8, seed),
     };
     match out {
         Some(path) => std::fs::write(path, p.to_csv()).with_context(|| format!("cannot write {}", path.display()))?,
         None => print!("{}", p.to_csv()),
     }
+    Ok(())
+}
+
+/// `fluidmas generate`: the plant's network, its day profile (every consumer, the peak scaled so
+/// that no pump carries more at the peak than the booster station's pump 1) and a scenario.
+fn generate(plant: Plant) -> Result<()> {
+    use hydraulics::generate::{BuildingSpec, building, district};
+    let spec = |b: &BuildingArgs| BuildingSpec::new(b.zones, b.valves_per_zone, b.parallel_pumps);
+    let (net, spec, description, output) = match plant {
+        Plant::Building { building: b, output } => {
+            let spec = spec(&b);
+            let text = format!(
+                "Generated building: {} zones of {} consumers, {} pump(s) per zone, pumps in series",
+                b.zones, b.valves_per_zone, b.parallel_pumps
+            );
+            (building(&spec)?, spec, text, output)
+        }
+        Plant::District { buildings, building: b, output } => {
+            let spec = spec(&b);
+            let text = format!(
+                "Generated district: {buildings} buildings of {} zones of {} consumers, {} pump(s) per zone, on a ring main",
+                b.zones, b.valves_per_zone, b.parallel_pumps
+            );
+            (district(buildings, &spec)?, spec, text, output)
+        }
+    };
+    let peak = experiments::profile::scaled_peak(spec.consumers_per_pump());
+    let profile = experiments::profile::day_profile(&experiments::profile::DayProfileParams::for_network(
+        &net,
+        peak,
+        output.seed,
+    ));
+    let (network_file, profile_file) = (Path::new("network.toml"), Path::new("profile.csv"));
+    let scenario = experiments::Scenario::for_plant(
+        &net.name.clone(),
+        &description,
+        output.out.join("scenario.toml"),
+        output.out.join(network_file),
+        output.out.join(profile_file),
+        net,
+        profile,
+        output.duration,
+        output.seed,
+    )?;
+    staging::staged(&output.out, output.force, |dir| {
+        let write = |name: &Path, text: String| {
+            let path = dir.join(name);
+            std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
+        };
+        write(network_file, hydraulics::write_network(&scenario.network, &description))?;
+        write(profile_file, scenario.profile.to_csv())?;
+        write(Path::new("scenario.toml"), scenario.to_toml(network_file, profile_file))
+    })?;
+    eprintln!(
+        "{}: {} pumps, {} valves, consumer peak {peak:.3} m³/h → {}",
+        scenario.network.name,
+        scenario.network.pumps().count(),
+        scenario.network.valves().count(),
+        output.out.join("scenario.toml").display()
+    );
     Ok(())
 }
 
