@@ -663,18 +663,21 @@ fn profile(
 }
 
 /// `fluidmas generate`: the plant's network, its day profile (every consumer, the peak scaled so
-/// that no pump carries more at the peak than the booster station's pump 1) and a scenario.
+/// that no pump or feed main carries more at the peak than the booster station's pump 1) and a
+/// scenario.
 fn generate(plant: Plant) -> Result<()> {
     use hydraulics::generate::{BuildingSpec, building, district};
     let spec = |b: &BuildingArgs| BuildingSpec::new(b.zones, b.valves_per_zone, b.parallel_pumps);
-    let (net, spec, description, output) = match plant {
+    // The consumers whose peak demand one pipe or pump carries at most: a zone-1 pump of a
+    // building; a district's whole feed main.
+    let (net, consumers, description, output) = match plant {
         Plant::Building { building: b, output } => {
             let spec = spec(&b);
             let text = format!(
                 "Generated building: {} zones of {} consumers, {} pump(s) per zone, pumps in series",
                 b.zones, b.valves_per_zone, b.parallel_pumps
             );
-            (building(&spec)?, spec, text, output)
+            (building(&spec)?, spec.consumers_per_pump(), text, output)
         }
         Plant::District { buildings, building: b, output } => {
             let spec = spec(&b);
@@ -682,10 +685,10 @@ fn generate(plant: Plant) -> Result<()> {
                 "Generated district: {buildings} buildings of {} zones of {} consumers, {} pump(s) per zone, on a ring main",
                 b.zones, b.valves_per_zone, b.parallel_pumps
             );
-            (district(buildings, &spec)?, spec, text, output)
+            (district(buildings, &spec)?, buildings as f64 * (b.zones * b.valves_per_zone) as f64, text, output)
         }
     };
-    let peak = experiments::profile::scaled_peak(spec.consumers_per_pump());
+    let peak = experiments::profile::scaled_peak(consumers);
     let profile = experiments::profile::day_profile(&experiments::profile::DayProfileParams::for_network(
         &net,
         peak,

@@ -22,7 +22,8 @@ use crate::network::{LinkDef, LinkKind, Network, Node, NodeKind};
 pub const RISER_STEP_M: f64 = 0.5;
 
 /// Gauge pressure of a district's source (bar): a mains connection of 0.2 bar, enough that the
-/// ring main stays above atmospheric pressure while the buildings' pumps draw from it.
+/// ring main stays above atmospheric pressure while the buildings' pumps draw their design flow
+/// from it.
 pub const DISTRICT_SUPPLY_PRESSURE: f64 = 0.2;
 
 /// What a generated building is made of.
@@ -94,18 +95,10 @@ impl Parts {
         }
     }
 
-    /// The riser pipe for a segment of `length` m.
-    fn riser(&self, length: f64) -> LinkKind {
-        self.pipe(length, 1.0)
-    }
-
-    /// The riser pipe, `length` m long, sized for `flow_ratio` times the flow of one riser:
-    /// loss coefficient l / ratio² (the same loss at ratio × the flow) and cross-section
-    /// ratio × A (the same velocity), so inertance I / ratio.
-    fn pipe(&self, length: f64, flow_ratio: f64) -> LinkKind {
+    /// The riser pipe (DN25, its loss coefficient), `length` m long: inertance per metre × length.
+    fn pipe(&self, length: f64) -> LinkKind {
         let LinkKind::Pipe(mut pipe) = self.riser.clone() else { unreachable!("the reference riser is a pipe") };
-        pipe.resistance /= flow_ratio * flow_ratio;
-        pipe.inertance = self.riser_inertance_per_m * length / flow_ratio;
+        pipe.inertance = self.riser_inertance_per_m * length;
         LinkKind::Pipe(pipe)
     }
 }
@@ -153,7 +146,7 @@ impl Builder {
                 let j = self.junction(format!("{zp}.j{v}"), z);
                 let tap = self.junction(format!("{zp}.tap{v}"), z);
                 let out = self.node(format!("{zp}.out{v}"), z, NodeKind::Outlet);
-                self.link(format!("{zp}.riser{v}"), &at, &j, self.parts.riser(spec.step_m));
+                self.link(format!("{zp}.riser{v}"), &at, &j, self.parts.pipe(spec.step_m));
                 self.link(format!("{zp}.valve{v}"), &j, &tap, self.parts.valve.clone());
                 self.link(format!("{zp}.consumer{v}"), &tap, &out, self.parts.consumer.clone());
                 at = j;
@@ -186,8 +179,9 @@ pub fn building(spec: &BuildingSpec) -> Result<Network, ModelError> {
 /// fed from the reservoir `source` (z = 0, [`DISTRICT_SUPPLY_PRESSURE`]). The feed pipe
 /// `main.feed` runs from the source to the ring's node `main.n1`; ring pipe `main.pipeB` joins
 /// `main.nB` to the next node, the last one closing the ring back to `main.n1`; building B's
-/// zone-1 pumps draw from `main.nB`. The main's pipes are the riser pipe sized for the
-/// district's flow (loss coefficient / B², cross-section × B), each 5 m long.
+/// zone-1 pumps draw from `main.nB`. The main's pipes are the riser pipe, 5 m long each; the
+/// main is sized for the booster station's design flow of 3 m³/h, so a district's demands are
+/// scaled to its whole number of consumers (`fluidmas generate` does).
 pub fn district(buildings: usize, spec: &BuildingSpec) -> Result<Network, ModelError> {
     spec.check()?;
     if buildings < 2 {
@@ -198,11 +192,10 @@ pub fn district(buildings: usize, spec: &BuildingSpec) -> Result<Network, ModelE
         ));
     }
     const MAIN_SEGMENT_M: f64 = 5.0;
-    let ratio = buildings as f64;
     let mut b = Builder::new();
     let source = b.node("source".into(), 0.0, NodeKind::Reservoir { pressure: DISTRICT_SUPPLY_PRESSURE });
     let ring: Vec<String> = (1..=buildings).map(|n| b.junction(format!("main.n{n}"), 0.0)).collect();
-    let main = b.parts.pipe(MAIN_SEGMENT_M, ratio);
+    let main = b.parts.pipe(MAIN_SEGMENT_M);
     b.link("main.feed".into(), &source, &ring[0], main.clone());
     for n in 0..buildings {
         b.link(format!("main.pipe{}", n + 1), &ring[n], &ring[(n + 1) % buildings], main.clone());
@@ -306,7 +299,8 @@ mod tests {
         // A ring: as many pipes on the main as connection points, so it holds one loop.
         let ring = net.links.iter().filter(|l| l.id.starts_with("main.pipe")).count();
         assert_eq!(ring, 4);
-        let state = steady(&net, 0.1);
+        // 0.04 open: about 0.12 m³/h a consumer, 2.9 m³/h through the feed, its design flow.
+        let state = steady(&net, 0.04);
         assert_sensible(&net, &state, 3.0);
         // What the feed brings in is what the buildings' zone-1 pumps take out of the ring.
         let feed = state.flows[net.link("main.feed").unwrap()];
@@ -315,6 +309,12 @@ mod tests {
         // Buildings 2 and 4 sit symmetrically about the feed point: fed half each way round.
         let (p1, p4) = (state.flows[net.link("main.pipe1").unwrap()], state.flows[net.link("main.pipe4").unwrap()]);
         assert!(p1 > 0.0 && p4 < 0.0 && (p1 + p4).abs() < 1e-6, "{p1}, {p4}");
+        // Every consumer closed: the ring carries nothing and still solves (a loop of pipes
+        // at zero flow).
+        let closed = steady(&net, 0.0);
+        let main = net.links.iter().enumerate().filter(|(_, l)| l.id.starts_with("main."));
+        let largest = main.map(|(k, _)| closed.flows[k].abs()).fold(0.0, f64::max);
+        assert!(largest < 1e-3, "{largest} m³/h on the main");
     }
 
     #[test]
