@@ -264,7 +264,7 @@ pub fn write_network(net: &Network, description: &str) -> String {
     }
     for node in &net.nodes {
         let (kind, extra) = match node.kind {
-            NodeKind::Junction { demand } => ("junction", (demand != 0.0).then(|| ("demand", demand))),
+            NodeKind::Junction { demand } => ("junction", (demand != 0.0).then_some(("demand", demand))),
             NodeKind::Reservoir { pressure } => ("reservoir", Some(("pressure", pressure))),
             NodeKind::Outlet => ("outlet", None),
         };
