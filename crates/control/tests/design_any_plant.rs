@@ -176,7 +176,7 @@ fn proportional_pressure_on_three_zones_starts_below_shut_off_and_costs_more_wit
     for s in [1.0, 1.1, 1.2, 1.3, 1.4, 1.5] {
         let mut c = build("proportional-pressure", s, &net, &agents, &max_demands);
         let p: std::collections::HashMap<String, f64> = c.parameters().into_iter().collect();
-        for pump in ["pump0", "pump1", "pump2"] {
+        for pump in net.pumps().map(|(k, _)| net.links[k].id.as_str()) {
             let (dp0, slope) = (p[&format!("{pump}.dp_const_bar")], p[&format!("{pump}.l_prop_bar_per_m3h")]);
             assert!(dp0 < 0.5 * shut_off, "S = {s}: {pump} starts at {dp0} bar, its shut-off head {shut_off}");
             assert!((dp0 - lift).abs() < 0.01, "S = {s}: {pump} starts at {dp0} bar, not at its zone's lift {lift}");
