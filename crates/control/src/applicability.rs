@@ -155,17 +155,7 @@ mod tests {
     fn pumps_in_parallel_make_no_loop_a_second_source_does() {
         let reference = hydraulics::booster_station();
         let defs = |extra: Option<LinkDef>| {
-            let mut d: Vec<LinkDef> = reference
-                .links
-                .iter()
-                .map(|l| LinkDef {
-                    id: l.id.clone(),
-                    from: reference.nodes[l.from].id.clone(),
-                    to: reference.nodes[l.to].id.clone(),
-                    kind: l.kind.clone(),
-                    initial_setting: l.initial_setting,
-                })
-                .collect();
+            let mut d = reference.link_defs();
             d.extend(extra);
             d
         };

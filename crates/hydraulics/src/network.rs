@@ -348,6 +348,20 @@ impl Network {
         })
     }
 
+    /// The links as [`Network::new`] takes them (ends by node id): to build an edited copy.
+    pub fn link_defs(&self) -> Vec<LinkDef> {
+        self.links
+            .iter()
+            .map(|l| LinkDef {
+                id: l.id.clone(),
+                from: self.nodes[l.from].id.clone(),
+                to: self.nodes[l.to].id.clone(),
+                kind: l.kind.clone(),
+                initial_setting: l.initial_setting,
+            })
+            .collect()
+    }
+
     /// The settings the file gives, one per link (speed for pumps, opening for valves, 1 else).
     pub fn initial_settings(&self) -> Vec<f64> {
         self.links.iter().map(|l| l.initial_setting).collect()
@@ -636,17 +650,7 @@ mod tests {
         assert_eq!(print, crate::booster_station().fingerprint(), "stable");
         let rebuilt = |edit: &dyn Fn(&mut Vec<Node>, &mut Vec<LinkDef>)| {
             let mut nodes = net.nodes.clone();
-            let mut defs: Vec<LinkDef> = net
-                .links
-                .iter()
-                .map(|l| LinkDef {
-                    id: l.id.clone(),
-                    from: net.nodes[l.from].id.clone(),
-                    to: net.nodes[l.to].id.clone(),
-                    kind: l.kind.clone(),
-                    initial_setting: l.initial_setting,
-                })
-                .collect();
+            let mut defs = net.link_defs();
             edit(&mut nodes, &mut defs);
             Network::new(net.name.clone(), nodes, defs).expect("still a network").fingerprint()
         };

@@ -461,26 +461,15 @@ mod tests {
         assert!(Surrogate::load(Path::new("/nonexistent/s.json")).is_err());
     }
 
-    /// The booster station with the resistance of its first pipe scaled by `factor`.
+    /// The booster station with the resistance of every pipe scaled by `factor`.
     fn booster_with_pipe_resistance_scaled(factor: f64) -> Network {
         let net = hydraulics::booster_station();
-        let defs = net
-            .links
-            .iter()
-            .map(|l| {
-                let mut kind = l.kind.clone();
-                if let hydraulics::LinkKind::Pipe(p) = &mut kind {
-                    p.resistance *= factor;
-                }
-                hydraulics::LinkDef {
-                    id: l.id.clone(),
-                    from: net.nodes[l.from].id.clone(),
-                    to: net.nodes[l.to].id.clone(),
-                    kind,
-                    initial_setting: l.initial_setting,
-                }
-            })
-            .collect();
+        let mut defs = net.link_defs();
+        for d in &mut defs {
+            if let hydraulics::LinkKind::Pipe(p) = &mut d.kind {
+                p.resistance *= factor;
+            }
+        }
         Network::new(net.name.clone(), net.nodes.clone(), defs).unwrap()
     }
 

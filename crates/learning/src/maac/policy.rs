@@ -328,17 +328,7 @@ mod tests {
         assert_eq!(policy.meta.network_fingerprint, Some(net.fingerprint()), "read back");
         assert!(policy.check(&net, &agents).is_ok());
         // One pipe resistance changed.
-        let mut defs: Vec<hydraulics::LinkDef> = net
-            .links
-            .iter()
-            .map(|l| hydraulics::LinkDef {
-                id: l.id.clone(),
-                from: net.nodes[l.from].id.clone(),
-                to: net.nodes[l.to].id.clone(),
-                kind: l.kind.clone(),
-                initial_setting: l.initial_setting,
-            })
-            .collect();
+        let mut defs = net.link_defs();
         let pipe = defs.iter().position(|d| matches!(d.kind, hydraulics::LinkKind::Pipe(_))).unwrap();
         if let hydraulics::LinkKind::Pipe(p) = &mut defs[pipe].kind {
             p.resistance *= 2.0;
