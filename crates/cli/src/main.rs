@@ -257,29 +257,35 @@ fn parse_rounds(spec: &str) -> Result<Vec<usize>> {
 #[derive(Subcommand)]
 enum SurrogateAction {
     /// Sample random commands, solve their steady states, train the sigmoid MLP on 80 % and
-    /// write the weights with the R² of every output on the held-out 20 %.
+    /// write the weights with the R² of every output on the held-out 20 %. The sizes default to
+    /// the plant's (docs/mpc.md: samples, width and epochs grow with the agents; for the booster
+    /// station 150,000 samples, 64,64, 150 epochs). Without --out the surrogate goes into the
+    /// cache beside the network file, where mpc and dmpc find it.
     Train {
-        /// Network file (TOML); the built-in booster station if absent.
+        /// Network file (TOML); the built-in booster station if absent (then --out is needed).
+        #[arg(value_name = "NET", conflicts_with = "network")]
+        network_file: Option<PathBuf>,
+        /// The network file, as a flag (the same as NET).
         #[arg(long)]
         network: Option<PathBuf>,
-        /// Number of samples.
-        #[arg(long, default_value_t = learning::Sampling::default().samples)]
-        samples: usize,
+        /// Number of samples; the plant's if absent.
+        #[arg(long)]
+        samples: Option<usize>,
         /// Seed of the sampling and of the training.
         #[arg(long, default_value_t = learning::Sampling::default().seed)]
         seed: u64,
-        /// Training epochs.
-        #[arg(long, default_value_t = learning::TrainOptions::default().epochs)]
-        epochs: usize,
-        /// Hidden layer widths, comma separated.
-        #[arg(long, value_delimiter = ',', default_value = "64,64")]
-        hidden: Vec<usize>,
+        /// Training epochs; the plant's if absent.
+        #[arg(long)]
+        epochs: Option<usize>,
+        /// Hidden layer widths, comma separated; the plant's if absent.
+        #[arg(long, value_delimiter = ',')]
+        hidden: Option<Vec<usize>>,
         /// Also write the sampled data set as CSV here.
         #[arg(long)]
         dataset: Option<PathBuf>,
-        /// Weights file (JSON).
+        /// Weights file (JSON); the cache beside the network file if absent.
         #[arg(long)]
-        out: PathBuf,
+        out: Option<PathBuf>,
     },
     /// The R² of every output of a surrogate on its held-out 20 % (sampled again, seeded).
     Evaluate {
@@ -428,7 +434,7 @@ fn applicability(path: &PathBuf, param: &[String]) -> Result<String> {
     let net = load(path)?;
     let agents = agents::Agents::from_network(&net, &agents::CostWeights::default());
     let max_demands = vec![0.0; agents.len()];
-    let ctx = control::DesignContext::new(&net, &agents, &max_demands);
+    let ctx = control::DesignContext::new(&net, &agents, &max_demands).read_from(path);
     let mut text = Vec::new();
     for p in param {
         let (key, value) = p.split_once('=').with_context(|| format!("--param {p}: expected KEY=VALUE"))?;
@@ -446,12 +452,26 @@ fn applicability(path: &PathBuf, param: &[String]) -> Result<String> {
         let own: Vec<(String, String)> =
             text.iter().filter(|(k, _)| c.text_parameters.iter().any(|t| t.name == k)).cloned().collect();
         let verdict = match control::applicability(c.name, &own, &ctx) {
-            Ok(()) => "yes".to_string(),
+            Ok(None) => "yes".to_string(),
+            Ok(Some(control::SurrogateSource::Shipped)) => "yes (shipped surrogate)".to_string(),
+            Ok(Some(control::SurrogateSource::Cached(file))) => format!("yes (cached surrogate {})", file.display()),
+            Ok(Some(control::SurrogateSource::TrainedOnFirstUse { path, seconds })) => format!(
+                "yes (trains a surrogate on first use, about {} s, into {})",
+                about(seconds),
+                path.display()
+            ),
             Err(e) => format!("no: {e}"),
         };
         out.push_str(&format!("  {:<22} {verdict}\n", c.name));
     }
     Ok(out)
+}
+
+/// `seconds` to two significant digits (whole seconds from 10 s on).
+fn about(seconds: f64) -> String {
+    let magnitude = 10f64.powi(seconds.max(1.0).log10().floor() as i32 - 1);
+    let rounded = (seconds / magnitude).round() * magnitude;
+    if magnitude < 1.0 { format!("{rounded:.1}") } else { format!("{rounded:.0}") }
 }
 
 fn load(path: &PathBuf) -> Result<Network> {
@@ -635,20 +655,28 @@ fn network_or_booster(path: Option<&PathBuf>) -> Result<Network> {
 fn surrogate(action: SurrogateAction) -> Result<()> {
     let weights = agents::CostWeights::default();
     match action {
-        SurrogateAction::Train { network, samples, seed, epochs, hidden, dataset, out } => {
-            let net = network_or_booster(network.as_ref())?;
+        SurrogateAction::Train { network_file, network, samples, seed, epochs, hidden, dataset, out } => {
+            let file = network_file.or(network);
+            let net = network_or_booster(file.as_ref())?;
             let agents = agents::Agents::from_network(&net, &weights);
-            let sampling = learning::Sampling { samples, seed, ..learning::Sampling::default() };
+            let out = match (out, &file) {
+                (Some(out), _) => out,
+                (None, Some(file)) => learning::cache::cache_path(file, &net),
+                (None, None) => bail!("the built-in booster station has no network file to cache beside: give --out FILE"),
+            };
+            let (plant_sampling, plant_options) = learning::surrogate::sizes_for_plant(&agents);
+            let sampling = learning::Sampling { samples: samples.unwrap_or(plant_sampling.samples), seed, ..plant_sampling };
             if let Some(path) = &dataset {
                 learning::Dataset::sample(&net, &agents, &sampling).write_csv(path)?;
             }
-            let options = learning::TrainOptions { hidden, epochs, seed, ..learning::TrainOptions::default() };
+            let options = learning::TrainOptions {
+                hidden: hidden.unwrap_or(plant_options.hidden),
+                epochs: epochs.unwrap_or(plant_options.epochs),
+                seed,
+                ..plant_options
+            };
             let started = Instant::now();
-            let mut bar = output::RunProgress::new();
-            let s = learning::Surrogate::fit(&net, &agents, &sampling, &options, &mut |epoch, _| {
-                bar.update((epoch + 1) as f64 / epochs.max(1) as f64)
-            })?;
-            bar.finish();
+            let s = learning::cache::train(&net, &agents, &sampling, &options, learning::cache::Progress::Bar)?;
             s.save(&out)?;
             print!("{}", output::r2_table(&s));
             eprintln!("trained in {:.1} s → {}", started.elapsed().as_secs_f64(), out.display());

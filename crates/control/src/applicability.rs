@@ -5,20 +5,30 @@
 //! - every controller needs a pump agent and a valve agent: the cost it minimises is pump power
 //!   against unmet valve demand;
 //! - the market needs consumers fed along a tree ([`crate::market::supply_loop`]);
-//! - MPC and DMPC need a surrogate of the plant — shipped for the booster station, else trained
-//!   by `fluidmas surrogate train --network NET --out FILE` and passed as `surrogate=FILE`; the
-//!   optimal benchmark uses one to guide its search where one is found, and runs without;
+//! - MPC and DMPC need a surrogate of the plant: `surrogate=FILE`, else the one shipped for the
+//!   booster station, else the one cached beside the network file — trained there on first use
+//!   ([`learning::cache`]); a network not read from a file (built in, generated in memory) needs
+//!   `surrogate=FILE`. The optimal benchmark uses a surrogate to guide its search where one is
+//!   given, shipped or cached, and runs without: it never trains one;
 //! - `madrl-*` need a policy trained for the plant (`fluidmas train madrl --network NET`).
 
 use agents::AgentKind;
 
-use crate::registry::{ControlError, DesignContext, controller_info, policy_for, surrogate_for};
+use crate::registry::{
+    ControlError, DesignContext, OnMiss, SurrogateSource, controller_info, policy_for, surrogate_for, surrogate_source,
+};
 
 /// Whether controller `name`, with text parameters `text` (e.g. `surrogate`, `policy`; the
-/// others at their defaults), applies to the plant of `ctx`: `Ok` where it does, else the
-/// error [`build`](crate::build) would give, saying why and how to make it apply. Loads the
-/// surrogate or policy files it names.
-pub fn applicability(name: &str, text: &[(String, String)], ctx: &DesignContext) -> Result<(), ControlError> {
+/// others at their defaults), applies to the plant of `ctx`: `Ok` where it does — with where
+/// its surrogate comes from for a model-based controller without `surrogate=FILE` (for the
+/// optimal benchmark, `None` where it runs unguided) — else the error
+/// [`build`](crate::build) would give, saying why and how to make it apply. Loads the
+/// surrogate or policy files it names; trains nothing.
+pub fn applicability(
+    name: &str,
+    text: &[(String, String)],
+    ctx: &DesignContext,
+) -> Result<Option<SurrogateSource>, ControlError> {
     let info = controller_info(name)?;
     let text_value = |key: &str| {
         text.iter()
@@ -28,15 +38,16 @@ pub fn applicability(name: &str, text: &[(String, String)], ctx: &DesignContext)
             .unwrap_or_default()
     };
     pumps_and_valves(name, ctx)?;
+    let surrogate = text_value("surrogate");
     match name {
-        "market" => tree_fed(name, ctx),
-        "mpc" | "dmpc" => surrogate_for(name, &text_value("surrogate"), ctx).map(|_| ()),
-        "optimal" => match text_value("surrogate") {
-            path if path.is_empty() => Ok(()),
-            path => surrogate_for(name, &path, ctx).map(|_| ()),
-        },
-        "madrl-central" | "madrl-partial" => policy_for(name, &text_value("policy"), ctx).map(|_| ()),
-        _ => Ok(()),
+        "market" => tree_fed(name, ctx).map(|_| None),
+        "mpc" | "dmpc" | "optimal" if !surrogate.is_empty() => {
+            surrogate_for(name, &surrogate, ctx, OnMiss::Refuse).map(|_| None)
+        }
+        "mpc" | "dmpc" => surrogate_source(name, ctx, OnMiss::Train).map(Some),
+        "optimal" => Ok(surrogate_source(name, ctx, OnMiss::Refuse).ok()),
+        "madrl-central" | "madrl-partial" => policy_for(name, &text_value("policy"), ctx).map(|_| None),
+        _ => Ok(None),
     }
 }
 
@@ -123,7 +134,7 @@ mod tests {
         let (net, agents) = agents::booster_station();
         context_for(&net, &agents, &|ctx| {
             for c in crate::catalogue() {
-                assert_eq!(applicability(c.name, &[], ctx), Ok(()), "{}", c.name);
+                assert!(applicability(c.name, &[], ctx).is_ok(), "{}", c.name);
             }
         });
         assert_eq!(crate::market::supply_loop(&net), None, "fed along a tree");
@@ -146,7 +157,7 @@ mod tests {
             let built = crate::build("market", &[], ctx).err().expect("the market is refused at build time");
             assert_eq!(built, err);
             // The conventional strategies do not care.
-            assert_eq!(applicability("constant-pressure", &[], ctx), Ok(()));
+            assert_eq!(applicability("constant-pressure", &[], ctx), Ok(None));
             assert!(crate::build("constant-pressure", &[], ctx).is_ok());
         });
     }
@@ -182,7 +193,7 @@ mod tests {
         let agents = Agents::from_network(&net, &CostWeights::default());
         context_for(&net, &agents, &|ctx| {
             for name in ["uncontrolled", "constant-pressure", "proportional-pressure", "market", "optimal"] {
-                assert_eq!(applicability(name, &[], ctx), Ok(()), "{name}");
+                assert_eq!(applicability(name, &[], ctx), Ok(None), "{name}");
             }
             for name in ["mpc", "dmpc"] {
                 let err = applicability(name, &[], ctx).unwrap_err().to_string();

@@ -36,8 +36,8 @@ use agents::{Action, Observation, Topology, Transport};
 pub use applicability::applicability;
 pub use central::CentralUnit;
 pub use registry::{
-    ControlError, ControllerInfo, DEFAULT_CONTROL_PERIOD, DesignContext, ParameterInfo, TextParameterInfo, build,
-    build_with, catalogue, check_controller_parameters,
+    ControlError, ControllerInfo, DEFAULT_CONTROL_PERIOD, DesignContext, ParameterInfo, SurrogateSource,
+    TextParameterInfo, build, build_with, catalogue, check_controller_parameters,
 };
 
 /// What a controller sees each control period.

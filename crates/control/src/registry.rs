@@ -1,6 +1,8 @@
 //! Controllers by name: the catalogue `fluidmas controllers` prints and the factory
 //! `fluidmas run --controller NAME` uses.
 
+use std::path::Path;
+
 use agents::{AgentKind, Agents};
 use hydraulics::{LinkKind, Network, SolveError};
 
@@ -45,6 +47,9 @@ pub struct DesignContext<'a> {
     pub control_period: f64,
     /// Physics step (s) of the simulated plant.
     pub dt: f64,
+    /// The file the network was read from, if any: its surrogate is cached beside it
+    /// ([`learning::cache`]); `None` for a built-in or generated network not on disk.
+    pub network_path: Option<&'a Path>,
 }
 
 /// Default control period (s), the paper's (DESIGN.md §2).
@@ -60,7 +65,13 @@ impl<'a> DesignContext<'a> {
             max_demands,
             control_period: DEFAULT_CONTROL_PERIOD,
             dt: hydraulics::DEFAULT_DT,
+            network_path: None,
         }
+    }
+
+    /// This context for the network read from `path` (surrogates are cached beside it).
+    pub fn read_from(self, path: &'a Path) -> Self {
+        DesignContext { network_path: Some(path), ..self }
     }
 }
 
@@ -202,34 +213,110 @@ const SURROGATE: TextParameterInfo = TextParameterInfo {
     description: "surrogate file (fluidmas surrogate train); empty: the one shipped for the network",
 };
 
-/// The surrogate file `path`, or where it is empty the shipped surrogate for the network of
-/// `ctx`; checked against its agents and, where the file records it, the plant's fingerprint.
+/// What [`surrogate_for`] does where no surrogate file is given and none is shipped or cached.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum OnMiss {
+    /// Train one and cache it beside the network file (MPC, DMPC).
+    Train,
+    /// Answer [`ControlError::NotApplicable`] (the optimal benchmark, which runs without).
+    Refuse,
+}
+
+/// Where a surrogate comes from, for a plant without a `surrogate=FILE`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SurrogateSource {
+    /// The one shipped for the network (the booster station).
+    Shipped,
+    /// The cache file beside the network file, already trained.
+    Cached(std::path::PathBuf),
+    /// Trained on first use into this cache file, in about `seconds` s.
+    TrainedOnFirstUse { path: std::path::PathBuf, seconds: f64 },
+}
+
+/// Progress bars of training on first use: shown, except in this crate's tests.
+const PROGRESS: learning::cache::Progress =
+    if cfg!(test) { learning::cache::Progress::Hidden } else { learning::cache::Progress::Bar };
+
+fn model_error(controller: &str) -> impl Fn(learning::LearningError) -> ControlError + '_ {
+    move |error| ControlError::Model { controller: controller.to_string(), error: error.to_string() }
+}
+
+/// The shipped surrogate of the network of `ctx`, if one is shipped for it and models this
+/// very plant (same fingerprint).
+fn shipped_for(controller: &str, ctx: &DesignContext) -> Result<Option<learning::Surrogate>, ControlError> {
+    let shipped = learning::Surrogate::shipped(&ctx.network.name).map_err(model_error(controller))?;
+    Ok(shipped.filter(|s| s.check(ctx.network, ctx.agents, "shipped").is_ok()))
+}
+
+/// Why a plant without a file to cache beside, nor a shipped surrogate, has no surrogate.
+fn no_surrogate(controller: &str, ctx: &DesignContext) -> ControlError {
+    ControlError::NotApplicable {
+        controller: controller.to_string(),
+        network: ctx.network.name.clone(),
+        reason: "it needs a surrogate for this network, and one is shipped only for the booster station; \
+                 run it on a network file (its surrogate is then trained on first use and cached beside it), \
+                 or train one with `fluidmas surrogate train --network NET --out FILE` and pass it as \
+                 `--param surrogate=FILE`"
+            .into(),
+    }
+}
+
+/// Where the surrogate of `ctx`'s plant comes from when no `surrogate=FILE` is given: shipped,
+/// cached beside the network file, or trained there on first use (with `on_miss` =
+/// [`OnMiss::Train`]); [`ControlError::NotApplicable`] where none can be had. Trains nothing.
+pub(crate) fn surrogate_source(
+    controller: &str,
+    ctx: &DesignContext,
+    on_miss: OnMiss,
+) -> Result<SurrogateSource, ControlError> {
+    if shipped_for(controller, ctx)?.is_some() {
+        return Ok(SurrogateSource::Shipped);
+    }
+    let Some(file) = ctx.network_path else { return Err(no_surrogate(controller, ctx)) };
+    let path = learning::cache::cache_path(file, ctx.network);
+    match learning::cache::load(file, ctx.network, ctx.agents) {
+        Ok(Some(_)) => Ok(SurrogateSource::Cached(path)),
+        _ if on_miss == OnMiss::Refuse => Err(no_surrogate(controller, ctx)),
+        _ => {
+            let (sampling, options) = learning::surrogate::sizes_for_plant(ctx.agents);
+            let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+            let seconds =
+                learning::surrogate::estimated_fit_seconds(ctx.network, ctx.agents, &sampling, &options, threads);
+            Ok(SurrogateSource::TrainedOnFirstUse { path, seconds })
+        }
+    }
+}
+
+/// The surrogate file `path`; where it is empty, the shipped surrogate for the plant of `ctx`,
+/// else the one cached beside its network file, trained there first where there is none (with
+/// `on_miss` = [`OnMiss::Train`]). A file is checked against the agents and, where it records
+/// it, the plant's fingerprint.
 pub(crate) fn surrogate_for(
     controller: &str,
     path: &str,
     ctx: &DesignContext,
+    on_miss: OnMiss,
 ) -> Result<learning::Surrogate, ControlError> {
-    let model = |error: learning::LearningError| ControlError::Model {
-        controller: controller.to_string(),
-        error: error.to_string(),
-    };
-    let (s, origin) = if path.is_empty() {
-        let s = learning::Surrogate::shipped(&ctx.network.name).map_err(model)?.ok_or_else(|| {
-            ControlError::NotApplicable {
-                controller: controller.to_string(),
-                network: ctx.network.name.clone(),
-                reason: "it needs a surrogate for this network, and one is shipped only for the booster station; \
-                         train one with `fluidmas surrogate train --network NET --out FILE` and pass it as \
-                         `--param surrogate=FILE`"
-                    .into(),
-            }
-        })?;
-        (s, "the shipped surrogate".to_string())
-    } else {
-        (learning::Surrogate::load(std::path::Path::new(path)).map_err(model)?, path.to_string())
-    };
-    s.check(ctx.network, ctx.agents, &origin).map_err(model)?;
-    Ok(s)
+    let model = model_error(controller);
+    if !path.is_empty() {
+        let s = learning::Surrogate::load(Path::new(path)).map_err(&model)?;
+        s.check(ctx.network, ctx.agents, path).map_err(model)?;
+        return Ok(s);
+    }
+    if let Some(s) = shipped_for(controller, ctx)? {
+        return Ok(s);
+    }
+    let Some(file) = ctx.network_path else { return Err(no_surrogate(controller, ctx)) };
+    match on_miss {
+        OnMiss::Refuse => learning::cache::load(file, ctx.network, ctx.agents)
+            .ok()
+            .flatten()
+            .ok_or_else(|| no_surrogate(controller, ctx)),
+        OnMiss::Train => {
+            let sizes = learning::surrogate::sizes_for_plant(ctx.agents);
+            Ok(learning::cache::load_or_train(file, ctx.network, ctx.agents, &sizes, PROGRESS).map_err(model)?.surrogate)
+        }
+    }
 }
 
 /// The policy file `path` for MADRL controller `name` (`madrl-central` | `madrl-partial`):
@@ -520,7 +607,8 @@ pub fn build_with(
         "optimal" => {
             // Without a surrogate the benchmark still runs, from its own starts only.
             let path = get_text("surrogate");
-            let guide = match surrogate_for(name, &path, ctx) {
+            // It does not train one (it is exact without): shipped or cached only.
+            let guide = match surrogate_for(name, &path, ctx, OnMiss::Refuse) {
                 Ok(s) => Some(s),
                 Err(e) if !path.is_empty() => return Err(e),
                 Err(_) => None,
@@ -548,7 +636,7 @@ pub fn build_with(
             let mpc = crate::mpc::Mpc::new(
                 ctx.network,
                 ctx.agents,
-                surrogate_for(name, &get_text("surrogate"), ctx)?,
+                surrogate_for(name, &get_text("surrogate"), ctx, OnMiss::Train)?,
                 params,
             );
             let ids = ctx.agents.list.iter().map(|a| a.id.clone()).collect();
@@ -566,7 +654,7 @@ pub fn build_with(
             Ok(Box::new(crate::dmpc::Dmpc::new(
                 ctx.network,
                 ctx.agents,
-                surrogate_for(name, &get_text("surrogate"), ctx)?,
+                surrogate_for(name, &get_text("surrogate"), ctx, OnMiss::Train)?,
                 params,
                 rounds,
             )))

@@ -166,6 +166,7 @@ fn availability(controller: &str, scenario: &Scenario) -> Result<Result<(), Stri
         max_demands: &zeros,
         control_period: scenario.control_period,
         dt: scenario.dt,
+        network_path: None,
     };
     match control::build(controller, &[], &ctx) {
         Err(e @ ControlError::NotYetImplemented { .. }) => Ok(Err(e.to_string())),

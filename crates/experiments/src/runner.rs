@@ -186,6 +186,7 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
             max_demands: &max_demands,
             control_period: scenario.control_period,
             dt: scenario.dt,
+            network_path: Some(&scenario.network_path),
         },
     )?;
     let mut controller = wrap(controller, &agents)?;

@@ -1,5 +1,7 @@
 //! Neural networks for fluidmas.
 //!
+//! - [`cache`]: a plant's surrogate trained on first use and kept beside its network file,
+//!   named by the network's fingerprint.
 //! - [`dataset`]: random commands u within the actuator ranges and their exact steady states
 //!   y = g(u) (valve flows, pump powers), sampled in parallel and seeded.
 //! - [`mlp`]: a hand-written sigmoid multi-layer perceptron with Adam training.
@@ -18,6 +20,7 @@
 //!
 //! This is the only crate of the workspace with a deep-learning dependency (DESIGN.md §8).
 
+pub mod cache;
 pub mod dataset;
 pub mod env;
 pub mod error;

@@ -28,6 +28,60 @@ pub const TRAINING_FRACTION: f64 = 0.8;
 /// see docs/mpc.md).
 pub const BOOSTER_STATION_SURROGATE: &str = include_str!("../../../data/surrogate/booster_station.json");
 
+/// The sample count, hidden width and epochs of a plant's surrogate, from its number of agents
+/// n (pumps and valves):
+///
+/// - samples S = clamp(2,000 · n, 150,000, 300,000): the booster station's 150,000 up to 75
+///   agents, then in proportion to the agents (300,000 from 150 agents on);
+/// - two hidden layers of width h = max(64, 16 · (⌊n/16⌋ + 1)): at least 64, and wider than the
+///   plant has outputs;
+/// - epochs E = min(150, ⌈150 · W₀ / W⌉), W = S · P the samples times the MLP's parameter count
+///   P, W₀ that of the booster station (150,000 samples, 7 → 64 → 64 → 7): every plant trains
+///   with about the booster station's number of weight updates times weights, so a 20-zone
+///   building (80 agents: 160,000 samples, width 96, 29 epochs) trains in about the booster
+///   station's time plus its larger sampling (docs/mpc.md);
+/// - the other settings are the defaults, with the training seeded by the sampling's seed (as
+///   `fluidmas surrogate train` does).
+///
+/// For the booster station (7 agents) this is 150,000 samples, 64-64 and 150 epochs: its shipped
+/// surrogate.
+pub fn sizes_for_plant(agents: &Agents) -> (Sampling, TrainOptions) {
+    let n = agents.len();
+    let reference = TrainOptions::default();
+    let sampling = Sampling { samples: (2_000 * n).clamp(150_000, 300_000), ..Sampling::default() };
+    let width = (16 * (n / 16 + 1)).max(64);
+    let work = |samples: usize, n: usize, width: usize| {
+        (samples * Mlp::parameter_count(&[n, width, width, n])) as u128
+    };
+    let w0 = work(Sampling::default().samples, BOOSTER_STATION_AGENTS, 64);
+    let w = work(sampling.samples, n, width).max(1);
+    let epochs = (reference.epochs as u128 * w0).div_ceil(w).min(reference.epochs as u128) as usize;
+    let options = TrainOptions { hidden: vec![width, width], epochs, seed: sampling.seed, ..reference };
+    (sampling, options)
+}
+
+/// The booster station's agents (2 pumps, 5 valves): the reference of [`sizes_for_plant`].
+const BOOSTER_STATION_AGENTS: usize = 7;
+
+/// About how long (s) [`Surrogate::fit`] takes for `network` with these sizes on `threads`
+/// cores: sampling ≈ 3.6 µs per link and sample, training ≈ 2 ns per MLP parameter, training
+/// sample and epoch (forward and backward pass), both core-seconds measured on the 2-core build
+/// machine (docs/mpc.md).
+pub fn estimated_fit_seconds(
+    network: &Network,
+    agents: &Agents,
+    sampling: &Sampling,
+    options: &TrainOptions,
+    threads: usize,
+) -> f64 {
+    let n = agents.len();
+    let sizes: Vec<usize> = std::iter::once(n).chain(options.hidden.iter().copied()).chain([n]).collect();
+    let samples = sampling.samples as f64;
+    let sampling_s = 3.6e-6 * network.links.len() as f64 * samples;
+    let training_s = 2e-9 * (Mlp::parameter_count(&sizes) * options.epochs) as f64 * samples * TRAINING_FRACTION;
+    (sampling_s + training_s) / threads.max(1) as f64
+}
+
 /// A trained surrogate and how it was made.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -302,13 +356,23 @@ impl Surrogate {
         Self::from_json(&text, &path.display().to_string())
     }
 
+    /// Write the surrogate to `path` atomically: into a temporary file beside it, then renamed
+    /// over it, so a reader never sees half a file (not even where two processes write at once).
     pub fn save(&self, path: &Path) -> Result<(), LearningError> {
         let text = serde_json::to_string(self).map_err(|e| LearningError::Format {
             origin: path.display().to_string(),
             what: "surrogate",
             message: e.to_string(),
         })?;
-        std::fs::write(path, text).map_err(|e| LearningError::io(path, e))
+        let name = path.file_name().map_or_else(|| "surrogate".into(), |n| n.to_string_lossy().to_string());
+        static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let write = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let temporary = path.with_file_name(format!(".{name}.{}-{write}.tmp", std::process::id()));
+        std::fs::write(&temporary, text).map_err(|e| LearningError::io(&temporary, e))?;
+        std::fs::rename(&temporary, path).map_err(|e| {
+            std::fs::remove_file(&temporary).ok();
+            LearningError::io(path, e)
+        })
     }
 
     /// The shipped surrogate for a network of this name: `Ok(None)` where none is shipped for
