@@ -455,11 +455,9 @@ fn applicability(path: &PathBuf, param: &[String]) -> Result<String> {
             Ok(None) => "yes".to_string(),
             Ok(Some(control::SurrogateSource::Shipped)) => "yes (shipped surrogate)".to_string(),
             Ok(Some(control::SurrogateSource::Cached(file))) => format!("yes (cached surrogate {})", file.display()),
-            Ok(Some(control::SurrogateSource::TrainedOnFirstUse { path, seconds })) => format!(
-                "yes (trains a surrogate on first use, about {} s, into {})",
-                about(seconds),
-                path.display()
-            ),
+            Ok(Some(control::SurrogateSource::TrainedOnFirstUse { path, seconds })) => {
+                format!("yes (trains a surrogate on first use, about {} s, into {})", about(seconds), path.display())
+            }
             Err(e) => format!("no: {e}"),
         };
         out.push_str(&format!("  {:<22} {verdict}\n", c.name));
@@ -662,10 +660,13 @@ fn surrogate(action: SurrogateAction) -> Result<()> {
             let out = match (out, &file) {
                 (Some(out), _) => out,
                 (None, Some(file)) => learning::cache::cache_path(file, &net),
-                (None, None) => bail!("the built-in booster station has no network file to cache beside: give --out FILE"),
+                (None, None) => {
+                    bail!("the built-in booster station has no network file to cache beside: give --out FILE")
+                }
             };
             let (plant_sampling, plant_options) = learning::surrogate::sizes_for_plant(&agents);
-            let sampling = learning::Sampling { samples: samples.unwrap_or(plant_sampling.samples), seed, ..plant_sampling };
+            let sampling =
+                learning::Sampling { samples: samples.unwrap_or(plant_sampling.samples), seed, ..plant_sampling };
             if let Some(path) = &dataset {
                 learning::Dataset::sample(&net, &agents, &sampling).write_csv(path)?;
             }

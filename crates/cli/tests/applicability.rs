@@ -23,15 +23,18 @@ fn every_controller_applies_to_the_booster_station() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("applies to network 'booster_station'"), "{text}");
-    for name in ["uncontrolled", "constant-pressure", "proportional-pressure", "optimal", "mpc", "dmpc", "market"] {
+    for name in ["uncontrolled", "constant-pressure", "proportional-pressure", "market"] {
         assert_eq!(verdict(&text, name), "yes", "{name}");
+    }
+    for name in ["optimal", "mpc", "dmpc"] {
+        assert_eq!(verdict(&text, name), "yes (shipped surrogate)", "{name}");
     }
     assert_eq!(verdict(&text, "madrl-central"), "yes");
     assert_eq!(verdict(&text, "madrl-partial"), "yes");
 }
 
 #[test]
-fn on_a_ring_main_the_market_does_not_apply_and_mpc_says_how_to_make_a_surrogate() {
+fn on_a_ring_main_the_market_does_not_apply_and_mpc_trains_a_surrogate_on_first_use() {
     // The booster station with a pipe from j3 back to j1: the lower riser becomes a ring main.
     let toml = std::fs::read_to_string(NET).unwrap().replace("name = \"booster_station\"", "name = \"ring_main\"")
         + "\n[[links]]\nid = \"ring\"\ntype = \"pipe\"\nfrom = \"j3\"\nto = \"j1\"\nresistance = 0.005\n";
@@ -50,10 +53,8 @@ fn on_a_ring_main_the_market_does_not_apply_and_mpc_says_how_to_make_a_surrogate
     assert_eq!(verdict(&text, "constant-pressure"), "yes");
     assert_eq!(verdict(&text, "optimal"), "yes");
     let mpc = verdict(&text, "mpc");
-    assert!(
-        mpc.contains("fluidmas surrogate train --network NET --out FILE") && mpc.contains("surrogate=FILE"),
-        "{mpc}"
-    );
+    assert!(mpc.starts_with("yes (trains a surrogate on first use, about "), "{mpc}");
+    assert!(mpc.contains(&dir.join("ring_main.surrogate-").display().to_string()), "{mpc}");
     // The shipped policies were trained on the booster station: same agent ids, another plant.
     let madrl = verdict(&text, "madrl-partial");
     assert!(madrl.starts_with("no:") && madrl.contains("fluidmas train madrl --network NET"), "{madrl}");

@@ -314,7 +314,9 @@ pub(crate) fn surrogate_for(
             .ok_or_else(|| no_surrogate(controller, ctx)),
         OnMiss::Train => {
             let sizes = learning::surrogate::sizes_for_plant(ctx.agents);
-            Ok(learning::cache::load_or_train(file, ctx.network, ctx.agents, &sizes, PROGRESS).map_err(model)?.surrogate)
+            Ok(learning::cache::load_or_train(file, ctx.network, ctx.agents, &sizes, PROGRESS)
+                .map_err(model)?
+                .surrogate)
         }
     }
 }
@@ -728,6 +730,93 @@ mod tests {
             let err = build_with(name, &[], &with(&dir.join("none.json")), &ctx).err().expect("no file").to_string();
             assert!(err.contains("none.json"), "{err}");
         }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// A generated 1-zone, 2-valve building written to a fresh folder: the folder, the network
+    /// file, and the network read from it.
+    fn building_on_disk(tag: &str) -> (std::path::PathBuf, std::path::PathBuf, hydraulics::Network) {
+        let dir = std::env::temp_dir().join(format!("fluidmas-registry-{tag}-{}", std::process::id()));
+        std::fs::remove_dir_all(&dir).ok();
+        std::fs::create_dir_all(&dir).unwrap();
+        let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(1, 2, 1)).unwrap();
+        let file = dir.join("plant.toml");
+        std::fs::write(&file, hydraulics::write_network(&net, "")).unwrap();
+        (dir, file.clone(), hydraulics::load_network(&file).unwrap())
+    }
+
+    /// A small surrogate of `net` trained into its cache beside `file`.
+    fn cache_small_surrogate(file: &Path, net: &hydraulics::Network, agents: &Agents) -> std::path::PathBuf {
+        let sizes = (
+            learning::Sampling { samples: 300, ..learning::Sampling::default() },
+            learning::TrainOptions { hidden: vec![6, 6], epochs: 2, ..learning::TrainOptions::default() },
+        );
+        learning::cache::load_or_train(file, net, agents, &sizes, learning::cache::Progress::Hidden).unwrap().path
+    }
+
+    #[test]
+    fn mpc_and_dmpc_use_the_cached_surrogate_beside_the_network_file() {
+        let (dir, file, net) = building_on_disk("cached");
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let max = vec![0.5; agents.len()];
+        let ctx = DesignContext::new(&net, &agents, &max).read_from(&file);
+        let cached = cache_small_surrogate(&file, &net, &agents);
+        let written = std::fs::metadata(&cached).unwrap().modified().unwrap();
+        assert_eq!(surrogate_source("mpc", &ctx, OnMiss::Train), Ok(SurrogateSource::Cached(cached.clone())));
+        for name in ["mpc", "dmpc", "optimal"] {
+            assert!(build(name, &[], &ctx).is_ok(), "{name}");
+        }
+        assert_eq!(std::fs::metadata(&cached).unwrap().modified().unwrap(), written, "loaded, not trained again");
+        // Without the network's file there is nothing to cache beside: a surrogate file is needed.
+        let bare = DesignContext::new(&net, &agents, &max);
+        let err = build("mpc", &[], &bare).err().expect("no surrogate").to_string();
+        assert!(err.contains("does not apply") && err.contains("--param surrogate=FILE"), "{err}");
+        assert!(build("optimal", &[], &bare).is_ok(), "the benchmark runs unguided");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn the_optimal_benchmark_trains_no_surrogate_and_mpc_says_it_will() {
+        let (dir, file, net) = building_on_disk("first-use");
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let max = vec![0.5; agents.len()];
+        let ctx = DesignContext::new(&net, &agents, &max).read_from(&file);
+        assert!(build("optimal", &[], &ctx).is_ok());
+        let path = learning::cache::cache_path(&file, &net);
+        assert!(!path.exists(), "the benchmark trained a surrogate");
+        let Ok(SurrogateSource::TrainedOnFirstUse { path: into, seconds }) =
+            surrogate_source("mpc", &ctx, OnMiss::Train)
+        else {
+            panic!("mpc would not train")
+        };
+        assert_eq!(into, path);
+        assert!(seconds > 1.0 && seconds < 600.0, "{seconds} s");
+        assert!(surrogate_source("optimal", &ctx, OnMiss::Refuse).is_err());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_booster_station_with_a_changed_parameter_is_not_served_the_shipped_surrogate() {
+        let dir = std::env::temp_dir().join(format!("fluidmas-registry-edited-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let reference = hydraulics::booster_station();
+        let mut defs = reference.link_defs();
+        let LinkKind::Pipe(p) = &mut defs.iter_mut().find(|d| d.id == "riser1").unwrap().kind else { panic!() };
+        p.resistance *= 1.2;
+        let edited = hydraulics::Network::new(reference.name.clone(), reference.nodes.clone(), defs).unwrap();
+        let file = dir.join("station.toml");
+        std::fs::write(&file, hydraulics::write_network(&edited, "")).unwrap();
+        let net = hydraulics::load_network(&file).unwrap();
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let max = vec![0.8; agents.len()];
+        let ctx = DesignContext::new(&net, &agents, &max);
+        assert!(build("mpc", &[], &ctx).is_err(), "the shipped surrogate models another plant");
+        let ctx = ctx.read_from(&file);
+        assert!(matches!(surrogate_source("mpc", &ctx, OnMiss::Train), Ok(SurrogateSource::TrainedOnFirstUse { .. })));
+        let cached = cache_small_surrogate(&file, &net, &agents);
+        let s = surrogate_for("mpc", "", &ctx, OnMiss::Train).unwrap();
+        assert_eq!(s.network_fingerprint, Some(net.fingerprint()));
+        assert!(cached.exists());
         std::fs::remove_dir_all(&dir).ok();
     }
 

@@ -143,3 +143,123 @@ pub fn train(
     bar.finish_and_clear();
     result
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::CostWeights;
+    use hydraulics::{LinkKind, generate};
+
+    /// Small sizes: these tests check the cache, not the fit.
+    fn small() -> (Sampling, TrainOptions) {
+        (
+            Sampling { samples: 300, ..Sampling::default() },
+            TrainOptions { hidden: vec![6, 6], epochs: 2, ..TrainOptions::default() },
+        )
+    }
+
+    /// A fresh folder with a generated 1-zone, 2-valve building written as `plant.toml`.
+    fn plant(tag: &str) -> (PathBuf, PathBuf, Network) {
+        let dir = std::env::temp_dir().join(format!("fluidmas-cache-{tag}-{}", std::process::id()));
+        std::fs::remove_dir_all(&dir).ok();
+        std::fs::create_dir_all(&dir).unwrap();
+        let net = generate::building(&generate::BuildingSpec::new(1, 2, 1)).unwrap();
+        let file = dir.join("plant.toml");
+        std::fs::write(&file, hydraulics::write_network(&net, "")).unwrap();
+        (dir, file.clone(), hydraulics::load_network(&file).unwrap())
+    }
+
+    fn surrogate_files(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+            .filter(|n| n.contains(".surrogate-"))
+            .collect();
+        names.sort();
+        names
+    }
+
+    #[test]
+    fn the_cache_file_is_named_by_the_network_file_and_its_fingerprint() {
+        let net = hydraulics::booster_station();
+        let path = cache_path(Path::new("/plants/station.toml"), &net);
+        let digits = net.fingerprint().trim_start_matches("fnv1a64:").to_string();
+        assert_eq!(path, Path::new(&format!("/plants/station.surrogate-{digits}.json")));
+        assert_eq!(digits, "9756d06b35b312a2");
+    }
+
+    #[test]
+    fn a_second_use_loads_the_cached_surrogate_without_training() {
+        let (dir, file, net) = plant("hit");
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        assert!(load(&file, &net, &agents).unwrap().is_none(), "nothing cached yet");
+        let first = load_or_train(&file, &net, &agents, &small(), Progress::Hidden).unwrap();
+        assert_eq!((first.outcome.clone(), first.not_written.clone()), (Outcome::Trained, None));
+        assert_eq!(first.path, cache_path(&file, &net));
+        let written = std::fs::metadata(&first.path).unwrap().modified().unwrap();
+        // Other sizes would train another surrogate: a load returns the cached one instead.
+        let other = (Sampling { samples: 400, ..small().0 }, small().1);
+        let second = load_or_train(&file, &net, &agents, &other, Progress::Hidden).unwrap();
+        assert_eq!(second.outcome, Outcome::Loaded);
+        assert_eq!(second.surrogate, first.surrogate);
+        assert_eq!(second.surrogate.sampling.samples, 300);
+        assert_eq!(std::fs::metadata(&first.path).unwrap().modified().unwrap(), written, "not rewritten");
+        assert_eq!(surrogate_files(&dir).len(), 1, "{:?}", surrogate_files(&dir));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn changing_one_pipe_of_the_network_trains_a_new_surrogate() {
+        let (dir, file, net) = plant("changed");
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let first = load_or_train(&file, &net, &agents, &small(), Progress::Hidden).unwrap();
+        // One riser pipe 10 % longer: its loss coefficient 10 % higher.
+        let mut defs = net.link_defs();
+        let riser = defs.iter_mut().find(|d| d.id == "zone1.riser1").expect("a riser");
+        let LinkKind::Pipe(p) = &mut riser.kind else { panic!("a pipe") };
+        p.resistance *= 1.1;
+        let edited = Network::new(net.name.clone(), net.nodes.clone(), defs).unwrap();
+        std::fs::write(&file, hydraulics::write_network(&edited, "")).unwrap();
+        let changed = hydraulics::load_network(&file).unwrap();
+        assert_ne!(changed.fingerprint(), net.fingerprint());
+        assert!(load(&file, &changed, &agents).unwrap().is_none(), "the old file is not served");
+        let second = load_or_train(&file, &changed, &agents, &small(), Progress::Hidden).unwrap();
+        assert_eq!(second.outcome, Outcome::Trained);
+        assert_ne!(second.path, first.path);
+        assert_eq!(second.surrogate.network_fingerprint, Some(changed.fingerprint()));
+        assert!(second.surrogate.check(&changed, &agents, "new").is_ok());
+        assert!(first.surrogate.check(&changed, &agents, "old").is_err());
+        assert_eq!(surrogate_files(&dir).len(), 2, "both files stay: {:?}", surrogate_files(&dir));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_corrupted_cache_file_is_trained_again_with_a_warning() {
+        let (dir, file, net) = plant("corrupt");
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let path = cache_path(&file, &net);
+        std::fs::write(&path, "{\"network\": \"cut off").unwrap();
+        let e = load(&file, &net, &agents).unwrap_err().to_string();
+        assert!(e.contains(&path.display().to_string()) && e.contains("not a valid surrogate file"), "{e}");
+        let cached = load_or_train(&file, &net, &agents, &small(), Progress::Hidden).unwrap();
+        let Outcome::Retrained { reason } = &cached.outcome else { panic!("{:?}", cached.outcome) };
+        assert_eq!(reason, &e);
+        assert_eq!(load(&file, &net, &agents).unwrap(), Some(cached.surrogate.clone()), "the file is sound again");
+        // A readable file of another plant under this name is trained again too.
+        crate::Surrogate::shipped("booster_station").unwrap().unwrap().save(&path).unwrap();
+        let again = load_or_train(&file, &net, &agents, &small(), Progress::Hidden).unwrap();
+        assert!(matches!(&again.outcome, Outcome::Retrained { reason } if reason.contains("booster_station")));
+        assert!(!surrogate_files(&dir).iter().any(|n| n.ends_with(".tmp")), "no temporary file left");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_cache_folder_that_cannot_be_written_leaves_the_surrogate_usable() {
+        let net = generate::building(&generate::BuildingSpec::new(1, 2, 1)).unwrap();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let file = Path::new("/nonexistent/fluidmas/plant.toml");
+        let cached = load_or_train(file, &net, &agents, &small(), Progress::Hidden).unwrap();
+        assert_eq!(cached.outcome, Outcome::Trained);
+        assert!(cached.not_written.as_deref().is_some_and(|w| w.contains("/nonexistent/fluidmas")), "{cached:?}");
+    }
+}

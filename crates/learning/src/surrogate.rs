@@ -35,11 +35,12 @@ pub const BOOSTER_STATION_SURROGATE: &str = include_str!("../../../data/surrogat
 ///   agents, then in proportion to the agents (300,000 from 150 agents on);
 /// - two hidden layers of width h = max(64, 16 · (⌊n/16⌋ + 1)): at least 64, and wider than the
 ///   plant has outputs;
-/// - epochs E = min(150, ⌈150 · W₀ / W⌉), W = S · P the samples times the MLP's parameter count
-///   P, W₀ that of the booster station (150,000 samples, 7 → 64 → 64 → 7): every plant trains
-///   with about the booster station's number of weight updates times weights, so a 20-zone
-///   building (80 agents: 160,000 samples, width 96, 29 epochs) trains in about the booster
-///   station's time plus its larger sampling (docs/mpc.md);
+/// - epochs E = clamp(⌈150 · W₀ / W⌉, 10, 150), W = S · P the samples times the MLP's parameter
+///   count P, W₀ that of the booster station (150,000 samples, 7 → 64 → 64 → 7): every plant
+///   trains with about the booster station's work S · P · E (weight updates times weights), so
+///   a 20-zone building (80 agents: 160,000 samples, width 96, 30 epochs) trains in about the
+///   booster station's time plus its larger sampling (docs/mpc.md); from about 150 agents on
+///   the floor of 10 epochs makes the work grow with the plant;
 /// - the other settings are the defaults, with the training seeded by the sampling's seed (as
 ///   `fluidmas surrogate train` does).
 ///
@@ -50,15 +51,16 @@ pub fn sizes_for_plant(agents: &Agents) -> (Sampling, TrainOptions) {
     let reference = TrainOptions::default();
     let sampling = Sampling { samples: (2_000 * n).clamp(150_000, 300_000), ..Sampling::default() };
     let width = (16 * (n / 16 + 1)).max(64);
-    let work = |samples: usize, n: usize, width: usize| {
-        (samples * Mlp::parameter_count(&[n, width, width, n])) as u128
-    };
+    let work = |samples: usize, n: usize, width: usize| (samples * Mlp::parameter_count(&[n, width, width, n])) as u128;
     let w0 = work(Sampling::default().samples, BOOSTER_STATION_AGENTS, 64);
     let w = work(sampling.samples, n, width).max(1);
-    let epochs = (reference.epochs as u128 * w0).div_ceil(w).min(reference.epochs as u128) as usize;
+    let epochs = ((reference.epochs as u128 * w0).div_ceil(w) as usize).clamp(MIN_EPOCHS, reference.epochs);
     let options = TrainOptions { hidden: vec![width, width], epochs, seed: sampling.seed, ..reference };
     (sampling, options)
 }
+
+/// The fewest epochs [`sizes_for_plant`] gives a plant.
+pub const MIN_EPOCHS: usize = 10;
 
 /// The booster station's agents (2 pumps, 5 valves): the reference of [`sizes_for_plant`].
 const BOOSTER_STATION_AGENTS: usize = 7;
@@ -578,6 +580,35 @@ mod tests {
         assert_eq!(s.network, "booster_station");
         assert!(Surrogate::shipped("booster_chain").unwrap().is_none());
         assert!(Surrogate::shipped("").unwrap().is_none());
+    }
+
+    #[test]
+    fn the_sizes_of_a_plant_grow_with_its_agents_and_are_the_shipped_ones_for_the_booster_station() {
+        let (net, agents) = agents::booster_station();
+        let shipped = Surrogate::shipped(&net.name).unwrap().expect("shipped");
+        let (sampling, options) = sizes_for_plant(&agents);
+        assert_eq!((sampling, options.clone()), (shipped.sampling, shipped.training));
+        assert_eq!((sampling.samples, options.hidden.as_slice(), options.epochs), (150_000, &[64, 64][..], 150));
+        let sizes = |zones: usize| {
+            let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(zones, 3, 1)).unwrap();
+            let agents = Agents::from_network(&net, &CostWeights::default());
+            let (s, o) = sizes_for_plant(&agents);
+            (agents.len(), s.samples, o.hidden, o.epochs)
+        };
+        assert_eq!(sizes(2), (8, 150_000, vec![64, 64], 147));
+        assert_eq!(sizes(10), (40, 150_000, vec![64, 64], 82));
+        assert_eq!(sizes(20), (80, 160_000, vec![96, 96], 30));
+        assert_eq!(sizes(50), (200, 300_000, vec![208, 208], MIN_EPOCHS));
+        // The work W = S · P · E is the booster station's, rounded up to whole epochs.
+        let work = |(n, s, h, e): (usize, usize, Vec<usize>, usize)| {
+            (s * Mlp::parameter_count(&[n, h[0], h[1], n]) * e) as f64
+        };
+        let w0 = work((7, 150_000, vec![64, 64], 150));
+        for zones in [2, 5, 10, 20] {
+            let (n, s, h, e) = sizes(zones);
+            let w = work((n, s, h.clone(), e));
+            assert!(w >= w0 && w - w / (e as f64) < w0, "{zones}: {w} vs {w0}");
+        }
     }
 
     #[test]
