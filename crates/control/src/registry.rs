@@ -210,7 +210,7 @@ fn mpc_params(controller: &str, get: &dyn Fn(&str) -> f64) -> Result<crate::mpc:
 const SURROGATE: TextParameterInfo = TextParameterInfo {
     name: "surrogate",
     default: "",
-    description: "surrogate file (fluidmas surrogate train); empty: the one shipped for the network",
+    description: "surrogate file (fluidmas surrogate train); empty: the shipped one, else the one cached beside the network file (trained on first use)",
 };
 
 /// What [`surrogate_for`] does where no surrogate file is given and none is shipped or cached.
@@ -253,8 +253,8 @@ fn no_surrogate(controller: &str, ctx: &DesignContext) -> ControlError {
     ControlError::NotApplicable {
         controller: controller.to_string(),
         network: ctx.network.name.clone(),
-        reason: "it needs a surrogate for this network, and one is shipped only for the booster station; \
-                 run it on a network file (its surrogate is then trained on first use and cached beside it), \
+        reason: "it needs a surrogate for this network, and one is shipped only for the booster station as \
+                 it is; run it on a network file (its surrogate is then trained on first use and cached beside it), \
                  or train one with `fluidmas surrogate train --network NET --out FILE` and pass it as \
                  `--param surrogate=FILE`"
             .into(),
@@ -375,7 +375,7 @@ pub fn catalogue() -> Vec<ControllerInfo> {
                 description: "0: continuous commands; M ≥ 2: the best on the MADRL agents' grid of M levels",
             }],
             text_parameters: vec![TextParameterInfo {
-                description: "surrogate file whose optimum guides the starts; empty: the shipped one (none: no guide)",
+                description: "surrogate file whose optimum guides the starts; empty: the shipped or cached one (none: no guide; it trains none)",
                 ..SURROGATE
             }],
         },

@@ -78,7 +78,8 @@ pub fn load(network_file: &Path, network: &Network, agents: &Agents) -> Result<O
 }
 
 /// One plant is trained at a time in a process: runs started together on the same plant wait
-/// for the first one's surrogate instead of each training their own.
+/// for the first one's surrogate instead of each training their own. The training runs
+/// [`apart`], so a waiting run never holds up the one that trains.
 static TRAINING: Mutex<()> = Mutex::new(());
 
 /// The cached surrogate of `network` (read from `network_file`), or one trained now with
@@ -106,13 +107,27 @@ pub fn load_or_train(
             Outcome::Retrained { reason }
         }
     };
-    let surrogate = train(network, agents, &sizes.0, &sizes.1, progress)?;
+    let surrogate = apart(|| train(network, agents, &sizes.0, &sizes.1, progress))?;
     let not_written = surrogate.save(&path).err().map(|e| {
         let reason = e.to_string();
         eprintln!("warning: the trained surrogate could not be cached: {reason}");
         reason
     });
     Ok(Cached { surrogate, path, outcome, not_written })
+}
+
+/// Run `work` on a thread of its own, in a rayon pool of its own, and wait for it. The caller
+/// may be a worker of rayon's global pool (one run of a parallel study) while other workers wait
+/// on [`TRAINING`]: waiting here in rayon, the caller could pick up another run that waits for
+/// this very training, and the global pool's workers may all be waiting.
+fn apart<T: Send>(work: impl FnOnce() -> T + Send) -> T {
+    std::thread::scope(|scope| {
+        let worker = scope.spawn(|| match rayon::ThreadPoolBuilder::new().build() {
+            Ok(pool) => pool.install(work),
+            Err(_) => work(),
+        });
+        worker.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+    })
 }
 
 /// [`Surrogate::fit`] with a bar of the epochs.
@@ -205,6 +220,20 @@ mod tests {
         assert_eq!(second.surrogate.sampling.samples, 300);
         assert_eq!(std::fs::metadata(&first.path).unwrap().modified().unwrap(), written, "not rewritten");
         assert_eq!(surrogate_files(&dir).len(), 1, "{:?}", surrogate_files(&dir));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn runs_started_together_in_rayon_share_one_training() {
+        use rayon::prelude::*;
+        let (dir, file, net) = plant("together");
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let outcomes: Vec<Outcome> = (0..6)
+            .into_par_iter()
+            .map(|_| load_or_train(&file, &net, &agents, &small(), Progress::Hidden).unwrap().outcome)
+            .collect();
+        assert_eq!(outcomes.iter().filter(|o| **o == Outcome::Trained).count(), 1, "{outcomes:?}");
+        assert_eq!(outcomes.iter().filter(|o| **o == Outcome::Loaded).count(), 5, "{outcomes:?}");
         std::fs::remove_dir_all(&dir).ok();
     }
 
