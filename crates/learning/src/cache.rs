@@ -275,7 +275,7 @@ mod tests {
         assert_eq!(reason, &e);
         assert_eq!(load(&file, &net, &agents).unwrap(), Some(cached.surrogate.clone()), "the file is sound again");
         // A readable file of another plant under this name is trained again too.
-        crate::Surrogate::shipped("booster_station").unwrap().unwrap().save(&path).unwrap();
+        Surrogate::shipped("booster_station").unwrap().unwrap().save(&path).unwrap();
         let again = load_or_train(&file, &net, &agents, &small(), Progress::Hidden).unwrap();
         assert!(matches!(&again.outcome, Outcome::Retrained { reason } if reason.contains("booster_station")));
         assert!(!surrogate_files(&dir).iter().any(|n| n.ends_with(".tmp")), "no temporary file left");
