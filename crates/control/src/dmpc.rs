@@ -310,6 +310,11 @@ impl Controller for Dmpc {
                 heard.on[i] = proposal.0;
                 copy_own(&mut heard.plan, &proposal.1, i, n);
                 self.hear(i, &mut heard, PROPOSAL, bus);
+                // What the proposals report of their senders now — demand, offset, command in
+                // force — is the agent's knowledge from here on, whatever it makes of their plans.
+                let view = &mut views[i];
+                (view.demands, view.bias, view.command) =
+                    (heard.demands.clone(), heard.bias.clone(), heard.command.clone());
                 // Jacobi step towards every proposal, the longest of w = 1, ½, 1/A that does not
                 // raise the common cost (none if all do).
                 let now = self.value(&views[i].clone());

@@ -14,8 +14,10 @@
 //! asked for: its own cost d_power · P_est at the total it would then deliver, P_est from the
 //! system curve l_est = Δp/Q² through its measured operating point, the speed that gives that
 //! pressure (a quadratic) and the power curve; plus what it would pay upstream for that flow
-//! (pump 2 buys from pump 1); minus what it has already earned in this round. Flows it could
-//! not deliver at n_max, or not buy upstream, get no offer.
+//! (pump 2 buys from pump 1); minus what it has already earned in this round. A flow whose
+//! pressure lies beyond n_max on the estimated curve is priced at n_max (the curve is that of the
+//! valves as they throttle now; they open as the pump delivers less than sold). Flows above its
+//! flow at n_max against no head, or that it cannot buy upstream, get no offer.
 //!
 //! Between rounds the local PI loops drive each valve to what it bought and each pump to what it
 //! sold less the artificial scarcity, so that valves open fully instead of throttling against
@@ -227,7 +229,8 @@ impl Market {
     }
 
     /// Individual cost b_ind = d_power · P_est of pump agent `i` delivering `total` (m³/h) in
-    /// all, by the rule-based estimate from its operating point; `None` if out of its reach.
+    /// all, by the rule-based estimate from its operating point; `None` where its curves give no
+    /// speed for the pressure needed.
     fn individual_cost(&self, i: usize, total: f64) -> Option<f64> {
         let me = self.pumps[i].as_ref()?;
         let p = &me.pump;
@@ -244,11 +247,11 @@ impl Market {
         if disc < 0.0 {
             return None;
         }
-        let n_est = ((-b + disc.sqrt()) / (2.0 * a3)).max(p.speed_min);
-        if n_est > p.speed_max + 1e-12 && known {
-            return None; // out of reach on the estimated system curve
-        }
-        let n_est = n_est.min(p.speed_max);
+        // Beyond n_max on the estimated curve the pump prices the flow at n_max: the estimate is
+        // the system curve of the valves as they throttle now, and they open as the pump delivers
+        // less than they bought (the artificial scarcity), which lowers the curve. Refusing it
+        // would leave the valve asking without any offer, and, closed, unable to lower the curve.
+        let n_est = ((-b + disc.sqrt()) / (2.0 * a3)).clamp(p.speed_min, p.speed_max);
         let [b1, b2, b3, b4, b5] = p.beta;
         let power =
             b1 * total.powi(3) + b2 * total * total * n_est + b3 * total * n_est * n_est + b4 * n_est.powi(3) + b5;
