@@ -92,6 +92,19 @@ enum Command {
         /// Data folder with scenarios/day30min.toml and scenarios/startup30s.toml.
         #[arg(long, default_value = "data")]
         data: PathBuf,
+        /// The study on another plant: its day scenario (TOML, e.g. from `fluidmas generate`) in
+        /// place of the data folder's; the start-up is derived from it (docs/report.md).
+        #[arg(long, conflicts_with = "data")]
+        scenario: Option<PathBuf>,
+        /// Surrogate file for mpc, dmpc and optimal (`fluidmas surrogate train`).
+        #[arg(long, conflicts_with = "retrain")]
+        surrogate: Option<PathBuf>,
+        /// Policy file for madrl-central (`fluidmas train madrl --observation central`).
+        #[arg(long, conflicts_with = "retrain")]
+        policy_central: Option<PathBuf>,
+        /// Policy file for madrl-partial (`fluidmas train madrl --observation partial`).
+        #[arg(long, conflicts_with = "retrain")]
+        policy_partial: Option<PathBuf>,
     },
     /// The learned steady-state surrogate g(u) that MPC and DMPC optimise on.
     Surrogate {
@@ -224,6 +237,10 @@ enum Sweep {
         /// Rounds: a range A..B (inclusive) or a comma-separated list, each once.
         #[arg(long, default_value = "0..9")]
         rounds: String,
+        /// A parameter KEY=VALUE for the controllers of the sweep, given to each of mpc, optimal
+        /// and dmpc that takes it: surrogate=FILE, horizon=2, … (repeatable).
+        #[arg(long = "param", value_name = "KEY=VALUE")]
+        param: Vec<String>,
         /// Output folder; it appears when all its runs are written.
         #[arg(long)]
         out: PathBuf,
@@ -386,13 +403,32 @@ fn run(cli: Cli) -> Result<()> {
             eprintln!("→ {}", out.join("sweep.csv").display());
             Ok(())
         }
-        Command::Reproduce { out, force, quick, retrain, data } => reproduce(data, out, force, quick, retrain),
+        Command::Reproduce {
+            out,
+            force,
+            quick,
+            retrain,
+            data,
+            scenario,
+            surrogate,
+            policy_central,
+            policy_partial,
+        } => {
+            let models = experiments::reproduce::Models::files(
+                surrogate.as_deref(),
+                policy_central.as_deref(),
+                policy_partial.as_deref(),
+            );
+            let options = experiments::reproduce::Options { data, scenario, out, quick, retrain, models };
+            reproduce(options, force)
+        }
         Command::Surrogate { action } => surrogate(action),
-        Command::Sweep { sweep: Sweep::DmpcRounds { scenario, rounds, out, force } } => {
+        Command::Sweep { sweep: Sweep::DmpcRounds { scenario, rounds, param, out, force } } => {
             let scenario = experiments::Scenario::load(&scenario)?;
             let rounds = parse_rounds(&rounds)?;
+            let parameters = sweep_parameters(&param)?;
             let rows = staging::staged(&out, force, |dir| {
-                Ok(experiments::sweep::dmpc_rounds_sweep(&scenario, &rounds, dir)?)
+                Ok(experiments::sweep::dmpc_rounds_sweep(&scenario, &rounds, &parameters, dir)?)
             })?;
             println!("rounds  total_cost  relative_to_mpc  relative_to_optimal");
             for r in rows {
@@ -422,6 +458,29 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// `--param KEY=VALUE` as a key and a value, trimmed.
+fn key_value(p: &str) -> Result<(String, String)> {
+    let (key, value) = p.split_once('=').with_context(|| format!("--param {p}: expected KEY=VALUE"))?;
+    Ok((key.trim().to_string(), value.trim().to_string()))
+}
+
+/// The `--param`s of a sweep: a text parameter of a controller (a file) as written, any other
+/// as a number.
+fn sweep_parameters(param: &[String]) -> Result<experiments::sweep::Parameters> {
+    let catalogue = control::catalogue();
+    let mut parameters = experiments::sweep::Parameters::default();
+    for p in param {
+        let (key, value) = key_value(p)?;
+        if catalogue.iter().any(|c| c.text_parameters.iter().any(|t| t.name == key)) {
+            parameters.text.push((key, value));
+        } else {
+            let v = value.parse::<f64>().with_context(|| format!("--param {p}: '{value}' is not a number"))?;
+            parameters.numbers.push((key, v));
+        }
+    }
+    Ok(parameters)
+}
+
 /// For `fluidmas controllers --network NET`: one line per controller of the catalogue, whether
 /// it applies to the network (with the file parameters `param`, KEY=VALUE) and, if not, why.
 fn applicability(path: &PathBuf, param: &[String]) -> Result<String> {
@@ -431,8 +490,7 @@ fn applicability(path: &PathBuf, param: &[String]) -> Result<String> {
     let ctx = control::DesignContext::new(&net, &agents, &max_demands);
     let mut text = Vec::new();
     for p in param {
-        let (key, value) = p.split_once('=').with_context(|| format!("--param {p}: expected KEY=VALUE"))?;
-        text.push((key.trim().to_string(), value.trim().to_string()));
+        text.push(key_value(p)?);
     }
     let catalogue = control::catalogue();
     for (key, _) in &text {
@@ -543,8 +601,7 @@ fn load_scenario(path: &Path, args: &ControllerArgs) -> Result<experiments::Scen
         .unwrap_or_default();
     let (mut parsed, mut text) = (Vec::new(), Vec::new());
     for p in &args.param {
-        let (key, value) = p.split_once('=').with_context(|| format!("--param {p}: expected KEY=VALUE"))?;
-        let (key, value) = (key.trim().to_string(), value.trim().to_string());
+        let (key, value) = key_value(p)?;
         // A text parameter of the controller (a path) takes the value as written; any other is
         // a number if it reads as one (the controller refuses text for a numeric parameter).
         match value.parse::<f64>() {
@@ -603,10 +660,10 @@ fn run_scenario(path: &Path, controller: &ControllerArgs, out: &Path, force: boo
     Ok(())
 }
 
-fn reproduce(data: PathBuf, out: PathBuf, force: bool, quick: bool, retrain: bool) -> Result<()> {
-    use experiments::reproduce::{Options, Reproduction};
+fn reproduce(options: experiments::reproduce::Options, force: bool) -> Result<()> {
     let started = Instant::now();
-    let study = Reproduction::new(Options { data, out: out.clone(), quick, retrain })?;
+    let out = options.out.clone();
+    let study = experiments::reproduce::Reproduction::new(options)?;
     let results = staging::staged(&out, force, |dir| {
         let bar = output::StudyProgress::new(study.simulated_s(), study.plan.runs.len());
         let results = study.run_into(dir, &|p| bar.update(p), &|note| bar.note(&format!("--retrain: {note} …")));

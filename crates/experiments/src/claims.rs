@@ -4,9 +4,10 @@
 //! is missing — a controller not available, a run that did not happen, a sweep with too few
 //! points, two sweeps at different failure times, a number that is not finite. A claim with no
 //! data is never true. Its evidence gives the numbers either way. Thresholds that make "a
-//! little" or "quickly" testable are part of the claim's text.
+//! little" or "quickly" testable are part of the claim's text. A claim about one of the booster
+//! station's pumps is not tested on another plant ([`booster_station_only`]).
 
-use crate::results::{Claim, ControllerRow, Results, SETTLE_TOLERANCE, StartupRow, SweepPoint};
+use crate::results::{Claim, ControllerRow, NOT_APPLICABLE, Results, SETTLE_TOLERANCE, StartupRow, SweepPoint};
 use crate::study::{CONVENTIONAL, MARKET, NEW_APPROACHES, STARTUP, UNCONTROLLED, conventional_label};
 
 /// "A little" above MPC (Fig. 6): at most 10 % more.
@@ -177,10 +178,21 @@ pub fn evaluate(r: &Results) -> Vec<Claim> {
             let missing: Vec<String> = needs
                 .iter()
                 .filter(|n| !r.runs.iter().any(|run| run.controller == **n && run.available))
-                .cloned()
+                .map(|n| {
+                    let not_applicable = r.runs.iter().find_map(|run| {
+                        (run.controller == *n)
+                            .then_some(run.reason.as_deref())
+                            .flatten()
+                            .filter(|why| why.starts_with(NOT_APPLICABLE))
+                    });
+                    match not_applicable {
+                        Some(why) => format!("{n} {why}"),
+                        None => format!("{n} not available in this build"),
+                    }
+                })
                 .collect();
             let (holds, evidence) = if !missing.is_empty() {
-                (None, format!("not tested: {} not available in this build", missing.join(", ")))
+                (None, format!("not tested: {}", missing.join("; ")))
             } else {
                 match test(r) {
                     Ok((true, e)) => (Some(true), e),
@@ -197,6 +209,24 @@ type Definition = (String, String, &'static str, Vec<String>, Test);
 
 fn def(id: &str, claim: &str, paper: &'static str, needs: &[&str], test: Test) -> Definition {
     (id.to_string(), claim.to_string(), paper, needs.iter().map(|s| s.to_string()).collect(), test)
+}
+
+/// `d`, tested on the booster station alone: on another plant it is not tested, the evidence
+/// naming the booster station's pump the claim is about (`pump`) and the plant's own pumps.
+fn booster_station_only(d: Definition, pump: &'static str) -> Definition {
+    let (id, claim, paper, needs, test) = d;
+    let only: Test = Box::new(move |r| {
+        if r.plant.booster_station {
+            return test(r);
+        }
+        let pumps: Vec<&str> = r.plant.pumps.iter().map(|p| p.id.as_str()).collect();
+        Err(format!(
+            "the claim is about the booster station's {pump}; the plant is '{}' (pumps: {})",
+            r.plant.name,
+            pumps.join(", ")
+        ))
+    });
+    (id, claim, paper, needs, only)
 }
 
 fn definitions() -> Vec<Definition> {
@@ -445,32 +475,35 @@ fn definitions() -> Vec<Definition> {
         ));
     }
     for name in [dmpc, market] {
-        d.push(def(
-            &format!("startup-idle-pump-{name}"),
-            &format!(
-                "On the 30-s start-up, under {name} the pump needed last (pump 2) runs before its subsystem demands \
-                 (an avoidable loss the paper saw)."
+        d.push(booster_station_only(
+            def(
+                &format!("startup-idle-pump-{name}"),
+                &format!(
+                    "On the booster station's 30-s start-up, under {name} the pump needed last (pump 2) runs before \
+                 its subsystem demands (an avoidable loss the paper saw)."
+                ),
+                "§3.1, Fig. 8",
+                &[name],
+                Box::new(move |r| {
+                    let s = startup(r, name)?;
+                    let (pump, idle) = s
+                        .pumps
+                        .iter()
+                        .filter(|(_, p)| p.needed_from_s.is_some())
+                        .max_by(|a, b| a.1.needed_from_s.unwrap_or(0.0).total_cmp(&b.1.needed_from_s.unwrap_or(0.0)))
+                        .ok_or("no pump's subsystem demands")?;
+                    let share = idle.running_share_before;
+                    Ok((
+                        share > RUNS_SHARE,
+                        format!(
+                            "{pump} is needed from {:.1} s and runs in {:.0} % of the samples before",
+                            idle.needed_from_s.unwrap_or(0.0),
+                            100.0 * share
+                        ),
+                    ))
+                }),
             ),
-            "§3.1, Fig. 8",
-            &[name],
-            Box::new(move |r| {
-                let s = startup(r, name)?;
-                let (pump, idle) = s
-                    .pumps
-                    .iter()
-                    .filter(|(_, p)| p.needed_from_s.is_some())
-                    .max_by(|a, b| a.1.needed_from_s.unwrap_or(0.0).total_cmp(&b.1.needed_from_s.unwrap_or(0.0)))
-                    .ok_or("no pump's subsystem demands")?;
-                let share = idle.running_share_before;
-                Ok((
-                    share > RUNS_SHARE,
-                    format!(
-                        "{pump} is needed from {:.1} s and runs in {:.0} % of the samples before",
-                        idle.needed_from_s.unwrap_or(0.0),
-                        100.0 * share
-                    ),
-                ))
-            }),
+            "pump 2",
         ));
     }
     d.extend([
@@ -737,6 +770,36 @@ mod tests {
             if c.needs.iter().any(|n| n == MARKET.0) {
                 assert_eq!(c.holds, None, "{}", c.id);
                 assert_eq!(c.evidence, "not tested: market not available in this build", "{}", c.id);
+            } else {
+                assert_eq!(c.holds, Some(true), "{}: {}", c.id, c.evidence);
+            }
+        }
+    }
+
+    #[test]
+    fn a_claim_whose_controller_does_not_apply_is_not_tested_with_the_reason() {
+        let mut r = synthetic();
+        let why = format!("{NOT_APPLICABLE}the network is meshed");
+        for run in r.runs.iter_mut().filter(|run| run.controller == MARKET.0) {
+            (run.available, run.reason) = (false, Some(why.clone()));
+        }
+        let c = claim(&r, "bidding-rounds-no-influence");
+        assert_eq!(c.holds, None);
+        assert_eq!(c.evidence, "not tested: market not applicable: the network is meshed");
+    }
+
+    #[test]
+    fn the_claims_about_the_booster_stations_pumps_are_not_tested_on_another_plant() {
+        let mut r = synthetic();
+        r.plant.booster_station = false;
+        r.plant.name = "building_2x2".into();
+        for c in evaluate(&r) {
+            if c.id.starts_with("startup-idle-pump-") {
+                assert_eq!(c.holds, None, "{}", c.id);
+                assert_eq!(
+                    c.evidence,
+                    "not tested: the claim is about the booster station's pump 2; the plant is 'building_2x2' (pumps: )"
+                );
             } else {
                 assert_eq!(c.holds, Some(true), "{}: {}", c.id, c.evidence);
             }

@@ -102,13 +102,16 @@ fn caption(id: &str, r: &Results) -> String {
                           where available."
             .into(),
         "disruption" => format!(
-            "Total cost with the communication cut between the lower and upper subsystem from t_fail on, divided by \
-             the undisrupted cost of {reference} (dashed line: 1). Central controllers lose the cut-off agents, which \
-             hold their last command; distributed agents go on in two groups."
+            "Total cost with the communication cut between the {} groups of the disruption table from t_fail on, \
+             divided by the undisrupted cost of {reference} (dashed line: 1). Central controllers lose the agents \
+             cut off from the first group, which hold their last command; distributed agents go on in their groups.",
+            r.disruption.groups.len()
         ),
-        _ => "Each agent's local cost (top) and the commands of the lower (middle) and upper (bottom) subsystem: pump \
-              speed n and valve openings v."
-            .into(),
+        _ => format!(
+            "Each agent's local cost (top), then one panel of commands per subsystem (the groups of the disruption \
+             table): the speed n of the pumps {} and the valve openings v.",
+            r.plant.pumps.iter().map(|p| p.id.as_str()).collect::<Vec<_>>().join(", ")
+        ),
     }
 }
 

@@ -42,7 +42,7 @@ fn merit_cells(label: &str, c: &ControllerRow) -> Vec<String> {
     let name = if c.available {
         format!("`{}`", cell(label))
     } else {
-        format!("`{}` (not available: {})", cell(label), cell(c.reason.as_deref().unwrap_or("")))
+        format!("`{}` ({})", cell(label), cell(&c.skip_text()))
     };
     std::iter::once(name).chain(MERITS.iter().zip(c.merits()).map(|((field, _), v)| number(field, v))).collect()
 }
@@ -63,6 +63,16 @@ pub fn results_md(r: &Results) -> String {
           `results.json`, rounded as in `report.html`.\n\n";
     let _ = writeln!(m, "- Command: `{}`", r.command);
     let _ = writeln!(m, "- Software: {}", r.software_version);
+    let pumps: Vec<String> = r.plant.pumps.iter().map(|p| format!("`{}`", cell(&p.id))).collect();
+    let _ = writeln!(
+        m,
+        "- Plant: `{}`{} ({} pumps: {}; {} valves)",
+        cell(&r.plant.name),
+        if r.plant.booster_station { ", the paper's booster station" } else { "" },
+        pumps.len(),
+        pumps.join(", "),
+        r.plant.valves.len()
+    );
     let s = &r.study;
     if s.quick {
         let _ = writeln!(

@@ -352,10 +352,32 @@ pub fn day_profile(p: &DayProfileParams) -> DemandProfile {
 }
 
 /// The 30-second start-up profile: valves 1, 3, 5 start demanding `demand` at 1, 11 and 21 s
-/// and keep demanding to the end; valves 2 and 4 demand nothing.
+/// and keep demanding to the end; valves 2 and 4 demand nothing ([`staggered_startup`] of the
+/// booster station's five valves).
 pub fn startup_profile(demand: f64) -> DemandProfile {
     let valves: Vec<String> = (1..=5).map(|k| format!("valve{k}")).collect();
-    let starts = [Some(1.0), None, Some(11.0), None, Some(21.0)];
+    let mut profile = staggered_startup(&valves, demand);
+    profile.notes = vec![
+        "fluidmas demand profile: 30-second start-up (paper Fig. 3c-ii)".to_string(),
+        format!("generator: startup_profile demand={demand}: valves 1, 3, 5 start at 1, 11, 21 s"),
+        "units: time s, demand m3/h; each row holds until the next".to_string(),
+    ];
+    profile
+}
+
+/// The start-up of the paper's Fig. 8 for any list of consumer valves: every other valve (the
+/// 1st, 3rd, 5th, … of `valves`) starts demanding `demand` (m³/h) and keeps demanding to the
+/// end of the 30 s; the k-th of the n started valves starts at t_k = 1 + 20 k / (n − 1) s (1 s
+/// for n = 1), so the first starts at 1 s and the last at 21 s; the others demand nothing.
+pub fn staggered_startup(valves: &[String], demand: f64) -> DemandProfile {
+    let started = valves.len().div_ceil(2);
+    let start = |j: usize| {
+        (j % 2 == 0).then(|| {
+            let k = (j / 2) as f64;
+            if started > 1 { 1.0 + 20.0 * k / (started - 1) as f64 } else { 1.0 }
+        })
+    };
+    let starts: Vec<Option<f64>> = (0..valves.len()).map(start).collect();
     let step = 0.5;
     let rows = (0..60)
         .map(|k| {
@@ -364,11 +386,13 @@ pub fn startup_profile(demand: f64) -> DemandProfile {
         })
         .collect();
     let notes = vec![
-        "fluidmas demand profile: 30-second start-up (paper Fig. 3c-ii)".to_string(),
-        format!("generator: startup_profile demand={demand}: valves 1, 3, 5 start at 1, 11, 21 s"),
+        format!(
+            "fluidmas demand profile: 30-second start-up of every other consumer, {started} of them from 1 s to 21 s"
+        ),
+        format!("generator: staggered_startup demand={demand}"),
         "units: time s, demand m3/h; each row holds until the next".to_string(),
     ];
-    DemandProfile { step, valves, rows, notes }
+    DemandProfile { step, valves: valves.to_vec(), rows, notes }
 }
 
 /// A training profile for MADRL: `episodes` episodes of `episode` seconds, each valve's demand

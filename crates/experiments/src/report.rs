@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use base64::Engine as _;
 
-use crate::results::{ControllerRow, MERITS, Results, shown};
+use crate::results::{ControllerRow, MERITS, NOT_APPLICABLE, Results, shown};
 use crate::study::CENTRAL;
 
 /// A figure the page embeds could not be read.
@@ -53,11 +53,7 @@ fn name_cell(label: &str, c: &ControllerRow) -> String {
     if c.available {
         format!("<td><a href=\"{}/summary.json\">{}</a></td>", escape(&c.run), escape(label))
     } else {
-        format!(
-            "<td>{} <span class=\"na\" title=\"{}\">(not available)</span></td>",
-            escape(label),
-            escape(c.reason.as_deref().unwrap_or(""))
-        )
+        format!("<td>{} <span class=\"na\">({})</span></td>", escape(label), escape(&c.skip_text()))
     }
 }
 
@@ -78,16 +74,39 @@ fn data_uri(out: &Path, rel: &str) -> Result<String, ReportError> {
 /// The page for `r`; its figures are read from `out`.
 pub fn html(r: &Results, out: &Path) -> Result<String, ReportError> {
     let mut h = String::new();
+    let (title, about) = if r.plant.booster_station {
+        (
+            "a booster station".to_string(),
+            "Our plant is a rig-scale rebuild (DESIGN.md §3), not the paper's Dymola model, so our numbers differ \
+             from the paper's; the claims below compare the shapes."
+                .to_string(),
+        )
+    } else {
+        let pumps: Vec<&str> = r.plant.pumps.iter().map(|p| p.id.as_str()).collect();
+        (
+            r.plant.name.clone(),
+            format!(
+                "The plant is {} ({} pumps: {}; {} valves), not the paper's booster station: the claims below ask \
+                 whether the paper's findings hold on it, and those about the booster station's own pumps are not \
+                 tested.",
+                r.plant.name,
+                pumps.len(),
+                pumps.join(", "),
+                r.plant.valves.len()
+            ),
+        )
+    };
     let _ = write!(
         h,
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>fluidmas — reproduction of the \
-         study</title><style>{STYLE}</style></head><body>\n<h1>Distributed control of a booster station — the \
-         study, reproduced</h1>\n<p>Made by <code>fluidmas reproduce</code> ({}) after Logan, Stürmer, Müller and \
-         Pelz, <i>Comparing Approaches to Distributed Control of Fluid Systems based on Multi-Agent Systems</i>, \
-         section 3. Every number here is in <a href=\"results.json\">results.json</a>; each run's files are in its \
-         folder below <code>runs/</code>. Our plant is a rig-scale rebuild (DESIGN.md §3), not the paper's Dymola \
-         model, so our numbers differ from the paper's; the claims below compare the shapes.</p>\n",
-        escape(&r.software_version)
+         study</title><style>{STYLE}</style></head><body>\n<h1>Distributed control of {} — the study, \
+         reproduced</h1>\n<p>Made by <code>fluidmas reproduce</code> ({}) after Logan, Stürmer, Müller and Pelz, \
+         <i>Comparing Approaches to Distributed Control of Fluid Systems based on Multi-Agent Systems</i>, section \
+         3. Every number here is in <a href=\"results.json\">results.json</a>; each run's files are in its folder \
+         below <code>runs/</code>. {}</p>\n",
+        escape(&title),
+        escape(&r.software_version),
+        escape(&about)
     );
     if r.study.quick {
         let _ = writeln!(
@@ -98,7 +117,23 @@ pub fn html(r: &Results, out: &Path) -> Result<String, ReportError> {
             r.study.day_duration_s, r.study.dmpc_rounds, r.study.t_fail_min
         );
     }
-    let unavailable: Vec<&str> = r.controllers.iter().filter(|(_, c)| !c.available).map(|(l, _)| l.as_str()).collect();
+    // One line per controller that does not apply, with why (its label is its name).
+    let not_applicable: Vec<String> = r
+        .controllers
+        .iter()
+        .filter(|(l, c)| c.not_applicable() && **l == c.controller)
+        .map(|(l, c)| format!("{l}: {}", c.reason.as_deref().unwrap_or("").trim_start_matches(NOT_APPLICABLE)))
+        .collect();
+    if !not_applicable.is_empty() {
+        let _ = writeln!(
+            h,
+            "<p class=\"note\" id=\"not-applicable-note\">Not applicable to this plant — {}. Their rows show n/a \
+             and the claims that need them are not tested.</p>",
+            escape(&not_applicable.join("; "))
+        );
+    }
+    let unavailable: Vec<&str> =
+        r.controllers.iter().filter(|(_, c)| !c.available && !c.not_applicable()).map(|(l, _)| l.as_str()).collect();
     if !unavailable.is_empty() {
         let _ = writeln!(
             h,

@@ -7,9 +7,12 @@
 //! findings, [`figures::draw_all`] draws the figures, [`report::html`] writes `report.html` and
 //! [`markdown::results_md`] `results.md`.
 //!
-//! A controller that this build does not have yet (`control::ControlError::NotYetImplemented`)
-//! is "not available": its runs are skipped and reported so, and the claims that need it are
-//! "not tested". Once it is in the catalogue it runs here with no change.
+//! The study runs on the booster station of the data folder, or on the plant of any day scenario
+//! (`--scenario FILE`, [`Scenarios::for_plant`]). A controller that this build does not have yet
+//! (`control::ControlError::NotYetImplemented`) is "not available"; one that does not apply to
+//! the plant ([`control::applicability`]: the market on a meshed network, MPC and DMPC without a
+//! surrogate for it, MADRL without a policy for it) is "not applicable", with the reason. Either
+//! way its runs are skipped and reported so, and the claims that need it are "not tested".
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -34,6 +37,9 @@ use crate::{claims, figures, markdown, report};
 pub struct Options {
     /// The data folder: `scenarios/day30min.toml` and `scenarios/startup30s.toml` inside it.
     pub data: PathBuf,
+    /// The day scenario of another plant, in place of the data folder's (the start-up is then
+    /// derived from it, [`crate::study::startup_for`]).
+    pub scenario: Option<PathBuf>,
     /// Where the report goes (created if needed).
     pub out: PathBuf,
     /// Shorter sweeps and a truncated day (see [`Study::quick`]).
@@ -41,16 +47,29 @@ pub struct Options {
     /// Rebuild the surrogate and the MADRL policies first (into `out/models/`), and run with
     /// them: [`Retrain::shipped`], or [`Retrain::quick`] with `quick`.
     pub retrain: bool,
+    /// Model files the runs use in place of the shipped ones (`--surrogate`, `--policy-central`,
+    /// `--policy-partial`); `--retrain` replaces them with the retrained models.
+    pub models: Models,
 }
 
 impl Options {
     /// The command line that asks for these options.
     pub fn command(&self) -> String {
+        let source = match &self.scenario {
+            Some(path) => format!("--scenario {}", path.display()),
+            None => format!("--data {}", self.data.display()),
+        };
+        let models: String = MODEL_OPTIONS
+            .iter()
+            .filter_map(|(option, controller, key)| {
+                let (_, value) = self.models.for_controller(controller).into_iter().find(|(k, _)| k == key)?;
+                Some(format!(" --{option} {value}"))
+            })
+            .collect();
         format!(
-            "fluidmas reproduce{}{} --data {} --out {}",
+            "fluidmas reproduce{}{} {source}{models} --out {}",
             if self.quick { " --quick" } else { "" },
             if self.retrain { " --retrain" } else { "" },
-            self.data.display(),
             self.out.display()
         )
     }
@@ -89,11 +108,41 @@ impl Retrain {
     }
 }
 
+/// The model-file options of `fluidmas reproduce`: (option, a controller that takes it, its
+/// text parameter). `--surrogate` goes to every controller that takes a surrogate.
+pub const MODEL_OPTIONS: [(&str, &str, &str); 3] = [
+    ("surrogate", "mpc", "surrogate"),
+    ("policy-central", "madrl-central", "policy"),
+    ("policy-partial", "madrl-partial", "policy"),
+];
+
+/// The controllers that take a surrogate file.
+const SURROGATE_USERS: [&str; 3] = ["mpc", "dmpc", "optimal"];
+
 /// The models the runs use in place of the shipped ones: (controller, text parameter, value).
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct Models(pub Vec<(String, String, String)>);
 
 impl Models {
+    /// The models of the command line: a surrogate for MPC, DMPC and the optimal benchmark, and
+    /// a policy for each MADRL controller, each where given.
+    pub fn files(surrogate: Option<&Path>, policy_central: Option<&Path>, policy_partial: Option<&Path>) -> Self {
+        let mut models = Models::default();
+        let mut add = |controller: &str, key: &str, path: &Path| {
+            models.0.push((controller.into(), key.into(), path.display().to_string()));
+        };
+        if let Some(path) = surrogate {
+            SURROGATE_USERS.iter().for_each(|c| add(c, "surrogate", path));
+        }
+        if let Some(path) = policy_central {
+            add("madrl-central", "policy", path);
+        }
+        if let Some(path) = policy_partial {
+            add("madrl-partial", "policy", path);
+        }
+        models
+    }
+
     /// The text parameters that point `controller` at its models.
     pub fn for_controller(&self, controller: &str) -> Vec<(String, String)> {
         self.0.iter().filter(|(c, ..)| c == controller).map(|(_, k, v)| (k.clone(), v.clone())).collect()
@@ -103,7 +152,7 @@ impl Models {
 /// Why the study stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum ReproduceError {
-    #[error("{0} (run from the repository root, or pass --data DIR)")]
+    #[error("{0} (run from the repository root, or pass --data DIR or --scenario FILE)")]
     Scenario(#[from] ScenarioError),
     #[error("run {folder}: {error}")]
     Run { folder: String, error: RunError },
@@ -152,12 +201,13 @@ fn total_simulated_s(plan: &Plan, scenarios: &Scenarios, study: &Study) -> f64 {
     plan.runs.iter().map(|(s, _)| scenarios.duration_s(s.profile, study)).sum()
 }
 
-/// Whether this build has `controller`: `Err(why not)` for a planned one. A name that is
-/// neither available nor planned is a mistake in the study and an error.
-fn availability(controller: &str, scenario: &Scenario) -> Result<Result<(), String>, ReproduceError> {
-    if control::catalogue().iter().any(|c| c.name == controller) {
-        return Ok(Ok(()));
-    }
+/// Why `controller` is not run on the plant of `scenario` with `models`: `None` where it runs;
+/// [`Outcome::Unavailable`] for a controller this build lists as planned;
+/// [`Outcome::NotApplicable`] for one that does not apply to the plant
+/// ([`control::applicability`]), or whose default model cannot be used. A name that is neither
+/// available nor planned, or a model file given for it that cannot be used (one that does not
+/// exist, or was trained for another plant), is an error.
+fn skipped(controller: &str, scenario: &Scenario, models: &Models) -> Result<Option<Outcome>, ReproduceError> {
     let agents = Agents::from_network(&scenario.network, &scenario.weights);
     let zeros = vec![0.0; agents.len()];
     let ctx = DesignContext {
@@ -167,11 +217,39 @@ fn availability(controller: &str, scenario: &Scenario) -> Result<Result<(), Stri
         control_period: scenario.control_period,
         dt: scenario.dt,
     };
-    match control::build(controller, &[], &ctx) {
-        Err(e @ ControlError::NotYetImplemented { .. }) => Ok(Err(e.to_string())),
-        Err(error) => Err(ReproduceError::Run { folder: controller.to_string(), error: error.into() }),
-        Ok(_) => Ok(Ok(())),
+    let failed = |error: ControlError| ReproduceError::Run { folder: controller.to_string(), error: error.into() };
+    if !control::catalogue().iter().any(|c| c.name == controller) {
+        return match control::build(controller, &[], &ctx) {
+            Err(e @ ControlError::NotYetImplemented { .. }) => Ok(Some(Outcome::Unavailable(e.to_string()))),
+            Err(error) => Err(failed(error)),
+            Ok(_) => Ok(None),
+        };
     }
+    // A model file given for it that cannot be used is an error; its default one (a shipped
+    // model, for the booster station) that cannot be used makes it not applicable.
+    let given = models.for_controller(controller);
+    match control::applicability(controller, &given, &ctx) {
+        Ok(()) => Ok(None),
+        Err(e @ (ControlError::NotApplicable { .. } | ControlError::MeshedNetwork { .. })) => {
+            Ok(Some(Outcome::NotApplicable(e.to_string())))
+        }
+        Err(e) if given.is_empty() => Ok(Some(Outcome::NotApplicable(e.to_string()))),
+        Err(error) => Err(failed(error)),
+    }
+}
+
+/// [`skipped`] for each controller of `plan`, once each.
+fn skips(plan: &Plan, scenario: &Scenario, models: &Models) -> Result<Vec<(String, Outcome)>, ReproduceError> {
+    let mut names: Vec<&str> = plan.runs.iter().map(|(s, _)| s.controller.as_str()).collect();
+    names.sort_unstable();
+    names.dedup();
+    let mut out = Vec::new();
+    for name in names {
+        if let Some(outcome) = skipped(name, scenario, models)? {
+            out.push((name.to_string(), outcome));
+        }
+    }
+    Ok(out)
 }
 
 /// Run every run of `plan` in parallel, the longest first (by [`expected_work`]), each writing
@@ -186,6 +264,7 @@ pub fn run_plan(
     (out, placed): (&Path, &Path),
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Vec<Outcome>, ReproduceError> {
+    let skips = skips(plan, &scenarios.day, models)?;
     let done = AtomicUsize::new(0);
     let total = plan.runs.len();
     let wrap = |c: Box<dyn control::Controller>, agents: &Agents| {
@@ -194,9 +273,9 @@ pub fn run_plan(
     let one = |spec: &RunSpec, folder: &String| -> Result<Outcome, ReproduceError> {
         let finished =
             || Progress { simulated_s: 0.0, runs_done: done.fetch_add(1, Ordering::Relaxed) + 1, runs: total };
-        if let Err(why) = availability(&spec.controller, &scenarios.day)? {
+        if let Some((_, outcome)) = skips.iter().find(|(name, _)| *name == spec.controller) {
             progress(finished());
-            return Ok(Outcome::Unavailable(why));
+            return Ok(outcome.clone());
         }
         let scenario = scenario_of(scenarios, spec, study, models)?;
         let mut last = 0.0;
@@ -294,7 +373,7 @@ pub fn retrain(
         .map_err(|e| failed("the surrogate", &e))?;
     let path = dir.join("surrogate.json");
     surrogate.save(&path).map_err(|e| failed("the surrogate", &e))?;
-    for controller in ["mpc", "dmpc", "optimal"] {
+    for controller in SURROGATE_USERS {
         models.0.push((controller.into(), "surrogate".into(), path.display().to_string()));
     }
 
@@ -334,8 +413,13 @@ pub struct Reproduction {
 impl Reproduction {
     /// Load the scenarios and plan the runs.
     pub fn new(options: Options) -> Result<Self, ReproduceError> {
-        let scenarios = Scenarios::load(&options.data)?;
-        let study = if options.quick { Study::quick() } else { Study::full(scenarios.day.duration) };
+        let scenarios = match &options.scenario {
+            Some(day) => Scenarios::for_plant(day)?,
+            None => Scenarios::load(&options.data)?,
+        };
+        let mut study = if options.quick { Study::quick() } else { Study::full(scenarios.day.duration) };
+        // A failure after the end of a shorter day would be no disruption.
+        study.t_fail_min.retain(|&t| 60.0 * t < study.day_duration_s.min(scenarios.day.duration));
         let plan = Plan::new(&study);
         Ok(Reproduction { options, scenarios, study, plan })
     }
@@ -369,7 +453,7 @@ impl Reproduction {
             let recipe = if self.options.quick { Retrain::quick() } else { Retrain::shipped() };
             retrain(&self.scenarios, &recipe, out, note)?
         } else {
-            Models::default()
+            self.options.models.clone()
         };
         let placed = (out, self.options.out.as_path());
         let outcomes = run_plan(&self.plan, &self.scenarios, &self.study, &models, placed, progress)?;
@@ -399,9 +483,55 @@ mod tests {
     fn every_controller_of_the_study_is_available_or_planned() {
         let day = Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/day30min.toml")).unwrap();
         for name in NEW_APPROACHES.iter().chain(&CONVENTIONAL).chain(&[OPTIMAL, UNCONTROLLED]) {
-            assert!(availability(name, &day).is_ok(), "{name} is neither available nor planned");
+            let skip = skipped(name, &day, &Models::default());
+            assert!(matches!(skip, Ok(None)), "{name} does not run on the booster station: {skip:?}");
         }
-        assert!(availability("pid-magic", &day).is_err());
+        assert!(skipped("pid-magic", &day, &Models::default()).is_err());
+    }
+
+    /// A scenario of `network` through its day profile; the paths are never read.
+    fn generated(network: hydraulics::Network) -> Scenario {
+        let profile = crate::profile::day_profile(&crate::profile::DayProfileParams::for_network(&network, 0.3, 1));
+        let path = PathBuf::from("generated.toml");
+        Scenario::for_plant("generated", "", path.clone(), path.clone(), path, network, profile, Some(120.0), 1)
+            .unwrap()
+    }
+
+    #[test]
+    fn on_a_meshed_district_the_market_is_not_applicable_and_the_conventional_strategies_run() {
+        let spec = hydraulics::generate::BuildingSpec::new(2, 2, 1);
+        let district = generated(hydraulics::generate::district(3, &spec).unwrap());
+        let none = Models::default();
+        let Ok(Some(Outcome::NotApplicable(why))) = skipped("market", &district, &none) else { panic!("the market") };
+        assert!(why.contains("not fed along a tree") && why.contains("district_3x2x2"), "{why}");
+        for name in CONVENTIONAL.iter().chain(&[UNCONTROLLED, OPTIMAL]) {
+            assert!(matches!(skipped(name, &district, &none), Ok(None)), "{name}");
+        }
+        // No surrogate or policy for it: the model-based and learned controllers do not apply.
+        for name in ["mpc", "dmpc", "madrl-central", "madrl-partial"] {
+            assert!(matches!(skipped(name, &district, &none), Ok(Some(Outcome::NotApplicable(_)))), "{name}");
+        }
+        // A model file given for it that cannot be read is an error, not a skip.
+        let missing = Models::files(Some(Path::new("no-such-surrogate.json")), None, None);
+        assert!(skipped("mpc", &district, &missing).is_err());
+    }
+
+    #[test]
+    fn the_command_names_the_scenario_and_the_model_files() {
+        let options = Options {
+            data: "data".into(),
+            scenario: Some("plant/scenario.toml".into()),
+            out: "out/plant".into(),
+            quick: true,
+            retrain: false,
+            models: Models::files(Some(Path::new("s.json")), None, Some(Path::new("p.safetensors"))),
+        };
+        assert_eq!(
+            options.command(),
+            "fluidmas reproduce --quick --scenario plant/scenario.toml --surrogate s.json --policy-partial \
+             p.safetensors --out out/plant"
+        );
+        assert_eq!(options.models.for_controller("optimal"), [("surrogate".into(), "s.json".into())]);
     }
 
     #[test]

@@ -4,8 +4,9 @@
 //! and parameters. The views — [`crate::claims`], [`crate::figures`], [`crate::report`] and
 //! [`crate::markdown`] — read these numbers and no others.
 //!
-//! A run whose controller is not available has `available: false`, its `reason`, and `null` for
-//! every number.
+//! A run whose controller is not available, or does not apply to the plant, has `available:
+//! false`, its `reason` (starting with [`NOT_APPLICABLE`] for the latter), and `null` for every
+//! number.
 
 use std::collections::BTreeMap;
 
@@ -28,6 +29,22 @@ pub enum Outcome {
     Ran { summary: Box<Summary>, trace: Option<Box<(Agents, Record)>> },
     /// Its controller is not in this build; why, in the registry's words.
     Unavailable(String),
+    /// Its controller does not apply to the plant; why, in `control::applicability`'s words.
+    NotApplicable(String),
+}
+
+/// How the reason of a run whose controller does not apply to the plant starts.
+pub const NOT_APPLICABLE: &str = "not applicable: ";
+
+impl Outcome {
+    /// Why the run did not happen: the registry's words, or [`NOT_APPLICABLE`] and why.
+    pub fn reason(&self) -> Option<String> {
+        match self {
+            Outcome::Ran { .. } => None,
+            Outcome::Unavailable(why) => Some(why.clone()),
+            Outcome::NotApplicable(why) => Some(format!("{NOT_APPLICABLE}{why}")),
+        }
+    }
 }
 
 /// Everything the report shows.
@@ -144,6 +161,17 @@ impl ControllerRow {
             self.compute_ms_median,
             self.compute_ms_p99,
         ]
+    }
+
+    /// Whether the row did not run because its controller does not apply to the plant.
+    pub fn not_applicable(&self) -> bool {
+        self.reason.as_deref().is_some_and(|r| r.starts_with(NOT_APPLICABLE))
+    }
+
+    /// Why the row did not run, in the report's words: `not applicable: …` or `not available: …`.
+    pub fn skip_text(&self) -> String {
+        let why = self.reason.as_deref().unwrap_or("");
+        if self.not_applicable() { why.to_string() } else { format!("not available: {why}") }
     }
 
     /// A run of `controller` with `parameters` in folder `run` that did not happen (`reason`):
@@ -302,6 +330,9 @@ pub struct ScenarioInfo {
 pub struct Plant {
     pub name: String,
     pub file: String,
+    /// Whether it is the paper's booster station (by [`Network::fingerprint`]): the claims about
+    /// its pumps are tested on it alone.
+    pub booster_station: bool,
     pub pumps: Vec<PumpInfo>,
     pub valves: Vec<ValveInfo>,
     pub pipes: Vec<PipeInfo>,
@@ -351,6 +382,8 @@ pub struct RunInfo {
     pub t_fail_min: Option<f64>,
     pub seed: u64,
     pub available: bool,
+    /// Why it did not run: its controller is not available, or not applicable to the plant.
+    pub reason: Option<String>,
     /// Wall-clock time of the run (s); `null` if it did not run.
     pub wall_s: Option<f64>,
 }
@@ -427,7 +460,7 @@ impl Results {
                 controller: spec.controller.clone(),
                 parameters: match o {
                     Outcome::Ran { summary, .. } => summary.parameters.clone(),
-                    Outcome::Unavailable(_) => spec.parameters.iter().cloned().collect(),
+                    _ => spec.parameters.iter().cloned().collect(),
                 },
                 t_fail_min: spec.t_fail_min,
                 seed: match spec.profile {
@@ -435,9 +468,10 @@ impl Results {
                     Profile::Startup => scenarios.startup.seed,
                 },
                 available: matches!(o, Outcome::Ran { .. }),
+                reason: o.reason(),
                 wall_s: match o {
                     Outcome::Ran { summary, .. } => Some(summary.timing.wall_s),
-                    Outcome::Unavailable(_) => None,
+                    _ => None,
                 },
             })
             .collect();
@@ -482,8 +516,9 @@ pub fn shown(field: &str, v: f64) -> String {
 fn row(plan: &Plan, outcomes: &[Outcome], k: usize) -> ControllerRow {
     let (spec, folder) = &plan.runs[k];
     let empty = ControllerRow::not_run(&spec.controller, spec.parameters.iter().cloned().collect(), folder, None);
-    match &outcomes[k] {
-        Outcome::Unavailable(why) => ControllerRow { reason: Some(why.clone()), ..empty },
+    let outcome = &outcomes[k];
+    match outcome {
+        Outcome::Unavailable(_) | Outcome::NotApplicable(_) => ControllerRow { reason: outcome.reason(), ..empty },
         Outcome::Ran { summary: s, .. } => ControllerRow {
             parameters: s.parameters.clone(),
             available: true,
@@ -621,7 +656,14 @@ fn plant(s: &Scenario) -> Plant {
             }),
         }
     }
-    Plant { name: net.name.clone(), file: s.network_path.display().to_string(), pumps, valves, pipes }
+    Plant {
+        name: net.name.clone(),
+        file: s.network_path.display().to_string(),
+        booster_station: net.fingerprint() == hydraulics::booster_station().fingerprint(),
+        pumps,
+        valves,
+        pipes,
+    }
 }
 
 /// `c` as a run that did not happen: the same controller, parameters and folder, no numbers.
@@ -757,6 +799,7 @@ pub(crate) fn synthetic() -> Results {
             t_fail_min: None,
             seed: 1,
             available: true,
+            reason: None,
             wall_s: Some(1.0),
         })
         .collect();
@@ -775,6 +818,7 @@ pub(crate) fn synthetic() -> Results {
         plant: Plant {
             name: "made-up".into(),
             file: String::new(),
+            booster_station: true,
             pumps: Vec::new(),
             valves: Vec::new(),
             pipes: Vec::new(),

@@ -7,6 +7,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use crate::profile;
 use crate::scenario::{Scenario, ScenarioError};
 
 /// The paper's new approaches, in the order of its Fig. 6.
@@ -102,6 +103,14 @@ impl Scenarios {
         })
     }
 
+    /// The study on the plant of the day scenario `day` (its network, profile, physics step,
+    /// weights and partition), with the start-up [`startup_for`] derived from it.
+    pub fn for_plant(day: &Path) -> Result<Self, ScenarioError> {
+        let day = Scenario::load(day)?;
+        let startup = startup_for(&day);
+        Ok(Scenarios { day, startup })
+    }
+
     /// The day scenario as the study runs it: truncated to [`Study::day_duration_s`].
     pub fn day_as_run(&self, study: &Study) -> Scenario {
         let mut day = self.day.clone();
@@ -118,13 +127,51 @@ impl Scenarios {
     }
 }
 
+/// The start-up demand of each started consumer on the booster station (m³/h):
+/// `scenarios/startup30s.toml`.
+pub const STARTUP_DEMAND: f64 = 0.5;
+
+/// The 30-s start-up (paper Fig. 8) on the plant of `day`: the day scenario (its network, physics
+/// step, weights, local loops, consumers idle at the start) for 30 s through
+/// [`profile::staggered_startup`] of its consumer valves — every other one starting to demand,
+/// one after the other from 1 s to 21 s. Each demands [`STARTUP_DEMAND`] scaled as the plant's day
+/// profile is scaled against the booster station's: × (mean peak per valve of `day`'s profile) /
+/// (mean peak per valve of the default day profile, [`profile::DayProfileParams::default`]). On
+/// the booster station's own day profile this is `scenarios/startup30s.toml`: valves 1, 3 and 5
+/// at 1, 11 and 21 s, 0.5 m³/h each.
+pub fn startup_for(day: &Scenario) -> Scenario {
+    let mean_peak = |p: &profile::DemandProfile| {
+        let peaks = p.max_per_valve();
+        peaks.iter().sum::<f64>() / peaks.len().max(1) as f64
+    };
+    let reference = mean_peak(&profile::day_profile(&profile::DayProfileParams::default()));
+    let demand = STARTUP_DEMAND * mean_peak(&day.profile) / reference;
+    let valves: Vec<String> = day.network.valves().map(|(k, _)| day.network.links[k].id.clone()).collect();
+    let profile = profile::staggered_startup(&valves, demand);
+    let started: Vec<&str> = valves.iter().step_by(2).map(String::as_str).collect();
+    Scenario {
+        name: format!("{}-startup30s", day.name),
+        description: format!(
+            "30-second start-up derived from {}: {} start demanding {demand:.3} m³/h one after the other from 1 s \
+             to 21 s",
+            day.name,
+            started.join(", ")
+        ),
+        profile_path: day.path.clone(),
+        duration: profile.duration(),
+        profile,
+        disruptions: Vec::new(),
+        ..day.clone()
+    }
+}
+
 /// Which standard scenario a run uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Profile {
     /// The 30-minute day (`scenarios/day30min.toml`), truncated to [`Study::day_duration_s`].
     Day,
-    /// The 30-second start-up (`scenarios/startup30s.toml`).
+    /// The 30-second start-up (`scenarios/startup30s.toml`, or [`startup_for`] the plant).
     Startup,
 }
 
@@ -244,6 +291,42 @@ fn folder_name(label: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_start_up_derived_from_the_booster_stations_day_is_the_shipped_one() {
+        let data = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data"));
+        let shipped = Scenarios::load(data).unwrap();
+        let derived = startup_for(&shipped.day);
+        assert_eq!(derived.duration, shipped.startup.duration);
+        assert_eq!((derived.dt, derived.control_period), (shipped.startup.dt, shipped.startup.control_period));
+        assert_eq!(derived.profile.valves, shipped.startup.profile.valves);
+        assert_eq!(derived.profile.rows.len(), shipped.startup.profile.rows.len());
+        for (a, b) in derived.profile.rows.iter().zip(&shipped.startup.profile.rows) {
+            for (x, y) in a.iter().zip(b) {
+                assert!((x - y).abs() < 1e-3, "{a:?} against {b:?}");
+            }
+        }
+        assert!(derived.description.contains("valve1, valve3, valve5"), "{}", derived.description);
+    }
+
+    #[test]
+    fn a_generated_building_starts_up_one_consumer_per_zone() {
+        let spec = hydraulics::generate::BuildingSpec::new(2, 2, 1);
+        let net = hydraulics::generate::building(&spec).unwrap();
+        let peak = profile::scaled_peak(spec.consumers_per_pump());
+        let day_profile = profile::day_profile(&profile::DayProfileParams::for_network(&net, peak, 3));
+        let path = std::path::PathBuf::from("building.toml");
+        let day = Scenario::for_plant("b", "", path.clone(), path.clone(), path, net, day_profile, None, 3).unwrap();
+        let s = startup_for(&day);
+        assert_eq!(s.profile.valves, ["zone1.valve1", "zone1.valve2", "zone2.valve1", "zone2.valve2"]);
+        let start = |j: usize| s.profile.rows.iter().position(|r| r[j] > 0.0).map(|k| k as f64 * s.profile.step);
+        assert_eq!((0..4).map(start).collect::<Vec<_>>(), [Some(1.0), None, Some(21.0), None]);
+        // the demand scales with the plant's day profile against the booster station's
+        let demand = s.profile.rows.last().unwrap()[0];
+        assert!((0.3..0.7).contains(&demand), "{demand}");
+        assert_eq!(s.duration, 30.0);
+        assert!(s.disruptions.is_empty());
+    }
 
     #[test]
     fn each_run_is_planned_once() {

@@ -7,7 +7,9 @@
 //! serves: the paper's lower and upper subsystem).
 //!
 //! The DMPC communication sweep (paper Fig. 9): DMPC once per number of rounds, beside central
-//! MPC and the optimal benchmark on the same scenario, each cost also relative to theirs.
+//! MPC and the optimal benchmark on the same scenario, each cost also relative to theirs; each
+//! of them takes those of the given controller parameters it has (e.g. `surrogate=FILE` all
+//! three, `horizon` MPC and DMPC).
 
 use std::path::{Path, PathBuf};
 
@@ -47,6 +49,35 @@ pub enum SweepError {
     Case { label: String, error: RunError },
     #[error("{0}")]
     Scenario(#[from] crate::scenario::ScenarioError),
+    #[error("--param {0}: none of mpc, optimal and dmpc takes a parameter of this name")]
+    UnknownParameter(String),
+}
+
+/// The controller parameters of a sweep: numbers and text (file paths), by name.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Parameters {
+    pub numbers: Vec<(String, f64)>,
+    pub text: Vec<(String, String)>,
+}
+
+impl Parameters {
+    /// Those of the parameters that `controller` takes.
+    fn of(&self, controller: &str) -> Parameters {
+        let info = control::catalogue().into_iter().find(|c| c.name == controller);
+        let takes_number = |k: &str| info.as_ref().is_some_and(|c| c.parameters.iter().any(|p| p.name == k));
+        let takes_text = |k: &str| info.as_ref().is_some_and(|c| c.text_parameters.iter().any(|p| p.name == k));
+        Parameters {
+            numbers: self.numbers.iter().filter(|(k, _)| takes_number(k)).cloned().collect(),
+            text: self.text.iter().filter(|(k, _)| takes_text(k)).cloned().collect(),
+        }
+    }
+
+    /// `scenario` with `controller` and those of the parameters it takes, `extra` over them.
+    fn apply(&self, scenario: &Scenario, controller: &str, extra: &[(String, f64)]) -> Result<Scenario, SweepError> {
+        let own = self.of(controller);
+        let numbers: Vec<(String, f64)> = own.numbers.into_iter().chain(extra.iter().cloned()).collect();
+        Ok(scenario.clone().with_controller(controller, &numbers)?.with_text_parameters(&own.text))
+    }
 }
 
 /// One line of the DMPC rounds sweep's `sweep.csv`.
@@ -61,21 +92,34 @@ pub struct RoundsRow {
 }
 
 /// Run DMPC with each number of `rounds`, central MPC and the optimal benchmark on `scenario`
-/// (in parallel), and write `out/dmpc_rounds_<k>/`, `out/mpc/`, `out/optimal/` and
-/// `out/sweep.csv`.
-pub fn dmpc_rounds_sweep(scenario: &Scenario, rounds: &[usize], out: &Path) -> Result<Vec<RoundsRow>, SweepError> {
+/// (in parallel), each with those of `parameters` it takes, and write `out/dmpc_rounds_<k>/`,
+/// `out/mpc/`, `out/optimal/` and `out/sweep.csv`. A parameter none of them takes is an error.
+pub fn dmpc_rounds_sweep(
+    scenario: &Scenario,
+    rounds: &[usize],
+    parameters: &Parameters,
+    out: &Path,
+) -> Result<Vec<RoundsRow>, SweepError> {
     if let Some(k) = first_repeated(rounds) {
         return Err(SweepError::RepeatedRounds(*k));
     }
+    let controllers = ["mpc", "optimal", "dmpc"];
+    let names = parameters.numbers.iter().map(|(k, _)| k).chain(parameters.text.iter().map(|(k, _)| k));
+    for name in names {
+        let taken = |c: &&str| {
+            let own = parameters.of(c);
+            own.numbers.iter().any(|(k, _)| k == name) || own.text.iter().any(|(k, _)| k == name)
+        };
+        if !controllers.iter().any(taken) {
+            return Err(SweepError::UnknownParameter(name.clone()));
+        }
+    }
     let mut cases: Vec<(String, Scenario)> = vec![
-        ("mpc".into(), scenario.clone().with_controller("mpc", &[])?),
-        ("optimal".into(), scenario.clone().with_controller("optimal", &[])?),
+        ("mpc".into(), parameters.apply(scenario, "mpc", &[])?),
+        ("optimal".into(), parameters.apply(scenario, "optimal", &[])?),
     ];
     for &k in rounds {
-        cases.push((
-            format!("dmpc_rounds_{k}"),
-            scenario.clone().with_controller("dmpc", &[("rounds".into(), k as f64)])?,
-        ));
+        cases.push((format!("dmpc_rounds_{k}"), parameters.apply(scenario, "dmpc", &[("rounds".into(), k as f64)])?));
     }
     let results: Vec<RunResult> = cases
         .par_iter()
@@ -211,8 +255,28 @@ mod tests {
         assert!(err.to_string().contains("0.1 min is given twice"), "{err}");
         assert!(check_failure_times(&scenario, &[0.1, 0.2]).is_ok());
         assert!(matches!(check_failure_times(&scenario, &[0.6]), Err(SweepError::BadTime(_))), "beyond 30 s");
-        let err = dmpc_rounds_sweep(&scenario, &[0, 2, 2], &out).unwrap_err();
+        let err = dmpc_rounds_sweep(&scenario, &[0, 2, 2], &Parameters::default(), &out).unwrap_err();
         assert!(matches!(err, SweepError::RepeatedRounds(2)), "{err}");
         assert!(!out.exists(), "nothing was written");
+    }
+
+    #[test]
+    fn each_controller_of_the_rounds_sweep_takes_the_parameters_it_has() {
+        let given = Parameters {
+            numbers: vec![("horizon".into(), 2.0), ("levels".into(), 10.0)],
+            text: vec![("surrogate".into(), "s.json".into())],
+        };
+        let surrogate = vec![("surrogate".to_string(), "s.json".to_string())];
+        assert_eq!(given.of("mpc"), Parameters { numbers: vec![("horizon".into(), 2.0)], text: surrogate.clone() });
+        assert_eq!(given.of("optimal"), Parameters { numbers: vec![("levels".into(), 10.0)], text: surrogate.clone() });
+        let scenario = Scenario::load(STARTUP).unwrap();
+        let dmpc = given.apply(&scenario, "dmpc", &[("rounds".into(), 3.0)]).unwrap();
+        assert_eq!(dmpc.parameters, [("horizon".to_string(), 2.0), ("rounds".to_string(), 3.0)]);
+        assert_eq!(dmpc.text_parameters, surrogate);
+        let out = std::env::temp_dir().join(format!("fluidmas-sweep-unknown-{}", std::process::id()));
+        let unknown = Parameters { numbers: vec![("safety_factor".into(), 1.2)], text: vec![] };
+        let err = dmpc_rounds_sweep(&scenario, &[0], &unknown, &out).unwrap_err();
+        assert!(matches!(&err, SweepError::UnknownParameter(k) if k == "safety_factor"), "{err}");
+        assert!(!out.exists());
     }
 }

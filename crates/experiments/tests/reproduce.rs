@@ -23,7 +23,9 @@ fn report() -> &'static Path {
         let out = std::env::temp_dir().join(format!("fluidmas-reproduce-test-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&out);
         let data = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data"));
-        let study = Reproduction::new(Options { data, out: out.clone(), quick: true, retrain: false }).unwrap();
+        let options =
+            Options { data, scenario: None, out: out.clone(), quick: true, retrain: false, models: Default::default() };
+        let study = Reproduction::new(options).unwrap();
         study.run(&|_| {}, &|_| {}).unwrap();
         out
     })
