@@ -175,24 +175,29 @@ pub fn evaluate(r: &Results) -> Vec<Claim> {
     definitions()
         .into_iter()
         .map(|(id, claim, paper, needs, test)| {
-            let missing: Vec<String> = needs
-                .iter()
-                .filter(|n| !r.runs.iter().any(|run| run.controller == **n && run.available))
-                .map(|n| {
-                    let not_applicable = r.runs.iter().find_map(|run| {
-                        (run.controller == *n)
-                            .then_some(run.reason.as_deref())
-                            .flatten()
-                            .filter(|why| why.starts_with(NOT_APPLICABLE))
-                    });
-                    match not_applicable {
-                        Some(why) => format!("{n} {why}"),
-                        None => format!("{n} not available in this build"),
-                    }
+            let missing: Vec<&String> =
+                needs.iter().filter(|n| !r.runs.iter().any(|run| run.controller == **n && run.available)).collect();
+            let not_applicable = |n: &&String| {
+                r.runs.iter().any(|run| {
+                    run.controller == **n && run.reason.as_deref().is_some_and(|why| why.starts_with(NOT_APPLICABLE))
                 })
-                .collect();
-            let (holds, evidence) = if !missing.is_empty() {
-                (None, format!("not tested: {}", missing.join("; ")))
+            };
+            let (inapplicable, unavailable): (Vec<&String>, Vec<&String>) =
+                missing.iter().partition(|n| not_applicable(n));
+            let join = |names: &[&String]| names.iter().map(|n| n.as_str()).collect::<Vec<_>>().join(", ");
+            let mut why = Vec::new();
+            if !inapplicable.is_empty() {
+                why.push(format!(
+                    "{} not applicable to plant '{}' (the day table says why)",
+                    join(&inapplicable),
+                    r.plant.name
+                ));
+            }
+            if !unavailable.is_empty() {
+                why.push(format!("{} not available in this build", join(&unavailable)));
+            }
+            let (holds, evidence) = if !why.is_empty() {
+                (None, format!("not tested: {}", why.join("; ")))
             } else {
                 match test(r) {
                     Ok((true, e)) => (Some(true), e),
@@ -785,7 +790,7 @@ mod tests {
         }
         let c = claim(&r, "bidding-rounds-no-influence");
         assert_eq!(c.holds, None);
-        assert_eq!(c.evidence, "not tested: market not applicable: the network is meshed");
+        assert_eq!(c.evidence, "not tested: market not applicable to plant 'made-up' (the day table says why)");
     }
 
     #[test]

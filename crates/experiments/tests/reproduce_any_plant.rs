@@ -109,7 +109,10 @@ fn end_to_end_reproduce_on_a_generated_building_names_its_pumps_and_skips_what_d
         let (id, evidence) = (claim["id"].as_str().unwrap(), claim["evidence"].as_str().unwrap());
         let needs_madrl = claim["needs"].as_array().unwrap().iter().any(|n| n.as_str().unwrap().starts_with("madrl-"));
         if needs_madrl {
-            assert!(claim["holds"].is_null() && evidence.contains("not applicable"), "{id}: {evidence}");
+            assert!(
+                claim["holds"].is_null() && evidence.contains("not applicable to plant 'building_2x2'"),
+                "{id}: {evidence}"
+            );
         }
         if id.starts_with("startup-idle-pump-") {
             assert!(claim["holds"].is_null(), "{id}");

@@ -1,0 +1,123 @@
+//! The study's commands on plants other than the booster station: `sweep dmpc-rounds --param`
+//! on a generated building with a surrogate trained for it, and `run`'s warning for a junction
+//! pulled below 0 bar.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn fluidmas(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fluidmas")).args(args).output().expect("runs")
+}
+
+fn ok(out: &Output) -> String {
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(out.status.success(), "{stderr}");
+    stderr
+}
+
+fn failed(out: &Output) -> String {
+    assert!(!out.status.success(), "succeeded: {}", String::from_utf8_lossy(&out.stdout));
+    String::from_utf8_lossy(&out.stderr).to_string()
+}
+
+/// A fresh folder for one test.
+fn scratch(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("fluidmas-any-plant-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn the_dmpc_rounds_sweep_runs_on_a_generated_building_with_the_parameters_given() {
+    let root = scratch("rounds");
+    let plant = root.join("plant");
+    let generate = ["generate", "building", "--zones", "2", "--valves-per-zone", "2", "--duration", "10"];
+    ok(&fluidmas(&[&generate[..], &["--out", path(&plant)]].concat()));
+    let network = plant.join("network.toml");
+    let surrogate = root.join("surrogate.json");
+    let train = ["surrogate", "train", "--network", path(&network), "--samples", "2000", "--epochs", "20"];
+    ok(&fluidmas(&[&train[..], &["--hidden", "16,16", "--out", path(&surrogate)]].concat()));
+    let scenario = plant.join("scenario.toml");
+    let sweep = |out: &Path, params: &[&str]| {
+        let args = ["sweep", "dmpc-rounds", path(&scenario), "--rounds", "0,2", "--out", path(out)];
+        fluidmas(&[&args[..], params].concat())
+    };
+
+    // Without a surrogate for the building, MPC does not apply, and the error says how to make one.
+    let err = failed(&sweep(&root.join("none"), &[]));
+    assert!(err.contains("fluidmas surrogate train") && err.contains("building_2x2"), "{err}");
+    // A parameter none of the sweep's controllers takes is refused before any run.
+    let err = failed(&sweep(&root.join("bad"), &["--param", "safety_factor=1.2"]));
+    assert!(err.contains("--param safety_factor") && err.contains("none of mpc, optimal and dmpc"), "{err}");
+    assert!(!root.join("bad").exists());
+
+    let out = root.join("sweep");
+    let given = format!("surrogate={}", path(&surrogate));
+    ok(&sweep(&out, &["--param", &given, "--param", "horizon=2"]));
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().filter(|l| !l.starts_with('#')).skip(1).collect();
+    assert_eq!(rows.len(), 2, "{csv}");
+    for (folder, horizon) in
+        [("dmpc_rounds_0", Some(2.0)), ("dmpc_rounds_2", Some(2.0)), ("mpc", Some(2.0)), ("optimal", None)]
+    {
+        let s = json(&out.join(folder).join("summary.json"));
+        assert_eq!(s["text_parameters"]["surrogate"], path(&surrogate), "{folder}");
+        assert_eq!(s["parameters"]["horizon"].as_f64(), horizon, "{folder}");
+        assert!(s["total_cost"].as_f64().unwrap().is_finite(), "{folder}");
+    }
+    assert_eq!(json(&out.join("dmpc_rounds_2/summary.json"))["parameters"]["rounds"], 2.0);
+    std::fs::remove_dir_all(&root).ok();
+}
+
+#[test]
+fn a_run_warns_when_a_pump_pulls_a_junction_below_zero() {
+    // The booster station with pump 1 held at n_min: it lifts 1.3 m, short of pump 2's suction
+    // at 1.4 m, so pump 2 at full speed pulls its suction below 0 bar.
+    let root = scratch("suction");
+    let data = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data"));
+    let network = std::fs::read_to_string(data.join("networks/booster_station.toml")).unwrap();
+    let pump1 = network.find("id = \"pump1\"").unwrap();
+    let end = pump1 + network[pump1..].find("[[links]]").unwrap();
+    let held = network[pump1..end].replace("n_max = 1.0", "n_max = 0.4").replace("speed = 1.0", "speed = 0.4");
+    let starved = format!("{}{held}{}", &network[..pump1], &network[end..]);
+    std::fs::write(root.join("starved.toml"), starved).unwrap();
+    let scenario = |network: &Path| {
+        format!(
+            "name = \"suction\"\nnetwork = \"{}\"\nprofile = \"{}\"\nduration = 120.0\n\n[controller]\nname = \
+             \"uncontrolled\"\n\n[initial]\npump_speed = 0.4\n",
+            network.display(),
+            data.join("profiles/day30min.csv").display()
+        )
+    };
+    std::fs::write(root.join("starved-scenario.toml"), scenario(&root.join("starved.toml"))).unwrap();
+    std::fs::write(root.join("as-built.toml"), scenario(&data.join("networks/booster_station.toml"))).unwrap();
+
+    let out = root.join("starved");
+    let stderr = ok(&fluidmas(&["run", path(&root.join("starved-scenario.toml")), "--out", path(&out)]));
+    assert!(stderr.contains("warning: a junction's pressure fell below 0 bar in "), "{stderr}");
+    let s = json(&out.join("summary.json"));
+    let samples = s["negative_pressure_samples"].as_u64().unwrap();
+    assert!(samples > 100, "{samples} of 240 samples");
+    assert!(stderr.contains(&format!("in {samples} of ")), "{stderr}");
+    let low = &s["lowest_pressure"];
+    assert!(low["pressure_bar"].as_f64().unwrap() < -0.01, "{low}");
+    assert!(stderr.contains(low["junction"].as_str().unwrap()), "{stderr}");
+
+    // As built, every junction stays at or above 0 bar: no warning, a count of 0.
+    let out = root.join("as-built");
+    let stderr = ok(&fluidmas(&["run", path(&root.join("as-built.toml")), "--out", path(&out)]));
+    assert!(!stderr.contains("warning"), "{stderr}");
+    assert_eq!(json(&out.join("summary.json"))["negative_pressure_samples"], 0);
+    std::fs::remove_dir_all(&root).ok();
+}
