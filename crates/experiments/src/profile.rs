@@ -372,7 +372,7 @@ pub fn startup_profile(demand: f64) -> DemandProfile {
 pub fn staggered_startup(valves: &[String], demand: f64) -> DemandProfile {
     let started = valves.len().div_ceil(2);
     let start = |j: usize| {
-        (j % 2 == 0).then(|| {
+        j.is_multiple_of(2).then(|| {
             let k = (j / 2) as f64;
             if started > 1 { 1.0 + 20.0 * k / (started - 1) as f64 } else { 1.0 }
         })

@@ -87,7 +87,9 @@ impl Study {
     }
 }
 
-/// The two scenarios of the study, as loaded from the data folder.
+/// The two scenarios of the study: the booster station's from the data folder
+/// ([`Scenarios::load`]), or another plant's day and the start-up derived from it
+/// ([`Scenarios::for_plant`]).
 #[derive(Debug, Clone)]
 pub struct Scenarios {
     pub day: Scenario,
@@ -169,7 +171,8 @@ pub fn startup_for(day: &Scenario) -> Scenario {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Profile {
-    /// The 30-minute day (`scenarios/day30min.toml`), truncated to [`Study::day_duration_s`].
+    /// The 30-minute day (`scenarios/day30min.toml`, or the plant's day scenario), truncated to
+    /// [`Study::day_duration_s`].
     Day,
     /// The 30-second start-up (`scenarios/startup30s.toml`, or [`startup_for`] the plant).
     Startup,
