@@ -46,7 +46,7 @@ pub fn draw_all(r: &Results, out: &Path) -> Result<Vec<FigureInfo>, FigureError>
         let drawing = match (&s.series, s.row.available) {
             (Some(series), _) => Ok(behaviour(r, series)),
             (None, true) => Err("its time series was not kept".to_string()),
-            (None, false) => Err(format!("{name} is not available: {}", s.row.reason.as_deref().unwrap_or(""))),
+            (None, false) => Err(format!("{name}: {}", s.row.skip_text())),
         };
         let title = format!("30-s start-up: local costs and commands, {name}");
         figures.push(fig(&format!("startup-{name}"), &title, "Fig. 8", drawing));
@@ -218,8 +218,9 @@ fn rounds(r: &Results) -> Result<Drawing, String> {
     let points: Vec<(f64, f64)> =
         r.dmpc_rounds.iter().filter_map(|p| Some((f64::from(p.rounds), p.row.total_cost?))).collect();
     if points.is_empty() {
-        let why = r.dmpc_rounds.iter().find_map(|p| p.row.reason.clone()).unwrap_or_else(|| "no rounds".into());
-        return Err(format!("{} is not available: {why}", DMPC.0));
+        let why =
+            r.dmpc_rounds.iter().find(|p| p.row.reason.is_some()).map_or("no rounds".into(), |p| p.row.skip_text());
+        return Err(format!("{}: {why}", DMPC.0));
     }
     let mut curves = vec![Curve { label: "DMPC".into(), points: points.clone(), style: Style::LineMarkers }];
     if let Some(m) = r.controllers.get(MPC).and_then(|c| c.total_cost) {

@@ -393,7 +393,11 @@ fn runs(h: &mut String, r: &Results) {
         let folder = if run.available {
             format!("<a href=\"{0}/summary.json\">{0}</a>", escape(&run.folder))
         } else {
-            format!("{} <span class=\"na\">(not available)</span>", escape(&run.folder))
+            let skipped = match &run.reason {
+                Some(why) if why.starts_with(NOT_APPLICABLE) => "not applicable",
+                _ => "not available",
+            };
+            format!("{} <span class=\"na\">({skipped})</span>", escape(&run.folder))
         };
         let _ = writeln!(
             h,

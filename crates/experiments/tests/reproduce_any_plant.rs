@@ -103,6 +103,13 @@ fn end_to_end_reproduce_on_a_generated_building_names_its_pumps_and_skips_what_d
     assert_eq!(pumps, ["zone1.pump", "zone2.pump"]);
     assert_eq!(r["startup"]["madrl-partial"]["available"], false);
     assert!(r["scenarios"][1]["name"].as_str().unwrap().starts_with("building_2x2"));
+    let figures = r["figures"].as_array().unwrap();
+    let figure = |id: &str| figures.iter().find(|f| f["id"] == id).unwrap();
+    assert_eq!(figure("startup-madrl-partial")["available"], false);
+    assert!(figure("startup-madrl-partial")["reason"].as_str().unwrap().starts_with("madrl-partial: not applicable: "));
+    for id in ["costs", "tradeoff", "startup-dmpc", "startup-market", "dmpc-rounds", "disruption"] {
+        assert_eq!(figure(id)["available"], true, "{id}");
+    }
 
     // The claims that need MADRL, and those about the booster station's pumps, are not tested.
     for claim in r["claims"].as_array().unwrap() {
