@@ -216,7 +216,7 @@ fn skipped(controller: &str, scenario: &Scenario, models: &Models) -> Result<Opt
         max_demands: &zeros,
         control_period: scenario.control_period,
         dt: scenario.dt,
-        network_path: None,
+        network_path: Some(&scenario.network_path),
     };
     let failed = |error: ControlError| ReproduceError::Run { folder: controller.to_string(), error: error.into() };
     if !control::catalogue().iter().any(|c| c.name == controller) {
@@ -230,7 +230,7 @@ fn skipped(controller: &str, scenario: &Scenario, models: &Models) -> Result<Opt
     // model, for the booster station) that cannot be used makes it not applicable.
     let given = models.for_controller(controller);
     match control::applicability(controller, &given, &ctx) {
-        Ok(()) => Ok(None),
+        Ok(_) => Ok(None),
         Err(e @ (ControlError::NotApplicable { .. } | ControlError::MeshedNetwork { .. })) => {
             Ok(Some(Outcome::NotApplicable(e.to_string())))
         }
