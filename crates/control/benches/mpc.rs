@@ -1,6 +1,8 @@
 //! Control-step times of central MPC [targets: median ≤ 5 ms, p99 ≤ 20 ms on the booster
-//! station], DMPC [≤ 1 ms per agent per round] and the optimal benchmark, in closed loop with the
-//! steady plant over a seeded sequence of demand vectors (a new one every 20 steps).
+//! station; median ≤ 100 ms at 50 agents, a generated building of 10 zones × 4 consumers with a
+//! surrogate trained here on 4,000 samples], DMPC [≤ 1 ms per agent per round] and the optimal
+//! benchmark, in closed loop with the steady plant over a seeded sequence of demand vectors (a
+//! new one every 20 steps).
 //!
 //! Run: `cargo bench -p control --bench mpc` (prints the percentiles, then criterion's figures).
 
@@ -12,7 +14,8 @@ use control::{ControlInput, Controller, DesignContext};
 use criterion::Criterion;
 use hydraulics::Network;
 
-fn demand_sequence(agents: &Agents, steps: usize) -> Vec<Vec<f64>> {
+/// `steps` demand vectors, a new one every 20 steps: each valve 0 … `peak` m³/h.
+fn demand_sequence(agents: &Agents, steps: usize, peak: f64) -> Vec<Vec<f64>> {
     let mut state: u64 = 7;
     let mut uniform = move || {
         state ^= state << 13;
@@ -27,7 +30,7 @@ fn demand_sequence(agents: &Agents, steps: usize) -> Vec<Vec<f64>> {
                 current = agents
                     .list
                     .iter()
-                    .map(|a| if a.kind == AgentKind::Valve { 0.8 * uniform() } else { 0.0 })
+                    .map(|a| if a.kind == AgentKind::Valve { peak * uniform() } else { 0.0 })
                     .collect();
             }
             current.clone()
@@ -41,17 +44,23 @@ fn build(name: &str, params: &[(&str, f64)], net: &Network, agents: &Agents) -> 
     control::build(name, &params, &DesignContext::new(net, agents, &max)).expect("builds")
 }
 
-/// Per-step controller times (ms) over `steps` closed-loop steps.
+/// Per-step controller times (ms) over `steps` closed-loop steps on the booster station.
 fn step_times(name: &str, params: &[(&str, f64)], steps: usize) -> Vec<f64> {
     let (net, agents) = agents::booster_station();
     let mut c = build(name, params, &net, &agents);
+    closed_loop(c.as_mut(), &net, &agents, &demand_sequence(&agents, steps, 0.8))
+}
+
+/// Per-step times (ms) of controller `c` in closed loop with the steady plant `net` over
+/// `demands`.
+fn closed_loop(c: &mut dyn Controller, net: &Network, agents: &Agents, demands: &[Vec<f64>]) -> Vec<f64> {
     let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
     let mut bus = Bus::new(&ids, c.topology(), &[], 1).expect("no disruptions");
     let mut commands: Vec<f64> =
         agents.list.iter().map(|a| if a.kind == AgentKind::Pump { 0.6 } else { 0.3 }).collect();
-    let mut times = Vec::with_capacity(steps);
-    for (k, demands) in demand_sequence(&agents, steps).iter().enumerate() {
-        let obs = agents.observe_steady(&net, &commands).expect("valid commands");
+    let mut times = Vec::with_capacity(demands.len());
+    for (k, demands) in demands.iter().enumerate() {
+        let obs = agents.observe_steady(net, &commands).expect("valid commands");
         bus.set_time(k as f64 * 0.5);
         let started = Instant::now();
         let out = c.control(&ControlInput { time: k as f64 * 0.5, observations: &obs, demands }, &mut bus);
@@ -63,6 +72,30 @@ fn step_times(name: &str, params: &[(&str, f64)], steps: usize) -> Vec<f64> {
         }
     }
     times
+}
+
+/// Central MPC on a generated building of 10 zones × 4 consumers (10 pumps, 40 valves: 50
+/// agents), with a surrogate trained for it here (4,000 samples, two hidden layers of 64, 40
+/// epochs) and each consumer drawing up to twice the scaled peak of the generated day profile,
+/// 2 × 3 m³/h / 40 consumers.
+fn mpc_at_50_agents(steps: usize) -> Vec<f64> {
+    let spec = hydraulics::generate::BuildingSpec::new(10, 4, 1);
+    let net = hydraulics::generate::building(&spec).expect("a valid building");
+    let agents = Agents::from_network(&net, &agents::CostWeights::default());
+    let sampling = learning::Sampling { samples: 4000, ..learning::Sampling::default() };
+    let training = learning::TrainOptions { epochs: 40, ..learning::TrainOptions::default() };
+    let started = Instant::now();
+    let surrogate = learning::Surrogate::fit(&net, &agents, &sampling, &training, &mut |_, _| {}).expect("trains");
+    println!(
+        "surrogate of {} ({} agents): trained in {:.1} s, validation R² ≥ {:.3}",
+        net.name,
+        agents.len(),
+        started.elapsed().as_secs_f64(),
+        surrogate.r2_min
+    );
+    let mut mpc = control::mpc::Mpc::new(&net, &agents, surrogate, control::mpc::MpcParams::default());
+    let peak = 2.0 * 3.0 / spec.consumers_per_pump();
+    closed_loop(&mut mpc, &net, &agents, &demand_sequence(&agents, steps, peak))
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -85,18 +118,27 @@ fn report(label: &str, mut times: Vec<f64>, per: f64) {
 }
 
 fn main() {
-    let agents = 7.0;
-    report("mpc (PANOC) step", step_times("mpc", &[], 400), 1.0);
-    report("mpc (SLSQP) step", step_times("mpc", &[("solver", 1.0)], 400), 1.0);
+    // `cargo bench -p control --bench mpc -- FILTER`: only the figures whose label contains
+    // FILTER (criterion takes the same filter).
+    let filter = std::env::args().skip(1).find(|a| !a.starts_with('-')).unwrap_or_default();
+    let wanted = |label: &str| label.contains(filter.as_str());
+    let timed = |label: &str, times: &dyn Fn() -> Vec<f64>, per: f64| {
+        if wanted(label) {
+            report(label, times(), per);
+        }
+    };
+    timed("mpc (PANOC) step", &|| step_times("mpc", &[], 400), 1.0);
+    timed("mpc (SLSQP) step", &|| step_times("mpc", &[("solver", 1.0)], 400), 1.0);
     for rounds in [0.0, 4.0, 9.0] {
         // A DMPC step is `rounds + 1` local solves by each of the agents.
-        report(
+        timed(
             &format!("dmpc rounds={rounds} step"),
-            step_times("dmpc", &[("rounds", rounds)], 200),
-            agents * (rounds + 1.0),
+            &|| step_times("dmpc", &[("rounds", rounds)], 200),
+            7.0 * (rounds + 1.0),
         );
     }
-    report("optimal step", step_times("optimal", &[], 60), 1.0);
+    timed("optimal step", &|| step_times("optimal", &[], 60), 1.0);
+    timed("mpc (PANOC) step, 50 agents", &|| mpc_at_50_agents(60), 1.0);
 
     let mut criterion = Criterion::default().configure_from_args().sample_size(20);
     let (net, agents) = agents::booster_station();

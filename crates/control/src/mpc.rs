@@ -6,8 +6,11 @@
 //! pattern of the pumps is optimised on its own (continuous in [n_min, n_max] for the running
 //! pumps), from the better of the shifted previous plan and "hold", and from seeded random plans
 //! (the paper's multi-start), and the best plan of all patterns wins. With more than
-//! [`FULL_ENUMERATION_PUMPS`] pumps only the patterns one switch away from the present one are
-//! tried.
+//! [`FULL_ENUMERATION_PUMPS`] pumps a step searches the present pattern from its first start and
+//! the random ones, and of the patterns one switch away from it the [`SWITCH_SEARCHES`] whose
+//! first start costs least, from that start alone: 1 + `random_starts` + 2 local searches
+//! whatever the number of pumps (a search is the horizon × agents plan, so one costs more on a
+//! larger plant; the count of them no longer grows with it).
 
 use agents::{Action, AgentKind, Agents, Observation};
 use hydraulics::Network;
@@ -21,6 +24,10 @@ use crate::{ControlInput, ControlOutput, Controller};
 
 /// Up to this many pumps every on/off pattern is tried.
 pub const FULL_ENUMERATION_PUMPS: usize = 4;
+
+/// With more pumps, the one-switch patterns searched besides the present one: those whose first
+/// start (hold, or the shifted plan) costs least.
+pub const SWITCH_SEARCHES: usize = 2;
 
 /// Settings of (D)MPC.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -177,22 +184,41 @@ impl Controller for Mpc {
         self.objective.demands.copy_from_slice(input.demands);
         let size = n * self.params.horizon;
         let (mut lower, mut upper) = (vec![0.0; size], vec![0.0; size]);
+        // Each pattern's first start: the better of "hold" and the shifted previous plan (one
+        // evaluation each).
+        let mut candidates: Vec<(f64, Vec<bool>, Vec<f64>)> = self
+            .patterns()
+            .into_iter()
+            .map(|on| {
+                self.objective.set_pattern(&on, &command, self.params.delta, &mut lower, &mut upper);
+                let mut starts = vec![vec![0.0; size]];
+                if on == self.on {
+                    starts.push(shifted(&self.plan, n));
+                }
+                let scored = starts.into_iter().map(|x| (cost_or_infinity(self.objective.value(&x, None)), x));
+                let (score, x) = scored.min_by(|a, b| a.0.total_cmp(&b.0)).unwrap_or((f64::INFINITY, vec![0.0; size]));
+                (score, on, x)
+            })
+            .collect();
+        let many = self.pumps.len() > FULL_ENUMERATION_PUMPS;
+        if many {
+            // The present pattern, and the switches whose first start is cheapest.
+            candidates[1..].sort_by(|a, b| a.0.total_cmp(&b.0));
+            candidates.truncate(1 + SWITCH_SEARCHES);
+        }
         let mut best: Option<(f64, Vec<bool>, Vec<f64>)> = None;
-        for on in self.patterns() {
+        for (k, (_, on, first)) in candidates.into_iter().enumerate() {
             self.objective.set_pattern(&on, &command, self.params.delta, &mut lower, &mut upper);
-            // Local searches: from the better of "hold" and the shifted previous plan (one
-            // evaluation each), and from every random start — in flat parts of the landscape
-            // (a pump too slow to lift) only a start elsewhere finds the way out.
-            let mut starts = vec![vec![0.0; size]];
-            if on == self.on {
-                starts.push(shifted(&self.plan, n));
-            }
-            let scored = starts.into_iter().map(|x| (cost_or_infinity(self.objective.value(&x, None)), x));
-            let mut searches: Vec<Vec<f64>> =
-                scored.min_by(|a, b| a.0.total_cmp(&b.0)).map(|(_, x)| x).into_iter().collect();
-            for _ in 0..self.params.random_starts {
-                searches
-                    .push(lower.iter().zip(&upper).map(|(lo, hi)| lo + (hi - lo) * self.rng.random::<f64>()).collect());
+            // Local searches: from the first start, and from every random start — in flat parts
+            // of the landscape (a pump too slow to lift) only a start elsewhere finds the way
+            // out; with many pumps in the present pattern only.
+            let mut searches = vec![first];
+            if !many || k == 0 {
+                for _ in 0..self.params.random_starts {
+                    searches.push(
+                        lower.iter().zip(&upper).map(|(lo, hi)| lo + (hi - lo) * self.rng.random::<f64>()).collect(),
+                    );
+                }
             }
             for mut x in searches {
                 let objective = &mut self.objective;

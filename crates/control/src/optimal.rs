@@ -1,6 +1,6 @@
 //! The optimal benchmark (new, not in the paper): every control period, the steady state that
-//! minimises the global cost Σ c_i for the present demands, on the exact hydraulic model — every
-//! on/off pattern of the pumps, from more than one start each. It is the floor against which the
+//! minimises the global cost Σ c_i for the present demands, on the exact hydraulic model — over
+//! the on/off patterns of the pumps, from more than one start each. It is the floor against which the
 //! other controllers are measured: no controller acting through the same actuators can do better
 //! in steady state.
 //!
@@ -26,7 +26,33 @@
 //!
 //! Each pattern is searched on its own copy of the model, warm-started from its own last
 //! solution (not from whatever the pattern before it left), so the patterns are independent of
-//! the order they are searched in; they are searched one after another.
+//! the order they are searched in; they are searched one after another. A pattern's search is
+//! made when the pattern is first searched and dropped after a period that does not search it,
+//! so memory follows the patterns searched, not 2^P.
+//!
+//! **Which patterns** ([`PatternSearch`]). P pumps have 2^P on/off patterns, each one search.
+//! The default, [`PatternSearch::Reduced`], searches fewer with the same result:
+//! - pumps between the same two nodes with equal curves and cost parameters (a parallel set)
+//!   are interchangeable, so a pattern is how many of each set run (the first of the set):
+//!   ∏ (K_s + 1) patterns instead of 2^P, 27 instead of 64 for three zones of two pumps. The
+//!   k-th running pump of a set starts from the k-th pump's start points, so patterns that
+//!   differ only by which pumps of a set run are the same search;
+//! - where no reservoir's head reaches any outlet (a break tank below every consumer), water
+//!   reaches a valve only through a running pump, so a pattern that leaves valves with no
+//!   running pump ahead of them costs at least Σ λ d² of their demands — a bound with no search
+//!   — and is not searched where that is no less than the best pattern found. Last period's
+//!   pattern (at first, every pump running) is searched first, then the others by that bound.
+//!
+//! Up to [`ENUMERATED_PATTERNS`] = 64 reduced patterns (every plant of up to 6 pumps) every one
+//! is considered, and the result is the exhaustive enumeration's ([`PatternSearch::Exhaustive`])
+//! wherever each pattern's search finds that pattern's optimum — the assumption the enumeration
+//! makes too. Beyond 64, a one-switch descent ([`PatternSearch::Descent`]) from last period's
+//! pattern: the cheapest of the patterns with one pump more or fewer in one set, while it is
+//! cheaper, at most once per pump — 2 S + 1 searches a round for S sets, a local optimum among
+//! the patterns and no longer the global one. Measured against the exhaustive enumeration on
+//! plants of 1 … 6 pumps, 20 demand vectors each (control/tests/optimal_exhaustive.rs and
+//! docs/mpc.md): the reduced search equals it within 10⁻⁹ in every case, and so does the
+//! descent there.
 //!
 //! With M action levels (`levels = M`, the MADRL agents' discrete action set, paper Eq. 8) the
 //! benchmark is the best command on that grid instead: the commands that reach each pattern's
@@ -35,8 +61,10 @@
 //! grid command scored at the settings it reaches — a local optimum of the grid, the floor a
 //! discrete policy is measured against.
 
+use std::collections::HashMap;
+
 use agents::{Action, AgentKind, Agents, pump_cost, valve_cost};
-use hydraulics::{HydraulicState, LinkKind, Network, Solver};
+use hydraulics::{HydraulicState, LinkKind, Network, NodeKind, Solver};
 
 use learning::env::actions::ActionLevels;
 
@@ -44,21 +72,65 @@ use crate::nlp::{Nlp, NlpSolver, cost_or_infinity};
 use crate::prediction::PlanObjective;
 use crate::{ControlInput, ControlOutput, Controller};
 
+/// How the benchmark searches the pumps' on/off patterns (the module doc gives each method and
+/// what it guarantees).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PatternSearch {
+    /// Every one of the 2^P patterns, each pump on its own: the reference the others are
+    /// measured against (control/tests/optimal_exhaustive.rs).
+    Exhaustive,
+    /// The patterns up to the symmetry of parallel sets, those that a consumer left dry rules
+    /// out unsearched; beyond [`ENUMERATED_PATTERNS`] of them, [`PatternSearch::Descent`].
+    #[default]
+    Reduced,
+    /// One-switch descent from last period's pattern: one pump more or fewer in one set while
+    /// that is cheaper.
+    Descent,
+}
+
 /// The optimal benchmark controller.
 pub struct Optimal {
-    /// One search per pump on/off pattern (pattern k: pump b off where bit b of k is set), each
-    /// with its own exact model warm-started from its own last solution.
-    searches: Vec<Search>,
-    /// The best command vector found last period (warm start).
+    network: Network,
+    agents: Agents,
+    surrogate: Option<learning::Surrogate>,
+    /// The search of each pattern (the pumps it holds off) used last period or this one, each
+    /// with its own exact model warm-started from its own last solution; made on first use and
+    /// dropped when a period does not use it, so that memory follows what the search visits.
+    searches: HashMap<Vec<bool>, Search>,
+    /// The exact model with every pump as commanded: the global cost and the actuators' reach.
+    evaluator: Search,
+    /// The pump sets (agent indices), upstream first: pumps between the same two nodes with
+    /// equal curves and cost parameters, interchangeable.
+    sets: Vec<Vec<usize>>,
+    /// Whether any reservoir's head (m) reaches the lowest outlet: then water may flow to a
+    /// consumer without a pump, and no pattern leaves a consumer dry for sure.
+    passive_supply: bool,
+    method: PatternSearch,
+    /// Control periods so far.
+    step: u64,
+    /// This period's box, where the actuators' reach sets it.
+    period: Option<PeriodBox>,
+    /// The best command vector found last period (warm start), and how many pumps of each set
+    /// ran in it.
     last: Vec<f64>,
-    /// Evaluations of the last period.
+    last_counts: Option<Vec<usize>>,
+    /// Steady solves of the last period.
     pub evaluations: usize,
+    /// Patterns searched in the last period.
+    pub patterns_searched: usize,
     /// The discrete action set the optimum is restricted to, if any.
     levels: Option<ActionLevels>,
     /// The actuators' reach in one control period, if the optimum is sought among the settings
     /// they can reach by the next sample (the controller); `None`: among all settings (the
     /// steady optimum).
     reach: Option<Reach>,
+}
+
+/// The settings the actuators reach this period: each agent's box, and the speed each pump
+/// held off spins down to (0 for a valve).
+struct PeriodBox {
+    bounds: Vec<(f64, f64)>,
+    parked: Vec<f64>,
 }
 
 /// One control period as the plant's actuators see it.
@@ -89,6 +161,10 @@ struct Search {
     bounds: Vec<(f64, f64)>,
     /// The pumps this search holds off.
     off: Vec<bool>,
+    /// Each agent's axis of the Halton sequence (the base of its start coordinates).
+    halton_axis: Vec<usize>,
+    /// The control period in which this search was last used.
+    used: u64,
     /// The pump that serves each agent (itself for a pump; `Agents::serving_pumps`).
     serving: Vec<Option<usize>>,
     /// The speed of each pump held off this period: 0, or where it spins down to.
@@ -147,27 +223,86 @@ fn cheaper<T>(a: (T, f64), b: (T, f64)) -> (T, f64) {
     if cost_or_infinity(b.1) < cost_or_infinity(a.1) { b } else { a }
 }
 
+/// Up to this many patterns (after the symmetry of parallel sets) [`PatternSearch::Reduced`]
+/// considers every one: all patterns of any plant of up to 6 pumps.
+pub const ENUMERATED_PATTERNS: usize = 64;
+
+/// A pattern found: (pumps running per set, the commands, their cost).
+type Found = (Vec<usize>, Vec<f64>, f64);
+
+/// The patterns searched this period, by pumps running per set, and what each gave.
+type Seen = HashMap<Vec<usize>, Option<(Vec<f64>, f64)>>;
+
+/// The pump sets of `agents`, upstream first (by the depth of the pump's suction node from a
+/// reservoir, then by agent order): pumps between the same two nodes, of equal curves and
+/// equal cost parameters, make one set.
+fn pump_sets(network: &Network, agents: &Agents) -> Vec<Vec<usize>> {
+    let (_, depth) = agents::topology::shortest_path_tree(network);
+    let mut sets: Vec<Vec<usize>> = Vec::new();
+    for p in agents.pumps() {
+        let (a, link) = (&agents.list[p], &network.links[agents.list[p].link]);
+        let twin = |q: usize| {
+            let (b, other) = (&agents.list[q], &network.links[agents.list[q].link]);
+            (other.from, other.to) == (link.from, link.to)
+                && other.kind == link.kind
+                && (b.weight, b.power_min, b.power_max) == (a.weight, a.power_min, a.power_max)
+        };
+        match sets.iter_mut().find(|set| twin(set[0])) {
+            Some(set) => set.push(p),
+            None => sets.push(vec![p]),
+        }
+    }
+    sets.sort_by_key(|set| depth[network.links[agents.list[set[0]].link].from]);
+    sets
+}
+
+/// Whether some reservoir's head, elevation + p/(ρg) (m), reaches the lowest outlet.
+fn passive_supply(network: &Network) -> bool {
+    let head = |n: &hydraulics::Node| match n.kind {
+        NodeKind::Reservoir { pressure } => Some(n.elevation + hydraulics::units::bar_to_metres(pressure)),
+        _ => None,
+    };
+    let highest = network.nodes.iter().filter_map(head).fold(f64::NEG_INFINITY, f64::max);
+    let lowest =
+        network.nodes.iter().filter(|n| n.kind == NodeKind::Outlet).map(|n| n.elevation).fold(f64::INFINITY, f64::min);
+    highest >= lowest
+}
+
+/// The cheaper of the best so far and `found`; on a tie the best so far, as [`cheaper`].
+fn better(best: Option<Found>, found: Found) -> Found {
+    match best {
+        Some(b) if cost_or_infinity(found.2) >= cost_or_infinity(b.2) => b,
+        _ => found,
+    }
+}
+
 impl Optimal {
     /// The benchmark; `surrogate`, if given, adds its optimum to the starts.
     pub fn new(network: &Network, agents: &Agents, surrogate: Option<learning::Surrogate>) -> Self {
-        let kinds: Vec<AgentKind> = agents.list.iter().map(|a| a.kind).collect();
-        let pumps: Vec<usize> = (0..kinds.len()).filter(|&i| kinds[i] == AgentKind::Pump).collect();
-        let searches = (0..1usize << pumps.len())
-            .map(|pattern| {
-                let mut off = vec![false; kinds.len()];
-                for (b, &i) in pumps.iter().enumerate() {
-                    off[i] = pattern & (1 << b) != 0;
-                }
-                Search::new(network, agents, surrogate.clone(), off)
-            })
-            .collect();
         Optimal {
-            searches,
+            network: network.clone(),
+            agents: agents.clone(),
+            evaluator: Search::new(network, agents, None, vec![false; agents.len()], &[]),
+            surrogate,
+            searches: HashMap::new(),
+            sets: pump_sets(network, agents),
+            passive_supply: passive_supply(network),
+            method: PatternSearch::default(),
+            step: 0,
+            period: None,
             last: agents.list.iter().map(|a| if a.kind == AgentKind::Pump { 0.7 } else { 0.5 }).collect(),
+            last_counts: None,
             evaluations: 0,
+            patterns_searched: 0,
             levels: None,
             reach: None,
         }
+    }
+
+    /// The benchmark searching the pump patterns by `method`.
+    pub fn with_pattern_search(mut self, method: PatternSearch) -> Self {
+        self.method = method;
+        self
     }
 
     /// The benchmark as a controller of the dynamic plant: each period the optimum among the
@@ -189,33 +324,210 @@ impl Optimal {
     /// The global cost of commands `u` (one per agent; a pump at 0 is off) for `demands`, from
     /// the exact steady state; infinite where the solver fails.
     pub fn global_cost(&mut self, u: &[f64], demands: &[f64]) -> f64 {
-        self.searches[0].global_cost(u, demands)
+        self.evaluator.global_cost(u, demands)
     }
 
-    /// Every search's box this period: the settings each actuator reaches from where it is
-    /// (`observations`) under the ends of its command range, and where a pump held off spins
-    /// down to (as [`Search::reached`] finds them).
+    /// This period's box: the settings each actuator reaches from where it is (`observations`)
+    /// under the ends of its command range, and where a pump held off spins down to (as
+    /// [`Search::reached`] finds them).
     fn set_reach(&mut self, reach: Reach, observations: &[agents::Observation]) {
         let positions: Vec<f64> =
             (0..self.last.len()).map(|i| observations.get(i).map_or(f64::NAN, |o| o.setting)).collect();
-        let search = &mut self.searches[0];
+        let search = &mut self.evaluator;
         search.reach = Some((reach, positions));
         let (lowest, highest): (Vec<f64>, Vec<f64>) = search.range.iter().copied().unzip();
         let bounds: Vec<(f64, f64)> = search.reached(&lowest).into_iter().zip(search.reached(&highest)).collect();
         let stopped = search.reached(&vec![0.0; bounds.len()]);
         let parked: Vec<f64> =
             stopped.iter().zip(&search.kinds).map(|(&x, &k)| if k == AgentKind::Pump { x } else { 0.0 }).collect();
-        let reach = search.reach.clone();
-        for search in &mut self.searches {
-            search.bounds.clone_from(&bounds);
-            search.parked.clone_from(&parked);
-            search.reach.clone_from(&reach);
+        self.period = Some(PeriodBox { bounds, parked });
+    }
+
+    /// The pumps held off where `counts[s]` pumps of set s run (the first of the set).
+    fn off(&self, counts: &[usize]) -> Vec<bool> {
+        let mut off = vec![false; self.agents.len()];
+        for (set, &count) in self.sets.iter().zip(counts) {
+            for &p in &set[count.min(set.len())..] {
+                off[p] = true;
+            }
         }
+        off
+    }
+
+    /// How many pumps of each set run where `off` holds pumps off.
+    fn counts(&self, off: &[bool]) -> Vec<usize> {
+        self.sets.iter().map(|set| set.iter().filter(|&&p| !off[p]).count()).collect()
+    }
+
+    /// A lower bound on the cost of the pattern `off` that needs no search: Σ λ_i d_i² over the
+    /// consumers it leaves dry for sure. Water reaches a valve only from a running pump or,
+    /// downhill, from a reservoir: where no reservoir's head reaches any outlet, a valve that no
+    /// running pump's outlet connects to (through pipes and valves either way, pumps forward)
+    /// passes nothing, and its cost is its whole demand's.
+    fn dry_cost(&self, off: &[bool], demands: &[f64]) -> f64 {
+        if self.passive_supply {
+            return 0.0;
+        }
+        let net = &self.network;
+        let mut fed = vec![false; net.nodes.len()];
+        let mut queue: Vec<usize> =
+            self.agents.pumps().filter(|&p| !off[p]).map(|p| net.links[self.agents.list[p].link].to).collect();
+        for &n in &queue {
+            fed[n] = true;
+        }
+        while let Some(u) = queue.pop() {
+            for l in &net.links {
+                let pump = matches!(l.kind, LinkKind::Pump(_));
+                let next = if l.from == u {
+                    Some(l.to)
+                } else if l.to == u && !pump {
+                    Some(l.from)
+                } else {
+                    None
+                };
+                if let Some(v) = next.filter(|&v| !fed[v]) {
+                    fed[v] = true;
+                    queue.push(v);
+                }
+            }
+        }
+        self.agents
+            .valves()
+            .filter(|&i| !fed[net.links[self.agents.list[i].link].from])
+            .map(|i| valve_cost(self.agents.list[i].weight, demands[i], 0.0))
+            .sum()
+    }
+
+    /// The best of the pattern `off` for `demands` from this pattern's own search (made on first
+    /// use): the commands that reach it (on a grid: the best grid commands near it) and their
+    /// cost.
+    fn visit(&mut self, off: &[bool], demands: &[f64]) -> Option<(Vec<f64>, f64)> {
+        let Optimal { searches, network, agents, surrogate, period, levels, last, evaluator, step, sets, .. } = self;
+        let search = searches
+            .entry(off.to_vec())
+            .or_insert_with(|| Search::new(network, agents, surrogate.clone(), off.to_vec(), sets));
+        search.used = *step;
+        if let Some(period) = period {
+            search.bounds.clone_from(&period.bounds);
+            search.parked.clone_from(&period.parked);
+            search.reach.clone_from(&evaluator.reach);
+        }
+        let found = search.best(last, demands).map(|(u, c)| match levels {
+            Some(levels) if c.is_finite() => search.snap(levels, &u, demands),
+            _ => (search.commands_reaching(&u), c),
+        });
+        self.evaluations += search.evaluations;
+        self.patterns_searched += 1;
+        found
+    }
+
+    /// The pattern with `counts` pumps running per set, searched once per period (`seen`)
+    /// unless the consumers it leaves dry cost at least `ceiling` already.
+    fn pattern(&mut self, counts: &[usize], demands: &[f64], ceiling: f64, seen: &mut Seen) -> Option<Found> {
+        if !seen.contains_key(counts) {
+            let off = self.off(counts);
+            if self.dry_cost(&off, demands) >= ceiling {
+                return None;
+            }
+            let found = self.visit(&off, demands);
+            seen.insert(counts.to_vec(), found);
+        }
+        let (u, c) = seen.get(counts)?.clone()?;
+        Some((counts.to_vec(), u, c))
+    }
+
+    /// The best pattern for `demands` by this benchmark's method.
+    fn search_patterns(&mut self, demands: &[f64]) -> Option<Found> {
+        let mut seen = Seen::new();
+        let start = self.last_counts.clone().unwrap_or_else(|| self.sets.iter().map(Vec::len).collect());
+        let canonical = self.sets.iter().try_fold(1usize, |n, set| n.checked_mul(set.len() + 1));
+        match self.method {
+            PatternSearch::Exhaustive => {
+                let pumps: Vec<usize> = self.agents.pumps().collect();
+                (0..1usize << pumps.len())
+                    .filter_map(|pattern| {
+                        let mut off = vec![false; self.agents.len()];
+                        for (b, &p) in pumps.iter().enumerate() {
+                            off[p] = pattern & (1 << b) != 0;
+                        }
+                        let (u, c) = self.visit(&off, demands)?;
+                        Some((self.counts(&off), u, c))
+                    })
+                    .fold(None, |best, found| Some(better(best, found)))
+            }
+            PatternSearch::Reduced if canonical.is_some_and(|n| n <= ENUMERATED_PATTERNS) => {
+                // Last period's pattern first (so that its cost rules out the others early),
+                // then the others by the cost of the consumers they leave dry.
+                let mut all = vec![Vec::new()];
+                for set in &self.sets {
+                    all =
+                        all.iter().flat_map(|p| (0..=set.len()).map(move |c| [p.as_slice(), &[c]].concat())).collect();
+                }
+                let mut ranked: Vec<(f64, Vec<usize>)> = all
+                    .into_iter()
+                    .filter(|counts| *counts != start)
+                    .map(|counts| (self.dry_cost(&self.off(&counts), demands), counts))
+                    .collect();
+                ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let mut best = self.pattern(&start, demands, f64::INFINITY, &mut seen);
+                for (_, counts) in ranked {
+                    let ceiling = best.as_ref().map_or(f64::INFINITY, |b| cost_or_infinity(b.2));
+                    if let Some(found) = self.pattern(&counts, demands, ceiling, &mut seen) {
+                        best = Some(better(best, found));
+                    }
+                }
+                best
+            }
+            PatternSearch::Reduced | PatternSearch::Descent => self.descend(start, demands, &mut seen),
+        }
+    }
+
+    /// One-switch descent from the pattern `start`: of the patterns with one pump more or one
+    /// fewer running in one set, the cheapest, while it is cheaper — at most once per set and
+    /// pump, so that a period's work stays bounded.
+    fn descend(&mut self, start: Vec<usize>, demands: &[f64], seen: &mut Seen) -> Option<Found> {
+        let mut best = self.pattern(&start, demands, f64::INFINITY, seen);
+        let moves: usize = self.sets.iter().map(Vec::len).sum();
+        for _ in 0..moves {
+            let centre = best.as_ref().map(|b| b.0.clone())?;
+            for s in 0..self.sets.len() {
+                for c in [centre[s].checked_sub(1), Some(centre[s] + 1)].into_iter().flatten() {
+                    if c > self.sets[s].len() {
+                        continue;
+                    }
+                    let mut counts = centre.clone();
+                    counts[s] = c;
+                    let ceiling = best.as_ref().map_or(f64::INFINITY, |b| cost_or_infinity(b.2));
+                    if let Some(found) = self.pattern(&counts, demands, ceiling, seen) {
+                        best = Some(better(best, found));
+                    }
+                }
+            }
+            if best.as_ref().is_some_and(|b| b.0 == centre) {
+                break;
+            }
+        }
+        best
     }
 }
 
 impl Search {
-    fn new(network: &Network, agents: &Agents, surrogate: Option<learning::Surrogate>, off: Vec<bool>) -> Self {
+    /// The search of the pattern `off`, the pumps in `sets` interchangeable within a set.
+    fn new(
+        network: &Network,
+        agents: &Agents,
+        surrogate: Option<learning::Surrogate>,
+        off: Vec<bool>,
+        sets: &[Vec<usize>],
+    ) -> Self {
+        // The k-th running pump of a set takes the Halton axis of the set's k-th pump, so that
+        // patterns that differ by which pumps of a set run start from the same points.
+        let mut halton_axis: Vec<usize> = (0..off.len()).collect();
+        for set in sets {
+            for (&p, &axis) in set.iter().filter(|&&p| !off[p]).zip(set) {
+                halton_axis[p] = axis;
+            }
+        }
         let mut solver = Solver::new(network);
         let settings = network.initial_settings();
         let mut state = HydraulicState::cold(network);
@@ -236,6 +548,8 @@ impl Search {
             parked: vec![0.0; off.len()],
             reach: None,
             off,
+            halton_axis,
+            used: 0,
             serving: agents.serving_pumps(network),
             evaluations: 0,
             guide: surrogate
@@ -256,7 +570,8 @@ impl Search {
             starts.push(
                 (0..n)
                     .map(|i| {
-                        self.bounds[i].0 + halton(k, PRIMES[i % PRIMES.len()]) * (self.bounds[i].1 - self.bounds[i].0)
+                        let base = PRIMES[self.halton_axis[i] % PRIMES.len()];
+                        self.bounds[i].0 + halton(k, base) * (self.bounds[i].1 - self.bounds[i].0)
                     })
                     .collect(),
             );
@@ -416,15 +731,14 @@ impl Search {
         }
     }
 
-    /// The surrogate's optimum for the pattern `off` and `demands`, if there is a surrogate,
+    /// The surrogate's optimum for this search's pattern and `demands`, if there is a surrogate,
     /// corrected for the surrogate's error as offset-free MPC does: the offset d = y − g(u) of
     /// the exact steady state at the optimum is added to the model and the optimum sought again
     /// ([`GUIDE_ITERATIONS`] times).
     fn guided_start(&mut self, demands: &[f64]) -> Option<Vec<f64>> {
         let (objective, nlp) = self.guide.as_mut()?;
-        let off = &self.off;
-        let n = off.len();
-        let on: Vec<bool> = off.iter().map(|o| !o).collect();
+        let n = self.off.len();
+        let on: Vec<bool> = self.off.iter().map(|o| !o).collect();
         // From mid-range commands with a full-range "rate limit": one step reaches anything.
         let mid: Vec<f64> = self.range.iter().map(|b| 0.5 * (b.0 + b.1)).collect();
         let (mut lower, mut upper) = (vec![0.0; n], vec![0.0; n]);
@@ -452,7 +766,7 @@ impl Search {
             }
             let predicted = objective.predict(&u);
             for i in 0..n {
-                objective.bias[i] = if off[i] { 0.0 } else { y[i] - predicted[i] };
+                objective.bias[i] = if on[i] { y[i] - predicted[i] } else { 0.0 };
             }
         }
         Some(u)
@@ -618,29 +932,17 @@ impl Controller for Optimal {
         if let Some(reach) = self.reach {
             self.set_reach(reach, input.observations);
         }
-        let (last, levels) = (&self.last, &self.levels);
-        // Each pattern's optimum, and on a grid the best grid point near each of them (a local
-        // search on the grid, so more than one start).
-        let found: Vec<((usize, Vec<f64>), f64)> = self
-            .searches
-            .iter_mut()
-            .enumerate()
-            .filter_map(|(k, search)| {
-                // The best settings, and the commands that reach them (on a grid: the best grid
-                // commands near them).
-                let (u, c) = search.best(last, input.demands)?;
-                let (commands, c) = match levels {
-                    Some(levels) if c.is_finite() => search.snap(levels, &u, input.demands),
-                    _ => (search.commands_reaching(&u), c),
-                };
-                Some(((k, commands), c))
-            })
-            .collect();
-        self.evaluations = self.searches.iter().map(|s| s.evaluations).sum();
-        let actions = match found.into_iter().reduce(cheaper) {
-            Some(((k, commands), c)) if c.is_finite() => {
-                let search = &self.searches[k];
+        self.evaluations = 0;
+        self.patterns_searched = 0;
+        self.step += 1;
+        let found = self.search_patterns(input.demands);
+        let step = self.step;
+        self.searches.retain(|_, search| search.used == step);
+        let actions = match found {
+            Some((counts, commands, c)) if c.is_finite() => {
+                let search = &self.evaluator;
                 self.last = search.reached(&commands).iter().zip(&search.range).map(|(&x, b)| x.max(b.0)).collect();
+                self.last_counts = Some(counts);
                 commands.into_iter().map(Action::Direct).collect()
             }
             _ => vec![Action::Hold; self.last.len()],
@@ -677,6 +979,65 @@ mod tests {
         blind[valve].setting = f64::NAN;
         let out = control(&mut opt, &blind, &demands);
         assert!(finite(&out) && out.iter().all(|a| matches!(a, Action::Direct(_))), "{out:?}");
+    }
+
+    #[test]
+    fn parallel_pumps_make_one_set_and_consumers_without_a_running_pump_ahead_are_dry() {
+        let spec = hydraulics::generate::BuildingSpec::new(3, 2, 2);
+        let net = hydraulics::generate::building(&spec).unwrap();
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let opt = Optimal::new(&net, &agents, None);
+        let sets: Vec<Vec<&str>> =
+            opt.sets.iter().map(|set| set.iter().map(|&p| agents.list[p].id.as_str()).collect()).collect();
+        assert_eq!(
+            sets,
+            [["zone1.pump1", "zone1.pump2"], ["zone2.pump1", "zone2.pump2"], ["zone3.pump1", "zone3.pump2"]]
+        );
+        assert_eq!(opt.off(&[1, 2, 0]), opt.off(&opt.counts(&opt.off(&[1, 2, 0]))));
+        let demands: Vec<f64> = (0..agents.len()).map(|i| 0.05 * i as f64).collect();
+        let lost = |zones: &[&str]| -> f64 {
+            agents
+                .valves()
+                .filter(|&i| zones.iter().any(|z| agents.list[i].id.starts_with(z)))
+                .map(|i| valve_cost(agents.list[i].weight, demands[i], 0.0))
+                .sum()
+        };
+        // Zone 2's pumps stopped: its valves are fed through them by zone 1's.
+        assert_eq!(opt.dry_cost(&opt.off(&[2, 0, 1]), &demands), 0.0);
+        // Zone 1's stopped: its valves are dry, those above fed by zone 2's pumps.
+        assert!((opt.dry_cost(&opt.off(&[0, 1, 1]), &demands) - lost(&["zone1."])).abs() < 1e-15);
+        assert!((opt.dry_cost(&opt.off(&[0, 0, 1]), &demands) - lost(&["zone1.", "zone2."])).abs() < 1e-15);
+        assert!((opt.dry_cost(&opt.off(&[0, 0, 0]), &demands) - lost(&["zone"])).abs() < 1e-15);
+        // A district's supply pressure lifts water above its lowest consumers: nothing is dry
+        // for sure.
+        let district = hydraulics::generate::district(2, &hydraulics::generate::BuildingSpec::new(1, 2, 1)).unwrap();
+        let agents = Agents::from_network(&district, &agents::CostWeights::default());
+        let opt = Optimal::new(&district, &agents, None);
+        let demands = vec![0.3; agents.len()];
+        assert_eq!(opt.dry_cost(&opt.off(&[0, 0]), &demands), 0.0);
+    }
+
+    #[test]
+    fn the_reduced_search_leaves_out_the_patterns_that_leave_consumers_dry_and_finds_the_same_optimum() {
+        let (net, agents) = agents::booster_station();
+        let demands = [0.0, 0.0, 0.35, 0.6, 0.1, 0.45, 0.7];
+        let obs = vec![agents::Observation::default(); agents.len()];
+        let input = ControlInput { time: 0.0, observations: &obs, demands: &demands };
+        let mut found = Vec::new();
+        for method in [PatternSearch::Exhaustive, PatternSearch::Reduced, PatternSearch::Descent] {
+            let mut opt = Optimal::new(&net, &agents, None).with_pattern_search(method);
+            let out = opt.control(&input, &mut agents::NoTransport);
+            let u: Vec<f64> =
+                out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect();
+            // One search kept per pattern searched.
+            assert_eq!(opt.searches.len(), opt.patterns_searched, "{method:?}");
+            found.push((opt.global_cost(&u, &demands), opt.patterns_searched));
+        }
+        // Every pump pattern; without pump 1 (its consumers dry) or both.
+        assert_eq!(found.iter().map(|f| f.1).collect::<Vec<_>>(), [4, 2, 2]);
+        for (cost, _) in &found[1..] {
+            assert!((cost - found[0].0).abs() < 1e-12, "{found:?}");
+        }
     }
 
     #[test]

@@ -1,6 +1,13 @@
-//! The optimal benchmark (steady, no surrogate) against an exhaustive search on the exact steady
-//! plant: for the first 10 demand vectors of each of the settle test's two sets (`CASES=N`: the
-//! first N), a coarse grid over every command of every pump on/off pattern (13 speeds in
+//! The optimal benchmark (steady, no surrogate) against exhaustive searches on the exact steady
+//! plant.
+//!
+//! Which pump patterns it searches: on generated buildings of 1 … 6 pumps (1 … 6 zones in series,
+//! and sets of 3, 2 × 2 and 3 × 2 parallel pumps), 20 seeded demand vectors each, its reduced
+//! search and the one-switch descent land where the enumeration of every one of the 2^P patterns
+//! does (`PatternSearch::Exhaustive`, the same search of each pattern).
+//!
+//! How well it searches a pattern, on the booster station: for the first 10 demand vectors of
+//! each of the settle test's two sets (`CASES=N`: the first N), a coarse grid over every command of every pump on/off pattern (13 speeds in
 //! [n_min, n_max] per running pump, openings 0, ½, 1 per valve), the best 8 grid points of each
 //! pattern refined by a derivative-free pattern search (Hooke–Jeeves). Nothing of the
 //! benchmark's own search (Levenberg–Marquardt, its starts, its lifts, its warm-started solver) is
@@ -165,4 +172,89 @@ fn slow_the_benchmark_is_no_dearer_than_an_exhaustive_search_on_20_demand_vector
         gaps.len() / 2
     );
     assert!(failed.is_empty(), "the benchmark lands more than {TOLERANCE:.0e} above the exhaustive search: {failed:?}");
+}
+
+/// The generated plants of the pattern search's test, P = 1 … 6 pumps: buildings of 1 … 6 zones
+/// of 2 consumers (the pumps in series), and sets of parallel pumps — one zone of 3, two zones
+/// of 2, three zones of 2.
+fn pattern_plants() -> Vec<Network> {
+    let series = (1..=6).map(|zones| hydraulics::generate::BuildingSpec::new(zones, 2, 1));
+    let parallel = [(1, 3), (2, 2), (3, 2)].map(|(zones, k)| hydraulics::generate::BuildingSpec::new(zones, 2, k));
+    series.chain(parallel).map(|spec| hydraulics::generate::building(&spec).unwrap()).collect()
+}
+
+/// `count` random demand vectors from `seed` for a generated plant: each consumer draws
+/// nothing with probability 0.3 (so that a zone may draw nothing and its pumps may stop), else
+/// 0 … 0.8 m³/h.
+fn sparse_demand_cases(agents: &Agents, seed: u64, count: usize) -> Vec<Vec<f64>> {
+    let mut uniform = common::uniform(seed);
+    (0..count)
+        .map(|_| {
+            agents
+                .list
+                .iter()
+                .map(|a| match a.kind {
+                    AgentKind::Valve if uniform() >= 0.3 => 0.8 * uniform(),
+                    _ => 0.0,
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// How far above the exhaustive enumeration the reduced search and the descent may land
+/// (global cost). Measured over the 180 cases: at most 5.7·10⁻¹¹ above it, and at most
+/// 7·10⁻⁵ below it (each cost is that of the commands solved again from cold by
+/// `Agents::observe_steady`, not the search's own warm-started one); the patterns searched:
+/// 4,280 exhaustive, 2,019 reduced, 971 by the descent.
+const PATTERN_TOLERANCE: f64 = 1e-9;
+
+#[test]
+fn slow_the_reduced_pattern_search_finds_the_exhaustive_enumerations_optimum_on_plants_of_1_to_6_pumps() {
+    use control::optimal::{Optimal, PatternSearch};
+    let cases = env_or("CASES", 20);
+    let (mut failed, mut gaps, mut descent_gaps) = (Vec::new(), Vec::new(), Vec::new());
+    for net in pattern_plants() {
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let pumps = agents.pumps().count();
+        let mut searched = [0; 3];
+        for (k, demands) in sparse_demand_cases(&agents, 20261217, cases).iter().enumerate() {
+            let optimum = |method| {
+                let mut benchmark = Optimal::new(&net, &agents, None).with_pattern_search(method);
+                let found = common::steady_optimum(&mut benchmark, &net, &agents, demands);
+                (found, benchmark.patterns_searched)
+            };
+            let ((u_all, all), n_all) = optimum(PatternSearch::Exhaustive);
+            let ((u_reduced, reduced), n_reduced) = optimum(PatternSearch::Reduced);
+            let ((u_descent, descent), n_descent) = optimum(PatternSearch::Descent);
+            for (n, count) in searched.iter_mut().zip([n_all, n_reduced, n_descent]) {
+                *n += count;
+            }
+            gaps.push(reduced - all);
+            descent_gaps.push(descent - all);
+            for (method, cost, u) in [("reduced", reduced, &u_reduced), ("descent", descent, &u_descent)] {
+                if (cost - all).is_nan() || cost - all > PATTERN_TOLERANCE {
+                    failed.push(format!("{} case {k}: {method} {cost} vs {all}\n  {u:.4?}\n  {u_all:.4?}", net.name));
+                }
+            }
+        }
+        eprintln!(
+            "{} (P = {pumps}): patterns searched: {} exhaustive, {} reduced, {} by descent",
+            net.name, searched[0], searched[1], searched[2]
+        );
+    }
+    let summary = |gaps: &mut Vec<f64>| {
+        gaps.sort_by(f64::total_cmp);
+        let above = gaps.iter().filter(|&&g| g > PATTERN_TOLERANCE).count();
+        format!(
+            "max {:+.2e}, median {:+.2e}, min {:+.2e}; above by more than {PATTERN_TOLERANCE:.0e} in {above} of {}",
+            gaps[gaps.len() - 1],
+            gaps[gaps.len() / 2],
+            gaps[0],
+            gaps.len()
+        )
+    };
+    eprintln!("reduced − exhaustive: {}", summary(&mut gaps));
+    eprintln!("descent − exhaustive: {}", summary(&mut descent_gaps));
+    assert!(failed.is_empty(), "above the enumeration's optimum by more than {PATTERN_TOLERANCE:.0e}: {failed:#?}");
 }
