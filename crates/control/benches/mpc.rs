@@ -86,8 +86,9 @@ fn mpc_at_50_agents(steps: usize) -> Vec<f64> {
     let training = learning::TrainOptions { epochs: 40, ..learning::TrainOptions::default() };
     let started = Instant::now();
     let surrogate = learning::Surrogate::fit(&net, &agents, &sampling, &training, &mut |_, _| {}).expect("trains");
+    let worst = surrogate.r2.iter().min_by(|a, b| a.1.total_cmp(b.1)).map_or("", |(name, _)| name.as_str());
     println!(
-        "surrogate of {} ({} agents): trained in {:.1} s, validation R² ≥ {:.3}",
+        "surrogate of {} ({} agents): trained in {:.1} s, validation R² ≥ {:.3} ({worst})",
         net.name,
         agents.len(),
         started.elapsed().as_secs_f64(),

@@ -10,7 +10,7 @@
 //! the random ones, and of the patterns one switch away from it the [`SWITCH_SEARCHES`] whose
 //! first start costs least, from that start alone: 1 + `random_starts` + 2 local searches
 //! whatever the number of pumps (a search is the horizon × agents plan, so one costs more on a
-//! larger plant; the count of them no longer grows with it).
+//! larger plant; the count of them does not grow with it).
 
 use agents::{Action, AgentKind, Agents, Observation};
 use hydraulics::Network;

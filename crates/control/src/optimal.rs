@@ -483,8 +483,8 @@ impl Optimal {
     }
 
     /// One-switch descent from the pattern `start`: of the patterns with one pump more or one
-    /// fewer running in one set, the cheapest, while it is cheaper — at most once per set and
-    /// pump, so that a period's work stays bounded.
+    /// fewer running in one set, the cheapest, while it is cheaper: at most one round (2 S
+    /// searches for S sets) per pump, so that a period's work stays bounded.
     fn descend(&mut self, start: Vec<usize>, demands: &[f64], seen: &mut Seen) -> Option<Found> {
         let mut best = self.pattern(&start, demands, f64::INFINITY, seen);
         let moves: usize = self.sets.iter().map(Vec::len).sum();
