@@ -363,15 +363,21 @@ impl Optimal {
     /// consumers it leaves dry for sure. Water reaches a valve only from a running pump or,
     /// downhill, from a reservoir: where no reservoir's head reaches any outlet, a valve that no
     /// running pump's outlet connects to (through pipes and valves either way, pumps forward)
-    /// passes nothing, and its cost is its whole demand's.
+    /// passes nothing, and its cost is its whole demand's. A pump held off that still spins
+    /// down this period lifts as a running one.
     fn dry_cost(&self, off: &[bool], demands: &[f64]) -> f64 {
         if self.passive_supply {
             return 0.0;
         }
         let net = &self.network;
+        let spinning = |p: usize| self.period.as_ref().is_some_and(|period| period.parked[p] > 0.0);
         let mut fed = vec![false; net.nodes.len()];
-        let mut queue: Vec<usize> =
-            self.agents.pumps().filter(|&p| !off[p]).map(|p| net.links[self.agents.list[p].link].to).collect();
+        let mut queue: Vec<usize> = self
+            .agents
+            .pumps()
+            .filter(|&p| !off[p] || spinning(p))
+            .map(|p| net.links[self.agents.list[p].link].to)
+            .collect();
         for &n in &queue {
             fed[n] = true;
         }
@@ -1008,6 +1014,12 @@ mod tests {
         assert!((opt.dry_cost(&opt.off(&[0, 1, 1]), &demands) - lost(&["zone1."])).abs() < 1e-15);
         assert!((opt.dry_cost(&opt.off(&[0, 0, 1]), &demands) - lost(&["zone1.", "zone2."])).abs() < 1e-15);
         assert!((opt.dry_cost(&opt.off(&[0, 0, 0]), &demands) - lost(&["zone"])).abs() < 1e-15);
+        // Zone 2's pumps held off but still spinning down this period: they still lift zones 2
+        // and 3 (through zone 3's stopped pumps).
+        let mut spinning = opt;
+        let parked = agents.list.iter().map(|a| if a.id.starts_with("zone2.pump") { 0.3 } else { 0.0 }).collect();
+        spinning.period = Some(PeriodBox { bounds: command_bounds(&net, &agents), parked });
+        assert!((spinning.dry_cost(&spinning.off(&[0, 0, 0]), &demands) - lost(&["zone1."])).abs() < 1e-15);
         // A district's supply pressure lifts water above its lowest consumers: nothing is dry
         // for sure.
         let district = hydraulics::generate::district(2, &hydraulics::generate::BuildingSpec::new(1, 2, 1)).unwrap();
