@@ -38,18 +38,19 @@
 //!   k-th running pump of a set starts from the k-th pump's start points, so patterns that
 //!   differ only by which pumps of a set run are the same search;
 //! - where no reservoir's head reaches any outlet (a break tank below every consumer), water
-//!   reaches a valve only through a running pump, so a pattern that leaves valves with no
-//!   running pump ahead of them costs at least Σ λ d² of their demands — a bound with no search
-//!   — and is not searched where that is no less than the best pattern found. Last period's
-//!   pattern (at first, every pump running) is searched first, then the others by that bound.
+//!   reaches a valve only through a running pump (or one still spinning down), so a pattern that
+//!   leaves valves with no running pump ahead of them costs at least Σ λ d² of their demands —
+//!   a bound with no search — and is not searched where that is no less than the best pattern
+//!   found. Last period's pattern (at first, every pump running) is searched first, then the
+//!   others by that bound.
 //!
 //! Up to [`ENUMERATED_PATTERNS`] = 64 reduced patterns (every plant of up to 6 pumps) every one
 //! is considered, and the result is the exhaustive enumeration's ([`PatternSearch::Exhaustive`])
 //! wherever each pattern's search finds that pattern's optimum — the assumption the enumeration
 //! makes too. Beyond 64, a one-switch descent ([`PatternSearch::Descent`]) from last period's
 //! pattern: the cheapest of the patterns with one pump more or fewer in one set, while it is
-//! cheaper, at most once per pump — 2 S + 1 searches a round for S sets, a local optimum among
-//! the patterns and no longer the global one. Measured against the exhaustive enumeration on
+//! cheaper, at most one round (2 S searches for S sets) per pump: a local optimum among the
+//! patterns, not necessarily the global one. Measured against the exhaustive enumeration on
 //! plants of 1 … 6 pumps, 20 demand vectors each (control/tests/optimal_exhaustive.rs and
 //! docs/mpc.md): the reduced search equals it within 10⁻⁹ in every case, and so does the
 //! descent there.
@@ -1050,6 +1051,38 @@ mod tests {
         for (cost, _) in &found[1..] {
             assert!((cost - found[0].0).abs() < 1e-12, "{found:?}");
         }
+    }
+
+    #[test]
+    fn beyond_64_patterns_the_descent_searches_a_few_keeps_only_those_and_finds_the_optimum() {
+        // Seven zones in series, 128 patterns: the consumers of zones 5 … 7 draw nothing.
+        let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(7, 1, 1)).unwrap();
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let demands: Vec<f64> = agents
+            .list
+            .iter()
+            .map(|a| match a.id.as_str() {
+                "zone1.valve1" | "zone2.valve1" | "zone3.valve1" | "zone4.valve1" => 0.2,
+                _ => 0.0,
+            })
+            .collect();
+        let obs = vec![agents::Observation::default(); agents.len()];
+        let input = ControlInput { time: 0.0, observations: &obs, demands: &demands };
+        let mut opt = Optimal::new(&net, &agents, None);
+        let out = opt.control(&input, &mut agents::NoTransport);
+        let u: Vec<f64> = out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect();
+        assert_eq!(opt.searches.len(), opt.patterns_searched);
+        assert!(opt.patterns_searched < 128 / 2, "{} patterns searched", opt.patterns_searched);
+        // The pumps of the zones that draw nothing stop (each would cost its power at n_min for
+        // no one); zone 1's, under a consumer that draws, runs.
+        let running: Vec<&str> = agents.pumps().filter(|&p| u[p] > 0.0).map(|p| agents.list[p].id.as_str()).collect();
+        assert!(running.first() == Some(&"zone1.pump") && running.iter().all(|id| id < &"zone5"), "{u:.3?}");
+        // Where all 128 patterns find their optimum.
+        let mut every = Optimal::new(&net, &agents, None).with_pattern_search(PatternSearch::Exhaustive);
+        let out = every.control(&input, &mut agents::NoTransport);
+        let v: Vec<f64> = out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect();
+        let (found, best) = (opt.global_cost(&u, &demands), every.global_cost(&v, &demands));
+        assert!(found <= best + 1e-9, "descent {found} at {u:.3?}, every pattern {best} at {v:.3?}");
     }
 
     #[test]
