@@ -368,7 +368,7 @@ pub fn catalogue() -> Vec<ControllerInfo> {
         },
         ControllerInfo {
             name: "optimal",
-            description: "benchmark: the optimum of the global cost on the exact model, every pump on/off pattern, among the settings the actuators reach by the next sample",
+            description: "benchmark: the optimum of the global cost on the exact model, over the pump on/off patterns (all of them up to 6 pumps, by descent beyond), among the settings the actuators reach by the next sample",
             parameters: vec![ParameterInfo {
                 name: "levels",
                 default: 0.0,
@@ -381,7 +381,7 @@ pub fn catalogue() -> Vec<ControllerInfo> {
         },
         ControllerInfo {
             name: "mpc",
-            description: "central MPC on the learned surrogate: horizon L, rate limit δ, every pump on/off pattern, multi-start",
+            description: "central MPC on the learned surrogate: horizon L, rate limit δ, pump on/off patterns (all up to 4 pumps, the present one and the best one-switch neighbours beyond), multi-start",
             parameters: mpc_parameters(crate::mpc::MpcParams::default()),
             text_parameters: vec![SURROGATE],
         },
