@@ -231,6 +231,47 @@ enum Sweep {
         #[arg(long)]
         force: bool,
     },
+    /// The scaling study (docs/scale.md): every controller on the booster station and generated
+    /// buildings of growing size, one short run each, one at a time; writes DIR/scale.csv,
+    /// DIR/scale.json and the log-log figures DIR/scale_time, scale_time_p99 and scale_messages
+    /// (.svg, .png).
+    Scale {
+        /// Output folder; it appears when the study is written.
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace a non-empty output folder (everything in it is removed).
+        #[arg(long)]
+        force: bool,
+        /// Plants, comma separated: `booster` or ZONESxVALVES_PER_ZONE (a generated building).
+        #[arg(long, value_delimiter = ',', default_value = "booster,1x4,2x4,4x4,10x4,20x4,20x9,20x24,20x49")]
+        sizes: Vec<String>,
+        /// Controllers, comma separated; every controller of `fluidmas controllers` if absent.
+        #[arg(long, value_delimiter = ',')]
+        controllers: Vec<String>,
+        /// Simulated time per run (s).
+        #[arg(long, default_value_t = experiments::scale::Options::default().duration)]
+        duration: f64,
+        /// Where in the 1800 s day profile each run starts (s).
+        #[arg(long, default_value_t = experiments::scale::Options::default().start)]
+        start: f64,
+        /// Model-based and learned controllers (optimal, mpc, dmpc, madrl-*) run on plants of at
+        /// most this many agents; the others on every plant.
+        #[arg(long, default_value_t = experiments::scale::Options::default().max_agents)]
+        max_agents: usize,
+        /// The optimal benchmark runs on plants of at most this many pumps (2^P patterns a step).
+        #[arg(long, default_value_t = experiments::scale::Options::default().optimal_max_pumps)]
+        optimal_max_pumps: usize,
+        /// Steady-state samples per agent of the surrogate trained for MPC and DMPC on each plant
+        /// without a shipped one; 0: none trained, MPC and DMPC not applicable there.
+        #[arg(long, default_value_t = experiments::scale::Options::default().surrogate_samples_per_agent)]
+        surrogate_samples_per_agent: usize,
+        /// Training epochs of such a surrogate.
+        #[arg(long, default_value_t = experiments::scale::Options::default().surrogate_epochs)]
+        surrogate_epochs: usize,
+        /// Seed of the day profile, the scenarios and the surrogates.
+        #[arg(long, default_value_t = experiments::scale::Options::default().seed)]
+        seed: u64,
+    },
 }
 
 /// `0..9` (inclusive) or `0,2,4`.
@@ -402,6 +443,77 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
             eprintln!("→ {}", out.join("sweep.csv").display());
+            Ok(())
+        }
+        Command::Sweep {
+            sweep:
+                Sweep::Scale {
+                    out,
+                    force,
+                    sizes,
+                    controllers,
+                    duration,
+                    start,
+                    max_agents,
+                    optimal_max_pumps,
+                    surrogate_samples_per_agent,
+                    surrogate_epochs,
+                    seed,
+                },
+        } => {
+            use experiments::scale::{Options, Plant, Status, scale_sweep};
+            let options = Options {
+                plants: sizes.iter().map(|s| Plant::parse(s)).collect::<Result<_, _>>().context("--sizes")?,
+                controllers: if controllers.is_empty() { Options::default().controllers } else { controllers },
+                duration,
+                start,
+                seed,
+                max_agents,
+                optimal_max_pumps,
+                surrogate_samples_per_agent,
+                surrogate_epochs,
+            };
+            options.check()?;
+            let results = staging::staged(&out, force, |dir| {
+                let total = options.plants.len() * options.controllers.len();
+                let bar = indicatif::ProgressBar::new(total as u64);
+                bar.set_style(
+                    indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} {msg}")
+                        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+                );
+                let results = scale_sweep(&options, dir, &mut |p| {
+                    bar.set_position(p.done as u64);
+                    bar.set_message(p.next.clone());
+                });
+                bar.finish_and_clear();
+                Ok(results?)
+            })?;
+            println!("plant   agents  controller              median ms  p99 ms  messages/step  relative cost");
+            for r in &results.rows {
+                let number =
+                    |v: Option<f64>, width: usize| v.map_or(format!("{:>width$}", "-"), |v| format!("{v:>width$.3}"));
+                match r.status {
+                    Status::Ran => println!(
+                        "{:<7} {:>6}  {:<22} {} {} {} {}",
+                        r.plant,
+                        r.agents,
+                        r.controller,
+                        number(r.step_ms_median, 10),
+                        number(r.step_ms_p99, 7),
+                        number(r.messages_per_step, 14),
+                        number(r.relative_to_optimal, 14)
+                    ),
+                    _ => println!(
+                        "{:<7} {:>6}  {:<22} {}: {}",
+                        r.plant,
+                        r.agents,
+                        r.controller,
+                        r.status.name(),
+                        r.reason.as_deref().unwrap_or("")
+                    ),
+                }
+            }
+            eprintln!("→ {}", out.join("scale.csv").display());
             Ok(())
         }
         Command::Controllers { network, param } => {

@@ -20,6 +20,7 @@ pub mod report;
 pub mod reproduce;
 pub mod results;
 pub mod runner;
+pub mod scale;
 pub mod scenario;
 pub mod study;
 pub mod sweep;

@@ -1,6 +1,6 @@
 //! Figures (SVG and PNG) with plotters, all in one style and the embedded font: time series
-//! (stacked panels sharing the time axis), x–y charts (lines, markers, dashed references) and
-//! horizontal bar charts.
+//! (stacked panels sharing the time axis), x–y charts on linear or logarithmic axes (lines,
+//! markers, dashed references) and horizontal bar charts.
 
 use std::path::Path;
 use std::sync::Once;
@@ -122,6 +122,13 @@ pub fn draw_chart(chart: &Chart, svg: &Path, png: &Path) -> Result<(), PlotError
     both(svg, png, size, &|area| draw_xy(area, chart), &|area| draw_xy(area, chart))
 }
 
+/// [`draw_chart`] with both axes logarithmic; points with x or y ≤ 0 are left out.
+pub fn draw_log_chart(chart: &Chart, svg: &Path, png: &Path) -> Result<(), PlotError> {
+    register_font();
+    let size = (900, 560);
+    both(svg, png, size, &|area| draw_xy_log(area, chart), &|area| draw_xy_log(area, chart))
+}
+
 /// Draw horizontal bar panels side by side, one bar per category (labelled on the left), to an
 /// SVG and a PNG file.
 pub fn draw_bars(
@@ -170,56 +177,95 @@ fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// The mesh, the curves and the legend of an x–y chart `$chart` on `$plot` (of `$root`), for
+/// linear and logarithmic axes alike (plotters formats their ticks through different traits).
+macro_rules! draw_curves {
+    ($root:expr, $plot:expr, $chart:expr, $e:expr) => {{
+        let (root, mut plot, chart, e) = ($root, $plot, $chart, $e);
+        plot.configure_mesh()
+            .x_desc(chart.x_label.as_str())
+            .y_desc(chart.y_label.as_str())
+            .label_style(("sans-serif", 12))
+            .light_line_style(WHITE.mix(0.0))
+            .draw()
+            .map_err(e)?;
+        for (k, c) in chart.curves.iter().enumerate() {
+            let color = if c.style == Style::Dashed { BLACK.mix(0.6) } else { Palette99::pick(k).to_rgba() };
+            let line = color.stroke_width(2);
+            let filled = color.filled();
+            let points = c.points.iter().copied();
+            let series = match c.style {
+                Style::Line => plot.draw_series(LineSeries::new(points, line)),
+                Style::Dashed => plot.draw_series(DashedLineSeries::new(points, 6, 4, color.stroke_width(1))),
+                Style::Markers => plot.draw_series(points.map(|p| Circle::new(p, 5, filled))),
+                Style::LineMarkers => {
+                    plot.draw_series(LineSeries::new(points.clone(), line)).map_err(e)?;
+                    plot.draw_series(points.map(|p| Circle::new(p, 4, filled)))
+                }
+            };
+            let series = series.map_err(e)?.label(c.label.as_str());
+            if matches!(c.style, Style::Markers | Style::LineMarkers) {
+                series.legend(move |(x, y)| Circle::new((x + 8, y), 4, filled));
+            } else {
+                series.legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], line));
+            }
+        }
+        plot.configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK.mix(0.3))
+            .label_font(("sans-serif", 12))
+            .draw()
+            .map_err(e)?;
+        root.present().map_err(e)?;
+        Ok(())
+    }};
+}
+
 fn draw_xy<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, chart: &Chart) -> Result<(), String> {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
     root.fill(&WHITE).map_err(e)?;
     let points = || chart.curves.iter().flat_map(|c| c.points.iter());
     let (x0, x1) = padded_range(points().map(|p| p.0));
     let (y0, y1) = padded_range(points().map(|p| p.1));
-    let mut plot = ChartBuilder::on(&root)
-        .caption(&chart.title, ("sans-serif", 18))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(e)?;
-    plot.configure_mesh()
-        .x_desc(chart.x_label.as_str())
-        .y_desc(chart.y_label.as_str())
-        .label_style(("sans-serif", 12))
-        .light_line_style(WHITE.mix(0.0))
-        .draw()
-        .map_err(e)?;
-    for (k, c) in chart.curves.iter().enumerate() {
-        let color = if c.style == Style::Dashed { BLACK.mix(0.6) } else { Palette99::pick(k).to_rgba() };
-        let line = color.stroke_width(2);
-        let filled = color.filled();
-        let points = c.points.iter().copied();
-        let series = match c.style {
-            Style::Line => plot.draw_series(LineSeries::new(points, line)),
-            Style::Dashed => plot.draw_series(DashedLineSeries::new(points, 6, 4, color.stroke_width(1))),
-            Style::Markers => plot.draw_series(points.map(|p| Circle::new(p, 5, filled))),
-            Style::LineMarkers => {
-                plot.draw_series(LineSeries::new(points.clone(), line)).map_err(e)?;
-                plot.draw_series(points.map(|p| Circle::new(p, 4, filled)))
-            }
-        };
-        let series = series.map_err(e)?.label(c.label.as_str());
-        if matches!(c.style, Style::Markers | Style::LineMarkers) {
-            series.legend(move |(x, y)| Circle::new((x + 8, y), 4, filled));
-        } else {
-            series.legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], line));
-        }
-    }
-    plot.configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.3))
-        .label_font(("sans-serif", 12))
-        .draw()
-        .map_err(e)?;
-    root.present().map_err(e)?;
-    Ok(())
+    let plot = xy_builder(&root, chart).build_cartesian_2d(x0..x1, y0..y1).map_err(e)?;
+    draw_curves!(&root, plot, chart, e)
+}
+
+/// [`draw_xy`] on logarithmic axes; points with x or y ≤ 0 are left out.
+fn draw_xy_log<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, chart: &Chart) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let positive = |p: &&(f64, f64)| p.0 > 0.0 && p.1 > 0.0 && p.0.is_finite() && p.1.is_finite();
+    let curves = chart
+        .curves
+        .iter()
+        .map(|c| Curve { points: c.points.iter().filter(positive).copied().collect(), ..c.clone() })
+        .collect();
+    let chart = Chart { curves, ..chart.clone() };
+    let points = || chart.curves.iter().flat_map(|c| c.points.iter());
+    let (x0, x1) = log_range(points().map(|p| p.0));
+    let (y0, y1) = log_range(points().map(|p| p.1));
+    let plot = xy_builder(&root, &chart).build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale()).map_err(e)?;
+    draw_curves!(&root, plot, &chart, e)
+}
+
+/// The range of positive finite values, widened by a factor 1.25 each way; 1 … 10 where there
+/// are none.
+fn log_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    if !lo.is_finite() { (1.0, 10.0) } else { (lo / 1.25, hi * 1.25) }
+}
+
+fn xy_builder<'a, 'b, DB: DrawingBackend>(
+    root: &'a DrawingArea<DB, Shift>,
+    chart: &'b Chart,
+) -> ChartBuilder<'a, 'b, DB> {
+    let mut builder = ChartBuilder::on(root);
+    builder.caption(&chart.title, ("sans-serif", 18)).margin(12).x_label_area_size(40).y_label_area_size(70);
+    builder
 }
 
 fn draw_bar_panels<DB: DrawingBackend>(

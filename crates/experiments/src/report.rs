@@ -113,6 +113,9 @@ pub fn html(r: &Results, out: &Path) -> Result<String, ReportError> {
     startup(&mut h, r);
     sweeps(&mut h, r);
     disruption(&mut h, r);
+    if let Some(scale) = &r.scale {
+        h += &scale.html_section(&escape, &|rel| data_uri(out, rel))?;
+    }
     claims(&mut h, r);
     runs(&mut h, r);
     h += "<p id=\"page-check\">Page check: the script did not run.</p>\n<script>\nwindow.addEventListener('load', \

@@ -119,6 +119,8 @@ pub enum ReproduceError {
     Figure(#[from] FigureError),
     #[error(transparent)]
     Report(#[from] ReportError),
+    #[error("the scaling sweep: {0}")]
+    Scale(#[from] crate::scale::ScaleError),
 }
 
 /// Progress of the study, for a progress bar: simulated seconds done since the last call, and
@@ -376,6 +378,11 @@ impl Reproduction {
         let mut results = Results::gather(&self.study, &self.plan, &self.scenarios, &outcomes, self.options.command());
         results.claims = claims::evaluate(&results);
         results.figures = figures::draw_all(&results, out)?;
+        crate::scale::scale_sweep(
+            &crate::scale::Options::for_report(self.options.quick),
+            &out.join("scale"),
+            &mut |_| {},
+        )?;
         let json = serde_json::to_string_pretty(&results)
             .map_err(|error| ReproduceError::Json { what: "results.json".into(), error })?;
         write_file(&out.join("results.json"), &(json + "\n"))?;

@@ -57,6 +57,9 @@ pub struct Results {
     /// The figures drawn of these numbers ([`crate::figures::draw_all`]).
     pub figures: Vec<FigureInfo>,
     pub runs: Vec<RunInfo>,
+    /// The scaling sweep ([`crate::scale::Options::for_report`]), where it ran.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scale: Option<crate::scale::ScaleResults>,
 }
 
 /// One finding of the paper and what our numbers say of it.
@@ -457,6 +460,7 @@ impl Results {
             claims: Vec::new(),
             figures: Vec::new(),
             runs,
+            scale: None,
         }
     }
 }
@@ -789,6 +793,7 @@ pub(crate) fn synthetic() -> Results {
         claims: Vec::new(),
         figures: Vec::new(),
         runs,
+        scale: None,
     }
 }
 
