@@ -359,7 +359,7 @@ pub fn scale_sweep(
         let needs_surrogate = options.controllers.iter().any(|c| matches!(c.as_str(), "mpc" | "dmpc"))
             && agents.len() <= options.max_agents;
         if needs_surrogate {
-            progress(&Progress { done: rows.len(), total, next: format!("{plant}: training the surrogate") });
+            progress(&Progress { done: rows.len(), total, next: format!("{plant}: the surrogate for MPC and DMPC") });
         }
         let surrogate = if needs_surrogate { plant_surrogate(&scenario, &agents, options, dir)? } else { None };
         let plant_rows = rows.len();

@@ -152,6 +152,24 @@ fn end_to_end_reproduce_draws_every_figure() {
     }
 }
 
+#[test]
+fn end_to_end_reproduce_runs_the_small_scaling_sweep_and_shows_it() {
+    let r = results();
+    let rows = r["scale"]["rows"].as_array().expect("results.json holds the scaling sweep");
+    // Quick: the booster station and buildings 1x4, 2x4, each under three controllers.
+    assert_eq!(rows.len(), 3 * 3);
+    for row in rows {
+        assert_eq!(row["status"], "ran", "{row}");
+        assert!(row["step_ms_p99"].as_f64().unwrap() >= row["step_ms_median"].as_f64().unwrap(), "{row}");
+    }
+    let html = std::fs::read_to_string(report().join("report.html")).unwrap();
+    let section = &html[html.find("<section id=\"scaling\">").expect("a Scaling section")..];
+    assert_eq!(section[..section.find("</section>").unwrap()].matches("<tr data-controller=").count(), rows.len());
+    for f in ["scale.csv", "scale_time.png", "scale_time_p99.svg", "scale_messages.png"] {
+        assert!(report().join("scale").join(f).is_file(), "{f}");
+    }
+}
+
 /// When the flow of `valve` comes within 10 % of its demand to stay there, from `timeseries.csv`.
 fn settling_from_csv(csv: &str, valve: &str) -> (f64, Option<f64>) {
     let time = column(csv, "time_s");
