@@ -378,11 +378,8 @@ impl Reproduction {
         let mut results = Results::gather(&self.study, &self.plan, &self.scenarios, &outcomes, self.options.command());
         results.claims = claims::evaluate(&results);
         results.figures = figures::draw_all(&results, out)?;
-        crate::scale::scale_sweep(
-            &crate::scale::Options::for_report(self.options.quick),
-            &out.join("scale"),
-            &mut |_| {},
-        )?;
+        let scale = crate::scale::Options::for_report(self.options.quick);
+        results.scale = Some(crate::scale::scale_sweep(&scale, &out.join("scale"), &mut |_| {})?);
         let json = serde_json::to_string_pretty(&results)
             .map_err(|error| ReproduceError::Json { what: "results.json".into(), error })?;
         write_file(&out.join("results.json"), &(json + "\n"))?;

@@ -69,14 +69,6 @@ impl Plant {
             }
         }
     }
-
-    /// Agents of the plant: one per pump and per valve.
-    pub fn agents(&self) -> usize {
-        match *self {
-            Plant::Booster => 7,
-            Plant::Building { zones, valves_per_zone } => zones * (valves_per_zone + 1),
-        }
-    }
 }
 
 impl std::fmt::Display for Plant {
@@ -688,15 +680,16 @@ mod tests {
     fn plants_parse_and_refuse_what_is_no_plant() {
         assert_eq!(Plant::parse("booster").unwrap(), Plant::Booster);
         assert_eq!(Plant::parse(" 20x4").unwrap(), Plant::Building { zones: 20, valves_per_zone: 4 });
-        assert_eq!(Plant::parse("20x4").unwrap().agents(), 100);
         assert_eq!(Plant::parse("20x49").unwrap().to_string(), "20x49");
         for bad in ["", "20", "0x4", "4x0", "ax4", "4x", "booster2"] {
             let err = Plant::parse(bad).unwrap_err();
             assert!(err.to_string().contains("ZONESxVALVES_PER_ZONE"), "{bad}: {err}");
         }
-        let (net, _) = Plant::parse("3x2").unwrap().network().unwrap();
+        let (net, consumers_per_pump) = Plant::parse("3x2").unwrap().network().unwrap();
         let agents = Agents::from_network(&net, &agents::CostWeights::default());
-        assert_eq!(agents.len(), Plant::parse("3x2").unwrap().agents());
+        assert_eq!((agents.len(), consumers_per_pump), (3 * (2 + 1), 6.0));
+        let (net, consumers_per_pump) = Plant::Booster.network().unwrap();
+        assert_eq!((Agents::from_network(&net, &agents::CostWeights::default()).len(), consumers_per_pump), (7, 5.0));
     }
 
     #[test]
