@@ -335,7 +335,9 @@ pub fn plant_surrogate(
 }
 
 /// Run the study and write `dir/scale.csv`, `dir/scale.json` and the figures of [`charts`],
-/// `dir/FIGURE.svg/.png` (and the surrogates it trains in `dir/surrogates/`); `progress` is told before each run.
+/// `dir/FIGURE.svg/.png` (and the surrogates it trains in `dir/surrogates/`); `progress` is told
+/// before each run. A surrogate that cannot be trained fails MPC's and DMPC's rows on its plant,
+/// not the sweep.
 pub fn scale_sweep(
     options: &Options,
     dir: &Path,
@@ -353,11 +355,16 @@ pub fn scale_sweep(
         if needs_surrogate {
             progress(&Progress { done: rows.len(), total, next: format!("{plant}: the surrogate for MPC and DMPC") });
         }
-        let surrogate = if needs_surrogate { plant_surrogate(&scenario, &agents, options, dir)? } else { None };
+        let surrogate = if needs_surrogate {
+            plant_surrogate(&scenario, &agents, options, dir).map_err(|e| e.to_string())
+        } else {
+            Ok(None)
+        };
         let plant_rows = rows.len();
         for name in &options.controllers {
             progress(&Progress { done: rows.len(), total, next: format!("{plant}: {name}") });
-            rows.push(run_case(plant, &scenario, &agents, name, surrogate.as_deref(), options));
+            let surrogate = surrogate.as_ref().map(|s| s.as_deref()).map_err(String::as_str);
+            rows.push(run_case(plant, &scenario, &agents, name, surrogate, options));
         }
         relative_to_optimal(&mut rows[plant_rows..]);
     }
@@ -377,13 +384,14 @@ pub fn scale_sweep(
     Ok(results)
 }
 
-/// One controller on one plant: run, or the row that says why not.
+/// One controller on one plant: run, or the row that says why not. `surrogate`: the file MPC
+/// and DMPC run on (`None`: the shipped one, or none), or why it could not be trained.
 fn run_case(
     plant: &Plant,
     scenario: &Scenario,
     agents: &Agents,
     name: &str,
-    surrogate: Option<&Path>,
+    surrogate: Result<Option<&Path>, &str>,
     options: &Options,
 ) -> ScaleRow {
     let count = |kind: AgentKind| agents.list.iter().filter(|a| a.kind == kind).count();
@@ -422,7 +430,8 @@ fn run_case(
     }
     let needs_surrogate = matches!(name, "mpc" | "dmpc");
     let text: Vec<(String, String)> = match surrogate {
-        Some(path) if needs_surrogate => vec![("surrogate".into(), path.display().to_string())],
+        Err(reason) if needs_surrogate => return not(Status::Failed, reason.to_string()),
+        Ok(Some(path)) if needs_surrogate => vec![("surrogate".into(), path.display().to_string())],
         _ => Vec::new(),
     };
     let peak = scenario.profile.max_per_valve();
