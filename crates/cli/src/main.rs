@@ -941,12 +941,7 @@ fn generate(plant: Plant) -> Result<()> {
             (district(buildings, &spec)?, buildings as f64 * (b.zones * b.valves_per_zone) as f64, text, output)
         }
     };
-    let peak = experiments::profile::scaled_peak(consumers);
-    let profile = experiments::profile::day_profile(&experiments::profile::DayProfileParams::for_network(
-        &net,
-        peak,
-        output.seed,
-    ));
+    let profile = experiments::profile::plant_day_profile(&net, consumers, output.seed);
     let (network_file, profile_file) = (Path::new("network.toml"), Path::new("profile.csv"));
     let scenario = experiments::Scenario::for_plant(
         &net.name.clone(),
@@ -969,10 +964,11 @@ fn generate(plant: Plant) -> Result<()> {
         write(Path::new("scenario.toml"), scenario.to_toml(network_file, profile_file))
     })?;
     eprintln!(
-        "{}: {} pumps, {} valves, consumer peak {peak:.3} m³/h → {}",
+        "{}: {} pumps, {} valves, consumer peak {:.3} m³/h → {}",
         scenario.network.name,
         scenario.network.pumps().count(),
         scenario.network.valves().count(),
+        experiments::profile::scaled_peak(consumers),
         output.out.join("scenario.toml").display()
     );
     Ok(())

@@ -282,6 +282,13 @@ pub fn scaled_peak(consumers_per_pump: f64) -> f64 {
     DayProfileParams::default().peak.min(reference_pump_flow() / consumers_per_pump.max(1.0))
 }
 
+/// The day profile of a generated plant: every consumer valve of `network` a column, at the
+/// [`scaled_peak`] for `consumers_per_pump`, seeded (what `fluidmas generate` writes and the
+/// scaling sweep runs).
+pub fn plant_day_profile(network: &hydraulics::Network, consumers_per_pump: f64, seed: u64) -> DemandProfile {
+    day_profile(&DayProfileParams::for_network(network, scaled_peak(consumers_per_pump), seed))
+}
+
 /// The KY4 diurnal curve at hour `h` (periodic, smooth): a Catmull-Rom spline through the hourly
 /// factors placed at the middle of each hour.
 pub fn ky4_factor(h: f64) -> f64 {

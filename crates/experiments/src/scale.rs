@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::output::write_csv;
 use crate::plot::{Chart, Curve, PlotError, Style, draw_log_chart};
-use crate::profile::{DayProfileParams, DemandProfile, day_profile, scaled_peak};
+use crate::profile::{DayProfileParams, DemandProfile, plant_day_profile};
 use crate::runner::{RunError, run};
 use crate::scenario::{Scenario, ScenarioError};
 
@@ -280,7 +280,7 @@ impl Options {
 /// the scaled peak, constant pressure), the profile's window [start, start + duration) s.
 pub fn plant_scenario(plant: &Plant, options: &Options) -> Result<Scenario, ScaleError> {
     let (net, consumers_per_pump) = plant.network()?;
-    let day = day_profile(&DayProfileParams::for_network(&net, scaled_peak(consumers_per_pump), options.seed));
+    let day = plant_day_profile(&net, consumers_per_pump, options.seed);
     let first = (options.start / day.step).round() as usize;
     let profile = DemandProfile { rows: day.rows[first.min(day.rows.len())..].to_vec(), ..day };
     let name = net.name.clone();
@@ -720,7 +720,7 @@ mod tests {
         let options = Options { start: 750.0, duration: 10.0, ..tiny() };
         let s = plant_scenario(&Plant::parse("1x2").unwrap(), &options).unwrap();
         let (net, peak) = Plant::parse("1x2").unwrap().network().unwrap();
-        let day = day_profile(&DayProfileParams::for_network(&net, scaled_peak(peak), options.seed));
+        let day = plant_day_profile(&net, peak, options.seed);
         assert_eq!(s.profile.at(0.0), day.at(750.0));
         assert_eq!(s.profile.at(9.5), day.at(759.5));
         assert_eq!((s.duration, s.profile.valves.len()), (10.0, 2));
