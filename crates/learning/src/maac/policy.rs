@@ -234,9 +234,9 @@ impl Policy {
         if self.meta.agents != ids {
             return Err(format!(
                 "the policy was trained for agents {}, network '{}' has {}: it belongs to another plant; {train}",
-                self.meta.agents.join(","),
+                id_list(&self.meta.agents),
                 network.name,
-                ids.join(",")
+                id_list(&ids)
             ));
         }
         if let Some(trained) = self.meta.network_fingerprint.as_deref() {
@@ -260,6 +260,16 @@ impl Policy {
     }
 }
 
+/// Agent ids for a message: all of them up to 8, else the first 4, `…` and the last 2 with the
+/// count (a 1,000-agent plant's ids do not fit an error line).
+fn id_list(ids: &[String]) -> String {
+    if ids.len() <= 8 {
+        ids.join(",")
+    } else {
+        format!("{},…,{} ({} agents)", ids[..4].join(","), ids[ids.len() - 2..].join(","), ids.len())
+    }
+}
+
 /// The agent ids as one CSV record, without its line end.
 fn agents_record(ids: &[String]) -> Result<String, csv::Error> {
     let mut w = csv::Writer::from_writer(Vec::new());
@@ -279,6 +289,14 @@ fn parse_agents_record(text: &str) -> Option<Vec<String>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_long_agent_list_is_shortened_in_messages() {
+        let ids = |n: usize| (1..=n).map(|k| format!("a{k}")).collect::<Vec<_>>();
+        assert_eq!(id_list(&ids(3)), "a1,a2,a3");
+        assert_eq!(id_list(&ids(8)), "a1,a2,a3,a4,a5,a6,a7,a8");
+        assert_eq!(id_list(&ids(100)), "a1,a2,a3,a4,…,a99,a100 (100 agents)");
+    }
 
     #[test]
     fn agent_ids_with_commas_and_quotes_survive_the_policy_file() {
