@@ -275,7 +275,8 @@ enum Sweep {
         /// most this many agents; the others on every plant.
         #[arg(long, default_value_t = experiments::scale::Options::default().max_agents)]
         max_agents: usize,
-        /// The optimal benchmark runs on plants of at most this many pumps (2^P patterns a step).
+        /// The optimal benchmark runs on plants of at most this many pumps (its exact search costs
+        /// seconds a step from six pumps on).
         #[arg(long, default_value_t = experiments::scale::Options::default().optimal_max_pumps)]
         optimal_max_pumps: usize,
         /// Steady-state samples per agent of the surrogate trained for MPC and DMPC on each plant

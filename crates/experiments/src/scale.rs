@@ -13,7 +13,8 @@
 //! Where a controller does not run on a plant, its row says why: not applicable
 //! ([`control::applicability`]: the market on a meshed network, MADRL without a policy for the
 //! plant), skipped (more agents than `max_agents` for a model-based or learned controller, more
-//! pumps than `optimal_max_pumps` for the benchmark, which searches 2^P pump patterns), or
+//! pumps than `optimal_max_pumps` for the benchmark, whose exact search costs seconds a step from
+//! six pumps on), or
 //! failed (the run's error).
 
 use std::fmt::Write as _;
@@ -99,8 +100,9 @@ pub struct Options {
     /// Model-based and learned controllers ([`MODEL_BASED`]) run on plants of at most this many
     /// agents.
     pub max_agents: usize,
-    /// The optimal benchmark runs on plants of at most this many pumps (it searches every one of
-    /// the 2^P pump on/off patterns each control step).
+    /// The optimal benchmark runs on plants of at most this many pumps (its step searches the pump
+    /// patterns on the exact model, one steady solve per command per iteration: seconds a step
+    /// from six pumps on).
     pub optimal_max_pumps: usize,
     /// MPC and DMPC run on a surrogate trained for each plant without a shipped one
     /// ([`plant_surrogate`]) from this many steady-state samples per agent; 0: not trained, MPC
