@@ -2,7 +2,10 @@
 //! observation, so the bus stays silent; every valve runs a local PI flow loop
 //! on its own demand; the pumps run uncontrolled (n_max), at constant pressure
 //! (Δp = Δp_const) or at proportional pressure (Δp = l_prop Q + Δp_const), with set points
-//! designed from the model (see [`crate::design`]).
+//! designed from the model (see [`crate::design`]). Pumps in parallel hold one header, so on a
+//! proportional curve they follow their set's mean flow Q̄ = Σ Q / K: each control period the set
+//! point l_prop Q̄ + Δp_const is sent as a constant one, the same to every pump of the set (on
+//! its own flow, the pump that delivers more asks for more and the other idles).
 
 use agents::{Action, AgentKind, Agents};
 
@@ -14,8 +17,9 @@ use crate::{ControlInput, ControlOutput, Controller};
 pub enum PumpMode {
     /// Always at full speed.
     Uncontrolled { speed: Vec<f64> },
-    /// On a designed pressure curve per pump (constant or proportional).
-    Pressure { curves: Vec<PressureCurve> },
+    /// On a designed pressure curve per pump (constant or proportional); `sets[p]` is pump p's
+    /// set of pumps in parallel ([`crate::design::PumpDesign::set`]).
+    Pressure { curves: Vec<PressureCurve>, sets: Vec<usize> },
 }
 
 /// A conventional strategy.
@@ -43,6 +47,18 @@ impl Controller for Conventional {
     }
 
     fn control(&mut self, input: &ControlInput, _bus: &mut dyn agents::Transport) -> ControlOutput {
+        // Each pump's set: its size and mean flow (m³/h), pumps in agent order.
+        let pump_flows: Vec<f64> = self
+            .kinds
+            .iter()
+            .zip(input.observations)
+            .filter(|(k, _)| **k == AgentKind::Pump)
+            .map(|(_, o)| o.flow.max(0.0))
+            .collect();
+        let set_flow = |sets: &[usize], p: usize| {
+            let members = || sets.iter().zip(&pump_flows).filter(|(s, _)| **s == sets[p]);
+            (members().count(), members().map(|(_, q)| q).sum::<f64>() / members().count() as f64)
+        };
         let mut pump = 0;
         let actions = self
             .kinds
@@ -53,8 +69,14 @@ impl Controller for Conventional {
                 AgentKind::Pump => {
                     let a = match &self.mode {
                         PumpMode::Uncontrolled { speed } => Action::Direct(speed[pump]),
-                        PumpMode::Pressure { curves } => {
-                            Action::PressureCurve { constant: curves[pump].constant, slope: curves[pump].slope }
+                        PumpMode::Pressure { curves, sets } => {
+                            let PressureCurve { constant, slope } = curves[pump];
+                            match set_flow(sets, pump) {
+                                (size, mean) if size > 1 && slope != 0.0 => {
+                                    Action::PressureCurve { constant: constant + slope * mean, slope: 0.0 }
+                                }
+                                _ => Action::PressureCurve { constant, slope },
+                            }
                         }
                     };
                     pump += 1;

@@ -40,6 +40,10 @@ pub struct PumpDesign {
     pub speed: f64,
     /// False if even n_max leaves one of its valves short of its design flow.
     pub feasible: bool,
+    /// Its set of pumps in parallel (an index shared by the pumps of one set): a set holds one
+    /// header pressure, so a proportional set point must follow the set's flow, not each
+    /// pump's own (see [`crate::conventional`]).
+    pub set: usize,
 }
 
 /// Design the pump pressure curves for design flows `design_flows` (one per agent, m³/h, 0 for
@@ -80,6 +84,8 @@ struct DesignPlant<'a> {
     groups: Vec<Vec<usize>>,
     /// For each agent that is a valve: the index in `groups` of the group that serves it.
     served_by: Vec<Option<usize>>,
+    /// Whether the valve openings hold a throttled state (see [`DesignPlant::throttle`]).
+    throttled: bool,
 }
 
 impl<'a> DesignPlant<'a> {
@@ -106,6 +112,7 @@ impl<'a> DesignPlant<'a> {
             components,
             groups,
             served_by,
+            throttled: false,
         }
     }
 
@@ -158,6 +165,7 @@ impl<'a> DesignPlant<'a> {
                     zero_flow_head: 0.0,
                     speed: self.settings[link],
                     feasible,
+                    set: g,
                 });
             }
         }
@@ -222,24 +230,40 @@ impl<'a> DesignPlant<'a> {
         dp0
     }
 
-    /// Throttle every valve to its design flow (multiplicative opening updates on the solved
-    /// network); returns each valve's relative shortfall (0 when it gets its flow).
+    /// Throttle every valve to its design flow on the solved network; returns each valve's
+    /// relative shortfall (0 when it gets its flow). Each round scales a valve's flow
+    /// coefficient by Q_design / Q, Kv' = Kv Q_design / Q, which gives the design flow at once
+    /// where the head across the valve stays. The first call starts from the openings that pass
+    /// the design flows at [`NOMINAL_VALVE_DROP`] (the others closed), each later one from the
+    /// openings the last one found: the pump speeds of a design search change little from one
+    /// call to the next, so neither do the openings.
     fn throttle(&mut self, design_flows: &[f64]) -> Result<Vec<(usize, f64)>, SolveError> {
         let agents = self.agents;
-        for i in agents.valves() {
-            self.settings[agents.list[i].link] = if design_flows[i] > 0.0 { 1.0 } else { 0.0 };
+        if !self.throttled {
+            for i in agents.valves() {
+                let link = agents.list[i].link;
+                let kv = design_flows[i] / NOMINAL_VALVE_DROP.sqrt();
+                self.settings[link] = if design_flows[i] > 0.0 { self.valve(i).opening_for_kv(kv) } else { 0.0 };
+            }
+            self.throttled = true;
         }
-        for _ in 0..200 {
-            self.solver.solve_steady(self.network, &self.settings, &mut self.state)?;
+        for round in 0..200 {
+            let stats = self.solver.solve_steady(self.network, &self.settings, &mut self.state)?;
+            if round > 0 && stats.iterations == 0 {
+                // The last updates moved no energy balance beyond the solver's tolerance: the
+                // flows cannot be brought closer than they are.
+                break;
+            }
             let mut settled = true;
             for i in agents.valves() {
                 let (link, target) = (agents.list[i].link, design_flows[i]);
                 let (v, q) = (self.settings[link], self.state.flows[link]);
-                if target <= 0.0 || (v >= 1.0 && q < target) || (q - target).abs() <= 1e-9 * target.max(1.0) {
+                if target <= 0.0 || (v >= 1.0 && q < target) || (q - target).abs() <= THROTTLE_TOLERANCE * target {
                     continue;
                 }
                 settled = false;
-                self.settings[link] = if q > 1e-12 { (v * target / q).clamp(1e-6, 1.0) } else { 1.0 };
+                let valve = self.valve(i);
+                self.settings[link] = if q > 1e-12 { valve.opening_for_kv(valve.kv(v) * target / q) } else { 1.0 };
             }
             if settled {
                 break;
@@ -253,6 +277,13 @@ impl<'a> DesignPlant<'a> {
                 (i, if target > 0.0 { ((target - q) / target).max(0.0) } else { 0.0 })
             })
             .collect())
+    }
+
+    fn valve(&self, agent: usize) -> &hydraulics::Valve {
+        match &self.network.links[self.agents.list[agent].link].kind {
+            LinkKind::Valve(v) => v,
+            _ => unreachable!("valve agents drive valves"),
+        }
     }
 
     fn speed_max(&self, agent: usize) -> f64 {
@@ -270,6 +301,17 @@ impl<'a> DesignPlant<'a> {
         }
     }
 }
+
+/// A valve is at its design flow within this fraction of it. The solver's energy tolerance
+/// fixes a small flow to about this much (a head error δh moves Q by δh / (2 l Q)), so a finer
+/// one would chase rounding.
+const THROTTLE_TOLERANCE: f64 = 1e-7;
+
+/// Pressure drop (bar) across a valve at which the first throttling round starts: a valve
+/// passes its design flow there at Kv = Q_design / √Δp. A throttled valve takes a fraction of
+/// a pump's head; starting there rather than fully open keeps the first solve from draining
+/// every zone at once.
+const NOMINAL_VALVE_DROP: f64 = 0.1;
 
 /// Each node's component: junctions joined by passive links (pipes, check valves: no agent's
 /// component) share one. A fixed-head node (reservoir, outlet) joins nothing and is its own, so

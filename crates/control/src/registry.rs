@@ -514,8 +514,9 @@ pub fn build_with(
                 params.push((format!("{}.design_speed", d.pump), d.speed));
             }
             let name: &'static str = if proportional { "proportional-pressure" } else { "constant-pressure" };
+            let sets = designed.iter().map(|(_, d)| d.set).collect();
             let curves = designed.into_iter().map(|(c, _)| c).collect();
-            Ok(Box::new(Conventional::new(name, ctx.agents, PumpMode::Pressure { curves }, params)))
+            Ok(Box::new(Conventional::new(name, ctx.agents, PumpMode::Pressure { curves, sets }, params)))
         }
         "optimal" => {
             // Without a surrogate the benchmark still runs, from its own starts only.

@@ -190,3 +190,34 @@ fn proportional_pressure_on_three_zones_starts_below_shut_off_and_costs_more_wit
         assert!(w[1] > w[0], "cost falls with S: {costs:?}");
     }
 }
+
+/// Proportional pressure on two pumps in parallel: each pump's set point follows its own flow,
+/// Δp = l_prop Q + Δp_0, and the two share one header, so they hold it only at equal flows; the
+/// design gives both the same curve, so the closed loop settles with the flow shared and the
+/// speeds matched (not one pump at full speed and the other idling).
+#[test]
+fn parallel_pumps_share_the_flow_under_proportional_pressure() {
+    let net = parallel_riser(5, 0.5);
+    let agents = Agents::from_network(&net, &CostWeights::default());
+    let (a, b) = (agents.index("pump_a").unwrap(), agents.index("pump_b").unwrap());
+    let mut controller = build("proportional-pressure", 1.0, &net, &agents, &at_every_valve(&agents, 0.8));
+    let p: std::collections::HashMap<String, f64> = controller.parameters().into_iter().collect();
+    for key in ["dp_const_bar", "l_prop_bar_per_m3h", "design_flow_m3h"] {
+        let (va, vb) = (p[&format!("pump_a.{key}")], p[&format!("pump_b.{key}")]);
+        assert!((va - vb).abs() < 1e-9 && va > 0.0, "{key}: {va} and {vb}");
+    }
+    assert!((p["pump_a.design_flow_m3h"] - 2.0).abs() < 1e-6, "half of 5 × 0.8 m³/h each");
+    let demands = at_every_valve(&agents, 0.5);
+    let settled = closed_loop(controller.as_mut(), &net, &agents, &demands, 120.0, 10.0);
+    let obs = &settled.observations;
+    let (na, nb) = (obs[a].setting, obs[b].setting);
+    eprintln!(
+        "parallel pumps, proportional pressure: n = {na:.4}, {nb:.4}; Q = {:.4}, {:.4}",
+        obs[a].flow, obs[b].flow
+    );
+    assert!(na > 0.3 && (na - nb).abs() < 0.02, "pump speeds {na:.4} and {nb:.4}");
+    assert!((obs[a].flow - obs[b].flow).abs() < 0.05 * (obs[a].flow + obs[b].flow), "flows {obs:?}");
+    for i in agents.valves() {
+        assert!((obs[i].flow - 0.5).abs() < 0.01, "{}: {:.4} m³/h", agents.list[i].id, obs[i].flow);
+    }
+}

@@ -98,6 +98,18 @@ impl Valve {
         }
     }
 
+    /// The opening whose flow coefficient is `kv` (the inverse of [`Valve::kv`]): v = Kv / Kvs
+    /// (linear) or v = 1 + ln(Kv / Kvs) / ln R (equal percentage), within
+    /// [[`Valve::MIN_OPENING`], 1].
+    pub fn opening_for_kv(&self, kv: f64) -> f64 {
+        let ratio = kv / self.kvs;
+        let v = match self.characteristic {
+            ValveCharacteristic::Linear => ratio,
+            ValveCharacteristic::EqualPercentage { rangeability } => 1.0 + ratio.ln() / rangeability.ln(),
+        };
+        if v.is_nan() { 1.0 } else { v.clamp(Self::MIN_OPENING, 1.0) }
+    }
+
     /// Resistance l(v) = 1 / Kv(v)² (bar/(m³/h)²); `None` when the valve is closed (v = 0).
     pub fn valve_resistance(&self, opening: f64) -> Option<f64> {
         let kv = self.kv(opening);
@@ -221,6 +233,12 @@ mod tests {
         assert!((lin.valve_resistance(0.5).unwrap() - 4.0 / 9.0).abs() < 1e-15);
         assert_eq!(lin.valve_resistance(0.0), None);
         let eq = Valve { characteristic: ValveCharacteristic::EqualPercentage { rangeability: 50.0 }, ..lin };
+        for v in [0.05, 0.3, 1.0] {
+            assert!((lin.opening_for_kv(lin.kv(v)) - v).abs() < 1e-12);
+            assert!((eq.opening_for_kv(eq.kv(v)) - v).abs() < 1e-12);
+        }
+        assert_eq!(eq.opening_for_kv(1e-9), Valve::MIN_OPENING);
+        assert_eq!(lin.opening_for_kv(10.0), 1.0);
         assert!((eq.kv(1.0) - 3.0).abs() < 1e-15);
         assert!((eq.kv(0.5) - 3.0 / 50f64.sqrt()).abs() < 1e-12);
         assert_eq!(eq.valve_resistance(0.0), None);

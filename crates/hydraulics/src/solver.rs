@@ -138,6 +138,7 @@ pub struct Solver {
     conductance: Vec<f64>,
     constant: Vec<f64>,
     imbalance: Vec<f64>,
+    tail: LinearTail,
 }
 
 impl Solver {
@@ -191,6 +192,7 @@ impl Solver {
             conductance: vec![0.0; m],
             constant: vec![0.0; m],
             imbalance: vec![0.0; n + 1],
+            tail: LinearTail::new(m, n),
         }
     }
 
@@ -236,6 +238,7 @@ impl Solver {
         let mut status_changed = false;
         let mut status_rounds = 0;
         let mut residual = f64::INFINITY;
+        self.tail.reset();
         for iteration in 0..=opts.max_iterations {
             residual = self.linearise(network, settings, inertia, state);
             let n = self.junction_of.len();
@@ -268,6 +271,7 @@ impl Solver {
             // A convex combination of two mass-balanced states balances mass too.
             // (A status change leaves mass unbalanced; the step after it is taken in full.)
             let step = if iteration < opts.damp_after || status_changed { 1.0 } else { opts.damping };
+            self.tail.remember(&self.junction_of, state);
             if step == 1.0 {
                 for (j, &node) in self.junction_of.iter().enumerate() {
                     state.heads[node] = self.rhs[j];
@@ -285,6 +289,11 @@ impl Solver {
                 for (j, &node) in self.junction_of.iter().enumerate() {
                     state.heads[node] += step * (self.rhs[j] - state.heads[node]);
                 }
+            }
+            if status_changed {
+                self.tail.reset();
+            } else {
+                self.tail.extrapolate(&self.junction_of, state);
             }
             if !state.flows.iter().chain(&state.heads).all(|x| x.is_finite()) {
                 return Err(SolveError::NotConverged { iterations: iteration + 1, residual: f64::INFINITY });
@@ -379,6 +388,86 @@ impl Solver {
             self.rhs[j] += eps * state.heads[node];
         }
         residual
+    }
+}
+
+/// Aitken extrapolation of a linearly converging tail. Where Newton cannot be used — a pump on
+/// the rising branch of its curve (a floored slope, see the module docs), a link at the
+/// zero-flow root of a quadratic law — the trials converge linearly, x_k − x* ≈ ρ^k e with one
+/// slowest mode. The ratio is measured on successive changes of the flows,
+/// ρ = ⟨δ_k, δ_{k−1}⟩ / ⟨δ_{k−1}, δ_{k−1}⟩; once two successive ratios agree, the limit
+/// x* ≈ x_k + ρ/(1 − ρ) δ_k is taken in one jump. An affine combination of two mass-balanced
+/// states balances mass too, so the jump keeps mass balance; it is a first guess for the next
+/// trial, which tests it like any other.
+#[derive(Debug, Clone)]
+struct LinearTail {
+    /// Flows and junction heads before the present trial's step.
+    flows: Vec<f64>,
+    heads: Vec<f64>,
+    /// The previous step of the flows, δ_{k−1}, and the ratio measured then.
+    last_step: Vec<f64>,
+    steps_seen: usize,
+    last_ratio: f64,
+}
+
+impl LinearTail {
+    /// Two ratios agree when within this fraction of each other.
+    const AGREEMENT: f64 = 0.02;
+    /// Largest ratio extrapolated (a jump of at most ρ/(1 − ρ) = 199 steps).
+    const MAX_RATIO: f64 = 0.995;
+
+    fn new(links: usize, junctions: usize) -> Self {
+        LinearTail {
+            flows: vec![0.0; links],
+            heads: vec![0.0; junctions],
+            last_step: vec![0.0; links],
+            steps_seen: 0,
+            last_ratio: f64::NAN,
+        }
+    }
+
+    fn reset(&mut self) {
+        self.steps_seen = 0;
+    }
+
+    /// Keep the state before a trial's step.
+    fn remember(&mut self, junction_of: &[usize], state: &HydraulicState) {
+        self.flows.copy_from_slice(&state.flows);
+        for (h, &node) in self.heads.iter_mut().zip(junction_of) {
+            *h = state.heads[node];
+        }
+    }
+
+    /// After a regular step: measure its ratio to the previous one and, where two ratios
+    /// agree, jump `state` to the extrapolated limit.
+    fn extrapolate(&mut self, junction_of: &[usize], state: &mut HydraulicState) {
+        let (mut cross, mut last, mut now) = (0.0, 0.0, 0.0);
+        for ((&q, &q0), &d0) in state.flows.iter().zip(&self.flows).zip(&self.last_step) {
+            let d = q - q0;
+            cross += d * d0;
+            last += d0 * d0;
+            now += d * d;
+        }
+        let ratio = if self.steps_seen > 0 && last > 0.0 { cross / last } else { f64::NAN };
+        let agrees = (ratio - self.last_ratio).abs() <= Self::AGREEMENT * ratio;
+        // Aligned steps only: a ratio of the norms far from |ρ| means several modes at once.
+        let aligned = cross * cross >= (1.0 - Self::AGREEMENT) * last * now;
+        if self.steps_seen >= 2 && agrees && aligned && ratio > 0.0 && ratio <= Self::MAX_RATIO {
+            let jump = ratio / (1.0 - ratio);
+            for (q, &q0) in state.flows.iter_mut().zip(&self.flows) {
+                *q += jump * (*q - q0);
+            }
+            for (&h0, &node) in self.heads.iter().zip(junction_of) {
+                state.heads[node] += jump * (state.heads[node] - h0);
+            }
+            self.steps_seen = 0;
+            return;
+        }
+        for ((d0, &q), &q0) in self.last_step.iter_mut().zip(&state.flows).zip(&self.flows) {
+            *d0 = q - q0;
+        }
+        self.last_ratio = ratio;
+        self.steps_seen += 1;
     }
 }
 
