@@ -13,7 +13,8 @@
 //! identical pumps in parallel, so their pressure loops hold the same speed). At vanishing flow
 //! no link loses head, so Δp_0 is static: the lift from the pump's inlet head (the upstream
 //! group's outlet head at zero flow, or a reservoir's) to the highest fixed head any of its
-//! valves drains to, within the pump's shut-off heads at n_min and n_max. The proportional curve
+//! valves drains to, within the pump's shut-off heads at n_min and n_max, and at most
+//! Δp_design. The proportional curve
 //! is the line through (0, Δp_0) and (Q_pump,design, Δp_design), which lies above the (convex)
 //! system curve in between.
 
@@ -63,7 +64,11 @@ pub fn design_pressure_curves(
     Ok(full
         .into_iter()
         .map(|mut d| {
-            let dp0 = agents.index(&d.pump).map_or(0.0, |i| zero[i]);
+            // The line starts at most at the design head, so that it never asks for more than
+            // constant pressure does: a pump whose suction already receives surplus head from
+            // the zone below (that zone's pump held above its own need by n_min) lifts less at
+            // the design point than the static lift.
+            let dp0 = agents.index(&d.pump).map_or(0.0, |i| zero[i]).min(d.head);
             d.zero_flow_head = dp0;
             let slope = if d.flow > 0.0 { ((d.head - dp0) / d.flow).max(0.0) } else { 0.0 };
             (PressureCurve { constant: dp0, slope }, d)
@@ -303,8 +308,9 @@ impl<'a> DesignPlant<'a> {
 }
 
 /// A valve is at its design flow within this fraction of it. The solver's energy tolerance
-/// fixes a small flow to about this much (a head error δh moves Q by δh / (2 l Q)), so a finer
-/// one would chase rounding.
+/// (1e-9 bar) fixes a small flow only to about 1e-6 of it (a head error δh moves Q by
+/// δh / (2 l Q)), so a finer one would chase rounding; where this one does, the round that
+/// moves nothing the solver resolves ends the throttling (see [`DesignPlant::throttle`]).
 const THROTTLE_TOLERANCE: f64 = 1e-7;
 
 /// Pressure drop (bar) across a valve at which the first throttling round starts: a valve
@@ -362,6 +368,45 @@ mod tests {
 
     fn flows(agents: &Agents, q: f64) -> Vec<f64> {
         agents.list.iter().map(|a| if a.kind == AgentKind::Valve { q } else { 0.0 }).collect()
+    }
+
+    /// Design both strategies on a generated plant with `q` m³/h at every valve: every pump can
+    /// serve its valves below full speed, each lowest-zone pump carries its whole building's
+    /// design flow (every valve got its own), the pumps of a parallel set match, and the
+    /// proportional line meets the constant set point at the design flow.
+    fn design_generated(net: &Network, q: f64, zones: usize, valves_per_zone: usize) {
+        let agents = Agents::from_network(net, &CostWeights::default());
+        let design = flows(&agents, q);
+        let constant = design_pressure_curves(net, &agents, &design, false).unwrap_or_else(|e| panic!("{e}"));
+        let proportional = design_pressure_curves(net, &agents, &design, true).unwrap_or_else(|e| panic!("{e}"));
+        let per_zone = valves_per_zone as f64 * q;
+        for ((c, d), (p, dp)) in constant.iter().zip(&proportional) {
+            assert!(d.feasible && d.speed < 1.0 && c.constant > 0.0, "{d:?}");
+            assert_eq!((d.flow, d.head, d.speed), (dp.flow, dp.head, dp.speed));
+            assert!(p.slope >= 0.0 && p.constant <= d.head + 1e-12, "{}: {p:?} {d:?}", d.pump);
+            assert!((p.constant + p.slope * d.flow - d.head).abs() < 1e-9, "{}: {p:?} {d:?}", d.pump);
+            // zone Z of a building carries its own and every zone above: (zones − Z + 1) zones
+            let zone: usize = d.pump.split("zone").nth(1).and_then(|t| t.split('.').next()).unwrap().parse().unwrap();
+            let share = constant.iter().filter(|(_, e)| e.set == d.set).count() as f64;
+            let expected = (zones - zone + 1) as f64 * per_zone / share;
+            assert!((d.flow - expected).abs() < 1e-5 * expected, "{}: {} m³/h, expected {expected}", d.pump, d.flow);
+            for (_, e) in constant.iter().filter(|(_, e)| e.set == d.set) {
+                assert!((e.head - d.head).abs() < 1e-9 && e.speed == d.speed, "{} vs {}", e.pump, d.pump);
+            }
+        }
+    }
+
+    #[test]
+    fn a_twenty_zone_building_is_designed_for_both_strategies() {
+        let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(20, 4, 1)).unwrap();
+        design_generated(&net, 0.0375, 20, 4);
+    }
+
+    #[test]
+    fn districts_on_a_ring_main_are_designed_for_both_strategies() {
+        use hydraulics::generate::{BuildingSpec, district};
+        design_generated(&district(5, &BuildingSpec::new(4, 4, 1)).unwrap(), 0.0375, 4, 4);
+        design_generated(&district(8, &BuildingSpec::new(2, 3, 2)).unwrap(), 0.0625, 2, 3);
     }
 
     #[test]
