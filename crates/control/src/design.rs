@@ -111,7 +111,7 @@ impl<'a> DesignPlant<'a> {
         DesignPlant {
             network,
             agents,
-            solver: Solver::new(network),
+            solver: Solver::with_options(network, design_solver_options(network)),
             state: HydraulicState::cold(network),
             settings: network.initial_settings(),
             components,
@@ -245,6 +245,13 @@ impl<'a> DesignPlant<'a> {
     fn throttle(&mut self, design_flows: &[f64]) -> Result<Vec<(usize, f64)>, SolveError> {
         let agents = self.agents;
         if !self.throttled {
+            // A cold start with every valve throttled would have to find each dry zone's
+            // statuses at once; with every valve closed nothing flows, and the throttled state
+            // starts from there.
+            for i in agents.valves() {
+                self.settings[agents.list[i].link] = 0.0;
+            }
+            self.solver.solve_steady(self.network, &self.settings, &mut self.state)?;
             for i in agents.valves() {
                 let link = agents.list[i].link;
                 let kv = design_flows[i] / NOMINAL_VALVE_DROP.sqrt();
@@ -318,6 +325,19 @@ const THROTTLE_TOLERANCE: f64 = 1e-7;
 /// a pump's head; starting there rather than fully open keeps the first solve from draining
 /// every zone at once.
 const NOMINAL_VALVE_DROP: f64 = 0.1;
+
+/// The design's solver: its first solves throttle every valve of a plant at once, from a state
+/// where nothing flows, and a large plant's dry and refilled zones change statuses one round at a
+/// time; so the limits grow with the number of one-way links (ten trials and one round each).
+fn design_solver_options(network: &Network) -> hydraulics::SolverOptions {
+    let defaults = hydraulics::SolverOptions::default();
+    let one_way = network.links.iter().filter(|l| l.one_way).count();
+    hydraulics::SolverOptions {
+        max_iterations: defaults.max_iterations.max(10 * one_way),
+        status_rounds: defaults.status_rounds.max(one_way),
+        ..defaults
+    }
+}
 
 /// Each node's component: junctions joined by passive links (pipes, check valves: no agent's
 /// component) share one. A fixed-head node (reservoir, outlet) joins nothing and is its own, so
