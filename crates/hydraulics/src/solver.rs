@@ -192,7 +192,7 @@ impl Solver {
             conductance: vec![0.0; m],
             constant: vec![0.0; m],
             imbalance: vec![0.0; n + 1],
-            tail: LinearTail::new(m, n),
+            tail: LinearTail::new(m),
         }
     }
 
@@ -271,7 +271,7 @@ impl Solver {
             // A convex combination of two mass-balanced states balances mass too.
             // (A status change leaves mass unbalanced; the step after it is taken in full.)
             let step = if iteration < opts.damp_after || status_changed { 1.0 } else { opts.damping };
-            self.tail.remember(&self.junction_of, state);
+            self.tail.remember(state);
             if step == 1.0 {
                 for (j, &node) in self.junction_of.iter().enumerate() {
                     state.heads[node] = self.rhs[j];
@@ -290,10 +290,12 @@ impl Solver {
                     state.heads[node] += step * (self.rhs[j] - state.heads[node]);
                 }
             }
-            if status_changed {
+            if status_changed || inertia.is_some() {
+                // A time step's trials converge fast (the inertance I/Δt dominates the slope):
+                // the jump serves steady solves.
                 self.tail.reset();
             } else {
-                self.tail.extrapolate(&self.junction_of, state);
+                self.tail.extrapolate(state);
             }
             if !state.flows.iter().chain(&state.heads).all(|x| x.is_finite()) {
                 return Err(SolveError::NotConverged { iterations: iteration + 1, residual: f64::INFINITY });
@@ -396,14 +398,15 @@ impl Solver {
 /// zero-flow root of a quadratic law — the trials converge linearly, x_k − x* ≈ ρ^k e with one
 /// slowest mode. The ratio is measured on successive changes of the flows,
 /// ρ = ⟨δ_k, δ_{k−1}⟩ / ⟨δ_{k−1}, δ_{k−1}⟩; once two successive ratios agree, the limit
-/// x* ≈ x_k + ρ/(1 − ρ) δ_k is taken in one jump. An affine combination of two mass-balanced
-/// states balances mass too, so the jump keeps mass balance; it is a first guess for the next
-/// trial, which tests it like any other.
+/// Q* ≈ Q_k + ρ/(1 − ρ) δ_k is taken in one jump, of the flows only: the next trial's heads
+/// follow from them, and a junction cut off from every source (whose head only the proximal
+/// term holds) is left where it is. An affine combination of two mass-balanced flow vectors
+/// balances mass too; the jump is a first guess for the next trial, which tests it like any
+/// other.
 #[derive(Debug, Clone)]
 struct LinearTail {
-    /// Flows and junction heads before the present trial's step.
+    /// Flows before the present trial's step.
     flows: Vec<f64>,
-    heads: Vec<f64>,
     /// The previous step of the flows, δ_{k−1}, and the ratio measured then.
     last_step: Vec<f64>,
     steps_seen: usize,
@@ -416,14 +419,8 @@ impl LinearTail {
     /// Largest ratio extrapolated (a jump of at most ρ/(1 − ρ) = 199 steps).
     const MAX_RATIO: f64 = 0.995;
 
-    fn new(links: usize, junctions: usize) -> Self {
-        LinearTail {
-            flows: vec![0.0; links],
-            heads: vec![0.0; junctions],
-            last_step: vec![0.0; links],
-            steps_seen: 0,
-            last_ratio: f64::NAN,
-        }
+    fn new(links: usize) -> Self {
+        LinearTail { flows: vec![0.0; links], last_step: vec![0.0; links], steps_seen: 0, last_ratio: f64::NAN }
     }
 
     fn reset(&mut self) {
@@ -431,16 +428,13 @@ impl LinearTail {
     }
 
     /// Keep the state before a trial's step.
-    fn remember(&mut self, junction_of: &[usize], state: &HydraulicState) {
+    fn remember(&mut self, state: &HydraulicState) {
         self.flows.copy_from_slice(&state.flows);
-        for (h, &node) in self.heads.iter_mut().zip(junction_of) {
-            *h = state.heads[node];
-        }
     }
 
     /// After a regular step: measure its ratio to the previous one and, where two ratios
     /// agree, jump `state` to the extrapolated limit.
-    fn extrapolate(&mut self, junction_of: &[usize], state: &mut HydraulicState) {
+    fn extrapolate(&mut self, state: &mut HydraulicState) {
         let (mut cross, mut last, mut now) = (0.0, 0.0, 0.0);
         for ((&q, &q0), &d0) in state.flows.iter().zip(&self.flows).zip(&self.last_step) {
             let d = q - q0;
@@ -456,9 +450,6 @@ impl LinearTail {
             let jump = ratio / (1.0 - ratio);
             for (q, &q0) in state.flows.iter_mut().zip(&self.flows) {
                 *q += jump * (*q - q0);
-            }
-            for (&h0, &node) in self.heads.iter().zip(junction_of) {
-                state.heads[node] += jump * (state.heads[node] - h0);
             }
             self.steps_seen = 0;
             return;
