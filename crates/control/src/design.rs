@@ -13,7 +13,8 @@
 //! identical pumps in parallel, so their pressure loops hold the same speed). At vanishing flow
 //! no link loses head, so Δp_0 is static: the lift from the pump's inlet head (the upstream
 //! group's outlet head at zero flow, or a reservoir's) to the highest fixed head any of its
-//! valves drains to, within the pump's shut-off heads at n_min and n_max. The proportional curve
+//! valves drains to, within the pump's shut-off heads at n_min and n_max, and at most
+//! Δp_design. The proportional curve
 //! is the line through (0, Δp_0) and (Q_pump,design, Δp_design), which lies above the (convex)
 //! system curve in between.
 
@@ -40,6 +41,10 @@ pub struct PumpDesign {
     pub speed: f64,
     /// False if even n_max leaves one of its valves short of its design flow.
     pub feasible: bool,
+    /// Its set of pumps in parallel (an index shared by the pumps of one set): a set holds one
+    /// header pressure, so a proportional set point must follow the set's flow, not each
+    /// pump's own (see [`crate::conventional`]).
+    pub set: usize,
 }
 
 /// Design the pump pressure curves for design flows `design_flows` (one per agent, m³/h, 0 for
@@ -59,7 +64,11 @@ pub fn design_pressure_curves(
     Ok(full
         .into_iter()
         .map(|mut d| {
-            let dp0 = agents.index(&d.pump).map_or(0.0, |i| zero[i]);
+            // The line starts at most at the design head, so that it never asks for more than
+            // constant pressure does: a pump whose suction already receives surplus head from
+            // the zone below (that zone's pump held above its own need by n_min) lifts less at
+            // the design point than the static lift.
+            let dp0 = agents.index(&d.pump).map_or(0.0, |i| zero[i]).min(d.head);
             d.zero_flow_head = dp0;
             let slope = if d.flow > 0.0 { ((d.head - dp0) / d.flow).max(0.0) } else { 0.0 };
             (PressureCurve { constant: dp0, slope }, d)
@@ -80,6 +89,8 @@ struct DesignPlant<'a> {
     groups: Vec<Vec<usize>>,
     /// For each agent that is a valve: the index in `groups` of the group that serves it.
     served_by: Vec<Option<usize>>,
+    /// Whether the valve openings hold a throttled state (see [`DesignPlant::throttle`]).
+    throttled: bool,
 }
 
 impl<'a> DesignPlant<'a> {
@@ -100,12 +111,13 @@ impl<'a> DesignPlant<'a> {
         DesignPlant {
             network,
             agents,
-            solver: Solver::new(network),
+            solver: Solver::with_options(network, design_solver_options(network)),
             state: HydraulicState::cold(network),
             settings: network.initial_settings(),
             components,
             groups,
             served_by,
+            throttled: false,
         }
     }
 
@@ -158,6 +170,7 @@ impl<'a> DesignPlant<'a> {
                     zero_flow_head: 0.0,
                     speed: self.settings[link],
                     feasible,
+                    set: g,
                 });
             }
         }
@@ -222,24 +235,47 @@ impl<'a> DesignPlant<'a> {
         dp0
     }
 
-    /// Throttle every valve to its design flow (multiplicative opening updates on the solved
-    /// network); returns each valve's relative shortfall (0 when it gets its flow).
+    /// Throttle every valve to its design flow on the solved network; returns each valve's
+    /// relative shortfall (0 when it gets its flow). Each round scales a valve's flow
+    /// coefficient by Q_design / Q, Kv' = Kv Q_design / Q, which gives the design flow at once
+    /// where the head across the valve stays. The first call starts from the openings that pass
+    /// the design flows at [`NOMINAL_VALVE_DROP`] (the others closed), each later one from the
+    /// openings the last one found: the pump speeds of a design search change little from one
+    /// call to the next, so neither do the openings.
     fn throttle(&mut self, design_flows: &[f64]) -> Result<Vec<(usize, f64)>, SolveError> {
         let agents = self.agents;
-        for i in agents.valves() {
-            self.settings[agents.list[i].link] = if design_flows[i] > 0.0 { 1.0 } else { 0.0 };
-        }
-        for _ in 0..200 {
+        if !self.throttled {
+            // A cold start with every valve throttled would have to find each dry zone's
+            // statuses at once; with every valve closed nothing flows, and the throttled state
+            // starts from there.
+            for i in agents.valves() {
+                self.settings[agents.list[i].link] = 0.0;
+            }
             self.solver.solve_steady(self.network, &self.settings, &mut self.state)?;
+            for i in agents.valves() {
+                let link = agents.list[i].link;
+                let kv = design_flows[i] / NOMINAL_VALVE_DROP.sqrt();
+                self.settings[link] = if design_flows[i] > 0.0 { self.valve(i).opening_for_kv(kv) } else { 0.0 };
+            }
+            self.throttled = true;
+        }
+        for round in 0..200 {
+            let stats = self.solver.solve_steady(self.network, &self.settings, &mut self.state)?;
+            if round > 0 && stats.iterations == 0 {
+                // The last updates moved no energy balance beyond the solver's tolerance: the
+                // flows cannot be brought closer than they are.
+                break;
+            }
             let mut settled = true;
             for i in agents.valves() {
                 let (link, target) = (agents.list[i].link, design_flows[i]);
                 let (v, q) = (self.settings[link], self.state.flows[link]);
-                if target <= 0.0 || (v >= 1.0 && q < target) || (q - target).abs() <= 1e-9 * target.max(1.0) {
+                if target <= 0.0 || (v >= 1.0 && q < target) || (q - target).abs() <= THROTTLE_TOLERANCE * target {
                     continue;
                 }
                 settled = false;
-                self.settings[link] = if q > 1e-12 { (v * target / q).clamp(1e-6, 1.0) } else { 1.0 };
+                let valve = self.valve(i);
+                self.settings[link] = if q > 1e-12 { valve.opening_for_kv(valve.kv(v) * target / q) } else { 1.0 };
             }
             if settled {
                 break;
@@ -255,6 +291,13 @@ impl<'a> DesignPlant<'a> {
             .collect())
     }
 
+    fn valve(&self, agent: usize) -> &hydraulics::Valve {
+        match &self.network.links[self.agents.list[agent].link].kind {
+            LinkKind::Valve(v) => v,
+            _ => unreachable!("valve agents drive valves"),
+        }
+    }
+
     fn speed_max(&self, agent: usize) -> f64 {
         self.pump(agent).speed_max
     }
@@ -268,6 +311,31 @@ impl<'a> DesignPlant<'a> {
             LinkKind::Pump(p) => p,
             _ => unreachable!("pump agents drive pumps"),
         }
+    }
+}
+
+/// A valve is at its design flow within this fraction of it. The solver's energy tolerance
+/// (1e-9 bar) fixes a small flow only to about 1e-6 of it (a head error δh moves Q by
+/// δh / (2 l Q)), so a finer one would chase rounding; where this one does, the round that
+/// moves nothing the solver resolves ends the throttling (see [`DesignPlant::throttle`]).
+const THROTTLE_TOLERANCE: f64 = 1e-7;
+
+/// Pressure drop (bar) across a valve at which the first throttling round starts: a valve
+/// passes its design flow there at Kv = Q_design / √Δp. A throttled valve takes a fraction of
+/// a pump's head; starting there rather than fully open keeps the first solve from draining
+/// every zone at once.
+const NOMINAL_VALVE_DROP: f64 = 0.1;
+
+/// The design's solver: its first solves throttle every valve of a plant at once, from a state
+/// where nothing flows, and a large plant's dry and refilled zones change statuses one round at a
+/// time; so the limits grow with the number of one-way links (ten trials and one round each).
+fn design_solver_options(network: &Network) -> hydraulics::SolverOptions {
+    let defaults = hydraulics::SolverOptions::default();
+    let one_way = network.links.iter().filter(|l| l.one_way).count();
+    hydraulics::SolverOptions {
+        max_iterations: defaults.max_iterations.max(10 * one_way),
+        status_rounds: defaults.status_rounds.max(one_way),
+        ..defaults
     }
 }
 
@@ -320,6 +388,45 @@ mod tests {
 
     fn flows(agents: &Agents, q: f64) -> Vec<f64> {
         agents.list.iter().map(|a| if a.kind == AgentKind::Valve { q } else { 0.0 }).collect()
+    }
+
+    /// Design both strategies on a generated plant with `q` m³/h at every valve: every pump can
+    /// serve its valves below full speed, each lowest-zone pump carries its whole building's
+    /// design flow (every valve got its own), the pumps of a parallel set match, and the
+    /// proportional line meets the constant set point at the design flow.
+    fn design_generated(net: &Network, q: f64, zones: usize, valves_per_zone: usize) {
+        let agents = Agents::from_network(net, &CostWeights::default());
+        let design = flows(&agents, q);
+        let constant = design_pressure_curves(net, &agents, &design, false).unwrap_or_else(|e| panic!("{e}"));
+        let proportional = design_pressure_curves(net, &agents, &design, true).unwrap_or_else(|e| panic!("{e}"));
+        let per_zone = valves_per_zone as f64 * q;
+        for ((c, d), (p, dp)) in constant.iter().zip(&proportional) {
+            assert!(d.feasible && d.speed < 1.0 && c.constant > 0.0, "{d:?}");
+            assert_eq!((d.flow, d.head, d.speed), (dp.flow, dp.head, dp.speed));
+            assert!(p.slope >= 0.0 && p.constant <= d.head + 1e-12, "{}: {p:?} {d:?}", d.pump);
+            assert!((p.constant + p.slope * d.flow - d.head).abs() < 1e-9, "{}: {p:?} {d:?}", d.pump);
+            // zone Z of a building carries its own and every zone above: (zones − Z + 1) zones
+            let zone: usize = d.pump.split("zone").nth(1).and_then(|t| t.split('.').next()).unwrap().parse().unwrap();
+            let share = constant.iter().filter(|(_, e)| e.set == d.set).count() as f64;
+            let expected = (zones - zone + 1) as f64 * per_zone / share;
+            assert!((d.flow - expected).abs() < 1e-5 * expected, "{}: {} m³/h, expected {expected}", d.pump, d.flow);
+            for (_, e) in constant.iter().filter(|(_, e)| e.set == d.set) {
+                assert!((e.head - d.head).abs() < 1e-9 && e.speed == d.speed, "{} vs {}", e.pump, d.pump);
+            }
+        }
+    }
+
+    #[test]
+    fn a_twenty_zone_building_is_designed_for_both_strategies() {
+        let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(20, 4, 1)).unwrap();
+        design_generated(&net, 0.0375, 20, 4);
+    }
+
+    #[test]
+    fn districts_on_a_ring_main_are_designed_for_both_strategies() {
+        use hydraulics::generate::{BuildingSpec, district};
+        design_generated(&district(5, &BuildingSpec::new(4, 4, 1)).unwrap(), 0.0375, 4, 4);
+        design_generated(&district(8, &BuildingSpec::new(2, 3, 2)).unwrap(), 0.0625, 2, 3);
     }
 
     #[test]
