@@ -290,9 +290,11 @@ impl Solver {
                     state.heads[node] += step * (self.rhs[j] - state.heads[node]);
                 }
             }
-            if status_changed || inertia.is_some() {
+            if status_changed || inertia.is_some() || iteration < LinearTail::FIRST_TRIAL {
                 // A time step's trials converge fast (the inertance I/Δt dominates the slope):
-                // the jump serves steady solves.
+                // the jump serves steady solves, and only those that Newton has not settled in
+                // its first trials (a solve that converges by then is left exactly as Newton
+                // takes it).
                 self.tail.reset();
             } else {
                 self.tail.extrapolate(state);
@@ -414,6 +416,8 @@ struct LinearTail {
 }
 
 impl LinearTail {
+    /// Trials before the first jump is considered.
+    const FIRST_TRIAL: usize = 50;
     /// Two ratios agree when within this fraction of each other.
     const AGREEMENT: f64 = 0.02;
     /// Largest ratio extrapolated (a jump of at most ρ/(1 − ρ) = 199 steps).
