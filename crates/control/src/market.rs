@@ -14,7 +14,14 @@
 //! asked for: its own cost d_power · P_est at the total it would then deliver, P_est from the
 //! system curve l_est = Δp/Q² through its measured operating point, the speed that gives that
 //! pressure (a quadratic) and the power curve; plus what it would pay upstream for that flow
-//! (pump 2 buys from pump 1); minus what it has already earned in this round. A flow whose
+//! (pump 2 buys from pump 1): the cheapest covering offer of its upstream neighbours; minus
+//! what it has already earned in this round. Asked by a valve, a pump asks its upstream
+//! neighbours for offers on the flows it prices; asked by a pump, it prices from the offer
+//! curves it holds from its own upstream neighbours (the cheapest covering offer on them),
+//! asked for once (for its levels, finer below the first) and kept
+//! until one of them, or a pump upstream of it, sells. A quote thus travels one hop up, not
+//! down the whole chain of pumps in series, and a purchase costs the same however many pumps lie
+//! below (on the booster station, whose pump 1 has nothing upstream, every price is exact). A flow whose
 //! pressure lies beyond n_max on the estimated curve is priced at n_max (the curve is that of the
 //! valves as they throttle now; they open as the pump delivers less than sold). Flows above its
 //! flow at n_max against no head, or that it cannot buy upstream, get no offer.
@@ -169,12 +176,17 @@ pub struct Market {
     order: Vec<usize>,
     upstream: Vec<Vec<usize>>,
     pumps: Vec<Option<PumpSelf>>,
+    /// For each pump, the pumps that buy from it (those it is upstream of).
+    downstream: Vec<Vec<usize>>,
     next_round: f64,
     // State of the current round, per agent.
     sold: Vec<f64>,
     earned: Vec<f64>,
     bought: Vec<f64>,
     spent: Vec<f64>,
+    /// Each pump's upstream neighbours' offer curves for its levels, as last received; `None`
+    /// until asked, and again once one of those neighbours (or one upstream of it) sells.
+    upstream_offers: Vec<Option<Vec<(usize, Offer)>>>,
     // The operating point each pump measured at the start of the round.
     operating: Vec<(f64, f64)>,
     round: u64,
@@ -206,6 +218,13 @@ impl Market {
                 _ => None,
             })
             .collect();
+        let upstream = agents.upstream_pumps(network);
+        let mut downstream = vec![Vec::new(); n];
+        for (i, sellers) in upstream.iter().enumerate() {
+            for &s in sellers {
+                downstream[s].push(i);
+            }
+        }
         Market {
             params,
             topology: Topology::hydraulic_neighbours(network, agents),
@@ -213,13 +232,15 @@ impl Market {
             ids: agents.list.iter().map(|a| a.id.clone()).collect(),
             kinds: agents.list.iter().map(|a| a.kind).collect(),
             order,
-            upstream: agents.upstream_pumps(network),
+            upstream,
             pumps,
+            downstream,
             next_round: 0.0,
             sold: vec![0.0; n],
             earned: vec![0.0; n],
             bought: vec![0.0; n],
             spent: vec![0.0; n],
+            upstream_offers: vec![None; n],
             operating: vec![(0.0, 0.0); n],
             round: 0,
             log: Vec::new(),
@@ -258,20 +279,57 @@ impl Market {
         Some(self.params.d_power * power.max(p.power_min))
     }
 
-    /// Pump agent `i`'s offers for the flows `wanted` and its own levels (Algorithm 2), after
-    /// asking its upstream neighbours through the bus.
-    fn offers(&mut self, i: usize, wanted: &[f64], time: f64, bus: &mut dyn Transport) -> Vec<Offer> {
+    /// Pump agent `i`'s flow levels j · Q_max / n_offers (m³/h), j = 1 … n_offers.
+    fn levels(&self, i: usize) -> Vec<f64> {
         let Some(q_max) = self.pumps[i].as_ref().map(|p| p.q_max) else { return Vec::new() };
         let levels = self.params.n_offers.max(1);
-        let mut flows: Vec<f64> = (1..=levels).map(|j| j as f64 * q_max / levels as f64).collect();
+        (1..=levels).map(|j| j as f64 * q_max / levels as f64).collect()
+    }
+
+    /// The flows (m³/h) for which pump agent `i` asks its upstream neighbours' offer curve: its
+    /// levels, and below the first level the finer steps j · Q_max / n_offers², where the
+    /// valves' demands lie and the price (the pumps' base power) hardly depends on the flow; a
+    /// flow between two of them is priced at the next one up, the cheapest covering offer.
+    fn curve_flows(&self, i: usize) -> Vec<f64> {
+        let mut flows = self.levels(i);
+        if let Some(&first) = flows.first() {
+            let levels = self.params.n_offers.max(1);
+            flows.extend((1..levels).map(|j| j as f64 * first / levels as f64));
+        }
+        flows
+    }
+
+    /// Pump agent `i`'s offers for the flows `wanted` and its own levels (Algorithm 2). What it
+    /// would buy upstream is priced from its upstream neighbours' offers for these flows, asked
+    /// for through the bus, where `ask_upstream`; else from the offer curves it holds from them
+    /// (asked for, for [`Self::curve_flows`], where it holds none that is current).
+    fn offers(
+        &mut self,
+        i: usize,
+        wanted: &[f64],
+        ask_upstream: bool,
+        time: f64,
+        bus: &mut dyn Transport,
+    ) -> Vec<Offer> {
+        let Some(q_max) = self.pumps[i].as_ref().map(|p| p.q_max) else { return Vec::new() };
+        let mut flows = self.levels(i);
         flows.extend(wanted.iter().copied().filter(|&q| q > MET && q <= q_max));
         flows.sort_by(f64::total_cmp);
         flows.dedup();
-        let upstream = self.upstream[i].clone();
-        let from_upstream: Option<Vec<(usize, Offer)>> = if upstream.is_empty() {
+        let sellers = self.upstream[i].clone();
+        let asked;
+        let from_upstream = if sellers.is_empty() {
             None
+        } else if ask_upstream {
+            asked = self.collect_offers(i, &sellers, &flows, f64::INFINITY, time, bus);
+            Some(asked.as_slice())
         } else {
-            Some(self.collect_offers(i, &upstream, &flows, f64::INFINITY, time, bus))
+            if self.upstream_offers[i].is_none() {
+                let curve_flows = self.curve_flows(i);
+                let curves = self.collect_offers(i, &sellers, &curve_flows, f64::INFINITY, time, bus);
+                self.upstream_offers[i] = Some(curves);
+            }
+            self.upstream_offers[i].as_deref()
         };
         // More flow never costs less: the power polynomial can fall at high flow for a fixed
         // speed, so the price is the running maximum over the flows.
@@ -280,7 +338,7 @@ impl Market {
             .into_iter()
             .filter_map(|q| {
                 let own = self.individual_cost(i, self.sold[i] + q)?;
-                let purchase = match &from_upstream {
+                let purchase = match from_upstream {
                     None => 0.0,
                     Some(o) => cheapest_covering(o, q, f64::INFINITY)?.1.price,
                 };
@@ -314,7 +372,8 @@ impl Market {
                 if m.topic != "request" || v.first() != Some(&(self.round as f64)) {
                     continue;
                 }
-                let offers = self.offers(s, &v[1..], time, bus);
+                // a valve's request is passed one hop up; a pump's is priced from held curves
+                let offers = self.offers(s, &v[1..], self.kinds[b] == AgentKind::Valve, time, bus);
                 let flat: Vec<f64> =
                     std::iter::once(self.round as f64).chain(offers.iter().flat_map(|o| [o.flow, o.price])).collect();
                 let _ = bus.send(&self.ids[s], &m.from, "offers", encode_values(&flat));
@@ -352,6 +411,7 @@ impl Market {
         for v in [&mut self.sold, &mut self.earned, &mut self.bought, &mut self.spent] {
             v.fill(0.0);
         }
+        self.upstream_offers.fill(None);
         for (i, o) in input.observations.iter().enumerate() {
             self.operating[i] = (o.flow, o.pressure_difference);
         }
@@ -393,6 +453,7 @@ impl Market {
                     if m.topic == "accept" && v.len() == 3 && v[0] == self.round as f64 {
                         self.sold[seller] += v[1];
                         self.earned[seller] += v[2];
+                        self.forget_curves_from(seller);
                     }
                 }
             }
@@ -406,32 +467,59 @@ impl Market {
         self.price_series.push((time, paid));
     }
 
+    /// Pump `seller` has sold: the offer curves the pumps downstream of it hold from it, and
+    /// those priced from them, are no longer current. (A pump holds a curve only while the
+    /// pumps upstream of it hold theirs, so the walk stops at the first that holds none.)
+    fn forget_curves_from(&mut self, seller: usize) {
+        let mut stack = vec![seller];
+        while let Some(s) = stack.pop() {
+            for k in 0..self.downstream[s].len() {
+                let d = self.downstream[s][k];
+                if self.upstream_offers[d].take().is_some() {
+                    stack.push(d);
+                }
+            }
+        }
+    }
+
     /// The negotiation log as CSV: one row per offer seen (empty `bidding_round`, accepted 0)
     /// and per purchase (its bidding round 1, 2, …, accepted 1); ids holding a comma or a
     /// double quote are quoted.
     fn negotiation_csv(&self) -> String {
-        let header = ["time_s", "round", "bidding_round", "buyer", "seller", "flow_m3h", "price", "budget", "accepted"];
-        // A writer into memory: no I/O that could fail, and every field is UTF-8 text.
-        let mut w = csv::Writer::from_writer(Vec::new());
-        let mut write = |record: &[&str]| w.write_record(record).expect("CSV into memory");
-        write(&header);
+        use std::fmt::Write;
+        // The ids as CSV fields, quoted once; the numbers need no quoting. Writing into a String
+        // cannot fail.
+        let ids: Vec<String> = self.ids.iter().map(|id| csv_field(id)).collect();
+        let mut out = String::with_capacity(64 * (self.log.len() + 1));
+        out.push_str("time_s,round,bidding_round,buyer,seller,flow_m3h,price,budget,accepted\n");
         for r in &self.log {
-            let bidding = if r.bidding == 0 { String::new() } else { r.bidding.to_string() };
-            write(&[
-                &r.time.to_string(),
-                &r.round.to_string(),
-                &bidding,
-                &self.ids[r.buyer],
-                &self.ids[r.seller],
-                &format!("{:.6}", r.offer.flow),
-                &format!("{:.9}", r.offer.price),
-                &format!("{:.9}", r.budget),
-                if r.bidding > 0 { "1" } else { "0" },
-            ]);
+            let _ = write!(out, "{},{},", r.time, r.round);
+            if r.bidding > 0 {
+                let _ = write!(out, "{}", r.bidding);
+            }
+            let _ = writeln!(
+                out,
+                ",{},{},{:.6},{:.9},{:.9},{}",
+                ids[r.buyer],
+                ids[r.seller],
+                r.offer.flow,
+                r.offer.price,
+                r.budget,
+                if r.bidding > 0 { 1 } else { 0 }
+            );
         }
-        let bytes = w.into_inner().expect("CSV into memory");
-        String::from_utf8(bytes).expect("CSV of UTF-8 fields")
+        out
     }
+}
+
+/// `text` as one CSV field: quoted where it holds a comma, a double quote or a line break.
+fn csv_field(text: &str) -> String {
+    // A writer into memory: no I/O that could fail, and the field is UTF-8 text.
+    let mut w = csv::WriterBuilder::new().terminator(csv::Terminator::Any(b'\n')).from_writer(Vec::new());
+    w.write_field(text).expect("CSV into memory");
+    w.write_record(None::<&[u8]>).expect("CSV into memory");
+    let bytes = w.into_inner().expect("CSV into memory");
+    String::from_utf8(bytes).expect("CSV of a UTF-8 field").trim_end_matches('\n').to_string()
 }
 
 /// The cheapest offer that covers `need` within `budget`, else the largest one within budget.
@@ -549,6 +637,44 @@ mod tests {
         }
     }
 
+    /// Messages sent in one negotiation on a chain of `pumps` pumps, 4 valves each, with every
+    /// valve asking for 0.1 m³/h (and buying it); and the number of agents.
+    fn messages_in_one_negotiation(pumps: usize) -> (u64, usize) {
+        let net = hydraulics::generate::booster_chain(pumps, 4, 0.05);
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let mut m = Market::new(&net, &agents, MarketParams::default());
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let mut bus = Bus::new(&ids, m.topology(), &[], 0).unwrap();
+        let obs = vec![Observation::default(); agents.len()];
+        let demands: Vec<f64> =
+            agents.list.iter().map(|a| if a.kind == AgentKind::Valve { 0.1 } else { 0.0 }).collect();
+        m.control(&ControlInput { time: 0.0, observations: &obs, demands: &demands }, &mut bus);
+        for i in agents.valves() {
+            assert!((m.bought[i] - 0.1).abs() < 1e-9, "{pumps} pumps: {} bought {}", ids[i], m.bought[i]);
+        }
+        (bus.stats().sent.iter().sum(), agents.len())
+    }
+
+    #[test]
+    fn messages_per_agent_do_not_grow_with_the_pumps_in_series() {
+        // A valve's request goes one hop past its own pump, whatever lies below: a request and
+        // the offers back to its pump and from the pump below it, and the acceptance (5, 3 in
+        // the lowest zone); a pump's purchase the same, and the offer curves pumps ask for once.
+        // Asked down the whole chain it would be 2 per pump below, 11 per agent on 10 pumps.
+        let (short, short_agents) = messages_in_one_negotiation(5);
+        let (long, long_agents) = messages_in_one_negotiation(10);
+        let (a, b) = (short as f64 / short_agents as f64, long as f64 / long_agents as f64);
+        assert!(b <= a + 0.5, "{a:.2} messages per agent on 5 pumps, {b:.2} on 10");
+        assert!(b <= 5.5, "{b:.2} messages per agent on 10 pumps");
+    }
+
+    #[test]
+    fn ids_are_quoted_in_the_negotiation_log_only_where_they_must_be() {
+        assert_eq!(csv_field("pump1"), "pump1");
+        assert_eq!(csv_field("zone 1, valve 2"), "\"zone 1, valve 2\"");
+        assert_eq!(csv_field("the \"top\" valve"), "\"the \"\"top\"\" valve\"");
+    }
+
     #[test]
     fn pump_offers_rise_with_the_offered_flow() {
         let (net, agents) = setup();
@@ -558,7 +684,7 @@ mod tests {
         let p1 = agents.index("pump1").unwrap();
         for (q, dp) in [(0.0, 0.0), (0.0, 0.8), (2.0, 0.3)] {
             m.operating[p1] = (q, dp);
-            let offers = m.offers(p1, &[0.5], 0.0, &mut bus);
+            let offers = m.offers(p1, &[0.5], true, 0.0, &mut bus);
             eprintln!("{q} {dp}: {offers:?}");
             assert!(!offers.is_empty(), "operating point ({q}, {dp})");
             for w in offers.windows(2) {
