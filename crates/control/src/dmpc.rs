@@ -11,6 +11,9 @@
 //! 3. a last local solve, whose first move the agent applies; then it sends its command, its
 //!    shifted plan, its demand and its offset to every agent — the warm start of the next step.
 //!
+//! The pumps of a parallel set ([`crate::prediction::pump_sets`]) switch in the set's order
+//! ([`Dmpc::switch_options`]), as MPC's patterns do ([`crate::mpc::canonical`]).
+//!
 //! With 0 rounds an agent answers the others' plans of the last step. Messages cut by a
 //! partition leave the receiver with what it heard before.
 
@@ -104,9 +107,9 @@ impl Dmpc {
     /// its own increments replaced).
     fn local_solve(&mut self, i: usize, view: &View) -> (bool, Vec<f64>) {
         let n = self.ids.len();
-        let options: &[bool] = if self.objective.kind(i) == AgentKind::Pump { &[true, false] } else { &[true] };
+        let options = if self.objective.kind(i) == AgentKind::Pump { self.switch_options(i, view) } else { vec![true] };
         let mut best: Option<(f64, bool, Vec<f64>)> = None;
-        for &own in options {
+        for &own in &options {
             let mut on = view.on.clone();
             on[i] = own;
             // A valve behind a stopped pump has no flow whatever its opening: its cost is flat
@@ -172,6 +175,25 @@ impl Dmpc {
         }
         let (_, own, x) = best.unwrap_or((f64::INFINITY, view.on[i], view.plan.clone()));
         (own, x)
+    }
+
+    /// Pump `i`'s on/off options in `view`: of a parallel set ([`crate::prediction::pump_sets`]),
+    /// the members run in the set's order, so a member may run only where the one before it
+    /// runs and stop only where the one after it is stopped — which identical pump carries the
+    /// flow is never the surrogate's error's choice. Both where the view breaks that order (a
+    /// start from the plant's state).
+    fn switch_options(&self, i: usize, view: &View) -> Vec<bool> {
+        let Some(set) = self.objective.sets().iter().find(|set| set.contains(&i)) else {
+            return vec![true, false];
+        };
+        let k = set.iter().position(|&p| p == i).unwrap_or(0);
+        let may_run = k == 0 || view.on[set[k - 1]];
+        let may_stop = k + 1 == set.len() || !view.on[set[k + 1]];
+        match (may_run, may_stop) {
+            (true, false) => vec![true],
+            (false, true) => vec![false],
+            _ => vec![true, false],
+        }
     }
 
     fn payload(&self, i: usize, view: &View) -> Vec<u8> {

@@ -11,6 +11,13 @@
 //! first start costs least, from that start alone: 1 + `random_starts` + 2 local searches
 //! whatever the number of pumps (a search is the horizon × agents plan, so one costs more on a
 //! larger plant; the count of them does not grow with it).
+//!
+//! The pumps of a parallel set ([`crate::prediction::pump_sets`]: identical pumps between the
+//! same two nodes) are interchangeable, so a pattern is how many of each set run, and those are
+//! the set's first members ([`canonical`]): the surrogate's error never decides which identical
+//! pump carries the flow, and the running member does not change while the count does not (9
+//! patterns for 2 sets of 2 where there would be 16). The running members' speeds are tied to
+//! their mean by the plan objective's equal-speed penalty ([`PlanObjective`]).
 
 use agents::{Action, AgentKind, Agents, Observation};
 use hydraulics::Network;
@@ -91,6 +98,17 @@ pub(crate) fn shifted(plan: &[f64], n: usize) -> Vec<f64> {
     x
 }
 
+/// The pattern `on` with as many pumps of each parallel set running as before, the set's first
+/// ones: ∑ on is kept per set, the order of the set's members decides which run.
+pub(crate) fn canonical(on: &mut [bool], sets: &[Vec<usize>]) {
+    for set in sets {
+        let running = set.iter().filter(|&&p| on[p]).count();
+        for (k, &p) in set.iter().enumerate() {
+            on[p] = k < running;
+        }
+    }
+}
+
 /// Central MPC.
 pub struct Mpc {
     objective: PlanObjective,
@@ -120,8 +138,8 @@ impl Mpc {
         }
     }
 
-    /// The pump patterns to try this step: all, or (many pumps) the present one and one switch
-    /// away from it.
+    /// The pump patterns to try this step, each [`canonical`] and each once: all, or (many
+    /// pumps) the present one and one switch away from it.
     fn patterns(&self) -> Vec<Vec<bool>> {
         let n = self.objective.agents();
         let pattern = |bits: &dyn Fn(usize) -> bool| {
@@ -131,13 +149,21 @@ impl Mpc {
             }
             on
         };
-        if self.pumps.len() <= FULL_ENUMERATION_PUMPS {
+        let all: Vec<Vec<bool>> = if self.pumps.len() <= FULL_ENUMERATION_PUMPS {
             (0..1usize << self.pumps.len()).map(|p| pattern(&|b| p & (1 << b) == 0)).collect()
         } else {
             std::iter::once(self.on.clone())
                 .chain((0..self.pumps.len()).map(|flip| pattern(&|b| self.on[self.pumps[b]] != (b == flip))))
                 .collect()
+        };
+        let mut patterns: Vec<Vec<bool>> = Vec::with_capacity(all.len());
+        for mut on in all {
+            canonical(&mut on, self.objective.sets());
+            if !patterns.contains(&on) {
+                patterns.push(on);
+            }
         }
+        patterns
     }
 
     /// Update the model offset d from what the agents measure ([`filtered_offset`]).
@@ -246,6 +272,14 @@ impl Controller for Mpc {
 mod tests {
     use super::*;
     use crate::testing::{booster_at_rest, finite};
+
+    #[test]
+    fn a_canonical_pattern_runs_the_first_members_of_each_set() {
+        let sets = vec![vec![0, 1, 2], vec![4, 3]];
+        let mut on = vec![false, true, true, true, false, true];
+        canonical(&mut on, &sets);
+        assert_eq!(on, vec![true, true, false, false, true, true]);
+    }
 
     #[test]
     fn a_nan_observation_or_demand_gives_no_nan_command_and_leaves_no_nan_behind() {

@@ -70,7 +70,7 @@ use hydraulics::{HydraulicState, LinkKind, Network, NodeKind, Solver};
 use learning::env::actions::ActionLevels;
 
 use crate::nlp::{Nlp, NlpSolver, cost_or_infinity};
-use crate::prediction::PlanObjective;
+use crate::prediction::{PlanObjective, pump_sets};
 use crate::{ControlInput, ControlOutput, Controller};
 
 /// How the benchmark searches the pumps' on/off patterns (the module doc gives each method and
@@ -233,29 +233,6 @@ type Found = (Vec<usize>, Vec<f64>, f64);
 
 /// The patterns searched this period, by pumps running per set, and what each gave.
 type Seen = HashMap<Vec<usize>, Option<(Vec<f64>, f64)>>;
-
-/// The pump sets of `agents`, upstream first (by the depth of the pump's suction node from a
-/// reservoir, then by agent order): pumps between the same two nodes, of equal curves and
-/// equal cost parameters, make one set.
-fn pump_sets(network: &Network, agents: &Agents) -> Vec<Vec<usize>> {
-    let (_, depth) = agents::topology::shortest_path_tree(network);
-    let mut sets: Vec<Vec<usize>> = Vec::new();
-    for p in agents.pumps() {
-        let (a, link) = (&agents.list[p], &network.links[agents.list[p].link]);
-        let twin = |q: usize| {
-            let (b, other) = (&agents.list[q], &network.links[agents.list[q].link]);
-            (other.from, other.to) == (link.from, link.to)
-                && other.kind == link.kind
-                && (b.weight, b.power_min, b.power_max) == (a.weight, a.power_min, a.power_max)
-        };
-        match sets.iter_mut().find(|set| twin(set[0])) {
-            Some(set) => set.push(p),
-            None => sets.push(vec![p]),
-        }
-    }
-    sets.sort_by_key(|set| depth[network.links[agents.list[set[0]].link].from]);
-    sets
-}
 
 /// Whether some reservoir's head, elevation + p/(ρg) (m), reaches the lowest outlet.
 fn passive_supply(network: &Network) -> bool {

@@ -6,11 +6,23 @@
 //! ŷ(j) = g(u(j)) + d, with d the measured offset of the model (offset-free MPC: d is filtered
 //! from y_measured − g(u_actual)); the objective is
 //!
-//! V = Σ_j Σ_i ρ_i c_i(ŷ_i(j)) + κ Σ_j Σ_i dist(u_i(j), [lo_i, hi_i])²,
+//! V = Σ_j Σ_i ρ_i c_i(ŷ_i(j)) + κ Σ_j Σ_i dist(u_i(j), [lo_i, hi_i])²
+//!     + κ_s Σ_j Σ_sets Σ_{i running in the set} (u_i(j) − ū_set(j))²,
 //!
 //! with c_i the pump and valve costs (paper Eq. 3, 4; ρ_i = 1) and the exterior penalty κ keeping
 //! the sum of increments within the actuator range [lo_i, hi_i] (the surrogate is evaluated at
 //! the range's nearest point). A stopped pump (u = 0) draws exactly P_min: cost 0, no gradient.
+//!
+//! The last term draws the running members of a parallel set ([`pump_sets`]: identical pumps
+//! between the same two nodes) towards their mean speed ū_set (κ_s = [`SET_SPEED_PENALTY`]).
+//! Such pumps work against one head: a member slower than its twin delivers less, down to zero
+//! flow at its shut-off head — power spent for nothing — and equal speeds are the only ones at
+//! which they can share the flow equally (the cheapest split where a pump's power is convex in
+//! its flow at that head; the pump cost is convex in the power besides). The surrogate, which
+//! cannot tell identical pumps apart beyond its error, would otherwise let that error set their
+//! speeds. Equal speed does not make them share on the rising part of a head curve (α2 > 0):
+//! there one member at zero flow and its twin at Q = −α2 n / α1 reach the same (shut-off) head,
+//! and the steady solve can settle there; docs/families.md gives what that costs.
 
 use agents::{AgentKind, Agents, pump_cost, valve_cost};
 use hydraulics::Network;
@@ -18,6 +30,12 @@ use learning::{Surrogate, SurrogateWorkspace};
 
 /// κ of the range penalty (cost units per unit of command squared).
 const RANGE_PENALTY: f64 = 1e3;
+
+/// κ_s of the parallel sets' equal-speed penalty (cost units per unit of speed squared): a
+/// member 0.1 off its set's mean costs 0.01 a step, of the order of a running pump's cost c_i.
+/// A stiff tie (κ_s = κ = 10³) costs more on the building of two pumps in parallel per zone
+/// (docs/families.md): a second member can then start only near its twin's speed.
+pub const SET_SPEED_PENALTY: f64 = 1.0;
 
 /// The plan objective V(Δu) and its gradient.
 pub struct PlanObjective {
@@ -33,6 +51,8 @@ pub struct PlanObjective {
     weights: Vec<f64>,
     power_min: Vec<f64>,
     power_max: Vec<f64>,
+    /// The parallel sets of two or more pumps (agent indices, [`pump_sets`]).
+    sets: Vec<Vec<usize>>,
     /// Commands in force, u(−1), one per agent.
     pub start: Vec<f64>,
     /// The range of each agent's command for the pattern being optimised: a running pump
@@ -66,6 +86,7 @@ impl PlanObjective {
             weights: agents.list.iter().map(|a| a.weight).collect(),
             power_min: agents.list.iter().map(|a| a.power_min).collect(),
             power_max: agents.list.iter().map(|a| a.power_max).collect(),
+            sets: pump_sets(network, agents).into_iter().filter(|set| set.len() > 1).collect(),
             start: vec![0.0; n],
             lower: vec![0.0; n],
             upper: vec![1.0; n],
@@ -91,6 +112,32 @@ impl PlanObjective {
     /// n_min of agent i if it is a pump (0 for a valve).
     pub fn speed_min(&self, i: usize) -> f64 {
         if self.kinds[i] == AgentKind::Pump { self.ranges[i].0 } else { 0.0 }
+    }
+
+    /// The parallel sets of two or more pumps, upstream first ([`pump_sets`]).
+    pub fn sets(&self) -> &[Vec<usize>] {
+        &self.sets
+    }
+
+    /// κ_s Σ_sets Σ_{running i} (u_i − ū_set)² for commands `u` (a pump runs where u_i > 0), its
+    /// gradient added to `grad`: 2 κ_s (u_i − ū_set) (the deviations from a mean sum to zero).
+    fn set_speed_penalty(&self, u: &[f64], mut grad: Option<&mut [f64]>) -> f64 {
+        let mut total = 0.0;
+        for set in &self.sets {
+            let running: Vec<usize> = set.iter().copied().filter(|&i| u[i] > 0.0).collect();
+            if running.len() < 2 {
+                continue;
+            }
+            let mean = running.iter().map(|&i| u[i]).sum::<f64>() / running.len() as f64;
+            for &i in &running {
+                let deviation = u[i] - mean;
+                total += SET_SPEED_PENALTY * deviation * deviation;
+                if let Some(g) = grad.as_deref_mut() {
+                    g[i] += 2.0 * SET_SPEED_PENALTY * deviation;
+                }
+            }
+        }
+        total
     }
 
     /// Set up the plan for a pump on/off pattern (`on[i]`, ignored for valves) from the commands
@@ -164,6 +211,7 @@ impl PlanObjective {
             let clamped = std::mem::take(&mut self.clamped);
             let mut du = std::mem::take(&mut self.du);
             total += self.stage_cost(j, &clamped, grad.is_some().then_some(&mut du[..]));
+            total += self.set_speed_penalty(&clamped, grad.is_some().then_some(&mut du[..]));
             for i in 0..n {
                 let outside = self.cumulative[i] - clamped[i];
                 total += RANGE_PENALTY * outside * outside;
@@ -211,6 +259,31 @@ pub fn command_violation(kind: AgentKind, range: (f64, f64), previous: f64, u: f
     (moved, outside)
 }
 
+/// The pump sets of `agents`, upstream first (by the depth of the pump's suction node from a
+/// reservoir, then by agent order): pumps between the same two nodes, of equal curves and
+/// equal cost parameters, make one set (a parallel set; a pump of its own is a set of one).
+/// Their members are interchangeable: the optimal benchmark searches how many of a set run, and
+/// (D)MPC runs a set's first members and ties the speeds of those running ([`PlanObjective`]).
+pub fn pump_sets(network: &Network, agents: &Agents) -> Vec<Vec<usize>> {
+    let (_, depth) = agents::topology::shortest_path_tree(network);
+    let mut sets: Vec<Vec<usize>> = Vec::new();
+    for p in agents.pumps() {
+        let (a, link) = (&agents.list[p], &network.links[agents.list[p].link]);
+        let twin = |q: usize| {
+            let (b, other) = (&agents.list[q], &network.links[agents.list[q].link]);
+            (other.from, other.to) == (link.from, link.to)
+                && other.kind == link.kind
+                && (b.weight, b.power_min, b.power_max) == (a.weight, a.power_min, a.power_max)
+        };
+        match sets.iter_mut().find(|set| twin(set[0])) {
+            Some(set) => set.push(p),
+            None => sets.push(vec![p]),
+        }
+    }
+    sets.sort_by_key(|set| depth[network.links[agents.list[set[0]].link].from]);
+    sets
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -249,5 +322,47 @@ mod tests {
         }
         let u2 = v.commands(&x, 2);
         assert!(u2.iter().zip(&v.lower).zip(&v.upper).all(|((u, lo), hi)| (lo..=hi).contains(&u)));
+    }
+
+    #[test]
+    fn the_running_members_of_a_parallel_set_are_drawn_to_their_mean_speed() {
+        let spec = hydraulics::generate::BuildingSpec::new(1, 2, 2);
+        let net = hydraulics::generate::building(&spec).unwrap();
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        assert_eq!(pump_sets(&net, &agents), vec![vec![0, 1]]);
+        let sampling = learning::Sampling { samples: 300, seed: 3, ..learning::Sampling::default() };
+        let options = learning::TrainOptions { hidden: vec![8], epochs: 3, seed: 3, ..Default::default() };
+        let surrogate = Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {}).unwrap();
+        let mut v = PlanObjective::new(surrogate, &net, &agents, 2);
+        v.start = vec![0.8, 0.5, 0.4, 0.6];
+        v.lower = vec![0.4, 0.4, 0.0, 0.0];
+        v.demands = vec![0.0, 0.0, 0.3, 0.2];
+        let x = vec![0.05, -0.02, 0.1, 0.0, -0.03, 0.04, 0.0, 0.1];
+        // The penalty of step j: κ_s Σ (u_i − ū)², the members at 0.85, 0.48 then 0.82, 0.52.
+        let spread = |a: f64, b: f64| 2.0 * ((a - b) / 2.0).powi(2);
+        let expected = SET_SPEED_PENALTY * (spread(0.85, 0.48) + spread(0.82, 0.52));
+        let mut unpenalised = PlanObjective::new(v.surrogate.clone(), &net, &agents, 2);
+        unpenalised.sets.clear();
+        (unpenalised.start, unpenalised.lower, unpenalised.demands) =
+            (v.start.clone(), v.lower.clone(), v.demands.clone());
+        let difference = v.value(&x, None) - unpenalised.value(&x, None);
+        assert!((difference - expected).abs() < 1e-12, "{difference} vs {expected}");
+        // A stopped member is no part of it.
+        v.upper[1] = 0.0;
+        v.lower[1] = 0.0;
+        unpenalised.upper[1] = 0.0;
+        unpenalised.lower[1] = 0.0;
+        assert!((v.value(&x, None) - unpenalised.value(&x, None)).abs() < 1e-12);
+        v.upper[1] = 1.0;
+        v.lower[1] = 0.4;
+        let mut g = vec![0.0; 8];
+        v.value(&x, Some(&mut g));
+        for k in 0..8 {
+            let (mut up, mut down) = (x.clone(), x.clone());
+            up[k] += 1e-7;
+            down[k] -= 1e-7;
+            let fd = (v.value(&up, None) - v.value(&down, None)) / 2e-7;
+            assert!((fd - g[k]).abs() < 1e-4 * (1.0 + fd.abs()), "Δu {k}: {fd} vs {}", g[k]);
+        }
     }
 }

@@ -21,7 +21,7 @@
 //! | plant | conventional | optimal | mpc | dmpc | market | uncontrolled |
 //! |---|---|---|---|---|---|---|
 //! | building 3 × 3 | 3.748 | 2.543 | 3.461 | 3.420 | 3.458 | 90.16 |
-//! | building 2 × 3, 2 pumps in parallel | 4.334 | 3.266 | 4.721 | 4.724 | 4.654 | 83.04 |
+//! | building 2 × 3, 2 pumps in parallel | 4.334 | 3.160 | 4.675 | 4.650 | 4.654 | 83.04 |
 //! | district 3 × 1 × 3 (ring main) | 0.6601 | 0.2775 | 0.6936 | 0.6624 | refused | 55.12 |
 
 use std::collections::BTreeMap;
@@ -270,7 +270,8 @@ fn every_controller_on_a_building_of_three_zones_of_three() {
 fn every_controller_on_a_building_with_two_pumps_in_parallel_per_zone() {
     let c = every_controller(&building_plant(2, 3, 2));
     // Known shortfall (docs/families.md): all three above the best conventional strategy here.
-    for (name, cost, measured) in [("mpc", c.mpc, 1.09), ("dmpc", c.dmpc, 1.09), ("market", c.market.unwrap(), 1.074)] {
+    for (name, cost, measured) in [("mpc", c.mpc, 1.079), ("dmpc", c.dmpc, 1.073), ("market", c.market.unwrap(), 1.074)]
+    {
         let ratio = cost / c.conventional;
         assert!(ratio < measured + 0.05, "{name}: {ratio:.3} × conventional, measured {measured}: {c:?}");
     }
@@ -279,6 +280,7 @@ fn every_controller_on_a_building_with_two_pumps_in_parallel_per_zone() {
 #[test]
 fn every_controller_on_a_district_of_three_buildings_on_a_ring_main() {
     let c = every_controller(&district_plant(3, 1, 3));
+    // Known shortfall (docs/families.md): the surrogate's error with every pump stopped.
     for (name, cost, measured) in [("mpc", c.mpc, 1.051), ("dmpc", c.dmpc, 1.004)] {
         let ratio = cost / c.conventional;
         assert!(ratio < measured + 0.05, "{name}: {ratio:.3} × conventional, measured {measured}: {c:?}");
