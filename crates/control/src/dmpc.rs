@@ -417,6 +417,53 @@ mod tests {
     use crate::testing::{booster_at_rest, finite};
 
     #[test]
+    fn the_pumps_of_a_parallel_set_switch_in_the_sets_order() {
+        let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(1, 2, 2)).unwrap();
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let sampling = learning::Sampling { samples: 300, seed: 3, ..learning::Sampling::default() };
+        let options = learning::TrainOptions { hidden: vec![8], epochs: 3, seed: 3, ..Default::default() };
+        let surrogate = Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {}).unwrap();
+        let dmpc = Dmpc::new(&net, &agents, surrogate, default_params(), 1);
+        let n = agents.len();
+        let view = |first: bool, second: bool| View {
+            command: vec![0.0; n],
+            plan: vec![0.0; n * 3],
+            on: vec![first, second, true, true],
+            demands: vec![0.0; n],
+            bias: vec![0.0; n],
+        };
+        // Both running: the first may not stop while the second runs; the second may.
+        assert_eq!(dmpc.switch_options(0, &view(true, true)), vec![true]);
+        assert_eq!(dmpc.switch_options(1, &view(true, true)), vec![true, false]);
+        // Only the first: it may stop, the second may start.
+        assert_eq!(dmpc.switch_options(0, &view(true, false)), vec![true, false]);
+        assert_eq!(dmpc.switch_options(1, &view(true, false)), vec![true, false]);
+        // Both stopped: the second may not start before the first.
+        assert_eq!(dmpc.switch_options(1, &view(false, false)), vec![false]);
+        // Out of order (the second alone): each is put back in order.
+        assert_eq!(dmpc.switch_options(0, &view(false, true)), vec![true]);
+        assert_eq!(dmpc.switch_options(1, &view(false, true)), vec![false]);
+        // A pump of no set has both.
+        let (booster, booster_agents, ..) = booster_at_rest();
+        let single = Dmpc::new(
+            &booster,
+            &booster_agents,
+            Surrogate::shipped(&booster.name).unwrap().expect("shipped surrogate"),
+            default_params(),
+            1,
+        );
+        let m = booster_agents.len();
+        let all_on = View {
+            command: vec![0.0; m],
+            plan: vec![0.0; m * 3],
+            on: vec![true; m],
+            demands: vec![0.0; m],
+            bias: vec![0.0; m],
+        };
+        assert_eq!(single.switch_options(0, &all_on), vec![true, false]);
+    }
+
+    #[test]
     fn a_nan_observation_or_demand_gives_no_nan_command_and_leaves_no_nan_behind() {
         let (net, agents, obs, demands) = booster_at_rest();
         let surrogate = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
