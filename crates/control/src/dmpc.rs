@@ -11,6 +11,9 @@
 //! 3. a last local solve, whose first move the agent applies; then it sends its command, its
 //!    shifted plan, its demand and its offset to every agent — the warm start of the next step.
 //!
+//! The pumps of a parallel set ([`crate::prediction::pump_sets`]) switch in the set's order
+//! ([`Dmpc::switch_options`]), as MPC's patterns do ([`crate::mpc::canonical`]).
+//!
 //! With 0 rounds an agent answers the others' plans of the last step. Messages cut by a
 //! partition leave the receiver with what it heard before.
 
@@ -104,9 +107,9 @@ impl Dmpc {
     /// its own increments replaced).
     fn local_solve(&mut self, i: usize, view: &View) -> (bool, Vec<f64>) {
         let n = self.ids.len();
-        let options: &[bool] = if self.objective.kind(i) == AgentKind::Pump { &[true, false] } else { &[true] };
+        let options = if self.objective.kind(i) == AgentKind::Pump { self.switch_options(i, view) } else { vec![true] };
         let mut best: Option<(f64, bool, Vec<f64>)> = None;
-        for &own in options {
+        for &own in &options {
             let mut on = view.on.clone();
             on[i] = own;
             // A valve behind a stopped pump has no flow whatever its opening: its cost is flat
@@ -172,6 +175,25 @@ impl Dmpc {
         }
         let (_, own, x) = best.unwrap_or((f64::INFINITY, view.on[i], view.plan.clone()));
         (own, x)
+    }
+
+    /// Pump `i`'s on/off options in `view`: of a parallel set ([`crate::prediction::pump_sets`]),
+    /// the members run in the set's order, so a member may run only where the one before it
+    /// runs and stop only where the one after it is stopped — which identical pump carries the
+    /// flow is never the surrogate's error's choice. Both where the view breaks that order (a
+    /// start from the plant's state).
+    fn switch_options(&self, i: usize, view: &View) -> Vec<bool> {
+        let Some(set) = self.objective.sets().iter().find(|set| set.contains(&i)) else {
+            return vec![true, false];
+        };
+        let k = set.iter().position(|&p| p == i).unwrap_or(0);
+        let may_run = k == 0 || view.on[set[k - 1]];
+        let may_stop = k + 1 == set.len() || !view.on[set[k + 1]];
+        match (may_run, may_stop) {
+            (true, false) => vec![true],
+            (false, true) => vec![false],
+            _ => vec![true, false],
+        }
     }
 
     fn payload(&self, i: usize, view: &View) -> Vec<u8> {
@@ -393,6 +415,53 @@ fn update_own_offset(
 mod tests {
     use super::*;
     use crate::testing::{booster_at_rest, finite};
+
+    #[test]
+    fn the_pumps_of_a_parallel_set_switch_in_the_sets_order() {
+        let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(1, 2, 2)).unwrap();
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let sampling = learning::Sampling { samples: 300, seed: 3, ..learning::Sampling::default() };
+        let options = learning::TrainOptions { hidden: vec![8], epochs: 3, seed: 3, ..Default::default() };
+        let surrogate = Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {}).unwrap();
+        let dmpc = Dmpc::new(&net, &agents, surrogate, default_params(), 1);
+        let n = agents.len();
+        let view = |first: bool, second: bool| View {
+            command: vec![0.0; n],
+            plan: vec![0.0; n * 3],
+            on: vec![first, second, true, true],
+            demands: vec![0.0; n],
+            bias: vec![0.0; n],
+        };
+        // Both running: the first may not stop while the second runs; the second may.
+        assert_eq!(dmpc.switch_options(0, &view(true, true)), vec![true]);
+        assert_eq!(dmpc.switch_options(1, &view(true, true)), vec![true, false]);
+        // Only the first: it may stop, the second may start.
+        assert_eq!(dmpc.switch_options(0, &view(true, false)), vec![true, false]);
+        assert_eq!(dmpc.switch_options(1, &view(true, false)), vec![true, false]);
+        // Both stopped: the second may not start before the first.
+        assert_eq!(dmpc.switch_options(1, &view(false, false)), vec![false]);
+        // Out of order (the second alone): each is put back in order.
+        assert_eq!(dmpc.switch_options(0, &view(false, true)), vec![true]);
+        assert_eq!(dmpc.switch_options(1, &view(false, true)), vec![false]);
+        // A pump of no set has both.
+        let (booster, booster_agents, ..) = booster_at_rest();
+        let single = Dmpc::new(
+            &booster,
+            &booster_agents,
+            Surrogate::shipped(&booster.name).unwrap().expect("shipped surrogate"),
+            default_params(),
+            1,
+        );
+        let m = booster_agents.len();
+        let all_on = View {
+            command: vec![0.0; m],
+            plan: vec![0.0; m * 3],
+            on: vec![true; m],
+            demands: vec![0.0; m],
+            bias: vec![0.0; m],
+        };
+        assert_eq!(single.switch_options(0, &all_on), vec![true, false]);
+    }
 
     #[test]
     fn a_nan_observation_or_demand_gives_no_nan_command_and_leaves_no_nan_behind() {
