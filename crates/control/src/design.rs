@@ -151,8 +151,10 @@ impl<'a> DesignPlant<'a> {
             } else if !short(self, 0.0)? {
                 0.0
             } else {
+                // Bisection down to SPEED_TOLERANCE in speed: t steps of (n_max − n_min).
+                let span = group.iter().map(|&p| self.speed_max(p) - self.speed_min(p)).fold(0.0, f64::max);
                 let (mut a, mut b) = (0.0, 1.0);
-                for _ in 0..40 {
+                while (b - a) * span > SPEED_TOLERANCE {
                     let mid = 0.5 * (a + b);
                     if short(self, mid)? { a = mid } else { b = mid }
                 }
@@ -319,6 +321,12 @@ impl<'a> DesignPlant<'a> {
 /// δh / (2 l Q)), so a finer one would chase rounding; where this one does, the round that
 /// moves nothing the solver resolves ends the throttling (see [`DesignPlant::throttle`]).
 const THROTTLE_TOLERANCE: f64 = 1e-7;
+
+/// A group's design speed is bisected to within this relative speed. A speed step δn moves a
+/// pump's head by about 2 α3 n δn (a few bar × δn), and a valve's flow by δQ/Q = δh / (2 Δh_valve):
+/// at δn = 1e-9 that is far below the 1e-6 shortfall a valve is judged short by, so a finer
+/// bisection finds nothing new, while each step throttles every valve again.
+const SPEED_TOLERANCE: f64 = 1e-9;
 
 /// Pressure drop (bar) across a valve at which the first throttling round starts: a valve
 /// passes its design flow there at Kv = Q_design / √Δp. A throttled valve takes a fraction of
