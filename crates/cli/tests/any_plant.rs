@@ -54,9 +54,6 @@ fn the_dmpc_rounds_sweep_runs_on_a_generated_building_with_the_parameters_given(
         fluidmas(&[&args[..], params].concat())
     };
 
-    // Without a surrogate for the building, MPC does not apply, and the error says how to make one.
-    let err = failed(&sweep(&root.join("none"), &[]));
-    assert!(err.contains("fluidmas surrogate train") && err.contains("building_2x2"), "{err}");
     // A parameter none of the sweep's controllers takes is refused before any run.
     let err = failed(&sweep(&root.join("bad"), &["--param", "safety_factor=1.2"]));
     assert!(err.contains("--param safety_factor") && err.contains("none of mpc, optimal and dmpc"), "{err}");

@@ -512,8 +512,11 @@ mod tests {
         for name in CONVENTIONAL.iter().chain(&[UNCONTROLLED, OPTIMAL]) {
             assert!(matches!(skipped(name, &district, &none), Ok(None)), "{name}");
         }
-        // No surrogate or policy for it: the model-based and learned controllers do not apply.
-        for name in ["mpc", "dmpc", "madrl-central", "madrl-partial"] {
+        // MPC and DMPC train a surrogate on first use; without a policy for it MADRL does not apply.
+        for name in ["mpc", "dmpc"] {
+            assert!(matches!(skipped(name, &district, &none), Ok(None)), "{name}");
+        }
+        for name in ["madrl-central", "madrl-partial"] {
             assert!(matches!(skipped(name, &district, &none), Ok(Some(Outcome::NotApplicable(_)))), "{name}");
         }
         // A model file given for it that cannot be read is an error, not a skip.
