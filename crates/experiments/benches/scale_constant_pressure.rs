@@ -10,7 +10,7 @@
 
 use std::time::Instant;
 
-use experiments::profile::{DayProfileParams, day_profile, scaled_peak};
+use experiments::profile::plant_day_profile;
 use experiments::{Scenario, run};
 use hydraulics::Network;
 use hydraulics::generate::{BuildingSpec, building, district};
@@ -19,7 +19,7 @@ use hydraulics::generate::{BuildingSpec, building, district};
 /// or feed main at most.
 fn scenario(net: Network, consumers: f64) -> Scenario {
     let seed = 2024;
-    let profile = day_profile(&DayProfileParams::for_network(&net, scaled_peak(consumers), seed));
+    let profile = plant_day_profile(&net, consumers, seed);
     let dir = std::env::temp_dir();
     let name = net.name.clone();
     Scenario::for_plant(

@@ -35,12 +35,12 @@ pub const BOOSTER_STATION_SURROGATE: &str = include_str!("../../../data/surrogat
 ///   agents, then in proportion to the agents (300,000 from 150 agents on);
 /// - two hidden layers of width h = max(64, 16 · (⌊n/16⌋ + 1)): at least 64, and wider than the
 ///   plant has outputs;
-/// - epochs E = clamp(⌈150 · W₀ / W⌉, 10, 150), W = S · P the samples times the MLP's parameter
-///   count P, W₀ that of the booster station (150,000 samples, 7 → 64 → 64 → 7): every plant
-///   trains with about the booster station's work S · P · E (weight updates times weights), so
-///   a 20-zone building (80 agents: 160,000 samples, width 96, 30 epochs) trains in about the
-///   booster station's time plus its larger sampling (docs/mpc.md); from about 150 agents on
-///   the floor of 10 epochs makes the work grow with the plant;
+/// - epochs E = clamp(⌈4 · 150 · W₀ / W⌉, 10, 150), W = S · P the samples times the MLP's
+///   parameter count P, W₀ that of the booster station (150,000 samples, 7 → 64 → 64 → 7): a
+///   plant trains with at most the booster station's 150 epochs and up to 4 times its work
+///   S · P · E (weight updates times weights), so a 20-zone building (80 agents: 160,000
+///   samples, width 96, 117 epochs) trains in 213 s on 2 cores (docs/mpc.md); from about 250
+///   agents on the floor of 10 epochs makes the work grow with the plant;
 /// - the other settings are the defaults, with the training seeded by the sampling's seed (as
 ///   `fluidmas surrogate train` does).
 ///
@@ -54,10 +54,14 @@ pub fn sizes_for_plant(agents: &Agents) -> (Sampling, TrainOptions) {
     let work = |samples: usize, n: usize, width: usize| (samples * Mlp::parameter_count(&[n, width, width, n])) as u128;
     let w0 = work(Sampling::default().samples, BOOSTER_STATION_AGENTS, 64);
     let w = work(sampling.samples, n, width).max(1);
-    let epochs = ((reference.epochs as u128 * w0).div_ceil(w) as usize).clamp(MIN_EPOCHS, reference.epochs);
+    let epochs =
+        ((WORK_FACTOR * reference.epochs as u128 * w0).div_ceil(w) as usize).clamp(MIN_EPOCHS, reference.epochs);
     let options = TrainOptions { hidden: vec![width, width], epochs, seed: sampling.seed, ..reference };
     (sampling, options)
 }
+
+/// The training work [`sizes_for_plant`] allows a plant, in units of the booster station's.
+const WORK_FACTOR: u128 = 4;
 
 /// The fewest epochs [`sizes_for_plant`] gives a plant.
 pub const MIN_EPOCHS: usize = 10;
@@ -595,19 +599,25 @@ mod tests {
             let (s, o) = sizes_for_plant(&agents);
             (agents.len(), s.samples, o.hidden, o.epochs)
         };
-        assert_eq!(sizes(2), (8, 150_000, vec![64, 64], 147));
-        assert_eq!(sizes(10), (40, 150_000, vec![64, 64], 82));
-        assert_eq!(sizes(20), (80, 160_000, vec![96, 96], 30));
-        assert_eq!(sizes(50), (200, 300_000, vec![208, 208], MIN_EPOCHS));
-        // The work W = S · P · E is the booster station's, rounded up to whole epochs.
+        assert_eq!(sizes(2), (8, 150_000, vec![64, 64], 150));
+        assert_eq!(sizes(10), (40, 150_000, vec![64, 64], 150));
+        assert_eq!(sizes(20), (80, 160_000, vec![96, 96], 117));
+        assert_eq!(sizes(50), (200, 300_000, vec![208, 208], 13));
+        assert_eq!(sizes(100).3, MIN_EPOCHS);
+        // The work W = S · P · E is WORK_FACTOR times the booster station's, rounded up to whole
+        // epochs, or less where the epochs are capped at the booster station's.
         let work = |(n, s, h, e): (usize, usize, Vec<usize>, usize)| {
             (s * Mlp::parameter_count(&[n, h[0], h[1], n]) * e) as f64
         };
-        let w0 = work((7, 150_000, vec![64, 64], 150));
-        for zones in [2, 5, 10, 20] {
+        let budget = WORK_FACTOR as f64 * work((7, 150_000, vec![64, 64], 150));
+        for zones in [2, 5, 10, 20, 30] {
             let (n, s, h, e) = sizes(zones);
             let w = work((n, s, h.clone(), e));
-            assert!(w >= w0 && w - w / (e as f64) < w0, "{zones}: {w} vs {w0}");
+            if e == 150 {
+                assert!(w <= budget, "{zones}: {w} vs {budget}");
+            } else {
+                assert!(w >= budget && w - w / (e as f64) < budget, "{zones}: {w} vs {budget}");
+            }
         }
     }
 
