@@ -614,18 +614,25 @@ mod tests {
         (net, agents)
     }
 
-    #[test]
-    fn on_a_generated_chain_of_ten_pumps_every_demand_is_bought_from_the_neighbour_upstream() {
-        let net = hydraulics::generate::booster_chain(10, 10, 0.05);
+    /// One negotiation on a generated chain of `pumps` pumps with `valves` valves each, every
+    /// valve asking for 0.1 m³/h: the market after it, the agents and the bus.
+    fn one_negotiation_on_a_chain(pumps: usize, valves: usize) -> (Market, Agents, Bus) {
+        let net = hydraulics::generate::booster_chain(pumps, valves, 0.05);
         let agents = Agents::from_network(&net, &CostWeights::default());
         let mut m = Market::new(&net, &agents, MarketParams::default());
         let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
         let mut bus = Bus::new(&ids, m.topology(), &[], 0).unwrap();
         let obs = vec![Observation::default(); agents.len()];
-        // 0.1 m³/h each: 10 m³/h through the first pump, within what one GF80 can deliver.
         let demands: Vec<f64> =
             agents.list.iter().map(|a| if a.kind == AgentKind::Valve { 0.1 } else { 0.0 }).collect();
         m.control(&ControlInput { time: 0.0, observations: &obs, demands: &demands }, &mut bus);
+        (m, agents, bus)
+    }
+
+    #[test]
+    fn on_a_generated_chain_of_ten_pumps_every_demand_is_bought_from_the_neighbour_upstream() {
+        // 0.1 m³/h each: 10 m³/h through the first pump, within what one GF80 can deliver.
+        let (m, agents, bus) = one_negotiation_on_a_chain(10, 10);
         assert_eq!(bus.stats().refused, 0);
         for i in agents.valves() {
             assert!((m.bought[i] - 0.1).abs() < 1e-9, "{} bought {}", agents.list[i].id, m.bought[i]);
@@ -640,17 +647,9 @@ mod tests {
     /// Messages sent in one negotiation on a chain of `pumps` pumps, 4 valves each, with every
     /// valve asking for 0.1 m³/h (and buying it); and the number of agents.
     fn messages_in_one_negotiation(pumps: usize) -> (u64, usize) {
-        let net = hydraulics::generate::booster_chain(pumps, 4, 0.05);
-        let agents = Agents::from_network(&net, &CostWeights::default());
-        let mut m = Market::new(&net, &agents, MarketParams::default());
-        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
-        let mut bus = Bus::new(&ids, m.topology(), &[], 0).unwrap();
-        let obs = vec![Observation::default(); agents.len()];
-        let demands: Vec<f64> =
-            agents.list.iter().map(|a| if a.kind == AgentKind::Valve { 0.1 } else { 0.0 }).collect();
-        m.control(&ControlInput { time: 0.0, observations: &obs, demands: &demands }, &mut bus);
+        let (m, agents, bus) = one_negotiation_on_a_chain(pumps, 4);
         for i in agents.valves() {
-            assert!((m.bought[i] - 0.1).abs() < 1e-9, "{pumps} pumps: {} bought {}", ids[i], m.bought[i]);
+            assert!((m.bought[i] - 0.1).abs() < 1e-9, "{pumps} pumps: {} bought {}", agents.list[i].id, m.bought[i]);
         }
         (bus.stats().sent.iter().sum(), agents.len())
     }
