@@ -288,6 +288,17 @@ pub fn pump_sets(network: &Network, agents: &Agents) -> Vec<Vec<usize>> {
 mod tests {
     use super::*;
 
+    /// The gradient `g` of `v` at `x` equals central differences of step 1e-7 in every entry,
+    /// to 1e-4 relative.
+    fn assert_gradient_matches_central_differences(v: &mut PlanObjective, x: &[f64], g: &[f64]) {
+        for k in 0..x.len() {
+            let (mut up, mut down) = (x.to_vec(), x.to_vec());
+            up[k] += 1e-7;
+            down[k] -= 1e-7;
+            let fd = (v.value(&up, None) - v.value(&down, None)) / 2e-7;
+            assert!((fd - g[k]).abs() < 1e-4 * (1.0 + fd.abs()), "Δu {k}: {fd} vs {}", g[k]);
+        }
+    }
     #[test]
     fn switching_a_pump_is_no_move_and_a_stopped_pump_is_in_range() {
         let pump = (0.4, 1.0);
@@ -313,13 +324,7 @@ mod tests {
         let mut g = vec![0.0; 21];
         let f0 = v.value(&x, Some(&mut g));
         assert!(f0.is_finite());
-        for k in 0..21 {
-            let (mut up, mut down) = (x.clone(), x.clone());
-            up[k] += 1e-7;
-            down[k] -= 1e-7;
-            let fd = (v.value(&up, None) - v.value(&down, None)) / 2e-7;
-            assert!((fd - g[k]).abs() < 1e-4 * (1.0 + fd.abs()), "Δu {k}: {fd} vs {}", g[k]);
-        }
+        assert_gradient_matches_central_differences(&mut v, &x, &g);
         let u2 = v.commands(&x, 2);
         assert!(u2.iter().zip(&v.lower).zip(&v.upper).all(|((u, lo), hi)| (lo..=hi).contains(&u)));
     }
@@ -357,12 +362,6 @@ mod tests {
         v.lower[1] = 0.4;
         let mut g = vec![0.0; 8];
         v.value(&x, Some(&mut g));
-        for k in 0..8 {
-            let (mut up, mut down) = (x.clone(), x.clone());
-            up[k] += 1e-7;
-            down[k] -= 1e-7;
-            let fd = (v.value(&up, None) - v.value(&down, None)) / 2e-7;
-            assert!((fd - g[k]).abs() < 1e-4 * (1.0 + fd.abs()), "Δu {k}: {fd} vs {}", g[k]);
-        }
+        assert_gradient_matches_central_differences(&mut v, &x, &g);
     }
 }
