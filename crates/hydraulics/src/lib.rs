@@ -26,6 +26,7 @@ pub mod dynamics;
 pub mod error;
 pub mod file;
 pub mod generate;
+pub mod inp;
 pub mod network;
 pub mod report;
 pub mod solver;
