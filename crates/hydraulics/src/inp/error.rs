@@ -14,6 +14,21 @@ pub enum InpError {
     /// `text` is the offending token (empty when the field is missing).
     #[error("{path}, line {line}, {}, field '{field}': {}", section_name(.section), describe(.text, .message))]
     Line { path: PathBuf, line: usize, section: Option<Section>, field: String, text: String, message: String },
+    /// A component the model rejects, or one the `.inp` format cannot describe.
+    #[error("{path}: component '{component}', field '{field}': {message}")]
+    Component { path: PathBuf, component: String, field: String, message: String },
+}
+
+impl InpError {
+    /// A component error of the file `path`.
+    pub fn component(path: &std::path::Path, component: &str, field: &str, message: impl Into<String>) -> InpError {
+        InpError::Component {
+            path: path.to_path_buf(),
+            component: component.to_string(),
+            field: field.to_string(),
+            message: message.into(),
+        }
+    }
 }
 
 fn section_name(section: &Option<Section>) -> String {

@@ -7,8 +7,9 @@
 //!
 //! fluidmas converts along EPANET's own path, so that fluidmas and EPANET see the same flow in
 //! ft³/s: a flow q in the file's unit is q / `per_cfs` ft³/s, and one ft³/s is
-//! 0.028317 m³/s · 3600 s/h = 101.9412 m³/h ([`M3H_PER_CFS`]). Because EPANET's CMHperCFS is
-//! 101.94 (not 101.9412), one CMH reads as 1.0000116 m³/h; writing converts back exactly.
+//! 0.3048³ m³ · 3600 s/h = 101.94065 m³/h ([`M3H_PER_CFS`], the exact foot that EPANET's
+//! hydraulics and the model's EPANET laws use). Because EPANET's CMHperCFS is 101.94, one CMH
+//! reads as 1.0000063 m³/h; writing converts back exactly.
 
 use crate::units::BAR_PER_METRE;
 
@@ -44,8 +45,9 @@ pub const KPA_PER_PSI: f64 = 6.895;
 pub const BAR_PER_PSI: f64 = 0.068948;
 /// kW in one horsepower.
 pub const KW_PER_HP: f64 = 0.7457;
-/// m³/h in one ft³/s along EPANET's path: M3_PER_FT3 · 3600 s/h = 101.9412.
-pub const M3H_PER_CFS: f64 = M3_PER_FT3 * 3600.0;
+/// m³/h in one ft³/s: 0.3048³ m³ · 3600 s/h = 101.94065 (EPANET's M3perFT3 = 0.028317 is
+/// rounded; its hydraulics work in ft³/s and never use it).
+pub const M3H_PER_CFS: f64 = M_PER_FT * M_PER_FT * M_PER_FT * 3600.0;
 
 /// EPANET's flow units (`[OPTIONS] UNITS`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -273,7 +275,7 @@ mod tests {
         for (units, m3h) in physical {
             let f = units.to_m3_per_h();
             assert!(((f - m3h) / m3h).abs() < 3e-4, "{units:?}: {f} vs {m3h}");
-            assert_eq!(f, 0.028317 * 3600.0 / units.per_cfs(), "{units:?}");
+            assert_eq!(f, 0.3048 * 0.3048 * 0.3048 * 3600.0 / units.per_cfs(), "{units:?}");
         }
         assert_eq!(FlowUnits::Gpm.per_cfs(), 448.831);
         assert_eq!(FlowUnits::Afd.per_cfs(), 1.9837);
@@ -285,8 +287,8 @@ mod tests {
         assert_eq!(FlowUnits::Cmh.per_cfs(), 101.94);
         assert_eq!(FlowUnits::Cmd.per_cfs(), 2446.6);
         assert_eq!(FlowUnits::Cms.per_cfs(), 0.028317);
-        // One CMH along EPANET's path is 101.9412 / 101.94 m³/h.
-        assert!((FlowUnits::Cmh.to_m3_per_h() - 1.000_011_8).abs() < 1e-7);
+        // One CMH along EPANET's path is 101.94065 / 101.94 m³/h.
+        assert!((FlowUnits::Cmh.to_m3_per_h() - 1.000_006_3).abs() < 1e-7);
     }
 
     #[test]
