@@ -94,7 +94,8 @@ mod tests {
     fn ring_main() -> Network {
         let reference = hydraulics::booster_station();
         let part = |id: &str| reference.links[reference.link(id).expect("in the reference")].kind.clone();
-        let junction = |id: &str| Node { id: id.into(), elevation: 0.0, kind: NodeKind::Junction { demand: 0.0 } };
+        let junction =
+            |id: &str| Node { id: id.into(), elevation: 0.0, kind: NodeKind::Junction { demand: 0.0, emitter: 0.0 } };
         let mut nodes = vec![
             Node { id: "tank".into(), elevation: 0.0, kind: NodeKind::Reservoir { pressure: 0.0 } },
             junction("j0"),
@@ -105,6 +106,7 @@ mod tests {
             to: to.into(),
             kind,
             initial_setting: 1.0,
+            initial_status: hydraulics::ControlStatus::Active,
         };
         let mut links = vec![link("pump1", "tank", "j0", part("pump1"))];
         let ring = ["j0", "r1", "r2", "r3", "j0"];
@@ -176,6 +178,7 @@ mod tests {
             to: to.into(),
             kind: reference.links[0].kind.clone(),
             initial_setting: 1.0,
+            initial_status: hydraulics::ControlStatus::Active,
         };
         let parallel =
             Network::new("parallel", reference.nodes.clone(), defs(Some(pump("pump1b", "tank", "j0")))).unwrap();
@@ -213,7 +216,7 @@ mod tests {
             "gravity",
             vec![
                 Node { id: "tank".into(), elevation: 5.0, kind: NodeKind::Reservoir { pressure: 0.0 } },
-                Node { id: "tap".into(), elevation: 0.0, kind: NodeKind::Junction { demand: 0.0 } },
+                Node { id: "tap".into(), elevation: 0.0, kind: NodeKind::Junction { demand: 0.0, emitter: 0.0 } },
                 Node { id: "out".into(), elevation: 0.0, kind: NodeKind::Outlet },
             ],
             vec![
@@ -225,13 +228,15 @@ mod tests {
                         .kind
                         .clone(),
                     initial_setting: 1.0,
+                    initial_status: hydraulics::ControlStatus::Active,
                 },
                 LinkDef {
                     id: "consumer1".into(),
                     from: "tap".into(),
                     to: "out".into(),
-                    kind: LinkKind::Pipe(hydraulics::Pipe { resistance: 0.05, exponent: 2.0, inertance: 0.0 }),
+                    kind: LinkKind::Pipe(hydraulics::Pipe::lumped(0.05, 2.0, 0.0)),
                     initial_setting: 1.0,
+                    initial_status: hydraulics::ControlStatus::Active,
                 },
             ],
         )

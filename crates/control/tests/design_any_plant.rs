@@ -24,13 +24,15 @@ fn parallel_riser(valves: usize, step_m: f64) -> Network {
     let (pump, riser, valve, consumer) = (part("pump1"), part("riser1"), part("valve1"), part("consumer1"));
     let LinkKind::Pipe(pipe) = riser.clone() else { panic!("riser1 is a pipe") };
     let check = LinkKind::CheckValve(pipe);
-    let junction = |id: &str, z: f64| Node { id: id.into(), elevation: z, kind: NodeKind::Junction { demand: 0.0 } };
+    let junction =
+        |id: &str, z: f64| Node { id: id.into(), elevation: z, kind: NodeKind::Junction { demand: 0.0, emitter: 0.0 } };
     let link = |id: &str, from: &str, to: &str, kind: &LinkKind| LinkDef {
         id: id.into(),
         from: from.into(),
         to: to.into(),
         kind: kind.clone(),
         initial_setting: 1.0,
+        initial_status: hydraulics::ControlStatus::Active,
     };
     let mut nodes = vec![
         Node { id: "tank".into(), elevation: 0.0, kind: NodeKind::Reservoir { pressure: 0.0 } },

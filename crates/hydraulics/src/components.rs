@@ -3,15 +3,32 @@
 //! Sign convention for every link from node a to node b: a flow Q > 0 runs a → b, and the link's
 //! *head loss* h_L(Q) = H_a − H_b (bar) is positive for a resistance and negative for a pump, which
 //! adds head. The solver only needs h_L and its slope dh_L/dQ, see [`LinkLaw`].
+//!
+//! Each component keeps the paper's law and can hold EPANET's as well: a [`Pipe`] may be a
+//! [`Conduit`] (length, diameter, roughness, minor loss), a [`Pump`] an EPANET head curve or
+//! constant power with an efficiency, a [`Valve`] one of EPANET's six kinds.
 
-/// A pump: head rise Δp = α1 Q² + α2 Q n + α3 n² (bar), electrical power
-/// P = β1 Q³ + β2 Q² n + β3 Q n² + β4 n³ + β5 (W), with a non-return valve (Q ≥ 0).
+use crate::friction::{Conduit, WATER_VISCOSITY};
+use crate::pump_curve::{Efficiency, HeadLaw, PumpHead, hydraulic_power};
+use crate::units::pipe_inertance;
+use crate::valves::{EpanetValve, ValveFunction};
+
+/// A pump with a non-return valve (Q ≥ 0). The paper's pump: head rise
+/// Δp = α1 Q² + α2 Q n + α3 n² (bar), electrical power
+/// P = β1 Q³ + β2 Q² n + β3 Q n² + β4 n³ + β5 (W). An EPANET pump: a head curve or constant
+/// power ([`PumpHead`]) scaled by the affinity laws, power γ Q Δp / η ([`Efficiency`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pump {
-    /// Head coefficients α1 (bar/(m³/h)²), α2 (bar/(m³/h)), α3 (bar).
+    /// Head coefficients α1 (bar/(m³/h)²), α2 (bar/(m³/h)), α3 (bar) of the paper's curve
+    /// ([`PumpHead::Quadratic`]); [0, 0, 0] for an EPANET pump.
     pub alpha: [f64; 3],
-    /// Power coefficients β1 … β5 (W with Q in m³/h and n relative).
+    /// Power coefficients β1 … β5 (W with Q in m³/h and n relative) of the paper's power curve
+    /// ([`Efficiency::Polynomial`]); zeros for an EPANET pump.
     pub beta: [f64; 5],
+    /// How the head rise is given.
+    pub head: PumpHead,
+    /// How the electrical power is found.
+    pub efficiency: Efficiency,
     /// Lowest running speed n_min (relative); a speed command below it stops the drive.
     pub speed_min: f64,
     /// Highest speed n_max (relative).
@@ -25,31 +42,57 @@ pub struct Pump {
 }
 
 impl Pump {
-    /// Pressure rise Δp(Q, n) = α1 Q² + α2 Q n + α3 n² (bar).
+    /// The pump's head law (the EPANET curve's fit found here).
+    pub fn head_law(&self) -> HeadLaw<'_> {
+        HeadLaw::new(&self.head, self.alpha)
+    }
+
+    /// Pressure rise Δp(Q, n) (bar): α1 Q² + α2 Q n + α3 n² for the paper's pump, the EPANET
+    /// curve by the affinity laws otherwise ([`HeadLaw::head`]).
     pub fn pump_head(&self, flow: f64, speed: f64) -> f64 {
-        let [a1, a2, a3] = self.alpha;
-        a1 * flow * flow + a2 * flow * speed + a3 * speed * speed
+        match self.head {
+            PumpHead::Quadratic => {
+                let [a1, a2, a3] = self.alpha;
+                a1 * flow * flow + a2 * flow * speed + a3 * speed * speed
+            }
+            _ => self.head_law().head(flow, speed).0,
+        }
     }
 
-    /// Slope of the head curve dΔp/dQ = 2 α1 Q + α2 n (bar/(m³/h)). Positive on the rising part
-    /// of a curve with α2 > 0, which the solver treats with a gradient floor.
+    /// Slope of the head curve dΔp/dQ (bar/(m³/h)): 2 α1 Q + α2 n for the paper's pump.
+    /// Positive on the rising part of a curve with α2 > 0, which the solver treats with a
+    /// gradient floor.
     pub fn pump_head_slope(&self, flow: f64, speed: f64) -> f64 {
-        2.0 * self.alpha[0] * flow + self.alpha[1] * speed
+        match self.head {
+            PumpHead::Quadratic => 2.0 * self.alpha[0] * flow + self.alpha[1] * speed,
+            _ => self.head_law().head(flow, speed).1,
+        }
     }
 
-    /// Shut-off head Δp(0, n) = α3 n² (bar): the most head the pump can push against from rest.
+    /// Shut-off head Δp(0, n) (bar): the most head the pump can push against from rest (α3 n²
+    /// for the paper's pump, infinite for a constant-power pump).
     pub fn shutoff_head(&self, speed: f64) -> f64 {
-        self.alpha[2] * speed * speed
+        match self.head {
+            PumpHead::Quadratic => self.alpha[2] * speed * speed,
+            _ => self.head_law().shutoff(speed),
+        }
     }
 
     /// Electrical power (W): a running pump draws max(P(Q, n), P_min), a stopped one P_min.
+    /// P(Q, n) is the paper's polynomial, or γ Q Δp(Q, n) / η for an efficiency
+    /// ([`hydraulic_power`]).
     pub fn pump_power(&self, flow: f64, speed: f64) -> f64 {
         if speed <= 0.0 {
             return self.power_min;
         }
-        let [b1, b2, b3, b4, b5] = self.beta;
         let q = flow.max(0.0);
-        let p = b1 * q * q * q + b2 * q * q * speed + b3 * q * speed * speed + b4 * speed.powi(3) + b5;
+        let p = match self.efficiency.at(q, speed) {
+            None => {
+                let [b1, b2, b3, b4, b5] = self.beta;
+                b1 * q * q * q + b2 * q * q * speed + b3 * q * speed * speed + b4 * speed.powi(3) + b5
+            }
+            Some(eta) => hydraulic_power(self.pump_head(q, speed).max(0.0), q, eta),
+        };
         p.max(self.power_min)
     }
 
@@ -57,6 +100,23 @@ impl Pump {
     /// stops), else the command limited to n_max.
     pub fn drive_speed(&self, command: f64) -> f64 {
         if command < self.speed_min || command <= 0.0 { 0.0 } else { command.min(self.speed_max) }
+    }
+
+    /// An EPANET pump with head `head` and `efficiency`: no speed limits (n in [0, ∞)), no
+    /// standby power, rated power `rated_power` (W, > 0; it normalises an agent's cost), no
+    /// actuator lag.
+    pub fn epanet(head: PumpHead, efficiency: Efficiency, rated_power: f64) -> Pump {
+        Pump {
+            alpha: [0.0; 3],
+            beta: [0.0; 5],
+            head,
+            efficiency,
+            speed_min: 0.0,
+            speed_max: f64::INFINITY,
+            power_min: 0.0,
+            power_max: rated_power,
+            actuator: Actuator::IMMEDIATE,
+        }
     }
 }
 
@@ -69,18 +129,33 @@ pub enum ValveCharacteristic {
     EqualPercentage { rangeability: f64 },
 }
 
-/// A control valve: Δp = l(v) Q |Q| with l(v) = 1 / Kv(v)² (bar/(m³/h)²); closed at v = 0.
+/// A valve. The paper's control valve ([`ValveFunction::Control`]): Δp = l(v) Q |Q| with
+/// l(v) = 1 / Kv(v)² (bar/(m³/h)²); closed at v = 0. Or one of EPANET's valves
+/// ([`ValveFunction::Epanet`], see [`crate::valves`]), made by [`Valve::epanet`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Valve {
-    /// Kvs, the flow coefficient when fully open (m³/h at 1 bar).
+    /// Kvs, the flow coefficient when fully open (m³/h at 1 bar). For an EPANET valve the open
+    /// valve's, from its diameter and minor loss ([`EpanetValve::open_kv`]; infinite for K = 0).
     pub kvs: f64,
-    /// Inherent characteristic.
+    /// Inherent characteristic (`Linear` for an EPANET valve, where it plays no part).
     pub characteristic: ValveCharacteristic,
     /// Actuator lag: opening time constant τ_v (s) and rate limit (1/s).
     pub actuator: Actuator,
+    /// What the valve does with its setting.
+    pub function: ValveFunction,
 }
 
 impl Valve {
+    /// An EPANET valve, its `kvs` that of the open valve, no actuator lag.
+    pub fn epanet(valve: EpanetValve) -> Valve {
+        Valve {
+            kvs: valve.open_kv(),
+            characteristic: ValveCharacteristic::Linear,
+            actuator: Actuator::IMMEDIATE,
+            function: ValveFunction::Epanet(valve),
+        }
+    }
+
     /// Openings below this are closed: a plug this close to its seat passes next to nothing
     /// (Kv < 1e-6 Kvs), and its resistance (≥ 1e12 Kvs⁻²) would leave the energy balance at the
     /// mercy of rounding.
@@ -117,7 +192,9 @@ impl Valve {
     }
 }
 
-/// A pipe or fixed resistance: h_L = l |Q|^m sign(Q) (bar), m = 2 for turbulent losses.
+/// A pipe or fixed resistance: h_L = l |Q|^m sign(Q) (bar), m = 2 for turbulent losses. A pipe
+/// that EPANET describes carries its [`Conduit`]; then l and m follow from it (H-W, C-M; D-W:
+/// h_L = f(Re) l Q|Q|), and its minor loss K v²/2g is added. Build it with [`Pipe::conduit`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pipe {
     /// Loss coefficient l (bar/(m³/h)^m).
@@ -126,17 +203,50 @@ pub struct Pipe {
     pub exponent: f64,
     /// Inertance of the water column I = ρ L / A (bar·s/(m³/h)), 0 for a lumped resistance.
     pub inertance: f64,
+    /// The EPANET description the law follows from; `None` for a lumped resistance.
+    pub conduit: Option<Conduit>,
 }
 
 impl Pipe {
-    /// Head loss h_L(Q) = l |Q|^m sign(Q) (bar) and its slope m l |Q|^(m−1).
+    /// A lumped resistance l |Q|^m with inertance I.
+    pub fn lumped(resistance: f64, exponent: f64, inertance: f64) -> Pipe {
+        Pipe { resistance, exponent, inertance, conduit: None }
+    }
+
+    /// A pipe of EPANET's description: l and m from its formula ([`Conduit::resistance`]),
+    /// I = ρ L / A.
+    pub fn conduit(conduit: Conduit) -> Pipe {
+        let (resistance, exponent) = conduit.resistance();
+        let inertance = pipe_inertance(conduit.length, conduit.area());
+        Pipe { resistance, exponent, inertance, conduit: Some(conduit) }
+    }
+
+    /// Head loss h_L(Q) = l |Q|^m sign(Q) (bar) and its slope m l |Q|^(m−1), the minor loss
+    /// added; a D-W pipe at EPANET's default viscosity (see [`Pipe::head_loss_at`]).
     pub fn head_loss(&self, flow: f64) -> (f64, f64) {
+        self.head_loss_at(flow, WATER_VISCOSITY)
+    }
+
+    /// [`Pipe::head_loss`] for kinematic viscosity `viscosity` (m²/s), which only a
+    /// Darcy–Weisbach pipe feels.
+    pub fn head_loss_at(&self, flow: f64, viscosity: f64) -> (f64, f64) {
         let a = flow.abs();
-        if self.exponent == 2.0 {
-            (self.resistance * flow * a, 2.0 * self.resistance * a)
-        } else {
-            let h = self.resistance * a.powf(self.exponent);
-            (h.copysign(flow), self.exponent * self.resistance * a.powf(self.exponent - 1.0))
+        let (h, g) = match &self.conduit {
+            Some(c) if matches!(c.roughness, crate::friction::Roughness::DarcyWeisbach(_)) => {
+                return c.darcy_weisbach(self.resistance, flow, viscosity);
+            }
+            _ if self.exponent == 2.0 => (self.resistance * flow * a, 2.0 * self.resistance * a),
+            _ => {
+                let h = self.resistance * a.powf(self.exponent);
+                (h.copysign(flow), self.exponent * self.resistance * a.powf(self.exponent - 1.0))
+            }
+        };
+        match &self.conduit {
+            Some(c) if c.minor_loss > 0.0 => {
+                let k = c.minor_loss_coefficient();
+                (h + k * flow * a, g + 2.0 * k * a)
+            }
+            _ => (h, g),
         }
     }
 }
@@ -151,6 +261,9 @@ pub struct Actuator {
 }
 
 impl Actuator {
+    /// No lag and no rate limit: the position follows the command at once.
+    pub const IMMEDIATE: Actuator = Actuator { time_constant: 0.0, rate_limit: f64::INFINITY };
+
     /// Advance the actuator position by `dt` toward `command`: the exact solution of the lag over
     /// the step, then clamped to the rate limit.
     pub fn advance(&self, position: f64, command: f64, dt: f64) -> f64 {
@@ -183,6 +296,8 @@ mod tests {
         Pump {
             alpha: [-0.065158 * BAR_PER_METRE, 0.34196 * BAR_PER_METRE, 8.1602 * BAR_PER_METRE],
             beta: [-0.14637, 1.1881, 23.0824, 53.0304, 6.0431],
+            head: PumpHead::Quadratic,
+            efficiency: Efficiency::Polynomial,
             speed_min: 0.4,
             speed_max: 1.0,
             power_min: 6.0431,
@@ -228,11 +343,12 @@ mod tests {
             kvs: 3.0,
             characteristic: ValveCharacteristic::Linear,
             actuator: Actuator { time_constant: 0.2, rate_limit: 2.0 },
+            function: ValveFunction::Control,
         };
         assert!((lin.valve_resistance(1.0).unwrap() - 1.0 / 9.0).abs() < 1e-15);
         assert!((lin.valve_resistance(0.5).unwrap() - 4.0 / 9.0).abs() < 1e-15);
         assert_eq!(lin.valve_resistance(0.0), None);
-        let eq = Valve { characteristic: ValveCharacteristic::EqualPercentage { rangeability: 50.0 }, ..lin };
+        let eq = Valve { characteristic: ValveCharacteristic::EqualPercentage { rangeability: 50.0 }, ..lin.clone() };
         for v in [0.05, 0.3, 1.0] {
             assert!((lin.opening_for_kv(lin.kv(v)) - v).abs() < 1e-12);
             assert!((eq.opening_for_kv(eq.kv(v)) - v).abs() < 1e-12);
@@ -246,10 +362,10 @@ mod tests {
 
     #[test]
     fn pipe_head_loss_is_odd_and_its_slope_is_right() {
-        let p = Pipe { resistance: 0.005, exponent: 2.0, inertance: 0.0 };
+        let p = Pipe::lumped(0.005, 2.0, 0.0);
         assert_eq!(p.head_loss(2.0), (0.02, 0.02));
         assert_eq!(p.head_loss(-2.0), (-0.02, 0.02));
-        let hw = Pipe { exponent: 1.852, ..p };
+        let hw = Pipe { exponent: 1.852, ..p.clone() };
         let (h, s) = hw.head_loss(3.0);
         let eps = 1e-6;
         let numeric = (hw.head_loss(3.0 + eps).0 - hw.head_loss(3.0 - eps).0) / (2.0 * eps);

@@ -13,9 +13,15 @@ use toml::Spanned;
 use toml::de::{DeTable, DeValue, ValueDeserializer};
 
 use crate::components::{Actuator, Pipe, Pump, Valve, ValveCharacteristic};
+use crate::curve::Curve;
+use crate::demand::DemandModel;
 use crate::error::{ModelError, NetworkFileError};
-use crate::network::{LinkDef, LinkKind, Network, Node, NodeKind};
+use crate::friction::{Conduit, Roughness, WATER_VISCOSITY};
+use crate::network::{HydraulicOptions, LinkDef, LinkKind, Network, Node, NodeKind};
+use crate::pump_curve::{Efficiency, PumpHead};
+use crate::tank::Tank;
 use crate::units::{BAR_PER_METRE, pipe_inertance};
+use crate::valves::{ControlStatus, EpanetValve, EpanetValveKind, ValveFunction};
 
 /// The top level of a network file, its `nodes` and `links` taken out (read by [`records`]).
 #[derive(Debug, Deserialize)]
@@ -25,6 +31,100 @@ struct Header {
     #[serde(default)]
     #[allow(dead_code)] // documentation for the reader of the file
     description: String,
+    #[serde(default)]
+    options: OptionsRecord,
+}
+
+/// The `[options]` table: network-wide hydraulic options.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OptionsRecord {
+    #[serde(default = "water_viscosity")]
+    viscosity: f64,
+    #[serde(default = "half")]
+    emitter_exponent: f64,
+    #[serde(default)]
+    demand_model: DemandModelName,
+    #[serde(default)]
+    minimum_pressure: f64,
+    required_pressure: Option<f64>,
+    #[serde(default = "half")]
+    pressure_exponent: f64,
+}
+
+impl Default for OptionsRecord {
+    fn default() -> Self {
+        OptionsRecord {
+            viscosity: WATER_VISCOSITY,
+            emitter_exponent: 0.5,
+            demand_model: DemandModelName::Dda,
+            minimum_pressure: 0.0,
+            required_pressure: None,
+            pressure_exponent: 0.5,
+        }
+    }
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum DemandModelName {
+    #[default]
+    Dda,
+    Pda,
+}
+
+impl OptionsRecord {
+    fn into_options(self, network: &str) -> Result<HydraulicOptions, ModelError> {
+        let demand_model = match (self.demand_model, self.required_pressure) {
+            (DemandModelName::Dda, None) => DemandModel::DemandDriven,
+            (DemandModelName::Dda, Some(_)) => {
+                return Err(ModelError::new(network, "required_pressure", "only with demand_model = \"pda\""));
+            }
+            (DemandModelName::Pda, None) => {
+                return Err(ModelError::new(network, "required_pressure", "demand_model = \"pda\" needs it (bar)"));
+            }
+            (DemandModelName::Pda, Some(required_pressure)) => DemandModel::PressureDriven {
+                minimum_pressure: self.minimum_pressure,
+                required_pressure,
+                exponent: self.pressure_exponent,
+            },
+        };
+        Ok(HydraulicOptions { viscosity: self.viscosity, emitter_exponent: self.emitter_exponent, demand_model })
+    }
+}
+
+/// A curve written inline: `{ id = "1", points = [[x0, y0], [x1, y1]] }`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CurveRecord {
+    id: String,
+    points: Vec<[f64; 2]>,
+}
+
+impl CurveRecord {
+    fn into_curve(self) -> Curve {
+        Curve { id: self.id, points: self.points.into_iter().map(|[x, y]| (x, y)).collect() }
+    }
+}
+
+/// A link's fixed status as the file spells it.
+#[derive(Debug, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum StatusName {
+    #[default]
+    Active,
+    Open,
+    Closed,
+}
+
+impl StatusName {
+    fn status(self) -> ControlStatus {
+        match self {
+            StatusName::Active => ControlStatus::Active,
+            StatusName::Open => ControlStatus::Open,
+            StatusName::Closed => ControlStatus::Closed,
+        }
+    }
 }
 
 /// A `[[nodes]]` table, its `type` the variant.
@@ -36,6 +136,8 @@ enum NodeRecord {
         elevation: f64,
         #[serde(default)]
         demand: f64,
+        #[serde(default)]
+        emitter: f64,
     },
     Reservoir {
         id: String,
@@ -47,6 +149,21 @@ enum NodeRecord {
         id: String,
         elevation: f64,
     },
+    Tank {
+        id: String,
+        elevation: f64,
+        initial_level: f64,
+        #[serde(default)]
+        min_level: f64,
+        max_level: f64,
+        #[serde(default)]
+        diameter: f64,
+        #[serde(default)]
+        min_volume: f64,
+        volume_curve: Option<CurveRecord>,
+        #[serde(default)]
+        overflow: bool,
+    },
 }
 
 /// A `[[links]]` table, its `type` the variant.
@@ -55,25 +172,7 @@ enum NodeRecord {
 enum LinkRecord {
     Pipe(PipeRecord),
     CheckValve(PipeRecord),
-    Pump {
-        id: String,
-        from: String,
-        to: String,
-        alpha: Option<[f64; 3]>,
-        alpha_m: Option<[f64; 3]>,
-        beta: [f64; 5],
-        #[serde(default)]
-        n_min: f64,
-        #[serde(default = "one")]
-        n_max: f64,
-        p_min: Option<f64>,
-        p_max: f64,
-        #[serde(default)]
-        tau: f64,
-        #[serde(default = "infinite")]
-        rate_limit: f64,
-        speed: Option<f64>,
-    },
+    Pump(Box<PumpRecord>),
     Valve {
         id: String,
         from: String,
@@ -89,7 +188,42 @@ enum LinkRecord {
         rate_limit: f64,
         #[serde(default = "one")]
         opening: f64,
+        #[serde(default)]
+        status: StatusName,
     },
+    Prv(EpanetValveRecord),
+    Psv(EpanetValveRecord),
+    Pbv(EpanetValveRecord),
+    Fcv(EpanetValveRecord),
+    Tcv(EpanetValveRecord),
+    Gpv(EpanetValveRecord),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PumpRecord {
+    id: String,
+    from: String,
+    to: String,
+    alpha: Option<[f64; 3]>,
+    alpha_m: Option<[f64; 3]>,
+    beta: Option<[f64; 5]>,
+    head_curve: Option<CurveRecord>,
+    power: Option<f64>,
+    efficiency: Option<f64>,
+    efficiency_curve: Option<CurveRecord>,
+    #[serde(default)]
+    n_min: f64,
+    n_max: Option<f64>,
+    p_min: Option<f64>,
+    p_max: Option<f64>,
+    #[serde(default)]
+    tau: f64,
+    #[serde(default = "infinite")]
+    rate_limit: f64,
+    speed: Option<f64>,
+    #[serde(default)]
+    status: StatusName,
 }
 
 #[derive(Debug, Deserialize)]
@@ -98,14 +232,47 @@ struct PipeRecord {
     id: String,
     from: String,
     to: String,
-    resistance: f64,
-    #[serde(default = "two")]
-    exponent: f64,
+    resistance: Option<f64>,
+    exponent: Option<f64>,
     #[serde(default)]
     length: f64,
     area: Option<f64>,
     /// The water column's inertance (bar·s/(m³/h)) instead of `length` and `area`.
     inertance: Option<f64>,
+    /// An EPANET pipe: its diameter (m), formula and roughness, and minor loss.
+    diameter: Option<f64>,
+    formula: Option<FormulaName>,
+    roughness: Option<f64>,
+    #[serde(default)]
+    minor_loss: f64,
+    #[serde(default)]
+    status: StatusName,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+enum FormulaName {
+    HazenWilliams,
+    DarcyWeisbach,
+    ChezyManning,
+}
+
+/// The fields of an EPANET valve (`prv`, `psv`, `pbv`, `fcv`, `tcv`, `gpv`).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EpanetValveRecord {
+    id: String,
+    from: String,
+    to: String,
+    diameter: f64,
+    #[serde(default)]
+    minor_loss: f64,
+    #[serde(default)]
+    setting: f64,
+    #[serde(default)]
+    status: StatusName,
+    /// A GPV's head-loss curve (Q m³/h, h bar).
+    head_loss_curve: Option<CurveRecord>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -119,8 +286,11 @@ enum Characteristic {
 fn one() -> f64 {
     1.0
 }
-fn two() -> f64 {
-    2.0
+fn half() -> f64 {
+    0.5
+}
+fn water_viscosity() -> f64 {
+    WATER_VISCOSITY
 }
 fn infinite() -> f64 {
     f64::INFINITY
@@ -132,7 +302,14 @@ fn default_rangeability() -> f64 {
 impl PipeRecord {
     fn into_def(self, kind: fn(Pipe) -> LinkKind) -> Result<LinkDef, ModelError> {
         let pipe = self.pipe()?;
-        Ok(LinkDef { id: self.id, from: self.from, to: self.to, kind: kind(pipe), initial_setting: 1.0 })
+        Ok(LinkDef {
+            id: self.id,
+            from: self.from,
+            to: self.to,
+            kind: kind(pipe),
+            initial_setting: 1.0,
+            initial_status: self.status.status(),
+        })
     }
 
     fn pipe(&self) -> Result<Pipe, ModelError> {
@@ -140,6 +317,25 @@ impl PipeRecord {
         if self.length.is_nan() || self.length < 0.0 || self.length.is_infinite() {
             return Err(ModelError::new(id, "length", format!("must be ≥ 0 (m), got {}", self.length)));
         }
+        if let Some(diameter) = self.diameter {
+            return self.conduit(diameter);
+        }
+        for (field, given) in [("formula", self.formula.is_some()), ("roughness", self.roughness.is_some())] {
+            if given {
+                return Err(ModelError::new(id, field, "belongs to a pipe with a diameter (an EPANET pipe)"));
+            }
+        }
+        if self.minor_loss != 0.0 {
+            return Err(ModelError::new(id, "minor_loss", "belongs to a pipe with a diameter (an EPANET pipe)"));
+        }
+        let Some(resistance) = self.resistance else {
+            return Err(ModelError::new(
+                id,
+                "resistance",
+                "missing field `resistance` (or give diameter, formula and roughness)",
+            ));
+        };
+        let exponent = self.exponent.unwrap_or(2.0);
         if let Some(i) = self.inertance {
             if self.length > 0.0 || self.area.is_some() {
                 return Err(ModelError::new(id, "inertance", "give either inertance or length and area, not both"));
@@ -147,7 +343,7 @@ impl PipeRecord {
             if !(i.is_finite() && i >= 0.0) {
                 return Err(ModelError::new(id, "inertance", format!("must be ≥ 0 (bar·s/(m³/h)), got {i}")));
             }
-            return Ok(Pipe { resistance: self.resistance, exponent: self.exponent, inertance: i });
+            return Ok(Pipe::lumped(resistance, exponent, i));
         }
         let inertance = match (self.length > 0.0, self.area) {
             (false, _) => 0.0,
@@ -159,20 +355,100 @@ impl PipeRecord {
                 return Err(ModelError::new(id, "area", "a pipe with a length needs its cross-section area (m²)"));
             }
         };
-        Ok(Pipe { resistance: self.resistance, exponent: self.exponent, inertance })
+        Ok(Pipe::lumped(resistance, exponent, inertance))
+    }
+
+    /// An EPANET pipe: length, diameter, formula and roughness; its law follows from them.
+    fn conduit(&self, diameter: f64) -> Result<Pipe, ModelError> {
+        let id = &self.id;
+        for (field, given) in [
+            ("resistance", self.resistance.is_some()),
+            ("exponent", self.exponent.is_some()),
+            ("area", self.area.is_some()),
+            ("inertance", self.inertance.is_some()),
+        ] {
+            if given {
+                return Err(ModelError::new(
+                    id,
+                    field,
+                    "a pipe with a diameter takes its law from formula and roughness",
+                ));
+            }
+        }
+        let (Some(formula), Some(value)) = (self.formula, self.roughness) else {
+            return Err(ModelError::new(id, "formula", "a pipe with a diameter needs formula and roughness"));
+        };
+        let roughness = match formula {
+            FormulaName::HazenWilliams => Roughness::HazenWilliams(value),
+            FormulaName::DarcyWeisbach => Roughness::DarcyWeisbach(value),
+            FormulaName::ChezyManning => Roughness::ChezyManning(value),
+        };
+        // The law needs finite positive sizes before it is computed; Network::new checks the rest.
+        for (field, x) in [("length", self.length), ("diameter", diameter)] {
+            if !(x.is_finite() && x > 0.0) {
+                return Err(ModelError::new(id, field, format!("must be > 0 (m), got {x}")));
+            }
+        }
+        Ok(Pipe::conduit(Conduit { length: self.length, diameter, roughness, minor_loss: self.minor_loss }))
+    }
+}
+
+impl EpanetValveRecord {
+    fn into_def(self, kind: EpanetValveKind) -> Result<LinkDef, ModelError> {
+        let id = self.id;
+        let kind = match (kind, self.head_loss_curve) {
+            (EpanetValveKind::GeneralPurpose(_), Some(c)) => EpanetValveKind::GeneralPurpose(c.into_curve()),
+            (EpanetValveKind::GeneralPurpose(_), None) => {
+                return Err(ModelError::new(&id, "head_loss_curve", "a gpv needs its head-loss curve"));
+            }
+            (_, Some(_)) => return Err(ModelError::new(&id, "head_loss_curve", "only a gpv has a head-loss curve")),
+            (kind, None) => kind,
+        };
+        let valve = Valve::epanet(EpanetValve { kind, diameter: self.diameter, minor_loss: self.minor_loss });
+        Ok(LinkDef {
+            id,
+            from: self.from,
+            to: self.to,
+            kind: LinkKind::Valve(valve),
+            initial_setting: self.setting,
+            initial_status: self.status.status(),
+        })
     }
 }
 
 impl NodeRecord {
     fn into_node(self) -> Node {
         match self {
-            NodeRecord::Junction { id, elevation, demand } => {
-                Node { id, elevation, kind: NodeKind::Junction { demand } }
+            NodeRecord::Junction { id, elevation, demand, emitter } => {
+                Node { id, elevation, kind: NodeKind::Junction { demand, emitter } }
             }
             NodeRecord::Reservoir { id, elevation, pressure } => {
                 Node { id, elevation, kind: NodeKind::Reservoir { pressure } }
             }
             NodeRecord::Outlet { id, elevation } => Node { id, elevation, kind: NodeKind::Outlet },
+            NodeRecord::Tank {
+                id,
+                elevation,
+                initial_level,
+                min_level,
+                max_level,
+                diameter,
+                min_volume,
+                volume_curve,
+                overflow,
+            } => Node {
+                id,
+                elevation,
+                kind: NodeKind::Tank(Tank {
+                    initial_level,
+                    min_level,
+                    max_level,
+                    diameter,
+                    min_volume,
+                    volume_curve: volume_curve.map(CurveRecord::into_curve),
+                    overflow,
+                }),
+            },
         }
     }
 }
@@ -182,50 +458,137 @@ impl LinkRecord {
         Ok(match self {
             LinkRecord::Pipe(p) => p.into_def(LinkKind::Pipe)?,
             LinkRecord::CheckValve(p) => p.into_def(LinkKind::CheckValve)?,
-            LinkRecord::Pump {
-                id,
-                from,
-                to,
-                alpha,
-                alpha_m,
-                beta,
-                n_min,
-                n_max,
-                p_min,
-                p_max,
-                tau,
-                rate_limit,
-                speed,
-            } => {
-                let alpha = match (alpha, alpha_m) {
-                    (Some(a), None) => a,
-                    (None, Some(a)) => a.map(|x| x * BAR_PER_METRE),
-                    _ => {
-                        return Err(ModelError::new(
-                            &id,
-                            "alpha",
-                            "give exactly one of alpha (head curve in bar) or alpha_m (in m of water)",
-                        ));
+            LinkRecord::Prv(v) => v.into_def(EpanetValveKind::PressureReducing)?,
+            LinkRecord::Psv(v) => v.into_def(EpanetValveKind::PressureSustaining)?,
+            LinkRecord::Pbv(v) => v.into_def(EpanetValveKind::PressureBreaker)?,
+            LinkRecord::Fcv(v) => v.into_def(EpanetValveKind::FlowControl)?,
+            LinkRecord::Tcv(v) => v.into_def(EpanetValveKind::Throttle)?,
+            LinkRecord::Gpv(v) => {
+                v.into_def(EpanetValveKind::GeneralPurpose(Curve { id: String::new(), points: vec![] }))?
+            }
+            LinkRecord::Pump(pump) => {
+                let PumpRecord {
+                    id,
+                    from,
+                    to,
+                    alpha,
+                    alpha_m,
+                    beta,
+                    head_curve,
+                    power,
+                    efficiency,
+                    efficiency_curve,
+                    n_min,
+                    n_max,
+                    p_min,
+                    p_max,
+                    tau,
+                    rate_limit,
+                    speed,
+                    status,
+                } = *pump;
+                let epanet_head = match (head_curve, power) {
+                    (Some(c), None) => Some(PumpHead::Curve(c.into_curve())),
+                    (None, Some(w)) => Some(PumpHead::ConstantPower(w)),
+                    (None, None) => None,
+                    (Some(_), Some(_)) => {
+                        return Err(ModelError::new(&id, "power", "give a head_curve or a power, not both"));
                     }
                 };
-                let pump = Pump {
-                    alpha,
-                    beta,
-                    speed_min: n_min,
-                    speed_max: n_max,
-                    power_min: p_min.unwrap_or(beta[4]),
-                    power_max: p_max,
-                    actuator: Actuator { time_constant: tau, rate_limit },
+                let pump = match epanet_head {
+                    None => {
+                        let alpha = match (alpha, alpha_m) {
+                            (Some(a), None) => a,
+                            (None, Some(a)) => a.map(|x| x * BAR_PER_METRE),
+                            _ => {
+                                return Err(ModelError::new(
+                                    &id,
+                                    "alpha",
+                                    "give exactly one of alpha (head curve in bar) or alpha_m (in m of water), \
+                                     or an EPANET head_curve or power",
+                                ));
+                            }
+                        };
+                        let Some(beta) = beta else {
+                            return Err(ModelError::new(&id, "beta", "missing field `beta` (the power curve)"));
+                        };
+                        let Some(p_max) = p_max else {
+                            return Err(ModelError::new(&id, "p_max", "missing field `p_max` (rated power, W)"));
+                        };
+                        if efficiency.is_some() || efficiency_curve.is_some() {
+                            return Err(ModelError::new(
+                                &id,
+                                "efficiency",
+                                "a pump with alpha takes its power from beta",
+                            ));
+                        }
+                        Pump {
+                            alpha,
+                            beta,
+                            head: PumpHead::Quadratic,
+                            efficiency: Efficiency::Polynomial,
+                            speed_min: n_min,
+                            speed_max: n_max.unwrap_or(1.0),
+                            power_min: p_min.unwrap_or(beta[4]),
+                            power_max: p_max,
+                            actuator: Actuator { time_constant: tau, rate_limit },
+                        }
+                    }
+                    Some(head) => {
+                        for (field, given) in
+                            [("alpha", alpha.is_some() || alpha_m.is_some()), ("beta", beta.is_some())]
+                        {
+                            if given {
+                                return Err(ModelError::new(
+                                    &id,
+                                    field,
+                                    "belongs to the paper's pump, not to one with an EPANET head_curve or power",
+                                ));
+                            }
+                        }
+                        let efficiency = match (efficiency, efficiency_curve) {
+                            (Some(e), None) => Efficiency::Constant(e),
+                            (None, Some(c)) => Efficiency::Curve(c.into_curve()),
+                            (None, None) => Efficiency::Constant(75.0),
+                            (Some(_), Some(_)) => {
+                                return Err(ModelError::new(
+                                    &id,
+                                    "efficiency",
+                                    "give an efficiency or an efficiency_curve, not both",
+                                ));
+                            }
+                        };
+                        let rated = p_max.unwrap_or_else(|| head.rated_power(&efficiency));
+                        let mut pump = Pump::epanet(head, efficiency, rated);
+                        pump.speed_min = n_min;
+                        pump.speed_max = n_max.unwrap_or(f64::INFINITY);
+                        pump.power_min = p_min.unwrap_or(0.0);
+                        pump.actuator = Actuator { time_constant: tau, rate_limit };
+                        pump
+                    }
                 };
-                LinkDef { id, from, to, kind: LinkKind::Pump(pump), initial_setting: speed.unwrap_or(n_max) }
+                let initial_setting = speed.unwrap_or(pump.speed_max.min(1.0));
+                LinkDef { id, from, to, kind: LinkKind::Pump(pump), initial_setting, initial_status: status.status() }
             }
-            LinkRecord::Valve { id, from, to, kvs, characteristic, rangeability, tau, rate_limit, opening } => {
+            LinkRecord::Valve { id, from, to, kvs, characteristic, rangeability, tau, rate_limit, opening, status } => {
                 let characteristic = match characteristic {
                     Characteristic::Linear => ValveCharacteristic::Linear,
                     Characteristic::EqualPercentage => ValveCharacteristic::EqualPercentage { rangeability },
                 };
-                let valve = Valve { kvs, characteristic, actuator: Actuator { time_constant: tau, rate_limit } };
-                LinkDef { id, from, to, kind: LinkKind::Valve(valve), initial_setting: opening }
+                let valve = Valve {
+                    kvs,
+                    characteristic,
+                    actuator: Actuator { time_constant: tau, rate_limit },
+                    function: ValveFunction::Control,
+                };
+                LinkDef {
+                    id,
+                    from,
+                    to,
+                    kind: LinkKind::Valve(valve),
+                    initial_setting: opening,
+                    initial_status: status.status(),
+                }
             }
         })
     }
@@ -250,28 +613,53 @@ pub fn parse_network(text: &str, origin: &Path) -> Result<Network, NetworkFileEr
         .map(LinkRecord::into_def)
         .collect::<Result<Vec<_>, _>>()
         .map_err(invalid)?;
-    Network::new(header.name, nodes, links).map_err(invalid)
+    let options = header.options.into_options(&header.name).map_err(invalid)?;
+    Network::with_options(header.name, nodes, links, options).map_err(invalid)
 }
 
 /// The network as network-file text, which [`parse_network`] reads back to the same network,
 /// every number exact: each node and link with all its fields, pump head curves as `alpha`
 /// (bar), pipe water columns as `inertance` (the file's `length` and `area` are not kept in a
-/// [`Network`]).
+/// [`Network`]); an EPANET pipe by its length, diameter, formula and roughness.
 pub fn write_network(net: &Network, description: &str) -> String {
     let mut text = format!("name = {}\n", toml_string(&net.name));
     if !description.is_empty() {
         text += &format!("description = {}\n", toml_string(description));
     }
+    text += &options(&net.options);
     for node in &net.nodes {
-        let (kind, extra) = match node.kind {
-            NodeKind::Junction { demand } => ("junction", (demand != 0.0).then_some(("demand", demand))),
-            NodeKind::Reservoir { pressure } => ("reservoir", Some(("pressure", pressure))),
-            NodeKind::Outlet => ("outlet", None),
+        let kind = match node.kind {
+            NodeKind::Junction { .. } => "junction",
+            NodeKind::Reservoir { .. } => "reservoir",
+            NodeKind::Outlet => "outlet",
+            NodeKind::Tank(_) => "tank",
         };
         text += &format!("\n[[nodes]]\nid = {}\ntype = \"{kind}\"\n", toml_string(&node.id));
         text += &field("elevation", node.elevation);
-        if let Some((name, value)) = extra {
-            text += &field(name, value);
+        match &node.kind {
+            NodeKind::Junction { demand, emitter } => {
+                if *demand != 0.0 {
+                    text += &field("demand", *demand);
+                }
+                if *emitter != 0.0 {
+                    text += &field("emitter", *emitter);
+                }
+            }
+            NodeKind::Reservoir { pressure } => text += &field("pressure", *pressure),
+            NodeKind::Outlet => {}
+            NodeKind::Tank(t) => {
+                text += &field("initial_level", t.initial_level);
+                text += &field("min_level", t.min_level);
+                text += &field("max_level", t.max_level);
+                text += &field("diameter", t.diameter);
+                text += &field("min_volume", t.min_volume);
+                if let Some(c) = &t.volume_curve {
+                    text += &curve("volume_curve", c);
+                }
+                if t.overflow {
+                    text += "overflow = true\n";
+                }
+            }
         }
     }
     for link in &net.links {
@@ -283,16 +671,43 @@ pub fn write_network(net: &Network, description: &str) -> String {
             toml_string(&net.nodes[link.to].id)
         );
         match &link.kind {
-            LinkKind::Pipe(p) | LinkKind::CheckValve(p) => {
-                text += &field("resistance", p.resistance);
-                text += &field("exponent", p.exponent);
-                if p.inertance != 0.0 {
-                    text += &field("inertance", p.inertance);
+            LinkKind::Pipe(p) | LinkKind::CheckValve(p) => match &p.conduit {
+                None => {
+                    text += &field("resistance", p.resistance);
+                    text += &field("exponent", p.exponent);
+                    if p.inertance != 0.0 {
+                        text += &field("inertance", p.inertance);
+                    }
                 }
-            }
+                Some(c) => {
+                    let formula = match c.roughness {
+                        Roughness::HazenWilliams(_) => "hazen-williams",
+                        Roughness::DarcyWeisbach(_) => "darcy-weisbach",
+                        Roughness::ChezyManning(_) => "chezy-manning",
+                    };
+                    text += &field("length", c.length);
+                    text += &field("diameter", c.diameter);
+                    text += &format!("formula = \"{formula}\"\n");
+                    text += &field("roughness", c.roughness.value());
+                    if c.minor_loss != 0.0 {
+                        text += &field("minor_loss", c.minor_loss);
+                    }
+                }
+            },
             LinkKind::Pump(p) => {
-                text += &format!("alpha = {}\n", toml_floats(&p.alpha));
-                text += &format!("beta = {}\n", toml_floats(&p.beta));
+                match &p.head {
+                    PumpHead::Quadratic => {
+                        text += &format!("alpha = {}\n", toml_floats(&p.alpha));
+                        text += &format!("beta = {}\n", toml_floats(&p.beta));
+                    }
+                    PumpHead::Curve(c) => text += &curve("head_curve", c),
+                    PumpHead::ConstantPower(w) => text += &field("power", *w),
+                }
+                match &p.efficiency {
+                    Efficiency::Polynomial => {}
+                    Efficiency::Constant(e) => text += &field("efficiency", *e),
+                    Efficiency::Curve(c) => text += &curve("efficiency_curve", c),
+                }
                 text += &field("n_min", p.speed_min);
                 text += &field("n_max", p.speed_max);
                 text += &field("p_min", p.power_min);
@@ -300,21 +715,56 @@ pub fn write_network(net: &Network, description: &str) -> String {
                 text += &actuator(&p.actuator);
                 text += &field("speed", link.initial_setting);
             }
-            LinkKind::Valve(v) => {
-                text += &field("kvs", v.kvs);
-                match v.characteristic {
-                    ValveCharacteristic::Linear => text += "characteristic = \"linear\"\n",
-                    ValveCharacteristic::EqualPercentage { rangeability } => {
-                        text += "characteristic = \"equal-percentage\"\n";
-                        text += &field("rangeability", rangeability);
+            LinkKind::Valve(v) => match &v.function {
+                ValveFunction::Control => {
+                    text += &field("kvs", v.kvs);
+                    match v.characteristic {
+                        ValveCharacteristic::Linear => text += "characteristic = \"linear\"\n",
+                        ValveCharacteristic::EqualPercentage { rangeability } => {
+                            text += "characteristic = \"equal-percentage\"\n";
+                            text += &field("rangeability", rangeability);
+                        }
+                    }
+                    text += &actuator(&v.actuator);
+                    text += &field("opening", link.initial_setting);
+                }
+                ValveFunction::Epanet(e) => {
+                    text += &field("diameter", e.diameter);
+                    text += &field("minor_loss", e.minor_loss);
+                    text += &field("setting", link.initial_setting);
+                    if let EpanetValveKind::GeneralPurpose(c) = &e.kind {
+                        text += &curve("head_loss_curve", c);
                     }
                 }
-                text += &actuator(&v.actuator);
-                text += &field("opening", link.initial_setting);
-            }
+            },
+        }
+        if link.initial_status != ControlStatus::Active {
+            text += &format!("status = \"{}\"\n", link.initial_status.name());
         }
     }
     text
+}
+
+/// The `[options]` table, empty for the default options.
+fn options(o: &HydraulicOptions) -> String {
+    if *o == HydraulicOptions::default() {
+        return String::new();
+    }
+    let mut text = "\n[options]\n".to_string() + &field("viscosity", o.viscosity);
+    text += &field("emitter_exponent", o.emitter_exponent);
+    if let DemandModel::PressureDriven { minimum_pressure, required_pressure, exponent } = o.demand_model {
+        text += "demand_model = \"pda\"\n";
+        text += &field("minimum_pressure", minimum_pressure);
+        text += &field("required_pressure", required_pressure);
+        text += &field("pressure_exponent", exponent);
+    }
+    text
+}
+
+/// `name = { id = "…", points = [[x, y], …] }` and a line break.
+fn curve(name: &str, c: &Curve) -> String {
+    let points: Vec<String> = c.points.iter().map(|&(x, y)| toml_floats(&[x, y])).collect();
+    format!("{name} = {{ id = {}, points = [{}] }}\n", toml_string(&c.id), points.join(", "))
 }
 
 /// `name = VALUE` and a line break, the number as TOML writes it (shortest text that reads
@@ -671,6 +1121,59 @@ mod tests {
         let (text, _) = with_link_edited("consumer1", |t| t.replacen("resistance", "inertance = 0.003\nresistance", 1));
         let net = parse_network(&text, Path::new("ok.toml")).unwrap();
         assert_eq!(net.links[net.link("consumer1").unwrap()].kind.inertance(), 0.003);
+    }
+
+    const ELEMENTS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/epanet_elements.toml");
+
+    #[test]
+    fn a_network_with_every_epanet_element_loads_and_writes_back_exactly() {
+        let net = load_network(ELEMENTS).unwrap();
+        assert_eq!(net.tanks().count(), 1);
+        let kinds: Vec<&str> = net.links.iter().map(|l| l.kind.name()).collect();
+        assert_eq!(kinds, ["pump", "pump", "pipe", "pipe", "pipe", "check_valve", "pipe", "prv", "gpv"]);
+        assert!(matches!(net.options.demand_model, DemandModel::PressureDriven { required_pressure: 2.5, .. }));
+        assert_eq!(net.nodes[net.node("j2").unwrap()].emitter(), 2.0);
+        let closed = net.link("p5").unwrap();
+        assert_eq!(net.initial_statuses()[closed], ControlStatus::Closed);
+        let LinkKind::Pipe(p1) = &net.links[net.link("p1").unwrap()].kind else { panic!("p1 is a pipe") };
+        assert_eq!(p1.exponent, 1.852);
+        assert!(p1.inertance > 0.0 && p1.conduit.is_some_and(|c| c.minor_loss == 1.5));
+        let text = write_network(&net, "");
+        let back = parse_network(&text, Path::new("written.toml")).unwrap();
+        assert_eq!(back, net);
+        assert_eq!(back.fingerprint(), net.fingerprint());
+        assert_eq!(write_network(&back, ""), text);
+    }
+
+    #[test]
+    fn the_paper_plants_keep_their_fingerprints() {
+        // The shipped surrogate was trained on this plant and names it by this fingerprint.
+        assert_eq!(booster_station().fingerprint(), "fnv1a64:9756d06b35b312a2");
+    }
+
+    #[test]
+    fn epanet_fields_are_checked_with_the_component_and_field() {
+        let text = std::fs::read_to_string(ELEMENTS).unwrap();
+        let cases = [
+            ("roughness = 110.0", "roughness = 110.0\nresistance = 0.1", "p1", "resistance"),
+            ("diameter = 0.2\n", "diameter = -0.2\n", "p1", "diameter"),
+            ("roughness = 0.26", "roughness = -0.26", "p2", "roughness"),
+            ("power = 2000.0", "power = 2000.0\nalpha = [-1.0, 0.0, 1.0]", "pump2", "alpha"),
+            ("power = 2000.0", "power = -5.0", "pump2", "power"),
+            ("efficiency = 75.0", "efficiency = 175.0", "pump1", "efficiency"),
+            ("[120.0, 2.5]", "[120.0, 5.5]", "pump1", "head_curve"),
+            ("head_loss_curve = { id = \"g1\", points = [[0.0, 0.0], [50.0, 0.5]] }\n", "", "gpv1", "head_loss_curve"),
+            ("initial_level = 3.0", "initial_level = 9.0", "tank", "initial_level"),
+            ("emitter = 2.0", "emitter = -2.0", "j2", "emitter"),
+            ("required_pressure = 2.5", "required_pressure = 0.2", "epanet-elements", "required_pressure"),
+            ("setting = 2.0", "setting = -2.0", "prv1", "setting"),
+            ("status = \"open\"", "status = \"shut\"", "gpv1", "status"),
+        ];
+        for (from, to, component, field) in cases {
+            let bad = text.replacen(from, to, 1);
+            assert_ne!(bad, text, "pattern {from} not in the file");
+            assert_names(&error_of(&bad), &["bad.toml", component, field]);
+        }
     }
 
     #[test]

@@ -16,6 +16,7 @@
 use crate::error::ModelError;
 use crate::file::booster_station;
 use crate::network::{LinkDef, LinkKind, Network, Node, NodeKind};
+use crate::valves::ControlStatus;
 
 /// Height of one riser segment between two consumers (m): as risers 2 and 3 of the reference
 /// station, whose pipe is used for every segment.
@@ -121,11 +122,18 @@ impl Builder {
     }
 
     fn junction(&mut self, id: String, elevation: f64) -> String {
-        self.node(id, elevation, NodeKind::Junction { demand: 0.0 })
+        self.node(id, elevation, NodeKind::Junction { demand: 0.0, emitter: 0.0 })
     }
 
     fn link(&mut self, id: String, from: &str, to: &str, kind: LinkKind) {
-        self.links.push(LinkDef { id, from: from.into(), to: to.into(), kind, initial_setting: 1.0 });
+        self.links.push(LinkDef {
+            id,
+            from: from.into(),
+            to: to.into(),
+            kind,
+            initial_setting: 1.0,
+            initial_status: ControlStatus::Active,
+        });
     }
 
     /// A building whose zone-1 pumps draw from `suction` (at elevation `z0`); ids start with

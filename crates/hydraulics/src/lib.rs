@@ -22,20 +22,32 @@
 //! ```
 
 pub mod components;
+pub mod curve;
+pub mod demand;
 pub mod dynamics;
 pub mod error;
 pub mod file;
+pub mod friction;
 pub mod generate;
 pub mod network;
+pub mod pump_curve;
 pub mod report;
 pub mod solver;
 pub mod sparse;
+pub mod tank;
 pub mod units;
+pub mod valves;
 
 pub use components::{Actuator, LinkLaw, Pipe, Pump, Valve, ValveCharacteristic};
+pub use curve::Curve;
+pub use demand::DemandModel;
 pub use dynamics::{DEFAULT_DT, SimulationError, Simulator};
 pub use error::{ModelError, NetworkFileError, SolveError};
 pub use file::{BOOSTER_STATION_TOML, booster_station, load_network, parse_network, write_network};
-pub use network::{Link, LinkDef, LinkKind, Network, Node, NodeKind, Quantity};
+pub use friction::{Conduit, Roughness};
+pub use network::{HydraulicOptions, Link, LinkDef, LinkKind, Network, Node, NodeKind, Quantity};
+pub use pump_curve::{Efficiency, PowerFunction, PumpHead};
 pub use report::Report;
 pub use solver::{HydraulicState, LinkStatus, SolveStats, Solver, SolverOptions, mass_imbalance};
+pub use tank::Tank;
+pub use valves::{ControlStatus, EpanetValve, EpanetValveKind, ValveFunction};

@@ -6,19 +6,48 @@
 use std::collections::HashMap;
 
 use crate::components::{Actuator, Pipe, Pump, Valve, ValveCharacteristic};
+use crate::demand::DemandModel;
 use crate::error::ModelError;
+use crate::friction::{Roughness, WATER_VISCOSITY};
+use crate::pump_curve::{Efficiency, HeadLaw, PumpHead};
+use crate::tank::Tank;
 use crate::units::BAR_PER_METRE;
+use crate::valves::{ControlStatus, EpanetValve, EpanetValveKind, ValveFunction};
 
 /// What a node is.
 #[derive(Debug, Clone, PartialEq)]
 pub enum NodeKind {
-    /// A junction: head unknown; `demand` (m³/h) leaves the network here.
-    Junction { demand: f64 },
+    /// A junction: head unknown; `demand` (m³/h) leaves the network here (its full demand under
+    /// pressure-driven demand), and an emitter of coefficient `emitter` (m³/h per bar^γ, 0 for
+    /// none) discharges q = C p^γ at pressure p, γ = [`HydraulicOptions::emitter_exponent`].
+    Junction { demand: f64, emitter: f64 },
     /// A reservoir or break tank: fixed head, free surface at the node's elevation plus a gauge
-    /// `pressure` (bar) above it (0 for an open tank).
+    /// `pressure` (bar) above it (0 for an open tank). An EPANET reservoir of head H (m) is one
+    /// at elevation H with pressure 0.
     Reservoir { pressure: f64 },
     /// An outlet to the atmosphere at the node's elevation (gauge pressure 0).
     Outlet,
+    /// A storage tank: in a steady solve a fixed head at elevation + level (its initial level
+    /// in [`Node::fixed_head`]; a solver reads the present one from `HydraulicState::heads`).
+    Tank(Tank),
+}
+
+/// Network-wide options of the hydraulics (EPANET's `[OPTIONS]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HydraulicOptions {
+    /// Kinematic viscosity ν of the water (m²/s), for Darcy–Weisbach pipes; EPANET's default
+    /// 1.1e-5 ft²/s = 1.022e-6 m²/s.
+    pub viscosity: f64,
+    /// Emitter exponent γ in q = C p^γ (EPANET's `EMITTER EXPONENT`, default 0.5).
+    pub emitter_exponent: f64,
+    /// Demand-driven (default) or pressure-driven demands.
+    pub demand_model: DemandModel,
+}
+
+impl Default for HydraulicOptions {
+    fn default() -> Self {
+        HydraulicOptions { viscosity: WATER_VISCOSITY, emitter_exponent: 0.5, demand_model: DemandModel::DemandDriven }
+    }
 }
 
 /// A node of the network.
@@ -33,18 +62,28 @@ pub struct Node {
 impl Node {
     /// The fixed piezometric head H = p + ρ g z (bar) of a reservoir or outlet; `None` for a
     /// junction, whose head the solver finds.
+    /// A tank's is its elevation plus its initial level.
     pub fn fixed_head(&self) -> Option<f64> {
-        match self.kind {
+        match &self.kind {
             NodeKind::Junction { .. } => None,
             NodeKind::Reservoir { pressure } => Some(pressure + self.elevation * BAR_PER_METRE),
             NodeKind::Outlet => Some(self.elevation * BAR_PER_METRE),
+            NodeKind::Tank(t) => Some((self.elevation + t.initial_level) * BAR_PER_METRE),
         }
     }
 
     /// Demand drawn at the node (m³/h); 0 for fixed-head nodes.
     pub fn demand(&self) -> f64 {
         match self.kind {
-            NodeKind::Junction { demand } => demand,
+            NodeKind::Junction { demand, .. } => demand,
+            _ => 0.0,
+        }
+    }
+
+    /// Emitter coefficient C (m³/h per bar^γ) of a junction; 0 for none and for other nodes.
+    pub fn emitter(&self) -> f64 {
+        match self.kind {
+            NodeKind::Junction { emitter, .. } => emitter,
             _ => 0.0,
         }
     }
@@ -66,12 +105,22 @@ pub enum LinkKind {
 }
 
 impl LinkKind {
-    /// The name of the kind as the network file spells it.
+    /// The name of the kind as the network file spells it (an EPANET valve by its kind, `prv`).
     pub fn name(&self) -> &'static str {
         match self {
             LinkKind::Pipe(_) => "pipe",
             LinkKind::Pump(_) => "pump",
-            LinkKind::Valve(_) => "valve",
+            LinkKind::Valve(v) => match &v.function {
+                ValveFunction::Control => "valve",
+                ValveFunction::Epanet(e) => match e.kind {
+                    EpanetValveKind::PressureReducing => "prv",
+                    EpanetValveKind::PressureSustaining => "psv",
+                    EpanetValveKind::PressureBreaker => "pbv",
+                    EpanetValveKind::FlowControl => "fcv",
+                    EpanetValveKind::Throttle => "tcv",
+                    EpanetValveKind::GeneralPurpose(_) => "gpv",
+                },
+            },
             LinkKind::CheckValve(_) => "check_valve",
         }
     }
@@ -79,16 +128,28 @@ impl LinkKind {
     /// The flow Q at which the link's head loss equals `head_loss` (bar): the inverse of
     /// [`LinkKind::law`]. For a pump the operating point on the falling branch of its curve
     /// (Q ≥ 0; 0 if the pump cannot reach that head); 0 for a closed valve.
+    /// For a conduit the friction law alone (D-W at f = 0.02), for an EPANET valve its open
+    /// law: a first guess, which Newton then refines.
     pub fn flow_for_head_loss(&self, setting: f64, head_loss: f64) -> f64 {
         match self {
             LinkKind::Pipe(p) | LinkKind::CheckValve(p) => {
-                (head_loss.abs() / p.resistance).powf(1.0 / p.exponent).copysign(head_loss)
+                let l = match p.conduit.map(|c| c.roughness) {
+                    Some(Roughness::DarcyWeisbach(_)) => 0.02 * p.resistance,
+                    _ => p.resistance,
+                };
+                (head_loss.abs() / l).powf(1.0 / p.exponent).copysign(head_loss)
             }
-            LinkKind::Valve(v) => match v.valve_resistance(setting) {
-                Some(l) => (head_loss.abs() / l).sqrt().copysign(head_loss),
-                None => 0.0,
+            LinkKind::Valve(v) => match &v.function {
+                ValveFunction::Control => match v.valve_resistance(setting) {
+                    Some(l) => (head_loss.abs() / l).sqrt().copysign(head_loss),
+                    None => 0.0,
+                },
+                ValveFunction::Epanet(e) => {
+                    let l = e.open_loss();
+                    if l > 0.0 { (head_loss.abs() / l).sqrt().copysign(head_loss) } else { 0.0 }
+                }
             },
-            LinkKind::Pump(p) => {
+            LinkKind::Pump(p) if p.head == PumpHead::Quadratic => {
                 // α1 Q² + α2 n Q + α3 n² = −h_L, larger root (α1 < 0).
                 let [a1, a2, a3] = p.alpha;
                 let b = a2 * setting;
@@ -96,15 +157,48 @@ impl LinkKind {
                 let disc = b * b - 4.0 * a1 * c;
                 if disc < 0.0 { 0.0 } else { ((-b - disc.sqrt()) / (2.0 * a1)).max(0.0) }
             }
+            LinkKind::Pump(p) => {
+                // An EPANET curve falls with Q: bisect Δp(Q, n) = −h_L on [0, Q_hi], Q_hi doubled
+                // until the head there is below the target.
+                let law = p.head_law();
+                let target = -head_loss;
+                if setting <= 0.0 || law.head(0.0, setting).0 < target {
+                    return 0.0;
+                }
+                let mut hi = 1.0;
+                while law.head(hi, setting).0 > target && hi < 1e12 {
+                    hi *= 2.0;
+                }
+                let mut lo = 0.0;
+                for _ in 0..60 {
+                    let mid = 0.5 * (lo + hi);
+                    if law.head(mid, setting).0 > target { lo = mid } else { hi = mid }
+                }
+                0.5 * (lo + hi)
+            }
         }
     }
 
     /// What a controller sets on this kind of link, if anything.
+    /// A GPV has none (its curve is its law); a pipe's status is set apart from settings
+    /// ([`ControlStatus`]).
     pub fn settable(&self) -> Option<Quantity> {
         match self {
             LinkKind::Pump(_) => Some(Quantity::Speed),
-            LinkKind::Valve(_) => Some(Quantity::Opening),
+            LinkKind::Valve(v) => match &v.function {
+                ValveFunction::Control => Some(Quantity::Opening),
+                ValveFunction::Epanet(e) if matches!(e.kind, EpanetValveKind::GeneralPurpose(_)) => None,
+                ValveFunction::Epanet(_) => Some(Quantity::Setting),
+            },
             LinkKind::Pipe(_) | LinkKind::CheckValve(_) => None,
+        }
+    }
+
+    /// The EPANET valve this link is, if it is one.
+    pub fn epanet_valve(&self) -> Option<&EpanetValve> {
+        match self {
+            LinkKind::Valve(Valve { function: ValveFunction::Epanet(e), .. }) => Some(e),
+            _ => None,
         }
     }
 
@@ -125,9 +219,12 @@ pub struct Link {
     pub from: usize,
     pub to: usize,
     pub kind: LinkKind,
-    /// The setting the network file gives: speed command of a pump, opening of a valve, 1
-    /// otherwise.
+    /// The setting the network file gives: speed command of a pump, opening of a control valve,
+    /// an EPANET valve's setting in its own unit ([`crate::valves`]), 1 otherwise.
     pub initial_setting: f64,
+    /// The status the network file fixes (EPANET's `[STATUS]`, a pipe's `CLOSED`); `Active`
+    /// for none.
+    pub initial_status: ControlStatus,
     /// Whether the link passes forward flow only: pumps and check valves by their non-return
     /// valve, and every link that discharges into an outlet (nothing flows back in from the
     /// atmosphere).
@@ -206,13 +303,16 @@ pub struct LinkDef {
     pub to: String,
     pub kind: LinkKind,
     pub initial_setting: f64,
+    pub initial_status: ControlStatus,
 }
 
-/// What can be set on a link: a pump's speed or a valve's opening.
+/// What can be set on a link: a pump's speed, a control valve's opening or an EPANET valve's
+/// setting (pressure bar, head loss bar, flow m³/h or loss coefficient, by its kind).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Quantity {
     Speed,
     Opening,
+    Setting,
 }
 
 impl Quantity {
@@ -220,6 +320,7 @@ impl Quantity {
         match self {
             Quantity::Speed => "speed",
             Quantity::Opening => "opening",
+            Quantity::Setting => "setting",
         }
     }
 }
@@ -262,15 +363,29 @@ pub struct Network {
     pub name: String,
     pub nodes: Vec<Node>,
     pub links: Vec<Link>,
+    /// Network-wide hydraulic options.
+    pub options: HydraulicOptions,
     node_index: HashMap<String, usize>,
     link_index: HashMap<String, usize>,
 }
 
 impl Network {
-    /// Build and validate a network: ids valid ([`check_id`]) and unique (over nodes and links),
-    /// link ends known, every value physical, at least one reservoir, and every node connected
-    /// to one.
+    /// Build and validate a network with the default [`HydraulicOptions`]: ids valid
+    /// ([`check_id`]) and unique (over nodes and links), link ends known, every value physical,
+    /// at least one reservoir or tank, and every node connected to one.
     pub fn new(name: impl Into<String>, nodes: Vec<Node>, link_defs: Vec<LinkDef>) -> Result<Self, ModelError> {
+        Self::with_options(name, nodes, link_defs, HydraulicOptions::default())
+    }
+
+    /// [`Network::new`] with network-wide `options`, which are checked too.
+    pub fn with_options(
+        name: impl Into<String>,
+        nodes: Vec<Node>,
+        link_defs: Vec<LinkDef>,
+        options: HydraulicOptions,
+    ) -> Result<Self, ModelError> {
+        let name = name.into();
+        validate_options(&name, &options)?;
         let mut node_index = HashMap::new();
         for (i, node) in nodes.iter().enumerate() {
             check_id(&node.id, &format!("nodes[{i}]"))?;
@@ -311,13 +426,21 @@ impl Network {
             let discharges = nodes[to].kind == NodeKind::Outlet;
             let one_way = discharges || matches!(def.kind, LinkKind::Pump(_) | LinkKind::CheckValve(_));
             link_index.insert(def.id.clone(), links.len());
-            let link = Link { id: def.id, from, to, kind: def.kind, initial_setting: def.initial_setting, one_way };
+            let link = Link {
+                id: def.id,
+                from,
+                to,
+                kind: def.kind,
+                initial_setting: def.initial_setting,
+                initial_status: def.initial_status,
+                one_way,
+            };
             if let Some(q) = link.kind.settable() {
                 validate_setting(&link, q, link.initial_setting, q.name())?;
             }
             links.push(link);
         }
-        let net = Network { name: name.into(), nodes, links, node_index, link_index };
+        let net = Network { name, nodes, links, options, node_index, link_index };
         net.check_connected()?;
         Ok(net)
     }
@@ -358,6 +481,7 @@ impl Network {
                 to: self.nodes[l.to].id.clone(),
                 kind: l.kind.clone(),
                 initial_setting: l.initial_setting,
+                initial_status: l.initial_status,
             })
             .collect()
     }
@@ -365,6 +489,24 @@ impl Network {
     /// The settings the file gives, one per link (speed for pumps, opening for valves, 1 else).
     pub fn initial_settings(&self) -> Vec<f64> {
         self.links.iter().map(|l| l.initial_setting).collect()
+    }
+
+    /// The statuses the file fixes, one per link ([`ControlStatus::Active`] where none).
+    pub fn initial_statuses(&self) -> Vec<ControlStatus> {
+        self.links.iter().map(|l| l.initial_status).collect()
+    }
+
+    /// The demands the file gives, one per node (m³/h; 0 for fixed-head nodes).
+    pub fn base_demands(&self) -> Vec<f64> {
+        self.nodes.iter().map(Node::demand).collect()
+    }
+
+    /// Indices of the tanks, in file order.
+    pub fn tanks(&self) -> impl Iterator<Item = (usize, &Tank)> {
+        self.nodes.iter().enumerate().filter_map(|(i, n)| match &n.kind {
+            NodeKind::Tank(t) => Some((i, t)),
+            _ => None,
+        })
     }
 
     /// The actual settings that commands settle to in steady state (see [`Link::actuator_target`]).
@@ -402,8 +544,13 @@ impl Network {
         let quantity = match quantity {
             "speed" => Quantity::Speed,
             "opening" => Quantity::Opening,
+            "setting" => Quantity::Setting,
             other => {
-                return Err(ModelError::new(id, other, "unknown quantity; use speed (pumps) or opening (valves)"));
+                return Err(ModelError::new(
+                    id,
+                    other,
+                    "unknown quantity; use speed (pumps), opening (control valves) or setting (EPANET valves)",
+                ));
             }
         };
         let value: f64 = value
@@ -416,11 +563,15 @@ impl Network {
 
     /// A content fingerprint of the plant: `fnv1a64:` and 16 hex digits of the 64-bit FNV-1a
     /// hash of a canonical serialisation of everything that sets its hydraulics — the name, and
-    /// in file order every node (id, elevation, kind, demand or pressure) and every link (id,
-    /// the ids of its ends, kind and every coefficient, actuator lag and rate limit included).
-    /// The links' initial settings are left out: they are the state a run starts from, not the
-    /// plant. Strings are written as their UTF-8 length (u64) and bytes, numbers as the IEEE 754
-    /// bits of the f64 (−0 as +0), both little-endian, each field behind a one-byte tag.
+    /// in file order every node (id, elevation, kind, demand or pressure, emitter, tank) and every
+    /// link (id, the ids of its ends, kind and every coefficient, actuator lag and rate limit,
+    /// EPANET conduit, curves and valve included), and the options. The links' initial settings
+    /// and statuses are left out: they are the state a run starts from, not the plant. Strings
+    /// are written as their UTF-8 length (u64) and bytes, numbers as the IEEE 754 bits of the
+    /// f64 (−0 as +0), both little-endian, each field behind a one-byte tag. What EPANET added
+    /// to the model is written only where it differs from what the paper's plants have (no
+    /// emitter, no conduit, the paper's pump and valve laws, default options), so that their
+    /// fingerprints are those of before.
     ///
     /// FNV-1a, hand-written here, because the fingerprint must not change with a dependency's
     /// version or the platform (std's `Hasher`s promise neither) and tells models of different
@@ -432,44 +583,91 @@ impl Network {
         for node in &self.nodes {
             h.text(&node.id);
             h.number(node.elevation);
-            match node.kind {
-                NodeKind::Junction { demand } => h.tag(b'J').number(demand),
-                NodeKind::Reservoir { pressure } => h.tag(b'R').number(pressure),
-                NodeKind::Outlet => h.tag(b'O'),
+            match &node.kind {
+                NodeKind::Junction { demand, emitter } => {
+                    h.tag(b'J').number(*demand);
+                    if *emitter != 0.0 {
+                        h.tag(b'E').number(*emitter);
+                    }
+                }
+                NodeKind::Reservoir { pressure } => {
+                    h.tag(b'R').number(*pressure);
+                }
+                NodeKind::Outlet => {
+                    h.tag(b'O');
+                }
+                NodeKind::Tank(t) => {
+                    h.tag(b'T')
+                        .numbers(&[t.initial_level, t.min_level, t.max_level, t.diameter, t.min_volume])
+                        .tag(u8::from(t.overflow));
+                    if let Some(c) = &t.volume_curve {
+                        h.curve(c);
+                    }
+                }
             };
         }
         for link in &self.links {
             h.text(&link.id).text(&self.nodes[link.from].id).text(&self.nodes[link.to].id);
             match &link.kind {
-                LinkKind::Pipe(p) => h.tag(b'p').numbers(&[p.resistance, p.exponent, p.inertance]),
-                LinkKind::CheckValve(p) => h.tag(b'c').numbers(&[p.resistance, p.exponent, p.inertance]),
-                LinkKind::Pump(p) => h
-                    .tag(b'P')
-                    .numbers(&p.alpha)
-                    .numbers(&p.beta)
-                    .numbers(&[p.speed_min, p.speed_max, p.power_min, p.power_max])
-                    .numbers(&[p.actuator.time_constant, p.actuator.rate_limit]),
+                LinkKind::Pipe(p) => h.tag(b'p').pipe(p),
+                LinkKind::CheckValve(p) => h.tag(b'c').pipe(p),
+                LinkKind::Pump(p) => {
+                    h.tag(b'P')
+                        .numbers(&p.alpha)
+                        .numbers(&p.beta)
+                        .numbers(&[p.speed_min, p.speed_max, p.power_min, p.power_max])
+                        .numbers(&[p.actuator.time_constant, p.actuator.rate_limit]);
+                    match &p.head {
+                        PumpHead::Quadratic => {}
+                        PumpHead::Curve(c) => {
+                            h.tag(b'H').curve(c);
+                        }
+                        PumpHead::ConstantPower(w) => {
+                            h.tag(b'W').number(*w);
+                        }
+                    }
+                    match &p.efficiency {
+                        Efficiency::Polynomial => &mut h,
+                        Efficiency::Constant(e) => h.tag(b'n').number(*e),
+                        Efficiency::Curve(c) => h.tag(b'N').curve(c),
+                    }
+                }
                 LinkKind::Valve(v) => {
                     h.tag(b'V').number(v.kvs);
                     match v.characteristic {
                         ValveCharacteristic::Linear => h.tag(b'l'),
                         ValveCharacteristic::EqualPercentage { rangeability } => h.tag(b'e').number(rangeability),
                     };
-                    h.numbers(&[v.actuator.time_constant, v.actuator.rate_limit])
+                    h.numbers(&[v.actuator.time_constant, v.actuator.rate_limit]);
+                    if let ValveFunction::Epanet(e) = &v.function {
+                        h.tag(b'X').text(e.kind.code()).numbers(&[e.diameter, e.minor_loss]);
+                        if let EpanetValveKind::GeneralPurpose(c) = &e.kind {
+                            h.curve(c);
+                        }
+                    }
+                    &mut h
                 }
             };
+        }
+        if self.options != HydraulicOptions::default() {
+            let o = &self.options;
+            h.tag(b'o').numbers(&[o.viscosity, o.emitter_exponent]);
+            if let DemandModel::PressureDriven { minimum_pressure, required_pressure, exponent } = o.demand_model {
+                h.tag(b'd').numbers(&[minimum_pressure, required_pressure, exponent]);
+            }
         }
         format!("fnv1a64:{:016x}", h.0)
     }
 
     fn check_connected(&self) -> Result<(), ModelError> {
-        let sources: Vec<usize> =
-            (0..self.nodes.len()).filter(|&i| matches!(self.nodes[i].kind, NodeKind::Reservoir { .. })).collect();
+        let sources: Vec<usize> = (0..self.nodes.len())
+            .filter(|&i| matches!(self.nodes[i].kind, NodeKind::Reservoir { .. } | NodeKind::Tank(_)))
+            .collect();
         if sources.is_empty() {
             return Err(ModelError::new(
                 &self.name,
                 "nodes",
-                "the network has no source: add a node of type \"reservoir\"",
+                "the network has no source: add a node of type \"reservoir\" or \"tank\"",
             ));
         }
         let mut adjacency = vec![Vec::new(); self.nodes.len()];
@@ -491,7 +689,7 @@ impl Network {
             }
         }
         match seen.iter().position(|s| !s) {
-            Some(i) => Err(ModelError::new(&self.nodes[i].id, "links", "not connected to any reservoir")),
+            Some(i) => Err(ModelError::new(&self.nodes[i].id, "links", "not connected to any reservoir or tank")),
             None => Ok(()),
         }
     }
@@ -500,8 +698,12 @@ impl Network {
 fn validate_setting(link: &Link, quantity: Quantity, value: f64, field: &str) -> Result<(), ModelError> {
     let max = match (&link.kind, quantity) {
         (LinkKind::Pump(p), Quantity::Speed) => p.speed_max,
+        (_, Quantity::Setting) => f64::INFINITY,
         _ => 1.0,
     };
+    if value.is_infinite() {
+        return Err(ModelError::new(&link.id, field, format!("must be finite, got {value}")));
+    }
     if !value.is_finite() || !(0.0..=max).contains(&value) {
         return Err(ModelError::new(&link.id, field, format!("must be in [0, {max}], got {value}")));
     }
@@ -516,17 +718,61 @@ fn require(id: &str, field: &str, value: f64, ok: bool, rule: &str) -> Result<()
 fn validate_node(node: &Node) -> Result<(), ModelError> {
     let id = &node.id;
     require(id, "elevation", node.elevation, true, "must be a finite number (m)")?;
-    match node.kind {
-        NodeKind::Junction { demand } => require(id, "demand", demand, true, "must be a finite number (m³/h)"),
-        NodeKind::Reservoir { pressure } => require(id, "pressure", pressure, true, "must be a finite number (bar)"),
+    match &node.kind {
+        NodeKind::Junction { demand, emitter } => {
+            require(id, "demand", *demand, true, "must be a finite number (m³/h)")?;
+            require(id, "emitter", *emitter, *emitter >= 0.0, "must be ≥ 0 (m³/h per bar^γ)")
+        }
+        NodeKind::Reservoir { pressure } => require(id, "pressure", *pressure, true, "must be a finite number (bar)"),
         NodeKind::Outlet => Ok(()),
+        NodeKind::Tank(t) => t.validate(id),
     }
+}
+
+fn validate_options(name: &str, o: &HydraulicOptions) -> Result<(), ModelError> {
+    require(name, "viscosity", o.viscosity, o.viscosity > 0.0, "must be > 0 (m²/s)")?;
+    require(name, "emitter_exponent", o.emitter_exponent, o.emitter_exponent > 0.0, "must be > 0")?;
+    if let DemandModel::PressureDriven { minimum_pressure, required_pressure, exponent } = o.demand_model {
+        require(name, "minimum_pressure", minimum_pressure, true, "must be a finite number (bar)")?;
+        require(
+            name,
+            "required_pressure",
+            required_pressure,
+            required_pressure > minimum_pressure,
+            &format!("must exceed minimum_pressure = {minimum_pressure} (bar)"),
+        )?;
+        require(name, "pressure_exponent", exponent, exponent > 0.0, "must be > 0")?;
+    }
+    Ok(())
 }
 
 fn validate_pipe(id: &str, p: &Pipe) -> Result<(), ModelError> {
     require(id, "resistance", p.resistance, p.resistance > 0.0, "must be > 0 (bar/(m³/h)²)")?;
     require(id, "exponent", p.exponent, (1.0..=3.0).contains(&p.exponent), "must be in [1, 3]")?;
-    require(id, "inertance", p.inertance, p.inertance >= 0.0, "must be ≥ 0")
+    require(id, "inertance", p.inertance, p.inertance >= 0.0, "must be ≥ 0")?;
+    let Some(c) = &p.conduit else { return Ok(()) };
+    require(id, "length", c.length, c.length > 0.0, "must be > 0 (m)")?;
+    require(id, "diameter", c.diameter, c.diameter > 0.0, "must be > 0 (m)")?;
+    require(id, "minor_loss", c.minor_loss, c.minor_loss >= 0.0, "must be ≥ 0")?;
+    let (field, rule, ok) = match c.roughness {
+        Roughness::HazenWilliams(x) => ("roughness", "Hazen–Williams C must be > 0", x > 0.0),
+        Roughness::DarcyWeisbach(x) => ("roughness", "Darcy–Weisbach ε must be ≥ 0 (mm)", x >= 0.0),
+        Roughness::ChezyManning(x) => ("roughness", "Chezy–Manning n must be > 0", x > 0.0),
+    };
+    require(id, field, c.roughness.value(), ok, rule)?;
+    let derived = Pipe::conduit(*c);
+    if (derived.resistance, derived.exponent, derived.inertance) != (p.resistance, p.exponent, p.inertance) {
+        return Err(ModelError::new(
+            id,
+            "resistance",
+            format!(
+                "resistance {}, exponent {} and inertance {} do not follow from the pipe's length, diameter and \
+                 roughness ({}, {}, {} expected): build it with Pipe::conduit",
+                p.resistance, p.exponent, p.inertance, derived.resistance, derived.exponent, derived.inertance
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn validate_actuator(id: &str, a: &crate::components::Actuator, tau: &str, rate: &str) -> Result<(), ModelError> {
@@ -542,14 +788,35 @@ fn validate_link_kind(id: &str, kind: &LinkKind) -> Result<(), ModelError> {
         LinkKind::Pipe(p) | LinkKind::CheckValve(p) => validate_pipe(id, p),
         LinkKind::Pump(p) => {
             let [a1, a2, a3] = p.alpha;
-            require(id, "alpha", a1, a1 < 0.0, "alpha[0] (Q² term) must be < 0: head must fall at high flow")?;
-            require(id, "alpha", a2, true, "alpha[1] must be finite")?;
-            require(id, "alpha", a3, a3 > 0.0, "alpha[2] (shut-off head at n = 1) must be > 0")?;
+            if p.head == PumpHead::Quadratic {
+                require(id, "alpha", a1, a1 < 0.0, "alpha[0] (Q² term) must be < 0: head must fall at high flow")?;
+                require(id, "alpha", a2, true, "alpha[1] must be finite")?;
+                require(id, "alpha", a3, a3 > 0.0, "alpha[2] (shut-off head at n = 1) must be > 0")?;
+            } else if p.alpha != [0.0; 3] {
+                return Err(ModelError::new(
+                    id,
+                    "alpha",
+                    "a pump with an EPANET head curve or power has alpha = [0, 0, 0]",
+                ));
+            }
+            HeadLaw::validate(&p.head, id)?;
+            match &p.efficiency {
+                Efficiency::Polynomial => {}
+                Efficiency::Constant(e) => {
+                    require(id, "efficiency", *e, *e > 0.0 && *e <= 100.0, "must be in (0, 100] (%)")?;
+                }
+                Efficiency::Curve(c) => c.validate(id, "efficiency_curve")?,
+            }
+            if p.efficiency != Efficiency::Polynomial && p.beta != [0.0; 5] {
+                return Err(ModelError::new(id, "beta", "a pump with an efficiency has beta = [0, 0, 0, 0, 0]"));
+            }
             for (k, b) in p.beta.iter().enumerate() {
                 require(id, "beta", *b, true, &format!("beta[{k}] must be finite"))?;
             }
             require(id, "n_min", p.speed_min, p.speed_min >= 0.0, "must be ≥ 0")?;
-            require(id, "n_max", p.speed_max, p.speed_max > 0.0, "must be > 0")?;
+            if p.speed_max.is_nan() || p.speed_max <= 0.0 {
+                return Err(ModelError::new(id, "n_max", format!("must be > 0, got {}", p.speed_max)));
+            }
             if p.speed_min > p.speed_max {
                 return Err(ModelError::new(
                     id,
@@ -562,6 +829,26 @@ fn validate_link_kind(id: &str, kind: &LinkKind) -> Result<(), ModelError> {
             validate_actuator(id, &p.actuator, "tau", "rate_limit")
         }
         LinkKind::Valve(v) => {
+            if let ValveFunction::Epanet(e) = &v.function {
+                require(id, "diameter", e.diameter, e.diameter > 0.0, "must be > 0 (m)")?;
+                require(id, "minor_loss", e.minor_loss, e.minor_loss >= 0.0, "must be ≥ 0")?;
+                if let EpanetValveKind::GeneralPurpose(c) = &e.kind {
+                    c.validate(id, "head_loss_curve")?;
+                }
+                if v.kvs != e.open_kv() {
+                    return Err(ModelError::new(
+                        id,
+                        "kvs",
+                        format!(
+                            "{} does not follow from the valve's diameter and minor loss ({} expected): build it \
+                             with Valve::epanet",
+                            v.kvs,
+                            e.open_kv()
+                        ),
+                    ));
+                }
+                return validate_actuator(id, &v.actuator, "tau", "rate_limit");
+            }
             require(id, "kvs", v.kvs, v.kvs > 0.0, "must be > 0 (m³/h/√bar)")?;
             if let crate::components::ValveCharacteristic::EqualPercentage { rangeability } = v.characteristic {
                 require(id, "rangeability", rangeability, rangeability > 1.0, "must be > 1")?;
@@ -574,6 +861,8 @@ fn validate_link_kind(id: &str, kind: &LinkKind) -> Result<(), ModelError> {
 impl LinkKind {
     /// The link law at flow `flow` (m³/h) for the link's actual `setting` (pump speed, valve
     /// opening): h_L (bar) and dh_L/dQ. `None` when the setting closes the link (valve at v = 0).
+    /// A Darcy–Weisbach pipe at EPANET's default viscosity; an EPANET valve as fully open (its
+    /// regulating states are the solver's).
     pub fn law(&self, setting: f64, flow: f64) -> Option<crate::components::LinkLaw> {
         use crate::components::LinkLaw;
         match self {
@@ -584,9 +873,15 @@ impl LinkKind {
             LinkKind::Pump(p) => {
                 Some(LinkLaw { head_loss: -p.pump_head(flow, setting), slope: -p.pump_head_slope(flow, setting) })
             }
-            LinkKind::Valve(v) => v
-                .valve_resistance(setting)
-                .map(|l| LinkLaw { head_loss: l * flow * flow.abs(), slope: 2.0 * l * flow.abs() }),
+            LinkKind::Valve(v) => match &v.function {
+                ValveFunction::Control => v
+                    .valve_resistance(setting)
+                    .map(|l| LinkLaw { head_loss: l * flow * flow.abs(), slope: 2.0 * l * flow.abs() }),
+                ValveFunction::Epanet(e) => {
+                    let (head_loss, slope) = crate::valves::open_valve_law(e.open_loss(), flow);
+                    Some(LinkLaw { head_loss, slope })
+                }
+            },
         }
     }
 }
@@ -625,6 +920,28 @@ impl Fnv1a {
     fn numbers(&mut self, xs: &[f64]) -> &mut Self {
         for &x in xs {
             self.number(x);
+        }
+        self
+    }
+
+    fn curve(&mut self, c: &crate::curve::Curve) -> &mut Self {
+        self.tag(b'C').text(&c.id).bytes(&(c.points.len() as u64).to_le_bytes());
+        for x in c.flat() {
+            self.number(x);
+        }
+        self
+    }
+
+    /// A pipe: l, m, I as the paper's plants have them, then the conduit if any.
+    fn pipe(&mut self, p: &Pipe) -> &mut Self {
+        self.numbers(&[p.resistance, p.exponent, p.inertance]);
+        if let Some(c) = &p.conduit {
+            self.tag(b'D').text(c.roughness.formula()).numbers(&[
+                c.length,
+                c.diameter,
+                c.roughness.value(),
+                c.minor_loss,
+            ]);
         }
         self
     }

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 use crate::network::{LinkKind, Network};
-use crate::solver::{HydraulicState, LinkStatus, SolveStats};
+use crate::solver::{HydraulicState, SolveStats};
 use crate::units::bar_to_metres;
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -24,7 +24,7 @@ pub struct LinkReport {
     pub flow: f64,
     /// Head loss H_from − H_to (bar); negative across a pump.
     pub head_loss: f64,
-    /// "open" or "closed".
+    /// "open", "closed" or "active" (an EPANET valve regulating).
     pub status: &'static str,
 }
 
@@ -78,10 +78,7 @@ impl Report {
         for (k, link) in network.links.iter().enumerate() {
             let flow = state.flows[k];
             let head_loss = state.heads[link.from] - state.heads[link.to];
-            let status = match state.status[k] {
-                LinkStatus::Open => "open",
-                LinkStatus::Closed => "closed",
-            };
+            let status = state.status[k].name();
             links.insert(link.id.clone(), LinkReport { flow, head_loss, status });
             match &link.kind {
                 LinkKind::Pump(p) => {

@@ -25,6 +25,7 @@
 use crate::error::SolveError;
 use crate::network::{LinkKind, Network};
 use crate::sparse::{Slot, SparseLdl};
+use crate::valves::ControlStatus;
 
 /// Tolerances and limits of the Newton iteration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -74,11 +75,49 @@ impl Default for SolverOptions {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LinkStatus {
     Open,
-    /// Closed by its setting (valve at v = 0) or by its non-return valve.
+    /// Closed by its setting (valve at v = 0), its fixed status or its non-return valve.
     Closed,
+    /// An EPANET valve regulating at its setting (PRV, PSV, FCV, PBV active).
+    Active,
+}
+
+impl LinkStatus {
+    pub fn name(self) -> &'static str {
+        match self {
+            LinkStatus::Open => "open",
+            LinkStatus::Closed => "closed",
+            LinkStatus::Active => "active",
+        }
+    }
+}
+
+/// What a caller sets for one solve, without rebuilding the network: one entry per link in
+/// `settings` and `statuses`, one per node in `demands`.
+#[derive(Debug, Clone, Copy)]
+pub struct Conditions<'a> {
+    /// Per link: a pump's relative speed (0 = off), a control valve's opening, an EPANET
+    /// valve's setting (bar, bar, m³/h or K by its kind); pipes ignore theirs (1 by convention).
+    pub settings: &'a [f64],
+    /// Per link: a fixed status ([`ControlStatus::Closed`] closes any link, `Open` fixes an
+    /// EPANET valve fully open); `None`: each link's `initial_status`.
+    pub statuses: Option<&'a [ControlStatus]>,
+    /// Per node: the demand of each junction (m³/h; its full demand under PDA), entries of
+    /// other nodes ignored; `None`: each junction's `demand`.
+    pub demands: Option<&'a [f64]>,
+}
+
+impl<'a> Conditions<'a> {
+    /// `settings` with the network's own statuses and demands.
+    pub fn settings(settings: &'a [f64]) -> Self {
+        Conditions { settings, statuses: None, demands: None }
+    }
 }
 
 /// The hydraulic state: a head for every node and a flow and status for every link.
+///
+/// The heads of fixed-head nodes (reservoirs, tanks, outlets) are read from here by every
+/// solve, never from the network: a caller moves a tank's level (or a reservoir's head by its
+/// pattern) between solves by writing `heads[node]` = (elevation + level) ρ g (bar).
 #[derive(Debug, Clone, PartialEq)]
 pub struct HydraulicState {
     /// Piezometric head H = p + ρ g z (bar) per node; fixed for reservoirs and outlets.
@@ -86,17 +125,47 @@ pub struct HydraulicState {
     /// Flow (m³/h) per link, positive from → to.
     pub flows: Vec<f64>,
     pub status: Vec<LinkStatus>,
+    /// Demand delivered at each node (m³/h): the junction's demand, less under PDA where the
+    /// pressure is short; 0 at fixed-head nodes.
+    pub demands: Vec<f64>,
+    /// Emitter outflow at each node (m³/h); 0 where there is none.
+    pub emitter_flows: Vec<f64>,
 }
 
 impl HydraulicState {
-    /// A cold start: 1 m³/h in every link, junction heads at the highest fixed head.
+    /// A cold start: 1 m³/h in every link, junction heads at the highest fixed head (tanks at
+    /// their initial level), the full demands, no emitter flow.
     pub fn cold(network: &Network) -> Self {
         let top = network.nodes.iter().filter_map(|n| n.fixed_head()).fold(f64::MIN, f64::max);
         HydraulicState {
             heads: network.nodes.iter().map(|n| n.fixed_head().unwrap_or(top)).collect(),
             flows: vec![1.0; network.links.len()],
             status: vec![LinkStatus::Open; network.links.len()],
+            demands: network.base_demands(),
+            emitter_flows: vec![0.0; network.nodes.len()],
         }
+    }
+
+    /// Net flow into each node (m³/h): Σ Q_in − Σ Q_out over its links. For a tank, the rate at
+    /// which it fills; for a junction, what its demand and emitter draw.
+    pub fn net_inflows(&self, network: &Network) -> Vec<f64> {
+        let mut net = vec![0.0; network.nodes.len()];
+        for (k, l) in network.links.iter().enumerate() {
+            net[l.from] -= self.flows[k];
+            net[l.to] += self.flows[k];
+        }
+        net
+    }
+
+    /// Largest mass imbalance |Σ Q_in − Σ Q_out − demand − emitter flow| over junctions (m³/h),
+    /// with the demands and emitter flows this state delivers.
+    pub fn mass_imbalance(&self, network: &Network) -> f64 {
+        self.net_inflows(network)
+            .iter()
+            .enumerate()
+            .filter(|&(i, _)| network.nodes[i].fixed_head().is_none())
+            .map(|(i, inflow)| (inflow - self.demands[i] - self.emitter_flows[i]).abs())
+            .fold(0.0, f64::max)
     }
 }
 
@@ -139,6 +208,9 @@ pub struct Solver {
     constant: Vec<f64>,
     imbalance: Vec<f64>,
     tail: LinearTail,
+    /// This solve's fixed status per link and demand per junction (from its [`Conditions`]).
+    fixed: Vec<ControlStatus>,
+    demand: Vec<f64>,
 }
 
 impl Solver {
@@ -193,6 +265,8 @@ impl Solver {
             constant: vec![0.0; m],
             imbalance: vec![0.0; n + 1],
             tail: LinearTail::new(m),
+            fixed: vec![ControlStatus::Active; m],
+            demand: vec![0.0; n],
         }
     }
 
@@ -201,14 +275,26 @@ impl Solver {
     }
 
     /// Steady state for the actual `settings` (pump speeds, valve openings; one per link),
-    /// starting from `state` and leaving the solution in it.
+    /// starting from `state` and leaving the solution in it. The network's own statuses and
+    /// demands; the fixed heads from `state.heads`.
     pub fn solve_steady(
         &mut self,
         network: &Network,
         settings: &[f64],
         state: &mut HydraulicState,
     ) -> Result<SolveStats, SolveError> {
-        self.solve(network, settings, None, state)
+        self.solve(network, &Conditions::settings(settings), None, state)
+    }
+
+    /// Steady state under `conditions` (settings, fixed statuses, demands), starting from
+    /// `state` and leaving the solution in it; the fixed heads from `state.heads`.
+    pub fn solve_steady_with(
+        &mut self,
+        network: &Network,
+        conditions: &Conditions,
+        state: &mut HydraulicState,
+    ) -> Result<SolveStats, SolveError> {
+        self.solve(network, conditions, None, state)
     }
 
     /// One implicit-Euler step of length `dt` (s) of the rigid-water-column dynamics: `state`
@@ -221,19 +307,21 @@ impl Solver {
         previous_flows: &[f64],
         state: &mut HydraulicState,
     ) -> Result<SolveStats, SolveError> {
-        self.solve(network, settings, Some((1.0 / dt, previous_flows)), state)
+        self.solve(network, &Conditions::settings(settings), Some((1.0 / dt, previous_flows)), state)
     }
 
     fn solve(
         &mut self,
         network: &Network,
-        settings: &[f64],
+        conditions: &Conditions,
         inertia: Option<(f64, &[f64])>,
         state: &mut HydraulicState,
     ) -> Result<SolveStats, SolveError> {
+        let settings = conditions.settings;
         if let Some((k, &value)) = settings.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(SolveError::BadSetting { link: network.links[k].id.clone(), value });
         }
+        self.take_conditions(network, conditions, state);
         let opts = self.options;
         let mut status_changed = false;
         let mut status_rounds = 0;
@@ -241,6 +329,7 @@ impl Solver {
         self.tail.reset();
         for iteration in 0..=opts.max_iterations {
             residual = self.linearise(network, settings, inertia, state);
+            let fixed = &self.fixed;
             let n = self.junction_of.len();
             let spent = status_rounds >= opts.status_rounds;
             let converged = residual <= opts.head_tolerance
@@ -249,7 +338,7 @@ impl Solver {
                 && if spent {
                     network.links.iter().zip(&state.flows).all(|(l, &q)| !l.one_way || q >= -REVERSE_FLOW)
                 } else {
-                    !status_update(network, settings, state, StatusCheck::Test)
+                    !status_update(network, settings, fixed, state, StatusCheck::Test)
                 };
             if converged {
                 for (k, link) in network.links.iter().enumerate() {
@@ -315,7 +404,7 @@ impl Solver {
             } else {
                 StatusCheck::Worst
             };
-            status_changed = due && status_update(network, settings, state, mode);
+            status_changed = due && status_update(network, settings, &self.fixed, state, mode);
             status_rounds += usize::from(status_changed);
             if iteration + 1 == opts.max_iterations * 3 / 4 && close_marginal_pump(network, settings, state) {
                 // Last resort, rarely reached: a pump on the rising branch of its curve near zero
@@ -327,6 +416,25 @@ impl Solver {
             }
         }
         Err(SolveError::NotConverged { iterations: opts.max_iterations, residual })
+    }
+
+    /// Take this solve's statuses and demands: a link fixed closed is closed (no flow), a
+    /// two-way link that is not is open; the demands of the junctions into `self.demand` and
+    /// the state.
+    fn take_conditions(&mut self, network: &Network, conditions: &Conditions, state: &mut HydraulicState) {
+        for (k, link) in network.links.iter().enumerate() {
+            self.fixed[k] = conditions.statuses.map_or(link.initial_status, |s| s[k]);
+            if self.fixed[k] == ControlStatus::Closed {
+                state.status[k] = LinkStatus::Closed;
+                state.flows[k] = 0.0;
+            } else if !link.one_way {
+                state.status[k] = LinkStatus::Open;
+            }
+        }
+        for (j, &node) in self.junction_of.iter().enumerate() {
+            self.demand[j] = conditions.demands.map_or_else(|| network.nodes[node].demand(), |d| d[node]);
+            state.demands[node] = self.demand[j];
+        }
     }
 
     /// Assemble A and F about the current flows; return the largest energy residual of an open
@@ -345,8 +453,8 @@ impl Solver {
         self.rhs[scratch] = 0.0;
         self.imbalance[scratch] = 0.0;
         self.diagonal_sum[scratch] = 0.0;
-        for (j, &node) in self.junction_of.iter().enumerate() {
-            let d = network.nodes[node].demand();
+        for j in 0..self.junction_of.len() {
+            let d = self.demand[j];
             self.rhs[j] = -d;
             self.imbalance[j] = d;
             self.diagonal_sum[j] = 0.0;
@@ -356,7 +464,7 @@ impl Solver {
             let q = state.flows[k];
             let dh = state.heads[link.from] - state.heads[link.to];
             let law = match state.status[k] {
-                LinkStatus::Open => link.kind.law(settings[k], q),
+                LinkStatus::Open | LinkStatus::Active => link.kind.law(settings[k], q),
                 LinkStatus::Closed => None,
             };
             let (p, c) = match law {
@@ -499,11 +607,17 @@ const ROUNDS_ALL_AT_ONCE: usize = 5;
 /// EPANET-style status check of one-way links (pumps, check valves, links into outlets) after
 /// a trial; true if any status is (`Test`) or was changed. Valves closed by their setting are
 /// handled by the link law itself.
-fn status_update(network: &Network, settings: &[f64], state: &mut HydraulicState, mode: StatusCheck) -> bool {
+fn status_update(
+    network: &Network,
+    settings: &[f64],
+    fixed: &[ControlStatus],
+    state: &mut HydraulicState,
+    mode: StatusCheck,
+) -> bool {
     let mut worst: Option<(usize, bool, f64)> = None;
     let mut changed = false;
     for (k, link) in network.links.iter().enumerate() {
-        let Some(push) = link.opening_head(settings[k]) else {
+        let Some(push) = link.opening_head(settings[k]).filter(|_| fixed[k] != ControlStatus::Closed) else {
             continue;
         };
         let dh = state.heads[link.from] - state.heads[link.to];
