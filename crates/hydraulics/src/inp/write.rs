@@ -301,10 +301,10 @@ fn write_options(out: &mut Out, o: &Options) {
     option_value(out, "ACCURACY", o.accuracy, d.accuracy);
     option_value(out, "DEMAND MULTIPLIER", o.demand_multiplier, d.demand_multiplier);
     option_value(out, "EMITTER EXPONENT", o.emitter_exponent, d.emitter_exponent);
-    if (o.minimum_pressure, o.required_pressure) != (d.minimum_pressure, d.required_pressure) {
-        out.line(&["MINIMUM PRESSURE".into(), num(o.minimum_pressure)]);
-        out.line(&["REQUIRED PRESSURE".into(), num(o.required_pressure)]);
-    }
+    // Read back, MINIMUM PRESSURE m sets the required pressure to m + 0.1 (EPANET's rule); a
+    // REQUIRED PRESSURE of exactly that is left out, since m + 0.1 − m may fall short of 0.1.
+    option_value(out, "MINIMUM PRESSURE", o.minimum_pressure, d.minimum_pressure);
+    option_value(out, "REQUIRED PRESSURE", o.required_pressure, o.minimum_pressure + MIN_PDA_PRESSURE_DIFFERENCE);
     option_value(out, "PRESSURE EXPONENT", o.pressure_exponent, d.pressure_exponent);
     option_value(out, "CHECKFREQ", o.check_frequency.into(), d.check_frequency.into());
     option_value(out, "MAXCHECK", o.maximum_check.into(), d.maximum_check.into());
