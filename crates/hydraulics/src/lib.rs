@@ -30,6 +30,7 @@ pub mod file;
 pub mod friction;
 pub mod generate;
 pub mod network;
+pub mod period;
 pub mod pump_curve;
 pub mod report;
 pub mod solver;

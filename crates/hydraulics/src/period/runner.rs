@@ -1,0 +1,730 @@
+//! The extended-period run: one steady solve per hydraulic time, tanks moved between them, as
+//! EPANET 2.2's `runhyd`/`nexthyd` loop does it.
+//!
+//! At each hydraulic time t:
+//! 1. demands from their patterns (× the demand multiplier), reservoir heads from theirs, pump
+//!    speeds from theirs; each tank's head from its level (a fixed head, set in
+//!    `HydraulicState::heads`);
+//! 2. tank-level and time controls that fall due act on their links;
+//! 3. a steady solve, warm-started from the last one. After it, a link that would fill a full
+//!    tank or drain an empty one is closed for the time being (EPANET's `tankstatus`; reopened
+//!    once the heads would drive water the other way), and junction-pressure controls act
+//!    (EPANET's `pswitch`); while either changes a link, the solve is repeated;
+//! 4. the result is recorded, and the next step found by the clock ([`super::times`]), cut to
+//!    the time a tank fills or empties and the time a control acts; the tanks' volumes move by
+//!    their net inflow over that step.
+
+use super::control::{ControlledKind, LinkCommand, LinkMode, Rule, Trigger};
+use super::error::PeriodError;
+use super::pattern::Pattern;
+use super::storage::StoredTank;
+use super::times::{Clock, SECONDS_PER_DAY, shorten};
+use super::{ControlCondition, Schedule};
+use crate::network::{Link, LinkKind, Network, NodeKind};
+use crate::solver::{Conditions, HydraulicState, LinkStatus, Solver, SolverOptions};
+use crate::units::BAR_PER_METRE;
+use crate::valves::{ControlStatus, EpanetValveKind};
+
+/// Options of an extended-period run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunOptions {
+    pub solver: SolverOptions,
+    /// Most repeated solves at one hydraulic time for tank closures and pressure controls.
+    pub status_rounds: usize,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions { solver: SolverOptions::default(), status_rounds: 10 }
+    }
+}
+
+/// The state at one hydraulic time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Snapshot {
+    /// Hydraulic time (s from the start).
+    pub time: u64,
+    /// Piezometric head per node (bar).
+    pub heads: Vec<f64>,
+    /// Flow per link (m³/h), positive from → to.
+    pub flows: Vec<f64>,
+    /// Status per link as solved (a link closed by a control, a full or empty tank, or the
+    /// solver's own status logic is `Closed`).
+    pub status: Vec<LinkStatus>,
+    /// Demand per node at this time (m³/h; 0 for fixed-head nodes).
+    pub demands: Vec<f64>,
+    /// Level per tank (m above the tank's elevation), in the order of [`PeriodRun::tanks`].
+    pub tank_levels: Vec<f64>,
+    /// Net inflow per tank (m³/h), in the order of [`PeriodRun::tanks`].
+    pub tank_inflows: Vec<f64>,
+    /// Newton trials of this time's solves, all repeats together.
+    pub iterations: usize,
+}
+
+/// The result of an extended-period run: one [`Snapshot`] per hydraulic time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PeriodRun {
+    /// Node index of each tank, in the network's order.
+    pub tanks: Vec<usize>,
+    pub snapshots: Vec<Snapshot>,
+}
+
+impl PeriodRun {
+    /// The hydraulic times (s).
+    pub fn times(&self) -> impl Iterator<Item = u64> + '_ {
+        self.snapshots.iter().map(|s| s.time)
+    }
+}
+
+/// Run `network` over the extended period of `schedule` (see the module docs).
+pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Result<PeriodRun, PeriodError> {
+    let plan = Plan::resolve(network, schedule)?;
+    let mut demands = network.base_demands();
+    let mut solver = Solver::with_options(network, options.solver);
+    let mut state = HydraulicState::cold(network);
+    let mut tanks: Vec<StoredTank> =
+        network.tanks().map(|(node, tank)| StoredTank::new(node, network.nodes[node].elevation, tank)).collect();
+    let mut commands: Vec<LinkCommand> = network.links.iter().map(initial_command).collect();
+    let mut held_closed = vec![false; network.links.len()];
+    // Each tank's links, with the sign of the flow that fills it (+1 into `to`).
+    let tank_links: Vec<Vec<(usize, f64)>> = tanks
+        .iter()
+        .map(|t| {
+            let ends = network.links.iter().enumerate();
+            ends.filter_map(|(k, l)| {
+                if l.to == t.node {
+                    Some((k, 1.0))
+                } else if l.from == t.node {
+                    Some((k, -1.0))
+                } else {
+                    None
+                }
+            })
+            .collect()
+        })
+        .collect();
+    let (mut settings, mut statuses) = (network.initial_settings(), network.initial_statuses());
+    let mut clock = Clock::new(schedule.times);
+    let mut snapshots = Vec::new();
+    loop {
+        let now = clock.now();
+        let period = clock.pattern_period();
+        plan.set_demands(&mut demands, period);
+        plan.set_reservoir_heads(&mut state, period);
+        for t in &tanks {
+            state.heads[t.node] = t.head();
+        }
+        plan.set_pump_speeds(&mut commands, period);
+        for rule in &plan.rules {
+            if rule.due(now, clock.clock_time(), &tanks) {
+                let closed = state.status[rule.link] == LinkStatus::Closed || held_closed[rule.link];
+                rule.act(&mut commands[rule.link], closed);
+            }
+        }
+        let mut iterations = 0;
+        for round in 0..=options.status_rounds {
+            solve_inputs(network, &commands, &held_closed, &mut settings, &mut statuses);
+            let conditions = Conditions { settings: &settings, statuses: Some(&statuses), demands: Some(&demands) };
+            iterations += solver
+                .solve_steady_with(network, &conditions, &mut state)
+                .map_err(|error| PeriodError::Solve { time: now, error })?
+                .iterations;
+            if round == options.status_rounds {
+                break;
+            }
+            let tanks_changed = hold_at_tank_limits(network, &tanks, &tank_links, &state, &commands, &mut held_closed);
+            let mut pressure_changed = false;
+            for rule in &plan.rules {
+                pressure_changed |= rule.switch_on_pressure(&state.heads, &mut commands[rule.link]);
+            }
+            if !tanks_changed && !pressure_changed {
+                break;
+            }
+        }
+        let inflows = state.net_inflows(network);
+        for t in &mut tanks {
+            t.net_inflow = inflows[t.node];
+        }
+        snapshots.push(Snapshot {
+            time: now,
+            heads: state.heads.clone(),
+            flows: state.flows.clone(),
+            status: state
+                .status
+                .iter()
+                .zip(&held_closed)
+                .map(|(&s, &held)| if held { LinkStatus::Closed } else { s })
+                .collect(),
+            demands: state.demands.clone(),
+            tank_levels: tanks.iter().map(StoredTank::level).collect(),
+            tank_inflows: tanks.iter().map(|t| t.net_inflow).collect(),
+            iterations,
+        });
+        if clock.at_end() {
+            break;
+        }
+        let mut step = clock.regular_step();
+        for t in &tanks {
+            let to_limit = t.time_to_limit(step);
+            shorten(&mut step, to_limit);
+        }
+        for rule in &plan.rules {
+            shorten(&mut step, rule.time_to_act(now, clock.clock_time(), &tanks, &commands[rule.link]));
+        }
+        for t in &mut tanks {
+            t.advance(step);
+        }
+        clock.advance(step);
+    }
+    Ok(PeriodRun { tanks: tanks.iter().map(|t| t.node).collect(), snapshots })
+}
+
+/// Close (for the time being) each open link that fills a full tank or drains an empty one, and
+/// reopen each held link whose heads would now drive water away from that limit (EPANET's
+/// `tankstatus`). True where a link changed.
+fn hold_at_tank_limits(
+    network: &Network,
+    tanks: &[StoredTank],
+    tank_links: &[Vec<(usize, f64)>],
+    state: &HydraulicState,
+    commands: &[LinkCommand],
+    held: &mut [bool],
+) -> bool {
+    let mut changed = false;
+    for (t, links) in tanks.iter().zip(tank_links) {
+        let (full, empty) = (t.is_full(), t.is_empty());
+        for &(k, sign) in links {
+            let link = &network.links[k];
+            let into_tank = if held[k] {
+                // Where the flow would go if the link were open: the head difference, plus the
+                // head a pump adds at zero flow.
+                let lift = link.opening_head(commands[k].setting.unwrap_or(link.initial_setting)).unwrap_or(0.0);
+                sign * (state.heads[link.from] - state.heads[link.to] + lift)
+            } else {
+                sign * state.flows[k]
+            };
+            let hold = (full && into_tank > 0.0) || (empty && into_tank < 0.0);
+            if hold != held[k] && (held[k] || state.status[k] != LinkStatus::Closed) {
+                held[k] = hold;
+                changed = true;
+            }
+        }
+    }
+    changed
+}
+
+/// A link's status and setting at the start of a run, from the network (EPANET's `inithyd`):
+/// a pump runs at its speed unless closed or at speed 0; an EPANET valve with a fixed status
+/// has no setting, one without works to its setting; a pipe is open unless closed.
+fn initial_command(link: &Link) -> LinkCommand {
+    let fixed = match link.initial_status {
+        ControlStatus::Closed => Some(LinkMode::Closed),
+        ControlStatus::Open => Some(LinkMode::Open),
+        ControlStatus::Active => None,
+    };
+    let s = link.initial_setting;
+    match &link.kind {
+        LinkKind::Pump(_) => {
+            let closed = fixed == Some(LinkMode::Closed) || s == 0.0;
+            LinkCommand { mode: if closed { LinkMode::Closed } else { LinkMode::Open }, setting: Some(s) }
+        }
+        LinkKind::Valve(_) => match fixed {
+            Some(mode) => LinkCommand { mode, setting: None },
+            None => LinkCommand { mode: LinkMode::Active, setting: Some(s) },
+        },
+        LinkKind::Pipe(_) | LinkKind::CheckValve(_) => {
+            LinkCommand { mode: fixed.unwrap_or(LinkMode::Open), setting: None }
+        }
+    }
+}
+
+/// What the solver takes for the links, written into `settings` and `statuses`: a pump's speed
+/// or a valve's setting (the network's own where a command has none); closed where a command
+/// or a tank at its limit closes the link, a valve fixed open (but a GPV, which follows its
+/// curve whenever open, as in EPANET), the rest free to follow their laws.
+fn solve_inputs(
+    network: &Network,
+    commands: &[LinkCommand],
+    held: &[bool],
+    settings: &mut [f64],
+    statuses: &mut [ControlStatus],
+) {
+    for (k, (link, c)) in network.links.iter().zip(commands).enumerate() {
+        let fixed_open = match link.kind.epanet_valve() {
+            Some(v) => !matches!(v.kind, EpanetValveKind::GeneralPurpose(_)),
+            None => matches!(link.kind, LinkKind::Valve(_)),
+        };
+        statuses[k] = match c.mode {
+            _ if held[k] => ControlStatus::Closed,
+            LinkMode::Closed => ControlStatus::Closed,
+            LinkMode::Open if fixed_open => ControlStatus::Open,
+            LinkMode::Open | LinkMode::Active => ControlStatus::Active,
+        };
+        settings[k] = c.setting.unwrap_or(link.initial_setting);
+    }
+}
+
+/// The schedule resolved against a network: indices for ids.
+struct Plan<'a> {
+    patterns: &'a [Pattern],
+    multiplier: f64,
+    /// Per node: its demand categories (base m³/h, pattern index; `None` = multiplier 1).
+    demands: Vec<Vec<(f64, Option<usize>)>>,
+    /// (reservoir node, base head in bar, pattern index).
+    heads: Vec<(usize, f64, usize)>,
+    /// (pump link, pattern index).
+    speeds: Vec<(usize, usize)>,
+    rules: Vec<Rule>,
+}
+
+impl<'a> Plan<'a> {
+    fn resolve(network: &Network, schedule: &'a Schedule) -> Result<Self, PeriodError> {
+        let pattern = |item: &str, id: &str| {
+            schedule
+                .patterns
+                .iter()
+                .position(|p| p.id == id)
+                .ok_or_else(|| PeriodError::invalid(item, "pattern", format!("no pattern '{id}'")))
+        };
+        let node = |item: &str, id: &str| {
+            network.node(id).ok_or_else(|| PeriodError::invalid(item, "node", format!("no node '{id}'")))
+        };
+        let link = |item: &str, id: &str| {
+            network.link(id).ok_or_else(|| PeriodError::invalid(item, "link", format!("no link '{id}'")))
+        };
+        if !schedule.demand_multiplier.is_finite() {
+            return Err(PeriodError::invalid(
+                "options",
+                "demand_multiplier",
+                format!("must be a number, got {}", schedule.demand_multiplier),
+            ));
+        }
+        let default = schedule.patterns.iter().position(|p| p.id == schedule.default_pattern);
+        let mut demands: Vec<Vec<(f64, Option<usize>)>> = network
+            .nodes
+            .iter()
+            .map(|n| match n.kind {
+                NodeKind::Junction { .. } => vec![(n.demand(), default)],
+                _ => Vec::new(),
+            })
+            .collect();
+        let mut listed = vec![false; network.nodes.len()];
+        for (k, d) in schedule.demands.iter().enumerate() {
+            let item = format!("demands[{k}] (junction '{}')", d.junction);
+            let i = node(&item, &d.junction)?;
+            if !matches!(network.nodes[i].kind, NodeKind::Junction { .. }) {
+                return Err(PeriodError::invalid(item, "junction", "demands are drawn at junctions only"));
+            }
+            if !d.base.is_finite() {
+                return Err(PeriodError::invalid(item, "base", format!("must be a number (m³/h), got {}", d.base)));
+            }
+            let p = match &d.pattern {
+                Some(id) => Some(pattern(&item, id)?),
+                None => default,
+            };
+            if !std::mem::replace(&mut listed[i], true) {
+                demands[i].clear();
+            }
+            demands[i].push((d.base, p));
+        }
+        let mut heads = Vec::new();
+        for h in &schedule.head_patterns {
+            let item = format!("reservoir '{}'", h.reservoir);
+            let i = node(&item, &h.reservoir)?;
+            let NodeKind::Reservoir { .. } = network.nodes[i].kind else {
+                return Err(PeriodError::invalid(item, "pattern", "a head pattern needs a reservoir"));
+            };
+            let base = network.nodes[i].fixed_head().unwrap_or_default();
+            heads.push((i, base, pattern(&item, &h.pattern)?));
+        }
+        let mut speeds = Vec::new();
+        for s in &schedule.speed_patterns {
+            let item = format!("pump '{}'", s.pump);
+            let k = link(&item, &s.pump)?;
+            if !matches!(network.links[k].kind, LinkKind::Pump(_)) {
+                return Err(PeriodError::invalid(item, "pattern", "a speed pattern needs a pump"));
+            }
+            speeds.push((k, pattern(&item, &s.pattern)?));
+        }
+        let tanks: Vec<usize> = network.tanks().map(|(i, _)| i).collect();
+        let mut rules = Vec::new();
+        for (c, control) in schedule.controls.iter().enumerate().filter(|(_, c)| c.enabled) {
+            let item = format!("controls[{c}] (link '{}')", control.link);
+            let k = link(&item, &control.link)?;
+            let kind = match network.links[k].kind {
+                LinkKind::Pipe(_) => ControlledKind::Pipe,
+                LinkKind::Pump(_) => ControlledKind::Pump,
+                LinkKind::Valve(_) => ControlledKind::Valve,
+                LinkKind::CheckValve(_) => {
+                    return Err(PeriodError::invalid(
+                        item,
+                        "link",
+                        "a check valve cannot be controlled (as in EPANET)",
+                    ));
+                }
+            };
+            if let super::ControlAction::Setting(v) = control.action
+                && !(v.is_finite() && (kind == ControlledKind::Valve || v >= 0.0))
+            {
+                return Err(PeriodError::invalid(item, "setting", format!("must be a number ≥ 0, got {v}")));
+            }
+            let trigger = match &control.condition {
+                ControlCondition::NodeAbove { node: id, value } | ControlCondition::NodeBelow { node: id, value } => {
+                    let above = matches!(control.condition, ControlCondition::NodeAbove { .. });
+                    let i = node(&item, id)?;
+                    if !value.is_finite() {
+                        return Err(PeriodError::invalid(item, "value", format!("must be a number, got {value}")));
+                    }
+                    let n = &network.nodes[i];
+                    match &n.kind {
+                        NodeKind::Junction { .. } => {
+                            Trigger::Pressure { node: i, head: value + n.elevation * BAR_PER_METRE, above }
+                        }
+                        NodeKind::Tank(t) => Trigger::Level {
+                            tank: tanks.iter().position(|&j| j == i).unwrap_or_default(),
+                            level: *value,
+                            volume: t.volume(*value),
+                            above,
+                        },
+                        _ => {
+                            return Err(PeriodError::invalid(
+                                item,
+                                "node",
+                                format!(
+                                    "'{id}' is neither a tank nor a junction: controls watch a tank's level or a junction's pressure"
+                                ),
+                            ));
+                        }
+                    }
+                }
+                ControlCondition::AtTime(t) => Trigger::Time(*t),
+                ControlCondition::AtClockTime(t) if *t < SECONDS_PER_DAY => Trigger::ClockTime(*t),
+                ControlCondition::AtClockTime(t) => {
+                    return Err(PeriodError::invalid(
+                        item,
+                        "clocktime",
+                        format!("must be within a day (< 86400 s), got {t}"),
+                    ));
+                }
+            };
+            rules.push(Rule { link: k, kind, target: kind.command(control.action), trigger });
+        }
+        Ok(Plan { patterns: &schedule.patterns, multiplier: schedule.demand_multiplier, demands, heads, speeds, rules })
+    }
+
+    fn factor(&self, pattern: Option<usize>, period: u64) -> f64 {
+        pattern.map_or(1.0, |p| self.patterns[p].multiplier(period))
+    }
+
+    /// Every junction's demand (m³/h) at pattern period `period`, into `demands` (per node).
+    fn set_demands(&self, demands: &mut [f64], period: u64) {
+        for (demand, categories) in demands.iter_mut().zip(&self.demands) {
+            if !categories.is_empty() {
+                *demand = categories.iter().map(|&(base, p)| base * self.factor(p, period) * self.multiplier).sum();
+            }
+        }
+    }
+
+    /// Reservoir heads that follow patterns, at `period`.
+    fn set_reservoir_heads(&self, state: &mut HydraulicState, period: u64) {
+        for &(node, base, p) in &self.heads {
+            state.heads[node] = base * self.patterns[p].multiplier(period);
+        }
+    }
+
+    /// Pump speeds that follow patterns, at `period` (EPANET's `setlinksetting`: a speed > 0
+    /// opens a closed pump, 0 closes it).
+    fn set_pump_speeds(&self, commands: &mut [LinkCommand], period: u64) {
+        for &(link, p) in &self.speeds {
+            let speed = self.patterns[p].multiplier(period);
+            let c = &mut commands[link];
+            c.setting = Some(speed);
+            if speed > 0.0 && c.mode == LinkMode::Closed {
+                c.mode = LinkMode::Open;
+            } else if speed == 0.0 && c.mode != LinkMode::Closed {
+                c.mode = LinkMode::Closed;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::components::Pipe;
+    use crate::network::{LinkDef, Node};
+    use crate::period::{Control, ControlAction, DemandCategory, Pattern, Times};
+    use crate::tank::Tank;
+
+    /// A tank of cross-section `area` (m²) at elevation 0, levels 0 … 10 m, starting at `level`.
+    fn tank(id: &str, area: f64, level: f64) -> Node {
+        let diameter = (4.0 * area / std::f64::consts::PI).sqrt();
+        let tank = Tank {
+            initial_level: level,
+            min_level: 0.0,
+            max_level: 10.0,
+            diameter,
+            min_volume: 0.0,
+            volume_curve: None,
+            overflow: false,
+        };
+        Node { id: id.into(), elevation: 0.0, kind: NodeKind::Tank(tank) }
+    }
+
+    fn junction(id: &str, demand: f64) -> Node {
+        Node { id: id.into(), elevation: 0.0, kind: NodeKind::Junction { demand, emitter: 0.0 } }
+    }
+
+    /// A reservoir of head `head` (m).
+    fn reservoir(id: &str, head: f64) -> Node {
+        Node { id: id.into(), elevation: head, kind: NodeKind::Reservoir { pressure: 0.0 } }
+    }
+
+    /// A quadratic resistance l Q|Q| with l = `resistance` (bar/(m³/h)²).
+    fn pipe(id: &str, from: &str, to: &str, resistance: f64) -> LinkDef {
+        LinkDef {
+            id: id.into(),
+            from: from.into(),
+            to: to.into(),
+            kind: LinkKind::Pipe(Pipe::lumped(resistance, 2.0, 0.0)),
+            initial_setting: 1.0,
+            initial_status: ControlStatus::Active,
+        }
+    }
+
+    fn hours(duration: u64, step: u64) -> Times {
+        Times { duration: duration * 3600, hydraulic_step: step, ..Times::default() }
+    }
+
+    #[test]
+    fn a_constant_inflow_raises_a_tank_by_q_dt_over_a() {
+        // 36 m³/h enter at J (a negative demand) and can only go into T (A = 30 m²).
+        let net =
+            Network::new("fill", vec![junction("J", -36.0), tank("T", 30.0, 2.0)], vec![pipe("p", "J", "T", 1e-3)])
+                .unwrap();
+        let schedule = Schedule { times: hours(4, 3600), ..Schedule::default() };
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        assert_eq!(out.times().collect::<Vec<_>>(), vec![0, 3600, 7200, 10_800, 14_400]);
+        for (k, s) in out.snapshots.iter().enumerate() {
+            assert!((s.tank_levels[0] - (2.0 + 36.0 * k as f64 / 30.0)).abs() < 1e-9, "{k}: {}", s.tank_levels[0]);
+            assert!((s.tank_inflows[0] - 36.0).abs() < 1e-9);
+            let head = s.heads[net.node("T").unwrap()] / BAR_PER_METRE;
+            assert!((head - s.tank_levels[0]).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn a_pattern_switches_a_demand_at_exactly_one_hour() {
+        let net =
+            Network::new("pattern", vec![reservoir("R", 50.0), junction("J", 10.0)], vec![pipe("p", "R", "J", 1e-3)])
+                .unwrap();
+        let schedule = Schedule {
+            // A 40-min hydraulic step: the clock must stop at 1 h for the pattern.
+            times: Times { duration: 7200, hydraulic_step: 2400, ..Times::default() },
+            patterns: vec![Pattern::new("1", vec![1.0, 2.0]).unwrap()],
+            ..Schedule::default()
+        };
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        let times: Vec<u64> = out.times().collect();
+        assert_eq!(times, vec![0, 2400, 3600, 6000, 7200]);
+        let flows: Vec<f64> = out.snapshots.iter().map(|s| s.flows[0]).collect();
+        for (t, q) in times.iter().zip(&flows) {
+            let expected = if (t / 3600) % 2 == 0 { 10.0 } else { 20.0 };
+            assert!((q - expected).abs() < 1e-6, "t = {t}: {q}");
+        }
+    }
+
+    #[test]
+    fn demand_categories_patterns_and_the_multiplier_combine() {
+        let net = Network::new(
+            "categories",
+            vec![reservoir("R", 50.0), junction("J", 99.0)],
+            vec![pipe("p", "R", "J", 1e-3)],
+        )
+        .unwrap();
+        let schedule = Schedule {
+            times: hours(1, 3600),
+            patterns: vec![Pattern::new("day", vec![0.5, 1.5]).unwrap(), Pattern::new("1", vec![2.0, 3.0]).unwrap()],
+            demand_multiplier: 1.1,
+            demands: vec![
+                DemandCategory { junction: "J".into(), base: 4.0, pattern: Some("day".into()) },
+                DemandCategory { junction: "J".into(), base: 1.0, pattern: None },
+            ],
+            ..Schedule::default()
+        };
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        let j = net.node("J").unwrap();
+        // The categories replace the network's 99 m³/h; no pattern → the default, "1".
+        assert!((out.snapshots[0].demands[j] - 1.1 * (4.0 * 0.5 + 2.0)).abs() < 1e-12);
+        assert!((out.snapshots[1].demands[j] - 1.1 * (4.0 * 1.5 + 3.0)).abs() < 1e-12);
+    }
+
+    /// R (60 m) → a → J → p → T (A = 50 m², from 2 m): the tank fills through p.
+    fn filling_tank() -> Network {
+        Network::new(
+            "control",
+            vec![reservoir("R", 60.0), junction("J", 0.0), tank("T", 50.0, 2.0)],
+            vec![pipe("a", "R", "J", 1e-3), pipe("p", "J", "T", 1e-3)],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_level_control_acts_when_the_level_crosses_and_shortens_the_step() {
+        let net = filling_tank();
+        let control = Control {
+            link: "p".into(),
+            action: ControlAction::Closed,
+            condition: ControlCondition::NodeAbove { node: "T".into(), value: 5.0 },
+            enabled: true,
+        };
+        let schedule = Schedule { times: hours(12, 3600), controls: vec![control], ..Schedule::default() };
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        let p = net.link("p").unwrap();
+        let closing = out.snapshots.iter().position(|s| s.status[p] == LinkStatus::Closed).expect("p closes");
+        let (before, at) = (&out.snapshots[closing - 1], &out.snapshots[closing]);
+        // The step before the crossing is cut to the time the present inflow takes to 5 m:
+        // round((V(5) − V) / q).
+        let expected = ((5.0 - before.tank_levels[0]) * 50.0 / (before.tank_inflows[0] / 3600.0)).round() as u64;
+        assert_eq!(at.time - before.time, expected);
+        assert_ne!(at.time % 3600, 0);
+        let one_second = before.tank_inflows[0] / 3600.0 / 50.0;
+        assert!((at.tank_levels[0] - 5.0).abs() <= one_second, "{}", at.tank_levels[0]);
+        // Closed, the tank stays where it is.
+        assert_eq!(at.flows[p], 0.0);
+        let last = out.snapshots.last().unwrap();
+        assert_eq!(last.tank_levels[0], at.tank_levels[0]);
+        assert_eq!(last.time, 12 * 3600);
+    }
+
+    #[test]
+    fn a_full_tank_takes_no_more_inflow() {
+        let net = filling_tank();
+        let out =
+            run(&net, &Schedule { times: hours(24, 3600), ..Schedule::default() }, RunOptions::default()).unwrap();
+        let p = net.link("p").unwrap();
+        let full = out.snapshots.iter().position(|s| s.tank_levels[0] >= 10.0).expect("the tank fills");
+        // The step is cut to the time it fills; from then on p is held closed.
+        assert_ne!(out.snapshots[full].time % 3600, 0);
+        for s in &out.snapshots[full..] {
+            assert_eq!(s.tank_levels[0], 10.0);
+            assert_eq!(s.status[p], LinkStatus::Closed);
+            assert_eq!(s.flows[p], 0.0);
+        }
+    }
+
+    #[test]
+    fn tank_volume_over_a_day_balances_its_net_inflow() {
+        // The tank fills at night and drains by day through the demand at J.
+        let area = 800.0;
+        let net = Network::new(
+            "day",
+            vec![reservoir("R", 12.0), junction("J", 20.0), tank("T", area, 5.0)],
+            vec![pipe("a", "R", "J", 2e-3), pipe("p", "J", "T", 1e-3)],
+        )
+        .unwrap();
+        let day = [0.2, 0.2, 0.3, 0.5, 0.8, 1.2, 1.6, 1.8, 1.6, 1.4, 1.3, 1.2];
+        let schedule = Schedule {
+            times: Times { duration: 86_400, hydraulic_step: 1800, pattern_step: 7200, ..Times::default() },
+            patterns: vec![Pattern::new("1", day.to_vec()).unwrap()],
+            ..Schedule::default()
+        };
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        let t = net.node("T").unwrap();
+        let mut integral = 0.0;
+        let mut throughput = 0.0;
+        for w in out.snapshots.windows(2) {
+            // The net inflow from the recorded flows, held over the step.
+            let q: f64 = net
+                .links
+                .iter()
+                .zip(&w[0].flows)
+                .map(|(l, &f)| {
+                    if l.to == t {
+                        f
+                    } else if l.from == t {
+                        -f
+                    } else {
+                        0.0
+                    }
+                })
+                .sum();
+            let dt = (w[1].time - w[0].time) as f64 / 3600.0;
+            integral += q * dt;
+            throughput += q.abs() * dt;
+        }
+        let first = out.snapshots.first().unwrap().tank_levels[0];
+        let last = out.snapshots.last().unwrap().tank_levels[0];
+        let change = (last - first) * area;
+        assert!(throughput > 100.0, "the tank moves: {throughput} m³");
+        assert!(out.snapshots.iter().all(|s| s.tank_levels[0] > 0.0 && s.tank_levels[0] < 10.0));
+        assert!((change - integral).abs() <= 1e-9 * throughput, "ΔV = {change}, ∫q dt = {integral}");
+    }
+
+    #[test]
+    fn time_controls_act_at_their_time() {
+        let net = filling_tank();
+        let close = |condition| Control { link: "a".into(), action: ControlAction::Closed, condition, enabled: true };
+        let open = Control {
+            action: ControlAction::Open,
+            condition: ControlCondition::AtClockTime(9 * 3600),
+            ..close(ControlCondition::AtTime(0))
+        };
+        let schedule = Schedule {
+            times: Times { duration: 6 * 3600, start_clock_time: 6 * 3600, ..Times::default() },
+            controls: vec![close(ControlCondition::AtTime(5400)), open],
+            ..Schedule::default()
+        };
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        let a = net.link("a").unwrap();
+        let times: Vec<u64> = out.times().collect();
+        assert_eq!(times, vec![0, 3600, 5400, 7200, 10_800, 14_400, 18_000, 21_600]);
+        let closed: Vec<bool> = out.snapshots.iter().map(|s| s.status[a] == LinkStatus::Closed).collect();
+        // Closed at 1.5 h, open again at 09:00 (3 h in).
+        assert_eq!(closed, vec![false, false, true, true, false, false, false, false]);
+    }
+
+    #[test]
+    fn a_pressure_control_switches_a_pipe_within_the_solve() {
+        let net = filling_tank();
+        // p closes once J's pressure exceeds 2.5 bar: with p open J sits halfway between R
+        // (60 m) and T (2 m), at 31 m = 3.03 bar.
+        let control = Control {
+            link: "p".into(),
+            action: ControlAction::Closed,
+            condition: ControlCondition::NodeAbove { node: "J".into(), value: 2.5 },
+            enabled: true,
+        };
+        let schedule = Schedule { controls: vec![control], ..Schedule::default() };
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        let s = &out.snapshots[0];
+        assert_eq!(s.status[net.link("p").unwrap()], LinkStatus::Closed);
+        assert!((s.heads[net.node("J").unwrap()] - 60.0 * BAR_PER_METRE).abs() < 1e-6);
+    }
+
+    #[test]
+    fn bad_schedules_name_the_item_and_field() {
+        let net = filling_tank();
+        let with = |s: Schedule| run(&net, &s, RunOptions::default()).unwrap_err().to_string();
+        let e = with(Schedule {
+            demands: vec![DemandCategory { junction: "J".into(), base: 1.0, pattern: Some("nope".into()) }],
+            ..Schedule::default()
+        });
+        assert!(e.contains("junction 'J'") && e.contains("pattern") && e.contains("nope"), "{e}");
+        let e = with(Schedule {
+            controls: vec![Control {
+                link: "p".into(),
+                action: ControlAction::Open,
+                condition: ControlCondition::NodeBelow { node: "R".into(), value: 1.0 },
+                enabled: true,
+            }],
+            ..Schedule::default()
+        });
+        assert!(e.contains("controls[0]") && e.contains("neither a tank nor a junction"), "{e}");
+        let e = with(Schedule {
+            demands: vec![DemandCategory { junction: "T".into(), base: 1.0, pattern: None }],
+            ..Schedule::default()
+        });
+        assert!(e.contains("junctions only"), "{e}");
+    }
+}
