@@ -31,6 +31,7 @@ pub mod friction;
 pub mod generate;
 pub mod inp;
 pub mod network;
+pub mod period;
 pub mod pump_curve;
 pub mod report;
 pub mod solver;
