@@ -17,14 +17,19 @@
 //! ```
 
 mod error;
+mod from_model;
 mod lex;
+mod model;
 mod parse;
 mod records;
 mod section;
+mod to_model;
 pub mod units;
 mod write;
 
 pub use error::InpError;
+pub use from_model::{LUMPED_BORE, PUMP_TABLE_POINTS};
+pub use model::{InpModel, read_inp, read_inp_text, write_inp};
 pub use parse::{parse_inp, read_inp_file};
 pub use records::{
     Control, ControlCondition, Coordinate, Curve, CurveKind, Demand, DemandModel, Emitter, Energy, HeadlossFormula,

@@ -5,6 +5,7 @@ use std::path::Path;
 use proptest::prelude::*;
 
 use super::*;
+use crate::network::{LinkKind, Network, NodeKind};
 
 fn example(name: &str) -> String {
     let path = format!("{}/../../data/networks/epanet/{name}", env!("CARGO_MANIFEST_DIR"));
@@ -566,5 +567,176 @@ proptest! {
         let mut text = "[JUNCTIONS]\n".to_string();
         text.push_str(&String::from_utf8_lossy(&bytes));
         let _ = parse(&text);
+    }
+}
+
+// ---- the model ----
+
+fn model(text: &str, name: &str) -> InpModel {
+    read_inp_text(text, Path::new(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+/// EVERYTHING less its PCV, which the model refuses.
+fn everything_for_the_model() -> String {
+    EVERYTHING.replace(" V7 J5 J2 100 PCV 120 0 valve\n", "")
+}
+
+/// Two `.inp` texts hold the same numbers: token by token, numbers within 1e-12 relative.
+fn assert_same_numbers(a: &str, b: &str, what: &str) {
+    let (ta, tb): (Vec<&str>, Vec<&str>) = (a.split_whitespace().collect(), b.split_whitespace().collect());
+    assert_eq!(ta.len(), tb.len(), "{what}: the texts differ in length\n{a}\n----\n{b}");
+    for (x, y) in ta.iter().zip(&tb) {
+        match (x.parse::<f64>(), y.parse::<f64>()) {
+            (Ok(x), Ok(y)) => assert!((x - y).abs() <= 1e-12 * x.abs().max(y.abs()).max(1e-300), "{what}: {x} vs {y}"),
+            _ => assert_eq!(x, y, "{what}"),
+        }
+    }
+}
+
+const SHARED_IDS: &str = "the model requires ids unique over nodes and links (Network::new); EPANET's \
+                          Net1-3 give a node and a pipe the same id";
+
+#[test]
+#[ignore = "the model requires ids unique over nodes and links; EPANET's Net1 has node 10 and pipe 10"]
+fn net1_in_model_units() {
+    let m = model(&example("Net1.inp"), "Net1.inp");
+    let net = &m.network;
+    assert_eq!((net.name.as_str(), net.nodes.len(), net.links.len()), ("Net1", 11, 13));
+    let node = |id: &str| net.nodes.iter().find(|n| n.id == id).unwrap();
+    let link = |id: &str| net.links.iter().find(|l| l.id == id).unwrap();
+    let gpm = 0.3048f64.powi(3) * 3600.0 / 448.831;
+    // Junction 11: 150 gpm at pattern 1's first multiplier 1.0.
+    assert!((node("11").demand() - 150.0 * gpm).abs() < 1e-12);
+    assert!((node("11").elevation - 710.0 * 0.3048).abs() < 1e-12);
+    assert!((node("9").elevation - 243.84).abs() < 1e-12, "reservoir head 800 ft");
+    let NodeKind::Tank(tank) = &node("2").kind else { panic!("node 2 is a tank") };
+    assert!((tank.initial_level - 36.576).abs() < 1e-12 && (tank.diameter - 15.3924).abs() < 1e-12);
+    let LinkKind::Pipe(p10) = &link("10").kind else { panic!("pipe 10") };
+    let c = p10.conduit.as_ref().unwrap();
+    assert!((c.length - 3209.544).abs() < 1e-9 && (c.diameter - 0.4572).abs() < 1e-12);
+    assert_eq!(c.roughness, crate::Roughness::HazenWilliams(100.0));
+    let LinkKind::Pump(pump) = &link("9").kind else { panic!("pump 9") };
+    let crate::PumpHead::Curve(curve) = &pump.head else { panic!("a head curve") };
+    assert!((curve.points[0].0 - 1500.0 * gpm).abs() < 1e-9);
+    assert!((curve.points[0].1 - 76.2 * crate::units::BAR_PER_METRE).abs() < 1e-12);
+    assert_eq!(pump.efficiency, crate::Efficiency::Constant(75.0));
+    let s = &m.schedule;
+    assert_eq!((s.times.duration, s.times.hydraulic_step, s.times.pattern_step), (86_400, 3600, 7200));
+    assert_eq!((s.demands.len(), s.patterns.len(), s.controls.len(), s.default_pattern.as_str()), (9, 1, 2, "1"));
+    assert_eq!(
+        s.controls[0].condition,
+        crate::period::ControlCondition::NodeBelow { node: "2".into(), value: 110.0 * 0.3048 }
+    );
+    assert!(m.warnings.iter().any(|w| w.section == Section::Quality));
+    assert_eq!(m.layout.coordinates.len(), 11);
+}
+
+#[test]
+fn everything_in_model_units() {
+    let m = model(&everything_for_the_model(), "everything.inp");
+    let net = &m.network;
+    let node = |id: &str| net.nodes.iter().find(|n| n.id == id).unwrap();
+    let link = |id: &str| net.links.iter().find(|l| l.id == id).unwrap();
+    let lps = 0.3048f64.powi(3) * 3600.0 / 28.317;
+    let kpa = 1.0 / (6.895 * 0.4333 * 1.01) * 0.3048 * crate::units::BAR_PER_METRE;
+    // J1: [DEMANDS] 2.5 (pattern day, first multiplier 1) + 1 (default pattern day) at × 1.1.
+    assert!((node("J1").demand() - (2.5 + 1.0) * lps * 1.1).abs() < 1e-12);
+    // J4's emitter 0.8 lps/m^0.6 → m³/h per bar^0.6.
+    let bar_per_m = crate::units::BAR_PER_METRE;
+    assert!((node("J4").emitter() - 0.8 * lps / bar_per_m.powf(0.6)).abs() < 1e-12);
+    let v1 = link("V1");
+    assert!((v1.initial_setting - 320.0 * kpa).abs() < 1e-12, "[STATUS] V1 320 kPa");
+    assert!((link("V4").initial_setting - 12.5 * lps).abs() < 1e-12);
+    assert_eq!(link("V4").initial_status, crate::ControlStatus::Open);
+    assert_eq!((link("PU1").initial_setting, link("PU2").initial_status), (0.8, crate::ControlStatus::Closed));
+    assert_eq!(link("P2").initial_status, crate::ControlStatus::Closed);
+    let LinkKind::Pipe(p1) = &link("P1").kind else { panic!("P1") };
+    assert_eq!(p1.conduit.as_ref().unwrap().roughness, crate::Roughness::DarcyWeisbach(0.26));
+    assert!((net.options.viscosity - 1.2e-6).abs() < 1e-18);
+    let crate::DemandModel::PressureDriven { minimum_pressure, required_pressure, exponent } = net.options.demand_model
+    else {
+        panic!("PDA")
+    };
+    assert!((minimum_pressure - 5.0 * kpa).abs() < 1e-12 && (required_pressure - 25.0 * kpa).abs() < 1e-12);
+    assert_eq!(exponent, 0.7);
+    let s = &m.schedule;
+    assert_eq!((s.head_patterns.len(), s.speed_patterns.len(), s.demand_multiplier), (1, 1, 1.1));
+    let crate::period::ControlAction::Setting(v1_at_6h) = s.controls[2].action else { panic!("a setting") };
+    assert!((v1_at_6h - 280.0 * kpa).abs() < 1e-12);
+    assert_eq!(s.controls[0].condition, crate::period::ControlCondition::NodeBelow { node: "T1".into(), value: 2.0 });
+}
+
+#[test]
+fn a_pcv_is_refused_by_the_model() {
+    let e = read_inp_text(EVERYTHING, Path::new("e.inp")).unwrap_err().to_string();
+    assert!(e.contains("'V7', field 'type': PCV"), "{e}");
+}
+
+/// .inp → model → .inp → model → .inp: the two written texts hold the same numbers, in every
+/// flow unit.
+#[test]
+fn model_round_trips_keep_every_number() {
+    let mut cases: Vec<(String, String)> = vec![];
+    for units in FlowUnits::ALL {
+        let text = everything_for_the_model().replace(" units lps", &format!(" units {}", units.keyword()));
+        cases.push((format!("everything in {}", units.keyword()), text));
+    }
+    for (name, text) in cases {
+        let first = write_inp(&model(&text, &name)).unwrap();
+        let second = write_inp(&model(&first, &name)).unwrap();
+        assert_same_numbers(&first, &second, &name);
+        // And the first model's text keeps the file's own numbers.
+        let original = parse(&text).unwrap();
+        let written = parse(&first).unwrap();
+        assert_eq!(written.options.flow_units, original.options.flow_units, "{name}");
+        assert_eq!(written.junctions.len(), original.junctions.len(), "{name}");
+        for (a, b) in original.pipes.iter().zip(&written.pipes) {
+            assert!((a.length - b.length).abs() <= 1e-12 * a.length, "{name}: pipe {}", a.id);
+            assert!((a.diameter - b.diameter).abs() <= 1e-12 * a.diameter, "{name}: pipe {}", a.id);
+        }
+    }
+}
+
+/// EPANET's examples through the model, once the model lets a node and a link share an id.
+#[test]
+#[ignore = "the model requires ids unique over nodes and links; EPANET's Net1-3 reuse ids"]
+fn examples_through_the_model_keep_every_number() {
+    for name in ["Net1.inp", "Net2.inp", "Net3.inp"] {
+        let text = example(name);
+        let first = write_inp(&model(&text, name)).expect(SHARED_IDS);
+        let second = write_inp(&model(&first, name)).unwrap();
+        assert_same_numbers(&first, &second, name);
+    }
+}
+
+/// The booster station written as `.inp` and read back solves to the same flows. The pump
+/// head tables are piecewise linear: the figure printed is the largest flow difference.
+#[test]
+fn booster_station_as_inp_solves_to_the_same_flows() {
+    let booster = crate::booster_station();
+    let text = write_inp(&InpModel::from_network(booster.clone())).unwrap();
+    let back = model(&text, "booster_station.inp").network;
+    // Both pumps at speed n, everything else as in the file.
+    let solve = |net: &Network, n: f64| {
+        let mut settings = net.initial_settings();
+        for (k, link) in net.links.iter().enumerate() {
+            if matches!(link.kind, LinkKind::Pump(_)) {
+                settings[k] = n;
+            }
+        }
+        let mut solver = crate::Solver::new(net);
+        let mut state = crate::HydraulicState::cold(net);
+        solver.solve_steady(net, &settings, &mut state).unwrap();
+        state
+    };
+    for n in [1.0, 0.8] {
+        let (a, b) = (solve(&booster, n), solve(&back, n));
+        let mut worst: f64 = 0.0;
+        for (k, link) in booster.links.iter().enumerate() {
+            let j = back.links.iter().position(|l| l.id == link.id).unwrap();
+            worst = worst.max((a.flows[k] - b.flows[j]).abs());
+        }
+        eprintln!("booster station via .inp, pumps at n = {n}: largest flow difference {worst:.3e} m³/h");
+        assert!(worst < 1e-6, "n = {n}: {worst}");
     }
 }
