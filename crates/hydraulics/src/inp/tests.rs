@@ -740,3 +740,57 @@ fn booster_station_as_inp_solves_to_the_same_flows() {
         assert!(worst < 1e-6, "n = {n}: {worst}");
     }
 }
+
+/// `file` with every link id that is also a node id renamed `<id>~link` wherever it is named,
+/// for the model's one id name space (see `SHARED_IDS`).
+fn with_distinct_link_ids(mut file: InpFile) -> InpFile {
+    let nodes: std::collections::HashSet<String> = file
+        .junctions
+        .iter()
+        .map(|j| j.id.clone())
+        .chain(file.reservoirs.iter().map(|r| r.id.clone()))
+        .chain(file.tanks.iter().map(|t| t.id.clone()))
+        .collect();
+    let rename = |id: &mut String| {
+        if nodes.contains(id.as_str()) {
+            id.push_str("~link");
+        }
+    };
+    file.pipes.iter_mut().for_each(|p| rename(&mut p.id));
+    file.pumps.iter_mut().for_each(|p| rename(&mut p.id));
+    file.valves.iter_mut().for_each(|v| rename(&mut v.id));
+    file.statuses.iter_mut().for_each(|s| rename(&mut s.link));
+    file.controls.iter_mut().for_each(|c| rename(&mut c.link));
+    file.energy.pumps.iter_mut().for_each(|e| rename(&mut e.pump));
+    file.vertices.iter_mut().for_each(|v| rename(&mut v.link));
+    file.tags.iter_mut().filter(|t| t.object == TagObject::Link).for_each(|t| rename(&mut t.id));
+    file
+}
+
+/// EPANET's examples (their shared ids made distinct) through the model and back keep every
+/// number, and Net1 runs its 24 hours.
+#[test]
+fn examples_with_distinct_ids_through_the_model() {
+    for name in ["Net1.inp", "Net2.inp", "Net3.inp"] {
+        let text = write_inp_file(&with_distinct_link_ids(parse(&example(name)).unwrap()));
+        let first = write_inp(&model(&text, name)).unwrap();
+        let second = write_inp(&model(&first, name)).unwrap();
+        assert_same_numbers(&first, &second, name);
+    }
+    let text = write_inp_file(&with_distinct_link_ids(parse(&example("Net1.inp")).unwrap()));
+    let m = model(&text, "Net1.inp");
+    let run = crate::period::run(&m.network, &m.schedule, crate::period::RunOptions::default()).unwrap();
+    let times: Vec<u64> = run.times().collect();
+    assert_eq!((times.first(), times.last()), (Some(&0), Some(&86_400)));
+    let tank = m.network.nodes.iter().position(|n| n.id == "2").unwrap();
+    let pump = m.network.links.iter().position(|l| l.id == "9~link").unwrap();
+    let mut pump_states = std::collections::BTreeSet::new();
+    for s in &run.snapshots {
+        // Tank 2 stays between its levels, 100 and 150 ft; its controls switch pump 9.
+        let level_ft = s.tank_levels[0] / 0.3048;
+        assert!((100.0 - 1e-6..=150.0 + 1e-6).contains(&level_ft), "t = {}: {level_ft} ft", s.time);
+        pump_states.insert(s.status[pump] == crate::LinkStatus::Closed);
+    }
+    assert_eq!(run.tanks, [tank]);
+    assert_eq!(pump_states.len(), 2, "pump 9 both runs and stops over the day");
+}
