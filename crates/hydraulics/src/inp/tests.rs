@@ -546,17 +546,29 @@ proptest! {
     /// Garbled Net1 and EVERYTHING never panic; what reads, writes and reads back equal.
     #[test]
     fn garbled_text_never_panics(
-        which in 0..2usize,
+        which in 0..3usize,
         mutations in proptest::collection::vec(mutation(), 1..6),
     ) {
-        let source = if which == 0 { example("Net1.inp") } else { EVERYTHING.to_string() };
+        let source = match which {
+            0 => example("Net1.inp"),
+            1 => EVERYTHING.to_string(),
+            _ => everything_for_the_model(),
+        };
         let mut lines: Vec<String> = source.lines().map(str::to_string).collect();
         for m in &mutations {
             apply(&mut lines, m);
         }
-        if let Ok(file) = parse(&lines.join("\n")) {
+        let text = lines.join("\n");
+        if let Ok(file) = parse(&text) {
             let _ = file.warnings();
             prop_assert_eq!(round_trip(&file), file);
+        }
+        // Through the model too: an error or a model that writes and reads back.
+        if let Ok(m) = read_inp_text(&text, Path::new("garbled.inp")) {
+            let written = write_inp(&m);
+            if let Ok(written) = written {
+                prop_assert!(read_inp_text(&written, Path::new("written.inp")).is_ok(), "{}", written);
+            }
         }
     }
 
