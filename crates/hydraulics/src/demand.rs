@@ -1,8 +1,10 @@
-//! Pressure-dependent outflows at junctions, as EPANET 2.2 models them: emitters q = C p^γ and
-//! pressure-driven demand (PDA). Both are virtual links from the junction to a virtual fixed
-//! head, the emitter's at the junction's elevation, the demand's at elevation + p_min, each
-//! with its own head loss h(q) and slope, so that they enter the GGA's node balance like any
-//! link and Newton keeps its quadratic convergence.
+//! Pressure-dependent outflows at junctions: emitters q = C p^γ and pressure-driven demand
+//! (PDA). Each enters the GGA's node balance as a virtual link from the junction to a virtual
+//! fixed head at the junction's elevation, linearised at every trial so that Newton keeps its
+//! quadratic convergence: an emitter by its head loss h(q) and slope, as EPANET 2.2's
+//! `emitterheadloss`; a PDA demand by d(p) and its slope dd/dp (EPANET 2.2 inverts it with
+//! barrier functions instead, whose 1e9 slopes would leave a head residual of 1e-6 bar at
+//! rounding — the solution is the same demand function).
 
 /// How a junction's demand depends on its pressure.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -36,15 +38,30 @@ impl DemandModel {
             }
         }
     }
+
+    /// [`DemandModel::demand`] and its slope dd/dp (m³/h per bar): 0 where the demand is
+    /// clipped (p ≤ p_min or p ≥ p_req) and under DDA; unbounded near p_min for e < 1.
+    pub fn demand_and_slope(&self, full: f64, pressure: f64) -> (f64, f64) {
+        match *self {
+            DemandModel::PressureDriven { minimum_pressure, required_pressure, exponent } if full > 0.0 => {
+                let range = required_pressure - minimum_pressure;
+                let ratio = (pressure - minimum_pressure) / range;
+                if ratio <= 0.0 {
+                    (0.0, 0.0)
+                } else if ratio >= 1.0 {
+                    (full, 0.0)
+                } else {
+                    (full * ratio.powf(exponent), full * exponent * ratio.powf(exponent - 1.0) / range)
+                }
+            }
+            _ => (self.demand(full, pressure), 0.0),
+        }
+    }
 }
 
 /// Smallest slope dh/dq of a virtual link's law (bar/(m³/h)), EPANET's `RQtol` role: below it
 /// the law is taken as linear through zero.
 const SLOPE_FLOOR: f64 = 1e-9;
-
-/// Steepness of the barriers that hold a PDA demand in [0, D] (bar/(m³/h)), EPANET's
-/// `addlowerbarrier` / `addupperbarrier` (1e9 ft/cfs there).
-const BARRIER: f64 = 1e9;
 
 /// The head loss h (bar) and slope of an emitter's virtual link carrying `flow` q (m³/h) for
 /// coefficient C (m³/h per bar^γ) and exponent γ: h = (|q|/C)^(1/γ) sign(q), the inverse of
@@ -58,24 +75,6 @@ pub fn emitter_head_loss(flow: f64, coefficient: f64, exponent: f64) -> (f64, f6
         return (slope * flow, slope);
     }
     (slope * flow / n, slope)
-}
-
-/// The head loss h (bar) above p_min and slope of a PDA demand's virtual link delivering `flow`
-/// d (m³/h) of a full demand D > 0: h = (p_req − p_min)(d/D)^(1/e), with EPANET's barriers that
-/// keep d in [0, D] (`demandheadloss`).
-pub fn demand_head_loss(flow: f64, full: f64, pressure_range: f64, exponent: f64) -> (f64, f64) {
-    let n = 1.0 / exponent;
-    let r = flow.abs() / full;
-    let mut slope = n * pressure_range * r.powf(n - 1.0) / full;
-    let mut head = slope * flow / n;
-    // Lower barrier at d = 0, upper at d = D: smooth ramps of slope BARRIER beyond them.
-    for (dq, side) in [(flow, -1.0), (flow - full, 1.0)] {
-        let a = BARRIER * dq;
-        let b = (a * a + 1e-6).sqrt();
-        head += (a + side * b) / 2.0;
-        slope += BARRIER / 2.0 * (1.0 + side * a / b);
-    }
-    (head, slope)
 }
 
 #[cfg(test)]
@@ -107,13 +106,15 @@ mod tests {
     }
 
     #[test]
-    fn pda_virtual_link_inverts_the_demand_function() {
-        // Between p_min and p_req the barriers vanish: h(d) = 2 (d/10)^2 above p_min.
-        let (h, g) = demand_head_loss(5.0, 10.0, 2.0, 0.5);
-        assert!((h - 0.5).abs() < 1e-9, "h = {h}: p = p_min + 0.5 = 1 bar gives d = 5");
-        assert!((g - 2.0 * 2.0 * 0.5 / 10.0).abs() < 1e-6, "{g}");
-        // Beyond D the upper barrier makes h climb steeply; below 0 the lower one drops it.
-        assert!(demand_head_loss(10.001, 10.0, 2.0, 0.5).0 > 1e5);
-        assert!(demand_head_loss(-0.001, 10.0, 2.0, 0.5).0 < -1e5);
+    fn pda_slope_is_the_derivative_and_vanishes_where_clipped() {
+        let m = pda();
+        let (d, slope) = m.demand_and_slope(10.0, 1.0);
+        assert!((d - 5.0).abs() < 1e-12);
+        let eps = 1e-6;
+        let numeric = (m.demand(10.0, 1.0 + eps) - m.demand(10.0, 1.0 - eps)) / (2.0 * eps);
+        assert!((slope - numeric).abs() < 1e-6, "{slope} vs {numeric}");
+        assert_eq!(m.demand_and_slope(10.0, 0.3), (0.0, 0.0));
+        assert_eq!(m.demand_and_slope(10.0, 2.7), (10.0, 0.0));
+        assert_eq!(DemandModel::DemandDriven.demand_and_slope(10.0, 0.3), (10.0, 0.0));
     }
 }

@@ -21,6 +21,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod coefficients;
 pub mod components;
 pub mod curve;
 pub mod demand;

@@ -194,6 +194,17 @@ impl LinkKind {
         }
     }
 
+    /// Whether this is an EPANET valve with a regulating state (PRV, PSV, FCV): it starts a
+    /// solve active unless its status is fixed.
+    pub fn regulates(&self) -> bool {
+        self.epanet_valve().is_some_and(|e| {
+            matches!(
+                e.kind,
+                EpanetValveKind::PressureReducing | EpanetValveKind::PressureSustaining | EpanetValveKind::FlowControl
+            )
+        })
+    }
+
     /// The EPANET valve this link is, if it is one.
     pub fn epanet_valve(&self) -> Option<&EpanetValve> {
         match self {
@@ -413,6 +424,20 @@ impl Network {
                 return Err(ModelError::new(&def.id, "to", "a link must join two different nodes"));
             }
             validate_link_kind(&def.id, &def.kind)?;
+            // EPANET's error 219: a PRV holds the head of its downstream node, a PSV of its
+            // upstream one, which must therefore be junctions.
+            let held = match def.kind.epanet_valve().map(|e| &e.kind) {
+                Some(EpanetValveKind::PressureReducing) => Some(("to", to)),
+                Some(EpanetValveKind::PressureSustaining) => Some(("from", from)),
+                _ => None,
+            };
+            if let Some((field, node)) = held.filter(|&(_, node)| nodes[node].fixed_head().is_some()) {
+                return Err(ModelError::new(
+                    &def.id,
+                    field,
+                    format!("'{}' must be a junction: the valve holds its pressure", nodes[node].id),
+                ));
+            }
             if nodes[from].kind == NodeKind::Outlet {
                 return Err(ModelError::new(
                     &def.id,

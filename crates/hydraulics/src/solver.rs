@@ -22,10 +22,13 @@
 //! point whenever the system curve is steeper than the pump curve, which is what a stable
 //! operating point means.
 
+use crate::coefficients::{Coefficients, End, HOLD_WEIGHT, link_coefficients};
+use crate::demand::{DemandModel, emitter_head_loss};
 use crate::error::SolveError;
 use crate::network::{LinkKind, Network};
 use crate::sparse::{Slot, SparseLdl};
-use crate::valves::ControlStatus;
+use crate::units::BAR_PER_METRE;
+use crate::valves::{ControlStatus, EpanetValveKind, fcv_status, prv_status, psv_status};
 
 /// Tolerances and limits of the Newton iteration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -134,13 +137,18 @@ pub struct HydraulicState {
 
 impl HydraulicState {
     /// A cold start: 1 m³/h in every link, junction heads at the highest fixed head (tanks at
-    /// their initial level), the full demands, no emitter flow.
+    /// their initial level), the full demands, no emitter flow; PRVs, PSVs and FCVs active, as
+    /// EPANET starts them.
     pub fn cold(network: &Network) -> Self {
         let top = network.nodes.iter().filter_map(|n| n.fixed_head()).fold(f64::MIN, f64::max);
         HydraulicState {
             heads: network.nodes.iter().map(|n| n.fixed_head().unwrap_or(top)).collect(),
             flows: vec![1.0; network.links.len()],
-            status: vec![LinkStatus::Open; network.links.len()],
+            status: network
+                .links
+                .iter()
+                .map(|l| if l.kind.regulates() { LinkStatus::Active } else { LinkStatus::Open })
+                .collect(),
             demands: network.base_demands(),
             emitter_flows: vec![0.0; network.nodes.len()],
         }
@@ -211,6 +219,32 @@ pub struct Solver {
     /// This solve's fixed status per link and demand per junction (from its [`Conditions`]).
     fixed: Vec<ControlStatus>,
     demand: Vec<f64>,
+    /// Emitters and PDA demands: virtual links from a junction to a virtual fixed head, with
+    /// this trial's conductance and constant.
+    virtuals: Vec<VirtualLink>,
+    /// This trial's active PRVs and PSVs: the link and the end whose head it holds.
+    holds: Vec<(usize, End)>,
+    /// Scratch: the next trial's flows, and each junction's net inflow.
+    next: Vec<f64>,
+    net: Vec<f64>,
+    /// This trial's largest mismatch |d(p) − d| of a PDA demand (m³/h).
+    mismatch: f64,
+}
+
+/// An emitter or a pressure-driven demand at a junction: a virtual link from the junction to a
+/// virtual fixed head at its elevation, its flow the emitter's outflow or the delivered demand,
+/// Q' = constant + conductance · (H' − ρ g z) for the trial.
+#[derive(Debug, Clone, Copy)]
+struct VirtualLink {
+    /// Junction row and node index.
+    row: usize,
+    node: usize,
+    /// The emitter's coefficient C (m³/h per bar^γ), or `None` for the junction's PDA demand.
+    emitter: Option<f64>,
+    /// Whether it carries flow this solve (a PDA demand only where the demand is positive).
+    live: bool,
+    conductance: f64,
+    constant: f64,
 }
 
 impl Solver {
@@ -251,6 +285,24 @@ impl Solver {
             .collect();
         let m = network.links.len();
         let diagonal = (0..n).map(|j| slot(j, j)).collect();
+        let pda = matches!(network.options.demand_model, DemandModel::PressureDriven { .. });
+        let virtual_link = |row: usize, node: usize, emitter: Option<f64>| VirtualLink {
+            row,
+            node,
+            emitter,
+            live: false,
+            conductance: 0.0,
+            constant: 0.0,
+        };
+        let virtuals = junction_of
+            .iter()
+            .enumerate()
+            .flat_map(|(j, &node)| {
+                let c = network.nodes[node].emitter();
+                let emitter = (c > 0.0).then(|| virtual_link(j, node, Some(c)));
+                emitter.into_iter().chain(pda.then(|| virtual_link(j, node, None)))
+            })
+            .collect();
         // Row vectors carry one scratch row (index n) for the fixed-head ends of links.
         Solver {
             diagonal,
@@ -267,6 +319,11 @@ impl Solver {
             tail: LinearTail::new(m),
             fixed: vec![ControlStatus::Active; m],
             demand: vec![0.0; n],
+            virtuals,
+            holds: Vec::new(),
+            next: vec![0.0; m],
+            net: vec![0.0; n + 1],
+            mismatch: 0.0,
         }
     }
 
@@ -335,10 +392,12 @@ impl Solver {
             let converged = residual <= opts.head_tolerance
                 && !status_changed
                 && self.imbalance[..n].iter().all(|r| r.abs() <= opts.mass_tolerance)
+                && self.mismatch <= opts.mass_tolerance
                 && if spent {
                     network.links.iter().zip(&state.flows).all(|(l, &q)| !l.one_way || q >= -REVERSE_FLOW)
                 } else {
                     !status_update(network, settings, fixed, state, StatusCheck::Test)
+                        && !valve_status_update(network, settings, fixed, state, true)
                 };
             if converged {
                 for (k, link) in network.links.iter().enumerate() {
@@ -361,24 +420,7 @@ impl Solver {
             // (A status change leaves mass unbalanced; the step after it is taken in full.)
             let step = if iteration < opts.damp_after || status_changed { 1.0 } else { opts.damping };
             self.tail.remember(state);
-            if step == 1.0 {
-                for (j, &node) in self.junction_of.iter().enumerate() {
-                    state.heads[node] = self.rhs[j];
-                }
-                for (k, link) in network.links.iter().enumerate() {
-                    let dh = state.heads[link.from] - state.heads[link.to];
-                    state.flows[k] = self.constant[k] + self.conductance[k] * dh;
-                }
-            } else {
-                for (k, link) in network.links.iter().enumerate() {
-                    let head = |node: usize| self.unknown[node].map_or(state.heads[node], |j| self.rhs[j]);
-                    let full = self.constant[k] + self.conductance[k] * (head(link.from) - head(link.to));
-                    state.flows[k] += step * (full - state.flows[k]);
-                }
-                for (j, &node) in self.junction_of.iter().enumerate() {
-                    state.heads[node] += step * (self.rhs[j] - state.heads[node]);
-                }
-            }
+            self.advance(network, state, step);
             if status_changed || inertia.is_some() || iteration < LinearTail::FIRST_TRIAL {
                 // A time step's trials converge fast (the inertance I/Δt dominates the slope):
                 // the jump serves steady solves, and only those that Newton has not settled in
@@ -405,6 +447,8 @@ impl Solver {
                 StatusCheck::Worst
             };
             status_changed = due && status_update(network, settings, &self.fixed, state, mode);
+            // EPANET checks its regulating valves after every trial (`valvestatus`).
+            status_changed |= !spent && valve_status_update(network, settings, &self.fixed, state, false);
             status_rounds += usize::from(status_changed);
             if iteration + 1 == opts.max_iterations * 3 / 4 && close_marginal_pump(network, settings, state) {
                 // Last resort, rarely reached: a pump on the rising branch of its curve near zero
@@ -418,28 +462,54 @@ impl Solver {
         Err(SolveError::NotConverged { iterations: opts.max_iterations, residual })
     }
 
-    /// Take this solve's statuses and demands: a link fixed closed is closed (no flow), a
-    /// two-way link that is not is open; the demands of the junctions into `self.demand` and
-    /// the state.
+    /// Take this solve's statuses and demands: a link fixed closed is closed (no flow), as is
+    /// an EPANET pump at speed 0; an EPANET valve fixed open is open; a regulating valve whose
+    /// fixed status has changed since the last solve starts active; any other two-way link is
+    /// open. The demands of the junctions go into `self.demand` (and the state, unless PDA
+    /// finds them), and an emitter without flow starts at what its present pressure drives.
     fn take_conditions(&mut self, network: &Network, conditions: &Conditions, state: &mut HydraulicState) {
         for (k, link) in network.links.iter().enumerate() {
-            self.fixed[k] = conditions.statuses.map_or(link.initial_status, |s| s[k]);
-            if self.fixed[k] == ControlStatus::Closed {
-                state.status[k] = LinkStatus::Closed;
-                state.flows[k] = 0.0;
-            } else if !link.one_way {
-                state.status[k] = LinkStatus::Open;
+            let fixed = conditions.statuses.map_or(link.initial_status, |s| s[k]);
+            let stopped = matches!(&link.kind, LinkKind::Pump(p) if p.head != crate::pump_curve::PumpHead::Quadratic)
+                && conditions.settings[k] <= 0.0;
+            let regulating = link.kind.regulates();
+            let was = std::mem::replace(&mut self.fixed[k], if stopped { ControlStatus::Closed } else { fixed });
+            match self.fixed[k] {
+                ControlStatus::Closed => {
+                    state.status[k] = LinkStatus::Closed;
+                    state.flows[k] = 0.0;
+                }
+                ControlStatus::Open if link.kind.epanet_valve().is_some() => state.status[k] = LinkStatus::Open,
+                // A valve regulating since the last solve keeps its state (a warm start).
+                ControlStatus::Active if regulating && was != ControlStatus::Active => {
+                    state.status[k] = LinkStatus::Active
+                }
+                ControlStatus::Active if regulating => {}
+                _ if !link.one_way => state.status[k] = LinkStatus::Open,
+                _ => {}
             }
         }
+        let pda = matches!(network.options.demand_model, DemandModel::PressureDriven { .. });
         for (j, &node) in self.junction_of.iter().enumerate() {
             self.demand[j] = conditions.demands.map_or_else(|| network.nodes[node].demand(), |d| d[node]);
-            state.demands[node] = self.demand[j];
+            if !pda || self.demand[j] <= 0.0 {
+                state.demands[node] = self.demand[j];
+            }
+        }
+        let gamma = network.options.emitter_exponent;
+        for v in &self.virtuals {
+            if let Some(c) = v.emitter.filter(|_| state.emitter_flows[v.node] == 0.0) {
+                let p = network.nodes[v.node].pressure(state.heads[v.node]).max(0.0);
+                state.emitter_flows[v.node] = (c * p.powf(gamma)).max(1e-3);
+            }
         }
     }
 
     /// Assemble A and F about the current flows; return the largest energy residual of an open
-    /// link, and leave each junction's mass imbalance in `self.imbalance`. Closed links get a
-    /// tiny conductance, and a status check that fails is counted as unconverged.
+    /// link (virtual links included), and leave each junction's mass imbalance in
+    /// `self.imbalance`. Closed links add nothing; an active PRV or PSV holds its node's head
+    /// with a large weight and draws its present flow from the other side (EPANET's
+    /// `prvcoeff`), and finds its next flow from the held node's balance in [`Solver::advance`].
     fn linearise(
         &mut self,
         network: &Network,
@@ -447,14 +517,17 @@ impl Solver {
         inertia: Option<(f64, &[f64])>,
         state: &HydraulicState,
     ) -> f64 {
-        let opts = &self.options;
+        let opts = self.options;
         self.ldl.clear();
+        self.holds.clear();
         let scratch = self.junction_of.len();
         self.rhs[scratch] = 0.0;
         self.imbalance[scratch] = 0.0;
         self.diagonal_sum[scratch] = 0.0;
+        let pda = matches!(network.options.demand_model, DemandModel::PressureDriven { .. });
         for j in 0..self.junction_of.len() {
-            let d = self.demand[j];
+            // A PDA demand is a virtual link's flow (below), not a fixed outflow.
+            let d = if pda && self.demand[j] > 0.0 { 0.0 } else { self.demand[j] };
             self.rhs[j] = -d;
             self.imbalance[j] = d;
             self.diagonal_sum[j] = 0.0;
@@ -463,12 +536,10 @@ impl Solver {
         for (k, link) in network.links.iter().enumerate() {
             let q = state.flows[k];
             let dh = state.heads[link.from] - state.heads[link.to];
-            let law = match state.status[k] {
-                LinkStatus::Open | LinkStatus::Active => link.kind.law(settings[k], q),
-                LinkStatus::Closed => None,
-            };
-            let (p, c) = match law {
-                Some(law) => {
+            let elevations = (network.nodes[link.from].elevation, network.nodes[link.to].elevation);
+            let coefficients = link_coefficients(link, &network.options, settings[k], q, state.status[k], elevations);
+            let (p, c) = match coefficients {
+                Coefficients::Law(law) => {
                     let (mut h, mut g) = (law.head_loss, law.slope);
                     if let Some((inv_dt, q_old)) = inertia {
                         let i_dt = link.kind.inertance() * inv_dt;
@@ -479,7 +550,20 @@ impl Solver {
                     let p = 1.0 / g.max(opts.gradient_floor);
                     (p, q - p * h)
                 }
-                None => (0.0, 0.0),
+                // Exact after every step (an FCV's flow, a PBV's loss): no residual to count.
+                Coefficients::Linear { conductance, constant } => (conductance, constant),
+                Coefficients::Closed => (0.0, 0.0),
+                Coefficients::Holds { end, head } => {
+                    let plan = &self.plans[k];
+                    let (diag, row) = match end {
+                        End::To => (plan.to_diag, plan.to_row),
+                        End::From => (plan.from_diag, plan.from_row),
+                    };
+                    self.ldl.add(diag, HOLD_WEIGHT);
+                    self.rhs[row] += HOLD_WEIGHT * head;
+                    self.holds.push((k, end));
+                    (0.0, q.max(0.0))
+                }
             };
             self.conductance[k] = p;
             self.constant[k] = c;
@@ -494,6 +578,7 @@ impl Solver {
             self.diagonal_sum[plan.from_row] += p;
             self.diagonal_sum[plan.to_row] += p;
         }
+        residual = residual.max(self.linearise_virtuals(network, state));
         for (j, &node) in self.junction_of.iter().enumerate() {
             let eps = opts.head_damping * self.diagonal_sum[j] + opts.head_anchor;
             self.ldl.add(self.diagonal[j], eps);
@@ -501,6 +586,120 @@ impl Solver {
         }
         residual
     }
+
+    /// The emitters' and PDA demands' virtual links, each from its junction to a fixed head at
+    /// its elevation (EPANET's `emittercoeffs`, `demandcoeffs`): an emitter by Newton on its
+    /// head loss, a demand by Newton on d(p). Returns the emitters' largest energy residual
+    /// (bar), and leaves the demands' largest mismatch |d(p) − d| (m³/h) in `self.mismatch`.
+    fn linearise_virtuals(&mut self, network: &Network, state: &HydraulicState) -> f64 {
+        let gamma = network.options.emitter_exponent;
+        let model = network.options.demand_model;
+        let floor = self.options.gradient_floor;
+        let mut residual: f64 = 0.0;
+        self.mismatch = 0.0;
+        for v in &mut self.virtuals {
+            let base = network.nodes[v.node].elevation * BAR_PER_METRE;
+            let pressure = state.heads[v.node] - base;
+            let q = match v.emitter {
+                Some(c) => {
+                    let q = state.emitter_flows[v.node];
+                    let (h, g) = emitter_head_loss(q, c, gamma);
+                    residual = residual.max((h - pressure).abs());
+                    v.conductance = 1.0 / g.max(floor);
+                    v.constant = q - v.conductance * h;
+                    q
+                }
+                None if self.demand[v.row] > 0.0 => {
+                    let q = state.demands[v.node];
+                    let (d, slope) = model.demand_and_slope(self.demand[v.row], pressure);
+                    self.mismatch = self.mismatch.max((d - q).abs());
+                    v.conductance = slope.min(1.0 / floor);
+                    v.constant = d - v.conductance * pressure;
+                    q
+                }
+                None => {
+                    (v.live, v.conductance, v.constant) = (false, 0.0, 0.0);
+                    continue;
+                }
+            };
+            v.live = true;
+            self.ldl.add(self.diagonal[v.row], v.conductance);
+            self.rhs[v.row] += v.conductance * base - v.constant;
+            self.imbalance[v.row] += q;
+            self.diagonal_sum[v.row] += v.conductance;
+        }
+        residual
+    }
+
+    /// The flows of the next trial from its heads `head(node)`: every link's and virtual link's
+    /// linearised law, then each active PRV (PSV) the flow that balances its held node.
+    fn next_flows(&mut self, network: &Network, head: impl Fn(usize) -> f64) -> (&[f64], &[VirtualLink]) {
+        for (k, link) in network.links.iter().enumerate() {
+            self.next[k] = self.constant[k] + self.conductance[k] * (head(link.from) - head(link.to));
+        }
+        if !self.holds.is_empty() {
+            let n = self.junction_of.len();
+            self.net[..=n].fill(0.0);
+            for (k, plan) in self.plans.iter().enumerate() {
+                if !self.holds.iter().any(|&(h, _)| h == k) {
+                    self.net[plan.from_row] -= self.next[k];
+                    self.net[plan.to_row] += self.next[k];
+                }
+            }
+            for (j, d) in self.demand.iter().enumerate() {
+                self.net[j] -= d;
+            }
+            for v in self.virtuals.iter().filter(|v| v.live) {
+                let q = v.constant + v.conductance * (head(v.node) - virtual_base(network, v));
+                self.net[v.row] -= q;
+                if v.emitter.is_none() {
+                    self.net[v.row] += self.demand[v.row]; // a virtual flow, not a fixed demand
+                }
+            }
+            for &(k, end) in &self.holds {
+                let plan = &self.plans[k];
+                self.next[k] = match end {
+                    End::To => -self.net[plan.to_row],
+                    End::From => self.net[plan.from_row],
+                };
+            }
+        }
+        (&self.next, &self.virtuals)
+    }
+
+    /// Move `state` by `step` (1: Newton's full step) toward the trial's solution in `self.rhs`:
+    /// heads, link flows and virtual flows. A convex combination of two mass-balanced states
+    /// balances mass too.
+    fn advance(&mut self, network: &Network, state: &mut HydraulicState, step: f64) {
+        let heads = std::mem::take(&mut state.heads);
+        let unknown = std::mem::take(&mut self.unknown);
+        let rhs = std::mem::take(&mut self.rhs);
+        let head = |node: usize| unknown[node].map_or(heads[node], |j| rhs[j]);
+        let (next, virtuals) = self.next_flows(network, head);
+        for (q, &full) in state.flows.iter_mut().zip(next) {
+            *q += step * (full - *q);
+        }
+        for v in virtuals {
+            let full = v.constant + v.conductance * (rhs[v.row] - virtual_base(network, v));
+            let flow = match v.emitter {
+                Some(_) => &mut state.emitter_flows[v.node],
+                None if v.live => &mut state.demands[v.node],
+                None => continue,
+            };
+            *flow += step * (full - *flow);
+        }
+        state.heads = heads;
+        for (j, &node) in self.junction_of.iter().enumerate() {
+            state.heads[node] += step * (rhs[j] - state.heads[node]);
+        }
+        self.unknown = unknown;
+        self.rhs = rhs;
+    }
+}
+
+/// The fixed head (bar) at the far end of a virtual link: the junction's elevation.
+fn virtual_base(network: &Network, v: &VirtualLink) -> f64 {
+    network.nodes[v.node].elevation * BAR_PER_METRE
 }
 
 /// Aitken extrapolation of a linearly converging tail. Where Newton cannot be used — a pump on
@@ -642,6 +841,49 @@ fn status_update(
     if let Some((k, close, _)) = worst {
         set_status(network, settings, state, k, close);
         changed = true;
+    }
+    changed
+}
+
+/// EPANET 2.2's status check of the PRVs, PSVs and FCVs that regulate (not fixed open or
+/// closed): [`prv_status`], [`psv_status`], [`fcv_status`]. True if a status is (`test`) or
+/// was changed. A valve that closes passes no flow; one that opens from closed starts at the
+/// flow its open law drives.
+fn valve_status_update(
+    network: &Network,
+    settings: &[f64],
+    fixed: &[ControlStatus],
+    state: &mut HydraulicState,
+    test: bool,
+) -> bool {
+    let mut changed = false;
+    for (k, link) in network.links.iter().enumerate() {
+        let Some(valve) = link.kind.epanet_valve().filter(|_| fixed[k] == ControlStatus::Active) else {
+            continue;
+        };
+        let (q, h1, h2, s) = (state.flows[k], state.heads[link.from], state.heads[link.to], settings[k]);
+        let z = |node: usize| network.nodes[node].elevation * BAR_PER_METRE;
+        let open_loss = valve.open_loss() * q * q;
+        let status = state.status[k];
+        let next = match valve.kind {
+            EpanetValveKind::PressureReducing => prv_status(status, q, h1, h2, z(link.to) + s, open_loss),
+            EpanetValveKind::PressureSustaining => psv_status(status, q, h1, h2, z(link.from) + s, open_loss),
+            EpanetValveKind::FlowControl => fcv_status(status, q, h1, h2, s, valve.open_loss()),
+            _ => continue,
+        };
+        if next == status {
+            continue;
+        }
+        if test {
+            return true;
+        }
+        changed = true;
+        state.status[k] = next;
+        match (status, next) {
+            (_, LinkStatus::Closed) => state.flows[k] = 0.0,
+            (LinkStatus::Closed, _) => state.flows[k] = link.kind.flow_for_head_loss(s, h1 - h2).max(0.0),
+            _ => {}
+        }
     }
     changed
 }

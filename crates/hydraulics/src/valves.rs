@@ -15,6 +15,7 @@
 
 use crate::curve::Curve;
 use crate::friction::{from_us_units, minor_loss_coefficient};
+use crate::solver::LinkStatus;
 
 /// The linear resistance (bar/(m³/h)) of an open valve without a minor loss: EPANET's CSMALL,
 /// 1e-6 ft/cfs.
@@ -121,5 +122,98 @@ impl ControlStatus {
             ControlStatus::Open => "open",
             ControlStatus::Closed => "closed",
         }
+    }
+}
+
+/// EPANET's head tolerance of its status checks, 0.0005 ft, in bar.
+pub const HEAD_TOLERANCE: f64 = 0.0005 * crate::friction::FOOT * crate::units::BAR_PER_METRE;
+
+/// EPANET's flow tolerance of its status checks, 1e-4 cfs, in m³/h.
+pub const FLOW_TOLERANCE: f64 =
+    1e-4 * crate::friction::FOOT * crate::friction::FOOT * crate::friction::FOOT * crate::units::SECONDS_PER_HOUR;
+
+/// The next status of an active-able PRV (EPANET 2.2's `prvstatus`) from `status`, its `flow`
+/// (m³/h), the heads `h1` upstream and `h2` downstream and its head setting `hset` (bar), and
+/// `open_loss` = k Q² of the open valve (bar). Active: closes on reverse flow, opens fully when
+/// the upstream head less the open loss falls below the setting. Open: closes on reverse flow,
+/// regulates once the downstream head reaches the setting. Closed: regulates when upstream is
+/// above and downstream below the setting, opens when upstream is below it but above downstream.
+pub fn prv_status(status: LinkStatus, flow: f64, h1: f64, h2: f64, hset: f64, open_loss: f64) -> LinkStatus {
+    let (htol, reverse) = (HEAD_TOLERANCE, flow < -FLOW_TOLERANCE);
+    match status {
+        LinkStatus::Active if reverse => LinkStatus::Closed,
+        LinkStatus::Active if h1 - open_loss < hset - htol => LinkStatus::Open,
+        LinkStatus::Open if reverse => LinkStatus::Closed,
+        LinkStatus::Open if h2 >= hset + htol => LinkStatus::Active,
+        LinkStatus::Closed if h1 >= hset + htol && h2 < hset - htol => LinkStatus::Active,
+        LinkStatus::Closed if h1 < hset - htol && h1 > h2 + htol => LinkStatus::Open,
+        s => s,
+    }
+}
+
+/// The next status of a PSV (EPANET 2.2's `psvstatus`), arguments as [`prv_status`], `hset`
+/// the upstream head it holds. Active: closes on reverse flow, opens fully when the downstream
+/// head plus the open loss exceeds the setting. Open: closes on reverse flow, regulates once the
+/// upstream head falls below the setting. Closed: opens when downstream is above the setting
+/// and below upstream, regulates when upstream is above the setting and above downstream.
+pub fn psv_status(status: LinkStatus, flow: f64, h1: f64, h2: f64, hset: f64, open_loss: f64) -> LinkStatus {
+    let (htol, reverse) = (HEAD_TOLERANCE, flow < -FLOW_TOLERANCE);
+    match status {
+        LinkStatus::Active if reverse => LinkStatus::Closed,
+        LinkStatus::Active if h2 + open_loss > hset + htol => LinkStatus::Open,
+        LinkStatus::Open if reverse => LinkStatus::Closed,
+        LinkStatus::Open if h1 < hset - htol => LinkStatus::Active,
+        LinkStatus::Closed if h2 > hset + htol && h1 > h2 + htol => LinkStatus::Open,
+        LinkStatus::Closed if h1 >= hset + htol && h1 > h2 + htol => LinkStatus::Active,
+        s => s,
+    }
+}
+
+/// The next status of an FCV (EPANET 2.2's `fcvstatus`; its XFCV is `Open`): fully open when the
+/// head falls across it the wrong way or the flow reverses; active again once the open valve
+/// passes at least the setting; and open when an active valve's loss coefficient (h1 − h2)/Q²
+/// would be below the open valve's `open_coefficient` k (bar/(m³/h)²).
+pub fn fcv_status(status: LinkStatus, flow: f64, h1: f64, h2: f64, setting: f64, open_coefficient: f64) -> LinkStatus {
+    if h1 - h2 < -HEAD_TOLERANCE || flow < -FLOW_TOLERANCE {
+        LinkStatus::Open
+    } else if status == LinkStatus::Open && flow >= setting {
+        LinkStatus::Active
+    } else if status == LinkStatus::Active && (h1 - h2) / (flow * flow) < open_coefficient {
+        LinkStatus::Open
+    } else {
+        status
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn prv_status_follows_epanet() {
+        let hset = 5.0;
+        // Active, upstream too low to hold: opens; reverse flow: closes.
+        assert_eq!(prv_status(LinkStatus::Active, 10.0, 4.9, 4.8, hset, 0.0), LinkStatus::Open);
+        assert_eq!(prv_status(LinkStatus::Active, -1.0, 9.0, 5.0, hset, 0.0), LinkStatus::Closed);
+        assert_eq!(prv_status(LinkStatus::Active, 10.0, 9.0, 5.0, hset, 0.5), LinkStatus::Active);
+        // Open, downstream above the setting: regulates.
+        assert_eq!(prv_status(LinkStatus::Open, 10.0, 9.0, 5.1, hset, 0.0), LinkStatus::Active);
+        // Closed: upstream above, downstream below → active; both below, falling → open.
+        assert_eq!(prv_status(LinkStatus::Closed, 0.0, 9.0, 4.0, hset, 0.0), LinkStatus::Active);
+        assert_eq!(prv_status(LinkStatus::Closed, 0.0, 4.5, 4.0, hset, 0.0), LinkStatus::Open);
+        assert_eq!(prv_status(LinkStatus::Closed, 0.0, 4.0, 4.5, hset, 0.0), LinkStatus::Closed);
+    }
+
+    #[test]
+    fn psv_and_fcv_status_follow_epanet() {
+        let hset = 5.0;
+        assert_eq!(psv_status(LinkStatus::Active, 10.0, 5.0, 4.9, hset, 0.2), LinkStatus::Open);
+        assert_eq!(psv_status(LinkStatus::Open, 10.0, 4.8, 4.0, hset, 0.0), LinkStatus::Active);
+        assert_eq!(psv_status(LinkStatus::Closed, 0.0, 6.0, 4.0, hset, 0.0), LinkStatus::Active);
+        assert_eq!(psv_status(LinkStatus::Closed, 0.0, 7.0, 6.0, hset, 0.0), LinkStatus::Open);
+        assert_eq!(fcv_status(LinkStatus::Active, 10.0, 4.0, 5.0, 10.0, 0.01), LinkStatus::Open, "head rises across");
+        assert_eq!(fcv_status(LinkStatus::Open, 12.0, 6.0, 5.0, 10.0, 0.001), LinkStatus::Active);
+        assert_eq!(fcv_status(LinkStatus::Active, 10.0, 5.5, 5.0, 10.0, 0.01), LinkStatus::Open, "below the open loss");
+        assert!((FLOW_TOLERANCE - 0.010194).abs() < 1e-5 && (HEAD_TOLERANCE - 1.492e-5).abs() < 1e-8);
     }
 }
