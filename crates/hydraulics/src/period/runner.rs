@@ -452,8 +452,11 @@ impl<'a> Plan<'a> {
 mod tests {
     use super::*;
     use crate::components::Pipe;
+    use crate::components::Pump;
+    use crate::curve::Curve;
     use crate::network::{LinkDef, Node};
-    use crate::period::{Control, ControlAction, DemandCategory, Pattern, Times};
+    use crate::period::{Control, ControlAction, DemandCategory, HeadPattern, Pattern, SpeedPattern, Times};
+    use crate::pump_curve::{Efficiency, PumpHead};
     use crate::tank::Tank;
 
     /// A tank of cross-section `area` (m²) at elevation 0, levels 0 … 10 m, starting at `level`.
@@ -700,6 +703,83 @@ mod tests {
         let s = &out.snapshots[0];
         assert_eq!(s.status[net.link("p").unwrap()], LinkStatus::Closed);
         assert!((s.heads[net.node("J").unwrap()] - 60.0 * BAR_PER_METRE).abs() < 1e-6);
+    }
+
+    /// R (0 m) → pump (1-point curve 50 m³/h at 40 m) → J (demand 30 m³/h × pattern) → T
+    /// (A = 40 m², 0 … 10 m, from 4 m, at elevation 20 m).
+    fn pumped_tank() -> Network {
+        let curve = Curve { id: "c".into(), points: vec![(50.0, 40.0 * BAR_PER_METRE)] };
+        let head = PumpHead::Curve(curve);
+        let rated = head.rated_power(&Efficiency::Constant(75.0));
+        let pump = LinkDef {
+            id: "pump".into(),
+            from: "R".into(),
+            to: "J".into(),
+            kind: LinkKind::Pump(Pump::epanet(head, Efficiency::Constant(75.0), rated)),
+            initial_setting: 1.0,
+            initial_status: ControlStatus::Active,
+        };
+        let mut t = tank("T", 40.0, 4.0);
+        t.elevation = 20.0;
+        Network::new("pumped", vec![reservoir("R", 0.0), junction("J", 30.0), t], vec![pump, pipe("p", "J", "T", 1e-3)])
+            .unwrap()
+    }
+
+    #[test]
+    fn level_controls_cycle_a_pump_between_two_levels() {
+        let net = pumped_tank();
+        let at = |action, condition| Control { link: "pump".into(), action, condition, enabled: true };
+        let schedule = Schedule {
+            times: hours(48, 3600),
+            controls: vec![
+                at(ControlAction::Open, ControlCondition::NodeBelow { node: "T".into(), value: 3.0 }),
+                at(ControlAction::Closed, ControlCondition::NodeAbove { node: "T".into(), value: 8.0 }),
+            ],
+            ..Schedule::default()
+        };
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        let pump = net.link("pump").unwrap();
+        let running: Vec<bool> = out.snapshots.iter().map(|s| s.status[pump] != LinkStatus::Closed).collect();
+        let switches = running.windows(2).filter(|w| w[0] != w[1]).count();
+        assert!(switches >= 4, "the pump cycles: {running:?}");
+        for (s, w) in out.snapshots.iter().zip(running.windows(2)) {
+            // One second of the tank's fastest flow is well below 1 mm here.
+            assert!((2.999..=8.001).contains(&s.tank_levels[0]), "{} s: {}", s.time, s.tank_levels[0]);
+            if w[0] != w[1] {
+                // A switch happens only at a control level, never in between.
+                let next = &out.snapshots[out.snapshots.iter().position(|x| x.time == s.time).unwrap() + 1];
+                let y = next.tank_levels[0];
+                assert!((y - 3.0).abs() < 1e-3 || (y - 8.0).abs() < 1e-3, "switch at {} s, level {y}", next.time);
+            }
+        }
+    }
+
+    #[test]
+    fn reservoir_heads_and_pump_speeds_follow_their_patterns() {
+        let net = pumped_tank();
+        let schedule = Schedule {
+            times: hours(2, 3600),
+            patterns: vec![Pattern::new("speed", vec![1.0, 0.0, 0.8]).unwrap()],
+            speed_patterns: vec![SpeedPattern { pump: "pump".into(), pattern: "speed".into() }],
+            ..Schedule::default()
+        };
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        let pump = net.link("pump").unwrap();
+        let q: Vec<f64> = out.snapshots.iter().map(|s| s.flows[pump]).collect();
+        assert!(q[0] > 0.0 && q[2] > 0.0 && q[2] < q[0], "{q:?}");
+        assert_eq!(out.snapshots[1].status[pump], LinkStatus::Closed);
+        assert_eq!(q[1], 0.0);
+
+        let net = filling_tank();
+        let schedule = Schedule {
+            times: hours(1, 3600),
+            patterns: vec![Pattern::new("level", vec![1.0, 0.5]).unwrap()],
+            head_patterns: vec![HeadPattern { reservoir: "R".into(), pattern: "level".into() }],
+            ..Schedule::default()
+        };
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        let r = net.node("R").unwrap();
+        assert!((out.snapshots[1].heads[r] - 30.0 * BAR_PER_METRE).abs() < 1e-12);
     }
 
     #[test]
