@@ -454,6 +454,7 @@ mod tests {
     use crate::components::Pipe;
     use crate::components::Pump;
     use crate::curve::Curve;
+    use crate::friction::{Conduit, Roughness};
     use crate::network::{LinkDef, Node};
     use crate::period::{Control, ControlAction, DemandCategory, HeadPattern, Pattern, SpeedPattern, Times};
     use crate::pump_curve::{Efficiency, PumpHead};
@@ -780,6 +781,105 @@ mod tests {
         let out = run(&net, &schedule, RunOptions::default()).unwrap();
         let r = net.node("R").unwrap();
         assert!((out.snapshots[1].heads[r] - 30.0 * BAR_PER_METRE).abs() < 1e-12);
+    }
+
+    /// EPANET 2.3.5 (`owa-epanet`, `EN_runH`/`EN_nextH`) on this network, written as an `.inp`
+    /// in CMH and H-W units (R 50 m; pump R→J, 1-point curve 60 m³/h at 45 m; J at 50 m,
+    /// 30 m³/h × pattern P = 0.5 1.0 1.5 1.2 0.8 0.3 per 2 h; pipe J→T 1000 m, 200 mm, C = 100;
+    /// tank T at 80 m, 5 m in 1 … 9 m, D = 8 m; `LINK pump CLOSED IF NODE T ABOVE 8`,
+    /// `LINK pump OPEN IF NODE T BELOW 2`; 24 h, 1-h hydraulic step): each hydraulic time,
+    /// the tank level (m), J's head (m) and the pump's flow (m³/h).
+    const EPANET_SMALL: [(u64, f64, f64, f64); 28] = [
+        (0, 5.000000000, 87.588353075, 73.340191974),
+        (3600, 6.160648616, 88.611557173, 71.646463344),
+        (7200, 7.287601358, 88.668219588, 71.551494841),
+        (10302, 7.999894642, 87.244658045, 0.0),
+        (10800, 7.917332148, 87.162095564, 0.0),
+        (14400, 7.320494846, 85.720189582, 0.0),
+        (18000, 6.425240226, 84.824935159, 0.0),
+        (21600, 5.529985666, 84.471400191, 0.0),
+        (25200, 4.813781578, 83.755196234, 0.0),
+        (28800, 4.097577537, 83.597996312, 0.0),
+        (32400, 3.620107438, 83.120526275, 0.0),
+        (36000, 3.142637371, 83.061407057, 0.0),
+        (39600, 2.963584723, 82.882354419, 0.0),
+        (43200, 2.784532086, 82.575324236, 0.0),
+        (46800, 2.486112505, 82.276904680, 0.0),
+        (50400, 2.187692942, 81.432457252, 0.0),
+        (51532, 2.000020889, 83.885555802, 79.167245866),
+        (54000, 2.670602192, 84.491091181, 78.243995800),
+        (57600, 3.630392091, 84.539984557, 78.168973882),
+        (61200, 4.290272053, 85.152410343, 77.223097929),
+        (64800, 4.931334291, 86.193559880, 75.587908516),
+        (68400, 5.718915711, 86.913936790, 74.435490814),
+        (72000, 6.483570364, 88.298781390, 72.168421859),
+        (75600, 7.441856758, 89.157675070, 70.725864884),
+        (77762, 8.000125666, 87.500543938, 0.0),
+        (79200, 7.809402784, 87.728172210, 0.0),
+        (82800, 7.630349826, 87.549119261, 0.0),
+        (86400, 7.451296878, 87.242088625, 0.0),
+    ];
+
+    #[test]
+    fn agrees_with_epanet_on_a_pumped_tank_with_level_controls() {
+        let curve = Curve { id: "c1".into(), points: vec![(60.0, 45.0 * BAR_PER_METRE)] };
+        let head = PumpHead::Curve(curve);
+        let rated = head.rated_power(&Efficiency::Constant(75.0));
+        let pump = LinkDef {
+            id: "pump".into(),
+            from: "R".into(),
+            to: "J".into(),
+            kind: LinkKind::Pump(Pump::epanet(head, Efficiency::Constant(75.0), rated)),
+            initial_setting: 1.0,
+            initial_status: ControlStatus::Active,
+        };
+        let conduit =
+            Conduit { length: 1000.0, diameter: 0.2, roughness: Roughness::HazenWilliams(100.0), minor_loss: 0.0 };
+        let p = LinkDef { kind: LinkKind::Pipe(Pipe::conduit(conduit)), ..pipe("p", "J", "T", 1.0) };
+        let t = Tank {
+            initial_level: 5.0,
+            min_level: 1.0,
+            max_level: 9.0,
+            diameter: 8.0,
+            min_volume: 0.0,
+            volume_curve: None,
+            overflow: false,
+        };
+        let nodes = vec![
+            Node { id: "J".into(), elevation: 50.0, kind: NodeKind::Junction { demand: 30.0, emitter: 0.0 } },
+            reservoir("R", 50.0),
+            Node { id: "T".into(), elevation: 80.0, kind: NodeKind::Tank(t) },
+        ];
+        let net = Network::new("small", nodes, vec![p, pump]).unwrap();
+        let at = |action, condition| Control { link: "pump".into(), action, condition, enabled: true };
+        let schedule = Schedule {
+            times: Times { duration: 86_400, pattern_step: 7200, ..Times::default() },
+            patterns: vec![Pattern::new("P", vec![0.5, 1.0, 1.5, 1.2, 0.8, 0.3]).unwrap()],
+            demands: vec![DemandCategory { junction: "J".into(), base: 30.0, pattern: Some("P".into()) }],
+            controls: vec![
+                at(ControlAction::Closed, ControlCondition::NodeAbove { node: "T".into(), value: 8.0 }),
+                at(ControlAction::Open, ControlCondition::NodeBelow { node: "T".into(), value: 2.0 }),
+            ],
+            ..Schedule::default()
+        };
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        // The same hydraulic times, but for a crossing: EPANET rounds the time to a control level
+        // to the second, and its flows are converged to its ACCURACY (1e-3) only, so a time
+        // that falls near half a second may round the other way (10 303 s here against
+        // EPANET's 10 302 s).
+        assert_eq!(out.snapshots.len(), EPANET_SMALL.len());
+        let (j, pump) = (net.node("J").unwrap(), net.link("pump").unwrap());
+        for (s, &(time, level, head, flow)) in out.snapshots.iter().zip(&EPANET_SMALL) {
+            assert!(s.time.abs_diff(time) <= 3, "{} s against EPANET's {time} s", s.time);
+            let close = |ours: f64, theirs: f64, floor: f64| (ours - theirs).abs() <= 1e-3 * theirs.abs().max(floor);
+            assert!(close(s.tank_levels[0], level, 1.0), "{time} s: level {} vs EPANET {level}", s.tank_levels[0]);
+            assert!(
+                close(s.heads[j] / BAR_PER_METRE, head, 1.0),
+                "{time} s: head {} vs EPANET {head}",
+                s.heads[j] / BAR_PER_METRE
+            );
+            assert!(close(s.flows[pump], flow, 80.0), "{time} s: pump flow {} vs EPANET {flow}", s.flows[pump]);
+        }
     }
 
     #[test]
