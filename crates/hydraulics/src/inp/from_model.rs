@@ -50,13 +50,20 @@ pub(crate) fn from_model(model: &InpModel) -> Result<InpFile, InpError> {
     let mut curves = Curves::default();
 
     // Nodes.
+    let mut categories_of: HashMap<&str, Vec<&period::DemandCategory>> = HashMap::new();
+    for c in &model.schedule.demands {
+        categories_of.entry(c.junction.as_str()).or_default().push(c);
+    }
+    let head_pattern: HashMap<&str, &str> =
+        model.schedule.head_patterns.iter().map(|h| (h.reservoir.as_str(), h.pattern.as_str())).collect();
+    let speed_pattern: HashMap<&str, &str> =
+        model.schedule.speed_patterns.iter().map(|p| (p.pump.as_str(), p.pattern.as_str())).collect();
     for node in &net.nodes {
         check_id(&node.id).map_err(|m| unsupported(&node.id, "id", &m))?;
         let z = node.elevation / s.length;
         match &node.kind {
             NodeKind::Junction { demand, emitter } => {
-                let categories: Vec<&period::DemandCategory> =
-                    model.schedule.demands.iter().filter(|c| c.junction == node.id).collect();
+                let categories = categories_of.remove(node.id.as_str()).unwrap_or_default();
                 let (base, pattern) = match categories.first() {
                     Some(c) => (c.base / s.flow, c.pattern.clone()),
                     None => (demand / s.flow, None),
@@ -78,8 +85,7 @@ pub(crate) fn from_model(model: &InpModel) -> Result<InpFile, InpError> {
             NodeKind::Reservoir { .. } | NodeKind::Outlet => {
                 let pressure = if let NodeKind::Reservoir { pressure } = node.kind { pressure } else { 0.0 };
                 let head = (node.elevation + pressure / BAR_PER_METRE) / s.length;
-                let pattern =
-                    model.schedule.head_patterns.iter().find(|h| h.reservoir == node.id).map(|h| h.pattern.clone());
+                let pattern = head_pattern.get(node.id.as_str()).map(|p| p.to_string());
                 file.reservoirs.push(inp::Reservoir { id: node.id.clone(), head, pattern });
             }
             NodeKind::Tank(t) => {
@@ -230,7 +236,7 @@ pub(crate) fn from_model(model: &InpModel) -> Result<InpFile, InpError> {
                         price_pattern: prices.and_then(|p| p.price_pattern.clone()),
                     });
                 }
-                let pattern = model.schedule.speed_patterns.iter().find(|p| p.pump == id).map(|p| p.pattern.clone());
+                let pattern = speed_pattern.get(id.as_str()).map(|p| p.to_string());
                 file.pumps.push(inp::Pump {
                     id: id.clone(),
                     node1,

@@ -806,3 +806,72 @@ fn examples_with_distinct_ids_through_the_model() {
     assert_eq!(run.tanks, [tank]);
     assert_eq!(pump_states.len(), 2, "pump 9 both runs and stops over the day");
 }
+
+/// A grid of `n` × `n` junctions fed from one reservoir, with a demand pattern, coordinates and
+/// a second demand category on every tenth junction: a large file in EPANET's layout.
+fn grid_inp(n: usize) -> String {
+    let mut t = String::from("[TITLE]\ngrid\n[JUNCTIONS]\n");
+    let id = |r: usize, c: usize| format!("J{r}-{c}");
+    for r in 0..n {
+        for c in 0..n {
+            t.push_str(&format!(
+                " {} {} {} day\n",
+                id(r, c),
+                100.0 - (r + c) as f64 * 0.01,
+                0.5 + (r * c % 7) as f64 * 0.1
+            ));
+        }
+    }
+    t.push_str("[RESERVOIRS]\n R 150\n[PIPES]\n");
+    t.push_str(&format!(" feed R {} 100 600 120\n", id(0, 0)));
+    for r in 0..n {
+        for c in 0..n {
+            if c + 1 < n {
+                t.push_str(&format!(" h{r}-{c} {} {} 100 {} 110\n", id(r, c), id(r, c + 1), 300 - 2 * (c % 50)));
+            }
+            if r + 1 < n {
+                t.push_str(&format!(" v{r}-{c} {} {} 100 {} 110\n", id(r, c), id(r + 1, c), 300 - 2 * (r % 50)));
+            }
+        }
+    }
+    t.push_str("[DEMANDS]\n");
+    for r in (0..n).step_by(10) {
+        for c in 0..n {
+            t.push_str(&format!(" {} 0.5 day\n {} 0.25 ;fire\n", id(r, c), id(r, c)));
+        }
+    }
+    t.push_str(
+        "[PATTERNS]\n day 0.5 0.7 1.0 1.3 1.2 0.8\n[OPTIONS]\n UNITS LPS\n[TIMES]\n DURATION 24:00\n[COORDINATES]\n",
+    );
+    for r in 0..n {
+        for c in 0..n {
+            t.push_str(&format!(" {} {} {}\n", id(r, c), c * 10, r * 10));
+        }
+    }
+    t
+}
+
+#[test]
+fn a_large_file_reads_and_writes_back() {
+    let n = 100;
+    let text = grid_inp(n);
+    let start = std::time::Instant::now();
+    let file = parse(&text).unwrap();
+    let parsed = start.elapsed();
+    let m = model(&text, "grid.inp");
+    let modelled = start.elapsed();
+    let written = write_inp(&m).unwrap();
+    let total = start.elapsed();
+    eprintln!(
+        "grid of {} junctions, {} pipes ({} kB): parse {:.1} ms, + model {:.1} ms, + write {:.1} ms",
+        file.junctions.len(),
+        file.pipes.len(),
+        text.len() / 1000,
+        parsed.as_secs_f64() * 1e3,
+        (modelled - parsed).as_secs_f64() * 1e3,
+        (total - modelled).as_secs_f64() * 1e3
+    );
+    assert_eq!((file.junctions.len(), file.pipes.len()), (n * n, 2 * n * (n - 1) + 1));
+    assert_eq!(m.schedule.demands.len(), n * n + n * n / 10);
+    assert_same_numbers(&written, &write_inp(&model(&written, "grid.inp")).unwrap(), "grid");
+}

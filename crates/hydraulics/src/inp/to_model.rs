@@ -149,8 +149,9 @@ pub(crate) fn to_model(file: &InpFile, origin: &Path) -> Result<InpModel, InpErr
         });
     }
     let valve_kinds: HashMap<&str, ValveKind> = file.valves.iter().map(|v| (v.id.as_str(), v.kind)).collect();
+    let link_index: HashMap<String, usize> = links.iter().enumerate().map(|(k, l)| (l.id.clone(), k)).collect();
     for status in &file.statuses {
-        let Some(link) = links.iter_mut().find(|l| l.id == status.link) else { continue };
+        let Some(link) = link_index.get(&status.link).map(|&k| &mut links[k]) else { continue };
         match (&link.kind, &status.action) {
             (LinkKind::Pump(_), LinkAction::Open) => {
                 (link.initial_setting, link.initial_status) = (1.0, ControlStatus::Active)
@@ -258,9 +259,13 @@ fn schedule(file: &InpFile, s: &Scale, origin: &Path) -> Result<Schedule, InpErr
         .map_err(period_error)?;
     // A junction's categories: its [DEMANDS] lines where it has any (EPANET 2.2 replaces the
     // [JUNCTIONS] demand with them), else its [JUNCTIONS] demand.
+    let mut listed_of: HashMap<&str, Vec<&inp::Demand>> = HashMap::new();
+    for d in &file.demands {
+        listed_of.entry(d.junction.as_str()).or_default().push(d);
+    }
     let mut demands = Vec::new();
     for j in &file.junctions {
-        let listed: Vec<&inp::Demand> = file.demands.iter().filter(|d| d.junction == j.id).collect();
+        let listed = listed_of.remove(j.id.as_str()).unwrap_or_default();
         if listed.is_empty() {
             demands.push(DemandCategory {
                 junction: j.id.clone(),
