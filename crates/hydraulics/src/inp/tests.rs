@@ -875,3 +875,40 @@ fn a_large_file_reads_and_writes_back() {
     assert_eq!(m.schedule.demands.len(), n * n + n * n / 10);
     assert_same_numbers(&written, &write_inp(&model(&written, "grid.inp")).unwrap(), "grid");
 }
+
+/// A `.toml` network of EPANET's elements (tank, PDA, emitters, a CV and a closed pipe, a
+/// 3-point-curve and a constant-power pump, PRV, GPV) written as `.inp` and read back solves to
+/// the same flows and heads. Its pipes of three formulas cannot share one `.inp` file; with
+/// its D-W and C-M pipes made H-W they can.
+#[test]
+fn toml_epanet_elements_as_inp_solve_to_the_same_flows() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/epanet_elements.toml");
+    let mixed = crate::load_network(path).unwrap();
+    let e = write_inp(&InpModel::from_network(mixed)).unwrap_err().to_string();
+    assert!(e.contains("'p2', field 'formula'"), "{e}");
+    let toml = std::fs::read_to_string(path)
+        .unwrap()
+        .replace("formula = \"darcy-weisbach\"\nroughness = 0.26", "formula = \"hazen-williams\"\nroughness = 120.0")
+        .replace("formula = \"chezy-manning\"\nroughness = 0.012", "formula = \"hazen-williams\"\nroughness = 130.0");
+    let net = crate::parse_network(&toml, Path::new("epanet_elements.toml")).unwrap();
+    let text = write_inp(&InpModel::from_network(net.clone())).unwrap();
+    let back = model(&text, "epanet_elements.inp").network;
+    let solve = |net: &Network| {
+        let mut solver = crate::Solver::new(net);
+        let mut state = crate::HydraulicState::cold(net);
+        solver.solve_steady(net, &net.initial_settings(), &mut state).unwrap();
+        state
+    };
+    let (a, b) = (solve(&net), solve(&back));
+    let mut worst: f64 = 0.0;
+    for (k, link) in net.links.iter().enumerate() {
+        let j = back.links.iter().position(|l| l.id == link.id).unwrap();
+        worst = worst.max((a.flows[k] - b.flows[j]).abs());
+    }
+    for (i, node) in net.nodes.iter().enumerate() {
+        let j = back.nodes.iter().position(|n| n.id == node.id).unwrap();
+        assert!((a.heads[i] - b.heads[j]).abs() < 1e-9, "{}: {} vs {}", node.id, a.heads[i], b.heads[j]);
+    }
+    eprintln!("epanet_elements.toml via .inp: largest flow difference {worst:.3e} m³/h");
+    assert!(worst < 1e-9, "{worst}");
+}
