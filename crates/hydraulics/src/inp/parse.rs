@@ -18,6 +18,8 @@ use super::units::{FlowUnits, PressureUnits, UnitSystem};
 
 /// EPANET's longest id (MAXID).
 const MAX_ID_LENGTH: usize = 31;
+/// The most fields EPANET reads from a line (MAXTOKS); it drops the rest without a word.
+const MAX_FIELDS: usize = 40;
 
 /// Read `.inp` text; `origin` names the file in errors.
 pub fn parse_inp(text: &str, origin: &Path) -> Result<InpFile, InpError> {
@@ -116,7 +118,17 @@ impl<'a> Reader<'a> {
                         kept.lines.push(line.raw);
                     }
                 }
-                Some(s) => reader.lines.entry(s).or_default().push(line),
+                Some(s) => {
+                    if let Some(extra) = line.tokens.get(MAX_FIELDS) {
+                        let fault = Fault::new(
+                            "field 41",
+                            extra,
+                            "is past the 40 fields EPANET reads from a line (it would drop it); split the line",
+                        );
+                        return Err(fault.at(origin, line.number, current));
+                    }
+                    reader.lines.entry(s).or_default().push(line)
+                }
             }
         }
         Ok(reader)

@@ -465,6 +465,9 @@ fn file_level_errors() {
         message,
         "test.inp, line 2, section [JUNCTIONS], field 'demand': 'x' is not a number; write a decimal number such as 12.5"
     );
+    let long_pattern = format!("[PATTERNS]\np{}\n", " 1".repeat(40));
+    let (line, section, field, text) = error_of(&long_pattern);
+    assert_eq!((line, section, field.as_str(), text.as_str()), (2, Some(Section::Patterns), "field 41", "1"));
     let missing = read_inp_file(Path::new("/nonexistent/net.inp")).unwrap_err();
     assert!(missing.to_string().starts_with("/nonexistent/net.inp: cannot read the file"), "{missing}");
 }
