@@ -229,6 +229,50 @@ pub struct Solver {
     net: Vec<f64>,
     /// This trial's largest mismatch |d(p) − d| of a PDA demand (m³/h).
     mismatch: f64,
+    /// This solve's allowed flow direction per link: one-way links forward, and no flow into a
+    /// full tank or out of an empty one (EPANET's `tankstatus`).
+    direction: Vec<Direction>,
+}
+
+/// Which way a link may carry flow in a solve.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Direction {
+    Both,
+    Forward,
+    Backward,
+    Neither,
+}
+
+impl Direction {
+    /// This direction with flow one way (`forward` or back) forbidden as well.
+    fn without(self, forward: bool) -> Direction {
+        match (self, forward) {
+            (Direction::Both, true) => Direction::Backward,
+            (Direction::Both, false) => Direction::Forward,
+            (Direction::Forward, true) | (Direction::Backward, false) | (Direction::Neither, _) => Direction::Neither,
+            (d, _) => d,
+        }
+    }
+
+    /// Flow `q` with any part that runs a forbidden way taken out.
+    fn clamp(self, q: f64) -> f64 {
+        match self {
+            Direction::Both => q,
+            Direction::Forward => q.max(0.0),
+            Direction::Backward => q.min(0.0),
+            Direction::Neither => 0.0,
+        }
+    }
+
+    /// Whether flow `q` (m³/h) runs a way it may not (beyond the hysteresis).
+    fn forbids(self, q: f64) -> bool {
+        match self {
+            Direction::Both => false,
+            Direction::Forward => q < -REVERSE_FLOW,
+            Direction::Backward => q > REVERSE_FLOW,
+            Direction::Neither => q != 0.0,
+        }
+    }
 }
 
 /// An emitter or a pressure-driven demand at a junction: a virtual link from the junction to a
@@ -324,6 +368,7 @@ impl Solver {
             next: vec![0.0; m],
             net: vec![0.0; n + 1],
             mismatch: 0.0,
+            direction: vec![Direction::Both; m],
         }
     }
 
@@ -394,16 +439,14 @@ impl Solver {
                 && self.imbalance[..n].iter().all(|r| r.abs() <= opts.mass_tolerance)
                 && self.mismatch <= opts.mass_tolerance
                 && if spent {
-                    network.links.iter().zip(&state.flows).all(|(l, &q)| !l.one_way || q >= -REVERSE_FLOW)
+                    self.direction.iter().zip(&state.flows).all(|(d, &q)| !d.forbids(q))
                 } else {
-                    !status_update(network, settings, fixed, state, StatusCheck::Test)
+                    !status_update(network, settings, fixed, &self.direction, state, StatusCheck::Test)
                         && !valve_status_update(network, settings, fixed, state, true)
                 };
             if converged {
-                for (k, link) in network.links.iter().enumerate() {
-                    if link.one_way && state.flows[k] < 0.0 {
-                        state.flows[k] = 0.0; // within the hysteresis: no reverse flow
-                    }
+                for (q, d) in state.flows.iter_mut().zip(&self.direction) {
+                    *q = d.clamp(*q); // within the hysteresis: no flow the wrong way
                 }
                 return Ok(SolveStats { iterations: iteration, residual });
             }
@@ -446,7 +489,7 @@ impl Solver {
             } else {
                 StatusCheck::Worst
             };
-            status_changed = due && status_update(network, settings, &self.fixed, state, mode);
+            status_changed = due && status_update(network, settings, &self.fixed, &self.direction, state, mode);
             // EPANET checks its regulating valves after every trial (`valvestatus`).
             status_changed |= !spent && valve_status_update(network, settings, &self.fixed, state, false);
             status_rounds += usize::from(status_changed);
@@ -488,6 +531,21 @@ impl Solver {
                 _ if !link.one_way => state.status[k] = LinkStatus::Open,
                 _ => {}
             }
+        }
+        for (k, link) in network.links.iter().enumerate() {
+            let mut direction = if link.one_way { Direction::Forward } else { Direction::Both };
+            for (node, forward_fills) in [(link.to, true), (link.from, false)] {
+                if let crate::network::NodeKind::Tank(t) = &network.nodes[node].kind {
+                    let z = network.nodes[node].elevation;
+                    let head = state.heads[node];
+                    if !t.overflow && head >= (z + t.max_level) * BAR_PER_METRE {
+                        direction = direction.without(forward_fills);
+                    } else if head <= (z + t.min_level) * BAR_PER_METRE {
+                        direction = direction.without(!forward_fills);
+                    }
+                }
+            }
+            self.direction[k] = direction;
         }
         let pda = matches!(network.options.demand_model, DemandModel::PressureDriven { .. });
         for (j, &node) in self.junction_of.iter().enumerate() {
@@ -803,32 +861,41 @@ const STATUS_EVERY: usize = 10;
 /// Rounds of a solve that change every wrong status at once before [`StatusCheck::Worst`].
 const ROUNDS_ALL_AT_ONCE: usize = 5;
 
-/// EPANET-style status check of one-way links (pumps, check valves, links into outlets) after
-/// a trial; true if any status is (`Test`) or was changed. Valves closed by their setting are
-/// handled by the link law itself.
+/// EPANET-style status check of the links whose flow direction is bounded (pumps, check
+/// valves, links into outlets; links at a full or empty tank) after a trial; true if any status
+/// is (`Test`) or was changed. A link closes when its flow runs a forbidden way, and opens when
+/// the head across it (plus a pump's shut-off head) would drive flow an allowed way. Valves
+/// closed by their setting are handled by the link law itself, links fixed closed not at all.
 fn status_update(
     network: &Network,
     settings: &[f64],
     fixed: &[ControlStatus],
+    direction: &[Direction],
     state: &mut HydraulicState,
     mode: StatusCheck,
 ) -> bool {
     let mut worst: Option<(usize, bool, f64)> = None;
     let mut changed = false;
     for (k, link) in network.links.iter().enumerate() {
-        let Some(push) = link.opening_head(settings[k]).filter(|_| fixed[k] != ControlStatus::Closed) else {
+        if direction[k] == Direction::Both || fixed[k] == ControlStatus::Closed {
             continue;
-        };
+        }
+        let push = link.opening_head(settings[k]).unwrap_or(0.0);
         let dh = state.heads[link.from] - state.heads[link.to];
+        let drive = match direction[k] {
+            Direction::Forward => dh + push,
+            Direction::Backward => -dh,
+            _ => f64::NEG_INFINITY,
+        };
         let (close, score) = match state.status[k] {
-            LinkStatus::Open if state.flows[k] < -REVERSE_FLOW => (true, -state.flows[k]),
-            LinkStatus::Closed if dh + push > OPEN_MARGIN && mode != StatusCheck::CloseOnly => (false, dh + push),
+            LinkStatus::Open if direction[k].forbids(state.flows[k]) => (true, state.flows[k].abs()),
+            LinkStatus::Closed if drive > OPEN_MARGIN && mode != StatusCheck::CloseOnly => (false, drive),
             _ => continue,
         };
         match mode {
             StatusCheck::Test => return true,
             StatusCheck::All | StatusCheck::CloseOnly => {
-                set_status(network, settings, state, k, close);
+                set_status(network, settings, direction[k], state, k, close);
                 changed = true;
             }
             StatusCheck::Worst => {
@@ -839,7 +906,7 @@ fn status_update(
         }
     }
     if let Some((k, close, _)) = worst {
-        set_status(network, settings, state, k, close);
+        set_status(network, settings, direction[k], state, k, close);
         changed = true;
     }
     changed
@@ -905,14 +972,21 @@ fn close_marginal_pump(network: &Network, settings: &[f64], state: &mut Hydrauli
         .min_by(|a, b| a.1.total_cmp(&b.1));
     match candidate {
         Some((k, _)) => {
-            set_status(network, settings, state, k, true);
+            set_status(network, settings, Direction::Forward, state, k, true);
             true
         }
         None => false,
     }
 }
 
-fn set_status(network: &Network, settings: &[f64], state: &mut HydraulicState, k: usize, close: bool) {
+fn set_status(
+    network: &Network,
+    settings: &[f64],
+    direction: Direction,
+    state: &mut HydraulicState,
+    k: usize,
+    close: bool,
+) {
     if close {
         state.status[k] = LinkStatus::Closed;
         state.flows[k] = 0.0;
@@ -922,7 +996,8 @@ fn set_status(network: &Network, settings: &[f64], state: &mut HydraulicState, k
         state.status[k] = LinkStatus::Open;
         // Start from the flow the present head difference would drive: from Q = 0 a Newton
         // step on a quadratic law would overshoot by orders of magnitude.
-        state.flows[k] = link.kind.flow_for_head_loss(settings[k], dh).max(0.0);
+        let q = link.kind.flow_for_head_loss(settings[k], dh);
+        state.flows[k] = if direction == Direction::Backward { q.min(0.0) } else { q.max(0.0) };
     }
 }
 

@@ -291,3 +291,49 @@ fn a_fixed_status_closes_or_opens_a_link_for_one_solve() {
     assert!((pressure(&net, &s, "j2") - 2.0).abs() < 1e-6);
     assert!(s.mass_imbalance(&net) < 1e-8 && (s.demands[net.node("j2").unwrap()] - 12.0).abs() < 1e-12);
 }
+
+fn tank(id: &str, z: f64, level: f64) -> Node {
+    let t = hydraulics::Tank {
+        initial_level: level,
+        min_level: 1.0,
+        max_level: 5.0,
+        diameter: 10.0,
+        min_volume: 0.0,
+        volume_curve: None,
+        overflow: false,
+    };
+    Node { id: id.into(), elevation: z, kind: NodeKind::Tank(t) }
+}
+
+#[test]
+fn a_full_tank_takes_no_inflow_and_an_empty_one_gives_no_outflow() {
+    // Reservoir at 60 m → j → tank at 20 m + level: full (5 m), its inlet closes (EPANET's
+    // tankstatus); below full it fills.
+    let build = |level: f64| {
+        network(
+            vec![reservoir("r", 60.0), junction("j", 0.0, 10.0), tank("t", 20.0, level)],
+            vec![hw("feed", "r", "j", 500.0), hw("inlet", "j", "t", 500.0)],
+            HydraulicOptions::default(),
+        )
+    };
+    let s = solve(&build(5.0));
+    let net = build(5.0);
+    assert_eq!((flow(&net, &s, "inlet"), s.status[1]), (0.0, LinkStatus::Closed));
+    let net = build(4.0);
+    let s = solve(&net);
+    assert!(flow(&net, &s, "inlet") > 1.0, "it fills below full");
+    // An empty tank at 1 m feeding a demand that a low reservoir can meet: the tank gives none.
+    let net = network(
+        vec![tank("t", 20.0, 1.0), junction("j", 0.0, 10.0), reservoir("r", 15.0)],
+        vec![hw("outlet", "t", "j", 500.0), hw("feed", "r", "j", 500.0)],
+        HydraulicOptions::default(),
+    );
+    let s = solve(&net);
+    assert_eq!(flow(&net, &s, "outlet"), 0.0);
+    assert!((flow(&net, &s, "feed") - 10.0).abs() < 1e-8);
+    // The same tank half full gives.
+    let mut warm = s.clone();
+    warm.heads[net.node("t").unwrap()] = 23.0 * BAR_PER_METRE;
+    Solver::new(&net).solve_steady(&net, &net.initial_settings(), &mut warm).unwrap();
+    assert!(warm.flows[0] > 1.0 && warm.mass_imbalance(&net) < 1e-8);
+}
