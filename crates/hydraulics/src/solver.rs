@@ -204,8 +204,6 @@ struct LinkPlan {
 #[derive(Debug, Clone)]
 pub struct Solver {
     options: SolverOptions,
-    /// Unknown index of each node (junctions only).
-    unknown: Vec<Option<usize>>,
     junction_of: Vec<usize>,
     plans: Vec<LinkPlan>,
     diagonal: Vec<Slot>,
@@ -224,11 +222,61 @@ pub struct Solver {
     virtuals: Vec<VirtualLink>,
     /// This trial's active PRVs and PSVs: the link and the end whose head it holds.
     holds: Vec<(usize, End)>,
-    /// Scratch: the next trial's flows, and each junction's net inflow.
+    /// Scratch: the next trial's flows and heads (every node), each junction's net inflow.
     next: Vec<f64>,
+    trial_heads: Vec<f64>,
     net: Vec<f64>,
     /// This trial's largest mismatch |d(p) − d| of a PDA demand (m³/h).
     mismatch: f64,
+    /// This solve's allowed flow direction per link: one-way links forward, and no flow into a
+    /// full tank or out of an empty one (EPANET's `tankstatus`).
+    direction: Vec<Direction>,
+    /// What each link is, found once: the links that touch a tank, and the EPANET valves
+    /// (PRV, PSV, FCV) and pumps whose status a solve sets.
+    at_tanks: Vec<usize>,
+    regulating: Vec<usize>,
+    epanet_pumps: Vec<usize>,
+}
+
+/// Which way a link may carry flow in a solve.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Direction {
+    Both,
+    Forward,
+    Backward,
+    Neither,
+}
+
+impl Direction {
+    /// This direction with flow one way (`forward` or back) forbidden as well.
+    fn without(self, forward: bool) -> Direction {
+        match (self, forward) {
+            (Direction::Both, true) => Direction::Backward,
+            (Direction::Both, false) => Direction::Forward,
+            (Direction::Forward, true) | (Direction::Backward, false) | (Direction::Neither, _) => Direction::Neither,
+            (d, _) => d,
+        }
+    }
+
+    /// Flow `q` with any part that runs a forbidden way taken out.
+    fn clamp(self, q: f64) -> f64 {
+        match self {
+            Direction::Both => q,
+            Direction::Forward => q.max(0.0),
+            Direction::Backward => q.min(0.0),
+            Direction::Neither => 0.0,
+        }
+    }
+
+    /// Whether flow `q` (m³/h) runs a way it may not (beyond the hysteresis).
+    fn forbids(self, q: f64) -> bool {
+        match self {
+            Direction::Both => false,
+            Direction::Forward => q < -REVERSE_FLOW,
+            Direction::Backward => q > REVERSE_FLOW,
+            Direction::Neither => q != 0.0,
+        }
+    }
 }
 
 /// An emitter or a pressure-driven demand at a junction: a virtual link from the junction to a
@@ -308,7 +356,6 @@ impl Solver {
             diagonal,
             diagonal_sum: vec![0.0; n + 1],
             options,
-            unknown,
             junction_of,
             plans,
             ldl,
@@ -322,8 +369,22 @@ impl Solver {
             virtuals,
             holds: Vec::new(),
             next: vec![0.0; m],
+            trial_heads: vec![0.0; network.nodes.len()],
             net: vec![0.0; n + 1],
             mismatch: 0.0,
+            direction: network
+                .links
+                .iter()
+                .map(|l| if l.one_way { Direction::Forward } else { Direction::Both })
+                .collect(),
+            at_tanks: links_where(network, |l| {
+                [l.from, l.to].iter().any(|&n| matches!(network.nodes[n].kind, crate::network::NodeKind::Tank(_)))
+            }),
+            regulating: links_where(network, |l| l.kind.regulates()),
+            epanet_pumps: links_where(
+                network,
+                |l| matches!(&l.kind, LinkKind::Pump(p) if p.head != crate::pump_curve::PumpHead::Quadratic),
+            ),
         }
     }
 
@@ -394,16 +455,14 @@ impl Solver {
                 && self.imbalance[..n].iter().all(|r| r.abs() <= opts.mass_tolerance)
                 && self.mismatch <= opts.mass_tolerance
                 && if spent {
-                    network.links.iter().zip(&state.flows).all(|(l, &q)| !l.one_way || q >= -REVERSE_FLOW)
+                    self.direction.iter().zip(&state.flows).all(|(d, &q)| !d.forbids(q))
                 } else {
-                    !status_update(network, settings, fixed, state, StatusCheck::Test)
-                        && !valve_status_update(network, settings, fixed, state, true)
+                    !status_update(network, settings, fixed, &self.direction, state, StatusCheck::Test)
+                        && !valve_status_update(network, settings, fixed, &self.regulating, state, true)
                 };
             if converged {
-                for (k, link) in network.links.iter().enumerate() {
-                    if link.one_way && state.flows[k] < 0.0 {
-                        state.flows[k] = 0.0; // within the hysteresis: no reverse flow
-                    }
+                for (q, d) in state.flows.iter_mut().zip(&self.direction) {
+                    *q = d.clamp(*q); // within the hysteresis: no flow the wrong way
                 }
                 return Ok(SolveStats { iterations: iteration, residual });
             }
@@ -446,9 +505,10 @@ impl Solver {
             } else {
                 StatusCheck::Worst
             };
-            status_changed = due && status_update(network, settings, &self.fixed, state, mode);
+            status_changed = due && status_update(network, settings, &self.fixed, &self.direction, state, mode);
             // EPANET checks its regulating valves after every trial (`valvestatus`).
-            status_changed |= !spent && valve_status_update(network, settings, &self.fixed, state, false);
+            status_changed |=
+                !spent && valve_status_update(network, settings, &self.fixed, &self.regulating, state, false);
             status_rounds += usize::from(status_changed);
             if iteration + 1 == opts.max_iterations * 3 / 4 && close_marginal_pump(network, settings, state) {
                 // Last resort, rarely reached: a pump on the rising branch of its curve near zero
@@ -468,26 +528,48 @@ impl Solver {
     /// open. The demands of the junctions go into `self.demand` (and the state, unless PDA
     /// finds them), and an emitter without flow starts at what its present pressure drives.
     fn take_conditions(&mut self, network: &Network, conditions: &Conditions, state: &mut HydraulicState) {
+        let was_regulating: Vec<ControlStatus> = self.regulating.iter().map(|&k| self.fixed[k]).collect();
         for (k, link) in network.links.iter().enumerate() {
-            let fixed = conditions.statuses.map_or(link.initial_status, |s| s[k]);
-            let stopped = matches!(&link.kind, LinkKind::Pump(p) if p.head != crate::pump_curve::PumpHead::Quadratic)
-                && conditions.settings[k] <= 0.0;
-            let regulating = link.kind.regulates();
-            let was = std::mem::replace(&mut self.fixed[k], if stopped { ControlStatus::Closed } else { fixed });
+            self.fixed[k] = conditions.statuses.map_or(link.initial_status, |s| s[k]);
+        }
+        for &k in &self.epanet_pumps {
+            if conditions.settings[k] <= 0.0 {
+                self.fixed[k] = ControlStatus::Closed;
+            }
+        }
+        for (k, link) in network.links.iter().enumerate() {
             match self.fixed[k] {
                 ControlStatus::Closed => {
                     state.status[k] = LinkStatus::Closed;
                     state.flows[k] = 0.0;
                 }
                 ControlStatus::Open if link.kind.epanet_valve().is_some() => state.status[k] = LinkStatus::Open,
-                // A valve regulating since the last solve keeps its state (a warm start).
-                ControlStatus::Active if regulating && was != ControlStatus::Active => {
-                    state.status[k] = LinkStatus::Active
-                }
-                ControlStatus::Active if regulating => {}
-                _ if !link.one_way => state.status[k] = LinkStatus::Open,
+                _ if !link.one_way && !link.kind.regulates() => state.status[k] = LinkStatus::Open,
                 _ => {}
             }
+        }
+        // A valve regulating since the last solve keeps its state (a warm start); one that was
+        // fixed then starts active.
+        for (&k, was) in self.regulating.iter().zip(was_regulating) {
+            if self.fixed[k] == ControlStatus::Active && was != ControlStatus::Active {
+                state.status[k] = LinkStatus::Active;
+            }
+        }
+        for &k in &self.at_tanks {
+            let link = &network.links[k];
+            let mut direction = if link.one_way { Direction::Forward } else { Direction::Both };
+            for (node, forward_fills) in [(link.to, true), (link.from, false)] {
+                if let crate::network::NodeKind::Tank(t) = &network.nodes[node].kind {
+                    let z = network.nodes[node].elevation;
+                    let head = state.heads[node];
+                    if !t.overflow && head >= (z + t.max_level) * BAR_PER_METRE {
+                        direction = direction.without(forward_fills);
+                    } else if head <= (z + t.min_level) * BAR_PER_METRE {
+                        direction = direction.without(!forward_fills);
+                    }
+                }
+            }
+            self.direction[k] = direction;
         }
         let pda = matches!(network.options.demand_model, DemandModel::PressureDriven { .. });
         for (j, &node) in self.junction_of.iter().enumerate() {
@@ -536,7 +618,7 @@ impl Solver {
         for (k, link) in network.links.iter().enumerate() {
             let q = state.flows[k];
             let dh = state.heads[link.from] - state.heads[link.to];
-            let elevations = (network.nodes[link.from].elevation, network.nodes[link.to].elevation);
+            let elevations = || (network.nodes[link.from].elevation, network.nodes[link.to].elevation);
             let coefficients = link_coefficients(link, &network.options, settings[k], q, state.status[k], elevations);
             let (p, c) = match coefficients {
                 Coefficients::Law(law) => {
@@ -631,11 +713,11 @@ impl Solver {
         residual
     }
 
-    /// The flows of the next trial from its heads `head(node)`: every link's and virtual link's
+    /// The flows of the next trial into `self.next` from its `heads` (every node): each link's
     /// linearised law, then each active PRV (PSV) the flow that balances its held node.
-    fn next_flows(&mut self, network: &Network, head: impl Fn(usize) -> f64) -> (&[f64], &[VirtualLink]) {
+    fn next_flows(&mut self, network: &Network, heads: &[f64]) {
         for (k, link) in network.links.iter().enumerate() {
-            self.next[k] = self.constant[k] + self.conductance[k] * (head(link.from) - head(link.to));
+            self.next[k] = self.constant[k] + self.conductance[k] * (heads[link.from] - heads[link.to]);
         }
         if !self.holds.is_empty() {
             let n = self.junction_of.len();
@@ -650,7 +732,7 @@ impl Solver {
                 self.net[j] -= d;
             }
             for v in self.virtuals.iter().filter(|v| v.live) {
-                let q = v.constant + v.conductance * (head(v.node) - virtual_base(network, v));
+                let q = v.constant + v.conductance * (heads[v.node] - virtual_base(network, v));
                 self.net[v.row] -= q;
                 if v.emitter.is_none() {
                     self.net[v.row] += self.demand[v.row]; // a virtual flow, not a fixed demand
@@ -664,23 +746,35 @@ impl Solver {
                 };
             }
         }
-        (&self.next, &self.virtuals)
     }
 
     /// Move `state` by `step` (1: Newton's full step) toward the trial's solution in `self.rhs`:
     /// heads, link flows and virtual flows. A convex combination of two mass-balanced states
     /// balances mass too.
     fn advance(&mut self, network: &Network, state: &mut HydraulicState, step: f64) {
-        let heads = std::mem::take(&mut state.heads);
-        let unknown = std::mem::take(&mut self.unknown);
-        let rhs = std::mem::take(&mut self.rhs);
-        let head = |node: usize| unknown[node].map_or(heads[node], |j| rhs[j]);
-        let (next, virtuals) = self.next_flows(network, head);
-        for (q, &full) in state.flows.iter_mut().zip(next) {
-            *q += step * (full - *q);
+        if step == 1.0 {
+            for (j, &node) in self.junction_of.iter().enumerate() {
+                state.heads[node] = self.rhs[j];
+            }
+            self.next_flows(network, &state.heads);
+            state.flows.copy_from_slice(&self.next);
+        } else {
+            let mut trial = std::mem::take(&mut self.trial_heads);
+            trial.copy_from_slice(&state.heads);
+            for (j, &node) in self.junction_of.iter().enumerate() {
+                trial[node] = self.rhs[j];
+            }
+            self.next_flows(network, &trial);
+            for (q, &full) in state.flows.iter_mut().zip(&self.next) {
+                *q += step * (full - *q);
+            }
+            for &node in &self.junction_of {
+                state.heads[node] += step * (trial[node] - state.heads[node]);
+            }
+            self.trial_heads = trial;
         }
-        for v in virtuals {
-            let full = v.constant + v.conductance * (rhs[v.row] - virtual_base(network, v));
+        for v in &self.virtuals {
+            let full = v.constant + v.conductance * (self.rhs[v.row] - virtual_base(network, v));
             let flow = match v.emitter {
                 Some(_) => &mut state.emitter_flows[v.node],
                 None if v.live => &mut state.demands[v.node],
@@ -688,12 +782,6 @@ impl Solver {
             };
             *flow += step * (full - *flow);
         }
-        state.heads = heads;
-        for (j, &node) in self.junction_of.iter().enumerate() {
-            state.heads[node] += step * (rhs[j] - state.heads[node]);
-        }
-        self.unknown = unknown;
-        self.rhs = rhs;
     }
 }
 
@@ -803,32 +891,45 @@ const STATUS_EVERY: usize = 10;
 /// Rounds of a solve that change every wrong status at once before [`StatusCheck::Worst`].
 const ROUNDS_ALL_AT_ONCE: usize = 5;
 
-/// EPANET-style status check of one-way links (pumps, check valves, links into outlets) after
-/// a trial; true if any status is (`Test`) or was changed. Valves closed by their setting are
-/// handled by the link law itself.
+/// EPANET-style status check of the links whose flow direction is bounded (pumps, check
+/// valves, links into outlets; links at a full or empty tank) after a trial; true if any status
+/// is (`Test`) or was changed. A link closes when its flow runs a forbidden way, and opens when
+/// the head across it (plus a pump's shut-off head) would drive flow an allowed way. Valves
+/// closed by their setting are handled by the link law itself, links fixed closed not at all.
 fn status_update(
     network: &Network,
     settings: &[f64],
     fixed: &[ControlStatus],
+    direction: &[Direction],
     state: &mut HydraulicState,
     mode: StatusCheck,
 ) -> bool {
     let mut worst: Option<(usize, bool, f64)> = None;
     let mut changed = false;
     for (k, link) in network.links.iter().enumerate() {
-        let Some(push) = link.opening_head(settings[k]).filter(|_| fixed[k] != ControlStatus::Closed) else {
+        if direction[k] == Direction::Both || fixed[k] == ControlStatus::Closed {
             continue;
-        };
-        let dh = state.heads[link.from] - state.heads[link.to];
+        }
         let (close, score) = match state.status[k] {
-            LinkStatus::Open if state.flows[k] < -REVERSE_FLOW => (true, -state.flows[k]),
-            LinkStatus::Closed if dh + push > OPEN_MARGIN && mode != StatusCheck::CloseOnly => (false, dh + push),
+            LinkStatus::Open if direction[k].forbids(state.flows[k]) => (true, state.flows[k].abs()),
+            LinkStatus::Closed if mode != StatusCheck::CloseOnly => {
+                let dh = state.heads[link.from] - state.heads[link.to];
+                let drive = match direction[k] {
+                    Direction::Forward => dh + link.opening_head(settings[k]).unwrap_or(0.0),
+                    Direction::Backward => -dh,
+                    _ => continue,
+                };
+                if drive <= OPEN_MARGIN {
+                    continue;
+                }
+                (false, drive)
+            }
             _ => continue,
         };
         match mode {
             StatusCheck::Test => return true,
             StatusCheck::All | StatusCheck::CloseOnly => {
-                set_status(network, settings, state, k, close);
+                set_status(network, settings, direction[k], state, k, close);
                 changed = true;
             }
             StatusCheck::Worst => {
@@ -839,7 +940,7 @@ fn status_update(
         }
     }
     if let Some((k, close, _)) = worst {
-        set_status(network, settings, state, k, close);
+        set_status(network, settings, direction[k], state, k, close);
         changed = true;
     }
     changed
@@ -853,11 +954,13 @@ fn valve_status_update(
     network: &Network,
     settings: &[f64],
     fixed: &[ControlStatus],
+    regulating: &[usize],
     state: &mut HydraulicState,
     test: bool,
 ) -> bool {
     let mut changed = false;
-    for (k, link) in network.links.iter().enumerate() {
+    for &k in regulating {
+        let link = &network.links[k];
         let Some(valve) = link.kind.epanet_valve().filter(|_| fixed[k] == ControlStatus::Active) else {
             continue;
         };
@@ -905,14 +1008,21 @@ fn close_marginal_pump(network: &Network, settings: &[f64], state: &mut Hydrauli
         .min_by(|a, b| a.1.total_cmp(&b.1));
     match candidate {
         Some((k, _)) => {
-            set_status(network, settings, state, k, true);
+            set_status(network, settings, Direction::Forward, state, k, true);
             true
         }
         None => false,
     }
 }
 
-fn set_status(network: &Network, settings: &[f64], state: &mut HydraulicState, k: usize, close: bool) {
+fn set_status(
+    network: &Network,
+    settings: &[f64],
+    direction: Direction,
+    state: &mut HydraulicState,
+    k: usize,
+    close: bool,
+) {
     if close {
         state.status[k] = LinkStatus::Closed;
         state.flows[k] = 0.0;
@@ -922,8 +1032,14 @@ fn set_status(network: &Network, settings: &[f64], state: &mut HydraulicState, k
         state.status[k] = LinkStatus::Open;
         // Start from the flow the present head difference would drive: from Q = 0 a Newton
         // step on a quadratic law would overshoot by orders of magnitude.
-        state.flows[k] = link.kind.flow_for_head_loss(settings[k], dh).max(0.0);
+        let q = link.kind.flow_for_head_loss(settings[k], dh);
+        state.flows[k] = if direction == Direction::Backward { q.min(0.0) } else { q.max(0.0) };
     }
+}
+
+/// The indices of the links for which `pick` holds.
+fn links_where(network: &Network, pick: impl Fn(&crate::network::Link) -> bool) -> Vec<usize> {
+    (0..network.links.len()).filter(|&k| pick(&network.links[k])).collect()
 }
 
 /// Largest mass imbalance |Σ Q_in − Σ Q_out − demand| over junctions (m³/h).
