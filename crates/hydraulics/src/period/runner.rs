@@ -344,7 +344,15 @@ impl<'a> Plan<'a> {
             if !matches!(network.links[k].kind, LinkKind::Pump(_)) {
                 return Err(PeriodError::invalid(item, "pattern", "a speed pattern needs a pump"));
             }
-            speeds.push((k, pattern(&item, &s.pattern)?));
+            let p = pattern(&item, &s.pattern)?;
+            if let Some(n) = schedule.patterns[p].multipliers().iter().find(|&&n| n < 0.0) {
+                return Err(PeriodError::invalid(
+                    item,
+                    "pattern",
+                    format!("a speed pattern holds relative speeds ≥ 0; '{}' holds {n}", s.pattern),
+                ));
+            }
+            speeds.push((k, p));
         }
         let tanks: Vec<usize> = network.tanks().map(|(i, _)| i).collect();
         let mut rules = Vec::new();
@@ -459,6 +467,7 @@ mod tests {
     use crate::period::{Control, ControlAction, DemandCategory, HeadPattern, Pattern, SpeedPattern, Times};
     use crate::pump_curve::{Efficiency, PumpHead};
     use crate::tank::Tank;
+    use proptest::prelude::*;
 
     /// A tank of cross-section `area` (m²) at elevation 0, levels 0 … 10 m, starting at `level`.
     fn tank(id: &str, area: f64, level: f64) -> Node {
@@ -879,6 +888,97 @@ mod tests {
                 s.heads[j] / BAR_PER_METRE
             );
             assert!(close(s.flows[pump], flow, 80.0), "{time} s: pump flow {} vs EPANET {flow}", s.flows[pump]);
+        }
+    }
+
+    fn any_control() -> impl Strategy<Value = Control> {
+        let link = prop::sample::select(vec!["a", "p", "pump"]);
+        let node = prop::sample::select(vec!["T", "T", "J", "R"]);
+        let action = prop_oneof![
+            Just(ControlAction::Open),
+            Just(ControlAction::Closed),
+            (-1.0..2.0f64).prop_map(ControlAction::Setting)
+        ];
+        let condition = prop_oneof![
+            (node.clone(), -5.0..15.0f64).prop_map(|(n, value)| ControlCondition::NodeAbove { node: n.into(), value }),
+            (node, -5.0..15.0f64).prop_map(|(n, value)| ControlCondition::NodeBelow { node: n.into(), value }),
+            (0..200_000u64).prop_map(ControlCondition::AtTime),
+            (0..100_000u64).prop_map(ControlCondition::AtClockTime),
+        ];
+        (link, action, condition, any::<bool>()).prop_map(|(link, action, condition, enabled)| Control {
+            link: link.into(),
+            action,
+            condition,
+            enabled,
+        })
+    }
+
+    fn any_schedule() -> impl Strategy<Value = Schedule> {
+        let times = (0..200_000u64, 60..7200u64, 0..7200u64, 0..100_000u64, 0..7200u64, 0..200_000u64).prop_map(
+            |(duration, hydraulic_step, pattern_step, pattern_start, report_step, start_clock_time)| Times {
+                duration,
+                hydraulic_step,
+                pattern_step,
+                pattern_start,
+                report_step,
+                report_start: 0,
+                start_clock_time,
+            },
+        );
+        let patterns = prop::collection::vec(prop::collection::vec(-2.0..3.0f64, 1..6), 1..3);
+        let speeds = prop::collection::vec(0.0..1.5f64, 1..6);
+        let demands = prop::collection::vec((-40.0..40.0f64, any::<bool>()), 0..3);
+        (times, patterns, speeds, demands, prop::collection::vec(any_control(), 0..4), any::<bool>()).prop_map(
+            |(times, patterns, speeds, demands, controls, speed)| {
+                let ids = ["1", "a", "b"];
+                let mut patterns: Vec<Pattern> =
+                    patterns.into_iter().zip(ids).map(|(m, id)| Pattern::new(id, m).unwrap()).collect();
+                patterns.push(Pattern::new("speed", speeds).unwrap());
+                Schedule {
+                    times,
+                    patterns,
+                    demands: demands
+                        .into_iter()
+                        .map(|(base, named)| DemandCategory {
+                            junction: "J".into(),
+                            base,
+                            pattern: named.then(|| "1".to_string()),
+                        })
+                        .collect(),
+                    speed_patterns: if speed {
+                        vec![SpeedPattern { pump: "pump".into(), pattern: "speed".into() }]
+                    } else {
+                        Vec::new()
+                    },
+                    controls,
+                    ..Schedule::default()
+                }
+            },
+        )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+
+        /// Any schedule, however odd, gives a run or a typed error, never a panic; a run visits
+        /// rising times from 0 to just past the duration and keeps the tank within its levels.
+        #[test]
+        fn any_schedule_runs_or_fails_cleanly(schedule in any_schedule()) {
+            // The pumped tank with a bypass "a" beside the pump: every link a control may name.
+            let mut defs = pumped_tank().link_defs();
+            defs.push(pipe("a", "R", "J", 0.5));
+            let net = Network::new("any", pumped_tank().nodes, defs).unwrap();
+            if let Ok(out) = run(&net, &schedule, RunOptions::default()) {
+                let times: Vec<u64> = out.times().collect();
+                let step = schedule.times.adjusted().hydraulic_step;
+                prop_assert_eq!(times[0], 0);
+                prop_assert!(times.windows(2).all(|w| w[0] < w[1]));
+                let last = *times.last().unwrap();
+                prop_assert!(last >= schedule.times.duration && last < schedule.times.duration + step.max(1));
+                for s in &out.snapshots {
+                    prop_assert!(s.tank_levels.iter().all(|&y| (-1e-9..=10.0 + 1e-9).contains(&y)), "{:?}", s.tank_levels);
+                }
+            }
         }
     }
 

@@ -104,19 +104,20 @@ impl Clock {
 
     /// The pattern period p = ⌊(t + t_ps) / Δt_p⌋ at the present time.
     pub fn pattern_period(&self) -> u64 {
-        (self.now + self.times.pattern_start) / self.times.pattern_step
+        self.now.saturating_add(self.times.pattern_start) / self.times.pattern_step
     }
 
     /// The clock time of day (s after midnight) at the present time.
     pub fn clock_time(&self) -> u64 {
-        (self.now + self.times.start_clock_time) % SECONDS_PER_DAY
+        (self.now % SECONDS_PER_DAY + self.times.start_clock_time) % SECONDS_PER_DAY
     }
 
     /// The step before tanks and controls are looked at: the hydraulic step, cut at the next
     /// pattern period and the next reporting time (see the module docs).
     pub fn regular_step(&self) -> u64 {
         let mut step = self.times.hydraulic_step;
-        let to_pattern = (self.pattern_period() + 1) * self.times.pattern_step - self.now;
+        let next_period = self.pattern_period().saturating_add(1).saturating_mul(self.times.pattern_step);
+        let to_pattern = next_period.saturating_sub(self.now);
         let to_report = self.next_report.saturating_sub(self.now);
         for t in [to_pattern, to_report] {
             if t > 0 && t < step {
@@ -128,9 +129,9 @@ impl Clock {
 
     /// Move on by `step` seconds (and the reporting time with it, once reached).
     pub fn advance(&mut self, step: u64) {
-        self.now += step;
+        self.now = self.now.saturating_add(step);
         if self.now >= self.next_report {
-            self.next_report += self.times.report_step;
+            self.next_report = self.next_report.saturating_add(self.times.report_step);
         }
     }
 }
