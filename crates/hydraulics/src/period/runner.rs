@@ -961,7 +961,8 @@ mod tests {
         #![proptest_config(ProptestConfig::with_cases(48))]
 
         /// Any schedule, however odd, gives a run or a typed error, never a panic; a run visits
-        /// rising times from 0 to just past the duration and keeps the tank within its levels.
+        /// rising times from 0 to just past the duration and keeps the tank within its levels (to a
+        /// second of flow).
         #[test]
         fn any_schedule_runs_or_fails_cleanly(schedule in any_schedule()) {
             // The pumped tank with a bypass "a" beside the pump: every link a control may name.
@@ -975,8 +976,12 @@ mod tests {
                 prop_assert!(times.windows(2).all(|w| w[0] < w[1]));
                 let last = *times.last().unwrap();
                 prop_assert!(last >= schedule.times.duration && last < schedule.times.duration + step.max(1));
+                // EPANET's tanklevels lets a tank end up to one second of flow past a limit.
+                let fastest = out.snapshots.iter().map(|s| s.tank_inflows[0].abs()).fold(0.0, f64::max);
+                let slack = fastest / 3600.0 / 40.0 + 1e-9;
                 for s in &out.snapshots {
-                    prop_assert!(s.tank_levels.iter().all(|&y| (-1e-9..=10.0 + 1e-9).contains(&y)), "{:?}", s.tank_levels);
+                    let y = s.tank_levels[0];
+                    prop_assert!((-slack..=10.0 + slack).contains(&y), "{} s: {y}", s.time);
                 }
             }
         }
