@@ -3,8 +3,9 @@
 //!
 //! A tank's state is its water volume V (m³); its level y (m above the tank's elevation) is
 //! [`Tank::level`] of it. Over a step Δt (s) the volume changes by q Δt, q the net inflow
-//! (m³/h ÷ 3600), and snaps to V_max (V_min) where it ends within one second of flow of it, as
-//! EPANET's `tanklevels` does (its test `V − q ≤ V_min` is kept as written).
+//! (m³/h ÷ 3600), and snaps to V_max where V + q·1 s ≥ V_max, to V_min where V − q·1 s ≤ V_min:
+//! EPANET's `tanklevels` test as written, so a draining tank (q < 0) may end up to one second of
+//! flow below its minimum.
 
 use crate::tank::Tank;
 use crate::units::{BAR_PER_METRE, SECONDS_PER_HOUR};
