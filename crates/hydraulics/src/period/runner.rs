@@ -6,10 +6,10 @@
 //!    speeds from theirs; each tank's head from its level (a fixed head, set in
 //!    `HydraulicState::heads`);
 //! 2. tank-level and time controls that fall due act on their links;
-//! 3. a steady solve, warm-started from the last one. After it, a link that would fill a full
-//!    tank or drain an empty one is closed for the time being (EPANET's `tankstatus`; reopened
-//!    once the heads would drive water the other way), and junction-pressure controls act
-//!    (EPANET's `pswitch`); while either changes a link, the solve is repeated;
+//! 3. a steady solve, warm-started from the last one (the solver itself keeps water out of a full
+//!    tank and in an empty one, EPANET's `tankstatus`, from the tank heads). After it,
+//!    junction-pressure controls act (EPANET's `pswitch`); while one changes a link, the solve is
+//!    repeated;
 //! 4. the result is recorded, and the next step found by the clock ([`super::times`]), cut to
 //!    the time a tank fills or empties and the time a control acts; the tanks' volumes move by
 //!    their net inflow over that step.
@@ -29,7 +29,7 @@ use crate::valves::{ControlStatus, EpanetValveKind};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RunOptions {
     pub solver: SolverOptions,
-    /// Most repeated solves at one hydraulic time for tank closures and pressure controls.
+    /// Most repeated solves at one hydraulic time for junction-pressure controls.
     pub status_rounds: usize,
 }
 
@@ -85,24 +85,6 @@ pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Resul
     let mut tanks: Vec<StoredTank> =
         network.tanks().map(|(node, tank)| StoredTank::new(node, network.nodes[node].elevation, tank)).collect();
     let mut commands: Vec<LinkCommand> = network.links.iter().map(initial_command).collect();
-    let mut held_closed = vec![false; network.links.len()];
-    // Each tank's links, with the sign of the flow that fills it (+1 into `to`).
-    let tank_links: Vec<Vec<(usize, f64)>> = tanks
-        .iter()
-        .map(|t| {
-            let ends = network.links.iter().enumerate();
-            ends.filter_map(|(k, l)| {
-                if l.to == t.node {
-                    Some((k, 1.0))
-                } else if l.from == t.node {
-                    Some((k, -1.0))
-                } else {
-                    None
-                }
-            })
-            .collect()
-        })
-        .collect();
     let (mut settings, mut statuses) = (network.initial_settings(), network.initial_statuses());
     let mut clock = Clock::new(schedule.times);
     let mut snapshots = Vec::new();
@@ -117,13 +99,13 @@ pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Resul
         plan.set_pump_speeds(&mut commands, period);
         for rule in &plan.rules {
             if rule.due(now, clock.clock_time(), &tanks) {
-                let closed = state.status[rule.link] == LinkStatus::Closed || held_closed[rule.link];
+                let closed = state.status[rule.link] == LinkStatus::Closed;
                 rule.act(&mut commands[rule.link], closed);
             }
         }
         let mut iterations = 0;
         for round in 0..=options.status_rounds {
-            solve_inputs(network, &commands, &held_closed, &mut settings, &mut statuses);
+            solve_inputs(network, &commands, &mut settings, &mut statuses);
             let conditions = Conditions { settings: &settings, statuses: Some(&statuses), demands: Some(&demands) };
             iterations += solver
                 .solve_steady_with(network, &conditions, &mut state)
@@ -132,12 +114,11 @@ pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Resul
             if round == options.status_rounds {
                 break;
             }
-            let tanks_changed = hold_at_tank_limits(network, &tanks, &tank_links, &state, &commands, &mut held_closed);
             let mut pressure_changed = false;
             for rule in &plan.rules {
                 pressure_changed |= rule.switch_on_pressure(&state.heads, &mut commands[rule.link]);
             }
-            if !tanks_changed && !pressure_changed {
+            if !pressure_changed {
                 break;
             }
         }
@@ -149,12 +130,7 @@ pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Resul
             time: now,
             heads: state.heads.clone(),
             flows: state.flows.clone(),
-            status: state
-                .status
-                .iter()
-                .zip(&held_closed)
-                .map(|(&s, &held)| if held { LinkStatus::Closed } else { s })
-                .collect(),
+            status: state.status.clone(),
             demands: state.demands.clone(),
             tank_levels: tanks.iter().map(StoredTank::level).collect(),
             tank_inflows: tanks.iter().map(|t| t.net_inflow).collect(),
@@ -177,40 +153,6 @@ pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Resul
         clock.advance(step);
     }
     Ok(PeriodRun { tanks: tanks.iter().map(|t| t.node).collect(), snapshots })
-}
-
-/// Close (for the time being) each open link that fills a full tank or drains an empty one, and
-/// reopen each held link whose heads would now drive water away from that limit (EPANET's
-/// `tankstatus`). True where a link changed.
-fn hold_at_tank_limits(
-    network: &Network,
-    tanks: &[StoredTank],
-    tank_links: &[Vec<(usize, f64)>],
-    state: &HydraulicState,
-    commands: &[LinkCommand],
-    held: &mut [bool],
-) -> bool {
-    let mut changed = false;
-    for (t, links) in tanks.iter().zip(tank_links) {
-        let (full, empty) = (t.is_full(), t.is_empty());
-        for &(k, sign) in links {
-            let link = &network.links[k];
-            let into_tank = if held[k] {
-                // Where the flow would go if the link were open: the head difference, plus the
-                // head a pump adds at zero flow.
-                let lift = link.opening_head(commands[k].setting.unwrap_or(link.initial_setting)).unwrap_or(0.0);
-                sign * (state.heads[link.from] - state.heads[link.to] + lift)
-            } else {
-                sign * state.flows[k]
-            };
-            let hold = (full && into_tank > 0.0) || (empty && into_tank < 0.0);
-            if hold != held[k] && (held[k] || state.status[k] != LinkStatus::Closed) {
-                held[k] = hold;
-                changed = true;
-            }
-        }
-    }
-    changed
 }
 
 /// A link's status and setting at the start of a run, from the network (EPANET's `inithyd`):
@@ -240,22 +182,15 @@ fn initial_command(link: &Link) -> LinkCommand {
 
 /// What the solver takes for the links, written into `settings` and `statuses`: a pump's speed
 /// or a valve's setting (the network's own where a command has none); closed where a command
-/// or a tank at its limit closes the link, a valve fixed open (but a GPV, which follows its
+/// closes the link, a valve fixed open (but a GPV, which follows its
 /// curve whenever open, as in EPANET), the rest free to follow their laws.
-fn solve_inputs(
-    network: &Network,
-    commands: &[LinkCommand],
-    held: &[bool],
-    settings: &mut [f64],
-    statuses: &mut [ControlStatus],
-) {
+fn solve_inputs(network: &Network, commands: &[LinkCommand], settings: &mut [f64], statuses: &mut [ControlStatus]) {
     for (k, (link, c)) in network.links.iter().zip(commands).enumerate() {
         let fixed_open = match link.kind.epanet_valve() {
             Some(v) => !matches!(v.kind, EpanetValveKind::GeneralPurpose(_)),
             None => matches!(link.kind, LinkKind::Valve(_)),
         };
         statuses[k] = match c.mode {
-            _ if held[k] => ControlStatus::Closed,
             LinkMode::Closed => ControlStatus::Closed,
             LinkMode::Open if fixed_open => ControlStatus::Open,
             LinkMode::Open | LinkMode::Active => ControlStatus::Active,
@@ -617,7 +552,7 @@ mod tests {
             run(&net, &Schedule { times: hours(24, 3600), ..Schedule::default() }, RunOptions::default()).unwrap();
         let p = net.link("p").unwrap();
         let full = out.snapshots.iter().position(|s| s.tank_levels[0] >= 10.0).expect("the tank fills");
-        // The step is cut to the time it fills; from then on p is held closed.
+        // The step is cut to the time it fills; from then on the solver keeps p closed.
         assert_ne!(out.snapshots[full].time % 3600, 0);
         for s in &out.snapshots[full..] {
             assert_eq!(s.tank_levels[0], 10.0);

@@ -41,9 +41,17 @@ impl StoredTank {
         }
     }
 
-    /// The level y(V) (m above the tank's elevation).
+    /// The level y(V) (m above the tank's elevation): exactly the maximum (minimum) level at
+    /// V_max (V_min), so that the solver sees a full (empty) tank as one (it closes the links
+    /// that would overfill or overdraw it, EPANET's `tankstatus`).
     pub(crate) fn level(&self) -> f64 {
-        self.tank.level(self.volume)
+        if self.volume == self.max_volume {
+            self.tank.max_level
+        } else if self.volume == self.min_volume {
+            self.tank.min_level
+        } else {
+            self.tank.level(self.volume)
+        }
     }
 
     /// The head of the water surface, H = ρ g (z + y) (bar).
@@ -88,17 +96,6 @@ impl StoredTank {
         let t = room / (q / SECONDS_PER_HOUR);
         (t <= step as f64 + 1.0).then(|| t.round() as u64)
     }
-
-    /// Whether the tank takes no more inflow: at or above its maximum level, and not one that
-    /// overflows.
-    pub(crate) fn is_full(&self) -> bool {
-        self.level() >= self.tank.max_level && !self.tank.overflow
-    }
-
-    /// Whether the tank gives no more outflow: at or below its minimum level.
-    pub(crate) fn is_empty(&self) -> bool {
-        self.level() <= self.tank.min_level
-    }
 }
 
 #[cfg(test)]
@@ -134,12 +131,12 @@ pub(crate) mod tests {
         let q = 3600.0; // 1 m³/s
         let mut t = stored(6.0 - 10.5 / AREA, q);
         t.advance(10);
-        assert!(t.is_full());
         assert_eq!(t.volume, t.max_volume);
+        assert_eq!(t.level(), 6.0);
         let mut t = stored(6.0 - 10.5 / AREA, q);
         let v = t.volume;
         t.advance(9);
-        assert!((t.volume - (v + 9.0)).abs() < 1e-9 && !t.is_full());
+        assert!((t.volume - (v + 9.0)).abs() < 1e-9 && t.level() < 6.0);
     }
 
     #[test]
