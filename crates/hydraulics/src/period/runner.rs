@@ -51,7 +51,8 @@ pub struct Snapshot {
     /// Status per link as solved (a link closed by a control, a full or empty tank, or the
     /// solver's own status logic is `Closed`).
     pub status: Vec<LinkStatus>,
-    /// Demand per node at this time (m³/h; 0 for fixed-head nodes).
+    /// Demand delivered per node at this time (m³/h; less than asked under pressure-driven
+    /// demand where the pressure is short; 0 for fixed-head nodes).
     pub demands: Vec<f64>,
     /// Level per tank (m above the tank's elevation), in the order of [`PeriodRun::tanks`].
     pub tank_levels: Vec<f64>,
