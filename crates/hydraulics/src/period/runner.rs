@@ -765,8 +765,45 @@ mod tests {
         (86400, 7.451296878, 87.242088625, 0.0),
     ];
 
-    #[test]
-    fn agrees_with_epanet_on_a_pumped_tank_with_level_controls() {
+    /// EPANET 2.3.5 on [`EPANET_SMALL`]'s network with `PATTERN START 0:30`, `START CLOCKTIME
+    /// 11 PM`, and two more controls, `LINK p CLOSED AT CLOCKTIME 1:15 AM` and `LINK p OPEN AT
+    /// TIME 5.5`: (time, tank level m, J's demand m³/h, pump flow m³/h, p open). The pattern
+    /// period turns at 1:30, 3:30, …, where EPANET's step does not stop (see `times`).
+    const EPANET_SMALL_CLOCK: [(u64, f64, f64, f64, bool); 30] = [
+        (0, 5.000000000, 15.0, 73.340191974, true),
+        (3600, 6.160648616, 15.0, 71.646463344, true),
+        (7200, 7.287601358, 30.0, 71.551494841, true),
+        (8100, 7.494262853, 30.0, 30.000062729, false),
+        (10800, 7.494262853, 30.0, 30.000062729, false),
+        (14400, 7.494262853, 45.0, 45.000047051, false),
+        (18000, 7.494262853, 45.0, 45.000047051, false),
+        (19800, 7.494262853, 36.0, 71.765987300, true),
+        (21600, 7.850035968, 36.0, 71.218284776, true),
+        (22371, 8.000091835, 36.0, 0.0, true),
+        (25200, 7.437274660, 36.0, 0.0, true),
+        (28800, 6.721070445, 24.0, 0.0, true),
+        (32400, 6.243600172, 24.0, 0.0, true),
+        (36000, 5.766129930, 9.0, 0.0, true),
+        (39600, 5.587077107, 9.0, 0.0, true),
+        (43200, 5.408024296, 15.0, 0.0, true),
+        (46800, 5.109604540, 15.0, 0.0, true),
+        (50400, 4.811184803, 30.0, 0.0, true),
+        (54000, 4.214347708, 30.0, 0.0, true),
+        (57600, 3.617510653, 45.0, 0.0, true),
+        (61200, 2.722256280, 45.0, 0.0, true),
+        (64104, 2.000084466, 36.0, 79.723436671, true),
+        (64800, 2.168256561, 36.0, 79.492279247, true),
+        (68400, 3.033513462, 36.0, 78.291631445, true),
+        (72000, 3.874884083, 24.0, 75.952995876, true),
+        (75600, 4.908462663, 24.0, 74.477153317, true),
+        (79200, 5.912680102, 9.0, 71.273769084, true),
+        (82800, 7.151585245, 9.0, 69.430266230, true),
+        (85341, 8.000158962, 15.0, 0.0, true),
+        (86400, 7.912373766, 15.0, 0.0, true),
+    ];
+
+    /// The network and schedule of [`EPANET_SMALL`].
+    fn epanet_small() -> (Network, Schedule) {
         let curve = Curve { id: "c1".into(), points: vec![(60.0, 45.0 * BAR_PER_METRE)] };
         let head = PumpHead::Curve(curve);
         let rated = head.rated_power(&Efficiency::Constant(75.0));
@@ -807,6 +844,18 @@ mod tests {
             ],
             ..Schedule::default()
         };
+        (net, schedule)
+    }
+
+    /// Whether `ours` is within 1e-3 of `theirs`, relative, or of `floor` where |theirs| is
+    /// smaller (the agreement).
+    fn agrees(ours: f64, theirs: f64, floor: f64) -> bool {
+        (ours - theirs).abs() <= 1e-3 * theirs.abs().max(floor)
+    }
+
+    #[test]
+    fn agrees_with_epanet_on_a_pumped_tank_with_level_controls() {
+        let (net, schedule) = epanet_small();
         let out = run(&net, &schedule, RunOptions::default()).unwrap();
         // The same hydraulic times, but for a crossing: EPANET rounds the time to a control level
         // to the second, and its flows are converged to its ACCURACY (1e-3) only, so a time
@@ -816,14 +865,30 @@ mod tests {
         let (j, pump) = (net.node("J").unwrap(), net.link("pump").unwrap());
         for (s, &(time, level, head, flow)) in out.snapshots.iter().zip(&EPANET_SMALL) {
             assert!(s.time.abs_diff(time) <= 3, "{} s against EPANET's {time} s", s.time);
-            let close = |ours: f64, theirs: f64, floor: f64| (ours - theirs).abs() <= 1e-3 * theirs.abs().max(floor);
-            assert!(close(s.tank_levels[0], level, 1.0), "{time} s: level {} vs EPANET {level}", s.tank_levels[0]);
-            assert!(
-                close(s.heads[j] / BAR_PER_METRE, head, 1.0),
-                "{time} s: head {} vs EPANET {head}",
-                s.heads[j] / BAR_PER_METRE
-            );
-            assert!(close(s.flows[pump], flow, 80.0), "{time} s: pump flow {} vs EPANET {flow}", s.flows[pump]);
+            assert!(agrees(s.tank_levels[0], level, 1.0), "{time} s: level {} vs EPANET {level}", s.tank_levels[0]);
+            let h = s.heads[j] / BAR_PER_METRE;
+            assert!(agrees(h, head, 1.0), "{time} s: head {h} vs EPANET {head}");
+            assert!(agrees(s.flows[pump], flow, 80.0), "{time} s: pump flow {} vs EPANET {flow}", s.flows[pump]);
+        }
+    }
+
+    #[test]
+    fn agrees_with_epanet_on_pattern_start_clock_time_and_time_controls() {
+        let (net, mut schedule) = epanet_small();
+        schedule.times.pattern_start = 1800;
+        schedule.times.start_clock_time = 23 * 3600;
+        let at = |action, condition| Control { link: "p".into(), action, condition, enabled: true };
+        schedule.controls.push(at(ControlAction::Closed, ControlCondition::AtClockTime(3600 + 900)));
+        schedule.controls.push(at(ControlAction::Open, ControlCondition::AtTime(19_800)));
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        assert_eq!(out.snapshots.len(), EPANET_SMALL_CLOCK.len());
+        let (j, pump, p) = (net.node("J").unwrap(), net.link("pump").unwrap(), net.link("p").unwrap());
+        for (s, &(time, level, demand, flow, open)) in out.snapshots.iter().zip(&EPANET_SMALL_CLOCK) {
+            assert!(s.time.abs_diff(time) <= 3, "{} s against EPANET's {time} s", s.time);
+            assert!(agrees(s.tank_levels[0], level, 1.0), "{time} s: level {} vs EPANET {level}", s.tank_levels[0]);
+            assert!(agrees(s.demands[j], demand, 1.0), "{time} s: demand {} vs EPANET {demand}", s.demands[j]);
+            assert!(agrees(s.flows[pump], flow, 80.0), "{time} s: pump flow {} vs EPANET {flow}", s.flows[pump]);
+            assert_eq!(s.status[p] != LinkStatus::Closed, open, "{time} s");
         }
     }
 
