@@ -6,10 +6,10 @@
 //!    speeds from theirs; each tank's head from its level (a fixed head, set in
 //!    `HydraulicState::heads`);
 //! 2. tank-level and time controls that fall due act on their links;
-//! 3. a steady solve, warm-started from the last one. After it, a link that would fill a full
-//!    tank or drain an empty one is closed for the time being (EPANET's `tankstatus`; reopened
-//!    once the heads would drive water the other way), and junction-pressure controls act
-//!    (EPANET's `pswitch`); while either changes a link, the solve is repeated;
+//! 3. a steady solve, warm-started from the last one (the solver itself keeps water out of a full
+//!    tank and in an empty one, EPANET's `tankstatus`, from the tank heads). After it,
+//!    junction-pressure controls act (EPANET's `pswitch`); while one changes a link, the solve is
+//!    repeated;
 //! 4. the result is recorded, and the next step found by the clock ([`super::times`]), cut to
 //!    the time a tank fills or empties and the time a control acts; the tanks' volumes move by
 //!    their net inflow over that step.
@@ -29,7 +29,7 @@ use crate::valves::{ControlStatus, EpanetValveKind};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RunOptions {
     pub solver: SolverOptions,
-    /// Most repeated solves at one hydraulic time for tank closures and pressure controls.
+    /// Most repeated solves at one hydraulic time for junction-pressure controls.
     pub status_rounds: usize,
 }
 
@@ -51,7 +51,8 @@ pub struct Snapshot {
     /// Status per link as solved (a link closed by a control, a full or empty tank, or the
     /// solver's own status logic is `Closed`).
     pub status: Vec<LinkStatus>,
-    /// Demand per node at this time (m³/h; 0 for fixed-head nodes).
+    /// Demand delivered per node at this time (m³/h; less than asked under pressure-driven
+    /// demand where the pressure is short; 0 for fixed-head nodes).
     pub demands: Vec<f64>,
     /// Level per tank (m above the tank's elevation), in the order of [`PeriodRun::tanks`].
     pub tank_levels: Vec<f64>,
@@ -85,24 +86,6 @@ pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Resul
     let mut tanks: Vec<StoredTank> =
         network.tanks().map(|(node, tank)| StoredTank::new(node, network.nodes[node].elevation, tank)).collect();
     let mut commands: Vec<LinkCommand> = network.links.iter().map(initial_command).collect();
-    let mut held_closed = vec![false; network.links.len()];
-    // Each tank's links, with the sign of the flow that fills it (+1 into `to`).
-    let tank_links: Vec<Vec<(usize, f64)>> = tanks
-        .iter()
-        .map(|t| {
-            let ends = network.links.iter().enumerate();
-            ends.filter_map(|(k, l)| {
-                if l.to == t.node {
-                    Some((k, 1.0))
-                } else if l.from == t.node {
-                    Some((k, -1.0))
-                } else {
-                    None
-                }
-            })
-            .collect()
-        })
-        .collect();
     let (mut settings, mut statuses) = (network.initial_settings(), network.initial_statuses());
     let mut clock = Clock::new(schedule.times);
     let mut snapshots = Vec::new();
@@ -117,13 +100,13 @@ pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Resul
         plan.set_pump_speeds(&mut commands, period);
         for rule in &plan.rules {
             if rule.due(now, clock.clock_time(), &tanks) {
-                let closed = state.status[rule.link] == LinkStatus::Closed || held_closed[rule.link];
+                let closed = state.status[rule.link] == LinkStatus::Closed;
                 rule.act(&mut commands[rule.link], closed);
             }
         }
         let mut iterations = 0;
         for round in 0..=options.status_rounds {
-            solve_inputs(network, &commands, &held_closed, &mut settings, &mut statuses);
+            solve_inputs(network, &commands, &mut settings, &mut statuses);
             let conditions = Conditions { settings: &settings, statuses: Some(&statuses), demands: Some(&demands) };
             iterations += solver
                 .solve_steady_with(network, &conditions, &mut state)
@@ -132,12 +115,11 @@ pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Resul
             if round == options.status_rounds {
                 break;
             }
-            let tanks_changed = hold_at_tank_limits(network, &tanks, &tank_links, &state, &commands, &mut held_closed);
             let mut pressure_changed = false;
             for rule in &plan.rules {
                 pressure_changed |= rule.switch_on_pressure(&state.heads, &mut commands[rule.link]);
             }
-            if !tanks_changed && !pressure_changed {
+            if !pressure_changed {
                 break;
             }
         }
@@ -149,12 +131,7 @@ pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Resul
             time: now,
             heads: state.heads.clone(),
             flows: state.flows.clone(),
-            status: state
-                .status
-                .iter()
-                .zip(&held_closed)
-                .map(|(&s, &held)| if held { LinkStatus::Closed } else { s })
-                .collect(),
+            status: state.status.clone(),
             demands: state.demands.clone(),
             tank_levels: tanks.iter().map(StoredTank::level).collect(),
             tank_inflows: tanks.iter().map(|t| t.net_inflow).collect(),
@@ -177,40 +154,6 @@ pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Resul
         clock.advance(step);
     }
     Ok(PeriodRun { tanks: tanks.iter().map(|t| t.node).collect(), snapshots })
-}
-
-/// Close (for the time being) each open link that fills a full tank or drains an empty one, and
-/// reopen each held link whose heads would now drive water away from that limit (EPANET's
-/// `tankstatus`). True where a link changed.
-fn hold_at_tank_limits(
-    network: &Network,
-    tanks: &[StoredTank],
-    tank_links: &[Vec<(usize, f64)>],
-    state: &HydraulicState,
-    commands: &[LinkCommand],
-    held: &mut [bool],
-) -> bool {
-    let mut changed = false;
-    for (t, links) in tanks.iter().zip(tank_links) {
-        let (full, empty) = (t.is_full(), t.is_empty());
-        for &(k, sign) in links {
-            let link = &network.links[k];
-            let into_tank = if held[k] {
-                // Where the flow would go if the link were open: the head difference, plus the
-                // head a pump adds at zero flow.
-                let lift = link.opening_head(commands[k].setting.unwrap_or(link.initial_setting)).unwrap_or(0.0);
-                sign * (state.heads[link.from] - state.heads[link.to] + lift)
-            } else {
-                sign * state.flows[k]
-            };
-            let hold = (full && into_tank > 0.0) || (empty && into_tank < 0.0);
-            if hold != held[k] && (held[k] || state.status[k] != LinkStatus::Closed) {
-                held[k] = hold;
-                changed = true;
-            }
-        }
-    }
-    changed
 }
 
 /// A link's status and setting at the start of a run, from the network (EPANET's `inithyd`):
@@ -240,22 +183,15 @@ fn initial_command(link: &Link) -> LinkCommand {
 
 /// What the solver takes for the links, written into `settings` and `statuses`: a pump's speed
 /// or a valve's setting (the network's own where a command has none); closed where a command
-/// or a tank at its limit closes the link, a valve fixed open (but a GPV, which follows its
+/// closes the link, a valve fixed open (but a GPV, which follows its
 /// curve whenever open, as in EPANET), the rest free to follow their laws.
-fn solve_inputs(
-    network: &Network,
-    commands: &[LinkCommand],
-    held: &[bool],
-    settings: &mut [f64],
-    statuses: &mut [ControlStatus],
-) {
+fn solve_inputs(network: &Network, commands: &[LinkCommand], settings: &mut [f64], statuses: &mut [ControlStatus]) {
     for (k, (link, c)) in network.links.iter().zip(commands).enumerate() {
         let fixed_open = match link.kind.epanet_valve() {
             Some(v) => !matches!(v.kind, EpanetValveKind::GeneralPurpose(_)),
             None => matches!(link.kind, LinkKind::Valve(_)),
         };
         statuses[k] = match c.mode {
-            _ if held[k] => ControlStatus::Closed,
             LinkMode::Closed => ControlStatus::Closed,
             LinkMode::Open if fixed_open => ControlStatus::Open,
             LinkMode::Open | LinkMode::Active => ControlStatus::Active,
@@ -344,7 +280,15 @@ impl<'a> Plan<'a> {
             if !matches!(network.links[k].kind, LinkKind::Pump(_)) {
                 return Err(PeriodError::invalid(item, "pattern", "a speed pattern needs a pump"));
             }
-            speeds.push((k, pattern(&item, &s.pattern)?));
+            let p = pattern(&item, &s.pattern)?;
+            if let Some(n) = schedule.patterns[p].multipliers().iter().find(|&&n| n < 0.0) {
+                return Err(PeriodError::invalid(
+                    item,
+                    "pattern",
+                    format!("a speed pattern holds relative speeds ≥ 0; '{}' holds {n}", s.pattern),
+                ));
+            }
+            speeds.push((k, p));
         }
         let tanks: Vec<usize> = network.tanks().map(|(i, _)| i).collect();
         let mut rules = Vec::new();
@@ -459,6 +403,7 @@ mod tests {
     use crate::period::{Control, ControlAction, DemandCategory, HeadPattern, Pattern, SpeedPattern, Times};
     use crate::pump_curve::{Efficiency, PumpHead};
     use crate::tank::Tank;
+    use proptest::prelude::*;
 
     /// A tank of cross-section `area` (m²) at elevation 0, levels 0 … 10 m, starting at `level`.
     fn tank(id: &str, area: f64, level: f64) -> Node {
@@ -608,7 +553,7 @@ mod tests {
             run(&net, &Schedule { times: hours(24, 3600), ..Schedule::default() }, RunOptions::default()).unwrap();
         let p = net.link("p").unwrap();
         let full = out.snapshots.iter().position(|s| s.tank_levels[0] >= 10.0).expect("the tank fills");
-        // The step is cut to the time it fills; from then on p is held closed.
+        // The step is cut to the time it fills; from then on the solver keeps p closed.
         assert_ne!(out.snapshots[full].time % 3600, 0);
         for s in &out.snapshots[full..] {
             assert_eq!(s.tank_levels[0], 10.0);
@@ -820,8 +765,45 @@ mod tests {
         (86400, 7.451296878, 87.242088625, 0.0),
     ];
 
-    #[test]
-    fn agrees_with_epanet_on_a_pumped_tank_with_level_controls() {
+    /// EPANET 2.3.5 on [`EPANET_SMALL`]'s network with `PATTERN START 0:30`, `START CLOCKTIME
+    /// 11 PM`, and two more controls, `LINK p CLOSED AT CLOCKTIME 1:15 AM` and `LINK p OPEN AT
+    /// TIME 5.5`: (time, tank level m, J's demand m³/h, pump flow m³/h, p open). The pattern
+    /// period turns at 1:30, 3:30, …, where EPANET's step does not stop (see `times`).
+    const EPANET_SMALL_CLOCK: [(u64, f64, f64, f64, bool); 30] = [
+        (0, 5.000000000, 15.0, 73.340191974, true),
+        (3600, 6.160648616, 15.0, 71.646463344, true),
+        (7200, 7.287601358, 30.0, 71.551494841, true),
+        (8100, 7.494262853, 30.0, 30.000062729, false),
+        (10800, 7.494262853, 30.0, 30.000062729, false),
+        (14400, 7.494262853, 45.0, 45.000047051, false),
+        (18000, 7.494262853, 45.0, 45.000047051, false),
+        (19800, 7.494262853, 36.0, 71.765987300, true),
+        (21600, 7.850035968, 36.0, 71.218284776, true),
+        (22371, 8.000091835, 36.0, 0.0, true),
+        (25200, 7.437274660, 36.0, 0.0, true),
+        (28800, 6.721070445, 24.0, 0.0, true),
+        (32400, 6.243600172, 24.0, 0.0, true),
+        (36000, 5.766129930, 9.0, 0.0, true),
+        (39600, 5.587077107, 9.0, 0.0, true),
+        (43200, 5.408024296, 15.0, 0.0, true),
+        (46800, 5.109604540, 15.0, 0.0, true),
+        (50400, 4.811184803, 30.0, 0.0, true),
+        (54000, 4.214347708, 30.0, 0.0, true),
+        (57600, 3.617510653, 45.0, 0.0, true),
+        (61200, 2.722256280, 45.0, 0.0, true),
+        (64104, 2.000084466, 36.0, 79.723436671, true),
+        (64800, 2.168256561, 36.0, 79.492279247, true),
+        (68400, 3.033513462, 36.0, 78.291631445, true),
+        (72000, 3.874884083, 24.0, 75.952995876, true),
+        (75600, 4.908462663, 24.0, 74.477153317, true),
+        (79200, 5.912680102, 9.0, 71.273769084, true),
+        (82800, 7.151585245, 9.0, 69.430266230, true),
+        (85341, 8.000158962, 15.0, 0.0, true),
+        (86400, 7.912373766, 15.0, 0.0, true),
+    ];
+
+    /// The network and schedule of [`EPANET_SMALL`].
+    fn epanet_small() -> (Network, Schedule) {
         let curve = Curve { id: "c1".into(), points: vec![(60.0, 45.0 * BAR_PER_METRE)] };
         let head = PumpHead::Curve(curve);
         let rated = head.rated_power(&Efficiency::Constant(75.0));
@@ -862,6 +844,18 @@ mod tests {
             ],
             ..Schedule::default()
         };
+        (net, schedule)
+    }
+
+    /// Whether `ours` is within 1e-3 of `theirs`, relative, or of `floor` where |theirs| is
+    /// smaller (the agreement).
+    fn agrees(ours: f64, theirs: f64, floor: f64) -> bool {
+        (ours - theirs).abs() <= 1e-3 * theirs.abs().max(floor)
+    }
+
+    #[test]
+    fn agrees_with_epanet_on_a_pumped_tank_with_level_controls() {
+        let (net, schedule) = epanet_small();
         let out = run(&net, &schedule, RunOptions::default()).unwrap();
         // The same hydraulic times, but for a crossing: EPANET rounds the time to a control level
         // to the second, and its flows are converged to its ACCURACY (1e-3) only, so a time
@@ -871,14 +865,126 @@ mod tests {
         let (j, pump) = (net.node("J").unwrap(), net.link("pump").unwrap());
         for (s, &(time, level, head, flow)) in out.snapshots.iter().zip(&EPANET_SMALL) {
             assert!(s.time.abs_diff(time) <= 3, "{} s against EPANET's {time} s", s.time);
-            let close = |ours: f64, theirs: f64, floor: f64| (ours - theirs).abs() <= 1e-3 * theirs.abs().max(floor);
-            assert!(close(s.tank_levels[0], level, 1.0), "{time} s: level {} vs EPANET {level}", s.tank_levels[0]);
-            assert!(
-                close(s.heads[j] / BAR_PER_METRE, head, 1.0),
-                "{time} s: head {} vs EPANET {head}",
-                s.heads[j] / BAR_PER_METRE
-            );
-            assert!(close(s.flows[pump], flow, 80.0), "{time} s: pump flow {} vs EPANET {flow}", s.flows[pump]);
+            assert!(agrees(s.tank_levels[0], level, 1.0), "{time} s: level {} vs EPANET {level}", s.tank_levels[0]);
+            let h = s.heads[j] / BAR_PER_METRE;
+            assert!(agrees(h, head, 1.0), "{time} s: head {h} vs EPANET {head}");
+            assert!(agrees(s.flows[pump], flow, 80.0), "{time} s: pump flow {} vs EPANET {flow}", s.flows[pump]);
+        }
+    }
+
+    #[test]
+    fn agrees_with_epanet_on_pattern_start_clock_time_and_time_controls() {
+        let (net, mut schedule) = epanet_small();
+        schedule.times.pattern_start = 1800;
+        schedule.times.start_clock_time = 23 * 3600;
+        let at = |action, condition| Control { link: "p".into(), action, condition, enabled: true };
+        schedule.controls.push(at(ControlAction::Closed, ControlCondition::AtClockTime(3600 + 900)));
+        schedule.controls.push(at(ControlAction::Open, ControlCondition::AtTime(19_800)));
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        assert_eq!(out.snapshots.len(), EPANET_SMALL_CLOCK.len());
+        let (j, pump, p) = (net.node("J").unwrap(), net.link("pump").unwrap(), net.link("p").unwrap());
+        for (s, &(time, level, demand, flow, open)) in out.snapshots.iter().zip(&EPANET_SMALL_CLOCK) {
+            assert!(s.time.abs_diff(time) <= 3, "{} s against EPANET's {time} s", s.time);
+            assert!(agrees(s.tank_levels[0], level, 1.0), "{time} s: level {} vs EPANET {level}", s.tank_levels[0]);
+            assert!(agrees(s.demands[j], demand, 1.0), "{time} s: demand {} vs EPANET {demand}", s.demands[j]);
+            assert!(agrees(s.flows[pump], flow, 80.0), "{time} s: pump flow {} vs EPANET {flow}", s.flows[pump]);
+            assert_eq!(s.status[p] != LinkStatus::Closed, open, "{time} s");
+        }
+    }
+
+    fn any_control() -> impl Strategy<Value = Control> {
+        let link = prop::sample::select(vec!["a", "p", "pump"]);
+        let node = prop::sample::select(vec!["T", "T", "J", "R"]);
+        let action = prop_oneof![
+            Just(ControlAction::Open),
+            Just(ControlAction::Closed),
+            (-1.0..2.0f64).prop_map(ControlAction::Setting)
+        ];
+        let condition = prop_oneof![
+            (node.clone(), -5.0..15.0f64).prop_map(|(n, value)| ControlCondition::NodeAbove { node: n.into(), value }),
+            (node, -5.0..15.0f64).prop_map(|(n, value)| ControlCondition::NodeBelow { node: n.into(), value }),
+            (0..200_000u64).prop_map(ControlCondition::AtTime),
+            (0..100_000u64).prop_map(ControlCondition::AtClockTime),
+        ];
+        (link, action, condition, any::<bool>()).prop_map(|(link, action, condition, enabled)| Control {
+            link: link.into(),
+            action,
+            condition,
+            enabled,
+        })
+    }
+
+    fn any_schedule() -> impl Strategy<Value = Schedule> {
+        let times = (0..200_000u64, 60..7200u64, 0..7200u64, 0..100_000u64, 0..7200u64, 0..200_000u64).prop_map(
+            |(duration, hydraulic_step, pattern_step, pattern_start, report_step, start_clock_time)| Times {
+                duration,
+                hydraulic_step,
+                pattern_step,
+                pattern_start,
+                report_step,
+                report_start: 0,
+                start_clock_time,
+            },
+        );
+        let patterns = prop::collection::vec(prop::collection::vec(-2.0..3.0f64, 1..6), 1..3);
+        let speeds = prop::collection::vec(0.0..1.5f64, 1..6);
+        let demands = prop::collection::vec((-40.0..40.0f64, any::<bool>()), 0..3);
+        (times, patterns, speeds, demands, prop::collection::vec(any_control(), 0..4), any::<bool>()).prop_map(
+            |(times, patterns, speeds, demands, controls, speed)| {
+                let ids = ["1", "a", "b"];
+                let mut patterns: Vec<Pattern> =
+                    patterns.into_iter().zip(ids).map(|(m, id)| Pattern::new(id, m).unwrap()).collect();
+                patterns.push(Pattern::new("speed", speeds).unwrap());
+                Schedule {
+                    times,
+                    patterns,
+                    demands: demands
+                        .into_iter()
+                        .map(|(base, named)| DemandCategory {
+                            junction: "J".into(),
+                            base,
+                            pattern: named.then(|| "1".to_string()),
+                        })
+                        .collect(),
+                    speed_patterns: if speed {
+                        vec![SpeedPattern { pump: "pump".into(), pattern: "speed".into() }]
+                    } else {
+                        Vec::new()
+                    },
+                    controls,
+                    ..Schedule::default()
+                }
+            },
+        )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+
+        /// Any schedule, however odd, gives a run or a typed error, never a panic; a run visits
+        /// rising times from 0 to just past the duration and keeps the tank within its levels (to a
+        /// second of flow).
+        #[test]
+        fn any_schedule_runs_or_fails_cleanly(schedule in any_schedule()) {
+            // The pumped tank with a bypass "a" beside the pump: every link a control may name.
+            let mut defs = pumped_tank().link_defs();
+            defs.push(pipe("a", "R", "J", 0.5));
+            let net = Network::new("any", pumped_tank().nodes, defs).unwrap();
+            if let Ok(out) = run(&net, &schedule, RunOptions::default()) {
+                let times: Vec<u64> = out.times().collect();
+                let step = schedule.times.adjusted().hydraulic_step;
+                prop_assert_eq!(times[0], 0);
+                prop_assert!(times.windows(2).all(|w| w[0] < w[1]));
+                let last = *times.last().unwrap();
+                prop_assert!(last >= schedule.times.duration && last < schedule.times.duration + step.max(1));
+                // EPANET's tanklevels lets a tank end up to one second of flow past a limit.
+                let fastest = out.snapshots.iter().map(|s| s.tank_inflows[0].abs()).fold(0.0, f64::max);
+                let slack = fastest / 3600.0 / 40.0 + 1e-9;
+                for s in &out.snapshots {
+                    let y = s.tank_levels[0];
+                    prop_assert!((-slack..=10.0 + slack).contains(&y), "{} s: {y}", s.time);
+                }
+            }
         }
     }
 
