@@ -463,6 +463,34 @@ mod tests {
     }
 
     #[test]
+    fn a_tank_with_a_volume_curve_rises_along_its_curve() {
+        // 100 m³/h into a tank of 50 m² up to 2 m and 100 m² above (V = 0, 100, 900 m³ at
+        // 0, 2, 10 m), from 1 m: after 1 h V = 150 m³, the level 2 + 50/100 = 2.5 m.
+        let mut t = tank("T", 1.0, 1.0);
+        if let NodeKind::Tank(tank) = &mut t.kind {
+            tank.volume_curve = Some(Curve { id: "v".into(), points: vec![(0.0, 0.0), (2.0, 100.0), (10.0, 900.0)] });
+        }
+        let net = Network::new("curve", vec![junction("J", -100.0), t], vec![pipe("p", "J", "T", 1e-3)]).unwrap();
+        let out = run(&net, &Schedule { times: hours(1, 3600), ..Schedule::default() }, RunOptions::default()).unwrap();
+        assert!((out.snapshots[1].tank_levels[0] - 2.5).abs() < 1e-9, "{}", out.snapshots[1].tank_levels[0]);
+    }
+
+    #[test]
+    fn a_tank_that_may_overflow_spills_when_full() {
+        let mut nodes = filling_tank().nodes;
+        if let NodeKind::Tank(tank) = &mut nodes[2].kind {
+            tank.overflow = true;
+        }
+        let net = Network::new("overflow", nodes, filling_tank().link_defs()).unwrap();
+        let out =
+            run(&net, &Schedule { times: hours(24, 3600), ..Schedule::default() }, RunOptions::default()).unwrap();
+        let last = out.snapshots.last().unwrap();
+        // Full, and still taking the inflow, which spills.
+        assert_eq!(last.tank_levels[0], 10.0);
+        assert!(last.flows[net.link("p").unwrap()] > 40.0, "{}", last.flows[1]);
+    }
+
+    #[test]
     fn a_pattern_switches_a_demand_at_exactly_one_hour() {
         let net =
             Network::new("pattern", vec![reservoir("R", 50.0), junction("J", 10.0)], vec![pipe("p", "R", "J", 1e-3)])
