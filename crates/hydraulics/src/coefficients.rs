@@ -39,14 +39,16 @@ pub enum Coefficients {
 }
 
 /// The coefficients of `link` at flow `flow` (m³/h) for its actual `setting` and status, with
-/// the network's `options`; `elevations` of its ends (m).
+/// the network's `options`; `elevations` gives the heights of its ends (m), asked only of an
+/// EPANET valve.
+#[inline]
 pub fn link_coefficients(
     link: &Link,
     options: &HydraulicOptions,
     setting: f64,
     flow: f64,
     status: LinkStatus,
-    elevations: (f64, f64),
+    elevations: impl Fn() -> (f64, f64),
 ) -> Coefficients {
     if status == LinkStatus::Closed {
         return Coefficients::Closed;
@@ -68,7 +70,7 @@ pub fn link_coefficients(
                 Some(l) => law((l * flow * flow.abs(), 2.0 * l * flow.abs())),
                 None => Coefficients::Closed,
             },
-            ValveFunction::Epanet(e) => epanet_valve(e, setting, flow, status, elevations),
+            ValveFunction::Epanet(e) => epanet_valve(e, setting, flow, status, elevations()),
         },
     }
 }
@@ -137,7 +139,7 @@ mod tests {
     }
 
     fn of(link: &Link, setting: f64, flow: f64, status: LinkStatus) -> Coefficients {
-        link_coefficients(link, &HydraulicOptions::default(), setting, flow, status, (10.0, 5.0))
+        link_coefficients(link, &HydraulicOptions::default(), setting, flow, status, || (10.0, 5.0))
     }
 
     #[test]

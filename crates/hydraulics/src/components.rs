@@ -229,24 +229,33 @@ impl Pipe {
 
     /// [`Pipe::head_loss`] for kinematic viscosity `viscosity` (m²/s), which only a
     /// Darcy–Weisbach pipe feels.
+    #[inline]
     pub fn head_loss_at(&self, flow: f64, viscosity: f64) -> (f64, f64) {
+        if let Some(c) = &self.conduit {
+            return self.conduit_loss(c, flow, viscosity);
+        }
         let a = flow.abs();
-        let (h, g) = match &self.conduit {
-            Some(c) if matches!(c.roughness, crate::friction::Roughness::DarcyWeisbach(_)) => {
-                return c.darcy_weisbach(self.resistance, flow, viscosity);
-            }
-            _ if self.exponent == 2.0 => (self.resistance * flow * a, 2.0 * self.resistance * a),
-            _ => {
-                let h = self.resistance * a.powf(self.exponent);
-                (h.copysign(flow), self.exponent * self.resistance * a.powf(self.exponent - 1.0))
-            }
-        };
-        match &self.conduit {
-            Some(c) if c.minor_loss > 0.0 => {
-                let k = c.minor_loss_coefficient();
-                (h + k * flow * a, g + 2.0 * k * a)
-            }
-            _ => (h, g),
+        if self.exponent == 2.0 {
+            (self.resistance * flow * a, 2.0 * self.resistance * a)
+        } else {
+            let h = self.resistance * a.powf(self.exponent);
+            (h.copysign(flow), self.exponent * self.resistance * a.powf(self.exponent - 1.0))
+        }
+    }
+
+    /// The law of a pipe of EPANET's description: D-W with its friction factor, or the lumped
+    /// law of its l and m, and its minor loss.
+    fn conduit_loss(&self, c: &Conduit, flow: f64, viscosity: f64) -> (f64, f64) {
+        if let crate::friction::Roughness::DarcyWeisbach(_) = c.roughness {
+            return c.darcy_weisbach(self.resistance, flow, viscosity);
+        }
+        let lumped = Pipe { conduit: None, ..*self };
+        let (h, g) = lumped.head_loss_at(flow, viscosity);
+        if c.minor_loss > 0.0 {
+            let (k, a) = (c.minor_loss_coefficient(), flow.abs());
+            (h + k * flow * a, g + 2.0 * k * a)
+        } else {
+            (h, g)
         }
     }
 }

@@ -42,7 +42,7 @@ pub struct PumpReport {
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ValveReport {
-    /// Actual relative opening v.
+    /// Actual relative opening v of a control valve; an EPANET valve's setting (its unit).
     pub opening: f64,
     /// Flow the valve lets through (m³/h).
     pub flow: f64,

@@ -204,8 +204,6 @@ struct LinkPlan {
 #[derive(Debug, Clone)]
 pub struct Solver {
     options: SolverOptions,
-    /// Unknown index of each node (junctions only).
-    unknown: Vec<Option<usize>>,
     junction_of: Vec<usize>,
     plans: Vec<LinkPlan>,
     diagonal: Vec<Slot>,
@@ -224,14 +222,20 @@ pub struct Solver {
     virtuals: Vec<VirtualLink>,
     /// This trial's active PRVs and PSVs: the link and the end whose head it holds.
     holds: Vec<(usize, End)>,
-    /// Scratch: the next trial's flows, and each junction's net inflow.
+    /// Scratch: the next trial's flows and heads (every node), each junction's net inflow.
     next: Vec<f64>,
+    trial_heads: Vec<f64>,
     net: Vec<f64>,
     /// This trial's largest mismatch |d(p) − d| of a PDA demand (m³/h).
     mismatch: f64,
     /// This solve's allowed flow direction per link: one-way links forward, and no flow into a
     /// full tank or out of an empty one (EPANET's `tankstatus`).
     direction: Vec<Direction>,
+    /// What each link is, found once: the links that touch a tank, and the EPANET valves
+    /// (PRV, PSV, FCV) and pumps whose status a solve sets.
+    at_tanks: Vec<usize>,
+    regulating: Vec<usize>,
+    epanet_pumps: Vec<usize>,
 }
 
 /// Which way a link may carry flow in a solve.
@@ -352,7 +356,6 @@ impl Solver {
             diagonal,
             diagonal_sum: vec![0.0; n + 1],
             options,
-            unknown,
             junction_of,
             plans,
             ldl,
@@ -366,9 +369,22 @@ impl Solver {
             virtuals,
             holds: Vec::new(),
             next: vec![0.0; m],
+            trial_heads: vec![0.0; network.nodes.len()],
             net: vec![0.0; n + 1],
             mismatch: 0.0,
-            direction: vec![Direction::Both; m],
+            direction: network
+                .links
+                .iter()
+                .map(|l| if l.one_way { Direction::Forward } else { Direction::Both })
+                .collect(),
+            at_tanks: links_where(network, |l| {
+                [l.from, l.to].iter().any(|&n| matches!(network.nodes[n].kind, crate::network::NodeKind::Tank(_)))
+            }),
+            regulating: links_where(network, |l| l.kind.regulates()),
+            epanet_pumps: links_where(
+                network,
+                |l| matches!(&l.kind, LinkKind::Pump(p) if p.head != crate::pump_curve::PumpHead::Quadratic),
+            ),
         }
     }
 
@@ -442,7 +458,7 @@ impl Solver {
                     self.direction.iter().zip(&state.flows).all(|(d, &q)| !d.forbids(q))
                 } else {
                     !status_update(network, settings, fixed, &self.direction, state, StatusCheck::Test)
-                        && !valve_status_update(network, settings, fixed, state, true)
+                        && !valve_status_update(network, settings, fixed, &self.regulating, state, true)
                 };
             if converged {
                 for (q, d) in state.flows.iter_mut().zip(&self.direction) {
@@ -491,7 +507,8 @@ impl Solver {
             };
             status_changed = due && status_update(network, settings, &self.fixed, &self.direction, state, mode);
             // EPANET checks its regulating valves after every trial (`valvestatus`).
-            status_changed |= !spent && valve_status_update(network, settings, &self.fixed, state, false);
+            status_changed |=
+                !spent && valve_status_update(network, settings, &self.fixed, &self.regulating, state, false);
             status_rounds += usize::from(status_changed);
             if iteration + 1 == opts.max_iterations * 3 / 4 && close_marginal_pump(network, settings, state) {
                 // Last resort, rarely reached: a pump on the rising branch of its curve near zero
@@ -511,28 +528,35 @@ impl Solver {
     /// open. The demands of the junctions go into `self.demand` (and the state, unless PDA
     /// finds them), and an emitter without flow starts at what its present pressure drives.
     fn take_conditions(&mut self, network: &Network, conditions: &Conditions, state: &mut HydraulicState) {
+        let was_regulating: Vec<ControlStatus> = self.regulating.iter().map(|&k| self.fixed[k]).collect();
         for (k, link) in network.links.iter().enumerate() {
-            let fixed = conditions.statuses.map_or(link.initial_status, |s| s[k]);
-            let stopped = matches!(&link.kind, LinkKind::Pump(p) if p.head != crate::pump_curve::PumpHead::Quadratic)
-                && conditions.settings[k] <= 0.0;
-            let regulating = link.kind.regulates();
-            let was = std::mem::replace(&mut self.fixed[k], if stopped { ControlStatus::Closed } else { fixed });
+            self.fixed[k] = conditions.statuses.map_or(link.initial_status, |s| s[k]);
+        }
+        for &k in &self.epanet_pumps {
+            if conditions.settings[k] <= 0.0 {
+                self.fixed[k] = ControlStatus::Closed;
+            }
+        }
+        for (k, link) in network.links.iter().enumerate() {
             match self.fixed[k] {
                 ControlStatus::Closed => {
                     state.status[k] = LinkStatus::Closed;
                     state.flows[k] = 0.0;
                 }
                 ControlStatus::Open if link.kind.epanet_valve().is_some() => state.status[k] = LinkStatus::Open,
-                // A valve regulating since the last solve keeps its state (a warm start).
-                ControlStatus::Active if regulating && was != ControlStatus::Active => {
-                    state.status[k] = LinkStatus::Active
-                }
-                ControlStatus::Active if regulating => {}
-                _ if !link.one_way => state.status[k] = LinkStatus::Open,
+                _ if !link.one_way && !link.kind.regulates() => state.status[k] = LinkStatus::Open,
                 _ => {}
             }
         }
-        for (k, link) in network.links.iter().enumerate() {
+        // A valve regulating since the last solve keeps its state (a warm start); one that was
+        // fixed then starts active.
+        for (&k, was) in self.regulating.iter().zip(was_regulating) {
+            if self.fixed[k] == ControlStatus::Active && was != ControlStatus::Active {
+                state.status[k] = LinkStatus::Active;
+            }
+        }
+        for &k in &self.at_tanks {
+            let link = &network.links[k];
             let mut direction = if link.one_way { Direction::Forward } else { Direction::Both };
             for (node, forward_fills) in [(link.to, true), (link.from, false)] {
                 if let crate::network::NodeKind::Tank(t) = &network.nodes[node].kind {
@@ -594,7 +618,7 @@ impl Solver {
         for (k, link) in network.links.iter().enumerate() {
             let q = state.flows[k];
             let dh = state.heads[link.from] - state.heads[link.to];
-            let elevations = (network.nodes[link.from].elevation, network.nodes[link.to].elevation);
+            let elevations = || (network.nodes[link.from].elevation, network.nodes[link.to].elevation);
             let coefficients = link_coefficients(link, &network.options, settings[k], q, state.status[k], elevations);
             let (p, c) = match coefficients {
                 Coefficients::Law(law) => {
@@ -689,11 +713,11 @@ impl Solver {
         residual
     }
 
-    /// The flows of the next trial from its heads `head(node)`: every link's and virtual link's
+    /// The flows of the next trial into `self.next` from its `heads` (every node): each link's
     /// linearised law, then each active PRV (PSV) the flow that balances its held node.
-    fn next_flows(&mut self, network: &Network, head: impl Fn(usize) -> f64) -> (&[f64], &[VirtualLink]) {
+    fn next_flows(&mut self, network: &Network, heads: &[f64]) {
         for (k, link) in network.links.iter().enumerate() {
-            self.next[k] = self.constant[k] + self.conductance[k] * (head(link.from) - head(link.to));
+            self.next[k] = self.constant[k] + self.conductance[k] * (heads[link.from] - heads[link.to]);
         }
         if !self.holds.is_empty() {
             let n = self.junction_of.len();
@@ -708,7 +732,7 @@ impl Solver {
                 self.net[j] -= d;
             }
             for v in self.virtuals.iter().filter(|v| v.live) {
-                let q = v.constant + v.conductance * (head(v.node) - virtual_base(network, v));
+                let q = v.constant + v.conductance * (heads[v.node] - virtual_base(network, v));
                 self.net[v.row] -= q;
                 if v.emitter.is_none() {
                     self.net[v.row] += self.demand[v.row]; // a virtual flow, not a fixed demand
@@ -722,23 +746,35 @@ impl Solver {
                 };
             }
         }
-        (&self.next, &self.virtuals)
     }
 
     /// Move `state` by `step` (1: Newton's full step) toward the trial's solution in `self.rhs`:
     /// heads, link flows and virtual flows. A convex combination of two mass-balanced states
     /// balances mass too.
     fn advance(&mut self, network: &Network, state: &mut HydraulicState, step: f64) {
-        let heads = std::mem::take(&mut state.heads);
-        let unknown = std::mem::take(&mut self.unknown);
-        let rhs = std::mem::take(&mut self.rhs);
-        let head = |node: usize| unknown[node].map_or(heads[node], |j| rhs[j]);
-        let (next, virtuals) = self.next_flows(network, head);
-        for (q, &full) in state.flows.iter_mut().zip(next) {
-            *q += step * (full - *q);
+        if step == 1.0 {
+            for (j, &node) in self.junction_of.iter().enumerate() {
+                state.heads[node] = self.rhs[j];
+            }
+            self.next_flows(network, &state.heads);
+            state.flows.copy_from_slice(&self.next);
+        } else {
+            let mut trial = std::mem::take(&mut self.trial_heads);
+            trial.copy_from_slice(&state.heads);
+            for (j, &node) in self.junction_of.iter().enumerate() {
+                trial[node] = self.rhs[j];
+            }
+            self.next_flows(network, &trial);
+            for (q, &full) in state.flows.iter_mut().zip(&self.next) {
+                *q += step * (full - *q);
+            }
+            for &node in &self.junction_of {
+                state.heads[node] += step * (trial[node] - state.heads[node]);
+            }
+            self.trial_heads = trial;
         }
-        for v in virtuals {
-            let full = v.constant + v.conductance * (rhs[v.row] - virtual_base(network, v));
+        for v in &self.virtuals {
+            let full = v.constant + v.conductance * (self.rhs[v.row] - virtual_base(network, v));
             let flow = match v.emitter {
                 Some(_) => &mut state.emitter_flows[v.node],
                 None if v.live => &mut state.demands[v.node],
@@ -746,12 +782,6 @@ impl Solver {
             };
             *flow += step * (full - *flow);
         }
-        state.heads = heads;
-        for (j, &node) in self.junction_of.iter().enumerate() {
-            state.heads[node] += step * (rhs[j] - state.heads[node]);
-        }
-        self.unknown = unknown;
-        self.rhs = rhs;
     }
 }
 
@@ -880,16 +910,20 @@ fn status_update(
         if direction[k] == Direction::Both || fixed[k] == ControlStatus::Closed {
             continue;
         }
-        let push = link.opening_head(settings[k]).unwrap_or(0.0);
-        let dh = state.heads[link.from] - state.heads[link.to];
-        let drive = match direction[k] {
-            Direction::Forward => dh + push,
-            Direction::Backward => -dh,
-            _ => f64::NEG_INFINITY,
-        };
         let (close, score) = match state.status[k] {
             LinkStatus::Open if direction[k].forbids(state.flows[k]) => (true, state.flows[k].abs()),
-            LinkStatus::Closed if drive > OPEN_MARGIN && mode != StatusCheck::CloseOnly => (false, drive),
+            LinkStatus::Closed if mode != StatusCheck::CloseOnly => {
+                let dh = state.heads[link.from] - state.heads[link.to];
+                let drive = match direction[k] {
+                    Direction::Forward => dh + link.opening_head(settings[k]).unwrap_or(0.0),
+                    Direction::Backward => -dh,
+                    _ => continue,
+                };
+                if drive <= OPEN_MARGIN {
+                    continue;
+                }
+                (false, drive)
+            }
             _ => continue,
         };
         match mode {
@@ -920,11 +954,13 @@ fn valve_status_update(
     network: &Network,
     settings: &[f64],
     fixed: &[ControlStatus],
+    regulating: &[usize],
     state: &mut HydraulicState,
     test: bool,
 ) -> bool {
     let mut changed = false;
-    for (k, link) in network.links.iter().enumerate() {
+    for &k in regulating {
+        let link = &network.links[k];
         let Some(valve) = link.kind.epanet_valve().filter(|_| fixed[k] == ControlStatus::Active) else {
             continue;
         };
@@ -999,6 +1035,11 @@ fn set_status(
         let q = link.kind.flow_for_head_loss(settings[k], dh);
         state.flows[k] = if direction == Direction::Backward { q.min(0.0) } else { q.max(0.0) };
     }
+}
+
+/// The indices of the links for which `pick` holds.
+fn links_where(network: &Network, pick: impl Fn(&crate::network::Link) -> bool) -> Vec<usize> {
+    (0..network.links.len()).filter(|&k| pick(&network.links[k])).collect()
 }
 
 /// Largest mass imbalance |Σ Q_in − Σ Q_out − demand| over junctions (m³/h).
