@@ -920,6 +920,60 @@ mod tests {
         }
     }
 
+    /// EPANET 2.3.5 (ACCURACY 1e-5) on [`EPANET_SMALL`]'s network with junction-pressure
+    /// controls instead of the level ones, `LINK pump CLOSED IF NODE J ABOVE 38.3` and
+    /// `LINK pump OPEN IF NODE J BELOW 33.5` (m): (time, tank level m, J's pressure m, pump
+    /// flow m³/h). Pressure controls act within the solve at each hydraulic time and do not cut
+    /// the step.
+    const EPANET_SMALL_PRESSURE: [(u64, f64, f64, f64); 25] = [
+        (0, 5.000000000, 37.588353100, 73.340187137),
+        (3600, 6.160648520, 35.951440378, 0.0),
+        (7200, 5.862228714, 35.106992450, 0.0),
+        (10800, 5.265391549, 34.510155379, 0.0),
+        (14400, 4.668554424, 35.503741230, 76.675209314),
+        (18000, 5.298716695, 36.089431246, 75.753037446),
+        (21600, 5.910532823, 37.089295730, 74.152250494),
+        (25200, 6.669552553, 37.784286883, 73.018895986),
+        (28800, 7.406024768, 36.906443116, 0.0),
+        (32400, 6.928554449, 36.428972859, 0.0),
+        (36000, 6.451084162, 36.369853663, 0.0),
+        (39600, 6.272031293, 36.190800804, 0.0),
+        (43200, 6.092978437, 35.883770301, 0.0),
+        (46800, 5.794558635, 35.585350524, 0.0),
+        (50400, 5.496138853, 34.740902646, 0.0),
+        (54000, 4.899301712, 34.144065599, 0.0),
+        (57600, 4.302464611, 35.163731318, 77.205503639),
+        (61200, 4.943176820, 35.758916425, 76.274805258),
+        (64800, 5.565373255, 36.773448575, 74.661631562),
+        (68400, 6.334526863, 37.477448475, 73.521425661),
+        (72000, 7.080996652, 36.581415042, 0.0),
+        (75600, 6.603526355, 36.103944807, 0.0),
+        (79200, 6.126056090, 36.044825609, 0.0),
+        (82800, 5.947003243, 35.865772772, 0.0),
+        (86400, 5.767950408, 35.558742300, 0.0),
+    ];
+
+    #[test]
+    fn agrees_with_epanet_on_junction_pressure_controls() {
+        let (net, mut schedule) = epanet_small();
+        let at = |action, condition| Control { link: "pump".into(), action, condition, enabled: true };
+        // Pressures in bar: m of water × ρ g.
+        schedule.controls = vec![
+            at(ControlAction::Closed, ControlCondition::NodeAbove { node: "J".into(), value: 38.3 * BAR_PER_METRE }),
+            at(ControlAction::Open, ControlCondition::NodeBelow { node: "J".into(), value: 33.5 * BAR_PER_METRE }),
+        ];
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        let times: Vec<u64> = out.times().collect();
+        assert_eq!(times, EPANET_SMALL_PRESSURE.iter().map(|r| r.0).collect::<Vec<_>>());
+        let (j, pump) = (net.node("J").unwrap(), net.link("pump").unwrap());
+        for (s, &(time, level, pressure, flow)) in out.snapshots.iter().zip(&EPANET_SMALL_PRESSURE) {
+            let p = net.nodes[j].pressure(s.heads[j]) / BAR_PER_METRE;
+            assert!(agrees(s.tank_levels[0], level, 1.0), "{time} s: level {} vs EPANET {level}", s.tank_levels[0]);
+            assert!(agrees(p, pressure, 1.0), "{time} s: pressure {p} vs EPANET {pressure}");
+            assert!(agrees(s.flows[pump], flow, 80.0), "{time} s: pump flow {} vs EPANET {flow}", s.flows[pump]);
+        }
+    }
+
     fn any_control() -> impl Strategy<Value = Control> {
         let link = prop::sample::select(vec!["a", "p", "pump"]);
         let node = prop::sample::select(vec!["T", "T", "J", "R"]);
