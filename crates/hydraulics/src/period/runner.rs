@@ -974,6 +974,75 @@ mod tests {
         }
     }
 
+    /// EPANET 2.3.5 (ACCURACY 1e-5) on [`EPANET_SMALL`]'s network with a reservoir head
+    /// pattern RP = 1.0 1.04 0.96, a pump speed pattern SP = 1.0 0.9 0 1.1 0.95 (per 2 h) and a
+    /// tank volume curve VC = (0 m, 0 m³), (4, 150), (10, 600): (time, tank level m, pump flow
+    /// m³/h). Each pattern period reopens the pump (EPANET's `setlinksetting`) until the level
+    /// control closes it again.
+    const EPANET_SMALL_PATTERNS: [(u64, f64, f64); N_PATTERNS] = [
+        (0, 5.000000000, 73.340187137),
+        (3600, 5.777874104, 72.209470277),
+        (7200, 6.540671888, 56.807361828),
+        (10800, 6.898105650, 56.109770239),
+        (14400, 7.246238132, 0.000000000),
+        (18000, 6.646232641, 0.000000000),
+        (21600, 6.046227177, 90.675307366),
+        (25200, 6.775235907, 89.796116316),
+        (28800, 7.492522016, 64.510809263),
+        (32182, 7.999960636, 0.000000000),
+        (32400, 7.980582639, 63.688976597),
+        (32532, 7.999986262, 0.000000000),
+        (36000, 7.691716112, 65.488865979),
+        (37473, 7.999896216, 0.000000000),
+        (39600, 7.928994714, 65.108532892),
+        (39942, 8.000065974, 0.000000000),
+        (43200, 7.891463673, 48.458353615),
+        (44076, 8.000018132, 0.000000000),
+        (46800, 7.848682562, 48.552286892),
+        (48018, 8.000041618, 0.000000000),
+        (50400, 7.867706329, 0.000000000),
+        (54000, 7.467702222, 0.000000000),
+        (57600, 7.067698132, 87.741631245),
+        (61200, 7.637590170, 87.020943009),
+        (63529, 8.000062015, 0.000000000),
+        (64800, 7.788226731, 61.578488841),
+        (67035, 7.999961123, 0.000000000),
+        (68400, 7.817959341, 61.524780935),
+        (70326, 8.000037269, 0.000000000),
+        (72000, 7.776835085, 73.213582384),
+        (73224, 7.999938076, 0.000000000),
+        (75600, 7.788735689, 73.196110088),
+        (76759, 7.999915889, 0.000000000),
+        (79200, 7.782935659, 43.389968542),
+        (80904, 7.999975950, 0.000000000),
+        (82800, 7.936774611, 43.016723950),
+        (83302, 8.000020922, 0.000000000),
+        (86400, 7.896752067, 0.000000000),
+    ];
+    const N_PATTERNS: usize = 38;
+
+    #[test]
+    fn agrees_with_epanet_on_head_and_speed_patterns_and_a_volume_curve() {
+        let (small, mut schedule) = epanet_small();
+        let mut nodes = small.nodes.clone();
+        if let NodeKind::Tank(tank) = &mut nodes[small.node("T").unwrap()].kind {
+            tank.volume_curve = Some(Curve { id: "VC".into(), points: vec![(0.0, 0.0), (4.0, 150.0), (10.0, 600.0)] });
+        }
+        let net = Network::new("patterns", nodes, small.link_defs()).unwrap();
+        schedule.patterns.push(Pattern::new("RP", vec![1.0, 1.04, 0.96]).unwrap());
+        schedule.patterns.push(Pattern::new("SP", vec![1.0, 0.9, 0.0, 1.1, 0.95]).unwrap());
+        schedule.head_patterns = vec![HeadPattern { reservoir: "R".into(), pattern: "RP".into() }];
+        schedule.speed_patterns = vec![SpeedPattern { pump: "pump".into(), pattern: "SP".into() }];
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        assert_eq!(out.snapshots.len(), EPANET_SMALL_PATTERNS.len());
+        let pump = net.link("pump").unwrap();
+        for (s, &(time, level, flow)) in out.snapshots.iter().zip(&EPANET_SMALL_PATTERNS) {
+            assert!(s.time.abs_diff(time) <= 3, "{} s against EPANET's {time} s", s.time);
+            assert!(agrees(s.tank_levels[0], level, 1.0), "{time} s: level {} vs EPANET {level}", s.tank_levels[0]);
+            assert!(agrees(s.flows[pump], flow, 80.0), "{time} s: pump flow {} vs EPANET {flow}", s.flows[pump]);
+        }
+    }
+
     fn any_control() -> impl Strategy<Value = Control> {
         let link = prop::sample::select(vec!["a", "p", "pump"]);
         let node = prop::sample::select(vec!["T", "T", "J", "R"]);
