@@ -77,6 +77,14 @@ impl PeriodRun {
     }
 }
 
+impl Schedule {
+    /// Check the schedule against `network` without running it: every id known and of the right
+    /// kind, every value usable — the errors [`run`] would give before its first solve.
+    pub fn check(&self, network: &Network) -> Result<(), PeriodError> {
+        Plan::resolve(network, self).map(|_| ())
+    }
+}
+
 /// Run `network` over the extended period of `schedule` (see the module docs).
 pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Result<PeriodRun, PeriodError> {
     let plan = Plan::resolve(network, schedule)?;
@@ -1158,10 +1166,12 @@ mod tests {
             ..Schedule::default()
         });
         assert!(e.contains("controls[0]") && e.contains("neither a tank nor a junction"), "{e}");
-        let e = with(Schedule {
+        let bad = Schedule {
             demands: vec![DemandCategory { junction: "T".into(), base: 1.0, pattern: None }],
             ..Schedule::default()
-        });
-        assert!(e.contains("junctions only"), "{e}");
+        };
+        assert_eq!(bad.check(&net).unwrap_err().to_string(), with(bad.clone()));
+        assert!(with(bad).contains("junctions only"));
+        assert!(Schedule::default().check(&net).is_ok());
     }
 }
