@@ -77,6 +77,14 @@ impl PeriodRun {
     }
 }
 
+impl Schedule {
+    /// Check the schedule against `network` without running it: every id known and of the right
+    /// kind, every value usable — the errors [`run`] would give before its first solve.
+    pub fn check(&self, network: &Network) -> Result<(), PeriodError> {
+        Plan::resolve(network, self).map(|_| ())
+    }
+}
+
 /// Run `network` over the extended period of `schedule` (see the module docs).
 pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Result<PeriodRun, PeriodError> {
     let plan = Plan::resolve(network, schedule)?;
@@ -460,6 +468,34 @@ mod tests {
             let head = s.heads[net.node("T").unwrap()] / BAR_PER_METRE;
             assert!((head - s.tank_levels[0]).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn a_tank_with_a_volume_curve_rises_along_its_curve() {
+        // 100 m³/h into a tank of 50 m² up to 2 m and 100 m² above (V = 0, 100, 900 m³ at
+        // 0, 2, 10 m), from 1 m: after 1 h V = 150 m³, the level 2 + 50/100 = 2.5 m.
+        let mut t = tank("T", 1.0, 1.0);
+        if let NodeKind::Tank(tank) = &mut t.kind {
+            tank.volume_curve = Some(Curve { id: "v".into(), points: vec![(0.0, 0.0), (2.0, 100.0), (10.0, 900.0)] });
+        }
+        let net = Network::new("curve", vec![junction("J", -100.0), t], vec![pipe("p", "J", "T", 1e-3)]).unwrap();
+        let out = run(&net, &Schedule { times: hours(1, 3600), ..Schedule::default() }, RunOptions::default()).unwrap();
+        assert!((out.snapshots[1].tank_levels[0] - 2.5).abs() < 1e-9, "{}", out.snapshots[1].tank_levels[0]);
+    }
+
+    #[test]
+    fn a_tank_that_may_overflow_spills_when_full() {
+        let mut nodes = filling_tank().nodes;
+        if let NodeKind::Tank(tank) = &mut nodes[2].kind {
+            tank.overflow = true;
+        }
+        let net = Network::new("overflow", nodes, filling_tank().link_defs()).unwrap();
+        let out =
+            run(&net, &Schedule { times: hours(24, 3600), ..Schedule::default() }, RunOptions::default()).unwrap();
+        let last = out.snapshots.last().unwrap();
+        // Full, and still taking the inflow, which spills.
+        assert_eq!(last.tank_levels[0], 10.0);
+        assert!(last.flows[net.link("p").unwrap()] > 40.0, "{}", last.flows[1]);
     }
 
     #[test]
@@ -892,6 +928,129 @@ mod tests {
         }
     }
 
+    /// EPANET 2.3.5 (ACCURACY 1e-5) on [`EPANET_SMALL`]'s network with junction-pressure
+    /// controls instead of the level ones, `LINK pump CLOSED IF NODE J ABOVE 38.3` and
+    /// `LINK pump OPEN IF NODE J BELOW 33.5` (m): (time, tank level m, J's pressure m, pump
+    /// flow m³/h). Pressure controls act within the solve at each hydraulic time and do not cut
+    /// the step.
+    const EPANET_SMALL_PRESSURE: [(u64, f64, f64, f64); 25] = [
+        (0, 5.000000000, 37.588353100, 73.340187137),
+        (3600, 6.160648520, 35.951440378, 0.0),
+        (7200, 5.862228714, 35.106992450, 0.0),
+        (10800, 5.265391549, 34.510155379, 0.0),
+        (14400, 4.668554424, 35.503741230, 76.675209314),
+        (18000, 5.298716695, 36.089431246, 75.753037446),
+        (21600, 5.910532823, 37.089295730, 74.152250494),
+        (25200, 6.669552553, 37.784286883, 73.018895986),
+        (28800, 7.406024768, 36.906443116, 0.0),
+        (32400, 6.928554449, 36.428972859, 0.0),
+        (36000, 6.451084162, 36.369853663, 0.0),
+        (39600, 6.272031293, 36.190800804, 0.0),
+        (43200, 6.092978437, 35.883770301, 0.0),
+        (46800, 5.794558635, 35.585350524, 0.0),
+        (50400, 5.496138853, 34.740902646, 0.0),
+        (54000, 4.899301712, 34.144065599, 0.0),
+        (57600, 4.302464611, 35.163731318, 77.205503639),
+        (61200, 4.943176820, 35.758916425, 76.274805258),
+        (64800, 5.565373255, 36.773448575, 74.661631562),
+        (68400, 6.334526863, 37.477448475, 73.521425661),
+        (72000, 7.080996652, 36.581415042, 0.0),
+        (75600, 6.603526355, 36.103944807, 0.0),
+        (79200, 6.126056090, 36.044825609, 0.0),
+        (82800, 5.947003243, 35.865772772, 0.0),
+        (86400, 5.767950408, 35.558742300, 0.0),
+    ];
+
+    #[test]
+    fn agrees_with_epanet_on_junction_pressure_controls() {
+        let (net, mut schedule) = epanet_small();
+        let at = |action, condition| Control { link: "pump".into(), action, condition, enabled: true };
+        // Pressures in bar: m of water × ρ g.
+        schedule.controls = vec![
+            at(ControlAction::Closed, ControlCondition::NodeAbove { node: "J".into(), value: 38.3 * BAR_PER_METRE }),
+            at(ControlAction::Open, ControlCondition::NodeBelow { node: "J".into(), value: 33.5 * BAR_PER_METRE }),
+        ];
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        let times: Vec<u64> = out.times().collect();
+        assert_eq!(times, EPANET_SMALL_PRESSURE.iter().map(|r| r.0).collect::<Vec<_>>());
+        let (j, pump) = (net.node("J").unwrap(), net.link("pump").unwrap());
+        for (s, &(time, level, pressure, flow)) in out.snapshots.iter().zip(&EPANET_SMALL_PRESSURE) {
+            let p = net.nodes[j].pressure(s.heads[j]) / BAR_PER_METRE;
+            assert!(agrees(s.tank_levels[0], level, 1.0), "{time} s: level {} vs EPANET {level}", s.tank_levels[0]);
+            assert!(agrees(p, pressure, 1.0), "{time} s: pressure {p} vs EPANET {pressure}");
+            assert!(agrees(s.flows[pump], flow, 80.0), "{time} s: pump flow {} vs EPANET {flow}", s.flows[pump]);
+        }
+    }
+
+    /// EPANET 2.3.5 (ACCURACY 1e-5) on [`EPANET_SMALL`]'s network with a reservoir head
+    /// pattern RP = 1.0 1.04 0.96, a pump speed pattern SP = 1.0 0.9 0 1.1 0.95 (per 2 h) and a
+    /// tank volume curve VC = (0 m, 0 m³), (4, 150), (10, 600): (time, tank level m, pump flow
+    /// m³/h). Each pattern period reopens the pump (EPANET's `setlinksetting`) until the level
+    /// control closes it again.
+    const EPANET_SMALL_PATTERNS: [(u64, f64, f64); N_PATTERNS] = [
+        (0, 5.000000000, 73.340187137),
+        (3600, 5.777874104, 72.209470277),
+        (7200, 6.540671888, 56.807361828),
+        (10800, 6.898105650, 56.109770239),
+        (14400, 7.246238132, 0.000000000),
+        (18000, 6.646232641, 0.000000000),
+        (21600, 6.046227177, 90.675307366),
+        (25200, 6.775235907, 89.796116316),
+        (28800, 7.492522016, 64.510809263),
+        (32182, 7.999960636, 0.000000000),
+        (32400, 7.980582639, 63.688976597),
+        (32532, 7.999986262, 0.000000000),
+        (36000, 7.691716112, 65.488865979),
+        (37473, 7.999896216, 0.000000000),
+        (39600, 7.928994714, 65.108532892),
+        (39942, 8.000065974, 0.000000000),
+        (43200, 7.891463673, 48.458353615),
+        (44076, 8.000018132, 0.000000000),
+        (46800, 7.848682562, 48.552286892),
+        (48018, 8.000041618, 0.000000000),
+        (50400, 7.867706329, 0.000000000),
+        (54000, 7.467702222, 0.000000000),
+        (57600, 7.067698132, 87.741631245),
+        (61200, 7.637590170, 87.020943009),
+        (63529, 8.000062015, 0.000000000),
+        (64800, 7.788226731, 61.578488841),
+        (67035, 7.999961123, 0.000000000),
+        (68400, 7.817959341, 61.524780935),
+        (70326, 8.000037269, 0.000000000),
+        (72000, 7.776835085, 73.213582384),
+        (73224, 7.999938076, 0.000000000),
+        (75600, 7.788735689, 73.196110088),
+        (76759, 7.999915889, 0.000000000),
+        (79200, 7.782935659, 43.389968542),
+        (80904, 7.999975950, 0.000000000),
+        (82800, 7.936774611, 43.016723950),
+        (83302, 8.000020922, 0.000000000),
+        (86400, 7.896752067, 0.000000000),
+    ];
+    const N_PATTERNS: usize = 38;
+
+    #[test]
+    fn agrees_with_epanet_on_head_and_speed_patterns_and_a_volume_curve() {
+        let (small, mut schedule) = epanet_small();
+        let mut nodes = small.nodes.clone();
+        if let NodeKind::Tank(tank) = &mut nodes[small.node("T").unwrap()].kind {
+            tank.volume_curve = Some(Curve { id: "VC".into(), points: vec![(0.0, 0.0), (4.0, 150.0), (10.0, 600.0)] });
+        }
+        let net = Network::new("patterns", nodes, small.link_defs()).unwrap();
+        schedule.patterns.push(Pattern::new("RP", vec![1.0, 1.04, 0.96]).unwrap());
+        schedule.patterns.push(Pattern::new("SP", vec![1.0, 0.9, 0.0, 1.1, 0.95]).unwrap());
+        schedule.head_patterns = vec![HeadPattern { reservoir: "R".into(), pattern: "RP".into() }];
+        schedule.speed_patterns = vec![SpeedPattern { pump: "pump".into(), pattern: "SP".into() }];
+        let out = run(&net, &schedule, RunOptions::default()).unwrap();
+        assert_eq!(out.snapshots.len(), EPANET_SMALL_PATTERNS.len());
+        let pump = net.link("pump").unwrap();
+        for (s, &(time, level, flow)) in out.snapshots.iter().zip(&EPANET_SMALL_PATTERNS) {
+            assert!(s.time.abs_diff(time) <= 3, "{} s against EPANET's {time} s", s.time);
+            assert!(agrees(s.tank_levels[0], level, 1.0), "{time} s: level {} vs EPANET {level}", s.tank_levels[0]);
+            assert!(agrees(s.flows[pump], flow, 80.0), "{time} s: pump flow {} vs EPANET {flow}", s.flows[pump]);
+        }
+    }
+
     fn any_control() -> impl Strategy<Value = Control> {
         let link = prop::sample::select(vec!["a", "p", "pump"]);
         let node = prop::sample::select(vec!["T", "T", "J", "R"]);
@@ -1007,10 +1166,12 @@ mod tests {
             ..Schedule::default()
         });
         assert!(e.contains("controls[0]") && e.contains("neither a tank nor a junction"), "{e}");
-        let e = with(Schedule {
+        let bad = Schedule {
             demands: vec![DemandCategory { junction: "T".into(), base: 1.0, pattern: None }],
             ..Schedule::default()
-        });
-        assert!(e.contains("junctions only"), "{e}");
+        };
+        assert_eq!(bad.check(&net).unwrap_err().to_string(), with(bad.clone()));
+        assert!(with(bad).contains("junctions only"));
+        assert!(Schedule::default().check(&net).is_ok());
     }
 }
