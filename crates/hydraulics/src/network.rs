@@ -382,7 +382,7 @@ pub struct Network {
 
 impl Network {
     /// Build and validate a network with the default [`HydraulicOptions`]: ids valid
-    /// ([`check_id`]) and unique (over nodes and links), link ends known, every value physical,
+    /// ([`check_id`]) and unique (node ids among the nodes, link ids among the links, as in EPANET), link ends known, every value physical,
     /// at least one reservoir or tank, and every node connected to one.
     pub fn new(name: impl Into<String>, nodes: Vec<Node>, link_defs: Vec<LinkDef>) -> Result<Self, ModelError> {
         Self::with_options(name, nodes, link_defs, HydraulicOptions::default())
@@ -409,8 +409,10 @@ impl Network {
         let mut links = Vec::with_capacity(link_defs.len());
         for (k, def) in link_defs.into_iter().enumerate() {
             check_id(&def.id, &format!("links[{k}]"))?;
-            if node_index.contains_key(&def.id) || link_index.contains_key(&def.id) {
-                return Err(ModelError::new(&def.id, "id", "duplicate id (ids are unique over nodes and links)"));
+            // Nodes and links have a name space each, as in EPANET (whose Net1 has node 10 and pipe
+            // 10): a command or an output column names its quantity too, so it is never ambiguous.
+            if link_index.contains_key(&def.id) {
+                return Err(ModelError::new(&def.id, "id", "duplicate link id"));
             }
             let end = |field: &str, id: &str| {
                 node_index
@@ -975,6 +977,19 @@ impl Fnv1a {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_node_and_a_link_may_share_an_id_two_links_may_not() {
+        let net = crate::booster_station();
+        let mut defs = net.link_defs();
+        let node = net.nodes[1].id.clone();
+        defs[0].id = node.clone();
+        let shared = Network::new("shared", net.nodes.clone(), defs.clone()).expect("a node and a link share an id");
+        assert_eq!((shared.node(&node), shared.link(&node)), (Some(1), Some(0)));
+        defs[1].id = node.clone();
+        let err = Network::new("twice", net.nodes.clone(), defs).expect_err("two links with one id");
+        assert_eq!((err.component.as_str(), err.field.as_str()), (node.as_str(), "id"), "{err}");
+    }
 
     #[test]
     fn fnv1a_gives_the_published_test_vectors() {

@@ -612,7 +612,6 @@ const SHARED_IDS: &str = "the model requires ids unique over nodes and links (Ne
                           Net1-3 give a node and a pipe the same id";
 
 #[test]
-#[ignore = "the model requires ids unique over nodes and links; EPANET's Net1 has node 10 and pipe 10"]
 fn net1_in_model_units() {
     let m = model(&example("Net1.inp"), "Net1.inp");
     let net = &m.network;
@@ -714,7 +713,6 @@ fn model_round_trips_keep_every_number() {
 
 /// EPANET's examples through the model, once the model lets a node and a link share an id.
 #[test]
-#[ignore = "the model requires ids unique over nodes and links; EPANET's Net1-3 reuse ids"]
 fn examples_through_the_model_keep_every_number() {
     for name in ["Net1.inp", "Net2.inp", "Net3.inp"] {
         let text = example(name);
