@@ -1,6 +1,7 @@
 //! `fluidmas` — the command-line tool of the fluidmas testbed. A thin layer: it parses arguments,
 //! calls the library crates and writes their results.
 
+mod epanet;
 mod output;
 mod staging;
 
@@ -22,7 +23,8 @@ struct Cli {
 enum Command {
     /// One steady state of a network for given pump speeds and valve openings.
     Solve {
-        /// Network file (TOML), e.g. data/networks/booster_station.toml.
+        /// Network file: TOML (e.g. data/networks/booster_station.toml) or EPANET .inp (its
+        /// state at the start of its period, e.g. data/networks/epanet/Net1.inp).
         network: PathBuf,
         /// A command ID.QUANTITY=VALUE: pump1.speed=0.8, valve3.opening=0.5 (repeatable).
         #[arg(long = "set", value_name = "ID.QUANTITY=VALUE")]
@@ -32,13 +34,16 @@ enum Command {
         format: Format,
     },
     /// A dynamic run with fixed commands: starts in the steady state of the network file's own
-    /// settings and applies the --set commands at t = 0 (a step response).
+    /// settings and applies the --set commands at t = 0 (a step response). For an EPANET .inp
+    /// file: its extended-period run as EPANET makes it (patterns, tanks, simple controls,
+    /// EPANET's hydraulic time step), a CSV row per hydraulic time.
     Simulate {
-        /// Network file (TOML).
+        /// Network file: TOML, or EPANET .inp.
         network: PathBuf,
-        /// Simulated time (s), a whole number of physics steps.
+        /// Simulated time (s): a whole number of physics steps (TOML; required), or of seconds
+        /// (.inp; default: the file's [TIMES] DURATION).
         #[arg(long)]
-        duration: f64,
+        duration: Option<f64>,
         /// Physics step (s); must divide the duration.
         #[arg(long, default_value_t = DEFAULT_DT)]
         dt: f64,
@@ -52,6 +57,25 @@ enum Command {
         /// if absent.
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// Convert a network between fluidmas's TOML and EPANET's .inp, by the files' extensions
+    /// (docs/inp-format.md says what each direction keeps).
+    Convert {
+        /// Network file to read (.toml or .inp).
+        input: PathBuf,
+        /// File to write (.toml or .inp); it appears when complete.
+        output: PathBuf,
+        /// Flow units of an .inp output: CFS, GPM, MGD, IMGD, AFD, LPS, LPM, MLD, CMH, CMD, CMS
+        /// (default: the input's; CMH for a TOML network).
+        #[arg(long)]
+        flow_units: Option<String>,
+        /// From an .inp with patterns, controls or a duration: write the TOML network at the
+        /// start of its period and drop the schedule (refused without this flag).
+        #[arg(long)]
+        network_only: bool,
+        /// Replace an existing output file.
+        #[arg(long)]
+        force: bool,
     },
     /// Run a scenario with a controller: writes timeseries.csv, summary.json and
     /// timeseries.svg/.png into the output folder.
@@ -435,7 +459,18 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Solve { network, set, format } => solve(&network, &set, format),
         Command::Simulate { network, duration, dt, set, interval, out } => {
-            simulate(&network, duration, dt, &set, interval, out.as_ref())
+            if hydraulics::inp::is_inp(&network) {
+                if !set.is_empty() {
+                    bail!("--set applies to a dynamic run of a TOML network; an .inp run follows its own [CONTROLS]");
+                }
+                epanet::simulate_period(&network, duration, out.as_ref())
+            } else {
+                let duration = duration.context("--duration (s) is required for a TOML network")?;
+                simulate(&network, duration, dt, &set, interval, out.as_ref())
+            }
+        }
+        Command::Convert { input, output, flow_units, network_only, force } => {
+            epanet::convert(&input, &output, flow_units.as_deref(), network_only, force)
         }
         Command::Run { scenario, controller, out, force } => run_scenario(&scenario, &controller, &out, force),
         Command::Sweep { sweep: Sweep::Disruption { scenario, controller, t_fail, out, force } } => {

@@ -30,6 +30,9 @@ pub enum NetworkFileError {
     Component { path: PathBuf, line: usize, component: String, field: String, message: String },
     #[error("{path}: {error}")]
     Invalid { path: PathBuf, error: ModelError },
+    /// An EPANET `.inp` file that cannot be used (it names file, line, section and field).
+    #[error(transparent)]
+    Inp(Box<crate::inp::InpError>),
 }
 
 /// The solver could not find a state.

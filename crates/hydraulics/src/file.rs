@@ -888,9 +888,19 @@ pub fn booster_station() -> Network {
         .expect("the built-in network is valid")
 }
 
-/// Read and validate a network file.
+/// Read and validate a network file: fluidmas's TOML, or EPANET's `.inp` (by the extension,
+/// any case), whose network at the start of its period this is — its extended-period schedule is
+/// [`crate::inp::read_inp`]'s. The `.inp` reader's warnings (sections read but not applied) go
+/// to standard error, each naming the file and the section.
 pub fn load_network(path: impl AsRef<Path>) -> Result<Network, NetworkFileError> {
     let path = path.as_ref();
+    if crate::inp::is_inp(path) {
+        let model = crate::inp::read_inp(path).map_err(|e| NetworkFileError::Inp(Box::new(e)))?;
+        for warning in &model.warnings {
+            eprintln!("warning: {}: {warning}", path.display());
+        }
+        return Ok(model.network);
+    }
     let text =
         std::fs::read_to_string(path).map_err(|error| NetworkFileError::Io { path: path.to_path_buf(), error })?;
     parse_network(&text, path)

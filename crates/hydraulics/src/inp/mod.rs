@@ -29,7 +29,7 @@ mod write;
 
 pub use error::InpError;
 pub use from_model::{LUMPED_BORE, PUMP_TABLE_POINTS};
-pub use model::{InpModel, read_inp, read_inp_text, write_inp};
+pub use model::{InpModel, is_inp, read_inp, read_inp_text, write_inp};
 pub use parse::{parse_inp, read_inp_file};
 pub use records::{
     Control, ControlCondition, Coordinate, Curve, CurveKind, Demand, DemandModel, Emitter, Energy, HeadlossFormula,

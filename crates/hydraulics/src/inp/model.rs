@@ -39,6 +39,11 @@ impl InpModel {
     }
 }
 
+/// Whether `path` names an EPANET `.inp` file (by its extension, in any case).
+pub fn is_inp(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("inp"))
+}
+
 /// Read an `.inp` file into the model.
 pub fn read_inp(path: &Path) -> Result<InpModel, InpError> {
     let file = super::parse::read_inp_file(path)?;
