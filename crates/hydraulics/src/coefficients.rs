@@ -90,6 +90,15 @@ fn epanet_valve(e: &EpanetValve, setting: f64, flow: f64, status: LinkStatus, (z
         EpanetValveKind::FlowControl if active => {
             Coefficients::Linear { conductance: FCV_CONDUCTANCE, constant: setting }
         }
+        EpanetValveKind::PressureReducing
+        | EpanetValveKind::PressureSustaining
+        | EpanetValveKind::FlowControl
+        | EpanetValveKind::PressureBreaker
+        | EpanetValveKind::Throttle
+            if !active =>
+        {
+            open
+        }
         EpanetValveKind::PressureReducing | EpanetValveKind::PressureSustaining | EpanetValveKind::FlowControl => open,
         EpanetValveKind::PressureBreaker => {
             // Open where the setting is 0 or the open valve alone loses more than it; else a
@@ -167,10 +176,15 @@ mod tests {
         );
         let pbv = valve(EpanetValveKind::PressureBreaker);
         assert_eq!(of(&pbv, 0.5, 10.0, LinkStatus::Active), Coefficients::Law(LinkLaw { head_loss: 0.5, slope: 0.0 }));
+        let open_loss = minor_loss_coefficient(1.0, 0.2) * 100.0;
+        let Coefficients::Law(l) = of(&pbv, 0.5, 10.0, LinkStatus::Open) else { panic!("a law") };
+        assert!((l.head_loss - open_loss).abs() < 1e-15, "fixed open: its minor loss K = 1");
         // A TCV of setting K loses K v²/2g in its bore.
         let tcv = valve(EpanetValveKind::Throttle);
         let Coefficients::Law(l) = of(&tcv, 4.0, 30.0, LinkStatus::Active) else { panic!("a law") };
         assert!((l.head_loss - minor_loss_coefficient(4.0, 0.2) * 900.0).abs() < 1e-15);
+        let Coefficients::Law(l) = of(&tcv, 4.0, 30.0, LinkStatus::Open) else { panic!("a law") };
+        assert!((l.head_loss - minor_loss_coefficient(1.0, 0.2) * 900.0).abs() < 1e-15, "fixed open");
         let gpv = valve(EpanetValveKind::GeneralPurpose(Curve {
             id: "g".into(),
             points: vec![(0.0, 0.1), (50.0, 0.6), (100.0, 2.1)],

@@ -194,15 +194,10 @@ impl LinkKind {
         }
     }
 
-    /// Whether this is an EPANET valve with a regulating state (PRV, PSV, FCV): it starts a
-    /// solve active unless its status is fixed.
+    /// Whether this is an EPANET valve that acts on its setting (PRV, PSV, FCV, PBV, TCV; not
+    /// a GPV): it is active unless its status is fixed, and fixed open it is only its minor loss.
     pub fn regulates(&self) -> bool {
-        self.epanet_valve().is_some_and(|e| {
-            matches!(
-                e.kind,
-                EpanetValveKind::PressureReducing | EpanetValveKind::PressureSustaining | EpanetValveKind::FlowControl
-            )
-        })
+        self.epanet_valve().is_some_and(|e| !matches!(e.kind, EpanetValveKind::GeneralPurpose(_)))
     }
 
     /// The EPANET valve this link is, if it is one.
