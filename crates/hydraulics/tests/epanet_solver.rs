@@ -337,3 +337,42 @@ fn a_full_tank_takes_no_inflow_and_an_empty_one_gives_no_outflow() {
     Solver::new(&net).solve_steady(&net, &net.initial_settings(), &mut warm).unwrap();
     assert!(warm.flows[0] > 1.0 && warm.mass_imbalance(&net) < 1e-8);
 }
+
+#[test]
+fn the_looped_network_solves_warm_across_settings_levels_and_statuses() {
+    // A sweep as an extended-period run would make it: tank levels, pump speeds, PRV settings,
+    // the closed pump and pipe switched, each solve warm from the last.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/epanet_elements.toml");
+    let net = hydraulics::load_network(path).unwrap();
+    let mut solver = Solver::new(&net);
+    let mut state = HydraulicState::cold(&net);
+    let (tank, pump1, prv) = (net.node("tank").unwrap(), net.link("pump1").unwrap(), net.link("prv1").unwrap());
+    let mut trials = 0;
+    for step in 0..60 {
+        let x = step as f64;
+        let mut settings = net.initial_settings();
+        settings[pump1] = 0.7 + 0.3 * (x * 0.37).sin().abs();
+        settings[prv] = 0.5 + 3.0 * (x * 0.61).cos().abs();
+        let mut statuses = net.initial_statuses();
+        if step % 3 == 0 {
+            statuses[net.link("pump2").unwrap()] = ControlStatus::Active;
+            statuses[net.link("p5").unwrap()] = ControlStatus::Active;
+        }
+        let mut demands = net.base_demands();
+        for d in &mut demands {
+            *d *= 0.5 + (x * 0.23).sin().abs();
+        }
+        state.heads[tank] = (40.0 + 0.5 + 5.5 * (x * 0.13).sin().abs()) * BAR_PER_METRE;
+        let c =
+            hydraulics::solver::Conditions { settings: &settings, statuses: Some(&statuses), demands: Some(&demands) };
+        let stats = solver.solve_steady_with(&net, &c, &mut state).unwrap_or_else(|e| panic!("step {step}: {e}"));
+        trials += stats.iterations;
+        assert!(state.mass_imbalance(&net) < 1e-8, "step {step}: {}", state.mass_imbalance(&net));
+        for (k, link) in net.links.iter().enumerate() {
+            if link.one_way {
+                assert!(state.flows[k] >= 0.0, "step {step}: {} flows back", link.id);
+            }
+        }
+    }
+    assert!(trials < 60 * 30, "{trials} trials for 60 warm solves");
+}
