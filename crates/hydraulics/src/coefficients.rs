@@ -14,6 +14,10 @@ use crate::valves::{EpanetValve, EpanetValveKind, ValveFunction, open_valve_law}
 /// the two sides of the valve in one system while the flow stays at the setting.
 pub const FCV_CONDUCTANCE: f64 = 1e-10;
 
+/// Slope (bar/(m³/h)) of an active PBV's law h = setting: flat, but steep enough that its
+/// conductance 1/slope leaves the mass balance exact to rounding (EPANET's CBIG role).
+pub const PBV_SLOPE: f64 = 1e-4;
+
 /// Weight (m³/h per bar) with which an active PRV (PSV) holds its downstream (upstream) head.
 pub const HOLD_WEIGHT: f64 = 1e10;
 
@@ -102,11 +106,11 @@ fn epanet_valve(e: &EpanetValve, setting: f64, flow: f64, status: LinkStatus, (z
         EpanetValveKind::PressureReducing | EpanetValveKind::PressureSustaining | EpanetValveKind::FlowControl => open,
         EpanetValveKind::PressureBreaker => {
             // Open where the setting is 0 or the open valve alone loses more than it; else a
-            // head loss of the setting whatever the flow (slope 0: the solver's floor holds it).
+            // head loss of the setting whatever the flow.
             if setting == 0.0 || e.open_loss() * flow * flow > setting {
                 open
             } else {
-                Coefficients::Law(LinkLaw { head_loss: setting, slope: 0.0 })
+                Coefficients::Law(LinkLaw { head_loss: setting, slope: PBV_SLOPE })
             }
         }
         EpanetValveKind::Throttle => Coefficients::Law(open_law(minor_loss_coefficient(setting, e.diameter), flow)),
@@ -175,7 +179,8 @@ mod tests {
             Coefficients::Linear { conductance: FCV_CONDUCTANCE, constant: 40.0 }
         );
         let pbv = valve(EpanetValveKind::PressureBreaker);
-        assert_eq!(of(&pbv, 0.5, 10.0, LinkStatus::Active), Coefficients::Law(LinkLaw { head_loss: 0.5, slope: 0.0 }));
+        let holding = Coefficients::Law(LinkLaw { head_loss: 0.5, slope: PBV_SLOPE });
+        assert_eq!(of(&pbv, 0.5, 10.0, LinkStatus::Active), holding);
         let open_loss = minor_loss_coefficient(1.0, 0.2) * 100.0;
         let Coefficients::Law(l) = of(&pbv, 0.5, 10.0, LinkStatus::Open) else { panic!("a law") };
         assert!((l.head_loss - open_loss).abs() < 1e-15, "fixed open: its minor loss K = 1");

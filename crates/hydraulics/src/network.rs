@@ -200,6 +200,16 @@ impl LinkKind {
         self.epanet_valve().is_some_and(|e| !matches!(e.kind, EpanetValveKind::GeneralPurpose(_)))
     }
 
+    /// Whether the link follows one of EPANET's laws (a conduit pipe, an EPANET pump curve or
+    /// power, an EPANET valve) rather than one of the paper's.
+    pub fn is_epanet(&self) -> bool {
+        match self {
+            LinkKind::Pipe(p) | LinkKind::CheckValve(p) => p.conduit.is_some(),
+            LinkKind::Pump(p) => p.head != PumpHead::Quadratic,
+            LinkKind::Valve(v) => v.function != ValveFunction::Control,
+        }
+    }
+
     /// The EPANET valve this link is, if it is one.
     pub fn epanet_valve(&self) -> Option<&EpanetValve> {
         match self {
@@ -377,7 +387,8 @@ pub struct Network {
 
 impl Network {
     /// Build and validate a network with the default [`HydraulicOptions`]: ids valid
-    /// ([`check_id`]) and unique (over nodes and links), link ends known, every value physical,
+    /// ([`check_id`]) and unique among the nodes and among the links (a link may share a node's
+    /// id, as in EPANET), link ends known, every value physical,
     /// at least one reservoir or tank, and every node connected to one.
     pub fn new(name: impl Into<String>, nodes: Vec<Node>, link_defs: Vec<LinkDef>) -> Result<Self, ModelError> {
         Self::with_options(name, nodes, link_defs, HydraulicOptions::default())
@@ -404,8 +415,10 @@ impl Network {
         let mut links = Vec::with_capacity(link_defs.len());
         for (k, def) in link_defs.into_iter().enumerate() {
             check_id(&def.id, &format!("links[{k}]"))?;
-            if node_index.contains_key(&def.id) || link_index.contains_key(&def.id) {
-                return Err(ModelError::new(&def.id, "id", "duplicate id (ids are unique over nodes and links)"));
+            // Nodes and links have a name space each, as in EPANET (Net1 has a node and a pipe
+            // "10"): a link is only ever named where a link is meant.
+            if link_index.contains_key(&def.id) {
+                return Err(ModelError::new(&def.id, "id", "duplicate link id"));
             }
             let end = |field: &str, id: &str| {
                 node_index
@@ -970,6 +983,19 @@ impl Fnv1a {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_link_may_share_a_node_id_but_not_another_link_id() {
+        let net = crate::booster_station();
+        let mut defs = net.link_defs();
+        defs[0].id = net.nodes[1].id.clone();
+        let renamed = Network::new("same ids", net.nodes.clone(), defs.clone()).expect("EPANET's two name spaces");
+        assert_eq!(renamed.link(&net.nodes[1].id), Some(0));
+        assert_eq!(renamed.node(&net.nodes[1].id), Some(1));
+        defs[1].id = defs[0].id.clone();
+        let err = Network::new("twice", net.nodes.clone(), defs).unwrap_err();
+        assert_eq!((err.field.as_str(), err.message.as_str()), ("id", "duplicate link id"));
+    }
 
     #[test]
     fn fnv1a_gives_the_published_test_vectors() {

@@ -44,8 +44,14 @@ pub struct SolverOptions {
     /// From this trial on, each step is relaxed by `damping` (0 < damping ≤ 1).
     pub damp_after: usize,
     pub damping: f64,
-    /// Smallest slope dh_L/dQ used in the linearisation (bar/(m³/h)).
+    /// Smallest slope dh_L/dQ used in the linearisation (bar/(m³/h)) of the paper's laws
+    /// (lumped pipes, control valves, quadratic pumps, whose curves may rise: see the module
+    /// docs).
     pub gradient_floor: f64,
+    /// The same for EPANET's laws (conduit pipes, EPANET pumps and valves, emitters, PDA):
+    /// small, in the role of EPANET's RQtol, so that a pipe of little loss keeps Newton's
+    /// quadratic convergence.
+    pub epanet_gradient_floor: f64,
     /// Proximal term, relative part δ and absolute part ε₀ (m³/h per bar): each trial adds
     /// (δ A_ii + ε₀)(H'_i − H_i) to junction i's mass balance. It vanishes at convergence, and it
     /// keeps A definite where closed links (which add nothing to A) cut a zone off from every
@@ -53,7 +59,9 @@ pub struct SolverOptions {
     /// said of them, so the statuses around it do not chatter.
     pub head_damping: f64,
     pub head_anchor: f64,
-    /// Converged only when no junction's mass imbalance exceeds this (m³/h).
+    /// Converged only when no junction's mass imbalance exceeds this (m³/h), or what rounding
+    /// allows where that is more: 16 ε P_max H_max, the error of Q = c + P ΔH with the largest
+    /// conductance P_max and head H_max of the trial.
     pub mass_tolerance: f64,
 }
 
@@ -67,6 +75,7 @@ impl Default for SolverOptions {
             damp_after: 40,
             damping: 0.5,
             gradient_floor: 1e-4,
+            epanet_gradient_floor: 1e-8,
             head_damping: 1e-10,
             head_anchor: 1e-10,
             mass_tolerance: 1e-10,
@@ -231,6 +240,9 @@ pub struct Solver {
     /// This solve's allowed flow direction per link: one-way links forward, and no flow into a
     /// full tank or out of an empty one (EPANET's `tankstatus`).
     direction: Vec<Direction>,
+    /// The slope floor of each link's law: [`SolverOptions::gradient_floor`] for the paper's
+    /// components, [`SolverOptions::epanet_gradient_floor`] for EPANET's.
+    floors: Vec<f64>,
     /// What each link is, found once: the links that touch a tank, and the EPANET valves
     /// (PRV, PSV, FCV) and pumps whose status a solve sets.
     at_tanks: Vec<usize>,
@@ -377,6 +389,11 @@ impl Solver {
                 .iter()
                 .map(|l| if l.one_way { Direction::Forward } else { Direction::Both })
                 .collect(),
+            floors: network
+                .links
+                .iter()
+                .map(|l| if l.kind.is_epanet() { options.epanet_gradient_floor } else { options.gradient_floor })
+                .collect(),
             at_tanks: links_where(network, |l| {
                 [l.from, l.to].iter().any(|&n| matches!(network.nodes[n].kind, crate::network::NodeKind::Tank(_)))
             }),
@@ -452,8 +469,7 @@ impl Solver {
             let spent = status_rounds >= opts.status_rounds;
             let converged = residual <= opts.head_tolerance
                 && !status_changed
-                && self.imbalance[..n].iter().all(|r| r.abs() <= opts.mass_tolerance)
-                && self.mismatch <= opts.mass_tolerance
+                && self.mass_balanced(state)
                 && if spent {
                     self.direction.iter().zip(&state.flows).all(|(d, &q)| !d.forbids(q))
                 } else {
@@ -629,7 +645,7 @@ impl Solver {
                         g += i_dt;
                     }
                     residual = residual.max((h - dh).abs());
-                    let p = 1.0 / g.max(opts.gradient_floor);
+                    let p = 1.0 / g.max(self.floors[k]);
                     (p, q - p * h)
                 }
                 // Exact after every step (an FCV's flow, a PBV's loss): no residual to count.
@@ -669,6 +685,21 @@ impl Solver {
         residual
     }
 
+    /// Whether this trial's mass balance (and PDA demands) holds: to
+    /// [`SolverOptions::mass_tolerance`], or where that is beyond rounding, to what rounding
+    /// allows, 16 ε P_max H_max.
+    fn mass_balanced(&self, state: &HydraulicState) -> bool {
+        let n = self.junction_of.len();
+        let worst = self.imbalance[..n].iter().fold(self.mismatch, |m, r| m.max(r.abs()));
+        if worst <= self.options.mass_tolerance {
+            return true;
+        }
+        let conductance = self.conductance.iter().chain(self.virtuals.iter().map(|v| &v.conductance));
+        let largest = conductance.fold(0.0f64, |p, &x| p.max(x));
+        let highest = state.heads.iter().fold(0.0f64, |h, x| h.max(x.abs()));
+        worst <= 16.0 * f64::EPSILON * largest * highest
+    }
+
     /// The emitters' and PDA demands' virtual links, each from its junction to a fixed head at
     /// its elevation (EPANET's `emittercoeffs`, `demandcoeffs`): an emitter by Newton on its
     /// head loss, a demand by Newton on d(p). Returns the emitters' largest energy residual
@@ -676,7 +707,7 @@ impl Solver {
     fn linearise_virtuals(&mut self, network: &Network, state: &HydraulicState) -> f64 {
         let gamma = network.options.emitter_exponent;
         let model = network.options.demand_model;
-        let floor = self.options.gradient_floor;
+        let floor = self.options.epanet_gradient_floor;
         let mut residual: f64 = 0.0;
         self.mismatch = 0.0;
         for v in &mut self.virtuals {

@@ -51,9 +51,17 @@ fn network(nodes: Vec<Node>, links: Vec<LinkDef>, options: HydraulicOptions) -> 
 fn solve(net: &Network) -> HydraulicState {
     let mut state = HydraulicState::cold(net);
     Solver::new(net).solve_steady(net, &net.initial_settings(), &mut state).unwrap_or_else(|e| panic!("{e}"));
-    let imbalance = state.mass_imbalance(net);
-    assert!(imbalance < 1e-8, "mass imbalance {imbalance} m³/h");
+    assert_balanced(net, &state);
     state
+}
+
+/// Mass balanced at every junction to rounding: a link of little loss (a pipe at zero flow, an
+/// open valve without minor loss) has a conductance of up to 1e8 m³/h per bar, and heads carry
+/// 16 digits, so 1e-6 m³/h, or 1e-9 of the largest flow.
+fn assert_balanced(net: &Network, state: &HydraulicState) {
+    let largest = state.flows.iter().fold(0.0f64, |m, q| m.max(q.abs()));
+    let imbalance = state.mass_imbalance(net);
+    assert!(imbalance < 1e-6 + 1e-9 * largest, "mass imbalance {imbalance} m³/h, largest flow {largest}");
 }
 
 fn flow(net: &Network, state: &HydraulicState, id: &str) -> f64 {
@@ -181,7 +189,7 @@ fn a_looped_network_with_a_tank_emitters_pda_and_valves_balances_mass() {
     let mut warm = s.clone();
     warm.heads[tank] = 45.0 * BAR_PER_METRE;
     Solver::new(&net).solve_steady(&net, &net.initial_settings(), &mut warm).unwrap();
-    assert!(warm.mass_imbalance(&net) < 1e-8);
+    assert_balanced(&net, &warm);
     assert_eq!(warm.heads[tank], 45.0 * BAR_PER_METRE);
     let inflow = |st: &HydraulicState| st.net_inflows(&net)[tank];
     assert!(inflow(&warm) < inflow(&s), "a fuller tank takes less");
@@ -218,7 +226,8 @@ fn a_prv_opens_fully_when_upstream_is_too_low_and_closes_against_reverse_flow() 
     let net = valve_line(30.0, EpanetValveKind::PressureReducing, 2.0, 50.0, 0.0);
     let s = solve(&net);
     assert_eq!((s.status[1], flow(&net, &s, "v")), (LinkStatus::Closed, 0.0));
-    assert!(flow(&net, &s, "on") < 0.0, "water comes back from the high reservoir only as far as the valve");
+    assert!(flow(&net, &s, "on").abs() < 1e-6, "nothing drawn between the high reservoir and the valve");
+    assert!(pressure(&net, &s, "j2") > pressure(&net, &s, "j1"), "the valve holds the high side back");
 }
 
 #[test]
@@ -289,7 +298,8 @@ fn a_fixed_status_closes_or_opens_a_link_for_one_solve() {
     solver.solve_steady_with(&net, &c, &mut s).unwrap();
     assert_eq!(s.status[1], LinkStatus::Active);
     assert!((pressure(&net, &s, "j2") - 2.0).abs() < 1e-6);
-    assert!(s.mass_imbalance(&net) < 1e-8 && (s.demands[net.node("j2").unwrap()] - 12.0).abs() < 1e-12);
+    assert_balanced(&net, &s);
+    assert!((s.demands[net.node("j2").unwrap()] - 12.0).abs() < 1e-12);
 }
 
 fn tank(id: &str, z: f64, level: f64) -> Node {
@@ -335,7 +345,8 @@ fn a_full_tank_takes_no_inflow_and_an_empty_one_gives_no_outflow() {
     let mut warm = s.clone();
     warm.heads[net.node("t").unwrap()] = 23.0 * BAR_PER_METRE;
     Solver::new(&net).solve_steady(&net, &net.initial_settings(), &mut warm).unwrap();
-    assert!(warm.flows[0] > 1.0 && warm.mass_imbalance(&net) < 1e-8);
+    assert!(warm.flows[0] > 1.0);
+    assert_balanced(&net, &warm);
 }
 
 #[test]
@@ -367,7 +378,7 @@ fn the_looped_network_solves_warm_across_settings_levels_and_statuses() {
             hydraulics::solver::Conditions { settings: &settings, statuses: Some(&statuses), demands: Some(&demands) };
         let stats = solver.solve_steady_with(&net, &c, &mut state).unwrap_or_else(|e| panic!("step {step}: {e}"));
         trials += stats.iterations;
-        assert!(state.mass_imbalance(&net) < 1e-8, "step {step}: {}", state.mass_imbalance(&net));
+        assert_balanced(&net, &state);
         for (k, link) in net.links.iter().enumerate() {
             if link.one_way {
                 assert!(state.flows[k] >= 0.0, "step {step}: {} flows back", link.id);
