@@ -66,7 +66,8 @@ pub struct ReferenceRun {
     /// Times, ids, heads H (m) and flows Q (m³/h): what the comparison checks.
     pub trajectory: Trajectory,
     /// `EN_DEMAND` (m³/h): a junction's consumer demand plus emitter outflow; a tank's or
-    /// reservoir's net outflow to the network.
+    /// reservoir's net inflow from the network (a tank filling is positive, a reservoir
+    /// supplying negative).
     pub demands_m3h: Vec<Vec<f64>>,
     /// `EN_EMITTERFLOW` (m³/h): the emitter's share of the outflow.
     pub emitter_flows_m3h: Vec<Vec<f64>>,
