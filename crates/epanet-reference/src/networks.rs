@@ -1,5 +1,6 @@
 //! The shipped `.inp` networks (`data/networks/epanet/`) and the test switch for the library.
 
+use std::io::Write;
 use std::path::PathBuf;
 
 use crate::reference::Reference;
@@ -39,7 +40,9 @@ pub fn reference_or_skip(what: &str) -> Option<Reference> {
             panic!("{what}: {REQUIRE_VARIABLE}=1 but {error}")
         }
         Err(error) => {
-            eprintln!("skipped {what}: {error}");
+            // Written to the process's stderr itself, past the test harness's capture, so that
+            // a skip shows in every test run.
+            let _ = writeln!(std::io::stderr(), "skipped {what}: {error}");
             None
         }
     }
