@@ -11,46 +11,45 @@
 use std::path::Path;
 use std::time::Duration;
 
-use epanet_reference::{Reference, Start, Timing, network, reference_or_skip};
+use epanet_reference::{
+    Reference, ReferenceError, Start, Timing, fluidmas_period_run_time, fluidmas_steady_solve_time, network,
+    reference_or_skip,
+};
 
-/// One line of the table: the work, EPANET's time and fluidmas's, if it has one yet.
-fn report(work: &str, epanet: &Timing, fluidmas: Option<&Timing>) {
+/// One line of the table: the work, EPANET's median and fluidmas's, and their ratio.
+fn report(work: &str, epanet: Result<Timing, ReferenceError>, fluidmas: Result<Timing, ReferenceError>) {
     let micros = |d: Duration| d.as_secs_f64() * 1e6;
-    match fluidmas {
-        Some(fluidmas) => println!(
-            "{work:<34} EPANET {:>12.1} µs   fluidmas {:>12.1} µs   fluidmas/EPANET {:>6.3}   (medians of {} and {})",
+    match (epanet, fluidmas) {
+        (Ok(epanet), Ok(fluidmas)) => println!(
+            "{work:<30} EPANET {:>11.1} µs   fluidmas {:>11.1} µs   fluidmas/EPANET {:>6.3}   (medians of {} runs)",
             micros(epanet.median),
             micros(fluidmas.median),
             fluidmas.median.as_secs_f64() / epanet.median.as_secs_f64(),
             epanet.repeats,
-            fluidmas.repeats
         ),
-        None => println!(
-            "{work:<34} EPANET {:>12.1} µs   fluidmas   (not wired)   (median of {}, best {:.1} µs)",
-            micros(epanet.median),
-            epanet.repeats,
-            micros(epanet.best)
-        ),
+        (Ok(epanet), Err(error)) => {
+            println!("{work:<30} EPANET {:>11.1} µs   fluidmas: {error}", micros(epanet.median))
+        }
+        (Err(error), _) => println!("{work:<30} EPANET: {error}"),
     }
 }
 
 fn steady(epanet: &Reference, file: &Path, repeats: usize) {
     let name = file.file_name().map_or_else(String::new, |name| name.to_string_lossy().into_owned());
     for (start, label) in [(Start::Cold, "cold"), (Start::Warm, "warm")] {
-        match epanet.steady_solve_time(file, repeats, start) {
-            Ok(timing) => report(&format!("steady {name} ({label})"), &timing, None),
-            Err(error) => println!("steady {name} ({label}): {error}"),
-        }
+        report(
+            &format!("steady {name} ({label})"),
+            epanet.steady_solve_time(file, repeats, start),
+            fluidmas_steady_solve_time(file, repeats, start),
+        );
     }
 }
 
 fn main() {
     let Some(epanet) = reference_or_skip("bench epanet_vs_fluidmas") else { return };
-    println!("EPANET toolkit {} in process; fluidmas in the same process, same files", epanet.version());
+    println!("EPANET toolkit {} and fluidmas in one process, on the same files", epanet.version());
     steady(&epanet, &network("Net3.inp"), 2000);
     steady(&epanet, &network("grid-100x100.inp"), 20);
-    match epanet.period_run_time(network("Net3.inp"), 200) {
-        Ok(timing) => report("24-h period Net3.inp", &timing, None),
-        Err(error) => println!("24-h period Net3.inp: {error}"),
-    }
+    let net3 = network("Net3.inp");
+    report("24-h period Net3.inp", epanet.period_run_time(&net3, 200), fluidmas_period_run_time(&net3, 200));
 }

@@ -23,6 +23,9 @@ pub enum ReferenceError {
     /// EPANET answered a call with an error code (100 and above).
     #[error("EPANET error {code} in {call} on {}: {message}{}", file.display(), on_new_line(report))]
     Toolkit { file: PathBuf, call: &'static str, code: i32, message: String, report: String },
+    /// fluidmas could not read or run the file (the other side of a comparison).
+    #[error("fluidmas on {}: {stage}: {message}", file.display())]
+    Fluidmas { file: PathBuf, stage: &'static str, message: String },
     /// EPANET returned a flow-units code this crate does not know.
     #[error("{}: EPANET reports flow units code {code}, not one of 0 (CFS) … 10 (CMS)", file.display())]
     FlowUnits { file: PathBuf, code: i32 },

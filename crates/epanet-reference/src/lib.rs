@@ -10,6 +10,9 @@
 //!   [`Reference::period_run_time`] time it for the side-by-side benchmark.
 //! - [`compare`] checks a fluidmas [`Trajectory`] against EPANET's at every time: relative
 //!   1e-3, floors 1e-3 m of head and 1e-3 of the largest flow ([`Tolerance::ISSUE_18`]).
+//!   [`fluidmas_run`] gives fluidmas's side of the same file (its `.inp` reader and its
+//!   extended-period runner); [`fluidmas_steady_solve_time`] and [`fluidmas_period_run_time`]
+//!   time it as the EPANET helpers time EPANET.
 //! - [`shipped_networks`] lists `data/networks/epanet/*.inp`; [`reference_or_skip`] is the
 //!   tests' switch (skip with a notice, or fail when `FLUIDMAS_REQUIRE_EPANET=1`).
 //!
@@ -22,6 +25,7 @@
 
 pub mod compare;
 pub mod error;
+pub mod fluidmas;
 pub mod networks;
 pub mod reference;
 pub mod timing;
@@ -30,6 +34,7 @@ pub mod units;
 
 pub use compare::{Comparison, Difference, Quantity, ShapeMismatch, Tolerance, Trajectory, compare};
 pub use error::ReferenceError;
+pub use fluidmas::{fluidmas_period_run_time, fluidmas_run, fluidmas_steady_solve_time, read_model, trajectory};
 pub use networks::{REQUIRE_VARIABLE, network, network_dir, reference_or_skip, shipped_networks};
 pub use reference::{LinkState, Reference, ReferenceRun, Warning};
 pub use timing::{Start, Timing};

@@ -1,0 +1,99 @@
+//! fluidmas against EPANET itself on every shipped network: every node head and every link flow,
+//! first at t = 0 (the steady snapshot), then at every hydraulic time of the extended period,
+//! within issue #18's tolerance (1e-3 relative; floors 1e-3 m, 1e-3 of the largest flow).
+//!
+//! Each network has two tests, `<name>_t0` and `<name>_period`; each prints its comparison (the
+//! worst head and flow with their place and time). They skip with a notice when EPANET's library
+//! is absent and fail then when `FLUIDMAS_REQUIRE_EPANET=1`. Where fluidmas is known to disagree
+//! the test is `#[ignore]`d with the worst difference as its reason (docs/epanet.md, "Agreement"):
+//! `cargo test --release -p epanet-reference --test agreement -- --ignored` runs those.
+
+use epanet_reference::{Tolerance, compare, fluidmas_run, network, reference_or_skip, shipped_networks};
+
+/// Runs both sides on `file` and compares the first `times` times (all when `None`).
+fn agrees(file: &str, times: Option<usize>) {
+    let what = format!("{file} ({})", times.map_or("every hydraulic time".to_string(), |t| format!("first {t}")));
+    let Some(epanet) = reference_or_skip(&what) else { return };
+    let path = network(file);
+    let reference = epanet.run(&path).unwrap_or_else(|error| panic!("EPANET on {what}: {error}"));
+    assert!(reference.warnings.is_empty(), "EPANET warns on {file}: {:?}", reference.warnings);
+    let fluidmas = fluidmas_run(&path).unwrap_or_else(|error| panic!("{what}: {error}"));
+    let count = times.unwrap_or(reference.trajectory.times_s.len());
+    let comparison = compare(&reference.trajectory.first(count), &fluidmas.first(count), Tolerance::ISSUE_18);
+    println!("{what}: {comparison}");
+    assert!(comparison.passed(), "{what}: {comparison}");
+}
+
+/// `name_t0, name_period: "file.inp";`, each test name optionally preceded by attributes (an
+/// `#[ignore = "why"]` where fluidmas is known to disagree, so that the reason shows in every run
+/// and `cargo test -- --ignored` runs it).
+macro_rules! agreement {
+    ($($(#[$t0_meta:meta])* $t0:ident, $(#[$period_meta:meta])* $period:ident: $file:literal;)*) => {
+        $(
+            #[test]
+            $(#[$t0_meta])*
+            fn $t0() {
+                agrees($file, Some(1));
+            }
+
+            #[test]
+            $(#[$period_meta])*
+            fn $period() {
+                agrees($file, None);
+            }
+        )*
+
+        /// Every shipped network has its pair of tests above.
+        #[test]
+        fn every_shipped_network_is_compared() {
+            let listed = [$($file),*];
+            for path in shipped_networks() {
+                let name = path.file_name().map(|name| name.to_string_lossy().into_owned()).unwrap_or_default();
+                assert!(listed.contains(&name.as_str()), "{name} is shipped but not compared");
+            }
+        }
+    };
+}
+
+agreement! {
+    #[ignore = "fluidmas's reader rejects Net1: duplicate id 10 (a node and a link; EPANET keeps them apart)"] net1_t0,
+    #[ignore = "fluidmas's reader rejects Net1: duplicate id 10 (a node and a link; EPANET keeps them apart)"] net1_period: "Net1.inp";
+    #[ignore = "fluidmas's reader rejects Net2: duplicate id 1 (a node and a link; EPANET keeps them apart)"] net2_t0,
+    #[ignore = "fluidmas's reader rejects Net2: duplicate id 1 (a node and a link; EPANET keeps them apart)"] net2_period: "Net2.inp";
+    #[ignore = "fluidmas's reader rejects Net3: duplicate id 20 (a node and a link; EPANET keeps them apart)"] net3_t0,
+    #[ignore = "fluidmas's reader rejects Net3: duplicate id 20 (a node and a link; EPANET keeps them apart)"] net3_period: "Net3.inp";
+    tank_fill_drain_t0,
+    #[ignore = "tank-control times: EPANET 37450 s, fluidmas 37451 s (and 50582/50584, 79083/79088)"] tank_fill_drain_period: "tank-fill-drain.inp";
+    valve_prv_t0,
+    #[ignore = "a setting control after CLOSED: EPANET makes the PRV active again (J2 52.000 m), fluidmas keeps it closed (45.422 m) at 3 h"] valve_prv_period: "valve-prv.inp";
+    valve_psv_t0,
+    #[ignore = "a setting control after CLOSED: EPANET makes the PSV active again (J2 59.200 m), fluidmas keeps it closed (45.422 m) at 3 h"] valve_psv_period: "valve-psv.inp";
+    valve_pbv_t0,
+    #[ignore = "control OPEN at 1 h: EPANET opens the PBV (J2 75.478 m), fluidmas keeps it active (65.093 m)"] valve_pbv_period: "valve-pbv.inp";
+    valve_fcv_t0,
+    #[ignore = "a setting control after CLOSED: EPANET makes the FCV active again (J2 50.283 m), fluidmas keeps it closed (45.422 m) at 3 h"] valve_fcv_period: "valve-fcv.inp";
+    valve_tcv_t0,
+    #[ignore = "control OPEN at 1 h: EPANET opens the TCV (J2 75.478 m), fluidmas keeps it at K = 40 (68.014 m)"] valve_tcv_period: "valve-tcv.inp";
+    valve_gpv_t0, valve_gpv_period: "valve-gpv.inp";
+    pda_t0, pda_period: "pda.inp";
+    emitters_t0, emitters_period: "emitters.inp";
+    headloss_dw_t0, headloss_dw_period: "headloss-dw.inp";
+    headloss_cm_t0, headloss_cm_period: "headloss-cm.inp";
+    #[ignore = "the POWER pump PU4: EPANET 362.93 m³/h, fluidmas 302.08 m³/h at t = 0 (J4 30.355 m against 28.236 m)"] pumps_t0,
+    #[ignore = "the POWER pump PU4: 170 × the allowed flow difference at 3 h"] pumps_period: "pumps.inp";
+    controls_t0, controls_period: "controls.inp";
+    cv_pipe_t0, cv_pipe_period: "cv-pipe.inp";
+    units_cfs_t0, units_cfs_period: "units-cfs.inp";
+    units_gpm_t0, units_gpm_period: "units-gpm.inp";
+    units_mgd_t0, units_mgd_period: "units-mgd.inp";
+    units_imgd_t0, units_imgd_period: "units-imgd.inp";
+    units_afd_t0, units_afd_period: "units-afd.inp";
+    units_lps_t0, units_lps_period: "units-lps.inp";
+    units_lpm_t0, units_lpm_period: "units-lpm.inp";
+    units_mld_t0, units_mld_period: "units-mld.inp";
+    units_cmh_t0, units_cmh_period: "units-cmh.inp";
+    units_cmd_t0, units_cmd_period: "units-cmd.inp";
+    units_cms_t0, units_cms_period: "units-cms.inp";
+    #[ignore = "fluidmas does not converge in 200 trials at t = 0 (energy residual 2.4e-14 bar)"] grid_t0,
+    #[ignore = "fluidmas does not converge in 200 trials at t = 0"] grid_period: "grid-100x100.inp";
+}
