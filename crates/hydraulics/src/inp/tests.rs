@@ -546,17 +546,29 @@ proptest! {
     /// Garbled Net1 and EVERYTHING never panic; what reads, writes and reads back equal.
     #[test]
     fn garbled_text_never_panics(
-        which in 0..2usize,
+        which in 0..3usize,
         mutations in proptest::collection::vec(mutation(), 1..6),
     ) {
-        let source = if which == 0 { example("Net1.inp") } else { EVERYTHING.to_string() };
+        let source = match which {
+            0 => example("Net1.inp"),
+            1 => EVERYTHING.to_string(),
+            _ => everything_for_the_model(),
+        };
         let mut lines: Vec<String> = source.lines().map(str::to_string).collect();
         for m in &mutations {
             apply(&mut lines, m);
         }
-        if let Ok(file) = parse(&lines.join("\n")) {
+        let text = lines.join("\n");
+        if let Ok(file) = parse(&text) {
             let _ = file.warnings();
             prop_assert_eq!(round_trip(&file), file);
+        }
+        // Through the model too: an error or a model that writes and reads back.
+        if let Ok(m) = read_inp_text(&text, Path::new("garbled.inp")) {
+            let written = write_inp(&m);
+            if let Ok(written) = written {
+                prop_assert!(read_inp_text(&written, Path::new("written.inp")).is_ok(), "{}", written);
+            }
         }
     }
 
@@ -793,4 +805,110 @@ fn examples_with_distinct_ids_through_the_model() {
     }
     assert_eq!(run.tanks, [tank]);
     assert_eq!(pump_states.len(), 2, "pump 9 both runs and stops over the day");
+}
+
+/// A grid of `n` × `n` junctions fed from one reservoir, with a demand pattern, coordinates and
+/// a second demand category on every tenth junction: a large file in EPANET's layout.
+fn grid_inp(n: usize) -> String {
+    let mut t = String::from("[TITLE]\ngrid\n[JUNCTIONS]\n");
+    let id = |r: usize, c: usize| format!("J{r}-{c}");
+    for r in 0..n {
+        for c in 0..n {
+            t.push_str(&format!(
+                " {} {} {} day\n",
+                id(r, c),
+                100.0 - (r + c) as f64 * 0.01,
+                0.5 + (r * c % 7) as f64 * 0.1
+            ));
+        }
+    }
+    t.push_str("[RESERVOIRS]\n R 150\n[PIPES]\n");
+    t.push_str(&format!(" feed R {} 100 600 120\n", id(0, 0)));
+    for r in 0..n {
+        for c in 0..n {
+            if c + 1 < n {
+                t.push_str(&format!(" h{r}-{c} {} {} 100 {} 110\n", id(r, c), id(r, c + 1), 300 - 2 * (c % 50)));
+            }
+            if r + 1 < n {
+                t.push_str(&format!(" v{r}-{c} {} {} 100 {} 110\n", id(r, c), id(r + 1, c), 300 - 2 * (r % 50)));
+            }
+        }
+    }
+    t.push_str("[DEMANDS]\n");
+    for r in (0..n).step_by(10) {
+        for c in 0..n {
+            t.push_str(&format!(" {} 0.5 day\n {} 0.25 ;fire\n", id(r, c), id(r, c)));
+        }
+    }
+    t.push_str(
+        "[PATTERNS]\n day 0.5 0.7 1.0 1.3 1.2 0.8\n[OPTIONS]\n UNITS LPS\n[TIMES]\n DURATION 24:00\n[COORDINATES]\n",
+    );
+    for r in 0..n {
+        for c in 0..n {
+            t.push_str(&format!(" {} {} {}\n", id(r, c), c * 10, r * 10));
+        }
+    }
+    t
+}
+
+#[test]
+fn a_large_file_reads_and_writes_back() {
+    let n = 100;
+    let text = grid_inp(n);
+    let start = std::time::Instant::now();
+    let file = parse(&text).unwrap();
+    let parsed = start.elapsed();
+    let m = model(&text, "grid.inp");
+    let modelled = start.elapsed();
+    let written = write_inp(&m).unwrap();
+    let total = start.elapsed();
+    eprintln!(
+        "grid of {} junctions, {} pipes ({} kB): parse {:.1} ms, + model {:.1} ms, + write {:.1} ms",
+        file.junctions.len(),
+        file.pipes.len(),
+        text.len() / 1000,
+        parsed.as_secs_f64() * 1e3,
+        (modelled - parsed).as_secs_f64() * 1e3,
+        (total - modelled).as_secs_f64() * 1e3
+    );
+    assert_eq!((file.junctions.len(), file.pipes.len()), (n * n, 2 * n * (n - 1) + 1));
+    assert_eq!(m.schedule.demands.len(), n * n + n * n / 10);
+    assert_same_numbers(&written, &write_inp(&model(&written, "grid.inp")).unwrap(), "grid");
+}
+
+/// A `.toml` network of EPANET's elements (tank, PDA, emitters, a CV and a closed pipe, a
+/// 3-point-curve and a constant-power pump, PRV, GPV) written as `.inp` and read back solves to
+/// the same flows and heads. Its pipes of three formulas cannot share one `.inp` file; with
+/// its D-W and C-M pipes made H-W they can.
+#[test]
+fn toml_epanet_elements_as_inp_solve_to_the_same_flows() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/epanet_elements.toml");
+    let mixed = crate::load_network(path).unwrap();
+    let e = write_inp(&InpModel::from_network(mixed)).unwrap_err().to_string();
+    assert!(e.contains("'p2', field 'formula'"), "{e}");
+    let toml = std::fs::read_to_string(path)
+        .unwrap()
+        .replace("formula = \"darcy-weisbach\"\nroughness = 0.26", "formula = \"hazen-williams\"\nroughness = 120.0")
+        .replace("formula = \"chezy-manning\"\nroughness = 0.012", "formula = \"hazen-williams\"\nroughness = 130.0");
+    let net = crate::parse_network(&toml, Path::new("epanet_elements.toml")).unwrap();
+    let text = write_inp(&InpModel::from_network(net.clone())).unwrap();
+    let back = model(&text, "epanet_elements.inp").network;
+    let solve = |net: &Network| {
+        let mut solver = crate::Solver::new(net);
+        let mut state = crate::HydraulicState::cold(net);
+        solver.solve_steady(net, &net.initial_settings(), &mut state).unwrap();
+        state
+    };
+    let (a, b) = (solve(&net), solve(&back));
+    let mut worst: f64 = 0.0;
+    for (k, link) in net.links.iter().enumerate() {
+        let j = back.links.iter().position(|l| l.id == link.id).unwrap();
+        worst = worst.max((a.flows[k] - b.flows[j]).abs());
+    }
+    for (i, node) in net.nodes.iter().enumerate() {
+        let j = back.nodes.iter().position(|n| n.id == node.id).unwrap();
+        assert!((a.heads[i] - b.heads[j]).abs() < 1e-9, "{}: {} vs {}", node.id, a.heads[i], b.heads[j]);
+    }
+    eprintln!("epanet_elements.toml via .inp: largest flow difference {worst:.3e} m³/h");
+    assert!(worst < 1e-9, "{worst}");
 }
