@@ -26,8 +26,18 @@ pub fn read_model(path: impl AsRef<Path>) -> Result<InpModel, ReferenceError> {
 /// fluidmas's extended-period run of the file (`hydraulics::period::run`, default options), as
 /// a trajectory: heads converted from bar to m (H / ρg, `units::bar_to_metres`), flows in m³/h.
 pub fn fluidmas_run(path: impl AsRef<Path>) -> Result<Trajectory, ReferenceError> {
-    let path = path.as_ref();
-    let model = read_model(path)?;
+    run_model(path.as_ref(), read_model(path.as_ref())?)
+}
+
+/// fluidmas's snapshot at t = 0 alone: the same run with the duration set to 0 (patterns,
+/// controls and tank levels as at the start), one time.
+pub fn fluidmas_snapshot(path: impl AsRef<Path>) -> Result<Trajectory, ReferenceError> {
+    let mut model = read_model(path.as_ref())?;
+    model.schedule.times.duration = 0;
+    run_model(path.as_ref(), model)
+}
+
+fn run_model(path: &Path, model: InpModel) -> Result<Trajectory, ReferenceError> {
     let run = period::run(&model.network, &model.schedule, RunOptions::default())
         .map_err(|error| failed(path, "the extended-period run")(error.to_string()))?;
     Ok(trajectory(&model, &run))

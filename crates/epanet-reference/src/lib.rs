@@ -34,7 +34,9 @@ pub mod units;
 
 pub use compare::{Comparison, Difference, Quantity, ShapeMismatch, Tolerance, Trajectory, compare};
 pub use error::ReferenceError;
-pub use fluidmas::{fluidmas_period_run_time, fluidmas_run, fluidmas_steady_solve_time, read_model, trajectory};
+pub use fluidmas::{
+    fluidmas_period_run_time, fluidmas_run, fluidmas_snapshot, fluidmas_steady_solve_time, read_model, trajectory,
+};
 pub use networks::{REQUIRE_VARIABLE, network, network_dir, reference_or_skip, shipped_networks};
 pub use reference::{LinkState, Reference, ReferenceRun, Warning};
 pub use timing::{Start, Timing};

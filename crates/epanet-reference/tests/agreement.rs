@@ -8,18 +8,35 @@
 //! the test is `#[ignore]`d with the worst difference as its reason (docs/epanet.md, "Agreement"):
 //! `cargo test --release -p epanet-reference --test agreement -- --ignored` runs those.
 
-use epanet_reference::{Tolerance, compare, fluidmas_run, network, reference_or_skip, shipped_networks};
+use epanet_reference::{
+    Tolerance, compare, fluidmas_run, fluidmas_snapshot, network, reference_or_skip, shipped_networks,
+};
 
-/// Runs both sides on `file` and compares the first `times` times (all when `None`).
-fn agrees(file: &str, times: Option<usize>) {
-    let what = format!("{file} ({})", times.map_or("every hydraulic time".to_string(), |t| format!("first {t}")));
+/// What a test compares.
+#[derive(Clone, Copy)]
+enum Span {
+    /// The steady snapshot at t = 0 (fluidmas run with the duration set to 0).
+    Start,
+    /// Every hydraulic time of the extended period.
+    Period,
+}
+
+/// Runs both sides on `file` and compares them over `span`.
+fn agrees(file: &str, span: Span) {
+    let what = match span {
+        Span::Start => format!("{file} at t = 0"),
+        Span::Period => format!("{file} at every hydraulic time"),
+    };
     let Some(epanet) = reference_or_skip(&what) else { return };
     let path = network(file);
     let reference = epanet.run(&path).unwrap_or_else(|error| panic!("EPANET on {what}: {error}"));
     assert!(reference.warnings.is_empty(), "EPANET warns on {file}: {:?}", reference.warnings);
-    let fluidmas = fluidmas_run(&path).unwrap_or_else(|error| panic!("{what}: {error}"));
-    let count = times.unwrap_or(reference.trajectory.times_s.len());
-    let comparison = compare(&reference.trajectory.first(count), &fluidmas.first(count), Tolerance::ISSUE_18);
+    let (reference, fluidmas) = match span {
+        Span::Start => (reference.trajectory.first(1), fluidmas_snapshot(&path)),
+        Span::Period => (reference.trajectory, fluidmas_run(&path)),
+    };
+    let fluidmas = fluidmas.unwrap_or_else(|error| panic!("{what}: {error}"));
+    let comparison = compare(&reference, &fluidmas, Tolerance::ISSUE_18);
     println!("{what}: {comparison}");
     assert!(comparison.passed(), "{what}: {comparison}");
 }
@@ -33,13 +50,13 @@ macro_rules! agreement {
             #[test]
             $(#[$t0_meta])*
             fn $t0() {
-                agrees($file, Some(1));
+                agrees($file, Span::Start);
             }
 
             #[test]
             $(#[$period_meta])*
             fn $period() {
-                agrees($file, None);
+                agrees($file, Span::Period);
             }
         )*
 
@@ -94,6 +111,7 @@ agreement! {
     units_cmh_t0, units_cmh_period: "units-cmh.inp";
     units_cmd_t0, units_cmd_period: "units-cmd.inp";
     units_cms_t0, units_cms_period: "units-cms.inp";
-    #[ignore = "fluidmas does not converge in 200 trials at t = 0 (energy residual 2.4e-14 bar)"] grid_t0,
-    #[ignore = "fluidmas does not converge in 200 trials at t = 0"] grid_period: "grid-100x100.inp";
+    grid_t0,
+    #[ignore = "fluidmas does not converge in 200 trials at t = 3600 s (energy residual 9.1e-14 bar)"]
+    grid_period: "grid-100x100.inp";
 }
