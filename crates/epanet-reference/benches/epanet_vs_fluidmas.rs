@@ -6,7 +6,10 @@
 //! cargo bench -p epanet-reference --bench epanet_vs_fluidmas
 //! ```
 //!
-//! Without EPANET's library it prints why and exits 0 (with `FLUIDMAS_REQUIRE_EPANET=1` it fails).
+//! Net3 is timed as EPANET saves it with the link ids it shares with nodes renamed
+//! (`Reference::write_with_distinct_ids`; fluidmas's reader wants distinct ids), both sides on
+//! that one copy. Without EPANET's library it prints why and exits 0 (with
+//! `FLUIDMAS_REQUIRE_EPANET=1` it fails).
 
 use std::path::Path;
 use std::time::Duration;
@@ -34,8 +37,7 @@ fn report(work: &str, epanet: Result<Timing, ReferenceError>, fluidmas: Result<T
     }
 }
 
-fn steady(epanet: &Reference, file: &Path, repeats: usize) {
-    let name = file.file_name().map_or_else(String::new, |name| name.to_string_lossy().into_owned());
+fn steady(epanet: &Reference, name: &str, file: &Path, repeats: usize) {
     for (start, label) in [(Start::Cold, "cold"), (Start::Warm, "warm")] {
         report(
             &format!("steady {name} ({label})"),
@@ -48,8 +50,13 @@ fn steady(epanet: &Reference, file: &Path, repeats: usize) {
 fn main() {
     let Some(epanet) = reference_or_skip("bench epanet_vs_fluidmas") else { return };
     println!("EPANET toolkit {} and fluidmas in one process, on the same files", epanet.version());
-    steady(&epanet, &network("Net3.inp"), 2000);
-    steady(&epanet, &network("grid-100x100.inp"), 20);
-    let net3 = network("Net3.inp");
+    let net3 = std::env::temp_dir().join(format!("fluidmas-bench-{}-Net3.inp", std::process::id()));
+    if let Err(error) = epanet.write_with_distinct_ids(network("Net3.inp"), &net3) {
+        println!("Net3.inp: {error}");
+        return;
+    }
+    steady(&epanet, "Net3.inp", &net3, 2000);
+    steady(&epanet, "grid-100x100.inp", &network("grid-100x100.inp"), 20);
     report("24-h period Net3.inp", epanet.period_run_time(&net3, 200), fluidmas_period_run_time(&net3, 200));
+    let _ = std::fs::remove_file(&net3);
 }

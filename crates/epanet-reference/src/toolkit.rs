@@ -55,6 +55,8 @@ pub(crate) struct Toolkit {
     get_time_param: unsafe extern "C" fn(Handle, c_int, *mut c_long) -> c_int,
     get_error: unsafe extern "C" fn(c_int, *mut c_char, c_int) -> c_int,
     get_version: unsafe extern "C" fn(*mut c_int) -> c_int,
+    set_link_id: unsafe extern "C" fn(Handle, c_int, *const c_char) -> c_int,
+    save_inp_file: unsafe extern "C" fn(Handle, *const c_char) -> c_int,
     /// Kept last: the function pointers above point into it, so it is dropped after them.
     _library: Library,
     /// The C maths library, loaded first where the toolkit does not name it itself.
@@ -108,6 +110,8 @@ impl Toolkit {
                 get_time_param: symbol(&library, &path, "EN_gettimeparam")?,
                 get_error: symbol(&library, &path, "EN_geterror")?,
                 get_version: symbol(&library, &path, "EN_getversion")?,
+                set_link_id: symbol(&library, &path, "EN_setlinkid")?,
+                save_inp_file: symbol(&library, &path, "EN_saveinpfile")?,
                 _library: library,
                 _maths: maths,
             }))
@@ -377,6 +381,23 @@ impl Project {
         let code = unsafe { (self.toolkit.get_flow_units)(self.handle, &mut units) };
         self.check(code, "EN_getflowunits")?;
         Ok(units)
+    }
+
+    /// `EN_setlinkid` (index from 1).
+    pub(crate) fn set_link_id(&mut self, index: usize, id: &str) -> Result<(), ReferenceError> {
+        let id = CString::new(id).map_err(|_| ReferenceError::Path { path: PathBuf::from(id) })?;
+        // SAFETY: a NUL-terminated string that lives across the call.
+        let code = unsafe { (self.toolkit.set_link_id)(self.handle, index as c_int, id.as_ptr()) };
+        self.check(code, "EN_setlinkid").map(|_| ())
+    }
+
+    /// `EN_saveinpfile`: the project as EPANET writes an `.inp` file.
+    pub(crate) fn save(&self, file: &Path) -> Result<(), ReferenceError> {
+        let name = CString::new(file.to_string_lossy().into_owned())
+            .map_err(|_| ReferenceError::Path { path: file.to_path_buf() })?;
+        // SAFETY: a NUL-terminated string that lives across the call.
+        let code = unsafe { (self.toolkit.save_inp_file)(self.handle, name.as_ptr()) };
+        self.check(code, "EN_saveinpfile").map(|_| ())
     }
 
     /// `EN_gettimeparam` (s).

@@ -21,20 +21,42 @@ enum Span {
     Period,
 }
 
+/// Which file a test reads.
+#[derive(Clone, Copy)]
+enum Source {
+    /// The shipped file itself.
+    Shipped,
+    /// The shipped file as EPANET saves it with the link ids it shares with nodes renamed
+    /// `<id>~link` (`Reference::write_with_distinct_ids`): EPANET's examples through a reader
+    /// that wants ids distinct over nodes and links.
+    DistinctIds,
+}
+
 /// Runs both sides on `file` and compares them over `span`.
-fn agrees(file: &str, span: Span) {
+fn agrees(file: &str, source: Source, span: Span) {
     let what = match span {
         Span::Start => format!("{file} at t = 0"),
         Span::Period => format!("{file} at every hydraulic time"),
     };
     let Some(epanet) = reference_or_skip(&what) else { return };
-    let path = network(file);
+    let path = match source {
+        Source::Shipped => network(file),
+        Source::DistinctIds => {
+            let copy = std::env::temp_dir().join(format!("fluidmas-agreement-{}-distinct-{file}", std::process::id()));
+            let renamed = epanet.write_with_distinct_ids(network(file), &copy).expect("EPANET saves the copy");
+            println!("{file}: links renamed {renamed:?}");
+            copy
+        }
+    };
     let reference = epanet.run(&path).unwrap_or_else(|error| panic!("EPANET on {what}: {error}"));
     assert!(reference.warnings.is_empty(), "EPANET warns on {file}: {:?}", reference.warnings);
     let (reference, fluidmas) = match span {
         Span::Start => (reference.trajectory.first(1), fluidmas_snapshot(&path)),
         Span::Period => (reference.trajectory, fluidmas_run(&path)),
     };
+    if let Source::DistinctIds = source {
+        let _ = std::fs::remove_file(&path);
+    }
     let fluidmas = fluidmas.unwrap_or_else(|error| panic!("{what}: {error}"));
     let comparison = compare(&reference, &fluidmas, Tolerance::ISSUE_18);
     println!("{what}: {comparison}");
@@ -50,13 +72,13 @@ macro_rules! agreement {
             #[test]
             $(#[$t0_meta])*
             fn $t0() {
-                agrees($file, Span::Start);
+                agrees($file, Source::Shipped, Span::Start);
             }
 
             #[test]
             $(#[$period_meta])*
             fn $period() {
-                agrees($file, Span::Period);
+                agrees($file, Source::Shipped, Span::Period);
             }
         )*
 
@@ -114,4 +136,31 @@ agreement! {
     grid_t0,
     #[ignore = "fluidmas does not converge in 200 trials at t = 3600 s (energy residual 9.1e-14 bar)"]
     grid_period: "grid-100x100.inp";
+}
+
+/// EPANET's examples with their shared ids made distinct by EPANET itself.
+macro_rules! distinct_ids {
+    ($($(#[$t0_meta:meta])* $t0:ident, $(#[$period_meta:meta])* $period:ident: $file:literal;)*) => {
+        $(
+            #[test]
+            $(#[$t0_meta])*
+            fn $t0() {
+                agrees($file, Source::DistinctIds, Span::Start);
+            }
+
+            #[test]
+            $(#[$period_meta])*
+            fn $period() {
+                agrees($file, Source::DistinctIds, Span::Period);
+            }
+        )*
+    };
+}
+
+distinct_ids! {
+    net1_distinct_ids_t0, net1_distinct_ids_period: "Net1.inp";
+    net2_distinct_ids_t0, net2_distinct_ids_period: "Net2.inp";
+    net3_distinct_ids_t0,
+    #[ignore = "a tank-control time: EPANET 76779 s, fluidmas 76778 s (the 23 times before it agree, worst 0.04 of allowed)"]
+    net3_distinct_ids_period: "Net3.inp";
 }
