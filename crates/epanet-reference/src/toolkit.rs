@@ -30,6 +30,19 @@ pub(crate) const INIT_FLOWS: c_int = 10;
 /// `EN_NOSAVE` flag of `EN_initH`: keep the last flows as the starting point.
 pub(crate) const KEEP_FLOWS: c_int = 0;
 
+/// Held around the toolkit calls that read or write `.inp` text (`EN_open`, `EN_saveinpfile`):
+/// EPANET tokenises lines with C's `strtok`, whose one hidden state is shared by every thread,
+/// so two projects opened at once in parallel tests corrupt each other's parse (seen as a
+/// random "Error 200" with nothing in the report). Solving is per project and runs in parallel.
+static TEXT_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Runs `call` holding [`TEXT_LOCK`] (a test that panicked while holding it does not poison it
+/// for the others).
+fn with_text_lock<T>(call: impl FnOnce() -> T) -> T {
+    let _guard = TEXT_LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    call()
+}
+
 /// The environment variable that names the library file directly.
 pub const LIBRARY_VARIABLE: &str = "EPANET_LIB";
 
@@ -237,7 +250,9 @@ impl Project {
         check(&toolkit, created, "EN_createproject", file)?;
         let project = Project { toolkit, handle, file: file.to_path_buf(), report, hydraulics_open: false };
         // SAFETY: the strings are NUL-terminated and live across the call.
-        let opened = unsafe { (project.toolkit.open)(project.handle, inp.as_ptr(), rpt.as_ptr(), out.as_ptr()) };
+        let opened = with_text_lock(|| unsafe {
+            (project.toolkit.open)(project.handle, inp.as_ptr(), rpt.as_ptr(), out.as_ptr())
+        });
         project.check(opened, "EN_open").map_err(|error| project.with_report(error))?;
         Ok(project)
     }
@@ -396,7 +411,7 @@ impl Project {
         let name = CString::new(file.to_string_lossy().into_owned())
             .map_err(|_| ReferenceError::Path { path: file.to_path_buf() })?;
         // SAFETY: a NUL-terminated string that lives across the call.
-        let code = unsafe { (self.toolkit.save_inp_file)(self.handle, name.as_ptr()) };
+        let code = with_text_lock(|| unsafe { (self.toolkit.save_inp_file)(self.handle, name.as_ptr()) });
         self.check(code, "EN_saveinpfile").map(|_| ())
     }
 
