@@ -14,6 +14,10 @@ use crate::valves::{EpanetValve, EpanetValveKind, ValveFunction, open_valve_law}
 /// the two sides of the valve in one system while the flow stays at the setting.
 pub const FCV_CONDUCTANCE: f64 = 1e-10;
 
+/// Slope (bar/(m³/h)) of an active PBV's law h = setting: flat, but steep enough that its
+/// conductance 1/slope leaves the mass balance exact to rounding (EPANET's CBIG role).
+pub const PBV_SLOPE: f64 = 1e-4;
+
 /// Weight (m³/h per bar) with which an active PRV (PSV) holds its downstream (upstream) head.
 pub const HOLD_WEIGHT: f64 = 1e10;
 
@@ -39,14 +43,16 @@ pub enum Coefficients {
 }
 
 /// The coefficients of `link` at flow `flow` (m³/h) for its actual `setting` and status, with
-/// the network's `options`; `elevations` of its ends (m).
+/// the network's `options`; `elevations` gives the heights of its ends (m), asked only of an
+/// EPANET valve.
+#[inline]
 pub fn link_coefficients(
     link: &Link,
     options: &HydraulicOptions,
     setting: f64,
     flow: f64,
     status: LinkStatus,
-    elevations: (f64, f64),
+    elevations: impl Fn() -> (f64, f64),
 ) -> Coefficients {
     if status == LinkStatus::Closed {
         return Coefficients::Closed;
@@ -68,7 +74,7 @@ pub fn link_coefficients(
                 Some(l) => law((l * flow * flow.abs(), 2.0 * l * flow.abs())),
                 None => Coefficients::Closed,
             },
-            ValveFunction::Epanet(e) => epanet_valve(e, setting, flow, status, elevations),
+            ValveFunction::Epanet(e) => epanet_valve(e, setting, flow, status, elevations()),
         },
     }
 }
@@ -88,14 +94,23 @@ fn epanet_valve(e: &EpanetValve, setting: f64, flow: f64, status: LinkStatus, (z
         EpanetValveKind::FlowControl if active => {
             Coefficients::Linear { conductance: FCV_CONDUCTANCE, constant: setting }
         }
+        EpanetValveKind::PressureReducing
+        | EpanetValveKind::PressureSustaining
+        | EpanetValveKind::FlowControl
+        | EpanetValveKind::PressureBreaker
+        | EpanetValveKind::Throttle
+            if !active =>
+        {
+            open
+        }
         EpanetValveKind::PressureReducing | EpanetValveKind::PressureSustaining | EpanetValveKind::FlowControl => open,
         EpanetValveKind::PressureBreaker => {
             // Open where the setting is 0 or the open valve alone loses more than it; else a
-            // head loss of the setting whatever the flow (slope 0: the solver's floor holds it).
+            // head loss of the setting whatever the flow.
             if setting == 0.0 || e.open_loss() * flow * flow > setting {
                 open
             } else {
-                Coefficients::Law(LinkLaw { head_loss: setting, slope: 0.0 })
+                Coefficients::Law(LinkLaw { head_loss: setting, slope: PBV_SLOPE })
             }
         }
         EpanetValveKind::Throttle => Coefficients::Law(open_law(minor_loss_coefficient(setting, e.diameter), flow)),
@@ -137,7 +152,7 @@ mod tests {
     }
 
     fn of(link: &Link, setting: f64, flow: f64, status: LinkStatus) -> Coefficients {
-        link_coefficients(link, &HydraulicOptions::default(), setting, flow, status, (10.0, 5.0))
+        link_coefficients(link, &HydraulicOptions::default(), setting, flow, status, || (10.0, 5.0))
     }
 
     #[test]
@@ -164,11 +179,17 @@ mod tests {
             Coefficients::Linear { conductance: FCV_CONDUCTANCE, constant: 40.0 }
         );
         let pbv = valve(EpanetValveKind::PressureBreaker);
-        assert_eq!(of(&pbv, 0.5, 10.0, LinkStatus::Active), Coefficients::Law(LinkLaw { head_loss: 0.5, slope: 0.0 }));
+        let holding = Coefficients::Law(LinkLaw { head_loss: 0.5, slope: PBV_SLOPE });
+        assert_eq!(of(&pbv, 0.5, 10.0, LinkStatus::Active), holding);
+        let open_loss = minor_loss_coefficient(1.0, 0.2) * 100.0;
+        let Coefficients::Law(l) = of(&pbv, 0.5, 10.0, LinkStatus::Open) else { panic!("a law") };
+        assert!((l.head_loss - open_loss).abs() < 1e-15, "fixed open: its minor loss K = 1");
         // A TCV of setting K loses K v²/2g in its bore.
         let tcv = valve(EpanetValveKind::Throttle);
         let Coefficients::Law(l) = of(&tcv, 4.0, 30.0, LinkStatus::Active) else { panic!("a law") };
         assert!((l.head_loss - minor_loss_coefficient(4.0, 0.2) * 900.0).abs() < 1e-15);
+        let Coefficients::Law(l) = of(&tcv, 4.0, 30.0, LinkStatus::Open) else { panic!("a law") };
+        assert!((l.head_loss - minor_loss_coefficient(1.0, 0.2) * 900.0).abs() < 1e-15, "fixed open");
         let gpv = valve(EpanetValveKind::GeneralPurpose(Curve {
             id: "g".into(),
             points: vec![(0.0, 0.1), (50.0, 0.6), (100.0, 2.1)],
