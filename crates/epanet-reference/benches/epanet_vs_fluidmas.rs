@@ -6,10 +6,7 @@
 //! cargo bench -p epanet-reference --bench epanet_vs_fluidmas
 //! ```
 //!
-//! Net3 is timed as EPANET saves it with the link ids it shares with nodes renamed
-//! (`Reference::write_with_distinct_ids`; fluidmas's reader wants distinct ids), both sides on
-//! that one copy. Without EPANET's library it prints why and exits 0 (with
-//! `FLUIDMAS_REQUIRE_EPANET=1` it fails).
+//! Without EPANET's library it prints why and exits 0 (with `FLUIDMAS_REQUIRE_EPANET=1` it fails).
 
 use std::path::Path;
 use std::time::Duration;
@@ -50,13 +47,8 @@ fn steady(epanet: &Reference, name: &str, file: &Path, repeats: usize) {
 fn main() {
     let Some(epanet) = reference_or_skip("bench epanet_vs_fluidmas") else { return };
     println!("EPANET toolkit {} and fluidmas in one process, on the same files", epanet.version());
-    let net3 = std::env::temp_dir().join(format!("fluidmas-bench-{}-Net3.inp", std::process::id()));
-    if let Err(error) = epanet.write_with_distinct_ids(network("Net3.inp"), &net3) {
-        println!("Net3.inp: {error}");
-        return;
-    }
+    let net3 = network("Net3.inp");
     steady(&epanet, "Net3.inp", &net3, 2000);
     steady(&epanet, "grid-100x100.inp", &network("grid-100x100.inp"), 20);
     report("24-h period Net3.inp", epanet.period_run_time(&net3, 200), fluidmas_period_run_time(&net3, 200));
-    let _ = std::fs::remove_file(&net3);
 }

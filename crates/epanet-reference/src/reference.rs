@@ -200,31 +200,6 @@ impl Reference {
         Ok(run)
     }
 
-    /// Writes `path` as EPANET itself saves it (`EN_saveinpfile`, 4 decimals) to `copy`, with
-    /// every link whose id is also a node's renamed `<id>~link` (`EN_setlinkid`, which renames it
-    /// in controls too): EPANET keeps node and link ids apart, fluidmas's reader wants them
-    /// distinct. Returns the renamed links' new ids.
-    pub fn write_with_distinct_ids(
-        &self,
-        path: impl AsRef<Path>,
-        copy: impl AsRef<Path>,
-    ) -> Result<Vec<String>, ReferenceError> {
-        let mut project = Project::open(self.toolkit.clone(), path.as_ref())?;
-        let nodes: std::collections::HashSet<String> =
-            (1..=project.count(NODE_COUNT)?).map(|i| project.node_id(i)).collect::<Result<_, _>>()?;
-        let mut renamed = Vec::new();
-        for link in 1..=project.count(LINK_COUNT)? {
-            let id = project.link_id(link)?;
-            if nodes.contains(&id) {
-                let new_id = format!("{id}~link");
-                project.set_link_id(link, &new_id)?;
-                renamed.push(new_id);
-            }
-        }
-        project.save(copy.as_ref())?;
-        Ok(renamed)
-    }
-
     /// The file's simulation duration (s), 0 for a steady network.
     pub fn duration_s(&self, path: impl AsRef<Path>) -> Result<f64, ReferenceError> {
         Project::open(self.toolkit.clone(), path.as_ref())?.time_parameter(DURATION)

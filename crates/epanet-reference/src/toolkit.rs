@@ -30,7 +30,7 @@ pub(crate) const INIT_FLOWS: c_int = 10;
 /// `EN_NOSAVE` flag of `EN_initH`: keep the last flows as the starting point.
 pub(crate) const KEEP_FLOWS: c_int = 0;
 
-/// Held around the toolkit calls that read or write `.inp` text (`EN_open`, `EN_saveinpfile`):
+/// Held around the toolkit call that reads `.inp` text (`EN_open`):
 /// EPANET tokenises lines with C's `strtok`, whose one hidden state is shared by every thread,
 /// so two projects opened at once in parallel tests corrupt each other's parse (seen as a
 /// random "Error 200" with nothing in the report). Solving is per project and runs in parallel.
@@ -68,8 +68,6 @@ pub(crate) struct Toolkit {
     get_time_param: unsafe extern "C" fn(Handle, c_int, *mut c_long) -> c_int,
     get_error: unsafe extern "C" fn(c_int, *mut c_char, c_int) -> c_int,
     get_version: unsafe extern "C" fn(*mut c_int) -> c_int,
-    set_link_id: unsafe extern "C" fn(Handle, c_int, *const c_char) -> c_int,
-    save_inp_file: unsafe extern "C" fn(Handle, *const c_char) -> c_int,
     /// Kept last: the function pointers above point into it, so it is dropped after them.
     _library: Library,
     /// The C maths library, loaded first where the toolkit does not name it itself.
@@ -123,8 +121,6 @@ impl Toolkit {
                 get_time_param: symbol(&library, &path, "EN_gettimeparam")?,
                 get_error: symbol(&library, &path, "EN_geterror")?,
                 get_version: symbol(&library, &path, "EN_getversion")?,
-                set_link_id: symbol(&library, &path, "EN_setlinkid")?,
-                save_inp_file: symbol(&library, &path, "EN_saveinpfile")?,
                 _library: library,
                 _maths: maths,
             }))
@@ -396,23 +392,6 @@ impl Project {
         let code = unsafe { (self.toolkit.get_flow_units)(self.handle, &mut units) };
         self.check(code, "EN_getflowunits")?;
         Ok(units)
-    }
-
-    /// `EN_setlinkid` (index from 1).
-    pub(crate) fn set_link_id(&mut self, index: usize, id: &str) -> Result<(), ReferenceError> {
-        let id = CString::new(id).map_err(|_| ReferenceError::Path { path: PathBuf::from(id) })?;
-        // SAFETY: a NUL-terminated string that lives across the call.
-        let code = unsafe { (self.toolkit.set_link_id)(self.handle, index as c_int, id.as_ptr()) };
-        self.check(code, "EN_setlinkid").map(|_| ())
-    }
-
-    /// `EN_saveinpfile`: the project as EPANET writes an `.inp` file.
-    pub(crate) fn save(&self, file: &Path) -> Result<(), ReferenceError> {
-        let name = CString::new(file.to_string_lossy().into_owned())
-            .map_err(|_| ReferenceError::Path { path: file.to_path_buf() })?;
-        // SAFETY: a NUL-terminated string that lives across the call.
-        let code = with_text_lock(|| unsafe { (self.toolkit.save_inp_file)(self.handle, name.as_ptr()) });
-        self.check(code, "EN_saveinpfile").map(|_| ())
     }
 
     /// `EN_gettimeparam` (s).

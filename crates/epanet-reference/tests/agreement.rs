@@ -21,42 +21,20 @@ enum Span {
     Period,
 }
 
-/// Which file a test reads.
-#[derive(Clone, Copy)]
-enum Source {
-    /// The shipped file itself.
-    Shipped,
-    /// The shipped file as EPANET saves it with the link ids it shares with nodes renamed
-    /// `<id>~link` (`Reference::write_with_distinct_ids`): EPANET's examples through a reader
-    /// that wants ids distinct over nodes and links.
-    DistinctIds,
-}
-
 /// Runs both sides on `file` and compares them over `span`.
-fn agrees(file: &str, source: Source, span: Span) {
+fn agrees(file: &str, span: Span) {
     let what = match span {
         Span::Start => format!("{file} at t = 0"),
         Span::Period => format!("{file} at every hydraulic time"),
     };
     let Some(epanet) = reference_or_skip(&what) else { return };
-    let path = match source {
-        Source::Shipped => network(file),
-        Source::DistinctIds => {
-            let copy = std::env::temp_dir().join(format!("fluidmas-agreement-{}-distinct-{file}", std::process::id()));
-            let renamed = epanet.write_with_distinct_ids(network(file), &copy).expect("EPANET saves the copy");
-            println!("{file}: links renamed {renamed:?}");
-            copy
-        }
-    };
+    let path = network(file);
     let reference = epanet.run(&path).unwrap_or_else(|error| panic!("EPANET on {what}: {error}"));
     assert!(reference.warnings.is_empty(), "EPANET warns on {file}: {:?}", reference.warnings);
     let (reference, fluidmas) = match span {
         Span::Start => (reference.trajectory.first(1), fluidmas_snapshot(&path)),
         Span::Period => (reference.trajectory, fluidmas_run(&path)),
     };
-    if let Source::DistinctIds = source {
-        let _ = std::fs::remove_file(&path);
-    }
     let fluidmas = fluidmas.unwrap_or_else(|error| panic!("{what}: {error}"));
     let comparison = compare(&reference, &fluidmas, Tolerance::ISSUE_18);
     println!("{what}: {comparison}");
@@ -72,13 +50,13 @@ macro_rules! agreement {
             #[test]
             $(#[$t0_meta])*
             fn $t0() {
-                agrees($file, Source::Shipped, Span::Start);
+                agrees($file, Span::Start);
             }
 
             #[test]
             $(#[$period_meta])*
             fn $period() {
-                agrees($file, Source::Shipped, Span::Period);
+                agrees($file, Span::Period);
             }
         )*
 
@@ -95,12 +73,13 @@ macro_rules! agreement {
 }
 
 agreement! {
-    #[ignore = "fluidmas's reader rejects Net1: duplicate id 10 (a node and a link; EPANET keeps them apart)"] net1_t0,
-    #[ignore = "fluidmas's reader rejects Net1: duplicate id 10 (a node and a link; EPANET keeps them apart)"] net1_period: "Net1.inp";
-    #[ignore = "fluidmas's reader rejects Net2: duplicate id 1 (a node and a link; EPANET keeps them apart)"] net2_t0,
-    #[ignore = "fluidmas's reader rejects Net2: duplicate id 1 (a node and a link; EPANET keeps them apart)"] net2_period: "Net2.inp";
-    #[ignore = "fluidmas's reader rejects Net3: duplicate id 20 (a node and a link; EPANET keeps them apart)"] net3_t0,
-    #[ignore = "fluidmas's reader rejects Net3: duplicate id 20 (a node and a link; EPANET keeps them apart)"] net3_period: "Net3.inp";
+    net1_t0,
+    net1_period: "Net1.inp";
+    net2_t0,
+    net2_period: "Net2.inp";
+    net3_t0,
+    #[ignore = "a tank-control time: EPANET 76779 s, fluidmas 76778 s (the 23 times before it agree, worst 0.04 of allowed)"]
+    net3_period: "Net3.inp";
     tank_fill_drain_t0,
     #[ignore = "tank-control times: EPANET 37450 s, fluidmas 37451 s (and 50582/50584, 79083/79088)"] tank_fill_drain_period: "tank-fill-drain.inp";
     valve_prv_t0,
@@ -108,11 +87,11 @@ agreement! {
     valve_psv_t0,
     #[ignore = "a setting control after CLOSED: EPANET makes the PSV active again (J2 59.200 m), fluidmas keeps it closed (45.422 m) at 3 h"] valve_psv_period: "valve-psv.inp";
     valve_pbv_t0,
-    #[ignore = "control OPEN at 1 h: EPANET opens the PBV (J2 75.478 m), fluidmas keeps it active (65.093 m)"] valve_pbv_period: "valve-pbv.inp";
+    valve_pbv_period: "valve-pbv.inp";
     valve_fcv_t0,
     #[ignore = "a setting control after CLOSED: EPANET makes the FCV active again (J2 50.283 m), fluidmas keeps it closed (45.422 m) at 3 h"] valve_fcv_period: "valve-fcv.inp";
     valve_tcv_t0,
-    #[ignore = "control OPEN at 1 h: EPANET opens the TCV (J2 75.478 m), fluidmas keeps it at K = 40 (68.014 m)"] valve_tcv_period: "valve-tcv.inp";
+    valve_tcv_period: "valve-tcv.inp";
     valve_gpv_t0, valve_gpv_period: "valve-gpv.inp";
     pda_t0, pda_period: "pda.inp";
     emitters_t0, emitters_period: "emitters.inp";
@@ -134,33 +113,5 @@ agreement! {
     units_cmd_t0, units_cmd_period: "units-cmd.inp";
     units_cms_t0, units_cms_period: "units-cms.inp";
     grid_t0,
-    #[ignore = "fluidmas does not converge in 200 trials at t = 3600 s (energy residual 9.1e-14 bar)"]
     grid_period: "grid-100x100.inp";
-}
-
-/// EPANET's examples with their shared ids made distinct by EPANET itself.
-macro_rules! distinct_ids {
-    ($($(#[$t0_meta:meta])* $t0:ident, $(#[$period_meta:meta])* $period:ident: $file:literal;)*) => {
-        $(
-            #[test]
-            $(#[$t0_meta])*
-            fn $t0() {
-                agrees($file, Source::DistinctIds, Span::Start);
-            }
-
-            #[test]
-            $(#[$period_meta])*
-            fn $period() {
-                agrees($file, Source::DistinctIds, Span::Period);
-            }
-        )*
-    };
-}
-
-distinct_ids! {
-    net1_distinct_ids_t0, net1_distinct_ids_period: "Net1.inp";
-    net2_distinct_ids_t0, net2_distinct_ids_period: "Net2.inp";
-    net3_distinct_ids_t0,
-    #[ignore = "a tank-control time: EPANET 76779 s, fluidmas 76778 s (the 23 times before it agree, worst 0.04 of allowed)"]
-    net3_distinct_ids_period: "Net3.inp";
 }
