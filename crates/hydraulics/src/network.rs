@@ -985,6 +985,63 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_fingerprint_follows_every_epanet_number() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/epanet_elements.toml");
+        let net = crate::load_network(path).expect("the test network");
+        let print = net.fingerprint();
+        let rebuilt = |edit: &dyn Fn(&mut Vec<Node>, &mut Vec<LinkDef>, &mut HydraulicOptions)| {
+            let (mut nodes, mut defs, mut options) = (net.nodes.clone(), net.link_defs(), net.options);
+            edit(&mut nodes, &mut defs, &mut options);
+            Network::with_options(net.name.clone(), nodes, defs, options).expect("still a network").fingerprint()
+        };
+        let link = |id: &str| net.link(id).expect("in the network");
+        let node = |id: &str| net.node(id).expect("in the network");
+        let conduit = |d: &mut Vec<LinkDef>, k: usize, edit: &dyn Fn(&mut crate::friction::Conduit)| {
+            if let LinkKind::Pipe(p) = &mut d[k].kind {
+                let mut c = p.conduit.expect("a conduit");
+                edit(&mut c);
+                *p = Pipe::conduit(c);
+            }
+        };
+        let changed = [
+            rebuilt(&|_, _, o| o.viscosity *= 1.01),
+            rebuilt(&|_, _, o| o.emitter_exponent = 0.6),
+            rebuilt(&|n, _, _| n[node("j2")].kind = NodeKind::Junction { demand: 15.0, emitter: 2.5 }),
+            rebuilt(&|n, _, _| {
+                if let NodeKind::Tank(t) = &mut n[node("tank")].kind {
+                    t.max_level += 0.5;
+                }
+            }),
+            rebuilt(&|_, d, _| conduit(d, link("p1"), &|c| c.minor_loss += 0.1)),
+            rebuilt(&|_, d, _| conduit(d, link("p2"), &|c| c.length += 1.0)),
+            rebuilt(&|_, d, _| {
+                if let LinkKind::Pump(p) = &mut d[link("pump1")].kind
+                    && let PumpHead::Curve(c) = &mut p.head
+                {
+                    c.points[1].1 *= 0.99;
+                }
+            }),
+            rebuilt(&|_, d, _| {
+                if let LinkKind::Pump(p) = &mut d[link("pump1")].kind {
+                    p.efficiency = Efficiency::Constant(70.0);
+                }
+            }),
+            rebuilt(&|_, d, _| {
+                if let LinkKind::Valve(v) = &mut d[link("prv1")].kind
+                    && let ValveFunction::Epanet(e) = &v.function
+                {
+                    *v = Valve::epanet(EpanetValve { minor_loss: 0.7, ..e.clone() });
+                }
+            }),
+        ];
+        for (k, c) in changed.iter().enumerate() {
+            assert_ne!(*c, print, "change {k} leaves the fingerprint");
+        }
+        assert_eq!(rebuilt(&|_, d, _| d[link("prv1")].initial_setting = 3.0), print, "a setting is not the plant");
+        assert_eq!(rebuilt(&|_, d, _| d[link("p1")].initial_status = ControlStatus::Closed), print, "nor a status");
+    }
+
+    #[test]
     fn a_link_may_share_a_node_id_but_not_another_link_id() {
         let net = crate::booster_station();
         let mut defs = net.link_defs();
