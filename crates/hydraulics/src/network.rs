@@ -984,12 +984,15 @@ impl Fnv1a {
 mod tests {
     use super::*;
 
+    /// An edit of a network's parts, for rebuilding it changed.
+    type PartsEdit<'a> = &'a dyn Fn(&mut Vec<Node>, &mut Vec<LinkDef>, &mut HydraulicOptions);
+
     #[test]
     fn the_fingerprint_follows_every_epanet_number() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/epanet_elements.toml");
         let net = crate::load_network(path).expect("the test network");
         let print = net.fingerprint();
-        let rebuilt = |edit: &dyn Fn(&mut Vec<Node>, &mut Vec<LinkDef>, &mut HydraulicOptions)| {
+        let rebuilt = |edit: PartsEdit| {
             let (mut nodes, mut defs, mut options) = (net.nodes.clone(), net.link_defs(), net.options);
             edit(&mut nodes, &mut defs, &mut options);
             Network::with_options(net.name.clone(), nodes, defs, options).expect("still a network").fingerprint()
