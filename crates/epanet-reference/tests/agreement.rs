@@ -97,8 +97,7 @@ agreement! {
     emitters_t0, emitters_period: "emitters.inp";
     headloss_dw_t0, headloss_dw_period: "headloss-dw.inp";
     headloss_cm_t0, headloss_cm_period: "headloss-cm.inp";
-    #[ignore = "the POWER pump PU4: EPANET 362.93 m³/h, fluidmas 302.08 m³/h at t = 0 (J4 30.355 m against 28.236 m)"] pumps_t0,
-    #[ignore = "the POWER pump PU4: 170 × the allowed flow difference at 3 h"] pumps_period: "pumps.inp";
+    pumps_t0, pumps_period: "pumps.inp";
     controls_t0, controls_period: "controls.inp";
     cv_pipe_t0, cv_pipe_period: "cv-pipe.inp";
     units_cfs_t0, units_cfs_period: "units-cfs.inp";

@@ -179,11 +179,16 @@ impl UnitSystem {
         self.length_to_m() * 1e-3
     }
 
-    /// W in one unit of pump power (hp or kW).
+    /// W of water power a `[PUMPS] POWER` pump delivers per unit written (hp or kW), as EPANET
+    /// 2.2/2.3 runs it. In SI files EPANET converts the kW to hp on reading and divides by the same
+    /// factor again where it builds the pump's curve (input1.c `convertunits`, then
+    /// `constpowerpump`), so `POWER 15` lifts water with 15/0.7457 = 20.1 kW; fluidmas follows,
+    /// so that an `.inp` file gives the answers EPANET gives (checked by the agreement test on
+    /// `pumps.inp`).
     pub fn power_to_w(self) -> f64 {
         match self {
             UnitSystem::Us => KW_PER_HP * 1e3,
-            UnitSystem::Si => 1e3,
+            UnitSystem::Si => 1e3 / KW_PER_HP,
         }
     }
 
@@ -308,7 +313,7 @@ mod tests {
         assert_eq!(UnitSystem::Si.diameter_to_m(), 1e-3);
         assert!((UnitSystem::Us.roughness_to_m() - 0.3048e-3).abs() < 1e-18);
         assert!((UnitSystem::Us.power_to_w() - 745.7).abs() < 1e-9);
-        assert_eq!(UnitSystem::Si.power_to_w(), 1e3);
+        assert!((UnitSystem::Si.power_to_w() - 1e3 / 0.7457).abs() < 1e-9, "EPANET's kW, divided by 0.7457 twice");
         assert_eq!(UnitSystem::Us.default_pressure(), PressureUnits::Psi);
         assert_eq!(UnitSystem::Si.default_pressure(), PressureUnits::Meters);
     }
