@@ -139,9 +139,9 @@ impl Reference {
         let file = path.as_ref();
         let mut project = Project::open(self.toolkit.clone(), file)?;
         let code = project.flow_units_code()?;
-        let flow_units =
-            FlowUnits::from_code(code).ok_or_else(|| ReferenceError::FlowUnits { file: file.to_path_buf(), code })?;
-        let (metres, m3h) = (flow_units.metres_per_length_unit(), flow_units.m3h_per_unit());
+        let flow_units = crate::units::flow_units_of_code(code)
+            .ok_or_else(|| ReferenceError::FlowUnits { file: file.to_path_buf(), code })?;
+        let (metres, m3h) = (crate::units::metres_per_length_unit(flow_units), crate::units::m3h_per_unit(flow_units));
         let (nodes, links) = (project.count(NODE_COUNT)?, project.count(LINK_COUNT)?);
         let mut run = ReferenceRun {
             file: file.to_path_buf(),

@@ -9,109 +9,27 @@
 //! EPANET's table rounds the exact factors to 5 digits (AFD is the farthest, 1.1e-4 relative;
 //! see the test), so a CMH file's 1 m³/h is 1.0000118 m³/h of EPANET's physics.
 
-/// Metres per foot (EPANET's `MperFT`, exact).
-pub const METRES_PER_FOOT: f64 = 0.3048;
-/// Cubic metres per cubic foot (EPANET's `M3perFT3`).
-pub const CUBIC_METRES_PER_CUBIC_FOOT: f64 = 0.028317;
-/// m³/h per ft³/s along EPANET's path: 0.028317 · 3600 = 101.9412.
-pub const M3H_PER_CFS: f64 = CUBIC_METRES_PER_CUBIC_FOOT * 3600.0;
+pub use hydraulics::inp::FlowUnits;
+use hydraulics::inp::units::{M_PER_FT, M3_PER_FT3, UnitSystem};
 
-/// The flow units of an EPANET file (`EN_FlowUnits`, codes 0–10).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum FlowUnits {
-    /// Cubic feet per second.
-    Cfs,
-    /// US gallons per minute.
-    Gpm,
-    /// Million US gallons per day.
-    Mgd,
-    /// Million imperial gallons per day.
-    Imgd,
-    /// Acre-feet per day.
-    Afd,
-    /// Litres per second.
-    Lps,
-    /// Litres per minute.
-    Lpm,
-    /// Million litres per day.
-    Mld,
-    /// Cubic metres per hour.
-    Cmh,
-    /// Cubic metres per day.
-    Cmd,
-    /// Cubic metres per second.
-    Cms,
+/// m³/h per ft³/s along EPANET's path: 0.028317 · 3600 = 101.9412 (EPANET's rounded `M3perFT3`,
+/// where fluidmas's reader takes the exact foot).
+pub const M3H_PER_CFS: f64 = M3_PER_FT3 * 3600.0;
+
+/// The unit of EPANET's code (`EN_getflowunits`, codes 0–10 in [`FlowUnits::ALL`]'s order),
+/// `None` for a code it does not define.
+pub fn flow_units_of_code(code: i32) -> Option<FlowUnits> {
+    usize::try_from(code).ok().and_then(|code| FlowUnits::ALL.get(code).copied())
 }
 
-impl FlowUnits {
-    /// Every flow unit, in EPANET's code order.
-    pub const ALL: [FlowUnits; 11] = [
-        FlowUnits::Cfs,
-        FlowUnits::Gpm,
-        FlowUnits::Mgd,
-        FlowUnits::Imgd,
-        FlowUnits::Afd,
-        FlowUnits::Lps,
-        FlowUnits::Lpm,
-        FlowUnits::Mld,
-        FlowUnits::Cmh,
-        FlowUnits::Cmd,
-        FlowUnits::Cms,
-    ];
+/// m³/h per one of `unit`, along EPANET's path: Q [m³/h] = Q [unit] · factor.
+pub fn m3h_per_unit(unit: FlowUnits) -> f64 {
+    M3H_PER_CFS / unit.per_cfs()
+}
 
-    /// The unit of EPANET's code (`EN_getflowunits`), `None` for a code it does not define.
-    pub fn from_code(code: i32) -> Option<FlowUnits> {
-        usize::try_from(code).ok().and_then(|code| FlowUnits::ALL.get(code).copied())
-    }
-
-    /// The keyword of `[OPTIONS] UNITS`.
-    pub fn keyword(self) -> &'static str {
-        match self {
-            FlowUnits::Cfs => "CFS",
-            FlowUnits::Gpm => "GPM",
-            FlowUnits::Mgd => "MGD",
-            FlowUnits::Imgd => "IMGD",
-            FlowUnits::Afd => "AFD",
-            FlowUnits::Lps => "LPS",
-            FlowUnits::Lpm => "LPM",
-            FlowUnits::Mld => "MLD",
-            FlowUnits::Cmh => "CMH",
-            FlowUnits::Cmd => "CMD",
-            FlowUnits::Cms => "CMS",
-        }
-    }
-
-    /// Whether the file is in US customary units (lengths and heads in ft).
-    pub fn is_us_customary(self) -> bool {
-        matches!(self, FlowUnits::Cfs | FlowUnits::Gpm | FlowUnits::Mgd | FlowUnits::Imgd | FlowUnits::Afd)
-    }
-
-    /// One ft³/s in this unit (EPANET's `types.h` table).
-    pub fn per_cfs(self) -> f64 {
-        match self {
-            FlowUnits::Cfs => 1.0,
-            FlowUnits::Gpm => 448.831,
-            FlowUnits::Mgd => 0.64632,
-            FlowUnits::Imgd => 0.5382,
-            FlowUnits::Afd => 1.9837,
-            FlowUnits::Lps => 28.317,
-            FlowUnits::Lpm => 1699.0,
-            FlowUnits::Mld => 2.4466,
-            FlowUnits::Cmh => 101.94,
-            FlowUnits::Cmd => 2446.6,
-            FlowUnits::Cms => 0.028317,
-        }
-    }
-
-    /// m³/h per one of this unit, along EPANET's path: Q [m³/h] = Q [unit] · factor.
-    pub fn m3h_per_unit(self) -> f64 {
-        M3H_PER_CFS / self.per_cfs()
-    }
-
-    /// Metres per one of the file's length units (ft or m): heads, elevations, levels.
-    pub fn metres_per_length_unit(self) -> f64 {
-        if self.is_us_customary() { METRES_PER_FOOT } else { 1.0 }
-    }
+/// Metres per one of the file's length units (ft or m): heads, elevations, levels.
+pub fn metres_per_length_unit(unit: FlowUnits) -> f64 {
+    if unit.system() == UnitSystem::Us { M_PER_FT } else { 1.0 }
 }
 
 #[cfg(test)]
@@ -137,24 +55,24 @@ mod tests {
         ];
         let mut worst: f64 = 0.0;
         for (unit, exact) in exact_m3h {
-            let relative = (unit.m3h_per_unit() / exact - 1.0).abs();
-            assert!(relative < 1.2e-4, "{}: {} against exact {exact}", unit.keyword(), unit.m3h_per_unit());
+            let relative = (m3h_per_unit(unit) / exact - 1.0).abs();
+            assert!(relative < 1.2e-4, "{}: {} against exact {exact}", unit.keyword(), m3h_per_unit(unit));
             worst = worst.max(relative);
         }
         assert!(worst > 1e-4, "AFD is the farthest: {worst}");
-        assert!((FlowUnits::Cmh.m3h_per_unit() - 1.000_011_77).abs() < 1e-8);
+        assert!((m3h_per_unit(FlowUnits::Cmh) - 1.000_011_77).abs() < 1e-8);
     }
 
     #[test]
     fn codes_keywords_and_length_units() {
         for (code, unit) in FlowUnits::ALL.iter().enumerate() {
-            assert_eq!(FlowUnits::from_code(code as i32), Some(*unit));
+            assert_eq!(flow_units_of_code(code as i32), Some(*unit));
         }
-        assert_eq!(FlowUnits::from_code(11), None);
-        assert_eq!(FlowUnits::from_code(-1), None);
+        assert_eq!(flow_units_of_code(11), None);
+        assert_eq!(flow_units_of_code(-1), None);
         assert_eq!(FlowUnits::Afd.keyword(), "AFD");
-        assert_eq!(FlowUnits::Gpm.metres_per_length_unit(), 0.3048);
-        assert_eq!(FlowUnits::Lps.metres_per_length_unit(), 1.0);
-        assert!((FlowUnits::Gpm.m3h_per_unit() - 0.227_126_0).abs() < 1e-7);
+        assert_eq!(metres_per_length_unit(FlowUnits::Gpm), 0.3048);
+        assert_eq!(metres_per_length_unit(FlowUnits::Lps), 1.0);
+        assert!((m3h_per_unit(FlowUnits::Gpm) - 0.227_126_0).abs() < 1e-7);
     }
 }
