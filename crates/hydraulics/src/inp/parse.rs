@@ -697,11 +697,11 @@ impl<'a> Reader<'a> {
             return Err(Fault::new("diameter", &line.tokens[3], "must be > 0"));
         }
         let (mut setting, mut curve) = (0.0, None);
-        if let Some(text) = line.optional(5) {
-            match kind {
-                ValveKind::Gpv => curve = Some(self.curve_ref(text, "head-loss curve")?),
-                _ => setting = number(text, "setting")?,
-            }
+        if kind == ValveKind::Gpv {
+            // A GPV has no setting but its head-loss curve, which it cannot do without.
+            curve = Some(self.curve_ref(line.token(5, "head-loss curve")?, "head-loss curve")?);
+        } else if let Some(text) = line.optional(5) {
+            setting = number(text, "setting")?;
         }
         let minor_loss = line.number_or(6, "minor loss", 0.0)?;
         if minor_loss < 0.0 {

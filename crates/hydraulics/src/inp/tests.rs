@@ -415,6 +415,8 @@ fn a_malformed_line_names_line_section_and_field() {
         ("[VALVES]\nV A R 100 PRV 1", Valves, "node 2", "R"),
         ("[VALVES]\nV A B 0 TCV 1", Valves, "diameter", "0"),
         ("[VALVES]\nV A B 100 GPV nocurve", Valves, "head-loss curve", "nocurve"),
+        // Found by the garbled-input proptest: a GPV without its curve once read as setting 0.
+        ("[VALVES]\nV A B 100 GPV", Valves, "head-loss curve", ""),
         ("[DEMANDS]\nA lots", Demands, "demand", "lots"),
         ("[DEMANDS]\nR 1", Demands, "junction", "R"),
         ("[EMITTERS]\nA -1", Emitters, "coefficient", "-1"),
