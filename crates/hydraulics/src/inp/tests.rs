@@ -546,7 +546,11 @@ fn apply(lines: &mut Vec<String>, m: &Mutation) {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig {
+        cases: 400,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(20261217),
+        ..ProptestConfig::default()
+    })]
 
     /// Garbled Net1 and EVERYTHING never panic; what reads, writes and reads back equal.
     #[test]
