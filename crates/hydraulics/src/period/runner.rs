@@ -1118,7 +1118,11 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(48))]
+        #![proptest_config(ProptestConfig {
+            cases: 48,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(20261217),
+            ..ProptestConfig::default()
+        })]
 
         /// Any schedule, however odd, gives a run or a typed error, never a panic; a run visits
         /// rising times from 0 to just past the duration and keeps the tank within its levels (to a
