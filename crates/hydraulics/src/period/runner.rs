@@ -687,20 +687,24 @@ mod tests {
         assert!((s.heads[net.node("J").unwrap()] - 60.0 * BAR_PER_METRE).abs() < 1e-6);
     }
 
-    /// R (0 m) → pump (1-point curve 50 m³/h at 40 m) → J (demand 30 m³/h × pattern) → T
-    /// (A = 40 m², 0 … 10 m, from 4 m, at elevation 20 m).
-    fn pumped_tank() -> Network {
-        let curve = Curve { id: "c".into(), points: vec![(50.0, 40.0 * BAR_PER_METRE)] };
-        let head = PumpHead::Curve(curve);
+    /// Pump "pump" from R to J on a 1-point curve (`flow` m³/h at `head_m` m), 75 % efficient.
+    fn one_point_pump(curve: &str, flow: f64, head_m: f64) -> LinkDef {
+        let head = PumpHead::Curve(Curve { id: curve.into(), points: vec![(flow, head_m * BAR_PER_METRE)] });
         let rated = head.rated_power(&Efficiency::Constant(75.0));
-        let pump = LinkDef {
+        LinkDef {
             id: "pump".into(),
             from: "R".into(),
             to: "J".into(),
             kind: LinkKind::Pump(Pump::epanet(head, Efficiency::Constant(75.0), rated)),
             initial_setting: 1.0,
             initial_status: ControlStatus::Active,
-        };
+        }
+    }
+
+    /// R (0 m) → pump (1-point curve 50 m³/h at 40 m) → J (demand 30 m³/h × pattern) → T
+    /// (A = 40 m², 0 … 10 m, from 4 m, at elevation 20 m).
+    fn pumped_tank() -> Network {
+        let pump = one_point_pump("c", 50.0, 40.0);
         let mut t = tank("T", 40.0, 4.0);
         t.elevation = 20.0;
         Network::new("pumped", vec![reservoir("R", 0.0), junction("J", 30.0), t], vec![pump, pipe("p", "J", "T", 1e-3)])
@@ -840,17 +844,7 @@ mod tests {
 
     /// The network and schedule of [`EPANET_SMALL`].
     fn epanet_small() -> (Network, Schedule) {
-        let curve = Curve { id: "c1".into(), points: vec![(60.0, 45.0 * BAR_PER_METRE)] };
-        let head = PumpHead::Curve(curve);
-        let rated = head.rated_power(&Efficiency::Constant(75.0));
-        let pump = LinkDef {
-            id: "pump".into(),
-            from: "R".into(),
-            to: "J".into(),
-            kind: LinkKind::Pump(Pump::epanet(head, Efficiency::Constant(75.0), rated)),
-            initial_setting: 1.0,
-            initial_status: ControlStatus::Active,
-        };
+        let pump = one_point_pump("c1", 60.0, 45.0);
         let conduit =
             Conduit { length: 1000.0, diameter: 0.2, roughness: Roughness::HazenWilliams(100.0), minor_loss: 0.0 };
         let p = LinkDef { kind: LinkKind::Pipe(Pipe::conduit(conduit)), ..pipe("p", "J", "T", 1.0) };
