@@ -83,13 +83,13 @@ agreement! {
     tank_fill_drain_t0,
     #[ignore = "tank-control times: EPANET 37450 s, fluidmas 37451 s (and 50582/50584, 79083/79088)"] tank_fill_drain_period: "tank-fill-drain.inp";
     valve_prv_t0,
-    #[ignore = "a setting control after CLOSED: EPANET makes the PRV active again (J2 52.000 m), fluidmas keeps it closed (45.422 m) at 3 h"] valve_prv_period: "valve-prv.inp";
+    valve_prv_period: "valve-prv.inp";
     valve_psv_t0,
-    #[ignore = "a setting control after CLOSED: EPANET makes the PSV active again (J2 59.200 m), fluidmas keeps it closed (45.422 m) at 3 h"] valve_psv_period: "valve-psv.inp";
+    valve_psv_period: "valve-psv.inp";
     valve_pbv_t0,
     valve_pbv_period: "valve-pbv.inp";
     valve_fcv_t0,
-    #[ignore = "a setting control after CLOSED: EPANET makes the FCV active again (J2 50.283 m), fluidmas keeps it closed (45.422 m) at 3 h"] valve_fcv_period: "valve-fcv.inp";
+    valve_fcv_period: "valve-fcv.inp";
     valve_tcv_t0,
     valve_tcv_period: "valve-tcv.inp";
     valve_gpv_t0, valve_gpv_period: "valve-gpv.inp";

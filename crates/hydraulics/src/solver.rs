@@ -456,9 +456,11 @@ impl Solver {
         if let Some((k, &value)) = settings.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(SolveError::BadSetting { link: network.links[k].id.clone(), value });
         }
-        self.take_conditions(network, conditions, state);
+        // A valve restarted active has no residual to show that its held head or flow is not
+        // yet met: the first trial is then never taken as converged.
+        let restarted = self.take_conditions(network, conditions, state);
         let opts = self.options;
-        let mut status_changed = false;
+        let mut status_changed = restarted;
         let mut status_rounds = 0;
         let mut residual = f64::INFINITY;
         self.tail.reset();
@@ -543,7 +545,8 @@ impl Solver {
     /// fixed status has changed since the last solve starts active; any other two-way link is
     /// open. The demands of the junctions go into `self.demand` (and the state, unless PDA
     /// finds them), and an emitter without flow starts at what its present pressure drives.
-    fn take_conditions(&mut self, network: &Network, conditions: &Conditions, state: &mut HydraulicState) {
+    /// True where a valve was restarted active (from another status).
+    fn take_conditions(&mut self, network: &Network, conditions: &Conditions, state: &mut HydraulicState) -> bool {
         let was_regulating: Vec<ControlStatus> = self.regulating.iter().map(|&k| self.fixed[k]).collect();
         for (k, link) in network.links.iter().enumerate() {
             self.fixed[k] = conditions.statuses.map_or(link.initial_status, |s| s[k]);
@@ -566,8 +569,10 @@ impl Solver {
         }
         // A valve regulating since the last solve keeps its state (a warm start); one that was
         // fixed then starts active.
+        let mut restarted = false;
         for (&k, was) in self.regulating.iter().zip(was_regulating) {
             if self.fixed[k] == ControlStatus::Active && was != ControlStatus::Active {
+                restarted |= state.status[k] != LinkStatus::Active;
                 state.status[k] = LinkStatus::Active;
             }
         }
@@ -601,6 +606,7 @@ impl Solver {
                 state.emitter_flows[v.node] = (c * p.powf(gamma)).max(1e-3);
             }
         }
+        restarted
     }
 
     /// Assemble A and F about the current flows; return the largest energy residual of an open

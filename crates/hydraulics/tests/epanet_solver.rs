@@ -302,6 +302,37 @@ fn a_fixed_status_closes_or_opens_a_link_for_one_solve() {
     assert!((s.demands[net.node("j2").unwrap()] - 12.0).abs() < 1e-12);
 }
 
+#[test]
+fn a_valve_closed_then_set_active_regulates_again() {
+    // Closed, the valve passes nothing and the solution at rest is already converged; set active
+    // again (EPANET's setting control after CLOSED) it must regulate, not stay at rest: PRV
+    // downstream 2 bar, PSV upstream 4 bar, FCV 30 m³/h.
+    let cases = [
+        (EpanetValveKind::PressureReducing, 2.0, 5.0, 20.0),
+        (EpanetValveKind::PressureSustaining, 4.0, 0.0, 0.0),
+        (EpanetValveKind::FlowControl, 30.0, 0.0, 0.0),
+    ];
+    for (kind, setting, outlet, demand) in cases {
+        let net = valve_line(60.0, kind.clone(), setting, outlet, demand);
+        let (mut solver, mut s) = (Solver::new(&net), HydraulicState::cold(&net));
+        let settings = net.initial_settings();
+        let mut statuses = net.initial_statuses();
+        for fixed in [ControlStatus::Closed, ControlStatus::Closed, ControlStatus::Active] {
+            statuses[1] = fixed;
+            let c = hydraulics::solver::Conditions { settings: &settings, statuses: Some(&statuses), demands: None };
+            solver.solve_steady_with(&net, &c, &mut s).unwrap_or_else(|e| panic!("{}: {e}", kind.code()));
+        }
+        assert_eq!(s.status[1], LinkStatus::Active, "{}", kind.code());
+        let held = match kind {
+            EpanetValveKind::PressureReducing => pressure(&net, &s, "j2"),
+            EpanetValveKind::PressureSustaining => pressure(&net, &s, "j1"),
+            _ => flow(&net, &s, "v"),
+        };
+        assert!((held - setting).abs() < 1e-6, "{}: holds {held}, setting {setting}", kind.code());
+        assert_balanced(&net, &s);
+    }
+}
+
 fn tank(id: &str, z: f64, level: f64) -> Node {
     let t = hydraulics::Tank {
         initial_level: level,
