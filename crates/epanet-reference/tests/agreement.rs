@@ -78,10 +78,10 @@ agreement! {
     net2_t0,
     net2_period: "Net2.inp";
     net3_t0,
-    #[ignore = "a tank-control time: EPANET 76779 s, fluidmas 76778 s (the 23 times before it agree, worst 0.04 of allowed)"]
+    #[ignore = "a tank-control time: EPANET 76779 s, fluidmas 76778 s: at the file's ACCURACY 0.001 EPANET's tank 1 is 5.4e-6 m higher at 75600 s, 1178.505 s from 17.1 ft against 1178.437 s (with ACCURACY 1e-9 EPANET gives 76778 s and all 27 times agree)"]
     net3_period: "Net3.inp";
     tank_fill_drain_t0,
-    #[ignore = "tank-control times: EPANET 37450 s, fluidmas 37451 s (and 50582/50584, 79083/79088)"] tank_fill_drain_period: "tank-fill-drain.inp";
+    tank_fill_drain_period: "tank-fill-drain.inp";
     valve_prv_t0,
     valve_prv_period: "valve-prv.inp";
     valve_psv_t0,

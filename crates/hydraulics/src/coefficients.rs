@@ -3,7 +3,7 @@
 //! the coefficients that make it hold a head, a flow or a head loss.
 
 use crate::components::LinkLaw;
-use crate::friction::minor_loss_coefficient;
+use crate::friction::{from_us_units, minor_loss_coefficient};
 use crate::network::{HydraulicOptions, Link, LinkKind};
 use crate::pump_curve::PumpHead;
 use crate::solver::LinkStatus;
@@ -20,6 +20,12 @@ pub const PBV_SLOPE: f64 = 1e-4;
 
 /// Weight (m³/h per bar) with which an active PRV (PSV) holds its downstream (upstream) head.
 pub const HOLD_WEIGHT: f64 = 1e10;
+
+/// Conductance (m³/h per bar) of a closed link in EPANET (`hydcoeffs.c`): a linear resistance
+/// of CBIG = 1e8 ft per ft³/s, so Q = ΔH / 1e8 ft³/s with ΔH in ft; 3.41e-5 m³/h per bar.
+pub fn epanet_closed_conductance() -> f64 {
+    1.0 / from_us_units(1e8, 1.0)
+}
 
 /// Which end of a valve holds its head.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -153,6 +159,15 @@ mod tests {
 
     fn of(link: &Link, setting: f64, flow: f64, status: LinkStatus) -> Coefficients {
         link_coefficients(link, &HydraulicOptions::default(), setting, flow, status, || (10.0, 5.0))
+    }
+
+    #[test]
+    fn epanet_closes_a_link_with_a_resistance_of_1e8_ft_per_cfs() {
+        // 1 ft of head drives 1e-8 ft³/s = 1.0194e-6 m³/h; 1 ft is 0.029891 bar.
+        let per_foot = 1e-8 * 0.3048_f64.powi(3) * 3600.0;
+        let foot = 0.3048 * BAR_PER_METRE;
+        assert!((epanet_closed_conductance() * foot / per_foot - 1.0).abs() < 1e-12);
+        assert!((epanet_closed_conductance() - 3.41e-5).abs() < 1e-7, "{}", epanet_closed_conductance());
     }
 
     #[test]

@@ -42,11 +42,21 @@ pub struct HydraulicOptions {
     pub emitter_exponent: f64,
     /// Demand-driven (default) or pressure-driven demands.
     pub demand_model: DemandModel,
+    /// Conductance c (m³/h per bar) of a closed link, which then passes Q = c ΔH. 0 (the
+    /// default): shut tight. A network read from EPANET's `.inp` has EPANET's
+    /// [`crate::coefficients::epanet_closed_conductance`]: its tiny leak, integrated over hours,
+    /// moves a tank's level, and with it the times of its level controls.
+    pub closed_link_conductance: f64,
 }
 
 impl Default for HydraulicOptions {
     fn default() -> Self {
-        HydraulicOptions { viscosity: WATER_VISCOSITY, emitter_exponent: 0.5, demand_model: DemandModel::DemandDriven }
+        HydraulicOptions {
+            viscosity: WATER_VISCOSITY,
+            emitter_exponent: 0.5,
+            demand_model: DemandModel::DemandDriven,
+            closed_link_conductance: 0.0,
+        }
     }
 }
 

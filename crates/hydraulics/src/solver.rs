@@ -473,14 +473,18 @@ impl Solver {
                 && !status_changed
                 && self.mass_balanced(state)
                 && if spent {
-                    self.direction.iter().zip(&state.flows).all(|(d, &q)| !d.forbids(q))
+                    let mut links = self.direction.iter().zip(&state.flows).zip(&state.status);
+                    links.all(|((d, &q), &status)| status == LinkStatus::Closed || !d.forbids(q))
                 } else {
                     !status_update(network, settings, fixed, &self.direction, state, StatusCheck::Test)
                         && !valve_status_update(network, settings, fixed, &self.regulating, state, true)
                 };
             if converged {
-                for (q, d) in state.flows.iter_mut().zip(&self.direction) {
-                    *q = d.clamp(*q); // within the hysteresis: no flow the wrong way
+                // Within the hysteresis: no flow the wrong way (a closed link's leak aside).
+                for ((q, d), &status) in state.flows.iter_mut().zip(&self.direction).zip(&state.status) {
+                    if status != LinkStatus::Closed {
+                        *q = d.clamp(*q);
+                    }
                 }
                 return Ok(SolveStats { iterations: iteration, residual });
             }
@@ -611,7 +615,8 @@ impl Solver {
 
     /// Assemble A and F about the current flows; return the largest energy residual of an open
     /// link (virtual links included), and leave each junction's mass imbalance in
-    /// `self.imbalance`. Closed links add nothing; an active PRV or PSV holds its node's head
+    /// `self.imbalance`. A closed link adds its network's closed-link conductance (none by
+    /// default); an active PRV or PSV holds its node's head
     /// with a large weight and draws its present flow from the other side (EPANET's
     /// `prvcoeff`), and finds its next flow from the held node's balance in [`Solver::advance`].
     fn linearise(
@@ -656,7 +661,8 @@ impl Solver {
                 }
                 // Exact after every step (an FCV's flow, a PBV's loss): no residual to count.
                 Coefficients::Linear { conductance, constant } => (conductance, constant),
-                Coefficients::Closed => (0.0, 0.0),
+                // Shut tight, or EPANET's leak Q = c ΔH (`HydraulicOptions::closed_link_conductance`).
+                Coefficients::Closed => (network.options.closed_link_conductance, 0.0),
                 Coefficients::Holds { end, head } => {
                     let plan = &self.plans[k];
                     let (diag, row) = match end {

@@ -130,6 +130,18 @@ fn an_epanet_pump_runs_on_its_curve_and_its_affinity_laws() {
     let net = build(0.0);
     let s = solve(&net);
     assert_eq!((flow(&net, &s, "pump"), s.status[0]), (0.0, LinkStatus::Closed));
+    // With EPANET's closed-link conductance (a network read from `.inp`) the closed pump leaks
+    // Q = c ΔH backwards, 20 m across it: −6.69e-5 m³/h, which the solve keeps (not clamped to
+    // 0 as a reverse flow of an open pump would be), and the main carries it.
+    let c = hydraulics::coefficients::epanet_closed_conductance();
+    let mut net = build(0.0);
+    net.options.closed_link_conductance = c;
+    let s = solve(&net);
+    let leak = c * -20.0 * BAR_PER_METRE;
+    assert!((leak + 6.69e-5).abs() < 1e-7, "{leak}");
+    assert_eq!(s.status[0], LinkStatus::Closed);
+    assert!((flow(&net, &s, "pump") / leak - 1.0).abs() < 1e-9, "{} vs {leak}", flow(&net, &s, "pump"));
+    assert!((flow(&net, &s, "main") - leak).abs() < 1e-9, "{} vs {leak}", flow(&net, &s, "main"));
 }
 
 #[test]

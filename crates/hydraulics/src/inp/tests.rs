@@ -885,7 +885,7 @@ fn a_large_file_reads_and_writes_back() {
 
 /// A `.toml` network of EPANET's elements (tank, PDA, emitters, a CV and a closed pipe, a
 /// 3-point-curve and a constant-power pump, PRV, GPV) written as `.inp` and read back solves to
-/// the same flows and heads. Its pipes of three formulas cannot share one `.inp` file; with
+/// the same flows and heads (its closed pipe shut tight in both). Its pipes of three formulas cannot share one `.inp` file; with
 /// its D-W and C-M pipes made H-W they can.
 #[test]
 fn toml_epanet_elements_as_inp_solve_to_the_same_flows() {
@@ -899,7 +899,10 @@ fn toml_epanet_elements_as_inp_solve_to_the_same_flows() {
         .replace("formula = \"chezy-manning\"\nroughness = 0.012", "formula = \"hazen-williams\"\nroughness = 130.0");
     let net = crate::parse_network(&toml, Path::new("epanet_elements.toml")).unwrap();
     let text = write_inp(&InpModel::from_network(net.clone())).unwrap();
-    let back = model(&text, "epanet_elements.inp").network;
+    let mut back = model(&text, "epanet_elements.inp").network;
+    // Read from `.inp`, the closed pipe leaks as in EPANET; shut tight, as the `.toml` has it.
+    assert_eq!(back.options.closed_link_conductance, crate::coefficients::epanet_closed_conductance());
+    back.options.closed_link_conductance = 0.0;
     let solve = |net: &Network| {
         let mut solver = crate::Solver::new(net);
         let mut state = crate::HydraulicState::cold(net);

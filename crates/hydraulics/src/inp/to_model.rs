@@ -8,6 +8,7 @@ use super::error::InpError;
 use super::model::{InpModel, Scale};
 use super::records::{self as inp, InpFile, InpWarning, LinkAction, PipeStatus, PumpCurve, ValveKind};
 use super::section::Section;
+use crate::coefficients::epanet_closed_conductance;
 use crate::components::{Pipe, Pump, Valve};
 use crate::curve::Curve;
 use crate::demand::DemandModel;
@@ -186,6 +187,7 @@ pub(crate) fn to_model(file: &InpFile, origin: &Path) -> Result<InpModel, InpErr
                 exponent: file.options.pressure_exponent,
             },
         },
+        closed_link_conductance: epanet_closed_conductance(),
     };
     let name = origin.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "network".into());
     let network = Network::with_options(name, nodes, links, options).map_err(model_error)?;

@@ -17,7 +17,7 @@
 use super::control::{ControlledKind, LinkCommand, LinkMode, Rule, Trigger};
 use super::error::PeriodError;
 use super::pattern::Pattern;
-use super::storage::StoredTank;
+use super::storage::{StoredTank, open_link_inflows};
 use super::times::{Clock, SECONDS_PER_DAY, shorten};
 use super::{ControlCondition, Schedule};
 use crate::network::{Link, LinkKind, Network, NodeKind};
@@ -131,7 +131,7 @@ pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Resul
                 break;
             }
         }
-        let inflows = state.net_inflows(network);
+        let inflows = open_link_inflows(network, &state);
         for t in &mut tanks {
             t.net_inflow = inflows[t.node];
         }
@@ -467,6 +467,27 @@ mod tests {
             assert!((s.tank_inflows[0] - 36.0).abs() < 1e-9);
             let head = s.heads[net.node("T").unwrap()] / BAR_PER_METRE;
             assert!((head - s.tank_levels[0]).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn a_closed_links_leak_neither_fills_nor_drains_a_tank() {
+        // R (50 m) → open p1 → J → closed p2 → T (at 2 m). With EPANET's closed-link conductance
+        // p2 leaks c ΔH (48 m: 1.6e-4 m³/h) into T; EPANET does not count it in T's inflow.
+        let mut closed = pipe("p2", "J", "T", 1e-3);
+        closed.initial_status = ControlStatus::Closed;
+        let mut net = Network::new(
+            "leak",
+            vec![reservoir("R", 50.0), junction("J", 0.0), tank("T", 30.0, 2.0)],
+            vec![pipe("p1", "R", "J", 1e-3), closed],
+        )
+        .unwrap();
+        net.options.closed_link_conductance = crate::coefficients::epanet_closed_conductance();
+        let out = run(&net, &Schedule { times: hours(2, 3600), ..Schedule::default() }, RunOptions::default()).unwrap();
+        for s in &out.snapshots {
+            let leak = s.flows[net.link("p2").unwrap()];
+            assert!((leak - 1.6e-4).abs() < 1e-5, "{leak}");
+            assert_eq!((s.tank_inflows[0], s.tank_levels[0]), (0.0, 2.0));
         }
     }
 
