@@ -8,6 +8,8 @@
 //! the test is `#[ignore]`d with the worst difference as its reason (docs/epanet.md, "Agreement"):
 //! `cargo test --release -p epanet-reference --test agreement -- --ignored` runs those.
 
+use std::path::Path;
+
 use epanet_reference::{
     Tolerance, compare, fluidmas_run, fluidmas_snapshot, network, reference_or_skip, shipped_networks,
 };
@@ -21,19 +23,23 @@ enum Span {
     Period,
 }
 
-/// Runs both sides on `file` and compares them over `span`.
+/// Runs both sides on the shipped network `file` and compares them over `span`.
 fn agrees(file: &str, span: Span) {
+    agrees_on(&network(file), file, span);
+}
+
+/// Runs both sides on the network at `path` (called `file`) and compares them over `span`.
+fn agrees_on(path: &Path, file: &str, span: Span) {
     let what = match span {
         Span::Start => format!("{file} at t = 0"),
         Span::Period => format!("{file} at every hydraulic time"),
     };
     let Some(epanet) = reference_or_skip(&what) else { return };
-    let path = network(file);
-    let reference = epanet.run(&path).unwrap_or_else(|error| panic!("EPANET on {what}: {error}"));
+    let reference = epanet.run(path).unwrap_or_else(|error| panic!("EPANET on {what}: {error}"));
     assert!(reference.warnings.is_empty(), "EPANET warns on {file}: {:?}", reference.warnings);
     let (reference, fluidmas) = match span {
-        Span::Start => (reference.trajectory.first(1), fluidmas_snapshot(&path)),
-        Span::Period => (reference.trajectory, fluidmas_run(&path)),
+        Span::Start => (reference.trajectory.first(1), fluidmas_snapshot(path)),
+        Span::Period => (reference.trajectory, fluidmas_run(path)),
     };
     let fluidmas = fluidmas.unwrap_or_else(|error| panic!("{what}: {error}"));
     let comparison = compare(&reference, &fluidmas, Tolerance::ISSUE_18);
@@ -113,4 +119,19 @@ agreement! {
     units_cms_t0, units_cms_period: "units-cms.inp";
     grid_t0,
     grid_period: "grid-100x100.inp";
+}
+
+/// Net3 with its `ACCURACY 0.001` made 1e-9 (a copy in the temporary folder): EPANET's tank 1
+/// then reaches 17.1 ft at 76,778 s, as fluidmas's does, and every time agrees. What keeps
+/// `net3_period` ignored is EPANET's own convergence error at the file's accuracy.
+#[test]
+fn net3_at_accuracy_1e_9_period() {
+    let text = std::fs::read_to_string(network("Net3.inp")).unwrap_or_else(|error| panic!("Net3.inp: {error}"));
+    let accuracy = |line: &str| line.trim_start().to_ascii_uppercase().starts_with("ACCURACY");
+    assert_eq!(text.lines().filter(|line| accuracy(line)).count(), 1, "Net3.inp sets ACCURACY once");
+    let tight: Vec<&str> = text.lines().map(|line| if accuracy(line) { " Accuracy 1e-9" } else { line }).collect();
+    let path = std::env::temp_dir().join(format!("fluidmas-net3-accuracy-1e-9-{}.inp", std::process::id()));
+    std::fs::write(&path, tight.join("\n")).unwrap_or_else(|error| panic!("{}: {error}", path.display()));
+    agrees_on(&path, "Net3.inp at ACCURACY 1e-9", Span::Period);
+    std::fs::remove_file(&path).unwrap_or_else(|error| panic!("{}: {error}", path.display()));
 }
