@@ -54,9 +54,9 @@ pub struct SolverOptions {
     pub epanet_gradient_floor: f64,
     /// Proximal term, relative part δ and absolute part ε₀ (m³/h per bar): each trial adds
     /// (δ A_ii + ε₀)(H'_i − H_i) to junction i's mass balance. It vanishes at convergence, and it
-    /// keeps A definite where closed links (which add nothing to A) cut a zone off from every
-    /// fixed head; there it keeps the zone's heads where they were, which is all that can be
-    /// said of them, so the statuses around it do not chatter.
+    /// keeps A definite where closed links (which add nothing to A, or EPANET's tiny leak) cut a
+    /// zone off from every fixed head; there it keeps the zone's heads where they were, which is
+    /// all that can be said of them, so the statuses around it do not chatter.
     pub head_damping: f64,
     pub head_anchor: f64,
     /// Converged only when no junction's mass imbalance exceeds this (m³/h), or what rounding
@@ -616,9 +616,9 @@ impl Solver {
     /// Assemble A and F about the current flows; return the largest energy residual of an open
     /// link (virtual links included), and leave each junction's mass imbalance in
     /// `self.imbalance`. A closed link adds its network's closed-link conductance (none by
-    /// default); an active PRV or PSV holds its node's head
-    /// with a large weight and draws its present flow from the other side (EPANET's
-    /// `prvcoeff`), and finds its next flow from the held node's balance in [`Solver::advance`].
+    /// default); an active PRV or PSV holds its node's head with a large weight and draws its
+    /// present flow from the other side (EPANET's `prvcoeff`), and finds its next flow from the
+    /// held node's balance in [`Solver::advance`].
     fn linearise(
         &mut self,
         network: &Network,
