@@ -24,6 +24,7 @@ use learning::Surrogate;
 use crate::mpc::{MpcParams, commands_from, filtered_offset, measured_outputs, shifted};
 use crate::nlp::{Nlp, cost_or_infinity};
 use crate::prediction::PlanObjective;
+use crate::release::supply_chains;
 use crate::{ControlInput, ControlOutput, Controller};
 
 const PROPOSAL: &str = "proposal";
@@ -180,14 +181,18 @@ impl Dmpc {
     /// Pump `i`'s on/off options in `view`: of a parallel set ([`crate::prediction::pump_sets`]),
     /// the members run in the set's order, so a member may run only where the one before it
     /// runs and stop only where the one after it is stopped — which identical pump carries the
-    /// flow is never the surrogate's error's choice. Both where the view breaks that order (a
-    /// start from the plant's state).
+    /// flow is never the surrogate's error's choice; and a stopped member may start only where
+    /// the set's staging allows another ([`PlanObjective::may_start_another`]: every running
+    /// member within δ of n_max, as the view knows their commands). Both where the view breaks
+    /// the order (a start from the plant's state).
     fn switch_options(&self, i: usize, view: &View) -> Vec<bool> {
         let Some(set) = self.objective.sets().iter().find(|set| set.contains(&i)) else {
             return vec![true, false];
         };
         let k = set.iter().position(|&p| p == i).unwrap_or(0);
-        let may_run = k == 0 || view.on[set[k - 1]];
+        let running = set.iter().copied().filter(|&p| p != i && view.on[p]);
+        let may_start = view.on[i] || self.objective.may_start_another(running, &view.command, self.params.delta);
+        let may_run = (k == 0 || view.on[set[k - 1]]) && may_start;
         let may_stop = k + 1 == set.len() || !view.on[set[k + 1]];
         match (may_run, may_stop) {
             (true, false) => vec![true],
@@ -232,27 +237,6 @@ impl Dmpc {
             }
         }
     }
-}
-
-/// For each agent: for a valve, the pumps its water passes — its serving pump and, in turn, the
-/// pumps upstream of that one; for a pump, none.
-fn supply_chains(network: &Network, agents: &Agents) -> Vec<Vec<usize>> {
-    let (serving, upstream) = (agents.serving_pumps(network), agents.upstream_pumps(network));
-    (0..agents.len())
-        .map(|i| {
-            let mut chain = Vec::new();
-            if agents.list[i].kind == AgentKind::Valve {
-                let mut next: Vec<usize> = serving[i].into_iter().collect();
-                while let Some(p) = next.pop() {
-                    if !chain.contains(&p) {
-                        chain.push(p);
-                        next.extend(&upstream[p]);
-                    }
-                }
-            }
-            chain
-        })
-        .collect()
 }
 
 /// `plan` with agent i's increments set to `step` each (`None`: as they are).
@@ -435,9 +419,15 @@ mod tests {
         // Both running: the first may not stop while the second runs; the second may.
         assert_eq!(dmpc.switch_options(0, &view(true, true)), vec![true]);
         assert_eq!(dmpc.switch_options(1, &view(true, true)), vec![true, false]);
-        // Only the first: it may stop, the second may start.
+        // Only the first: it may stop; the second may start only once the first runs within δ
+        // of n_max (staging).
         assert_eq!(dmpc.switch_options(0, &view(true, false)), vec![true, false]);
-        assert_eq!(dmpc.switch_options(1, &view(true, false)), vec![true, false]);
+        assert_eq!(dmpc.switch_options(1, &view(true, false)), vec![false]);
+        let mut fast = view(true, false);
+        fast.command[0] = 0.95;
+        assert_eq!(dmpc.switch_options(1, &fast), vec![true, false]);
+        fast.command[0] = 0.85;
+        assert_eq!(dmpc.switch_options(1, &fast), vec![false]);
         // Both stopped: the second may not start before the first.
         assert_eq!(dmpc.switch_options(1, &view(false, false)), vec![false]);
         // Out of order (the second alone): each is put back in order.
@@ -502,21 +492,5 @@ mod tests {
             assert!(numbers.copied().all(f64::is_finite), "agent {i}: {v:?}");
         }
         assert!(all_direct(&control(&mut dmpc, &obs, &demands, 2.0)));
-    }
-
-    #[test]
-    fn valves_of_the_upper_subsystem_depend_on_both_pumps() {
-        let (net, agents) = agents::booster_station();
-        let chains = supply_chains(&net, &agents);
-        let pumps: Vec<usize> = agents.pumps().collect();
-        for (i, chain) in chains.iter().enumerate() {
-            if agents.list[i].kind == AgentKind::Pump {
-                assert!(chain.is_empty());
-            } else {
-                // pump 1 feeds every valve; pump 2 only the upper subsystem (after pump 1)
-                assert!(chain.contains(&pumps[0]), "{}: {chain:?}", agents.list[i].id);
-            }
-        }
-        assert_eq!(chains.iter().filter(|c| c.len() == 2).count(), 2, "{chains:?}");
     }
 }

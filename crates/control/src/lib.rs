@@ -30,6 +30,7 @@ pub mod nlp;
 pub mod optimal;
 pub mod prediction;
 mod registry;
+pub mod release;
 
 use agents::{Action, Observation, Topology, Transport};
 

@@ -119,6 +119,29 @@ impl PlanObjective {
         &self.sets
     }
 
+    /// Staging of a parallel set, as booster sets are run (a cascade): another member may start
+    /// only where every member running now, `running`, runs at n_max − δ or faster after the
+    /// commands `command` (true where none runs). Identical pumps on the rising part of their
+    /// head curve do not share the flow — at equal speed one carries it and its twin stands at
+    /// shut-off, drawing power for nothing (docs/families.md) — so a second member pays only
+    /// where the first cannot go faster; the surrogate, which predicts a smooth split, is not
+    /// asked. One member more per control step: a member started this step is not yet at n_max.
+    pub fn may_start_another(&self, running: impl IntoIterator<Item = usize>, command: &[f64], delta: f64) -> bool {
+        running.into_iter().all(|p| command[p] >= self.ranges[p].1 - delta)
+    }
+
+    /// Whether the pump pattern `on` keeps every parallel set's staging
+    /// ([`PlanObjective::may_start_another`]) from the commands in force `command` (a pump runs
+    /// where its command is above 0): no set runs more members than now, or one more where that
+    /// may start.
+    pub fn keeps_staging(&self, on: &[bool], command: &[f64], delta: f64) -> bool {
+        self.sets.iter().all(|set| {
+            let running: Vec<usize> = set.iter().copied().filter(|&p| command[p] > 0.0).collect();
+            let next = set.iter().filter(|&&p| on[p]).count();
+            next <= running.len() || (next == running.len() + 1 && self.may_start_another(running, command, delta))
+        })
+    }
+
     /// κ_s Σ_sets Σ_{running i} (u_i − ū_set)² for commands `u` (a pump runs where u_i > 0), its
     /// gradient added to `grad`: 2 κ_s (u_i − ū_set) (the deviations from a mean sum to zero).
     fn set_speed_penalty(&self, u: &[f64], mut grad: Option<&mut [f64]>) -> f64 {
