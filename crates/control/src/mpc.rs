@@ -17,7 +17,12 @@
 //! the set's first members ([`canonical`]): the surrogate's error never decides which identical
 //! pump carries the flow, and the running member does not change while the count does not (9
 //! patterns for 2 sets of 2 where there would be 16). The running members' speeds are tied to
-//! their mean by the plan objective's equal-speed penalty ([`PlanObjective`]).
+//! their mean by the plan objective's equal-speed penalty ([`PlanObjective`]), and a set starts
+//! another member only where its running ones are within δ of n_max
+//! ([`PlanObjective::keeps_staging`]).
+//!
+//! Rules on measurements narrow the patterns further: a pump whose head the valves it serves
+//! throttle away is stopped and held off ([`crate::release`]).
 
 use agents::{Action, AgentKind, Agents, Observation};
 use hydraulics::Network;
