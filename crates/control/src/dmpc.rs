@@ -183,14 +183,15 @@ impl Dmpc {
     /// runs and stop only where the one after it is stopped — which identical pump carries the
     /// flow is never the surrogate's error's choice; and a stopped member may start only where
     /// the set's staging allows another ([`PlanObjective::may_start_another`]: every running
-    /// member within δ of n_max, as the view knows their commands). Both where the view breaks
-    /// the order (a start from the plant's state).
+    /// member before it within δ of n_max, as the view knows their commands). Both where the
+    /// view breaks the order (a start from the plant's state).
     fn switch_options(&self, i: usize, view: &View) -> Vec<bool> {
         let Some(set) = self.objective.sets().iter().find(|set| set.contains(&i)) else {
             return vec![true, false];
         };
         let k = set.iter().position(|&p| p == i).unwrap_or(0);
-        let running = set.iter().copied().filter(|&p| p != i && view.on[p]);
+        // The members before it, which run where the order holds.
+        let running = set[..k].iter().copied().filter(|&p| view.on[p]);
         let may_start = view.on[i] || self.objective.may_start_another(running, &view.command, self.params.delta);
         let may_run = (k == 0 || view.on[set[k - 1]]) && may_start;
         let may_stop = k + 1 == set.len() || !view.on[set[k + 1]];
