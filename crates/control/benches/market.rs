@@ -6,7 +6,7 @@
 use std::hint::black_box;
 
 use agents::{Agents, Bus, CostWeights, Observation};
-use control::market::{Market, MarketParams};
+use control::market::{LogSampling, Market, MarketParams};
 use control::{ControlInput, Controller};
 use criterion::{Criterion, criterion_group, criterion_main};
 use hydraulics::Network;
@@ -24,7 +24,7 @@ fn round(c: &mut Criterion, name: &str, net: &Network) {
         .collect();
     let demands: Vec<f64> =
         agents.list.iter().map(|a| if a.kind == agents::AgentKind::Valve { 0.3 } else { 0.0 }).collect();
-    let params = MarketParams { negotiation_period: 1e-9, log: false, ..MarketParams::default() };
+    let params = MarketParams { negotiation_period: 1e-9, log: LogSampling::OFF, ..MarketParams::default() };
     let mut market = Market::new(net, &agents, params);
     let mut bus = Bus::new(&ids, market.topology(), &[], 0).expect("no disruptions");
     let mut t = 0.0;

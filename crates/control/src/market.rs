@@ -57,8 +57,36 @@ pub struct MarketParams {
     pub d_power: f64,
     /// Buying order: downstream first (true) or upstream first.
     pub downstream_first: bool,
-    /// Keep the negotiation log (every offer and purchase).
-    pub log: bool,
+    /// What the negotiation log keeps ([`LogSampling`]).
+    pub log: LogSampling,
+}
+
+/// Which negotiation rounds the market's log keeps, and how many rows at most.
+///
+/// The log holds every offer seen and every purchase made in the rounds it keeps: rounds 1,
+/// 1 + N, 1 + 2N, … for `every` = N (0: none). Past `max_rows` rows the stride doubles and the
+/// rows of the rounds it no longer keeps are dropped, so that the log still spans the whole run:
+/// a run of R rounds of r rows each keeps every 2^k-th kept round, for the least k with
+/// R r / (N 2^k) ≤ `max_rows`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LogSampling {
+    pub every: u64,
+    pub max_rows: usize,
+}
+
+impl LogSampling {
+    /// Every round, up to 4,000,000 rows (about 280 MB of CSV): a 30-minute run of the booster
+    /// station (3,600 rounds of about 170 rows, 5 × that at most with 5 bidding rounds) keeps
+    /// every round; one of a 20-zone building (11 million rows) every 4th.
+    pub const DEFAULT: LogSampling = LogSampling { every: 1, max_rows: 4_000_000 };
+    /// No log.
+    pub const OFF: LogSampling = LogSampling { every: 0, ..LogSampling::DEFAULT };
+}
+
+impl Default for LogSampling {
+    fn default() -> Self {
+        LogSampling::DEFAULT
+    }
 }
 
 impl Default for MarketParams {
@@ -70,7 +98,7 @@ impl Default for MarketParams {
             negotiation_period: 0.5,
             d_power: 1e-4,
             downstream_first: true,
-            log: true,
+            log: LogSampling::DEFAULT,
         }
     }
 }
@@ -190,8 +218,12 @@ pub struct Market {
     // The operating point each pump measured at the start of the round.
     operating: Vec<(f64, f64)>,
     round: u64,
-    /// Every offer seen and every purchase made, formatted only for the report.
+    /// Every offer seen and every purchase made in the rounds the log keeps, formatted only for
+    /// the report.
     log: Vec<LogRow>,
+    /// The log keeps the rounds 1 + k · `log_stride` (`log_stride` a multiple of
+    /// [`LogSampling::every`]; 0 for none).
+    log_stride: u64,
     sold_series: Vec<Vec<(f64, f64)>>,
     price_series: Vec<(f64, f64)>,
 }
@@ -244,6 +276,7 @@ impl Market {
             operating: vec![(0.0, 0.0); n],
             round: 0,
             log: Vec::new(),
+            log_stride: params.log.every,
             sold_series: vec![Vec::new(); n],
             price_series: Vec::new(),
         }
@@ -386,17 +419,7 @@ impl Market {
                 }
                 for pair in v[1..].chunks_exact(2) {
                     let offer = Offer { flow: pair[0], price: pair[1] };
-                    if self.params.log {
-                        self.log.push(LogRow {
-                            time,
-                            round: self.round,
-                            bidding: 0,
-                            buyer: b,
-                            seller: s,
-                            offer,
-                            budget,
-                        });
-                    }
+                    self.write_log(LogRow { time, round: self.round, bidding: 0, buyer: b, seller: s, offer, budget });
                     all.push((s, offer));
                 }
             }
@@ -444,9 +467,7 @@ impl Market {
                 }
                 self.bought[i] += offer.flow;
                 self.spent[i] += offer.price;
-                if self.params.log {
-                    self.log.push(LogRow { time, round: self.round, bidding, buyer: i, seller, offer, budget });
-                }
+                self.write_log(LogRow { time, round: self.round, bidding, buyer: i, seller, offer, budget });
                 // Seller side: book the sale if the acceptance reached it.
                 for m in bus.receive(&self.ids[seller]) {
                     let Some(v) = decode_values(&m.payload) else { continue };
@@ -479,6 +500,23 @@ impl Market {
                     stack.push(d);
                 }
             }
+        }
+    }
+
+    /// Add `row` to the log if its round is kept; past [`LogSampling::max_rows`] double the
+    /// stride and drop the rows of the rounds no longer kept (never those of the first round,
+    /// so that a log too small for one round holds that round).
+    fn write_log(&mut self, row: LogRow) {
+        let kept = |round: u64, stride: u64| stride > 0 && (round - 1).is_multiple_of(stride);
+        if !kept(row.round, self.log_stride) {
+            return;
+        }
+        self.log.push(row);
+        let rounds = |log: &[LogRow]| (log.first().map(|r| r.round), log.last().map(|r| r.round));
+        while self.log.len() > self.params.log.max_rows && matches!(rounds(&self.log), (Some(a), Some(b)) if a != b) {
+            self.log_stride *= 2;
+            let stride = self.log_stride;
+            self.log.retain(|r| kept(r.round, stride));
         }
     }
 
@@ -665,6 +703,45 @@ mod tests {
         let (a, b) = (short as f64 / short_agents as f64, long as f64 / long_agents as f64);
         assert!(b <= a + 0.5, "{a:.2} messages per agent on 5 pumps, {b:.2} on 10");
         assert!(b <= 5.5, "{b:.2} messages per agent on 10 pumps");
+    }
+
+    /// The rounds in the negotiation log of `rounds` negotiations on the booster station with
+    /// every valve asking for 0.5 m³/h, logged as `log` says; and the rows of one round.
+    fn logged_rounds(rounds: usize, log: LogSampling) -> (Vec<u64>, usize) {
+        let (net, agents) = setup();
+        let mut m = Market::new(&net, &agents, MarketParams { log, ..MarketParams::default() });
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let mut bus = Bus::new(&ids, m.topology(), &[], 0).unwrap();
+        let obs = vec![Observation { flow: 1.0, pressure_difference: 0.5, ..Observation::default() }; agents.len()];
+        let demands: Vec<f64> =
+            agents.list.iter().map(|a| if a.kind == AgentKind::Valve { 0.5 } else { 0.0 }).collect();
+        for k in 0..rounds {
+            let time = k as f64 * m.params.negotiation_period;
+            m.control(&ControlInput { time, observations: &obs, demands: &demands }, &mut bus);
+        }
+        let csv = m.negotiation_csv();
+        let mut reader = csv::Reader::from_reader(csv.as_bytes());
+        let rows: Vec<u64> = reader.records().map(|r| r.unwrap()[1].parse().unwrap()).collect();
+        let per_round = rows.iter().filter(|&&r| r == 1).count();
+        let mut kept = rows;
+        kept.dedup();
+        (kept, per_round)
+    }
+
+    #[test]
+    fn the_negotiation_log_keeps_every_nth_round_and_thins_itself_past_its_rows() {
+        let (all, per_round) = logged_rounds(40, LogSampling::DEFAULT);
+        assert_eq!(all, (1..=40).collect::<Vec<u64>>());
+        assert!(per_round > 5, "{per_round} rows a round");
+        let (every_third, _) = logged_rounds(40, LogSampling { every: 3, ..LogSampling::DEFAULT });
+        assert_eq!(every_third, (0..14).map(|k| 1 + 3 * k).collect::<Vec<u64>>());
+        assert!(logged_rounds(40, LogSampling::OFF).0.is_empty());
+        // room for 10 rounds of 40: every 4th round (40 / 4 = 10 rounds), still from the first
+        // round to the last quarter of the run
+        let (thinned, _) = logged_rounds(40, LogSampling { every: 1, max_rows: 10 * per_round });
+        assert_eq!(thinned, (0..10).map(|k| 1 + 4 * k).collect::<Vec<u64>>());
+        // a log too small for one round holds the first
+        assert_eq!(logged_rounds(10, LogSampling { every: 1, max_rows: 1 }).0, vec![1]);
     }
 
     #[test]

@@ -431,6 +431,16 @@ pub fn catalogue() -> Vec<ControllerInfo> {
                     default: 1.0,
                     description: "1: buy from downstream to upstream (rule 5), 0: upstream first (Algorithm 1's comment)",
                 },
+                ParameterInfo {
+                    name: "log_every",
+                    default: crate::market::LogSampling::DEFAULT.every as f64,
+                    description: "negotiation.csv keeps every N-th round (0: no log)",
+                },
+                ParameterInfo {
+                    name: "log_max_rows",
+                    default: crate::market::LogSampling::DEFAULT.max_rows as f64,
+                    description: "rows of negotiation.csv at most: past them it keeps every other round it kept",
+                },
             ],
             text_parameters: vec![],
         },
@@ -684,7 +694,10 @@ pub fn build_with(
                     .filter(|d| d.is_finite() && *d > 0.0)
                     .ok_or_else(|| bad("d_power", "must be > 0"))?,
                 downstream_first: whole("downstream_first", 0.0, 1.0)? == 1,
-                log: true,
+                log: crate::market::LogSampling {
+                    every: whole("log_every", 0.0, 1e9)? as u64,
+                    max_rows: whole("log_max_rows", 1.0, 1e12)?,
+                },
             };
             crate::applicability::tree_fed(name, ctx)?;
             Ok(Box::new(crate::market::Market::new(ctx.network, ctx.agents, params)))
