@@ -77,7 +77,7 @@ pub struct LogSampling {
 impl LogSampling {
     /// Every round, up to 4,000,000 rows (about 280 MB of CSV): a 30-minute run of the booster
     /// station (3,600 rounds of about 170 rows, 5 × that at most with 5 bidding rounds) keeps
-    /// every round; one of a 20-zone building (11 million rows) every 4th.
+    /// every round; one of a 20-zone building (11 to 14 million rows) every 4th or 8th.
     pub const DEFAULT: LogSampling = LogSampling { every: 1, max_rows: 4_000_000 };
     /// No log.
     pub const OFF: LogSampling = LogSampling { every: 0, ..LogSampling::DEFAULT };
