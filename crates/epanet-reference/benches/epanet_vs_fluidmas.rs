@@ -1,6 +1,8 @@
 //! EPANET and fluidmas side by side, in one process: a steady solve of Net3 and of the
 //! 100 × 100 grid (cold, from the initial flows, and warm, from the last solution) and a 24-hour
-//! extended-period run of Net3 at its 1-hour step. Prints each time, both sides and the ratio.
+//! extended-period run of Net3 at its 1-hour step. Prints each time, both sides and the ratio,
+//! and each side's Newton trials (EPANET's `EN_getstatistic(EN_ITERATIONS)`; of the 24-hour
+//! run, all its times together).
 //!
 //! ```sh
 //! cargo bench -p epanet-reference --bench epanet_vs_fluidmas
@@ -16,15 +18,17 @@ use epanet_reference::{
     reference_or_skip,
 };
 
-/// One line of the table: the work, EPANET's median and fluidmas's, and their ratio.
+/// One line of the table: the work, EPANET's median and fluidmas's, their ratio and trials.
 fn report(work: &str, epanet: Result<Timing, ReferenceError>, fluidmas: Result<Timing, ReferenceError>) {
     let micros = |d: Duration| d.as_secs_f64() * 1e6;
     match (epanet, fluidmas) {
         (Ok(epanet), Ok(fluidmas)) => println!(
-            "{work:<30} EPANET {:>11.1} µs   fluidmas {:>11.1} µs   fluidmas/EPANET {:>6.3}   (medians of {} runs)",
+            "{work:<30} EPANET {:>11.1} µs   fluidmas {:>11.1} µs   fluidmas/EPANET {:>6.3}   trials {:>3} / {:>3}   (medians of {} runs)",
             micros(epanet.median),
             micros(fluidmas.median),
             fluidmas.median.as_secs_f64() / epanet.median.as_secs_f64(),
+            epanet.trials,
+            fluidmas.trials,
             epanet.repeats,
         ),
         (Ok(epanet), Err(error)) => {

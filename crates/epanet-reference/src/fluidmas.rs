@@ -79,7 +79,7 @@ pub fn fluidmas_steady_solve_time(
         if start == Start::Cold {
             state = HydraulicState::cold(network);
         }
-        solver.solve_steady_with(network, &conditions, &mut state).map(|_| ()).map_err(solve_failed)
+        solver.solve_steady_with(network, &conditions, &mut state).map(|stats| stats.iterations).map_err(solve_failed)
     })
 }
 
@@ -90,7 +90,7 @@ pub fn fluidmas_period_run_time(path: impl AsRef<Path>, repeats: usize) -> Resul
     let model = read_model(path)?;
     Timing::measure(repeats, || {
         period::run(&model.network, &model.schedule, RunOptions::default())
-            .map(|_| ())
+            .map(|run| run.snapshots.iter().map(|snapshot| snapshot.iterations).sum())
             .map_err(|error| failed(path, "the extended-period run")(error.to_string()))
     })
 }

@@ -225,7 +225,8 @@ impl Reference {
         };
         Timing::measure(repeats, || {
             project.init_hydraulics(flag)?;
-            project.run_hydraulics().map(|_| ())
+            project.run_hydraulics()?;
+            project.trials()
         })
     }
 
@@ -236,10 +237,12 @@ impl Reference {
         project.open_hydraulics()?;
         Timing::measure(repeats, || {
             project.init_hydraulics(INIT_FLOWS)?;
+            let mut trials = 0;
             loop {
                 project.run_hydraulics()?;
+                trials += project.trials()?;
                 if project.next_hydraulics()?.0 <= 0.0 {
-                    return Ok(());
+                    return Ok(trials);
                 }
             }
         })

@@ -11,7 +11,7 @@ pub enum Start {
     Warm,
 }
 
-/// The times of `repeats` runs of one piece of work.
+/// The times of `repeats` runs of one piece of work, and the Newton trials it took.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Timing {
     /// How many runs were timed.
@@ -22,22 +22,27 @@ pub struct Timing {
     pub median: Duration,
     /// The mean over all runs.
     pub mean: Duration,
+    /// Newton trials (linear solves) of the last run: of its one solve, or of all the solves of
+    /// an extended-period run together.
+    pub trials: usize,
 }
 
 impl Timing {
-    /// Times `repeats` (at least one) calls of `work`, stopping at its first error.
-    pub fn measure<E>(repeats: usize, mut work: impl FnMut() -> Result<(), E>) -> Result<Timing, E> {
+    /// Times `repeats` (at least one) calls of `work`, each returning its Newton trials,
+    /// stopping at its first error.
+    pub fn measure<E>(repeats: usize, mut work: impl FnMut() -> Result<usize, E>) -> Result<Timing, E> {
         let repeats = repeats.max(1);
         let mut samples = Vec::with_capacity(repeats);
+        let mut trials = 0;
         for _ in 0..repeats {
             let start = Instant::now();
-            work()?;
+            trials = work()?;
             samples.push(start.elapsed());
         }
-        Ok(Timing::from_samples(samples))
+        Ok(Timing { trials, ..Timing::from_samples(samples) })
     }
 
-    /// The statistics of measured durations (an empty list gives zeros).
+    /// The statistics of measured durations (an empty list gives zeros), no trials counted.
     pub fn from_samples(mut samples: Vec<Duration>) -> Timing {
         samples.sort_unstable();
         let repeats = samples.len();
@@ -47,6 +52,7 @@ impl Timing {
             best: samples.first().copied().unwrap_or_default(),
             median: samples.get(repeats / 2).copied().unwrap_or_default(),
             mean: if repeats == 0 { Duration::ZERO } else { total / repeats as u32 },
+            trials: 0,
         }
     }
 }
@@ -68,13 +74,13 @@ mod tests {
         let mut runs = 0;
         let timing = Timing::measure(0, || {
             runs += 1;
-            Ok::<(), ()>(())
+            Ok::<usize, ()>(7)
         });
-        assert_eq!((timing.map(|t| t.repeats), runs), (Ok(1), 1));
+        assert_eq!((timing.map(|t| (t.repeats, t.trials)), runs), (Ok((1, 7)), 1));
         let mut runs = 0;
         let failed = Timing::measure(5, || {
             runs += 1;
-            if runs == 2 { Err("second") } else { Ok(()) }
+            if runs == 2 { Err("second") } else { Ok(runs) }
         });
         assert_eq!((failed, runs), (Err("second"), 2));
     }

@@ -30,6 +30,9 @@ pub(crate) const INIT_FLOWS: c_int = 10;
 /// `EN_NOSAVE` flag of `EN_initH`: keep the last flows as the starting point.
 pub(crate) const KEEP_FLOWS: c_int = 0;
 
+/// `EN_ITERATIONS` of `EN_getstatistic`: the trials of the last hydraulic solve.
+const ITERATIONS: c_int = 0;
+
 /// Held around the toolkit call that reads `.inp` text (`EN_open`):
 /// EPANET tokenises lines with C's `strtok`, whose one hidden state is shared by every thread,
 /// so two projects opened at once in parallel tests corrupt each other's parse (seen as a
@@ -66,6 +69,7 @@ pub(crate) struct Toolkit {
     get_link_value: unsafe extern "C" fn(Handle, c_int, c_int, *mut f64) -> c_int,
     get_flow_units: unsafe extern "C" fn(Handle, *mut c_int) -> c_int,
     get_time_param: unsafe extern "C" fn(Handle, c_int, *mut c_long) -> c_int,
+    get_statistic: unsafe extern "C" fn(Handle, c_int, *mut f64) -> c_int,
     get_error: unsafe extern "C" fn(c_int, *mut c_char, c_int) -> c_int,
     get_version: unsafe extern "C" fn(*mut c_int) -> c_int,
     /// Kept last: the function pointers above point into it, so it is dropped after them.
@@ -119,6 +123,7 @@ impl Toolkit {
                 get_link_value: symbol(&library, &path, "EN_getlinkvalue")?,
                 get_flow_units: symbol(&library, &path, "EN_getflowunits")?,
                 get_time_param: symbol(&library, &path, "EN_gettimeparam")?,
+                get_statistic: symbol(&library, &path, "EN_getstatistic")?,
                 get_error: symbol(&library, &path, "EN_geterror")?,
                 get_version: symbol(&library, &path, "EN_getversion")?,
                 _library: library,
@@ -401,6 +406,15 @@ impl Project {
         let code = unsafe { (self.toolkit.get_time_param)(self.handle, parameter, &mut value) };
         self.check(code, "EN_gettimeparam")?;
         Ok(value as f64)
+    }
+
+    /// `EN_getstatistic(EN_ITERATIONS)`: the Newton trials of the last `EN_runH`.
+    pub(crate) fn trials(&self) -> Result<usize, ReferenceError> {
+        let mut value = 0.0;
+        // SAFETY: writes one double.
+        let code = unsafe { (self.toolkit.get_statistic)(self.handle, ITERATIONS, &mut value) };
+        self.check(code, "EN_getstatistic")?;
+        Ok(value.max(0.0).round() as usize)
     }
 }
 

@@ -89,7 +89,12 @@ impl OptionsRecord {
                 exponent: self.pressure_exponent,
             },
         };
-        Ok(HydraulicOptions { viscosity: self.viscosity, emitter_exponent: self.emitter_exponent, demand_model })
+        Ok(HydraulicOptions {
+            viscosity: self.viscosity,
+            emitter_exponent: self.emitter_exponent,
+            demand_model,
+            accuracy: None,
+        })
     }
 }
 

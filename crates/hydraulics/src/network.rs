@@ -8,10 +8,10 @@ use std::collections::HashMap;
 use crate::components::{Actuator, Pipe, Pump, Valve, ValveCharacteristic};
 use crate::demand::DemandModel;
 use crate::error::ModelError;
-use crate::friction::{Roughness, WATER_VISCOSITY};
+use crate::friction::{FOOT, Roughness, WATER_VISCOSITY};
 use crate::pump_curve::{Efficiency, HeadLaw, PumpHead};
 use crate::tank::Tank;
-use crate::units::BAR_PER_METRE;
+use crate::units::{BAR_PER_METRE, SECONDS_PER_HOUR};
 use crate::valves::{ControlStatus, EpanetValve, EpanetValveKind, ValveFunction};
 
 /// What a node is.
@@ -42,11 +42,22 @@ pub struct HydraulicOptions {
     pub emitter_exponent: f64,
     /// Demand-driven (default) or pressure-driven demands.
     pub demand_model: DemandModel,
+    /// EPANET's `ACCURACY`: where set (a network read from `.inp`), a steady solve stops as
+    /// EPANET's does, at the first trial whose relative flow change Σ|ΔQ| / Σ|Q| (links,
+    /// emitters and pressure-driven demands) is at most this and after which no status changes;
+    /// `None` (fluidmas's own networks): once no open link's energy balance is off by more than
+    /// `SolverOptions::head_tolerance`.
+    pub accuracy: Option<f64>,
 }
 
 impl Default for HydraulicOptions {
     fn default() -> Self {
-        HydraulicOptions { viscosity: WATER_VISCOSITY, emitter_exponent: 0.5, demand_model: DemandModel::DemandDriven }
+        HydraulicOptions {
+            viscosity: WATER_VISCOSITY,
+            emitter_exponent: 0.5,
+            demand_model: DemandModel::DemandDriven,
+            accuracy: None,
+        }
     }
 }
 
@@ -198,6 +209,19 @@ impl LinkKind {
     /// a GPV): it is active unless its status is fixed, and fixed open it is only its minor loss.
     pub fn regulates(&self) -> bool {
         self.epanet_valve().is_some_and(|e| !matches!(e.kind, EpanetValveKind::GeneralPurpose(_)))
+    }
+
+    /// Where EPANET's solver starts the link's flow (m³/h; its `initlinkflow`): a conduit or an
+    /// EPANET valve at a velocity of 1 ft/s, Q = 0.3048 m/s · π d² / 4; an EPANET pump at its
+    /// design flow times its speed `setting` ([`PumpHead::design_flow`]). `None` for the paper's
+    /// laws.
+    pub fn epanet_initial_flow(&self, setting: f64) -> Option<f64> {
+        let one_foot_per_second = |d: f64| FOOT * SECONDS_PER_HOUR * std::f64::consts::PI * d * d / 4.0;
+        match self {
+            LinkKind::Pipe(p) | LinkKind::CheckValve(p) => p.conduit.map(|c| one_foot_per_second(c.diameter)),
+            LinkKind::Pump(p) => p.head.design_flow().map(|q| setting * q),
+            LinkKind::Valve(_) => self.epanet_valve().map(|e| one_foot_per_second(e.diameter)),
+        }
     }
 
     /// Whether the link follows one of EPANET's laws (a conduit pipe, an EPANET pump curve or

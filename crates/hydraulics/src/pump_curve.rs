@@ -35,6 +35,22 @@ pub enum Efficiency {
 }
 
 impl PumpHead {
+    /// EPANET's design flow Q0 (m³/h) at n = 1, where its solver starts the pump (`Q0` of
+    /// `validate.c`): a 1-point curve's flow, the middle point's of a 3-point curve from Q = 0,
+    /// the mean of the first and last points' of any other curve, 1 cfs for a constant-power
+    /// pump; `None` for the paper's quadratic.
+    pub fn design_flow(&self) -> Option<f64> {
+        match self {
+            PumpHead::Quadratic => None,
+            PumpHead::Curve(curve) => match curve.points.as_slice() {
+                [] => None,
+                [(q, _)] | [(0.0, _), (q, _), _] => Some(*q),
+                [(first, _), .., (last, _)] => Some((first + last) / 2.0),
+            },
+            PumpHead::ConstantPower(_) => Some(FOOT.powi(3) * SECONDS_PER_HOUR),
+        }
+    }
+
     /// A rated electrical power (W) for an EPANET pump, which its description lacks (an agent's
     /// cost is normalised by it): the most the pump draws at the points of its head curve at
     /// n = 1, or its constant power over its best efficiency; 1 W where that gives nothing.

@@ -145,14 +145,19 @@ pub struct HydraulicState {
 }
 
 impl HydraulicState {
-    /// A cold start: 1 m³/h in every link, junction heads at the highest fixed head (tanks at
-    /// their initial level), the full demands, no emitter flow; PRVs, PSVs and FCVs active, as
-    /// EPANET starts them.
+    /// A cold start: 1 m³/h in every link — or, in a network that solves as EPANET does (its
+    /// `options.accuracy` set), EPANET's initial flows ([`LinkKind::epanet_initial_flow`]) —,
+    /// junction heads at the highest fixed head (tanks at their initial level), the full
+    /// demands, no emitter flow; PRVs, PSVs and FCVs active, as EPANET starts them.
     pub fn cold(network: &Network) -> Self {
         let top = network.nodes.iter().filter_map(|n| n.fixed_head()).fold(f64::MIN, f64::max);
+        let epanet = network.options.accuracy.is_some();
+        let initial_flow = |link: &crate::network::Link| {
+            link.kind.epanet_initial_flow(link.initial_setting).filter(|_| epanet).unwrap_or(1.0)
+        };
         HydraulicState {
             heads: network.nodes.iter().map(|n| n.fixed_head().unwrap_or(top)).collect(),
-            flows: vec![1.0; network.links.len()],
+            flows: network.links.iter().map(initial_flow).collect(),
             status: network
                 .links
                 .iter()
@@ -191,7 +196,9 @@ impl HydraulicState {
 pub struct SolveStats {
     /// Newton trials (linear solves) done; 0 when the start was already the solution.
     pub iterations: usize,
-    /// Largest energy-balance residual over open links at the end (bar).
+    /// Largest energy-balance residual over open links at the end (bar); where the network
+    /// stops by EPANET's rule (`options.accuracy`), at the last trial's linearisation, before
+    /// its step.
     pub residual: f64,
 }
 
@@ -477,10 +484,7 @@ impl Solver {
                         && !valve_status_update(network, settings, fixed, &self.regulating, state, true)
                 };
             if converged {
-                for (q, d) in state.flows.iter_mut().zip(&self.direction) {
-                    *q = d.clamp(*q); // within the hysteresis: no flow the wrong way
-                }
-                return Ok(SolveStats { iterations: iteration, residual });
+                return Ok(self.finish(state, iteration, residual));
             }
             if iteration == opts.max_iterations {
                 break;
@@ -495,7 +499,7 @@ impl Solver {
             // (A status change leaves mass unbalanced; the step after it is taken in full.)
             let step = if iteration < opts.damp_after || status_changed { 1.0 } else { opts.damping };
             self.tail.remember(state);
-            self.advance(network, state, step);
+            let flow_change = self.advance(network, state, step);
             if status_changed || inertia.is_some() || iteration < LinearTail::FIRST_TRIAL {
                 // A time step's trials converge fast (the inertance I/Δt dominates the slope):
                 // the jump serves steady solves, and only those that Newton has not settled in
@@ -511,7 +515,12 @@ impl Solver {
             // Status checks as EPANET schedules them: every second trial at first, then only once
             // the trial has nearly converged for the present statuses, so that a link does not
             // chatter on the way; a bounded number of rounds, then closing only, so that it ends.
-            let due = (iteration < 10 && iteration % 2 == 1)
+            // EPANET's stopping rule (its `hydsolve`), for a network that names its ACCURACY:
+            // the trial's relative flow change is small enough, and a full status check then
+            // changes nothing.
+            let settled = network.options.accuracy.is_some_and(|accuracy| flow_change <= accuracy);
+            let due = settled
+                || (iteration < 10 && iteration % 2 == 1)
                 || residual <= opts.status_tolerance
                 || iteration % STATUS_EVERY == STATUS_EVERY - 1;
             let mode = if spent {
@@ -526,6 +535,9 @@ impl Solver {
             status_changed |=
                 !spent && valve_status_update(network, settings, &self.fixed, &self.regulating, state, false);
             status_rounds += usize::from(status_changed);
+            if settled && !status_changed {
+                return Ok(self.finish(state, iteration + 1, residual));
+            }
             if iteration + 1 == opts.max_iterations * 3 / 4 && close_marginal_pump(network, settings, state) {
                 // Last resort, rarely reached: a pump on the rising branch of its curve near zero
                 // flow, at the fold where it can just about lift, keeps the iteration swinging.
@@ -536,6 +548,15 @@ impl Solver {
             }
         }
         Err(SolveError::NotConverged { iterations: opts.max_iterations, residual })
+    }
+
+    /// The end of a converged solve after `iterations` trials: a flow within the status
+    /// check's hysteresis that runs a way its link may not is set to 0.
+    fn finish(&self, state: &mut HydraulicState, iterations: usize, residual: f64) -> SolveStats {
+        for (q, d) in state.flows.iter_mut().zip(&self.direction) {
+            *q = d.clamp(*q);
+        }
+        SolveStats { iterations, residual }
     }
 
     /// Take this solve's statuses and demands: a link fixed closed is closed (no flow), as is
@@ -781,14 +802,21 @@ impl Solver {
 
     /// Move `state` by `step` (1: Newton's full step) toward the trial's solution in `self.rhs`:
     /// heads, link flows and virtual flows. A convex combination of two mass-balanced states
-    /// balances mass too.
-    fn advance(&mut self, network: &Network, state: &mut HydraulicState, step: f64) {
+    /// balances mass too. Returns the step's relative flow change Σ|ΔQ| / Σ|Q| over links and
+    /// virtual links (Σ|ΔQ| alone where Σ|Q| ≤ 1e-9 m³/h: no flow to compare with), EPANET's
+    /// measure of convergence (`newflows`).
+    fn advance(&mut self, network: &Network, state: &mut HydraulicState, step: f64) -> f64 {
+        let (mut change, mut total) = (0.0, 0.0);
         if step == 1.0 {
             for (j, &node) in self.junction_of.iter().enumerate() {
                 state.heads[node] = self.rhs[j];
             }
             self.next_flows(network, &state.heads);
-            state.flows.copy_from_slice(&self.next);
+            for (q, &full) in state.flows.iter_mut().zip(&self.next) {
+                change += (full - *q).abs();
+                total += full.abs();
+                *q = full;
+            }
         } else {
             let mut trial = std::mem::take(&mut self.trial_heads);
             trial.copy_from_slice(&state.heads);
@@ -797,7 +825,10 @@ impl Solver {
             }
             self.next_flows(network, &trial);
             for (q, &full) in state.flows.iter_mut().zip(&self.next) {
-                *q += step * (full - *q);
+                let dq = step * (full - *q);
+                *q += dq;
+                change += dq.abs();
+                total += q.abs();
             }
             for &node in &self.junction_of {
                 state.heads[node] += step * (trial[node] - state.heads[node]);
@@ -811,8 +842,12 @@ impl Solver {
                 None if v.live => &mut state.demands[v.node],
                 None => continue,
             };
-            *flow += step * (full - *flow);
+            let dq = step * (full - *flow);
+            *flow += dq;
+            change += dq.abs();
+            total += flow.abs();
         }
+        if total > NO_FLOW { change / total } else { change }
     }
 }
 
@@ -914,6 +949,9 @@ enum StatusCheck {
     /// degenerate zero-flow zone would let open (rare: stopped pumps, zones without a source).
     CloseOnly,
 }
+
+/// Total flow (m³/h) below which a trial's flow change is not taken relative to it.
+const NO_FLOW: f64 = 1e-9;
 
 /// A status check every this many trials, whatever the residual: a solve that does not settle
 /// for the present statuses may be waiting for one to change.

@@ -16,7 +16,7 @@ use std::collections::HashMap;
 
 use super::error::InpError;
 use super::model::{InpModel, Scale};
-use super::records::{self as inp, InpFile, LinkAction, PipeStatus, PumpCurve, ValveKind};
+use super::records::{self as inp, ACCURACY_RANGE, InpFile, LinkAction, PipeStatus, PumpCurve, ValveKind};
 use crate::components::{Pipe, Pump};
 use crate::curve::Curve;
 use crate::demand::DemandModel;
@@ -296,6 +296,9 @@ pub(crate) fn from_model(model: &InpModel) -> Result<InpFile, InpError> {
     // Options and energy from the model where it holds them, the layout for the rest.
     options.viscosity = net.options.viscosity / WATER_VISCOSITY;
     options.emitter_exponent = gamma;
+    // A network of fluidmas's own, solved to its head tolerance, is written with the tightest
+    // ACCURACY EPANET takes, so that the file solves as closely as it can to the same numbers.
+    options.accuracy = net.options.accuracy.unwrap_or(ACCURACY_RANGE.0);
     match net.options.demand_model {
         DemandModel::DemandDriven => options.demand_model = inp::DemandModel::Dda,
         DemandModel::PressureDriven { minimum_pressure, required_pressure, exponent } => {

@@ -32,10 +32,10 @@ pub use from_model::{LUMPED_BORE, PUMP_TABLE_POINTS};
 pub use model::{InpModel, is_inp, read_inp, read_inp_text, write_inp};
 pub use parse::{parse_inp, read_inp_file};
 pub use records::{
-    Control, ControlCondition, Coordinate, Curve, CurveKind, Demand, DemandModel, Emitter, Energy, HeadlossFormula,
-    InpFile, InpWarning, Junction, KeptSection, LinkAction, MIN_PDA_PRESSURE_DIFFERENCE, Options, Pattern, Pipe,
-    PipeStatus, Pump, PumpCurve, PumpEnergy, Reservoir, Statistic, Status, Tag, TagObject, Tank, Times, Unbalanced,
-    Valve, ValveKind, Vertex,
+    ACCURACY_RANGE, Control, ControlCondition, Coordinate, Curve, CurveKind, Demand, DemandModel, Emitter, Energy,
+    HeadlossFormula, InpFile, InpWarning, Junction, KeptSection, LinkAction, MIN_PDA_PRESSURE_DIFFERENCE, Options,
+    Pattern, Pipe, PipeStatus, Pump, PumpCurve, PumpEnergy, Reservoir, Statistic, Status, Tag, TagObject, Tank, Times,
+    Unbalanced, Valve, ValveKind, Vertex,
 };
 pub use section::Section;
 pub use units::{FlowUnits, PressureUnits, UnitSystem};

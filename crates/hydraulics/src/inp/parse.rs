@@ -389,7 +389,7 @@ impl<'a> Reader<'a> {
         } else if is_keyword(keyword, "TRIAL") {
             o.trials = whole(at_least(0.0, true)?, &field, text)?;
         } else if is_keyword(keyword, "ACCU") {
-            o.accuracy = at_least(0.0, true)?.clamp(1e-5, 1e-1);
+            o.accuracy = at_least(0.0, true)?.clamp(ACCURACY_RANGE.0, ACCURACY_RANGE.1);
         } else if is_keyword(keyword, "HTOL") {
             o.head_tolerance = at_least(0.0, true)?;
         } else if is_keyword(keyword, "QTOL") {

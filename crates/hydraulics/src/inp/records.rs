@@ -457,6 +457,9 @@ impl Default for Options {
 /// EPANET's least difference between PDA required and minimum pressure (MINPDIFF, psi or m).
 pub const MIN_PDA_PRESSURE_DIFFERENCE: f64 = 0.1;
 
+/// The range EPANET clips `ACCURACY` to.
+pub const ACCURACY_RANGE: (f64, f64) = (1e-5, 1e-1);
+
 impl Options {
     /// The unit system of the flow unit.
     pub fn system(&self) -> UnitSystem {

@@ -885,8 +885,9 @@ fn a_large_file_reads_and_writes_back() {
 
 /// A `.toml` network of EPANET's elements (tank, PDA, emitters, a CV and a closed pipe, a
 /// 3-point-curve and a constant-power pump, PRV, GPV) written as `.inp` and read back solves to
-/// the same flows and heads. Its pipes of three formulas cannot share one `.inp` file; with
-/// its D-W and C-M pipes made H-W they can.
+/// the same flows and heads, both solved to the ACCURACY the file is written with (the tightest
+/// EPANET takes, 1e-5: see `from_model`). Its pipes of three formulas cannot share one `.inp`
+/// file; with its D-W and C-M pipes made H-W they can.
 #[test]
 fn toml_epanet_elements_as_inp_solve_to_the_same_flows() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/epanet_elements.toml");
@@ -897,9 +898,11 @@ fn toml_epanet_elements_as_inp_solve_to_the_same_flows() {
         .unwrap()
         .replace("formula = \"darcy-weisbach\"\nroughness = 0.26", "formula = \"hazen-williams\"\nroughness = 120.0")
         .replace("formula = \"chezy-manning\"\nroughness = 0.012", "formula = \"hazen-williams\"\nroughness = 130.0");
-    let net = crate::parse_network(&toml, Path::new("epanet_elements.toml")).unwrap();
+    let mut net = crate::parse_network(&toml, Path::new("epanet_elements.toml")).unwrap();
     let text = write_inp(&InpModel::from_network(net.clone())).unwrap();
     let back = model(&text, "epanet_elements.inp").network;
+    assert_eq!(back.options.accuracy, Some(ACCURACY_RANGE.0));
+    net.options.accuracy = back.options.accuracy;
     let solve = |net: &Network| {
         let mut solver = crate::Solver::new(net);
         let mut state = crate::HydraulicState::cold(net);

@@ -186,6 +186,7 @@ pub(crate) fn to_model(file: &InpFile, origin: &Path) -> Result<InpModel, InpErr
                 exponent: file.options.pressure_exponent,
             },
         },
+        accuracy: Some(file.options.accuracy),
     };
     let name = origin.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "network".into());
     let network = Network::with_options(name, nodes, links, options).map_err(model_error)?;
