@@ -83,13 +83,15 @@ pub fn fluidmas_steady_solve_time(
     })
 }
 
-/// Times `repeats` whole extended-period runs (`period::run`, which builds its `Solver` each
-/// time) of a model read once.
+/// Times `repeats` whole extended-period runs (`period::run_with`) of a model read once, with
+/// one `Solver` built before them (its analysis once, as EPANET's `EN_openH`).
 pub fn fluidmas_period_run_time(path: impl AsRef<Path>, repeats: usize) -> Result<Timing, ReferenceError> {
     let path = path.as_ref();
     let model = read_model(path)?;
+    let options = RunOptions::default();
+    let mut solver = Solver::with_options(&model.network, options.solver);
     Timing::measure(repeats, || {
-        period::run(&model.network, &model.schedule, RunOptions::default())
+        period::run_with(&mut solver, &model.network, &model.schedule, options)
             .map(|run| run.snapshots.iter().map(|snapshot| snapshot.iterations).sum())
             .map_err(|error| failed(path, "the extended-period run")(error.to_string()))
     })

@@ -244,13 +244,14 @@ impl Pipe {
     }
 
     /// The law of a pipe of EPANET's description: D-W with its friction factor, or the lumped
-    /// law of its l and m, and its minor loss.
+    /// law of its l and m — with one power, r = l |Q|^(m−1), h_L = r Q and slope m r, as
+    /// EPANET's `pipecoeff` takes it — and its minor loss.
     fn conduit_loss(&self, c: &Conduit, flow: f64, viscosity: f64) -> (f64, f64) {
         if let crate::friction::Roughness::DarcyWeisbach(_) = c.roughness {
             return c.darcy_weisbach(self.resistance, flow, viscosity);
         }
-        let lumped = Pipe { conduit: None, ..*self };
-        let (h, g) = lumped.head_loss_at(flow, viscosity);
+        let r = self.resistance * flow.abs().powf(self.exponent - 1.0);
+        let (h, g) = (r * flow, self.exponent * r);
         if c.minor_loss > 0.0 {
             let (k, a) = (c.minor_loss_coefficient(), flow.abs());
             (h + k * flow * a, g + 2.0 * k * a)

@@ -387,3 +387,17 @@ fn the_looped_network_solves_warm_across_settings_levels_and_statuses() {
     }
     assert!(trials < 60 * 30, "{trials} trials for 60 warm solves");
 }
+
+#[test]
+fn an_extended_period_run_on_a_solver_built_once_is_the_run_on_a_fresh_one() {
+    // Net3: pumps, tanks, controls; the solver's state after one run must not leak into the next.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/epanet/Net3.inp");
+    let model = hydraulics::inp::read_inp(std::path::Path::new(path)).unwrap();
+    let options = hydraulics::period::RunOptions::default();
+    let fresh = hydraulics::period::run(&model.network, &model.schedule, options).unwrap();
+    let mut solver = Solver::with_options(&model.network, options.solver);
+    for repeat in 0..2 {
+        let again = hydraulics::period::run_with(&mut solver, &model.network, &model.schedule, options).unwrap();
+        assert!(again == fresh, "run {repeat} on the same solver differs");
+    }
+}

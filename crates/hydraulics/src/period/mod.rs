@@ -43,7 +43,7 @@ pub mod times;
 pub use control::{Control, ControlAction, ControlCondition, LinkCommand, LinkMode};
 pub use error::PeriodError;
 pub use pattern::{DemandCategory, HeadPattern, Pattern, SpeedPattern};
-pub use runner::{PeriodRun, RunOptions, Snapshot, run};
+pub use runner::{PeriodRun, RunOptions, Snapshot, run, run_with};
 pub use times::{Clock, SECONDS_PER_DAY, Times};
 
 /// EPANET's default pattern id (`[OPTIONS] PATTERN` overrides it).

@@ -87,9 +87,20 @@ impl Schedule {
 
 /// Run `network` over the extended period of `schedule` (see the module docs).
 pub fn run(network: &Network, schedule: &Schedule, options: RunOptions) -> Result<PeriodRun, PeriodError> {
+    run_with(&mut Solver::with_options(network, options.solver), network, schedule, options)
+}
+
+/// [`run`] with a `solver` built for `network` beforehand, its analysis done once (as EPANET's
+/// `EN_openH`) for any number of runs; each run starts cold all the same, and gives what
+/// [`run`] gives with the solver's options (`options.solver` is not read).
+pub fn run_with(
+    solver: &mut Solver,
+    network: &Network,
+    schedule: &Schedule,
+    options: RunOptions,
+) -> Result<PeriodRun, PeriodError> {
     let plan = Plan::resolve(network, schedule)?;
     let mut demands = network.base_demands();
-    let mut solver = Solver::with_options(network, options.solver);
     let mut state = HydraulicState::cold(network);
     let mut tanks: Vec<StoredTank> =
         network.tanks().map(|(node, tank)| StoredTank::new(node, network.nodes[node].elevation, tank)).collect();
