@@ -1,15 +1,28 @@
-//! Sparse LDLᵀ factorisation of the GGA head matrix, with a minimum-degree order and a symbolic
+//! Sparse LDLᵀ factorisation of the GGA head matrix, with a fill-reducing order and a symbolic
 //! pattern computed once per network.
 //!
-//! Written here rather than taken from a crate: the matrix is tiny for most fluid systems (7
+//! Written here rather than taken from a crate: the matrix is tiny for most fluid systems (12
 //! unknowns for the booster station) and is refactored tens of thousands of times per simulated
 //! half hour, so what matters is a fixed pattern, assembly straight into the factor's storage
-//! and no allocation per solve; general sparse crates pay an analysis and allocation per call
-//! that costs more than the whole solve at this size (see `benches/solver.rs`). The algorithm is
-//! the classic one EPANET uses too (George & Liu): minimum-degree elimination order, symbolic
-//! fill, then a left-looking numeric factorisation.
+//! and no allocation per solve. On large networks (1,000 to 20,000 junctions, `benches/sparse.rs`
+//! and docs/hydraulics.md, "The linear solver") the numeric factor and solve here are as fast as
+//! faer 0.24's sparse LDLᵀ with a reused symbolic analysis, and faster on tree-like networks.
+//! The algorithm is the classic one EPANET uses too (George & Liu): a minimum-degree
+//! elimination order (`sparse/ordering.rs`: exact below [`APPROXIMATE_FROM`] unknowns, the
+//! approximate minimum degree from there on), the symbolic fill from the elimination tree, then
+//! a left-looking numeric factorisation.
 
-use std::collections::BTreeSet;
+mod ordering;
+
+use ordering::{approximate_minimum_degree, minimum_degree};
+
+/// Unknowns from which the elimination order is the approximate minimum degree: below, the exact
+/// minimum degree, whose analysis costs little there (under 0.5 ms at 1,000 unknowns of a tree)
+/// and whose order the small plants (the booster station, generated buildings, the test
+/// networks) have always been solved in, so that their numbers stay the same to the last bit.
+/// On a 10,000-junction mesh the approximate order has 11 % less fill and analyses in 12 ms
+/// instead of 0.25 s (docs/hydraulics.md, "The linear solver").
+pub const APPROXIMATE_FROM: usize = 1_000;
 
 /// Symmetric positive definite matrix with a fixed sparsity pattern, and its LDLᵀ factor.
 #[derive(Debug, Clone)]
@@ -36,72 +49,64 @@ pub struct SparseLdl {
     work: Vec<f64>,
 }
 
+/// Which minimum-degree order an analysis takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Order {
+    Exact,
+    Approximate,
+}
+
 /// A place in the matrix that assembly adds to, found once.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Slot(usize);
 
 impl SparseLdl {
     /// Analyse the pattern of an n × n symmetric matrix with off-diagonal entries at `edges`
-    /// (pairs of distinct unknowns; duplicates allowed).
+    /// (pairs of distinct unknowns; duplicates allowed), in the order for its size
+    /// ([`APPROXIMATE_FROM`]).
     pub fn new(n: usize, edges: &[(usize, usize)]) -> Self {
-        let mut adj: Vec<BTreeSet<usize>> = vec![BTreeSet::new(); n];
+        let order = if n >= APPROXIMATE_FROM { Order::Approximate } else { Order::Exact };
+        Self::analyse(n, edges, order)
+    }
+
+    fn analyse(n: usize, edges: &[(usize, usize)], order: Order) -> Self {
+        let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); n];
         for &(a, b) in edges {
             if a != b {
-                adj[a].insert(b);
-                adj[b].insert(a);
+                neighbours[a].push(b);
+                neighbours[b].push(a);
             }
         }
-        // Elimination game with minimum degree (ties to the lowest index, so the order is
-        // deterministic): eliminating a node joins its remaining neighbours into a clique; its
-        // neighbours at that moment are exactly its column of L.
-        let mut by_degree: BTreeSet<(usize, usize)> = (0..n).map(|i| (adj[i].len(), i)).collect();
-        let mut perm = Vec::with_capacity(n);
-        let mut columns: Vec<Vec<usize>> = Vec::with_capacity(n);
-        while let Some((_, v)) = by_degree.pop_first() {
-            let nbrs: Vec<usize> = adj[v].iter().copied().collect();
-            for &a in &nbrs {
-                by_degree.remove(&(adj[a].len(), a));
-                adj[a].remove(&v);
-            }
-            for (i, &a) in nbrs.iter().enumerate() {
-                for &b in &nbrs[i + 1..] {
-                    adj[a].insert(b);
-                    adj[b].insert(a);
-                }
-            }
-            for &a in &nbrs {
-                by_degree.insert((adj[a].len(), a));
-            }
-            perm.push(v);
-            columns.push(nbrs);
+        for list in &mut neighbours {
+            list.sort_unstable();
+            list.dedup();
         }
+        let perm = match order {
+            Order::Exact => minimum_degree(&neighbours),
+            Order::Approximate => approximate_minimum_degree(&neighbours),
+        };
         let mut iperm = vec![0; n];
         for (k, &v) in perm.iter().enumerate() {
             iperm[v] = k;
         }
-        let mut col_ptr = vec![0];
-        let mut row_idx = Vec::new();
-        for col in &columns {
-            let mut rows: Vec<usize> = col.iter().map(|&v| iperm[v]).collect();
-            rows.sort_unstable();
-            row_idx.extend(rows);
-            col_ptr.push(row_idx.len());
+        let (col_ptr, row_idx) = symbolic_factor(&neighbours, &perm, &iperm);
+        // Row structure for the left-looking update: a counting sort of L's entries by row,
+        // columns in increasing order within each row.
+        let mut row_ptr = vec![0; n + 1];
+        for &i in &row_idx {
+            row_ptr[i + 1] += 1;
         }
-        // Row structure for the left-looking update.
-        let mut per_row: Vec<Vec<(usize, usize)>> = vec![Vec::new(); n];
+        for i in 0..n {
+            row_ptr[i + 1] += row_ptr[i];
+        }
+        let mut next = row_ptr.clone();
+        let (mut row_col, mut row_pos) = (vec![0; row_idx.len()], vec![0; row_idx.len()]);
         for k in 0..n {
             for p in col_ptr[k]..col_ptr[k + 1] {
-                per_row[row_idx[p]].push((k, p));
+                let at = &mut next[row_idx[p]];
+                (row_col[*at], row_pos[*at]) = (k, p);
+                *at += 1;
             }
-        }
-        let mut row_ptr = vec![0];
-        let (mut row_col, mut row_pos) = (Vec::new(), Vec::new());
-        for r in per_row {
-            for (k, p) in r {
-                row_col.push(k);
-                row_pos.push(p);
-            }
-            row_ptr.push(row_col.len());
         }
         let nnz = row_idx.len();
         SparseLdl {
@@ -156,7 +161,7 @@ impl SparseLdl {
         self.a.fill(0.0);
     }
 
-    /// A[slot] += value.
+    /// `A[slot] += value`.
     #[inline]
     pub fn add(&mut self, slot: Slot, value: f64) {
         self.a[slot.0] += value;
@@ -222,9 +227,56 @@ impl SparseLdl {
     }
 }
 
+/// The pattern of L (strictly lower, by column in elimination order, rows sorted) for the
+/// elimination order `perm` of the pattern `neighbours`, as (column pointers, row indices).
+///
+/// Column j of L holds the rows i > j where A_ij ≠ 0, and the rows below j of every column c
+/// whose first row below the diagonal is j (c's parent in the elimination tree): eliminating
+/// c passes its pattern on to its parent, and to no other column. O(nnz(L) log) in all.
+fn symbolic_factor(neighbours: &[Vec<usize>], perm: &[usize], iperm: &[usize]) -> (Vec<usize>, Vec<usize>) {
+    let n = perm.len();
+    let mut col_ptr = Vec::with_capacity(n + 1);
+    col_ptr.push(0);
+    let mut row_idx = Vec::new();
+    // Children of each column in the elimination tree, as linked lists.
+    let (mut first_child, mut next_sibling) = (vec![usize::MAX; n], vec![usize::MAX; n]);
+    // `seen[i] == j + 1`: row i is already in column j.
+    let mut seen = vec![0; n];
+    for j in 0..n {
+        let start = row_idx.len();
+        let original_rows = neighbours[perm[j]].iter().map(|&v| iperm[v]);
+        let mut child = first_child[j];
+        while child != usize::MAX {
+            let inherited = col_ptr[child] + 1..col_ptr[child + 1];
+            child = next_sibling[child];
+            for p in inherited {
+                let i = row_idx[p];
+                if seen[i] != j + 1 {
+                    seen[i] = j + 1;
+                    row_idx.push(i);
+                }
+            }
+        }
+        for i in original_rows {
+            if i > j && seen[i] != j + 1 {
+                seen[i] = j + 1;
+                row_idx.push(i);
+            }
+        }
+        row_idx[start..].sort_unstable();
+        if let Some(&parent) = row_idx.get(start) {
+            next_sibling[j] = first_child[parent];
+            first_child[parent] = j;
+        }
+        col_ptr.push(row_idx.len());
+    }
+    (col_ptr, row_idx)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     /// A dense reference: the Laplacian-plus-diagonal of a graph.
     fn assemble(ldl: &mut SparseLdl, n: usize, edges: &[(usize, usize, f64)], diag: &[f64]) -> Vec<Vec<f64>> {
@@ -286,5 +338,92 @@ mod tests {
         let edges = [(0, 1, 1.0)];
         assemble(&mut ldl, 2, &edges, &[0.0, 0.0]); // a pure Laplacian is singular
         assert!(ldl.factor().is_err());
+    }
+
+    /// A random connected-or-not pattern: n unknowns, links as index pairs (self-links and
+    /// duplicates included, which the analysis must ignore), conductances in [0.5, 2), and a
+    /// positive diagonal (each unknown's link to a fixed head) in [0.01, 1).
+    fn random_system() -> impl Strategy<Value = (usize, Vec<(usize, usize, f64)>, Vec<f64>)> {
+        (1usize..80).prop_flat_map(|n| {
+            let edges = prop::collection::vec((0..n, 0..n, 0.5f64..2.0), 0..4 * n);
+            let diag = prop::collection::vec(0.01f64..1.0, n);
+            (Just(n), edges, diag)
+        })
+    }
+
+    proptest! {
+        #[test]
+        fn factor_solves_random_spd_systems_on_random_patterns(
+            (n, edges, diag) in random_system(),
+            seed in 0u64..1000,
+            approximate: bool,
+        ) {
+            let edges: Vec<(usize, usize, f64)> = edges.into_iter().filter(|&(a, b, _)| a != b).collect();
+            let pattern: Vec<(usize, usize)> = edges.iter().map(|&(a, b, _)| (a, b)).collect();
+            let order = if approximate { Order::Approximate } else { Order::Exact };
+            let mut ldl = SparseLdl::analyse(n, &pattern, order);
+            let dense = assemble(&mut ldl, n, &edges, &diag);
+            prop_assert!(ldl.factor().is_ok());
+            let b: Vec<f64> = (0..n).map(|i| ((i as u64 * 7919 + seed) as f64 * 0.37).sin()).collect();
+            let mut x = b.clone();
+            ldl.solve(&mut x);
+            let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let residual: Vec<f64> =
+                (0..n).map(|i| (0..n).map(|j| dense[i][j] * x[j]).sum::<f64>() - b[i]).collect();
+            prop_assert!(norm(&residual) <= 1e-10 * norm(&b), "|Ax - b| = {:e}, |b| = {:e}", norm(&residual), norm(&b));
+        }
+    }
+
+    #[test]
+    fn the_order_depends_only_on_the_pattern() {
+        // A 12 × 12 mesh with a few cross links, given twice: in order, then reversed, every
+        // link written both ways round and once more.
+        let side = 12;
+        let mut edges = Vec::new();
+        for i in 0..side * side {
+            if i % side + 1 < side {
+                edges.push((i, i + 1));
+            }
+            if i + side < side * side {
+                edges.push((i, i + side));
+            }
+            if i % 7 == 3 && i + side + 1 < side * side {
+                edges.push((i, i + side + 1));
+            }
+        }
+        let mut shuffled: Vec<(usize, usize)> = edges.iter().rev().flat_map(|&(a, b)| [(b, a), (a, b)]).collect();
+        shuffled.push((5, 5));
+        // Fill against the natural (row by row, banded) order of the same mesh.
+        let mut neighbours = vec![Vec::new(); side * side];
+        for &(a, b) in &edges {
+            neighbours[a].push(b);
+            neighbours[b].push(a);
+        }
+        let natural: Vec<usize> = (0..side * side).collect();
+        let (_, banded) = symbolic_factor(&neighbours, &natural, &natural);
+        for order in [Order::Exact, Order::Approximate] {
+            let first = SparseLdl::analyse(side * side, &edges, order);
+            let second = SparseLdl::analyse(side * side, &shuffled, order);
+            assert_eq!(first.perm, second.perm);
+            assert_eq!(first.row_idx, second.row_idx);
+            let mut sorted = first.perm.clone();
+            sorted.sort_unstable();
+            assert_eq!(sorted, (0..side * side).collect::<Vec<_>>(), "the order is a permutation");
+            let ratio = first.factor_nonzeros() as f64 / banded.len() as f64;
+            assert!(ratio < 0.6, "{order:?}: fill {} vs banded {}", first.factor_nonzeros(), banded.len());
+        }
+    }
+
+    #[test]
+    fn a_hub_linked_to_every_junction_is_eliminated_last_without_fill() {
+        // A star of 5,000 junctions around junction 17, and a short path among the leaves.
+        let n = 5000;
+        let hub = 17;
+        let mut edges: Vec<(usize, usize)> = (0..n).filter(|&i| i != hub).map(|i| (hub, i)).collect();
+        edges.extend([(1, 2), (2, 3)]);
+        let ldl = SparseLdl::new(n, &edges);
+        assert_eq!(ldl.perm.last(), Some(&hub));
+        // Each leaf's column holds the hub only, the path's first columns one more entry each.
+        assert_eq!(ldl.factor_nonzeros(), n - 1 + 2);
     }
 }
