@@ -188,6 +188,7 @@ pub(crate) fn to_model(file: &InpFile, origin: &Path) -> Result<InpModel, InpErr
             },
         },
         closed_link_conductance: epanet_closed_conductance(),
+        accuracy: Some(file.options.accuracy),
     };
     let name = origin.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "network".into());
     let network = Network::with_options(name, nodes, links, options).map_err(model_error)?;
