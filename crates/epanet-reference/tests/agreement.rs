@@ -84,7 +84,6 @@ agreement! {
     net2_t0,
     net2_period: "Net2.inp";
     net3_t0,
-    #[ignore = "a tank-control time: EPANET 76779 s, fluidmas 76778 s: at the file's ACCURACY 0.001 EPANET's tank 1 is 5.4e-6 m higher at 75600 s, 1178.505 s from 17.1 ft against 1178.437 s (with ACCURACY 1e-9 EPANET gives 76778 s and all 27 times agree)"]
     net3_period: "Net3.inp";
     tank_fill_drain_t0,
     tank_fill_drain_period: "tank-fill-drain.inp";
@@ -122,8 +121,8 @@ agreement! {
 }
 
 /// Net3 with its `ACCURACY 0.001` made 1e-9 (a copy in the temporary folder): EPANET's tank 1
-/// then reaches 17.1 ft at 76,778 s, as fluidmas's does, and every time agrees. What keeps
-/// `net3_period` ignored is EPANET's own convergence error at the file's accuracy.
+/// then reaches 17.1 ft at 76,778 s, not 76,779 s, and fluidmas, stopping at the same accuracy,
+/// agrees at every time there too.
 #[test]
 fn net3_at_accuracy_1e_9_period() {
     let text = std::fs::read_to_string(network("Net3.inp")).unwrap_or_else(|error| panic!("Net3.inp: {error}"));
