@@ -24,7 +24,6 @@ use learning::Surrogate;
 use crate::mpc::{MpcParams, commands_from, filtered_offset, measured_outputs, shifted};
 use crate::nlp::{Nlp, cost_or_infinity};
 use crate::prediction::PlanObjective;
-use crate::release::supply_chains;
 use crate::{ControlInput, ControlOutput, Controller};
 
 const PROPOSAL: &str = "proposal";
@@ -238,6 +237,27 @@ impl Dmpc {
             }
         }
     }
+}
+
+/// For each agent: for a valve, the pumps its water passes — its serving pump and, in turn, the
+/// pumps upstream of that one; for a pump, none.
+fn supply_chains(network: &Network, agents: &Agents) -> Vec<Vec<usize>> {
+    let (serving, upstream) = (agents.serving_pumps(network), agents.upstream_pumps(network));
+    (0..agents.len())
+        .map(|i| {
+            let mut chain = Vec::new();
+            if agents.list[i].kind == AgentKind::Valve {
+                let mut next: Vec<usize> = serving[i].into_iter().collect();
+                while let Some(p) = next.pop() {
+                    if !chain.contains(&p) {
+                        chain.push(p);
+                        next.extend(&upstream[p]);
+                    }
+                }
+            }
+            chain
+        })
+        .collect()
 }
 
 /// `plan` with agent i's increments set to `step` each (`None`: as they are).
@@ -493,5 +513,21 @@ mod tests {
             assert!(numbers.copied().all(f64::is_finite), "agent {i}: {v:?}");
         }
         assert!(all_direct(&control(&mut dmpc, &obs, &demands, 2.0)));
+    }
+
+    #[test]
+    fn valves_of_the_upper_subsystem_depend_on_both_pumps() {
+        let (net, agents) = agents::booster_station();
+        let chains = supply_chains(&net, &agents);
+        let pumps: Vec<usize> = agents.pumps().collect();
+        for (i, chain) in chains.iter().enumerate() {
+            if agents.list[i].kind == AgentKind::Pump {
+                assert!(chain.is_empty());
+            } else {
+                // pump 1 feeds every valve; pump 2 only the upper subsystem (after pump 1)
+                assert!(chain.contains(&pumps[0]), "{}: {chain:?}", agents.list[i].id);
+            }
+        }
+        assert_eq!(chains.iter().filter(|c| c.len() == 2).count(), 2, "{chains:?}");
     }
 }

@@ -30,7 +30,6 @@ pub mod nlp;
 pub mod optimal;
 pub mod prediction;
 mod registry;
-pub mod release;
 
 use agents::{Action, Observation, Topology, Transport};
 

@@ -20,9 +20,6 @@
 //! their mean by the plan objective's equal-speed penalty ([`PlanObjective`]), and a set starts
 //! another member only where its running ones are within δ of n_max
 //! ([`PlanObjective::keeps_staging`]).
-//!
-//! Rules on measurements narrow the patterns further: a pump whose head the valves it serves
-//! throttle away is stopped and held off ([`crate::release`]).
 
 use agents::{Action, AgentKind, Agents, Observation};
 use hydraulics::Network;
@@ -32,7 +29,6 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::nlp::{Nlp, NlpSolver, cost_or_infinity};
 use crate::prediction::PlanObjective;
-use crate::release::{Consumer, PumpRelease};
 use crate::{ControlInput, ControlOutput, Controller};
 
 /// Up to this many pumps every on/off pattern is tried.
@@ -126,8 +122,6 @@ pub struct Mpc {
     command: Option<Vec<f64>>,
     plan: Vec<f64>,
     on: Vec<bool>,
-    /// Pumps released by the rule on measurements ([`crate::release`]).
-    release: PumpRelease,
 }
 
 impl Mpc {
@@ -142,19 +136,16 @@ impl Mpc {
             command: None,
             plan: vec![0.0; n * params.horizon],
             on: vec![true; n],
-            release: PumpRelease::new(network, agents),
             params,
         }
     }
 
-    /// The pump patterns to try this step, each [`canonical`], each once, each keeping the
+    /// The pump patterns to try this step, each [`canonical`], each once and each keeping the
     /// parallel sets' staging from the commands in force `command`
-    /// ([`PlanObjective::keeps_staging`]) and none running a pump `held` off
-    /// ([`crate::release`]): all, or (many pumps) the present one (held pumps stopped) and one
-    /// switch away from it.
-    fn patterns(&self, command: &[f64], held: &[bool]) -> Vec<Vec<bool>> {
+    /// ([`PlanObjective::keeps_staging`]): all, or (many pumps) the present one and one switch
+    /// away from it.
+    fn patterns(&self, command: &[f64]) -> Vec<Vec<bool>> {
         let n = self.objective.agents();
-        let present: Vec<bool> = self.on.iter().zip(held).map(|(&on, &held)| on && !held).collect();
         let pattern = |bits: &dyn Fn(usize) -> bool| {
             let mut on = vec![true; n];
             for (b, &i) in self.pumps.iter().enumerate() {
@@ -165,38 +156,18 @@ impl Mpc {
         let all: Vec<Vec<bool>> = if self.pumps.len() <= FULL_ENUMERATION_PUMPS {
             (0..1usize << self.pumps.len()).map(|p| pattern(&|b| p & (1 << b) == 0)).collect()
         } else {
-            std::iter::once(present.clone())
-                .chain((0..self.pumps.len()).map(|flip| pattern(&|b| present[self.pumps[b]] != (b == flip))))
+            std::iter::once(self.on.clone())
+                .chain((0..self.pumps.len()).map(|flip| pattern(&|b| self.on[self.pumps[b]] != (b == flip))))
                 .collect()
         };
         let mut patterns: Vec<Vec<bool>> = Vec::with_capacity(all.len());
         for mut on in all {
             canonical(&mut on, self.objective.sets());
-            let allowed = self.objective.keeps_staging(&on, command, self.params.delta)
-                && on.iter().zip(held).all(|(&on, &held)| !(on && held));
-            if allowed && !patterns.contains(&on) {
+            if !patterns.contains(&on) && self.objective.keeps_staging(&on, command, self.params.delta) {
                 patterns.push(on);
             }
         }
         patterns
-    }
-
-    /// The pumps held off this step by the rule on measurements ([`crate::release`]): each
-    /// pump's command in force and measured rise, its valves' measured drops and flows, their
-    /// openings in force and demands.
-    fn held_off(&mut self, command: &[f64], input: &ControlInput) -> Vec<bool> {
-        let (objective, observations) = (&self.objective, input.observations);
-        self.release.held_off(
-            &self.pumps,
-            |p| (command[p] > 0.0, (command[p], objective.speed_min(p), observations[p].pressure_difference)),
-            |v| Consumer {
-                drop: observations[v].pressure_difference,
-                opening: command[v],
-                flow: observations[v].flow,
-                demand: input.demands[v],
-            },
-            self.params.delta,
-        )
     }
 
     /// Update the model offset d from what the agents measure ([`filtered_offset`]).
@@ -241,13 +212,12 @@ impl Controller for Mpc {
         let command = self.command.clone().unwrap_or_else(|| commands_from(&self.objective, input.observations));
         self.update_offset(input.observations);
         self.objective.demands.copy_from_slice(input.demands);
-        let held = self.held_off(&command, input);
         let size = n * self.params.horizon;
         let (mut lower, mut upper) = (vec![0.0; size], vec![0.0; size]);
         // Each pattern's first start: the better of "hold" and the shifted previous plan (one
         // evaluation each).
         let mut candidates: Vec<(f64, Vec<bool>, Vec<f64>)> = self
-            .patterns(&command, &held)
+            .patterns(&command)
             .into_iter()
             .map(|on| {
                 self.objective.set_pattern(&on, &command, self.params.delta, &mut lower, &mut upper);

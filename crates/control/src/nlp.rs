@@ -103,19 +103,22 @@ impl Nlp {
                     self.iterations += status.iterations();
                 }
                 self.runs += 1;
-                // PANOC estimates the gradient's Lipschitz constant at the start; where the start
-                // sits on a kink of f (an actuator at the end of its range: the gradient jumps to
-                // the range penalty's), that estimate is huge, the step tiny, and PANOC stops
-                // where it began although f falls steeply (measured on generated plants: 77 of
-                // 120 MPC steps, every one within 10⁻⁴ of its start, residual 3·10⁻⁶). SLSQP,
-                // whose steps come from its own quadratic model, goes on from there.
-                if max_distance(x, &start) < STALLED {
-                    slsqp_from(&f, x, lower, upper, self.max_iterations);
-                }
             }
             NlpSolver::Slsqp => {
-                slsqp_from(&f, x, lower, upper, self.max_iterations);
+                let bounds: Vec<(f64, f64)> = lower.iter().zip(upper).map(|(&a, &b)| (a, b)).collect();
+                let objective = |u: &[f64], g: Option<&mut [f64]>, _: &mut ()| (f.borrow_mut())(u, g);
+                let tolerances = slsqp::StopTols { ftol_rel: TOLERANCE, ..slsqp::StopTols::default() };
+                let no_constraints: [&dyn slsqp::Func<()>; 0] = [];
+                let result =
+                    slsqp::minimize(objective, x, &bounds, &no_constraints, (), self.max_iterations, Some(tolerances));
+                let (Ok((_, best, _)) | Err((_, best, _))) = result;
                 self.runs += 1;
+                if best.len() == x.len() && best.iter().all(|v| v.is_finite()) {
+                    x.copy_from_slice(&best);
+                }
+                for ((x, lo), hi) in x.iter_mut().zip(lower).zip(upper) {
+                    *x = x.clamp(*lo, *hi);
+                }
             }
         }
         let f = f.into_inner();
@@ -127,31 +130,6 @@ impl Nlp {
         }
         x.copy_from_slice(&start);
         cost_or_infinity(f(x, None))
-    }
-}
-
-/// A PANOC run that ends within this distance (in every entry) of its start has stalled.
-const STALLED: f64 = 1e-4;
-
-/// The largest |a_k − b_k|.
-fn max_distance(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).fold(0.0, |m, (p, q)| m.max((p - q).abs()))
-}
-
-/// SLSQP on `f` from `x` over the box (x overwritten with its best point where that is finite,
-/// kept in the box).
-fn slsqp_from(f: &RefCell<&mut Objective>, x: &mut [f64], lower: &[f64], upper: &[f64], max_iterations: usize) {
-    let bounds: Vec<(f64, f64)> = lower.iter().zip(upper).map(|(&a, &b)| (a, b)).collect();
-    let objective = |u: &[f64], g: Option<&mut [f64]>, _: &mut ()| (f.borrow_mut())(u, g);
-    let tolerances = slsqp::StopTols { ftol_rel: TOLERANCE, ..slsqp::StopTols::default() };
-    let no_constraints: [&dyn slsqp::Func<()>; 0] = [];
-    let result = slsqp::minimize(objective, x, &bounds, &no_constraints, (), max_iterations, Some(tolerances));
-    let (Ok((_, best, _)) | Err((_, best, _))) = result;
-    if best.len() == x.len() && best.iter().all(|v| v.is_finite()) {
-        x.copy_from_slice(&best);
-    }
-    for ((x, lo), hi) in x.iter_mut().zip(lower).zip(upper) {
-        *x = x.clamp(*lo, *hi);
     }
 }
 
