@@ -353,6 +353,25 @@ mod tests {
     }
 
     #[test]
+    fn a_parallel_set_starts_one_member_more_only_where_the_running_ones_are_near_n_max() {
+        let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(1, 2, 2)).unwrap();
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let sampling = learning::Sampling { samples: 300, seed: 3, ..learning::Sampling::default() };
+        let options = learning::TrainOptions { hidden: vec![8], epochs: 3, seed: 3, ..Default::default() };
+        let surrogate = Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {}).unwrap();
+        let v = PlanObjective::new(surrogate, &net, &agents, 2);
+        let (both, first, none) = ([true, true, true, true], [true, false, true, true], [false, false, true, true]);
+        // From rest: one member may start, not two at once.
+        let rest = [0.0, 0.0, 0.0, 0.0];
+        assert!(v.keeps_staging(&first, &rest, 0.1) && !v.keeps_staging(&both, &rest, 0.1));
+        // The first running: the second only once the first is within δ of n_max (1.0).
+        assert!(!v.keeps_staging(&both, &[0.85, 0.0, 0.3, 0.3], 0.1));
+        assert!(v.keeps_staging(&both, &[0.95, 0.0, 0.3, 0.3], 0.1));
+        // Stopping is always allowed.
+        assert!(v.keeps_staging(&none, &[0.5, 0.5, 0.3, 0.3], 0.1));
+    }
+
+    #[test]
     fn the_running_members_of_a_parallel_set_are_drawn_to_their_mean_speed() {
         let spec = hydraulics::generate::BuildingSpec::new(1, 2, 2);
         let net = hydraulics::generate::building(&spec).unwrap();
