@@ -423,11 +423,7 @@ mod tests {
 
     #[test]
     fn the_pumps_of_a_parallel_set_switch_in_the_sets_order() {
-        let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(1, 2, 2)).unwrap();
-        let agents = Agents::from_network(&net, &agents::CostWeights::default());
-        let sampling = learning::Sampling { samples: 300, seed: 3, ..learning::Sampling::default() };
-        let options = learning::TrainOptions { hidden: vec![8], epochs: 3, seed: 3, ..Default::default() };
-        let surrogate = Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {}).unwrap();
+        let (net, agents, surrogate) = crate::testing::parallel_pair();
         let dmpc = Dmpc::new(&net, &agents, surrogate, default_params(), 1);
         let n = agents.len();
         let view = |first: bool, second: bool| View {

@@ -98,8 +98,9 @@ pub struct ReportPanel {
     pub series: Vec<(String, Vec<(f64, f64)>)>,
 }
 
-/// What the controllers' tests share: the booster station at a steady state, and a check that
-/// no command is NaN.
+/// What the controllers' tests share: the booster station at a steady state, a one-zone
+/// building with a parallel pair of pumps and a tiny surrogate of it, and a check that no
+/// command is NaN.
 #[cfg(test)]
 pub(crate) mod testing {
     use agents::{Action, Agents, Observation};
@@ -123,5 +124,17 @@ pub(crate) mod testing {
         let observations = agents.observe_steady(&net, &commands).expect("the booster station at rest");
         let demands = agents.list.iter().map(|a| if a.kind == agents::AgentKind::Valve { 0.4 } else { 0.0 }).collect();
         (net, agents, observations, demands)
+    }
+
+    /// A generated building of one zone with two pumps in parallel and two valves (agents: the
+    /// two pumps, then the valves) and a tiny surrogate of it (300 samples, one hidden layer of
+    /// 8, 3 epochs, seeded): enough for tests of how a controller treats a parallel set.
+    pub fn parallel_pair() -> (Network, Agents, learning::Surrogate) {
+        let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(1, 2, 2)).unwrap();
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let sampling = learning::Sampling { samples: 300, seed: 3, ..learning::Sampling::default() };
+        let options = learning::TrainOptions { hidden: vec![8], epochs: 3, seed: 3, ..Default::default() };
+        let surrogate = learning::Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {}).unwrap();
+        (net, agents, surrogate)
     }
 }

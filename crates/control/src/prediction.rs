@@ -354,11 +354,7 @@ mod tests {
 
     #[test]
     fn a_parallel_set_starts_one_member_more_only_where_the_running_ones_are_near_n_max() {
-        let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(1, 2, 2)).unwrap();
-        let agents = Agents::from_network(&net, &agents::CostWeights::default());
-        let sampling = learning::Sampling { samples: 300, seed: 3, ..learning::Sampling::default() };
-        let options = learning::TrainOptions { hidden: vec![8], epochs: 3, seed: 3, ..Default::default() };
-        let surrogate = Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {}).unwrap();
+        let (net, agents, surrogate) = crate::testing::parallel_pair();
         let v = PlanObjective::new(surrogate, &net, &agents, 2);
         let (both, first, none) = ([true, true, true, true], [true, false, true, true], [false, false, true, true]);
         // From rest: one member may start, not two at once.
@@ -373,13 +369,8 @@ mod tests {
 
     #[test]
     fn the_running_members_of_a_parallel_set_are_drawn_to_their_mean_speed() {
-        let spec = hydraulics::generate::BuildingSpec::new(1, 2, 2);
-        let net = hydraulics::generate::building(&spec).unwrap();
-        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let (net, agents, surrogate) = crate::testing::parallel_pair();
         assert_eq!(pump_sets(&net, &agents), vec![vec![0, 1]]);
-        let sampling = learning::Sampling { samples: 300, seed: 3, ..learning::Sampling::default() };
-        let options = learning::TrainOptions { hidden: vec![8], epochs: 3, seed: 3, ..Default::default() };
-        let surrogate = Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {}).unwrap();
         let mut v = PlanObjective::new(surrogate, &net, &agents, 2);
         v.start = vec![0.8, 0.5, 0.4, 0.6];
         v.lower = vec![0.4, 0.4, 0.0, 0.0];
