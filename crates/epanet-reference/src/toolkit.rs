@@ -60,13 +60,13 @@ pub(crate) struct Toolkit {
     run_h: unsafe extern "C" fn(Handle, *mut c_long) -> c_int,
     next_h: unsafe extern "C" fn(Handle, *mut c_long) -> c_int,
     close_h: unsafe extern "C" fn(Handle) -> c_int,
-    get_count: unsafe extern "C" fn(Handle, c_int, *mut c_int) -> c_int,
-    get_node_id: unsafe extern "C" fn(Handle, c_int, *mut c_char) -> c_int,
-    get_link_id: unsafe extern "C" fn(Handle, c_int, *mut c_char) -> c_int,
-    get_node_type: unsafe extern "C" fn(Handle, c_int, *mut c_int) -> c_int,
-    get_link_type: unsafe extern "C" fn(Handle, c_int, *mut c_int) -> c_int,
-    get_node_value: unsafe extern "C" fn(Handle, c_int, c_int, *mut f64) -> c_int,
-    get_link_value: unsafe extern "C" fn(Handle, c_int, c_int, *mut f64) -> c_int,
+    get_count: GetInt,
+    get_node_id: GetId,
+    get_link_id: GetId,
+    get_node_type: GetInt,
+    get_link_type: GetInt,
+    get_node_value: GetValue,
+    get_link_value: GetValue,
     get_flow_units: unsafe extern "C" fn(Handle, *mut c_int) -> c_int,
     get_time_param: unsafe extern "C" fn(Handle, c_int, *mut c_long) -> c_int,
     get_statistic: unsafe extern "C" fn(Handle, c_int, *mut f64) -> c_int,
@@ -313,11 +313,32 @@ impl Project {
 
     /// `EN_getcount`.
     pub(crate) fn count(&self, object: c_int) -> Result<usize, ReferenceError> {
-        let mut count: c_int = 0;
-        // SAFETY: writes one int.
-        let code = unsafe { (self.toolkit.get_count)(self.handle, object, &mut count) };
-        self.check(code, "EN_getcount")?;
+        let count = self.int(object, "EN_getcount", self.toolkit.get_count)?;
         Ok(usize::try_from(count).unwrap_or(0))
+    }
+
+    /// One int that `getter` writes for `argument` (an object code or an index from 1).
+    fn int(&self, argument: c_int, call: &'static str, getter: GetInt) -> Result<c_int, ReferenceError> {
+        let mut value: c_int = 0;
+        // SAFETY: writes one int.
+        let code = unsafe { getter(self.handle, argument, &mut value) };
+        self.check(code, call)?;
+        Ok(value)
+    }
+
+    /// One property of a node or link (index from 1) that `getter` writes, in the file's units.
+    fn value(
+        &self,
+        index: usize,
+        property: c_int,
+        call: &'static str,
+        getter: GetValue,
+    ) -> Result<f64, ReferenceError> {
+        let mut value = 0.0;
+        // SAFETY: writes one double.
+        let code = unsafe { getter(self.handle, index as c_int, property, &mut value) };
+        self.check(code, call)?;
+        Ok(value)
     }
 
     fn id(&self, index: usize, call: &'static str, getter: GetId) -> Result<String, ReferenceError> {
@@ -341,11 +362,7 @@ impl Project {
 
     /// `EN_getnodetype` (index from 1).
     pub(crate) fn node_type(&self, index: usize) -> Result<NodeType, ReferenceError> {
-        let mut kind: c_int = 0;
-        // SAFETY: writes one int.
-        let code = unsafe { (self.toolkit.get_node_type)(self.handle, index as c_int, &mut kind) };
-        self.check(code, "EN_getnodetype")?;
-        Ok(match kind {
+        Ok(match self.int(index as c_int, "EN_getnodetype", self.toolkit.get_node_type)? {
             0 => NodeType::Junction,
             1 => NodeType::Reservoir,
             _ => NodeType::Tank,
@@ -354,11 +371,7 @@ impl Project {
 
     /// `EN_getlinktype` (index from 1).
     pub(crate) fn link_type(&self, index: usize) -> Result<LinkType, ReferenceError> {
-        let mut kind: c_int = 0;
-        // SAFETY: writes one int.
-        let code = unsafe { (self.toolkit.get_link_type)(self.handle, index as c_int, &mut kind) };
-        self.check(code, "EN_getlinktype")?;
-        Ok(match kind {
+        Ok(match self.int(index as c_int, "EN_getlinktype", self.toolkit.get_link_type)? {
             0 => LinkType::CvPipe,
             1 => LinkType::Pipe,
             2 => LinkType::Pump,
@@ -374,20 +387,12 @@ impl Project {
 
     /// `EN_getnodevalue` (index from 1), in the file's units.
     pub(crate) fn node_value(&self, index: usize, property: c_int) -> Result<f64, ReferenceError> {
-        let mut value = 0.0;
-        // SAFETY: writes one double.
-        let code = unsafe { (self.toolkit.get_node_value)(self.handle, index as c_int, property, &mut value) };
-        self.check(code, "EN_getnodevalue")?;
-        Ok(value)
+        self.value(index, property, "EN_getnodevalue", self.toolkit.get_node_value)
     }
 
     /// `EN_getlinkvalue` (index from 1), in the file's units.
     pub(crate) fn link_value(&self, index: usize, property: c_int) -> Result<f64, ReferenceError> {
-        let mut value = 0.0;
-        // SAFETY: writes one double.
-        let code = unsafe { (self.toolkit.get_link_value)(self.handle, index as c_int, property, &mut value) };
-        self.check(code, "EN_getlinkvalue")?;
-        Ok(value)
+        self.value(index, property, "EN_getlinkvalue", self.toolkit.get_link_value)
     }
 
     /// `EN_getflowunits`: EPANET's code (0 = CFS … 10 = CMS).
@@ -419,6 +424,8 @@ impl Project {
 }
 
 type GetId = unsafe extern "C" fn(Handle, c_int, *mut c_char) -> c_int;
+type GetInt = unsafe extern "C" fn(Handle, c_int, *mut c_int) -> c_int;
+type GetValue = unsafe extern "C" fn(Handle, c_int, c_int, *mut f64) -> c_int;
 
 impl Drop for Project {
     fn drop(&mut self) {
