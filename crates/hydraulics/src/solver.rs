@@ -171,8 +171,20 @@ impl HydraulicState {
     /// Net flow into each node (m³/h): Σ Q_in − Σ Q_out over its links. For a tank, the rate at
     /// which it fills; for a junction, what its demand and emitter draw.
     pub fn net_inflows(&self, network: &Network) -> Vec<f64> {
+        self.inflows_through(network, |_| true)
+    }
+
+    /// Net flow into each node (m³/h) through the links that are not closed, the rate at which
+    /// a tank fills as EPANET counts it (`newflows`): a closed link's leak
+    /// ([`crate::HydraulicOptions::closed_link_conductance`]) neither fills nor drains a tank.
+    pub fn open_link_inflows(&self, network: &Network) -> Vec<f64> {
+        self.inflows_through(network, |k| self.status[k] != LinkStatus::Closed)
+    }
+
+    /// Σ Q_in − Σ Q_out at each node over the links `counted` takes (by index).
+    fn inflows_through(&self, network: &Network, counted: impl Fn(usize) -> bool) -> Vec<f64> {
         let mut net = vec![0.0; network.nodes.len()];
-        for (k, l) in network.links.iter().enumerate() {
+        for (k, l) in network.links.iter().enumerate().filter(|&(k, _)| counted(k)) {
             net[l.from] -= self.flows[k];
             net[l.to] += self.flows[k];
         }

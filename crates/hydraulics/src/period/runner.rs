@@ -17,7 +17,7 @@
 use super::control::{ControlledKind, LinkCommand, LinkMode, Rule, Trigger};
 use super::error::PeriodError;
 use super::pattern::Pattern;
-use super::storage::{StoredTank, open_link_inflows};
+use super::storage::StoredTank;
 use super::times::{Clock, SECONDS_PER_DAY, shorten};
 use super::{ControlCondition, Schedule};
 use crate::network::{Link, LinkKind, Network, NodeKind};
@@ -142,7 +142,7 @@ pub fn run_with(
                 break;
             }
         }
-        let inflows = open_link_inflows(network, &state);
+        let inflows = state.open_link_inflows(network);
         for t in &mut tanks {
             t.net_inflow = inflows[t.node];
         }

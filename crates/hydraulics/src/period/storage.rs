@@ -7,8 +7,6 @@
 //! EPANET's `tanklevels` test as written, so a draining tank (q < 0) may end up to one second of
 //! flow below its minimum.
 
-use crate::network::Network;
-use crate::solver::{HydraulicState, LinkStatus};
 use crate::tank::Tank;
 use crate::units::{BAR_PER_METRE, SECONDS_PER_HOUR};
 
@@ -98,18 +96,6 @@ impl StoredTank {
         let t = room / (q / SECONDS_PER_HOUR);
         (t <= step as f64 + 1.0).then(|| t.round() as u64)
     }
-}
-
-/// Net flow into each node (m³/h) through the links that are not closed, the rate at which a
-/// tank fills: as EPANET counts it (`newflows`), a closed link's leak
-/// ([`crate::HydraulicOptions::closed_link_conductance`]) neither fills nor drains a tank.
-pub(crate) fn open_link_inflows(network: &Network, state: &HydraulicState) -> Vec<f64> {
-    let mut net = vec![0.0; network.nodes.len()];
-    for (k, link) in network.links.iter().enumerate().filter(|&(k, _)| state.status[k] != LinkStatus::Closed) {
-        net[link.from] -= state.flows[k];
-        net[link.to] += state.flows[k];
-    }
-    net
 }
 
 #[cfg(test)]
