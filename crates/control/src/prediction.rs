@@ -136,9 +136,9 @@ impl PlanObjective {
     /// may start.
     pub fn keeps_staging(&self, on: &[bool], command: &[f64], delta: f64) -> bool {
         self.sets.iter().all(|set| {
-            let running: Vec<usize> = set.iter().copied().filter(|&p| command[p] > 0.0).collect();
-            let next = set.iter().filter(|&&p| on[p]).count();
-            next <= running.len() || (next == running.len() + 1 && self.may_start_another(running, command, delta))
+            let running = || set.iter().copied().filter(|&p| command[p] > 0.0);
+            let (now, next) = (running().count(), set.iter().filter(|&&p| on[p]).count());
+            next <= now || (next == now + 1 && self.may_start_another(running(), command, delta))
         })
     }
 
