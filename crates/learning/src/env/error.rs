@@ -15,4 +15,6 @@ pub enum EnvError {
     Command(#[from] ModelError),
     #[error("expected one action per agent ({expected}), got {got}")]
     Actions { expected: usize, got: usize },
+    #[error("communication {0}")]
+    Disruption(#[from] agents::bus::DisruptionError),
 }

@@ -8,12 +8,17 @@
 //! [`Agents::costs`]) at the end of the period against the demands that were in force during it.
 //! An episode starts at the steady state of random action levels, so that the policy learns to
 //! act from any state; its end is a time limit, not a terminal state.
+//!
+//! Each episode has a bus of its own, its clock at 0 s at the reset: communication disruptions
+//! ([`MultiAgentEnv::with_disruptions`]) act at times into the episode, and the bus's counts are
+//! the episode's. Besides the discrete actions of [`Task::step`], [`MultiAgentEnv::step_commands`]
+//! takes each agent's speed or opening directly (continuous actions).
 
 pub mod actions;
 pub mod error;
 pub mod exchange;
 
-use agents::{Agents, Bus, CostWeights, Observation, Topology};
+use agents::{Agents, Bus, CostWeights, Disruption, Observation, Topology};
 use hydraulics::{Network, Quantity, Simulator};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -99,6 +104,9 @@ pub struct MultiAgentEnv {
     levels: ActionLevels,
     quantities: Vec<Quantity>,
     exchange: Exchange,
+    ids: Vec<String>,
+    /// Disruptions of every episode's bus, at times into the episode (s).
+    disruptions: Vec<Disruption>,
     bus: Bus,
     sim: Simulator,
     /// Demand rows of the episode, one every `hold` seconds, one per valve.
@@ -108,11 +116,11 @@ pub struct MultiAgentEnv {
     demands: Vec<f64>,
     observed: Vec<Observation>,
     costs: Vec<f64>,
+    /// The commands of the step being taken, one per agent.
+    commands: Vec<f64>,
     substeps: usize,
     steps_per_episode: usize,
     step: usize,
-    /// Bus time over all episodes (s): the bus clock never goes back.
-    clock: f64,
 }
 
 impl MultiAgentEnv {
@@ -156,11 +164,7 @@ impl MultiAgentEnv {
             }));
         }
         let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
-        let bus = Bus::new(&ids, Topology::AllToAll, &[], 0).map_err(|e| EnvError::Config {
-            field: "bus",
-            value: e.address,
-            rule: "unknown address",
-        })?;
+        let bus = Bus::new(&ids, Topology::AllToAll, &[], 0)?;
         let sim = Simulator::new(network.clone(), config.dt)?;
         let n = agents.len();
         Ok(MultiAgentEnv {
@@ -171,6 +175,8 @@ impl MultiAgentEnv {
             network,
             levels,
             quantities,
+            ids,
+            disruptions: Vec::new(),
             bus,
             sim,
             rows: Vec::new(),
@@ -178,10 +184,18 @@ impl MultiAgentEnv {
             demands: vec![0.0; n],
             observed: Vec::with_capacity(n),
             costs: Vec::with_capacity(n),
+            commands: vec![0.0; n],
             agents,
             step: 0,
-            clock: 0.0,
         })
+    }
+
+    /// The environment with communication `disruptions` in every episode, at times into the
+    /// episode (s); a disruption naming an address the bus does not know is refused.
+    pub fn with_disruptions(mut self, disruptions: Vec<Disruption>) -> Result<Self, EnvError> {
+        self.bus = Bus::new(&self.ids, Topology::AllToAll, &disruptions, 0)?;
+        self.disruptions = disruptions;
+        Ok(self)
     }
 
     pub fn agents(&self) -> &Agents {
@@ -214,6 +228,44 @@ impl MultiAgentEnv {
         &self.demands
     }
 
+    /// What each agent's sensors read at the end of the last step (or at the reset).
+    pub fn observed(&self) -> &[Observation] {
+        &self.observed
+    }
+
+    /// Each agent's cost c_i of the last step, whose sum is minus its reward (empty before the
+    /// first step).
+    pub fn costs(&self) -> &[f64] {
+        &self.costs
+    }
+
+    /// One control period with each agent's command given directly — a pump's relative speed
+    /// (0, or n_min … n_max), a valve's opening (0 … 1) — instead of an action level; otherwise
+    /// as [`Task::step`]. An out-of-range or NaN command is refused, naming the agent.
+    pub fn step_commands(&mut self, commands: &[f64]) -> Result<Outcome, EnvError> {
+        if commands.len() != self.agents.len() {
+            return Err(EnvError::Actions { expected: self.agents.len(), got: commands.len() });
+        }
+        for (i, &u) in commands.iter().enumerate() {
+            self.sim.set_command(self.agents.list[i].link, self.quantities[i], u)?;
+        }
+        self.advance()
+    }
+
+    /// Advance the plant one control period under the commands set, then reward and observe.
+    fn advance(&mut self) -> Result<Outcome, EnvError> {
+        for _ in 0..self.substeps {
+            self.sim.step().map_err(|error| EnvError::Solve { time: self.sim.time(), error })?;
+        }
+        self.agents.observe(&self.sim, &mut self.observed);
+        self.agents.costs(&self.observed, &self.demands, &mut self.costs);
+        let reward = -self.costs.iter().sum::<f64>();
+        self.step += 1;
+        self.fill_demands(self.time());
+        self.observe();
+        Ok(Outcome { reward, done: self.step >= self.steps_per_episode, terminal: false })
+    }
+
     fn fill_demands(&mut self, t: f64) {
         let k = ((t / self.config.hold + 1e-9).floor() as usize).min(self.rows.len().saturating_sub(1));
         for (d, c) in self.demands.iter_mut().zip(&self.column) {
@@ -224,7 +276,7 @@ impl MultiAgentEnv {
     /// Observe the plant and exchange observations over the bus.
     fn observe(&mut self) {
         self.agents.observe(&self.sim, &mut self.observed);
-        self.bus.set_time(self.clock + self.time());
+        self.bus.set_time(self.time());
         self.exchange.exchange(&self.observed, &self.demands, &mut self.bus);
     }
 }
@@ -257,7 +309,7 @@ impl Task for MultiAgentEnv {
             let level = rng.random_range(0..self.levels.levels());
             settings[a.link] = self.levels.command(i, level);
         }
-        self.clock += self.time() + self.config.control_period;
+        self.bus = Bus::new(&self.ids, Topology::AllToAll, &self.disruptions, seed)?;
         self.sim = Simulator::with_settings(self.network.clone(), &settings, self.config.dt)?;
         self.step = 0;
         self.exchange.clear();
@@ -274,20 +326,13 @@ impl Task for MultiAgentEnv {
         if actions.len() != self.agents.len() {
             return Err(EnvError::Actions { expected: self.agents.len(), got: actions.len() });
         }
-        for (i, &a) in actions.iter().enumerate() {
-            let link = self.agents.list[i].link;
-            self.sim.set_command(link, self.quantities[i], self.levels.command(i, a))?;
+        let mut commands = std::mem::take(&mut self.commands);
+        for (i, (u, &a)) in commands.iter_mut().zip(actions).enumerate() {
+            *u = self.levels.command(i, a);
         }
-        for _ in 0..self.substeps {
-            self.sim.step().map_err(|error| EnvError::Solve { time: self.sim.time(), error })?;
-        }
-        self.agents.observe(&self.sim, &mut self.observed);
-        self.agents.costs(&self.observed, &self.demands, &mut self.costs);
-        let reward = -self.costs.iter().sum::<f64>();
-        self.step += 1;
-        self.fill_demands(self.time());
-        self.observe();
-        Ok(Outcome { reward, done: self.step >= self.steps_per_episode, terminal: false })
+        let outcome = self.step_commands(&commands);
+        self.commands = commands;
+        outcome
     }
 }
 
@@ -397,6 +442,63 @@ mod tests {
         };
         assert_eq!(run(11), run(11));
         assert_ne!(run(11), run(12));
+    }
+
+    #[test]
+    fn commands_given_directly_step_as_their_levels_do() {
+        let (mut by_level, mut by_command) = (env(ObservationSet::Central), env(ObservationSet::Central));
+        by_level.reset(4).unwrap();
+        by_command.reset(4).unwrap();
+        for k in 0..8 {
+            let actions: Vec<usize> = (0..7).map(|i| (i + k) % 10).collect();
+            let commands: Vec<f64> =
+                actions.iter().enumerate().map(|(i, &a)| by_level.levels().command(i, a)).collect();
+            let (a, b) = (by_level.step(&actions).unwrap(), by_command.step_commands(&commands).unwrap());
+            assert_eq!(a, b);
+            assert_eq!(by_level.observations(), by_command.observations());
+            assert!((a.reward + by_level.costs().iter().sum::<f64>()).abs() < 1e-12);
+        }
+        let mut commands = vec![0.5; 7];
+        commands[3] = f64::NAN;
+        let message = by_command.step_commands(&commands).unwrap_err().to_string();
+        assert!(message.contains(&by_command.agents().list[3].id), "{message}");
+        assert!(by_command.step_commands(&[2.0; 7]).is_err(), "a speed above n_max is refused");
+    }
+
+    #[test]
+    fn a_partition_in_every_episode_cuts_what_the_agents_hear_of_the_other_side() {
+        let net = hydraulics::booster_station();
+        let e =
+            MultiAgentEnv::new(net.clone(), EnvConfig { observation: ObservationSet::Partial, ..EnvConfig::default() })
+                .unwrap();
+        let ids: Vec<String> = e.agents().list.iter().map(|a| a.id.clone()).collect();
+        let (first, second) = ids.split_at(3);
+        let partition = Disruption {
+            from: 0.0,
+            until: None,
+            kind: agents::DisruptionKind::Partition { groups: vec![first.to_vec(), second.to_vec()] },
+        };
+        let mut e = e.with_disruptions(vec![partition.clone()]).unwrap();
+        for seed in [1, 2] {
+            e.reset(seed).unwrap();
+            e.step(&[5; 7]).unwrap();
+            let (dim, obs) = (e.obs_dim(), e.observations().to_vec());
+            // agent 0 hears the valves of its own side, none of the other: their slots stay 0
+            for (slot, v) in e.agents().valves().enumerate() {
+                let heard = obs[4 + slot];
+                if v < 3 {
+                    assert_eq!(heard, e.demands()[v] as f32)
+                } else {
+                    assert_eq!(heard, 0.0)
+                }
+                assert_eq!(obs[6 * dim + 4 + slot] == 0.0, v < 3, "agent 6 hears only its own side");
+            }
+            assert!(e.bus().stats().dropped > 0, "episode {seed}: the partition drops messages");
+        }
+        let unknown =
+            Disruption { kind: agents::DisruptionKind::Partition { groups: vec![vec!["nobody".into()]] }, ..partition };
+        let e = MultiAgentEnv::new(net, EnvConfig::default()).unwrap().with_disruptions(vec![unknown]);
+        assert!(e.unwrap_err().to_string().contains("nobody"));
     }
 
     #[test]
