@@ -1,0 +1,86 @@
+"""Throughput of the fluidmas environment from Python, side by side with the same environment
+stepped in Rust alone, and the time of `import fluidmas`.
+
+    python crates/python/bench.py [--seconds 5]
+
+Booster station, 7 agents, partial observations, discrete random actions drawn uniformly,
+resets included; one step = one 0.5 s control period = 20 implicit solves. Figures in
+agent-steps per second (docs/python.md).
+"""
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+import fluidmas
+from fluidmas.env import CentralEnv, parallel_env
+
+
+def python_parallel(seconds: float, observation: str) -> float:
+    env = parallel_env(observation=observation)
+    agents, n = env.possible_agents, len(env.possible_agents)
+    rng = np.random.default_rng(1)
+    env.reset(seed=1)
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        for row in rng.integers(0, 10, size=(500, n)).tolist():
+            env.step(dict(zip(agents, row)))
+            if not env.agents:
+                env.reset()
+        steps += 500
+    return steps * n / (time.perf_counter() - start)
+
+
+def python_gymnasium(seconds: float) -> float:
+    env = CentralEnv()
+    n = len(env.agent_ids)
+    rng = np.random.default_rng(1)
+    env.reset(seed=1)
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        for row in rng.integers(0, 10, size=(500, n)):
+            _, _, _, truncated, _ = env.step(row)
+            if truncated:
+                env.reset()
+        steps += 500
+    return steps * n / (time.perf_counter() - start)
+
+
+def rust_alone(seconds: float, observation: str) -> float:
+    """The same environment, the same random actions, stepped by a loop in Rust
+    (`_core.rust_rollout`: no Python per step)."""
+    rng = np.random.default_rng(1)
+    steps, start, seed = 0, time.perf_counter(), 1
+    while time.perf_counter() - start < seconds:
+        actions = rng.integers(0, 10, size=(2000, 7))
+        fluidmas._core.rust_rollout(None, observation, seed, actions)
+        steps, seed = steps + 2000, seed + 1000
+    return steps * 7 / (time.perf_counter() - start)
+
+
+def import_time(repeats: int = 5) -> float:
+    """The best of `repeats` fresh interpreters' `import fluidmas` (s)."""
+    code = "import time; t = time.perf_counter(); import fluidmas; print(time.perf_counter() - t)"
+    return min(float(subprocess.check_output([sys.executable, "-c", code], text=True)) for _ in range(repeats))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=5.0, help="time per measurement (s)")
+    args = parser.parse_args()
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; {args.seconds:g} s per figure")
+    for observation in ("partial", "central"):
+        py = python_parallel(args.seconds, observation)
+        rs = rust_alone(args.seconds, observation)
+        print(f"{observation:8s} PettingZoo parallel_env from Python: {py:10,.0f} agent-steps/s")
+        print(f"{observation:8s} the same environment in Rust alone:  {rs:10,.0f} agent-steps/s  (Python/Rust {py / rs:.2f})")
+    print(f"central  Gymnasium CentralEnv from Python:   {python_gymnasium(args.seconds):10,.0f} agent-steps/s")
+    print(f"import fluidmas: {import_time():.3f} s (best of 5 fresh interpreters)")
+
+
+if __name__ == "__main__":
+    main()
