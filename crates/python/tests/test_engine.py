@@ -3,6 +3,7 @@
 import json
 import math
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -115,3 +116,13 @@ def test_bad_runs_raise_the_cli_messages():
         fluidmas.run(STARTUP, params={"safety_factor": [1.0]})
     with pytest.raises(fluidmas.FluidmasError, match="cannot read the file"):
         fluidmas.run("missing.toml")
+
+
+def test_import_is_fast_and_loads_neither_numpy_nor_the_rl_libraries():
+    code = (
+        "import sys, time; t = time.perf_counter(); import fluidmas; dt = time.perf_counter() - t; "
+        "print(dt, *(m in sys.modules for m in ('numpy', 'gymnasium', 'pettingzoo')))"
+    )
+    runs = [subprocess.check_output([sys.executable, "-c", code], text=True).split() for _ in range(3)]
+    assert all(r[1:] == ["False", "False", "False"] for r in runs), runs
+    assert min(float(r[0]) for r in runs) < 0.2, runs

@@ -9,11 +9,12 @@ Every error is a :class:`FluidmasError` (a ``ValueError``) with the CLI's messag
 from __future__ import annotations
 
 import json
+import numbers
 import os
 from typing import Any, Mapping
 
-import numpy as np
-
+# numpy is imported by the core when it first makes an array, not here: `import fluidmas` stays
+# fast (docs/python.md).
 from . import _core
 from ._core import FluidmasError
 
@@ -159,16 +160,16 @@ def run(
     (the columns of ``timeseries.csv``) as a pandas DataFrame when pandas imports, else a dict of
     numpy arrays.
     """
-    numbers, texts = [], []
+    numeric, texts = [], []
     for key, value in (params or {}).items():
         if isinstance(value, str):
             texts.append((key, value))
-        elif isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
-            numbers.append((key, float(value)))
+        elif isinstance(value, numbers.Real) and not isinstance(value, bool):
+            numeric.append((key, float(value)))
         else:
             raise FluidmasError(f"params: '{key}' = {value!r}: expected a number or a text")
     summary, columns = _core.run_scenario(
-        os.fspath(scenario), controller, numbers, texts, bool(central), None if out is None else os.fspath(out)
+        os.fspath(scenario), controller, numeric, texts, bool(central), None if out is None else os.fspath(out)
     )
     series = dict(columns)
     try:
