@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from fluidmas import FluidmasError
 from fluidmas.env import parallel_env
 
 
@@ -78,7 +79,16 @@ def rollout(env, agents, steps, rng, greedy=False):
         x = np.stack([Agent.features(obs[n].astype(np.float64)) for n in names])
         probs = [ag.probabilities(x[i]) for i, ag in enumerate(agents)]
         acts = [int(np.argmax(p)) if greedy else int(rng.choice(len(p), p=p)) for p in probs]
-        obs, rewards, _, truncations, _ = env.step(dict(zip(names, acts)))
+        try:
+            obs, rewards, _, truncations, _ = env.step(dict(zip(names, acts)))
+        except FluidmasError as error:
+            # A period whose implicit solve did not converge ends the episode (docs/python.md);
+            # its transition is dropped and a new episode begins.
+            print(f"  episode ended early: {error}")
+            if batch["end"]:
+                batch["end"][-1] = True
+            obs, _ = env.reset(seed=int(rng.integers(2**31)))
+            continue
         end = truncations[names[0]] or t == steps - 1
         batch["x"].append(x)
         batch["a"].append(acts)
@@ -112,7 +122,10 @@ def evaluate(env, policy, episodes=40, seed=1000):
     for e in range(episodes):
         obs, _ = env.reset(seed=seed + e)
         while env.agents:
-            obs, rewards, *_ = env.step(policy(obs))
+            try:
+                obs, rewards, *_ = env.step(policy(obs))
+            except FluidmasError:  # a solve that did not converge ends the episode
+                break
             total += rewards[env.possible_agents[0]]
     return total / episodes
 

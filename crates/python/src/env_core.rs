@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use agents::{AgentKind, Agents, CostWeights};
 use hydraulics::LinkKind;
-use learning::env::{EnvConfig, MultiAgentEnv, ObservationSet, Task};
+use learning::env::{EnvConfig, EnvError, MultiAgentEnv, ObservationSet, Task};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, ToPyArray};
 use pyo3::prelude::*;
@@ -119,11 +119,19 @@ impl EnvCore {
         }
     }
 
+    /// The step's results; a step whose solve failed ends the episode (the plant is left part
+    /// way through the period), a refused command does not (nothing was stepped).
     fn finish<'py>(
         &mut self,
         py: Python<'py>,
-        outcome: learning::env::Outcome,
+        outcome: Result<learning::env::Outcome, EnvError>,
     ) -> PyResult<(Observations<'py>, f64, bool, Info<'py>)> {
+        let outcome = outcome.map_err(|e| {
+            if matches!(e, EnvError::Solve { .. }) {
+                self.phase = Phase::Over;
+            }
+            fail(e)
+        })?;
         if outcome.done {
             self.phase = Phase::Over;
         }
@@ -241,7 +249,7 @@ impl EnvCore {
             let (m, ids) = (Task::actions(&self.env), &self.env.agents().list);
             let actions = actions.as_slice().map_err(fail)?;
             if actions.len() != ids.len() {
-                return Err(fail(learning::env::EnvError::Actions { expected: ids.len(), got: actions.len() }));
+                return Err(fail(EnvError::Actions { expected: ids.len(), got: actions.len() }));
             }
             let mut levels = Vec::with_capacity(actions.len());
             for (a, agent) in actions.iter().zip(ids) {
@@ -250,7 +258,7 @@ impl EnvCore {
                     _ => return Err(fail(format!("agent '{}': action {a} is not a level 0 … {}", agent.id, m - 1))),
                 }
             }
-            let outcome = self.env.step(&levels).map_err(fail)?;
+            let outcome = self.env.step(&levels);
             self.finish(py, outcome)
         })
     }
@@ -264,7 +272,7 @@ impl EnvCore {
     ) -> PyResult<(Observations<'py>, f64, bool, Info<'py>)> {
         guarded(|| {
             self.check_running()?;
-            let outcome = self.env.step_commands(commands.as_slice().map_err(fail)?).map_err(fail)?;
+            let outcome = self.env.step_commands(commands.as_slice().map_err(fail)?);
             self.finish(py, outcome)
         })
     }
