@@ -196,6 +196,12 @@ impl EnvCore {
         INFO.to_vec()
     }
 
+    /// Whether an episode is under way (reset, not yet over).
+    #[getter]
+    fn running(&self) -> bool {
+        self.phase == Phase::Running
+    }
+
     /// Time into the episode (s).
     #[getter]
     fn time(&self) -> f64 {

@@ -183,3 +183,25 @@ def test_bad_input_raises_clear_errors_and_nothing_panics():
     # and the environment still works after all of these
     env.reset(seed=1)
     env.step(dict.fromkeys(AGENTS, 3))
+
+
+def test_a_period_whose_solve_fails_ends_the_episode():
+    """Both pumps stopped with valves open, from a seeded start (found by
+    examples/python/train_ippo.py): the implicit solve does not converge at t = 0.975 s."""
+    env = parallel_env(observation="partial")
+    env.reset(seed=1926198353)
+    env.step(dict(zip(AGENTS, [2, 0, 0, 0, 4, 4, 3])))
+    try:
+        env.step(dict(zip(AGENTS, [0, 0, 0, 4, 0, 1, 1])))
+    except fluidmas.FluidmasError as error:
+        assert "did not converge" in str(error) and "0.975 s" in str(error)
+    else:
+        pytest.skip("the solver converges in this period now: find another failing one or drop this test")
+    assert env.agents == []
+    with pytest.raises(fluidmas.FluidmasError, match="reset"):
+        env.step(dict.fromkeys(AGENTS, 1))
+    env.reset(seed=1)
+    env.step(dict.fromkeys(AGENTS, 5))
+    # the Rust environment alone fails the same way
+    with pytest.raises(fluidmas.FluidmasError, match="did not converge"):
+        fluidmas._core.rust_rollout(None, "partial", 1926198353, np.array([[2, 0, 0, 0, 4, 4, 3], [0, 0, 0, 4, 0, 1, 1]]))

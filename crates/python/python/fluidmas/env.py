@@ -213,7 +213,12 @@ class FluidmasParallelEnv(ParallelEnv):
             raise FluidmasError("the episode is over (or has not started): reset the environment")
         vector = self._vector(actions)
         step = self._core.step_commands if self.continuous else self._core.step_levels
-        obs, reward, done, info = step(vector)
+        try:
+            obs, reward, done, info = step(vector)
+        except FluidmasError:
+            if not self._core.running:  # a failed solve ended the episode
+                self.agents = []
+            raise
         self._obs, self._info = obs, info
         agents = self.possible_agents
         rewards = dict.fromkeys(agents, reward)
