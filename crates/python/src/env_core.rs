@@ -59,6 +59,23 @@ fn make_env(
     MultiAgentEnv::new(network, config).and_then(|e| e.with_disruptions(disrupted)).map_err(fail)
 }
 
+/// `actions` as one level per agent of `env`; a count other than the agents' or a level out of
+/// 0 … M − 1 is refused, naming the agent.
+fn levels_of(env: &MultiAgentEnv, actions: &[i64]) -> PyResult<Vec<usize>> {
+    let (m, agents) = (Task::actions(env), &env.agents().list);
+    if actions.len() != agents.len() {
+        return Err(fail(EnvError::Actions { expected: agents.len(), got: actions.len() }));
+    }
+    actions
+        .iter()
+        .zip(agents)
+        .map(|(&a, agent)| match usize::try_from(a) {
+            Ok(level) if level < m => Ok(level),
+            _ => Err(fail(format!("agent '{}': action {a} is not a level 0 … {}", agent.id, m - 1))),
+        })
+        .collect()
+}
+
 /// Where an episode stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Phase {
@@ -210,9 +227,12 @@ impl EnvCore {
 
     /// The command of every level of every agent (`agents × levels`).
     fn level_table<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (n, m) = (Task::agents(&self.env), Task::actions(&self.env));
-        let table = (0..n).flat_map(|i| (0..m).map(move |a| (i, a))).map(|(i, a)| self.env.levels().command(i, a));
-        Array2::from_shape_vec((n, m), table.collect()).map(|a| a.into_pyarray(py)).map_err(fail)
+        guarded(|| {
+            let (n, m) = (Task::agents(&self.env), Task::actions(&self.env));
+            let levels = self.env.levels();
+            let table = (0..n).flat_map(|i| (0..m).map(move |a| levels.command(i, a)));
+            Array2::from_shape_vec((n, m), table.collect()).map(|a| a.into_pyarray(py)).map_err(fail)
+        })
     }
 
     /// The largest command of each agent: a pump's n_max, a valve's full opening 1.
@@ -252,18 +272,7 @@ impl EnvCore {
     ) -> PyResult<(Observations<'py>, f64, bool, Info<'py>)> {
         guarded(|| {
             self.check_running()?;
-            let (m, ids) = (Task::actions(&self.env), &self.env.agents().list);
-            let actions = actions.as_slice().map_err(fail)?;
-            if actions.len() != ids.len() {
-                return Err(fail(EnvError::Actions { expected: ids.len(), got: actions.len() }));
-            }
-            let mut levels = Vec::with_capacity(actions.len());
-            for (a, agent) in actions.iter().zip(ids) {
-                match usize::try_from(*a) {
-                    Ok(level) if level < m => levels.push(level),
-                    _ => return Err(fail(format!("agent '{}': action {a} is not a level 0 … {}", agent.id, m - 1))),
-                }
-            }
+            let levels = levels_of(&self.env, actions.as_slice().map_err(fail)?)?;
             let outcome = self.env.step(&levels);
             self.finish(py, outcome)
         })
@@ -306,7 +315,7 @@ pub fn rust_rollout<'py>(
         let mut rewards = Vec::new();
         let (rows, mut episode) = (actions.as_array(), seed);
         for (k, row) in rows.rows().into_iter().enumerate() {
-            let levels: Vec<usize> = row.iter().map(|&a| a.max(0) as usize).collect();
+            let levels = levels_of(&env, &row.to_vec())?;
             let outcome = env.step(&levels).map_err(fail)?;
             rewards.push(outcome.reward);
             observations.extend_from_slice(env.observations());

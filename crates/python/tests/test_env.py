@@ -88,7 +88,6 @@ def test_same_seed_same_episode_and_continuous_levels_match_discrete():
         for k in range(8):
             levels = [(k + i) % 10 for i in range(7)]
             if actions == "continuous":
-                act = {a: np.array([table[i, levels[i]]], np.float32) for i, a in enumerate(AGENTS)}
                 act = {a: np.array([table[i, levels[i]]]) for i, a in enumerate(AGENTS)}
             else:
                 act = dict(zip(AGENTS, levels))
@@ -112,10 +111,9 @@ def test_a_scenarios_partition_cuts_what_agents_hear(tmp_path):
     whole = parallel_env(scenario=scenario, observation="partial", disruptions=False)
     for env in (cut, whole):
         env.reset(seed=5)
-    dropped = {True: 0.0, False: 0.0}
     for k in range(8):
         act = dict.fromkeys(AGENTS, 5)
-        o_cut, _, _, _, i_cut = cut.step(act)
+        o_cut, *_ = cut.step(act)
         o_whole, *_ = whole.step(act)
         if k == 0:  # the partition starts at 1 s: the first step (t = 0.5 s) hears everyone
             np.testing.assert_array_equal(o_cut["pump1"], o_whole["pump1"])
@@ -205,3 +203,10 @@ def test_a_period_whose_solve_fails_ends_the_episode():
     # the Rust environment alone fails the same way
     with pytest.raises(fluidmas.FluidmasError, match="did not converge"):
         fluidmas._core.rust_rollout(None, "partial", 1926198353, np.array([[2, 0, 0, 0, 4, 4, 3], [0, 0, 0, 4, 0, 1, 1]]))
+
+
+def test_the_rust_reference_refuses_bad_levels_too():
+    with pytest.raises(fluidmas.FluidmasError, match="agent 'valve1': action 10 is not a level"):
+        fluidmas._core.rust_rollout(None, "partial", 1, np.array([[0, 0, 10, 0, 0, 0, 0]]))
+    with pytest.raises(fluidmas.FluidmasError, match="expected one action per agent \\(7\\), got 2"):
+        fluidmas._core.rust_rollout(None, "partial", 1, np.array([[0, 0]]))
