@@ -11,7 +11,8 @@ from __future__ import annotations
 import json
 import numbers
 import os
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 # numpy is imported by the core when it first makes an array, not here: `import fluidmas` stays
 # fast (docs/python.md).

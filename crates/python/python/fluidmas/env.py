@@ -30,7 +30,8 @@ sent during the step.
 from __future__ import annotations
 
 import os
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -182,7 +183,7 @@ class FluidmasParallelEnv(ParallelEnv):
 
     def _vector(self, actions: Mapping[str, Any]) -> np.ndarray:
         """The actions as one level or command per agent, in agent order."""
-        if not isinstance(actions, Mapping):
+        if not isinstance(actions, dict) and not isinstance(actions, Mapping):
             raise FluidmasError(f"actions must be a dict of agent → action, got {type(actions).__name__}")
         if actions.keys() != self._keys:
             unknown = sorted(str(a) for a in actions if a not in self._keys)
