@@ -126,3 +126,14 @@ def test_import_is_fast_and_loads_neither_numpy_nor_the_rl_libraries():
     runs = [subprocess.check_output([sys.executable, "-c", code], text=True).split() for _ in range(3)]
     assert all(r[1:] == ["False", "False", "False"] for r in runs), runs
     assert min(float(r[0]) for r in runs) < 0.2, runs
+
+
+def test_run_without_pandas_gives_numpy_arrays(monkeypatch):
+    pandas = pytest.importorskip("pandas")
+    summary, frame = fluidmas.run(STARTUP)
+    assert isinstance(frame, pandas.DataFrame)
+    monkeypatch.setitem(sys.modules, "pandas", None)  # `import pandas` now raises ImportError
+    again, series = fluidmas.run(STARTUP)
+    assert isinstance(series, dict) and isinstance(series["global_cost"], np.ndarray)
+    np.testing.assert_array_equal(series["global_cost"], frame["global_cost"].to_numpy())
+    assert again["total_cost"] == summary["total_cost"]
