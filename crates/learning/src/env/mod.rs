@@ -233,8 +233,8 @@ impl MultiAgentEnv {
         &self.observed
     }
 
-    /// Each agent's cost c_i of the last step, whose sum is minus its reward (empty before the
-    /// first step).
+    /// Each agent's cost c_i of the last step taken, whose sum is minus its reward (empty before
+    /// any; a reset leaves it as it was).
     pub fn costs(&self) -> &[f64] {
         &self.costs
     }
