@@ -8,7 +8,9 @@
 //! n = n_min + t (n_max − n_min), sharing the design flow. Groups are designed from the source
 //! outwards: for a group, with the groups upstream at their designed speeds and those downstream
 //! at full speed, every valve is throttled to its design flow (or opened fully if it cannot get
-//! it), and the group's speed is bisected to the lowest at which none of its valves falls short.
+//! it) in one steady solve, each valve a flow-control valve at its design flow (see
+//! [`flow_control_plant`]), and the group's speed is bisected to the lowest at which none of its
+//! valves falls short, about an estimate from the head its valves have to spare at full speed.
 //! Each pump's pressure rise there is its constant-pressure set point Δp_design (the same for
 //! identical pumps in parallel, so their pressure loops hold the same speed). At vanishing flow
 //! no link loses head, so Δp_0 is static: the lift from the pump's inlet head (the upstream
@@ -19,7 +21,11 @@
 //! system curve in between.
 
 use agents::{AgentKind, Agents};
-use hydraulics::{HydraulicState, LinkKind, Network, NodeKind, SolveError, Solver};
+use hydraulics::solver::Conditions;
+use hydraulics::{
+    ControlStatus, EpanetValve, EpanetValveKind, HydraulicState, LinkKind, LinkStatus, Network, NodeKind, SolveError,
+    Solver, Valve,
+};
 
 /// A pump pressure set point Δp = slope · Q + constant (bar; Q in m³/h).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -76,25 +82,27 @@ pub fn design_pressure_curves(
         .collect())
 }
 
-/// The network with its solver, and which pump serves which valve.
+/// The network as the design solves it, with its solver, and which pump serves which valve.
 struct DesignPlant<'a> {
-    network: &'a Network,
+    /// The plant with every consumer valve a flow-control valve (see [`flow_control_plant`]).
+    network: Network,
     agents: &'a Agents,
     solver: Solver,
     state: HydraulicState,
+    /// Per link: pump speeds, and each consumer valve's design flow (m³/h) as its FCV setting.
     settings: Vec<f64>,
+    /// Per link: a valve without design flow is fixed closed, every other link as the file has it.
+    statuses: Vec<ControlStatus>,
     /// Each node's component of junctions joined by passive links (see [`passive_components`]).
     components: Vec<usize>,
     /// Groups of pump agents in parallel, from the source outwards.
     groups: Vec<Vec<usize>>,
     /// For each agent that is a valve: the index in `groups` of the group that serves it.
     served_by: Vec<Option<usize>>,
-    /// Whether the valve openings hold a throttled state (see [`DesignPlant::throttle`]).
-    throttled: bool,
 }
 
 impl<'a> DesignPlant<'a> {
-    fn new(network: &'a Network, agents: &'a Agents) -> Self {
+    fn new(network: &Network, agents: &'a Agents) -> Self {
         let (_, depth) = agents::topology::shortest_path_tree(network);
         let components = passive_components(network, agents);
         let mut groups = parallel_groups(network, agents, &components);
@@ -108,16 +116,17 @@ impl<'a> DesignPlant<'a> {
                 _ => None,
             })
             .collect();
+        let network = flow_control_plant(network, agents);
         DesignPlant {
+            solver: Solver::with_options(&network, design_solver_options(&network)),
+            state: HydraulicState::cold(&network),
+            settings: network.initial_settings(),
+            statuses: network.initial_statuses(),
             network,
             agents,
-            solver: Solver::with_options(network, design_solver_options(network)),
-            state: HydraulicState::cold(network),
-            settings: network.initial_settings(),
             components,
             groups,
             served_by,
-            throttled: false,
         }
     }
 
@@ -125,6 +134,13 @@ impl<'a> DesignPlant<'a> {
         let agents = self.agents;
         for i in agents.pumps() {
             self.settings[agents.list[i].link] = self.speed_max(i);
+        }
+        for i in agents.valves() {
+            let link = agents.list[i].link;
+            self.settings[link] = design_flows[i].max(0.0);
+            if design_flows[i] <= 0.0 {
+                self.statuses[link] = ControlStatus::Closed;
+            }
         }
         let mut designs = Vec::new();
         for (g, group) in self.groups.clone().iter().enumerate() {
@@ -140,28 +156,15 @@ impl<'a> DesignPlant<'a> {
             };
             let short = |plant: &mut Self, t: f64| -> Result<bool, SolveError> {
                 set(plant, t);
-                Ok(plant
-                    .throttle(design_flows)?
-                    .iter()
-                    .any(|&(valve, deficit)| plant.served_by[valve] == Some(g) && deficit > 1e-6))
+                plant.solve()?;
+                Ok(agents
+                    .valves()
+                    .any(|i| plant.served_by[i] == Some(g) && plant.shortfall(i, design_flows) > SHORTFALL))
             };
             let feasible = !short(self, 1.0)?;
-            let t = if !feasible {
-                1.0
-            } else if !short(self, 0.0)? {
-                0.0
-            } else {
-                // Bisection down to SPEED_TOLERANCE in speed: t steps of (n_max − n_min).
-                let span = group.iter().map(|&p| self.speed_max(p) - self.speed_min(p)).fold(0.0, f64::max);
-                let (mut a, mut b) = (0.0, 1.0);
-                while (b - a) * span > SPEED_TOLERANCE {
-                    let mid = 0.5 * (a + b);
-                    if short(self, mid)? { a = mid } else { b = mid }
-                }
-                b
-            };
+            let t = if feasible { self.least_speed(group, g, design_flows, short)? } else { 1.0 };
             set(self, t);
-            self.throttle(design_flows)?;
+            self.solve()?;
             for &p in group {
                 let link = agents.list[p].link;
                 let l = &self.network.links[link];
@@ -181,12 +184,122 @@ impl<'a> DesignPlant<'a> {
         Ok(designs)
     }
 
+    /// The least t in [0, 1] at which no valve of group `g` is short (`short(t)`, false at
+    /// t = 1, where the last solve stands), to [`SPEED_TOLERANCE`] in speed. The search starts
+    /// from [`DesignPlant::speed_estimate`] and brackets it ±[`ESTIMATE_WIDTH`], widening 16×
+    /// while a side fails, then bisects the bracket: its solves stay near the design point,
+    /// where at most the most demanding valves fall short (far below it, whole zones run dry
+    /// and their statuses take the solver many rounds).
+    fn least_speed(
+        &mut self,
+        group: &[usize],
+        g: usize,
+        design_flows: &[f64],
+        mut short: impl FnMut(&mut Self, f64) -> Result<bool, SolveError>,
+    ) -> Result<f64, SolveError> {
+        let guess = self.speed_estimate(group, g, design_flows);
+        let (mut a, mut b) = (None, 1.0);
+        let mut width = ESTIMATE_WIDTH;
+        while guess + width < b {
+            if !short(self, guess + width)? {
+                b = guess + width;
+                break;
+            }
+            a = Some(guess + width);
+            width *= 16.0;
+        }
+        let mut a = match a {
+            Some(a) => a,
+            None => {
+                let mut width = ESTIMATE_WIDTH;
+                loop {
+                    let lo = (guess - width).max(0.0);
+                    if short(self, lo)? {
+                        break lo;
+                    }
+                    b = lo;
+                    if lo == 0.0 {
+                        return Ok(0.0);
+                    }
+                    width *= 16.0;
+                }
+            }
+        };
+        let span = group.iter().map(|&p| self.speed_max(p) - self.speed_min(p)).fold(0.0, f64::max);
+        while (b - a) * span > SPEED_TOLERANCE {
+            let mid = 0.5 * (a + b);
+            if short(self, mid)? { a = mid } else { b = mid }
+        }
+        Ok(b)
+    }
+
+    /// Where group `g`'s least speed should lie, from the last solve (every valve of the group
+    /// passing its design flow): the group can give up the head its least throttled valve has
+    /// to spare, Δh_spare = min (H_from − H_to − Q² / Kv(1)²) over its valves (bar). While every
+    /// valve passes its design flow the pump's flow stays, and so do the heads upstream of it,
+    /// so each pump's head has to fall from Δp(Q, n) to Δp(Q, n) − Δh_spare at its flow Q: the
+    /// largest t at which a pump of the group reaches that (bisected on its curve; 0 where
+    /// n_min still lifts more).
+    fn speed_estimate(&self, group: &[usize], g: usize, design_flows: &[f64]) -> f64 {
+        let agents = self.agents;
+        let spare = agents
+            .valves()
+            .filter(|&i| self.served_by[i] == Some(g) && design_flows[i] > 0.0)
+            .map(|i| {
+                let link = agents.list[i].link;
+                let l = &self.network.links[link];
+                let q = self.state.flows[link];
+                let open_loss = l.kind.epanet_valve().map_or(0.0, |e| e.open_loss() * q * q);
+                self.state.heads[l.from] - self.state.heads[l.to] - open_loss
+            })
+            .fold(f64::INFINITY, f64::min);
+        group
+            .iter()
+            .map(|&p| {
+                let (pump, q) = (self.pump(p), self.state.flows[agents.list[p].link]);
+                let (lo, hi) = (self.speed_min(p), self.speed_max(p));
+                let head = |t: f64| pump.pump_head(q, lo + t * (hi - lo));
+                let target = head(1.0) - spare;
+                if head(0.0) >= target {
+                    return 0.0;
+                }
+                let (mut a, mut b) = (0.0, 1.0);
+                for _ in 0..60 {
+                    let mid = 0.5 * (a + b);
+                    if head(mid) < target { a = mid } else { b = mid }
+                }
+                b
+            })
+            .fold(0.0, f64::max)
+    }
+
+    /// One steady solve at the present speeds, warm from the last: every consumer valve, a
+    /// flow-control valve at its design flow, either passes it (active: it takes whatever head
+    /// is left across it) or is fully open and passes less. Its opening follows from its flow
+    /// Q and head loss Δh as Kv = Q / √Δh, inverted by [`hydraulics::Valve::opening_for_kv`];
+    /// the design needs only the pump heads and flows, so none is computed.
+    fn solve(&mut self) -> Result<(), SolveError> {
+        let conditions = Conditions { settings: &self.settings, statuses: Some(&self.statuses), demands: None };
+        self.solver.solve_steady_with(&self.network, &conditions, &mut self.state).map(|_| ())
+    }
+
+    /// A valve's relative shortfall at the last solve, (Q_design − Q) / Q_design where its FCV
+    /// stands fully open (or its outlet's non-return closed), 0 where it regulates (passes its
+    /// flow) or has none to pass.
+    fn shortfall(&self, valve: usize, design_flows: &[f64]) -> f64 {
+        let (link, target) = (self.agents.list[valve].link, design_flows[valve]);
+        if target <= 0.0 || self.state.status[link] == LinkStatus::Active {
+            return 0.0;
+        }
+        ((target - self.state.flows[link]) / target).max(0.0)
+    }
+
     /// Δp_0 of every pump agent (bar; 0 for a valve): with no flow, every junction of a passive
     /// component stands at one head; groups from the source outwards, each pump lifts its inlet
     /// head to the highest fixed head its group's valves drain to, within its shut-off heads
     /// α3 n_min² … α3 n_max².
     fn zero_flow_heads(&self) -> Vec<f64> {
-        let (network, agents, component) = (self.network, self.agents, &self.components);
+        let (network, agents, component) = (&self.network, self.agents, &self.components);
         // The highest fixed head (reservoir, outlet) one passive link away from the component of
         // `node`, or the node's own where it is fixed.
         let fixed_near = |node: usize| -> Option<f64> {
@@ -237,69 +350,6 @@ impl<'a> DesignPlant<'a> {
         dp0
     }
 
-    /// Throttle every valve to its design flow on the solved network; returns each valve's
-    /// relative shortfall (0 when it gets its flow). Each round scales a valve's flow
-    /// coefficient by Q_design / Q, Kv' = Kv Q_design / Q, which gives the design flow at once
-    /// where the head across the valve stays. The first call starts from the openings that pass
-    /// the design flows at [`NOMINAL_VALVE_DROP`] (the others closed), each later one from the
-    /// openings the last one found: the pump speeds of a design search change little from one
-    /// call to the next, so neither do the openings.
-    fn throttle(&mut self, design_flows: &[f64]) -> Result<Vec<(usize, f64)>, SolveError> {
-        let agents = self.agents;
-        if !self.throttled {
-            // A cold start with every valve throttled would have to find each dry zone's
-            // statuses at once; with every valve closed nothing flows, and the throttled state
-            // starts from there.
-            for i in agents.valves() {
-                self.settings[agents.list[i].link] = 0.0;
-            }
-            self.solver.solve_steady(self.network, &self.settings, &mut self.state)?;
-            for i in agents.valves() {
-                let link = agents.list[i].link;
-                let kv = design_flows[i] / NOMINAL_VALVE_DROP.sqrt();
-                self.settings[link] = if design_flows[i] > 0.0 { self.valve(i).opening_for_kv(kv) } else { 0.0 };
-            }
-            self.throttled = true;
-        }
-        for round in 0..200 {
-            let stats = self.solver.solve_steady(self.network, &self.settings, &mut self.state)?;
-            if round > 0 && stats.iterations == 0 {
-                // The last updates moved no energy balance beyond the solver's tolerance: the
-                // flows cannot be brought closer than they are.
-                break;
-            }
-            let mut settled = true;
-            for i in agents.valves() {
-                let (link, target) = (agents.list[i].link, design_flows[i]);
-                let (v, q) = (self.settings[link], self.state.flows[link]);
-                if target <= 0.0 || (v >= 1.0 && q < target) || (q - target).abs() <= THROTTLE_TOLERANCE * target {
-                    continue;
-                }
-                settled = false;
-                let valve = self.valve(i);
-                self.settings[link] = if q > 1e-12 { valve.opening_for_kv(valve.kv(v) * target / q) } else { 1.0 };
-            }
-            if settled {
-                break;
-            }
-        }
-        Ok(agents
-            .valves()
-            .map(|i| {
-                let target = design_flows[i];
-                let q = self.state.flows[agents.list[i].link];
-                (i, if target > 0.0 { ((target - q) / target).max(0.0) } else { 0.0 })
-            })
-            .collect())
-    }
-
-    fn valve(&self, agent: usize) -> &hydraulics::Valve {
-        match &self.network.links[self.agents.list[agent].link].kind {
-            LinkKind::Valve(v) => v,
-            _ => unreachable!("valve agents drive valves"),
-        }
-    }
-
     fn speed_max(&self, agent: usize) -> f64 {
         self.pump(agent).speed_max
     }
@@ -316,27 +366,42 @@ impl<'a> DesignPlant<'a> {
     }
 }
 
-/// A valve is at its design flow within this fraction of it. The solver's energy tolerance
-/// (1e-9 bar) fixes a small flow only to about 1e-6 of it (a head error δh moves Q by
-/// δh / (2 l Q)), so a finer one would chase rounding; where this one does, the round that
-/// moves nothing the solver resolves ends the throttling (see [`DesignPlant::throttle`]).
-const THROTTLE_TOLERANCE: f64 = 1e-7;
+/// A valve is short when its flow falls below its design flow by more than this fraction:
+/// the solver's energy tolerance (1e-9 bar) fixes a small flow only to about 1e-6 of it (a head
+/// error δh moves Q by δh / (2 l Q)), so a finer one would judge rounding.
+const SHORTFALL: f64 = 1e-6;
 
 /// A group's design speed is bisected to within this relative speed. A speed step δn moves a
 /// pump's head by about 2 α3 n δn (a few bar × δn), and a valve's flow by δQ/Q = δh / (2 Δh_valve):
-/// at δn = 1e-9 that is far below the 1e-6 shortfall a valve is judged short by, so a finer
-/// bisection finds nothing new, while each step throttles every valve again.
+/// at δn = 1e-9 that is far below the [`SHORTFALL`] a valve is judged short by, so a finer
+/// bisection finds nothing new.
 const SPEED_TOLERANCE: f64 = 1e-9;
 
-/// Pressure drop (bar) across a valve at which the first throttling round starts: a valve
-/// passes its design flow there at Kv = Q_design / √Δp. A throttled valve takes a fraction of
-/// a pump's head; starting there rather than fully open keeps the first solve from draining
-/// every zone at once.
-const NOMINAL_VALVE_DROP: f64 = 0.1;
+/// Half-width (in t, the fraction of n_max − n_min) of the first bracket about a group's
+/// estimated design speed: the estimate holds to the solver's tolerance for pumps in series,
+/// less for pumps in parallel of different curves, whose shares move with the speed.
+const ESTIMATE_WIDTH: f64 = 1e-6;
 
-/// The design's solver: its first solves throttle every valve of a plant at once, from a state
-/// where nothing flows, and a large plant's dry and refilled zones change statuses one round at a
-/// time; so the limits grow with the number of one-way links (ten trials and one round each).
+/// The plant as the design solves it: every consumer valve (a valve agent) replaced by an
+/// EPANET flow-control valve (FCV) that, fully open, loses what the valve does fully open,
+/// h = Q|Q| / Kv(1)² (bar; Q m³/h). Set to a design flow, it passes that flow wherever the
+/// head across it allows and is fully open where it does not: one steady solve finds the
+/// throttled state of every valve at once, whatever the solves before it.
+fn flow_control_plant(network: &Network, agents: &Agents) -> Network {
+    let mut plant = network.clone();
+    for i in agents.valves() {
+        let link = &mut plant.links[agents.list[i].link];
+        if let LinkKind::Valve(v) = &link.kind {
+            let fcv = EpanetValve::with_open_kv(EpanetValveKind::FlowControl, v.kv(1.0));
+            link.kind = LinkKind::Valve(Valve::epanet(fcv));
+            link.initial_status = ControlStatus::Active;
+        }
+    }
+    plant
+}
+
+/// The design's solver: a large plant's dry and refilled zones change statuses one round at a
+/// time, so the limits grow with the number of one-way links (ten trials and one round each).
 fn design_solver_options(network: &Network) -> hydraulics::SolverOptions {
     let defaults = hydraulics::SolverOptions::default();
     let one_way = network.links.iter().filter(|l| l.one_way).count();
@@ -451,6 +516,48 @@ mod tests {
         // pump 1 carries all five design flows, pump 2 the upper two
         assert!((curves[0].1.flow - 4.0).abs() < 1e-6, "{:?}", curves[0].1);
         assert!((curves[1].1.flow - 1.6).abs() < 1e-6);
+    }
+
+    /// The openings the design's flow-control valves stand for, Kv = Q / √Δh inverted on each
+    /// valve's characteristic (fully open where its FCV is), on the plant itself at the
+    /// designed speeds: every valve passes its design flow and every pump holds its designed
+    /// head, on a generated building and on the booster station.
+    #[test]
+    fn the_designed_openings_pass_the_design_flows_on_the_plant_itself() {
+        let building = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(6, 4, 1)).unwrap();
+        for (net, q) in [(booster(), 0.8), (building, 0.0375)] {
+            let agents = Agents::from_network(&net, &CostWeights::default());
+            let design = flows(&agents, q);
+            let mut plant = DesignPlant::new(&net, &agents);
+            let pumps = plant.design(&design).unwrap();
+            let mut settings = net.initial_settings();
+            for d in &pumps {
+                settings[agents.list[agents.index(&d.pump).unwrap()].link] = d.speed;
+            }
+            for i in agents.valves() {
+                let link = agents.list[i].link;
+                let l = &net.links[link];
+                let LinkKind::Valve(valve) = &l.kind else { unreachable!() };
+                let (flow, drop) = (plant.state.flows[link], plant.state.heads[l.from] - plant.state.heads[l.to]);
+                settings[link] = match plant.state.status[link] {
+                    LinkStatus::Active => valve.opening_for_kv(flow / drop.sqrt()),
+                    _ => 1.0,
+                };
+            }
+            let mut state = HydraulicState::cold(&net);
+            Solver::new(&net).solve_steady(&net, &settings, &mut state).unwrap();
+            // A fully open valve passing 0.0375 m³/h through Kvs 3 loses 1.6e-4 bar: the
+            // solver's 1e-9 bar fixes its flow to δh / (2 Δh) ≈ 3e-6 of it.
+            for i in agents.valves() {
+                let got = state.flows[agents.list[i].link];
+                assert!((got - q).abs() < 1e-5 * q, "{} {}: {got} m³/h, design {q}", net.name, agents.list[i].id);
+            }
+            for d in &pumps {
+                let l = &net.links[agents.list[agents.index(&d.pump).unwrap()].link];
+                let head = state.heads[l.to] - state.heads[l.from];
+                assert!((head - d.head).abs() < 1e-6, "{} {}: {head} bar, designed {}", net.name, d.pump, d.head);
+            }
+        }
     }
 
     #[test]

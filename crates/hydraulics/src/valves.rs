@@ -99,6 +99,14 @@ impl EpanetValve {
         let k = self.open_loss();
         if k > 0.0 { 1.0 / k.sqrt() } else { f64::INFINITY }
     }
+
+    /// An EPANET valve of `kind` that, fully open, loses what a valve of flow coefficient `kv`
+    /// (m³/h at 1 bar) does: k = 1/Kv² (bar/(m³/h)²), in a bore of 1 m with K = k / k(K = 1).
+    pub fn with_open_kv(kind: EpanetValveKind, kv: f64) -> EpanetValve {
+        const BORE: f64 = 1.0;
+        let minor_loss = 1.0 / (kv * kv * minor_loss_coefficient(1.0, BORE));
+        EpanetValve { kind, diameter: BORE, minor_loss }
+    }
 }
 
 /// A link's status as a control, the `[STATUS]` section or a caller fixes it for a solve.
@@ -215,5 +223,15 @@ mod tests {
         assert_eq!(fcv_status(LinkStatus::Open, 12.0, 6.0, 5.0, 10.0, 0.001), LinkStatus::Active);
         assert_eq!(fcv_status(LinkStatus::Active, 10.0, 5.5, 5.0, 10.0, 0.01), LinkStatus::Open, "below the open loss");
         assert!((FLOW_TOLERANCE - 0.010194).abs() < 1e-5 && (HEAD_TOLERANCE - 1.492e-5).abs() < 1e-8);
+    }
+
+    #[test]
+    fn a_valve_made_for_an_open_kv_has_it() {
+        for kv in [0.5, 3.0, 40.0] {
+            let v = EpanetValve::with_open_kv(EpanetValveKind::FlowControl, kv);
+            assert!((v.open_kv() - kv).abs() < 1e-12 * kv, "{kv}: {}", v.open_kv());
+            // 1 m³/h through Kv loses 1/Kv² bar
+            assert!((open_valve_law(v.open_loss(), 1.0).0 - 1.0 / (kv * kv)).abs() < 1e-12 / (kv * kv));
+        }
     }
 }
