@@ -99,6 +99,8 @@ struct DesignPlant<'a> {
     groups: Vec<Vec<usize>>,
     /// For each agent that is a valve: the index in `groups` of the group that serves it.
     served_by: Vec<Option<usize>>,
+    /// For each group: the junctions whose heads follow its pumps' head (see [`heads_downstream`]).
+    downstream: Vec<Vec<usize>>,
 }
 
 impl<'a> DesignPlant<'a> {
@@ -116,6 +118,8 @@ impl<'a> DesignPlant<'a> {
                 _ => None,
             })
             .collect();
+        let links_at = links_but_valves(network, agents);
+        let downstream = groups.iter().map(|g| heads_downstream(network, agents, &links_at, g)).collect();
         let network = flow_control_plant(network, agents);
         DesignPlant {
             solver: Solver::with_options(&network, design_solver_options(&network)),
@@ -127,6 +131,7 @@ impl<'a> DesignPlant<'a> {
             components,
             groups,
             served_by,
+            downstream,
         }
     }
 
@@ -162,9 +167,9 @@ impl<'a> DesignPlant<'a> {
                     .any(|i| plant.served_by[i] == Some(g) && plant.shortfall(i, design_flows) > SHORTFALL))
             };
             let feasible = !short(self, 1.0)?;
-            let t = if feasible { self.least_speed(group, g, design_flows, short)? } else { 1.0 };
-            set(self, t);
-            self.solve()?;
+            if feasible {
+                self.least_speed(group, g, design_flows, short)?;
+            }
             for &p in group {
                 let link = agents.list[p].link;
                 let l = &self.network.links[link];
@@ -184,63 +189,71 @@ impl<'a> DesignPlant<'a> {
         Ok(designs)
     }
 
-    /// The least t in [0, 1] at which no valve of group `g` is short (`short(t)`, false at
-    /// t = 1, where the last solve stands), to [`SPEED_TOLERANCE`] in speed. The search starts
-    /// from [`DesignPlant::speed_estimate`] and brackets it ±[`ESTIMATE_WIDTH`], widening 16×
-    /// while a side fails, then bisects the bracket: its solves stay near the design point,
-    /// where at most the most demanding valves fall short (far below it, whole zones run dry
-    /// and their statuses take the solver many rounds).
+    /// Bring group `g` to its least speed, t in [0, 1] with every valve of the group passing
+    /// its design flow and the least throttled one [`HEAD_MARGIN`] to spare, and leave the
+    /// plant solved there. From the last solve (t = 1, none short), each step goes to
+    /// [`DesignPlant::speed_estimate`]'s t and solves there, until a step moves the speed by
+    /// less than [`SPEED_TOLERANCE`]: one step for pumps in series, whose flows the valves fix,
+    /// a few for pumps in parallel of different curves, whose shares move with the speed. A
+    /// step that leaves a valve short (`short(t)`) is halved back toward the last good speed.
+    /// Every solve but those halved steps has each valve regulating: no valve's status is left
+    /// to change at the design point (a valve at exactly no spare head would flip between
+    /// regulating and fully open as other zones' solves move its heads by rounding).
     fn least_speed(
         &mut self,
         group: &[usize],
         g: usize,
         design_flows: &[f64],
         mut short: impl FnMut(&mut Self, f64) -> Result<bool, SolveError>,
-    ) -> Result<f64, SolveError> {
-        let guess = self.speed_estimate(group, g, design_flows);
-        let (mut a, mut b) = (None, 1.0);
-        let mut width = ESTIMATE_WIDTH;
-        while guess + width < b {
-            if !short(self, guess + width)? {
-                b = guess + width;
-                break;
-            }
-            a = Some(guess + width);
-            width *= 16.0;
-        }
-        let mut a = match a {
-            Some(a) => a,
-            None => {
-                let mut width = ESTIMATE_WIDTH;
-                loop {
-                    let lo = (guess - width).max(0.0);
-                    if short(self, lo)? {
-                        break lo;
-                    }
-                    b = lo;
-                    if lo == 0.0 {
-                        return Ok(0.0);
-                    }
-                    width *= 16.0;
-                }
-            }
-        };
+    ) -> Result<(), SolveError> {
         let span = group.iter().map(|&p| self.speed_max(p) - self.speed_min(p)).fold(0.0, f64::max);
-        while (b - a) * span > SPEED_TOLERANCE {
-            let mid = 0.5 * (a + b);
-            if short(self, mid)? { a = mid } else { b = mid }
+        let (mut t, mut floor) = (1.0, f64::NEG_INFINITY);
+        for _ in 0..DESIGN_STEPS {
+            let mut next = self.speed_estimate(group, g, design_flows, t);
+            if next <= floor {
+                next = 0.5 * (floor + t);
+            }
+            if (next - t).abs() * span <= SPEED_TOLERANCE {
+                return Ok(());
+            }
+            let before = self.state.clone();
+            self.shift_heads(group, g, t, next);
+            if short(self, next)? {
+                floor = next;
+                self.state = before;
+                short(self, t)?;
+            } else {
+                t = next;
+            }
         }
-        Ok(b)
+        Ok(())
     }
 
-    /// Where group `g`'s least speed should lie, from the last solve (every valve of the group
-    /// passing its design flow): the group can give up the head its least throttled valve has
-    /// to spare, Δh_spare = min (H_from − H_to − Q² / Kv(1)²) over its valves (bar). While every
-    /// valve passes its design flow the pump's flow stays, and so do the heads upstream of it,
-    /// so each pump's head has to fall from Δp(Q, n) to Δp(Q, n) − Δh_spare at its flow Q: the
-    /// largest t at which a pump of the group reaches that (bisected on its curve; 0 where
-    /// n_min still lifts more).
-    fn speed_estimate(&self, group: &[usize], g: usize, design_flows: &[f64]) -> f64 {
+    /// Start the solve at speed `t_next` of group `g`, now at `t_now`, from the state it will
+    /// have if every valve keeps passing its design flow: the pumps' flows stay, and every head
+    /// downstream of them moves by the change of their head, Δp(Q, n_next) − Δp(Q, n_now). A
+    /// solve started there takes a trial or two; one started from the heads at `t_now` would
+    /// pass through states where a zone's top valve gets less head than it needs, and a pump on
+    /// the rising branch of its curve (α2 > 0) then lifts less with less flow, so that the
+    /// starved valve is a solution too.
+    fn shift_heads(&mut self, group: &[usize], g: usize, t_now: f64, t_next: f64) {
+        let Some(&p) = group.first() else { return };
+        let (pump, q) = (self.pump(p), self.state.flows[self.agents.list[p].link]);
+        let speed = |t: f64| self.speed_min(p) + t * (self.speed_max(p) - self.speed_min(p));
+        let shift = pump.pump_head(q, speed(t_next)) - pump.pump_head(q, speed(t_now));
+        for &node in &self.downstream[g] {
+            self.state.heads[node] += shift;
+        }
+    }
+
+    /// The speed t at which group `g`, now at `t_now` with every valve passing its design flow,
+    /// leaves its least throttled valve [`HEAD_MARGIN`] to spare: the group can give up
+    /// Δh_spare − HEAD_MARGIN, Δh_spare = min (H_from − H_to − Q² / Kv(1)²) over its valves
+    /// (bar). While every valve passes its design flow the pump's flow stays, and so do the
+    /// heads upstream of it, so each pump's head has to go from Δp(Q, n) to
+    /// Δp(Q, n) − Δh_spare + HEAD_MARGIN at its flow Q: the largest t at which a pump of the
+    /// group reaches that (bisected on its curve; 0 where n_min still lifts more).
+    fn speed_estimate(&self, group: &[usize], g: usize, design_flows: &[f64], t_now: f64) -> f64 {
         let agents = self.agents;
         let spare = agents
             .valves()
@@ -259,9 +272,12 @@ impl<'a> DesignPlant<'a> {
                 let (pump, q) = (self.pump(p), self.state.flows[agents.list[p].link]);
                 let (lo, hi) = (self.speed_min(p), self.speed_max(p));
                 let head = |t: f64| pump.pump_head(q, lo + t * (hi - lo));
-                let target = head(1.0) - spare;
+                let target = head(t_now) - spare + HEAD_MARGIN;
                 if head(0.0) >= target {
                     return 0.0;
+                }
+                if head(1.0) <= target {
+                    return 1.0;
                 }
                 let (mut a, mut b) = (0.0, 1.0);
                 for _ in 0..60 {
@@ -300,27 +316,24 @@ impl<'a> DesignPlant<'a> {
     /// α3 n_min² … α3 n_max².
     fn zero_flow_heads(&self) -> Vec<f64> {
         let (network, agents, component) = (&self.network, self.agents, &self.components);
-        // The highest fixed head (reservoir, outlet) one passive link away from the component of
-        // `node`, or the node's own where it is fixed.
-        let fixed_near = |node: usize| -> Option<f64> {
-            if let Some(h) = network.nodes[node].fixed_head() {
-                return Some(h);
-            }
-            network
-                .links
-                .iter()
-                .enumerate()
-                .filter(|&(k, _)| !agents.list.iter().any(|a| a.link == k))
-                .filter_map(|(_, l)| {
-                    let (a, b) = (&network.nodes[l.from], &network.nodes[l.to]);
-                    match (a.fixed_head(), b.fixed_head()) {
-                        (None, Some(h)) if component[l.from] == component[node] => Some(h),
-                        (Some(h), None) if component[l.to] == component[node] => Some(h),
-                        _ => None,
-                    }
-                })
-                .reduce(f64::max)
-        };
+        // The highest fixed head (reservoir, outlet) one passive link away from each component.
+        let mut agent_link = vec![false; network.links.len()];
+        for a in &agents.list {
+            agent_link[a.link] = true;
+        }
+        let mut fixed_beside: Vec<Option<f64>> = vec![None; network.nodes.len()];
+        for (_, l) in network.links.iter().enumerate().filter(|&(k, _)| !agent_link[k]) {
+            let (a, b) = (&network.nodes[l.from], &network.nodes[l.to]);
+            let (junction, h) = match (a.fixed_head(), b.fixed_head()) {
+                (None, Some(h)) => (l.from, h),
+                (Some(h), None) => (l.to, h),
+                _ => continue,
+            };
+            let highest = &mut fixed_beside[component[junction]];
+            *highest = Some(highest.map_or(h, |x| x.max(h)));
+        }
+        // The node's own fixed head, or the highest one beside its component.
+        let fixed_near = |node: usize| network.nodes[node].fixed_head().or(fixed_beside[component[node]]);
         let static_head = |node: usize| network.nodes[node].elevation * hydraulics::units::BAR_PER_METRE;
         let mut dp0 = vec![0.0; agents.len()];
         // (component of a designed pump's outlet, its head at zero flow)
@@ -371,16 +384,18 @@ impl<'a> DesignPlant<'a> {
 /// error δh moves Q by δh / (2 l Q)), so a finer one would judge rounding.
 const SHORTFALL: f64 = 1e-6;
 
-/// A group's design speed is bisected to within this relative speed. A speed step δn moves a
-/// pump's head by about 2 α3 n δn (a few bar × δn), and a valve's flow by δQ/Q = δh / (2 Δh_valve):
-/// at δn = 1e-9 that is far below the [`SHORTFALL`] a valve is judged short by, so a finer
-/// bisection finds nothing new.
+/// A group's speed search stops when a step moves the speed by less than this. A speed step δn
+/// moves a pump's head by about 2 α3 n δn (a few bar × δn): at δn = 1e-9, a few 1e-9 bar, below
+/// the [`HEAD_MARGIN`] the design leaves.
 const SPEED_TOLERANCE: f64 = 1e-9;
 
-/// Half-width (in t, the fraction of n_max − n_min) of the first bracket about a group's
-/// estimated design speed: the estimate holds to the solver's tolerance for pumps in series,
-/// less for pumps in parallel of different curves, whose shares move with the speed.
-const ESTIMATE_WIDTH: f64 = 1e-6;
+/// Head (bar) that the design leaves to spare across each group's least throttled valve, so
+/// that it regulates at the design point rather than standing on the edge of fully open: 1e-8
+/// bar, 0.1 mm of water, ten times the solver's energy tolerance.
+const HEAD_MARGIN: f64 = 1e-8;
+
+/// Most steps of a group's speed search ([`DesignPlant::least_speed`]).
+const DESIGN_STEPS: usize = 60;
 
 /// The plant as the design solves it: every consumer valve (a valve agent) replaced by an
 /// EPANET flow-control valve (FCV) that, fully open, loses what the valve does fully open,
@@ -410,6 +425,51 @@ fn design_solver_options(network: &Network) -> hydraulics::SolverOptions {
         status_rounds: defaults.status_rounds.max(one_way),
         ..defaults
     }
+}
+
+/// The junctions whose heads move by as much as the pump head of `group` (pump agents in
+/// parallel) while every consumer valve passes its design flow: those reached from the group's
+/// outlets through links other than its own pumps and the consumer valves (a valve that
+/// regulates its flow takes up any change of head across it), not through a fixed head. Empty
+/// where that reaches one of the group's inlets: a bypass around the group shares its head.
+/// `links_at[node]`: the links at each node other than the consumer valves, with their far ends.
+fn heads_downstream(
+    network: &Network,
+    agents: &Agents,
+    links_at: &[Vec<(usize, usize)>],
+    group: &[usize],
+) -> Vec<usize> {
+    let pumps: Vec<usize> = group.iter().map(|&p| agents.list[p].link).collect();
+    let inlets: Vec<usize> = pumps.iter().map(|&k| network.links[k].from).collect();
+    let mut reached = vec![false; network.nodes.len()];
+    let mut stack: Vec<usize> = pumps.iter().map(|&k| network.links[k].to).collect();
+    let mut found = Vec::new();
+    while let Some(node) = stack.pop() {
+        if reached[node] || network.nodes[node].fixed_head().is_some() {
+            continue;
+        }
+        if inlets.contains(&node) {
+            return Vec::new();
+        }
+        reached[node] = true;
+        found.push(node);
+        stack.extend(links_at[node].iter().filter(|(k, _)| !pumps.contains(k)).map(|&(_, far)| far));
+    }
+    found
+}
+
+/// The links at each node, with their far ends, leaving out the consumer valves (valve agents).
+fn links_but_valves(network: &Network, agents: &Agents) -> Vec<Vec<(usize, usize)>> {
+    let mut valve = vec![false; network.links.len()];
+    for i in agents.valves() {
+        valve[agents.list[i].link] = true;
+    }
+    let mut links_at = vec![Vec::new(); network.nodes.len()];
+    for (k, l) in network.links.iter().enumerate().filter(|&(k, _)| !valve[k]) {
+        links_at[l.from].push((k, l.to));
+        links_at[l.to].push((k, l.from));
+    }
+    links_at
 }
 
 /// Each node's component: junctions joined by passive links (pipes, check valves: no agent's
@@ -493,6 +553,14 @@ mod tests {
     fn a_twenty_zone_building_is_designed_for_both_strategies() {
         let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(20, 4, 1)).unwrap();
         design_generated(&net, 0.0375, 20, 4);
+    }
+
+    /// The 1,000-agent district of the scaling study (25 buildings × 8 zones × 4 consumers),
+    /// its main carrying the booster station's 3 m³/h: 800 consumers at 0.00375 m³/h.
+    #[test]
+    fn a_thousand_agent_district_is_designed_for_both_strategies() {
+        use hydraulics::generate::{BuildingSpec, district};
+        design_generated(&district(25, &BuildingSpec::new(8, 4, 1)).unwrap(), 0.00375, 8, 4);
     }
 
     #[test]
