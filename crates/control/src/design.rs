@@ -122,7 +122,7 @@ impl<'a> DesignPlant<'a> {
         let downstream = groups.iter().map(|g| heads_downstream(network, agents, &links_at, g)).collect();
         let network = flow_control_plant(network, agents);
         DesignPlant {
-            solver: Solver::with_options(&network, design_solver_options(&network)),
+            solver: Solver::with_options(&network, hydraulics::SolverOptions::for_network(&network)),
             state: HydraulicState::cold(&network),
             settings: network.initial_settings(),
             statuses: network.initial_statuses(),
@@ -413,18 +413,6 @@ fn flow_control_plant(network: &Network, agents: &Agents) -> Network {
         }
     }
     plant
-}
-
-/// The design's solver: a large plant's dry and refilled zones change statuses one round at a
-/// time, so the limits grow with the number of one-way links (ten trials and one round each).
-fn design_solver_options(network: &Network) -> hydraulics::SolverOptions {
-    let defaults = hydraulics::SolverOptions::default();
-    let one_way = network.links.iter().filter(|l| l.one_way).count();
-    hydraulics::SolverOptions {
-        max_iterations: defaults.max_iterations.max(10 * one_way),
-        status_rounds: defaults.status_rounds.max(one_way),
-        ..defaults
-    }
 }
 
 /// The junctions whose heads move by as much as the pump head of `group` (pump agents in

@@ -8,7 +8,7 @@
 use crate::error::{ModelError, SolveError};
 use crate::network::{Network, Quantity};
 use crate::report::Report;
-use crate::solver::{HydraulicState, SolveStats, Solver};
+use crate::solver::{HydraulicState, SolveStats, Solver, SolverOptions};
 
 /// Default physics step (s): the paper's DASSL step.
 pub const DEFAULT_DT: f64 = 0.025;
@@ -51,7 +51,7 @@ impl Simulator {
             return Err(ModelError::new("simulation", "settings", "need one setting per link").into());
         }
         let mut sim = Simulator {
-            solver: Solver::new(&network),
+            solver: Solver::with_options(&network, SolverOptions::for_network(&network)),
             commands: commands.to_vec(),
             actual: vec![1.0; network.links.len()],
             state: HydraulicState::cold(&network),

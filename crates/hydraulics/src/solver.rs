@@ -83,6 +83,23 @@ impl Default for SolverOptions {
     }
 }
 
+impl SolverOptions {
+    /// The defaults, with limits that grow with the number of one-way links of `network`
+    /// (pumps, check valves, links into outlets): ten trials and one status round each where
+    /// that is more than the defaults' 200 and 50. A large plant's dry and refilled zones change
+    /// statuses one round at a time (the generated 1,000-agent district has 1,000 one-way links);
+    /// the booster station's 7 keep the defaults.
+    pub fn for_network(network: &Network) -> Self {
+        let defaults = SolverOptions::default();
+        let one_way = network.links.iter().filter(|l| l.one_way).count();
+        SolverOptions {
+            max_iterations: defaults.max_iterations.max(10 * one_way),
+            status_rounds: defaults.status_rounds.max(one_way),
+            ..defaults
+        }
+    }
+}
+
 /// Whether a link passes flow.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LinkStatus {
