@@ -322,6 +322,18 @@ mod tests {
         assert!(c[0] > 0.5 && c[1] > 0.1, "{c:?}");
     }
 
+    /// Both pumps slowed to a stop with valves open (found by independent PPO from Python): pump
+    /// 1 at the fold of its curve, whose status checks used to open and close it until the
+    /// solve gave up at t = 0.975 s. Now it is taken as not lifting and the period is simulated.
+    #[test]
+    fn a_pump_stopping_at_the_fold_of_its_curve_is_simulated() {
+        let mut e = env(ObservationSet::Partial);
+        e.reset(1_926_198_353).unwrap();
+        e.step(&[2, 0, 0, 0, 4, 4, 3]).unwrap();
+        let out = e.step(&[0, 0, 0, 4, 0, 1, 1]).unwrap();
+        assert!(out.reward.is_finite() && out.reward < 0.0, "{out:?}");
+    }
+
     #[test]
     fn the_reward_is_minus_the_sum_of_the_agents_costs_at_the_end_of_the_period() {
         let mut rng = ChaCha8Rng::seed_from_u64(17);
