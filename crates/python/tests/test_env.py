@@ -183,26 +183,21 @@ def test_bad_input_raises_clear_errors_and_nothing_panics():
     env.step(dict.fromkeys(AGENTS, 3))
 
 
-def test_a_period_whose_solve_fails_ends_the_episode():
+def test_a_pump_stopping_at_the_fold_of_its_curve_is_simulated():
     """Both pumps stopped with valves open, from a seeded start (found by
-    examples/python/train_ippo.py): the implicit solve does not converge at t = 0.975 s."""
+    examples/python/train_ippo.py): the solver's status checks used to open and close pump 1 at
+    the fold of its curve until the implicit solve gave up at t = 0.975 s. The period is
+    simulated now, in Python as in the Rust environment alone."""
     env = parallel_env(observation="partial")
     env.reset(seed=1926198353)
     env.step(dict(zip(AGENTS, [2, 0, 0, 0, 4, 4, 3])))
-    try:
-        env.step(dict(zip(AGENTS, [0, 0, 0, 4, 0, 1, 1])))
-    except fluidmas.FluidmasError as error:
-        assert "did not converge" in str(error) and "0.975 s" in str(error)
-    else:
-        pytest.skip("the solver converges in this period now: find another failing one or drop this test")
-    assert env.agents == []
-    with pytest.raises(fluidmas.FluidmasError, match="reset"):
-        env.step(dict.fromkeys(AGENTS, 1))
-    env.reset(seed=1)
-    env.step(dict.fromkeys(AGENTS, 5))
-    # the Rust environment alone fails the same way
-    with pytest.raises(fluidmas.FluidmasError, match="did not converge"):
-        fluidmas._core.rust_rollout(None, "partial", 1926198353, np.array([[2, 0, 0, 0, 4, 4, 3], [0, 0, 0, 4, 0, 1, 1]]))
+    _, rewards, _, _, _ = env.step(dict(zip(AGENTS, [0, 0, 0, 4, 0, 1, 1])))
+    assert env.agents == AGENTS
+    assert all(np.isfinite(r) and r < 0 for r in rewards.values())
+    _, reference = fluidmas._core.rust_rollout(
+        None, "partial", 1926198353, np.array([[2, 0, 0, 0, 4, 4, 3], [0, 0, 0, 4, 0, 1, 1]])
+    )
+    assert reference[-1] == rewards[AGENTS[0]]
 
 
 def test_the_rust_reference_refuses_bad_levels_too():
