@@ -10,6 +10,7 @@
 //! nothing else (docs/architecture.md, "The modules of `experiments`").
 
 pub mod claims;
+pub mod faults;
 pub mod figures;
 pub mod madrl;
 pub mod markdown;
@@ -25,6 +26,7 @@ pub mod scenario;
 pub mod study;
 pub mod sweep;
 
+pub use faults::{Fault, FaultKind, FaultModel, Sensor};
 pub use output::write_outputs;
 pub use profile::DemandProfile;
 pub use runner::{Record, RunError, RunResult, Summary, Traffic, run, run_with};

@@ -1,4 +1,5 @@
-//! The files of a run: `timeseries.csv`, `summary.json`, `timeseries.svg` and `timeseries.png`.
+//! The files of a run: `timeseries.csv`, `summary.json`, `timeseries.svg` and `timeseries.png`,
+//! and `faults.csv` for a scenario with technical faults.
 
 use std::path::{Path, PathBuf};
 
@@ -29,6 +30,10 @@ pub fn write_outputs(result: &RunResult, dir: &Path) -> Result<(), OutputError> 
     let records = std::iter::once(timeseries_header(result)).chain(timeseries_rows(result));
     write_csv(&path, records).map_err(|error| OutputError::Io { path, error })?;
     write(&dir.join("summary.json"), &(serde_json::to_string_pretty(&result.summary)? + "\n"))?;
+    if !result.summary.faults.is_empty() {
+        let path = dir.join("faults.csv");
+        write_csv(&path, fault_rows(&result.summary.faults)).map_err(|error| OutputError::Io { path, error })?;
+    }
     for (name, contents) in &result.report.files {
         write(&dir.join(name), contents)?;
     }
@@ -36,6 +41,21 @@ pub fn write_outputs(result: &RunResult, dir: &Path) -> Result<(), OutputError> 
     let span = (0.0, result.record.time.last().copied().unwrap_or(1.0));
     draw_timeseries(&title, span, &panels(result), &dir.join("timeseries.svg"), &dir.join("timeseries.png"))?;
     Ok(())
+}
+
+/// The rows of `faults.csv`, the header first: `fault,type,target,began_s,ended_s`, one row per
+/// fault of the scenario; a time is empty where the fault did not begin, or did not end, within
+/// the run.
+fn fault_rows(faults: &[crate::faults::FaultWindow]) -> Vec<Vec<String>> {
+    let time = |t: Option<f64>| t.map_or(String::new(), |t| t.to_string());
+    let header = ["fault", "type", "target", "began_s", "ended_s"].map(String::from).to_vec();
+    std::iter::once(header)
+        .chain(
+            faults
+                .iter()
+                .map(|f| vec![f.fault.to_string(), f.kind.clone(), f.target.clone(), time(f.began_s), time(f.ended_s)]),
+        )
+        .collect()
 }
 
 /// Write `records` (the header first, every record as long as the header) to the CSV file

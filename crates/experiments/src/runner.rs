@@ -4,6 +4,10 @@
 //! agent's action from their observations; every local period the local loops turn actions into
 //! speed and opening commands; the plant steps. Every 0.5 s (a fixed grid, whatever the
 //! controller's period) the costs of all agents are sampled and a row is recorded.
+//!
+//! The scenario's technical faults ([`crate::faults`]) act on the demands, on what the sensors
+//! read (the controller and the local loops see that; the record and the costs hold the plant's
+//! true values) and on the plant, after the local loops' commands, before each step.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -13,6 +17,7 @@ use control::{ControlError, ControlInput, Controller, DesignContext};
 use hydraulics::{LinkKind, NodeKind, Quantity, SimulationError, Simulator, SolveError};
 use serde::Serialize;
 
+use crate::faults::{FaultModel, FaultWindow};
 use crate::scenario::{METRIC_PERIOD, Scenario};
 
 /// Every sampled quantity of a run: `[agent][row]` for per-agent series.
@@ -75,6 +80,9 @@ pub struct Summary {
     /// Mean and standard deviation of |Q_demand − Q_actual| over valves and samples (m³/h).
     pub flow_deviation_mean: f64,
     pub flow_deviation_std: f64,
+    /// Water the consumers asked for and did not get: Σ over valves and the 0.5 s grid of
+    /// max(0, Q_demand − Q_actual) · 0.5 s (m³).
+    pub unmet_demand_m3: f64,
     /// Each agent's cost summed over the grid.
     pub agent_costs: BTreeMap<String, f64>,
     /// Messages and bytes sent over the bus, in total and per sender (agents and `central`).
@@ -94,6 +102,9 @@ pub struct Summary {
     /// The lowest junction pressure of those samples; absent when there are none.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lowest_pressure: Option<LowestPressure>,
+    /// When each of the scenario's technical faults began and ended; absent without faults.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<FaultWindow>,
     pub timing: Timing,
 }
 
@@ -136,6 +147,8 @@ pub enum RunError {
     Solve { time: f64, error: SolveError },
     #[error("at t = {time:.3} s: {error}")]
     Command { time: f64, error: hydraulics::ModelError },
+    #[error("fault {index}: {error}")]
+    Fault { index: usize, error: crate::faults::FaultError },
 }
 
 /// Run `scenario` with its controller to its end; `progress` is told the fraction done now and
@@ -191,7 +204,11 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
     )?;
     let mut controller = wrap(controller, &agents)?;
     let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
-    let mut bus = Bus::new(&ids, controller.topology(), &scenario.bus_disruptions(&agents), scenario.seed)?;
+    let mut faults = FaultModel::new(&scenario.faults, net, &agents, scenario.seed)
+        .map_err(|(index, error)| RunError::Fault { index, error })?;
+    let mut disruptions = scenario.bus_disruptions(&agents);
+    disruptions.extend(faults.disruptions());
+    let mut bus = Bus::new(&ids, controller.topology(), &disruptions, scenario.seed)?;
 
     let mut initial = net.initial_settings();
     for a in &agents.list {
@@ -235,13 +252,20 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
     let mut step_times: Vec<f64> = Vec::with_capacity((steps / control_every) as usize + 1);
     let report_every = (steps / 100).max(1);
 
+    let faulty = !faults.is_empty();
     for k in 0..steps {
         let t = k as f64 * dt;
         fill_demands(&mut demands, &column, scenario.profile.at(t));
         let decide = k % control_every == 0;
         let local = k % local_every == 0;
+        if faulty {
+            faults.demands(t, &mut demands);
+        }
         if decide || local {
             agents.observe(&sim, &mut obs);
+            if faulty {
+                faults.sense(t, &mut obs);
+            }
         }
         if decide {
             bus.set_time(t);
@@ -258,11 +282,17 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
                 sim.set_command(a.link, q, c).map_err(|error| RunError::Command { time: t, error })?;
             }
         }
+        if faulty {
+            faults.plant(t, &mut sim).map_err(|error| RunError::Command { time: t, error })?;
+        }
         sim.step().map_err(|error| RunError::Solve { time: t, error })?;
         energy_ws += pump_power(&sim) * dt;
         if (k + 1) % metric_every == 0 {
             let ts = (k + 1) as f64 * dt;
             fill_demands(&mut demands, &column, scenario.profile.at(ts));
+            if faulty {
+                faults.demands(ts, &mut demands);
+            }
             agents.observe(&sim, &mut obs);
             agents.costs(&obs, &demands, &mut costs);
             rec.time.push(ts);
@@ -305,6 +335,10 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
         .flat_map(|i| rec.demand[i].iter().zip(&rec.flow[i]).map(|(d, q)| (d - q).abs()).collect::<Vec<_>>())
         .collect();
     let (mean, std) = mean_std(&deviations);
+    let unmet_m3h_samples: f64 = agents
+        .valves()
+        .map(|i| rec.demand[i].iter().zip(&rec.flow[i]).map(|(d, q)| (d - q).max(0.0)).sum::<f64>())
+        .sum();
     let summary = Summary {
         scenario: scenario.name.clone(),
         controller: controller.name().to_string(),
@@ -319,6 +353,7 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
         energy_kwh: energy_ws / 3.6e6,
         flow_deviation_mean: mean,
         flow_deviation_std: std,
+        unmet_demand_m3: unmet_m3h_samples * METRIC_PERIOD / 3600.0,
         agent_costs: agents.list.iter().zip(&rec.cost).map(|(a, c)| (a.id.clone(), c.iter().sum())).collect(),
         messages: bus.stats().messages(),
         bytes: bus.stats().bytes(),
@@ -332,6 +367,7 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
             .collect(),
         negative_pressure_samples,
         lowest_pressure,
+        faults: faults.windows(steps as f64 * dt),
         timing: Timing {
             wall_s: started.elapsed().as_secs_f64(),
             controller_compute_s: step_times.iter().sum(),

@@ -9,6 +9,7 @@ use agents::{CostWeights, LocalGains};
 use hydraulics::Network;
 use serde::{Deserialize, Serialize};
 
+use crate::faults::Fault;
 use crate::profile::DemandProfile;
 
 /// The grid on which costs are sampled, whatever a controller's period (DESIGN.md §4), s.
@@ -88,6 +89,8 @@ struct ScenarioFile {
     initial: Initial,
     #[serde(default)]
     disruptions: Vec<DisruptionRecord>,
+    #[serde(default)]
+    faults: Vec<Fault>,
 }
 
 /// A communication disruption as the scenario file writes it (see `docs/scenarios.md`).
@@ -186,6 +189,8 @@ pub struct Scenario {
     pub local: LocalGains,
     pub initial: Initial,
     pub disruptions: Vec<DisruptionRecord>,
+    /// Technical faults of the plant and its sensors (`crate::faults`).
+    pub faults: Vec<Fault>,
 }
 
 /// A scenario file that cannot be used: names the file and the field.
@@ -234,6 +239,7 @@ impl Scenario {
             local: LocalGains::default(),
             initial: Initial::default(),
             disruptions: Vec::new(),
+            faults: Vec::new(),
         };
         scenario.validate().map_err(|(field, message)| ScenarioError {
             path: scenario.path.clone(),
@@ -262,6 +268,8 @@ impl Scenario {
             local: LocalGains,
             initial: Initial,
             disruptions: &'a [DisruptionRecord],
+            #[serde(skip_serializing_if = "<[Fault]>::is_empty")]
+            faults: &'a [Fault],
         }
         #[derive(Serialize)]
         struct Controller<'a> {
@@ -284,6 +292,7 @@ impl Scenario {
             local: self.local,
             initial: self.initial,
             disruptions: &self.disruptions,
+            faults: &self.faults,
         };
         // Plain data of numbers, strings and tables: nothing TOML cannot hold.
         let text = toml::to_string(&file).expect("a scenario is TOML data");
@@ -328,6 +337,7 @@ impl Scenario {
             local: file.local,
             initial: file.initial,
             disruptions: file.disruptions,
+            faults: file.faults,
         };
         scenario.validate().map_err(|(field, message)| fail(&field, message))?;
         Ok(scenario)
@@ -469,6 +479,9 @@ impl Scenario {
         {
             return fail("initial.pump_speed", format!("must be ≥ 0, got {n}"));
         }
+        for (k, f) in self.faults.iter().enumerate() {
+            f.check(&self.network).or_else(|e| fail(&format!("faults[{k}].{}", e.field), e.message))?;
+        }
         Ok(())
     }
 }
@@ -549,6 +562,22 @@ mod tests {
                 links: vec![("pump1".into(), "valve2".into())],
             },
         ];
+        day.faults = vec![
+            Fault {
+                at: 600.0,
+                end: None,
+                kind: crate::faults::FaultKind::PumpTrip { pump: "pump2".into(), lockout: Some(120.0) },
+            },
+            Fault {
+                at: 60.0,
+                end: Some(90.0),
+                kind: crate::faults::FaultKind::SensorNoise {
+                    agent: "valve1".into(),
+                    sensor: crate::faults::Sensor::Flow,
+                    std: 0.05,
+                },
+            },
+        ];
         day.description = "a \"quoted\" description".into();
         day.weights.valve = 0.75;
         day.initial.pump_speed = Some(0.8);
@@ -569,6 +598,7 @@ mod tests {
         assert_eq!(back.text_parameters, day.text_parameters);
         assert_eq!((back.weights, back.local, back.initial), (day.weights, day.local, day.initial));
         assert_eq!(back.disruptions, day.disruptions);
+        assert_eq!(back.faults, day.faults);
     }
 
     #[test]
@@ -665,5 +695,23 @@ mod tests {
         assert_eq!(field, "disruptions[0].loss");
         let delay = "\n[[disruptions]]\ntype = \"impairment\"\ndelay = 0.1\nlinks = [[\"pump1\", \"central\"]]\n";
         assert!(variant("dis5", |t| t + delay).is_ok());
+    }
+
+    #[test]
+    fn reads_and_checks_faults_naming_the_entry_and_field() {
+        let trip = "\n[[faults]]\ntype = \"pump_trip\"\npump = \"pump2\"\nat = 600.0\n";
+        let s = variant("fault", |t| t + trip).unwrap();
+        assert_eq!(s.faults[0].name(), "pump_trip");
+        let (field, msg) = field_of("fault2", |t| t + &trip.replace("pump2", "pump9"));
+        assert_eq!(field, "faults[0].pump");
+        assert!(msg.contains("'pump9' is no pump") && msg.contains("pump1, pump2"), "{msg}");
+        let leak = "\n[[faults]]\ntype = \"leak\"\njunction = \"j3\"\ncoefficient = -1.0\nat = 0\n";
+        let (field, msg) = field_of("fault3", |t| t + trip + leak);
+        assert_eq!(field, "faults[1].coefficient");
+        assert!(msg.contains("-1"), "{msg}");
+        let (field, _) = field_of("fault4", |t| t + &trip.replace("at = 600.0", "at = 600.0\nend = 100.0"));
+        assert_eq!(field, "faults[0].end");
+        let (field, msg) = field_of("fault5", |t| t + &trip.replace("pump = ", "pmup = "));
+        assert!(field == "-" && msg.contains("pmup"), "{msg}");
     }
 }

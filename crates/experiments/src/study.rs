@@ -163,6 +163,7 @@ pub fn startup_for(day: &Scenario) -> Scenario {
         duration: profile.duration(),
         profile,
         disruptions: Vec::new(),
+        faults: Vec::new(),
         ..day.clone()
     }
 }

@@ -96,6 +96,18 @@ impl Pump {
         p.max(self.power_min)
     }
 
+    /// Scale the head curve by `factor` f (dimensionless): Δp'(Q, n) = f Δp(Q, n) at every flow
+    /// and speed — a worn impeller or a partly blocked suction (α scaled for the paper's pump,
+    /// every head point of an EPANET curve, the power of a constant-power pump). The power
+    /// curve is left as it is: a degraded pump draws the same power for less head.
+    pub fn scale_head(&mut self, factor: f64) {
+        match &mut self.head {
+            PumpHead::Quadratic => self.alpha.iter_mut().for_each(|a| *a *= factor),
+            PumpHead::Curve(curve) => curve.points.iter_mut().for_each(|p| p.1 *= factor),
+            PumpHead::ConstantPower(power) => *power *= factor,
+        }
+    }
+
     /// The speed a drive runs at for a command: 0 below n_min (a drive cannot run slower, it
     /// stops), else the command limited to n_max.
     pub fn drive_speed(&self, command: f64) -> f64 {

@@ -119,6 +119,42 @@ impl Simulator {
         Ok(())
     }
 
+    /// Go on with the coefficients of `network` from now on — a pump's head curve, a junction's
+    /// emitter, any link's law (a technical fault, or its repair): the state, commands and
+    /// actuator positions stay. `network` must have the same nodes and links, each with the
+    /// same id and ends and of the same type, as the simulator's own; the solver is set up
+    /// again for it (its emitters may differ).
+    pub fn set_coefficients(&mut self, network: Network) -> Result<(), ModelError> {
+        let same_nodes = network.nodes.len() == self.network.nodes.len()
+            && network
+                .nodes
+                .iter()
+                .zip(&self.network.nodes)
+                .all(|(a, b)| a.id == b.id && std::mem::discriminant(&a.kind) == std::mem::discriminant(&b.kind));
+        let same_links = network.links.len() == self.network.links.len()
+            && network.links.iter().zip(&self.network.links).all(|(a, b)| {
+                a.id == b.id
+                    && (a.from, a.to) == (b.from, b.to)
+                    && std::mem::discriminant(&a.kind) == std::mem::discriminant(&b.kind)
+            });
+        if !(same_nodes && same_links) {
+            return Err(ModelError::new(
+                &network.name,
+                "coefficients",
+                "must be the simulated network's nodes and links, each with its id, ends and type",
+            ));
+        }
+        self.solver = Solver::new(&network);
+        // A junction without an emitter now discharges nothing through one.
+        for (q, node) in self.state.emitter_flows.iter_mut().zip(&network.nodes) {
+            if node.emitter() == 0.0 {
+                *q = 0.0;
+            }
+        }
+        self.network = network;
+        Ok(())
+    }
+
     /// Apply a command written as `ID.QUANTITY=VALUE`.
     pub fn apply_setting(&mut self, spec: &str) -> Result<(), ModelError> {
         self.network.apply_setting(&mut self.commands, spec)
@@ -366,6 +402,40 @@ opening = 0.0
         // Held where it is, an actuator is commanded where it is.
         let valve = &net.links[v5];
         assert!((valve.command_reaching(0.7, 0.7, (0.0, 1.0), 0.5, DEFAULT_DT) - 0.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn new_coefficients_take_effect_and_another_network_is_refused() {
+        use crate::network::{LinkKind, NodeKind};
+        let net = booster();
+        let (p2, v5) = (net.link("pump2").unwrap(), net.link("valve5").unwrap());
+        let mut sim = Simulator::new(net.clone(), DEFAULT_DT).unwrap();
+        command(&mut sim, &["pump2.speed=1", "valve5.opening=1"]);
+        sim.advance(20.0).unwrap();
+        let q_before = sim.state().flows[v5];
+        let mut weak = net.clone();
+        let LinkKind::Pump(pump) = &mut weak.links[p2].kind else { panic!("pump2 is a pump") };
+        let shutoff = pump.shutoff_head(1.0);
+        pump.scale_head(0.5);
+        assert!((pump.shutoff_head(1.0) - 0.5 * shutoff).abs() < 1e-15);
+        sim.set_coefficients(weak).unwrap();
+        sim.advance(20.0).unwrap();
+        assert!(sim.state().flows[v5] < 0.9 * q_before, "{} vs {q_before}", sim.state().flows[v5]);
+        // A leak (emitter) at a junction draws water the solver now balances.
+        let mut leaking = net.clone();
+        let j = leaking.nodes.iter().position(|n| matches!(n.kind, NodeKind::Junction { .. })).unwrap();
+        leaking.nodes[j].kind = NodeKind::Junction { demand: 0.0, emitter: 1.0 };
+        sim.set_coefficients(leaking).unwrap();
+        sim.advance(5.0).unwrap();
+        assert!(sim.state().emitter_flows[j] > 0.0, "{:?}", sim.state().emitter_flows);
+        assert!(sim.state().mass_imbalance(sim.network()) < 1e-6, "{}", sim.state().mass_imbalance(sim.network()));
+        sim.set_coefficients(net.clone()).unwrap();
+        sim.advance(1.0).unwrap();
+        assert_eq!(sim.state().emitter_flows[j], 0.0, "repaired");
+        assert!(sim.state().mass_imbalance(sim.network()) < 1e-6, "{}", sim.state().mass_imbalance(sim.network()));
+        let mut other = net.clone();
+        other.links.swap(p2, v5);
+        assert_eq!(sim.set_coefficients(other).unwrap_err().field, "coefficients");
     }
 
     #[test]
