@@ -782,3 +782,123 @@ at = 5.0
         assert_eq!(model.windows(0.5)[0].began_s, None);
     }
 }
+
+/// Every controller through every kind of fault on a short window of the day, on the booster
+/// station and on a generated building: the run completes, the outputs mark when the fault
+/// began and ended, nothing is NaN, and the unmet demand is reported.
+#[cfg(test)]
+mod runs {
+    use super::*;
+    use crate::runner::{RunResult, run, run_with};
+    use crate::scenario::Scenario;
+    use rayon::prelude::*;
+
+    const DAY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/day30min.toml");
+    /// The window of the day the runs take: from 10 min (the morning rise) on, 30 s.
+    const WINDOW_START: f64 = 600.0;
+    const WINDOW: f64 = 30.0;
+    /// Every fault starts at 8 s and ends at 22 s.
+    const AT: f64 = 8.0;
+    const END: f64 = 22.0;
+
+    /// `scenario` from `WINDOW_START` s of its profile on, `WINDOW` s long.
+    fn window(mut scenario: Scenario) -> Scenario {
+        let skip = (WINDOW_START / scenario.profile.step).round() as usize;
+        scenario.profile.rows.drain(..skip);
+        scenario.duration = WINDOW;
+        scenario
+    }
+
+    /// One fault of every kind, striking `pump` (a pump), `valve` (a consumer valve),
+    /// `junction`; sensor faults on `valve`'s flow and `pump`'s pressure.
+    fn every_kind(pump: &str, valve: &str, junction: &str) -> Vec<FaultKind> {
+        let (p, v) = (pump.to_string(), valve.to_string());
+        vec![
+            FaultKind::PumpTrip { pump: p.clone(), lockout: None },
+            FaultKind::PumpDegradation { pump: p.clone(), factor: 0.6 },
+            FaultKind::ValveStuck { valve: v.clone(), opening: None },
+            FaultKind::ValveFailsClosed { valve: v.clone() },
+            FaultKind::ValveFailsOpen { valve: v.clone() },
+            FaultKind::SensorBias { agent: v.clone(), sensor: Sensor::Flow, bias: 0.2 },
+            FaultKind::SensorDrift { agent: p.clone(), sensor: Sensor::Pressure, rate: 0.01 },
+            FaultKind::SensorNoise { agent: v.clone(), sensor: Sensor::Flow, std: 0.05 },
+            FaultKind::SensorStuck { agent: p.clone(), sensor: Sensor::Pressure, value: None },
+            FaultKind::SensorDropout { agent: v.clone(), sensor: None },
+            FaultKind::Leak { junction: junction.to_string(), coefficient: 0.3 },
+            FaultKind::DemandSurge { valve: v, factor: 1.5 },
+            FaultKind::CentralCrash,
+        ]
+    }
+
+    /// Whether every number of the record and of the summary is finite.
+    fn all_finite(r: &RunResult) -> bool {
+        let rec = &r.record;
+        let series = [&rec.demand, &rec.flow, &rec.command, &rec.setting, &rec.pressure, &rec.power, &rec.cost];
+        let s = &r.summary;
+        series.iter().all(|x| x.iter().flatten().all(|v| v.is_finite()))
+            && rec.global_cost.iter().all(|v| v.is_finite())
+            && [s.total_cost, s.energy_kwh, s.flow_deviation_mean, s.flow_deviation_std, s.unmet_demand_m3]
+                .iter()
+                .all(|v| v.is_finite())
+    }
+
+    /// Run `base` with `controller` (and `text` parameters) once per fault of `kinds`, in
+    /// parallel; panics naming the controller and the fault where a run fails a check.
+    fn check_every_fault(base: &Scenario, controller: &str, text: &[(String, String)], kinds: &[FaultKind]) {
+        let scenario = base.clone().with_controller(controller, &[]).unwrap().with_text_parameters(text);
+        kinds.par_iter().for_each(|kind| {
+            let mut s = scenario.clone();
+            s.faults = vec![Fault { at: AT, end: Some(END), kind: kind.clone() }];
+            let what = format!("{controller} / {}", s.faults[0].name());
+            let result = if *kind == FaultKind::CentralCrash {
+                run_with(&s, &crate::runner::behind_central_unit, &mut |_| {})
+            } else {
+                run(&s, &mut |_| {})
+            };
+            let r = result.unwrap_or_else(|e| panic!("{what}: {e}"));
+            let w = &r.summary.faults;
+            assert_eq!(w.len(), 1, "{what}");
+            assert_eq!((w[0].began_s, w[0].ended_s), (Some(AT), Some(END)), "{what}");
+            assert!(all_finite(&r), "{what}: a number is not finite");
+            assert!(r.summary.unmet_demand_m3 >= 0.0, "{what}");
+        });
+    }
+
+    #[test]
+    fn every_controller_rides_out_every_fault_on_the_booster_station() {
+        let day = window(Scenario::load(DAY).unwrap());
+        let kinds = every_kind("pump2", "valve4", "j3");
+        let names: Vec<&str> = control::catalogue().iter().map(|c| c.name).collect();
+        for name in names {
+            check_every_fault(&day, name, &[], &kinds);
+        }
+    }
+
+    #[test]
+    fn the_conventional_and_optimising_controllers_ride_out_every_fault_on_a_generated_building() {
+        let spec = hydraulics::generate::BuildingSpec::new(2, 2, 1);
+        let net = hydraulics::generate::building(&spec).unwrap();
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let peak = crate::profile::scaled_peak(spec.consumers_per_pump());
+        let profile = crate::profile::day_profile(&crate::profile::DayProfileParams::for_network(&net, peak, 3));
+        let path = std::path::PathBuf::from("building.toml");
+        let day =
+            Scenario::for_plant("b", "", path.clone(), path.clone(), path, net.clone(), profile, None, 3).unwrap();
+        // A tiny surrogate of the building for MPC and DMPC (seeded; enough to plan with).
+        let sampling = learning::Sampling { samples: 300, seed: 3, ..learning::Sampling::default() };
+        let options = learning::TrainOptions { hidden: vec![8], epochs: 3, seed: 3, ..Default::default() };
+        let surrogate = learning::Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {}).unwrap();
+        let file = std::env::temp_dir().join(format!("fluidmas-faults-building-{}.safetensors", std::process::id()));
+        surrogate.save(&file).unwrap();
+        let text = [("surrogate".to_string(), file.to_string_lossy().to_string())];
+        let day = window(day);
+        let kinds = every_kind("zone2.pump", "zone2.valve1", "zone1.j2");
+        for name in ["uncontrolled", "constant-pressure", "proportional-pressure", "market", "optimal"] {
+            check_every_fault(&day, name, &[], &kinds);
+        }
+        for name in ["mpc", "dmpc"] {
+            check_every_fault(&day, name, &text, &kinds);
+        }
+        std::fs::remove_file(&file).ok();
+    }
+}
