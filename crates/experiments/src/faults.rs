@@ -901,4 +901,64 @@ mod runs {
         }
         std::fs::remove_file(&file).ok();
     }
+
+    /// A controller that counts the non-finite numbers it is shown and that it commands.
+    struct Watched {
+        inner: Box<dyn control::Controller>,
+        non_finite: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    }
+
+    impl control::Controller for Watched {
+        fn name(&self) -> &str {
+            self.inner.name()
+        }
+        fn parameters(&self) -> Vec<(String, f64)> {
+            self.inner.parameters()
+        }
+        fn topology(&self) -> agents::Topology {
+            self.inner.topology()
+        }
+        fn control(
+            &mut self,
+            input: &control::ControlInput,
+            bus: &mut dyn agents::Transport,
+        ) -> control::ControlOutput {
+            use agents::Action;
+            let seen = input.observations.iter().flat_map(|o| [o.flow, o.pressure_difference, o.power, o.setting]);
+            let out = self.inner.control(input, bus);
+            let commanded = out.actions.iter().flat_map(|a| match *a {
+                Action::Hold => vec![],
+                Action::Direct(x) | Action::Flow(x) => vec![x],
+                Action::PressureCurve { constant, slope } => vec![constant, slope],
+            });
+            let bad = seen.chain(input.demands.iter().copied()).chain(commanded).filter(|x| !x.is_finite()).count();
+            self.non_finite.fetch_add(bad, std::sync::atomic::Ordering::Relaxed);
+            out
+        }
+    }
+
+    #[test]
+    fn a_sensor_dropout_never_reaches_a_controller_a_command_or_the_solver() {
+        let mut day = window(Scenario::load(DAY).unwrap());
+        day.duration = 10.0;
+        let agents = Agents::from_network(&day.network, &day.weights);
+        // Every sensor of every agent lost from 2 s on.
+        day.faults = agents
+            .list
+            .iter()
+            .map(|a| Fault { at: 2.0, end: None, kind: FaultKind::SensorDropout { agent: a.id.clone(), sensor: None } })
+            .collect();
+        let names: Vec<&str> = control::catalogue().iter().map(|c| c.name).collect();
+        names.par_iter().for_each(|name| {
+            let s = day.clone().with_controller(name, &[]).unwrap();
+            let non_finite = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+            let counter = non_finite.clone();
+            let watch = move |inner: Box<dyn control::Controller>, _: &Agents| {
+                Ok(Box::new(Watched { inner, non_finite: counter.clone() }) as Box<dyn control::Controller>)
+            };
+            let r = run_with(&s, &watch, &mut |_| {}).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(non_finite.load(std::sync::atomic::Ordering::Relaxed), 0, "{name}");
+            assert!(all_finite(&r), "{name}");
+        });
+    }
 }
