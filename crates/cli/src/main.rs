@@ -253,6 +253,27 @@ enum Sweep {
         #[arg(long)]
         force: bool,
     },
+    /// Technical faults (docs/scenarios.md): one run per fault type and onset, the fault from its
+    /// onset to the end, and one undisturbed; writes DIR/sweep.csv, DIR/sweep.json, the figure
+    /// DIR/faults.svg/.png and a result folder per run.
+    Faults {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        #[command(flatten)]
+        controller: ControllerArgs,
+        /// Fault types, comma separated, each once (see docs/scenarios.md, "Fault sweeps").
+        #[arg(long, value_delimiter = ',', default_values_t = experiments::sweep::STANDARD_SWEEP_FAULTS.map(String::from))]
+        faults: Vec<String>,
+        /// Fault onsets (minutes), comma separated, each once.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,3,5,7.5,10,12.5,15,20,25")]
+        onsets: Vec<f64>,
+        /// Output folder; it appears when all its runs are written.
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace a non-empty output folder (everything in it is removed).
+        #[arg(long)]
+        force: bool,
+    },
     /// DMPC's communication rounds (paper Fig. 9): one DMPC run per number of rounds beside
     /// central MPC and the optimal benchmark; writes DIR/sweep.csv and a result folder per run.
     DmpcRounds {
@@ -482,6 +503,24 @@ fn run(cli: Cli) -> Result<()> {
             println!("t_fail_min  total_cost  relative_cost");
             for r in rows {
                 println!("{:>10}  {:>10.3}  {:>13.4}", r.t_fail_min, r.total_cost, r.relative_cost);
+            }
+            eprintln!("→ {}", out.join("sweep.csv").display());
+            Ok(())
+        }
+        Command::Sweep { sweep: Sweep::Faults { scenario, controller, faults, onsets, out, force } } => {
+            let scenario = load_scenario(&scenario, &controller)?;
+            experiments::sweep::check_failure_times(&scenario, &onsets)?;
+            experiments::sweep::check_sweep_faults(&faults)?;
+            let sweep = staging::staged(&out, force, |dir| {
+                Ok(experiments::sweep::fault_sweep(&scenario, &faults, &onsets, &wrapper(controller.central), dir)?)
+            })?;
+            println!("fault               onset_min  relative_cost  extra_unmet_m3  recovery_s");
+            for r in sweep.rows {
+                let recovery = r.recovery_s.map_or("-".to_string(), |v| format!("{v:.1}"));
+                println!(
+                    "{:<18}  {:>9}  {:>13.4}  {:>14.4}  {:>10}",
+                    r.fault, r.onset_min, r.relative_cost, r.extra_unmet_m3, recovery
+                );
             }
             eprintln!("→ {}", out.join("sweep.csv").display());
             Ok(())

@@ -10,14 +10,24 @@
 //! MPC and the optimal benchmark on the same scenario, each cost also relative to theirs; each
 //! of them takes those of the given controller parameters it has (e.g. `surrogate=FILE` all
 //! three, `horizon` MPC and DMPC).
+//!
+//! The fault sweep ("Technical faults"): the scenario once undisturbed, then once per technical
+//! fault ([`crate::faults`]) and onset time, the fault lasting from its onset to the end; per
+//! run the total cost, energy, unmet demand and recovery time, relative to the undisturbed run.
 
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 
+use agents::{AgentKind, Agents};
+use hydraulics::NodeKind;
+use serde::Serialize;
+
+use crate::faults::{Fault, FaultKind, Sensor};
 use crate::output::{OutputError, write_csv, write_outputs};
-use crate::runner::{RunError, RunResult, Wrap, run_with};
-use crate::scenario::{DisruptionRecord, Scenario};
+use crate::plot::{Chart, Curve, Style, draw_chart};
+use crate::runner::{Record, RunError, RunResult, Wrap, run_with};
+use crate::scenario::{DisruptionRecord, METRIC_PERIOD, Scenario};
 
 /// One line of `sweep.csv`.
 #[derive(Debug, Clone, PartialEq)]
@@ -51,6 +61,16 @@ pub enum SweepError {
     Scenario(#[from] crate::scenario::ScenarioError),
     #[error("--param {0}: none of mpc, optimal and dmpc takes a parameter of this name")]
     UnknownParameter(String),
+    #[error("run '{label}': {error}")]
+    Faulted { label: String, error: RunError },
+    #[error("--faults {0}: no such fault type; the sweep knows {list}", list = SWEEP_FAULTS.join(", "))]
+    UnknownFault(String),
+    #[error("--faults {0} is given twice")]
+    RepeatedFault(String),
+    #[error("cannot encode {path}: {error}")]
+    Json { path: PathBuf, error: serde_json::Error },
+    #[error(transparent)]
+    Plot(#[from] crate::plot::PlotError),
 }
 
 /// The controller parameters of a sweep: numbers and text (file paths), by name.
@@ -232,6 +252,247 @@ pub fn disruption_sweep(
     Ok(rows)
 }
 
+/// The fault types a fault sweep can apply, by name ([`sweep_fault`]).
+pub const SWEEP_FAULTS: [&str; 8] = [
+    "pump_trip",
+    "pump_degradation",
+    "valve_stuck",
+    "valve_fails_closed",
+    "sensor_bias",
+    "sensor_dropout",
+    "leak",
+    "demand_surge",
+];
+
+/// The fault types of a fault sweep without `--faults`.
+pub const STANDARD_SWEEP_FAULTS: [&str; 5] = ["pump_trip", "pump_degradation", "valve_stuck", "sensor_bias", "leak"];
+
+/// A consumer counts as served when its mean flow over the last [`RECOVERY_WINDOW_S`] is within
+/// this share of its mean demand …
+pub const RECOVERY_TOLERANCE: f64 = 0.05;
+/// … or within this many m³/h of it (for demands near 0).
+pub const RECOVERY_FLOOR_M3H: f64 = 0.01;
+/// The window of those means (s): the local loops follow the day profile's fluctuations with a
+/// lag that, sample by sample, leaves 5 % errors even undisturbed.
+pub const RECOVERY_WINDOW_S: f64 = 30.0;
+/// A run has recovered once every consumer has been served this long (s) without a break.
+pub const RECOVERY_HOLD_S: f64 = 60.0;
+
+/// The fault of type `name` as a fault sweep applies it to the plant of `agents`: to its last
+/// pump (in a stack of zones, the top zone's), its last valve, and the junction the last pump
+/// delivers into — a trip; a degradation to half the head; the valve stuck where it is, or
+/// failing closed; the pump's pressure sensor reading 0.1 bar high, or lost; a leak of
+/// C = 0.5 m³/h per bar^γ; the valve's consumer demanding 1.5 times as much. `None` for an
+/// unknown name or a plant without a pump or a valve.
+pub fn sweep_fault(name: &str, network: &hydraulics::Network, agents: &Agents) -> Option<FaultKind> {
+    let last = |kind: AgentKind| agents.list.iter().rev().find(|a| a.kind == kind);
+    let (pump, valve) = (last(AgentKind::Pump)?, last(AgentKind::Valve)?);
+    let discharge = network.links[pump.link].to;
+    let is_junction = |n: usize| matches!(network.nodes[n].kind, NodeKind::Junction { .. });
+    let junction =
+        if is_junction(discharge) { discharge } else { (0..network.nodes.len()).find(|&n| is_junction(n))? };
+    let (p, v) = (pump.id.clone(), valve.id.clone());
+    Some(match name {
+        "pump_trip" => FaultKind::PumpTrip { pump: p, lockout: None },
+        "pump_degradation" => FaultKind::PumpDegradation { pump: p, factor: 0.5 },
+        "valve_stuck" => FaultKind::ValveStuck { valve: v, opening: None },
+        "valve_fails_closed" => FaultKind::ValveFailsClosed { valve: v },
+        "sensor_bias" => FaultKind::SensorBias { agent: p, sensor: Sensor::Pressure, bias: 0.1 },
+        "sensor_dropout" => FaultKind::SensorDropout { agent: p, sensor: None },
+        "leak" => FaultKind::Leak { junction: network.nodes[junction].id.clone(), coefficient: 0.5 },
+        "demand_surge" => FaultKind::DemandSurge { valve: v, factor: 1.5 },
+        _ => return None,
+    })
+}
+
+/// One line of a fault sweep's `sweep.csv` and `sweep.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FaultRow {
+    /// The fault's type and what it strikes.
+    pub fault: String,
+    pub target: String,
+    pub onset_min: f64,
+    pub total_cost: f64,
+    pub energy_kwh: f64,
+    pub unmet_demand_m3: f64,
+    /// Time from the onset until every consumer is served again (s, [`recovery_time`]); `None`
+    /// where the run does not recover.
+    pub recovery_s: Option<f64>,
+    /// Total cost relative to the undisturbed run.
+    pub relative_cost: f64,
+    /// Unmet demand beyond the undisturbed run's (m³).
+    pub extra_unmet_m3: f64,
+}
+
+/// What a fault sweep found: the undisturbed run's figures and a row per fault and onset.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FaultSweep {
+    pub scenario: String,
+    pub controller: String,
+    pub undisturbed_total_cost: f64,
+    pub undisturbed_energy_kwh: f64,
+    pub undisturbed_unmet_demand_m3: f64,
+    pub rows: Vec<FaultRow>,
+}
+
+/// The time (s) from `onset` until every consumer valve of `agents` in `record` is served —
+/// its mean flow over the last [`RECOVERY_WINDOW_S`] within [`RECOVERY_TOLERANCE`] of its mean
+/// demand, or [`RECOVERY_FLOOR_M3H`] — and stays so for [`RECOVERY_HOLD_S`]: the first such
+/// sample time minus the onset; `None` if the run ends before.
+pub fn recovery_time(record: &Record, agents: &Agents, onset: f64) -> Option<f64> {
+    let window = ((RECOVERY_WINDOW_S / METRIC_PERIOD).round() as usize).max(1);
+    let mean = |x: &[f64], k: usize| {
+        let from = (k + 1).saturating_sub(window);
+        x[from..=k].iter().sum::<f64>() / (k + 1 - from) as f64
+    };
+    let served = |k: usize| {
+        agents.valves().all(|i| {
+            let (d, q) = (mean(&record.demand[i], k), mean(&record.flow[i], k));
+            (d - q).abs() <= (RECOVERY_TOLERANCE * d).max(RECOVERY_FLOOR_M3H)
+        })
+    };
+    let hold = (RECOVERY_HOLD_S / METRIC_PERIOD).round() as usize;
+    let mut since: Option<usize> = None;
+    for k in (0..record.time.len()).filter(|&k| record.time[k] >= onset) {
+        if !served(k) {
+            since = None;
+            continue;
+        }
+        let start = *since.get_or_insert(k);
+        if k + 1 - start >= hold {
+            return Some(record.time[start] - onset);
+        }
+    }
+    None
+}
+
+/// Check the names of a fault sweep's faults: each known ([`SWEEP_FAULTS`]), none twice.
+pub fn check_sweep_faults(names: &[String]) -> Result<(), SweepError> {
+    if let Some(bad) = names.iter().find(|n| !SWEEP_FAULTS.contains(&n.as_str())) {
+        return Err(SweepError::UnknownFault(bad.clone()));
+    }
+    match first_repeated(names) {
+        Some(n) => Err(SweepError::RepeatedFault(n.clone())),
+        None => Ok(()),
+    }
+}
+
+/// Run the fault sweep: `scenario` (its own faults left out) undisturbed and once per fault type
+/// of `names` ([`sweep_fault`]) and onset of `onsets_min` (minutes), the fault from its onset
+/// to the end, in parallel; write `out/undisturbed/`, `out/<fault>_<T>min/`, `out/sweep.csv`,
+/// `out/sweep.json` and the figure `out/faults.svg`/`.png` (cost relative to the undisturbed run
+/// over the onset, a curve per fault type).
+pub fn fault_sweep(
+    scenario: &Scenario,
+    names: &[String],
+    onsets_min: &[f64],
+    wrap: &Wrap,
+    out: &Path,
+) -> Result<FaultSweep, SweepError> {
+    check_failure_times(scenario, onsets_min)?;
+    check_sweep_faults(names)?;
+    let agents = Agents::from_network(&scenario.network, &scenario.weights);
+    let mut base = scenario.clone();
+    base.faults.clear();
+    let mut cases: Vec<(String, Scenario, Option<(f64, &str)>)> = vec![("undisturbed".into(), base.clone(), None)];
+    for name in names {
+        let kind =
+            sweep_fault(name, &scenario.network, &agents).ok_or_else(|| SweepError::UnknownFault(name.clone()))?;
+        for &t in onsets_min {
+            let mut s = base.clone();
+            s.faults = vec![Fault { at: t * 60.0, end: None, kind: kind.clone() }];
+            cases.push((format!("{name}_{t}min"), s, Some((t, name.as_str()))));
+        }
+    }
+    let results: Vec<RunResult> = cases
+        .par_iter()
+        .map(|(label, s, _)| {
+            run_with(s, wrap, &mut |_| {}).map_err(|error| SweepError::Faulted { label: label.clone(), error })
+        })
+        .collect::<Result<_, _>>()?;
+    for ((label, _, _), r) in cases.iter().zip(&results) {
+        write_outputs(r, &out.join(label))?;
+    }
+    let undisturbed = &results[0].summary;
+    let rows: Vec<FaultRow> = cases[1..]
+        .iter()
+        .zip(&results[1..])
+        .filter_map(|((_, s, case), r)| {
+            let (t, name) = (*case)?;
+            let fault = s.faults.first()?;
+            Some(FaultRow {
+                fault: name.to_string(),
+                target: fault.target(),
+                onset_min: t,
+                total_cost: r.summary.total_cost,
+                energy_kwh: r.summary.energy_kwh,
+                unmet_demand_m3: r.summary.unmet_demand_m3,
+                recovery_s: recovery_time(&r.record, &agents, t * 60.0),
+                relative_cost: if undisturbed.total_cost > 0.0 {
+                    r.summary.total_cost / undisturbed.total_cost
+                } else {
+                    1.0
+                },
+                extra_unmet_m3: r.summary.unmet_demand_m3 - undisturbed.unmet_demand_m3,
+            })
+        })
+        .collect();
+    let sweep = FaultSweep {
+        scenario: undisturbed.scenario.clone(),
+        controller: undisturbed.controller.clone(),
+        undisturbed_total_cost: undisturbed.total_cost,
+        undisturbed_energy_kwh: undisturbed.energy_kwh,
+        undisturbed_unmet_demand_m3: undisturbed.unmet_demand_m3,
+        rows,
+    };
+    let header = [
+        "fault",
+        "target",
+        "onset_min",
+        "total_cost",
+        "energy_kwh",
+        "unmet_demand_m3",
+        "recovery_s",
+        "relative_cost",
+        "extra_unmet_m3",
+    ];
+    let records = sweep.rows.iter().map(|r| {
+        let numbers = [r.total_cost, r.energy_kwh, r.unmet_demand_m3].map(|v| format!("{v:.9}"));
+        let recovery = r.recovery_s.map_or(String::new(), |v| format!("{v}"));
+        let relative = [r.relative_cost, r.extra_unmet_m3].map(|v| format!("{v:.9}"));
+        [r.fault.clone(), r.target.clone(), r.onset_min.to_string()]
+            .into_iter()
+            .chain(numbers)
+            .chain([recovery])
+            .chain(relative)
+            .collect::<Vec<_>>()
+    });
+    write_sweep_csv(out, &header, records)?;
+    let path = out.join("sweep.json");
+    let json = serde_json::to_string_pretty(&sweep).map_err(|error| SweepError::Json { path: path.clone(), error })?;
+    std::fs::write(&path, json + "\n").map_err(|error| SweepError::Io { path, error })?;
+    let chart = Chart {
+        title: format!("Technical faults — {} on {}", sweep.controller, sweep.scenario),
+        x_label: "fault onset (min)".into(),
+        y_label: "total cost / undisturbed run".into(),
+        curves: names
+            .iter()
+            .map(|name| Curve {
+                label: name.clone(),
+                points: sweep
+                    .rows
+                    .iter()
+                    .filter(|r| r.fault == *name)
+                    .map(|r| (r.onset_min, r.relative_cost))
+                    .collect(),
+                style: Style::LineMarkers,
+            })
+            .collect(),
+    };
+    draw_chart(&chart, &out.join("faults.svg"), &out.join("faults.png"))?;
+    Ok(sweep)
+}
+
 /// Write `out/sweep.csv`: the header, then one record per sweep point.
 fn write_sweep_csv(out: &Path, header: &[&str], records: impl Iterator<Item = Vec<String>>) -> Result<(), SweepError> {
     let path = out.join("sweep.csv");
@@ -244,6 +505,52 @@ mod tests {
     use super::*;
 
     const STARTUP: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/startup30s.toml");
+
+    #[test]
+    fn a_fault_sweep_writes_a_row_per_fault_and_onset_with_its_recovery() {
+        let mut scenario = Scenario::load(STARTUP).unwrap();
+        scenario.duration = 30.0;
+        let out = std::env::temp_dir().join(format!("fluidmas-sweep-faults-{}", std::process::id()));
+        let wrap = |c: Box<dyn control::Controller>, _: &agents::Agents| Ok(c);
+        let names: Vec<String> = ["pump_trip", "demand_surge"].map(String::from).to_vec();
+        let sweep = fault_sweep(&scenario, &names, &[0.1, 0.2], &wrap, &out).unwrap();
+        assert_eq!(sweep.rows.len(), 4);
+        let trip = &sweep.rows[0];
+        assert_eq!((trip.fault.as_str(), trip.target.as_str(), trip.onset_min), ("pump_trip", "pump2", 0.1));
+        assert!(trip.relative_cost.is_finite() && trip.extra_unmet_m3 > 0.0, "{trip:?}");
+        for f in ["sweep.csv", "sweep.json", "faults.svg", "undisturbed/summary.json", "pump_trip_0.1min/faults.csv"] {
+            assert!(out.join(f).exists(), "{f}");
+        }
+        let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+        assert!(csv.starts_with("fault,target,onset_min,total_cost"), "{csv}");
+        std::fs::remove_dir_all(&out).ok();
+        let err = fault_sweep(&scenario, &["meteor".to_string()], &[0.1], &wrap, &out).unwrap_err();
+        assert!(err.to_string().contains("meteor") && err.to_string().contains("pump_trip"), "{err}");
+        assert!(!out.exists(), "nothing was written");
+    }
+
+    #[test]
+    fn recovery_is_the_time_until_every_consumer_is_served_for_a_minute() {
+        let (_, agents) = agents::booster_station();
+        let n = 240; // 120 s
+        let time: Vec<f64> = (1..=n).map(|k| k as f64 * METRIC_PERIOD).collect();
+        let mut record =
+            Record { time, demand: vec![vec![0.5; n]; 7], flow: vec![vec![0.5; n]; 7], ..Record::default() };
+        // Valve 4 (agent 5) 0.2 m³/h short from 10 s to 30 s: its 30-s mean is back within 5 %
+        // (0.025 m³/h, at most 7 short samples of 60) at 56 s; a blip of 0.02 at 50 s is within.
+        for k in 19..59 {
+            record.flow[5][k] = 0.3;
+        }
+        record.flow[5][99] = 0.48;
+        assert_eq!(recovery_time(&record, &agents, 10.0), Some(46.0));
+        // Short again from 75.5 s to 85.5 s: served from 111.5 s on, for less than a minute.
+        for k in 150..171 {
+            record.flow[5][k] = 0.3;
+        }
+        assert_eq!(recovery_time(&record, &agents, 10.0), None);
+        record.flow = record.demand.clone();
+        assert_eq!(recovery_time(&record, &agents, 5.0), Some(0.0), "served all along");
+    }
 
     #[test]
     fn a_failure_time_or_a_number_of_rounds_given_twice_is_refused_before_any_run() {
