@@ -394,32 +394,39 @@ pub fn fault_sweep(
     let agents = Agents::from_network(&scenario.network, &scenario.weights);
     let mut base = scenario.clone();
     base.faults.clear();
-    let mut cases: Vec<(String, Scenario, Option<(f64, &str)>)> = vec![("undisturbed".into(), base.clone(), None)];
+    /// One run of the sweep: its folder, its scenario, and its fault's type and onset (min).
+    struct Case<'a> {
+        label: String,
+        scenario: Scenario,
+        fault: Option<(&'a str, f64)>,
+    }
+    let mut cases = vec![Case { label: "undisturbed".into(), scenario: base.clone(), fault: None }];
     for name in names {
         let kind =
             sweep_fault(name, &scenario.network, &agents).ok_or_else(|| SweepError::UnknownFault(name.clone()))?;
         for &t in onsets_min {
             let mut s = base.clone();
             s.faults = vec![Fault { at: t * 60.0, end: None, kind: kind.clone() }];
-            cases.push((format!("{name}_{t}min"), s, Some((t, name.as_str()))));
+            cases.push(Case { label: format!("{name}_{t}min"), scenario: s, fault: Some((name.as_str(), t)) });
         }
     }
     let results: Vec<RunResult> = cases
         .par_iter()
-        .map(|(label, s, _)| {
-            run_with(s, wrap, &mut |_| {}).map_err(|error| SweepError::Faulted { label: label.clone(), error })
+        .map(|c| {
+            run_with(&c.scenario, wrap, &mut |_| {})
+                .map_err(|error| SweepError::Faulted { label: c.label.clone(), error })
         })
         .collect::<Result<_, _>>()?;
-    for ((label, _, _), r) in cases.iter().zip(&results) {
-        write_outputs(r, &out.join(label))?;
+    for (c, r) in cases.iter().zip(&results) {
+        write_outputs(r, &out.join(&c.label))?;
     }
     let undisturbed = &results[0].summary;
     let rows: Vec<FaultRow> = cases[1..]
         .iter()
         .zip(&results[1..])
-        .filter_map(|((_, s, case), r)| {
-            let (t, name) = (*case)?;
-            let fault = s.faults.first()?;
+        .filter_map(|(c, r)| {
+            let (name, t) = c.fault?;
+            let fault = c.scenario.faults.first()?;
             Some(FaultRow {
                 fault: name.to_string(),
                 target: fault.target(),
