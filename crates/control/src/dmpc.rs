@@ -21,6 +21,7 @@ use agents::{Action, AgentKind, Agents, Observation, Topology, Transport, bus::d
 use hydraulics::Network;
 use learning::Surrogate;
 
+use crate::detection::PumpWatch;
 use crate::mpc::{MpcParams, commands_from, filtered_offset, measured_outputs, shifted};
 use crate::nlp::{Nlp, cost_or_infinity};
 use crate::prediction::PlanObjective;
@@ -60,6 +61,9 @@ pub struct Dmpc {
     upper: Vec<f64>,
     /// For each valve, the pumps its water passes ([`supply_chains`]).
     supply: Vec<Vec<usize>>,
+    /// Whether each pump follows its command, as the pump's agent sees from its own command and
+    /// speed; one that does not plans itself stopped ([`PumpWatch`]).
+    watch: PumpWatch,
 }
 
 impl Dmpc {
@@ -77,8 +81,10 @@ impl Dmpc {
     pub fn new(network: &Network, agents: &Agents, surrogate: Surrogate, params: MpcParams, rounds: usize) -> Self {
         let n = agents.len();
         let size = n * params.horizon;
+        let objective = PlanObjective::new(surrogate, network, agents, params.horizon);
         Dmpc {
-            objective: PlanObjective::new(surrogate, network, agents, params.horizon),
+            watch: PumpWatch::new(&objective),
+            objective,
             nlp: Nlp::new(params.solver, params.horizon, params.max_iterations),
             params,
             rounds,
@@ -107,7 +113,11 @@ impl Dmpc {
     /// its own increments replaced).
     fn local_solve(&mut self, i: usize, view: &View) -> (bool, Vec<f64>) {
         let n = self.ids.len();
-        let options = if self.objective.kind(i) == AgentKind::Pump { self.switch_options(i, view) } else { vec![true] };
+        let options = match self.objective.kind(i) {
+            AgentKind::Pump if self.watch.is_out(i) => vec![false],
+            AgentKind::Pump => self.switch_options(i, view),
+            AgentKind::Valve => vec![true],
+        };
         let mut best: Option<(f64, bool, Vec<f64>)> = None;
         for &own in &options {
             let mut on = view.on.clone();
@@ -305,6 +315,8 @@ impl Controller for Dmpc {
             vec![view; n]
         });
         // 1. What each agent knows of itself, and the last step's plans of the others.
+        let own_commands: Vec<f64> = views.iter().enumerate().map(|(i, v)| v.command[i]).collect();
+        self.watch.update(input.time, &own_commands, input.observations);
         let measured = measured_outputs(&self.objective, input.observations);
         for (i, view) in views.iter_mut().enumerate() {
             self.hear(i, view, PLAN, bus);

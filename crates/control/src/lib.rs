@@ -22,6 +22,7 @@ pub mod applicability;
 pub mod central;
 pub mod conventional;
 pub mod design;
+pub mod detection;
 pub mod dmpc;
 pub mod madrl;
 pub mod market;

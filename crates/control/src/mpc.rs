@@ -27,6 +27,7 @@ use learning::Surrogate;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::detection::PumpWatch;
 use crate::nlp::{Nlp, NlpSolver, cost_or_infinity};
 use crate::prediction::PlanObjective;
 use crate::{ControlInput, ControlOutput, Controller};
@@ -122,6 +123,8 @@ pub struct Mpc {
     command: Option<Vec<f64>>,
     plan: Vec<f64>,
     on: Vec<bool>,
+    /// Which pumps follow their commands; one that does not is planned as stopped.
+    watch: PumpWatch,
 }
 
 impl Mpc {
@@ -129,6 +132,7 @@ impl Mpc {
         let n = agents.len();
         let objective = PlanObjective::new(surrogate, network, agents, params.horizon);
         Mpc {
+            watch: PumpWatch::new(&objective),
             objective,
             nlp: Nlp::new(params.solver, n * params.horizon, params.max_iterations),
             pumps: agents.pumps().collect(),
@@ -143,7 +147,8 @@ impl Mpc {
     /// The pump patterns to try this step, each [`canonical`], each once and each keeping the
     /// parallel sets' staging from the commands in force `command`
     /// ([`PlanObjective::keeps_staging`]): all, or (many pumps) the present one and one switch
-    /// away from it.
+    /// away from it; with every pump found not to follow its command ([`PumpWatch`]) stopped,
+    /// unless no pattern is left that way.
     fn patterns(&self, command: &[f64]) -> Vec<Vec<bool>> {
         let n = self.objective.agents();
         let pattern = |bits: &dyn Fn(usize) -> bool| {
@@ -160,14 +165,25 @@ impl Mpc {
                 .chain((0..self.pumps.len()).map(|flip| pattern(&|b| self.on[self.pumps[b]] != (b == flip))))
                 .collect()
         };
-        let mut patterns: Vec<Vec<bool>> = Vec::with_capacity(all.len());
-        for mut on in all {
-            canonical(&mut on, self.objective.sets());
-            if !patterns.contains(&on) && self.objective.keeps_staging(&on, command, self.params.delta) {
-                patterns.push(on);
+        let distinct = |watched: bool| {
+            let mut patterns: Vec<Vec<bool>> = Vec::with_capacity(all.len());
+            for on in &all {
+                let mut on = on.clone();
+                if watched {
+                    on.iter_mut().enumerate().filter(|(i, _)| self.watch.is_out(*i)).for_each(|(_, r)| *r = false);
+                }
+                canonical(&mut on, self.objective.sets());
+                if !patterns.contains(&on)
+                    && (!watched || self.watch.allows(&on))
+                    && self.objective.keeps_staging(&on, command, self.params.delta)
+                {
+                    patterns.push(on);
+                }
             }
-        }
-        patterns
+            patterns
+        };
+        let patterns = distinct(true);
+        if patterns.is_empty() { distinct(false) } else { patterns }
     }
 
     /// Update the model offset d from what the agents measure ([`filtered_offset`]).
@@ -210,6 +226,7 @@ impl Controller for Mpc {
     fn control(&mut self, input: &ControlInput, _bus: &mut dyn agents::Transport) -> ControlOutput {
         let n = self.objective.agents();
         let command = self.command.clone().unwrap_or_else(|| commands_from(&self.objective, input.observations));
+        self.watch.update(input.time, &command, input.observations);
         self.update_offset(input.observations);
         self.objective.demands.copy_from_slice(input.demands);
         let size = n * self.params.horizon;
