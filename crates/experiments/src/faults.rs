@@ -790,7 +790,7 @@ at = 5.0
 mod runs {
     use super::*;
     use crate::runner::{RunResult, run, run_with};
-    use crate::scenario::Scenario;
+    use crate::scenario::{METRIC_PERIOD, Scenario};
     use rayon::prelude::*;
 
     const DAY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/day30min.toml");
@@ -959,6 +959,23 @@ mod runs {
             let r = run_with(&s, &watch, &mut |_| {}).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(non_finite.load(std::sync::atomic::Ordering::Relaxed), 0, "{name}");
             assert!(all_finite(&r), "{name}");
+        });
+    }
+
+    #[test]
+    fn mpc_and_dmpc_find_a_tripped_pump_and_plan_it_stopped() {
+        let mut day = window(Scenario::load(DAY).unwrap());
+        day.faults =
+            vec![Fault { at: AT, end: None, kind: FaultKind::PumpTrip { pump: "pump2".into(), lockout: None } }];
+        ["mpc", "dmpc"].par_iter().for_each(|name| {
+            let r = run(&day.clone().with_controller(name, &[]).unwrap(), &mut |_| {}).unwrap();
+            let p2 = r.agents.index("pump2").unwrap();
+            let command_at = |t: f64| r.record.command[p2][(t / METRIC_PERIOD).round() as usize - 1];
+            assert!(command_at(AT) > 0.3, "{name}: pump 2 runs before the trip ({})", command_at(AT));
+            // Found out within a period or two of its fall, then planned stopped.
+            for t in [AT + 2.0, AT + 5.0, WINDOW] {
+                assert_eq!(command_at(t), 0.0, "{name} at {t} s");
+            }
         });
     }
 }
