@@ -509,8 +509,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Sweep { sweep: Sweep::Faults { scenario, controller, faults, onsets, out, force } } => {
             let scenario = load_scenario(&scenario, &controller)?;
-            experiments::sweep::check_failure_times(&scenario, &onsets)?;
-            experiments::sweep::check_sweep_faults(&faults)?;
+            experiments::sweep::check_fault_sweep(&scenario, &faults, &onsets)?;
             let sweep = staging::staged(&out, force, |dir| {
                 Ok(experiments::sweep::fault_sweep(&scenario, &faults, &onsets, &wrapper(controller.central), dir)?)
             })?;

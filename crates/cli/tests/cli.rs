@@ -145,6 +145,34 @@ fn sweep_disruption_writes_sweep_csv() {
 }
 
 #[test]
+fn sweep_faults_writes_a_row_per_fault_and_onset_on_a_generated_building() {
+    let dir = std::env::temp_dir().join(format!("fluidmas-sweep-faults-cli-{}", std::process::id()));
+    let plant = dir.join("plant");
+    let made =
+        fluidmas(&["generate", "building", "--zones", "2", "--duration", "60", "--out", plant.to_str().unwrap()]);
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    let scenario = plant.join("scenario.toml");
+    let out = dir.join("sweep");
+    let (scenario, out) = (scenario.to_str().unwrap(), out.to_str().unwrap());
+    let args = ["sweep", "faults", scenario, "--faults", "pump_trip,leak", "--onsets", "0.2,0.5", "--out", out];
+    let run = fluidmas(&args);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let csv = std::fs::read_to_string(dir.join("sweep/sweep.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5, "{csv}");
+    assert!(csv.contains("pump_trip,zone2.pump,0.2") && csv.contains("leak,zone2.header,0.5"), "{csv}");
+    assert!(dir.join("sweep/faults.png").exists() && dir.join("sweep/leak_0.5min/faults.csv").exists());
+    let bad = fluidmas(&["sweep", "faults", scenario, "--faults", "meteor", "--out", out, "--force"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("meteor"));
+    let late = fluidmas(&["sweep", "faults", scenario, "--onsets", "0.5,2", "--out", out, "--force"]);
+    assert!(
+        String::from_utf8_lossy(&late.stderr).contains("--onsets 2 min"),
+        "{}",
+        String::from_utf8_lossy(&late.stderr)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn reproduce_errors_name_what_is_missing() {
     let out = std::env::temp_dir().join(format!("fluidmas-cli-reproduce-{}", std::process::id()));
     let out = out.to_str().unwrap();

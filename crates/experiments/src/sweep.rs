@@ -67,6 +67,10 @@ pub enum SweepError {
     UnknownFault(String),
     #[error("--faults {0} is given twice")]
     RepeatedFault(String),
+    #[error("--onsets {0} min is not a time within the scenario")]
+    BadOnset(f64),
+    #[error("--onsets {0} min is given twice; each onset is one run per fault type")]
+    RepeatedOnset(f64),
     #[error("cannot encode {path}: {error}")]
     Json { path: PathBuf, error: serde_json::Error },
     #[error(transparent)]
@@ -366,8 +370,19 @@ pub fn recovery_time(record: &Record, agents: &Agents, onset: f64) -> Option<f64
     None
 }
 
+/// Check a fault sweep's fault types — each known ([`SWEEP_FAULTS`]), none twice — and its
+/// onsets (minutes): each a time within the scenario, none twice.
+pub fn check_fault_sweep(scenario: &Scenario, names: &[String], onsets_min: &[f64]) -> Result<(), SweepError> {
+    check_sweep_faults(names)?;
+    check_failure_times(scenario, onsets_min).map_err(|e| match e {
+        SweepError::BadTime(t) => SweepError::BadOnset(t),
+        SweepError::RepeatedTime(t) => SweepError::RepeatedOnset(t),
+        other => other,
+    })
+}
+
 /// Check the names of a fault sweep's faults: each known ([`SWEEP_FAULTS`]), none twice.
-pub fn check_sweep_faults(names: &[String]) -> Result<(), SweepError> {
+fn check_sweep_faults(names: &[String]) -> Result<(), SweepError> {
     if let Some(bad) = names.iter().find(|n| !SWEEP_FAULTS.contains(&n.as_str())) {
         return Err(SweepError::UnknownFault(bad.clone()));
     }
@@ -389,8 +404,7 @@ pub fn fault_sweep(
     wrap: &Wrap,
     out: &Path,
 ) -> Result<FaultSweep, SweepError> {
-    check_failure_times(scenario, onsets_min)?;
-    check_sweep_faults(names)?;
+    check_fault_sweep(scenario, names, onsets_min)?;
     let agents = Agents::from_network(&scenario.network, &scenario.weights);
     let mut base = scenario.clone();
     base.faults.clear();
@@ -533,6 +547,8 @@ mod tests {
         std::fs::remove_dir_all(&out).ok();
         let err = fault_sweep(&scenario, &["meteor".to_string()], &[0.1], &wrap, &out).unwrap_err();
         assert!(err.to_string().contains("meteor") && err.to_string().contains("pump_trip"), "{err}");
+        let err = fault_sweep(&scenario, &names, &[0.1, 9.0], &wrap, &out).unwrap_err();
+        assert_eq!(err.to_string(), "--onsets 9 min is not a time within the scenario");
         assert!(!out.exists(), "nothing was written");
     }
 
