@@ -279,8 +279,6 @@ pub const RECOVERY_FLOOR_M3H: f64 = 0.01;
 /// The window of those means (s): the local loops follow the day profile's fluctuations with a
 /// lag that, sample by sample, leaves 5 % errors even undisturbed.
 pub const RECOVERY_WINDOW_S: f64 = 30.0;
-/// A run has recovered once every consumer has been served this long (s) without a break.
-pub const RECOVERY_HOLD_S: f64 = 60.0;
 
 /// The fault of type `name` as a fault sweep applies it to the plant of `agents`: to its last
 /// pump (in a stack of zones, the top zone's), its last valve, and the junction the last pump
@@ -319,8 +317,8 @@ pub struct FaultRow {
     pub total_cost: f64,
     pub energy_kwh: f64,
     pub unmet_demand_m3: f64,
-    /// Time from the onset until every consumer is served again (s, [`recovery_time`]); `None`
-    /// where the run does not recover.
+    /// Time from the onset until every consumer is served to the end (s, [`recovery_time`]);
+    /// `None` where the run does not recover.
     pub recovery_s: Option<f64>,
     /// Total cost relative to the undisturbed run.
     pub relative_cost: f64,
@@ -341,8 +339,8 @@ pub struct FaultSweep {
 
 /// The time (s) from `onset` until every consumer valve of `agents` in `record` is served —
 /// its mean flow over the last [`RECOVERY_WINDOW_S`] within [`RECOVERY_TOLERANCE`] of its mean
-/// demand, or [`RECOVERY_FLOOR_M3H`] — and stays so for [`RECOVERY_HOLD_S`]: the first such
-/// sample time minus the onset; `None` if the run ends before.
+/// demand, or [`RECOVERY_FLOOR_M3H`] — at every sample from then to the end: 0 where none is
+/// ever short after the onset; `None` where one is short at the end of the run.
 pub fn recovery_time(record: &Record, agents: &Agents, onset: f64) -> Option<f64> {
     let window = ((RECOVERY_WINDOW_S / METRIC_PERIOD).round() as usize).max(1);
     let mean = |x: &[f64], k: usize| {
@@ -355,19 +353,11 @@ pub fn recovery_time(record: &Record, agents: &Agents, onset: f64) -> Option<f64
             (d - q).abs() <= (RECOVERY_TOLERANCE * d).max(RECOVERY_FLOOR_M3H)
         })
     };
-    let hold = (RECOVERY_HOLD_S / METRIC_PERIOD).round() as usize;
-    let mut since: Option<usize> = None;
-    for k in (0..record.time.len()).filter(|&k| record.time[k] >= onset) {
-        if !served(k) {
-            since = None;
-            continue;
-        }
-        let start = *since.get_or_insert(k);
-        if k + 1 - start >= hold {
-            return Some(record.time[start] - onset);
-        }
+    let after: Vec<usize> = (0..record.time.len()).filter(|&k| record.time[k] >= onset).collect();
+    match after.iter().rev().find(|&&k| !served(k)) {
+        None => Some(0.0),
+        Some(&last_short) => record.time.get(last_short + 1).map(|t| t - onset),
     }
-    None
 }
 
 /// Check a fault sweep's fault types — each known ([`SWEEP_FAULTS`]), none twice — and its
@@ -553,7 +543,7 @@ mod tests {
     }
 
     #[test]
-    fn recovery_is_the_time_until_every_consumer_is_served_for_a_minute() {
+    fn recovery_is_the_time_until_every_consumer_is_served_to_the_end() {
         let (_, agents) = agents::booster_station();
         let n = 240; // 120 s
         let time: Vec<f64> = (1..=n).map(|k| k as f64 * METRIC_PERIOD).collect();
@@ -566,10 +556,13 @@ mod tests {
         }
         record.flow[5][99] = 0.48;
         assert_eq!(recovery_time(&record, &agents, 10.0), Some(46.0));
-        // Short again from 75.5 s to 85.5 s: served from 111.5 s on, for less than a minute.
+        // Short again from 75.5 s to 85.5 s: served from 112 s on to the end.
         for k in 150..171 {
             record.flow[5][k] = 0.3;
         }
+        assert_eq!(recovery_time(&record, &agents, 10.0), Some(102.0));
+        // Dry for the last 10 s: not recovered.
+        record.flow[5][n - 20..].fill(0.0);
         assert_eq!(recovery_time(&record, &agents, 10.0), None);
         record.flow = record.demand.clone();
         assert_eq!(recovery_time(&record, &agents, 5.0), Some(0.0), "served all along");
