@@ -3,6 +3,7 @@
 
 mod epanet;
 mod output;
+mod soak;
 mod staging;
 
 use std::path::{Path, PathBuf};
@@ -156,6 +157,14 @@ enum Command {
     Generate {
         #[command(subcommand)]
         plant: Plant,
+    },
+    /// Soak test: drive a network's dynamic simulator for many control periods with random
+    /// commands (uniform, extremes, abrupt reversals, invalid ones that must be rejected); count
+    /// solver failures, non-finite states and mass-balance violations; exit non-zero on any
+    /// (docs/soak.md).
+    Soak {
+        #[command(flatten)]
+        args: soak::SoakArgs,
     },
     /// Generate a demand profile as CSV (the shipped profiles are made with this).
     Profile {
@@ -605,6 +614,7 @@ fn run(cli: Cli) -> Result<()> {
             profile(kind, seed, episodes, network.as_ref(), peak, out.as_ref())
         }
         Command::Generate { plant } => generate(plant),
+        Command::Soak { args } => soak::soak(&args),
         Command::Train { train: Train::Madrl { observation, episodes, seed, network, out, force, resume, param } } => {
             let options = TrainArgs { observation, episodes, seed, network, out, force, resume, param };
             train_madrl(&options)

@@ -22,6 +22,7 @@ pub mod results;
 pub mod runner;
 pub mod scale;
 pub mod scenario;
+pub mod soak;
 pub mod study;
 pub mod sweep;
 

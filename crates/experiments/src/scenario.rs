@@ -293,10 +293,20 @@ impl Scenario {
     /// Read and validate a scenario file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, ScenarioError> {
         let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+            path: path.to_path_buf(),
+            field: "-".into(),
+            message: format!("cannot read the file: {e}"),
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parse and validate scenario-file text as if read from `path`: the network and profile
+    /// files it names are read relative to `path`'s folder, and errors name `path`.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ScenarioError> {
         let fail =
             |field: &str, message: String| ScenarioError { path: path.to_path_buf(), field: field.into(), message };
-        let text = std::fs::read_to_string(path).map_err(|e| fail("-", format!("cannot read the file: {e}")))?;
-        let file: ScenarioFile = toml::from_str(&text).map_err(|e| fail("-", e.to_string()))?;
+        let file: ScenarioFile = toml::from_str(text).map_err(|e| fail("-", e.to_string()))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         let network_path = dir.join(&file.network);
         let network = hydraulics::load_network(&network_path).map_err(|e| fail("network", e.to_string()))?;

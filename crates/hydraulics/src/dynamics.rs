@@ -143,13 +143,28 @@ impl Simulator {
         // First guess q ≈ 2 q(t) − q(t − dt) (linear extrapolation; a one-way link not below 0):
         // the flows change smoothly between steps, and the guess saves about one Newton
         // iteration against starting from q(t).
+        let extrapolated = self.older_flows.is_some();
         if let Some(older) = &self.older_flows {
             for (k, link) in self.network.links.iter().enumerate() {
                 let guess = 2.0 * self.previous_flows[k] - older[k];
                 self.state.flows[k] = if link.one_way { guess.max(0.0) } else { guess };
             }
         }
-        match self.solver.solve_step(&self.network, &self.actual, self.dt, &self.previous_flows, &mut self.state) {
+        let mut solved =
+            self.solver.solve_step(&self.network, &self.actual, self.dt, &self.previous_flows, &mut self.state);
+        // Where Newton does not converge (a pump at the fold of its curve near zero flow, after
+        // an abrupt command, can swing between its statuses: `fluidmas soak` found such steps),
+        // the step is solved again from q(t), then as 2, 4 and 8 implicit sub-steps with the
+        // actuators where this step puts them, as a DAE integrator cuts its step: a shorter
+        // step weighs the water column's inertance I/Δt more, and Newton converges sooner.
+        for parts in [1, 2, 4, 8] {
+            if !matches!(solved, Err(SolveError::NotConverged { .. })) || (parts == 1 && !extrapolated) {
+                continue;
+            }
+            self.state.clone_from(&self.saved_state);
+            solved = self.solve_in_parts(parts);
+        }
+        match solved {
             Ok(stats) => {
                 match &mut self.older_flows {
                     Some(older) => older.copy_from_slice(&self.previous_flows),
@@ -166,6 +181,22 @@ impl Simulator {
                 Err(e)
             }
         }
+    }
+
+    /// The step from the state at its start, q(t) = `previous_flows`, as `parts` implicit-Euler
+    /// sub-steps of dt / `parts` at the actuators' present positions; the statistics are the
+    /// last sub-step's, its iterations those of all together.
+    fn solve_in_parts(&mut self, parts: u32) -> Result<SolveStats, SolveError> {
+        let h = self.dt / f64::from(parts);
+        let mut start = self.previous_flows.clone();
+        let mut iterations = 0;
+        let mut stats = SolveStats { iterations: 0, residual: 0.0 };
+        for _ in 0..parts {
+            stats = self.solver.solve_step(&self.network, &self.actual, h, &start, &mut self.state)?;
+            iterations += stats.iterations;
+            start.copy_from_slice(&self.state.flows);
+        }
+        Ok(SolveStats { iterations, ..stats })
     }
 
     /// Step until `duration` (s) more has passed (rounded to whole steps).
@@ -383,5 +414,92 @@ opening = 0.0
         assert_eq!((err.component.as_str(), err.field.as_str()), ("valve1", "opening"));
         assert!(Simulator::new(booster(), 0.0).is_err());
         assert!(Simulator::new(booster(), f64::NAN).is_err());
+    }
+
+    /// A step that `fluidmas soak data/networks/booster_station.toml --seed 1` found at period
+    /// 217,698: pump 1 running down through 0.22 (its command below n_min), barely lifting
+    /// 0.0017 m³/h through valve 1 at 1 % open. One implicit step of 0.025 s does not converge
+    /// from the state at its start; the step in two halves does, and `step` takes it so.
+    #[test]
+    fn a_step_newton_cannot_take_whole_is_taken_in_parts() {
+        use crate::solver::LinkStatus::{Closed, Open};
+        let settings = [
+            0.21560218266930734,
+            1.0,
+            1.0,
+            1.0,
+            0.20544586634977874,
+            1.0,
+            1.0,
+            0.010931283551215351,
+            1.0,
+            0.10424849052107357,
+            1.0,
+            0.37778802346808443,
+            1.0,
+            0.1847205561548205,
+            1.0,
+            0.9157158058255834,
+            1.0,
+        ];
+        let state = HydraulicState {
+            heads: vec![
+                0.0,
+                0.041055452944793576,
+                0.04120734620819386,
+                0.04120734620816201,
+                0.04120734620815086,
+                0.19214658813981048,
+                0.19214658813981048,
+                0.19214658813981048,
+                0.039161661243089035,
+                0.039161520000000005,
+                0.04120734620772909,
+                0.08811342000000001,
+                0.04120734620771777,
+                0.13706532000000002,
+                0.19214658813981048,
+                0.21538836000000006,
+                0.19214658813981048,
+                0.29371140000000007,
+            ],
+            flows: vec![
+                0.0016807325131935613,
+                0.0016807325131862187,
+                8.493348727907544e-14,
+                8.413644231768512e-14,
+                0.0,
+                -1.1892763549475297e-16,
+                1.1122160919410679e-13,
+                0.001680732513101516,
+                0.001680732513106416,
+                3.494596094693978e-14,
+                0.0,
+                7.838617347936844e-15,
+                0.0,
+                -1.0546246451476444e-13,
+                0.0,
+                1.3223083155365059e-14,
+                0.0,
+            ],
+            status: vec![
+                Open, Open, Open, Open, Closed, Open, Open, Open, Open, Open, Closed, Open, Closed, Open, Closed, Open,
+                Closed,
+            ],
+            demands: vec![0.0; 18],
+            emitter_flows: vec![0.0; 18],
+        };
+        let net = booster();
+        let whole = Solver::new(&net).solve_step(&net, &settings, DEFAULT_DT, &state.flows, &mut state.clone());
+        assert!(matches!(whole, Err(SolveError::NotConverged { .. })), "{whole:?}");
+        let mut sim = Simulator::new(net, DEFAULT_DT).unwrap();
+        sim.actual.copy_from_slice(&settings);
+        sim.previous_flows.copy_from_slice(&state.flows);
+        sim.state = state;
+        let parts = sim.solve_in_parts(2).unwrap();
+        assert!(parts.residual < 1e-9, "{parts:?}");
+        assert!(sim.state().mass_imbalance(sim.network()) < 1e-9);
+        // Pump 1 stops lifting: no flow through it, nor through valve 1.
+        assert!(sim.state().flows[0].abs() < 1e-9 && sim.state().flows[7].abs() < 1e-9, "{:?}", sim.state().flows);
     }
 }

@@ -1,0 +1,406 @@
+//! The soak test: a network's dynamic simulator driven for many control periods by random
+//! commands, to show that no command a controller can send breaks the simulator.
+//!
+//! Every control period (default 0.5 s) each settable link (pump speed, valve opening, EPANET
+//! valve setting) draws one command ([`CommandDraw`]): a uniform value in its range, an extreme
+//! (0 or its maximum), an abrupt reversal (maximum − previous command), the previous command
+//! held, or an invalid one (NaN, ±∞, negative, above the maximum). The simulator must reject
+//! every invalid command with an error ([`hydraulics::Simulator::set_command`]); the link then
+//! keeps its previous command, so that no invalid value reaches the solver. The plant then steps
+//! through the period (`control_period / dt` physics steps).
+//!
+//! What counts as a failure, checked at the end of every period:
+//! - a solver error in any physics step (the rest of that period is skipped, the state stays at
+//!   the start of the failed step);
+//! - a non-finite number in the state (heads, flows, delivered demands, emitter flows, actuator
+//!   positions); the run goes on from a fresh start;
+//! - a mass-balance violation: at some junction |Σ Q_in − Σ Q_out − demand − emitter flow| above
+//!   the tolerance (default [`MASS_TOLERANCE_M3H`]), checked at every junction at the end of
+//!   every period;
+//! - an invalid command the simulator accepted.
+//!
+//! Seeded (ChaCha8): the same network, options and seed give the same commands and the same
+//! summary, wall time aside.
+
+use std::time::Instant;
+
+use hydraulics::{Network, Quantity, SimulationError, Simulator};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+/// Default mass-balance tolerance per junction (m³/h): 10⁻⁶ m³/h (about 0.3 mm³/s), far above the
+/// round-off of a converged solve (≈ 10⁻¹² m³/h on the booster station) and far below any flow
+/// that matters.
+pub const MASS_TOLERANCE_M3H: f64 = 1e-6;
+
+/// The failures kept in a summary, first found first; the counts go on past them.
+pub const KEPT_FAILURES: usize = 20;
+
+/// How a soak runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SoakOptions {
+    /// Control periods to run.
+    pub periods: u64,
+    /// Seed of the random commands.
+    pub seed: u64,
+    /// Time between commands (s); a whole number of physics steps.
+    pub control_period: f64,
+    /// Physics step (s).
+    pub dt: f64,
+    /// Largest mass imbalance allowed at a junction (m³/h).
+    pub mass_tolerance: f64,
+}
+
+impl Default for SoakOptions {
+    fn default() -> Self {
+        SoakOptions {
+            periods: 1000,
+            seed: 1,
+            control_period: control::DEFAULT_CONTROL_PERIOD,
+            dt: hydraulics::DEFAULT_DT,
+            mass_tolerance: MASS_TOLERANCE_M3H,
+        }
+    }
+}
+
+/// One command draw for one link and period; the weights are those of [`CommandDraw::pick`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandDraw {
+    /// Uniform in [0, maximum] (35 %).
+    Uniform,
+    /// 0 or the maximum, each half the time (20 %).
+    Extreme,
+    /// Maximum − previous command: an extreme follows the other extreme (15 %).
+    Reversal,
+    /// The previous command again (15 %).
+    Hold,
+    /// NaN, +∞, −∞, a negative value or one above the maximum (15 %): must be rejected.
+    Invalid,
+}
+
+impl CommandDraw {
+    /// A draw from `u` uniform in [0, 1).
+    fn pick(u: f64) -> CommandDraw {
+        match u {
+            u if u < 0.35 => CommandDraw::Uniform,
+            u if u < 0.55 => CommandDraw::Extreme,
+            u if u < 0.70 => CommandDraw::Reversal,
+            u if u < 0.85 => CommandDraw::Hold,
+            _ => CommandDraw::Invalid,
+        }
+    }
+}
+
+/// What went wrong in a period.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureKind {
+    Solver,
+    NonFinite,
+    MassBalance,
+    InvalidCommandAccepted,
+}
+
+/// One failure found.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SoakFailure {
+    /// Control period, from 0.
+    pub period: u64,
+    /// Simulated time at the start of the period (s).
+    pub time_s: f64,
+    pub kind: FailureKind,
+    pub detail: String,
+}
+
+/// The figures of a soak.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SoakSummary {
+    pub network: String,
+    pub seed: u64,
+    pub periods: u64,
+    pub physics_steps: u64,
+    pub control_period_s: f64,
+    pub dt_s: f64,
+    /// Valid commands sent (held ones included).
+    pub commands: u64,
+    /// Invalid commands the simulator rejected, as it must.
+    pub invalid_commands_rejected: u64,
+    pub invalid_commands_accepted: u64,
+    pub solver_failures: u64,
+    pub non_finite_states: u64,
+    pub mass_violations: u64,
+    /// Largest junction mass imbalance seen at a period's end (m³/h).
+    pub largest_mass_imbalance_m3h: f64,
+    pub mass_tolerance_m3h: f64,
+    /// Most Newton iterations of one physics step.
+    pub most_iterations: usize,
+    /// The first [`KEPT_FAILURES`] failures.
+    pub failures: Vec<SoakFailure>,
+    pub wall_s: f64,
+}
+
+impl SoakSummary {
+    /// Failures of every kind.
+    pub fn failure_count(&self) -> u64 {
+        self.solver_failures + self.non_finite_states + self.mass_violations + self.invalid_commands_accepted
+    }
+
+    /// Control periods per second of wall time.
+    pub fn periods_per_second(&self) -> f64 {
+        self.periods as f64 / self.wall_s.max(f64::MIN_POSITIVE)
+    }
+
+    fn record(&mut self, period: u64, time_s: f64, kind: FailureKind, detail: String) {
+        let count = match kind {
+            FailureKind::Solver => &mut self.solver_failures,
+            FailureKind::NonFinite => &mut self.non_finite_states,
+            FailureKind::MassBalance => &mut self.mass_violations,
+            FailureKind::InvalidCommandAccepted => &mut self.invalid_commands_accepted,
+        };
+        *count += 1;
+        if self.failures.len() < KEPT_FAILURES {
+            self.failures.push(SoakFailure { period, time_s, kind, detail });
+        }
+    }
+}
+
+/// A soak that cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum SoakError {
+    #[error("soak options: {0}")]
+    Options(String),
+    #[error("the network's starting state: {0}")]
+    Start(#[from] SimulationError),
+}
+
+/// A link the soak commands: its index, what it sets, the top of the range its commands are
+/// drawn from, and the top of its valid range (∞ where there is none).
+#[derive(Debug, Clone, Copy)]
+struct Commanded {
+    link: usize,
+    quantity: Quantity,
+    maximum: f64,
+    bound: f64,
+}
+
+/// The settable links of `network` and their ranges: a pump's speed up to n_max, a control
+/// valve's opening up to 1, an EPANET valve's setting up to any value. Where the valid range has
+/// no top (an EPANET valve; an EPANET pump, whose n_max is ∞), commands are drawn up to twice the
+/// file's setting, at least 1.
+fn commanded_links(network: &Network) -> Vec<Commanded> {
+    network
+        .links
+        .iter()
+        .enumerate()
+        .filter_map(|(link, l)| {
+            let quantity = l.kind.settable()?;
+            let bound = match (&l.kind, quantity) {
+                (hydraulics::LinkKind::Pump(p), _) => p.speed_max,
+                (_, Quantity::Setting) => f64::INFINITY,
+                _ => 1.0,
+            };
+            let maximum = if bound.is_finite() { bound } else { (2.0 * l.initial_setting).max(1.0) };
+            Some(Commanded { link, quantity, maximum, bound })
+        })
+        .collect()
+}
+
+/// An invalid command for a link whose valid range tops at `bound` (∞ for none).
+fn invalid_command(rng: &mut ChaCha8Rng, bound: f64) -> f64 {
+    match rng.random_range(0..5) {
+        0 => f64::NAN,
+        1 => f64::INFINITY,
+        2 => f64::NEG_INFINITY,
+        3 => -(1e-9 + rng.random::<f64>()),
+        _ if bound.is_finite() => bound * (1.0 + 1e-9) + rng.random::<f64>(),
+        _ => -1.0,
+    }
+}
+
+/// The first non-finite number of the simulator's state, named, if any.
+fn non_finite(sim: &Simulator) -> Option<String> {
+    let s = sim.state();
+    let net = sim.network();
+    let named = |what: &str, values: &[f64], id: &dyn Fn(usize) -> String| {
+        values.iter().position(|x| !x.is_finite()).map(|i| format!("{what} of '{}' is {}", id(i), values[i]))
+    };
+    let node = |i: usize| net.nodes[i].id.clone();
+    let link = |k: usize| net.links[k].id.clone();
+    named("head", &s.heads, &node)
+        .or_else(|| named("flow", &s.flows, &link))
+        .or_else(|| named("delivered demand", &s.demands, &node))
+        .or_else(|| named("emitter flow", &s.emitter_flows, &node))
+        .or_else(|| named("actuator position", sim.actual_settings(), &link))
+}
+
+/// Run the soak on `network`; `progress` is told the periods done (every 1,000 and at the end).
+pub fn soak(network: Network, options: &SoakOptions, progress: &mut dyn FnMut(u64)) -> Result<SoakSummary, SoakError> {
+    let steps = crate::scenario::physics_steps(options.control_period, options.dt)
+        .map_err(|(field, message)| SoakError::Options(format!("control period: {field}: {message}")))?;
+    if steps == 0 {
+        return Err(SoakError::Options(format!("control period must be > 0 s, got {}", options.control_period)));
+    }
+    if !(options.mass_tolerance.is_finite() && options.mass_tolerance > 0.0) {
+        return Err(SoakError::Options(format!("mass tolerance must be > 0 (m³/h), got {}", options.mass_tolerance)));
+    }
+    let started = Instant::now();
+    let links = commanded_links(&network);
+    let fresh = Simulator::new(network, options.dt)?;
+    let mut sim = fresh.clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
+    let mut summary = SoakSummary {
+        network: sim.network().name.clone(),
+        seed: options.seed,
+        periods: options.periods,
+        physics_steps: 0,
+        control_period_s: options.control_period,
+        dt_s: options.dt,
+        commands: 0,
+        invalid_commands_rejected: 0,
+        invalid_commands_accepted: 0,
+        solver_failures: 0,
+        non_finite_states: 0,
+        mass_violations: 0,
+        largest_mass_imbalance_m3h: 0.0,
+        mass_tolerance_m3h: options.mass_tolerance,
+        most_iterations: 0,
+        failures: Vec::new(),
+        wall_s: 0.0,
+    };
+    for period in 0..options.periods {
+        let time_s = period as f64 * options.control_period;
+        for c in &links {
+            let previous = sim.commands()[c.link];
+            let command = match CommandDraw::pick(rng.random()) {
+                CommandDraw::Uniform => c.maximum * rng.random::<f64>(),
+                CommandDraw::Extreme => {
+                    if rng.random() {
+                        c.maximum
+                    } else {
+                        0.0
+                    }
+                }
+                CommandDraw::Reversal => (c.maximum - previous).clamp(0.0, c.maximum),
+                CommandDraw::Hold => previous,
+                CommandDraw::Invalid => {
+                    let bad = invalid_command(&mut rng, c.bound);
+                    if sim.set_command(c.link, c.quantity, bad).is_ok() {
+                        let id = &sim.network().links[c.link].id;
+                        summary.record(
+                            period,
+                            time_s,
+                            FailureKind::InvalidCommandAccepted,
+                            format!("{id}: {} = {bad} accepted", c.quantity.name()),
+                        );
+                        // Put the link back on a valid command: the soak is of the solver.
+                        sim.set_command(c.link, c.quantity, previous).map_err(SimulationError::from)?;
+                    } else {
+                        summary.invalid_commands_rejected += 1;
+                    }
+                    continue;
+                }
+            };
+            sim.set_command(c.link, c.quantity, command).map_err(SimulationError::from)?;
+            summary.commands += 1;
+        }
+        for _ in 0..steps {
+            match sim.step() {
+                Ok(stats) => {
+                    summary.physics_steps += 1;
+                    summary.most_iterations = summary.most_iterations.max(stats.iterations);
+                }
+                Err(e) => {
+                    summary.record(period, time_s, FailureKind::Solver, e.to_string());
+                    break;
+                }
+            }
+        }
+        if let Some(detail) = non_finite(&sim) {
+            summary.record(period, time_s, FailureKind::NonFinite, detail);
+            sim = fresh.clone();
+            continue;
+        }
+        let imbalance = sim.state().mass_imbalance(sim.network());
+        summary.largest_mass_imbalance_m3h = summary.largest_mass_imbalance_m3h.max(imbalance);
+        if imbalance > options.mass_tolerance {
+            summary.record(period, time_s, FailureKind::MassBalance, format!("{imbalance:.3e} m³/h at a junction"));
+        }
+        if (period + 1) % 1000 == 0 {
+            progress(period + 1);
+        }
+    }
+    progress(options.periods);
+    summary.wall_s = started.elapsed().as_secs_f64();
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hydraulics::generate::{BuildingSpec, building};
+
+    fn options(periods: u64, seed: u64) -> SoakOptions {
+        SoakOptions { periods, seed, ..SoakOptions::default() }
+    }
+
+    #[test]
+    fn the_booster_station_takes_every_command_without_a_failure() {
+        let s = soak(hydraulics::booster_station(), &options(2000, 7), &mut |_| {}).unwrap();
+        assert_eq!(s.failure_count(), 0, "{:#?}", s.failures);
+        assert_eq!(s.physics_steps, 2000 * 20);
+        // 7 settable links, 15 % invalid: about 2,100 rejected of 14,000 draws.
+        let draws = s.commands + s.invalid_commands_rejected;
+        assert_eq!(draws, 2000 * 7);
+        let invalid = s.invalid_commands_rejected as f64 / draws as f64;
+        assert!((invalid - 0.15).abs() < 0.02, "{invalid}");
+        assert!(s.largest_mass_imbalance_m3h < 1e-9, "{}", s.largest_mass_imbalance_m3h);
+    }
+
+    #[test]
+    fn a_generated_building_takes_every_command_without_a_failure() {
+        let net = building(&BuildingSpec::new(3, 2, 2)).unwrap();
+        let s = soak(net, &options(500, 3), &mut |_| {}).unwrap();
+        assert_eq!(s.failure_count(), 0, "{:#?}", s.failures);
+        assert_eq!(s.commands + s.invalid_commands_rejected, 500 * (3 * 2 + 3 * 2));
+    }
+
+    #[test]
+    fn an_epanet_network_takes_every_command_without_a_failure() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/epanet/Net1.inp");
+        let net = hydraulics::load_network(path).unwrap();
+        let s = soak(net, &options(200, 5), &mut |_| {}).unwrap();
+        assert_eq!(s.failure_count(), 0, "{:#?}", s.failures);
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_summary_and_another_seed_other_commands() {
+        let run = |seed| {
+            let mut s = soak(hydraulics::booster_station(), &options(300, seed), &mut |_| {}).unwrap();
+            s.wall_s = 0.0;
+            s
+        };
+        assert_eq!(run(11), run(11));
+        assert_ne!(run(11).invalid_commands_rejected, run(12).invalid_commands_rejected);
+    }
+
+    #[test]
+    fn a_control_period_that_is_not_whole_steps_is_refused() {
+        let bad = SoakOptions { control_period: 0.03, ..options(10, 1) };
+        assert!(matches!(soak(hydraulics::booster_station(), &bad, &mut |_| {}), Err(SoakError::Options(_))));
+        let bad = SoakOptions { mass_tolerance: f64::NAN, ..options(10, 1) };
+        assert!(matches!(soak(hydraulics::booster_station(), &bad, &mut |_| {}), Err(SoakError::Options(_))));
+    }
+
+    #[test]
+    fn every_draw_occurs_with_its_weight() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut counts = [0usize; 5];
+        for _ in 0..100_000 {
+            counts[CommandDraw::pick(rng.random()) as usize] += 1;
+        }
+        for (count, weight) in counts.iter().zip([0.35, 0.20, 0.15, 0.15, 0.15]) {
+            assert!((*count as f64 / 1e5 - weight).abs() < 0.01, "{counts:?}");
+        }
+    }
+}
