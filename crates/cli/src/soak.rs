@@ -27,6 +27,9 @@ pub struct SoakArgs {
     /// Largest mass imbalance allowed at a junction (m³/h).
     #[arg(long, default_value_t = MASS_TOLERANCE_M3H)]
     mass_tolerance: f64,
+    /// Commands alone: no random plant faults.
+    #[arg(long)]
+    no_faults: bool,
     /// Print the summary as JSON instead of text.
     #[arg(long)]
     json: bool,
@@ -40,6 +43,7 @@ pub fn soak(args: &SoakArgs) -> Result<()> {
         control_period: args.control_period,
         dt: args.dt,
         mass_tolerance: args.mass_tolerance,
+        faults: !args.no_faults,
     };
     // indicatif draws nothing when standard error is no terminal.
     let bar = ProgressBar::new(args.steps);
@@ -70,6 +74,9 @@ fn text(s: &SoakSummary) -> String {
         "  commands: {} valid, {} invalid rejected, {} invalid accepted\n",
         s.commands, s.invalid_commands_rejected, s.invalid_commands_accepted
     );
+    let faults: Vec<String> = s.faults.iter().map(|(kind, n)| format!("{n} {kind}")).collect();
+    let faults = if faults.is_empty() { "none".to_string() } else { faults.join(", ") };
+    t += &format!("  plant faults injected: {faults}\n");
     t += &format!("  solver failures:         {}\n", s.solver_failures);
     t += &format!("  non-finite states:       {}\n", s.non_finite_states);
     t += &format!(

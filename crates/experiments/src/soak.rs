@@ -9,6 +9,15 @@
 //! keeps its previous command, so that no invalid value reaches the solver. The plant then steps
 //! through the period (`control_period / dt` physics steps).
 //!
+//! Random plant faults ([`crate::faults`], applied by its [`FaultModel::plant`] before every
+//! physics step, as the runner applies a scenario's): the run is cut into windows of
+//! [`FAULT_WINDOW_PERIODS`] control periods, and each window draws 0 to 3 faults, each
+//! beginning in the window's first half and ending within it — a pump trip, a pump degradation
+//! (head × U(0.2, 1)), a stuck valve (where it is, or at U(0, 1)), a valve that fails closed or
+//! open, or a leak (an emitter of U(0.01, 2) m³/h per bar^γ at a junction). The sensor faults,
+//! the demand surge and the central crash act on agents, demands and the bus, which a soak of the
+//! plant does not have. `SoakOptions::faults` = false soaks on commands alone.
+//!
 //! What counts as a failure, checked at the end of every period:
 //! - a solver error in any physics step (the rest of that period is skipped, the state stays at
 //!   the start of the failed step);
@@ -24,15 +33,22 @@
 
 use std::time::Instant;
 
-use hydraulics::{Network, Quantity, SimulationError, Simulator};
+use std::collections::BTreeMap;
+
+use hydraulics::{ModelError, Network, NodeKind, Quantity, SimulationError, Simulator};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
+
+use crate::faults::{Fault, FaultKind, FaultModel};
 
 /// Default mass-balance tolerance per junction (m³/h): 10⁻⁶ m³/h (about 0.3 mm³/s), far above the
 /// round-off of a converged solve (≈ 10⁻¹² m³/h on the booster station) and far below any flow
 /// that matters.
 pub const MASS_TOLERANCE_M3H: f64 = 1e-6;
+
+/// Control periods of a fault window: each window draws its own faults, which end within it.
+pub const FAULT_WINDOW_PERIODS: u64 = 100;
 
 /// The failures kept in a summary, first found first; the counts go on past them.
 pub const KEPT_FAILURES: usize = 20;
@@ -50,6 +66,8 @@ pub struct SoakOptions {
     pub dt: f64,
     /// Largest mass imbalance allowed at a junction (m³/h).
     pub mass_tolerance: f64,
+    /// Whether random plant faults are injected (see the module docs).
+    pub faults: bool,
 }
 
 impl Default for SoakOptions {
@@ -60,6 +78,7 @@ impl Default for SoakOptions {
             control_period: control::DEFAULT_CONTROL_PERIOD,
             dt: hydraulics::DEFAULT_DT,
             mass_tolerance: MASS_TOLERANCE_M3H,
+            faults: true,
         }
     }
 }
@@ -133,8 +152,10 @@ pub struct SoakSummary {
     /// Largest junction mass imbalance seen at a period's end (m³/h).
     pub largest_mass_imbalance_m3h: f64,
     pub mass_tolerance_m3h: f64,
-    /// Most Newton iterations of one physics step.
+    /// Most Newton iterations of one physics step (its sub-steps together, where it took some).
     pub most_iterations: usize,
+    /// Plant faults injected, by kind (`pump_trip`, …).
+    pub faults: BTreeMap<String, u64>,
     /// The first [`KEPT_FAILURES`] failures.
     pub failures: Vec<SoakFailure>,
     pub wall_s: f64,
@@ -172,6 +193,12 @@ pub enum SoakError {
     Options(String),
     #[error("the network's starting state: {0}")]
     Start(#[from] SimulationError),
+    /// A fault the soak drew that the fault model refused: a bug of the soak.
+    #[error("fault {index} of a window: {message}")]
+    Fault { index: usize, message: String },
+    /// A command or fault the simulator refused that the soak gave as valid: a bug of the soak.
+    #[error("{0}")]
+    Model(#[from] ModelError),
 }
 
 /// A link the soak commands: its index, what it sets, the top of the range its commands are
@@ -204,6 +231,56 @@ fn commanded_links(network: &Network) -> Vec<Commanded> {
             Some(Commanded { link, quantity, maximum, bound })
         })
         .collect()
+}
+
+/// Up to 3 random plant faults for the window of `length` s from `start` (s), on the commanded
+/// `links` and the `junctions` (node indices) of `network`: each begins in the window's first
+/// half and ends by 95 % of it.
+fn window_faults(
+    rng: &mut ChaCha8Rng,
+    network: &Network,
+    links: &[Commanded],
+    junctions: &[usize],
+    start: f64,
+    length: f64,
+) -> Vec<Fault> {
+    let pumps: Vec<&str> =
+        links.iter().filter(|c| c.quantity == Quantity::Speed).map(|c| network.links[c.link].id.as_str()).collect();
+    let valves: Vec<&str> =
+        links.iter().filter(|c| c.quantity == Quantity::Opening).map(|c| network.links[c.link].id.as_str()).collect();
+    let mut faults = Vec::new();
+    for _ in 0..rng.random_range(0..4) {
+        let pick = |ids: &[&str], rng: &mut ChaCha8Rng| ids[rng.random_range(0..ids.len())].to_string();
+        let kind = match rng.random_range(0..6) {
+            0 if !pumps.is_empty() => FaultKind::PumpTrip { pump: pick(&pumps, rng), lockout: None },
+            1 if !pumps.is_empty() => {
+                let pump = pick(&pumps, rng);
+                FaultKind::PumpDegradation { pump, factor: 0.2 + 0.8 * rng.random::<f64>() }
+            }
+            2 if !valves.is_empty() => {
+                let valve = pick(&valves, rng);
+                FaultKind::ValveStuck { valve, opening: rng.random::<bool>().then(|| rng.random()) }
+            }
+            3 if !valves.is_empty() => FaultKind::ValveFailsClosed { valve: pick(&valves, rng) },
+            4 if !valves.is_empty() => FaultKind::ValveFailsOpen { valve: pick(&valves, rng) },
+            5 if !junctions.is_empty() => {
+                let junction = network.nodes[junctions[rng.random_range(0..junctions.len())]].id.clone();
+                FaultKind::Leak { junction, coefficient: 0.01 + 2.0 * rng.random::<f64>() }
+            }
+            _ => continue,
+        };
+        let at = start + 0.5 * length * rng.random::<f64>();
+        let end = at + (start + 0.95 * length - at) * (0.05 + 0.95 * rng.random::<f64>());
+        faults.push(Fault { at, end: Some(end), kind });
+    }
+    faults
+}
+
+/// The fault model of `faults` for `network`; `seed` seeds nothing a plant fault uses.
+fn fault_model(faults: &[Fault], network: &Network, seed: u64) -> Result<FaultModel, SoakError> {
+    let agents = agents::Agents::from_network(network, &agents::CostWeights::default());
+    FaultModel::new(faults, network, &agents, seed)
+        .map_err(|(index, e)| SoakError::Fault { index, message: format!("{}: {}", e.field, e.message) })
 }
 
 /// An invalid command for a link whose valid range tops at `bound` (∞ for none).
@@ -246,11 +323,15 @@ pub fn soak(network: Network, options: &SoakOptions, progress: &mut dyn FnMut(u6
     }
     let started = Instant::now();
     let links = commanded_links(&network);
-    let fresh = Simulator::new(network, options.dt)?;
+    let junctions: Vec<usize> =
+        (0..network.nodes.len()).filter(|&i| matches!(network.nodes[i].kind, NodeKind::Junction { .. })).collect();
+    let fresh = Simulator::new(network.clone(), options.dt)?;
     let mut sim = fresh.clone();
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
+    let mut faults = Vec::new();
+    let mut plant_faults = fault_model(&faults, &network, options.seed)?;
     let mut summary = SoakSummary {
-        network: sim.network().name.clone(),
+        network: network.name.clone(),
         seed: options.seed,
         periods: options.periods,
         physics_steps: 0,
@@ -265,11 +346,20 @@ pub fn soak(network: Network, options: &SoakOptions, progress: &mut dyn FnMut(u6
         largest_mass_imbalance_m3h: 0.0,
         mass_tolerance_m3h: options.mass_tolerance,
         most_iterations: 0,
+        faults: BTreeMap::new(),
         failures: Vec::new(),
         wall_s: 0.0,
     };
     for period in 0..options.periods {
         let time_s = period as f64 * options.control_period;
+        if options.faults && period % FAULT_WINDOW_PERIODS == 0 {
+            let length = FAULT_WINDOW_PERIODS as f64 * options.control_period;
+            faults = window_faults(&mut rng, &network, &links, &junctions, time_s, length);
+            for f in &faults {
+                *summary.faults.entry(f.name().to_string()).or_default() += 1;
+            }
+            plant_faults = fault_model(&faults, &network, options.seed)?;
+        }
         for c in &links {
             let previous = sim.commands()[c.link];
             let command = match CommandDraw::pick(rng.random()) {
@@ -294,17 +384,18 @@ pub fn soak(network: Network, options: &SoakOptions, progress: &mut dyn FnMut(u6
                             format!("{id}: {} = {bad} accepted", c.quantity.name()),
                         );
                         // Put the link back on a valid command: the soak is of the solver.
-                        sim.set_command(c.link, c.quantity, previous).map_err(SimulationError::from)?;
+                        sim.set_command(c.link, c.quantity, previous)?;
                     } else {
                         summary.invalid_commands_rejected += 1;
                     }
                     continue;
                 }
             };
-            sim.set_command(c.link, c.quantity, command).map_err(SimulationError::from)?;
+            sim.set_command(c.link, c.quantity, command)?;
             summary.commands += 1;
         }
         for _ in 0..steps {
+            plant_faults.plant(sim.time(), &mut sim)?;
             match sim.step() {
                 Ok(stats) => {
                     summary.physics_steps += 1;
@@ -319,6 +410,7 @@ pub fn soak(network: Network, options: &SoakOptions, progress: &mut dyn FnMut(u6
         if let Some(detail) = non_finite(&sim) {
             summary.record(period, time_s, FailureKind::NonFinite, detail);
             sim = fresh.clone();
+            plant_faults = fault_model(&faults, &network, options.seed)?;
             continue;
         }
         let imbalance = sim.state().mass_imbalance(sim.network());
@@ -345,7 +437,7 @@ mod tests {
     }
 
     #[test]
-    fn the_booster_station_takes_every_command_without_a_failure() {
+    fn the_booster_station_takes_every_command_and_fault_without_a_failure() {
         let s = soak(hydraulics::booster_station(), &options(2000, 7), &mut |_| {}).unwrap();
         assert_eq!(s.failure_count(), 0, "{:#?}", s.failures);
         assert_eq!(s.physics_steps, 2000 * 20);
@@ -354,11 +446,52 @@ mod tests {
         assert_eq!(draws, 2000 * 7);
         let invalid = s.invalid_commands_rejected as f64 / draws as f64;
         assert!((invalid - 0.15).abs() < 0.02, "{invalid}");
+        // A leak's emitter balances to the solver's tolerance on its law, ~1e-8 m³/h here.
+        assert!(s.largest_mass_imbalance_m3h < 1e-7, "{}", s.largest_mass_imbalance_m3h);
+        // 20 windows of 100 periods, 1.5 faults each on average.
+        let faults: u64 = s.faults.values().sum();
+        assert!((15..=50).contains(&faults), "{:?}", s.faults);
+    }
+
+    #[test]
+    fn commands_alone_draw_no_fault() {
+        let commands_only = SoakOptions { faults: false, ..options(300, 7) };
+        let s = soak(hydraulics::booster_station(), &commands_only, &mut |_| {}).unwrap();
+        assert_eq!(s.failure_count(), 0, "{:#?}", s.failures);
+        assert!(s.faults.is_empty());
         assert!(s.largest_mass_imbalance_m3h < 1e-9, "{}", s.largest_mass_imbalance_m3h);
     }
 
     #[test]
-    fn a_generated_building_takes_every_command_without_a_failure() {
+    fn every_plant_fault_is_drawn_accepted_by_the_fault_model_and_ends_within_its_window() {
+        for network in [hydraulics::booster_station(), building(&BuildingSpec::new(2, 3, 1)).unwrap()] {
+            let links = commanded_links(&network);
+            let junctions: Vec<usize> = (0..network.nodes.len())
+                .filter(|&i| matches!(network.nodes[i].kind, NodeKind::Junction { .. }))
+                .collect();
+            let mut rng = ChaCha8Rng::seed_from_u64(2);
+            let mut kinds = BTreeMap::new();
+            for window in 0..200 {
+                let start = 50.0 * window as f64;
+                let faults = window_faults(&mut rng, &network, &links, &junctions, start, 50.0);
+                assert!(faults.len() <= 3);
+                fault_model(&faults, &network, 1).unwrap();
+                for f in &faults {
+                    *kinds.entry(f.name()).or_insert(0) += 1;
+                    let end = f.end.unwrap();
+                    assert!(start <= f.at && f.at <= start + 25.0 && f.at < end && end <= start + 47.5, "{f:?}");
+                }
+            }
+            let expected =
+                ["leak", "pump_degradation", "pump_trip", "valve_fails_closed", "valve_fails_open", "valve_stuck"];
+            assert_eq!(kinds.keys().copied().collect::<Vec<_>>(), expected, "{}", network.name);
+            // 1.5 faults a window on average, of 6 kinds: about 50 of each in 200 windows.
+            assert!(kinds.values().all(|&n| n > 25), "{kinds:?}");
+        }
+    }
+
+    #[test]
+    fn a_generated_building_takes_every_command_and_fault_without_a_failure() {
         let net = building(&BuildingSpec::new(3, 2, 2)).unwrap();
         let s = soak(net, &options(500, 3), &mut |_| {}).unwrap();
         assert_eq!(s.failure_count(), 0, "{:#?}", s.failures);
@@ -366,7 +499,7 @@ mod tests {
     }
 
     #[test]
-    fn an_epanet_network_takes_every_command_without_a_failure() {
+    fn an_epanet_network_takes_every_command_and_fault_without_a_failure() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/networks/epanet/Net1.inp");
         let net = hydraulics::load_network(path).unwrap();
         let s = soak(net, &options(200, 5), &mut |_| {}).unwrap();
