@@ -36,7 +36,7 @@ fn a_soak_that_finds_failures_exits_non_zero() {
     assert!(!out.status.success());
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(!stdout.contains("mass-balance violations: 0 "), "{stdout}");
-    assert!(stdout.contains("failure at period"), "{stdout}");
+    assert!(stdout.contains("failure at period") && stdout.contains("m³/h at '"), "{stdout}");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("failures in 100 control periods"), "{stderr}");
 }

@@ -311,6 +311,20 @@ fn non_finite(sim: &Simulator) -> Option<String> {
         .or_else(|| named("actuator position", sim.actual_settings(), &link))
 }
 
+/// The junction of the largest mass imbalance |Σ Q_in − Σ Q_out − demand − emitter flow|.
+fn worst_junction(sim: &Simulator) -> String {
+    let (net, s) = (sim.network(), sim.state());
+    let imbalance = |(i, inflow): (usize, &f64)| (i, (inflow - s.demands[i] - s.emitter_flows[i]).abs());
+    let inflows = s.net_inflows(net);
+    let worst = inflows
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| net.nodes[i].fixed_head().is_none())
+        .map(imbalance)
+        .fold((0, f64::MIN), |a, b| if b.1 > a.1 { b } else { a });
+    net.nodes[worst.0].id.clone()
+}
+
 /// Run the soak on `network`; `progress` is told the periods done (every 1,000 and at the end).
 pub fn soak(network: Network, options: &SoakOptions, progress: &mut dyn FnMut(u64)) -> Result<SoakSummary, SoakError> {
     let steps = crate::scenario::physics_steps(options.control_period, options.dt)
@@ -416,7 +430,8 @@ pub fn soak(network: Network, options: &SoakOptions, progress: &mut dyn FnMut(u6
         let imbalance = sim.state().mass_imbalance(sim.network());
         summary.largest_mass_imbalance_m3h = summary.largest_mass_imbalance_m3h.max(imbalance);
         if imbalance > options.mass_tolerance {
-            summary.record(period, time_s, FailureKind::MassBalance, format!("{imbalance:.3e} m³/h at a junction"));
+            let junction = worst_junction(&sim);
+            summary.record(period, time_s, FailureKind::MassBalance, format!("{imbalance:.3e} m³/h at '{junction}'"));
         }
         if (period + 1) % 1000 == 0 {
             progress(period + 1);
