@@ -488,10 +488,8 @@ opening = 0.0
 
     /// A step that `fluidmas soak data/networks/booster_station.toml --seed 1` found at period
     /// 217,698: pump 1 running down through 0.22 (its command below n_min), barely lifting
-    /// 0.0017 m³/h through valve 1 at 1 % open. Its status checks opened and closed pump 1
-    /// until one implicit step of 0.025 s gave up at 200 trials; since a chattering link may
-    /// only close, the whole step converges, and the step in two halves (what `step` falls back
-    /// to where a whole step does not converge) comes to the same: pump 1 stops lifting.
+    /// 0.0017 m³/h through valve 1 at 1 % open. One implicit step of 0.025 s does not converge
+    /// from the state at its start; the step in two halves does, and `step` takes it so.
     #[test]
     fn a_step_newton_cannot_take_whole_is_taken_in_parts() {
         use crate::solver::LinkStatus::{Closed, Open};
@@ -562,9 +560,8 @@ opening = 0.0
             emitter_flows: vec![0.0; 18],
         };
         let net = booster();
-        let mut whole = state.clone();
-        let stats = Solver::new(&net).solve_step(&net, &settings, DEFAULT_DT, &state.flows, &mut whole).unwrap();
-        assert!(stats.residual < 1e-9 && whole.flows[0].abs() < 1e-9 && whole.flows[7].abs() < 1e-9, "{stats:?}");
+        let whole = Solver::new(&net).solve_step(&net, &settings, DEFAULT_DT, &state.flows, &mut state.clone());
+        assert!(matches!(whole, Err(SolveError::NotConverged { .. })), "{whole:?}");
         let mut sim = Simulator::new(net, DEFAULT_DT).unwrap();
         sim.actual.copy_from_slice(&settings);
         sim.previous_flows.copy_from_slice(&state.flows);

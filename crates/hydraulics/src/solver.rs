@@ -276,8 +276,6 @@ pub struct Solver {
     /// This solve's allowed flow direction per link: one-way links forward, and no flow into a
     /// full tank or out of an empty one (EPANET's `tankstatus`).
     direction: Vec<Direction>,
-    /// How often this solve's status checks have opened each link (see [`CHATTER_OPENINGS`]).
-    openings: Vec<u32>,
     /// The slope floor of each link's law: [`SolverOptions::gradient_floor`] for the paper's
     /// components, [`SolverOptions::epanet_gradient_floor`] for EPANET's.
     floors: Vec<f64>,
@@ -427,7 +425,6 @@ impl Solver {
                 .iter()
                 .map(|l| if l.one_way { Direction::Forward } else { Direction::Both })
                 .collect(),
-            openings: vec![0; m],
             floors: network
                 .links
                 .iter()
@@ -503,7 +500,6 @@ impl Solver {
         let mut status_rounds = 0;
         let mut residual = f64::INFINITY;
         self.tail.reset();
-        self.openings.fill(0);
         for iteration in 0..=opts.max_iterations {
             residual = self.linearise(network, settings, inertia, state);
             let fixed = &self.fixed;
@@ -516,7 +512,7 @@ impl Solver {
                     let mut links = self.direction.iter().zip(&state.flows).zip(&state.status);
                     links.all(|((d, &q), &status)| status == LinkStatus::Closed || !d.forbids(q))
                 } else {
-                    !status_update(network, settings, fixed, &self.direction, &mut [], state, StatusCheck::Test)
+                    !status_update(network, settings, fixed, &self.direction, state, StatusCheck::Test)
                         && !valve_status_update(network, settings, fixed, &self.regulating, state, true)
                 };
             if converged {
@@ -566,14 +562,7 @@ impl Solver {
             } else {
                 StatusCheck::Worst
             };
-            status_changed =
-                due && status_update(network, settings, &self.fixed, &self.direction, &mut self.openings, state, mode);
-            if status_changed && self.openings.iter().any(|&n| n >= CHATTER_OPENINGS) {
-                // A link the checks keep opening and closing (a stopped pump at the fold of its
-                // curve, where closed it could lift and open it cannot): the rounds are spent,
-                // and statuses may only close from here on.
-                status_rounds = opts.status_rounds;
-            }
+            status_changed = due && status_update(network, settings, &self.fixed, &self.direction, state, mode);
             // EPANET checks its regulating valves after every trial (`valvestatus`).
             status_changed |=
                 !spent && valve_status_update(network, settings, &self.fixed, &self.regulating, state, false);
@@ -1009,10 +998,6 @@ const NO_FLOW: f64 = 1e-9;
 /// for the present statuses may be waiting for one to change.
 const STATUS_EVERY: usize = 10;
 
-/// Openings of one link by the status checks of one solve after which its statuses may only
-/// close: a link that has opened this often has closed again as often, and is chattering.
-const CHATTER_OPENINGS: u32 = 4;
-
 /// Rounds of a solve that change every wrong status at once before [`StatusCheck::Worst`].
 const ROUNDS_ALL_AT_ONCE: usize = 5;
 
@@ -1021,13 +1006,11 @@ const ROUNDS_ALL_AT_ONCE: usize = 5;
 /// is (`Test`) or was changed. A link closes when its flow runs a forbidden way, and opens when
 /// the head across it (plus a pump's shut-off head) would drive flow an allowed way. Valves
 /// closed by their setting are handled by the link law itself, links fixed closed not at all.
-/// Each link it opens is counted in `openings` (empty for a `Test`, which changes nothing).
 fn status_update(
     network: &Network,
     settings: &[f64],
     fixed: &[ControlStatus],
     direction: &[Direction],
-    openings: &mut [u32],
     state: &mut HydraulicState,
     mode: StatusCheck,
 ) -> bool {
@@ -1057,7 +1040,6 @@ fn status_update(
             StatusCheck::Test => return true,
             StatusCheck::All | StatusCheck::CloseOnly => {
                 set_status(network, settings, direction[k], state, k, close);
-                openings[k] += u32::from(!close);
                 changed = true;
             }
             StatusCheck::Worst => {
@@ -1069,7 +1051,6 @@ fn status_update(
     }
     if let Some((k, close, _)) = worst {
         set_status(network, settings, direction[k], state, k, close);
-        openings[k] += u32::from(!close);
         changed = true;
     }
     changed

@@ -185,9 +185,9 @@ def test_bad_input_raises_clear_errors_and_nothing_panics():
 
 def test_a_pump_stopping_at_the_fold_of_its_curve_is_simulated():
     """Both pumps stopped with valves open, from a seeded start (found by
-    examples/python/train_ippo.py): the solver's status checks used to open and close pump 1 at
-    the fold of its curve until the implicit solve gave up at t = 0.975 s. The period is
-    simulated now, in Python as in the Rust environment alone."""
+    examples/python/train_ippo.py): the solver's status checks opened and closed pump 1 at the
+    fold of its curve until the implicit step gave up at t = 0.975 s. The simulator takes such a
+    step in parts now: the period is simulated, in Python as in the Rust environment alone."""
     env = parallel_env(observation="partial")
     env.reset(seed=1926198353)
     env.step(dict(zip(AGENTS, [2, 0, 0, 0, 4, 4, 3])))

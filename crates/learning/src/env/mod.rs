@@ -368,8 +368,8 @@ mod tests {
     }
 
     /// Both pumps slowed to a stop with valves open (found by independent PPO from Python): pump
-    /// 1 at the fold of its curve, whose status checks used to open and close it until the
-    /// solve gave up at t = 0.975 s. Now it is taken as not lifting and the period is simulated.
+    /// 1 at the fold of its curve, whose status checks opened and closed it until the time
+    /// step gave up at t = 0.975 s; the simulator takes that step in parts now.
     #[test]
     fn a_pump_stopping_at_the_fold_of_its_curve_is_simulated() {
         let mut e = env(ObservationSet::Partial);
