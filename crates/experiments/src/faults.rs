@@ -424,15 +424,7 @@ impl FaultModel {
                     FaultKind::CentralCrash => None,
                 };
                 let agent = id.and_then(|id| agents.index(id)).unwrap_or(usize::MAX);
-                let stream = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-                Ok(Armed {
-                    fault: f.clone(),
-                    link,
-                    node,
-                    agent,
-                    held: None,
-                    rng: ChaCha8Rng::seed_from_u64(seed ^ stream),
-                })
+                Ok(Armed { fault: f.clone(), link, node, agent, held: None, rng: noise_rng(seed, i) })
             })
             .collect::<Result<Vec<_>, _>>()?;
         Ok(FaultModel {
@@ -445,6 +437,18 @@ impl FaultModel {
 
     pub fn is_empty(&self) -> bool {
         self.faults.is_empty()
+    }
+
+    /// The model as [`FaultModel::new`] armed it, its noise seeded by `seed`: nothing held, no
+    /// last good reading, no coefficient fault in force (for a simulator built anew from the
+    /// intact network).
+    pub fn restart(&mut self, seed: u64) {
+        for (i, a) in self.faults.iter_mut().enumerate() {
+            a.held = None;
+            a.rng = noise_rng(seed, i);
+        }
+        self.coefficients_in_force.fill(false);
+        self.last_good = None;
     }
 
     /// Scale the demands (one per agent, m³/h) in force at `t` by the surges active then.
@@ -592,6 +596,35 @@ impl FaultModel {
     }
 }
 
+/// The faults act in every episode of the MADRL environment as in a run, at times into the
+/// episode, their noise seeded by the episode's seed.
+impl learning::env::EnvFaults for FaultModel {
+    fn reset(&mut self, seed: u64) {
+        self.restart(seed);
+    }
+
+    fn demands(&mut self, t: f64, demands: &mut [f64]) {
+        FaultModel::demands(self, t, demands);
+    }
+
+    fn sense(&mut self, t: f64, observations: &mut [Observation]) {
+        FaultModel::sense(self, t, observations);
+    }
+
+    fn plant(&mut self, t: f64, sim: &mut Simulator) -> Result<(), ModelError> {
+        FaultModel::plant(self, t, sim)
+    }
+
+    fn boxed_clone(&self) -> Box<dyn learning::env::EnvFaults> {
+        Box::new(self.clone())
+    }
+}
+
+/// The noise generator of the fault at place `i` of a run (or episode) seeded by `seed`.
+fn noise_rng(seed: u64, i: usize) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+}
+
 /// A draw of the standard normal distribution N(0, 1) (Box–Muller).
 fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = 1.0 - rng.random::<f64>(); // in (0, 1]: ln stays finite
@@ -716,6 +749,60 @@ at = 5.0
         model.sense(3.0, &mut o);
         assert_eq!(o[v1].flow, 0.9, "the bias ended");
         assert!(o.iter().all(|o| [o.flow, o.pressure_difference, o.power, o.setting].iter().all(|x| x.is_finite())));
+    }
+
+    /// The MADRL environment of `net` with `faults` at times into every episode, stepped from a
+    /// reset of seed 5 with every agent at level 9 for four periods: the observations after
+    /// the reset and after each step, and the rewards.
+    fn env_episode(net: &Network, faults: &[Fault]) -> (Vec<Vec<f32>>, Vec<f64>) {
+        use learning::env::{EnvConfig, MultiAgentEnv, Task};
+        let agents = Agents::from_network(net, &agents::CostWeights::default());
+        let mut env = MultiAgentEnv::new(net.clone(), EnvConfig::default()).unwrap();
+        if !faults.is_empty() {
+            env = env.with_faults(Box::new(FaultModel::new(faults, net, &agents, 0).unwrap()));
+        }
+        env.reset(5).unwrap();
+        let mut obs = vec![env.observations().to_vec()];
+        let mut rewards = Vec::new();
+        for _ in 0..4 {
+            rewards.push(env.step(&vec![9; agents.len()]).unwrap().reward);
+            obs.push(env.observations().to_vec());
+        }
+        (obs, rewards)
+    }
+
+    #[test]
+    fn faults_act_in_the_madrl_environment_from_their_time_into_the_episode_on() {
+        let building = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap();
+        for net in [hydraulics::booster_station(), building] {
+            let agents = Agents::from_network(&net, &agents::CostWeights::default());
+            let pump = agents.list[agents.pumps().next().unwrap()].id.clone();
+            let v = agents.valves().next().unwrap();
+            let (intact_obs, intact_rewards) = env_episode(&net, &[]);
+            // a trip at 1 s: the periods ending at 0.5 s and 1 s are the intact plant's
+            let trip = Fault { at: 1.0, end: None, kind: FaultKind::PumpTrip { pump, lockout: None } };
+            let (obs, rewards) = env_episode(&net, &[trip]);
+            assert_eq!(obs[..3], intact_obs[..3], "{}", net.name);
+            assert_eq!(rewards[..2], intact_rewards[..2]);
+            assert!(obs[3] != intact_obs[3] && (rewards[2] - intact_rewards[2]).abs() > 1e-6, "{}", net.name);
+            // every sensor of a valve lost from 1 s: it observes its last good readings (those at
+            // 0.5 s), never NaN; the reward stays the plant's
+            let dropout = Fault {
+                at: 1.0,
+                end: None,
+                kind: FaultKind::SensorDropout { agent: agents.list[v].id.clone(), sensor: None },
+            };
+            let (obs, rewards) = env_episode(&net, &[dropout]);
+            assert!(obs.iter().flatten().all(|x| x.is_finite()));
+            assert_eq!(rewards, intact_rewards);
+            let dim = obs[0].len() / agents.len();
+            let own = |o: &[f32]| o[v * dim..v * dim + 4].to_vec();
+            assert_eq!(own(&obs[1]), own(&intact_obs[1]));
+            for o in &obs[2..] {
+                assert_eq!(own(o), own(&intact_obs[1]), "{}: held at the reading at 0.5 s", net.name);
+            }
+            assert_ne!(own(&intact_obs[3]), own(&intact_obs[1]), "{}: the true readings move", net.name);
+        }
     }
 
     #[test]

@@ -12,11 +12,13 @@
 //! Each episode has a bus of its own, its clock at 0 s at the reset: communication disruptions
 //! ([`MultiAgentEnv::with_disruptions`]) act at times into the episode, and the bus's counts are
 //! the episode's. Besides the discrete actions of [`Task::step`], [`MultiAgentEnv::step_commands`]
-//! takes each agent's speed or opening directly (continuous actions).
+//! takes each agent's speed or opening directly (continuous actions). Technical faults
+//! ([`MultiAgentEnv::with_faults`], [`EnvFaults`]) act at times into the episode too.
 
 pub mod actions;
 pub mod error;
 pub mod exchange;
+pub mod faults;
 
 use agents::{Agents, Bus, CostWeights, Disruption, Observation, Topology};
 use hydraulics::{Network, Quantity, Simulator};
@@ -26,6 +28,7 @@ use rand_chacha::ChaCha8Rng;
 pub use actions::ActionLevels;
 pub use error::EnvError;
 pub use exchange::{Exchange, ObservationSet};
+pub use faults::EnvFaults;
 
 /// Settings of the environment.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -107,6 +110,8 @@ pub struct MultiAgentEnv {
     ids: Vec<String>,
     /// Disruptions of every episode's bus, at times into the episode (s).
     disruptions: Vec<Disruption>,
+    /// Technical faults of every episode (none: the intact plant).
+    faults: Option<Box<dyn EnvFaults>>,
     bus: Bus,
     sim: Simulator,
     /// Demand rows of the episode, one every `hold` seconds, one per valve.
@@ -115,6 +120,8 @@ pub struct MultiAgentEnv {
     column: Vec<Option<usize>>,
     demands: Vec<f64>,
     observed: Vec<Observation>,
+    /// What the sensors read (the faulted `observed`; unused without faults).
+    sensed: Vec<Observation>,
     costs: Vec<f64>,
     /// The commands of the step being taken, one per agent.
     commands: Vec<f64>,
@@ -177,12 +184,14 @@ impl MultiAgentEnv {
             quantities,
             ids,
             disruptions: Vec::new(),
+            faults: None,
             bus,
             sim,
             rows: Vec::new(),
             column,
             demands: vec![0.0; n],
             observed: Vec::with_capacity(n),
+            sensed: Vec::with_capacity(n),
             costs: Vec::with_capacity(n),
             commands: vec![0.0; n],
             agents,
@@ -196,6 +205,14 @@ impl MultiAgentEnv {
         self.bus = Bus::new(&self.ids, Topology::AllToAll, &disruptions, 0)?;
         self.disruptions = disruptions;
         Ok(self)
+    }
+
+    /// The environment with technical `faults` acting in every episode, at times into the
+    /// episode: on the demands, on what the agents observe, and on the plant before each physics
+    /// step ([`EnvFaults`]); the reward keeps the plant's true values.
+    pub fn with_faults(mut self, faults: Box<dyn EnvFaults>) -> Self {
+        self.faults = Some(faults);
+        self
     }
 
     pub fn agents(&self) -> &Agents {
@@ -228,7 +245,8 @@ impl MultiAgentEnv {
         &self.demands
     }
 
-    /// What each agent's sensors read at the end of the last step (or at the reset).
+    /// What each agent's link truly does at the end of the last step (or at the reset): what
+    /// its sensors read without faults.
     pub fn observed(&self) -> &[Observation] {
         &self.observed
     }
@@ -252,9 +270,14 @@ impl MultiAgentEnv {
         self.advance()
     }
 
-    /// Advance the plant one control period under the commands set, then reward and observe.
+    /// Advance the plant one control period under the commands set (each physics step after
+    /// the plant's faults at its time), then reward and observe.
     fn advance(&mut self) -> Result<Outcome, EnvError> {
-        for _ in 0..self.substeps {
+        let start = self.time();
+        for k in 0..self.substeps {
+            if let Some(faults) = &mut self.faults {
+                faults.plant(start + k as f64 * self.config.dt, &mut self.sim)?;
+            }
             self.sim.step().map_err(|error| EnvError::Solve { time: self.sim.time(), error })?;
         }
         self.agents.observe(&self.sim, &mut self.observed);
@@ -262,22 +285,35 @@ impl MultiAgentEnv {
         let reward = -self.costs.iter().sum::<f64>();
         self.step += 1;
         self.fill_demands(self.time());
-        self.observe();
+        self.exchange_observations();
         Ok(Outcome { reward, done: self.step >= self.steps_per_episode, terminal: false })
     }
 
+    /// The demands in force at `t`: each valve's row of the episode, scaled by the faults.
     fn fill_demands(&mut self, t: f64) {
         let k = ((t / self.config.hold + 1e-9).floor() as usize).min(self.rows.len().saturating_sub(1));
         for (d, c) in self.demands.iter_mut().zip(&self.column) {
             *d = c.map_or(0.0, |j| self.rows[k][j]);
         }
+        if let Some(faults) = &mut self.faults {
+            faults.demands(t, &mut self.demands);
+        }
     }
 
-    /// Observe the plant and exchange observations over the bus.
-    fn observe(&mut self) {
-        self.agents.observe(&self.sim, &mut self.observed);
-        self.bus.set_time(self.time());
-        self.exchange.exchange(&self.observed, &self.demands, &mut self.bus);
+    /// Exchange what the sensors read of the plant as observed (`observed`, faulted where
+    /// faults act) over the bus.
+    fn exchange_observations(&mut self) {
+        let t = self.time();
+        self.bus.set_time(t);
+        let read = match &mut self.faults {
+            Some(faults) => {
+                self.sensed.clone_from(&self.observed);
+                faults.sense(t, &mut self.sensed);
+                &self.sensed
+            }
+            None => &self.observed,
+        };
+        self.exchange.exchange(read, &self.demands, &mut self.bus);
     }
 }
 
@@ -313,8 +349,12 @@ impl Task for MultiAgentEnv {
         self.sim = Simulator::with_settings(self.network.clone(), &settings, self.config.dt)?;
         self.step = 0;
         self.exchange.clear();
+        if let Some(faults) = &mut self.faults {
+            faults.reset(seed);
+        }
         self.fill_demands(0.0);
-        self.observe();
+        self.agents.observe(&self.sim, &mut self.observed);
+        self.exchange_observations();
         Ok(())
     }
 
