@@ -5,7 +5,8 @@ stepped in Rust alone, and the time of `import fluidmas`.
 
 Booster station, 7 agents, partial observations, discrete random actions drawn uniformly,
 resets included; one step = one 0.5 s control period = 20 implicit solves. Figures in
-agent-steps per second (docs/python.md).
+agent-steps per second of wall-clock time, and per second of the process's CPU time (on a busy
+machine the fairer comparison; on a quiet one the two agree) (docs/python.md).
 """
 
 import argparse
@@ -20,46 +21,60 @@ import fluidmas
 from fluidmas.env import CentralEnv, parallel_env
 
 
-def python_parallel(seconds: float, observation: str) -> float:
+class Clock:
+    """Wall-clock and CPU time since it was made."""
+
+    def __init__(self):
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.wall
+
+    def rates(self, agent_steps: int) -> tuple[float, float]:
+        """Agent-steps per wall-clock second and per CPU second."""
+        return agent_steps / self.elapsed(), agent_steps / (time.process_time() - self.cpu)
+
+
+def python_parallel(seconds: float, observation: str) -> tuple[float, float]:
     env = parallel_env(observation=observation)
     agents, n = env.possible_agents, len(env.possible_agents)
     rng = np.random.default_rng(1)
     env.reset(seed=1)
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
+    steps, clock = 0, Clock()
+    while clock.elapsed() < seconds:
         for row in rng.integers(0, 10, size=(500, n)).tolist():
             env.step(dict(zip(agents, row)))
             if not env.agents:
                 env.reset()
         steps += 500
-    return steps * n / (time.perf_counter() - start)
+    return clock.rates(steps * n)
 
 
-def python_gymnasium(seconds: float) -> float:
+def python_gymnasium(seconds: float) -> tuple[float, float]:
     env = CentralEnv()
     n = len(env.agent_ids)
     rng = np.random.default_rng(1)
     env.reset(seed=1)
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
+    steps, clock = 0, Clock()
+    while clock.elapsed() < seconds:
         for row in rng.integers(0, 10, size=(500, n)):
             _, _, _, truncated, _ = env.step(row)
             if truncated:
                 env.reset()
         steps += 500
-    return steps * n / (time.perf_counter() - start)
+    return clock.rates(steps * n)
 
 
-def rust_alone(seconds: float, observation: str) -> float:
+def rust_alone(seconds: float, observation: str) -> tuple[float, float]:
     """The same environment, the same random actions, stepped by a loop in Rust
     (`_core.rust_rollout`: no Python per step)."""
     rng = np.random.default_rng(1)
-    steps, start, seed = 0, time.perf_counter(), 1
-    while time.perf_counter() - start < seconds:
+    steps, clock, seed = 0, Clock(), 1
+    while clock.elapsed() < seconds:
         actions = rng.integers(0, 10, size=(2000, 7))
         fluidmas._core.rust_rollout(None, observation, seed, actions)
         steps, seed = steps + 2000, seed + 1000
-    return steps * 7 / (time.perf_counter() - start)
+    return clock.rates(steps * 7)
 
 
 def import_time(repeats: int = 5) -> float:
@@ -73,12 +88,15 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=5.0, help="time per measurement (s)")
     args = parser.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; {args.seconds:g} s per figure")
+    print(f"{'':48s} {'per wall s':>12s} {'per CPU s':>12s}")
     for observation in ("partial", "central"):
         py = python_parallel(args.seconds, observation)
         rs = rust_alone(args.seconds, observation)
-        print(f"{observation:8s} PettingZoo parallel_env from Python: {py:10,.0f} agent-steps/s")
-        print(f"{observation:8s} the same environment in Rust alone:  {rs:10,.0f} agent-steps/s  (Python/Rust {py / rs:.2f})")
-    print(f"central  Gymnasium CentralEnv from Python:   {python_gymnasium(args.seconds):10,.0f} agent-steps/s")
+        print(f"{observation:8s} PettingZoo parallel_env from Python:    {py[0]:12,.0f} {py[1]:12,.0f} agent-steps/s")
+        print(f"{observation:8s} the same environment in Rust alone:     {rs[0]:12,.0f} {rs[1]:12,.0f} agent-steps/s")
+        print(f"{observation:8s} Python / Rust:                          {py[0] / rs[0]:12.2f} {py[1] / rs[1]:12.2f}")
+    gym = python_gymnasium(args.seconds)
+    print(f"central  Gymnasium CentralEnv from Python:      {gym[0]:12,.0f} {gym[1]:12,.0f} agent-steps/s")
     print(f"import fluidmas: {import_time():.3f} s (best of 5 fresh interpreters)")
 
 

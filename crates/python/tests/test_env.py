@@ -2,6 +2,8 @@
 the Rust environment, disruptions, a generated building, bad input."""
 
 import math
+import pathlib
+import re
 
 import numpy as np
 import pytest
@@ -10,7 +12,7 @@ from pettingzoo.test import parallel_api_test
 
 import fluidmas
 from fluidmas.env import CentralEnv, parallel_env
-from conftest import DATA
+from conftest import DATA, STARTUP
 
 AGENTS = ["pump1", "pump2", "valve1", "valve2", "valve3", "valve4", "valve5"]
 
@@ -205,3 +207,98 @@ def test_the_rust_reference_refuses_bad_levels_too():
         fluidmas._core.rust_rollout(None, "partial", 1, np.array([[0, 0, 10, 0, 0, 0, 0]]))
     with pytest.raises(fluidmas.FluidmasError, match="expected one action per agent \\(7\\), got 2"):
         fluidmas._core.rust_rollout(None, "partial", 1, np.array([[0, 0]]))
+
+
+def _scenario_with(base, faults: str, path) -> str:
+    """`base` (a scenario file) with `faults` (TOML `[[faults]]` entries) added, written to `path`
+    (its relative paths made absolute)."""
+    base = pathlib.Path(base)
+    absolute = lambda m: f'{m[1]} = "{(base.parent / m[2]).resolve()}"'
+    text = re.sub(r'^(network|profile) = "(.*)"$', absolute, base.read_text(), flags=re.M)
+    path.write_text(text + "\n" + faults)
+    return str(path)
+
+
+def _plants(building, tmp_path, faults):
+    """The booster station's start-up and the generated building with `faults` (a format string
+    of `pump`, `valve`), and their agents."""
+    net = fluidmas.load_network(building.replace("scenario.toml", "network.toml"))
+    for base, pump, valve in [(STARTUP, "pump2", "valve1"), (building, net.pump_ids[-1], net.valve_ids[0])]:
+        name = pathlib.Path(base).parent.name
+        yield _scenario_with(base, faults.format(pump=pump, valve=valve), tmp_path / f"{name}-faults.toml"), pump, valve
+
+
+def test_a_pump_trip_in_the_scenario_acts_from_its_time_on_as_in_the_rust_environment(building, tmp_path):
+    """A trip 1 s into every episode: observations and rewards as the intact plant's up to 1 s,
+    other from the period after on, and the same as the Rust environment alone for the same
+    seed (booster station and a generated building)."""
+    trip = '[[faults]]\ntype = "pump_trip"\npump = "{pump}"\nat = 1.0\n'
+    for scenario, pump, _ in _plants(building, tmp_path, trip):
+        faulty = parallel_env(scenario=scenario, observation="central")
+        intact = parallel_env(scenario=scenario, observation="central", faults=False)
+        agents = faulty.possible_agents
+        rng = np.random.default_rng(3)
+        actions = rng.integers(0, 10, size=(8, len(agents)))
+        actions[:, [i for i, k in enumerate(faulty.kinds) if k == "pump"]] = 9  # the pumps run
+        got = [faulty.reset(seed=11)[0], intact.reset(seed=11)[0]]
+        np.testing.assert_array_equal(got[0][pump], got[1][pump])
+        obs_f, rewards_f = [np.concatenate([got[0][a] for a in agents])], []
+        for k, row in enumerate(actions):
+            act = dict(zip(agents, row.tolist()))
+            o_f, r_f, *_ = faulty.step(act)
+            o_i, r_i, *_ = intact.step(act)
+            obs_f.append(np.concatenate([o_f[a] for a in agents]))
+            rewards_f.append(r_f[pump])
+            if k < 2:  # periods ending at 0.5 s and 1 s: before the trip
+                np.testing.assert_array_equal(o_f[pump], o_i[pump])
+                assert r_f[pump] == r_i[pump]
+            elif k == 2:
+                assert not np.array_equal(o_f[pump], o_i[pump]) and r_f[pump] != r_i[pump]
+        ref_obs, ref_rewards = fluidmas._core.rust_rollout(scenario, "central", 11, actions)
+        np.testing.assert_array_equal(np.stack(obs_f), ref_obs)
+        np.testing.assert_array_equal(np.array(rewards_f), ref_rewards)
+
+
+def test_a_sensor_dropout_gives_the_last_good_reading_never_nan(building, tmp_path):
+    """Every sensor of a valve lost 1 s into every episode (and another valve's flow from the
+    start): its observation holds its last good readings — those at 0.5 s; from the start, the
+    plant's first reading — never NaN; infos and rewards keep the plant's true values."""
+    dropout = (
+        '[[faults]]\ntype = "sensor_dropout"\nagent = "{valve}"\nat = 1.0\n\n'
+        '[[faults]]\ntype = "sensor_dropout"\nagent = "{pump}"\nsensor = "flow"\nat = 0.0\n'
+    )
+    for scenario, pump, valve in _plants(building, tmp_path, dropout):
+        faulty = parallel_env(scenario=scenario, observation="partial")
+        intact = parallel_env(scenario=scenario, observation="partial", faults=False)
+        for seed in (2, 3):
+            o_f, _ = faulty.reset(seed=seed)
+            o_i, _ = intact.reset(seed=seed)
+            first_flow = o_f[pump][0]
+            held = None
+            for k in range(8):
+                act = dict.fromkeys(faulty.possible_agents, 7)
+                o_f, r_f, _, _, i_f = faulty.step(act)
+                o_i, r_i, _, _, i_i = intact.step(act)
+                assert all(np.all(np.isfinite(o)) for o in o_f.values())
+                assert r_f == r_i and i_f == i_i
+                assert o_f[pump][0] == first_flow
+                if k == 0:
+                    held = o_f[valve][:4].copy()
+                    np.testing.assert_array_equal(held, o_i[valve][:4])
+                else:
+                    np.testing.assert_array_equal(o_f[valve][:4], held)
+            assert not np.array_equal(o_i[valve][:4], held), "the true readings moved"
+
+
+def test_a_demand_surge_scales_the_demand_from_its_time_on(building, tmp_path):
+    surge = '[[faults]]\ntype = "demand_surge"\nvalve = "{valve}"\nfactor = 3.0\nat = 1.0\n'
+    for scenario, _, valve in _plants(building, tmp_path, surge):
+        faulty, intact = parallel_env(scenario=scenario), parallel_env(scenario=scenario, faults=False)
+        faulty.reset(seed=4)
+        intact.reset(seed=4)
+        for k in range(4):
+            act = dict.fromkeys(faulty.possible_agents, 5)
+            *_, i_f = faulty.step(act)
+            *_, i_i = intact.step(act)
+            factor = 3.0 if k >= 1 else 1.0  # the demand in force from t = 1 s (after the second step)
+            assert i_f[valve]["demand"] == pytest.approx(factor * i_i[valve]["demand"], rel=1e-12)

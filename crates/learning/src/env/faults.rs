@@ -13,7 +13,7 @@ use hydraulics::{ModelError, Simulator};
 
 /// A fault model acting in every episode of a [`super::MultiAgentEnv`], at times into the
 /// episode (s).
-pub trait EnvFaults: Send + std::fmt::Debug {
+pub trait EnvFaults: Send + Sync + std::fmt::Debug {
     /// A new episode drawn from `seed`: every held value (a stuck sensor's or valve's, the last
     /// good readings) forgotten, the plant's coefficients those of the intact network (the
     /// simulator is built anew from it), the noise seeded from `seed`.

@@ -15,7 +15,11 @@ difference / 1 bar, power / P_max, actual setting), every valve's demand in m³/
 - ``partial``: the agent's own y and every valve's demand (4 + V numbers).
 
 What an agent knows of another crosses the message bus, so the scenario's communication
-disruptions (partitions, loss, delay; at times into each episode) change what it hears.
+disruptions (partitions, loss, delay; at times into each episode) change what it hears. The
+scenario's technical faults (``[[faults]]``, docs/scenarios.md) act at times into each episode
+as in ``fluidmas run``: plant faults on the simulator each physics step, sensor faults on what
+the agents observe (a missing reading is the agent's last good one, never NaN), demand surges on
+the demands; the reward and ``infos`` keep the plant's true values.
 
 Actions: ``discrete`` — ``Discrete(M)`` levels (a pump: stopped or one of M − 1 speeds evenly
 spaced in [n_min, n_max]; a valve: M openings evenly spaced in [0, 1]); ``continuous`` —
@@ -45,7 +49,7 @@ __all__ = ["CentralEnv", "FluidmasParallelEnv", "parallel_env"]
 _SEED_RANGE = 2**63
 
 
-def _core_env(scenario, observation, actions, episode_seconds, levels, hold, max_demand, disruptions):
+def _core_env(scenario, observation, actions, episode_seconds, levels, hold, max_demand, disruptions, faults):
     if actions not in ("discrete", "continuous"):
         raise FluidmasError(f"actions '{actions}': use 'discrete' or 'continuous'")
     return _core.EnvCore(
@@ -56,6 +60,7 @@ def _core_env(scenario, observation, actions, episode_seconds, levels, hold, max
         float(hold),
         None if max_demand is None else float(max_demand),
         bool(disruptions),
+        bool(faults),
     )
 
 
@@ -107,7 +112,8 @@ def _frame(info: np.ndarray, kinds: list[str], high: np.ndarray, columns: list[s
 
 class FluidmasParallelEnv(ParallelEnv):
     """The environment (see the module's doc). ``scenario``: a scenario file whose network,
-    cost weights and disruptions it takes (the booster station if ``None``)."""
+    cost weights, disruptions (if ``disruptions``) and technical faults (if ``faults``) it takes
+    (the booster station if ``None``)."""
 
     metadata = {"name": "fluidmas_v0", "render_modes": ["rgb_array"], "render_fps": 2, "is_parallelizable": True}
 
@@ -122,10 +128,13 @@ class FluidmasParallelEnv(ParallelEnv):
         max_demand: float | None = None,
         disruptions: bool = True,
         render_mode: str | None = None,
+        faults: bool = True,
     ):
         if render_mode not in (None, "rgb_array"):
             raise FluidmasError(f"render_mode '{render_mode}': only 'rgb_array'")
-        self._core = _core_env(scenario, observation, actions, episode_seconds, levels, hold, max_demand, disruptions)
+        self._core = _core_env(
+            scenario, observation, actions, episode_seconds, levels, hold, max_demand, disruptions, faults
+        )
         self.render_mode = render_mode
         self.continuous = actions == "continuous"
         self.observation_kind = observation
@@ -144,8 +153,7 @@ class FluidmasParallelEnv(ParallelEnv):
         else:
             self._action_spaces = {a: spaces.Discrete(self._core.levels) for a in self.possible_agents}
         self._rng = np.random.default_rng()
-        self._obs = None
-        self._info = None
+        self._started = False
 
     def observation_space(self, agent: str) -> spaces.Space:
         return self._observation_spaces[self._known(agent)]
@@ -169,17 +177,10 @@ class FluidmasParallelEnv(ParallelEnv):
         return int(seed) % _SEED_RANGE
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        obs, info = self._core.reset(self._episode_seed(seed))
+        obs, infos = self._core.reset_agents(self._episode_seed(seed))
         self.agents = self.possible_agents[:]
-        self._obs, self._info = obs, info
-        return self._observations(obs), self._infos(info)
-
-    def _observations(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        return dict(zip(self.possible_agents, obs))
-
-    def _infos(self, info: np.ndarray) -> dict[str, dict[str, float]]:
-        columns = self._columns
-        return {a: dict(zip(columns, row)) for a, row in zip(self.possible_agents, info.tolist())}
+        self._started = True
+        return obs, infos
 
     def _vector(self, actions: Mapping[str, Any]) -> np.ndarray:
         """The actions as one level or command per agent, in agent order."""
@@ -212,38 +213,35 @@ class FluidmasParallelEnv(ParallelEnv):
     def step(self, actions: Mapping[str, Any]):
         if not self.agents:
             raise FluidmasError("the episode is over (or has not started): reset the environment")
-        vector = self._vector(actions)
-        step = self._core.step_commands if self.continuous else self._core.step_levels
         try:
-            obs, reward, done, info = step(vector)
+            # the core takes a dict of one plain number per agent in one call; anything else is
+            # checked here (naming what is wrong) and given to it as plain numbers
+            out = self._core.step_agents(actions, self.continuous)
+            if out is None:
+                out = self._core.step_agents(dict(zip(self.possible_agents, self._vector(actions).tolist())), self.continuous)
         except FluidmasError:
             if not self._core.running:  # a failed solve ended the episode
                 self.agents = []
             raise
-        self._obs, self._info = obs, info
-        agents = self.possible_agents
-        rewards = dict.fromkeys(agents, reward)
-        terminations = dict.fromkeys(agents, False)
-        truncations = dict.fromkeys(agents, done)
-        if done:
+        if not self._core.running:
             self.agents = []
-        return self._observations(obs), rewards, terminations, truncations, self._infos(info)
+        return out
 
     def state(self) -> np.ndarray:
         """The centralised observation (with ``observation='central'``: what every agent sees)."""
         if self.observation_kind != "central":
             raise FluidmasError("state() is the centralised observation: make the environment with observation='central'")
-        if self._obs is None:
+        if not self._started:
             raise FluidmasError("reset the environment before asking for its state")
-        return self._obs[0]
+        return self._core.observations()[0]
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             gymnasium.logger.warn("render() without render_mode='rgb_array' draws nothing")
             return None
-        if self._info is None:
+        if not self._started:
             raise FluidmasError("reset the environment before rendering it")
-        return _frame(self._info, self.kinds, self._high, self._columns)
+        return _frame(self._core.info(), self.kinds, self._high, self._columns)
 
     def close(self) -> None:
         pass
@@ -271,9 +269,10 @@ class CentralEnv(gymnasium.Env):
         max_demand: float | None = None,
         disruptions: bool = True,
         render_mode: str | None = None,
+        faults: bool = True,
     ):
         self._env = FluidmasParallelEnv(
-            scenario, "central", actions, episode_seconds, levels, hold, max_demand, disruptions, render_mode
+            scenario, "central", actions, episode_seconds, levels, hold, max_demand, disruptions, render_mode, faults
         )
         self.render_mode = render_mode
         self.agent_ids = self._env.possible_agents
@@ -291,7 +290,7 @@ class CentralEnv(gymnasium.Env):
         super().reset(seed=seed)
         episode = seed if seed is not None else int(self.np_random.integers(_SEED_RANGE))
         obs, info = self._env._core.reset(int(episode) % _SEED_RANGE)
-        self._env._info = info
+        self._env._started = True
         return obs[0], self._info(info)
 
     def step(self, action):
@@ -303,7 +302,6 @@ class CentralEnv(gymnasium.Env):
             obs, reward, done, info = env._core.step_commands(_commands(array, n))
         else:
             obs, reward, done, info = env._core.step_levels(_levels(array, self.agent_ids))
-        env._info = info
         return obs[0], reward, False, done, self._info(info)
 
     def render(self):
