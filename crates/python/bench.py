@@ -2,6 +2,7 @@
 stepped in Rust alone, and the time of `import fluidmas`.
 
     python crates/python/bench.py [--seconds 5]
+    valgrind --tool=callgrind python crates/python/bench.py --steps 400 --only pettingzoo|rust
 
 Booster station, 7 agents, partial observations, discrete random actions drawn uniformly,
 resets included; one step = one 0.5 s control period = 20 implicit solves. Figures in
@@ -77,6 +78,25 @@ def rust_alone(seconds: float, observation: str) -> tuple[float, float]:
     return clock.rates(steps * 7)
 
 
+def fixed_steps(steps: int, only: str) -> None:
+    """Step the partial PettingZoo environment (`pettingzoo`) or the same environment in Rust
+    alone (`rust`) `steps` times from seed 1, for counting instructions: the difference of two
+    counts (0 and N steps) over N is the cost of one step, independent of the machine's load."""
+    rng = np.random.default_rng(1)
+    actions = rng.integers(0, 10, size=(steps, 7))
+    if only == "rust":
+        if steps:
+            fluidmas._core.rust_rollout(None, "partial", 1, actions)
+        return
+    env = parallel_env(observation="partial")
+    agents = env.possible_agents
+    env.reset(seed=1)
+    for row in actions.tolist():
+        env.step(dict(zip(agents, row)))
+        if not env.agents:
+            env.reset()
+
+
 def import_time(repeats: int = 5) -> float:
     """The best of `repeats` fresh interpreters' `import fluidmas` (s)."""
     code = "import time; t = time.perf_counter(); import fluidmas; print(time.perf_counter() - t)"
@@ -86,7 +106,12 @@ def import_time(repeats: int = 5) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="time per measurement (s)")
+    parser.add_argument("--steps", type=int, help="step one environment this many times and exit (see --only)")
+    parser.add_argument("--only", choices=["pettingzoo", "rust"], default="pettingzoo")
     args = parser.parse_args()
+    if args.steps is not None:
+        fixed_steps(args.steps, args.only)
+        return
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; {args.seconds:g} s per figure")
     print(f"{'':48s} {'per wall s':>12s} {'per CPU s':>12s}")
     for observation in ("partial", "central"):

@@ -434,8 +434,8 @@ impl EnvCore {
             let (never, done) = (PyBool::new(py, false), PyBool::new(py, outcome.done));
             for agent in &self.agent_keys {
                 rewards.set_item(agent, &reward)?;
-                terminations.set_item(agent, &never)?;
-                truncations.set_item(agent, &done)?;
+                terminations.set_item(agent, never)?;
+                truncations.set_item(agent, done)?;
             }
             Ok(Some((observations, rewards, terminations, truncations, infos)))
         })
