@@ -186,6 +186,16 @@ impl PlanObjective {
         }
     }
 
+    /// Whether agent i's command is one point for the pattern being optimised (a stopped pump,
+    /// range [0, 0]). Its increments are fixed at 0 by their box [0, 0], so it has no range
+    /// penalty: the penalty could act only where a solver probes outside the box — PANOC does,
+    /// for its Lipschitz estimate at the start (a step of 10⁻¹² in every entry) — and its
+    /// curvature there, 2κ over the horizon, made that estimate about 10⁴ and PANOC's step γ =
+    /// 0.95 / L so small that its plans stalled at "hold" (docs/mpc.md).
+    fn is_fixed(&self, i: usize) -> bool {
+        self.lower[i] == self.upper[i]
+    }
+
     /// The surrogate's outputs for commands `u`, without the offset.
     pub fn predict(&mut self, u: &[f64]) -> Vec<f64> {
         self.surrogate.predict(u, &mut self.ws).to_vec()
@@ -236,7 +246,7 @@ impl PlanObjective {
             total += self.stage_cost(j, &clamped, grad.is_some().then_some(&mut du[..]));
             total += self.set_speed_penalty(&clamped, grad.is_some().then_some(&mut du[..]));
             for i in 0..n {
-                let outside = self.cumulative[i] - clamped[i];
+                let outside = if self.is_fixed(i) { 0.0 } else { self.cumulative[i] - clamped[i] };
                 total += RANGE_PENALTY * outside * outside;
                 if grad.is_some() {
                     self.gu[j * n + i] = if outside == 0.0 { du[i] } else { 2.0 * RANGE_PENALTY * outside };
