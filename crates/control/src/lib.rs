@@ -31,6 +31,7 @@ pub mod nlp;
 pub mod optimal;
 pub mod prediction;
 mod registry;
+pub mod release;
 
 use agents::{Action, Observation, Topology, Transport};
 

@@ -20,6 +20,9 @@
 //! their mean by the plan objective's equal-speed penalty ([`PlanObjective`]), and a set starts
 //! another member only where its running ones are within δ of n_max
 //! ([`PlanObjective::keeps_staging`]).
+//!
+//! With `release` on, a pump at n_min that adds only head its valves throttle away is stopped by
+//! a rule on measurements and held off until one of its valves needs head ([`crate::release`]).
 
 use agents::{Action, AgentKind, Agents, Observation};
 use hydraulics::Network;
@@ -30,6 +33,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::detection::PumpWatch;
 use crate::nlp::{Nlp, NlpSolver, cost_or_infinity};
 use crate::prediction::PlanObjective;
+use crate::release::{Consumer, PumpRelease};
 use crate::{ControlInput, ControlOutput, Controller};
 
 /// Up to this many pumps every on/off pattern is tried.
@@ -53,6 +57,11 @@ pub struct MpcParams {
     pub solver: NlpSolver,
     pub max_iterations: usize,
     pub seed: u64,
+    /// Stop a pump at n_min whose head its valves throttle away ([`crate::release`]; MPC only).
+    /// Off by default: on the booster station it leaves 3 of 100 settle cases of each set more
+    /// than 5 % above the optimum (docs/mpc.md); on the district's ring main it is what brings
+    /// MPC below conventional control (docs/families.md).
+    pub release: bool,
 }
 
 impl Default for MpcParams {
@@ -65,6 +74,7 @@ impl Default for MpcParams {
             solver: NlpSolver::Panoc,
             max_iterations: 60,
             seed: 1,
+            release: false,
         }
     }
 }
@@ -125,6 +135,8 @@ pub struct Mpc {
     on: Vec<bool>,
     /// Which pumps follow their commands; one that does not is planned as stopped.
     watch: PumpWatch,
+    /// Pumps released by the rule on measurements ([`crate::release`]).
+    release: PumpRelease,
 }
 
 impl Mpc {
@@ -140,17 +152,20 @@ impl Mpc {
             command: None,
             plan: vec![0.0; n * params.horizon],
             on: vec![true; n],
+            release: PumpRelease::new(network, agents),
             params,
         }
     }
 
-    /// The pump patterns to try this step, each [`canonical`], each once and each keeping the
+    /// The pump patterns to try this step, each [`canonical`], each once, each keeping the
     /// parallel sets' staging from the commands in force `command`
-    /// ([`PlanObjective::keeps_staging`]): all, or (many pumps) the present one and one switch
-    /// away from it; with every pump found not to follow its command ([`PumpWatch`]) stopped,
-    /// unless no pattern is left that way.
-    fn patterns(&self, command: &[f64]) -> Vec<Vec<bool>> {
+    /// ([`PlanObjective::keeps_staging`]) and none running a pump `held` off
+    /// ([`crate::release`]): all, or (many pumps) the present one (held pumps stopped) and one
+    /// switch away from it; with every pump found not to follow its command ([`PumpWatch`])
+    /// stopped, unless no pattern is left that way.
+    fn patterns(&self, command: &[f64], held: &[bool]) -> Vec<Vec<bool>> {
         let n = self.objective.agents();
+        let present: Vec<bool> = self.on.iter().zip(held).map(|(&on, &held)| on && !held).collect();
         let pattern = |bits: &dyn Fn(usize) -> bool| {
             let mut on = vec![true; n];
             for (b, &i) in self.pumps.iter().enumerate() {
@@ -161,8 +176,8 @@ impl Mpc {
         let all: Vec<Vec<bool>> = if self.pumps.len() <= FULL_ENUMERATION_PUMPS {
             (0..1usize << self.pumps.len()).map(|p| pattern(&|b| p & (1 << b) == 0)).collect()
         } else {
-            std::iter::once(self.on.clone())
-                .chain((0..self.pumps.len()).map(|flip| pattern(&|b| self.on[self.pumps[b]] != (b == flip))))
+            std::iter::once(present.clone())
+                .chain((0..self.pumps.len()).map(|flip| pattern(&|b| present[self.pumps[b]] != (b == flip))))
                 .collect()
         };
         let distinct = |watched: bool| {
@@ -174,6 +189,7 @@ impl Mpc {
                 }
                 canonical(&mut on, self.objective.sets());
                 if !patterns.contains(&on)
+                    && on.iter().zip(held).all(|(&on, &held)| !(on && held))
                     && (!watched || self.watch.allows(&on))
                     && self.objective.keeps_staging(&on, command, self.params.delta)
                 {
@@ -184,6 +200,27 @@ impl Mpc {
         };
         let patterns = distinct(true);
         if patterns.is_empty() { distinct(false) } else { patterns }
+    }
+
+    /// The pumps held off this step by the rule on measurements ([`crate::release`]; none where
+    /// `release` is off): each pump's command in force and measured rise, its valves' measured
+    /// drops and flows, their openings in force and demands.
+    fn held_off(&mut self, command: &[f64], input: &ControlInput) -> Vec<bool> {
+        if !self.params.release {
+            return vec![false; command.len()];
+        }
+        let (objective, observations) = (&self.objective, input.observations);
+        self.release.held_off(
+            &self.pumps,
+            |p| (command[p] > 0.0, (command[p], objective.speed_min(p), observations[p].pressure_difference)),
+            |v| Consumer {
+                drop: observations[v].pressure_difference,
+                opening: command[v],
+                flow: observations[v].flow,
+                demand: input.demands[v],
+            },
+            self.params.delta,
+        )
     }
 
     /// Update the model offset d from what the agents measure ([`filtered_offset`]).
@@ -220,6 +257,7 @@ impl Controller for Mpc {
             ("solver".into(), if p.solver == NlpSolver::Panoc { 0.0 } else { 1.0 }),
             ("max_iterations".into(), p.max_iterations as f64),
             ("seed".into(), p.seed as f64),
+            ("release".into(), if p.release { 1.0 } else { 0.0 }),
         ]
     }
 
@@ -229,12 +267,13 @@ impl Controller for Mpc {
         self.watch.update(input.time, &command, input.observations);
         self.update_offset(input.observations);
         self.objective.demands.copy_from_slice(input.demands);
+        let held = self.held_off(&command, input);
         let size = n * self.params.horizon;
         let (mut lower, mut upper) = (vec![0.0; size], vec![0.0; size]);
         // Each pattern's first start: the better of "hold" and the shifted previous plan (one
         // evaluation each).
         let mut candidates: Vec<(f64, Vec<bool>, Vec<f64>)> = self
-            .patterns(&command)
+            .patterns(&command, &held)
             .into_iter()
             .map(|on| {
                 self.objective.set_pattern(&on, &command, self.params.delta, &mut lower, &mut upper);

@@ -11,7 +11,8 @@
 //!
 //! with c_i the pump and valve costs (paper Eq. 3, 4; ρ_i = 1) and the exterior penalty κ keeping
 //! the sum of increments within the actuator range [lo_i, hi_i] (the surrogate is evaluated at
-//! the range's nearest point). A stopped pump (u = 0) draws exactly P_min: cost 0, no gradient.
+//! the range's nearest point). A stopped pump (u = 0) draws exactly P_min: cost 0, no gradient,
+//! and no range penalty (its increments are fixed at 0 by their box; [`PlanObjective::value`]).
 //!
 //! The last term draws the running members of a parallel set ([`pump_sets`]: identical pumps
 //! between the same two nodes) towards their mean speed ū_set (κ_s = [`SET_SPEED_PENALTY`]).
@@ -375,6 +376,31 @@ mod tests {
         assert!(v.keeps_staging(&both, &[0.95, 0.0, 0.3, 0.3], 0.1));
         // Stopping is always allowed.
         assert!(v.keeps_staging(&none, &[0.5, 0.5, 0.3, 0.3], 0.1));
+    }
+
+    #[test]
+    fn a_stopped_pump_has_no_range_penalty_outside_its_box() {
+        // Generated parallel pair (not the booster station): the second twin stopped.
+        let (net, agents, surrogate) = crate::testing::parallel_pair();
+        let mut v = PlanObjective::new(surrogate, &net, &agents, 2);
+        let (mut lower, mut upper) = (vec![0.0; 8], vec![0.0; 8]);
+        v.set_pattern(&[true, false, true, true], &[0.9, 0.0, 0.3, 0.3], 0.1, &mut lower, &mut upper);
+        assert_eq!((lower[1], upper[1], lower[5], upper[5]), (0.0, 0.0, 0.0, 0.0), "its box is [0, 0]");
+        v.demands = vec![0.0, 0.0, 0.3, 0.2];
+        let x = vec![0.05, 0.0, 0.1, -0.02, -0.03, 0.0, 0.0, 0.04];
+        // A probe off the box in the stopped pump's entries (as PANOC's Lipschitz estimate makes)
+        // sees the same V and the same gradient in the other entries.
+        let mut probed = x.clone();
+        (probed[1], probed[5]) = (1e-3, 2e-3);
+        let (mut g, mut g_probed) = (vec![0.0; 8], vec![0.0; 8]);
+        let (at, off) = (v.value(&x, Some(&mut g)), v.value(&probed, Some(&mut g_probed)));
+        assert_eq!(at, off);
+        assert_eq!(g, g_probed);
+        // A running pump or a valve outside its range is still penalised: κ (u − hi)².
+        let mut beyond = x.clone();
+        beyond[2] = 0.8; // valve 2 from 0.3 to 1.1 at step 0, 1.08 at step 1
+        let penalty = RANGE_PENALTY * (0.1f64.powi(2) + 0.08f64.powi(2));
+        assert!(v.value(&beyond, None) > v.value(&x, None) + 0.5 * penalty);
     }
 
     #[test]

@@ -151,6 +151,11 @@ fn mpc_parameters(d: crate::mpc::MpcParams) -> Vec<ParameterInfo> {
             description: "solver iterations per plan",
         },
         ParameterInfo { name: "seed", default: d.seed as f64, description: "seed of the random starts" },
+        ParameterInfo {
+            name: "release",
+            default: if d.release { 1.0 } else { 0.0 },
+            description: "1: stop a pump at n_min whose head its valves throttle away (MPC; docs/mpc.md)",
+        },
     ]
 }
 
@@ -203,6 +208,7 @@ fn mpc_params(controller: &str, get: &dyn Fn(&str) -> f64) -> Result<crate::mpc:
         })?,
         max_iterations: whole(controller, "max_iterations", get("max_iterations"), 1.0, 10_000.0)?,
         seed: whole(controller, "seed", get("seed"), 0.0, 9.0e15)? as u64,
+        release: whole(controller, "release", get("release"), 0.0, 1.0)? == 1,
     })
 }
 
@@ -396,7 +402,7 @@ pub fn catalogue() -> Vec<ControllerInfo> {
             .chain(
                 mpc_parameters(crate::dmpc::default_params())
                     .into_iter()
-                    .filter(|p| !matches!(p.name, "random_starts" | "seed")),
+                    .filter(|p| !matches!(p.name, "random_starts" | "seed" | "release")),
             )
             .collect(),
             text_parameters: vec![SURROGATE],
@@ -660,6 +666,7 @@ pub fn build_with(
             let value = |k: &str| match k {
                 "random_starts" => defaults.random_starts as f64,
                 "seed" => defaults.seed as f64,
+                "release" => 0.0,
                 _ => get(k).unwrap_or(f64::NAN),
             };
             let params = mpc_params(name, &value)?;

@@ -13,7 +13,8 @@
 //! main it is refused by name; the MADRL controllers, without a policy trained for the plant, are
 //! refused with how to train one.
 //!
-//! MPC and DMPC run on a small surrogate trained here ([`surrogate_file`]).
+//! MPC and DMPC run on a small surrogate trained here ([`surrogate_file`]); MPC on the district
+//! with its release rule on (`release=1`, docs/mpc.md).
 //!
 //! Measured (total cost; `cargo test --release -p experiments --test families -- --nocapture`
 //! prints them; conventional: the best of the four):
@@ -21,8 +22,8 @@
 //! | plant | conventional | optimal | mpc | dmpc | market | uncontrolled |
 //! |---|---|---|---|---|---|---|
 //! | building 3 × 3 | 3.749 | 2.543 | 3.457 | 3.420 | 3.458 | 90.16 |
-//! | building 2 × 3, 2 pumps in parallel | 4.380 | 3.160 | 4.880 | 4.333 | 4.654 | 83.04 |
-//! | district 3 × 1 × 3 (ring main) | 0.6601 | 0.2775 | 0.6937 | 0.6624 | refused | 55.12 |
+//! | building 2 × 3, 2 pumps in parallel | 4.377 | 3.160 | 4.234 | 4.333 | 4.654 | 83.04 |
+//! | district 3 × 1 × 3 (ring main) | 0.6601 | 0.2775 | 0.2903 | 0.6624 | refused | 55.12 |
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -190,10 +191,10 @@ struct Costs {
     market: Option<f64>,
 }
 
-/// Every controller that applies on `plant`, checked; the MADRL controllers refused (no policy
-/// is trained for a generated plant), and the market on a meshed network; on a tree-fed one,
-/// every valve with a demand served at every negotiation.
-fn every_controller(plant: &Plant) -> Costs {
+/// Every controller that applies on `plant`, checked, MPC with the parameters `mpc`; the MADRL
+/// controllers refused (no policy is trained for a generated plant), and the market on a meshed
+/// network; on a tree-fed one, every valve with a demand served at every negotiation.
+fn every_controller(plant: &Plant, mpc: &[(&str, f64)]) -> Costs {
     let net = &plant.network;
     let surrogate = vec![("surrogate", surrogate_file(net).display().to_string())];
     let cost = |controller: &str, parameters: &[(&str, f64)], text: &[(&str, String)]| {
@@ -221,7 +222,7 @@ fn every_controller(plant: &Plant) -> Costs {
         conventional,
         uncontrolled: cost("uncontrolled", &[], &[]),
         optimal: cost("optimal", &[], &surrogate),
-        mpc: cost("mpc", &[], &surrogate),
+        mpc: cost("mpc", mpc, &surrogate),
         dmpc: cost("dmpc", &[], &surrogate),
         market,
     };
@@ -260,7 +261,7 @@ fn assert_every_valve_buys_at_every_negotiation(scenario: &Scenario, r: &RunResu
 
 #[test]
 fn every_controller_on_a_building_of_three_zones_of_three() {
-    let c = every_controller(&building_plant(3, 3, 1));
+    let c = every_controller(&building_plant(3, 3, 1), &[]);
     for (name, cost) in [("mpc", c.mpc), ("dmpc", c.dmpc), ("market", c.market.unwrap())] {
         assert!(cost < c.conventional, "{name} {cost} ≥ conventional {}: {c:?}", c.conventional);
     }
@@ -268,22 +269,23 @@ fn every_controller_on_a_building_of_three_zones_of_three() {
 
 #[test]
 fn every_controller_on_a_building_with_two_pumps_in_parallel_per_zone() {
-    let c = every_controller(&building_plant(2, 3, 2));
-    assert!(c.dmpc < c.conventional, "dmpc {} ≥ conventional {}: {c:?}", c.dmpc, c.conventional);
-    // Known shortfalls (docs/families.md): MPC (its PANOC search stalls at "hold"), the market
-    // (its flow loops overshoot at start-up).
-    for (name, cost, measured) in [("mpc", c.mpc, 1.114), ("market", c.market.unwrap(), 1.063)] {
-        let ratio = cost / c.conventional;
-        assert!(ratio < measured + 0.05, "{name}: {ratio:.3} × conventional, measured {measured}: {c:?}");
+    let c = every_controller(&building_plant(2, 3, 2), &[]);
+    for (name, cost) in [("mpc", c.mpc), ("dmpc", c.dmpc)] {
+        assert!(cost < c.conventional, "{name} {cost} ≥ conventional {}: {c:?}", c.conventional);
     }
+    // Known shortfall (docs/families.md): the market (its flow loops overshoot at start-up).
+    let ratio = c.market.unwrap() / c.conventional;
+    assert!(ratio < 1.063 + 0.05, "market: {ratio:.3} × conventional, measured 1.063: {c:?}");
 }
 
 #[test]
 fn every_controller_on_a_district_of_three_buildings_on_a_ring_main() {
-    let c = every_controller(&district_plant(3, 1, 3));
-    // Known shortfall (docs/families.md): the surrogate's error with every pump stopped.
-    for (name, cost, measured) in [("mpc", c.mpc, 1.051), ("dmpc", c.dmpc, 1.004)] {
-        let ratio = cost / c.conventional;
-        assert!(ratio < measured + 0.05, "{name}: {ratio:.3} × conventional, measured {measured}: {c:?}");
-    }
+    // MPC with its release rule (off by default; docs/mpc.md): the surrogate alone keeps the
+    // pumps at n_min, where the benchmark stops them (docs/families.md).
+    let c = every_controller(&district_plant(3, 1, 3), &[("release", 1.0)]);
+    assert!(c.mpc < c.conventional, "mpc {} ≥ conventional {}: {c:?}", c.mpc, c.conventional);
+    // Known shortfall (docs/families.md): DMPC keeps the pumps at n_min (the surrogate's error
+    // with every pump stopped).
+    let ratio = c.dmpc / c.conventional;
+    assert!(ratio < 1.004 + 0.05, "dmpc: {ratio:.3} × conventional, measured 1.004: {c:?}");
 }
