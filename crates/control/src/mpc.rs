@@ -142,7 +142,13 @@ pub struct Mpc {
 impl Mpc {
     pub fn new(network: &Network, agents: &Agents, surrogate: Surrogate, params: MpcParams) -> Self {
         let n = agents.len();
-        let objective = PlanObjective::new(surrogate, network, agents, params.horizon);
+        let mut objective = PlanObjective::new(surrogate, network, agents, params.horizon);
+        if params.release {
+            // A released pump is planned stopped: no range penalty then (`PlanObjective::is_fixed`).
+            for p in agents.pumps() {
+                objective.unpenalised_when_stopped[p] = true;
+            }
+        }
         Mpc {
             watch: PumpWatch::new(&objective),
             objective,

@@ -11,8 +11,8 @@
 //!
 //! with c_i the pump and valve costs (paper Eq. 3, 4; ρ_i = 1) and the exterior penalty κ keeping
 //! the sum of increments within the actuator range [lo_i, hi_i] (the surrogate is evaluated at
-//! the range's nearest point). A stopped pump (u = 0) draws exactly P_min: cost 0, no gradient,
-//! and no range penalty (its increments are fixed at 0 by their box; [`PlanObjective::value`]).
+//! the range's nearest point). A stopped pump (u = 0) draws exactly P_min: cost 0, no gradient;
+//! a stopped member of a parallel set has no range penalty either ([`PlanObjective::is_fixed`]).
 //!
 //! The last term draws the running members of a parallel set ([`pump_sets`]: identical pumps
 //! between the same two nodes) towards their mean speed ū_set (κ_s = [`SET_SPEED_PENALTY`]).
@@ -54,6 +54,9 @@ pub struct PlanObjective {
     power_max: Vec<f64>,
     /// The parallel sets of two or more pumps (agent indices, [`pump_sets`]).
     sets: Vec<Vec<usize>>,
+    /// Per agent: whether it has no range penalty while stopped ([`PlanObjective::is_fixed`]):
+    /// the members of a parallel set; MPC with its release rule on sets it for every pump.
+    pub unpenalised_when_stopped: Vec<bool>,
     /// Commands in force, u(−1), one per agent.
     pub start: Vec<f64>,
     /// The range of each agent's command for the pattern being optimised: a running pump
@@ -77,7 +80,7 @@ impl PlanObjective {
     pub fn new(surrogate: Surrogate, network: &Network, agents: &Agents, horizon: usize) -> Self {
         let n = agents.len();
         let ws = surrogate.workspace();
-        PlanObjective {
+        let mut objective = PlanObjective {
             stages: (0..horizon).map(|_| surrogate.workspace()).collect(),
             surrogate,
             ws,
@@ -88,6 +91,7 @@ impl PlanObjective {
             power_min: agents.list.iter().map(|a| a.power_min).collect(),
             power_max: agents.list.iter().map(|a| a.power_max).collect(),
             sets: pump_sets(network, agents).into_iter().filter(|set| set.len() > 1).collect(),
+            unpenalised_when_stopped: Vec::new(),
             start: vec![0.0; n],
             lower: vec![0.0; n],
             upper: vec![1.0; n],
@@ -99,7 +103,12 @@ impl PlanObjective {
             du: vec![0.0; n],
             gu: vec![0.0; n * horizon],
             evaluations: 0,
+        };
+        objective.unpenalised_when_stopped = vec![false; n];
+        for &i in objective.sets.iter().flatten() {
+            objective.unpenalised_when_stopped[i] = true;
         }
+        objective
     }
 
     pub fn agents(&self) -> usize {
@@ -187,14 +196,15 @@ impl PlanObjective {
         }
     }
 
-    /// Whether agent i's command is one point for the pattern being optimised (a stopped pump,
-    /// range [0, 0]). Its increments are fixed at 0 by their box [0, 0], so it has no range
-    /// penalty: the penalty could act only where a solver probes outside the box — PANOC does,
-    /// for its Lipschitz estimate at the start (a step of 10⁻¹² in every entry) — and its
-    /// curvature there, 2κ over the horizon, made that estimate about 10⁴ and PANOC's step γ =
-    /// 0.95 / L so small that its plans stalled at "hold" (docs/mpc.md).
+    /// Whether agent i is a stopped pump (range [0, 0] for the pattern being optimised) marked
+    /// `unpenalised_when_stopped`. Its increments are fixed at 0 by their box [0, 0], so it needs
+    /// no range penalty: the penalty could act only where a solver probes outside the box —
+    /// PANOC does, for its Lipschitz estimate at the start (a step of 10⁻¹² in every entry) — and
+    /// its curvature there, 2κ over the horizon, made that estimate about 10⁴ and PANOC's step
+    /// γ = 0.95 / L so small that its plans stalled at "hold" (docs/mpc.md). Not for the booster
+    /// station's pumps in series: there it moved MPC's day cost 56.25 → 56.38.
     fn is_fixed(&self, i: usize) -> bool {
-        self.lower[i] == self.upper[i]
+        self.lower[i] == self.upper[i] && self.unpenalised_when_stopped[i]
     }
 
     /// The surrogate's outputs for commands `u`, without the offset.
