@@ -11,7 +11,8 @@
 //!
 //! with c_i the pump and valve costs (paper Eq. 3, 4; ρ_i = 1) and the exterior penalty κ keeping
 //! the sum of increments within the actuator range [lo_i, hi_i] (the surrogate is evaluated at
-//! the range's nearest point). A stopped pump (u = 0) draws exactly P_min: cost 0, no gradient.
+//! the range's nearest point). A stopped pump (u = 0) draws exactly P_min: cost 0, no gradient;
+//! a stopped member of a parallel set has no range penalty either ([`PlanObjective::is_fixed`]).
 //!
 //! The last term draws the running members of a parallel set ([`pump_sets`]: identical pumps
 //! between the same two nodes) towards their mean speed ū_set (κ_s = [`SET_SPEED_PENALTY`]).
@@ -53,6 +54,9 @@ pub struct PlanObjective {
     power_max: Vec<f64>,
     /// The parallel sets of two or more pumps (agent indices, [`pump_sets`]).
     sets: Vec<Vec<usize>>,
+    /// Per agent: whether it has no range penalty while stopped ([`PlanObjective::is_fixed`]):
+    /// the members of a parallel set; MPC with its release rule on sets it for every pump.
+    pub unpenalised_when_stopped: Vec<bool>,
     /// Commands in force, u(−1), one per agent.
     pub start: Vec<f64>,
     /// The range of each agent's command for the pattern being optimised: a running pump
@@ -76,7 +80,7 @@ impl PlanObjective {
     pub fn new(surrogate: Surrogate, network: &Network, agents: &Agents, horizon: usize) -> Self {
         let n = agents.len();
         let ws = surrogate.workspace();
-        PlanObjective {
+        let mut objective = PlanObjective {
             stages: (0..horizon).map(|_| surrogate.workspace()).collect(),
             surrogate,
             ws,
@@ -87,6 +91,7 @@ impl PlanObjective {
             power_min: agents.list.iter().map(|a| a.power_min).collect(),
             power_max: agents.list.iter().map(|a| a.power_max).collect(),
             sets: pump_sets(network, agents).into_iter().filter(|set| set.len() > 1).collect(),
+            unpenalised_when_stopped: Vec::new(),
             start: vec![0.0; n],
             lower: vec![0.0; n],
             upper: vec![1.0; n],
@@ -98,7 +103,12 @@ impl PlanObjective {
             du: vec![0.0; n],
             gu: vec![0.0; n * horizon],
             evaluations: 0,
+        };
+        objective.unpenalised_when_stopped = vec![false; n];
+        for &i in objective.sets.iter().flatten() {
+            objective.unpenalised_when_stopped[i] = true;
         }
+        objective
     }
 
     pub fn agents(&self) -> usize {
@@ -186,6 +196,17 @@ impl PlanObjective {
         }
     }
 
+    /// Whether agent i is a stopped pump (range [0, 0] for the pattern being optimised) marked
+    /// `unpenalised_when_stopped`. Its increments are fixed at 0 by their box [0, 0], so it needs
+    /// no range penalty: the penalty could act only where a solver probes outside the box —
+    /// PANOC does, for its Lipschitz estimate at the start (a step of 10⁻¹² in every entry) — and
+    /// its curvature there, 2κ over the horizon, made that estimate about 10⁴ and PANOC's step
+    /// γ = 0.95 / L so small that its plans stalled at "hold" (docs/mpc.md). Not for the booster
+    /// station's pumps in series: there it moved MPC's day cost 56.25 → 56.38.
+    fn is_fixed(&self, i: usize) -> bool {
+        self.lower[i] == self.upper[i] && self.unpenalised_when_stopped[i]
+    }
+
     /// The surrogate's outputs for commands `u`, without the offset.
     pub fn predict(&mut self, u: &[f64]) -> Vec<f64> {
         self.surrogate.predict(u, &mut self.ws).to_vec()
@@ -236,7 +257,7 @@ impl PlanObjective {
             total += self.stage_cost(j, &clamped, grad.is_some().then_some(&mut du[..]));
             total += self.set_speed_penalty(&clamped, grad.is_some().then_some(&mut du[..]));
             for i in 0..n {
-                let outside = self.cumulative[i] - clamped[i];
+                let outside = if self.is_fixed(i) { 0.0 } else { self.cumulative[i] - clamped[i] };
                 total += RANGE_PENALTY * outside * outside;
                 if grad.is_some() {
                     self.gu[j * n + i] = if outside == 0.0 { du[i] } else { 2.0 * RANGE_PENALTY * outside };
@@ -365,6 +386,31 @@ mod tests {
         assert!(v.keeps_staging(&both, &[0.95, 0.0, 0.3, 0.3], 0.1));
         // Stopping is always allowed.
         assert!(v.keeps_staging(&none, &[0.5, 0.5, 0.3, 0.3], 0.1));
+    }
+
+    #[test]
+    fn a_stopped_pump_has_no_range_penalty_outside_its_box() {
+        // Generated parallel pair (not the booster station): the second twin stopped.
+        let (net, agents, surrogate) = crate::testing::parallel_pair();
+        let mut v = PlanObjective::new(surrogate, &net, &agents, 2);
+        let (mut lower, mut upper) = (vec![0.0; 8], vec![0.0; 8]);
+        v.set_pattern(&[true, false, true, true], &[0.9, 0.0, 0.3, 0.3], 0.1, &mut lower, &mut upper);
+        assert_eq!((lower[1], upper[1], lower[5], upper[5]), (0.0, 0.0, 0.0, 0.0), "its box is [0, 0]");
+        v.demands = vec![0.0, 0.0, 0.3, 0.2];
+        let x = vec![0.05, 0.0, 0.1, -0.02, -0.03, 0.0, 0.0, 0.04];
+        // A probe off the box in the stopped pump's entries (as PANOC's Lipschitz estimate makes)
+        // sees the same V and the same gradient in the other entries.
+        let mut probed = x.clone();
+        (probed[1], probed[5]) = (1e-3, 2e-3);
+        let (mut g, mut g_probed) = (vec![0.0; 8], vec![0.0; 8]);
+        let (at, off) = (v.value(&x, Some(&mut g)), v.value(&probed, Some(&mut g_probed)));
+        assert_eq!(at, off);
+        assert_eq!(g, g_probed);
+        // A running pump or a valve outside its range is still penalised: κ (u − hi)².
+        let mut beyond = x.clone();
+        beyond[2] = 0.8; // valve 2 from 0.3 to 1.1 at step 0, 1.08 at step 1
+        let penalty = RANGE_PENALTY * (0.1f64.powi(2) + 0.08f64.powi(2));
+        assert!(v.value(&beyond, None) > v.value(&x, None) + 0.5 * penalty);
     }
 
     #[test]
