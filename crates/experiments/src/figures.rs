@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 
 use crate::plot::{BarPanel, Chart, Curve, Panel, PlotError, Series, Style, draw_bars, draw_chart, draw_timeseries};
 use crate::results::{ControllerRow, FigureInfo, Results, StartupSeries};
-use crate::study::{CONVENTIONAL, DMPC, MPC, NEW_APPROACHES, OPTIMAL, UNCONTROLLED, conventional_label, optimal_grid};
+use crate::study::{
+    CONVENTIONAL, DMPC, FAULTED, MPC, NEW_APPROACHES, OPTIMAL, UNCONTROLLED, conventional_label, optimal_grid,
+};
 
 /// Why a figure could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -58,6 +60,7 @@ pub fn draw_all(r: &Results, out: &Path) -> Result<Vec<FigureInfo>, FigureError>
         "Fig. 10",
         disruption(r),
     ));
+    figures.push(fig("faults", "Technical faults: total cost relative to the undisturbed run", "Fig. 10", faults(r)));
     let mut infos = Vec::new();
     for (id, title, paper, drawing) in figures {
         let (svg, png) = (format!("figures/{id}.svg"), format!("figures/{id}.png"));
@@ -106,6 +109,14 @@ fn caption(id: &str, r: &Results) -> String {
              divided by the undisrupted cost of {reference} (dashed line: 1). Central controllers lose the agents \
              cut off from the first group, which hold their last command; distributed agents go on in their groups.",
             r.disruption.groups.len()
+        ),
+        "faults" => format!(
+            "Total cost of each controller with a technical fault from its onset to the end of the day, divided by \
+             its own undisturbed cost (dashed line: 1), one panel per fault ({}) and onset ({} min; what each fault \
+             strikes: the fault table). The conventional strategies run at S = {:.1}.",
+            r.study.faults.join(", "),
+            r.study.fault_onsets_min.iter().map(|t| t.to_string()).collect::<Vec<_>>().join(", "),
+            r.study.safety_factors.first().copied().unwrap_or(1.0)
         ),
         _ => format!(
             "Each agent's local cost (top), then one panel of commands per subsystem (the groups of the disruption \
@@ -263,6 +274,39 @@ fn disruption(r: &Results) -> Result<Drawing, String> {
         y_label: format!("total cost / undisrupted {reference}'s"),
         curves,
     }))
+}
+
+/// One panel per fault and onset: each controller's total cost over its undisturbed one.
+fn faults(r: &Results) -> Result<Drawing, String> {
+    let names: Vec<&str> = FAULTED.iter().copied().filter(|n| r.faults.contains_key(*n)).collect();
+    let mut panels = Vec::new();
+    for fault in &r.study.faults {
+        for &onset in &r.study.fault_onsets_min {
+            let values: Vec<Option<f64>> = names
+                .iter()
+                .map(|n| {
+                    let p = r.faults[*n].points.iter().find(|p| p.fault == *fault && p.onset_min == onset)?;
+                    p.relative_to_undisturbed
+                })
+                .collect();
+            if values.iter().any(Option::is_some) {
+                panels.push(BarPanel {
+                    title: format!("{fault} at {onset} min"),
+                    x_label: "total cost / undisturbed".into(),
+                    values,
+                    reference: Some(1.0),
+                });
+            }
+        }
+    }
+    if panels.is_empty() {
+        return Err("no controller ran with a fault".into());
+    }
+    let categories = names
+        .iter()
+        .map(|n| if r.faults[*n].undisturbed.available { n.to_string() } else { format!("{n} (n/a)") })
+        .collect();
+    Ok(Drawing::Bars(categories, panels))
 }
 
 #[cfg(test)]

@@ -1,7 +1,7 @@
 //! `results.md`: the study's numbers as Markdown, a view of [`Results`] alone (the same numbers,
 //! rounded as in `report.html`): the command that made them and the study's mode, the day table
 //! with every controller, the claims with their verdict and evidence, the start-up's settling
-//! times, the round sweeps, the disruption table and the figures. `docs/results.md` is such a
+//! times, the round sweeps, the disruption and the fault tables and the figures. `docs/results.md` is such a
 //! file; it says at its top that it is generated and not to be edited by hand.
 
 use std::fmt::Write as _;
@@ -78,16 +78,22 @@ pub fn results_md(r: &Results) -> String {
         let _ = writeln!(
             m,
             "- Mode: **quick** — the day runs cover only the first {} s of the day profile; DMPC rounds {:?}, \
-             bidding rounds {:?}, failure times {:?} min. Its numbers check that everything runs and is reported; \
-             they are not the study's (run without `--quick` for those).",
-            s.day_duration_s, s.dmpc_rounds, s.bidding_rounds, s.t_fail_min
+             bidding rounds {:?}, failure times {:?} min, faults {:?} at {:?} min. Its numbers check that everything \
+             runs and is reported; they are not the study's (run without `--quick` for those).",
+            s.day_duration_s, s.dmpc_rounds, s.bidding_rounds, s.t_fail_min, s.faults, s.fault_onsets_min
         );
     } else {
         let _ = writeln!(
             m,
             "- Mode: **full** — the day runs cover {} s; safety factors {:?}, DMPC rounds {:?}, bidding rounds {:?}, \
-             failure times {:?} min.",
-            s.day_duration_s, s.safety_factors, s.dmpc_rounds, s.bidding_rounds, s.t_fail_min
+             failure times {:?} min, faults {:?} at {:?} min.",
+            s.day_duration_s,
+            s.safety_factors,
+            s.dmpc_rounds,
+            s.bidding_rounds,
+            s.t_fail_min,
+            s.faults,
+            s.fault_onsets_min
         );
     }
     let _ = writeln!(
@@ -113,6 +119,7 @@ pub fn results_md(r: &Results) -> String {
     startup(&mut m, r);
     sweeps(&mut m, r);
     disruption(&mut m, r);
+    faults(&mut m, r);
     figures(&mut m, r);
     m
 }
@@ -210,12 +217,51 @@ fn disruption(m: &mut String, r: &Results) {
         let mut cells =
             vec![merit_cells(name, &s.undisrupted)[0].clone(), number("total_cost", s.undisrupted.total_cost)];
         for p in &s.points {
-            cells.push(match (p.relative_to_reference, p.relative_to_undisrupted) {
-                (Some(v), Some(own)) => format!("{} ({} own)", shown("relative", v), shown("relative", own)),
-                (Some(v), None) => shown("relative", v),
-                _ => "n/a".into(),
-            });
+            let own = p.relative_to_undisrupted.map_or(String::new(), |v| format!(" ({} own)", shown("relative", v)));
+            cells.push(relative(p.relative_to_reference, &own));
         }
+        *m += &table_row(&cells);
+    }
+}
+
+/// A ratio as the report shows it with `note` after it; "n/a" for none.
+fn relative(v: Option<f64>, note: &str) -> String {
+    match v {
+        Some(v) if v.is_finite() => format!("{}{}", shown("relative", v), cell(note)),
+        _ => "n/a".into(),
+    }
+}
+
+fn faults(m: &mut String, r: &Results) {
+    let targets: Vec<String> = r
+        .study
+        .faults
+        .iter()
+        .filter_map(|f| {
+            let p = r.faults.values().flat_map(|s| &s.points).find(|p| p.fault == *f)?;
+            Some(format!("`{f}` → `{}`", p.target))
+        })
+        .collect();
+    let _ = write!(
+        m,
+        "\n## Technical faults\n\nEach fault from its onset to the end of the day (`fluidmas sweep faults`'s \
+         faults, striking: {}). Each cell: total cost over the same controller's undisturbed run, then the unmet \
+         demand beyond the undisturbed run's (m³) and the recovery time (s; — where it does not recover).\n\n",
+        cell(&targets.join(", "))
+    );
+    let columns: Vec<String> = r
+        .study
+        .faults
+        .iter()
+        .flat_map(|f| r.study.fault_onsets_min.iter().map(move |t| format!("{f} at {t} min")))
+        .collect();
+    let headings: Vec<&str> =
+        ["controller", "undisturbed total cost"].into_iter().chain(columns.iter().map(|c| c.as_str())).collect();
+    *m += &table_head(&headings);
+    for (name, s) in &r.faults {
+        let mut cells =
+            vec![merit_cells(name, &s.undisturbed)[0].clone(), number("total_cost", s.undisturbed.total_cost)];
+        cells.extend(s.points.iter().map(|p| relative(p.relative_to_undisturbed, &p.note())));
         *m += &table_row(&cells);
     }
 }

@@ -38,6 +38,19 @@ fn cell(field: &str, v: Option<f64>) -> String {
     }
 }
 
+/// A table cell for a ratio of `field` with `note` after it (the exact ratio in `data-value`);
+/// "n/a" for none.
+fn relative_cell(field: &str, v: Option<f64>, note: &str) -> String {
+    match v {
+        Some(v) if v.is_finite() => format!(
+            "<td class=\"num\" data-field=\"{field}\" data-value=\"{v}\">{}{}</td>",
+            shown("relative", v),
+            escape(note)
+        ),
+        _ => "<td class=\"na\">n/a</td>".into(),
+    }
+}
+
 /// The cells of a row's figures of merit, in the order of [`MERITS`].
 fn row_cells(c: &ControllerRow) -> String {
     MERITS.iter().zip(c.merits()).map(|((field, _), v)| cell(field, v)).collect()
@@ -112,9 +125,9 @@ pub fn html(r: &Results, out: &Path) -> Result<String, ReportError> {
         let _ = writeln!(
             h,
             "<p class=\"note\" id=\"quick-note\">Quick mode: the day runs cover only the first {:.0} s of the \
-             30-minute profile, the sweeps are shorter (rounds {:?}, t_fail {:?} min). Run without \
-             <code>--quick</code> for the study.</p>",
-            r.study.day_duration_s, r.study.dmpc_rounds, r.study.t_fail_min
+             30-minute profile, the sweeps are shorter (rounds {:?}, t_fail {:?} min, faults {:?} at {:?} min). \
+             Run without <code>--quick</code> for the study.</p>",
+            r.study.day_duration_s, r.study.dmpc_rounds, r.study.t_fail_min, r.study.faults, r.study.fault_onsets_min
         );
     }
     // One line per controller that does not apply, with why (its label is its name).
@@ -148,6 +161,7 @@ pub fn html(r: &Results, out: &Path) -> Result<String, ReportError> {
     startup(&mut h, r);
     sweeps(&mut h, r);
     disruption(&mut h, r);
+    faults(&mut h, r);
     if let Some(scale) = &r.scale {
         h += &scale.html_section(&escape, &|rel| data_uri(out, rel))?;
     }
@@ -344,17 +358,47 @@ fn disruption(h: &mut String, r: &Results) {
         );
         for p in &s.points {
             let own = p.relative_to_undisrupted.map_or(String::new(), |v| format!(" ({} own)", shown("relative", v)));
-            match p.relative_to_reference {
-                Some(v) => {
-                    let _ = write!(
-                        h,
-                        "<td class=\"num\" data-field=\"relative_to_reference\" data-value=\"{v}\">{}{}</td>",
-                        shown("relative", v),
-                        own
-                    );
-                }
-                None => h.push_str("<td class=\"na\">n/a</td>"),
-            }
+            h.push_str(&relative_cell("relative_to_reference", p.relative_to_reference, &own));
+        }
+        h.push_str("</tr>\n");
+    }
+    h.push_str("</table></section>\n");
+}
+
+fn faults(h: &mut String, r: &Results) {
+    let targets: Vec<String> = r
+        .study
+        .faults
+        .iter()
+        .filter_map(|f| {
+            let p = r.faults.values().flat_map(|s| &s.points).find(|p| p.fault == *f)?;
+            Some(format!("{f} → {}", p.target))
+        })
+        .collect();
+    let _ = write!(
+        h,
+        "<section id=\"faults\"><h2>Technical faults</h2><p>Each fault from its onset to the end of the day \
+         (<code>fluidmas sweep faults</code>'s faults, striking: {}). Each cell: total cost over the same \
+         controller's undisturbed run, then the unmet demand beyond the undisturbed run's (m³) and the recovery \
+         time (s; — where it does not recover).</p><table id=\"faults-table\"><tr><th>controller</th><th>undisturbed</th>",
+        escape(&targets.join(", "))
+    );
+    for f in &r.study.faults {
+        for t in &r.study.fault_onsets_min {
+            let _ = write!(h, "<th>{} at {t} min</th>", escape(f));
+        }
+    }
+    h.push_str("</tr>\n");
+    for (name, s) in &r.faults {
+        let _ = write!(
+            h,
+            "<tr data-controller=\"{}\">{}{}",
+            escape(name),
+            name_cell(name, &s.undisturbed),
+            cell("total_cost", s.undisturbed.total_cost)
+        );
+        for p in &s.points {
+            h.push_str(&relative_cell("relative_to_undisturbed", p.relative_to_undisturbed, &p.note()));
         }
         h.push_str("</tr>\n");
     }
@@ -390,7 +434,7 @@ fn claims(h: &mut String, r: &Results) {
 }
 
 fn runs(h: &mut String, r: &Results) {
-    h.push_str("<section id=\"runs\"><h2>Runs</h2><table id=\"runs-table\"><tr><th>folder</th><th>controller</th><th>parameters</th><th>t_fail (min)</th><th>seed</th><th>wall time (s)</th></tr>\n");
+    h.push_str("<section id=\"runs\"><h2>Runs</h2><table id=\"runs-table\"><tr><th>folder</th><th>controller</th><th>parameters</th><th>t_fail (min)</th><th>fault</th><th>seed</th><th>wall time (s)</th></tr>\n");
     for run in &r.runs {
         let params: Vec<String> = run.parameters.iter().map(|(k, v)| format!("{k}={v}")).collect();
         let folder = if run.available {
@@ -404,10 +448,11 @@ fn runs(h: &mut String, r: &Results) {
         };
         let _ = writeln!(
             h,
-            "<tr><td>{folder}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{folder}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             escape(&run.controller),
             escape(&params.join(", ")),
             run.t_fail_min.map_or("—".into(), |t| t.to_string()),
+            run.fault.as_ref().map_or("—".into(), |f| escape(&format!("{} at {} min", f.fault, f.onset_min))),
             run.seed,
             run.wall_s.map_or("—".into(), |w| format!("{w:.2}"))
         );

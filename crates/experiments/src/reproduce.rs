@@ -1,7 +1,7 @@
 //! `fluidmas reproduce`: running the study of [`crate::study`] in one call. Every run of its
 //! [`Plan`] — each controller on the day profile, the conventional strategies over the safety
-//! factor, the 30-s start-up, the DMPC communication rounds, the market's bidding rounds and the
-//! disruption sweep — is one job of one list, run in parallel (rayon, [`run_plan`]); each run
+//! factor, the 30-s start-up, the DMPC communication rounds, the market's bidding rounds, the
+//! disruption sweep and the fault sweep — is one job of one list, run in parallel (rayon, [`run_plan`]); each run
 //! writes its own folder with [`write_outputs`]. Then [`Results::gather`] collects the numbers
 //! (`results.json`), and the views of them are written: [`claims::evaluate`] checks the paper's
 //! findings, [`figures::draw_all`] draws the figures, [`report::html`] writes `report.html` and
@@ -29,7 +29,7 @@ use crate::results::{Outcome, Results};
 use crate::runner::{RunError, behind_central_unit, run_with};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::study::{CENTRAL, DMPC, Plan, Profile, RunSpec, Scenarios, Study};
-use crate::sweep::disrupted;
+use crate::sweep::{SweepError, disrupted, faulted, recovery_time};
 use crate::{claims, figures, markdown, report};
 
 /// What `fluidmas reproduce` is asked to do.
@@ -170,6 +170,8 @@ pub enum ReproduceError {
     Report(#[from] ReportError),
     #[error("the scaling sweep: {0}")]
     Scale(#[from] crate::scale::ScaleError),
+    #[error("the fault sweep: {0}")]
+    Fault(#[from] SweepError),
 }
 
 /// Progress of the study, for a progress bar: simulated seconds done since the last call, and
@@ -181,14 +183,14 @@ pub struct Progress {
     pub runs: usize,
 }
 
-/// The scenario of `spec`, its controller set (on `models`), truncated or partitioned as `spec`
-/// says.
+/// The scenario of `spec`, its controller set (on `models`), truncated, partitioned or faulted
+/// as `spec` says.
 fn scenario_of(
     scenarios: &Scenarios,
     spec: &RunSpec,
     study: &Study,
     models: &Models,
-) -> Result<Scenario, ScenarioError> {
+) -> Result<Scenario, ReproduceError> {
     let base = match spec.profile {
         Profile::Day => scenarios.day_as_run(study),
         Profile::Startup => scenarios.startup.clone(),
@@ -196,7 +198,11 @@ fn scenario_of(
     let s = base
         .with_controller(&spec.controller, &spec.parameters)?
         .with_text_parameters(&models.for_controller(&spec.controller));
-    Ok(disrupted(&s, spec.t_fail_min))
+    let s = disrupted(&s, spec.t_fail_min);
+    Ok(match &spec.fault {
+        Some(f) => faulted(&s, Some((&f.fault, f.onset_min)))?,
+        None => s,
+    })
 }
 /// The simulated seconds of every run of `plan`: the progress bar's length.
 fn total_simulated_s(plan: &Plan, scenarios: &Scenarios, study: &Study) -> f64 {
@@ -295,8 +301,10 @@ pub fn run_plan(
         }
         write_outputs(&result, &out.join(folder))?;
         progress(finished());
+        let recovery_s =
+            spec.fault.as_ref().and_then(|f| recovery_time(&result.record, &result.agents, 60.0 * f.onset_min));
         let trace = (spec.profile == Profile::Startup).then(|| Box::new((result.agents, result.record)));
-        Ok(Outcome::Ran { summary: Box::new(result.summary), trace })
+        Ok(Outcome::Ran { summary: Box::new(result.summary), trace, recovery_s })
     };
     // Longest first, each worker taking the next run when it is free: the study ends when its
     // longest run does, not when a worker that drew several long ones does.
@@ -423,6 +431,7 @@ impl Reproduction {
         let mut study = if options.quick { Study::quick() } else { Study::full(scenarios.day.duration) };
         // A failure after the end of a shorter day would be no disruption.
         study.t_fail_min.retain(|&t| 60.0 * t < study.day_duration_s.min(scenarios.day.duration));
+        study.fault_onsets_min.retain(|&t| 60.0 * t < study.day_duration_s.min(scenarios.day.duration));
         let plan = Plan::new(&study);
         Ok(Reproduction { options, scenarios, study, plan })
     }
@@ -584,7 +593,13 @@ mod tests {
             );
         }
         let study = Study::quick();
-        let spec = RunSpec { profile: Profile::Day, controller: "mpc".into(), parameters: vec![], t_fail_min: None };
+        let spec = RunSpec {
+            profile: Profile::Day,
+            controller: "mpc".into(),
+            parameters: vec![],
+            t_fail_min: None,
+            fault: None,
+        };
         let scenario = scenario_of(&scenarios, &spec, &study, &models).unwrap();
         assert_eq!(scenario.text_parameters, [("surrogate".into(), surrogate.display().to_string())]);
         std::fs::remove_dir_all(&out).ok();

@@ -1,6 +1,6 @@
 //! The numbers of the study (`results.json`), plain data gathered from the outcomes of its runs:
 //! every controller on the day profile, the 30-s start-up with its settling times, the round
-//! sweeps and the disruption sweep, with the plant, the scenarios and every run's folder, seed
+//! sweeps, the disruption sweep and the fault sweep, with the plant, the scenarios and every run's folder, seed
 //! and parameters. The views — [`crate::claims`], [`crate::figures`], [`crate::report`] and
 //! [`crate::markdown`] — read these numbers and no others.
 //!
@@ -16,7 +16,7 @@ use serde::Serialize;
 
 use crate::runner::{Record, Summary};
 use crate::scenario::Scenario;
-use crate::study::{MPC, OPTIMAL, Plan, Profile, Scenarios, Study};
+use crate::study::{FaultRun, MPC, OPTIMAL, Plan, Profile, Scenarios, Study};
 
 /// A valve has met its demand once its flow stays within this share of it (10 %).
 pub const SETTLE_TOLERANCE: f64 = 0.1;
@@ -25,8 +25,9 @@ pub const SETTLE_TOLERANCE: f64 = 0.1;
 #[derive(Debug, Clone)]
 pub enum Outcome {
     /// It ran; the start-up runs keep their time series for the settling times and the
-    /// behaviour figure.
-    Ran { summary: Box<Summary>, trace: Option<Box<(Agents, Record)>> },
+    /// behaviour figure, a run of the fault sweep its recovery time (s,
+    /// [`crate::sweep::recovery_time`]; `None` where it does not recover, or had no fault).
+    Ran { summary: Box<Summary>, trace: Option<Box<(Agents, Record)>>, recovery_s: Option<f64> },
     /// Its controller is not in this build; why, in the registry's words.
     Unavailable(String),
     /// Its controller does not apply to the plant; why, in `control::applicability`'s words.
@@ -69,6 +70,9 @@ pub struct Results {
     /// The market's total cost over its bidding rounds.
     pub bidding_rounds: Vec<SweepPoint>,
     pub disruption: Disruption,
+    /// The fault sweep ("Technical faults"): per controller its undisturbed day run and a point
+    /// per fault and onset.
+    pub faults: BTreeMap<String, FaultSeries>,
     /// The paper's findings, checked against these numbers ([`crate::claims::evaluate`]).
     pub claims: Vec<Claim>,
     /// The figures drawn of these numbers ([`crate::figures::draw_all`]).
@@ -312,6 +316,44 @@ pub struct DisruptionPoint {
     pub relative_to_undisrupted: Option<f64>,
 }
 
+/// A controller's runs of the fault sweep.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FaultSeries {
+    /// Its day run.
+    pub undisturbed: ControllerRow,
+    /// The undisturbed run's unmet demand (m³).
+    pub undisturbed_unmet_demand_m3: Option<f64>,
+    pub points: Vec<FaultPoint>,
+}
+
+/// One run of the fault sweep: a fault of type `fault` striking `target` from `onset_min` on.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FaultPoint {
+    pub fault: String,
+    /// What it strikes ([`crate::sweep::sweep_fault`]: the last pump, valve or junction).
+    pub target: String,
+    pub onset_min: f64,
+    #[serde(flatten)]
+    pub row: ControllerRow,
+    /// Water the consumers asked for and did not get (m³), and how much more than undisturbed.
+    pub unmet_demand_m3: Option<f64>,
+    pub extra_unmet_m3: Option<f64>,
+    /// From the onset until every consumer is served to the end (s); `null` where it does not
+    /// recover, or did not run.
+    pub recovery_s: Option<f64>,
+    /// Total cost over the same controller's undisturbed run.
+    pub relative_to_undisturbed: Option<f64>,
+}
+
+impl FaultPoint {
+    /// The unmet demand added and the recovery time, in words: ` (+0.110 m³, 95 s)`.
+    pub fn note(&self) -> String {
+        let unmet = self.extra_unmet_m3.map_or("n/a".into(), |v| format!("{v:+.3}"));
+        let recovery = self.recovery_s.map_or("—".into(), |v| format!("{v:.0}"));
+        format!(" ({unmet} m³, {recovery} s)")
+    }
+}
+
 /// A scenario as the study ran it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ScenarioInfo {
@@ -383,6 +425,8 @@ pub struct RunInfo {
     pub controller: String,
     pub parameters: BTreeMap<String, f64>,
     pub t_fail_min: Option<f64>,
+    /// The technical fault of a run of the fault sweep.
+    pub fault: Option<FaultRun>,
     pub seed: u64,
     pub available: bool,
     /// Why it did not run: its controller is not available, or not applicable to the plant.
@@ -453,6 +497,38 @@ impl Results {
                 })
                 .collect(),
         };
+        let unmet = |k: usize| match &outcomes[k] {
+            Outcome::Ran { summary, .. } => Some(summary.unmet_demand_m3),
+            _ => None,
+        };
+        let faults = plan
+            .faults
+            .iter()
+            .map(|(name, undisturbed, faulted)| {
+                let base = normalised(rows[*undisturbed].clone());
+                let base_unmet = unmet(*undisturbed);
+                let points = faulted
+                    .iter()
+                    .map(|(run, k)| FaultPoint {
+                        fault: run.fault.clone(),
+                        target: crate::sweep::faulted(&scenarios.day, Some((&run.fault, run.onset_min)))
+                            .ok()
+                            .and_then(|s| s.faults.first().map(|f| f.target()))
+                            .unwrap_or_default(),
+                        onset_min: run.onset_min,
+                        row: rows[*k].clone(),
+                        unmet_demand_m3: unmet(*k),
+                        extra_unmet_m3: unmet(*k).zip(base_unmet).map(|(q, q0)| q - q0),
+                        recovery_s: match &outcomes[*k] {
+                            Outcome::Ran { recovery_s, .. } => *recovery_s,
+                            _ => None,
+                        },
+                        relative_to_undisturbed: ratio(rows[*k].total_cost, base.total_cost),
+                    })
+                    .collect();
+                (name.clone(), FaultSeries { undisturbed: base, undisturbed_unmet_demand_m3: base_unmet, points })
+            })
+            .collect();
         let runs = plan
             .runs
             .iter()
@@ -466,6 +542,7 @@ impl Results {
                     _ => spec.parameters.iter().cloned().collect(),
                 },
                 t_fail_min: spec.t_fail_min,
+                fault: spec.fault.clone(),
                 seed: match spec.profile {
                     Profile::Day => scenarios.day.seed,
                     Profile::Startup => scenarios.startup.seed,
@@ -491,6 +568,7 @@ impl Results {
             dmpc_rounds: sweep(&plan.dmpc_rounds),
             bidding_rounds: sweep(&plan.bidding_rounds),
             disruption,
+            faults,
             claims: Vec::new(),
             figures: Vec::new(),
             runs,
@@ -793,6 +871,35 @@ pub(crate) fn synthetic() -> Results {
             })
             .collect(),
     };
+    // a pump trip at 10 min: the optimising controllers lose less than the conventional ones
+    let tripped = [
+        (UNCONTROLLED, 950.0),
+        (CONVENTIONAL[0], 300.0),
+        (CONVENTIONAL[1], 400.0),
+        (OPTIMAL, 96.0),
+        (NEW_APPROACHES[0], 90.0),
+        (NEW_APPROACHES[1], 98.0),
+    ];
+    let faults = tripped
+        .iter()
+        .map(|&(name, cost)| {
+            let label = if CONVENTIONAL.contains(&name) { conventional_label(name, 1.0) } else { name.to_string() };
+            let undisturbed = controllers[&label].clone();
+            let base = undisturbed.total_cost.unwrap_or(f64::NAN);
+            let point = FaultPoint {
+                fault: "pump_trip".into(),
+                target: "pump2".into(),
+                onset_min: 10.0,
+                row: row(name, &format!("faults/{name}/pump_trip_10min"), cost, 0.02, 0.03),
+                unmet_demand_m3: Some(0.1),
+                extra_unmet_m3: Some(0.1),
+                recovery_s: Some(60.0),
+                relative_to_undisturbed: Some(cost / base),
+            };
+            let series = FaultSeries { undisturbed, undisturbed_unmet_demand_m3: Some(0.0), points: vec![point] };
+            (name.to_string(), series)
+        })
+        .collect();
     let runs = controllers
         .values()
         .map(|c| RunInfo {
@@ -801,6 +908,7 @@ pub(crate) fn synthetic() -> Results {
             controller: c.controller.clone(),
             parameters: BTreeMap::new(),
             t_fail_min: None,
+            fault: None,
             seed: 1,
             available: true,
             reason: None,
@@ -817,6 +925,8 @@ pub(crate) fn synthetic() -> Results {
             dmpc_rounds: vec![0, 4, 9],
             bidding_rounds: vec![1, 3, 5],
             t_fail_min,
+            faults: vec!["pump_trip".into()],
+            fault_onsets_min: vec![10.0],
         },
         scenarios: Vec::new(),
         plant: Plant {
@@ -834,6 +944,7 @@ pub(crate) fn synthetic() -> Results {
         dmpc_rounds: sweep(DMPC.0, &[(0, 90.0), (4, 51.0), (9, 53.0)]),
         bidding_rounds: sweep(MARKET.0, &[(1, 60.0), (3, 60.2), (5, 60.1)]),
         disruption,
+        faults,
         claims: Vec::new(),
         figures: Vec::new(),
         runs,

@@ -18,6 +18,19 @@ pub const STARTUP: [&str; 3] = ["dmpc", "madrl-partial", "market"];
 pub const CONVENTIONAL: [&str; 2] = ["constant-pressure", "proportional-pressure"];
 /// The reference without control: valves fully open, pumps at full speed.
 pub const UNCONTROLLED: &str = "uncontrolled";
+/// The controllers of the fault sweep ("Technical faults"): every controller of the day table at
+/// its default parameters (the conventional strategies at S = 1.0), the reference first.
+pub const FAULTED: [&str; 9] = [
+    UNCONTROLLED,
+    CONVENTIONAL[0],
+    CONVENTIONAL[1],
+    OPTIMAL,
+    NEW_APPROACHES[0],
+    NEW_APPROACHES[1],
+    NEW_APPROACHES[2],
+    NEW_APPROACHES[3],
+    NEW_APPROACHES[4],
+];
 /// The central controllers: run behind a [`control::CentralUnit`] (unless they already talk as
 /// one), so that the partition cuts the upper subsystem off their commands (paper §2.5).
 pub const CENTRAL: [&str; 2] = ["mpc", "optimal"];
@@ -57,6 +70,10 @@ pub struct Study {
     pub bidding_rounds: Vec<u32>,
     /// Failure times of the disruption sweep (min).
     pub t_fail_min: Vec<f64>,
+    /// The technical faults of the fault sweep ([`crate::sweep::sweep_fault`]) and their onsets
+    /// (min), each fault from its onset to the end of the day.
+    pub faults: Vec<String>,
+    pub fault_onsets_min: Vec<f64>,
 }
 
 impl Study {
@@ -69,12 +86,15 @@ impl Study {
             dmpc_rounds: (0..=9).collect(),
             bidding_rounds: vec![1, 3, 5],
             t_fail_min: vec![1.0, 2.0, 3.0, 5.0, 7.5, 10.0, 12.5, 15.0, 20.0, 25.0],
+            faults: crate::sweep::STANDARD_SWEEP_FAULTS.map(String::from).to_vec(),
+            fault_onsets_min: vec![10.0],
         }
     }
 
     /// For CI: the first 2 minutes of the day (night), two failure times within them, DMPC with
     /// 0 and its default 4 rounds, the market with 1 and 5 (DMPC takes about 0.15 s per control
-    /// step, so each of its runs is the most expensive job).
+    /// step, so each of its runs is the most expensive job), a pump trip and a lost pump sensor
+    /// at 0.5 min.
     pub fn quick() -> Self {
         Study {
             quick: true,
@@ -82,6 +102,8 @@ impl Study {
             dmpc_rounds: vec![0, 4],
             bidding_rounds: vec![1, 5],
             t_fail_min: vec![0.5, 1.0],
+            faults: vec!["pump_trip".into(), "sensor_dropout".into()],
+            fault_onsets_min: vec![0.5],
             ..Study::full(120.0)
         }
     }
@@ -179,15 +201,28 @@ pub enum Profile {
     Startup,
 }
 
-/// One run of the study: a scenario, a controller with its parameters (defaults filled in), and
-/// the failure time of a partition, if any.
+/// One run of the study: a scenario, a controller with its parameters (defaults filled in), the
+/// failure time of a partition, if any, and the technical fault, if any.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunSpec {
     pub profile: Profile,
     pub controller: String,
     pub parameters: Vec<(String, f64)>,
     pub t_fail_min: Option<f64>,
+    pub fault: Option<FaultRun>,
 }
+
+/// A technical fault of the fault sweep: its type ([`crate::sweep::sweep_fault`]) and onset
+/// (min), lasting to the end of the run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FaultRun {
+    pub fault: String,
+    pub onset_min: f64,
+}
+
+/// A controller's runs of the fault sweep: its name, its undisturbed run (its day run) and one
+/// run per fault and onset.
+pub type FaultRuns = (String, usize, Vec<(FaultRun, usize)>);
 
 /// A controller's runs of the disruption sweep: its name, its undisrupted run and one run per
 /// failure time (min).
@@ -206,6 +241,7 @@ pub struct Plan {
     pub dmpc_rounds: Vec<(u32, usize)>,
     pub bidding_rounds: Vec<(u32, usize)>,
     pub disruption: Vec<DisruptionRuns>,
+    pub faults: Vec<FaultRuns>,
 }
 
 impl Plan {
@@ -217,6 +253,7 @@ impl Plan {
             controller: controller.to_string(),
             parameters: normalised(controller, parameters),
             t_fail_min: None,
+            fault: None,
         };
         let day_entry = |plan: &mut Plan, label: String, spec: RunSpec| {
             let k = plan.add(spec, format!("runs/day/{}", folder_name(&label)));
@@ -257,6 +294,18 @@ impl Plan {
                 })
                 .collect();
             plan.disruption.push((name.to_string(), undisrupted, failures));
+        }
+        for name in FAULTED {
+            let undisturbed = plan.add(day(name, &[]), format!("runs/day/{name}"));
+            let mut faulted = Vec::new();
+            for fault in &study.faults {
+                for &onset_min in &study.fault_onsets_min {
+                    let run = FaultRun { fault: fault.clone(), onset_min };
+                    let spec = RunSpec { fault: Some(run.clone()), ..day(name, &[]) };
+                    faulted.push((run, plan.add(spec, format!("runs/faults/{name}/{fault}_{onset_min}min"))));
+                }
+            }
+            plan.faults.push((name.to_string(), undisturbed, faulted));
         }
         plan
     }
@@ -346,6 +395,11 @@ mod tests {
         assert_eq!(plan.bidding_rounds[0], (1, market));
         assert_eq!(failures.len(), 10);
         assert_eq!(plan.day.len(), 1 + 12 + 6 + 1);
+        // the fault sweep's undisturbed runs are the day runs: constant pressure's at S = 1.0
+        let (_, undisturbed, faulted) = plan.faults.iter().find(|(n, ..)| n == "constant-pressure").unwrap();
+        assert_eq!(plan.day.iter().find(|(l, _)| l == "constant-pressure S=1.0").unwrap().1, *undisturbed);
+        assert_eq!(faulted.len(), study.faults.len() * study.fault_onsets_min.len());
+        assert_eq!(plan.runs[faulted[0].1].1, "runs/faults/constant-pressure/pump_trip_10min");
         let folders: Vec<&String> = plan.runs.iter().map(|(_, f)| f).collect();
         assert!(folders.contains(&&"runs/day/constant-pressure_S1.2".to_string()), "{folders:?}");
     }

@@ -307,6 +307,22 @@ pub fn sweep_fault(name: &str, network: &hydraulics::Network, agents: &Agents) -
     })
 }
 
+/// `scenario` without its own faults, then, for a fault type `name` and an onset `onset_min`
+/// (min), with that fault ([`sweep_fault`]) from its onset to the end: a run of a fault sweep,
+/// here and in `fluidmas reproduce`. An unknown name, or a plant without a pump or a valve, is
+/// an error.
+pub fn faulted(scenario: &Scenario, fault: Option<(&str, f64)>) -> Result<Scenario, SweepError> {
+    let mut s = scenario.clone();
+    s.faults.clear();
+    if let Some((name, onset_min)) = fault {
+        let agents = Agents::from_network(&scenario.network, &scenario.weights);
+        let kind =
+            sweep_fault(name, &scenario.network, &agents).ok_or_else(|| SweepError::UnknownFault(name.into()))?;
+        s.faults.push(Fault { at: onset_min * 60.0, end: None, kind });
+    }
+    Ok(s)
+}
+
 /// One line of a fault sweep's `sweep.csv` and `sweep.json`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FaultRow {
@@ -396,22 +412,17 @@ pub fn fault_sweep(
 ) -> Result<FaultSweep, SweepError> {
     check_fault_sweep(scenario, names, onsets_min)?;
     let agents = Agents::from_network(&scenario.network, &scenario.weights);
-    let mut base = scenario.clone();
-    base.faults.clear();
     /// One run of the sweep: its folder, its scenario, and its fault's type and onset (min).
     struct Case<'a> {
         label: String,
         scenario: Scenario,
         fault: Option<(&'a str, f64)>,
     }
-    let mut cases = vec![Case { label: "undisturbed".into(), scenario: base.clone(), fault: None }];
+    let mut cases = vec![Case { label: "undisturbed".into(), scenario: faulted(scenario, None)?, fault: None }];
     for name in names {
-        let kind =
-            sweep_fault(name, &scenario.network, &agents).ok_or_else(|| SweepError::UnknownFault(name.clone()))?;
         for &t in onsets_min {
-            let mut s = base.clone();
-            s.faults = vec![Fault { at: t * 60.0, end: None, kind: kind.clone() }];
-            cases.push(Case { label: format!("{name}_{t}min"), scenario: s, fault: Some((name.as_str(), t)) });
+            let fault = Some((name.as_str(), t));
+            cases.push(Case { label: format!("{name}_{t}min"), scenario: faulted(scenario, fault)?, fault });
         }
     }
     let results: Vec<RunResult> = cases
