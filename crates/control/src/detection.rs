@@ -1,6 +1,6 @@
 //! Detection of a pump that no longer follows its command (a trip, a lock-out, a failed drive):
-//! MPC and DMPC watch each pump's measured speed against the command in force over the last
-//! control period, and plan with a pump found out as stopped.
+//! MPC, DMPC and the optimal benchmark watch each pump's measured speed against the command in
+//! force over the last control period, and plan with a pump found out as stopped.
 //!
 //! Over one control period, from measured speed n₀ to n₁ under command c, a pump's actuator
 //! (a rate-limited lag toward c, or toward 0 for c < n_min) can neither fall while c ≥ n₀ nor
@@ -13,7 +13,8 @@
 //! again one period later if it still does not follow. A degraded pump follows its command (its
 //! head is short, not its speed): the model offset filter absorbs what it can of it.
 
-use agents::{AgentKind, Observation};
+use agents::{AgentKind, Agents, Observation};
+use hydraulics::{LinkKind, Network};
 
 use crate::prediction::PlanObjective;
 
@@ -41,11 +42,27 @@ impl PumpWatch {
     /// A watch over the pumps among the agents of `objective`.
     pub fn new(objective: &PlanObjective) -> Self {
         let n = objective.agents();
-        PumpWatch {
-            speed_min: (0..n).map(|i| (objective.kind(i) == AgentKind::Pump).then(|| objective.speed_min(i))).collect(),
-            previous: None,
-            out_since: vec![None; n],
-        }
+        Self::watching((0..n).map(|i| (objective.kind(i) == AgentKind::Pump).then(|| objective.speed_min(i))).collect())
+    }
+
+    /// A watch over the pumps among `agents` of `network` (their n_min from the network).
+    pub fn for_network(network: &Network, agents: &Agents) -> Self {
+        Self::watching(
+            agents
+                .list
+                .iter()
+                .map(|a| match &network.links[a.link].kind {
+                    LinkKind::Pump(p) if a.kind == AgentKind::Pump => Some(p.speed_min),
+                    _ => None,
+                })
+                .collect(),
+        )
+    }
+
+    /// A watch over the agents with an n_min in `speed_min` (the pumps).
+    fn watching(speed_min: Vec<Option<f64>>) -> Self {
+        let n = speed_min.len();
+        PumpWatch { speed_min, previous: None, out_since: vec![None; n] }
     }
 
     /// One control period at `time` (s): `commands` were in force since the last update (one
@@ -118,6 +135,8 @@ mod tests {
         // … and, still locked out, found out again at once when commanded to run.
         watch.update(63.0, &commands, &obs(0.8, 0.0));
         assert!(watch.is_out(1));
+        // The same watch made from the network.
+        assert_eq!(PumpWatch::for_network(&net, &agents), PumpWatch::new(&objective));
         // A pump commanded down, or stopped, follows.
         let mut fresh = PumpWatch::new(&objective);
         let down = [vec![0.0, 0.4], vec![0.5; 5]].concat();

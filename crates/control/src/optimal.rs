@@ -55,6 +55,11 @@
 //! docs/mpc.md): the reduced search equals it within 10⁻⁹ in every case, and so does the
 //! descent there.
 //!
+//! **A pump that does not follow its command** (a trip, a lock-out: [`PumpWatch`], the detection
+//! MPC and DMPC use) is held off by the controller ([`Optimal::reaching`]) in every pattern
+//! searched until the watch retries it: it plans on the exact model of the plant it measures,
+//! without that pump.
+//!
 //! With M action levels (`levels = M`, the MADRL agents' discrete action set, paper Eq. 8) the
 //! benchmark is the best command on that grid instead: the commands that reach each pattern's
 //! continuous optimum rounded to the nearest levels, then improved one agent at a time (each
@@ -69,6 +74,7 @@ use hydraulics::{HydraulicState, LinkKind, Network, NodeKind, Solver};
 
 use learning::env::actions::ActionLevels;
 
+use crate::detection::PumpWatch;
 use crate::nlp::{Nlp, NlpSolver, cost_or_infinity};
 use crate::prediction::{PlanObjective, pump_sets};
 use crate::{ControlInput, ControlOutput, Controller};
@@ -125,6 +131,10 @@ pub struct Optimal {
     /// they can reach by the next sample (the controller); `None`: among all settings (the
     /// steady optimum).
     reach: Option<Reach>,
+    /// Which pumps follow their commands; one that does not is held off.
+    watch: PumpWatch,
+    /// The commands in force (none before the first period).
+    commanded: Option<Vec<f64>>,
 }
 
 /// The settings the actuators reach this period: each agent's box, and the speed each pump
@@ -274,6 +284,8 @@ impl Optimal {
             patterns_searched: 0,
             levels: None,
             reach: None,
+            watch: PumpWatch::for_network(network, agents),
+            commanded: None,
         }
     }
 
@@ -321,15 +333,23 @@ impl Optimal {
         self.period = Some(PeriodBox { bounds, parked });
     }
 
-    /// The pumps held off where `counts[s]` pumps of set s run (the first of the set).
+    /// The pumps held off where `counts[s]` pumps of set s run: the first of the set that
+    /// follow their commands, then those found out ([`PumpWatch`]; a pattern that runs one of
+    /// those is not searched, [`Optimal::pattern`]).
     fn off(&self, counts: &[usize]) -> Vec<bool> {
         let mut off = vec![false; self.agents.len()];
         for (set, &count) in self.sets.iter().zip(counts) {
-            for &p in &set[count.min(set.len())..] {
+            let following = set.iter().filter(|&&p| !self.watch.is_out(p));
+            for &p in following.chain(set.iter().filter(|&&p| self.watch.is_out(p))).skip(count) {
                 off[p] = true;
             }
         }
         off
+    }
+
+    /// How many pumps of each set follow their commands.
+    fn following(&self) -> Vec<usize> {
+        self.sets.iter().map(|set| set.iter().filter(|&&p| !self.watch.is_out(p)).count()).collect()
     }
 
     /// How many pumps of each set run where `off` holds pumps off.
@@ -410,7 +430,8 @@ impl Optimal {
     fn pattern(&mut self, counts: &[usize], demands: &[f64], ceiling: f64, seen: &mut Seen) -> Option<Found> {
         if !seen.contains_key(counts) {
             let off = self.off(counts);
-            if self.dry_cost(&off, demands) >= ceiling {
+            let on: Vec<bool> = off.iter().map(|o| !o).collect();
+            if !self.watch.allows(&on) || self.dry_cost(&off, demands) >= ceiling {
                 return None;
             }
             let found = self.visit(&off, demands);
@@ -423,7 +444,11 @@ impl Optimal {
     /// The best pattern for `demands` by this benchmark's method.
     fn search_patterns(&mut self, demands: &[f64]) -> Option<Found> {
         let mut seen = Seen::new();
-        let start = self.last_counts.clone().unwrap_or_else(|| self.sets.iter().map(Vec::len).collect());
+        let following = self.following();
+        let start: Vec<usize> = match &self.last_counts {
+            Some(last) => last.iter().zip(&following).map(|(&c, &f)| c.min(f)).collect(),
+            None => following,
+        };
         let canonical = self.sets.iter().try_fold(1usize, |n, set| n.checked_mul(set.len() + 1));
         match self.method {
             PatternSearch::Exhaustive => {
@@ -433,6 +458,9 @@ impl Optimal {
                         let mut off = vec![false; self.agents.len()];
                         for (b, &p) in pumps.iter().enumerate() {
                             off[p] = pattern & (1 << b) != 0;
+                        }
+                        if pumps.iter().any(|&p| !off[p] && self.watch.is_out(p)) {
+                            return None;
                         }
                         let (u, c) = self.visit(&off, demands)?;
                         Some((self.counts(&off), u, c))
@@ -913,7 +941,11 @@ impl Controller for Optimal {
     }
 
     fn control(&mut self, input: &ControlInput, _bus: &mut dyn agents::Transport) -> ControlOutput {
+        let commanded = self.commanded.take().unwrap_or_else(|| input.observations.iter().map(|o| o.setting).collect());
         if let Some(reach) = self.reach {
+            // Only a controller of the dynamic plant has pumps to watch: the steady benchmark's
+            // observations need not follow its commands.
+            self.watch.update(input.time, &commanded, input.observations);
             self.set_reach(reach, input.observations);
         }
         self.evaluations = 0;
@@ -927,9 +959,13 @@ impl Controller for Optimal {
                 let search = &self.evaluator;
                 self.last = search.reached(&commands).iter().zip(&search.range).map(|(&x, b)| x.max(b.0)).collect();
                 self.last_counts = Some(counts);
+                self.commanded = Some(commands.clone());
                 commands.into_iter().map(Action::Direct).collect()
             }
-            _ => vec![Action::Hold; self.last.len()],
+            _ => {
+                self.commanded = Some(commanded);
+                vec![Action::Hold; self.last.len()]
+            }
         };
         ControlOutput { actions }
     }
@@ -939,6 +975,78 @@ impl Controller for Optimal {
 mod tests {
     use super::*;
     use crate::testing::{booster_at_rest, finite};
+
+    /// The commands of `opt` for one period at `time` from `obs`.
+    fn commands_at(opt: &mut Optimal, time: f64, obs: &[agents::Observation], demands: &[f64]) -> Vec<f64> {
+        let out = opt.control(&ControlInput { time, observations: obs, demands }, &mut agents::NoTransport);
+        out.actions.iter().map(|a| if let Action::Direct(x) = a { *x } else { f64::NAN }).collect()
+    }
+
+    /// `opt` told that pump `p` ran down from 0.8 to 0.5 under a command of 0.8.
+    fn trip(opt: &mut Optimal, p: usize, obs: &[agents::Observation]) {
+        let commands: Vec<f64> = obs.iter().map(|o| o.setting).collect();
+        let mut before = obs.to_vec();
+        before[p].setting = 0.8;
+        let mut after = obs.to_vec();
+        after[p].setting = 0.5;
+        opt.watch.update(0.0, &[&commands[..p], &[0.8], &commands[p + 1..]].concat(), &before);
+        opt.watch.update(0.5, &[&commands[..p], &[0.8], &commands[p + 1..]].concat(), &after);
+        assert!(opt.watch.is_out(p));
+    }
+
+    #[test]
+    fn a_pump_that_does_not_follow_its_command_is_held_off_and_its_parallel_twin_runs_instead() {
+        // One zone, two pumps in parallel (a set: one running is the first of the set), two
+        // consumers; pump 1 stands still, pump 2 runs.
+        let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(1, 2, 2)).unwrap();
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let kinds: Vec<AgentKind> = agents.list.iter().map(|a| a.kind).collect();
+        assert_eq!(kinds[..2], [AgentKind::Pump, AgentKind::Pump]);
+        let at = |u: &[f64]| agents.observe_steady(&net, u).unwrap();
+        let obs = at(&[0.0, 0.8, 0.5, 0.5]);
+        let demands = [0.0, 0.0, 0.4, 0.4];
+        let mut unaware = Optimal::new(&net, &agents, None).reaching(0.5, hydraulics::DEFAULT_DT);
+        let blind = commands_at(&mut unaware, 1.0, &obs, &demands);
+        assert!(blind[0] > 0.0, "without detection one pump running is the first of the set: {blind:?}");
+        let mut aware = Optimal::new(&net, &agents, None).reaching(0.5, hydraulics::DEFAULT_DT);
+        trip(&mut aware, 0, &obs);
+        let u = commands_at(&mut aware, 1.0, &obs, &demands);
+        assert_eq!(u[0], 0.0, "{u:?}");
+        assert!(u[1] > 0.0, "{u:?}");
+        // Its twin alone serves both consumers within 5 % after a few periods.
+        let (mut sim, mut obs) = (hydraulics::Simulator::new(net.clone(), hydraulics::DEFAULT_DT).unwrap(), obs);
+        for k in 0..20 {
+            let u = commands_at(&mut aware, 1.5 + 0.5 * k as f64, &obs, &demands);
+            assert_eq!(u[0], 0.0, "period {k}: {u:?}");
+            for (a, &c) in agents.list.iter().zip(&u) {
+                let quantity = sim.network().links[a.link].kind.settable().unwrap();
+                sim.set_command(a.link, quantity, c).unwrap();
+            }
+            // pump 1 does not turn, whatever it is told
+            let link = agents.list[0].link;
+            sim.set_command(link, sim.network().links[link].kind.settable().unwrap(), 0.0).unwrap();
+            sim.advance(0.5).unwrap();
+            agents.observe(&sim, &mut obs);
+        }
+        for i in [2, 3] {
+            assert!((obs[i].flow - 0.4).abs() < 0.02, "{}: {}", agents.list[i].id, obs[i].flow);
+        }
+
+        // The booster station at a high demand: pump 2 found out is held off.
+        let (net, agents, obs, _) = booster_at_rest();
+        let demands = [0.0, 0.0, 0.7, 0.7, 0.7, 0.7, 0.7];
+        let mut opt = Optimal::new(&net, &agents, None).reaching(0.5, hydraulics::DEFAULT_DT);
+        trip(&mut opt, 1, &obs);
+        let u = commands_at(&mut opt, 1.0, &obs, &demands);
+        assert_eq!(u[1], 0.0, "{u:?}");
+        let blind = commands_at(
+            &mut Optimal::new(&net, &agents, None).reaching(0.5, hydraulics::DEFAULT_DT),
+            1.0,
+            &obs,
+            &demands,
+        );
+        assert!(blind[1] > 0.0, "without detection pump 2 runs: {blind:?} (with: {u:?})");
+    }
 
     #[test]
     fn a_cost_that_is_not_a_number_is_never_the_optimum() {

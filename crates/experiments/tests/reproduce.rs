@@ -82,8 +82,80 @@ const DAY_TABLE: [&str; 20] = [
 ];
 
 /// The figures of the study, in the report's order.
-const FIGURES: [&str; 7] =
-    ["costs", "tradeoff", "startup-dmpc", "startup-madrl-partial", "startup-market", "dmpc-rounds", "disruption"];
+const FIGURES: [&str; 8] = [
+    "costs",
+    "tradeoff",
+    "startup-dmpc",
+    "startup-madrl-partial",
+    "startup-market",
+    "dmpc-rounds",
+    "disruption",
+    "faults",
+];
+
+/// The controllers of the fault sweep, each at its day run's parameters.
+const FAULTED: [&str; 9] = [
+    "uncontrolled",
+    "constant-pressure",
+    "proportional-pressure",
+    "optimal",
+    "mpc",
+    "dmpc",
+    "madrl-central",
+    "madrl-partial",
+    "market",
+];
+
+#[test]
+fn end_to_end_reproduce_the_fault_sweep_strikes_every_controller_and_is_reported() {
+    let r = results();
+    assert_eq!(r["study"]["faults"], serde_json::json!(["pump_trip", "sensor_dropout"]));
+    assert_eq!(r["study"]["fault_onsets_min"], serde_json::json!([0.5]));
+    let faults = r["faults"].as_object().unwrap();
+    assert_eq!(faults.len(), FAULTED.len());
+    let html = std::fs::read_to_string(report().join("report.html")).unwrap();
+    let md = std::fs::read_to_string(report().join("results.md")).unwrap();
+    let section = &html[html.find("<section id=\"faults\">").expect("no fault section")..];
+    let section = &section[..section.find("</section>").unwrap()];
+    assert!(md.contains("\n## Technical faults\n"));
+    for name in FAULTED {
+        let s = &faults[name];
+        let base = s["undisturbed"]["total_cost"].as_f64().unwrap();
+        assert_eq!(
+            s["undisturbed"]["run"],
+            r["runs"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|run| {
+                    run["controller"] == name
+                        && run["fault"].is_null()
+                        && run["t_fail_min"].is_null()
+                        && run["profile"] == "day"
+                        && run["folder"].as_str().unwrap().starts_with("runs/day/")
+                })
+                .unwrap()["folder"]
+        );
+        let points = s["points"].as_array().unwrap();
+        assert_eq!(points.len(), 2, "{name}");
+        for (p, (fault, target)) in points.iter().zip([("pump_trip", "pump2"), ("sensor_dropout", "pump2")]) {
+            assert_eq!((p["fault"].as_str().unwrap(), p["target"].as_str().unwrap()), (fault, target));
+            let summary = json(&report().join(p["run"].as_str().unwrap()).join("summary.json"));
+            let cost = summary["total_cost"].as_f64().unwrap();
+            assert_eq!(p["total_cost"].as_f64().unwrap(), cost, "{name} {fault}");
+            assert!((p["relative_to_undisturbed"].as_f64().unwrap() - cost / base).abs() < 1e-12);
+            assert_eq!(p["unmet_demand_m3"], summary["unmet_demand_m3"]);
+            // the run's own record of its fault: it began at the onset and did not end
+            assert_eq!(summary["faults"][0]["began_s"], 30.0, "{name} {fault}");
+            assert!(summary["faults"][0]["ended_s"].is_null());
+            // the page shows the ratio
+            let v = p["relative_to_undisturbed"].as_f64().unwrap();
+            assert!(section.contains(&format!("data-field=\"relative_to_undisturbed\" data-value=\"{v}\"")), "{name}");
+        }
+        assert!(points.iter().all(|p| p["extra_unmet_m3"].as_f64().is_some_and(f64::is_finite)), "{name}");
+        assert!(section.contains(&format!("<tr data-controller=\"{name}\">")), "{name}");
+    }
+}
 
 #[test]
 fn end_to_end_reproduce_results_equal_the_run_summaries() {
@@ -118,7 +190,7 @@ fn end_to_end_reproduce_results_equal_the_run_summaries() {
 fn end_to_end_reproduce_every_run_ran_and_wrote_its_summary() {
     let r = results();
     let runs = r["runs"].as_array().unwrap();
-    assert_eq!(runs.len(), 35, "the quick study's runs");
+    assert_eq!(runs.len(), 35 + 18, "the quick study's runs: 35, and 9 controllers with 2 faults");
     for run in runs {
         let folder = run["folder"].as_str().unwrap();
         assert_eq!(run["available"], true, "{folder} did not run");
@@ -369,7 +441,15 @@ fn slow_end_to_end_report_in_chromium() {
     assert_eq!(attr("data-figures-ok"), drawn, "a figure did not render: {check}");
     let html = std::fs::read_to_string(&page).unwrap();
     assert_eq!(attr("data-tables"), html.matches("<table").count(), "{check}");
-    for id in ["controllers-table", "claims-table", "disruption-table", "startup-table", "pumps-table", "runs-table"] {
+    for id in [
+        "controllers-table",
+        "claims-table",
+        "disruption-table",
+        "faults-table",
+        "startup-table",
+        "pumps-table",
+        "runs-table",
+    ] {
         assert!(dom.contains(&format!("id=\"{id}\"")), "no table {id} in the rendered page");
     }
 }

@@ -74,7 +74,7 @@ fn end_to_end_reproduce_on_a_generated_building_names_its_pumps_and_skips_what_d
     );
     // Every run of the study is listed; MADRL's are skipped as not applicable, all others ran.
     let runs = r["runs"].as_array().unwrap();
-    assert_eq!(runs.len(), 35, "the quick study's runs");
+    assert_eq!(runs.len(), 35 + 18, "the quick study's runs: 35, and 9 controllers with 2 faults");
     for run in runs {
         let controller = run["controller"].as_str().unwrap();
         let folder = out.join(run["folder"].as_str().unwrap());
@@ -107,8 +107,18 @@ fn end_to_end_reproduce_on_a_generated_building_names_its_pumps_and_skips_what_d
     let figure = |id: &str| figures.iter().find(|f| f["id"] == id).unwrap();
     assert_eq!(figure("startup-madrl-partial")["available"], false);
     assert!(figure("startup-madrl-partial")["reason"].as_str().unwrap().starts_with("madrl-partial: not applicable: "));
-    for id in ["costs", "tradeoff", "startup-dmpc", "startup-market", "dmpc-rounds", "disruption"] {
+    for id in ["costs", "tradeoff", "startup-dmpc", "startup-market", "dmpc-rounds", "disruption", "faults"] {
         assert_eq!(figure(id)["available"], true, "{id}");
+    }
+
+    // The fault sweep strikes the top zone's pump; MADRL's rows are not applicable.
+    for (name, available) in [("mpc", true), ("dmpc", true), ("optimal", true), ("madrl-central", false)] {
+        let s = &r["faults"][name];
+        assert_eq!(s["undisturbed"]["available"], available, "{name}");
+        for p in s["points"].as_array().unwrap() {
+            assert_eq!(p["target"], "zone2.pump", "{name}: {p}");
+            assert_eq!(p["total_cost"].is_number(), available, "{name}: {p}");
+        }
     }
 
     // The claims that need MADRL, and those about the booster station's pumps, are not tested.
