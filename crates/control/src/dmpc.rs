@@ -126,7 +126,11 @@ impl Dmpc {
             // (up to the surrogate's noise), and it would give that pump no reason to start — a
             // deadlock no agent could break alone. It plans as if its pumps ran (at their
             // commands, or n_min): it anticipates, and the pump then sees what starting gains.
-            for &p in &self.supply[i] {
+            // A pump found out ([`PumpWatch`]) is no supply: planned as running, it let the valves
+            // behind a tripped pump plan for water that does not come (docs/scenarios.md). The
+            // watch is the pump agent's; the valves read it here as they would a flag in its
+            // messages.
+            for &p in self.supply[i].iter().filter(|&&p| !self.watch.is_out(p)) {
                 on[p] = true;
             }
             self.configure(view, &on);
