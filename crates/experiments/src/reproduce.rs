@@ -171,7 +171,7 @@ pub enum ReproduceError {
     #[error("the scaling sweep: {0}")]
     Scale(#[from] crate::scale::ScaleError),
     #[error("the fault sweep: {0}")]
-    Fault(#[from] SweepError),
+    Fault(Box<SweepError>),
 }
 
 /// Progress of the study, for a progress bar: simulated seconds done since the last call, and
@@ -200,7 +200,7 @@ fn scenario_of(
         .with_text_parameters(&models.for_controller(&spec.controller));
     let s = disrupted(&s, spec.t_fail_min);
     Ok(match &spec.fault {
-        Some(f) => faulted(&s, Some((&f.fault, f.onset_min)))?,
+        Some(f) => faulted(&s, Some((&f.fault, f.onset_min))).map_err(|e| ReproduceError::Fault(Box::new(e)))?,
         None => s,
     })
 }
