@@ -963,11 +963,11 @@ mod runs {
     }
 
     #[test]
-    fn mpc_and_dmpc_find_a_tripped_pump_and_plan_it_stopped() {
+    fn mpc_dmpc_and_optimal_find_a_tripped_pump_and_plan_it_stopped() {
         let mut day = window(Scenario::load(DAY).unwrap());
         day.faults =
             vec![Fault { at: AT, end: None, kind: FaultKind::PumpTrip { pump: "pump2".into(), lockout: None } }];
-        ["mpc", "dmpc"].par_iter().for_each(|name| {
+        ["mpc", "dmpc", "optimal"].par_iter().for_each(|name| {
             let r = run(&day.clone().with_controller(name, &[]).unwrap(), &mut |_| {}).unwrap();
             let p2 = r.agents.index("pump2").unwrap();
             let command_at = |t: f64| r.record.command[p2][(t / METRIC_PERIOD).round() as usize - 1];
