@@ -3,6 +3,7 @@
 
 mod epanet;
 mod output;
+mod processes;
 mod soak;
 mod staging;
 
@@ -91,6 +92,55 @@ enum Command {
         /// Replace a non-empty output folder (everything in it is removed).
         #[arg(long)]
         force: bool,
+    },
+    /// The plant of a scenario as a process of its own: it simulates, sends each agent process
+    /// its sensors and steps a control period once every agent's command of that period has
+    /// come (lockstep over Zenoh; needs the cargo feature `zenoh`; docs/net.md).
+    Plant {
+        scenario: PathBuf,
+        #[command(flatten)]
+        controller: ControllerArgs,
+        #[command(flatten)]
+        net: processes::NetArgs,
+        /// Output folder (the outputs of `fluidmas run`); it appears when all its files are written.
+        #[arg(long, required_unless_present = "into")]
+        out: Option<PathBuf>,
+        /// Replace a non-empty output folder.
+        #[arg(long)]
+        force: bool,
+        /// Write the outputs into this existing folder as they come (what `launch` uses).
+        #[arg(long, hide = true, conflicts_with = "out")]
+        into: Option<PathBuf>,
+    },
+    /// One agent of a scenario as a process of its own: its own logic of the controller, on the
+    /// sensors the plant process sends it (needs the cargo feature `zenoh`; docs/net.md).
+    Agent {
+        scenario: PathBuf,
+        /// The agent: its component id, e.g. pump1.
+        #[arg(long)]
+        id: String,
+        #[command(flatten)]
+        controller: ControllerArgs,
+        #[command(flatten)]
+        net: processes::NetArgs,
+    },
+    /// Start the plant and one process per agent on this machine, in lockstep over Zenoh on the
+    /// loopback, and write the outputs of `fluidmas run` and the processes' logs (logs/) into
+    /// the output folder, which appears when complete (needs the cargo feature `zenoh`).
+    Launch {
+        scenario: PathBuf,
+        #[command(flatten)]
+        controller: ControllerArgs,
+        /// The processes' network: zenoh (the only one).
+        #[arg(long, value_enum, default_value_t = NetTransportKind::Zenoh)]
+        transport: NetTransportKind,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        force: bool,
+        /// Seconds each process waits for the others (at the start and each period).
+        #[arg(long, default_value_t = 60.0)]
+        timeout: f64,
     },
     /// Parameter sweeps, in parallel across cores.
     Sweep {
@@ -462,6 +512,13 @@ struct ControllerArgs {
     central: bool,
 }
 
+/// The network of `fluidmas launch`.
+#[derive(Clone, Copy, ValueEnum)]
+enum NetTransportKind {
+    /// Zenoh, peer to peer, TCP on 127.0.0.1.
+    Zenoh,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum ProfileKind {
     /// The 30-minute, 5-valve day profile (KY4 diurnal curve, seeded zones and fluctuations).
@@ -503,6 +560,31 @@ fn run(cli: Cli) -> Result<()> {
             epanet::convert(&input, &output, flow_units.as_deref(), network_only, force)
         }
         Command::Run { scenario, controller, out, force } => run_scenario(&scenario, &controller, &out, force),
+        Command::Plant { scenario, controller, net, out, force, into } => {
+            let scenario = process_scenario(&scenario, &controller)?;
+            match (out, into) {
+                (_, Some(dir)) => processes::plant(&scenario, &net, &dir).map(drop),
+                (Some(out), None) => {
+                    staging::staged(&out, force, |dir| processes::plant(&scenario, &net, dir)).map(drop)
+                }
+                (None, None) => bail!("--out: name the output folder"),
+            }
+        }
+        Command::Agent { scenario, id, controller, net } => {
+            processes::agent(&process_scenario(&scenario, &controller)?, &id, &net)
+        }
+        Command::Launch { scenario: path, controller, transport: NetTransportKind::Zenoh, out, force, timeout } => {
+            let scenario = process_scenario(&path, &controller)?;
+            let mut controller_args = Vec::new();
+            if let Some(name) = &controller.controller {
+                controller_args.extend(["--controller".to_string(), name.clone()]);
+            }
+            for p in &controller.param {
+                controller_args.extend(["--param".to_string(), p.clone()]);
+            }
+            let launch = processes::Launch { scenario_path: path, controller_args, out, force, timeout };
+            processes::launch(&launch, &scenario)
+        }
         Command::Sweep { sweep: Sweep::Disruption { scenario, controller, t_fail, out, force } } => {
             let scenario = load_scenario(&scenario, &controller)?;
             experiments::sweep::check_failure_times(&scenario, &t_fail)?;
@@ -829,6 +911,15 @@ fn load_scenario(path: &Path, args: &ControllerArgs) -> Result<experiments::Scen
             .context("--param")?;
     }
     Ok(scenario)
+}
+
+/// A scenario for the plant and agent processes (no central unit: that is a controller's own
+/// agent there).
+fn process_scenario(path: &Path, args: &ControllerArgs) -> Result<experiments::Scenario> {
+    if args.central {
+        bail!("--central: the processes run the controller's own agents; a central unit is not one of them yet");
+    }
+    load_scenario(path, args)
 }
 
 type Wrapped = Result<Box<dyn control::Controller>, experiments::RunError>;

@@ -29,7 +29,8 @@ impl CentralUnit {
     }
 }
 
-fn encode_action(a: Action) -> Vec<u8> {
+/// An action as a payload: a tag (0 hold, 1 direct, 2 flow, 3 pressure curve) and its numbers.
+pub fn encode_action(a: Action) -> Vec<u8> {
     encode_values(&match a {
         Action::Hold => vec![0.0],
         Action::Direct(u) => vec![1.0, u],
@@ -38,7 +39,8 @@ fn encode_action(a: Action) -> Vec<u8> {
     })
 }
 
-fn decode_action(payload: &[u8]) -> Option<Action> {
+/// The action of a payload made by [`encode_action`]; `None` if it is not one.
+pub fn decode_action(payload: &[u8]) -> Option<Action> {
     let v = decode_values(payload)?;
     let tag = v.first().copied().filter(|t| t.fract() == 0.0)? as i64;
     Some(match (tag, v.len()) {

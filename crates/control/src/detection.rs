@@ -31,8 +31,8 @@ pub const RETRY_S: f64 = 60.0;
 pub struct PumpWatch {
     /// n_min of each agent (pumps), `None` for a valve.
     speed_min: Vec<Option<f64>>,
-    /// Measured speeds at the last update.
-    previous: Option<Vec<f64>>,
+    /// Measured speed (or opening) of each agent at its last update.
+    previous: Vec<Option<f64>>,
     /// When each pump was last found out; `None` while it follows.
     out_since: Vec<Option<f64>>,
 }
@@ -43,7 +43,7 @@ impl PumpWatch {
         let n = objective.agents();
         PumpWatch {
             speed_min: (0..n).map(|i| (objective.kind(i) == AgentKind::Pump).then(|| objective.speed_min(i))).collect(),
-            previous: None,
+            previous: vec![None; n],
             out_since: vec![None; n],
         }
     }
@@ -52,21 +52,26 @@ impl PumpWatch {
     /// per agent), `observations` are what the agents measure now. A reading that is not a
     /// number decides nothing.
     pub fn update(&mut self, time: f64, commands: &[f64], observations: &[Observation]) {
-        let now: Vec<f64> = observations.iter().map(|o| o.setting).collect();
-        if let Some(before) = &self.previous {
-            for (i, min) in self.speed_min.iter().enumerate() {
-                let Some(n_min) = *min else { continue };
-                let (c, n0, n1) = (commands[i], before[i], now[i]);
-                let falls = c >= n0 && n1 < n0 - FALL;
-                let does_not_start = c >= n_min && n0 < c - GAP && n1 < n0 + RISE;
-                if falls || does_not_start {
-                    self.out_since[i] = Some(time);
-                } else if self.out_since[i].is_some_and(|t| time - t >= RETRY_S) {
-                    self.out_since[i] = None;
-                }
+        for (i, o) in observations.iter().enumerate() {
+            self.update_agent(time, i, commands[i], o);
+        }
+    }
+
+    /// [`PumpWatch::update`] for agent `i` alone, on its own command in force and its own
+    /// observation (a DMPC agent watches itself).
+    pub fn update_agent(&mut self, time: f64, i: usize, command: f64, observation: &Observation) {
+        let now = observation.setting;
+        if let (Some(n0), Some(n_min)) = (self.previous[i], self.speed_min[i]) {
+            let (c, n1) = (command, now);
+            let falls = c >= n0 && n1 < n0 - FALL;
+            let does_not_start = c >= n_min && n0 < c - GAP && n1 < n0 + RISE;
+            if falls || does_not_start {
+                self.out_since[i] = Some(time);
+            } else if self.out_since[i].is_some_and(|t| time - t >= RETRY_S) {
+                self.out_since[i] = None;
             }
         }
-        self.previous = Some(now);
+        self.previous[i] = Some(now);
     }
 
     /// Whether agent `i` is a pump found not to follow its command.

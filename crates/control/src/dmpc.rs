@@ -17,15 +17,15 @@
 //! With 0 rounds an agent answers the others' plans of the last step. Messages cut by a
 //! partition leave the receiver with what it heard before.
 
-use agents::{Action, AgentKind, Agents, Observation, Topology, Transport, bus::decode_values, bus::encode_values};
+use agents::{Action, AgentKind, Agents, Message, Observation, Topology, bus::decode_values, bus::encode_values};
 use hydraulics::Network;
 use learning::Surrogate;
 
+use crate::agent_logic::{Agency, AgentLogic, Decision, Outgoing, Sensors};
 use crate::detection::PumpWatch;
-use crate::mpc::{MpcParams, commands_from, filtered_offset, measured_outputs, shifted};
+use crate::mpc::{MpcParams, command_from, filtered_offset, measured_output, shifted};
 use crate::nlp::{Nlp, cost_or_infinity};
 use crate::prediction::PlanObjective;
-use crate::{ControlInput, ControlOutput, Controller};
 
 const PROPOSAL: &str = "proposal";
 const PLAN: &str = "plan";
@@ -49,50 +49,95 @@ struct View {
     bias: Vec<f64>,
 }
 
-/// Cooperative DMPC.
-pub struct Dmpc {
+/// Cooperative DMPC: one [`DmpcAgent`] per agent, composed over the bus.
+pub type Dmpc = Agency<DmpcAgent>;
+
+impl Agency<DmpcAgent> {
+    /// DMPC's agents on `surrogate`, `rounds` rounds of proposals per control step.
+    pub fn new(network: &Network, agents: &Agents, surrogate: Surrogate, params: MpcParams, rounds: usize) -> Self {
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let supply = supply_chains(network, agents);
+        let logics = (0..agents.len())
+            .map(|i| {
+                DmpcAgent::new(i, ids.clone(), supply[i].clone(), network, agents, surrogate.clone(), &params, rounds)
+            })
+            .collect();
+        let p = &params;
+        let parameters = vec![
+            ("rounds".into(), rounds as f64),
+            ("horizon".into(), p.horizon as f64),
+            ("delta".into(), p.delta),
+            ("offset_gain".into(), p.offset_gain),
+            ("max_iterations".into(), p.max_iterations as f64),
+        ];
+        Agency::compose("dmpc", parameters, Topology::AllToAll, logics, vec![Vec::new(); agents.len()])
+    }
+
+    /// Solver iterations and evaluations of V per local solve since the last call, over all
+    /// agents (diagnostics, docs/mpc.md).
+    pub fn take_counts(&mut self) -> (f64, f64) {
+        let (mut iterations, mut runs, mut evaluations) = (0, 0, 0);
+        for a in self.logics_mut() {
+            (iterations, runs, evaluations) =
+                (iterations + a.nlp.iterations, runs + a.nlp.runs, evaluations + a.objective.evaluations);
+            a.nlp.iterations = 0;
+            a.nlp.runs = 0;
+            a.objective.evaluations = 0;
+        }
+        let runs = runs.max(1) as f64;
+        (iterations as f64 / runs, evaluations as f64 / runs)
+    }
+}
+
+/// One DMPC agent: its own view of every agent, its own copy of the common objective and its
+/// own solver; it learns of the others only from their `proposal` and `plan` messages.
+pub struct DmpcAgent {
+    /// Its index among the agents.
+    i: usize,
+    ids: Vec<String>,
     objective: PlanObjective,
     nlp: Nlp,
     params: MpcParams,
     rounds: usize,
-    ids: Vec<String>,
-    views: Option<Vec<View>>,
+    view: Option<View>,
     lower: Vec<f64>,
     upper: Vec<f64>,
-    /// For each valve, the pumps its water passes ([`supply_chains`]).
-    supply: Vec<Vec<usize>>,
-    /// Whether each pump follows its command, as the pump's agent sees from its own command and
-    /// speed; one that does not plans itself stopped ([`PumpWatch`]).
+    /// For a valve, the pumps its water passes ([`supply_chains`]); none for a pump.
+    supply: Vec<usize>,
+    /// Whether it follows its command, for a pump, as it sees from its own command and speed;
+    /// one that does not plans itself stopped ([`PumpWatch`]).
     watch: PumpWatch,
+    /// This round's proposal: its on/off and the full plan vector with its own increments.
+    proposal: Option<(bool, Vec<f64>)>,
 }
 
-impl Dmpc {
-    /// Solver iterations and evaluations of V per local solve since the last call (diagnostics,
-    /// docs/mpc.md).
-    pub fn take_counts(&mut self) -> (f64, f64) {
-        let runs = self.nlp.runs.max(1) as f64;
-        let counts = (self.nlp.iterations as f64 / runs, self.objective.evaluations as f64 / runs);
-        self.nlp.iterations = 0;
-        self.nlp.runs = 0;
-        self.objective.evaluations = 0;
-        counts
-    }
-
-    pub fn new(network: &Network, agents: &Agents, surrogate: Surrogate, params: MpcParams, rounds: usize) -> Self {
-        let n = agents.len();
-        let size = n * params.horizon;
+impl DmpcAgent {
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        i: usize,
+        ids: Vec<String>,
+        supply: Vec<usize>,
+        network: &Network,
+        agents: &Agents,
+        surrogate: Surrogate,
+        params: &MpcParams,
+        rounds: usize,
+    ) -> Self {
+        let size = agents.len() * params.horizon;
         let objective = PlanObjective::new(surrogate, network, agents, params.horizon);
-        Dmpc {
+        DmpcAgent {
+            i,
+            ids,
             watch: PumpWatch::new(&objective),
             objective,
             nlp: Nlp::new(params.solver, params.horizon, params.max_iterations),
-            params,
+            params: *params,
             rounds,
-            ids: agents.list.iter().map(|a| a.id.clone()).collect(),
-            views: None,
+            view: None,
             lower: vec![0.0; size],
             upper: vec![0.0; size],
-            supply: supply_chains(network, agents),
+            supply,
+            proposal: None,
         }
     }
 
@@ -109,13 +154,13 @@ impl Dmpc {
         cost_or_infinity(self.objective.value(&view.plan, None))
     }
 
-    /// Agent `i`'s best plan against the others in `view`: (its on/off, the full plan vector with
-    /// its own increments replaced).
-    fn local_solve(&mut self, i: usize, view: &View) -> (bool, Vec<f64>) {
-        let n = self.ids.len();
+    /// Its best plan against the others in `view`: (its on/off, the full plan vector with its
+    /// own increments replaced).
+    fn local_solve(&mut self, view: &View) -> (bool, Vec<f64>) {
+        let (i, n) = (self.i, self.ids.len());
         let options = match self.objective.kind(i) {
             AgentKind::Pump if self.watch.is_out(i) => vec![false],
-            AgentKind::Pump => self.switch_options(i, view),
+            AgentKind::Pump => self.switch_options(view),
             AgentKind::Valve => vec![true],
         };
         let mut best: Option<(f64, bool, Vec<f64>)> = None;
@@ -126,7 +171,7 @@ impl Dmpc {
             // (up to the surrogate's noise), and it would give that pump no reason to start — a
             // deadlock no agent could break alone. It plans as if its pumps ran (at their
             // commands, or n_min): it anticipates, and the pump then sees what starting gains.
-            for &p in &self.supply[i] {
+            for &p in &self.supply {
                 on[p] = true;
             }
             self.configure(view, &on);
@@ -187,14 +232,16 @@ impl Dmpc {
         (own, x)
     }
 
-    /// Pump `i`'s on/off options in `view`: of a parallel set ([`crate::prediction::pump_sets`]),
-    /// the members run in the set's order, so a member may run only where the one before it
-    /// runs and stop only where the one after it is stopped — which identical pump carries the
-    /// flow is never the surrogate's error's choice; and a stopped member may start only where
-    /// the set's staging allows another ([`PlanObjective::may_start_another`]: every running
-    /// member before it within δ of n_max, as the view knows their commands). Both where the
-    /// view breaks the order (a start from the plant's state).
-    fn switch_options(&self, i: usize, view: &View) -> Vec<bool> {
+    /// Its on/off options in `view`, for a pump: of a parallel set
+    /// ([`crate::prediction::pump_sets`]), the members run in the set's order, so a member may
+    /// run only where the one before it runs and stop only where the one after it is stopped —
+    /// which identical pump carries the flow is never the surrogate's error's choice; and a
+    /// stopped member may start only where the set's staging allows another
+    /// ([`PlanObjective::may_start_another`]: every running member before it within δ of n_max,
+    /// as the view knows their commands). Both where the view breaks the order (a start from the
+    /// plant's state).
+    fn switch_options(&self, view: &View) -> Vec<bool> {
+        let i = self.i;
         let Some(set) = self.objective.sets().iter().find(|set| set.contains(&i)) else {
             return vec![true, false];
         };
@@ -211,22 +258,23 @@ impl Dmpc {
         }
     }
 
-    fn payload(&self, i: usize, view: &View) -> Vec<u8> {
-        let n = self.ids.len();
+    fn payload(&self, view: &View) -> Vec<u8> {
+        let (i, n) = (self.i, self.ids.len());
         let mut v = vec![f64::from(u8::from(view.on[i])), view.command[i], view.demands[i], view.bias[i]];
         v.extend((0..self.params.horizon).map(|j| view.plan[j * n + i]));
         encode_values(&v)
     }
 
-    /// Read what reached agent `i` into its view (`topic` only; a message with a number that is
+    /// Read the messages of `inbox` into `view` (`topic` only; a message with a number that is
     /// not finite is ignored).
-    fn hear(&self, i: usize, view: &mut View, topic: &str, bus: &mut dyn Transport) {
+    fn hear(&self, view: &mut View, topic: &str, inbox: &[Message]) {
         let n = self.ids.len();
-        for m in bus.receive(&self.ids[i]) {
+        for m in inbox {
             let (Some(j), Some(v)) = (self.ids.iter().position(|id| *id == m.from), decode_values(&m.payload)) else {
                 continue;
             };
-            if m.topic != topic || v.len() != 4 + self.params.horizon || j == i || !v.iter().all(|x| x.is_finite()) {
+            if m.topic != topic || v.len() != 4 + self.params.horizon || j == self.i || !v.iter().all(|x| x.is_finite())
+            {
                 continue;
             }
             view.on[j] = v[0] != 0.0;
@@ -239,13 +287,123 @@ impl Dmpc {
         }
     }
 
-    fn broadcast(&self, i: usize, view: &View, topic: &str, bus: &mut dyn Transport) {
-        let payload = self.payload(i, view);
-        for (j, to) in self.ids.iter().enumerate() {
-            if j != i {
-                let _ = bus.send(&self.ids[i], to, topic, payload.clone());
+    /// `view`'s own part, sent to every other agent.
+    fn broadcast(&self, view: &View, topic: &str) -> Vec<Outgoing> {
+        let payload = self.payload(view);
+        let others = self.ids.iter().enumerate().filter(|&(j, _)| j != self.i);
+        others.map(|(_, to)| Outgoing { to: to.clone(), topic: topic.into(), payload: payload.clone() }).collect()
+    }
+
+    /// Its view; the first is made from the start's settings (every agent's, common to all).
+    fn view_or_start(&mut self, start: &[f64]) -> View {
+        self.view.take().unwrap_or_else(|| {
+            let (n, size) = (self.ids.len(), self.ids.len() * self.params.horizon);
+            let command: Vec<f64> =
+                (0..n).map(|j| start.get(j).map_or(f64::NAN, |&s| command_from(&self.objective, j, s))).collect();
+            let on = command
+                .iter()
+                .enumerate()
+                .map(|(j, &u)| self.objective.kind(j) != AgentKind::Pump || u > 0.0)
+                .collect();
+            View { command, plan: vec![0.0; size], on, demands: vec![0.0; n], bias: vec![0.0; n] }
+        })
+    }
+}
+
+impl AgentLogic for DmpcAgent {
+    fn id(&self) -> &str {
+        &self.ids[self.i]
+    }
+
+    fn rounds(&self) -> usize {
+        self.rounds
+    }
+
+    /// 1. What it knows of itself, and the last step's plans of the others.
+    fn observe(&mut self, sensors: &Sensors, inbox: &[Message]) {
+        let i = self.i;
+        let mut view = self.view_or_start(&sensors.start_settings);
+        self.watch.update_agent(sensors.time, i, view.command[i], &sensors.observation);
+        let measured = measured_output(&self.objective, i, &sensors.observation);
+        self.hear(&mut view, PLAN, inbox);
+        if !view.command[i].is_finite() {
+            // not known before (an observed setting that was not a number): as observed now
+            view.command[i] = command_from(&self.objective, i, sensors.observation.setting);
+        }
+        view.demands[i] = sensors.demand;
+        update_own_offset(&mut self.objective, &mut view, i, &sensors.observation, measured, self.params.offset_gain);
+        self.view = Some(view);
+    }
+
+    /// 2. A round: its local solve, proposed to every agent.
+    fn propose(&mut self, _round: usize) -> Vec<Outgoing> {
+        let Some(view) = self.view.clone() else { return Vec::new() };
+        let (on, plan) = self.local_solve(&view);
+        let (i, n) = (self.i, self.ids.len());
+        let mut mine = view;
+        mine.on[i] = on;
+        copy_own(&mut mine.plan, &plan, i, n);
+        let outgoing = self.broadcast(&mine, PROPOSAL);
+        self.proposal = Some((on, plan));
+        outgoing
+    }
+
+    /// 2. The others' proposals, and the Jacobi step towards them.
+    fn receive(&mut self, _round: usize, inbox: &[Message]) {
+        let (Some(mut view), Some((on, plan))) = (self.view.take(), self.proposal.take()) else { return };
+        let (i, n) = (self.i, self.ids.len());
+        let size = n * self.params.horizon;
+        let w = 1.0 / n as f64;
+        let mut heard = view.clone();
+        heard.on[i] = on;
+        copy_own(&mut heard.plan, &plan, i, n);
+        self.hear(&mut heard, PROPOSAL, inbox);
+        // What the proposals report of their senders now — demand, offset, command in
+        // force — is the agent's knowledge from here on, whatever it makes of their plans.
+        (view.demands, view.bias, view.command) = (heard.demands.clone(), heard.bias.clone(), heard.command.clone());
+        // Jacobi step towards every proposal, the longest of w = 1, ½, 1/A that does not
+        // raise the common cost (none if all do).
+        let now = self.value(&view.clone());
+        for step in [1.0, 0.5, w] {
+            let mut next = view.clone();
+            for k in 0..size {
+                next.plan[k] = (1.0 - step) * view.plan[k] + step * heard.plan[k];
+            }
+            next.on = heard.on.clone();
+            let value = self.value(&next);
+            if value.is_finite() && value <= now {
+                view = next;
+                break;
             }
         }
+        self.view = Some(view);
+    }
+
+    /// 3. Its last answer, applied; its new state sent to all.
+    fn decide(&mut self) -> Decision {
+        let Some(view) = self.view.take() else { return Decision { action: Action::Hold, outgoing: Vec::new() } };
+        let (i, n) = (self.i, self.ids.len());
+        let (on, plan) = self.local_solve(&view);
+        let mut on_all = view.on.clone();
+        on_all[i] = on;
+        self.configure(&view, &on_all);
+        let u = self.objective.commands(&plan, 0)[i];
+        let mut v = view.clone();
+        // Where the agent does not know its own command (an observed setting that is not a
+        // number), it holds.
+        let action = if u.is_finite() {
+            v.on[i] = on;
+            v.command[i] = u;
+            let mut own = view.plan.clone();
+            copy_own(&mut own, &shifted(&plan, n), i, n);
+            v.plan = own;
+            Action::Direct(u)
+        } else {
+            Action::Hold
+        };
+        let outgoing = self.broadcast(&v, PLAN);
+        self.view = Some(v);
+        Decision { action, outgoing }
     }
 }
 
@@ -281,126 +439,6 @@ fn own_set(plan: &[f64], i: usize, n: usize, step: Option<f64>) -> Vec<f64> {
     x
 }
 
-impl Controller for Dmpc {
-    fn name(&self) -> &str {
-        "dmpc"
-    }
-
-    fn parameters(&self) -> Vec<(String, f64)> {
-        let p = &self.params;
-        vec![
-            ("rounds".into(), self.rounds as f64),
-            ("horizon".into(), p.horizon as f64),
-            ("delta".into(), p.delta),
-            ("offset_gain".into(), p.offset_gain),
-            ("max_iterations".into(), p.max_iterations as f64),
-        ]
-    }
-
-    fn topology(&self) -> Topology {
-        Topology::AllToAll
-    }
-
-    fn control(&mut self, input: &ControlInput, bus: &mut dyn Transport) -> ControlOutput {
-        let n = self.ids.len();
-        let size = n * self.params.horizon;
-        let mut views = self.views.take().unwrap_or_else(|| {
-            let command = commands_from(&self.objective, input.observations);
-            let on = command
-                .iter()
-                .enumerate()
-                .map(|(i, &u)| self.objective.kind(i) != AgentKind::Pump || u > 0.0)
-                .collect();
-            let view = View { command, plan: vec![0.0; size], on, demands: vec![0.0; n], bias: vec![0.0; n] };
-            vec![view; n]
-        });
-        // 1. What each agent knows of itself, and the last step's plans of the others.
-        let own_commands: Vec<f64> = views.iter().enumerate().map(|(i, v)| v.command[i]).collect();
-        self.watch.update(input.time, &own_commands, input.observations);
-        let measured = measured_outputs(&self.objective, input.observations);
-        for (i, view) in views.iter_mut().enumerate() {
-            self.hear(i, view, PLAN, bus);
-            if !view.command[i].is_finite() {
-                // not known before (an observed setting that was not a number): as observed now
-                view.command[i] = commands_from(&self.objective, input.observations)[i];
-            }
-            view.demands[i] = input.demands[i];
-            update_own_offset(
-                &mut self.objective,
-                view,
-                i,
-                &input.observations[i],
-                measured[i],
-                self.params.offset_gain,
-            );
-        }
-        // 2. Rounds of proposals.
-        let w = 1.0 / n as f64;
-        for _ in 0..self.rounds {
-            let proposals: Vec<(bool, Vec<f64>)> = (0..n).map(|i| self.local_solve(i, &views[i].clone())).collect();
-            for (i, (on, plan)) in proposals.iter().enumerate() {
-                let mut mine = views[i].clone();
-                mine.on[i] = *on;
-                copy_own(&mut mine.plan, plan, i, n);
-                self.broadcast(i, &mine, PROPOSAL, bus);
-            }
-            for (i, proposal) in proposals.iter().enumerate() {
-                let mut heard = views[i].clone();
-                heard.on[i] = proposal.0;
-                copy_own(&mut heard.plan, &proposal.1, i, n);
-                self.hear(i, &mut heard, PROPOSAL, bus);
-                // What the proposals report of their senders now — demand, offset, command in
-                // force — is the agent's knowledge from here on, whatever it makes of their plans.
-                let view = &mut views[i];
-                (view.demands, view.bias, view.command) =
-                    (heard.demands.clone(), heard.bias.clone(), heard.command.clone());
-                // Jacobi step towards every proposal, the longest of w = 1, ½, 1/A that does not
-                // raise the common cost (none if all do).
-                let now = self.value(&views[i].clone());
-                for step in [1.0, 0.5, w] {
-                    let mut next = views[i].clone();
-                    for k in 0..size {
-                        next.plan[k] = (1.0 - step) * views[i].plan[k] + step * heard.plan[k];
-                    }
-                    next.on = heard.on.clone();
-                    let value = self.value(&next);
-                    if value.is_finite() && value <= now {
-                        views[i] = next;
-                        break;
-                    }
-                }
-            }
-        }
-        // 3. Each agent's last answer, applied; its new state sent to all.
-        let mut actions = vec![Action::Hold; n];
-        for i in 0..n {
-            let view = views[i].clone();
-            let (on, plan) = self.local_solve(i, &view);
-            let mut on_all = view.on.clone();
-            on_all[i] = on;
-            self.configure(&view, &on_all);
-            let u = self.objective.commands(&plan, 0)[i];
-            // Where the agent does not know its own command (an observed setting that is not a
-            // number), it holds.
-            if !u.is_finite() {
-                continue;
-            }
-            let v = &mut views[i];
-            v.on[i] = on;
-            v.command[i] = u;
-            let mut own = view.plan.clone();
-            copy_own(&mut own, &shifted(&plan, n), i, n);
-            v.plan = own;
-            actions[i] = Action::Direct(u);
-        }
-        for (i, view) in views.iter().enumerate() {
-            self.broadcast(i, view, PLAN, bus);
-        }
-        self.views = Some(views);
-        ControlOutput { actions }
-    }
-}
-
 /// Copy agent i's increments of `from` into `to`.
 fn copy_own(to: &mut [f64], from: &[f64], i: usize, n: usize) {
     for j in 0..to.len() / n {
@@ -432,6 +470,7 @@ fn update_own_offset(
 mod tests {
     use super::*;
     use crate::testing::{booster_at_rest, finite};
+    use crate::{ControlInput, Controller};
 
     #[test]
     fn the_pumps_of_a_parallel_set_switch_in_the_sets_order() {
@@ -446,22 +485,22 @@ mod tests {
             bias: vec![0.0; n],
         };
         // Both running: the first may not stop while the second runs; the second may.
-        assert_eq!(dmpc.switch_options(0, &view(true, true)), vec![true]);
-        assert_eq!(dmpc.switch_options(1, &view(true, true)), vec![true, false]);
+        assert_eq!(dmpc.logics()[0].switch_options(&view(true, true)), vec![true]);
+        assert_eq!(dmpc.logics()[1].switch_options(&view(true, true)), vec![true, false]);
         // Only the first: it may stop; the second may start only once the first runs within δ
         // of n_max (staging).
-        assert_eq!(dmpc.switch_options(0, &view(true, false)), vec![true, false]);
-        assert_eq!(dmpc.switch_options(1, &view(true, false)), vec![false]);
+        assert_eq!(dmpc.logics()[0].switch_options(&view(true, false)), vec![true, false]);
+        assert_eq!(dmpc.logics()[1].switch_options(&view(true, false)), vec![false]);
         let mut fast = view(true, false);
         fast.command[0] = 0.95;
-        assert_eq!(dmpc.switch_options(1, &fast), vec![true, false]);
+        assert_eq!(dmpc.logics()[1].switch_options(&fast), vec![true, false]);
         fast.command[0] = 0.85;
-        assert_eq!(dmpc.switch_options(1, &fast), vec![false]);
+        assert_eq!(dmpc.logics()[1].switch_options(&fast), vec![false]);
         // Both stopped: the second may not start before the first.
-        assert_eq!(dmpc.switch_options(1, &view(false, false)), vec![false]);
+        assert_eq!(dmpc.logics()[1].switch_options(&view(false, false)), vec![false]);
         // Out of order (the second alone): each is put back in order.
-        assert_eq!(dmpc.switch_options(0, &view(false, true)), vec![true]);
-        assert_eq!(dmpc.switch_options(1, &view(false, true)), vec![false]);
+        assert_eq!(dmpc.logics()[0].switch_options(&view(false, true)), vec![true]);
+        assert_eq!(dmpc.logics()[1].switch_options(&view(false, true)), vec![false]);
         // A pump of no set has both.
         let (booster, booster_agents, ..) = booster_at_rest();
         let single = Dmpc::new(
@@ -479,7 +518,7 @@ mod tests {
             demands: vec![0.0; m],
             bias: vec![0.0; m],
         };
-        assert_eq!(single.switch_options(0, &all_on), vec![true, false]);
+        assert_eq!(single.logics()[0].switch_options(&all_on), vec![true, false]);
     }
 
     #[test]
@@ -515,8 +554,8 @@ mod tests {
             let out = control(&mut dmpc, o, d, 1.0 + 0.5 * k as f64);
             assert!(finite(&out), "{out:?}");
         }
-        let views = dmpc.views.as_ref().unwrap();
-        for (i, v) in views.iter().enumerate() {
+        let views = dmpc.logics().iter().map(|a| a.view.as_ref().unwrap());
+        for (i, v) in views.enumerate() {
             let numbers = v.command.iter().chain(&v.plan).chain(&v.bias);
             assert!(numbers.copied().all(f64::is_finite), "agent {i}: {v:?}");
         }

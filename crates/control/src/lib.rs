@@ -15,9 +15,14 @@
 //! - the trained MAAC agents of §2.3.2, centralised and partially observable ([`madrl`]);
 //! - the optimal benchmark on the exact model ([`optimal`]).
 //!
+//! The distributed ones are made of per-agent logic ([`agent_logic`]): one [`AgentLogic`] per
+//! agent that owns only its agent's state, composed by an [`Agency`] over the bus, or run one per
+//! process (crate `net`) — today the conventional strategies and DMPC.
+//!
 //! [`catalogue`] lists them and [`build`] makes one by name, as `fluidmas controllers` and
 //! `fluidmas run` do; [`applicability`] says whether one applies to a plant, and why not.
 
+pub mod agent_logic;
 pub mod applicability;
 pub mod central;
 pub mod conventional;
@@ -34,6 +39,7 @@ mod registry;
 
 use agents::{Action, Observation, Topology, Transport};
 
+pub use agent_logic::{Agency, AgentLogic, Decision, Outgoing, Sensors};
 pub use applicability::applicability;
 pub use central::CentralUnit;
 pub use registry::{
@@ -80,6 +86,11 @@ pub trait Controller {
     /// the run's figure.
     fn report(&self) -> ControllerReport {
         ControllerReport::default()
+    }
+    /// The controller as one logic per agent ([`agent_logic`]), for the plant and agent
+    /// processes; `None` for a controller that is not made of agent logics.
+    fn into_agency(self: Box<Self>) -> Option<Agency> {
+        None
     }
 }
 

@@ -71,11 +71,12 @@ impl Default for MpcParams {
 
 /// The measured output of each agent: pump power (W), valve flow (m³/h).
 pub(crate) fn measured_outputs(objective: &PlanObjective, observations: &[Observation]) -> Vec<f64> {
-    observations
-        .iter()
-        .enumerate()
-        .map(|(i, o)| if objective.kind(i) == AgentKind::Pump { o.power } else { o.flow })
-        .collect()
+    observations.iter().enumerate().map(|(i, o)| measured_output(objective, i, o)).collect()
+}
+
+/// Agent i's measured output: its power (W) for a pump, its flow (m³/h) for a valve.
+pub(crate) fn measured_output(objective: &PlanObjective, i: usize, o: &Observation) -> f64 {
+    if objective.kind(i) == AgentKind::Pump { o.power } else { o.flow }
 }
 
 /// The offset filter d ← (1 − β) d + β (y_measured − ŷ) (W for a pump, m³/h for a valve); d
@@ -87,11 +88,12 @@ pub(crate) fn filtered_offset(d: f64, beta: f64, measured: f64, predicted: f64) 
 
 /// Commands in force at the first call: the actual settings (a pump below n_min is stopped).
 pub(crate) fn commands_from(objective: &PlanObjective, observations: &[Observation]) -> Vec<f64> {
-    observations
-        .iter()
-        .enumerate()
-        .map(|(i, o)| if o.setting < objective.speed_min(i) { 0.0 } else { o.setting })
-        .collect()
+    observations.iter().enumerate().map(|(i, o)| command_from(objective, i, o.setting)).collect()
+}
+
+/// Agent i's command in force for its actual `setting`: the setting, 0 for a pump below n_min.
+pub(crate) fn command_from(objective: &PlanObjective, i: usize, setting: f64) -> f64 {
+    if setting < objective.speed_min(i) { 0.0 } else { setting }
 }
 
 /// The increments shifted one step forward: Δu(1) … Δu(L−1), 0 — the warm start of the next step.

@@ -7,7 +7,7 @@ use agents::{AgentKind, Agents};
 use hydraulics::{LinkKind, Network, SolveError};
 
 use crate::Controller;
-use crate::conventional::{Conventional, PumpMode};
+use crate::conventional::{PumpMode, conventional};
 use crate::design::design_pressure_curves;
 
 /// One parameter of a controller.
@@ -583,7 +583,7 @@ pub fn build_with(
                     _ => 1.0,
                 })
                 .collect();
-            Ok(Box::new(Conventional::new("uncontrolled", ctx.agents, PumpMode::Uncontrolled { speed }, values)))
+            Ok(Box::new(conventional("uncontrolled", ctx.agents, PumpMode::Uncontrolled { speed }, values)))
         }
         "constant-pressure" | "proportional-pressure" => {
             let s = get("safety_factor").unwrap_or(1.0);
@@ -615,7 +615,7 @@ pub fn build_with(
             let name: &'static str = if proportional { "proportional-pressure" } else { "constant-pressure" };
             let sets = designed.iter().map(|(_, d)| d.set).collect();
             let curves = designed.into_iter().map(|(c, _)| c).collect();
-            Ok(Box::new(Conventional::new(name, ctx.agents, PumpMode::Pressure { curves, sets }, params)))
+            Ok(Box::new(conventional(name, ctx.agents, PumpMode::Pressure { curves, sets }, params)))
         }
         "optimal" => {
             // Without a surrogate the benchmark still runs, from its own starts only.

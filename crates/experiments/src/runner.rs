@@ -149,6 +149,10 @@ pub enum RunError {
     Command { time: f64, error: hydraulics::ModelError },
     #[error("fault {index}: {error}")]
     Fault { index: usize, error: crate::faults::FaultError },
+    /// A [`Wrap`] that cannot take the controller (e.g. the plant process, for a controller
+    /// that is not made of agent logics).
+    #[error("controller '{controller}': {reason}")]
+    Wrap { controller: String, reason: String },
 }
 
 /// Run `scenario` with its controller to its end; `progress` is told the fraction done now and
@@ -179,29 +183,8 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
     let net = &scenario.network;
     let agents = Agents::from_network(net, &scenario.weights);
     let n = agents.len();
-    // Profile column of each valve agent; a valve without one demands nothing.
-    let column: Vec<Option<usize>> = agents
-        .list
-        .iter()
-        .map(
-            |a| if a.kind == AgentKind::Valve { scenario.profile.valves.iter().position(|v| *v == a.id) } else { None },
-        )
-        .collect();
-    let peak = scenario.profile.max_per_valve();
-    let max_demands: Vec<f64> = column.iter().map(|c| c.map_or(0.0, |j| peak[j])).collect();
-    let controller = control::build_with(
-        &scenario.controller,
-        &scenario.parameters,
-        &scenario.text_parameters,
-        &DesignContext {
-            network: net,
-            agents: &agents,
-            max_demands: &max_demands,
-            control_period: scenario.control_period,
-            dt: scenario.dt,
-            network_path: Some(&scenario.network_path),
-        },
-    )?;
+    let column = demand_columns(scenario, &agents);
+    let controller = build_controller(scenario, &agents)?;
     let mut controller = wrap(controller, &agents)?;
     let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
     let mut faults = FaultModel::new(&scenario.faults, net, &agents, scenario.seed)
@@ -377,6 +360,39 @@ pub fn run_with(scenario: &Scenario, wrap: &Wrap, progress: &mut dyn FnMut(f64))
     };
     let report = controller.report();
     Ok(RunResult { agents, record: rec, summary, report })
+}
+
+/// The profile column of each agent: a valve's column in the scenario's profile, `None` for a
+/// pump or a valve without one (it demands nothing).
+fn demand_columns(scenario: &Scenario, agents: &Agents) -> Vec<Option<usize>> {
+    agents
+        .list
+        .iter()
+        .map(
+            |a| if a.kind == AgentKind::Valve { scenario.profile.valves.iter().position(|v| *v == a.id) } else { None },
+        )
+        .collect()
+}
+
+/// The scenario's controller as [`run`] builds it, designed for `agents` (of the scenario's
+/// network) and the profile's peak demands: the agent processes build theirs the same way.
+pub fn build_controller(scenario: &Scenario, agents: &Agents) -> Result<Box<dyn Controller>, RunError> {
+    let column = demand_columns(scenario, agents);
+    let peak = scenario.profile.max_per_valve();
+    let max_demands: Vec<f64> = column.iter().map(|c| c.map_or(0.0, |j| peak[j])).collect();
+    Ok(control::build_with(
+        &scenario.controller,
+        &scenario.parameters,
+        &scenario.text_parameters,
+        &DesignContext {
+            network: &scenario.network,
+            agents,
+            max_demands: &max_demands,
+            control_period: scenario.control_period,
+            dt: scenario.dt,
+            network_path: Some(&scenario.network_path),
+        },
+    )?)
 }
 
 fn fill_demands(demands: &mut [f64], column: &[Option<usize>], row: &[f64]) {
