@@ -142,9 +142,11 @@ impl<L: Link> Transport for NetTransport<L> {
         if to != self.me {
             return Vec::new();
         }
+        // What arrived before first, then what is in the link now (wait hands `arrived` first).
+        let mut arrived: Vec<Envelope> = self.arrived.drain(..).collect();
         loop {
             match self.wait(Duration::ZERO) {
-                Ok(Some(e)) => self.arrived.push_back(e),
+                Ok(Some(e)) => arrived.push(e),
                 Ok(None) => break,
                 Err(e) => {
                     self.failure = Some(e);
@@ -152,7 +154,6 @@ impl<L: Link> Transport for NetTransport<L> {
                 }
             }
         }
-        let arrived: Vec<Envelope> = self.arrived.drain(..).collect();
         arrived.into_iter().map(|e| self.message(e)).collect()
     }
 

@@ -15,7 +15,7 @@
 //!
 //! Payloads are the bus's own (little-endian f64s, [`agents::bus::encode_values`]), so a number
 //! crosses the wire bit for bit — which a text format would not promise without care — and the
-//! header costs 20 bytes plus the three names.
+//! header costs 23 bytes plus the three names.
 
 use serde::{Deserialize, Serialize};
 
@@ -57,7 +57,7 @@ pub enum WireError {
 impl Envelope {
     /// The envelope as bytes (see the module's table).
     pub fn encode(&self) -> Result<Vec<u8>, WireError> {
-        let mut out = Vec::with_capacity(20 + self.from.len() + self.to.len() + self.topic.len() + self.payload.len());
+        let mut out = Vec::with_capacity(23 + self.from.len() + self.to.len() + self.topic.len() + self.payload.len());
         out.extend_from_slice(MAGIC);
         out.push(FORMAT_VERSION);
         for (field, text) in [("from", &self.from), ("to", &self.to), ("topic", &self.topic)] {
@@ -142,7 +142,7 @@ mod tests {
     #[test]
     fn an_envelope_survives_the_wire_bit_for_bit() {
         let bytes = sample().encode().unwrap();
-        assert_eq!(bytes.len(), 20 + 5 + 6 + 4 + 24, "header 20 bytes + names + payload");
+        assert_eq!(bytes.len(), 23 + 5 + 6 + 4 + 24, "header 23 bytes + names + payload");
         let back = Envelope::decode(&bytes).unwrap();
         assert_eq!(back, sample());
         assert_eq!(agents::bus::decode_values(&back.payload).unwrap()[1].to_bits(), (-2.5e-300f64).to_bits());
