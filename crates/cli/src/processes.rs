@@ -2,8 +2,11 @@
 //! process of its own, in lockstep over Zenoh (crate `net`, docs/net.md). Built only with the
 //! cargo feature `zenoh`; without it the commands say how to get it.
 
-use std::path::{Path, PathBuf};
+#[cfg(not(feature = "zenoh"))]
+use std::path::Path;
+use std::path::PathBuf;
 
+#[cfg(not(feature = "zenoh"))]
 use anyhow::Result;
 
 /// Where a process of a run is on the network.

@@ -1,11 +1,12 @@
-//! The [`Link`] over Zenoh (feature `zenoh`): one Zenoh session per process, in peer mode with
-//! no router, TCP on the endpoints given (loopback in the tests), multicast scouting off so
-//! that two runs on one machine only meet where their endpoints say. Peers route for each other
-//! (`routing/peer/mode = "linkstate"`), so that agents connected to the plant alone reach each
-//! other through it. The address subscribes to
-//! its inbox `fluidmas/<run>/<me>/*` ([`crate::keys::inbox`]); a publish is a Zenoh `put`.
-//! Zenoh's own runtime (tokio) does the networking on its threads; this side waits with
-//! Zenoh's synchronous `wait()` and the subscriber's FIFO channel.
+//! The [`Link`] over Zenoh (feature `zenoh`): one Zenoh session per process, TCP on the
+//! endpoints given (loopback in the tests), multicast scouting off so that two runs on one
+//! machine only meet where their endpoints say. No separate broker: the session that listens
+//! (the plant's) is a Zenoh router, and the sessions that connect to it (the agents') are its
+//! clients, so that agents connected to the plant alone reach each other through it (Zenoh
+//! 1.10's peers do not forward between other peers). The address subscribes to its inbox
+//! `fluidmas/<run>/<me>/*` ([`crate::keys::inbox`]); a publish is a Zenoh `put`. Zenoh's own
+//! runtime (tokio) does the networking on its threads; this side waits with Zenoh's
+//! synchronous `wait()` and the subscriber's FIFO channel.
 
 use std::time::Duration;
 
@@ -18,12 +19,15 @@ use crate::keys;
 use crate::link::{Link, LinkError};
 
 /// Where a session listens and whom it connects to: Zenoh endpoints such as
-/// `tcp/127.0.0.1:7447`.
+/// `tcp/127.0.0.1:7447`. A session that listens is a router, one that only connects a client.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Endpoints {
     pub listen: Vec<String>,
     pub connect: Vec<String>,
 }
+
+/// How long (ms) a client keeps trying to reach its router (the plant may start after it).
+const CONNECT_TIMEOUT_MS: i64 = 30_000;
 
 /// One address's Zenoh session and its inbox.
 pub struct ZenohLink {
@@ -36,16 +40,17 @@ fn network<E: std::fmt::Display>(what: &str) -> impl Fn(E) -> LinkError + '_ {
 }
 
 impl ZenohLink {
-    /// Open a peer session on `endpoints` and subscribe to the inbox of `me` in run `run`.
+    /// Open a session on `endpoints` and subscribe to the inbox of `me` in run `run`.
     pub fn open(run: &str, me: &str, endpoints: &Endpoints) -> Result<Self, LinkError> {
         let mut config = zenoh::Config::default();
         let list = |v: &[String]| format!("[{}]", v.iter().map(|e| format!("{e:?}")).collect::<Vec<_>>().join(","));
         for (key, value) in [
-            ("mode", "\"peer\"".to_string()),
+            ("mode", if endpoints.listen.is_empty() { "\"client\"" } else { "\"router\"" }.to_string()),
             ("scouting/multicast/enabled", "false".to_string()),
-            ("routing/peer/mode", "\"linkstate\"".to_string()),
             ("listen/endpoints", list(&endpoints.listen)),
             ("connect/endpoints", list(&endpoints.connect)),
+            // A client started before its router keeps trying for this long (ms), then fails.
+            ("connect/timeout_ms", CONNECT_TIMEOUT_MS.to_string()),
         ] {
             config.insert_json5(key, &value).map_err(network(key))?;
         }
@@ -76,7 +81,7 @@ mod tests {
     }
 
     #[test]
-    fn two_peer_sessions_on_the_loopback_carry_a_message_and_another_run_sees_nothing() {
+    fn a_router_and_its_clients_on_the_loopback_carry_a_message_and_another_run_sees_nothing() {
         let endpoint = format!("tcp/127.0.0.1:{}", free_port());
         let listen = Endpoints { listen: vec![endpoint.clone()], connect: vec![] };
         let connect = Endpoints { listen: vec![], connect: vec![endpoint] };
@@ -96,7 +101,7 @@ mod tests {
         a.publish(&keys::key("z1", "b", "x"), vec![1, 2]).unwrap();
         assert_eq!(b.next(Duration::from_secs(5)).unwrap(), Some(vec![1, 2]));
         assert_eq!(other.next(Duration::from_millis(200)).unwrap(), None, "another run id");
-        // Two peers connected to the first alone reach each other through it.
+        // Two clients of the router reach each other through it.
         let mut c = ZenohLink::open("z1", "c", &connect).unwrap();
         let mut heard = None;
         for _ in 0..100 {
