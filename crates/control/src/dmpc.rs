@@ -26,6 +26,7 @@ use crate::detection::PumpWatch;
 use crate::mpc::{MpcParams, command_from, filtered_offset, measured_output, shifted};
 use crate::nlp::{Nlp, cost_or_infinity};
 use crate::prediction::PlanObjective;
+use crate::release::supply_chains;
 
 const PROPOSAL: &str = "proposal";
 const PLAN: &str = "plan";
@@ -415,27 +416,6 @@ impl AgentLogic for DmpcAgent {
         self.view = Some(v);
         Decision { action, outgoing }
     }
-}
-
-/// For each agent: for a valve, the pumps its water passes — its serving pump and, in turn, the
-/// pumps upstream of that one; for a pump, none.
-fn supply_chains(network: &Network, agents: &Agents) -> Vec<Vec<usize>> {
-    let (serving, upstream) = (agents.serving_pumps(network), agents.upstream_pumps(network));
-    (0..agents.len())
-        .map(|i| {
-            let mut chain = Vec::new();
-            if agents.list[i].kind == AgentKind::Valve {
-                let mut next: Vec<usize> = serving[i].into_iter().collect();
-                while let Some(p) = next.pop() {
-                    if !chain.contains(&p) {
-                        chain.push(p);
-                        next.extend(&upstream[p]);
-                    }
-                }
-            }
-            chain
-        })
-        .collect()
 }
 
 /// `plan` with agent i's increments set to `step` each (`None`: as they are).

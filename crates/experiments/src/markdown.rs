@@ -233,15 +233,7 @@ fn relative(v: Option<f64>, note: &str) -> String {
 }
 
 fn faults(m: &mut String, r: &Results) {
-    let targets: Vec<String> = r
-        .study
-        .faults
-        .iter()
-        .filter_map(|f| {
-            let p = r.faults.values().flat_map(|s| &s.points).find(|p| p.fault == *f)?;
-            Some(format!("`{f}` → `{}`", p.target))
-        })
-        .collect();
+    let targets: Vec<String> = r.fault_targets().into_iter().map(|(f, t)| format!("`{f}` → `{t}`")).collect();
     let _ = write!(
         m,
         "\n## Technical faults\n\nEach fault from its onset to the end of the day (`fluidmas sweep faults`'s \

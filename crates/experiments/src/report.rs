@@ -366,15 +366,7 @@ fn disruption(h: &mut String, r: &Results) {
 }
 
 fn faults(h: &mut String, r: &Results) {
-    let targets: Vec<String> = r
-        .study
-        .faults
-        .iter()
-        .filter_map(|f| {
-            let p = r.faults.values().flat_map(|s| &s.points).find(|p| p.fault == *f)?;
-            Some(format!("{f} → {}", p.target))
-        })
-        .collect();
+    let targets: Vec<String> = r.fault_targets().into_iter().map(|(f, t)| format!("{f} → {t}")).collect();
     let _ = write!(
         h,
         "<section id=\"faults\"><h2>Technical faults</h2><p>Each fault from its onset to the end of the day \

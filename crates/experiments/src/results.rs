@@ -436,6 +436,19 @@ pub struct RunInfo {
 }
 
 impl Results {
+    /// Each fault of the study with what it strikes, `(fault, target)`, as its first run found
+    /// it (a fault that struck nothing is left out).
+    pub fn fault_targets(&self) -> Vec<(&str, &str)> {
+        self.study
+            .faults
+            .iter()
+            .filter_map(|f| {
+                let p = self.faults.values().flat_map(|s| &s.points).find(|p| p.fault == *f)?;
+                Some((f.as_str(), p.target.as_str()))
+            })
+            .collect()
+    }
+
     /// The numbers of `outcomes`, one per run of `plan`, made by `command`. Claims and figures
     /// are the views' to fill in.
     pub fn gather(study: &Study, plan: &Plan, scenarios: &Scenarios, outcomes: &[Outcome], command: String) -> Self {
