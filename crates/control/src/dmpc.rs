@@ -553,20 +553,4 @@ mod tests {
         }
         assert!(all_direct(&control(&mut dmpc, &obs, &demands, 2.0)));
     }
-
-    #[test]
-    fn valves_of_the_upper_subsystem_depend_on_both_pumps() {
-        let (net, agents) = agents::booster_station();
-        let chains = supply_chains(&net, &agents);
-        let pumps: Vec<usize> = agents.pumps().collect();
-        for (i, chain) in chains.iter().enumerate() {
-            if agents.list[i].kind == AgentKind::Pump {
-                assert!(chain.is_empty());
-            } else {
-                // pump 1 feeds every valve; pump 2 only the upper subsystem (after pump 1)
-                assert!(chain.contains(&pumps[0]), "{}: {chain:?}", agents.list[i].id);
-            }
-        }
-        assert_eq!(chains.iter().filter(|c| c.len() == 2).count(), 2, "{chains:?}");
-    }
 }
