@@ -349,13 +349,7 @@ fn disruption(h: &mut String, r: &Results) {
     }
     h.push_str("</tr>\n");
     for (name, s) in &r.disruption.controllers {
-        let _ = write!(
-            h,
-            "<tr data-controller=\"{}\">{}{}",
-            escape(name),
-            name_cell(name, &s.undisrupted),
-            cell("total_cost", s.undisrupted.total_cost)
-        );
+        h.push_str(&sweep_row_start(name, &s.undisrupted));
         for p in &s.points {
             let own = p.relative_to_undisrupted.map_or(String::new(), |v| format!(" ({} own)", shown("relative", v)));
             h.push_str(&relative_cell("relative_to_reference", p.relative_to_reference, &own));
@@ -363,6 +357,16 @@ fn disruption(h: &mut String, r: &Results) {
         h.push_str("</tr>\n");
     }
     h.push_str("</table></section>\n");
+}
+
+/// A sweep table's row up to its cells: `<tr>`, the controller, its reference run's total cost.
+fn sweep_row_start(name: &str, reference: &ControllerRow) -> String {
+    format!(
+        "<tr data-controller=\"{}\">{}{}",
+        escape(name),
+        name_cell(name, reference),
+        cell("total_cost", reference.total_cost)
+    )
 }
 
 fn faults(h: &mut String, r: &Results) {
@@ -382,13 +386,7 @@ fn faults(h: &mut String, r: &Results) {
     }
     h.push_str("</tr>\n");
     for (name, s) in &r.faults {
-        let _ = write!(
-            h,
-            "<tr data-controller=\"{}\">{}{}",
-            escape(name),
-            name_cell(name, &s.undisturbed),
-            cell("total_cost", s.undisturbed.total_cost)
-        );
+        h.push_str(&sweep_row_start(name, &s.undisturbed));
         for p in &s.points {
             h.push_str(&relative_cell("relative_to_undisturbed", p.relative_to_undisturbed, &p.note()));
         }
