@@ -141,6 +141,10 @@ enum Command {
         /// Seconds each process waits for the others (at the start and each period).
         #[arg(long, default_value_t = 60.0)]
         timeout: f64,
+        /// Real time, X times faster than real time (periods follow the wall clock; late
+        /// commands are dropped); lockstep without it.
+        #[arg(long)]
+        speed: Option<f64>,
     },
     /// Parameter sweeps, in parallel across cores.
     Sweep {
@@ -573,7 +577,15 @@ fn run(cli: Cli) -> Result<()> {
         Command::Agent { scenario, id, controller, net } => {
             processes::agent(&process_scenario(&scenario, &controller)?, &id, &net)
         }
-        Command::Launch { scenario: path, controller, transport: NetTransportKind::Zenoh, out, force, timeout } => {
+        Command::Launch {
+            scenario: path,
+            controller,
+            transport: NetTransportKind::Zenoh,
+            out,
+            force,
+            timeout,
+            speed,
+        } => {
             let scenario = process_scenario(&path, &controller)?;
             let mut controller_args = Vec::new();
             if let Some(name) = &controller.controller {
@@ -582,7 +594,7 @@ fn run(cli: Cli) -> Result<()> {
             for p in &controller.param {
                 controller_args.extend(["--param".to_string(), p.clone()]);
             }
-            let launch = processes::Launch { scenario_path: path, controller_args, out, force, timeout };
+            let launch = processes::Launch { scenario_path: path, controller_args, out, force, timeout, speed };
             processes::launch(&launch, &scenario)
         }
         Command::Sweep { sweep: Sweep::Disruption { scenario, controller, t_fail, out, force } } => {

@@ -25,6 +25,10 @@ pub struct NetArgs {
     /// and an agent for the plant.
     #[arg(long, default_value_t = 60.0)]
     pub timeout: f64,
+    /// Real time, X times faster than real time: period k starts at t₀ + k·T_c/X on the wall
+    /// clock, a command after its period is late and dropped (lockstep without it).
+    #[arg(long)]
+    pub speed: Option<f64>,
 }
 
 #[cfg(not(feature = "zenoh"))]
@@ -59,6 +63,8 @@ pub struct Launch {
     pub out: PathBuf,
     pub force: bool,
     pub timeout: f64,
+    /// Real time at this speed (passed on to every process); lockstep without it.
+    pub speed: Option<f64>,
 }
 
 #[cfg(feature = "zenoh")]
@@ -74,7 +80,7 @@ mod with_zenoh {
     use anyhow::{Context, Result, anyhow, bail};
     use net::keys::PLANT;
     use net::zenoh::{Endpoints, ZenohLink};
-    use net::{LockstepOptions, NetTransport};
+    use net::{Clock, LockstepOptions, NetTransport, Timeliness};
 
     use super::{Launch, NetArgs};
 
@@ -82,8 +88,46 @@ mod with_zenoh {
         if !(args.timeout.is_finite() && args.timeout > 0.0) {
             bail!("--timeout {}: must be a positive number of seconds", args.timeout);
         }
+        let clock = match args.speed {
+            None => Clock::Lockstep,
+            Some(speed) if speed.is_finite() && speed > 0.0 => Clock::RealTime { speed },
+            Some(speed) => bail!("--speed {speed}: must be a positive number (times faster than real time)"),
+        };
         let timeout = Duration::from_secs_f64(args.timeout);
-        Ok(LockstepOptions { period_timeout: timeout, idle_timeout: timeout * 2, ..LockstepOptions::default() })
+        Ok(LockstepOptions { period_timeout: timeout, idle_timeout: timeout * 2, clock, ..LockstepOptions::default() })
+    }
+
+    /// The `network` section a real-time run adds to summary.json: the clock, and each agent's
+    /// late and missing commands and when (`events`: consecutive periods of one kind).
+    fn network_section(speed: f64, log: &net::lockstep::PlantLog) -> serde_json::Value {
+        let t: &Timeliness = &log.timeliness;
+        let per_agent = |v: &[u64]| -> serde_json::Map<String, serde_json::Value> {
+            t.agents.iter().zip(v).map(|(id, n)| (id.clone(), (*n).into())).collect()
+        };
+        serde_json::json!({
+            "clock": "real time",
+            "speed": speed,
+            "late": per_agent(&t.late),
+            "missing": per_agent(&t.missing),
+            "rounds_missed": per_agent(&t.rounds_missed),
+            "rounds_missed_total": t.rounds_missed.iter().sum::<u64>(),
+            "late_total": t.late.iter().sum::<u64>(),
+            "missing_total": t.missing.iter().sum::<u64>(),
+            "plant_behind_periods": log.behind,
+            "events": t.events,
+        })
+    }
+
+    /// Amend the summary.json in `dir` with `amend`.
+    fn amend_summary(dir: &Path, amend: impl FnOnce(&mut serde_json::Map<String, serde_json::Value>)) -> Result<()> {
+        let path = dir.join("summary.json");
+        let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        let mut summary: serde_json::Value = serde_json::from_str(&text)?;
+        let object = summary.as_object_mut().ok_or_else(|| anyhow!("{}: not a JSON object", path.display()))?;
+        amend(object);
+        std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        Ok(())
     }
 
     fn link(args: &NetArgs, me: &str) -> Result<ZenohLink> {
@@ -101,12 +145,37 @@ mod with_zenoh {
         let mut trips: Vec<f64> = log.round_trips.iter().map(|s| s * 1e3).collect();
         trips.sort_by(f64::total_cmp);
         let rank = |p: f64| trips.get(((p * trips.len() as f64).ceil() as usize).saturating_sub(1)).copied();
+        let (p50, p99) = (rank(0.5).unwrap_or(f64::NAN), rank(0.99).unwrap_or(f64::NAN));
+        amend_summary(dir, |summary| {
+            if let Some(timing) = summary.get_mut("timing").and_then(|t| t.as_object_mut()) {
+                timing.insert("round_trip_ms_p50".into(), p50.into());
+                timing.insert("round_trip_ms_p99".into(), p99.into());
+            }
+            if let Some(speed) = args.speed {
+                summary.insert("network".into(), network_section(speed, &log));
+            }
+        })?;
+        if args.speed.is_some() {
+            let t = &log.timeliness;
+            eprintln!(
+                "real time x{}: {} late and {} missing commands, {} exchange rounds missed, the plant behind in {} \
+                 periods",
+                args.speed.unwrap_or(f64::NAN),
+                t.late.iter().sum::<u64>(),
+                t.missing.iter().sum::<u64>(),
+                t.rounds_missed.iter().sum::<u64>(),
+                log.behind
+            );
+            for e in &t.events {
+                eprintln!("  {} {:?} from {} s to {} s ({} periods)", e.agent, e.kind, e.from_s, e.to_s, e.periods);
+            }
+        }
         eprintln!(
             "lockstep: {} periods, round trip p50 {:.3} ms, p99 {:.3} ms, {} sensors sent again; {:.2} s of wall time \
              for {:.0} s simulated",
             trips.len(),
-            rank(0.5).unwrap_or(f64::NAN),
-            rank(0.99).unwrap_or(f64::NAN),
+            p50,
+            p99,
             log.resent,
             result.summary.timing.wall_s,
             result.summary.duration_s
@@ -119,7 +188,10 @@ mod with_zenoh {
         let options = options(args)?;
         let mut transport = NetTransport::new(link(args, id)?, &args.run, id, scenario.control_period);
         let log = net::run_agent(scenario, id, &mut transport, options)?;
-        eprintln!("agent {id}: {} periods ({} repeated)", log.periods, log.repeated);
+        eprintln!(
+            "agent {id}: {} periods ({} repeated), {} late messages of the others dropped, {} periods skipped, {} run(s)",
+            log.periods, log.repeated, log.late, log.skipped, log.runs
+        );
         Ok(())
     }
 
@@ -151,6 +223,7 @@ mod with_zenoh {
         let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
         let run = format!("launch-{}-{}", std::process::id(), endpoint.rsplit(':').next().unwrap_or("0"));
         let timeout = launch.timeout.to_string();
+        let speed: Vec<String> = launch.speed.iter().flat_map(|x| ["--speed".to_string(), x.to_string()]).collect();
         let spawn = |name: &str, args: Vec<String>| -> Result<(String, Child)> {
             let log = logs.join(format!("{name}.log"));
             let file = File::create(&log).with_context(|| format!("cannot create {}", log.display()))?;
@@ -159,6 +232,7 @@ mod with_zenoh {
                 .arg(&launch.scenario_path)
                 .args(&launch.controller_args)
                 .args(["--run", &run, "--timeout", &timeout])
+                .args(&speed)
                 .stdin(Stdio::null())
                 .stdout(file.try_clone()?)
                 .stderr(file)
@@ -222,13 +296,28 @@ mod with_zenoh {
         crate::staging::staged(&launch.out, launch.force, |dir| start_and_wait(launch, scenario, dir))?;
         let summary: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(launch.out.join("summary.json"))?)?;
+        let number = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+        let (wall, simulated) = (number(&summary["timing"]["wall_s"]), number(&summary["duration_s"]));
+        let clock = match launch.speed {
+            None => "lockstep".to_string(),
+            Some(speed) => format!(
+                "real time x{speed}: {} late and {} missing commands, {} exchange rounds missed",
+                summary["network"]["late_total"],
+                summary["network"]["missing_total"],
+                summary["network"]["rounds_missed_total"]
+            ),
+        };
         eprintln!(
-            "{} / {} as {} processes over Zenoh: total cost {:.3}, energy {:.5} kWh → {}",
+            "{} / {} as {} processes over Zenoh ({clock}): total cost {:.3}, energy {:.5} kWh; {wall:.2} s of wall \
+             time for {simulated:.0} s simulated ({:.1}x real time), round trip p50 {:.3} ms, p99 {:.3} ms → {}",
             summary["scenario"].as_str().unwrap_or("?"),
             summary["controller"].as_str().unwrap_or("?"),
             agents::Agents::from_network(&scenario.network, &scenario.weights).len() + 1,
-            summary["total_cost"].as_f64().unwrap_or(f64::NAN),
-            summary["energy_kwh"].as_f64().unwrap_or(f64::NAN),
+            number(&summary["total_cost"]),
+            number(&summary["energy_kwh"]),
+            simulated / wall,
+            number(&summary["timing"]["round_trip_ms_p50"]),
+            number(&summary["timing"]["round_trip_ms_p99"]),
             launch.out.display()
         );
         Ok(())

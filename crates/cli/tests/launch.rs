@@ -65,6 +65,7 @@ fn launch_equals_run(root: &Path, scenario: &str, args: &[&str]) -> Value {
 
 #[test]
 fn launch_over_zenoh_gives_the_summary_of_run_for_constant_pressure_on_the_30_minute_day() {
+    let _one = real_time();
     let root = scratch("day");
     let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/day30min.toml");
     let s = launch_equals_run(&root, scenario, &["--controller", "constant-pressure"]);
@@ -75,6 +76,7 @@ fn launch_over_zenoh_gives_the_summary_of_run_for_constant_pressure_on_the_30_mi
 
 #[test]
 fn launch_over_zenoh_gives_the_summary_of_run_for_dmpc_on_the_first_30_s_of_the_day() {
+    let _one = real_time();
     // The day's scenario cut to 30 s (DMPC's whole day takes minutes): proposals and plans cross
     // Zenoh between the agent processes, each exchange round behind its barrier.
     let root = scratch("dmpc");
@@ -94,6 +96,7 @@ fn launch_over_zenoh_gives_the_summary_of_run_for_dmpc_on_the_first_30_s_of_the_
 
 #[test]
 fn launch_over_zenoh_gives_the_summary_of_run_on_a_generated_building_of_two_zones() {
+    let _one = real_time();
     let root = scratch("building");
     let plant = root.join("plant");
     let generate = ["generate", "building", "--zones", "2", "--valves-per-zone", "2", "--duration", "60"];
@@ -113,5 +116,493 @@ fn launch_refuses_a_controller_without_agent_logics_and_leaves_no_folder() {
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(err.contains("failed") && err.contains(".log"), "{err}");
     assert!(!out.exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+// Real time (`--speed`), and processes killed and restarted. Every launch of this file holds
+// `REAL_TIME`, so that none competes with a real-time run for the cores.
+
+static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn real_time() -> std::sync::MutexGuard<'static, ()> {
+    REAL_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The day's scenario cut to `seconds`, written into `root`.
+fn day_cut_to(root: &Path, seconds: u32) -> PathBuf {
+    let data = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data");
+    let day = std::fs::read_to_string(format!("{data}/scenarios/day30min.toml")).unwrap();
+    let short = day
+        .replace("\"../networks/", &format!("\"{data}/networks/"))
+        .replace("\"../profiles/", &format!("\"{data}/profiles/"))
+        .replace("duration = 1800.0", &format!("duration = {seconds}.0"));
+    assert!(short.contains(&format!("duration = {seconds}.0")), "{short}");
+    let scenario = root.join(format!("day{seconds}s.toml"));
+    std::fs::write(&scenario, short).unwrap();
+    scenario
+}
+
+/// The machine's load average over the last minute (0 where unknown).
+fn load_average() -> f64 {
+    let text = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    text.split_whitespace().next().and_then(|l| l.parse().ok()).unwrap_or(0.0)
+}
+
+/// `launch --speed 10` and `run` of `scenario` with `args`: on an idle-ish machine (load average
+/// below the cores) no late or missing command and no missed round, hence the cost of the
+/// lockstep (= in-process) run to 1e-9. On a busy one (this 2-core machine at load ~9 with
+/// other builds: 3 missing commands of 840 agent-periods measured) at most 1 % of the
+/// agent-periods, and the cost within 3 %. The `network` section.
+fn real_time_at_speed_10_equals_run(root: &Path, scenario: &Path, args: &[&str]) -> Value {
+    let (alone, launched) = (root.join("run"), root.join("launch"));
+    ok(&fluidmas(&[&["run", path(scenario), "--out", path(&alone)], args].concat()));
+    let launch = ["launch", path(scenario), "--out", path(&launched), "--timeout", "20", "--speed", "10"];
+    ok(&fluidmas(&[&launch[..], args].concat()));
+    let (a, b) = (json(&alone.join("summary.json")), json(&launched.join("summary.json")));
+    let network = &b["network"];
+    assert_eq!(network["clock"], "real time");
+    assert_eq!(network["speed"], 10.0);
+    let totals = ["late_total", "missing_total", "rounds_missed_total"].map(|f| network[f].as_u64().unwrap());
+    let (ca, cb) = (a["total_cost"].as_f64().unwrap(), b["total_cost"].as_f64().unwrap());
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
+    if totals == [0; 3] {
+        assert!((ca - cb).abs() <= 1e-9 * ca.abs(), "lockstep {ca} vs real time {cb}");
+        let plant_log = std::fs::read_to_string(launched.join("logs/plant.log")).unwrap();
+        assert!(plant_log.contains("real time x10: 0 late and 0 missing commands, 0 exchange rounds"), "{plant_log}");
+    } else {
+        let load = load_average();
+        assert!(load >= cores, "late or missing on an idle-ish machine (load {load}): {network}");
+        let agent_periods =
+            (network["late"].as_object().unwrap().len() as f64) * b["duration_s"].as_f64().unwrap() / 0.5;
+        assert!(totals.iter().all(|&t| t as f64 <= 0.01 * agent_periods), "at load {load}: {network}");
+        assert!((ca - cb).abs() <= 0.03 * ca.abs(), "at load {load}: lockstep {ca} vs real time {cb}");
+        eprintln!("real time at load {load}: {totals:?} late, missing, rounds missed; cost {cb} vs lockstep {ca}");
+    }
+    network.clone()
+}
+
+#[test]
+fn real_time_at_speed_10_on_the_first_60_s_of_the_day_has_no_late_command_and_the_cost_of_lockstep() {
+    let _one = real_time();
+    let root = scratch("rt-day");
+    let scenario = day_cut_to(&root, 60);
+    real_time_at_speed_10_equals_run(&root.join("cp"), &scenario, &["--controller", "constant-pressure"]);
+    real_time_at_speed_10_equals_run(&root.join("dmpc"), &scenario, &["--controller", "dmpc"]);
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn real_time_at_speed_10_on_a_generated_building_has_no_late_command_and_the_cost_of_lockstep() {
+    let _one = real_time();
+    let root = scratch("rt-building");
+    let plant = root.join("plant");
+    let generate = ["generate", "building", "--zones", "2", "--valves-per-zone", "2", "--duration", "30"];
+    ok(&fluidmas(&[&generate[..], &["--out", path(&plant)]].concat()));
+    real_time_at_speed_10_equals_run(&root, &plant.join("scenario.toml"), &["--controller", "proportional-pressure"]);
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// Processes started by hand: every one killed and reaped when dropped, whatever happened.
+#[derive(Default)]
+struct Processes(Vec<(String, std::process::Child)>);
+
+impl Processes {
+    fn start(&mut self, name: &str, args: &[&str], log: &Path) {
+        self.start_program(name, env!("CARGO_BIN_EXE_fluidmas"), args, log);
+    }
+
+    /// `program` with `args` (e.g. `ip netns exec NS fluidmas ...`) as the process `name`.
+    fn start_program(&mut self, name: &str, program: &str, args: &[&str], log: &Path) {
+        let file = std::fs::File::create(log).unwrap();
+        let child = Command::new(program)
+            .args(args)
+            .stdin(std::process::Stdio::null())
+            .stdout(file.try_clone().unwrap())
+            .stderr(file)
+            .spawn()
+            .unwrap();
+        self.0.push((name.to_string(), child));
+    }
+
+    /// Kill the (last started) process `name`.
+    fn kill(&mut self, name: &str) {
+        let (_, child) = self.0.iter_mut().rev().find(|(n, _)| n == name).unwrap();
+        child.kill().unwrap();
+        child.wait().unwrap();
+    }
+
+    /// Whether the (last started) process `name` ended well, waiting up to `seconds`.
+    fn ends_well(&mut self, name: &str, seconds: f64) -> bool {
+        let (_, child) = self.0.iter_mut().rev().find(|(n, _)| n == name).unwrap();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs_f64(seconds);
+        while std::time::Instant::now() < deadline {
+            if let Some(status) = child.try_wait().unwrap() {
+                return status.success();
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        false
+    }
+
+    /// Whether the (last started) process `name` is up, or ended well.
+    fn up_or_done(&mut self, name: &str) -> bool {
+        let (_, child) = self.0.iter_mut().rev().find(|(n, _)| n == name).unwrap();
+        child.try_wait().unwrap().is_none_or(|s| s.success())
+    }
+
+    /// Whether the (last started) process `name` is still up.
+    fn up(&mut self, name: &str) -> bool {
+        let (_, child) = self.0.iter_mut().rev().find(|(n, _)| n == name).unwrap();
+        child.try_wait().unwrap().is_none()
+    }
+}
+
+impl Drop for Processes {
+    fn drop(&mut self) {
+        for (_, child) in &mut self.0 {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+const DAY_AGENTS: [&str; 7] = ["pump1", "pump2", "valve1", "valve2", "valve3", "valve4", "valve5"];
+
+/// The common arguments of a real-time run's plant and agents by hand (run id, speed 10).
+fn by_hand(scenario: &Path, run: &str) -> Vec<String> {
+    let args = [path(scenario), "--controller", "dmpc", "--param", "rounds=2", "--run", run, "--timeout", "20"];
+    [&args[..], &["--speed", "10"]].concat().iter().map(|s| s.to_string()).collect()
+}
+
+fn free_endpoint() -> String {
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    format!("tcp/127.0.0.1:{port}")
+}
+
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+#[test]
+fn a_killed_valve_agent_holds_its_command_the_others_go_on_and_its_restart_brings_it_back() {
+    let _one = real_time();
+    let root = scratch("kill");
+    let scenario = day_cut_to(&root, 60);
+    let (endpoint, run) = (free_endpoint(), format!("kill-{}", std::process::id()));
+    let common = by_hand(&scenario, &run);
+    let mut processes = Processes::default();
+    let out = root.join("out");
+    let plant = [&["plant"][..], &strs(&common), &["--listen", &endpoint, "--out", path(&out)]].concat();
+    processes.start("plant", &plant, &root.join("plant.log"));
+    let agent = |id: &str| -> Vec<String> {
+        let args = [&["agent", "--id", id][..], &strs(&common), &["--connect", &endpoint]].concat();
+        args.iter().map(|s| s.to_string()).collect()
+    };
+    for id in DAY_AGENTS {
+        processes.start(id, &strs(&agent(id)), &root.join(format!("{id}.log")));
+    }
+    // Periods of 50 ms: killed near t = 20 s of the run, restarted 2 s (40 periods) later.
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    processes.kill("valve2");
+    std::thread::sleep(std::time::Duration::from_millis(2000));
+    processes.start("valve2", &strs(&agent("valve2")), &root.join("valve2-again.log"));
+    assert!(processes.ends_well("plant", 60.0), "{}", std::fs::read_to_string(root.join("plant.log")).unwrap());
+    for id in DAY_AGENTS.iter().filter(|id| **id != "valve2") {
+        assert!(processes.ends_well(id, 10.0), "{id} went on to the end");
+    }
+    assert!(processes.ends_well("valve2", 10.0), "the restarted valve2 to the end");
+    let again = std::fs::read_to_string(root.join("valve2-again.log")).unwrap();
+    assert!(again.contains("agent valve2:") && !again.contains("agent valve2: 0 periods"), "{again}");
+
+    let summary = json(&out.join("summary.json"));
+    let network = &summary["network"];
+    let missing = network["missing"]["valve2"].as_u64().unwrap();
+    assert!((20..=90).contains(&missing), "valve2 missing {missing} periods: {network}");
+    for id in DAY_AGENTS.iter().filter(|id| **id != "valve2") {
+        assert_eq!(network["missing"][id].as_u64(), Some(0), "{id} went on: {network}");
+    }
+    let events = network["events"].as_array().unwrap();
+    let gaps: Vec<&Value> = events.iter().filter(|e| e["agent"] == "valve2" && e["kind"] == "missing").collect();
+    assert_eq!(gaps.len(), 1, "one gap, then back: {network}");
+    let (from, to) = (gaps[0]["from_s"].as_f64().unwrap(), gaps[0]["to_s"].as_f64().unwrap());
+    assert!(from > 5.0 && to < 59.0 && to - from >= 10.0, "valve2 out from {from} s to {to} s");
+    // Its command held through the gap (timeseries.csv, one row per 0.5 s).
+    let text = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = header.iter().position(|h| *h == "valve2.command").unwrap();
+    let held: Vec<f64> = lines
+        .map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect::<Vec<_>>())
+        .filter(|row| row[0] > from + 0.5 && row[0] <= to)
+        .map(|row| row[column])
+        .collect();
+    assert!(held.len() >= 10 && held.iter().all(|c| *c == held[0]), "valve2's command in the gap: {held:?}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_restarted_plant_begins_a_new_run_that_its_waiting_agents_rejoin_with_the_cost_of_an_uninterrupted_run() {
+    let _one = real_time();
+    let root = scratch("plant-restart");
+    let scenario = day_cut_to(&root, 30);
+    let alone = root.join("run");
+    ok(&fluidmas(&["run", path(&scenario), "--controller", "dmpc", "--param", "rounds=2", "--out", path(&alone)]));
+    let (endpoint, run) = (free_endpoint(), format!("replant-{}", std::process::id()));
+    let common = by_hand(&scenario, &run);
+    let mut processes = Processes::default();
+    let plant = |out: &Path| -> Vec<String> {
+        let args = [&["plant"][..], &strs(&common), &["--listen", &endpoint, "--out", path(out)]].concat();
+        args.iter().map(|s| s.to_string()).collect()
+    };
+    processes.start("plant", &strs(&plant(&root.join("first"))), &root.join("plant.log"));
+    for id in DAY_AGENTS {
+        let agent = [&["agent", "--id", id][..], &strs(&common), &["--connect", &endpoint]].concat();
+        processes.start(id, &agent, &root.join(format!("{id}.log")));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(2000));
+    processes.kill("plant");
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    for id in DAY_AGENTS {
+        assert!(processes.up(id), "{id} waits for the plant");
+    }
+    let second = root.join("second");
+    processes.start("plant", &strs(&plant(&second)), &root.join("plant-again.log"));
+    let said = || std::fs::read_to_string(root.join("plant-again.log")).unwrap();
+    assert!(processes.ends_well("plant", 60.0), "{}", said());
+    assert!(!root.join("first").exists(), "the killed plant's run left no output folder");
+    let (a, b) = (json(&alone.join("summary.json")), json(&second.join("summary.json")));
+    assert_eq!(b["network"]["missing_total"].as_u64(), Some(0), "{}", b["network"]);
+    assert_eq!(a["total_cost"], b["total_cost"], "the new run from t = 0 is the run uninterrupted");
+    for id in DAY_AGENTS {
+        assert!(processes.ends_well(id, 10.0), "{id}");
+        let log = std::fs::read_to_string(root.join(format!("{id}.log"))).unwrap();
+        assert!(log.contains("2 run(s)"), "{id}: {log}");
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+// Faults of the network made by the operating system: two network namespaces joined by a veth
+// pair (root and iproute2 needed: `ip netns`, `tc`), the plant's router in the first, agents in
+// both. Each test names its namespaces and addresses after its process id and a tag, and
+// removes them when it ends, whatever happened.
+
+/// Two network namespaces `a` and `b` joined by a veth pair, 10.x.y.1/24 in `a` and
+/// 10.x.y.2/24 in `b`; deleted (their veth ends with them) when dropped.
+struct Namespaces {
+    a: String,
+    b: String,
+    /// The veth ends: in `a`, in `b`.
+    veth: (String, String),
+    /// The addresses: in `a`, in `b`.
+    address: (String, String),
+}
+
+/// `ip ARGS`, or why it failed.
+fn ip(args: &[&str]) -> Result<(), String> {
+    let out = Command::new("ip").args(args).output().map_err(|e| format!("ip {}: {e}", args.join(" ")))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!("ip {}: {}", args.join(" "), String::from_utf8_lossy(&out.stderr)))
+    }
+}
+
+impl Namespaces {
+    fn new(tag: &str) -> Namespaces {
+        let pid = std::process::id();
+        let how = "this test needs root and iproute2 (`ip netns`, `tc`): run it as root on Linux \
+                   (`sudo -E cargo test --release -p fluidmas --features zenoh --test launch netns`), \
+                   with `apt-get install iproute2` where `ip` is missing";
+        let tag_index = tag.bytes().fold(0u32, |h, b| h.wrapping_mul(31).wrapping_add(u32::from(b))) % 5;
+        let (x, y) = (200 + (pid % 10) * 5 + tag_index, (pid / 10) % 250);
+        let n = Namespaces {
+            a: format!("fm{tag}{pid}a"),
+            b: format!("fm{tag}{pid}b"),
+            veth: (format!("fm{tag}{pid}a"), format!("fm{tag}{pid}b")),
+            address: (format!("10.{x}.{y}.1"), format!("10.{x}.{y}.2")),
+        };
+        assert!(n.veth.0.len() <= 15, "interface name {} too long", n.veth.0);
+        let (a, b) = (n.a.clone(), n.b.clone());
+        let (va, vb) = (n.veth.0.clone(), n.veth.1.clone());
+        let (a, b, va, vb) = (a.as_str(), b.as_str(), va.as_str(), vb.as_str());
+        let (ia, ib) = (format!("{}/24", n.address.0), format!("{}/24", n.address.1));
+        let steps: [&[&str]; 10] = [
+            &["netns", "add", a],
+            &["netns", "add", b],
+            &["link", "add", va, "type", "veth", "peer", "name", vb],
+            &["link", "set", va, "netns", a],
+            &["link", "set", vb, "netns", b],
+            &["-n", a, "addr", "add", &ia, "dev", va],
+            &["-n", b, "addr", "add", &ib, "dev", vb],
+            &["-n", a, "link", "set", va, "up"],
+            &["-n", b, "link", "set", vb, "up"],
+            &["-n", a, "link", "set", "lo", "up"],
+        ];
+        for step in steps {
+            if let Err(e) = ip(step) {
+                drop(n);
+                panic!("{e}\n{how}");
+            }
+        }
+        n
+    }
+
+    /// Cut the link (the veth end in `b` down).
+    fn cut(&self) {
+        ip(&["-n", &self.b, "link", "set", &self.veth.1, "down"]).unwrap();
+    }
+
+    /// `tc qdisc add dev <veth in b> root netem delay <ms>ms` inside `b`; why not, where the
+    /// kernel has no netem (module `sch_netem`).
+    fn delay(&self, ms: u32) -> Result<(), String> {
+        let delay = format!("{ms}ms");
+        ip(&["netns", "exec", &self.b, "tc", "qdisc", "add", "dev", &self.veth.1, "root", "netem", "delay", &delay])
+    }
+}
+
+impl Drop for Namespaces {
+    fn drop(&mut self) {
+        let _ = ip(&["netns", "del", &self.a]);
+        let _ = ip(&["netns", "del", &self.b]);
+    }
+}
+
+/// The booster's agents on either side of the cut (the plant's router on the first side).
+const SIDE_A: [&str; 3] = ["pump1", "valve1", "valve2"];
+const SIDE_B: [&str; 4] = ["pump2", "valve3", "valve4", "valve5"];
+
+/// A real-time run of `scenario` by hand with the plant and `SIDE_A` in namespace `a`, `SIDE_B`
+/// in `b`; `fault` acts on the namespaces once the plant has run `after` seconds (wall). Whether
+/// every process was up when the plant ended, and the plant's summary.
+fn across_namespaces(
+    root: &Path,
+    scenario: &Path,
+    controller: &[&str],
+    speed: &str,
+    (after, fault): (f64, &dyn Fn(&Namespaces)),
+    namespaces: &Namespaces,
+) -> (bool, Value) {
+    let exe = env!("CARGO_BIN_EXE_fluidmas");
+    let endpoint = format!("tcp/{}:7447", namespaces.address.0);
+    let run = format!("netns-{}", std::process::id());
+    let common = [&[path(scenario)][..], controller, &["--run", &run, "--timeout", "20", "--speed", speed]].concat();
+    let mut processes = Processes::default();
+    let out = root.join("out");
+    fn exec<'a>(ns: &'a str, exe: &'a str) -> Vec<&'a str> {
+        vec!["netns", "exec", ns, exe]
+    }
+    let plant =
+        [&exec(&namespaces.a, exe)[..], &["plant"], &common, &["--listen", &endpoint, "--out", path(&out)]].concat();
+    processes.start_program("plant", "ip", &plant, &root.join("plant.log"));
+    for (ns, ids) in [(&namespaces.a, &SIDE_A[..]), (&namespaces.b, &SIDE_B[..])] {
+        for id in ids {
+            let agent = [&exec(ns, exe)[..], &["agent", "--id", id], &common, &["--connect", &endpoint]].concat();
+            processes.start_program(id, "ip", &agent, &root.join(format!("{id}.log")));
+        }
+    }
+    std::thread::sleep(std::time::Duration::from_secs_f64(after));
+    fault(namespaces);
+    let plant_ok = processes.ends_well("plant", 120.0);
+    let all_up = SIDE_A.iter().chain(&SIDE_B).all(|id| processes.up_or_done(id));
+    assert!(plant_ok, "{}", std::fs::read_to_string(root.join("plant.log")).unwrap());
+    (all_up, json(&out.join("summary.json")))
+}
+
+/// The in-process cost of `scenario` with `controller`, partitioned into `SIDE_A` and `SIDE_B`
+/// from `at` (s) if given.
+fn in_process_cost(root: &Path, scenario: &Path, controller: &[&str], at: Option<f64>) -> f64 {
+    let mut text = std::fs::read_to_string(scenario).unwrap();
+    if let Some(at) = at {
+        let group = |ids: &[&str]| ids.iter().map(|id| format!("{id:?}")).collect::<Vec<_>>().join(", ");
+        text += &format!(
+            "\n[[disruptions]]\ntype = \"partition\"\nat = {at:?}\ngroups = [[{}], [{}]]\n",
+            group(&SIDE_A),
+            group(&SIDE_B)
+        );
+    }
+    let tag = at.map_or("whole".to_string(), |t| format!("cut{t}"));
+    let file = root.join(format!("{tag}.toml"));
+    std::fs::write(&file, text).unwrap();
+    let out = root.join(format!("run-{tag}"));
+    ok(&fluidmas(&[&["run", path(&file), "--out", path(&out)], controller].concat()));
+    json(&out.join("summary.json"))["total_cost"].as_f64().unwrap()
+}
+
+/// When agent `id`'s last event of `kind` in the `network` section began, if it lasted to
+/// the run's end `end` (s).
+fn out_from(network: &Value, kind: &str, id: &str, end: f64) -> Option<f64> {
+    let events = network["events"].as_array().unwrap();
+    let last = events.iter().rfind(|e| e["agent"] == id && e["kind"] == kind)?;
+    (last["to_s"].as_f64()? >= end).then(|| last["from_s"].as_f64()).flatten()
+}
+
+#[test]
+fn slow_netns_a_partition_cut_by_the_os_at_5_min_keeps_every_process_up_and_raises_the_dmpc_cost() {
+    let _one = real_time();
+    let root = scratch("netns-cut");
+    let namespaces = Namespaces::new("c");
+    let scenario = day_cut_to(&root, 360);
+    let dmpc = ["--controller", "dmpc", "--param", "rounds=2"];
+    // 360 s at speed 10 (periods of 50 ms): the cut about 30 s (300 s simulated) after the start;
+    // when it took effect is read from the plant's events (side b missing to the end).
+    let cut = (30.5, &Namespaces::cut as &dyn Fn(&Namespaces));
+    let (all_up, summary) = across_namespaces(&root, &scenario, &dmpc, "10", cut, &namespaces);
+    assert!(all_up, "every process stays up through the cut");
+    let network = &summary["network"];
+    let out: Vec<Option<f64>> = SIDE_B.iter().map(|id| out_from(network, "missing", id, 360.0)).collect();
+    let cut_at = out.iter().flatten().fold(f64::INFINITY, |a, &b| a.min(b));
+    assert!(out.iter().all(Option::is_some) && (270.0..=335.0).contains(&cut_at), "cut at {out:?}: {network}");
+    for id in SIDE_A {
+        // On a busy machine a few periods go missing anyway (see the real-time tests).
+        let missing = network["missing"][id].as_u64().unwrap();
+        assert!(missing as f64 <= 0.05 * 720.0, "{id} on the plant's side went on: {missing} missing");
+    }
+    let whole = in_process_cost(&root, &scenario, &dmpc, None);
+    let parted = in_process_cost(&root, &scenario, &dmpc, Some(cut_at));
+    let cut_by_os = summary["total_cost"].as_f64().unwrap();
+    let (predicted, measured) = (parted - whole, cut_by_os - whole);
+    eprintln!(
+        "DMPC, 360 s, cut at {cut_at} s: in-process {whole:.4} uncut, {parted:.4} partitioned (rise {predicted:.4}); \
+         cut by the OS {cut_by_os:.4} (rise {measured:.4}, {:.1} % of the predicted)",
+        100.0 * measured / predicted
+    );
+    assert!(measured > 0.0, "the cut raises the cost: {cut_by_os} vs {whole}");
+    // MPC (a central agent) joins here once the central controllers are agent logics.
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn netns_a_netem_delay_of_100_ms_in_one_namespace_makes_its_commands_late_and_the_cost_rise_is_reported() {
+    let _one = real_time();
+    let root = scratch("netns-delay");
+    let namespaces = Namespaces::new("d");
+    let scenario = day_cut_to(&root, 60);
+    let dmpc = ["--controller", "dmpc", "--param", "rounds=2"];
+    // Periods of 50 ms at speed 10: every command from side b, 100 ms on its way, comes late.
+    if let Err(e) = namespaces.delay(100) {
+        // This machine's kernel (and CI's, like it) has no netem: nothing to measure.
+        eprintln!("SKIPPED, no netem delay here ({e}): load the kernel module sch_netem (modprobe sch_netem)");
+        return;
+    }
+    let delay_b = |_: &Namespaces| {}; // the delay is in place from the start
+    let delay = (0.0, &delay_b as &dyn Fn(&Namespaces));
+    let (all_up, summary) = across_namespaces(&root, &scenario, &dmpc, "10", delay, &namespaces);
+    assert!(all_up, "every process stays up");
+    let network = &summary["network"];
+    for id in SIDE_B {
+        let late = network["late"][id].as_u64().unwrap();
+        assert!(late >= 100, "{id}: {late} of 120 commands late: {network}");
+    }
+    for id in SIDE_A {
+        assert!(network["late"][id].as_u64().unwrap() <= 2, "{id}: {network}");
+    }
+    let whole = in_process_cost(&root, &scenario, &dmpc, None);
+    let delayed = summary["total_cost"].as_f64().unwrap();
+    eprintln!(
+        "DMPC, 60 s at speed 10, side b delayed 100 ms: {} late commands; cost {delayed:.4} vs {whole:.4} in lockstep \
+         ({:+.1} %)",
+        network["late_total"],
+        100.0 * (delayed - whole) / whole
+    );
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -4,6 +4,7 @@
 //! of its own, talking over a network.
 //!
 //! - [`wire`]: the versioned wire format of a message ([`wire::Envelope`]);
+//! - [`clock`]: lockstep or real time, and the late and missing commands of a real-time run;
 //! - [`keys`]: the key expressions, `fluidmas/<run>/<to>/<topic>`;
 //! - [`link`]: the publish/subscribe [`link::Link`] the protocol needs, and an in-memory one
 //!   for tests;
@@ -14,6 +15,7 @@
 //! - `zenoh` (cargo feature `zenoh`): the link over Zenoh, peer to peer, TCP on given
 //!   endpoints, no router. Zenoh's async runtime stays inside it; the link is sync.
 
+pub mod clock;
 pub mod keys;
 pub mod link;
 pub mod lockstep;
@@ -23,6 +25,7 @@ pub mod wire;
 #[cfg(feature = "zenoh")]
 pub mod zenoh;
 
+pub use clock::{Clock, Timeliness};
 pub use link::{Link, LinkError, MemoryLink, MemoryNetwork};
 pub use lockstep::LockstepOptions;
 pub use process::{ProcessError, run_agent, run_plant};

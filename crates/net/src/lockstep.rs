@@ -18,6 +18,18 @@
 //!    plant's sensors of period k + 1 say how many of period k's messages each agent awaits.
 //! 4. At the end the plant sends `stop`; an agent also stops after
 //!    [`LockstepOptions::idle_timeout`] without a word from the plant.
+//!
+//! In real time ([`Clock::RealTime`]) the same messages flow, but each wait ends with the
+//! period on the wall clock instead of when everything is in: the plant sends period k's
+//! sensors at t_k = t₀ + k · T_c / X, ends exchange round r (of R) at t_k + 0.8 · (r / (R + 1)) ·
+//! T_c / X with the counts it has, and takes the commands that came by t_{k+1}; an agent that
+//! sent none keeps its last command, one that comes later is late and dropped
+//! ([`crate::clock::Timeliness`]). The plant sends no sensors again, and every period's sensors
+//! carry every agent's setting (a restarted agent starts from them). An agent waits at most
+//! 0.9 · T_c / X from its sensors' arrival, takes the newest sensors when it fell behind, drops
+//! (and counts) the others' messages of a period already gone, says hello again when the plant
+//! has been silent for [`REHELLO`] (a restarted plant), and starts its logic afresh when the
+//! periods go back (a restarted plant starts a new run: [`LockstepError::NewRun`]).
 
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -27,6 +39,7 @@ use agents::{Action, Message, Observation, Topology, Transport};
 use control::central::{decode_action, encode_action};
 use control::{Agency, AgentLogic, ControlInput, ControlOutput, Controller, Outgoing, Sensors};
 
+use crate::clock::{Clock, EventKind, Timeliness, until};
 use crate::keys::PLANT;
 use crate::link::{Link, LinkError};
 use crate::transport::NetTransport;
@@ -49,6 +62,8 @@ pub struct LockstepOptions {
     pub period_timeout: Duration,
     /// How long an agent waits for a word from the plant before it stops.
     pub idle_timeout: Duration,
+    /// Lockstep, or real time at a speed.
+    pub clock: Clock,
 }
 
 impl Default for LockstepOptions {
@@ -57,6 +72,7 @@ impl Default for LockstepOptions {
             resend: Duration::from_millis(200),
             period_timeout: Duration::from_secs(60),
             idle_timeout: Duration::from_secs(120),
+            clock: Clock::Lockstep,
         }
     }
 }
@@ -82,7 +98,21 @@ pub enum LockstepError {
     Stopped(u64),
     #[error("{0} exchange rounds: more than the format's {max}", max = u16::MAX - 1)]
     TooManyRounds(usize),
+    #[error("the plant's periods went back to {0}: a new run (a restarted plant)")]
+    NewRun(u64),
 }
+
+/// How long a real-time agent waits without a word from the plant before it says hello again
+/// (the plant may have restarted).
+pub const REHELLO: Duration = Duration::from_secs(1);
+
+/// The shares of a real-time period by whose end the plant takes the first exchange round's
+/// reports as in, and every later round's (those later rounds wait only for the agents heard
+/// from in the period: one silent from its start, e.g. a killed process, costs the first round's
+/// wait only); and the share an agent may wait in all.
+const FIRST_ROUND_SHARE: f64 = 0.4;
+const ROUNDS_SHARE: f64 = 0.8;
+const AGENT_SHARE: f64 = 0.9;
 
 const SENSOR_VALUES: usize = 8;
 
@@ -147,14 +177,23 @@ fn decode_counts(payload: &[u8], n: usize) -> Option<(Vec<Count>, &[u8])> {
     Some((v.chunks_exact(2).map(|c| Count { messages: c[0] as usize, bytes: c[1] as usize }).collect(), rest))
 }
 
+/// An agent's payload of a phase; `None` where it did not come (real time).
+type Payload = Option<Vec<u8>>;
+
 /// What the plant learned of the protocol: a failure, if any, and each period's round trip
-/// (s) from its first sensors sent to its last command in.
+/// (s) from its first sensors sent to its last command in (in real time: to the last command
+/// that came in time).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PlantLog {
     pub failure: Option<String>,
     pub round_trips: Vec<f64>,
-    /// Sensors sent again because an agent was late.
+    /// Sensors sent again because an agent was late (lockstep).
     pub resent: u64,
+    /// Late and missing commands, per agent and when (real time; empty in lockstep).
+    pub timeliness: Timeliness,
+    /// Periods the plant itself began after their start on the wall clock had passed by more
+    /// than a period (real time: the plant's simulation slower than the clock).
+    pub behind: u64,
 }
 
 /// The plant's side: a [`Controller`] whose decisions are the agent processes' commands. It
@@ -170,6 +209,17 @@ pub struct RemoteAgents<L: Link> {
     /// How many messages of the last period's decisions each agent awaits.
     awaited: Vec<usize>,
     failed: bool,
+    /// The length of a control period (s), and in real time its wall-clock length and the
+    /// first period's start.
+    control_period: f64,
+    period_wall: Option<Duration>,
+    started: Option<Instant>,
+    /// Messages of this period for a later phase than the one gathered (real time: an agent
+    /// that went on without a round's counts).
+    early: Vec<Envelope>,
+    /// The (agent, period) whose command was missing: a command of one that comes later is
+    /// late (any other of an earlier period is a copy of one that came).
+    missed: std::collections::HashSet<(usize, u64)>,
 }
 
 impl<L: Link> RemoteAgents<L> {
@@ -199,7 +249,33 @@ impl<L: Link> RemoteAgents<L> {
             }
         }
         let awaited = vec![0; ids.len()];
-        Ok(RemoteAgents { agency, ids, rounds, transport, options, log, period: 0, awaited, failed: false })
+        if let Ok(mut log) = log.lock() {
+            log.timeliness = Timeliness::new(&ids);
+        }
+        let control_period = transport.control_period();
+        let period_wall = options.clock.period_wall(control_period);
+        Ok(RemoteAgents {
+            agency,
+            ids,
+            rounds,
+            transport,
+            options,
+            log,
+            period: 0,
+            awaited,
+            failed: false,
+            control_period,
+            period_wall,
+            started: None,
+            early: Vec::new(),
+            missed: Default::default(),
+        })
+    }
+
+    fn note(&self, i: usize, kind: EventKind, period: u64) {
+        if let Ok(mut log) = self.log.lock() {
+            log.timeliness.note(i, kind, period, self.control_period);
+        }
     }
 
     fn fail(&mut self, error: LockstepError) {
@@ -214,35 +290,60 @@ impl<L: Link> RemoteAgents<L> {
         self.transport.post(&self.ids[j], SENSORS, self.period, 0, payload)
     }
 
-    /// Every agent's `topic` of this period and phase `round` (payloads, agent order); the
-    /// sensors sent again to an agent not heard from this period.
+    /// Every agent's `topic` of this period and phase `round` (payloads, agent order). In
+    /// lockstep all of them, the sensors sent again to an agent not heard from this period; in
+    /// real time those that came by `deadline` (of only the agents `heard` from this period if
+    /// `only_heard`), the late commands of earlier periods noted.
     fn gather(
         &mut self,
         topic: &'static str,
         round: u16,
         sensors: &[Sensors],
         heard: &mut [bool],
-    ) -> Result<Vec<Vec<u8>>, LockstepError> {
+        (deadline, only_heard): (Option<Instant>, bool),
+    ) -> Result<Vec<Payload>, LockstepError> {
         let (k, started) = (self.period, Instant::now());
-        let mut got: Vec<Option<Vec<u8>>> = vec![None; self.ids.len()];
+        let mut got: Vec<Payload> = vec![None; self.ids.len()];
         let mut last_send = Instant::now();
-        while got.iter().any(Option::is_none) {
-            if started.elapsed() >= self.options.period_timeout {
-                let missing =
-                    self.ids.iter().zip(&got).filter(|(_, g)| g.is_none()).map(|(id, _)| id.clone()).collect();
-                let seconds = self.options.period_timeout.as_secs_f64();
-                return Err(LockstepError::Silent { period: k, round, topic, missing, seconds });
+        let (mine, later): (Vec<Envelope>, Vec<Envelope>) =
+            std::mem::take(&mut self.early).into_iter().partition(|e| e.topic == topic && e.round == round);
+        self.early = later;
+        for e in mine {
+            if let Some(i) = self.ids.iter().position(|id| *id == e.from) {
+                got[i] = Some(e.payload);
             }
-            let wait = self.options.resend.saturating_sub(last_send.elapsed());
+        }
+        while got.iter().zip(heard.iter()).any(|(g, h)| g.is_none() && (*h || !only_heard)) {
+            let wait = match deadline {
+                Some(deadline) if Instant::now() >= deadline => break,
+                Some(deadline) => until(deadline),
+                None if started.elapsed() >= self.options.period_timeout => {
+                    let missing =
+                        self.ids.iter().zip(&got).filter(|(_, g)| g.is_none()).map(|(id, _)| id.clone()).collect();
+                    let seconds = self.options.period_timeout.as_secs_f64();
+                    return Err(LockstepError::Silent { period: k, round, topic, missing, seconds });
+                }
+                None => self.options.resend.saturating_sub(last_send.elapsed()),
+            };
             match self.transport.wait(wait)? {
                 Some(e) if e.period == k => {
                     let Some(i) = self.ids.iter().position(|id| *id == e.from) else { continue };
                     heard[i] = true;
                     if e.topic == topic && e.round == round {
                         got[i] = Some(e.payload);
+                    } else if phase_order(e.period, e.round) > phase_order(k, round) {
+                        self.early.push(e);
+                    }
+                }
+                Some(e) if e.topic == COMMAND && e.period < k => {
+                    if let Some(i) = self.ids.iter().position(|id| *id == e.from)
+                        && self.missed.remove(&(i, e.period))
+                    {
+                        self.note(i, EventKind::Late, e.period);
                     }
                 }
                 Some(_) => {}
+                None if deadline.is_some() => {}
                 None => {
                     for j in (0..self.ids.len()).filter(|&j| !heard[j]) {
                         self.send_sensors(j, &sensors[j])?;
@@ -254,23 +355,29 @@ impl<L: Link> RemoteAgents<L> {
                 }
             }
         }
-        Ok(got.into_iter().flatten().collect())
+        Ok(got)
     }
 
     /// How many messages each agent awaits (Σ over senders), from the senders' counts, and
     /// the rest of each payload. The agents' messages are counted on the run's `bus` as they
     /// would be in-process (per sender, in messages and bytes), so that the run's message
     /// figures are those of an in-process run.
+    /// An agent whose payload did not come (real time) sent nothing as far as the others know:
+    /// its rest is `None`.
     fn tally(
         &self,
-        payloads: &[Vec<u8>],
+        payloads: &[Payload],
         topic: &'static str,
         bus: &mut dyn Transport,
-    ) -> Result<(Vec<usize>, Vec<Vec<u8>>), LockstepError> {
+    ) -> Result<(Vec<usize>, Vec<Payload>), LockstepError> {
         let n = self.ids.len();
         let mut awaited = vec![0; n];
         let mut rests = Vec::with_capacity(n);
         for (from, p) in self.ids.iter().zip(payloads) {
+            let Some(p) = p else {
+                rests.push(None);
+                continue;
+            };
             let (counts, rest) = decode_counts(p, n).ok_or(LockstepError::Malformed { period: self.period, topic })?;
             for ((a, c), to) in awaited.iter_mut().zip(counts).zip(&self.ids) {
                 *a += c.messages;
@@ -279,31 +386,52 @@ impl<L: Link> RemoteAgents<L> {
                     let _ = bus.send(from, to, "", vec![0; if m == 0 { c.bytes } else { 0 }]);
                 }
             }
-            rests.push(rest.to_vec());
+            rests.push(Some(rest.to_vec()));
         }
         Ok((awaited, rests))
     }
 
     /// One period: sensors out, every exchange round's counts through, every command in.
     fn exchange(&mut self, sensors: &[Sensors], bus: &mut dyn Transport) -> Result<Vec<Action>, LockstepError> {
-        let (k, started) = (self.period, Instant::now());
+        let k = self.period;
+        let start = self.period_start(sensors.first().map_or(0.0, |s| s.time));
+        let started = Instant::now();
         for (j, s) in sensors.iter().enumerate() {
             self.send_sensors(j, s)?;
         }
-        let mut heard = vec![false; self.ids.len()];
+        let n = self.ids.len();
+        self.early.clear();
+        let (mut heard, mut missed_round) = (vec![false; n], vec![false; n]);
+        let wall = self.period_wall;
+        let by = |share: f64| start.zip(wall).map(|(t, p)| t + p.mul_f64(share));
         for round in 1..=self.rounds {
-            let sent = self.gather(SENT, round, sensors, &mut heard)?;
+            let until = if round == 1 { (by(FIRST_ROUND_SHARE), false) } else { (by(ROUNDS_SHARE), true) };
+            let sent = self.gather(SENT, round, sensors, &mut heard, until)?;
+            for (m, g) in missed_round.iter_mut().zip(&sent) {
+                *m |= g.is_none();
+            }
             let (awaited, _) = self.tally(&sent, SENT, bus)?;
             for (id, a) in self.ids.clone().iter().zip(awaited) {
                 self.transport.post(id, ROUND, k, round, with_count(a, &[]))?;
             }
         }
-        let commands = self.gather(COMMAND, 0, sensors, &mut heard)?;
+        for i in (0..n).filter(|&i| missed_round[i]) {
+            self.note(i, EventKind::RoundMissed, k);
+        }
+        let commands = self.gather(COMMAND, 0, sensors, &mut heard, (by(1.0), false))?;
         let (awaited, actions) = self.tally(&commands, COMMAND, bus)?;
-        let actions = actions
-            .iter()
-            .map(|a| decode_action(a).ok_or(LockstepError::Malformed { period: k, topic: COMMAND }))
-            .collect::<Result<Vec<_>, _>>()?;
+        let mut decoded = Vec::with_capacity(actions.len());
+        for (i, a) in actions.iter().enumerate() {
+            decoded.push(match a {
+                Some(a) => decode_action(a).ok_or(LockstepError::Malformed { period: k, topic: COMMAND })?,
+                None => {
+                    self.note(i, EventKind::Missing, k);
+                    self.missed.insert((i, k));
+                    Action::Hold
+                }
+            });
+        }
+        let actions = decoded;
         if let Ok(mut log) = self.log.lock() {
             log.round_trips.push(started.elapsed().as_secs_f64());
         }
@@ -313,6 +441,32 @@ impl<L: Link> RemoteAgents<L> {
         }
         self.awaited = awaited;
         Ok(actions)
+    }
+
+    /// In real time, the start on the wall clock of the period at simulated time `t` (s), once
+    /// it has come (the plant waits for it); `None` in lockstep and for the first period, which
+    /// is in lockstep so that every agent has answered once (its connections made, its logic
+    /// warm) before the clock starts.
+    fn period_start(&mut self, t: f64) -> Option<Instant> {
+        let wall = self.period_wall?;
+        if self.period == 0 {
+            return None;
+        }
+        // The clock starts at the first period's end: the second period starts now.
+        let t0 = *self.started.get_or_insert_with(|| {
+            let now = Instant::now();
+            now.checked_sub(wall.mul_f64(t / self.control_period)).unwrap_or(now)
+        });
+        let start = t0 + wall.mul_f64(t / self.control_period);
+        let now = Instant::now();
+        if now < start {
+            std::thread::sleep(start - now);
+        } else if now > start + wall
+            && let Ok(mut log) = self.log.lock()
+        {
+            log.behind += 1;
+        }
+        Some(start)
     }
 }
 
@@ -334,7 +488,14 @@ impl<L: Link> Controller for RemoteAgents<L> {
         if self.failed {
             return hold();
         }
-        let sensors = self.agency.sensors(input);
+        let mut sensors = self.agency.sensors(input);
+        if self.period_wall.is_some() {
+            // A restarted agent starts from the settings now: every period says them.
+            let settings: Vec<f64> = input.observations.iter().map(|o| o.setting).collect();
+            for s in &mut sensors {
+                s.start_settings.clone_from(&settings);
+            }
+        }
         let out = match self.exchange(&sensors, bus) {
             Ok(actions) => ControlOutput { actions },
             Err(e) => {
@@ -363,6 +524,18 @@ pub struct AgentLog {
     pub repeated: u64,
     /// Messages it sent the other agents.
     pub messages: u64,
+    /// Real time: the others' messages that came after the phase they belonged to (dropped).
+    pub late: u64,
+    /// Real time: periods whose sensors it skipped, having fallen behind.
+    pub skipped: u64,
+    /// Runs it took part in (more than one: the plant restarted and began anew).
+    pub runs: u64,
+}
+
+/// A message's place in the order of a period's phases: the exchange rounds 1..=R, then the
+/// decision (round 0).
+fn phase_order(period: u64, round: u16) -> (u64, u32) {
+    (period, if round == 0 { u32::from(u16::MAX) + 1 } else { u32::from(round) })
 }
 
 /// An agent process's side of the protocol.
@@ -370,6 +543,8 @@ struct AgentSide<'a, L: Link> {
     transport: &'a mut NetTransport<L>,
     ids: &'a [String],
     options: LockstepOptions,
+    /// Real time: a period's length on the wall clock.
+    period_wall: Option<Duration>,
     /// Messages of the other agents not yet handed to the logic.
     held: Vec<Envelope>,
     /// The last period decided, and its command's payload.
@@ -380,14 +555,33 @@ struct AgentSide<'a, L: Link> {
 }
 
 impl<L: Link> AgentSide<'_, L> {
+    /// How long to wait next: the resend interval, or less to `deadline`; `None` once it is past.
+    fn wait_until(&self, deadline: Option<Instant>) -> Option<Duration> {
+        match deadline {
+            Some(d) if Instant::now() >= d => None,
+            Some(d) => Some(until(d).min(self.options.resend)),
+            None => Some(self.options.resend),
+        }
+    }
+
     /// The plant's next message of `topic` (or `stop`); the others' messages are held, a
-    /// repeated period answered.
-    fn await_plant(&mut self, topic: &str, period: Option<u64>) -> Result<Envelope, LockstepError> {
+    /// repeated period answered (lockstep). In real time `None` once `deadline` has passed or
+    /// the plant has moved on to other sensors (left to be read next).
+    fn await_plant(
+        &mut self,
+        topic: &str,
+        period: Option<u64>,
+        deadline: Option<Instant>,
+    ) -> Result<Option<Envelope>, LockstepError> {
         loop {
+            if self.period_wall.is_some() && self.heard_plant.elapsed() >= REHELLO {
+                self.greeted = false;
+            }
             if !self.greeted {
                 self.transport.post(PLANT, HELLO, 0, 0, Vec::new())?;
             }
-            let Some(e) = self.transport.wait(self.options.resend)? else {
+            let Some(wait) = self.wait_until(deadline) else { return Ok(None) };
+            let Some(e) = self.transport.wait(wait)? else {
                 if self.heard_plant.elapsed() >= self.options.idle_timeout {
                     return Err(LockstepError::PlantSilent(self.options.idle_timeout.as_secs_f64()));
                 }
@@ -399,12 +593,38 @@ impl<L: Link> AgentSide<'_, L> {
             }
             (self.greeted, self.heard_plant) = (true, Instant::now());
             if e.topic == STOP || (e.topic == topic && period.is_none_or(|k| e.period == k)) {
-                return Ok(e);
+                return Ok(Some(e));
             }
             if e.topic == SENSORS {
+                // Real time: sensors of another period than this one's (a resend of this one's
+                // is answered by its command, once decided): the plant has moved on.
+                if self.period_wall.is_some() && period.is_some_and(|k| e.period != k) {
+                    self.transport.unread(e);
+                    return Ok(None);
+                }
                 self.repeat(e.period)?;
             }
         }
+    }
+
+    /// Real time: the newest of the plant's sensors that have come (or its `stop`), those it
+    /// passes over counted as skipped.
+    fn newest(&mut self, mut latest: Envelope) -> Result<Envelope, LockstepError> {
+        while let Some(e) = self.transport.wait(Duration::ZERO)? {
+            if e.from != PLANT {
+                self.held.push(e);
+                continue;
+            }
+            self.heard_plant = Instant::now();
+            if e.topic == STOP {
+                return Ok(e);
+            }
+            if e.topic == SENSORS {
+                self.log.skipped += 1;
+                latest = e;
+            }
+        }
+        Ok(latest)
     }
 
     /// The plant's sensors of `period` again: if it decided that period, its command again (the
@@ -419,19 +639,40 @@ impl<L: Link> AgentSide<'_, L> {
         Ok(true)
     }
 
-    /// The `expected` messages of the others of period `period`, phase `round`, once all in.
-    fn collect(&mut self, period: u64, round: u16, expected: usize) -> Result<Vec<Message>, LockstepError> {
+    /// The `expected` messages of the others of period `period`, phase `round`, once all in; in
+    /// real time those in by `deadline`, the held messages of earlier phases dropped as late.
+    fn collect(
+        &mut self,
+        period: u64,
+        round: u16,
+        expected: usize,
+        deadline: Option<Instant>,
+    ) -> Result<Vec<Message>, LockstepError> {
         let started = Instant::now();
+        // The period being decided: the inbox (phase 0) is the last period's.
+        let deciding = if round == 0 { period + 1 } else { period };
         let of = |e: &Envelope| e.period == period && e.round == round;
+        if self.period_wall.is_some() {
+            let before = self.held.len();
+            let now = phase_order(period, round);
+            self.held.retain(|e| phase_order(e.period, e.round) >= now);
+            self.log.late += (before - self.held.len()) as u64;
+        }
         while self.held.iter().filter(|e| of(e)).count() < expected {
-            if started.elapsed() >= self.options.period_timeout {
+            if deadline.is_none() && started.elapsed() >= self.options.period_timeout {
                 let got = self.held.iter().filter(|e| of(e)).count();
                 let seconds = self.options.period_timeout.as_secs_f64();
                 return Err(LockstepError::Missing { period, round, got, expected, seconds });
             }
-            match self.transport.wait(self.options.resend)? {
+            let Some(wait) = self.wait_until(deadline) else { break };
+            match self.transport.wait(wait)? {
                 Some(e) if e.from != PLANT => self.held.push(e),
                 Some(e) if e.topic == STOP => return Err(LockstepError::Stopped(period)),
+                Some(e) if self.period_wall.is_some() && e.topic == SENSORS && e.period != deciding => {
+                    // The plant has moved on: what came is all there is.
+                    self.transport.unread(e);
+                    break;
+                }
                 _ => {}
             }
         }
@@ -459,10 +700,15 @@ impl<L: Link> AgentSide<'_, L> {
     }
 }
 
+/// A logic afresh, for a new run of a restarted plant (real time); `None` if it cannot be made.
+pub type Renew<'a> = dyn FnMut() -> Option<Box<dyn AgentLogic>> + 'a;
+
 /// The agent's side: run `logic` on `transport` (its own address) until the plant says stop;
-/// `ids` are every agent's, in agent order.
+/// `ids` are every agent's, in agent order. In real time a new run of the plant (its periods
+/// gone back) starts with a logic from `renew`.
 pub fn serve<L: Link>(
-    logic: &mut dyn AgentLogic,
+    mut logic: Box<dyn AgentLogic>,
+    renew: &mut Renew,
     transport: &mut NetTransport<L>,
     ids: &[String],
     options: LockstepOptions,
@@ -471,30 +717,54 @@ pub fn serve<L: Link>(
         .ok()
         .filter(|&r| r < u16::MAX)
         .ok_or(LockstepError::TooManyRounds(logic.rounds()))?;
+    let period_wall = options.clock.period_wall(transport.control_period());
     let mut side = AgentSide {
         transport,
         ids,
         options,
+        period_wall,
         held: Vec::new(),
         decided: None,
         heard_plant: Instant::now(),
         greeted: false,
-        log: AgentLog::default(),
+        log: AgentLog { runs: 1, ..AgentLog::default() },
     };
+    // Real time: a logic made afresh while the plant is silent, ready for a new run of it.
+    let (mut spare, mut prepared) = (None, false);
     loop {
-        let e = side.await_plant(SENSORS, None)?;
+        let deadline = (period_wall.is_some() && !prepared).then(|| side.heard_plant + REHELLO);
+        let Some(mut e) = side.await_plant(SENSORS, None, deadline)? else {
+            if !prepared && side.heard_plant.elapsed() >= REHELLO {
+                (spare, prepared) = (renew(), true);
+            }
+            continue;
+        };
+        if period_wall.is_some() && e.topic != STOP {
+            e = side.newest(e)?;
+        }
         if e.topic == STOP {
             return Ok(side.log);
         }
         let k = e.period;
-        if side.repeat(k)? {
+        prepared = false;
+        // Real time: periods gone back are a new run (a restarted plant); the same period again is
+        // a resend, answered as in lockstep.
+        if period_wall.is_some() && side.decided.as_ref().is_some_and(|(d, _)| k < *d) {
+            logic = spare.take().or_else(&mut *renew).ok_or(LockstepError::NewRun(k))?;
+            (side.decided, side.held) = (None, Vec::new());
+            side.log.runs += 1;
+        } else if side.repeat(k)? {
             continue;
         }
         let malformed = LockstepError::Malformed { period: k, topic: SENSORS };
         let (awaited, rest) = split_count(&e.payload).ok_or(malformed.clone())?;
         let sensors = decode_sensors(rest).ok_or(malformed)?;
+        // The first period is in lockstep (the plant's clock starts at its end).
+        let deadline = period_wall.filter(|_| k > 0).map(|p| Instant::now() + p.mul_f64(AGENT_SHARE));
+        // A logic that joins a real-time run late was not there for the last period's messages.
+        let awaited = if period_wall.is_some() && side.decided.is_none() { 0 } else { awaited };
         let inbox = match k.checked_sub(1) {
-            Some(last) => side.collect(last, 0, awaited)?,
+            Some(last) => side.collect(last, 0, awaited, deadline)?,
             None => Vec::new(),
         };
         side.transport.set_phase(k, 0);
@@ -503,12 +773,13 @@ pub fn serve<L: Link>(
             let outgoing = logic.propose(usize::from(r));
             let counts = side.send(outgoing, k, r + 1);
             side.transport.post(PLANT, SENT, k, r + 1, encode_counts(&counts, &[]))?;
-            let e = side.await_plant(ROUND, Some(k))?;
-            if e.topic == STOP {
-                return Err(LockstepError::Stopped(k));
-            }
-            let (expected, _) = split_count(&e.payload).ok_or(LockstepError::Malformed { period: k, topic: ROUND })?;
-            let inbox = side.collect(k, r + 1, expected)?;
+            let expected = match side.await_plant(ROUND, Some(k), deadline)? {
+                Some(e) if e.topic == STOP => return Err(LockstepError::Stopped(k)),
+                Some(e) => split_count(&e.payload).ok_or(LockstepError::Malformed { period: k, topic: ROUND })?.0,
+                // Real time: the round's counts did not come in time; what came is all there is.
+                None => 0,
+            };
+            let inbox = side.collect(k, r + 1, expected, deadline)?;
             logic.receive(usize::from(r), &inbox);
         }
         let decision = logic.decide();

@@ -5,7 +5,7 @@
 use std::sync::{Arc, Mutex};
 
 use agents::Agents;
-use control::Controller;
+use control::{AgentLogic, Controller};
 use experiments::{RunError, RunResult, Scenario};
 
 use crate::keys::{self, PLANT};
@@ -76,7 +76,8 @@ pub fn run_plant<L: Link + 'static>(
     Ok((result, log))
 }
 
-/// Run agent `id` of `scenario` on `transport` (its address) until the plant stops.
+/// Run agent `id` of `scenario` on `transport` (its address) until the plant stops; in real
+/// time, a new run of a restarted plant with its logic afresh.
 pub fn run_agent<L: Link>(
     scenario: &Scenario,
     id: &str,
@@ -84,14 +85,19 @@ pub fn run_agent<L: Link>(
     options: LockstepOptions,
 ) -> Result<AgentLog, ProcessError> {
     let agents = agents_of(scenario)?;
-    let controller = experiments::runner::build_controller(scenario, &agents)?;
+    let logic = agent_logic(scenario, &agents, id)?;
+    let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+    let mut renew = || agent_logic(scenario, &agents, id).ok();
+    Ok(serve(logic, &mut renew, transport, &ids, options)?)
+}
+
+/// Agent `id`'s own logic of the scenario's controller.
+fn agent_logic(scenario: &Scenario, agents: &Agents, id: &str) -> Result<Box<dyn AgentLogic>, ProcessError> {
+    let controller = experiments::runner::build_controller(scenario, agents)?;
     let name = controller.name().to_string();
     let agency = controller.into_agency().ok_or(ProcessError::NotAgents(name))?;
     let known = || agents.list.iter().map(|a| a.id.as_str()).collect::<Vec<_>>().join(", ");
-    let mut logic =
-        agency.take_logic(id).ok_or_else(|| ProcessError::UnknownAgent { id: id.to_string(), known: known() })?;
-    let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
-    Ok(serve(logic.as_mut(), transport, &ids, options)?)
+    agency.take_logic(id).ok_or_else(|| ProcessError::UnknownAgent { id: id.to_string(), known: known() })
 }
 
 #[cfg(test)]

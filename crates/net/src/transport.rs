@@ -70,6 +70,16 @@ impl<L: Link> NetTransport<L> {
         self.period
     }
 
+    /// The length of a control period (s).
+    pub fn control_period(&self) -> f64 {
+        self.control_period
+    }
+
+    /// Put `e` back: the next [`NetTransport::wait`] hands it over first.
+    pub fn unread(&mut self, e: Envelope) {
+        self.arrived.push_front(e);
+    }
+
     pub fn stats(&self) -> NetStats {
         self.stats
     }
