@@ -751,7 +751,10 @@ pub fn serve<L: Link>(
         // a resend, answered as in lockstep.
         if period_wall.is_some() && side.decided.as_ref().is_some_and(|(d, _)| k < *d) {
             logic = spare.take().or_else(&mut *renew).ok_or(LockstepError::NewRun(k))?;
-            (side.decided, side.held) = (None, Vec::new());
+            // What is held of the old run is of later periods; the new run's first messages
+            // (of agents quicker to start it) stay.
+            side.decided = None;
+            side.held.retain(|e| e.period <= k);
             side.log.runs += 1;
         } else if side.repeat(k)? {
             continue;
