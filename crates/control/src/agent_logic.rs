@@ -36,6 +36,20 @@ pub struct Sensors {
     pub start_settings: Vec<f64>,
 }
 
+impl Sensors {
+    /// The sensors of a logic without a pump or valve of its own (a central unit): the time
+    /// (s) and nothing measured.
+    pub fn clock(time: f64) -> Sensors {
+        Sensors {
+            time,
+            observation: Observation::default(),
+            demand: 0.0,
+            header_flow: None,
+            start_settings: Vec::new(),
+        }
+    }
+}
+
 /// A message an agent logic sends.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outgoing {
@@ -97,6 +111,10 @@ pub fn sensors(input: &ControlInput, headers: &[Vec<usize>], first: bool) -> Vec
 
 /// A controller made of one [`AgentLogic`] per agent (agent order), composed over the bus: of
 /// logics of any kind (`Box<dyn AgentLogic>`), or all of one kind `L` (DMPC's agents).
+///
+/// Logics past the plant's agents have no pump or valve of their own: a central unit
+/// ([`crate::central`]), which commands the agents through the bus. Their sensors read the time
+/// only ([`Sensors::clock`]) and their decided action is no agent's.
 pub struct Agency<L = Box<dyn AgentLogic>> {
     name: String,
     parameters: Vec<(String, f64)>,
@@ -119,11 +137,19 @@ impl<L: AgentLogic> Agency<L> {
         Agency { name: name.to_string(), parameters, topology, logics, headers, started: false }
     }
 
-    /// Each agent's sensors this period (see [`sensors`]); the first call is the first period.
+    /// Each logic's sensors this period: the agents' (see [`sensors`]), then the time alone for
+    /// each logic past them; the first call is the first period.
     pub fn sensors(&mut self, input: &ControlInput) -> Vec<Sensors> {
         let first = !self.started;
         self.started = true;
-        sensors(input, &self.headers, first)
+        let mut all = sensors(input, &self.headers, first);
+        all.resize(self.logics.len().max(all.len()), Sensors::clock(input.time));
+        all
+    }
+
+    /// The address of each logic, in order: the agents', then any past them (`central`).
+    pub fn addresses(&self) -> Vec<String> {
+        self.logics.iter().map(|l| l.id().to_string()).collect()
     }
 
     /// The logics, in agent order.
@@ -211,6 +237,8 @@ impl<L: AgentLogic + 'static> Controller for Agency<L> {
             send_all(bus, logic.id(), d.outgoing);
             actions.push(d.action);
         }
+        // A central unit's own decision is no agent's.
+        actions.truncate(input.observations.len());
         ControlOutput { actions }
     }
 

@@ -1,31 +1,149 @@
-//! A central control unit in front of any controller (the architecture of paper Fig. 4/5, left):
-//! each control period every agent sends its observation and demand to the unit over the bus,
-//! the unit decides on what has reached it (the last values it heard where a message did not
-//! come), and sends each agent its action; an agent that hears nothing holds its last command.
-//! So a partition that cuts agents off the unit leaves them at their last command, as in the
-//! paper's disruption (§2.5), and with a perfect bus the result equals the controller's own.
+//! A central control unit in front of any controller (the architecture of paper Fig. 4/5, left),
+//! made of agent logics ([`crate::agent_logic`]): one [`FieldAgent`] per pump and valve and one
+//! [`CentralLogic`] with the address [`CENTRAL`] (`central`, an id no component may take).
+//! Each control period every field agent sends its observation and demand to the unit (exchange
+//! round 0); the unit decides on what has reached it (the last values it heard where a message
+//! did not come) and sends each agent its action (round 1); an agent applies what reaches it and
+//! otherwise holds its last command. So a partition that cuts agents off the unit leaves them at
+//! their last command, as in the paper's disruption (§2.5), and with a perfect bus the result
+//! equals the controller's own. As processes (crate `net`), `central` is a program of its own.
 
-use agents::{Action, CENTRAL, NoTransport, Observation, Topology, Transport, bus::decode_values, bus::encode_values};
+use agents::{Action, CENTRAL, Message, NoTransport, Observation, Topology, bus::decode_values, bus::encode_values};
 
-use crate::{ControlInput, ControlOutput, Controller};
+use crate::{Agency, AgentLogic, ControlInput, ControlOutput, Controller, Decision, Outgoing, Sensors};
 
 /// `inner` run by a central unit that talks to the agents `ids` only through the bus.
 pub struct CentralUnit {
-    inner: Box<dyn Controller>,
-    ids: Vec<String>,
-    name: String,
-    heard: Vec<Observation>,
-    demands: Vec<f64>,
+    agency: Agency,
 }
 
 const OBSERVATION: &str = "observation";
 const ACTION: &str = "action";
 
+/// The exchange rounds of a period: the agents' observations up, then the unit's actions down.
+const ROUNDS: usize = 2;
+
 impl CentralUnit {
+    /// `ids`: the agents, in the order of [`agents::Agents::list`].
+    pub fn new(inner: Box<dyn Controller>, ids: Vec<String>) -> Self {
+        let name = format!("central({})", inner.name());
+        let parameters = inner.parameters();
+        let n = ids.len();
+        let mut logics: Vec<Box<dyn AgentLogic>> =
+            ids.iter().map(|id| Box::new(FieldAgent::new(id)) as Box<dyn AgentLogic>).collect();
+        logics.push(Box::new(CentralLogic::new(inner, ids)));
+        CentralUnit { agency: Agency::compose(&name, parameters, Topology::Central, logics, vec![Vec::new(); n]) }
+    }
+}
+
+/// A pump or valve agent under a central unit: it relays its sensors to the unit and applies
+/// the last action the unit sent it this period, holding its last command if none came.
+pub struct FieldAgent {
+    id: String,
+    reading: Vec<f64>,
+    action: Action,
+}
+
+impl FieldAgent {
+    pub fn new(id: &str) -> Self {
+        FieldAgent { id: id.to_string(), reading: Vec::new(), action: Action::Hold }
+    }
+
+    /// Take the unit's actions of `inbox`, the last one winning.
+    fn hear(&mut self, inbox: &[Message]) {
+        for m in inbox.iter().filter(|m| m.topic == ACTION) {
+            if let Some(a) = decode_action(&m.payload) {
+                self.action = a;
+            }
+        }
+    }
+}
+
+impl AgentLogic for FieldAgent {
+    fn id(&self) -> &str {
+        &self.id
+    }
+    fn rounds(&self) -> usize {
+        ROUNDS
+    }
+    fn observe(&mut self, sensors: &Sensors, inbox: &[Message]) {
+        let o = sensors.observation;
+        self.reading = vec![o.flow, o.pressure_difference, o.power, o.setting, sensors.demand];
+        self.action = Action::Hold;
+        self.hear(inbox);
+    }
+    fn propose(&mut self, round: usize) -> Vec<Outgoing> {
+        if round > 0 {
+            return Vec::new();
+        }
+        vec![Outgoing { to: CENTRAL.to_string(), topic: OBSERVATION.into(), payload: encode_values(&self.reading) }]
+    }
+    fn receive(&mut self, _round: usize, inbox: &[Message]) {
+        self.hear(inbox);
+    }
+    fn decide(&mut self) -> Decision {
+        Decision { action: self.action, outgoing: Vec::new() }
+    }
+}
+
+/// The central unit's logic: the inner controller, deciding every agent's action on the last
+/// observation and demand it heard from each.
+pub struct CentralLogic {
+    inner: Box<dyn Controller>,
+    ids: Vec<String>,
+    heard: Vec<Observation>,
+    demands: Vec<f64>,
+    time: f64,
+}
+
+impl CentralLogic {
     pub fn new(inner: Box<dyn Controller>, ids: Vec<String>) -> Self {
         let n = ids.len();
-        let name = format!("central({})", inner.name());
-        CentralUnit { inner, ids, name, heard: vec![Observation::default(); n], demands: vec![0.0; n] }
+        CentralLogic { inner, ids, heard: vec![Observation::default(); n], demands: vec![0.0; n], time: 0.0 }
+    }
+
+    /// Take the observations and demands of `inbox`.
+    fn hear(&mut self, inbox: &[Message]) {
+        for m in inbox {
+            let (Some(i), Some(v)) = (self.ids.iter().position(|id| *id == m.from), decode_values(&m.payload)) else {
+                continue;
+            };
+            if m.topic == OBSERVATION && v.len() == 5 {
+                self.heard[i] = Observation { flow: v[0], pressure_difference: v[1], power: v[2], setting: v[3] };
+                self.demands[i] = v[4];
+            }
+        }
+    }
+}
+
+impl AgentLogic for CentralLogic {
+    fn id(&self) -> &str {
+        CENTRAL
+    }
+    fn rounds(&self) -> usize {
+        ROUNDS
+    }
+    fn observe(&mut self, sensors: &Sensors, inbox: &[Message]) {
+        self.time = sensors.time;
+        self.hear(inbox);
+    }
+    fn propose(&mut self, round: usize) -> Vec<Outgoing> {
+        if round == 0 {
+            return Vec::new();
+        }
+        let input = ControlInput { time: self.time, observations: &self.heard, demands: &self.demands };
+        let decided = self.inner.control(&input, &mut NoTransport);
+        self.ids
+            .iter()
+            .zip(decided.actions)
+            .map(|(id, a)| Outgoing { to: id.clone(), topic: ACTION.into(), payload: encode_action(a) })
+            .collect()
+    }
+    fn receive(&mut self, _round: usize, inbox: &[Message]) {
+        self.hear(inbox);
+    }
+    fn decide(&mut self) -> Decision {
+        Decision { action: Action::Hold, outgoing: Vec::new() }
     }
 }
 
@@ -54,53 +172,23 @@ pub fn decode_action(payload: &[u8]) -> Option<Action> {
 
 impl Controller for CentralUnit {
     fn name(&self) -> &str {
-        &self.name
+        self.agency.name()
     }
 
     fn parameters(&self) -> Vec<(String, f64)> {
-        self.inner.parameters()
+        self.agency.parameters()
     }
 
     fn topology(&self) -> Topology {
         Topology::Central
     }
 
-    fn control(&mut self, input: &ControlInput, bus: &mut dyn Transport) -> ControlOutput {
-        // Agents → unit: observation and demand. The topology is Central, so these sends are
-        // always allowed; a refused send would be a programming error, and is skipped.
-        for (i, id) in self.ids.iter().enumerate() {
-            let o = input.observations[i];
-            let payload = encode_values(&[o.flow, o.pressure_difference, o.power, o.setting, input.demands[i]]);
-            let _ = bus.send(id, CENTRAL, OBSERVATION, payload);
-        }
-        for m in bus.receive(CENTRAL) {
-            let (Some(i), Some(v)) = (self.ids.iter().position(|id| *id == m.from), decode_values(&m.payload)) else {
-                continue;
-            };
-            if m.topic == OBSERVATION && v.len() == 5 {
-                self.heard[i] = Observation { flow: v[0], pressure_difference: v[1], power: v[2], setting: v[3] };
-                self.demands[i] = v[4];
-            }
-        }
-        let decided = self.inner.control(
-            &ControlInput { time: input.time, observations: &self.heard, demands: &self.demands },
-            &mut NoTransport,
-        );
-        // Unit → agents: each its action; an agent applies what reaches it, else holds.
-        for (id, &a) in self.ids.iter().zip(&decided.actions) {
-            let _ = bus.send(CENTRAL, id, ACTION, encode_action(a));
-        }
-        let mut actions = vec![Action::Hold; self.ids.len()];
-        for (i, id) in self.ids.iter().enumerate() {
-            for m in bus.receive(id) {
-                if m.topic == ACTION
-                    && let Some(a) = decode_action(&m.payload)
-                {
-                    actions[i] = a;
-                }
-            }
-        }
-        ControlOutput { actions }
+    fn control(&mut self, input: &ControlInput, bus: &mut dyn agents::Transport) -> ControlOutput {
+        self.agency.control(input, bus)
+    }
+
+    fn into_agency(self: Box<Self>) -> Option<Agency> {
+        Some(self.agency)
     }
 }
 

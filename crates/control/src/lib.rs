@@ -72,7 +72,7 @@ pub struct ControlOutput {
 /// one). Whatever one agent learns of another — an observation, a proposal, an offer, a command
 /// — must cross the `bus`, where it is counted and where disruptions act; only an agent's own
 /// observation and demand may be used without it.
-pub trait Controller {
+pub trait Controller: Send {
     /// The name under which [`build`] makes it (`constant-pressure`, …).
     fn name(&self) -> &str;
     /// Its parameters after defaults and design, for the run summary.

@@ -57,13 +57,13 @@ pub fn run_plant<L: Link + 'static>(
     let log = Arc::new(Mutex::new(PlantLog::default()));
     let transport = Mutex::new(Some(transport));
     let shared = log.clone();
-    let wrap = move |controller: Box<dyn Controller>, agents: &Agents| -> Result<Box<dyn Controller>, RunError> {
+    let wrap = move |controller: Box<dyn Controller>, _: &Agents| -> Result<Box<dyn Controller>, RunError> {
         let name = controller.name().to_string();
         let refuse = |reason: String| RunError::Wrap { controller: name.clone(), reason };
         let agency = controller.into_agency().ok_or_else(|| refuse("it is not made of agent logics".into()))?;
         let transport =
             transport.lock().ok().and_then(|mut t| t.take()).ok_or_else(|| refuse("a second run".into()))?;
-        let ids = agents.list.iter().map(|a| a.id.clone()).collect();
+        let ids = agency.addresses();
         let remote = RemoteAgents::connect(agency, ids, transport, options, shared.clone())
             .map_err(|e| refuse(e.to_string()))?;
         Ok(Box::new(remote))
@@ -76,7 +76,18 @@ pub fn run_plant<L: Link + 'static>(
     Ok((result, log))
 }
 
-/// Run agent `id` of `scenario` on `transport` (its address) until the plant stops.
+/// The addresses of `scenario`'s agent programs, one process each: its controller's agent
+/// logics ([`control::Agency::addresses`]) — every pump and valve, and `central` for a
+/// controller behind a central unit (MPC, the optimal benchmark).
+pub fn addresses(scenario: &Scenario) -> Result<Vec<String>, ProcessError> {
+    let agents = agents_of(scenario)?;
+    let controller = experiments::runner::build_controller(scenario, &agents)?;
+    let name = controller.name().to_string();
+    Ok(controller.into_agency().ok_or(ProcessError::NotAgents(name))?.addresses())
+}
+
+/// Run agent `id` of `scenario` on `transport` (its address, one of [`addresses`]) until the
+/// plant stops.
 pub fn run_agent<L: Link>(
     scenario: &Scenario,
     id: &str,
@@ -87,10 +98,10 @@ pub fn run_agent<L: Link>(
     let controller = experiments::runner::build_controller(scenario, &agents)?;
     let name = controller.name().to_string();
     let agency = controller.into_agency().ok_or(ProcessError::NotAgents(name))?;
-    let known = || agents.list.iter().map(|a| a.id.as_str()).collect::<Vec<_>>().join(", ");
-    let mut logic =
-        agency.take_logic(id).ok_or_else(|| ProcessError::UnknownAgent { id: id.to_string(), known: known() })?;
-    let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+    let ids = agency.addresses();
+    let mut logic = agency
+        .take_logic(id)
+        .ok_or_else(|| ProcessError::UnknownAgent { id: id.to_string(), known: ids.join(", ") })?;
     Ok(serve(logic.as_mut(), transport, &ids, options)?)
 }
 
@@ -112,7 +123,7 @@ mod tests {
         let network = MemoryNetwork::default();
         let run = "test";
         let options = LockstepOptions::default();
-        let ids: Vec<String> = agents_of(scenario).unwrap().list.iter().map(|a| a.id.clone()).collect();
+        let ids = addresses(scenario).unwrap();
         let (result, log) = std::thread::scope(|s| {
             for id in &ids {
                 let link = network.link(run, id);
@@ -173,6 +184,41 @@ mod tests {
         let mut scenario = Scenario::load(data("scenarios/day30min.toml")).unwrap();
         scenario.duration = 10.0;
         same_as_in_process(&scenario.with_controller("dmpc", &[("rounds".into(), 1.0)]).unwrap());
+    }
+
+    #[test]
+    fn mpc_behind_its_central_agent_as_threads_over_memory_equals_the_in_process_run_on_the_booster_station() {
+        // `central` is a thread of its own: the agents' observations reach it and its commands
+        // reach them over the in-memory network.
+        let mut scenario = Scenario::load(data("scenarios/day30min.toml")).unwrap();
+        scenario.duration = 10.0;
+        let mpc = scenario.with_controller("mpc", &[]).unwrap();
+        let ids = addresses(&mpc).unwrap();
+        assert_eq!(ids.last().map(String::as_str), Some(agents::CENTRAL), "{ids:?}");
+        same_as_in_process(&mpc);
+    }
+
+    #[test]
+    fn mpc_behind_its_central_agent_as_threads_over_memory_equals_the_in_process_run_on_a_generated_building() {
+        let spec = hydraulics::generate::BuildingSpec::new(2, 2, 1);
+        let network = hydraulics::generate::building(&spec).unwrap();
+        let agents = Agents::from_network(&network, &agents::CostWeights::default());
+        // A tiny surrogate of the building (seeded; enough to plan with).
+        let sampling = learning::Sampling { samples: 300, seed: 3, ..learning::Sampling::default() };
+        let options = learning::TrainOptions { hidden: vec![8], epochs: 3, seed: 3, ..Default::default() };
+        let surrogate = learning::Surrogate::fit(&network, &agents, &sampling, &options, &mut |_, _| {}).unwrap();
+        let file = std::env::temp_dir().join(format!("fluidmas-process-mpc-{}.safetensors", std::process::id()));
+        surrogate.save(&file).unwrap();
+        let profile = experiments::profile::plant_day_profile(&network, 4.0, 7);
+        let path = PathBuf::from("scenario.toml");
+        let mut scenario =
+            Scenario::for_plant("building", "", path.clone(), path.clone(), path, network, profile, Some(10.0), 7)
+                .unwrap()
+                .with_controller("mpc", &[])
+                .unwrap();
+        scenario.text_parameters.push(("surrogate".into(), file.to_string_lossy().to_string()));
+        same_as_in_process(&scenario);
+        std::fs::remove_file(&file).ok();
     }
 
     #[test]
