@@ -7,6 +7,15 @@
 //! otherwise holds its last command. So a partition that cuts agents off the unit leaves them at
 //! their last command, as in the paper's disruption (§2.5), and with a perfect bus the result
 //! equals the controller's own. As processes (crate `net`), `central` is a program of its own.
+//!
+//! **Lost agents.** An agent none of whose observations reached the unit in a control period
+//! (the timeout: one control period without its sensors) is lost: the unit tells the inner
+//! controller ([`Controller::set_lost`]) that it no longer decides it, as the paper's central
+//! unit "ceases to consider them when gathering state variables or calculating and implementing
+//! control variables" (§2.5). The unit assumes it holds its last command; MPC plans it so, its
+//! outputs (a valve's flow, a pump's power) predicted by the surrogate at that command with no
+//! cost counted (its demand is stale). It is taken back in the first period its observation
+//! arrives again.
 
 use agents::{Action, CENTRAL, Message, NoTransport, Observation, Topology, bus::decode_values, bus::encode_values};
 
@@ -93,13 +102,22 @@ pub struct CentralLogic {
     ids: Vec<String>,
     heard: Vec<Observation>,
     demands: Vec<f64>,
+    /// Per agent: whether its observation reached the unit this period.
+    heard_now: Vec<bool>,
     time: f64,
 }
 
 impl CentralLogic {
     pub fn new(inner: Box<dyn Controller>, ids: Vec<String>) -> Self {
         let n = ids.len();
-        CentralLogic { inner, ids, heard: vec![Observation::default(); n], demands: vec![0.0; n], time: 0.0 }
+        CentralLogic {
+            inner,
+            ids,
+            heard: vec![Observation::default(); n],
+            demands: vec![0.0; n],
+            heard_now: vec![false; n],
+            time: 0.0,
+        }
     }
 
     /// Take the observations and demands of `inbox`.
@@ -111,6 +129,7 @@ impl CentralLogic {
             if m.topic == OBSERVATION && v.len() == 5 {
                 self.heard[i] = Observation { flow: v[0], pressure_difference: v[1], power: v[2], setting: v[3] };
                 self.demands[i] = v[4];
+                self.heard_now[i] = true;
             }
         }
     }
@@ -131,6 +150,9 @@ impl AgentLogic for CentralLogic {
         if round == 0 {
             return Vec::new();
         }
+        let lost: Vec<bool> = self.heard_now.iter().map(|&h| !h).collect();
+        self.heard_now.fill(false);
+        self.inner.set_lost(&lost);
         let input = ControlInput { time: self.time, observations: &self.heard, demands: &self.demands };
         let decided = self.inner.control(&input, &mut NoTransport);
         self.ids
@@ -195,6 +217,62 @@ impl Controller for CentralUnit {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::sync::{Arc, Mutex};
+
+    /// An inner controller that holds every agent and records what the unit told it was lost.
+    struct Recorder(Arc<Mutex<Vec<Vec<bool>>>>);
+
+    impl Controller for Recorder {
+        fn name(&self) -> &str {
+            "recorder"
+        }
+        fn parameters(&self) -> Vec<(String, f64)> {
+            Vec::new()
+        }
+        fn control(&mut self, input: &ControlInput, _bus: &mut dyn agents::Transport) -> ControlOutput {
+            ControlOutput { actions: vec![Action::Hold; input.observations.len()] }
+        }
+        fn set_lost(&mut self, lost: &[bool]) {
+            self.0.lock().unwrap().push(lost.to_vec());
+        }
+    }
+
+    /// Periods at t = 0, 1, 2, 3 on the agents `ids`, `cut` partitioned off the unit from t = 1
+    /// until t = 3: what the unit told its controller was lost each period.
+    fn lost_each_period(ids: &[String], cut: &[String]) -> Vec<Vec<bool>> {
+        let record = Arc::new(Mutex::new(Vec::new()));
+        let mut unit = CentralUnit::new(Box::new(Recorder(record.clone())), ids.to_vec());
+        let rest: Vec<String> = ids.iter().filter(|id| !cut.contains(id)).cloned().chain([CENTRAL.into()]).collect();
+        let partition = agents::Disruption {
+            from: 1.0,
+            until: Some(3.0),
+            kind: agents::DisruptionKind::Partition { groups: vec![cut.to_vec(), rest] },
+        };
+        let mut bus = agents::Bus::new(ids, Topology::Central, &[partition], 0).unwrap();
+        let observations = vec![Observation::default(); ids.len()];
+        let demands = vec![0.0; ids.len()];
+        for t in [0.0, 1.0, 2.0, 3.0] {
+            bus.set_time(t);
+            let out = unit.control(&ControlInput { time: t, observations: &observations, demands: &demands }, &mut bus);
+            assert_eq!(out.actions.len(), ids.len(), "the unit's own decision is no agent's");
+        }
+        record.lock().unwrap().clone()
+    }
+
+    #[test]
+    fn an_agent_cut_off_the_unit_is_lost_after_one_period_without_its_sensors_and_taken_back_when_heard() {
+        let (_, booster) = agents::booster_station();
+        let building = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap();
+        let building = agents::Agents::from_network(&building, &agents::CostWeights::default());
+        for agents in [booster, building] {
+            let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+            let cut = ids[ids.len() - 2..].to_vec();
+            let lost = lost_each_period(&ids, &cut);
+            let only_cut: Vec<bool> = ids.iter().map(|id| cut.contains(id)).collect();
+            let none = vec![false; ids.len()];
+            assert_eq!(lost, vec![none.clone(), only_cut.clone(), only_cut, none], "{ids:?}");
+        }
+    }
 
     #[test]
     fn actions_survive_the_wire() {

@@ -83,6 +83,12 @@ pub trait Controller: Send {
     }
     /// Decide the actions of one control period.
     fn control(&mut self, input: &ControlInput, bus: &mut dyn Transport) -> ControlOutput;
+    /// The agents out of reach of the central unit in front of it (`lost[i]`, agent order;
+    /// [`CentralUnit`]): their messages stopped arriving, so it is not to decide them — they
+    /// hold their last command — until they are heard again. MPC plans them held, their costs
+    /// left out ([`prediction::PlanObjective::lost`]). By default ignored: the controller
+    /// decides them on the last values the unit heard.
+    fn set_lost(&mut self, _lost: &[bool]) {}
     /// What it leaves beside the run's results: files (e.g. a negotiation log) and panels for
     /// the run's figure.
     fn report(&self) -> ControllerReport {

@@ -200,6 +200,7 @@ impl Mpc {
                     && on.iter().zip(held).all(|(&on, &held)| !(on && held))
                     && (!watched || self.watch.allows(&on))
                     && self.objective.keeps_staging(&on, command, self.params.delta)
+                    && self.keeps_lost_pumps(&on, command)
                 {
                     patterns.push(on);
                 }
@@ -231,7 +232,14 @@ impl Mpc {
         )
     }
 
-    /// Update the model offset d from what the agents measure ([`filtered_offset`]).
+    /// Whether the pattern `on` leaves every lost pump as it runs now (on where its command in
+    /// force `command` is above 0): the unit cannot switch a pump it does not reach.
+    fn keeps_lost_pumps(&self, on: &[bool], command: &[f64]) -> bool {
+        self.pumps.iter().all(|&p| !self.objective.lost[p] || on[p] == (command[p] > 0.0))
+    }
+
+    /// Update the model offset d from what the agents measure ([`filtered_offset`]); a lost
+    /// agent's offset stays as it was (its last measurement is stale).
     fn update_offset(&mut self, observations: &[Observation]) {
         let beta = self.params.offset_gain;
         if beta <= 0.0 {
@@ -242,7 +250,7 @@ impl Mpc {
         let measured = measured_outputs(&self.objective, observations);
         for i in 0..actual.len() {
             let stopped = self.objective.kind(i) == AgentKind::Pump && actual[i] <= 0.0;
-            if !stopped {
+            if !stopped && !self.objective.lost[i] {
                 let b = &mut self.objective.bias[i];
                 *b = filtered_offset(*b, beta, measured[i], predicted[i]);
             }
@@ -267,6 +275,10 @@ impl Controller for Mpc {
             ("seed".into(), p.seed as f64),
             ("release".into(), if p.release { 1.0 } else { 0.0 }),
         ]
+    }
+
+    fn set_lost(&mut self, lost: &[bool]) {
+        self.objective.lost.copy_from_slice(lost);
     }
 
     fn control(&mut self, input: &ControlInput, _bus: &mut dyn agents::Transport) -> ControlOutput {
@@ -347,6 +359,47 @@ mod tests {
         let mut on = vec![false, true, true, true, false, true];
         canonical(&mut on, &sets);
         assert_eq!(on, vec![true, true, false, false, true, true]);
+    }
+
+    /// Two periods of MPC on `net` from the observations `obs`, the agents `lost` out of reach
+    /// from the second on: each lost agent's second command equals its first (it holds), and
+    /// some agent still in reach moves.
+    fn lost_agents_hold(net: &Network, agents: &Agents, surrogate: Surrogate, obs: &[Observation], lost: &[usize]) {
+        let demands: Vec<f64> =
+            agents.list.iter().map(|a| if a.kind == AgentKind::Valve { 0.6 } else { 0.0 }).collect();
+        let mut mpc = Mpc::new(net, agents, surrogate, MpcParams::default());
+        let control = |mpc: &mut Mpc, time: f64| {
+            mpc.control(&ControlInput { time, observations: obs, demands: &demands }, &mut agents::NoTransport).actions
+        };
+        let first = control(&mut mpc, 0.0);
+        let mut out = vec![false; agents.len()];
+        for &i in lost {
+            out[i] = true;
+        }
+        mpc.set_lost(&out);
+        // a lost valve's stale demand would ask for more flow: no longer counted
+        let second = control(&mut mpc, 0.5);
+        for &i in lost {
+            assert_eq!(second[i], first[i], "{} holds", agents.list[i].id);
+        }
+        assert!((0..agents.len()).any(|i| !out[i] && second[i] != first[i]), "{first:?} → {second:?}");
+        mpc.set_lost(&vec![false; agents.len()]);
+        assert!(finite(&control(&mut mpc, 1.0)));
+    }
+
+    #[test]
+    fn a_lost_agent_is_planned_at_its_last_command_on_the_booster_station_and_a_generated_building() {
+        let (net, agents, obs, _) = booster_at_rest();
+        let surrogate = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
+        let (pump2, valve5) = (agents.index("pump2").unwrap(), agents.index("valve5").unwrap());
+        lost_agents_hold(&net, &agents, surrogate, &obs, &[pump2, valve5]);
+        let (net, agents, surrogate) = crate::testing::parallel_pair();
+        let commands: Vec<f64> =
+            agents.list.iter().map(|a| if a.kind == AgentKind::Pump { 0.8 } else { 0.5 }).collect();
+        let obs = agents.observe_steady(&net, &commands).unwrap();
+        let pump = agents.pumps().nth(1).unwrap();
+        let valve = agents.valves().next().unwrap();
+        lost_agents_hold(&net, &agents, surrogate, &obs, &[pump, valve]);
     }
 
     #[test]

@@ -63,6 +63,11 @@ pub struct PlanObjective {
     /// [n_min, n_max], a stopped one [0, 0], a valve [0, 1].
     pub lower: Vec<f64>,
     pub upper: Vec<f64>,
+    /// Per agent: out of reach of the central unit (its messages stopped arriving,
+    /// [`crate::central`]): its commands fixed at the start over the whole horizon (it holds
+    /// its last command), no cost counted for it (its demand is unknown), its outputs still
+    /// predicted by the surrogate at that command.
+    pub lost: Vec<bool>,
     /// Valve demands (m³/h; 0 for pumps).
     pub demands: Vec<f64>,
     /// Model offset d per agent (W for pumps, m³/h for valves).
@@ -95,6 +100,7 @@ impl PlanObjective {
             start: vec![0.0; n],
             lower: vec![0.0; n],
             upper: vec![1.0; n],
+            lost: vec![false; n],
             demands: vec![0.0; n],
             bias: vec![0.0; n],
             cumulative: vec![0.0; n],
@@ -177,6 +183,7 @@ impl PlanObjective {
     /// in force, with the rate limit δ per step, and write the bounds of the increments into
     /// `x_lower`, `x_upper` (L × n). A pump switched on starts from n_min (so u(0) ≤ n_min + δ);
     /// switching a pump on or off is a discrete event that the rate limit does not restrict.
+    /// A `lost` agent's increments are fixed at 0: it holds the command in force.
     pub fn set_pattern(&mut self, on: &[bool], command: &[f64], delta: f64, x_lower: &mut [f64], x_upper: &mut [f64]) {
         let n = self.kinds.len();
         for i in 0..n {
@@ -186,6 +193,7 @@ impl PlanObjective {
                 AgentKind::Pump => (if command[i] > 0.0 { command[i].clamp(lo, hi) } else { lo }, lo, hi, delta),
                 AgentKind::Valve => (command[i].clamp(lo, hi), lo, hi, delta),
             };
+            let step = if self.lost[i] { 0.0 } else { step };
             self.start[i] = start;
             self.lower[i] = lower;
             self.upper[i] = upper;
@@ -203,8 +211,9 @@ impl PlanObjective {
     /// its curvature there, 2κ over the horizon, made that estimate about 10⁴ and PANOC's step
     /// γ = 0.95 / L so small that its plans stalled at "hold" (docs/mpc.md). Not for the booster
     /// station's pumps in series: there it moved MPC's day cost 56.25 → 56.38.
+    /// A `lost` agent, held at its command in force, is fixed the same way.
     fn is_fixed(&self, i: usize) -> bool {
-        self.lower[i] == self.upper[i] && self.unpenalised_when_stopped[i]
+        self.lost[i] || (self.lower[i] == self.upper[i] && self.unpenalised_when_stopped[i])
     }
 
     /// The surrogate's outputs for commands `u`, without the offset.
@@ -219,6 +228,7 @@ impl PlanObjective {
         let mut cost = 0.0;
         for i in 0..self.kinds.len() {
             let (c, slope) = match self.kinds[i] {
+                _ if self.lost[i] => (0.0, 0.0),
                 AgentKind::Pump if u[i] <= 0.0 => (0.0, 0.0),
                 AgentKind::Pump => {
                     let p = y[i] + self.bias[i];
