@@ -1,66 +1,99 @@
 //! MADRL controllers (paper §2.3.2): trained MAAC actors, one per agent, each choosing its own
 //! speed or opening level every control period from its observation — its own sensors and what
-//! the others sent it over the bus ([`learning::env::Exchange`]): everything, for
+//! the others sent it over the bus ([`learning::env::exchange`]): everything, for
 //! `madrl-central`, or only the valve demands, for `madrl-partial`. Execution is decentralised:
 //! no central unit, no command messages. Under a partition an agent acts on the last values it
 //! heard from the other side.
+//!
+//! Each agent is an agent logic of its own ([`MadrlAgent`]): its own actor (its weights of the
+//! policy) on its own view ([`AgentView`]); in one exchange round it tells the others what they
+//! observe of it, and hears what they tell it.
 
-use agents::{Action, Agents, Topology, Transport};
+use agents::{Action, Agents, Message, Topology};
 use hydraulics::Network;
-use learning::env::{ActionLevels, Exchange, ObservationSet};
-use learning::maac::policy::Policy;
+use learning::env::ActionLevels;
+use learning::env::exchange::AgentView;
+use learning::maac::policy::{AgentActor, Policy};
 
-use crate::{ControlInput, ControlOutput, Controller};
+use crate::{Agency, AgentLogic, Decision, Outgoing, Sensors};
 
-pub struct Madrl {
-    name: &'static str,
-    policy: Policy,
-    exchange: Exchange,
+/// The MADRL controllers: one [`MadrlAgent`] per agent.
+pub type Madrl = Agency<MadrlAgent>;
+
+/// One MADRL agent: its actor, its view, its action levels.
+pub struct MadrlAgent {
+    id: String,
+    /// Its index in the agent order (its row of the action levels).
+    index: usize,
+    others: Vec<String>,
+    view: AgentView,
+    actor: AgentActor,
     levels: ActionLevels,
-    parameters: Vec<(String, f64)>,
+    /// What it tells the others this period.
+    message: Option<Vec<u8>>,
 }
 
-impl Madrl {
+impl Agency<MadrlAgent> {
     /// A controller for `agents` from a loaded policy; an error, saying how to train one, where
     /// the policy was trained for other agents or another plant ([`Policy::check`]).
     pub fn new(name: &'static str, network: &Network, agents: &Agents, policy: Policy) -> Result<Self, String> {
         policy.check(network, agents)?;
-        let exchange = Exchange::new(agents, policy.meta.observation);
-        if exchange.dim() != policy.meta.obs_dim {
-            return Err(format!("observation length {} ≠ {} of this network", policy.meta.obs_dim, exchange.dim()));
+        let set = policy.meta.observation;
+        let dim = learning::env::Exchange::new(agents, set).dim();
+        if dim != policy.meta.obs_dim {
+            return Err(format!("observation length {} ≠ {} of this network", policy.meta.obs_dim, dim));
         }
         let levels = ActionLevels::new(network, agents, policy.meta.levels).map_err(|e| e.to_string())?;
         let parameters = vec![("levels".to_string(), policy.meta.levels as f64)];
-        Ok(Madrl { name, policy, exchange, levels, parameters })
-    }
-
-    pub fn observation(&self) -> ObservationSet {
-        self.policy.meta.observation
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let logics = (0..agents.len())
+            .map(|i| {
+                Ok(MadrlAgent {
+                    id: ids[i].clone(),
+                    index: i,
+                    others: ids.iter().enumerate().filter(|&(j, _)| j != i).map(|(_, id)| id.clone()).collect(),
+                    view: AgentView::new(agents, set, i),
+                    actor: policy.actor(i).map_err(|e| e.to_string())?,
+                    levels: levels.clone(),
+                    message: None,
+                })
+            })
+            .collect::<Result<Vec<_>, String>>()?;
+        Ok(Agency::compose(name, parameters, Topology::AllToAll, logics, vec![Vec::new(); agents.len()]))
     }
 }
 
-impl Controller for Madrl {
-    fn name(&self) -> &str {
-        self.name
+impl AgentLogic for MadrlAgent {
+    fn id(&self) -> &str {
+        &self.id
     }
-
-    fn parameters(&self) -> Vec<(String, f64)> {
-        self.parameters.clone()
+    fn rounds(&self) -> usize {
+        1
     }
-
-    fn topology(&self) -> Topology {
-        Topology::AllToAll
+    fn observe(&mut self, sensors: &Sensors, inbox: &[Message]) {
+        self.message = self.view.message(&sensors.observation, sensors.demand);
+        self.view.sense(&sensors.observation, sensors.demand);
+        self.view.hear(inbox);
     }
-
-    fn control(&mut self, input: &ControlInput, bus: &mut dyn Transport) -> ControlOutput {
-        self.exchange.exchange(input.observations, input.demands, bus);
-        let actions = match self.policy.act(self.exchange.observations()) {
-            Ok(chosen) => chosen.iter().enumerate().map(|(i, &a)| Action::Direct(self.levels.command(i, a))).collect(),
-            // The actors are plain matrix products on checked shapes; should one fail, every
-            // agent keeps its last command.
-            Err(_) => vec![Action::Hold; input.observations.len()],
+    fn propose(&mut self, _round: usize) -> Vec<Outgoing> {
+        let Some(payload) = &self.message else { return Vec::new() };
+        let topic = learning::env::exchange::TOPIC;
+        self.others
+            .iter()
+            .map(|to| Outgoing { to: to.clone(), topic: topic.into(), payload: payload.clone() })
+            .collect()
+    }
+    fn receive(&mut self, _round: usize, inbox: &[Message]) {
+        self.view.hear(inbox);
+    }
+    fn decide(&mut self) -> Decision {
+        let action = match self.actor.act(self.view.observation()) {
+            Ok(a) => Action::Direct(self.levels.command(self.index, a)),
+            // The actor is plain matrix products on checked shapes; should it fail, the agent
+            // keeps its last command.
+            Err(_) => Action::Hold,
         };
-        ControlOutput { actions }
+        Decision { action, outgoing: Vec::new() }
     }
 }
 

@@ -222,6 +222,63 @@ mod tests {
     }
 
     #[test]
+    fn madrl_agents_as_threads_over_memory_equal_the_in_process_run_on_the_booster_station() {
+        // Each agent's own actor on its own view; the observations cross the in-memory network.
+        let mut scenario = Scenario::load(data("scenarios/day30min.toml")).unwrap();
+        scenario.duration = 20.0;
+        for name in ["madrl-central", "madrl-partial"] {
+            same_as_in_process(&scenario.clone().with_controller(name, &[]).unwrap());
+        }
+    }
+
+    #[test]
+    fn madrl_agents_as_threads_over_memory_equal_the_in_process_run_on_a_generated_building() {
+        // An untrained policy of the building (seeded actors): its actions vary, so each agent's
+        // actor must be the same as in-process for the runs to agree.
+        use learning::env::{Exchange, ObservationSet};
+        use learning::maac::nets::{Actors, Shape};
+        use learning::maac::policy::{Policy, PolicyMeta};
+        use rand::SeedableRng;
+        let spec = hydraulics::generate::BuildingSpec::new(2, 2, 2);
+        let network = hydraulics::generate::building(&spec).unwrap();
+        let agents = Agents::from_network(&network, &agents::CostWeights::default());
+        let profile = experiments::profile::plant_day_profile(&network, 4.0, 7);
+        let path = PathBuf::from("scenario.toml");
+        let plant = Scenario::for_plant(
+            "building",
+            "",
+            path.clone(),
+            path.clone(),
+            path,
+            network.clone(),
+            profile,
+            Some(20.0),
+            7,
+        )
+        .unwrap();
+        for (name, set) in [("madrl-central", ObservationSet::Central), ("madrl-partial", ObservationSet::Partial)] {
+            let obs_dim = Exchange::new(&agents, set).dim();
+            let shape = Shape { agents: agents.len(), obs_dim, actions: 5 };
+            let actors = Actors::new(shape, 16, &mut rand_chacha::ChaCha8Rng::seed_from_u64(5)).unwrap();
+            let meta = PolicyMeta {
+                observation: set,
+                levels: 5,
+                agents: agents.list.iter().map(|a| a.id.clone()).collect(),
+                obs_dim,
+                actor_hidden: 16,
+                note: String::new(),
+                network_fingerprint: Some(network.fingerprint()),
+            };
+            let file = std::env::temp_dir().join(format!("fluidmas-process-{name}-{}.safetensors", std::process::id()));
+            Policy::new(meta, actors).save(&file).unwrap();
+            let mut scenario = plant.clone().with_controller(name, &[]).unwrap();
+            scenario.text_parameters.push(("policy".into(), file.to_string_lossy().to_string()));
+            same_as_in_process(&scenario);
+            std::fs::remove_file(&file).ok();
+        }
+    }
+
+    #[test]
     fn an_agent_that_is_not_in_the_network_or_a_controller_without_agent_logics_is_refused() {
         let scenario = Scenario::load(data("scenarios/day30min.toml")).unwrap();
         let network = MemoryNetwork::default();

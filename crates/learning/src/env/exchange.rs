@@ -50,24 +50,18 @@ impl ObservationSet {
 }
 
 /// Builds every agent's observation vector each control period, over the bus.
+/// Where the numbers of an observation vector sit, the same for every agent.
 #[derive(Debug, Clone)]
-pub struct Exchange {
+struct Layout {
     set: ObservationSet,
-    ids: Vec<String>,
-    pumps: Vec<bool>,
-    power_max: Vec<f64>,
     /// Slot of each valve agent's demand in the demand part (`None` for pumps).
     demand_slot: Vec<Option<usize>>,
     valves: usize,
     dim: usize,
-    /// `obs[i * dim ..][.. dim]`: agent i's observation vector.
-    obs: Vec<f32>,
-    payload: Vec<f64>,
 }
 
-impl Exchange {
-    pub fn new(agents: &Agents, set: ObservationSet) -> Self {
-        let n = agents.len();
+impl Layout {
+    fn new(agents: &Agents, set: ObservationSet) -> Self {
         let mut slot = 0;
         let demand_slot = agents
             .list
@@ -81,29 +75,103 @@ impl Exchange {
             .collect();
         let valves = slot;
         let dim = match set {
-            ObservationSet::Central => OUTPUTS * n + valves,
+            ObservationSet::Central => OUTPUTS * agents.len() + valves,
             ObservationSet::Partial => OUTPUTS + valves,
         };
+        Layout { set, demand_slot, valves, dim }
+    }
+
+    /// Where agent `of`'s outputs sit in an observation vector (`None`: not observed).
+    fn output_offset(&self, of: usize, own: bool) -> Option<usize> {
+        match self.set {
+            ObservationSet::Central => Some(OUTPUTS * of),
+            ObservationSet::Partial => own.then_some(0),
+        }
+    }
+
+    /// What agent `j` tells the others of itself, into `payload`: its outputs `y` (centralised
+    /// set) and its demand (a valve); empty where it tells nothing.
+    fn fill_payload(&self, j: usize, y: [f64; OUTPUTS], demand: f64, payload: &mut Vec<f64>) {
+        payload.clear();
+        if self.set == ObservationSet::Central {
+            payload.extend(y);
+        }
+        if self.demand_slot[j].is_some() {
+            payload.push(demand);
+        }
+    }
+
+    /// Write what an agent knows of agent `j` into its vector `row`.
+    fn write(&self, row: &mut [f32], j: usize, own: bool, y: &[f64], demand: Option<f64>) {
+        if let (Some(off), false) = (self.output_offset(j, own), y.is_empty()) {
+            for (k, v) in y.iter().enumerate() {
+                row[off + k] = *v as f32;
+            }
+        }
+        if let (Some(slot), Some(d)) = (self.demand_slot[j], demand) {
+            row[self.dim - self.valves + slot] = d as f32;
+        }
+    }
+
+    /// Write the messages of `inbox` into the vector `row`: what each sender `ids[j]` told of
+    /// itself; any other message is not heard.
+    fn hear(&self, ids: &[String], row: &mut [f32], inbox: &[agents::Message]) {
+        for m in inbox {
+            let (Some(j), Some(values)) = (ids.iter().position(|id| *id == m.from), decode_values(&m.payload)) else {
+                continue;
+            };
+            let (y, demand) = match self.set {
+                ObservationSet::Central if values.len() >= OUTPUTS => {
+                    (Some(&values[..OUTPUTS]), values.get(OUTPUTS).copied())
+                }
+                ObservationSet::Central => continue,
+                ObservationSet::Partial => (None, values.first().copied()),
+            };
+            let demand = demand.filter(|_| self.demand_slot[j].is_some());
+            self.write(row, j, false, y.unwrap_or(&[]), demand);
+        }
+    }
+}
+
+/// Agent `i`'s scaled outputs y_i: flow, pressure difference, power (a pump's, over `power_max`;
+/// 0 for a valve), setting.
+fn outputs(pump: bool, power_max: f64, o: &Observation) -> [f64; OUTPUTS] {
+    let power = if pump && power_max > 0.0 { o.power / power_max } else { 0.0 };
+    [o.flow / FLOW_SCALE, o.pressure_difference / PRESSURE_SCALE, power, o.setting]
+}
+
+/// Every agent's observation vector, and the exchange that fills them.
+#[derive(Debug, Clone)]
+pub struct Exchange {
+    layout: Layout,
+    ids: Vec<String>,
+    pumps: Vec<bool>,
+    power_max: Vec<f64>,
+    /// `obs[i * dim ..][.. dim]`: agent i's observation vector.
+    obs: Vec<f32>,
+    payload: Vec<f64>,
+}
+
+impl Exchange {
+    pub fn new(agents: &Agents, set: ObservationSet) -> Self {
+        let layout = Layout::new(agents, set);
         Exchange {
-            set,
+            obs: vec![0.0; agents.len() * layout.dim],
+            layout,
             ids: agents.list.iter().map(|a| a.id.clone()).collect(),
             pumps: agents.list.iter().map(|a| a.kind == AgentKind::Pump).collect(),
             power_max: agents.list.iter().map(|a| a.power_max).collect(),
-            demand_slot,
-            valves,
-            dim,
-            obs: vec![0.0; n * dim],
             payload: Vec::with_capacity(OUTPUTS + 1),
         }
     }
 
     pub fn set(&self) -> ObservationSet {
-        self.set
+        self.layout.set
     }
 
     /// Length of one agent's observation vector.
     pub fn dim(&self) -> usize {
-        self.dim
+        self.layout.dim
     }
 
     /// All observation vectors, agent after agent (`agents × dim`).
@@ -116,25 +184,6 @@ impl Exchange {
         self.obs.fill(0.0);
     }
 
-    /// Agent `i`'s scaled outputs y_i.
-    fn outputs(&self, i: usize, o: &Observation) -> [f64; OUTPUTS] {
-        let power = if self.pumps[i] && self.power_max[i] > 0.0 { o.power / self.power_max[i] } else { 0.0 };
-        [o.flow / FLOW_SCALE, o.pressure_difference / PRESSURE_SCALE, power, o.setting]
-    }
-
-    /// Where agent `of`'s outputs sit in an observation vector (`None`: not observed).
-    fn output_offset(&self, of: usize, own: bool) -> Option<usize> {
-        match self.set {
-            ObservationSet::Central => Some(OUTPUTS * of),
-            ObservationSet::Partial => own.then_some(0),
-        }
-    }
-
-    /// Where the demand part starts.
-    fn demand_offset(&self) -> usize {
-        self.dim - self.valves
-    }
-
     /// One control period: every agent sends what the others observe of it, then each reads
     /// its own sensors and its inbox. `observations` and `demands` (m³/h, 0 for pumps) have
     /// one entry per agent. A message the topology refuses is simply not heard (the bus counts
@@ -142,13 +191,8 @@ impl Exchange {
     pub fn exchange(&mut self, observations: &[Observation], demands: &[f64], bus: &mut dyn Transport) {
         let n = self.ids.len();
         for j in 0..n {
-            self.payload.clear();
-            if self.set == ObservationSet::Central {
-                self.payload.extend(self.outputs(j, &observations[j]));
-            }
-            if self.demand_slot[j].is_some() {
-                self.payload.push(demands[j]);
-            }
+            let y = outputs(self.pumps[j], self.power_max[j], &observations[j]);
+            self.layout.fill_payload(j, y, demands[j], &mut self.payload);
             if self.payload.is_empty() {
                 continue;
             }
@@ -156,38 +200,67 @@ impl Exchange {
                 let _refused = bus.send(&self.ids[j], &self.ids[i], TOPIC, encode_values(&self.payload));
             }
         }
-        let d0 = self.demand_offset();
+        let dim = self.layout.dim;
         for i in 0..n {
-            let y = self.outputs(i, &observations[i]);
-            self.write(i, i, true, &y, self.demand_slot[i].map(|_| demands[i]), d0);
-            for m in bus.receive(&self.ids[i]) {
-                let (Some(j), Some(values)) = (self.ids.iter().position(|id| *id == m.from), decode_values(&m.payload))
-                else {
-                    continue;
-                };
-                let (y, demand) = match self.set {
-                    ObservationSet::Central if values.len() >= OUTPUTS => {
-                        (Some(&values[..OUTPUTS]), values.get(OUTPUTS).copied())
-                    }
-                    ObservationSet::Central => continue,
-                    ObservationSet::Partial => (None, values.first().copied()),
-                };
-                let demand = demand.filter(|_| self.demand_slot[j].is_some());
-                self.write(i, j, false, y.unwrap_or(&[]), demand, d0);
-            }
+            let y = outputs(self.pumps[i], self.power_max[i], &observations[i]);
+            let row = &mut self.obs[i * dim..][..dim];
+            self.layout.write(row, i, true, &y, self.layout.demand_slot[i].map(|_| demands[i]));
+            let inbox = bus.receive(&self.ids[i]);
+            self.layout.hear(&self.ids, row, &inbox);
+        }
+    }
+}
+
+/// One agent's own observation vector, filled as [`Exchange`] fills it: from its own sensors and
+/// what the others sent it — the MADRL agent logic's view (`control::madrl`).
+#[derive(Debug, Clone)]
+pub struct AgentView {
+    layout: Layout,
+    ids: Vec<String>,
+    /// Its index in the agent order.
+    me: usize,
+    pump: bool,
+    power_max: f64,
+    obs: Vec<f32>,
+}
+
+impl AgentView {
+    /// Agent `me`'s view (index in the order of [`Agents::list`]).
+    pub fn new(agents: &Agents, set: ObservationSet, me: usize) -> Self {
+        let layout = Layout::new(agents, set);
+        let a = &agents.list[me];
+        AgentView {
+            obs: vec![0.0; layout.dim],
+            layout,
+            ids: agents.list.iter().map(|a| a.id.clone()).collect(),
+            me,
+            pump: a.kind == AgentKind::Pump,
+            power_max: a.power_max,
         }
     }
 
-    /// Write what agent `i` knows of agent `j` into `i`'s vector.
-    fn write(&mut self, i: usize, j: usize, own: bool, y: &[f64], demand: Option<f64>, d0: usize) {
-        let base = i * self.dim;
-        if let (Some(off), false) = (self.output_offset(j, own), y.is_empty()) {
-            for (k, v) in y.iter().enumerate() {
-                self.obs[base + off + k] = *v as f32;
-            }
-        }
-        if let (Some(slot), Some(d)) = (self.demand_slot[j], demand) {
-            self.obs[base + d0 + slot] = d as f32;
-        }
+    /// Its observation vector.
+    pub fn observation(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// What it tells every other agent (topic [`TOPIC`]) this period, from its own sensors;
+    /// `None` where it tells nothing (a pump in the partially observable set).
+    pub fn message(&self, o: &Observation, demand: f64) -> Option<Vec<u8>> {
+        let mut payload = Vec::with_capacity(OUTPUTS + 1);
+        self.layout.fill_payload(self.me, outputs(self.pump, self.power_max, o), demand, &mut payload);
+        (!payload.is_empty()).then(|| encode_values(&payload))
+    }
+
+    /// Read its own sensors: its outputs and (a valve) its demand (m³/h).
+    pub fn sense(&mut self, o: &Observation, demand: f64) {
+        let y = outputs(self.pump, self.power_max, o);
+        let demand = self.layout.demand_slot[self.me].map(|_| demand);
+        self.layout.write(&mut self.obs, self.me, true, &y, demand);
+    }
+
+    /// Read what the others told it.
+    pub fn hear(&mut self, inbox: &[agents::Message]) {
+        self.layout.hear(&self.ids, &mut self.obs, inbox);
     }
 }

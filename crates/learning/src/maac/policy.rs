@@ -252,11 +252,31 @@ impl Policy {
         Ok(())
     }
 
+    /// Agent `i`'s own actor (index in [`PolicyMeta::agents`]), for its own program.
+    pub fn actor(&self, i: usize) -> candle_core::Result<AgentActor> {
+        Ok(AgentActor { actor: self.actors.member(i)?, obs_dim: self.meta.obs_dim })
+    }
+
     /// Each agent's most probable action for observations `agents × obs_dim`.
     pub fn act(&self, observations: &[f32]) -> candle_core::Result<Vec<usize>> {
         let n = self.meta.agents.len();
         let obs = Tensor::from_slice(observations, (n, 1, self.meta.obs_dim), &Device::Cpu)?;
         Ok(greedy(&self.actors.logits(&obs)?)?.into_iter().map(|a| a as usize).collect())
+    }
+}
+
+/// One agent's actor of a [`Policy`] ([`Policy::actor`]).
+pub struct AgentActor {
+    actor: Actors,
+    obs_dim: usize,
+}
+
+impl AgentActor {
+    /// Its most probable action for its observation (`obs_dim` numbers).
+    pub fn act(&self, observation: &[f32]) -> candle_core::Result<usize> {
+        let obs = Tensor::from_slice(observation, (1, 1, self.obs_dim), &Device::Cpu)?;
+        let chosen = greedy(&self.actor.logits(&obs)?)?;
+        chosen.first().map(|&a| a as usize).ok_or_else(|| candle_core::Error::Msg("no action".into()))
     }
 }
 
@@ -296,6 +316,31 @@ mod tests {
         assert_eq!(id_list(&ids(3)), "a1,a2,a3");
         assert_eq!(id_list(&ids(8)), "a1,a2,a3,a4,a5,a6,a7,a8");
         assert_eq!(id_list(&ids(100)), "a1,a2,a3,a4,…,a99,a100 (100 agents)");
+    }
+
+    #[test]
+    fn each_agents_own_actor_chooses_as_the_policy_does_for_it() {
+        let (agents, obs_dim) = (5, 7);
+        let shape = Shape { agents, obs_dim, actions: 9 };
+        let actors = Actors::new(shape, 16, &mut ChaCha8Rng::seed_from_u64(2)).unwrap();
+        let meta = PolicyMeta {
+            observation: ObservationSet::Partial,
+            levels: 9,
+            agents: (0..agents).map(|i| format!("a{i}")).collect(),
+            obs_dim,
+            actor_hidden: 16,
+            note: String::new(),
+            network_fingerprint: None,
+        };
+        let policy = Policy::new(meta, actors);
+        let own: Vec<AgentActor> = (0..agents).map(|i| policy.actor(i).unwrap()).collect();
+        for k in 0..20 {
+            let obs: Vec<f32> = (0..agents * obs_dim).map(|j| ((j * 7 + k * 13) % 17) as f32 / 8.0 - 1.0).collect();
+            let all = policy.act(&obs).unwrap();
+            for (i, actor) in own.iter().enumerate() {
+                assert_eq!(actor.act(&obs[i * obs_dim..][..obs_dim]).unwrap(), all[i], "agent {i}, case {k}");
+            }
+        }
     }
 
     #[test]
