@@ -106,8 +106,8 @@ fn the_disruption_sweep_writes_its_table() {
 /// Paper Fig. 10 on the 30-minute day: the partition (from 5 min on) cuts the MPC, a central
 /// unit that talks to the agents over the bus itself, off the upper subsystem, while the DMPC
 /// agents of each subsystem go on optimising among themselves, so MPC's cost rises by more
-/// (the study's point at 5 min, `fluidmas reproduce`: 3.78× against 1.86×; at 1 min 6.76×
-/// against 1.90×, at 25 min 1.39× against 1.03×; docs/mpc.md). About 40 s.
+/// (the study's point at 5 min, `fluidmas reproduce`: 3.76× against 1.86×; at 1 min 6.73×
+/// against 1.90×, at 25 min 1.46× against 1.03×; docs/mpc.md). About 40 s.
 #[test]
 fn slow_end_to_end_a_partition_of_the_day_raises_the_cost_of_central_mpc_more_than_of_dmpc() {
     let day = Scenario::load(PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/day30min.toml")))
