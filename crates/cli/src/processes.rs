@@ -171,10 +171,14 @@ mod with_zenoh {
         children
             .0
             .push(spawn("plant", vec!["plant".into(), "--listen".into(), endpoint.clone(), "--into".into(), into])?);
-        let agents = agents::Agents::from_network(&scenario.network, &scenario.weights);
-        for a in &agents.list {
-            let args = vec!["agent".into(), "--id".into(), a.id.clone(), "--connect".into(), endpoint.clone()];
-            children.0.push(spawn(&a.id, args)?);
+        // One process per agent logic: every pump and valve, and `central` behind a central
+        // unit; a controller without agent logics starts its agents, which say so and fail.
+        let ids = net::process::addresses(scenario).unwrap_or_else(|_| {
+            agents::Agents::from_network(&scenario.network, &scenario.weights).list.into_iter().map(|a| a.id).collect()
+        });
+        for id in &ids {
+            let args = vec!["agent".into(), "--id".into(), id.clone(), "--connect".into(), endpoint.clone()];
+            children.0.push(spawn(id, args)?);
         }
         // The plant ends the run; an agent that fails before it ends it too. The whole run has
         // the plant's start, one timeout per period at worst, and its outputs: a deadline of

@@ -115,3 +115,43 @@ fn launch_refuses_a_controller_without_agent_logics_and_leaves_no_folder() {
     assert!(!out.exists());
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// The day's scenario cut to `seconds`, written into `root` (its data files by absolute path).
+fn day_cut_to(root: &Path, seconds: f64) -> PathBuf {
+    let data = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data");
+    let day = std::fs::read_to_string(format!("{data}/scenarios/day30min.toml")).unwrap();
+    let short = day
+        .replace("\"../networks/", &format!("\"{data}/networks/"))
+        .replace("\"../profiles/", &format!("\"{data}/profiles/"))
+        .replace("duration = 1800.0", &format!("duration = {seconds:.1}"));
+    assert!(short.contains(&format!("duration = {seconds:.1}")), "{short}");
+    let scenario = root.join("day-cut.toml");
+    std::fs::write(&scenario, short).unwrap();
+    scenario
+}
+
+#[test]
+fn launch_over_zenoh_gives_the_summary_of_run_for_mpc_behind_its_central_agent_on_the_first_30_s_of_the_day() {
+    // `central` is a process of its own: the agents' observations reach it over Zenoh and its
+    // commands reach them, each direction behind its barrier.
+    let root = scratch("mpc");
+    let scenario = day_cut_to(&root, 30.0);
+    let s = launch_equals_run(&root, path(&scenario), &["--controller", "mpc"]);
+    assert_eq!(s["controller"], "central(mpc)");
+    assert!(s["agent_messages"]["central"]["messages"].as_u64().unwrap() > 0, "the unit commands");
+    assert!(root.join("launch/logs/central.log").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn launch_over_zenoh_gives_the_summary_of_run_for_madrl_on_the_first_30_s_of_the_day() {
+    let root = scratch("madrl");
+    let scenario = day_cut_to(&root, 30.0);
+    for name in ["madrl-central", "madrl-partial"] {
+        let dir = root.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        let s = launch_equals_run(&dir, path(&scenario), &["--controller", name]);
+        assert!(s["messages"].as_u64().unwrap() > 0, "{name}: the agents talk");
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
