@@ -143,8 +143,9 @@ mod with_zenoh {
         Ok(listener.local_addr()?.port())
     }
 
-    /// The plant and one process per agent, on this machine; outputs and logs into `dir`.
-    fn start_and_wait(launch: &Launch, scenario: &experiments::Scenario, dir: &Path) -> Result<()> {
+    /// The plant and one process per agent, on this machine; outputs and logs into `dir`; how
+    /// many processes ran.
+    fn start_and_wait(launch: &Launch, scenario: &experiments::Scenario, dir: &Path) -> Result<usize> {
         let exe = std::env::current_exe().context("cannot find the fluidmas executable")?;
         let logs = dir.join("logs");
         std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
@@ -217,20 +218,20 @@ mod with_zenoh {
                 return Err(failed(name));
             }
         }
-        Ok(())
+        Ok(children.0.len())
     }
 
     /// `fluidmas launch`: the outputs of `fluidmas run` and the processes' logs (`logs/`), in
     /// a folder that appears when complete.
     pub fn launch(launch: &Launch, scenario: &experiments::Scenario) -> Result<()> {
-        crate::staging::staged(&launch.out, launch.force, |dir| start_and_wait(launch, scenario, dir))?;
+        let processes = crate::staging::staged(&launch.out, launch.force, |dir| start_and_wait(launch, scenario, dir))?;
         let summary: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(launch.out.join("summary.json"))?)?;
         eprintln!(
             "{} / {} as {} processes over Zenoh: total cost {:.3}, energy {:.5} kWh → {}",
             summary["scenario"].as_str().unwrap_or("?"),
             summary["controller"].as_str().unwrap_or("?"),
-            agents::Agents::from_network(&scenario.network, &scenario.weights).len() + 1,
+            processes,
             summary["total_cost"].as_f64().unwrap_or(f64::NAN),
             summary["energy_kwh"].as_f64().unwrap_or(f64::NAN),
             launch.out.display()

@@ -139,6 +139,8 @@ fn launch_over_zenoh_gives_the_summary_of_run_for_mpc_behind_its_central_agent_o
     let s = launch_equals_run(&root, path(&scenario), &["--controller", "mpc"]);
     assert_eq!(s["controller"], "central(mpc)");
     assert!(s["agent_messages"]["central"]["messages"].as_u64().unwrap() > 0, "the unit commands");
+    let logs = root.join("launch/logs").read_dir().unwrap().count();
+    assert_eq!(logs, 9, "the plant, 7 agents and central, a log each");
     assert!(root.join("launch/logs/central.log").exists());
     let _ = std::fs::remove_dir_all(&root);
 }
