@@ -215,8 +215,9 @@ mod with_zenoh {
         Ok(listener.local_addr()?.port())
     }
 
-    /// The plant and one process per agent, on this machine; outputs and logs into `dir`.
-    fn start_and_wait(launch: &Launch, scenario: &experiments::Scenario, dir: &Path) -> Result<()> {
+    /// The plant and one process per agent, on this machine; outputs and logs into `dir`; how
+    /// many processes ran.
+    fn start_and_wait(launch: &Launch, scenario: &experiments::Scenario, dir: &Path) -> Result<usize> {
         let exe = std::env::current_exe().context("cannot find the fluidmas executable")?;
         let logs = dir.join("logs");
         std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
@@ -245,10 +246,14 @@ mod with_zenoh {
         children
             .0
             .push(spawn("plant", vec!["plant".into(), "--listen".into(), endpoint.clone(), "--into".into(), into])?);
-        let agents = agents::Agents::from_network(&scenario.network, &scenario.weights);
-        for a in &agents.list {
-            let args = vec!["agent".into(), "--id".into(), a.id.clone(), "--connect".into(), endpoint.clone()];
-            children.0.push(spawn(&a.id, args)?);
+        // One process per agent logic: every pump and valve, and `central` behind a central
+        // unit; a controller without agent logics starts its agents, which say so and fail.
+        let ids = net::process::addresses(scenario).unwrap_or_else(|_| {
+            agents::Agents::from_network(&scenario.network, &scenario.weights).list.into_iter().map(|a| a.id).collect()
+        });
+        for id in &ids {
+            let args = vec!["agent".into(), "--id".into(), id.clone(), "--connect".into(), endpoint.clone()];
+            children.0.push(spawn(id, args)?);
         }
         // The plant ends the run; an agent that fails before it ends it too. The whole run has
         // the plant's start, one timeout per period at worst, and its outputs: a deadline of
@@ -287,13 +292,13 @@ mod with_zenoh {
                 return Err(failed(name));
             }
         }
-        Ok(())
+        Ok(children.0.len())
     }
 
     /// `fluidmas launch`: the outputs of `fluidmas run` and the processes' logs (`logs/`), in
     /// a folder that appears when complete.
     pub fn launch(launch: &Launch, scenario: &experiments::Scenario) -> Result<()> {
-        crate::staging::staged(&launch.out, launch.force, |dir| start_and_wait(launch, scenario, dir))?;
+        let processes = crate::staging::staged(&launch.out, launch.force, |dir| start_and_wait(launch, scenario, dir))?;
         let summary: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(launch.out.join("summary.json"))?)?;
         let number = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
@@ -312,7 +317,7 @@ mod with_zenoh {
              time for {simulated:.0} s simulated ({:.1}x real time), round trip p50 {:.3} ms, p99 {:.3} ms → {}",
             summary["scenario"].as_str().unwrap_or("?"),
             summary["controller"].as_str().unwrap_or("?"),
-            agents::Agents::from_network(&scenario.network, &scenario.weights).len() + 1,
+            processes,
             number(&summary["total_cost"]),
             number(&summary["energy_kwh"]),
             simulated / wall,

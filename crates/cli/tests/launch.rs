@@ -658,3 +658,33 @@ fn netns_a_netem_delay_of_100_ms_in_one_namespace_makes_its_commands_late_and_th
     );
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn launch_over_zenoh_gives_the_summary_of_run_for_mpc_behind_its_central_agent_on_the_first_30_s_of_the_day() {
+    // `central` is a process of its own: the agents' observations reach it over Zenoh and its
+    // commands reach them, each direction behind its barrier.
+    let _one = real_time();
+    let root = scratch("mpc");
+    let scenario = day_cut_to(&root, 30);
+    let s = launch_equals_run(&root, path(&scenario), &["--controller", "mpc"]);
+    assert_eq!(s["controller"], "central(mpc)");
+    assert!(s["agent_messages"]["central"]["messages"].as_u64().unwrap() > 0, "the unit commands");
+    let logs = root.join("launch/logs").read_dir().unwrap().count();
+    assert_eq!(logs, 9, "the plant, 7 agents and central, a log each");
+    assert!(root.join("launch/logs/central.log").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn launch_over_zenoh_gives_the_summary_of_run_for_madrl_on_the_first_30_s_of_the_day() {
+    let _one = real_time();
+    let root = scratch("madrl");
+    let scenario = day_cut_to(&root, 30);
+    for name in ["madrl-central", "madrl-partial"] {
+        let dir = root.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        let s = launch_equals_run(&dir, path(&scenario), &["--controller", name]);
+        assert!(s["messages"].as_u64().unwrap() > 0, "{name}: the agents talk");
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}

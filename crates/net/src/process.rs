@@ -57,13 +57,13 @@ pub fn run_plant<L: Link + 'static>(
     let log = Arc::new(Mutex::new(PlantLog::default()));
     let transport = Mutex::new(Some(transport));
     let shared = log.clone();
-    let wrap = move |controller: Box<dyn Controller>, agents: &Agents| -> Result<Box<dyn Controller>, RunError> {
+    let wrap = move |controller: Box<dyn Controller>, _: &Agents| -> Result<Box<dyn Controller>, RunError> {
         let name = controller.name().to_string();
         let refuse = |reason: String| RunError::Wrap { controller: name.clone(), reason };
         let agency = controller.into_agency().ok_or_else(|| refuse("it is not made of agent logics".into()))?;
         let transport =
             transport.lock().ok().and_then(|mut t| t.take()).ok_or_else(|| refuse("a second run".into()))?;
-        let ids = agents.list.iter().map(|a| a.id.clone()).collect();
+        let ids = agency.addresses();
         let remote = RemoteAgents::connect(agency, ids, transport, options, shared.clone())
             .map_err(|e| refuse(e.to_string()))?;
         Ok(Box::new(remote))
@@ -76,8 +76,18 @@ pub fn run_plant<L: Link + 'static>(
     Ok((result, log))
 }
 
-/// Run agent `id` of `scenario` on `transport` (its address) until the plant stops; in real
-/// time, a new run of a restarted plant with its logic afresh.
+/// The addresses of `scenario`'s agent programs, one process each: its controller's agent
+/// logics ([`control::Agency::addresses`]) — every pump and valve, and `central` for a
+/// controller behind a central unit (MPC, the optimal benchmark).
+pub fn addresses(scenario: &Scenario) -> Result<Vec<String>, ProcessError> {
+    let agents = agents_of(scenario)?;
+    let controller = experiments::runner::build_controller(scenario, &agents)?;
+    let name = controller.name().to_string();
+    Ok(controller.into_agency().ok_or(ProcessError::NotAgents(name))?.addresses())
+}
+
+/// Run agent `id` of `scenario` on `transport` (its address, one of [`addresses`]) until the
+/// plant stops; in real time, a new run of a restarted plant with its logic afresh.
 pub fn run_agent<L: Link>(
     scenario: &Scenario,
     id: &str,
@@ -85,19 +95,24 @@ pub fn run_agent<L: Link>(
     options: LockstepOptions,
 ) -> Result<AgentLog, ProcessError> {
     let agents = agents_of(scenario)?;
-    let logic = agent_logic(scenario, &agents, id)?;
-    let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
-    let mut renew = || agent_logic(scenario, &agents, id).ok();
+    let (logic, ids) = agent_logic(scenario, &agents, id)?;
+    let mut renew = || agent_logic(scenario, &agents, id).ok().map(|(logic, _)| logic);
     Ok(serve(logic, &mut renew, transport, &ids, options)?)
 }
 
-/// Agent `id`'s own logic of the scenario's controller.
-fn agent_logic(scenario: &Scenario, agents: &Agents, id: &str) -> Result<Box<dyn AgentLogic>, ProcessError> {
+/// Agent `id`'s own logic of the scenario's controller, and the addresses of all its programs.
+fn agent_logic(
+    scenario: &Scenario,
+    agents: &Agents,
+    id: &str,
+) -> Result<(Box<dyn AgentLogic>, Vec<String>), ProcessError> {
     let controller = experiments::runner::build_controller(scenario, agents)?;
     let name = controller.name().to_string();
     let agency = controller.into_agency().ok_or(ProcessError::NotAgents(name))?;
-    let known = || agents.list.iter().map(|a| a.id.as_str()).collect::<Vec<_>>().join(", ");
-    agency.take_logic(id).ok_or_else(|| ProcessError::UnknownAgent { id: id.to_string(), known: known() })
+    let ids = agency.addresses();
+    let logic =
+        agency.take_logic(id).ok_or_else(|| ProcessError::UnknownAgent { id: id.to_string(), known: ids.join(", ") })?;
+    Ok((logic, ids))
 }
 
 #[cfg(test)]
@@ -118,7 +133,7 @@ mod tests {
         let network = MemoryNetwork::default();
         let run = "test";
         let options = LockstepOptions::default();
-        let ids: Vec<String> = agents_of(scenario).unwrap().list.iter().map(|a| a.id.clone()).collect();
+        let ids = addresses(scenario).unwrap();
         let (result, log) = std::thread::scope(|s| {
             for id in &ids {
                 let link = network.link(run, id);
@@ -179,6 +194,98 @@ mod tests {
         let mut scenario = Scenario::load(data("scenarios/day30min.toml")).unwrap();
         scenario.duration = 10.0;
         same_as_in_process(&scenario.with_controller("dmpc", &[("rounds".into(), 1.0)]).unwrap());
+    }
+
+    #[test]
+    fn mpc_behind_its_central_agent_as_threads_over_memory_equals_the_in_process_run_on_the_booster_station() {
+        // `central` is a thread of its own: the agents' observations reach it and its commands
+        // reach them over the in-memory network.
+        let mut scenario = Scenario::load(data("scenarios/day30min.toml")).unwrap();
+        scenario.duration = 10.0;
+        let mpc = scenario.with_controller("mpc", &[]).unwrap();
+        let ids = addresses(&mpc).unwrap();
+        assert_eq!(ids.last().map(String::as_str), Some(agents::CENTRAL), "{ids:?}");
+        same_as_in_process(&mpc);
+    }
+
+    #[test]
+    fn mpc_behind_its_central_agent_as_threads_over_memory_equals_the_in_process_run_on_a_generated_building() {
+        let spec = hydraulics::generate::BuildingSpec::new(2, 2, 1);
+        let network = hydraulics::generate::building(&spec).unwrap();
+        let agents = Agents::from_network(&network, &agents::CostWeights::default());
+        // A tiny surrogate of the building (seeded; enough to plan with).
+        let sampling = learning::Sampling { samples: 300, seed: 3, ..learning::Sampling::default() };
+        let options = learning::TrainOptions { hidden: vec![8], epochs: 3, seed: 3, ..Default::default() };
+        let surrogate = learning::Surrogate::fit(&network, &agents, &sampling, &options, &mut |_, _| {}).unwrap();
+        let file = std::env::temp_dir().join(format!("fluidmas-process-mpc-{}.safetensors", std::process::id()));
+        surrogate.save(&file).unwrap();
+        let profile = experiments::profile::plant_day_profile(&network, 4.0, 7);
+        let path = PathBuf::from("scenario.toml");
+        let mut scenario =
+            Scenario::for_plant("building", "", path.clone(), path.clone(), path, network, profile, Some(10.0), 7)
+                .unwrap()
+                .with_controller("mpc", &[])
+                .unwrap();
+        scenario.text_parameters.push(("surrogate".into(), file.to_string_lossy().to_string()));
+        same_as_in_process(&scenario);
+        std::fs::remove_file(&file).ok();
+    }
+
+    #[test]
+    fn madrl_agents_as_threads_over_memory_equal_the_in_process_run_on_the_booster_station() {
+        // Each agent's own actor on its own view; the observations cross the in-memory network.
+        let mut scenario = Scenario::load(data("scenarios/day30min.toml")).unwrap();
+        scenario.duration = 20.0;
+        for name in ["madrl-central", "madrl-partial"] {
+            same_as_in_process(&scenario.clone().with_controller(name, &[]).unwrap());
+        }
+    }
+
+    #[test]
+    fn madrl_agents_as_threads_over_memory_equal_the_in_process_run_on_a_generated_building() {
+        // An untrained policy of the building (seeded actors): its actions vary, so each agent's
+        // actor must be the same as in-process for the runs to agree.
+        use learning::env::{Exchange, ObservationSet};
+        use learning::maac::nets::{Actors, Shape};
+        use learning::maac::policy::{Policy, PolicyMeta};
+        use rand::SeedableRng;
+        let spec = hydraulics::generate::BuildingSpec::new(2, 2, 2);
+        let network = hydraulics::generate::building(&spec).unwrap();
+        let agents = Agents::from_network(&network, &agents::CostWeights::default());
+        let profile = experiments::profile::plant_day_profile(&network, 4.0, 7);
+        let path = PathBuf::from("scenario.toml");
+        let plant = Scenario::for_plant(
+            "building",
+            "",
+            path.clone(),
+            path.clone(),
+            path,
+            network.clone(),
+            profile,
+            Some(20.0),
+            7,
+        )
+        .unwrap();
+        for (name, set) in [("madrl-central", ObservationSet::Central), ("madrl-partial", ObservationSet::Partial)] {
+            let obs_dim = Exchange::new(&agents, set).dim();
+            let shape = Shape { agents: agents.len(), obs_dim, actions: 5 };
+            let actors = Actors::new(shape, 16, &mut rand_chacha::ChaCha8Rng::seed_from_u64(5)).unwrap();
+            let meta = PolicyMeta {
+                observation: set,
+                levels: 5,
+                agents: agents.list.iter().map(|a| a.id.clone()).collect(),
+                obs_dim,
+                actor_hidden: 16,
+                note: String::new(),
+                network_fingerprint: Some(network.fingerprint()),
+            };
+            let file = std::env::temp_dir().join(format!("fluidmas-process-{name}-{}.safetensors", std::process::id()));
+            Policy::new(meta, actors).save(&file).unwrap();
+            let mut scenario = plant.clone().with_controller(name, &[]).unwrap();
+            scenario.text_parameters.push(("policy".into(), file.to_string_lossy().to_string()));
+            same_as_in_process(&scenario);
+            std::fs::remove_file(&file).ok();
+        }
     }
 
     #[test]
