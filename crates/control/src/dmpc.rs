@@ -16,6 +16,14 @@
 //!
 //! With 0 rounds an agent answers the others' plans of the last step. Messages cut by a
 //! partition leave the receiver with what it heard before.
+//!
+//! With `release` on, a pump agent applies MPC's rule on measurements ([`crate::release`]) to
+//! itself: at n_min with its measured rise below the least measured drop of the valves it
+//! serves (each valve's plan message carries its measured drop and flow then), it stops, and
+//! holds off until one of them is within δ of fully open and short of its demand. While held
+//! off it reports itself as no supply (state −1, as a pump found out), so the valves behind it
+//! plan with it stopped and their offsets learn the flows they get without it — the surrogate
+//! predicts them 25 % low on the district's ring main (docs/families.md).
 
 use agents::{Action, AgentKind, Agents, Message, Observation, Topology, bus::decode_values, bus::encode_values};
 use hydraulics::Network;
@@ -26,7 +34,7 @@ use crate::detection::PumpWatch;
 use crate::mpc::{MpcParams, command_from, filtered_offset, measured_output, shifted};
 use crate::nlp::{Nlp, cost_or_infinity};
 use crate::prediction::PlanObjective;
-use crate::release::supply_chains;
+use crate::release::{Consumer, PumpRelease, supply_chains};
 
 const PROPOSAL: &str = "proposal";
 const PLAN: &str = "plan";
@@ -50,6 +58,24 @@ struct View {
     out: Vec<bool>,
     demands: Vec<f64>,
     bias: Vec<f64>,
+    /// What each measured of itself as it last reported it, with `release` on (NaN where not heard).
+    measured: Vec<Measured>,
+}
+
+/// What an agent measured at a control step: what the rule on measurements ([`crate::release`])
+/// needs of a pump and of the valves it serves.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Measured {
+    /// Pressure difference (bar): a pump's rise, a valve's drop.
+    pressure_difference: f64,
+    /// Flow (m³/h).
+    flow: f64,
+    /// Actual setting (relative): a valve's opening as the flow was measured.
+    setting: f64,
+}
+
+impl Measured {
+    const UNKNOWN: Measured = Measured { pressure_difference: f64::NAN, flow: f64::NAN, setting: f64::NAN };
 }
 
 /// Cooperative DMPC: one [`DmpcAgent`] per agent, composed over the bus.
@@ -112,6 +138,8 @@ pub struct DmpcAgent {
     watch: PumpWatch,
     /// This round's proposal: its on/off and the full plan vector with its own increments.
     proposal: Option<(bool, Vec<f64>)>,
+    /// The rule on measurements, for a pump with `release` on ([`crate::release`]).
+    release: Option<PumpRelease>,
 }
 
 impl DmpcAgent {
@@ -128,6 +156,8 @@ impl DmpcAgent {
     ) -> Self {
         let size = agents.len() * params.horizon;
         let objective = PlanObjective::new(surrogate, network, agents, params.horizon);
+        let release =
+            (params.release && objective.kind(i) == AgentKind::Pump).then(|| PumpRelease::new(network, agents));
         DmpcAgent {
             i,
             ids,
@@ -141,6 +171,7 @@ impl DmpcAgent {
             upper: vec![0.0; size],
             supply,
             proposal: None,
+            release,
         }
     }
 
@@ -162,7 +193,7 @@ impl DmpcAgent {
     fn local_solve(&mut self, view: &View) -> (bool, Vec<f64>) {
         let (i, n) = (self.i, self.ids.len());
         let options = match self.objective.kind(i) {
-            AgentKind::Pump if self.watch.is_out(i) => vec![false],
+            AgentKind::Pump if view.out[i] => vec![false],
             AgentKind::Pump => self.switch_options(view),
             AgentKind::Valve => vec![true],
         };
@@ -238,6 +269,26 @@ impl DmpcAgent {
         (own, x)
     }
 
+    /// Whether it is a pump held off by the rule on measurements ([`crate::release`]; never
+    /// without `release`): its command in force and measured rise, its valves' measured drops,
+    /// flows and openings and their demands, as they last reported them.
+    fn held_off(&mut self, view: &View) -> bool {
+        let (i, delta) = (self.i, self.params.delta);
+        let Some(release) = self.release.as_mut() else { return false };
+        let consumers: Vec<Consumer> = release
+            .served(i)
+            .iter()
+            .map(|&v| Consumer {
+                drop: view.measured[v].pressure_difference,
+                opening: view.measured[v].setting,
+                flow: view.measured[v].flow,
+                demand: view.demands[v],
+            })
+            .collect();
+        let state = (view.command[i], self.objective.speed_min(i), view.measured[i].pressure_difference);
+        release.hold_off(i, view.command[i] > 0.0, state, &consumers, delta)
+    }
+
     /// Its on/off options in `view`, for a pump: of a parallel set
     /// ([`crate::prediction::pump_sets`]), the members run in the set's order, so a member may
     /// run only where the one before it runs and stop only where the one after it is stopped —
@@ -269,6 +320,10 @@ impl DmpcAgent {
         // Its state: 1 running, 0 stopped, −1 found out (a pump that does not follow its command).
         let state = if view.out[i] { -1.0 } else { f64::from(u8::from(view.on[i])) };
         let mut v = vec![state, view.command[i], view.demands[i], view.bias[i]];
+        if self.params.release {
+            let m = view.measured[i];
+            v.extend([m.pressure_difference, m.flow, m.setting]);
+        }
         v.extend((0..self.params.horizon).map(|j| view.plan[j * n + i]));
         encode_values(&v)
     }
@@ -281,7 +336,11 @@ impl DmpcAgent {
             let (Some(j), Some(v)) = (self.ids.iter().position(|id| *id == m.from), decode_values(&m.payload)) else {
                 continue;
             };
-            if m.topic != topic || v.len() != 4 + self.params.horizon || j == self.i || !v.iter().all(|x| x.is_finite())
+            let extra = if self.params.release { 3 } else { 0 };
+            if m.topic != topic
+                || v.len() != 4 + extra + self.params.horizon
+                || j == self.i
+                || !v.iter().all(|x| x.is_finite())
             {
                 continue;
             }
@@ -290,8 +349,11 @@ impl DmpcAgent {
             view.command[j] = v[1];
             view.demands[j] = v[2];
             view.bias[j] = v[3];
+            if extra > 0 {
+                view.measured[j] = Measured { pressure_difference: v[4], flow: v[5], setting: v[6] };
+            }
             for step in 0..self.params.horizon {
-                view.plan[step * n + j] = v[4 + step];
+                view.plan[step * n + j] = v[4 + extra + step];
             }
         }
     }
@@ -314,7 +376,15 @@ impl DmpcAgent {
                 .enumerate()
                 .map(|(j, &u)| self.objective.kind(j) != AgentKind::Pump || u > 0.0)
                 .collect();
-            View { command, plan: vec![0.0; size], on, out: vec![false; n], demands: vec![0.0; n], bias: vec![0.0; n] }
+            View {
+                command,
+                plan: vec![0.0; size],
+                on,
+                out: vec![false; n],
+                demands: vec![0.0; n],
+                bias: vec![0.0; n],
+                measured: vec![Measured::UNKNOWN; n],
+            }
         })
     }
 }
@@ -333,9 +403,11 @@ impl AgentLogic for DmpcAgent {
         let i = self.i;
         let mut view = self.view_or_start(&sensors.start_settings);
         self.watch.update_agent(sensors.time, i, view.command[i], &sensors.observation);
-        view.out[i] = self.watch.is_out(i);
         let measured = measured_output(&self.objective, i, &sensors.observation);
         self.hear(&mut view, PLAN, inbox);
+        let o = &sensors.observation;
+        view.measured[i] = Measured { pressure_difference: o.pressure_difference, flow: o.flow, setting: o.setting };
+        view.out[i] = self.watch.is_out(i) || self.held_off(&view);
         if !view.command[i].is_finite() {
             // not known before (an observed setting that was not a number): as observed now
             view.command[i] = command_from(&self.objective, i, sensors.observation.setting);
@@ -372,6 +444,7 @@ impl AgentLogic for DmpcAgent {
         // force, found out — is the agent's knowledge from here on, whatever it makes of their plans.
         (view.demands, view.bias, view.command) = (heard.demands.clone(), heard.bias.clone(), heard.command.clone());
         view.out.clone_from(&heard.out);
+        view.measured.clone_from(&heard.measured);
         // Jacobi step towards every proposal, the longest of w = 1, ½, 1/A that does not
         // raise the common cost (none if all do).
         let now = self.value(&view.clone());
@@ -474,6 +547,7 @@ mod tests {
             out: vec![false; n],
             demands: vec![0.0; n],
             bias: vec![0.0; n],
+            measured: vec![Measured::UNKNOWN; n],
         };
         // Both running: the first may not stop while the second runs; the second may.
         assert_eq!(dmpc.logics()[0].switch_options(&view(true, true)), vec![true]);
@@ -509,6 +583,7 @@ mod tests {
             out: vec![false; m],
             demands: vec![0.0; m],
             bias: vec![0.0; m],
+            measured: vec![Measured::UNKNOWN; m],
         };
         assert_eq!(single.logics()[0].switch_options(&all_on), vec![true, false]);
     }

@@ -154,7 +154,7 @@ fn mpc_parameters(d: crate::mpc::MpcParams) -> Vec<ParameterInfo> {
         ParameterInfo {
             name: "release",
             default: if d.release { 1.0 } else { 0.0 },
-            description: "1: stop a pump at n_min whose head its valves throttle away (MPC; docs/mpc.md)",
+            description: "1: stop a pump at n_min whose head its valves throttle away (docs/mpc.md)",
         },
     ]
 }
@@ -402,7 +402,7 @@ pub fn catalogue() -> Vec<ControllerInfo> {
             .chain(
                 mpc_parameters(crate::dmpc::default_params())
                     .into_iter()
-                    .filter(|p| !matches!(p.name, "random_starts" | "seed" | "release")),
+                    .filter(|p| !matches!(p.name, "random_starts" | "seed")),
             )
             .collect(),
             text_parameters: vec![SURROGATE],
@@ -666,7 +666,6 @@ pub fn build_with(
             let value = |k: &str| match k {
                 "random_starts" => defaults.random_starts as f64,
                 "seed" => defaults.seed as f64,
-                "release" => 0.0,
                 _ => get(k).unwrap_or(f64::NAN),
             };
             let params = mpc_params(name, &value)?;

@@ -13,8 +13,8 @@
 //! pump — it is *released* — and holds it off until a valve it serves needs head: open within δ
 //! of fully open and passing less than its demand. Then the model decides again.
 //!
-//! DMPC does not use it: with the rule its agents left valves short once the pumps stopped
-//! (the district 1.249 against 0.662 without it when measured, docs/families.md).
+//! DMPC's pump agents apply it to themselves with the same parameter (`crate::dmpc`): each
+//! valve's plan message then carries its measured drop, flow and opening.
 
 use agents::{AgentKind, Agents};
 use hydraulics::Network;

@@ -13,8 +13,8 @@
 //! main it is refused by name; the MADRL controllers, without a policy trained for the plant, are
 //! refused with how to train one.
 //!
-//! MPC and DMPC run on a small surrogate trained here ([`surrogate_file`]); MPC on the district
-//! with its release rule on (`release=1`, docs/mpc.md).
+//! MPC and DMPC run on a small surrogate trained here ([`surrogate_file`]), on the district with
+//! the release rule on (`release=1`, docs/mpc.md).
 //!
 //! Measured (total cost; `cargo test --release -p experiments --test families -- --nocapture`
 //! prints them; conventional: the best of the four):
@@ -23,7 +23,7 @@
 //! |---|---|---|---|---|---|---|
 //! | building 3 × 3 | 3.749 | 2.543 | 3.457 | 3.420 | 3.458 | 90.16 |
 //! | building 2 × 3, 2 pumps in parallel | 4.377 | 3.160 | 4.234 | 4.333 | 4.654 | 83.04 |
-//! | district 3 × 1 × 3 (ring main) | 0.6601 | 0.2775 | 0.2903 | 0.6624 | refused | 55.12 |
+//! | district 3 × 1 × 3 (ring main) | 0.6601 | 0.2775 | 0.2903 | 0.5525 | refused | 55.12 |
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -191,10 +191,10 @@ struct Costs {
     market: Option<f64>,
 }
 
-/// Every controller that applies on `plant`, checked, MPC with the parameters `mpc`; the MADRL
+/// Every controller that applies on `plant`, checked, MPC and DMPC with the parameters `model`; the MADRL
 /// controllers refused (no policy is trained for a generated plant), and the market on a meshed
 /// network; on a tree-fed one, every valve with a demand served at every negotiation.
-fn every_controller(plant: &Plant, mpc: &[(&str, f64)]) -> Costs {
+fn every_controller(plant: &Plant, model: &[(&str, f64)]) -> Costs {
     let net = &plant.network;
     let surrogate = vec![("surrogate", surrogate_file(net).display().to_string())];
     let cost = |controller: &str, parameters: &[(&str, f64)], text: &[(&str, String)]| {
@@ -222,8 +222,8 @@ fn every_controller(plant: &Plant, mpc: &[(&str, f64)]) -> Costs {
         conventional,
         uncontrolled: cost("uncontrolled", &[], &[]),
         optimal: cost("optimal", &[], &surrogate),
-        mpc: cost("mpc", mpc, &surrogate),
-        dmpc: cost("dmpc", &[], &surrogate),
+        mpc: cost("mpc", model, &surrogate),
+        dmpc: cost("dmpc", model, &surrogate),
         market,
     };
     eprintln!("{}: {costs:?}", net.name);
@@ -280,12 +280,10 @@ fn every_controller_on_a_building_with_two_pumps_in_parallel_per_zone() {
 
 #[test]
 fn every_controller_on_a_district_of_three_buildings_on_a_ring_main() {
-    // MPC with its release rule (off by default; docs/mpc.md): the surrogate alone keeps the
-    // pumps at n_min, where the benchmark stops them (docs/families.md).
+    // MPC and DMPC with the release rule (off by default; docs/mpc.md): on the surrogate alone
+    // they keep the pumps at n_min, where the benchmark stops them (docs/families.md).
     let c = every_controller(&district_plant(3, 1, 3), &[("release", 1.0)]);
-    assert!(c.mpc < c.conventional, "mpc {} ≥ conventional {}: {c:?}", c.mpc, c.conventional);
-    // Known shortfall (docs/families.md): DMPC keeps the pumps at n_min (the surrogate's error
-    // with every pump stopped).
-    let ratio = c.dmpc / c.conventional;
-    assert!(ratio < 1.004 + 0.05, "dmpc: {ratio:.3} × conventional, measured 1.004: {c:?}");
+    for (name, cost) in [("mpc", c.mpc), ("dmpc", c.dmpc)] {
+        assert!(cost < c.conventional, "{name} {cost} ≥ conventional {}: {c:?}", c.conventional);
+    }
 }
