@@ -303,9 +303,12 @@ pub fn plant_scenario(plant: &Plant, options: &Options) -> Result<Scenario, Scal
 
 /// The surrogate MPC and DMPC run on for `scenario`'s plant: `None` where the shipped one fits
 /// the plant (the booster station) or none is to be trained (`surrogate_samples_per_agent` = 0),
-/// else one fitted here — `surrogate_samples_per_agent` × agents steady states, 64 × 64 hidden,
-/// `surrogate_epochs` epochs, seeded — written to `dir/surrogates/NETWORK.json`, whose path is
-/// returned.
+/// else the one of [`learning::cache`] for the network file `dir/surrogates/NETWORK.toml` (the
+/// generated plant has none of its own): `dir/surrogates/NETWORK.surrogate-<fingerprint>.json`,
+/// read if there, else fitted — `surrogate_samples_per_agent` × agents steady states, 64 × 64
+/// hidden, `surrogate_epochs` epochs, seeded — and written there. Its path is returned. The
+/// name is made from the network's content, so a changed plant is trained again, never served
+/// a stale model.
 pub fn plant_surrogate(
     scenario: &Scenario,
     agents: &Agents,
@@ -328,12 +331,21 @@ pub fn plant_surrogate(
         seed: options.seed,
         ..learning::TrainOptions::default()
     };
-    let surrogate = learning::Surrogate::fit(net, agents, &sampling, &training, &mut |_, _| {}).map_err(fail)?;
     let folder = dir.join("surrogates");
     std::fs::create_dir_all(&folder).map_err(|error| ScaleError::Io { path: folder.clone(), error })?;
-    let path = folder.join(format!("{}.json", net.name));
-    surrogate.save(&path).map_err(fail)?;
-    Ok(Some(path))
+    let network_file = folder.join(format!("{}.toml", net.name));
+    let cached = learning::cache::load_or_train(
+        &network_file,
+        net,
+        agents,
+        &(sampling, training),
+        learning::cache::Progress::Hidden,
+    )
+    .map_err(fail)?;
+    match cached.not_written {
+        Some(reason) => Err(ScaleError::Io { path: cached.path, error: std::io::Error::other(reason) }),
+        None => Ok(Some(cached.path)),
+    }
 }
 
 /// Run the study and write `dir/scale.csv`, `dir/scale.json` and the figures of [`charts`],
@@ -688,6 +700,30 @@ mod tests {
     }
 
     #[test]
+    fn the_plant_surrogate_is_cached_by_content_and_a_changed_network_is_trained_again() {
+        let dir = std::env::temp_dir().join(format!("fluidmas-scale-cache-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let options = Options { surrogate_samples_per_agent: 20, surrogate_epochs: 2, ..tiny() };
+        let mut scenario = plant_scenario(&Plant::parse("1x2").unwrap(), &options).unwrap();
+        let agents = Agents::from_network(&scenario.network, &scenario.weights);
+        let first = plant_surrogate(&scenario, &agents, &options, &dir).unwrap().unwrap();
+        let name = first.file_name().unwrap().to_string_lossy().to_string();
+        assert!(name.starts_with("building_1x2.surrogate-") && name.ends_with(".json"), "{name}");
+        let written = std::fs::metadata(&first).unwrap().modified().unwrap();
+        // The same plant: read from the cache, not trained again.
+        assert_eq!(plant_surrogate(&scenario, &agents, &options, &dir).unwrap().unwrap(), first);
+        assert_eq!(std::fs::metadata(&first).unwrap().modified().unwrap(), written);
+        // One parameter changed (a node 0.5 m higher): another name, trained again.
+        scenario.network.nodes[1].elevation += 0.5;
+        let changed = plant_surrogate(&scenario, &agents, &options, &dir).unwrap().unwrap();
+        assert_ne!(changed, first);
+        assert!(changed.is_file() && first.is_file());
+        let s = learning::Surrogate::load(&changed).unwrap();
+        s.check(&scenario.network, &agents, "changed").unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn plants_parse_and_refuse_what_is_no_plant() {
         assert_eq!(Plant::parse("booster").unwrap(), Plant::Booster);
         assert_eq!(Plant::parse(" 20x4").unwrap(), Plant::Building { zones: 20, valves_per_zone: 4 });
@@ -767,16 +803,13 @@ mod tests {
         let json: ScaleResults =
             serde_json::from_str(&std::fs::read_to_string(out.join("scale.json")).unwrap()).unwrap();
         assert_eq!(json, r);
-        for f in [
-            "scale_time.svg",
-            "scale_time.png",
-            "scale_time_p99.png",
-            "scale_messages.svg",
-            "scale_messages.png",
-            "surrogates/building_2x2.json",
-        ] {
+        for f in ["scale_time.svg", "scale_time.png", "scale_time_p99.png", "scale_messages.svg", "scale_messages.png"]
+        {
             assert!(out.join(f).is_file(), "{f}");
         }
+        let (net, _) = Plant::parse("2x2").unwrap().network().unwrap();
+        let cached = learning::cache::cache_path(&out.join("surrogates/building_2x2.toml"), &net);
+        assert!(cached.is_file(), "{}", cached.display());
         std::fs::remove_dir_all(&out).unwrap();
     }
 
