@@ -1,6 +1,7 @@
 //! The study's commands on plants other than the booster station: `sweep dmpc-rounds --param`
-//! on a generated building with a surrogate trained for it, and `run`'s warning for a junction
-//! pulled below 0 bar.
+//! on a generated building with a surrogate trained for it, `train madrl --network` for a
+//! generated building and its policy run there (refused on another plant, saying how to train
+//! one), and `run`'s warning for a junction pulled below 0 bar.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -117,4 +118,36 @@ fn a_run_warns_when_a_pump_pulls_a_junction_below_zero() {
     assert!(!stderr.contains("warning"), "{stderr}");
     assert_eq!(json(&out.join("summary.json"))["negative_pressure_samples"], 0);
     std::fs::remove_dir_all(&root).ok();
+}
+
+#[test]
+fn madrl_trains_for_a_generated_building_runs_there_and_is_refused_on_another_plant() {
+    let root = scratch("madrl");
+    let plant = root.join("plant");
+    let generate = ["generate", "building", "--zones", "1", "--valves-per-zone", "2", "--duration", "10"];
+    ok(&fluidmas(&[&generate[..], &["--out", path(&plant)]].concat()));
+    let (network, scenario) = (plant.join("network.toml"), plant.join("scenario.toml"));
+    let madrl = root.join("madrl");
+    let train = ["train", "madrl", "--observation", "central", "--episodes", "40", "--seed", "1"];
+    ok(&fluidmas(&[&train[..], &["--network", path(&network), "--out", path(&madrl)]].concat()));
+    let training = json(&madrl.join("training.json"));
+    assert!(training["updates"].as_u64().is_some_and(|u| u > 0), "no update: {training}");
+    let policy = format!("policy={}", path(&madrl.join("policy.safetensors")));
+
+    // On its own plant: it runs, every agent's command within its range.
+    let out = root.join("run");
+    let run = ["run", path(&scenario), "--controller", "madrl-central", "--param", &policy, "--out", path(&out)];
+    ok(&fluidmas(&run));
+    let summary = json(&out.join("summary.json"));
+    assert!(summary["total_cost"].as_f64().is_some_and(f64::is_finite), "{summary}");
+
+    // A policy of another plant: refused, saying how to train one.
+    let other = root.join("other");
+    let generate = ["generate", "building", "--zones", "2", "--valves-per-zone", "2", "--duration", "10"];
+    ok(&fluidmas(&[&generate[..], &["--out", path(&other)]].concat()));
+    let (other_scenario, refused) = (other.join("scenario.toml"), root.join("refused"));
+    let run = ["run", path(&other_scenario), "--controller", "madrl-central", "--param", &policy];
+    let err = failed(&fluidmas(&[&run[..], &["--out", path(&refused)]].concat()));
+    assert!(err.contains("train madrl") && err.contains("--network"), "{err}");
+    std::fs::remove_dir_all(&root).unwrap();
 }

@@ -1,19 +1,25 @@
-//! Benchmark [issue target: within 2× from 7 to 100 agents]: DMPC's and the market's compute per
+//! Benchmark [issue targets: DMPC's and the market's per-agent compute within 2× from 7 to 100
+//! agents; MPC's step at 50 agents ≤ 100 ms median]: DMPC's, MPC's and the market's compute per
 //! agent per control step — the median wall time of a control step over the number of agents —
 //! on the booster station (7 agents) and generated buildings of 5, 10 and 20 zones × 4 consumers
 //! (25, 50, 100 agents), `DURATION` s each (default 60) of the day profile from 750 s, one run at
-//! a time (DMPC on a surrogate trained for each building first, as `fluidmas sweep scale` does).
-//! Prints a table per controller and the ratio max / min.
+//! a time (DMPC and MPC on a surrogate trained for each building first, as `fluidmas sweep scale`
+//! does). Prints a table per controller, the ratio max / min of DMPC's and the market's per-agent
+//! compute, and MPC's median step at 50 agents.
 //!
 //! Run: `cargo bench -p experiments --bench scale` (`DURATION=20` for a shorter one).
 
 use experiments::scale::{Options, Plant, ScaleRow, Status, scale_sweep};
 
+/// The plant size of the issue's MPC target (the 10 × 4 building), and the target (ms).
+const MPC_AGENTS: usize = 50;
+const MPC_TARGET_MS: f64 = 100.0;
+
 fn main() {
     let duration = std::env::var("DURATION").ok().and_then(|d| d.parse().ok()).unwrap_or(60.0);
     let options = Options {
         plants: ["booster", "5x4", "10x4", "20x4"].iter().map(|p| Plant::parse(p).expect("valid")).collect(),
-        controllers: vec!["dmpc".into(), "market".into()],
+        controllers: vec!["dmpc".into(), "mpc".into(), "market".into()],
         duration,
         ..Options::default()
     };
@@ -35,6 +41,16 @@ fn main() {
                 }
                 _ => println!("{:>14} {:?}: {}", r.agents, r.status, r.reason.as_deref().unwrap_or("")),
             }
+        }
+        if controller == "mpc" {
+            match rows.iter().find(|r| r.agents == MPC_AGENTS).and_then(|r| r.step_ms_median) {
+                Some(median) => {
+                    let verdict = if median <= MPC_TARGET_MS { "within" } else { "NOT within" };
+                    println!("mpc: median step at {MPC_AGENTS} agents {median:.2} ms ({verdict} {MPC_TARGET_MS} ms)");
+                }
+                None => println!("mpc: did not run at {MPC_AGENTS} agents"),
+            }
+            continue;
         }
         let per_agent: Vec<f64> = rows.iter().filter_map(|r| r.step_us_per_agent).collect();
         let (lo, hi) = per_agent.iter().fold((f64::INFINITY, 0.0_f64), |(a, b), &v| (a.min(v), b.max(v)));
