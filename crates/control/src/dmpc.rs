@@ -589,6 +589,47 @@ mod tests {
     }
 
     #[test]
+    fn with_release_a_pump_at_n_min_whose_head_its_valves_throttle_away_holds_off_until_one_needs_head() {
+        let (net, agents, ..) = booster_at_rest();
+        let surrogate = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
+        let params = MpcParams { release: true, ..default_params() };
+        let mut dmpc = Dmpc::new(&net, &agents, surrogate, params, 1);
+        let n = agents.len();
+        let pump = agents.list.iter().position(|a| a.kind == AgentKind::Pump).unwrap();
+        let agent = &mut dmpc.logics_mut()[pump];
+        let served = agent.release.as_ref().unwrap().served(pump).to_vec();
+        assert!(!served.is_empty());
+        let n_min = agent.objective.speed_min(pump);
+        let mut view = View {
+            command: vec![0.5; n],
+            plan: vec![0.0; n * params.horizon],
+            on: vec![true; n],
+            out: vec![false; n],
+            demands: vec![1.0; n],
+            bias: vec![0.0; n],
+            measured: vec![Measured { pressure_difference: 0.3, flow: 1.0, setting: 0.5 }; n],
+        };
+        view.command[pump] = n_min;
+        view.measured[pump].pressure_difference = 0.2;
+        // At n_min, adding 0.2 bar where every valve it serves throttles 0.3: held off.
+        assert!(agent.held_off(&view));
+        // Stopped, its valves still with head to spare: it stays off.
+        view.command[pump] = 0.0;
+        assert!(agent.held_off(&view));
+        // One valve within δ of fully open and short of its demand: free again.
+        view.measured[served[0]] = Measured { pressure_difference: 0.01, flow: 0.8, setting: 0.95 };
+        assert!(!agent.held_off(&view));
+        // Running above n_min: never held off.
+        view.command[pump] = n_min + 0.1;
+        view.measured[served[0]] = Measured { pressure_difference: 0.3, flow: 1.0, setting: 0.5 };
+        assert!(!agent.held_off(&view));
+        // Its messages carry its own measurements (rise, flow, speed): 4 + 3 + L numbers.
+        let numbers = decode_values(&agent.payload(&view)).unwrap();
+        assert_eq!(numbers.len(), 7 + params.horizon);
+        assert_eq!(&numbers[4..7], &[0.2, 1.0, 0.5]);
+    }
+
+    #[test]
     fn a_nan_observation_or_demand_gives_no_nan_command_and_leaves_no_nan_behind() {
         let (net, agents, obs, demands) = booster_at_rest();
         let surrogate = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
