@@ -327,54 +327,168 @@ fn worst_junction(sim: &Simulator) -> String {
 
 /// Run the soak on `network`; `progress` is told the periods done (every 1,000 and at the end).
 pub fn soak(network: Network, options: &SoakOptions, progress: &mut dyn FnMut(u64)) -> Result<SoakSummary, SoakError> {
-    let steps = crate::scenario::physics_steps(options.control_period, options.dt)
-        .map_err(|(field, message)| SoakError::Options(format!("control period: {field}: {message}")))?;
-    if steps == 0 {
-        return Err(SoakError::Options(format!("control period must be > 0 s, got {}", options.control_period)));
-    }
-    if !(options.mass_tolerance.is_finite() && options.mass_tolerance > 0.0) {
-        return Err(SoakError::Options(format!("mass tolerance must be > 0 (m³/h), got {}", options.mass_tolerance)));
-    }
     let started = Instant::now();
-    let links = commanded_links(&network);
-    let junctions: Vec<usize> =
-        (0..network.nodes.len()).filter(|&i| matches!(network.nodes[i].kind, NodeKind::Junction { .. })).collect();
-    let fresh = Simulator::new(network.clone(), options.dt)?;
-    let mut sim = fresh.clone();
-    let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
-    let mut faults = Vec::new();
-    let mut plant_faults = fault_model(&faults, &network, options.seed)?;
-    let mut summary = SoakSummary {
-        network: network.name.clone(),
-        seed: options.seed,
-        periods: options.periods,
-        physics_steps: 0,
-        control_period_s: options.control_period,
-        dt_s: options.dt,
-        commands: 0,
-        invalid_commands_rejected: 0,
-        invalid_commands_accepted: 0,
-        solver_failures: 0,
-        non_finite_states: 0,
-        mass_violations: 0,
-        largest_mass_imbalance_m3h: 0.0,
-        mass_tolerance_m3h: options.mass_tolerance,
-        most_iterations: 0,
-        faults: BTreeMap::new(),
-        failures: Vec::new(),
-        wall_s: 0.0,
-    };
-    for period in 0..options.periods {
+    let mut run = Soak::new(network, options)?;
+    while run.period < options.periods {
+        run.next_period()?;
+        if run.period % 1000 == 0 {
+            progress(run.period);
+        }
+    }
+    progress(options.periods);
+    let mut summary = run.summary;
+    summary.wall_s = started.elapsed().as_secs_f64();
+    Ok(summary)
+}
+
+/// A soak under way, one control period at a time: [`soak`] runs it to the end; a test or a
+/// diagnosis runs it to a failing period and takes the simulator there
+/// ([`Soak::simulator`]), which a run from the start with the same options reaches in the
+/// same state.
+#[derive(Debug, Clone)]
+pub struct Soak {
+    options: SoakOptions,
+    network: Network,
+    steps: u64,
+    links: Vec<Commanded>,
+    junctions: Vec<usize>,
+    fresh: Simulator,
+    sim: Simulator,
+    rng: ChaCha8Rng,
+    faults: Vec<Fault>,
+    plant_faults: FaultModel,
+    /// The next period to run (periods done).
+    period: u64,
+    summary: SoakSummary,
+}
+
+impl Soak {
+    /// A soak of `network` at its start (period 0).
+    pub fn new(network: Network, options: &SoakOptions) -> Result<Soak, SoakError> {
+        let steps = crate::scenario::physics_steps(options.control_period, options.dt)
+            .map_err(|(field, message)| SoakError::Options(format!("control period: {field}: {message}")))?;
+        if steps == 0 {
+            return Err(SoakError::Options(format!("control period must be > 0 s, got {}", options.control_period)));
+        }
+        if !(options.mass_tolerance.is_finite() && options.mass_tolerance > 0.0) {
+            return Err(SoakError::Options(format!(
+                "mass tolerance must be > 0 (m³/h), got {}",
+                options.mass_tolerance
+            )));
+        }
+        let links = commanded_links(&network);
+        let junctions: Vec<usize> =
+            (0..network.nodes.len()).filter(|&i| matches!(network.nodes[i].kind, NodeKind::Junction { .. })).collect();
+        let fresh = Simulator::new(network.clone(), options.dt)?;
+        let plant_faults = fault_model(&[], &network, options.seed)?;
+        let summary = SoakSummary {
+            network: network.name.clone(),
+            seed: options.seed,
+            periods: options.periods,
+            physics_steps: 0,
+            control_period_s: options.control_period,
+            dt_s: options.dt,
+            commands: 0,
+            invalid_commands_rejected: 0,
+            invalid_commands_accepted: 0,
+            solver_failures: 0,
+            non_finite_states: 0,
+            mass_violations: 0,
+            largest_mass_imbalance_m3h: 0.0,
+            mass_tolerance_m3h: options.mass_tolerance,
+            most_iterations: 0,
+            faults: BTreeMap::new(),
+            failures: Vec::new(),
+            wall_s: 0.0,
+        };
+        Ok(Soak {
+            options: *options,
+            steps,
+            links,
+            junctions,
+            sim: fresh.clone(),
+            fresh,
+            rng: ChaCha8Rng::seed_from_u64(options.seed),
+            faults: Vec::new(),
+            plant_faults,
+            period: 0,
+            summary,
+            network,
+        })
+    }
+
+    /// Periods run so far (the next period's number).
+    pub fn periods_done(&self) -> u64 {
+        self.period
+    }
+
+    /// The simulator as the periods so far have left it.
+    pub fn simulator(&self) -> &Simulator {
+        &self.sim
+    }
+
+    /// The figures so far (wall time 0).
+    pub fn summary(&self) -> &SoakSummary {
+        &self.summary
+    }
+
+    /// Run periods until `period` periods are done (none if that many are).
+    pub fn run_to(&mut self, period: u64) -> Result<(), SoakError> {
+        while self.period < period {
+            self.next_period()?;
+        }
+        Ok(())
+    }
+
+    /// Draw the commands (and, at a window's start, the faults) of the next period, step the
+    /// plant through it and check its state.
+    pub fn next_period(&mut self) -> Result<(), SoakError> {
+        let (period, options) = (self.period, self.options);
+        self.period += 1;
         let time_s = period as f64 * options.control_period;
         if options.faults && period % FAULT_WINDOW_PERIODS == 0 {
             let length = FAULT_WINDOW_PERIODS as f64 * options.control_period;
-            faults = window_faults(&mut rng, &network, &links, &junctions, time_s, length);
-            for f in &faults {
-                *summary.faults.entry(f.name().to_string()).or_default() += 1;
+            self.faults = window_faults(&mut self.rng, &self.network, &self.links, &self.junctions, time_s, length);
+            for f in &self.faults {
+                *self.summary.faults.entry(f.name().to_string()).or_default() += 1;
             }
-            plant_faults = fault_model(&faults, &network, options.seed)?;
+            self.plant_faults = fault_model(&self.faults, &self.network, options.seed)?;
         }
-        for c in &links {
+        self.draw_commands(period, time_s)?;
+        for _ in 0..self.steps {
+            self.plant_faults.plant(self.sim.time(), &mut self.sim)?;
+            match self.sim.step() {
+                Ok(stats) => {
+                    self.summary.physics_steps += 1;
+                    self.summary.most_iterations = self.summary.most_iterations.max(stats.iterations);
+                }
+                Err(e) => {
+                    self.summary.record(period, time_s, FailureKind::Solver, e.to_string());
+                    break;
+                }
+            }
+        }
+        if let Some(detail) = non_finite(&self.sim) {
+            self.summary.record(period, time_s, FailureKind::NonFinite, detail);
+            self.sim = self.fresh.clone();
+            self.plant_faults = fault_model(&self.faults, &self.network, options.seed)?;
+            return Ok(());
+        }
+        let imbalance = self.sim.state().mass_imbalance(self.sim.network());
+        self.summary.largest_mass_imbalance_m3h = self.summary.largest_mass_imbalance_m3h.max(imbalance);
+        if imbalance > options.mass_tolerance {
+            let junction = worst_junction(&self.sim);
+            let detail = format!("{imbalance:.3e} m³/h at '{junction}'");
+            self.summary.record(period, time_s, FailureKind::MassBalance, detail);
+        }
+        Ok(())
+    }
+
+    /// One command per commanded link for `period` (starting at `time_s`), invalid ones
+    /// included (which the simulator must reject).
+    fn draw_commands(&mut self, period: u64, time_s: f64) -> Result<(), SoakError> {
+        let (sim, rng, summary) = (&mut self.sim, &mut self.rng, &mut self.summary);
+        for c in &self.links {
             let previous = sim.commands()[c.link];
             let command = match CommandDraw::pick(rng.random()) {
                 CommandDraw::Uniform => c.maximum * rng.random::<f64>(),
@@ -388,7 +502,7 @@ pub fn soak(network: Network, options: &SoakOptions, progress: &mut dyn FnMut(u6
                 CommandDraw::Reversal => (c.maximum - previous).clamp(0.0, c.maximum),
                 CommandDraw::Hold => previous,
                 CommandDraw::Invalid => {
-                    let bad = invalid_command(&mut rng, c.bound);
+                    let bad = invalid_command(rng, c.bound);
                     if sim.set_command(c.link, c.quantity, bad).is_ok() {
                         let id = &sim.network().links[c.link].id;
                         summary.record(
@@ -408,38 +522,8 @@ pub fn soak(network: Network, options: &SoakOptions, progress: &mut dyn FnMut(u6
             sim.set_command(c.link, c.quantity, command)?;
             summary.commands += 1;
         }
-        for _ in 0..steps {
-            plant_faults.plant(sim.time(), &mut sim)?;
-            match sim.step() {
-                Ok(stats) => {
-                    summary.physics_steps += 1;
-                    summary.most_iterations = summary.most_iterations.max(stats.iterations);
-                }
-                Err(e) => {
-                    summary.record(period, time_s, FailureKind::Solver, e.to_string());
-                    break;
-                }
-            }
-        }
-        if let Some(detail) = non_finite(&sim) {
-            summary.record(period, time_s, FailureKind::NonFinite, detail);
-            sim = fresh.clone();
-            plant_faults = fault_model(&faults, &network, options.seed)?;
-            continue;
-        }
-        let imbalance = sim.state().mass_imbalance(sim.network());
-        summary.largest_mass_imbalance_m3h = summary.largest_mass_imbalance_m3h.max(imbalance);
-        if imbalance > options.mass_tolerance {
-            let junction = worst_junction(&sim);
-            summary.record(period, time_s, FailureKind::MassBalance, format!("{imbalance:.3e} m³/h at '{junction}'"));
-        }
-        if (period + 1) % 1000 == 0 {
-            progress(period + 1);
-        }
+        Ok(())
     }
-    progress(options.periods);
-    summary.wall_s = started.elapsed().as_secs_f64();
-    Ok(summary)
 }
 
 #[cfg(test)]

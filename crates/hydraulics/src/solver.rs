@@ -60,8 +60,8 @@ pub struct SolverOptions {
     pub head_damping: f64,
     pub head_anchor: f64,
     /// Converged only when no junction's mass imbalance exceeds this (m³/h), or what rounding
-    /// allows where that is more: 16 ε P_max H_max, the error of Q = c + P ΔH with the largest
-    /// conductance P_max and head H_max of the trial.
+    /// allows there where that is more: 16 ε Σ P_j H_max, the error of Q = c + P ΔH with the
+    /// conductances Σ P_j of the junction's links and the trial's highest head H_max.
     pub mass_tolerance: f64,
 }
 
@@ -273,6 +273,9 @@ pub struct Solver {
     net: Vec<f64>,
     /// This trial's largest mismatch |d(p) − d| of a PDA demand (m³/h).
     mismatch: f64,
+    /// Every node's head at the start of this solve (bar): where a sealed zone is held.
+    start_heads: Vec<f64>,
+    sealed: SealedZones,
     /// This solve's allowed flow direction per link: one-way links forward, and no flow into a
     /// full tank or out of an empty one (EPANET's `tankstatus`).
     direction: Vec<Direction>,
@@ -420,6 +423,8 @@ impl Solver {
             trial_heads: vec![0.0; network.nodes.len()],
             net: vec![0.0; n + 1],
             mismatch: 0.0,
+            start_heads: vec![0.0; network.nodes.len()],
+            sealed: SealedZones::new(n),
             direction: network
                 .links
                 .iter()
@@ -495,6 +500,7 @@ impl Solver {
         // A valve restarted active has no residual to show that its held head or flow is not
         // yet met: the first trial is then never taken as converged.
         let restarted = self.take_conditions(network, conditions, state);
+        self.start_heads.copy_from_slice(&state.heads);
         let opts = self.options;
         let mut status_changed = restarted;
         let mut status_rounds = 0;
@@ -739,6 +745,7 @@ impl Solver {
             self.diagonal_sum[plan.to_row] += p;
         }
         residual = residual.max(self.linearise_virtuals(network, state));
+        self.hold_sealed_zones();
         for (j, &node) in self.junction_of.iter().enumerate() {
             let eps = opts.head_damping * self.diagonal_sum[j] + opts.head_anchor;
             self.ldl.add(self.diagonal[j], eps);
@@ -747,19 +754,60 @@ impl Solver {
         residual
     }
 
-    /// Whether this trial's mass balance (and PDA demands) holds: to
+    /// Hold each sealed zone of this trial — junctions that no conducting link joins to a fixed
+    /// head, an emitter, a PDA demand or a regulating valve's held head — at the level it had
+    /// at the start of the solve: one junction j of the zone gets w (H'_j − H_j,start) in its
+    /// mass balance, w = Σ P_j + 1 (m³/h per bar), which fixes the zone's level and leaves its
+    /// differences to its links. Without it only the proximal term (10⁻¹⁰) would hold the level,
+    /// which then stays where a trial put it before the zone was cut off: a nearly closed
+    /// valve's trial heads run to 10⁵–10⁷ bar, and at |H| ≈ 2·10⁶ bar one ulp of a head (2⁻³²
+    /// bar) times a floored conductance (10⁴ m³/h per bar) is 2·10⁻⁶ m³/h of false flow
+    /// (`fluidmas soak` of the 20-zone building found it). The row's balance holds at
+    /// convergence: the zone's rows sum to w (H'_j − H_j,start) = −Σ demand, 0 without demand.
+    fn hold_sealed_zones(&mut self) {
+        let n = self.junction_of.len();
+        self.sealed.reset();
+        for (plan, &p) in self.plans.iter().zip(&self.conductance) {
+            if p > 0.0 {
+                self.sealed.join(plan.from_row, plan.to_row);
+            }
+        }
+        for v in self.virtuals.iter().filter(|v| v.live) {
+            self.sealed.join(v.row, n);
+        }
+        for &(k, end) in &self.holds {
+            let plan = &self.plans[k];
+            self.sealed.join(if end == End::To { plan.to_row } else { plan.from_row }, n);
+        }
+        for j in 0..n {
+            if self.sealed.root(j) != n {
+                let w = self.diagonal_sum[j] + 1.0;
+                self.ldl.add(self.diagonal[j], w);
+                self.rhs[j] += w * self.start_heads[self.junction_of[j]];
+                self.sealed.join(j, n);
+            }
+        }
+    }
+
+    /// Whether this trial's mass balance (and PDA demands) holds: at every junction j to
     /// [`SolverOptions::mass_tolerance`], or where that is beyond rounding, to what rounding
-    /// allows, 16 ε P_max H_max.
+    /// allows there, 16 ε Σ P_j H_max, the error of the flows Q = c + P ΔH of its links (and
+    /// emitter, PDA demand) with their conductances Σ P_j and the trial's highest head H_max.
+    /// Junction by junction: one leak's emitter at nearly no flow (P = 10⁸ m³/h per bar, its
+    /// floored slope) must not excuse an imbalance of 10⁻⁶ m³/h at a junction far from it.
     fn mass_balanced(&self, state: &HydraulicState) -> bool {
         let n = self.junction_of.len();
-        let worst = self.imbalance[..n].iter().fold(self.mismatch, |m, r| m.max(r.abs()));
-        if worst <= self.options.mass_tolerance {
-            return true;
-        }
-        let conductance = self.conductance.iter().chain(self.virtuals.iter().map(|v| &v.conductance));
-        let largest = conductance.fold(0.0f64, |p, &x| p.max(x));
         let highest = state.heads.iter().fold(0.0f64, |h, x| h.max(x.abs()));
-        worst <= 16.0 * f64::EPSILON * largest * highest
+        let rounding = 16.0 * f64::EPSILON * highest;
+        // A PDA demand's mismatch d(p) − d to the rounding of the largest virtual conductance.
+        let virtual_conductance = self.virtuals.iter().fold(0.0f64, |p, v| p.max(v.conductance));
+        if self.mismatch > self.options.mass_tolerance.max(rounding * virtual_conductance) {
+            return false;
+        }
+        self.imbalance[..n]
+            .iter()
+            .zip(&self.diagonal_sum)
+            .all(|(r, &p)| r.abs() <= self.options.mass_tolerance.max(rounding * p))
     }
 
     /// The emitters' and PDA demands' virtual links, each from its junction to a fixed head at
@@ -895,6 +943,41 @@ impl Solver {
 /// The fixed head (bar) at the far end of a virtual link: the junction's elevation.
 fn virtual_base(network: &Network, v: &VirtualLink) -> f64 {
     network.nodes[v.node].elevation * BAR_PER_METRE
+}
+
+/// The junction rows joined by conducting links (union–find with path halving); row `n`, the
+/// scratch row of the fixed-head ends, stands for every fixed head and stays its set's root.
+#[derive(Debug, Clone)]
+struct SealedZones {
+    parent: Vec<usize>,
+}
+
+impl SealedZones {
+    fn new(rows: usize) -> Self {
+        SealedZones { parent: (0..=rows).collect() }
+    }
+
+    fn reset(&mut self) {
+        for (i, p) in self.parent.iter_mut().enumerate() {
+            *p = i;
+        }
+    }
+
+    fn root(&mut self, mut i: usize) -> usize {
+        while self.parent[i] != i {
+            self.parent[i] = self.parent[self.parent[i]];
+            i = self.parent[i];
+        }
+        i
+    }
+
+    /// Join the sets of rows `a` and `b`, under the larger root (so the fixed row stays root).
+    fn join(&mut self, a: usize, b: usize) {
+        let (ra, rb) = (self.root(a), self.root(b));
+        if ra != rb {
+            self.parent[ra.min(rb)] = ra.max(rb);
+        }
+    }
 }
 
 /// Aitken extrapolation of a linearly converging tail. Where Newton cannot be used — a pump on
