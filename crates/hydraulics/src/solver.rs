@@ -1503,4 +1503,132 @@ resistance = 0.01
             other => panic!("{other}"),
         }
     }
+
+    /// A dead-end stub (floored slope, P = 10⁴ m³/h per bar) off a fed junction, and far from
+    /// it a dead-end EPANET pipe (P = 10⁸, its floor 10⁻⁸): the rounding allowance of the
+    /// pipe's conductance must not excuse 10⁻⁶ m³/h of false flow in the stub. Before the mass
+    /// check went junction by junction, 16 ε 10⁸ · 3.9 bar = 1.4·10⁻⁶ m³/h did (the soak of the
+    /// 20-zone building, period 5,472 after a leak's emitter had appeared: 1.2·10⁻⁶ m³/h).
+    #[test]
+    fn a_far_conductance_does_not_excuse_an_imbalance() {
+        let n = net(r#"name = "stub"
+[[nodes]]
+id = "src"
+type = "reservoir"
+elevation = 40.0
+[[nodes]]
+id = "a"
+type = "junction"
+elevation = 0.0
+[[nodes]]
+id = "b"
+type = "junction"
+elevation = 0.0
+[[nodes]]
+id = "c"
+type = "junction"
+elevation = 0.0
+[[nodes]]
+id = "out"
+type = "outlet"
+elevation = 0.0
+[[links]]
+id = "feed"
+type = "pipe"
+from = "src"
+to = "a"
+resistance = 0.01
+[[links]]
+id = "draw"
+type = "pipe"
+from = "a"
+to = "out"
+resistance = 0.05
+[[links]]
+id = "stub"
+type = "pipe"
+from = "a"
+to = "b"
+resistance = 0.01
+[[links]]
+id = "far"
+type = "pipe"
+from = "src"
+to = "c"
+length = 10.0
+diameter = 0.1
+formula = "hazen-williams"
+roughness = 100.0
+"#);
+        let settings = n.initial_settings();
+        let mut s = HydraulicState::cold(&n);
+        Solver::new(&n).solve_steady(&n, &settings, &mut s).unwrap();
+        let b = n.node("b").unwrap();
+        let stub_imbalance = |s: &HydraulicState| (s.net_inflows(&n)[b] - s.demands[b]).abs();
+        assert!(flow(&n, &s, "draw") > 5.0);
+        assert!(stub_imbalance(&s) < 1e-10, "{}", stub_imbalance(&s));
+        s.flows[n.link("stub").unwrap()] += 1e-6;
+        Solver::new(&n).solve_steady(&n, &settings, &mut s).unwrap();
+        assert!(stub_imbalance(&s) < 1e-10, "{}", stub_imbalance(&s));
+        assert!(flow(&n, &s, "stub").abs() < 1e-10, "{}", flow(&n, &s, "stub"));
+    }
+
+    /// A zone between a low source (check valve in) and a high outlet (a valve 0.1 % open,
+    /// out): nothing can flow, and the zone's level is anywhere between the two. The first
+    /// trials, through the nearly closed valve, run its heads far out; once both links close,
+    /// the zone is sealed and held at its level at the start of the solve, not left where a
+    /// trial put it.
+    #[test]
+    fn a_sealed_zone_keeps_a_head_between_its_closed_links() {
+        let n = net(r#"name = "sealed"
+[[nodes]]
+id = "src"
+type = "reservoir"
+elevation = 0.0
+[[nodes]]
+id = "j1"
+type = "junction"
+elevation = 0.0
+[[nodes]]
+id = "j2"
+type = "junction"
+elevation = 0.0
+[[nodes]]
+id = "out"
+type = "outlet"
+elevation = 20.0
+[[links]]
+id = "cv"
+type = "check_valve"
+from = "src"
+to = "j1"
+resistance = 0.01
+[[links]]
+id = "riser"
+type = "pipe"
+from = "j1"
+to = "j2"
+resistance = 0.01
+[[links]]
+id = "tap"
+type = "valve"
+from = "j2"
+to = "out"
+kvs = 5.0
+opening = 0.001
+"#);
+        let settings = n.initial_settings();
+        let mut s = HydraulicState::cold(&n);
+        for q in &mut s.flows {
+            *q = 3.0;
+        }
+        let (j1, j2) = (n.node("j1").unwrap(), n.node("j2").unwrap());
+        s.heads[j1] = 1.0;
+        s.heads[j2] = 1.0;
+        Solver::new(&n).solve_steady(&n, &settings, &mut s).unwrap();
+        assert!(s.flows.iter().all(|q| q.abs() < 1e-10), "{:?}", s.flows);
+        for j in [j1, j2] {
+            assert!((s.heads[j] - 1.0).abs() < 1e-9, "{:?}", s.heads);
+        }
+    }
 }
