@@ -745,7 +745,7 @@ impl Solver {
             self.diagonal_sum[plan.to_row] += p;
         }
         residual = residual.max(self.linearise_virtuals(network, state));
-        self.hold_sealed_zones();
+        self.hold_sealed_zones(network, settings, state);
         for (j, &node) in self.junction_of.iter().enumerate() {
             let eps = opts.head_damping * self.diagonal_sum[j] + opts.head_anchor;
             self.ldl.add(self.diagonal[j], eps);
@@ -755,16 +755,20 @@ impl Solver {
     }
 
     /// Hold each sealed zone of this trial — junctions that no conducting link joins to a fixed
-    /// head, an emitter, a PDA demand or a regulating valve's held head — at the level it had
-    /// at the start of the solve: one junction j of the zone gets w (H'_j − H_j,start) in its
-    /// mass balance, w = Σ P_j + 1 (m³/h per bar), which fixes the zone's level and leaves its
-    /// differences to its links. Without it only the proximal term (10⁻¹⁰) would hold the level,
-    /// which then stays where a trial put it before the zone was cut off: a nearly closed
-    /// valve's trial heads run to 10⁵–10⁷ bar, and at |H| ≈ 2·10⁶ bar one ulp of a head (2⁻³²
-    /// bar) times a floored conductance (10⁴ m³/h per bar) is 2·10⁻⁶ m³/h of false flow
-    /// (`fluidmas soak` of the 20-zone building found it). The row's balance holds at
-    /// convergence: the zone's rows sum to w (H'_j − H_j,start) = −Σ demand, 0 without demand.
-    fn hold_sealed_zones(&mut self) {
+    /// head, an emitter, a PDA demand or a regulating valve's held head — at a level: one
+    /// junction r of the zone gets w (H'_r − T_r) in its mass balance, w = Σ P_r + 1 (m³/h per
+    /// bar), which fixes the zone's level and leaves its differences to its links. T_r is r's
+    /// head at the start of the solve, moved (by the zone's present head differences) just as
+    /// far as the zone's closed one-way links need to stay closed: a pump or check valve into
+    /// the zone closed needs H ≥ H_up + its shut-off head, one out of it H ≤ H_down − that.
+    ///
+    /// Without it only the proximal term (10⁻¹⁰) would hold the level, which then stays where
+    /// a trial put it before the zone was cut off: a nearly closed valve's trial heads run to
+    /// 10⁵–10⁷ bar, and at |H| ≈ 2·10⁶ bar one ulp of a head (2⁻³² bar) times a floored
+    /// conductance (10⁴ m³/h per bar) is 2·10⁻⁶ m³/h of false flow (`fluidmas soak` of the
+    /// 20-zone building found it). The row balances at convergence: the zone's rows sum to
+    /// w (H'_r − T_r) = −Σ demand, 0 without demand.
+    fn hold_sealed_zones(&mut self, network: &Network, settings: &[f64], state: &HydraulicState) {
         let n = self.junction_of.len();
         self.sealed.reset();
         for (plan, &p) in self.plans.iter().zip(&self.conductance) {
@@ -779,13 +783,60 @@ impl Solver {
             let plan = &self.plans[k];
             self.sealed.join(if end == End::To { plan.to_row } else { plan.from_row }, n);
         }
+        // Each sealed zone's reference junction (its first) and the bounds on its level.
+        let mut any = false;
         for j in 0..n {
-            if self.sealed.root(j) != n {
-                let w = self.diagonal_sum[j] + 1.0;
-                self.ldl.add(self.diagonal[j], w);
-                self.rhs[j] += w * self.start_heads[self.junction_of[j]];
-                self.sealed.join(j, n);
+            let root = self.sealed.root(j);
+            if root != n && self.sealed.reference[root] == usize::MAX {
+                self.sealed.reference[root] = j;
+                self.sealed.bounds[root] = (f64::NEG_INFINITY, f64::INFINITY);
+                any = true;
             }
+        }
+        if !any {
+            return;
+        }
+        for (k, link) in network.links.iter().enumerate() {
+            let forward = match self.direction[k] {
+                _ if state.status[k] != LinkStatus::Closed || self.fixed[k] == ControlStatus::Closed => continue,
+                Direction::Forward => true,
+                Direction::Backward => false,
+                _ => continue,
+            };
+            let opening = if forward { link.opening_head(settings[k]).unwrap_or(0.0) } else { 0.0 };
+            let plan = &self.plans[k];
+            // Stays closed while H_from − H_to + opening ≤ 0 (forward) or H_to − H_from ≤ 0.
+            for (row, node, other, sign) in
+                [(plan.from_row, link.from, link.to, 1.0), (plan.to_row, link.to, link.from, -1.0)]
+            {
+                if row == n {
+                    continue;
+                }
+                let root = self.sealed.root(row);
+                if root == n {
+                    continue;
+                }
+                let r = self.junction_of[self.sealed.reference[root]];
+                // The bound on this end's head, then on the reference's by their difference.
+                let limit = state.heads[other] - sign * opening - (state.heads[node] - state.heads[r]);
+                let (lo, hi) = &mut self.sealed.bounds[root];
+                if (sign > 0.0) == forward {
+                    *hi = hi.min(limit);
+                } else {
+                    *lo = lo.max(limit);
+                }
+            }
+        }
+        for j in 0..n {
+            let root = self.sealed.root(j);
+            if root == n || self.sealed.reference[root] != j {
+                continue;
+            }
+            let (lo, hi) = self.sealed.bounds[root];
+            let target = self.start_heads[self.junction_of[j]].min(hi).max(lo);
+            let w = self.diagonal_sum[j] + 1.0;
+            self.ldl.add(self.diagonal[j], w);
+            self.rhs[j] += w * target;
         }
     }
 
@@ -947,20 +998,28 @@ fn virtual_base(network: &Network, v: &VirtualLink) -> f64 {
 
 /// The junction rows joined by conducting links (union–find with path halving); row `n`, the
 /// scratch row of the fixed-head ends, stands for every fixed head and stays its set's root.
+/// Per root of a sealed zone: its reference row and the bounds on the reference's head (bar).
 #[derive(Debug, Clone)]
 struct SealedZones {
     parent: Vec<usize>,
+    reference: Vec<usize>,
+    bounds: Vec<(f64, f64)>,
 }
 
 impl SealedZones {
     fn new(rows: usize) -> Self {
-        SealedZones { parent: (0..=rows).collect() }
+        SealedZones {
+            parent: (0..=rows).collect(),
+            reference: vec![usize::MAX; rows + 1],
+            bounds: vec![(f64::NEG_INFINITY, f64::INFINITY); rows + 1],
+        }
     }
 
     fn reset(&mut self) {
         for (i, p) in self.parent.iter_mut().enumerate() {
             *p = i;
         }
+        self.reference.fill(usize::MAX);
     }
 
     fn root(&mut self, mut i: usize) -> usize {
