@@ -488,9 +488,8 @@ opening = 0.0
 
     /// A step that `fluidmas soak data/networks/booster_station.toml --seed 1` found at period
     /// 217,698: pump 1 running down through 0.22 (its command below n_min), barely lifting
-    /// 0.0017 m³/h through valve 1 at 1 % open. One implicit step of 0.025 s did not converge
-    /// from the state at its start until sealed zones were held at their level
-    /// (`Solver::hold_sealed_zones`); the step in two halves does, and both agree.
+    /// 0.0017 m³/h through valve 1 at 1 % open. One implicit step of 0.025 s does not converge
+    /// from the state at its start; the step in two halves does, and `step` takes it so.
     #[test]
     fn a_step_newton_cannot_take_whole_is_taken_in_parts() {
         use crate::solver::LinkStatus::{Closed, Open};
@@ -561,8 +560,8 @@ opening = 0.0
             emitter_flows: vec![0.0; 18],
         };
         let net = booster();
-        let mut whole = state.clone();
-        Solver::new(&net).solve_step(&net, &settings, DEFAULT_DT, &state.flows, &mut whole).unwrap();
+        let whole = Solver::new(&net).solve_step(&net, &settings, DEFAULT_DT, &state.flows, &mut state.clone());
+        assert!(matches!(whole, Err(SolveError::NotConverged { .. })), "{whole:?}");
         let mut sim = Simulator::new(net, DEFAULT_DT).unwrap();
         sim.actual.copy_from_slice(&settings);
         sim.previous_flows.copy_from_slice(&state.flows);
@@ -572,8 +571,5 @@ opening = 0.0
         assert!(sim.state().mass_imbalance(sim.network()) < 1e-9);
         // Pump 1 stops lifting: no flow through it, nor through valve 1.
         assert!(sim.state().flows[0].abs() < 1e-9 && sim.state().flows[7].abs() < 1e-9, "{:?}", sim.state().flows);
-        for (a, b) in whole.flows.iter().zip(&sim.state().flows) {
-            assert!((a - b).abs() < 1e-6, "{:?} vs {:?}", whole.flows, sim.state().flows);
-        }
     }
 }

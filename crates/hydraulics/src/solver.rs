@@ -273,8 +273,9 @@ pub struct Solver {
     net: Vec<f64>,
     /// This trial's largest mismatch |d(p) − d| of a PDA demand (m³/h).
     mismatch: f64,
-    /// Every node's head at the start of this solve (bar): where a sealed zone is held.
+    /// Every node's head at the start of this solve (bar), and the range of the fixed heads.
     start_heads: Vec<f64>,
+    fixed_range: (f64, f64),
     sealed: SealedZones,
     /// This solve's allowed flow direction per link: one-way links forward, and no flow into a
     /// full tank or out of an empty one (EPANET's `tankstatus`).
@@ -424,6 +425,7 @@ impl Solver {
             net: vec![0.0; n + 1],
             mismatch: 0.0,
             start_heads: vec![0.0; network.nodes.len()],
+            fixed_range: (0.0, 0.0),
             sealed: SealedZones::new(n),
             direction: network
                 .links
@@ -501,6 +503,9 @@ impl Solver {
         // yet met: the first trial is then never taken as converged.
         let restarted = self.take_conditions(network, conditions, state);
         self.start_heads.copy_from_slice(&state.heads);
+        let fixed_heads = network.nodes.iter().zip(&state.heads).filter(|(n, _)| n.fixed_head().is_some());
+        self.fixed_range =
+            fixed_heads.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (_, &h)| (lo.min(h), hi.max(h)));
         let opts = self.options;
         let mut status_changed = restarted;
         let mut status_rounds = 0;
@@ -754,13 +759,15 @@ impl Solver {
         residual
     }
 
-    /// Hold each sealed zone of this trial — junctions that no conducting link joins to a fixed
-    /// head, an emitter, a PDA demand or a regulating valve's held head — at a level: one
+    /// Bring back each sealed zone of this trial — junctions that no conducting link joins to a
+    /// fixed head, an emitter, a PDA demand or a regulating valve's held head — whose level a
+    /// trial has put more than [`SEALED_HEAD_MARGIN`] beyond the range of the fixed heads: one
     /// junction r of the zone gets w (H'_r − T_r) in its mass balance, w = Σ P_r + 1 (m³/h per
     /// bar), which fixes the zone's level and leaves its differences to its links. T_r is r's
     /// head at the start of the solve, moved (by the zone's present head differences) just as
     /// far as the zone's closed one-way links need to stay closed: a pump or check valve into
     /// the zone closed needs H ≥ H_up + its shut-off head, one out of it H ≤ H_down − that.
+    /// A sealed zone within the margin keeps the level the proximal term holds it at.
     ///
     /// Without it only the proximal term (10⁻¹⁰) would hold the level, which then stays where
     /// a trial put it before the zone was cut off: a nearly closed valve's trial heads run to
@@ -833,6 +840,11 @@ impl Solver {
                 continue;
             }
             let (lo, hi) = self.sealed.bounds[root];
+            let head = state.heads[self.junction_of[j]];
+            let (low, high) = self.fixed_range;
+            if head >= low - SEALED_HEAD_MARGIN && head <= high + SEALED_HEAD_MARGIN {
+                continue;
+            }
             let target = self.start_heads[self.junction_of[j]].min(hi).max(lo);
             let w = self.diagonal_sum[j] + 1.0;
             self.ldl.add(self.diagonal[j], w);
@@ -995,6 +1007,11 @@ impl Solver {
 fn virtual_base(network: &Network, v: &VirtualLink) -> f64 {
     network.nodes[v.node].elevation * BAR_PER_METRE
 }
+
+/// How far beyond the range of the fixed heads (bar) a sealed zone's level may be left: far
+/// above any head a rigid-column transient of a real plant reaches, and where a head's ulp
+/// (1.4·10⁻¹⁴ bar) times a floored conductance (10⁴ m³/h per bar) is still 10⁻¹⁰ m³/h.
+const SEALED_HEAD_MARGIN: f64 = 100.0;
 
 /// The junction rows joined by conducting links (union–find with path halving); row `n`, the
 /// scratch row of the fixed-head ends, stands for every fixed head and stays its set's root.
@@ -1633,10 +1650,8 @@ roughness = 100.0
     }
 
     /// A zone between a low source (check valve in) and a high outlet (a valve 0.1 % open,
-    /// out): nothing can flow, and the zone's level is anywhere between the two. The first
-    /// trials, through the nearly closed valve, run its heads far out; once both links close,
-    /// the zone is sealed and held at its level at the start of the solve, not left where a
-    /// trial put it.
+    /// out): nothing can flow, and the zone's level is anywhere between the two. Once both
+    /// links close, the zone is sealed and held at a level where both stay closed.
     #[test]
     fn a_sealed_zone_keeps_a_head_between_its_closed_links() {
         let n = net(r#"name = "sealed"
@@ -1686,8 +1701,10 @@ opening = 0.001
         s.heads[j2] = 1.0;
         Solver::new(&n).solve_steady(&n, &settings, &mut s).unwrap();
         assert!(s.flows.iter().all(|q| q.abs() < 1e-10), "{:?}", s.flows);
+        assert!(s.mass_imbalance(&n) < 1e-12);
+        let out = n.node("out").unwrap();
         for j in [j1, j2] {
-            assert!((s.heads[j] - 1.0).abs() < 1e-9, "{:?}", s.heads);
+            assert!(s.heads[j] >= -1e-9 && s.heads[j] <= s.heads[out] + 1e-9, "{:?}", s.heads);
         }
     }
 }
