@@ -123,7 +123,7 @@ impl Simulator {
     /// emitter, any link's law (a technical fault, or its repair): the state, commands and
     /// actuator positions stay. `network` must have the same nodes and links, each with the
     /// same id and ends and of the same type, as the simulator's own; the solver is set up
-    /// again for it (its emitters may differ).
+    /// again for it (its emitters may differ), with the same options.
     pub fn set_coefficients(&mut self, network: Network) -> Result<(), ModelError> {
         let same_nodes = network.nodes.len() == self.network.nodes.len()
             && network
@@ -144,7 +144,7 @@ impl Simulator {
                 "must be the simulated network's nodes and links, each with its id, ends and type",
             ));
         }
-        self.solver = Solver::new(&network);
+        self.solver = Solver::with_options(&network, *self.solver.options());
         // A junction without an emitter now discharges nothing through one.
         for (q, node) in self.state.emitter_flows.iter_mut().zip(&network.nodes) {
             if node.emitter() == 0.0 {

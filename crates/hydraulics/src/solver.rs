@@ -60,8 +60,8 @@ pub struct SolverOptions {
     pub head_damping: f64,
     pub head_anchor: f64,
     /// Converged only when no junction's mass imbalance exceeds this (m³/h), or what rounding
-    /// allows where that is more: 16 ε P_max H_max, the error of Q = c + P ΔH with the largest
-    /// conductance P_max and head H_max of the trial.
+    /// allows there where that is more: 16 ε Σ P_j H_max, the error of Q = c + P ΔH with the
+    /// conductances Σ P_j of the junction's links and the trial's highest head H_max.
     pub mass_tolerance: f64,
 }
 
@@ -273,6 +273,10 @@ pub struct Solver {
     net: Vec<f64>,
     /// This trial's largest mismatch |d(p) − d| of a PDA demand (m³/h).
     mismatch: f64,
+    /// Every node's head at the start of this solve (bar), and the range of the fixed heads.
+    start_heads: Vec<f64>,
+    fixed_range: (f64, f64),
+    sealed: SealedZones,
     /// This solve's allowed flow direction per link: one-way links forward, and no flow into a
     /// full tank or out of an empty one (EPANET's `tankstatus`).
     direction: Vec<Direction>,
@@ -420,6 +424,9 @@ impl Solver {
             trial_heads: vec![0.0; network.nodes.len()],
             net: vec![0.0; n + 1],
             mismatch: 0.0,
+            start_heads: vec![0.0; network.nodes.len()],
+            fixed_range: (0.0, 0.0),
+            sealed: SealedZones::new(n),
             direction: network
                 .links
                 .iter()
@@ -495,6 +502,10 @@ impl Solver {
         // A valve restarted active has no residual to show that its held head or flow is not
         // yet met: the first trial is then never taken as converged.
         let restarted = self.take_conditions(network, conditions, state);
+        self.start_heads.copy_from_slice(&state.heads);
+        let fixed_heads = network.nodes.iter().zip(&state.heads).filter(|(n, _)| n.fixed_head().is_some());
+        self.fixed_range =
+            fixed_heads.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (_, &h)| (lo.min(h), hi.max(h)));
         let opts = self.options;
         let mut status_changed = restarted;
         let mut status_rounds = 0;
@@ -739,6 +750,7 @@ impl Solver {
             self.diagonal_sum[plan.to_row] += p;
         }
         residual = residual.max(self.linearise_virtuals(network, state));
+        self.hold_sealed_zones(network, settings, state);
         for (j, &node) in self.junction_of.iter().enumerate() {
             let eps = opts.head_damping * self.diagonal_sum[j] + opts.head_anchor;
             self.ldl.add(self.diagonal[j], eps);
@@ -747,19 +759,118 @@ impl Solver {
         residual
     }
 
-    /// Whether this trial's mass balance (and PDA demands) holds: to
+    /// Bring back each sealed zone of this trial — junctions that no conducting link joins to a
+    /// fixed head, an emitter, a PDA demand or a regulating valve's held head — whose level a
+    /// trial has put more than [`SEALED_HEAD_MARGIN`] beyond the range of the fixed heads: one
+    /// junction r of the zone gets w (H'_r − T_r) in its mass balance, w = Σ P_r + 1 (m³/h per
+    /// bar), which fixes the zone's level and leaves its differences to its links. T_r is r's
+    /// head at the start of the solve, moved (by the zone's present head differences) just as
+    /// far as the zone's closed one-way links need to stay closed: a pump or check valve into
+    /// the zone closed needs H ≥ H_up + its shut-off head, one out of it H ≤ H_down − that.
+    /// A sealed zone within the margin keeps the level the proximal term holds it at.
+    ///
+    /// Without it only the proximal term (10⁻¹⁰) would hold the level, which then stays where
+    /// a trial put it before the zone was cut off: a nearly closed valve's trial heads run to
+    /// 10⁵–10⁷ bar, and at |H| ≈ 2·10⁶ bar one ulp of a head (2⁻³² bar) times a floored
+    /// conductance (10⁴ m³/h per bar) is 2·10⁻⁶ m³/h of false flow (`fluidmas soak` of the
+    /// 20-zone building found it). The row balances at convergence: the zone's rows sum to
+    /// w (H'_r − T_r) = −Σ demand, 0 without demand.
+    fn hold_sealed_zones(&mut self, network: &Network, settings: &[f64], state: &HydraulicState) {
+        let n = self.junction_of.len();
+        self.sealed.reset();
+        for (plan, &p) in self.plans.iter().zip(&self.conductance) {
+            if p > 0.0 {
+                self.sealed.join(plan.from_row, plan.to_row);
+            }
+        }
+        for v in self.virtuals.iter().filter(|v| v.live) {
+            self.sealed.join(v.row, n);
+        }
+        for &(k, end) in &self.holds {
+            let plan = &self.plans[k];
+            self.sealed.join(if end == End::To { plan.to_row } else { plan.from_row }, n);
+        }
+        // Each sealed zone's reference junction (its first) and the bounds on its level.
+        let mut any = false;
+        for j in 0..n {
+            let root = self.sealed.root(j);
+            if root != n && self.sealed.reference[root] == usize::MAX {
+                self.sealed.reference[root] = j;
+                self.sealed.bounds[root] = (f64::NEG_INFINITY, f64::INFINITY);
+                any = true;
+            }
+        }
+        if !any {
+            return;
+        }
+        for (k, link) in network.links.iter().enumerate() {
+            let forward = match self.direction[k] {
+                _ if state.status[k] != LinkStatus::Closed || self.fixed[k] == ControlStatus::Closed => continue,
+                Direction::Forward => true,
+                Direction::Backward => false,
+                _ => continue,
+            };
+            let opening = if forward { link.opening_head(settings[k]).unwrap_or(0.0) } else { 0.0 };
+            let plan = &self.plans[k];
+            // Stays closed while H_from − H_to + opening ≤ 0 (forward) or H_to − H_from ≤ 0.
+            for (row, node, other, sign) in
+                [(plan.from_row, link.from, link.to, 1.0), (plan.to_row, link.to, link.from, -1.0)]
+            {
+                if row == n {
+                    continue;
+                }
+                let root = self.sealed.root(row);
+                if root == n {
+                    continue;
+                }
+                let r = self.junction_of[self.sealed.reference[root]];
+                // The bound on this end's head, then on the reference's by their difference.
+                let limit = state.heads[other] - sign * opening - (state.heads[node] - state.heads[r]);
+                let (lo, hi) = &mut self.sealed.bounds[root];
+                if (sign > 0.0) == forward {
+                    *hi = hi.min(limit);
+                } else {
+                    *lo = lo.max(limit);
+                }
+            }
+        }
+        for j in 0..n {
+            let root = self.sealed.root(j);
+            if root == n || self.sealed.reference[root] != j {
+                continue;
+            }
+            let (lo, hi) = self.sealed.bounds[root];
+            let head = state.heads[self.junction_of[j]];
+            let (low, high) = self.fixed_range;
+            if head >= low - SEALED_HEAD_MARGIN && head <= high + SEALED_HEAD_MARGIN {
+                continue;
+            }
+            let target = self.start_heads[self.junction_of[j]].min(hi).max(lo);
+            let w = self.diagonal_sum[j] + 1.0;
+            self.ldl.add(self.diagonal[j], w);
+            self.rhs[j] += w * target;
+        }
+    }
+
+    /// Whether this trial's mass balance (and PDA demands) holds: at every junction j to
     /// [`SolverOptions::mass_tolerance`], or where that is beyond rounding, to what rounding
-    /// allows, 16 ε P_max H_max.
+    /// allows there, 16 ε Σ P_j H_max, the error of the flows Q = c + P ΔH of its links (and
+    /// emitter, PDA demand) with their conductances Σ P_j and the trial's highest head H_max.
+    /// Junction by junction: one leak's emitter at nearly no flow (P = 10⁸ m³/h per bar, its
+    /// floored slope) must not excuse an imbalance of 10⁻⁶ m³/h at a junction far from it.
     fn mass_balanced(&self, state: &HydraulicState) -> bool {
         let n = self.junction_of.len();
-        let worst = self.imbalance[..n].iter().fold(self.mismatch, |m, r| m.max(r.abs()));
-        if worst <= self.options.mass_tolerance {
-            return true;
-        }
-        let conductance = self.conductance.iter().chain(self.virtuals.iter().map(|v| &v.conductance));
-        let largest = conductance.fold(0.0f64, |p, &x| p.max(x));
         let highest = state.heads.iter().fold(0.0f64, |h, x| h.max(x.abs()));
-        worst <= 16.0 * f64::EPSILON * largest * highest
+        let rounding = 16.0 * f64::EPSILON * highest;
+        // A PDA demand's mismatch d(p) − d to the rounding of the largest virtual conductance.
+        let virtual_conductance = self.virtuals.iter().fold(0.0f64, |p, v| p.max(v.conductance));
+        if self.mismatch > self.options.mass_tolerance.max(rounding * virtual_conductance) {
+            return false;
+        }
+        self.imbalance[..n]
+            .iter()
+            .zip(&self.diagonal_sum)
+            .all(|(r, &p)| r.abs() <= self.options.mass_tolerance.max(rounding * p))
     }
 
     /// The emitters' and PDA demands' virtual links, each from its junction to a fixed head at
@@ -895,6 +1006,54 @@ impl Solver {
 /// The fixed head (bar) at the far end of a virtual link: the junction's elevation.
 fn virtual_base(network: &Network, v: &VirtualLink) -> f64 {
     network.nodes[v.node].elevation * BAR_PER_METRE
+}
+
+/// How far beyond the range of the fixed heads (bar) a sealed zone's level may be left: far
+/// above any head a rigid-column transient of a real plant reaches, and where a head's ulp
+/// (1.4·10⁻¹⁴ bar) times a floored conductance (10⁴ m³/h per bar) is still 10⁻¹⁰ m³/h.
+const SEALED_HEAD_MARGIN: f64 = 100.0;
+
+/// The junction rows joined by conducting links (union–find with path halving); row `n`, the
+/// scratch row of the fixed-head ends, stands for every fixed head and stays its set's root.
+/// Per root of a sealed zone: its reference row and the bounds on the reference's head (bar).
+#[derive(Debug, Clone)]
+struct SealedZones {
+    parent: Vec<usize>,
+    reference: Vec<usize>,
+    bounds: Vec<(f64, f64)>,
+}
+
+impl SealedZones {
+    fn new(rows: usize) -> Self {
+        SealedZones {
+            parent: (0..=rows).collect(),
+            reference: vec![usize::MAX; rows + 1],
+            bounds: vec![(f64::NEG_INFINITY, f64::INFINITY); rows + 1],
+        }
+    }
+
+    fn reset(&mut self) {
+        for (i, p) in self.parent.iter_mut().enumerate() {
+            *p = i;
+        }
+        self.reference.fill(usize::MAX);
+    }
+
+    fn root(&mut self, mut i: usize) -> usize {
+        while self.parent[i] != i {
+            self.parent[i] = self.parent[self.parent[i]];
+            i = self.parent[i];
+        }
+        i
+    }
+
+    /// Join the sets of rows `a` and `b`, under the larger root (so the fixed row stays root).
+    fn join(&mut self, a: usize, b: usize) {
+        let (ra, rb) = (self.root(a), self.root(b));
+        if ra != rb {
+            self.parent[ra.min(rb)] = ra.max(rb);
+        }
+    }
 }
 
 /// Aitken extrapolation of a linearly converging tail. Where Newton cannot be used — a pump on
@@ -1418,6 +1577,134 @@ resistance = 0.01
                 assert!(residual.is_finite() && residual > 0.0);
             }
             other => panic!("{other}"),
+        }
+    }
+
+    /// A dead-end stub (floored slope, P = 10⁴ m³/h per bar) off a fed junction, and far from
+    /// it a dead-end EPANET pipe (P = 10⁸, its floor 10⁻⁸): the rounding allowance of the
+    /// pipe's conductance must not excuse 10⁻⁶ m³/h of false flow in the stub. Before the mass
+    /// check went junction by junction, 16 ε 10⁸ · 3.9 bar = 1.4·10⁻⁶ m³/h did (the soak of the
+    /// 20-zone building, period 5,472 after a leak's emitter had appeared: 1.2·10⁻⁶ m³/h).
+    #[test]
+    fn a_far_conductance_does_not_excuse_an_imbalance() {
+        let n = net(r#"name = "stub"
+[[nodes]]
+id = "src"
+type = "reservoir"
+elevation = 40.0
+[[nodes]]
+id = "a"
+type = "junction"
+elevation = 0.0
+[[nodes]]
+id = "b"
+type = "junction"
+elevation = 0.0
+[[nodes]]
+id = "c"
+type = "junction"
+elevation = 0.0
+[[nodes]]
+id = "out"
+type = "outlet"
+elevation = 0.0
+[[links]]
+id = "feed"
+type = "pipe"
+from = "src"
+to = "a"
+resistance = 0.01
+[[links]]
+id = "draw"
+type = "pipe"
+from = "a"
+to = "out"
+resistance = 0.05
+[[links]]
+id = "stub"
+type = "pipe"
+from = "a"
+to = "b"
+resistance = 0.01
+[[links]]
+id = "far"
+type = "pipe"
+from = "src"
+to = "c"
+length = 10.0
+diameter = 0.1
+formula = "hazen-williams"
+roughness = 100.0
+"#);
+        let settings = n.initial_settings();
+        let mut s = HydraulicState::cold(&n);
+        Solver::new(&n).solve_steady(&n, &settings, &mut s).unwrap();
+        let b = n.node("b").unwrap();
+        let stub_imbalance = |s: &HydraulicState| (s.net_inflows(&n)[b] - s.demands[b]).abs();
+        assert!(flow(&n, &s, "draw") > 5.0);
+        assert!(stub_imbalance(&s) < 1e-10, "{}", stub_imbalance(&s));
+        s.flows[n.link("stub").unwrap()] += 1e-6;
+        Solver::new(&n).solve_steady(&n, &settings, &mut s).unwrap();
+        assert!(stub_imbalance(&s) < 1e-10, "{}", stub_imbalance(&s));
+        assert!(flow(&n, &s, "stub").abs() < 1e-10, "{}", flow(&n, &s, "stub"));
+    }
+
+    /// A zone between a low source (check valve in) and a high outlet (a valve 0.1 % open,
+    /// out): nothing can flow, and the zone's level is anywhere between the two. Once both
+    /// links close, the zone is sealed and held at a level where both stay closed.
+    #[test]
+    fn a_sealed_zone_keeps_a_head_between_its_closed_links() {
+        let n = net(r#"name = "sealed"
+[[nodes]]
+id = "src"
+type = "reservoir"
+elevation = 0.0
+[[nodes]]
+id = "j1"
+type = "junction"
+elevation = 0.0
+[[nodes]]
+id = "j2"
+type = "junction"
+elevation = 0.0
+[[nodes]]
+id = "out"
+type = "outlet"
+elevation = 20.0
+[[links]]
+id = "cv"
+type = "check_valve"
+from = "src"
+to = "j1"
+resistance = 0.01
+[[links]]
+id = "riser"
+type = "pipe"
+from = "j1"
+to = "j2"
+resistance = 0.01
+[[links]]
+id = "tap"
+type = "valve"
+from = "j2"
+to = "out"
+kvs = 5.0
+opening = 0.001
+"#);
+        let settings = n.initial_settings();
+        let mut s = HydraulicState::cold(&n);
+        for q in &mut s.flows {
+            *q = 3.0;
+        }
+        let (j1, j2) = (n.node("j1").unwrap(), n.node("j2").unwrap());
+        s.heads[j1] = 1.0;
+        s.heads[j2] = 1.0;
+        Solver::new(&n).solve_steady(&n, &settings, &mut s).unwrap();
+        assert!(s.flows.iter().all(|q| q.abs() < 1e-10), "{:?}", s.flows);
+        assert!(s.mass_imbalance(&n) < 1e-12);
+        let out = n.node("out").unwrap();
+        for j in [j1, j2] {
+            assert!(s.heads[j] >= -1e-9 && s.heads[j] <= s.heads[out] + 1e-9, "{:?}", s.heads);
         }
     }
 }
