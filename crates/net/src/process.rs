@@ -110,8 +110,9 @@ fn agent_logic(
     let name = controller.name().to_string();
     let agency = controller.into_agency().ok_or(ProcessError::NotAgents(name))?;
     let ids = agency.addresses();
-    let logic =
-        agency.take_logic(id).ok_or_else(|| ProcessError::UnknownAgent { id: id.to_string(), known: ids.join(", ") })?;
+    let logic = agency
+        .take_logic(id)
+        .ok_or_else(|| ProcessError::UnknownAgent { id: id.to_string(), known: ids.join(", ") })?;
     Ok((logic, ids))
 }
 
