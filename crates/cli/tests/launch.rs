@@ -80,15 +80,7 @@ fn launch_over_zenoh_gives_the_summary_of_run_for_dmpc_on_the_first_30_s_of_the_
     // The day's scenario cut to 30 s (DMPC's whole day takes minutes): proposals and plans cross
     // Zenoh between the agent processes, each exchange round behind its barrier.
     let root = scratch("dmpc");
-    let data = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data");
-    let day = std::fs::read_to_string(format!("{data}/scenarios/day30min.toml")).unwrap();
-    let short = day
-        .replace("\"../networks/", &format!("\"{data}/networks/"))
-        .replace("\"../profiles/", &format!("\"{data}/profiles/"))
-        .replace("duration = 1800.0", "duration = 30.0");
-    assert!(short.contains("duration = 30.0"), "{short}");
-    let scenario = root.join("day30s.toml");
-    std::fs::write(&scenario, short).unwrap();
+    let scenario = day_cut_to(&root, 30);
     let s = launch_equals_run(&root, path(&scenario), &["--controller", "dmpc", "--param", "rounds=2"]);
     assert!(s["messages"].as_u64().unwrap() > 0, "DMPC's agents talk");
     let _ = std::fs::remove_dir_all(&root);
