@@ -74,6 +74,13 @@ pub trait AgentLogic: Send {
     fn rounds(&self) -> usize {
         0
     }
+    /// Whether it proposes or receives anything in round `round` of this period: where not,
+    /// the in-process composition ([`Agency`]) skips it that round, and what reached it waits on
+    /// the bus for its next receive. A hint for speed (a logic with many rounds, each for a few
+    /// agents: the market); by default every round. Processes ask every logic every round.
+    fn wakes(&self, _round: usize) -> bool {
+        true
+    }
     /// The start of a period: its own sensors, and the messages that reached it since the last
     /// period, in order of arrival.
     fn observe(&mut self, sensors: &Sensors, inbox: &[Message]);
@@ -175,6 +182,9 @@ impl AgentLogic for Box<dyn AgentLogic> {
     fn rounds(&self) -> usize {
         (**self).rounds()
     }
+    fn wakes(&self, round: usize) -> bool {
+        (**self).wakes(round)
+    }
     fn observe(&mut self, sensors: &Sensors, inbox: &[Message]) {
         (**self).observe(sensors, inbox)
     }
@@ -218,15 +228,13 @@ impl<L: AgentLogic + 'static> Controller for Agency<L> {
         }
         let rounds = self.logics.iter().map(|l| l.rounds()).max().unwrap_or(0);
         for round in 0..rounds {
-            let proposals: Vec<Vec<Outgoing>> = self
-                .logics
-                .iter_mut()
-                .map(|l| if round < l.rounds() { l.propose(round) } else { Vec::new() })
-                .collect();
+            let awake = |l: &L| round < l.rounds() && l.wakes(round);
+            let proposals: Vec<Vec<Outgoing>> =
+                self.logics.iter_mut().map(|l| if awake(l) { l.propose(round) } else { Vec::new() }).collect();
             for (logic, outgoing) in self.logics.iter().zip(proposals) {
                 send_all(bus, logic.id(), outgoing);
             }
-            for logic in self.logics.iter_mut().filter(|l| round < l.rounds()) {
+            for logic in self.logics.iter_mut().filter(|l| awake(l)) {
                 let inbox = bus.receive(logic.id());
                 logic.receive(round, &inbox);
             }

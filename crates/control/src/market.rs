@@ -36,11 +36,19 @@
 //! order follows the nearest path only, and a valve can be left without any offer; the registry
 //! refuses to build the market there ([`supply_loop`] names the loop).
 
-use agents::bus::{decode_values, encode_values};
-use agents::{Action, AgentKind, Agents, Topology, Transport};
-use hydraulics::{LinkKind, Network, Pump};
+mod agent;
+pub mod schedule;
 
-use crate::{ControlInput, ControlOutput, Controller, ControllerReport, ReportPanel};
+use std::sync::Arc;
+
+use agents::{AgentKind, Agents, Topology, Transport};
+use hydraulics::{LinkKind, Network};
+
+pub use agent::MarketAgent;
+use agent::{Plan, PumpSelf};
+use schedule::Schedule;
+
+use crate::{Agency, ControlInput, ControlOutput, Controller, ControllerReport, ReportPanel};
 
 /// Parameters of the market (`fluidmas run --controller market --param …`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -115,25 +123,18 @@ pub struct Offer {
     pub price: f64,
 }
 
-/// What a pump agent knows of itself: its curves (its own data sheet) and its measured state.
-#[derive(Debug, Clone)]
-struct PumpSelf {
-    pump: Pump,
-    /// Largest flow it would offer: its flow at n_max against no head (m³/h).
-    q_max: f64,
-}
-
 /// One line of the negotiation log.
 #[derive(Debug, Clone, Copy)]
-struct LogRow {
-    time: f64,
-    round: u64,
+pub struct LogRow {
+    pub time: f64,
+    /// The negotiation (1, 2, …).
+    pub round: u64,
     /// 0 for an offer seen, else the bidding round of a purchase.
-    bidding: usize,
-    buyer: usize,
-    seller: usize,
-    offer: Offer,
-    budget: f64,
+    pub bidding: usize,
+    pub buyer: usize,
+    pub seller: usize,
+    pub offer: Offer,
+    pub budget: f64,
 }
 
 /// A loop of the supply graph, or `None` where the consumers are fed along a tree: the indices
@@ -194,30 +195,14 @@ pub fn supply_loop(network: &Network) -> Option<Vec<usize>> {
     None
 }
 
-/// The market controller.
+/// The market controller: one [`MarketAgent`] per pump and valve, composed over the bus
+/// ([`Agency`]) on the round schedule of [`schedule`]; it keeps the negotiation log and the
+/// report's series from what the agents did.
 pub struct Market {
-    params: MarketParams,
-    topology: Topology,
-    valve_weight: Vec<f64>,
+    agency: Agency<MarketAgent>,
     ids: Vec<String>,
     kinds: Vec<AgentKind>,
-    order: Vec<usize>,
-    upstream: Vec<Vec<usize>>,
-    pumps: Vec<Option<PumpSelf>>,
-    /// For each pump, the pumps that buy from it (those it is upstream of).
-    downstream: Vec<Vec<usize>>,
-    next_round: f64,
-    // State of the current round, per agent.
-    sold: Vec<f64>,
-    earned: Vec<f64>,
-    bought: Vec<f64>,
-    spent: Vec<f64>,
-    /// Each pump's upstream neighbours' offer curves for its levels, as last received; `None`
-    /// until asked, and again once one of those neighbours (or one upstream of it) sells.
-    upstream_offers: Vec<Option<Vec<(usize, Offer)>>>,
-    // The operating point each pump measured at the start of the round.
-    operating: Vec<(f64, f64)>,
-    round: u64,
+    max_rows: usize,
     /// Every offer seen and every purchase made in the rounds the log keeps, formatted only for
     /// the report.
     log: Vec<LogRow>,
@@ -237,44 +222,29 @@ impl Market {
         if !params.downstream_first {
             order.reverse();
         }
-        let pumps = agents
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let kinds: Vec<AgentKind> = agents.list.iter().map(|a| a.kind).collect();
+        let schedule = Schedule::new(&order, agents.upstream_pumps(network), &kinds);
+        let plan = Arc::new(Plan { ids: ids.clone(), kinds: kinds.clone(), schedule, params });
+        let logics = agents
             .list
             .iter()
-            .map(|a| match &network.links[a.link].kind {
-                LinkKind::Pump(p) => {
-                    let [a1, a2, a3] = p.alpha;
-                    let n = p.speed_max;
-                    let q_max = (-a2 * n - ((a2 * n).powi(2) - 4.0 * a1 * a3 * n * n).sqrt()) / (2.0 * a1);
-                    Some(PumpSelf { pump: p.clone(), q_max })
-                }
-                _ => None,
+            .enumerate()
+            .map(|(i, a)| {
+                let pump = match &network.links[a.link].kind {
+                    LinkKind::Pump(p) => Some(PumpSelf::new(p)),
+                    _ => None,
+                };
+                MarketAgent::new(i, plan.clone(), a.weight, pump)
             })
             .collect();
-        let upstream = agents.upstream_pumps(network);
-        let mut downstream = vec![Vec::new(); n];
-        for (i, sellers) in upstream.iter().enumerate() {
-            for &s in sellers {
-                downstream[s].push(i);
-            }
-        }
+        let topology = Topology::hydraulic_neighbours(network, agents);
+        let agency = Agency::compose("market", parameters(&params), topology, logics, vec![Vec::new(); n]);
         Market {
-            params,
-            topology: Topology::hydraulic_neighbours(network, agents),
-            valve_weight: agents.list.iter().map(|a| a.weight).collect(),
-            ids: agents.list.iter().map(|a| a.id.clone()).collect(),
-            kinds: agents.list.iter().map(|a| a.kind).collect(),
-            order,
-            upstream,
-            pumps,
-            downstream,
-            next_round: 0.0,
-            sold: vec![0.0; n],
-            earned: vec![0.0; n],
-            bought: vec![0.0; n],
-            spent: vec![0.0; n],
-            upstream_offers: vec![None; n],
-            operating: vec![(0.0, 0.0); n],
-            round: 0,
+            agency,
+            ids,
+            kinds,
+            max_rows: params.log.max_rows,
             log: Vec::new(),
             log_stride: params.log.every,
             sold_series: vec![Vec::new(); n],
@@ -282,225 +252,24 @@ impl Market {
         }
     }
 
-    /// Individual cost b_ind = d_power · P_est of pump agent `i` delivering `total` (m³/h) in
-    /// all, by the rule-based estimate from its operating point; `None` where its curves give no
-    /// speed for the pressure needed.
-    fn individual_cost(&self, i: usize, total: f64) -> Option<f64> {
-        let me = self.pumps[i].as_ref()?;
-        let p = &me.pump;
-        let [a1, a2, a3] = p.alpha;
-        let (q, dp) = self.operating[i];
-        // The pressure the offered total needs: on the system curve l_est = Δp/Q² through the
-        // measured operating point (Eq. 5); without one (a stopped pump, or one against closed
-        // valves) the curve is unknown, and the pump assumes it must keep its present pressure.
-        let known = q >= NO_FLOW;
-        let needed = if known { dp.max(0.0) / (q * q) * total * total } else { dp.max(0.0) };
-        // α3 n² + α2 Q n + α1 Q² = needed
-        let (b, c) = (a2 * total, a1 * total * total - needed);
-        let disc = b * b - 4.0 * a3 * c;
-        if disc < 0.0 {
-            return None;
+    /// After a negotiation at `time`: its rows into the log, in the order of the rounds that
+    /// wrote them (one agent writes in a round), and each pump's sales and the valves' payments
+    /// into the report's series.
+    fn record(&mut self, time: f64) {
+        let mut rows: Vec<(usize, LogRow)> = self.agency.logics_mut().iter_mut().flat_map(|l| l.take_rows()).collect();
+        rows.sort_by_key(|(round, _)| *round);
+        for (_, row) in rows {
+            self.write_log(row);
         }
-        // Beyond n_max on the estimated curve the pump prices the flow at n_max: the estimate is
-        // the system curve of the valves as they throttle now, and they open as the pump delivers
-        // less than they bought (the artificial scarcity), which lowers the curve. Refusing it
-        // would leave the valve asking without any offer, and, closed, unable to lower the curve.
-        let n_est = ((-b + disc.sqrt()) / (2.0 * a3)).clamp(p.speed_min, p.speed_max);
-        let [b1, b2, b3, b4, b5] = p.beta;
-        let power =
-            b1 * total.powi(3) + b2 * total * total * n_est + b3 * total * n_est * n_est + b4 * n_est.powi(3) + b5;
-        Some(self.params.d_power * power.max(p.power_min))
-    }
-
-    /// Pump agent `i`'s flow levels j · Q_max / n_offers (m³/h), j = 1 … n_offers.
-    fn levels(&self, i: usize) -> Vec<f64> {
-        let Some(q_max) = self.pumps[i].as_ref().map(|p| p.q_max) else { return Vec::new() };
-        let levels = self.params.n_offers.max(1);
-        (1..=levels).map(|j| j as f64 * q_max / levels as f64).collect()
-    }
-
-    /// The flows (m³/h) for which pump agent `i` asks its upstream neighbours' offer curve: its
-    /// levels, and below the first level the finer steps j · Q_max / n_offers², where the
-    /// valves' demands lie and the price (the pumps' base power) hardly depends on the flow; a
-    /// flow between two of them is priced at the next one up, the cheapest covering offer.
-    fn curve_flows(&self, i: usize) -> Vec<f64> {
-        let mut flows = self.levels(i);
-        if let Some(&first) = flows.first() {
-            let levels = self.params.n_offers.max(1);
-            flows.extend((1..levels).map(|j| j as f64 * first / levels as f64));
-        }
-        flows
-    }
-
-    /// Pump agent `i`'s offers for the flows `wanted` and its own levels (Algorithm 2). What it
-    /// would buy upstream is priced from its upstream neighbours' offers for these flows, asked
-    /// for through the bus, where `ask_upstream`; else from the offer curves it holds from them
-    /// (asked for, for [`Self::curve_flows`], where it holds none that is current).
-    fn offers(
-        &mut self,
-        i: usize,
-        wanted: &[f64],
-        ask_upstream: bool,
-        time: f64,
-        bus: &mut dyn Transport,
-    ) -> Vec<Offer> {
-        let Some(q_max) = self.pumps[i].as_ref().map(|p| p.q_max) else { return Vec::new() };
-        let mut flows = self.levels(i);
-        flows.extend(wanted.iter().copied().filter(|&q| q > MET && q <= q_max));
-        flows.sort_by(f64::total_cmp);
-        flows.dedup();
-        let sellers = self.upstream[i].clone();
-        let asked;
-        let from_upstream = if sellers.is_empty() {
-            None
-        } else if ask_upstream {
-            asked = self.collect_offers(i, &sellers, &flows, f64::INFINITY, time, bus);
-            Some(asked.as_slice())
-        } else {
-            if self.upstream_offers[i].is_none() {
-                let curve_flows = self.curve_flows(i);
-                let curves = self.collect_offers(i, &sellers, &curve_flows, f64::INFINITY, time, bus);
-                self.upstream_offers[i] = Some(curves);
-            }
-            self.upstream_offers[i].as_deref()
-        };
-        // More flow never costs less: the power polynomial can fall at high flow for a fixed
-        // speed, so the price is the running maximum over the flows.
-        let mut floor: f64 = 0.0;
-        flows
-            .into_iter()
-            .filter_map(|q| {
-                let own = self.individual_cost(i, self.sold[i] + q)?;
-                let purchase = match from_upstream {
-                    None => 0.0,
-                    Some(o) => cheapest_covering(o, q, f64::INFINITY)?.1.price,
-                };
-                floor = floor.max(own + purchase - self.earned[i]).max(0.0);
-                Some(Offer { flow: q, price: floor })
-            })
-            .collect()
-    }
-
-    /// Buyer `b` asks each of `sellers` for offers covering `wanted` over the bus; the sellers'
-    /// answers as they arrive.
-    fn collect_offers(
-        &mut self,
-        b: usize,
-        sellers: &[usize],
-        wanted: &[f64],
-        budget: f64,
-        time: f64,
-        bus: &mut dyn Transport,
-    ) -> Vec<(usize, Offer)> {
-        let mut all = Vec::new();
-        for &s in sellers {
-            let mut request = vec![self.round as f64];
-            request.extend_from_slice(wanted);
-            if bus.send(&self.ids[b], &self.ids[s], "request", encode_values(&request)).is_err() {
-                continue; // not a neighbour: the topology is derived so that this does not happen
-            }
-            // Seller side: answer the requests that reached it.
-            for m in bus.receive(&self.ids[s]) {
-                let Some(v) = decode_values(&m.payload) else { continue };
-                if m.topic != "request" || v.first() != Some(&(self.round as f64)) {
-                    continue;
-                }
-                // a valve's request is passed one hop up; a pump's is priced from held curves
-                let offers = self.offers(s, &v[1..], self.kinds[b] == AgentKind::Valve, time, bus);
-                let flat: Vec<f64> =
-                    std::iter::once(self.round as f64).chain(offers.iter().flat_map(|o| [o.flow, o.price])).collect();
-                let _ = bus.send(&self.ids[s], &m.from, "offers", encode_values(&flat));
-            }
-            // Buyer side: the offers that came back.
-            for m in bus.receive(&self.ids[b]) {
-                let Some(v) = decode_values(&m.payload) else { continue };
-                if m.topic != "offers" || v.first() != Some(&(self.round as f64)) {
-                    continue;
-                }
-                for pair in v[1..].chunks_exact(2) {
-                    let offer = Offer { flow: pair[0], price: pair[1] };
-                    self.write_log(LogRow { time, round: self.round, bidding: 0, buyer: b, seller: s, offer, budget });
-                    all.push((s, offer));
-                }
-            }
-        }
-        all
-    }
-
-    /// One negotiation round (Algorithm 1) at `time`.
-    fn negotiate(&mut self, input: &ControlInput, bus: &mut dyn Transport) {
-        self.round += 1;
-        let time = input.time;
-        for v in [&mut self.sold, &mut self.earned, &mut self.bought, &mut self.spent] {
-            v.fill(0.0);
-        }
-        self.upstream_offers.fill(None);
-        for (i, o) in input.observations.iter().enumerate() {
-            self.operating[i] = (o.flow, o.pressure_difference);
-        }
-        for bidding in 1..=self.params.bidding_rounds.max(1) {
-            for k in 0..self.order.len() {
-                let i = self.order[k];
-                let goal = match self.kinds[i] {
-                    AgentKind::Valve => input.demands[i],
-                    AgentKind::Pump => self.sold[i],
-                };
-                let remaining = goal - self.bought[i];
-                if remaining <= MET || self.upstream[i].is_empty() {
-                    continue;
-                }
-                let budget = match self.kinds[i] {
-                    // the cost of not meeting its goal at all, less what it has paid already
-                    AgentKind::Valve => self.valve_weight[i] * goal * goal - self.spent[i],
-                    // A pump must deliver what it sold (rule 2), so it pays what its upstream
-                    // asks. (With its earnings as budget, an intermediate pump serving many
-                    // buyers cannot afford the whole: each buyer's quote priced its share as if
-                    // alone, and the cost of flow grows faster than the flow.)
-                    AgentKind::Pump => f64::INFINITY,
-                };
-                let sellers = self.upstream[i].clone();
-                let offers = self.collect_offers(i, &sellers, &[remaining], budget, time, bus);
-                let Some((seller, offer)) = best_offer(&offers, remaining, budget) else { continue };
-                let accept = encode_values(&[self.round as f64, offer.flow, offer.price]);
-                if bus.send(&self.ids[i], &self.ids[seller], "accept", accept).is_err() {
-                    continue;
-                }
-                self.bought[i] += offer.flow;
-                self.spent[i] += offer.price;
-                self.write_log(LogRow { time, round: self.round, bidding, buyer: i, seller, offer, budget });
-                // Seller side: book the sale if the acceptance reached it.
-                for m in bus.receive(&self.ids[seller]) {
-                    let Some(v) = decode_values(&m.payload) else { continue };
-                    if m.topic == "accept" && v.len() == 3 && v[0] == self.round as f64 {
-                        self.sold[seller] += v[1];
-                        self.earned[seller] += v[2];
-                        self.forget_curves_from(seller);
-                    }
-                }
-            }
-        }
-        for i in 0..self.ids.len() {
+        let logics = self.agency.logics();
+        for (i, l) in logics.iter().enumerate() {
             if self.kinds[i] == AgentKind::Pump {
-                self.sold_series[i].push((time, self.sold[i]));
+                self.sold_series[i].push((time, l.sold()));
             }
         }
-        let paid: f64 = (0..self.ids.len()).filter(|&i| self.kinds[i] == AgentKind::Valve).map(|i| self.spent[i]).sum();
+        let paid: f64 =
+            (0..logics.len()).filter(|&i| self.kinds[i] == AgentKind::Valve).map(|i| logics[i].spent()).sum();
         self.price_series.push((time, paid));
-    }
-
-    /// Pump `seller` has sold: the offer curves the pumps downstream of it hold from it, and
-    /// those priced from them, are no longer current. (A pump holds a curve only while the
-    /// pumps upstream of it hold theirs, so the walk stops at the first that holds none.)
-    fn forget_curves_from(&mut self, seller: usize) {
-        let mut stack = vec![seller];
-        while let Some(s) = stack.pop() {
-            for k in 0..self.downstream[s].len() {
-                let d = self.downstream[s][k];
-                if self.upstream_offers[d].take().is_some() {
-                    stack.push(d);
-                }
-            }
-        }
     }
 
     /// Add `row` to the log if its round is kept; past [`LogSampling::max_rows`] double the
@@ -513,7 +282,7 @@ impl Market {
         }
         self.log.push(row);
         let rounds = |log: &[LogRow]| (log.first().map(|r| r.round), log.last().map(|r| r.round));
-        while self.log.len() > self.params.log.max_rows && matches!(rounds(&self.log), (Some(a), Some(b)) if a != b) {
+        while self.log.len() > self.max_rows && matches!(rounds(&self.log), (Some(a), Some(b)) if a != b) {
             self.log_stride *= 2;
             let stride = self.log_stride;
             self.log.retain(|r| kept(r.round, stride));
@@ -582,40 +351,37 @@ fn cheapest_covering(offers: &[(usize, Offer)], flow: f64, budget: f64) -> Optio
         .copied()
 }
 
+/// The market's parameters as the run summary lists them.
+fn parameters(p: &MarketParams) -> Vec<(String, f64)> {
+    vec![
+        ("bidding_rounds".into(), p.bidding_rounds as f64),
+        ("scarcity".into(), p.scarcity),
+        ("n_offers".into(), p.n_offers as f64),
+        ("negotiation_period".into(), p.negotiation_period),
+        ("d_power".into(), p.d_power),
+        ("downstream_first".into(), if p.downstream_first { 1.0 } else { 0.0 }),
+    ]
+}
+
 impl Controller for Market {
     fn name(&self) -> &str {
-        "market"
+        self.agency.name()
     }
 
     fn parameters(&self) -> Vec<(String, f64)> {
-        let p = &self.params;
-        vec![
-            ("bidding_rounds".into(), p.bidding_rounds as f64),
-            ("scarcity".into(), p.scarcity),
-            ("n_offers".into(), p.n_offers as f64),
-            ("negotiation_period".into(), p.negotiation_period),
-            ("d_power".into(), p.d_power),
-            ("downstream_first".into(), if p.downstream_first { 1.0 } else { 0.0 }),
-        ]
+        self.agency.parameters()
     }
 
     fn topology(&self) -> Topology {
-        self.topology.clone()
+        self.agency.topology()
     }
 
     fn control(&mut self, input: &ControlInput, bus: &mut dyn Transport) -> ControlOutput {
-        if input.time + 1e-9 < self.next_round {
-            return ControlOutput { actions: vec![Action::Hold; self.ids.len()] };
+        let out = self.agency.control(input, bus);
+        if self.agency.logics().first().is_some_and(MarketAgent::negotiated) {
+            self.record(input.time);
         }
-        self.next_round = input.time + self.params.negotiation_period;
-        self.negotiate(input, bus);
-        let actions = (0..self.ids.len())
-            .map(|i| match self.kinds[i] {
-                AgentKind::Valve => Action::Flow(self.bought[i]),
-                AgentKind::Pump => Action::Flow(self.sold[i] * (1.0 - self.params.scarcity)),
-            })
-            .collect();
-        ControlOutput { actions }
+        out
     }
 
     fn report(&self) -> ControllerReport {
@@ -640,12 +406,26 @@ impl Controller for Market {
             ],
         }
     }
+
+    fn into_agency(self: Box<Self>) -> Option<Agency> {
+        Box::new(self.agency).into_agency()
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agents::{Bus, CostWeights, Observation};
+    use agents::{Action, Bus, CostWeights, Observation};
+
+    impl Market {
+        fn bought(&self, i: usize) -> f64 {
+            self.agency.logics()[i].bought()
+        }
+
+        fn sold(&self, i: usize) -> f64 {
+            self.agency.logics()[i].sold()
+        }
+    }
 
     fn setup() -> (Network, Agents) {
         let (net, agents) = agents::booster_station();
@@ -673,12 +453,12 @@ mod tests {
         let (m, agents, bus) = one_negotiation_on_a_chain(10, 10);
         assert_eq!(bus.stats().refused, 0);
         for i in agents.valves() {
-            assert!((m.bought[i] - 0.1).abs() < 1e-9, "{} bought {}", agents.list[i].id, m.bought[i]);
+            assert!((m.bought(i) - 0.1).abs() < 1e-9, "{} bought {}", agents.list[i].id, m.bought(i));
         }
         // each pump sells its own zone's 10 valves plus everything downstream of it
         for (k, i) in agents.pumps().enumerate() {
             let expected = 0.1 * 10.0 * (10 - k) as f64;
-            assert!((m.sold[i] - expected).abs() < 1e-9, "{} sold {} ≠ {expected}", agents.list[i].id, m.sold[i]);
+            assert!((m.sold(i) - expected).abs() < 1e-9, "{} sold {} ≠ {expected}", agents.list[i].id, m.sold(i));
         }
     }
 
@@ -687,7 +467,7 @@ mod tests {
     fn messages_in_one_negotiation(pumps: usize) -> (u64, usize) {
         let (m, agents, bus) = one_negotiation_on_a_chain(pumps, 4);
         for i in agents.valves() {
-            assert!((m.bought[i] - 0.1).abs() < 1e-9, "{pumps} pumps: {} bought {}", agents.list[i].id, m.bought[i]);
+            assert!((m.bought(i) - 0.1).abs() < 1e-9, "{pumps} pumps: {} bought {}", agents.list[i].id, m.bought(i));
         }
         (bus.stats().sent.iter().sum(), agents.len())
     }
@@ -716,7 +496,7 @@ mod tests {
         let demands: Vec<f64> =
             agents.list.iter().map(|a| if a.kind == AgentKind::Valve { 0.5 } else { 0.0 }).collect();
         for k in 0..rounds {
-            let time = k as f64 * m.params.negotiation_period;
+            let time = k as f64 * MarketParams::default().negotiation_period;
             m.control(&ControlInput { time, observations: &obs, demands: &demands }, &mut bus);
         }
         let csv = m.negotiation_csv();
@@ -754,13 +534,13 @@ mod tests {
     #[test]
     fn pump_offers_rise_with_the_offered_flow() {
         let (net, agents) = setup();
-        let mut m = Market::new(&net, &agents, MarketParams::default());
-        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
-        let mut bus = Bus::new(&ids, m.topology(), &[], 0).unwrap();
+        let m = Market::new(&net, &agents, MarketParams::default());
         let p1 = agents.index("pump1").unwrap();
+        let mut pump1 = m.agency.logics()[p1].clone();
         for (q, dp) in [(0.0, 0.0), (0.0, 0.8), (2.0, 0.3)] {
-            m.operating[p1] = (q, dp);
-            let offers = m.offers(p1, &[0.5], true, 0.0, &mut bus);
+            pump1.set_operating((q, dp));
+            // pump 1 has nothing upstream: it prices on its own cost alone
+            let offers = pump1.price(&pump1.priced_flows(&[0.5]), None);
             eprintln!("{q} {dp}: {offers:?}");
             assert!(!offers.is_empty(), "operating point ({q}, {dp})");
             for w in offers.windows(2) {
@@ -804,7 +584,7 @@ mod tests {
                 assert_eq!(out[valve], Action::Flow(0.0), "a demand that is not a number buys nothing");
             }
             if k == 2 {
-                assert!((m.bought[valve] - 0.4).abs() < 1e-9, "{}", m.bought[valve]);
+                assert!((m.bought(valve) - 0.4).abs() < 1e-9, "{}", m.bought(valve));
             }
         }
         assert_eq!(bus.stats().refused, 0);
