@@ -103,7 +103,8 @@ fn launch_refuses_a_controller_without_agent_logics_and_leaves_no_folder() {
     let root = scratch("refused");
     let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/scenarios/day30min.toml");
     let out = root.join("out");
-    let run = fluidmas(&["launch", scenario, "--controller", "market", "--out", path(&out), "--timeout", "10"]);
+    // The optimal benchmark without `--central` decides for all agents at once.
+    let run = fluidmas(&["launch", scenario, "--controller", "optimal", "--out", path(&out), "--timeout", "10"]);
     assert!(!run.status.success());
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(err.contains("failed") && err.contains(".log"), "{err}");
@@ -678,5 +679,17 @@ fn launch_over_zenoh_gives_the_summary_of_run_for_madrl_on_the_first_30_s_of_the
         let s = launch_equals_run(&dir, path(&scenario), &["--controller", name]);
         assert!(s["messages"].as_u64().unwrap() > 0, "{name}: the agents talk");
     }
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn launch_over_zenoh_gives_the_summary_of_run_for_the_market_on_the_first_30_s_of_the_day() {
+    let _one = real_time();
+    // Requests, offers and acceptances cross Zenoh between the agent processes, each message in
+    // a round of its own (22 rounds a period on the booster station; docs/net.md).
+    let root = scratch("market");
+    let scenario = day_cut_to(&root, 30);
+    let s = launch_equals_run(&root, path(&scenario), &["--controller", "market"]);
+    assert!(s["messages"].as_u64().unwrap() > 0, "the market's agents talk");
     let _ = std::fs::remove_dir_all(&root);
 }

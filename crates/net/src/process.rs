@@ -290,15 +290,40 @@ mod tests {
     }
 
     #[test]
+    fn market_agents_as_threads_over_memory_equal_the_in_process_run_on_the_booster_station() {
+        // Each request, offer and acceptance a message of its own round, across the network.
+        let mut scenario = Scenario::load(data("scenarios/day30min.toml")).unwrap();
+        scenario.duration = 10.0;
+        same_as_in_process(&scenario.with_controller("market", &[("bidding_rounds".into(), 2.0)]).unwrap());
+    }
+
+    #[test]
+    fn market_agents_as_threads_over_memory_equal_the_in_process_run_on_a_generated_building() {
+        // Four zones, pumps in series: the middle pumps hold offer curves and hear when they go
+        // stale (the `stale` rounds).
+        let spec = hydraulics::generate::BuildingSpec::new(4, 2, 1);
+        let network = hydraulics::generate::building(&spec).unwrap();
+        let profile = experiments::profile::plant_day_profile(&network, 4.0, 7);
+        let path = PathBuf::from("scenario.toml");
+        let scenario =
+            Scenario::for_plant("building", "", path.clone(), path.clone(), path, network, profile, Some(10.0), 7)
+                .unwrap()
+                .with_controller("market", &[])
+                .unwrap();
+        same_as_in_process(&scenario);
+    }
+
+    #[test]
     fn an_agent_that_is_not_in_the_network_or_a_controller_without_agent_logics_is_refused() {
         let scenario = Scenario::load(data("scenarios/day30min.toml")).unwrap();
         let network = MemoryNetwork::default();
         let mut transport = NetTransport::new(network.link("r", "pump9"), "r", "pump9", 0.5);
         let err = run_agent(&scenario, "pump9", &mut transport, LockstepOptions::default()).unwrap_err();
         assert!(err.to_string().contains("no agent 'pump9'") && err.to_string().contains("valve1"), "{err}");
-        let market = scenario.with_controller("market", &[]).unwrap();
+        // The optimal benchmark without a central unit decides for all agents at once.
+        let optimal = scenario.with_controller("optimal", &[]).unwrap();
         let mut transport = NetTransport::new(network.link("r", "pump1"), "r", "pump1", 0.5);
-        let err = run_agent(&market, "pump1", &mut transport, LockstepOptions::default()).unwrap_err();
+        let err = run_agent(&optimal, "pump1", &mut transport, LockstepOptions::default()).unwrap_err();
         assert!(matches!(err, ProcessError::NotAgents(_)), "{err}");
     }
 }
