@@ -74,13 +74,6 @@ pub trait AgentLogic: Send {
     fn rounds(&self) -> usize {
         0
     }
-    /// Whether it proposes or receives anything in round `round` of this period: where not,
-    /// the in-process composition ([`Agency`]) skips it that round, and what reached it waits on
-    /// the bus for its next receive. A hint for speed (a logic with many rounds, each for a few
-    /// agents: the market); by default every round. Processes ask every logic every round.
-    fn wakes(&self, _round: usize) -> bool {
-        true
-    }
     /// The start of a period: its own sensors, and the messages that reached it since the last
     /// period, in order of arrival.
     fn observe(&mut self, sensors: &Sensors, inbox: &[Message]);
@@ -173,6 +166,55 @@ impl<L: AgentLogic> Agency<L> {
     pub fn take_logic(self, id: &str) -> Option<L> {
         self.logics.into_iter().find(|l| l.id() == id)
     }
+
+    /// One control period, in which exchange round r concerns only the logics `roster(r)`
+    /// names (indices in agent order; `None`: every logic with that round): only they propose
+    /// and receive in it, and what reaches another logic waits on the bus for its next receive.
+    /// For a strategy whose rounds each concern a few agents (the market's schedule), so that a
+    /// round costs what its own agents do; the processes run every logic every round, which
+    /// comes to the same for a logic that does nothing in a round it is not named for.
+    pub fn control_with<'r>(
+        &mut self,
+        input: &ControlInput,
+        bus: &mut dyn Transport,
+        roster: &dyn Fn(usize) -> Option<&'r [usize]>,
+    ) -> ControlOutput {
+        let sensors = self.sensors(input);
+        for (logic, s) in self.logics.iter_mut().zip(&sensors) {
+            let inbox = bus.receive(logic.id());
+            logic.observe(s, &inbox);
+        }
+        let rounds = self.logics.iter().map(|l| l.rounds()).max().unwrap_or(0);
+        let every: Vec<usize> = (0..self.logics.len()).collect();
+        for round in 0..rounds {
+            let members = roster(round).unwrap_or(&every);
+            // Each proposes in agent order, its messages sent before the next proposes; nobody
+            // receives before all have sent.
+            for &i in members {
+                let logic = &mut self.logics[i];
+                if round < logic.rounds() {
+                    let outgoing = logic.propose(round);
+                    send_all(bus, logic.id(), outgoing);
+                }
+            }
+            for &i in members {
+                let logic = &mut self.logics[i];
+                if round < logic.rounds() {
+                    let inbox = bus.receive(logic.id());
+                    logic.receive(round, &inbox);
+                }
+            }
+        }
+        let decisions: Vec<Decision> = self.logics.iter_mut().map(|l| l.decide()).collect();
+        let mut actions = Vec::with_capacity(decisions.len());
+        for (logic, d) in self.logics.iter().zip(decisions) {
+            send_all(bus, logic.id(), d.outgoing);
+            actions.push(d.action);
+        }
+        // A central unit's own decision is no agent's.
+        actions.truncate(input.observations.len());
+        ControlOutput { actions }
+    }
 }
 
 impl AgentLogic for Box<dyn AgentLogic> {
@@ -181,9 +223,6 @@ impl AgentLogic for Box<dyn AgentLogic> {
     }
     fn rounds(&self) -> usize {
         (**self).rounds()
-    }
-    fn wakes(&self, round: usize) -> bool {
-        (**self).wakes(round)
     }
     fn observe(&mut self, sensors: &Sensors, inbox: &[Message]) {
         (**self).observe(sensors, inbox)
@@ -221,33 +260,7 @@ impl<L: AgentLogic + 'static> Controller for Agency<L> {
     }
 
     fn control(&mut self, input: &ControlInput, bus: &mut dyn Transport) -> ControlOutput {
-        let sensors = self.sensors(input);
-        for (logic, s) in self.logics.iter_mut().zip(&sensors) {
-            let inbox = bus.receive(logic.id());
-            logic.observe(s, &inbox);
-        }
-        let rounds = self.logics.iter().map(|l| l.rounds()).max().unwrap_or(0);
-        for round in 0..rounds {
-            let awake = |l: &L| round < l.rounds() && l.wakes(round);
-            let proposals: Vec<Vec<Outgoing>> =
-                self.logics.iter_mut().map(|l| if awake(l) { l.propose(round) } else { Vec::new() }).collect();
-            for (logic, outgoing) in self.logics.iter().zip(proposals) {
-                send_all(bus, logic.id(), outgoing);
-            }
-            for logic in self.logics.iter_mut().filter(|l| awake(l)) {
-                let inbox = bus.receive(logic.id());
-                logic.receive(round, &inbox);
-            }
-        }
-        let decisions: Vec<Decision> = self.logics.iter_mut().map(|l| l.decide()).collect();
-        let mut actions = Vec::with_capacity(decisions.len());
-        for (logic, d) in self.logics.iter().zip(decisions) {
-            send_all(bus, logic.id(), d.outgoing);
-            actions.push(d.action);
-        }
-        // A central unit's own decision is no agent's.
-        actions.truncate(input.observations.len());
-        ControlOutput { actions }
+        self.control_with(input, bus, &|_| None)
     }
 
     fn into_agency(self: Box<Self>) -> Option<Agency> {

@@ -200,8 +200,7 @@ pub fn supply_loop(network: &Network) -> Option<Vec<usize>> {
 /// report's series from what the agents did.
 pub struct Market {
     agency: Agency<MarketAgent>,
-    ids: Vec<String>,
-    kinds: Vec<AgentKind>,
+    plan: Arc<Plan>,
     max_rows: usize,
     /// Every offer seen and every purchase made in the rounds the log keeps, formatted only for
     /// the report.
@@ -225,7 +224,7 @@ impl Market {
         let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
         let kinds: Vec<AgentKind> = agents.list.iter().map(|a| a.kind).collect();
         let schedule = Schedule::new(&order, agents.upstream_pumps(network), &kinds);
-        let plan = Arc::new(Plan { ids: ids.clone(), kinds: kinds.clone(), schedule, params });
+        let plan = Arc::new(Plan { ids, kinds, schedule, params });
         let logics = agents
             .list
             .iter()
@@ -242,8 +241,7 @@ impl Market {
         let agency = Agency::compose("market", parameters(&params), topology, logics, vec![Vec::new(); n]);
         Market {
             agency,
-            ids,
-            kinds,
+            plan,
             max_rows: params.log.max_rows,
             log: Vec::new(),
             log_stride: params.log.every,
@@ -261,14 +259,13 @@ impl Market {
         for (_, row) in rows {
             self.write_log(row);
         }
-        let logics = self.agency.logics();
+        let (logics, kinds) = (self.agency.logics(), &self.plan.kinds);
         for (i, l) in logics.iter().enumerate() {
-            if self.kinds[i] == AgentKind::Pump {
+            if kinds[i] == AgentKind::Pump {
                 self.sold_series[i].push((time, l.sold()));
             }
         }
-        let paid: f64 =
-            (0..logics.len()).filter(|&i| self.kinds[i] == AgentKind::Valve).map(|i| logics[i].spent()).sum();
+        let paid: f64 = (0..logics.len()).filter(|&i| kinds[i] == AgentKind::Valve).map(|i| logics[i].spent()).sum();
         self.price_series.push((time, paid));
     }
 
@@ -296,7 +293,7 @@ impl Market {
         use std::fmt::Write;
         // The ids as CSV fields, quoted once; the numbers need no quoting. Writing into a String
         // cannot fail.
-        let ids: Vec<String> = self.ids.iter().map(|id| csv_field(id)).collect();
+        let ids: Vec<String> = self.plan.ids.iter().map(|id| csv_field(id)).collect();
         let mut out = String::with_capacity(64 * (self.log.len() + 1));
         out.push_str("time_s,round,bidding_round,buyer,seller,flow_m3h,price,budget,accepted\n");
         for r in &self.log {
@@ -377,7 +374,8 @@ impl Controller for Market {
     }
 
     fn control(&mut self, input: &ControlInput, bus: &mut dyn Transport) -> ControlOutput {
-        let out = self.agency.control(input, bus);
+        let plan = self.plan.clone();
+        let out = self.agency.control_with(input, bus, &|round| Some(plan.schedule.roster(round)));
         if self.agency.logics().first().is_some_and(MarketAgent::negotiated) {
             self.record(input.time);
         }
@@ -385,9 +383,10 @@ impl Controller for Market {
     }
 
     fn report(&self) -> ControllerReport {
-        let series = (0..self.ids.len())
-            .filter(|&i| self.kinds[i] == AgentKind::Pump)
-            .map(|i| (self.ids[i].clone(), self.sold_series[i].clone()))
+        let (ids, kinds) = (&self.plan.ids, &self.plan.kinds);
+        let series = (0..ids.len())
+            .filter(|&i| kinds[i] == AgentKind::Pump)
+            .map(|i| (ids[i].clone(), self.sold_series[i].clone()))
             .collect();
         let log = self.negotiation_csv();
         ControllerReport {

@@ -315,10 +315,6 @@ impl AgentLogic for MarketAgent {
         self.plan.schedule.slots.len() * self.plan.params.bidding_rounds.max(1)
     }
 
-    fn wakes(&self, round: usize) -> bool {
-        self.negotiating && self.plan.schedule.involves(self.slot(round).0, self.me)
-    }
-
     fn observe(&mut self, sensors: &Sensors, _inbox: &[Message]) {
         // What reached it between periods belongs to a negotiation gone by.
         self.negotiating = sensors.time + 1e-9 >= self.next_round;
@@ -383,7 +379,7 @@ impl AgentLogic for MarketAgent {
                 self.log(round, bidding, seller, offer, b.budget);
                 vec![self.message(&self.plan.ids[seller], ACCEPT, &[offer.flow, offer.price])]
             }
-            Slot::Stale if self.stale_due => {
+            Slot::Stale { .. } if self.stale_due => {
                 self.stale_due = false;
                 let holders = std::mem::take(&mut self.holders);
                 holders.iter().map(|&d| self.message(&plan.ids[d], STALE, &[])).collect()
@@ -436,7 +432,7 @@ impl AgentLogic for MarketAgent {
                     self.stale_due |= !self.holders.is_empty();
                 }
             }
-            Slot::Stale => {
+            Slot::Stale { .. } => {
                 for m in inbox {
                     if self.of_now(m, STALE).is_some() && self.curves.take().is_some() {
                         self.stale_due |= !self.holders.is_empty();

@@ -80,8 +80,9 @@ pub enum Slot {
     Offers(usize),
     /// A turn's acceptance (index into [`Schedule::turns`]).
     Accept(usize),
-    /// Sales and stale curves told to the holders of curves.
-    Stale,
+    /// Hop `hop` (1, 2, …) of a turn's news of a sale: a pump that sold, or whose held curves
+    /// went stale in the hop before, tells the pumps holding its curve.
+    Stale { turn: usize, hop: usize },
 }
 
 /// The rounds of one bidding round, and what each agent may take part in.
@@ -93,9 +94,8 @@ pub struct Schedule {
     pub slots: Vec<Slot>,
     /// Each agent's upstream neighbours (its sellers).
     pub upstream: Vec<Vec<usize>>,
-    /// For each agent, whether it takes part in the stale rounds: a pump that may hold curves
-    /// or whose curves may be held.
-    pub in_stale_rounds: Vec<bool>,
+    /// For each of [`Self::slots`], the agents that send or receive in it (agent order).
+    rosters: Vec<Vec<usize>>,
 }
 
 impl Schedule {
@@ -119,13 +119,8 @@ impl Schedule {
             below[i].iter().filter(|&&d| holder[d]).map(|&d| 1 + chain(d, below, holder)).max().unwrap_or(0)
         }
         let stale: Vec<usize> = (0..n).map(|i| chain(i, &downstream_pumps, &holder)).collect();
-        let mut schedule = Schedule {
-            asks: Vec::new(),
-            turns: Vec::new(),
-            slots: Vec::new(),
-            in_stale_rounds: (0..n).map(|i| holder[i] || stale[i] > 0).collect(),
-            upstream,
-        };
+        let mut schedule =
+            Schedule { asks: Vec::new(), turns: Vec::new(), slots: Vec::new(), upstream, rosters: Vec::new() };
         for &buyer in order {
             if schedule.upstream[buyer].is_empty() {
                 continue;
@@ -138,9 +133,44 @@ impl Schedule {
             }
             schedule.slots.push(Slot::Accept(turn));
             let cascade = schedule.upstream[buyer].iter().map(|&s| stale[s]).max().unwrap_or(0);
-            schedule.slots.extend(std::iter::repeat_n(Slot::Stale, cascade));
+            schedule.slots.extend((1..=cascade).map(|hop| Slot::Stale { turn, hop }));
         }
+        // The pumps the news of a sale reaches in each hop: the sellers in hop 0, then the
+        // holders below those of the hop before.
+        let hops = |turn: usize, hop: usize| -> Vec<bool> {
+            let mut at = vec![false; n];
+            for &s in &schedule.upstream[schedule.turns[turn].buyer] {
+                at[s] = true;
+            }
+            for _ in 0..hop {
+                let mut next = vec![false; n];
+                for i in (0..n).filter(|&i| at[i]) {
+                    for &d in downstream_pumps[i].iter().filter(|&&d| holder[d]) {
+                        next[d] = true;
+                    }
+                }
+                at = next;
+            }
+            at
+        };
+        let rosters = schedule
+            .slots
+            .iter()
+            .map(|&slot| match slot {
+                Slot::Stale { turn, hop } => {
+                    let (from, to) = (hops(turn, hop - 1), hops(turn, hop));
+                    (0..n).filter(|&i| from[i] || to[i]).collect()
+                }
+                _ => (0..n).filter(|&i| schedule.involves(slot, i)).collect(),
+            })
+            .collect();
+        schedule.rosters = rosters;
         schedule
+    }
+
+    /// The agents that send or receive in round `round` of a negotiation (agent order).
+    pub fn roster(&self, round: usize) -> &[usize] {
+        &self.rosters[round % self.rosters.len()]
     }
 
     /// Add the rounds of `asker` asking `asked`, and of the asks it makes before it answers.
@@ -156,14 +186,15 @@ impl Schedule {
     }
 
     /// Whether agent `me` sends or receives anything in `slot`.
-    pub fn involves(&self, slot: Slot, me: usize) -> bool {
+    fn involves(&self, slot: Slot, me: usize) -> bool {
         match slot {
             Slot::Request(a) | Slot::Offers(a) => self.asks[a].asker == me || self.asks[a].asked == me,
             Slot::Accept(t) => {
                 let buyer = self.turns[t].buyer;
                 buyer == me || self.upstream[buyer].contains(&me)
             }
-            Slot::Stale => self.in_stale_rounds[me],
+            // (a stale round's agents follow the news of the turn's sale: see `new`)
+            Slot::Stale { .. } => false,
         }
     }
 }
@@ -182,7 +213,7 @@ mod tests {
         order.sort_by_key(|&i| (std::cmp::Reverse(depth[i]), i));
         let s = Schedule::new(&order, agents.upstream_pumps(&net), &kinds);
         assert_eq!(s.slots.len(), 22, "{:?}", s.slots);
-        assert!(!s.slots.contains(&Slot::Stale), "two pumps in series: no pump holds a curve");
+        assert!(!s.slots.iter().any(|x| matches!(x, Slot::Stale { .. })), "two pumps in series: no pump holds a curve");
         assert_eq!(s.turns.len(), 6, "every agent but pump 1 buys");
     }
 
@@ -194,13 +225,36 @@ mod tests {
         let order: Vec<usize> = (0..agents.len()).collect();
         let s = Schedule::new(&order, agents.upstream_pumps(&net), &kinds);
         let pumps: Vec<usize> = agents.pumps().collect();
-        // pumps 2 and 3 have a pump above and one below: holders; pump 1's curve reaches them
-        assert_eq!(pumps.iter().map(|&p| s.in_stale_rounds[p]).collect::<Vec<_>>(), [true, true, true, false]);
+        // Pumps 2 and 3 have a pump above and one below: they may hold curves. When pump 1
+        // sells to pump 2, the news goes to pump 2, then from pump 2 to pump 3.
+        let turn = s.turns.iter().position(|t| t.buyer == pumps[1]).unwrap();
+        let stale: Vec<usize> =
+            (0..s.slots.len()).filter(|&r| matches!(s.slots[r], Slot::Stale { turn: t, .. } if t == turn)).collect();
+        let rosters: Vec<&[usize]> = stale.iter().map(|&r| s.roster(r)).collect();
+        assert_eq!(rosters, [&pumps[0..2], &pumps[1..3]]);
         // the top valve's ask: its pump, forwarded to pump 3, which fetches pump 2's curve,
         // which fetches pump 1's: 2 + (2 + (2 + 2)) rounds, then the acceptance
         let top = agents.valves().last().unwrap();
         let turn = s.turns.iter().position(|t| t.buyer == top).unwrap();
         let end = s.turns.get(turn + 1).map_or(s.slots.len(), |t| t.start);
-        assert_eq!(s.slots[s.turns[turn].start..end].iter().filter(|x| !matches!(x, Slot::Stale)).count(), 9);
+        assert_eq!(s.slots[s.turns[turn].start..end].iter().filter(|x| !matches!(x, Slot::Stale { .. })).count(), 9);
+    }
+
+    #[test]
+    fn on_a_generated_building_of_20_zones_in_series_the_rounds_grow_with_the_square_of_the_chain_each_for_two_agents()
+    {
+        let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(20, 4, 1)).unwrap();
+        let agents = Agents::from_network(&net, &agents::CostWeights::default());
+        let kinds: Vec<AgentKind> = agents.list.iter().map(|a| a.kind).collect();
+        let depth = agents.depths(&net);
+        let mut order: Vec<usize> = (0..agents.len()).collect();
+        order.sort_by_key(|&i| (std::cmp::Reverse(depth[i]), i));
+        let s = Schedule::new(&order, agents.upstream_pumps(&net), &kinds);
+        let stale = s.slots.iter().filter(|x| matches!(x, Slot::Stale { .. })).count();
+        // Σ over the zones k = 1 … 20 of 4 valves × (2k + 1 + the 19 − k holders below pump k
+        // up to k = 18), and the pumps' purchases: 2,444 + 570
+        assert_eq!((s.slots.len(), stale), (3014, 855));
+        let longest = s.rosters.iter().map(Vec::len).max().unwrap_or(0);
+        assert!(longest <= 2, "a round concerns two agents, or a buyer and its sellers: {longest}");
     }
 }
