@@ -17,7 +17,8 @@
 //!
 //! The distributed ones are made of per-agent logic ([`agent_logic`]): one [`AgentLogic`] per
 //! agent that owns only its agent's state, composed by an [`Agency`] over the bus, or run one per
-//! process (crate `net`) — today the conventional strategies and DMPC.
+//! process (crate `net`) — the conventional strategies, DMPC, MADRL, the market, and the central
+//! controllers as the logic of one central agent.
 //!
 //! [`catalogue`] lists them and [`build`] makes one by name, as `fluidmas controllers` and
 //! `fluidmas run` do; [`applicability`] says whether one applies to a plant, and why not.

@@ -35,6 +35,12 @@
 //! network (a ring main, a second source) water reaches a valve along several paths, the upstream
 //! order follows the nearest path only, and a valve can be left without any offer; the registry
 //! refuses to build the market there ([`supply_loop`] names the loop).
+//!
+//! Each pump and valve is a [`MarketAgent`] of its own, which owns only its agent's state and
+//! learns of the others only through the bus; a negotiation is a fixed sequence of exchange
+//! rounds, one message each ([`schedule`]), so that the same agents run in process, composed by
+//! [`Market`], or one process per agent (crate `net`). A sale's news reaches the pumps holding
+//! the seller's curve as `stale` messages. docs/market.md.
 
 mod agent;
 pub mod schedule;
