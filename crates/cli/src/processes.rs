@@ -21,6 +21,15 @@ pub struct NetArgs {
     /// A Zenoh endpoint to connect to (repeatable).
     #[arg(long)]
     pub connect: Vec<String>,
+    /// An agent: a Zenoh endpoint its session for the other agents listens on (repeatable),
+    /// which makes that session a router of the agents' own network (docs/net.md, "Topology").
+    /// Without `--peer-listen` or `--peer-connect` the agents' messages go through the plant's
+    /// router.
+    #[arg(long)]
+    pub peer_listen: Vec<String>,
+    /// An agent: a Zenoh endpoint of the agents' own network to connect to (repeatable).
+    #[arg(long)]
+    pub peer_connect: Vec<String>,
     /// Seconds the plant waits for every agent (at the start, and for each period's commands)
     /// and an agent for the plant.
     #[arg(long, default_value_t = 60.0)]
@@ -79,7 +88,7 @@ mod with_zenoh {
 
     use anyhow::{Context, Result, anyhow, bail};
     use net::keys::PLANT;
-    use net::zenoh::{Endpoints, ZenohLink};
+    use net::zenoh::{Endpoints, Networks, ZenohLink};
     use net::{Clock, LockstepOptions, NetTransport, Timeliness};
 
     use super::{Launch, NetArgs};
@@ -111,6 +120,8 @@ mod with_zenoh {
             "missing": per_agent(&t.missing),
             "rounds_missed": per_agent(&t.rounds_missed),
             "rounds_missed_total": t.rounds_missed.iter().sum::<u64>(),
+            "unheard": per_agent(&t.unheard),
+            "unheard_total": t.unheard.iter().sum::<u64>(),
             "late_total": t.late.iter().sum::<u64>(),
             "missing_total": t.missing.iter().sum::<u64>(),
             "plant_behind_periods": log.behind,
@@ -132,12 +143,20 @@ mod with_zenoh {
 
     fn link(args: &NetArgs, me: &str) -> Result<ZenohLink> {
         net::keys::check_chunk("run id", &args.run)?;
-        let endpoints = Endpoints { listen: args.listen.clone(), connect: args.connect.clone() };
-        Ok(ZenohLink::open(&args.run, me, &endpoints)?)
+        let networks = Networks {
+            field: Endpoints { listen: args.listen.clone(), connect: args.connect.clone() },
+            peers: Endpoints { listen: args.peer_listen.clone(), connect: args.peer_connect.clone() },
+        };
+        Ok(ZenohLink::open_on(&args.run, me, &networks)?)
     }
 
     /// The plant: the run, its outputs written into `dir` (an existing folder).
     pub fn plant(scenario: &experiments::Scenario, args: &NetArgs, dir: &Path) -> Result<experiments::Summary> {
+        if !(args.peer_listen.is_empty() && args.peer_connect.is_empty()) {
+            bail!(
+                "--peer-listen and --peer-connect are an agent's (the agents' own network): the plant has only its field link"
+            );
+        }
         let options = options(args)?;
         let transport = NetTransport::new(link(args, PLANT)?, &args.run, PLANT, scenario.control_period);
         let (result, log) = net::run_plant(scenario, transport, options, &mut |_| {})?;
@@ -159,12 +178,13 @@ mod with_zenoh {
             let t = &log.timeliness;
             eprintln!(
                 "real time x{}: {} late and {} missing commands, {} exchange rounds missed, the plant behind in {} \
-                 periods",
+                 periods, {} agent-periods without all of the others' messages",
                 args.speed.unwrap_or(f64::NAN),
                 t.late.iter().sum::<u64>(),
                 t.missing.iter().sum::<u64>(),
                 t.rounds_missed.iter().sum::<u64>(),
-                log.behind
+                log.behind,
+                t.unheard.iter().sum::<u64>()
             );
             for e in &t.events {
                 eprintln!("  {} {:?} from {} s to {} s ({} periods)", e.agent, e.kind, e.from_s, e.to_s, e.periods);
@@ -189,8 +209,9 @@ mod with_zenoh {
         let mut transport = NetTransport::new(link(args, id)?, &args.run, id, scenario.control_period);
         let log = net::run_agent(scenario, id, &mut transport, options)?;
         eprintln!(
-            "agent {id}: {} periods ({} repeated), {} late messages of the others dropped, {} periods skipped, {} run(s)",
-            log.periods, log.repeated, log.late, log.skipped, log.runs
+            "agent {id}: {} periods ({} repeated), {} late messages of the others dropped, {} periods skipped, {} run(s), \
+             {} periods without all of the others' messages",
+            log.periods, log.repeated, log.late, log.skipped, log.runs, log.unheard
         );
         Ok(())
     }

@@ -46,6 +46,9 @@ pub enum EventKind {
     /// Its report of an exchange round did not reach the plant by the round's end: the others
     /// did not wait for its proposals of the round.
     RoundMissed,
+    /// The agent went on without some of the others' messages it awaited in the period: they
+    /// did not reach it by the end of their phase (a cut of the agents' network, a delay).
+    Unheard,
 }
 
 /// An agent's consecutive periods of one [`EventKind`]: from the start of the first period
@@ -72,6 +75,8 @@ pub struct Timeliness {
     pub missing: Vec<u64>,
     /// Periods with an exchange round the agent missed, per agent.
     pub rounds_missed: Vec<u64>,
+    /// Periods in which the agent went on without some of the others' messages, per agent.
+    pub unheard: Vec<u64>,
     pub events: Vec<NetEvent>,
 }
 
@@ -83,6 +88,7 @@ impl Timeliness {
             late: vec![0; n],
             missing: vec![0; n],
             rounds_missed: vec![0; n],
+            unheard: vec![0; n],
             events: Vec::new(),
         }
     }
@@ -95,6 +101,7 @@ impl Timeliness {
             EventKind::Late => self.late[i] += 1,
             EventKind::Missing => self.missing[i] += 1,
             EventKind::RoundMissed => self.rounds_missed[i] += 1,
+            EventKind::Unheard => self.unheard[i] += 1,
         }
         let to_s = (period + 1) as f64 * control_period;
         let open = self

@@ -35,6 +35,11 @@ pub fn inbox(run: &str, me: &str) -> String {
     format!("fluidmas/{run}/{me}/*")
 }
 
+/// The recipient of a message published at `key` (its third chunk), if it is one of ours.
+pub fn recipient(key: &str) -> Option<&str> {
+    key.strip_prefix("fluidmas/")?.split('/').nth(1)
+}
+
 /// Whether `key` is in `me`'s inbox of run `run` (the in-memory link's matching; Zenoh matches
 /// the same way).
 pub fn in_inbox(key: &str, run: &str, me: &str) -> bool {
@@ -53,6 +58,8 @@ mod tests {
         assert!(!in_inbox(&k, "r2", "pump1"), "another run");
         assert!(!in_inbox(&k, "r1", "pump10"), "another agent");
         assert!(!in_inbox("fluidmas/r1/pump1/a/b", "r1", "pump1"), "one chunk of topic");
+        assert_eq!(recipient(&k), Some("pump1"));
+        assert_eq!(recipient("other/r1/pump1/x"), None);
         assert_eq!(inbox("r1", PLANT), "fluidmas/r1/_plant/*");
         assert!(check_chunk("run id", "run-42").is_ok());
         for bad in ["", "a/b", "a*", "$x", "a b"] {

@@ -26,7 +26,9 @@
 //! sent none keeps its last command, one that comes later is late and dropped
 //! ([`crate::clock::Timeliness`]). The plant sends no sensors again, and every period's sensors
 //! carry every agent's setting (a restarted agent starts from them). An agent waits at most
-//! 0.9 · T_c / X from its sensors' arrival, takes the newest sensors when it fell behind, drops
+//! 0.9 · T_c / X from its sensors' arrival, each phase's messages up to that phase's share of
+//! it (the last decisions' by 0.1, exchange round r of R by 0.1 + 0.8 · (r + 1) / R), says in its
+//! command in how many phases some of them did not come (counted per agent as unheard), takes the newest sensors when it fell behind, drops
 //! (and counts) the others' messages of a period already gone, says hello again when the plant
 //! has been silent for [`REHELLO`] (a restarted plant), and starts its logic afresh when the
 //! periods go back (a restarted plant starts a new run: [`LockstepError::NewRun`]).
@@ -113,6 +115,21 @@ pub const REHELLO: Duration = Duration::from_secs(1);
 const FIRST_ROUND_SHARE: f64 = 0.4;
 const ROUNDS_SHARE: f64 = 0.8;
 const AGENT_SHARE: f64 = 0.9;
+/// The share of a real-time period by whose end an agent takes the messages of the others'
+/// last decisions as in (sent before their commands of the last period, so in by now unless
+/// lost); its exchange rounds share the rest of [`AGENT_SHARE`] equally.
+const INBOX_SHARE: f64 = 0.1;
+
+/// By what share of a real-time period (from its sensors' arrival) an agent with `rounds`
+/// exchange rounds ends its wait for the others' messages of `phase` (0 the last decisions',
+/// r + 1 exchange round r): a phase whose messages do not all come (lost to a cut) costs its
+/// own share, not the rest of the period, so that the agent still decides in time.
+fn phase_share(phase: u16, rounds: u16) -> f64 {
+    if rounds == 0 {
+        return AGENT_SHARE;
+    }
+    INBOX_SHARE + (AGENT_SHARE - INBOX_SHARE) * f64::from(phase) / f64::from(rounds)
+}
 
 const SENSOR_VALUES: usize = 8;
 
@@ -419,7 +436,22 @@ impl<L: Link> RemoteAgents<L> {
             self.note(i, EventKind::RoundMissed, k);
         }
         let commands = self.gather(COMMAND, 0, sensors, &mut heard, (by(1.0), false))?;
-        let (awaited, actions) = self.tally(&commands, COMMAND, bus)?;
+        // Each command says first in how many phases its agent went on without some of the
+        // others' messages (real time).
+        let mut unheard = Vec::with_capacity(n);
+        let mut counted = Vec::with_capacity(n);
+        for c in commands {
+            let split = match &c {
+                Some(p) => Some(split_count(p).ok_or(LockstepError::Malformed { period: k, topic: COMMAND })?),
+                None => None,
+            };
+            unheard.push(split.map_or(0, |(u, _)| u));
+            counted.push(split.map(|(_, rest)| rest.to_vec()));
+        }
+        for i in (0..n).filter(|&i| unheard[i] > 0) {
+            self.note(i, EventKind::Unheard, k);
+        }
+        let (awaited, actions) = self.tally(&counted, COMMAND, bus)?;
         let mut decoded = Vec::with_capacity(actions.len());
         for (i, a) in actions.iter().enumerate() {
             decoded.push(match a {
@@ -530,6 +562,9 @@ pub struct AgentLog {
     pub skipped: u64,
     /// Runs it took part in (more than one: the plant restarted and began anew).
     pub runs: u64,
+    /// Real time: periods in which it went on without some of the messages it awaited of the
+    /// others (they did not come by the end of their phase).
+    pub unheard: u64,
 }
 
 /// A message's place in the order of a period's phases: the exchange rounds 1..=R, then the
@@ -552,6 +587,8 @@ struct AgentSide<'a, L: Link> {
     heard_plant: Instant,
     greeted: bool,
     log: AgentLog,
+    /// Phases of the period under way whose awaited messages did not all come in time.
+    short_phases: usize,
 }
 
 impl<L: Link> AgentSide<'_, L> {
@@ -678,6 +715,9 @@ impl<L: Link> AgentSide<'_, L> {
         }
         let (mine, rest): (Vec<Envelope>, Vec<Envelope>) = std::mem::take(&mut self.held).into_iter().partition(of);
         self.held = rest;
+        if mine.len() < expected {
+            self.short_phases += 1;
+        }
         Ok(mine.into_iter().map(|e| self.transport.message(e)).collect())
     }
 
@@ -728,6 +768,7 @@ pub fn serve<L: Link>(
         heard_plant: Instant::now(),
         greeted: false,
         log: AgentLog { runs: 1, ..AgentLog::default() },
+        short_phases: 0,
     };
     // Real time: a logic made afresh while the plant is silent, ready for a new run of it.
     let (mut spare, mut prepared) = (None, false);
@@ -762,12 +803,16 @@ pub fn serve<L: Link>(
         let malformed = LockstepError::Malformed { period: k, topic: SENSORS };
         let (awaited, rest) = split_count(&e.payload).ok_or(malformed.clone())?;
         let sensors = decode_sensors(rest).ok_or(malformed)?;
-        // The first period is in lockstep (the plant's clock starts at its end).
-        let deadline = period_wall.filter(|_| k > 0).map(|p| Instant::now() + p.mul_f64(AGENT_SHARE));
+        // The first period is in lockstep (the plant's clock starts at its end); in real time
+        // each phase's wait ends at its share of the period.
+        let arrived = Instant::now();
+        let deadline =
+            |phase: u16| period_wall.filter(|_| k > 0).map(|p| arrived + p.mul_f64(phase_share(phase, rounds)));
         // A logic that joins a real-time run late was not there for the last period's messages.
         let awaited = if period_wall.is_some() && side.decided.is_none() { 0 } else { awaited };
+        side.short_phases = 0;
         let inbox = match k.checked_sub(1) {
-            Some(last) => side.collect(last, 0, awaited, deadline)?,
+            Some(last) => side.collect(last, 0, awaited, deadline(0))?,
             None => Vec::new(),
         };
         side.transport.set_phase(k, 0);
@@ -776,18 +821,21 @@ pub fn serve<L: Link>(
             let outgoing = logic.propose(usize::from(r));
             let counts = side.send(outgoing, k, r + 1);
             side.transport.post(PLANT, SENT, k, r + 1, encode_counts(&counts, &[]))?;
-            let expected = match side.await_plant(ROUND, Some(k), deadline)? {
+            let expected = match side.await_plant(ROUND, Some(k), deadline(r + 1))? {
                 Some(e) if e.topic == STOP => return Err(LockstepError::Stopped(k)),
                 Some(e) => split_count(&e.payload).ok_or(LockstepError::Malformed { period: k, topic: ROUND })?.0,
                 // Real time: the round's counts did not come in time; what came is all there is.
                 None => 0,
             };
-            let inbox = side.collect(k, r + 1, expected, deadline)?;
+            let inbox = side.collect(k, r + 1, expected, deadline(r + 1))?;
             logic.receive(usize::from(r), &inbox);
         }
         let decision = logic.decide();
         let counts = side.send(decision.outgoing, k, 0);
-        let command = encode_counts(&counts, &encode_action(decision.action));
+        let command = with_count(side.short_phases, &encode_counts(&counts, &encode_action(decision.action)));
+        if side.short_phases > 0 {
+            side.log.unheard += 1;
+        }
         side.transport.post(PLANT, COMMAND, k, 0, command.clone())?;
         side.decided = Some((k, command));
         side.log.periods += 1;

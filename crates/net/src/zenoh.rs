@@ -1,19 +1,29 @@
-//! The [`Link`] over Zenoh (feature `zenoh`): one Zenoh session per process, TCP on the
-//! endpoints given (loopback in the tests), multicast scouting off so that two runs on one
-//! machine only meet where their endpoints say. No separate broker: the session that listens
-//! (the plant's) is a Zenoh router, and the sessions that connect to it (the agents') are its
-//! clients, so that agents connected to the plant alone reach each other through it (Zenoh
-//! 1.10's peers do not forward between other peers). The address subscribes to its inbox
-//! `fluidmas/<run>/<me>/*` ([`crate::keys::inbox`]); a publish is a Zenoh `put`. Zenoh's own
-//! runtime (tokio) does the networking on its threads; this side waits with Zenoh's
-//! synchronous `wait()` and the subscriber's FIFO channel.
+//! The [`Link`] over Zenoh (feature `zenoh`): one Zenoh session per network a process is on,
+//! TCP on the endpoints given (loopback in the tests), multicast scouting off so that two runs
+//! on one machine only meet where their endpoints say. No separate broker: a session that
+//! listens is a Zenoh router, and a session that only connects is a client of one (Zenoh 1.10's
+//! peers do not forward between other peers).
+//!
+//! Two networks (docs/net.md, "Topology"):
+//!
+//! - the **field link**, plant ↔ agent (sensors, commands, the protocol's own messages): the
+//!   plant's session is its router, each agent's field session a client of it;
+//! - the **agents' network**, agent ↔ agent (the logics' proposals and plans), if the agent is
+//!   given one ([`Endpoints::peers`]): a second session, through routers of the agents' own
+//!   (one per side of a cut, the routers connected to each other). Without it the agents'
+//!   messages go through the plant's router.
+//!
+//! Each session subscribes to the address's inbox `fluidmas/<run>/<me>/*`
+//! ([`crate::keys::inbox`]); what either brings lands in one queue. A publish to the plant goes
+//! on the field session, one to another agent on the agents' session where there is one; a
+//! publish is a Zenoh `put`. Zenoh's own runtime (tokio) does the networking on its threads;
+//! this side waits on the queue.
 
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::time::Duration;
 
 use zenoh::Wait;
-use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
-use zenoh::sample::Sample;
 
 use crate::keys;
 use crate::link::{Link, LinkError};
@@ -26,48 +36,99 @@ pub struct Endpoints {
     pub connect: Vec<String>,
 }
 
+impl Endpoints {
+    fn is_empty(&self) -> bool {
+        self.listen.is_empty() && self.connect.is_empty()
+    }
+}
+
+/// The networks of one address: the field link, and the agents' own network (`peers`; none:
+/// the agents' messages take the field link).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Networks {
+    pub field: Endpoints,
+    pub peers: Endpoints,
+}
+
 /// How long (ms) a client keeps trying to reach its router (the plant may start after it).
 const CONNECT_TIMEOUT_MS: i64 = 30_000;
 
-/// One address's Zenoh session and its inbox.
+/// One address's Zenoh sessions and its inbox.
 pub struct ZenohLink {
-    session: zenoh::Session,
-    inbox: Subscriber<FifoChannelHandler<Sample>>,
+    field: zenoh::Session,
+    /// The agents' network's session, if the address is on one.
+    peers: Option<zenoh::Session>,
+    /// The inbox's subscribers, one per session (kept: dropping one undeclares it).
+    _inboxes: Vec<Subscriber<()>>,
+    inbox: Receiver<Vec<u8>>,
 }
 
 fn network<E: std::fmt::Display>(what: &str) -> impl Fn(E) -> LinkError + '_ {
     move |e| LinkError::Network(format!("zenoh, {what}: {e}"))
 }
 
+/// A session on `endpoints`: a router if it listens, else a client.
+fn session(endpoints: &Endpoints) -> Result<zenoh::Session, LinkError> {
+    let mut config = zenoh::Config::default();
+    let list = |v: &[String]| format!("[{}]", v.iter().map(|e| format!("{e:?}")).collect::<Vec<_>>().join(","));
+    for (key, value) in [
+        ("mode", if endpoints.listen.is_empty() { "\"client\"" } else { "\"router\"" }.to_string()),
+        ("scouting/multicast/enabled", "false".to_string()),
+        ("listen/endpoints", list(&endpoints.listen)),
+        ("connect/endpoints", list(&endpoints.connect)),
+        // A client started before its router keeps trying for this long (ms), then fails.
+        ("connect/timeout_ms", CONNECT_TIMEOUT_MS.to_string()),
+    ] {
+        config.insert_json5(key, &value).map_err(network(key))?;
+    }
+    zenoh::open(config).wait().map_err(network("open"))
+}
+
 impl ZenohLink {
-    /// Open a session on `endpoints` and subscribe to the inbox of `me` in run `run`.
+    /// Open a session on `endpoints` and subscribe to the inbox of `me` in run `run`: one
+    /// network for everything.
     pub fn open(run: &str, me: &str, endpoints: &Endpoints) -> Result<Self, LinkError> {
-        let mut config = zenoh::Config::default();
-        let list = |v: &[String]| format!("[{}]", v.iter().map(|e| format!("{e:?}")).collect::<Vec<_>>().join(","));
-        for (key, value) in [
-            ("mode", if endpoints.listen.is_empty() { "\"client\"" } else { "\"router\"" }.to_string()),
-            ("scouting/multicast/enabled", "false".to_string()),
-            ("listen/endpoints", list(&endpoints.listen)),
-            ("connect/endpoints", list(&endpoints.connect)),
-            // A client started before its router keeps trying for this long (ms), then fails.
-            ("connect/timeout_ms", CONNECT_TIMEOUT_MS.to_string()),
-        ] {
-            config.insert_json5(key, &value).map_err(network(key))?;
+        Self::open_on(run, me, &Networks { field: endpoints.clone(), peers: Endpoints::default() })
+    }
+
+    /// Open a session on each of `networks` (the agents' network's only if given) and
+    /// subscribe to the inbox of `me` in run `run` on each.
+    pub fn open_on(run: &str, me: &str, networks: &Networks) -> Result<Self, LinkError> {
+        let field = session(&networks.field)?;
+        let peers = (!networks.peers.is_empty()).then(|| session(&networks.peers)).transpose()?;
+        let (tx, inbox) = mpsc::channel();
+        let mut inboxes = Vec::new();
+        for s in std::iter::once(&field).chain(&peers) {
+            let tx = tx.clone();
+            let subscriber = s
+                .declare_subscriber(keys::inbox(run, me))
+                .callback(move |sample| {
+                    // The link dropped: nobody reads the queue any more.
+                    let _ = tx.send(sample.payload().to_bytes().into_owned());
+                })
+                .wait()
+                .map_err(network("subscribe"))?;
+            inboxes.push(subscriber);
         }
-        let session = zenoh::open(config).wait().map_err(network("open"))?;
-        let inbox = session.declare_subscriber(keys::inbox(run, me)).wait().map_err(network("subscribe"))?;
-        Ok(ZenohLink { session, inbox })
+        Ok(ZenohLink { field, peers, _inboxes: inboxes, inbox })
     }
 }
 
 impl Link for ZenohLink {
     fn publish(&mut self, key: &str, bytes: Vec<u8>) -> Result<(), LinkError> {
-        self.session.put(key, bytes).wait().map_err(network("put"))
+        let session = match &self.peers {
+            Some(peers) if keys::recipient(key).is_some_and(|to| to != keys::PLANT) => peers,
+            _ => &self.field,
+        };
+        session.put(key, bytes).wait().map_err(network("put"))
     }
 
     fn next(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, LinkError> {
-        let sample = self.inbox.recv_timeout(timeout).map_err(|_| LinkError::Closed)?;
-        Ok(sample.map(|s| s.payload().to_bytes().into_owned()))
+        match self.inbox.recv_timeout(timeout) {
+            Ok(bytes) => Ok(Some(bytes)),
+            Err(RecvTimeoutError::Timeout) => Ok(None),
+            Err(RecvTimeoutError::Disconnected) => Err(LinkError::Closed),
+        }
     }
 }
 
@@ -112,5 +173,40 @@ mod tests {
             }
         }
         assert_eq!(heard, Some(vec![3]), "c → a → b");
+    }
+
+    /// `from` publishes `bytes` at `key` until `to` gets it (the subscriptions take a moment to
+    /// propagate); what `to` got.
+    fn until_heard(from: &mut ZenohLink, to: &mut ZenohLink, key: &str, bytes: Vec<u8>) -> Option<Vec<u8>> {
+        for _ in 0..100 {
+            from.publish(key, bytes.clone()).unwrap();
+            if let Some(got) = to.next(Duration::from_millis(50)).unwrap() {
+                return Some(got);
+            }
+        }
+        None
+    }
+
+    #[test]
+    fn an_agent_on_the_agents_network_reaches_the_plant_by_the_field_link_and_the_others_by_their_own_routers() {
+        // Two plants' routers that know nothing of each other, and the agents' own network of
+        // two routers (one per side) connected to each other: x (field: plant 1) reaches y
+        // (field: plant 2) only over the agents' network, and each its own plant only.
+        let (field1, field2) = (format!("tcp/127.0.0.1:{}", free_port()), format!("tcp/127.0.0.1:{}", free_port()));
+        let (side_a, side_b) = (format!("tcp/127.0.0.1:{}", free_port()), format!("tcp/127.0.0.1:{}", free_port()));
+        let router = |e: &str| Endpoints { listen: vec![e.to_string()], connect: vec![] };
+        let mut plant1 = ZenohLink::open("n1", keys::PLANT, &router(&field1)).unwrap();
+        let mut plant2 = ZenohLink::open("n1", keys::PLANT, &router(&field2)).unwrap();
+        let client = |e: &str| Endpoints { listen: vec![], connect: vec![e.to_string()] };
+        let x_networks = Networks { field: client(&field1), peers: router(&side_a) };
+        let mut x = ZenohLink::open_on("n1", "x", &x_networks).unwrap();
+        let y_peers = Endpoints { listen: vec![side_b.clone()], connect: vec![side_a.clone()] };
+        let mut y = ZenohLink::open_on("n1", "y", &Networks { field: client(&field2), peers: y_peers }).unwrap();
+        assert_eq!(until_heard(&mut x, &mut y, &keys::key("n1", "y", "plan"), vec![1]), Some(vec![1]), "x → y");
+        assert_eq!(until_heard(&mut y, &mut x, &keys::key("n1", "x", "plan"), vec![2]), Some(vec![2]), "y → x");
+        let to_plant = keys::key("n1", keys::PLANT, "command");
+        assert_eq!(until_heard(&mut x, &mut plant1, &to_plant, vec![3]), Some(vec![3]), "x → its plant");
+        assert_eq!(plant2.next(Duration::from_millis(300)).unwrap(), None, "not the other plant's");
+        assert_eq!(until_heard(&mut plant2, &mut y, &keys::key("n1", "y", "sensors"), vec![4]), Some(vec![4]));
     }
 }
