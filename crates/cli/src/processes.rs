@@ -30,6 +30,12 @@ pub struct NetArgs {
     /// An agent: a Zenoh endpoint of the agents' own network to connect to (repeatable).
     #[arg(long)]
     pub peer_connect: Vec<String>,
+    /// The plant: "S PROGRAM ARGS…" runs PROGRAM with ARGS (split at spaces, no shell) at
+    /// simulated time S, between two periods of the plant's clock (before it sends the sensors
+    /// of the first period starting at or after S), and fails the run if it fails; e.g. a cut of
+    /// the agents' network at t_fail by `ip link set … down` (repeatable).
+    #[arg(long, value_name = "S PROGRAM ARGS")]
+    pub at: Vec<String>,
     /// Seconds the plant waits for every agent (at the start, and for each period's commands)
     /// and an agent for the plant.
     #[arg(long, default_value_t = 60.0)]
@@ -89,7 +95,7 @@ mod with_zenoh {
     use anyhow::{Context, Result, anyhow, bail};
     use net::keys::PLANT;
     use net::zenoh::{Endpoints, Networks, ZenohLink};
-    use net::{Clock, LockstepOptions, NetTransport, Timeliness};
+    use net::{Clock, LockstepOptions, NetTransport, Timed, Timeliness};
 
     use super::{Launch, NetArgs};
 
@@ -104,6 +110,28 @@ mod with_zenoh {
         };
         let timeout = Duration::from_secs_f64(args.timeout);
         Ok(LockstepOptions { period_timeout: timeout, idle_timeout: timeout * 2, clock, ..LockstepOptions::default() })
+    }
+
+    /// The plant's `--at "S PROGRAM ARGS"`: PROGRAM run with ARGS at simulated time S.
+    fn timed(args: &NetArgs) -> Result<Vec<Timed>> {
+        let mut timed = Vec::new();
+        for given in &args.at {
+            let mut words = given.split_whitespace().map(str::to_string);
+            let at = words.next().and_then(|w| w.parse::<f64>().ok()).filter(|t| t.is_finite() && *t >= 0.0);
+            let (Some(at), Some(program)) = (at, words.next()) else {
+                bail!(
+                    "--at {given:?}: must be a time (s, ≥ 0) and a program to run, e.g. \"300 ip link set veth0 down\""
+                );
+            };
+            let rest: Vec<String> = words.collect();
+            let action = move || {
+                eprintln!("at {at} s: {program} {}", rest.join(" "));
+                let status = Command::new(&program).args(&rest).status().map_err(|e| format!("{program}: {e}"))?;
+                if status.success() { Ok(()) } else { Err(format!("{program} {}: {status}", rest.join(" "))) }
+            };
+            timed.push(Timed { at, action: Box::new(action) });
+        }
+        Ok(timed)
     }
 
     /// The `network` section a real-time run adds to summary.json: the clock, and each agent's
@@ -157,9 +185,9 @@ mod with_zenoh {
                 "--peer-listen and --peer-connect are an agent's (the agents' own network): the plant has only its field link"
             );
         }
-        let options = options(args)?;
+        let (options, timed) = (options(args)?, timed(args)?);
         let transport = NetTransport::new(link(args, PLANT)?, &args.run, PLANT, scenario.control_period);
-        let (result, log) = net::run_plant(scenario, transport, options, &mut |_| {})?;
+        let (result, log) = net::run_plant(scenario, transport, options, timed, &mut |_| {})?;
         experiments::write_outputs(&result, dir)?;
         let mut trips: Vec<f64> = log.round_trips.iter().map(|s| s * 1e3).collect();
         trips.sort_by(f64::total_cmp);
@@ -205,6 +233,9 @@ mod with_zenoh {
 
     /// One agent, until the plant stops.
     pub fn agent(scenario: &experiments::Scenario, id: &str, args: &NetArgs) -> Result<()> {
+        if !args.at.is_empty() {
+            bail!("--at is the plant's (an action timed by its clock), not an agent's");
+        }
         let options = options(args)?;
         let mut transport = NetTransport::new(link(args, id)?, &args.run, id, scenario.control_period);
         let log = net::run_agent(scenario, id, &mut transport, options)?;

@@ -162,10 +162,11 @@ fn real_time_at_speed_10_equals_run(root: &Path, scenario: &Path, args: &[&str])
     let network = &b["network"];
     assert_eq!(network["clock"], "real time");
     assert_eq!(network["speed"], 10.0);
-    let totals = ["late_total", "missing_total", "rounds_missed_total"].map(|f| network[f].as_u64().unwrap());
+    let totals =
+        ["late_total", "missing_total", "rounds_missed_total", "unheard_total"].map(|f| network[f].as_u64().unwrap());
     let (ca, cb) = (a["total_cost"].as_f64().unwrap(), b["total_cost"].as_f64().unwrap());
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
-    if totals == [0; 3] {
+    if totals == [0; 4] {
         assert!((ca - cb).abs() <= 1e-9 * ca.abs(), "lockstep {ca} vs real time {cb}");
         let plant_log = std::fs::read_to_string(launched.join("logs/plant.log")).unwrap();
         assert!(plant_log.contains("real time x10: 0 late and 0 missing commands, 0 exchange rounds"), "{plant_log}");
@@ -423,20 +424,25 @@ fn a_restarted_plant_begins_a_new_run_that_its_waiting_agents_rejoin_with_the_co
     let _ = std::fs::remove_dir_all(&root);
 }
 
-// Faults of the network made by the operating system: two network namespaces joined by a veth
-// pair (root and iproute2 needed: `ip netns`, `tc`), the plant's router in the first, agents in
-// both. Each test names its namespaces and addresses after its process id and a tag, and
-// removes them when it ends, whatever happened.
+// Faults of the network made by the operating system: two network namespaces joined by two
+// veth pairs (root and iproute2 needed: `ip netns`, `tc`), one the plant's field link, the other
+// the agents' own network; the plant's router in the first, agents in both, with a router of
+// the agents' network on each side (docs/net.md, "Topology"). Each test names its namespaces and
+// addresses after its process id and a tag, and removes them when it ends, whatever happened.
 
-/// Two network namespaces `a` and `b` joined by a veth pair, 10.x.y.1/24 in `a` and
-/// 10.x.y.2/24 in `b`; deleted (their veth ends with them) when dropped.
+/// Two network namespaces `a` and `b` joined by two veth pairs: the agents' network
+/// (10.x.y.1/25 in `a`, 10.x.y.2/25 in `b`) and the field link to the plant (10.x.y.129/25,
+/// 10.x.y.130/25); deleted (their veth ends with them) when dropped.
 struct Namespaces {
     a: String,
     b: String,
-    /// The veth ends: in `a`, in `b`.
+    /// The agents' network's veth ends: in `a`, in `b`.
     veth: (String, String),
-    /// The addresses: in `a`, in `b`.
+    /// Their addresses: in `a`, in `b`.
     address: (String, String),
+    /// The field link's veth end in `b`, and its address in `a` (the plant's).
+    field_veth_b: String,
+    field_address_a: String,
 }
 
 /// `ip ARGS`, or why it failed.
@@ -462,23 +468,35 @@ impl Namespaces {
             b: format!("fm{tag}{pid}b"),
             veth: (format!("fm{tag}{pid}a"), format!("fm{tag}{pid}b")),
             address: (format!("10.{x}.{y}.1"), format!("10.{x}.{y}.2")),
+            field_veth_b: format!("fm{tag}{pid}fb"),
+            field_address_a: format!("10.{x}.{y}.129"),
         };
-        assert!(n.veth.0.len() <= 15, "interface name {} too long", n.veth.0);
-        let (a, b) = (n.a.clone(), n.b.clone());
-        let (va, vb) = (n.veth.0.clone(), n.veth.1.clone());
+        assert!(n.field_veth_b.len() <= 15, "interface name {} too long", n.field_veth_b);
+        let (a, b, va, vb) = (n.a.clone(), n.b.clone(), n.veth.0.clone(), n.veth.1.clone());
         let (a, b, va, vb) = (a.as_str(), b.as_str(), va.as_str(), vb.as_str());
-        let (ia, ib) = (format!("{}/24", n.address.0), format!("{}/24", n.address.1));
-        let steps: [&[&str]; 10] = [
+        let (fa, fb) = (format!("fm{tag}{pid}fa"), n.field_veth_b.clone());
+        let (fa, fb) = (fa.as_str(), fb.as_str());
+        let (ia, ib) = (format!("{}/25", n.address.0), format!("{}/25", n.address.1));
+        let (ifa, ifb) = (format!("{}/25", n.field_address_a), format!("10.{x}.{y}.130/25"));
+        let steps: [&[&str]; 18] = [
             &["netns", "add", a],
             &["netns", "add", b],
             &["link", "add", va, "type", "veth", "peer", "name", vb],
             &["link", "set", va, "netns", a],
             &["link", "set", vb, "netns", b],
+            &["link", "add", fa, "type", "veth", "peer", "name", fb],
+            &["link", "set", fa, "netns", a],
+            &["link", "set", fb, "netns", b],
             &["-n", a, "addr", "add", &ia, "dev", va],
             &["-n", b, "addr", "add", &ib, "dev", vb],
+            &["-n", a, "addr", "add", &ifa, "dev", fa],
+            &["-n", b, "addr", "add", &ifb, "dev", fb],
             &["-n", a, "link", "set", va, "up"],
             &["-n", b, "link", "set", vb, "up"],
+            &["-n", a, "link", "set", fa, "up"],
+            &["-n", b, "link", "set", fb, "up"],
             &["-n", a, "link", "set", "lo", "up"],
+            &["-n", b, "link", "set", "lo", "up"],
         ];
         for step in steps {
             if let Err(e) = ip(step) {
@@ -489,16 +507,19 @@ impl Namespaces {
         n
     }
 
-    /// Cut the link (the veth end in `b` down).
-    fn cut(&self) {
-        ip(&["-n", &self.b, "link", "set", &self.veth.1, "down"]).unwrap();
+    /// The plant's `--at` that cuts the agents' network at `at` (s; its veth end in `b` down);
+    /// the field link stays.
+    fn cut_at(&self, at: f64) -> String {
+        format!("{at} ip -n {} link set {} down", self.b, self.veth.1)
     }
 
-    /// `tc qdisc add dev <veth in b> root netem delay <ms>ms` inside `b`; why not, where the
-    /// kernel has no netem (module `sch_netem`).
+    /// `tc qdisc add dev <field veth in b> root netem delay <ms>ms` inside `b` (the plant's
+    /// sensors and `b`'s commands delayed); why not, where the kernel has no netem (module
+    /// `sch_netem`).
     fn delay(&self, ms: u32) -> Result<(), String> {
         let delay = format!("{ms}ms");
-        ip(&["netns", "exec", &self.b, "tc", "qdisc", "add", "dev", &self.veth.1, "root", "netem", "delay", &delay])
+        let dev = self.field_veth_b.as_str();
+        ip(&["netns", "exec", &self.b, "tc", "qdisc", "add", "dev", dev, "root", "netem", "delay", &delay])
     }
 }
 
@@ -509,23 +530,29 @@ impl Drop for Namespaces {
     }
 }
 
-/// The booster's agents on either side of the cut (the plant's router on the first side).
+/// The booster's agents on either side of the cut (the plant's router, and a central unit, on
+/// the first side, as in-process: the central unit stays with the first group).
 const SIDE_A: [&str; 3] = ["pump1", "valve1", "valve2"];
 const SIDE_B: [&str; 4] = ["pump2", "valve3", "valve4", "valve5"];
 
-/// A real-time run of `scenario` by hand with the plant and `SIDE_A` in namespace `a`, `SIDE_B`
-/// in `b`; `fault` acts on the namespaces once the plant has run `after` seconds (wall). Whether
-/// every process was up when the plant ended, and the plant's summary.
+/// A real-time run of `scenario` by hand with the plant and `SIDE_A` (and `central`, if
+/// `central`) in namespace `a`, `SIDE_B` in `b`; the plant's `--at`s `plant_at` (a cut timed by
+/// its clock). The agents' network: pump1's session for the other agents is
+/// the router of side `a`, pump2's that of side `b` (connected to side `a`'s), each other agent
+/// a client of its side's. Whether every process was up when the plant ended, and the plant's
+/// summary.
 fn across_namespaces(
     root: &Path,
     scenario: &Path,
-    controller: &[&str],
+    (controller, central): (&[&str], bool),
     speed: &str,
-    (after, fault): (f64, &dyn Fn(&Namespaces)),
+    plant_at: &[String],
     namespaces: &Namespaces,
 ) -> (bool, Value) {
     let exe = env!("CARGO_BIN_EXE_fluidmas");
-    let endpoint = format!("tcp/{}:7447", namespaces.address.0);
+    let endpoint = format!("tcp/{}:7447", namespaces.field_address_a);
+    let router = |address: &str| format!("tcp/{address}:7448");
+    let (router_a, router_b) = (router(&namespaces.address.0), router(&namespaces.address.1));
     let run = format!("netns-{}", std::process::id());
     // The agents cut off wait 2 × 60 s for a word of the plant: longer than the run and the
     // plant's exit.
@@ -535,83 +562,113 @@ fn across_namespaces(
     fn exec<'a>(ns: &'a str, exe: &'a str) -> Vec<&'a str> {
         vec!["netns", "exec", ns, exe]
     }
+    let at: Vec<&str> = plant_at.iter().flat_map(|a| ["--at", a.as_str()]).collect();
     let plant =
-        [&exec(&namespaces.a, exe)[..], &["plant"], &common, &["--listen", &endpoint, "--out", path(&out)]].concat();
+        [&exec(&namespaces.a, exe)[..], &["plant"], &common, &["--listen", &endpoint, "--out", path(&out)], &at]
+            .concat();
     processes.start_program("plant", "ip", &plant, &root.join("plant.log"));
-    for (ns, ids) in [(&namespaces.a, &SIDE_A[..]), (&namespaces.b, &SIDE_B[..])] {
-        for id in ids {
-            let agent = [&exec(ns, exe)[..], &["agent", "--id", id], &common, &["--connect", &endpoint]].concat();
+    let side_a: Vec<&str> = SIDE_A.iter().copied().chain(central.then_some("central")).collect();
+    for (ns, ids, own_router) in [(&namespaces.a, &side_a[..], &router_a), (&namespaces.b, &SIDE_B[..], &router_b)] {
+        for (k, id) in ids.iter().enumerate() {
+            let peers = match (k, own_router == &router_b) {
+                (0, false) => vec!["--peer-listen", &router_a],
+                (0, true) => vec!["--peer-listen", &router_b, "--peer-connect", &router_a],
+                _ => vec!["--peer-connect", own_router.as_str()],
+            };
+            let agent =
+                [&exec(ns, exe)[..], &["agent", "--id", id], &common, &["--connect", &endpoint], &peers].concat();
             processes.start_program(id, "ip", &agent, &root.join(format!("{id}.log")));
         }
     }
-    std::thread::sleep(std::time::Duration::from_secs_f64(after));
-    fault(namespaces);
     let plant_ok = processes.ends_well("plant", 120.0);
-    let all_up = SIDE_A.iter().chain(&SIDE_B).all(|id| processes.up_or_done(id));
+    let all_up = side_a.iter().chain(&SIDE_B).all(|id| processes.up_or_done(id));
     assert!(plant_ok, "{}", std::fs::read_to_string(root.join("plant.log")).unwrap());
     (all_up, json(&out.join("summary.json")))
 }
 
-/// The in-process cost of `scenario` with `controller`, partitioned into `SIDE_A` and `SIDE_B`
-/// from `at` (s) if given.
-fn in_process_cost(root: &Path, scenario: &Path, controller: &[&str], at: Option<f64>) -> f64 {
-    let mut text = std::fs::read_to_string(scenario).unwrap();
+/// The in-process total cost of `scenario` with `controller` (its parameters), partitioned into
+/// `SIDE_A` and `SIDE_B` (a central unit with the first) from `at` (s) if given: the library's
+/// run, as `fluidmas run` makes it.
+fn in_process_cost(scenario: &Path, (controller, parameters): (&str, &[(String, f64)]), at: Option<f64>) -> f64 {
+    let mut s = experiments::Scenario::load(scenario).unwrap().with_controller(controller, parameters).unwrap();
     if let Some(at) = at {
-        let group = |ids: &[&str]| ids.iter().map(|id| format!("{id:?}")).collect::<Vec<_>>().join(", ");
-        text += &format!(
-            "\n[[disruptions]]\ntype = \"partition\"\nat = {at:?}\ngroups = [[{}], [{}]]\n",
-            group(&SIDE_A),
-            group(&SIDE_B)
-        );
+        let group = |ids: &[&str]| ids.iter().map(|id| id.to_string()).collect::<Vec<_>>();
+        let groups = Some(vec![group(&SIDE_A), group(&SIDE_B)]);
+        s.disruptions.push(experiments::scenario::DisruptionRecord::Partition { at, heal: None, groups });
     }
-    let tag = at.map_or("whole".to_string(), |t| format!("cut{t}"));
-    let file = root.join(format!("{tag}.toml"));
-    std::fs::write(&file, text).unwrap();
-    let out = root.join(format!("run-{tag}"));
-    ok(&fluidmas(&[&["run", path(&file), "--out", path(&out)], controller].concat()));
-    json(&out.join("summary.json"))["total_cost"].as_f64().unwrap()
+    experiments::run(&s, &mut |_| {}).unwrap().summary.total_cost
 }
 
-/// When agent `id`'s last event of `kind` in the `network` section began, if it lasted to
-/// the run's end `end` (s).
-fn out_from(network: &Value, kind: &str, id: &str, end: f64) -> Option<f64> {
+/// When agent `id`'s first event of `kind` in the `network` section began, if it had one.
+fn first_event(network: &Value, kind: &str, id: &str) -> Option<f64> {
     let events = network["events"].as_array().unwrap();
-    let last = events.iter().rfind(|e| e["agent"] == id && e["kind"] == kind)?;
-    (last["to_s"].as_f64()? >= end).then(|| last["from_s"].as_f64()).flatten()
+    events.iter().find(|e| e["agent"] == id && e["kind"] == kind)?["from_s"].as_f64()
 }
 
-#[test]
-fn slow_netns_a_partition_cut_by_the_os_at_5_min_keeps_every_process_up_and_raises_the_dmpc_cost() {
-    let _one = real_time();
-    let root = scratch("netns-cut");
-    let namespaces = Namespaces::new("c");
-    let scenario = day_cut_to(&root, 360);
-    let dmpc = ["--controller", "dmpc", "--param", "rounds=2"];
-    // 360 s at speed 10 (periods of 50 ms): the cut about 30 s (300 s simulated) after the start;
-    // when it took effect is read from the plant's events (side b missing to the end).
-    let cut = (30.5, &Namespaces::cut as &dyn Fn(&Namespaces));
-    let (all_up, summary) = across_namespaces(&root, &scenario, &dmpc, "10", cut, &namespaces);
+/// The agents' network cut by the OS at t_fail = 5 min of the day's first 360 s at `speed`
+/// (the plant runs `ip link set … down` between the periods of 299.5 s and 300 s): every process
+/// stays up, nobody misses a period (the field link stays: each agent senses and drives its own
+/// device), the agents go on without the other side's messages from the cut to the end
+/// (`unheard`), and the cost rises as the in-process partition of the same scenario at the same
+/// time into the same sides predicts, within 10 %.
+fn os_cut_rises_as_in_process(root: &Path, controller: (&str, &[(String, f64)]), speed: &str) {
+    let (name, parameters) = controller;
+    let central = name == "mpc";
+    let namespaces = Namespaces::new(if central { "m" } else { "c" });
+    std::fs::create_dir_all(root).unwrap();
+    let scenario = day_cut_to(root, 360);
+    let params: Vec<String> = parameters.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    let args: Vec<&str> =
+        ["--controller", name].into_iter().chain(params.iter().flat_map(|p| ["--param", p.as_str()])).collect();
+    let t_fail = 300.0;
+    let cut = [namespaces.cut_at(t_fail)];
+    let (all_up, summary) = across_namespaces(root, &scenario, (&args, central), speed, &cut, &namespaces);
     assert!(all_up, "every process stays up through the cut");
     let network = &summary["network"];
-    let out: Vec<Option<f64>> = SIDE_B.iter().map(|id| out_from(network, "missing", id, 360.0)).collect();
-    let cut_at = out.iter().flatten().fold(f64::INFINITY, |a, &b| a.min(b));
-    assert!(out.iter().all(Option::is_some) && (270.0..=335.0).contains(&cut_at), "cut at {out:?}: {network}");
-    for id in SIDE_A {
+    let ids: Vec<&str> = SIDE_A.iter().chain(&SIDE_B).copied().chain(central.then_some("central")).collect();
+    // The cut took effect with the period of t_fail: the first period any agent went on without
+    // some of the others' messages (none before it).
+    let unheard_from = |id: &str| first_event(network, "unheard", id);
+    let cut_at = ids.iter().filter_map(|id| unheard_from(id)).fold(f64::INFINITY, f64::min);
+    assert_eq!(cut_at, t_fail, "the first period unheard: {network}");
+    // Side b, and a central unit, hear nothing of the other side from then on (a period of a
+    // stalled machine, its command missing, says nothing).
+    let after_cut = ((360.0 - cut_at) / 0.5).round() as u64;
+    for id in SIDE_B.iter().chain(central.then_some(&"central")) {
+        let count = |field: &str| network[field][id].as_u64().unwrap();
+        let (unheard, missing) = (count("unheard"), count("missing"));
+        assert!(unheard + missing + 2 >= after_cut, "{id}: {unheard} unheard of {after_cut} periods: {network}");
+    }
+    for id in &ids {
         // On a busy machine a few periods go missing anyway (see the real-time tests).
         let missing = network["missing"][id].as_u64().unwrap();
-        assert!(missing <= allowed_misses(720.0).max(7), "{id} on the plant's side went on: {missing} missing");
+        assert!(missing <= allowed_misses(720.0).max(7), "{id} keeps its field link: {missing} missing");
     }
-    let whole = in_process_cost(&root, &scenario, &dmpc, None);
-    let parted = in_process_cost(&root, &scenario, &dmpc, Some(cut_at));
+    let whole = in_process_cost(&scenario, controller, None);
+    let parted = in_process_cost(&scenario, controller, Some(cut_at));
     let cut_by_os = summary["total_cost"].as_f64().unwrap();
     let (predicted, measured) = (parted - whole, cut_by_os - whole);
     eprintln!(
-        "DMPC, 360 s, cut at {cut_at} s: in-process {whole:.4} uncut, {parted:.4} partitioned (rise {predicted:.4}); \
-         cut by the OS {cut_by_os:.4} (rise {measured:.4}, {:.1} % of the predicted)",
-        100.0 * measured / predicted
+        "{name}, 360 s at speed {speed}, cut at {cut_at} s (load {:.1}): in-process {whole:.4} uncut, {parted:.4} \
+         partitioned (rise {predicted:.4}); cut by the OS {cut_by_os:.4} (rise {measured:.4}, {:.1} % of the \
+         predicted); {} missing, {} late, {} rounds missed",
+        load_average(),
+        100.0 * measured / predicted,
+        network["missing_total"],
+        network["late_total"],
+        network["rounds_missed_total"]
     );
-    assert!(measured > 0.0, "the cut raises the cost: {cut_by_os} vs {whole}");
-    // MPC (a central agent) joins here once the central controllers are agent logics.
+    assert!(predicted > 0.0, "the in-process partition raises the cost: {parted} vs {whole}");
+    assert!((measured - predicted).abs() <= 0.1 * predicted, "{name}: OS rise {measured} vs in-process {predicted}");
+}
+
+#[test]
+fn slow_netns_a_partition_of_the_agents_network_cut_by_the_os_at_5_min_raises_the_dmpc_and_mpc_costs_as_in_process() {
+    let _one = real_time();
+    let root = scratch("netns-cut");
+    // 360 s at speed 10 (periods of 50 ms; 36 s of wall time each).
+    os_cut_rises_as_in_process(&root.join("dmpc"), ("dmpc", &[("rounds".into(), 2.0)]), "10");
+    os_cut_rises_as_in_process(&root.join("mpc"), ("mpc", &[]), "10");
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -628,9 +685,8 @@ fn netns_a_netem_delay_of_100_ms_in_one_namespace_makes_its_commands_late_and_th
         eprintln!("SKIPPED, no netem delay here ({e}): load the kernel module sch_netem (modprobe sch_netem)");
         return;
     }
-    let delay_b = |_: &Namespaces| {}; // the delay is in place from the start
-    let delay = (0.0, &delay_b as &dyn Fn(&Namespaces));
-    let (all_up, summary) = across_namespaces(&root, &scenario, &dmpc, "10", delay, &namespaces);
+    // The delay is in place from the start.
+    let (all_up, summary) = across_namespaces(&root, &scenario, (&dmpc, false), "10", &[], &namespaces);
     assert!(all_up, "every process stays up");
     let network = &summary["network"];
     for id in SIDE_B {
@@ -640,7 +696,7 @@ fn netns_a_netem_delay_of_100_ms_in_one_namespace_makes_its_commands_late_and_th
     for id in SIDE_A {
         assert!(network["late"][id].as_u64().unwrap() <= 2, "{id}: {network}");
     }
-    let whole = in_process_cost(&root, &scenario, &dmpc, None);
+    let whole = in_process_cost(&scenario, ("dmpc", &[("rounds".into(), 2.0)]), None);
     let delayed = summary["total_cost"].as_f64().unwrap();
     eprintln!(
         "DMPC, 60 s at speed 10, side b delayed 100 ms: {} late commands; cost {delayed:.4} vs {whole:.4} in lockstep \

@@ -27,7 +27,7 @@ pub mod zenoh;
 
 pub use clock::{Clock, Timeliness};
 pub use link::{Link, LinkError, MemoryLink, MemoryNetwork};
-pub use lockstep::LockstepOptions;
+pub use lockstep::{LockstepOptions, Timed};
 pub use process::{ProcessError, run_agent, run_plant};
 pub use transport::NetTransport;
 pub use wire::{Envelope, FORMAT_VERSION};

@@ -24,6 +24,14 @@ pub trait Link: Send {
     fn publish(&mut self, key: &str, bytes: Vec<u8>) -> Result<(), LinkError>;
     /// The next message of the inbox, waiting up to `timeout`; `None` if none came.
     fn next(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, LinkError>;
+    /// Wait, up to `timeout`, until the address's messages reach each of the agents `others`
+    /// on its network of its own, if it is on one (the Zenoh link on an agents' network: their
+    /// routes made); `Ok(false)` if some were not reached in time. A link with one network for
+    /// everything has nothing to wait for: its hello to the plant makes the routes.
+    fn reach(&mut self, others: &[String], timeout: Duration) -> Result<bool, LinkError> {
+        let _ = (others, timeout);
+        Ok(true)
+    }
 }
 
 /// An inbox on a [`MemoryNetwork`]: (run, address, where its messages go).

@@ -102,6 +102,10 @@ pub enum LockstepError {
     TooManyRounds(usize),
     #[error("the plant's periods went back to {0}: a new run (a restarted plant)")]
     NewRun(u64),
+    #[error("the action at {at} s: {reason}")]
+    Timed { at: f64, reason: String },
+    #[error("the other agents were not all reached on the agents' network within {seconds} s")]
+    Unreached { seconds: f64 },
 }
 
 /// How long a real-time agent waits without a word from the plant before it says hello again
@@ -213,6 +217,16 @@ pub struct PlantLog {
     pub behind: u64,
 }
 
+/// An action the plant takes at a simulated time `at` (s): once the commands of the last period
+/// before it are in, before the plant sends the sensors of the first period that starts at or
+/// after it (in real time, before it waits for that period's start on the wall clock), so that
+/// it falls between two periods of the plant's clock, e.g. a cut of
+/// the agents' network by the operating system at t_fail. It says why it failed, if it did.
+pub struct Timed {
+    pub at: f64,
+    pub action: Box<dyn FnMut() -> Result<(), String> + Send>,
+}
+
 /// The plant's side: a [`Controller`] whose decisions are the agent processes' commands. It
 /// has the agency's name, parameters, rounds and sensors; the agency's logics run elsewhere.
 pub struct RemoteAgents<L: Link> {
@@ -237,6 +251,8 @@ pub struct RemoteAgents<L: Link> {
     /// The (agent, period) whose command was missing: a command of one that comes later is
     /// late (any other of an earlier period is a copy of one that came).
     missed: std::collections::HashSet<(usize, u64)>,
+    /// The actions still to take, in no order.
+    timed: Vec<Timed>,
 }
 
 impl<L: Link> RemoteAgents<L> {
@@ -286,7 +302,25 @@ impl<L: Link> RemoteAgents<L> {
             started: None,
             early: Vec::new(),
             missed: Default::default(),
+            timed: Vec::new(),
         })
+    }
+
+    /// The plant with `timed` actions to take at their times.
+    pub fn with_timed(mut self, timed: Vec<Timed>) -> Self {
+        self.timed = timed;
+        self
+    }
+
+    /// Take the actions due by the period that starts at `t` (s).
+    fn take_timed(&mut self, t: f64) -> Result<(), LockstepError> {
+        let (due, later): (Vec<Timed>, Vec<Timed>) =
+            std::mem::take(&mut self.timed).into_iter().partition(|a| a.at <= t + 1e-9 * self.control_period);
+        self.timed = later;
+        for mut a in due {
+            (a.action)().map_err(|reason| LockstepError::Timed { at: a.at, reason })?;
+        }
+        Ok(())
     }
 
     fn note(&self, i: usize, kind: EventKind, period: u64) {
@@ -411,7 +445,10 @@ impl<L: Link> RemoteAgents<L> {
     /// One period: sensors out, every exchange round's counts through, every command in.
     fn exchange(&mut self, sensors: &[Sensors], bus: &mut dyn Transport) -> Result<Vec<Action>, LockstepError> {
         let k = self.period;
-        let start = self.period_start(sensors.first().map_or(0.0, |s| s.time));
+        let t = sensors.first().map_or(0.0, |s| s.time);
+        // Before the wait for the period's start: an action's time off the period's.
+        self.take_timed(t)?;
+        let start = self.period_start(t);
         let started = Instant::now();
         for (j, s) in sensors.iter().enumerate() {
             self.send_sensors(j, s)?;
@@ -758,6 +795,13 @@ pub fn serve<L: Link>(
         .filter(|&r| r < u16::MAX)
         .ok_or(LockstepError::TooManyRounds(logic.rounds()))?;
     let period_wall = options.clock.period_wall(transport.control_period());
+    // On an agents' network of its own, its routes to the others first: a message sent before
+    // them would be lost, and the first period waits for every one.
+    let me = transport.address().to_string();
+    let others: Vec<String> = ids.iter().filter(|id| **id != me).cloned().collect();
+    if !transport.reach(&others, options.period_timeout)? {
+        return Err(LockstepError::Unreached { seconds: options.period_timeout.as_secs_f64() });
+    }
     let mut side = AgentSide {
         transport,
         ids,

@@ -10,7 +10,7 @@ use experiments::{RunError, RunResult, Scenario};
 
 use crate::keys::{self, PLANT};
 use crate::link::Link;
-use crate::lockstep::{AgentLog, LockstepError, LockstepOptions, PlantLog, RemoteAgents, serve};
+use crate::lockstep::{AgentLog, LockstepError, LockstepOptions, PlantLog, RemoteAgents, Timed, serve};
 use crate::transport::NetTransport;
 
 /// Why a plant or agent program stopped.
@@ -45,27 +45,29 @@ fn agents_of(scenario: &Scenario) -> Result<Agents, ProcessError> {
 }
 
 /// Run the plant of `scenario` with the commands of its agent processes on `transport` (the
-/// plant's address), in lockstep; the run's results as `fluidmas run` makes them, and the
-/// protocol's log.
+/// plant's address), in lockstep or real time, taking the `timed` actions at their times; the
+/// run's results as `fluidmas run` makes them, and the protocol's log.
 pub fn run_plant<L: Link + 'static>(
     scenario: &Scenario,
     transport: NetTransport<L>,
     options: LockstepOptions,
+    timed: Vec<Timed>,
     progress: &mut dyn FnMut(f64),
 ) -> Result<(RunResult, PlantLog), ProcessError> {
     agents_of(scenario)?;
     let log = Arc::new(Mutex::new(PlantLog::default()));
-    let transport = Mutex::new(Some(transport));
+    let transport = Mutex::new(Some((transport, timed)));
     let shared = log.clone();
     let wrap = move |controller: Box<dyn Controller>, _: &Agents| -> Result<Box<dyn Controller>, RunError> {
         let name = controller.name().to_string();
         let refuse = |reason: String| RunError::Wrap { controller: name.clone(), reason };
         let agency = controller.into_agency().ok_or_else(|| refuse("it is not made of agent logics".into()))?;
-        let transport =
+        let (transport, timed) =
             transport.lock().ok().and_then(|mut t| t.take()).ok_or_else(|| refuse("a second run".into()))?;
         let ids = agency.addresses();
         let remote = RemoteAgents::connect(agency, ids, transport, options, shared.clone())
-            .map_err(|e| refuse(e.to_string()))?;
+            .map_err(|e| refuse(e.to_string()))?
+            .with_timed(timed);
         Ok(Box::new(remote))
     };
     let result = experiments::run_with(scenario, &wrap, progress)?;
@@ -144,7 +146,7 @@ mod tests {
                 });
             }
             let transport = NetTransport::new(network.link(run, PLANT), run, PLANT, scenario.control_period);
-            run_plant(scenario, transport, options, &mut |_| {}).unwrap()
+            run_plant(scenario, transport, options, Vec::new(), &mut |_| {}).unwrap()
         });
         let (a, b) = (&alone.summary, &result.summary);
         assert_eq!(a.controller, b.controller);

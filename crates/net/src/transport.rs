@@ -84,6 +84,11 @@ impl<L: Link> NetTransport<L> {
         self.stats
     }
 
+    /// Wait up to `timeout` until this address's messages reach each of `others` ([`Link::reach`]).
+    pub fn reach(&mut self, others: &[String], timeout: Duration) -> Result<bool, LinkError> {
+        self.link.reach(others, timeout)
+    }
+
     /// The link's last error, if any.
     pub fn failure(&self) -> Option<&LinkError> {
         self.failure.as_ref()

@@ -61,6 +61,15 @@ pub struct ZenohLink {
     /// The inbox's subscribers, one per session (kept: dropping one undeclares it).
     _inboxes: Vec<Subscriber<()>>,
     inbox: Receiver<Vec<u8>>,
+    /// On the agents' network: the token that says this address is there ([`alive`]), kept.
+    _alive: Option<zenoh::liveliness::LivelinessToken>,
+    run: String,
+}
+
+/// The liveliness key of address `me` of run `run` on the agents' network: its token is there
+/// once its inbox's subscription is (declared after it, on the same session).
+fn alive(run: &str, me: &str) -> String {
+    format!("fluidmas-alive/{run}/{me}")
 }
 
 fn network<E: std::fmt::Display>(what: &str) -> impl Fn(E) -> LinkError + '_ {
@@ -110,7 +119,11 @@ impl ZenohLink {
                 .map_err(network("subscribe"))?;
             inboxes.push(subscriber);
         }
-        Ok(ZenohLink { field, peers, _inboxes: inboxes, inbox })
+        let token = match &peers {
+            Some(p) => Some(p.liveliness().declare_token(alive(run, me)).wait().map_err(network("liveliness"))?),
+            None => None,
+        };
+        Ok(ZenohLink { field, peers, _inboxes: inboxes, inbox, _alive: token, run: run.to_string() })
     }
 }
 
@@ -129,6 +142,32 @@ impl Link for ZenohLink {
             Err(RecvTimeoutError::Timeout) => Ok(None),
             Err(RecvTimeoutError::Disconnected) => Err(LinkError::Closed),
         }
+    }
+
+    fn reach(&mut self, others: &[String], timeout: Duration) -> Result<bool, LinkError> {
+        let Some(peers) = &self.peers else { return Ok(true) };
+        let started = std::time::Instant::now();
+        let mut missing: Vec<String> = others.iter().map(|o| alive(&self.run, o)).collect();
+        while !missing.is_empty() {
+            if started.elapsed() >= timeout {
+                return Ok(false);
+            }
+            let replies = peers
+                .liveliness()
+                .get(format!("fluidmas-alive/{}/*", self.run))
+                .timeout(Duration::from_millis(500))
+                .wait()
+                .map_err(network("liveliness"))?;
+            while let Ok(reply) = replies.recv() {
+                if let Ok(sample) = reply.result() {
+                    missing.retain(|m| m.as_str() != sample.key_expr().as_str());
+                }
+            }
+            if !missing.is_empty() {
+                std::thread::sleep(Duration::from_millis(100));
+            }
+        }
+        Ok(true)
     }
 }
 
@@ -202,6 +241,9 @@ mod tests {
         let mut x = ZenohLink::open_on("n1", "x", &x_networks).unwrap();
         let y_peers = Endpoints { listen: vec![side_b.clone()], connect: vec![side_a.clone()] };
         let mut y = ZenohLink::open_on("n1", "y", &Networks { field: client(&field2), peers: y_peers }).unwrap();
+        assert!(x.reach(&["y".to_string()], Duration::from_secs(10)).unwrap(), "y's token seen from x");
+        assert!(!x.reach(&["w".to_string()], Duration::from_millis(300)).unwrap(), "no w");
+        assert!(plant1.reach(&["w".to_string()], Duration::ZERO).unwrap(), "one network: nothing to wait for");
         assert_eq!(until_heard(&mut x, &mut y, &keys::key("n1", "y", "plan"), vec![1]), Some(vec![1]), "x → y");
         assert_eq!(until_heard(&mut y, &mut x, &keys::key("n1", "x", "plan"), vec![2]), Some(vec![2]), "y → x");
         let to_plant = keys::key("n1", keys::PLANT, "command");
