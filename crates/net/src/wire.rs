@@ -19,8 +19,9 @@
 
 use serde::{Deserialize, Serialize};
 
-/// The format's version; a reader refuses any other.
-pub const FORMAT_VERSION: u8 = 1;
+/// The format's version; a reader refuses any other. 2: a command's payload begins with the
+/// number of phases its agent went without some of the others' messages (docs/net.md).
+pub const FORMAT_VERSION: u8 = 2;
 const MAGIC: &[u8; 2] = b"FM";
 
 /// One message on the wire.
@@ -152,8 +153,8 @@ mod tests {
     fn a_foreign_version_a_short_or_a_long_message_is_refused() {
         let bytes = sample().encode().unwrap();
         let mut other = bytes.clone();
-        other[2] = 2;
-        assert_eq!(Envelope::decode(&other), Err(WireError::Version(2)));
+        other[2] = 1;
+        assert_eq!(Envelope::decode(&other), Err(WireError::Version(1)));
         assert!(matches!(Envelope::decode(&bytes[..bytes.len() - 1]), Err(WireError::Short(_))));
         let mut long = bytes.clone();
         long.push(0);
