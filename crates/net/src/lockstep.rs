@@ -9,26 +9,29 @@
 //!    agent answers a period it has decided with the command it decided, without deciding
 //!    again); after [`LockstepOptions::period_timeout`] the run fails.
 //! 3. An agent, on its sensors of period k: its logic observes them with the messages the
-//!    others sent it at the end of period k − 1; for each exchange round r it proposes, sends,
-//!    and reports to the plant how many messages it sent to each agent (`sent`, round r + 1);
-//!    the plant, once every agent has reported, tells each agent how many to expect (`round`),
-//!    and the agent receives once they are all in; then it decides, sends its messages to the
-//!    others, and its command with how many it sent to each. The counts make the barrier hold
-//!    for the agents' own messages too, whatever way each one takes through the network: the
-//!    plant's sensors of period k + 1 say how many of period k's messages each agent awaits.
+//!    others sent it at the end of period k − 1; for each exchange round r it proposes and sends
+//!    every other agent one `batch` (phase r + 1) with its messages of the round to that agent,
+//!    empty if none, and receives once every other agent's batch of the round is in — the
+//!    rounds are the agents' own, no barrier through the plant; then it decides, sends its
+//!    messages to the others, and its command with how many it sent to each (in its rounds, and
+//!    in its decision). The decision's counts make the barrier hold for those messages too,
+//!    whatever way each one takes through the network: the plant's sensors of period k + 1 say
+//!    how many of period k's messages each agent awaits.
 //! 4. At the end the plant sends `stop`; an agent also stops after
 //!    [`LockstepOptions::idle_timeout`] without a word from the plant.
 //!
 //! In real time ([`Clock::RealTime`]) the same messages flow, but each wait ends with the
 //! period on the wall clock instead of when everything is in: the plant sends period k's
-//! sensors at t_k = t₀ + k · T_c / X, ends exchange round r (of R) at t_k + 0.8 · (r / (R + 1)) ·
-//! T_c / X with the counts it has, and takes the commands that came by t_{k+1}; an agent that
+//! sensors at t_k = t₀ + k · T_c / X and takes the commands that came by t_{k+1}; an agent that
 //! sent none keeps its last command, one that comes later is late and dropped
 //! ([`crate::clock::Timeliness`]). The plant sends no sensors again, and every period's sensors
 //! carry every agent's setting (a restarted agent starts from them). An agent waits at most
 //! 0.9 · T_c / X from its sensors' arrival, each phase's messages up to that phase's share of
 //! it (the last decisions' by 0.1, exchange round r of R by 0.1 + 0.8 · (r + 1) / R), says in its
-//! command in how many phases some of them did not come (counted per agent as unheard), takes the newest sensors when it fell behind, drops
+//! command in how many phases some of them did not come (counted per agent as unheard; the
+//! exchange rounds among them as rounds missed), waits in a round only for the agents whose batch
+//! of the round before came (one silent, e.g. a killed process, costs one round's wait, until a
+//! batch of its comes again), takes the newest sensors when it fell behind, drops
 //! (and counts) the others' messages of a period already gone, says hello again when the plant
 //! has been silent for [`REHELLO`] (a restarted plant), and starts its logic afresh when the
 //! periods go back (a restarted plant starts a new run: [`LockstepError::NewRun`]).
@@ -49,8 +52,9 @@ use crate::wire::Envelope;
 
 pub const HELLO: &str = "hello";
 pub const SENSORS: &str = "sensors";
-pub const SENT: &str = "sent";
-pub const ROUND: &str = "round";
+/// An agent's messages of one exchange round to one other agent, in one envelope (none: an
+/// empty batch, which says it has none).
+pub const BATCH: &str = "batch";
 pub const COMMAND: &str = "command";
 pub const STOP: &str = "stop";
 
@@ -112,12 +116,7 @@ pub enum LockstepError {
 /// (the plant may have restarted).
 pub const REHELLO: Duration = Duration::from_secs(1);
 
-/// The shares of a real-time period by whose end the plant takes the first exchange round's
-/// reports as in, and every later round's (those later rounds wait only for the agents heard
-/// from in the period: one silent from its start, e.g. a killed process, costs the first round's
-/// wait only); and the share an agent may wait in all.
-const FIRST_ROUND_SHARE: f64 = 0.4;
-const ROUNDS_SHARE: f64 = 0.8;
+/// The share of a real-time period an agent may wait in all.
 const AGENT_SHARE: f64 = 0.9;
 /// The share of a real-time period by whose end an agent takes the messages of the others'
 /// last decisions as in (sent before their commands of the last period, so in by now unless
@@ -170,6 +169,38 @@ fn split_count(payload: &[u8]) -> Option<(usize, &[u8])> {
     let (head, rest) = payload.split_at_checked(8)?;
     let n = decode_values(head)?[0];
     (n >= 0.0 && n.fract() == 0.0).then_some((n as usize, rest))
+}
+
+/// An exchange round's messages to one agent as a payload: their number (u32), then each one's
+/// topic (u16 length + UTF-8) and payload (u32 length + bytes), little-endian.
+fn encode_batch(messages: &[(String, Vec<u8>)]) -> Vec<u8> {
+    let mut v = (messages.len() as u32).to_le_bytes().to_vec();
+    for (topic, payload) in messages {
+        v.extend((topic.len() as u16).to_le_bytes());
+        v.extend(topic.as_bytes());
+        v.extend((payload.len() as u32).to_le_bytes());
+        v.extend(payload);
+    }
+    v
+}
+
+/// The messages of a payload made by [`encode_batch`]; `None` if it does not read.
+fn decode_batch(payload: &[u8]) -> Option<Vec<(String, Vec<u8>)>> {
+    fn take<'a>(rest: &mut &'a [u8], n: usize) -> Option<&'a [u8]> {
+        let (head, tail) = rest.split_at_checked(n)?;
+        *rest = tail;
+        Some(head)
+    }
+    let mut rest = payload;
+    let count = u32::from_le_bytes(take(&mut rest, 4)?.try_into().ok()?);
+    let mut messages = Vec::new();
+    for _ in 0..count {
+        let length = u16::from_le_bytes(take(&mut rest, 2)?.try_into().ok()?);
+        let topic = String::from_utf8(take(&mut rest, usize::from(length))?.to_vec()).ok()?;
+        let length = u32::from_le_bytes(take(&mut rest, 4)?.try_into().ok()?);
+        messages.push((topic, take(&mut rest, length as usize)?.to_vec()));
+    }
+    rest.is_empty().then_some(messages)
 }
 
 /// What an agent sent one agent in one phase: messages, and bytes as the bus counts them
@@ -232,7 +263,6 @@ pub struct Timed {
 pub struct RemoteAgents<L: Link> {
     agency: Agency,
     ids: Vec<String>,
-    rounds: u16,
     transport: NetTransport<L>,
     options: LockstepOptions,
     log: Arc<Mutex<PlantLog>>,
@@ -245,9 +275,6 @@ pub struct RemoteAgents<L: Link> {
     control_period: f64,
     period_wall: Option<Duration>,
     started: Option<Instant>,
-    /// Messages of this period for a later phase than the one gathered (real time: an agent
-    /// that went on without a round's counts).
-    early: Vec<Envelope>,
     /// The (agent, period) whose command was missing: a command of one that comes later is
     /// late (any other of an earlier period is a copy of one that came).
     missed: std::collections::HashSet<(usize, u64)>,
@@ -266,8 +293,9 @@ impl<L: Link> RemoteAgents<L> {
         log: Arc<Mutex<PlantLog>>,
     ) -> Result<Self, LockstepError> {
         let rounds = agency.logics().iter().map(|l| l.rounds()).max().unwrap_or(0);
-        let rounds =
-            u16::try_from(rounds).ok().filter(|&r| r < u16::MAX).ok_or(LockstepError::TooManyRounds(rounds))?;
+        if u16::try_from(rounds).ok().is_none_or(|r| r == u16::MAX) {
+            return Err(LockstepError::TooManyRounds(rounds));
+        }
         let started = Instant::now();
         let mut missing = ids.clone();
         while !missing.is_empty() {
@@ -290,7 +318,6 @@ impl<L: Link> RemoteAgents<L> {
         Ok(RemoteAgents {
             agency,
             ids,
-            rounds,
             transport,
             options,
             log,
@@ -300,7 +327,6 @@ impl<L: Link> RemoteAgents<L> {
             control_period,
             period_wall,
             started: None,
-            early: Vec::new(),
             missed: Default::default(),
             timed: Vec::new(),
         })
@@ -341,30 +367,15 @@ impl<L: Link> RemoteAgents<L> {
         self.transport.post(&self.ids[j], SENSORS, self.period, 0, payload)
     }
 
-    /// Every agent's `topic` of this period and phase `round` (payloads, agent order). In
-    /// lockstep all of them, the sensors sent again to an agent not heard from this period; in
-    /// real time those that came by `deadline` (of only the agents `heard` from this period if
-    /// `only_heard`), the late commands of earlier periods noted.
-    fn gather(
-        &mut self,
-        topic: &'static str,
-        round: u16,
-        sensors: &[Sensors],
-        heard: &mut [bool],
-        (deadline, only_heard): (Option<Instant>, bool),
-    ) -> Result<Vec<Payload>, LockstepError> {
-        let (k, started) = (self.period, Instant::now());
+    /// Every agent's command of this period (payloads, agent order). In lockstep all of them,
+    /// the sensors sent again to an agent not heard from this period; in real time those that
+    /// came by `deadline`, the late commands of earlier periods noted.
+    fn gather(&mut self, sensors: &[Sensors], deadline: Option<Instant>) -> Result<Vec<Payload>, LockstepError> {
+        let (k, started, round, topic) = (self.period, Instant::now(), 0, COMMAND);
         let mut got: Vec<Payload> = vec![None; self.ids.len()];
+        let mut heard = vec![false; self.ids.len()];
         let mut last_send = Instant::now();
-        let (mine, later): (Vec<Envelope>, Vec<Envelope>) =
-            std::mem::take(&mut self.early).into_iter().partition(|e| e.topic == topic && e.round == round);
-        self.early = later;
-        for e in mine {
-            if let Some(i) = self.ids.iter().position(|id| *id == e.from) {
-                got[i] = Some(e.payload);
-            }
-        }
-        while got.iter().zip(heard.iter()).any(|(g, h)| g.is_none() && (*h || !only_heard)) {
+        while got.iter().any(Option::is_none) {
             let wait = match deadline {
                 Some(deadline) if Instant::now() >= deadline => break,
                 Some(deadline) => until(deadline),
@@ -382,8 +393,6 @@ impl<L: Link> RemoteAgents<L> {
                     heard[i] = true;
                     if e.topic == topic && e.round == round {
                         got[i] = Some(e.payload);
-                    } else if phase_order(e.period, e.round) > phase_order(k, round) {
-                        self.early.push(e);
                     }
                 }
                 Some(e) if e.topic == COMMAND && e.period < k => {
@@ -442,7 +451,8 @@ impl<L: Link> RemoteAgents<L> {
         Ok((awaited, rests))
     }
 
-    /// One period: sensors out, every exchange round's counts through, every command in.
+    /// One period: sensors out, every command in (the agents make their exchange rounds among
+    /// themselves).
     fn exchange(&mut self, sensors: &[Sensors], bus: &mut dyn Transport) -> Result<Vec<Action>, LockstepError> {
         let k = self.period;
         let t = sensors.first().map_or(0.0, |s| s.time);
@@ -454,41 +464,32 @@ impl<L: Link> RemoteAgents<L> {
             self.send_sensors(j, s)?;
         }
         let n = self.ids.len();
-        self.early.clear();
-        let (mut heard, mut missed_round) = (vec![false; n], vec![false; n]);
-        let wall = self.period_wall;
-        let by = |share: f64| start.zip(wall).map(|(t, p)| t + p.mul_f64(share));
-        for round in 1..=self.rounds {
-            let until = if round == 1 { (by(FIRST_ROUND_SHARE), false) } else { (by(ROUNDS_SHARE), true) };
-            let sent = self.gather(SENT, round, sensors, &mut heard, until)?;
-            for (m, g) in missed_round.iter_mut().zip(&sent) {
-                *m |= g.is_none();
-            }
-            let (awaited, _) = self.tally(&sent, SENT, bus)?;
-            for (id, a) in self.ids.clone().iter().zip(awaited) {
-                self.transport.post(id, ROUND, k, round, with_count(a, &[]))?;
-            }
-        }
-        for i in (0..n).filter(|&i| missed_round[i]) {
-            self.note(i, EventKind::RoundMissed, k);
-        }
-        let commands = self.gather(COMMAND, 0, sensors, &mut heard, (by(1.0), false))?;
-        // Each command says first in how many phases its agent went on without some of the
-        // others' messages (real time).
-        let mut unheard = Vec::with_capacity(n);
-        let mut counted = Vec::with_capacity(n);
-        for c in commands {
-            let split = match &c {
-                Some(p) => Some(split_count(p).ok_or(LockstepError::Malformed { period: k, topic: COMMAND })?),
-                None => None,
+        let deadline = start.zip(self.period_wall).map(|(t, p)| t + p);
+        let commands = self.gather(sensors, deadline)?;
+        // Each command says first in how many phases, and how many exchange rounds, its agent
+        // went on without some of the others' messages (real time); then what it sent each
+        // agent in its rounds, counted on the bus before its decision's.
+        let malformed = LockstepError::Malformed { period: k, topic: COMMAND };
+        let (mut rounds_sent, mut decided) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for (i, c) in commands.iter().enumerate() {
+            let Some(p) = c else {
+                (rounds_sent.push(None), decided.push(None));
+                continue;
             };
-            unheard.push(split.map_or(0, |(u, _)| u));
-            counted.push(split.map(|(_, rest)| rest.to_vec()));
+            let (unheard, rest) = split_count(p).ok_or(malformed.clone())?;
+            let (short_rounds, rest) = split_count(rest).ok_or(malformed.clone())?;
+            let (_, decision) = decode_counts(rest, n).ok_or(malformed.clone())?;
+            if unheard > 0 {
+                self.note(i, EventKind::Unheard, k);
+            }
+            if short_rounds > 0 {
+                self.note(i, EventKind::RoundMissed, k);
+            }
+            rounds_sent.push(Some(rest[..16 * n].to_vec()));
+            decided.push(Some(decision.to_vec()));
         }
-        for i in (0..n).filter(|&i| unheard[i] > 0) {
-            self.note(i, EventKind::Unheard, k);
-        }
-        let (awaited, actions) = self.tally(&counted, COMMAND, bus)?;
+        self.tally(&rounds_sent, COMMAND, bus)?;
+        let (awaited, actions) = self.tally(&decided, COMMAND, bus)?;
         let mut decoded = Vec::with_capacity(actions.len());
         for (i, a) in actions.iter().enumerate() {
             decoded.push(match a {
@@ -626,6 +627,10 @@ struct AgentSide<'a, L: Link> {
     log: AgentLog,
     /// Phases of the period under way whose awaited messages did not all come in time.
     short_phases: usize,
+    /// Whose batch of an exchange round to wait for (agent order): every other agent, less, in
+    /// real time, those whose batch of the last round did not come in time (a killed process,
+    /// the other side of a cut), until one of theirs comes again.
+    expected: Vec<bool>,
 }
 
 impl<L: Link> AgentSide<'_, L> {
@@ -758,6 +763,101 @@ impl<L: Link> AgentSide<'_, L> {
         Ok(mine.into_iter().map(|e| self.transport.message(e)).collect())
     }
 
+    /// Every other agent's batch of exchange round `round` (phase) of period `period`, their
+    /// messages in agent order of their senders; in real time those in by `deadline`, waiting
+    /// only for the agents [`AgentSide::expected`]. Whether every other agent's came.
+    fn collect_batches(
+        &mut self,
+        period: u64,
+        round: u16,
+        deadline: Option<Instant>,
+    ) -> Result<(Vec<Message>, bool), LockstepError> {
+        let started = Instant::now();
+        let me = self.transport.address().to_string();
+        let of = |e: &Envelope| e.topic == BATCH && e.period == period && e.round == round;
+        if self.period_wall.is_some() {
+            let before = self.held.len();
+            let now = phase_order(period, round);
+            self.held.retain(|e| phase_order(e.period, e.round) >= now);
+            self.log.late += (before - self.held.len()) as u64;
+        }
+        let index = |ids: &[String], e: &Envelope| ids.iter().position(|id| *id == e.from);
+        loop {
+            let mut got = vec![false; self.ids.len()];
+            for e in self.held.iter().filter(|e| of(e)) {
+                if let Some(i) = index(self.ids, e) {
+                    (got[i], self.expected[i]) = (true, true);
+                }
+            }
+            let waiting = (0..self.ids.len()).filter(|&i| self.ids[i] != me && self.expected[i] && !got[i]).count();
+            if waiting == 0 {
+                break;
+            }
+            if deadline.is_none() && started.elapsed() >= self.options.period_timeout {
+                let (got, expected) = (got.iter().filter(|g| **g).count(), self.ids.len() - 1);
+                let seconds = self.options.period_timeout.as_secs_f64();
+                return Err(LockstepError::Missing { period, round, got, expected, seconds });
+            }
+            let Some(wait) = self.wait_until(deadline) else { break };
+            match self.transport.wait(wait)? {
+                Some(e) if e.from != PLANT => self.held.push(e),
+                Some(e) if e.topic == STOP => return Err(LockstepError::Stopped(period)),
+                Some(e) if self.period_wall.is_some() && e.topic == SENSORS && e.period != period => {
+                    // The plant has moved on: what came is all there is.
+                    self.transport.unread(e);
+                    break;
+                }
+                _ => {}
+            }
+        }
+        let (mut mine, rest): (Vec<Envelope>, Vec<Envelope>) = std::mem::take(&mut self.held).into_iter().partition(of);
+        self.held = rest;
+        mine.sort_by_key(|e| index(self.ids, e));
+        mine.dedup_by(|a, b| a.from == b.from);
+        let mut heard = vec![false; self.ids.len()];
+        let mut messages = Vec::new();
+        for e in mine {
+            let Some(i) = index(self.ids, &e) else { continue };
+            let batch = decode_batch(&e.payload).ok_or(LockstepError::Malformed { period, topic: BATCH })?;
+            heard[i] = true;
+            for (topic, payload) in batch {
+                messages.push(self.transport.message(Envelope { topic, payload, ..e.clone() }));
+            }
+        }
+        for (i, id) in self.ids.iter().enumerate() {
+            self.expected[i] = *id != me && heard[i];
+        }
+        let complete = self.ids.iter().zip(&heard).all(|(id, h)| *h || *id == me);
+        if !complete {
+            self.short_phases += 1;
+        }
+        Ok((messages, complete))
+    }
+
+    /// Send `outgoing` of exchange round `round` (phase) of period `period` as one batch to
+    /// every other agent, empty where it has nothing for one; what went to each agent.
+    fn send_batches(&mut self, outgoing: Vec<Outgoing>, period: u64, round: u16) -> Vec<Count> {
+        let me = self.transport.address().to_string();
+        let mut batches: Vec<Vec<(String, Vec<u8>)>> = vec![Vec::new(); self.ids.len()];
+        let mut counts = vec![Count::default(); self.ids.len()];
+        for m in outgoing {
+            // Only to the other agents: anything else would never be awaited.
+            let Some(j) = self.ids.iter().position(|id| *id == m.to && *id != me) else { continue };
+            counts[j].messages += 1;
+            counts[j].bytes += m.topic.len() + m.payload.len();
+            batches[j].push((m.topic, m.payload));
+        }
+        for (j, batch) in batches.iter().enumerate().filter(|(j, _)| self.ids[*j] != me) {
+            let to = self.ids[j].clone();
+            if self.transport.post(&to, BATCH, period, round, encode_batch(batch)).is_ok() {
+                self.log.messages += counts[j].messages as u64;
+            } else {
+                counts[j] = Count::default();
+            }
+        }
+        counts
+    }
+
     /// Send `outgoing` as phase `round` of period `period`; what went to each agent.
     fn send(&mut self, outgoing: Vec<Outgoing>, period: u64, round: u16) -> Vec<Count> {
         self.transport.set_phase(period, round);
@@ -813,6 +913,7 @@ pub fn serve<L: Link>(
         greeted: false,
         log: AgentLog { runs: 1, ..AgentLog::default() },
         short_phases: 0,
+        expected: vec![true; ids.len()],
     };
     // Real time: a logic made afresh while the plant is silent, ready for a new run of it.
     let (mut spare, mut prepared) = (None, false);
@@ -839,6 +940,7 @@ pub fn serve<L: Link>(
             // What is held of the old run is of later periods; the new run's first messages
             // (of agents quicker to start it) stay.
             side.decided = None;
+            side.expected = vec![true; ids.len()];
             side.held.retain(|e| e.period <= k);
             side.log.runs += 1;
         } else if side.repeat(k)? {
@@ -861,22 +963,23 @@ pub fn serve<L: Link>(
         };
         side.transport.set_phase(k, 0);
         logic.observe(&sensors, &inbox);
+        // The exchange rounds among the agents: each round's batch from every other agent (no
+        // barrier through the plant); what was sent counted for the plant's bus.
+        let mut sent = vec![Count::default(); ids.len()];
+        let mut short_rounds = 0;
         for r in 0..rounds {
             let outgoing = logic.propose(usize::from(r));
-            let counts = side.send(outgoing, k, r + 1);
-            side.transport.post(PLANT, SENT, k, r + 1, encode_counts(&counts, &[]))?;
-            let expected = match side.await_plant(ROUND, Some(k), deadline(r + 1))? {
-                Some(e) if e.topic == STOP => return Err(LockstepError::Stopped(k)),
-                Some(e) => split_count(&e.payload).ok_or(LockstepError::Malformed { period: k, topic: ROUND })?.0,
-                // Real time: the round's counts did not come in time; what came is all there is.
-                None => 0,
-            };
-            let inbox = side.collect(k, r + 1, expected, deadline(r + 1))?;
+            for (total, c) in sent.iter_mut().zip(side.send_batches(outgoing, k, r + 1)) {
+                (total.messages, total.bytes) = (total.messages + c.messages, total.bytes + c.bytes);
+            }
+            let (inbox, complete) = side.collect_batches(k, r + 1, deadline(r + 1))?;
+            short_rounds += usize::from(!complete);
             logic.receive(usize::from(r), &inbox);
         }
         let decision = logic.decide();
         let counts = side.send(decision.outgoing, k, 0);
-        let command = with_count(side.short_phases, &encode_counts(&counts, &encode_action(decision.action)));
+        let counted = encode_counts(&sent, &encode_counts(&counts, &encode_action(decision.action)));
+        let command = with_count(side.short_phases, &with_count(short_rounds, &counted));
         if side.short_phases > 0 {
             side.log.unheard += 1;
         }
@@ -908,5 +1011,10 @@ mod tests {
         let (back, rest) = decode_counts(&counted, 3).unwrap();
         assert_eq!((back, decode_action(rest)), (counts.to_vec(), Some(Action::Flow(0.25))));
         assert_eq!(split_count(&with_count(7, &[1, 2])), Some((7, &[1u8, 2][..])));
+        let batch = vec![("plan".to_string(), vec![1, 2, 3]), ("proposal".to_string(), Vec::new())];
+        assert_eq!(decode_batch(&encode_batch(&batch)), Some(batch.clone()));
+        assert_eq!(decode_batch(&encode_batch(&[])), Some(Vec::new()));
+        let bytes = encode_batch(&batch);
+        assert_eq!(decode_batch(&bytes[..bytes.len() - 1]), None, "short");
     }
 }
