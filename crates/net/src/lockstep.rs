@@ -473,7 +473,8 @@ impl<L: Link> RemoteAgents<L> {
         let (mut rounds_sent, mut decided) = (Vec::with_capacity(n), Vec::with_capacity(n));
         for (i, c) in commands.iter().enumerate() {
             let Some(p) = c else {
-                (rounds_sent.push(None), decided.push(None));
+                rounds_sent.push(None);
+                decided.push(None);
                 continue;
             };
             let (unheard, rest) = split_count(p).ok_or(malformed.clone())?;
