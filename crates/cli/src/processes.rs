@@ -21,6 +21,21 @@ pub struct NetArgs {
     /// A Zenoh endpoint to connect to (repeatable).
     #[arg(long)]
     pub connect: Vec<String>,
+    /// An agent: a Zenoh endpoint its session for the other agents listens on (repeatable),
+    /// which makes that session a router of the agents' own network (docs/net.md, "Topology").
+    /// Without `--peer-listen` or `--peer-connect` the agents' messages go through the plant's
+    /// router.
+    #[arg(long)]
+    pub peer_listen: Vec<String>,
+    /// An agent: a Zenoh endpoint of the agents' own network to connect to (repeatable).
+    #[arg(long)]
+    pub peer_connect: Vec<String>,
+    /// The plant: "S PROGRAM ARGS…" runs PROGRAM with ARGS (split at spaces, no shell) at
+    /// simulated time S, between two periods of the plant's clock (before it sends the sensors
+    /// of the first period starting at or after S), and fails the run if it fails; e.g. a cut of
+    /// the agents' network at t_fail by `ip link set … down` (repeatable).
+    #[arg(long, value_name = "S PROGRAM ARGS")]
+    pub at: Vec<String>,
     /// Seconds the plant waits for every agent (at the start, and for each period's commands)
     /// and an agent for the plant.
     #[arg(long, default_value_t = 60.0)]
@@ -79,8 +94,8 @@ mod with_zenoh {
 
     use anyhow::{Context, Result, anyhow, bail};
     use net::keys::PLANT;
-    use net::zenoh::{Endpoints, ZenohLink};
-    use net::{Clock, LockstepOptions, NetTransport, Timeliness};
+    use net::zenoh::{Endpoints, Networks, ZenohLink};
+    use net::{Clock, LockstepOptions, NetTransport, Timed, Timeliness};
 
     use super::{Launch, NetArgs};
 
@@ -97,6 +112,28 @@ mod with_zenoh {
         Ok(LockstepOptions { period_timeout: timeout, idle_timeout: timeout * 2, clock, ..LockstepOptions::default() })
     }
 
+    /// The plant's `--at "S PROGRAM ARGS"`: PROGRAM run with ARGS at simulated time S.
+    fn timed(args: &NetArgs) -> Result<Vec<Timed>> {
+        let mut timed = Vec::new();
+        for given in &args.at {
+            let mut words = given.split_whitespace().map(str::to_string);
+            let at = words.next().and_then(|w| w.parse::<f64>().ok()).filter(|t| t.is_finite() && *t >= 0.0);
+            let (Some(at), Some(program)) = (at, words.next()) else {
+                bail!(
+                    "--at {given:?}: must be a time (s, ≥ 0) and a program to run, e.g. \"300 ip link set veth0 down\""
+                );
+            };
+            let rest: Vec<String> = words.collect();
+            let action = move || {
+                eprintln!("at {at} s: {program} {}", rest.join(" "));
+                let status = Command::new(&program).args(&rest).status().map_err(|e| format!("{program}: {e}"))?;
+                if status.success() { Ok(()) } else { Err(format!("{program} {}: {status}", rest.join(" "))) }
+            };
+            timed.push(Timed { at, action: Box::new(action) });
+        }
+        Ok(timed)
+    }
+
     /// The `network` section a real-time run adds to summary.json: the clock, and each agent's
     /// late and missing commands and when (`events`: consecutive periods of one kind).
     fn network_section(speed: f64, log: &net::lockstep::PlantLog) -> serde_json::Value {
@@ -111,6 +148,8 @@ mod with_zenoh {
             "missing": per_agent(&t.missing),
             "rounds_missed": per_agent(&t.rounds_missed),
             "rounds_missed_total": t.rounds_missed.iter().sum::<u64>(),
+            "unheard": per_agent(&t.unheard),
+            "unheard_total": t.unheard.iter().sum::<u64>(),
             "late_total": t.late.iter().sum::<u64>(),
             "missing_total": t.missing.iter().sum::<u64>(),
             "plant_behind_periods": log.behind,
@@ -132,15 +171,23 @@ mod with_zenoh {
 
     fn link(args: &NetArgs, me: &str) -> Result<ZenohLink> {
         net::keys::check_chunk("run id", &args.run)?;
-        let endpoints = Endpoints { listen: args.listen.clone(), connect: args.connect.clone() };
-        Ok(ZenohLink::open(&args.run, me, &endpoints)?)
+        let networks = Networks {
+            field: Endpoints { listen: args.listen.clone(), connect: args.connect.clone() },
+            peers: Endpoints { listen: args.peer_listen.clone(), connect: args.peer_connect.clone() },
+        };
+        Ok(ZenohLink::open_on(&args.run, me, &networks)?)
     }
 
     /// The plant: the run, its outputs written into `dir` (an existing folder).
     pub fn plant(scenario: &experiments::Scenario, args: &NetArgs, dir: &Path) -> Result<experiments::Summary> {
-        let options = options(args)?;
+        if !(args.peer_listen.is_empty() && args.peer_connect.is_empty()) {
+            bail!(
+                "--peer-listen and --peer-connect are an agent's (the agents' own network): the plant has only its field link"
+            );
+        }
+        let (options, timed) = (options(args)?, timed(args)?);
         let transport = NetTransport::new(link(args, PLANT)?, &args.run, PLANT, scenario.control_period);
-        let (result, log) = net::run_plant(scenario, transport, options, &mut |_| {})?;
+        let (result, log) = net::run_plant(scenario, transport, options, timed, &mut |_| {})?;
         experiments::write_outputs(&result, dir)?;
         let mut trips: Vec<f64> = log.round_trips.iter().map(|s| s * 1e3).collect();
         trips.sort_by(f64::total_cmp);
@@ -159,12 +206,13 @@ mod with_zenoh {
             let t = &log.timeliness;
             eprintln!(
                 "real time x{}: {} late and {} missing commands, {} exchange rounds missed, the plant behind in {} \
-                 periods",
+                 periods, {} agent-periods without all of the others' messages",
                 args.speed.unwrap_or(f64::NAN),
                 t.late.iter().sum::<u64>(),
                 t.missing.iter().sum::<u64>(),
                 t.rounds_missed.iter().sum::<u64>(),
-                log.behind
+                log.behind,
+                t.unheard.iter().sum::<u64>()
             );
             for e in &t.events {
                 eprintln!("  {} {:?} from {} s to {} s ({} periods)", e.agent, e.kind, e.from_s, e.to_s, e.periods);
@@ -185,12 +233,16 @@ mod with_zenoh {
 
     /// One agent, until the plant stops.
     pub fn agent(scenario: &experiments::Scenario, id: &str, args: &NetArgs) -> Result<()> {
+        if !args.at.is_empty() {
+            bail!("--at is the plant's (an action timed by its clock), not an agent's");
+        }
         let options = options(args)?;
         let mut transport = NetTransport::new(link(args, id)?, &args.run, id, scenario.control_period);
         let log = net::run_agent(scenario, id, &mut transport, options)?;
         eprintln!(
-            "agent {id}: {} periods ({} repeated), {} late messages of the others dropped, {} periods skipped, {} run(s)",
-            log.periods, log.repeated, log.late, log.skipped, log.runs
+            "agent {id}: {} periods ({} repeated), {} late messages of the others dropped, {} periods skipped, {} run(s), \
+             {} periods without all of the others' messages",
+            log.periods, log.repeated, log.late, log.skipped, log.runs, log.unheard
         );
         Ok(())
     }
