@@ -499,6 +499,17 @@ enum Train {
         /// docs/madrl.md).
         #[arg(long = "param", value_name = "KEY=VALUE")]
         param: Vec<String>,
+        /// Scenario the actors are evaluated on during training; the best checkpoint by its
+        /// total cost is the policy kept (default: data/scenarios/day30min.toml for the built-in
+        /// booster station, none for --network).
+        #[arg(long)]
+        evaluate: Option<PathBuf>,
+        /// Evaluate every this many episodes.
+        #[arg(long, default_value_t = experiments::madrl::EVALUATE_EVERY)]
+        evaluate_every: u64,
+        /// Do not evaluate: keep the last actors.
+        #[arg(long, conflicts_with = "evaluate")]
+        no_evaluate: bool,
     },
 }
 
@@ -747,8 +758,30 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Generate { plant } => generate(plant),
         Command::Soak { args } => soak::soak(&args),
-        Command::Train { train: Train::Madrl { observation, episodes, seed, network, out, force, resume, param } } => {
-            let options = TrainArgs { observation, episodes, seed, network, out, force, resume, param };
+        Command::Train {
+            train:
+                Train::Madrl {
+                    observation,
+                    episodes,
+                    seed,
+                    network,
+                    out,
+                    force,
+                    resume,
+                    param,
+                    evaluate,
+                    evaluate_every,
+                    no_evaluate,
+                },
+        } => {
+            let evaluate = match (evaluate, &network, no_evaluate) {
+                (_, _, true) | (None, Some(_), false) => None,
+                (Some(path), _, false) => Some(path),
+                (None, None, false) => Some(control::madrl::resolve(experiments::madrl::EVALUATION_DAY)),
+            };
+            let evaluation =
+                evaluate.map(|scenario| experiments::madrl::Evaluation { scenario, every: evaluate_every });
+            let options = TrainArgs { observation, episodes, seed, network, out, force, resume, param, evaluation };
             train_madrl(&options)
         }
     }
@@ -1171,6 +1204,7 @@ struct TrainArgs {
     force: bool,
     resume: bool,
     param: Vec<String>,
+    evaluation: Option<experiments::madrl::Evaluation>,
 }
 
 /// Train MADRL: a new training into a staged `--out`, or `--resume` in place.
@@ -1188,6 +1222,7 @@ fn train_madrl(args: &TrainArgs) -> Result<()> {
         env: EnvConfig::default(),
         maac: experiments::madrl::default_maac(args.seed),
         params: args.param.clone(),
+        evaluation: args.evaluation.clone(),
     };
     let train = |out: &Path| -> Result<experiments::madrl::TrainSummary> {
         let options = options(out);
@@ -1198,7 +1233,8 @@ fn train_madrl(args: &TrainArgs) -> Result<()> {
         );
         let summary = experiments::madrl::train(&net, &options, &mut |p, _| {
             bar.set_position(p.episode);
-            bar.set_message(format!("reward {:.3}", p.reward));
+            let day = p.day_cost.map_or_else(String::new, |c| format!(", day cost {c:.1}"));
+            bar.set_message(format!("reward {:.3}{day}", p.reward));
         });
         bar.finish();
         Ok(summary?)
@@ -1211,12 +1247,18 @@ fn train_madrl(args: &TrainArgs) -> Result<()> {
         experiments::madrl::apply_params(&mut env, &mut maac, &args.param)?;
         staging::staged(&args.out, args.force, |dir| train(dir))?
     };
+    let best = match (s.best_day_cost, s.best_episode) {
+        (Some(cost), Some(episode)) => format!(", best day cost {cost:.2} at episode {episode}"),
+        _ => String::new(),
+    };
     eprintln!(
-        "trained {} MADRL: {} episodes, {} updates, {:.0} s wall, final episode reward {:.4} → {}",
+        "trained {} MADRL: {} episodes, {} updates, {:.0} s wall ({:.0} s training, {:.0} s evaluating), final episode reward {:.4}{best} → {}",
         s.observation,
         s.episodes,
         s.updates,
+        s.wall_s + s.evaluation_s,
         s.wall_s,
+        s.evaluation_s,
         s.final_reward,
         args.out.join("policy.safetensors").display()
     );

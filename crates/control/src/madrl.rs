@@ -29,6 +29,10 @@ pub struct MadrlAgent {
     view: AgentView,
     actor: AgentActor,
     levels: ActionLevels,
+    /// Its last command (none before the first decision: then its actuator's setting).
+    command: Option<f64>,
+    /// Its actuator's setting, as last sensed.
+    setting: f64,
     /// What it tells the others this period.
     message: Option<Vec<u8>>,
 }
@@ -43,8 +47,11 @@ impl Agency<MadrlAgent> {
         if dim != policy.meta.obs_dim {
             return Err(format!("observation length {} ≠ {} of this network", policy.meta.obs_dim, dim));
         }
-        let levels = ActionLevels::new(network, agents, policy.meta.levels).map_err(|e| e.to_string())?;
-        let parameters = vec![("levels".to_string(), policy.meta.levels as f64)];
+        let levels = policy.action_levels(network, agents).map_err(|e| e.to_string())?;
+        let mut parameters = vec![("levels".to_string(), policy.meta.levels as f64)];
+        if policy.delta > 0.0 {
+            parameters.push(("delta".to_string(), policy.delta));
+        }
         let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
         let logics = (0..agents.len())
             .map(|i| {
@@ -55,6 +62,8 @@ impl Agency<MadrlAgent> {
                     view: AgentView::new(agents, set, i),
                     actor: policy.actor(i).map_err(|e| e.to_string())?,
                     levels: levels.clone(),
+                    command: None,
+                    setting: 0.0,
                     message: None,
                 })
             })
@@ -73,6 +82,7 @@ impl AgentLogic for MadrlAgent {
     fn observe(&mut self, sensors: &Sensors, inbox: &[Message]) {
         self.message = self.view.message(&sensors.observation, sensors.demand);
         self.view.sense(&sensors.observation, sensors.demand);
+        self.setting = sensors.observation.setting;
         self.view.hear(inbox);
     }
     fn propose(&mut self, _round: usize) -> Vec<Outgoing> {
@@ -88,7 +98,12 @@ impl AgentLogic for MadrlAgent {
     }
     fn decide(&mut self) -> Decision {
         let action = match self.actor.act(self.view.observation()) {
-            Ok(a) => Action::Direct(self.levels.command(self.index, a)),
+            Ok(a) => {
+                // Δ-actions change the last command, levels ignore it
+                let u = self.levels.next(self.index, a, self.command.unwrap_or(self.setting));
+                self.command = Some(u);
+                Action::Direct(u)
+            }
             // The actor is plain matrix products on checked shapes; should it fail, the agent
             // keeps its last command.
             Err(_) => Action::Hold,

@@ -2,10 +2,18 @@
 //! [`learning::env`] over the scenario's network, with checkpoints that resume, the training
 //! curve as CSV and figure, the wall time, and the trained policy file.
 //!
+//! With an [`Evaluation`] the actors are run through the evaluation scenario (the 30-min day)
+//! every so many episodes, by the same controller (`madrl-central`/`madrl-partial`) and runner
+//! as `fluidmas run`; the day's total cost and flow deviation go into the curve, and the policy
+//! kept is the checkpoint with the lowest day cost. The evaluation reads the actors only, so
+//! training itself is as without it (same seed, same curve and networks).
+//!
 //! Files in the output folder: `checkpoint.safetensors` (everything to resume), `curve.csv`
-//! (one row per round of parallel episodes), `curve.svg`/`.png`, `policy.safetensors` (the
-//! actors, what `madrl-central`/`madrl-partial` load) and `training.json` (settings, episodes,
-//! wall time, final reward).
+//! (one row per round of parallel episodes; `day_cost`, `day_flow_deviation` where evaluated),
+//! `curve.svg`/`.png`, `policy.safetensors` (the actors, what `madrl-central`/`madrl-partial`
+//! load: the best evaluated ones, or the last without evaluation), `last.safetensors` (the
+//! actors of the last evaluation) and `training.json` (settings, episodes, wall time, final
+//! reward, best day cost).
 
 use std::path::{Path, PathBuf};
 
@@ -18,6 +26,23 @@ use serde::Serialize;
 
 use crate::output::write_csv;
 use crate::plot::{Panel, PlotError, Series, draw_lines};
+use crate::{Scenario, run};
+
+/// The scenario `fluidmas train madrl` evaluates on by default (booster station), relative to
+/// the workspace.
+pub const EVALUATION_DAY: &str = "data/scenarios/day30min.toml";
+/// How often it evaluates by default (episodes): every 10 rounds of 12 episodes, each
+/// evaluation one 30-min day (about 0.5 s).
+pub const EVALUATE_EVERY: u64 = 120;
+
+/// Evaluation during training: the actors on a scenario (the network must be the one trained
+/// on), every `every` episodes (at the end of the round that reaches a multiple) and at the end.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    /// A scenario file, e.g. `data/scenarios/day30min.toml`.
+    pub scenario: PathBuf,
+    pub every: u64,
+}
 
 /// What to train.
 #[derive(Debug, Clone)]
@@ -36,6 +61,8 @@ pub struct TrainOptions {
     /// `KEY=VALUE` settings applied over `env` and `maac` ([`apply_params`]); kept in
     /// `out/params.txt`, which a resumed run reads instead.
     pub params: Vec<String>,
+    /// Evaluate on a day during training and keep the best checkpoint (none: keep the last).
+    pub evaluation: Option<Evaluation>,
 }
 
 /// The hyperparameters fluidmas trains with: the reference's, with the changes
@@ -56,6 +83,12 @@ pub fn default_maac(seed: u64) -> MaacConfig {
     }
 }
 
+/// The `--param` settings of the shipped policies (`docs/madrl.md`), which `fluidmas reproduce
+/// --retrain` trains with.
+pub fn shipped_params(_set: ObservationSet) -> Vec<String> {
+    Vec::new()
+}
+
 /// Why training failed.
 #[derive(Debug, thiserror::Error)]
 pub enum MadrlError {
@@ -67,6 +100,8 @@ pub enum MadrlError {
     Io { path: PathBuf, message: String },
     #[error("--param {param}: {message}")]
     Param { param: String, message: String },
+    #[error("evaluation on {scenario}: {message}")]
+    Evaluate { scenario: PathBuf, message: String },
 }
 
 /// Apply `KEY=VALUE` texts (`fluidmas train madrl --param`) to the settings: the
@@ -85,11 +120,16 @@ pub fn apply_params(env: &mut EnvConfig, maac: &mut MaacConfig, params: &[String
                 .filter(|x| x.is_finite() && *x > 0.0)
                 .ok_or_else(|| fail(format!("{key} must be a positive number")))
         };
+        let non_negative = |rule: &str| {
+            text.parse::<f64>().ok().filter(|x| x.is_finite() && *x >= 0.0).ok_or_else(|| fail(rule.into()))
+        };
         match key {
             "levels" => env.levels = text.parse().map_err(|_| fail("levels must be a whole number ≥ 2".into()))?,
             "episode" => env.episode = positive()?,
             "hold" => env.hold = positive()?,
             "max_demand" => env.max_demand = positive()?,
+            "walk" => env.walk = non_negative("walk must be a flow step ≥ 0 (m³/h)")?,
+            "delta" => env.delta = non_negative("delta must be a step ≥ 0 (0: levels)")?,
             "seed" => return Err(fail("the seed is set with --seed".into())),
             _ => {
                 let mut fields = serde_json::to_value(*maac).map_err(|e| fail(e.to_string()))?;
@@ -118,7 +158,7 @@ pub fn apply_params(env: &mut EnvConfig, maac: &mut MaacConfig, params: &[String
 }
 
 /// The environment's settings that `--param` takes besides the fields of [`MaacConfig`].
-const ENV_PARAMS: [&str; 4] = ["levels", "episode", "hold", "max_demand"];
+const ENV_PARAMS: [&str; 6] = ["levels", "episode", "hold", "max_demand", "walk", "delta"];
 
 /// The record of a training run (`training.json`).
 #[derive(Debug, Clone, Serialize)]
@@ -137,6 +177,16 @@ pub struct TrainSummary {
     pub episode: f64,
     pub hold: f64,
     pub max_demand: f64,
+    /// Demand random-walk step (m³/h; 0: the paper's uniform draws).
+    pub walk: f64,
+    /// Smallest step of Δ-actions (0: levels).
+    pub delta: f64,
+    /// The lowest total cost on the evaluation scenario and the episode it was reached at (the
+    /// policy kept), where evaluated.
+    pub best_day_cost: Option<f64>,
+    pub best_episode: Option<u64>,
+    /// Wall time of the evaluations (s), besides `wall_s` of training.
+    pub evaluation_s: f64,
     /// The `--param` settings this run was made with.
     pub params: Vec<String>,
     pub threads: usize,
@@ -174,11 +224,56 @@ pub fn train(
         .collect::<Result<Vec<_>, _>>()
         .map_err(TrainError::from)?;
     let agents = envs.first().map(|e| e.agents().clone());
+    let ids: Vec<String> = agents.map(|a| a.list.iter().map(|x| x.id.clone()).collect()).unwrap_or_default();
     let checkpoint = out.join("checkpoint.safetensors");
     let mut trainer = if options.resume { Trainer::resume(envs, &checkpoint)? } else { Trainer::new(envs, maac)? };
+    let day = options.evaluation.as_ref().map(|e| DayEvaluation::new(e, options.observation, out)).transpose()?;
+    let policy_path = out.join("policy.safetensors");
+    let policy = |trainer: &Trainer<MultiAgentEnv>, note: String| {
+        let meta = PolicyMeta {
+            observation: options.observation,
+            levels: env.levels,
+            agents: ids.clone(),
+            obs_dim: trainer.maac.shape.obs_dim,
+            actor_hidden: trainer.config().actor_hidden,
+            note,
+            network_fingerprint: Some(network.fingerprint()),
+        };
+        Policy::new(meta, trainer.maac.actors.clone()).with_delta(env.delta)
+    };
+    let recipe = |trainer: &Trainer<MultiAgentEnv>| {
+        format!(
+            "fluidmas train madrl --observation {} --episodes {} --seed {}{}",
+            options.observation.name(),
+            options.episodes,
+            trainer.config().seed,
+            params.iter().map(|p| format!(" --param {p}")).collect::<String>(),
+        )
+    };
+    let mut best =
+        trainer.curve.iter().filter_map(|p| Some((p.day_cost?, p.episode))).min_by(|a, b| a.0.total_cmp(&b.0));
+    let mut evaluation_s = 0.0;
     while trainer.episodes() < options.episodes {
         let point = trainer.round()?;
-        progress(&point, options.episodes);
+        if let (Some(day), Some(e)) = (&day, &options.evaluation) {
+            let (now, width) = (trainer.episodes(), options.maac.envs as u64);
+            let due = now / e.every.max(1) > now.saturating_sub(width) / e.every.max(1);
+            if due || now >= options.episodes {
+                let started = std::time::Instant::now();
+                let note = format!("{} — actors of episode {now}", recipe(&trainer));
+                let (cost, deviation) = day.evaluate(&policy(&trainer, note))?;
+                if let Some(p) = trainer.curve.last_mut() {
+                    (p.day_cost, p.day_flow_deviation) = (Some(cost), Some(deviation));
+                }
+                if best.is_none_or(|(c, _)| cost < c) {
+                    best = Some((cost, now));
+                    std::fs::copy(&day.candidate, &policy_path)
+                        .map_err(|e| MadrlError::Io { path: policy_path.clone(), message: e.to_string() })?;
+                }
+                evaluation_s += started.elapsed().as_secs_f64();
+            }
+        }
+        progress(trainer.curve.last().unwrap_or(&point), options.episodes);
         if trainer.round.is_multiple_of(options.checkpoint_every.max(1)) {
             trainer.save_checkpoint(&checkpoint)?;
             write_curve(&trainer.curve, options.observation, out)?;
@@ -202,35 +297,57 @@ pub fn train(
         episode: env.episode,
         hold: env.hold,
         max_demand: env.max_demand,
-        params,
+        walk: env.walk,
+        delta: env.delta,
+        best_day_cost: best.map(|b| b.0),
+        best_episode: best.map(|b| b.1),
+        evaluation_s,
+        params: params.clone(),
         threads: rayon::current_num_threads(),
     };
-    let ids = agents.map(|a| a.list.iter().map(|x| x.id.clone()).collect()).unwrap_or_default();
-    let note = format!(
-        "fluidmas train madrl --observation {} --episodes {} --seed {}{}: {} updates, {:.0} s wall on {} threads, final episode reward {:.4}",
-        summary.observation,
-        summary.episodes,
-        summary.seed,
-        summary.params.iter().map(|p| format!(" --param {p}")).collect::<String>(),
-        summary.updates,
-        summary.wall_s,
-        summary.threads,
-        final_reward
-    );
-    let meta = PolicyMeta {
-        observation: options.observation,
-        levels: env.levels,
-        agents: ids,
-        obs_dim: trainer.maac.shape.obs_dim,
-        actor_hidden: config.actor_hidden,
-        note,
-        network_fingerprint: Some(network.fingerprint()),
-    };
-    Policy::new(meta, trainer.maac.actors.clone()).save(&out.join("policy.safetensors")).map_err(TrainError::from)?;
+    if day.is_none() {
+        let note = format!(
+            "{}: {} updates, {:.0} s wall on {} threads, final episode reward {:.4}",
+            recipe(&trainer),
+            summary.updates,
+            summary.wall_s,
+            summary.threads,
+            final_reward
+        );
+        policy(&trainer, note).save(&policy_path).map_err(TrainError::from)?;
+    }
     let json = serde_json::to_string_pretty(&summary)
         .map_err(|e| MadrlError::Io { path: out.clone(), message: e.to_string() })?;
     write(&out.join("training.json"), &json)?;
     Ok(summary)
+}
+
+/// The evaluation scenario with the MADRL controller of the observation set, and the file the
+/// actors under evaluation are written to (`last.safetensors`).
+struct DayEvaluation {
+    scenario: Scenario,
+    candidate: PathBuf,
+}
+
+impl DayEvaluation {
+    fn new(e: &Evaluation, set: ObservationSet, out: &Path) -> Result<Self, MadrlError> {
+        let fail = |message: String| MadrlError::Evaluate { scenario: e.scenario.clone(), message };
+        let scenario = Scenario::load(&e.scenario)
+            .and_then(|s| s.with_controller(&format!("madrl-{}", set.name()), &[]))
+            .map_err(|err| fail(err.to_string()))?;
+        Ok(DayEvaluation { scenario, candidate: out.join("last.safetensors") })
+    }
+
+    /// Total cost and mean flow deviation (m³/h) of `policy` on the scenario, run as
+    /// `fluidmas run SCENARIO --controller madrl-SET --param policy=FILE` runs it.
+    fn evaluate(&self, policy: &Policy) -> Result<(f64, f64), MadrlError> {
+        policy.save(&self.candidate).map_err(TrainError::from)?;
+        let scenario =
+            self.scenario.clone().with_text_parameters(&[("policy".into(), self.candidate.display().to_string())]);
+        let r = run(&scenario, &mut |_| {})
+            .map_err(|err| MadrlError::Evaluate { scenario: self.scenario.path.clone(), message: err.to_string() })?;
+        Ok((r.summary.total_cost, r.summary.flow_deviation_mean))
+    }
 }
 
 /// `curve.csv` and its figure: episode reward and losses over episodes.
@@ -244,7 +361,7 @@ fn write_curve(curve: &[CurvePoint], set: ObservationSet, out: &Path) -> Result<
         points: curve.iter().map(|p| (p.episode as f64, f(p))).collect(),
         reference: false,
     };
-    let panels = vec![
+    let mut panels = vec![
         Panel {
             title: "episode reward (mean over the parallel episodes)".into(),
             y_label: "Σ r = −Σ c_global".into(),
@@ -256,6 +373,17 @@ fn write_curve(curve: &[CurvePoint], set: ObservationSet, out: &Path) -> Result<
             series: vec![line("critic", &|p| p.critic_loss), line("policy", &|p| p.policy_loss)],
         },
     ];
+    let evaluated: Vec<(f64, f64)> = curve.iter().filter_map(|p| Some((p.episode as f64, p.day_cost?))).collect();
+    if !evaluated.is_empty() {
+        panels.insert(
+            1,
+            Panel {
+                title: "total cost of the actors on the evaluation day".into(),
+                y_label: "day cost".into(),
+                series: vec![Series { label: "day cost".into(), points: evaluated, reference: false }],
+            },
+        );
+    }
     let last = curve.last().map_or(1.0, |p| p.episode as f64);
     draw_lines(
         &format!("MAAC training, {} observations", set.name()),

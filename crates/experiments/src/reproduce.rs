@@ -403,7 +403,11 @@ pub fn retrain(
             checkpoint_every: 25,
             env: learning::env::EnvConfig::default(),
             maac: crate::madrl::default_maac(recipe.seed),
-            params: Vec::new(),
+            params: crate::madrl::shipped_params(observation),
+            evaluation: Some(crate::madrl::Evaluation {
+                scenario: scenarios.day.path.clone(),
+                every: crate::madrl::EVALUATE_EVERY,
+            }),
         };
         crate::madrl::train(network, &options, &mut |_, _| {}).map_err(|e| failed(&controller, &e))?;
         let policy = options.out.join("policy.safetensors");

@@ -1,6 +1,13 @@
-//! The discrete action space of the paper (Eq. 8): M levels per agent. A pump's levels are
-//! {0} ∪ M − 1 speeds evenly spaced in [n_min, n_max]; a valve's are M openings evenly spaced in
-//! [0, 1].
+//! The discrete action spaces: M actions per agent.
+//!
+//! - **Levels** (the paper's, Eq. 8): action a sets the command of level a. A pump's levels are
+//!   {0} ∪ M − 1 speeds evenly spaced in [n_min, n_max]; a valve's are M openings evenly spaced
+//!   in [0, 1].
+//! - **Δ-actions** (step δ > 0, M odd): action a changes the present command u by
+//!   Δ_a = sign(k)·δ·3^(|k|−1), k = a − (M − 1)/2 (Δ = 0 for k = 0): with M = 7 and δ = 0.02,
+//!   {−0.18, −0.06, −0.02, 0, +0.02, +0.06, +0.18}. A valve's opening is clamped to [0, 1]. A pump
+//!   is off (0) or runs in [n_min, n_max]: from off, any Δ > 0 starts it at n_min; running, a
+//!   speed that would fall below n_min stops it. The levels serve to draw start states.
 
 use agents::{AgentKind, Agents};
 use hydraulics::{LinkKind, Network};
@@ -10,8 +17,15 @@ use super::error::EnvError;
 /// The command (relative speed or opening) of every level of every agent.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ActionLevels {
-    /// `values[i][a]`: agent i's command for action a.
+    /// `values[i][a]`: agent i's command for level a.
     values: Vec<Vec<f64>>,
+    /// Δ of each action (Δ-actions), or empty (levels).
+    steps: Vec<f64>,
+    /// The smallest step δ of Δ-actions (0 for levels).
+    delta: f64,
+    /// Each agent's speed range [n_min, n_max] (pumps) or [0, 1] (valves), and whether it is a
+    /// pump.
+    range: Vec<(f64, f64, bool)>,
 }
 
 impl ActionLevels {
@@ -23,17 +37,71 @@ impl ActionLevels {
         let spaced = |lo: f64, hi: f64, k: usize| -> Vec<f64> {
             (0..k).map(|j| if k == 1 { hi } else { lo + (hi - lo) * j as f64 / (k - 1) as f64 }).collect()
         };
-        let values = agents
+        let range: Vec<(f64, f64, bool)> = agents
             .list
             .iter()
             .map(|a| match (&network.links[a.link].kind, a.kind) {
-                (LinkKind::Pump(p), AgentKind::Pump) => {
-                    std::iter::once(0.0).chain(spaced(p.speed_min, p.speed_max, m - 1)).collect()
-                }
-                _ => spaced(0.0, 1.0, m),
+                (LinkKind::Pump(p), AgentKind::Pump) => (p.speed_min, p.speed_max, true),
+                _ => (0.0, 1.0, false),
             })
             .collect();
-        Ok(ActionLevels { values })
+        let values = range
+            .iter()
+            .map(
+                |&(lo, hi, pump)| {
+                    if pump { std::iter::once(0.0).chain(spaced(lo, hi, m - 1)).collect() } else { spaced(lo, hi, m) }
+                },
+            )
+            .collect();
+        Ok(ActionLevels { values, steps: Vec::new(), delta: 0.0, range })
+    }
+
+    /// Δ-actions: `m` (odd, ≥ 3) changes of the present command with smallest step `delta` > 0
+    /// (the module's Δ_a); start states are drawn from `m` levels.
+    pub fn delta(network: &Network, agents: &Agents, m: usize, delta: f64) -> Result<Self, EnvError> {
+        if m < 3 || m.is_multiple_of(2) {
+            return Err(EnvError::Config {
+                field: "levels",
+                value: m.to_string(),
+                rule: "Δ-actions need an odd M ≥ 3",
+            });
+        }
+        if !(delta.is_finite() && delta > 0.0 && delta <= 1.0) {
+            return Err(EnvError::Config { field: "delta", value: delta.to_string(), rule: "must be in (0, 1]" });
+        }
+        let mut levels = ActionLevels::new(network, agents, m)?;
+        let half = (m - 1) / 2;
+        levels.steps = (0..m)
+            .map(|a| {
+                let k = a as f64 - half as f64;
+                if k == 0.0 { 0.0 } else { k.signum() * delta * 3f64.powf(k.abs() - 1.0) }
+            })
+            .collect();
+        levels.delta = delta;
+        Ok(levels)
+    }
+
+    /// The step δ of Δ-actions (0 for levels).
+    pub fn step(&self) -> f64 {
+        self.delta
+    }
+
+    /// Agent `agent`'s next command for action `action` when its present command is `present`:
+    /// the level's command (levels), or the present one changed by Δ_action (Δ-actions).
+    pub fn next(&self, agent: usize, action: usize, present: f64) -> f64 {
+        let Some(&d) = self.steps.get(action.min(self.steps.len().saturating_sub(1))) else {
+            return self.command(agent, action);
+        };
+        let (lo, hi, pump) = self.range[agent];
+        if !pump {
+            return (present + d).clamp(lo, hi);
+        }
+        if present < lo {
+            // off: a rise starts the pump at n_min
+            return if d > 0.0 { lo } else { 0.0 };
+        }
+        let u = present + d;
+        if u < lo - 1e-12 { 0.0 } else { u.min(hi) }
     }
 
     /// Number of levels M (the same for every agent).
@@ -73,5 +141,32 @@ mod tests {
         assert!((l.command(v, 3) - 1.0 / 3.0).abs() < 1e-12);
         assert_eq!(l.nearest(v, 0.34), 3);
         assert!(ActionLevels::new(&net, &agents, 1).is_err());
+        assert_eq!(l.next(v, 4, 0.7), l.command(v, 4), "levels ignore the present command");
+    }
+
+    #[test]
+    fn delta_actions_change_the_present_command_and_switch_pumps_at_n_min() {
+        let check = |net: &Network| {
+            let agents = Agents::from_network(net, &agents::CostWeights::default());
+            let l = ActionLevels::delta(net, &agents, 7, 0.02).unwrap();
+            let (p, v) = (agents.pumps().next().unwrap(), agents.valves().next().unwrap());
+            let LinkKind::Pump(pump) = &net.links[agents.list[p].link].kind else { panic!("not a pump") };
+            let (lo, hi) = (pump.speed_min, pump.speed_max);
+            assert!((l.step() - 0.02).abs() < 1e-15);
+            let changes: Vec<f64> = (0..7).map(|a| l.next(v, a, 0.5) - 0.5).collect();
+            for (c, want) in changes.iter().zip([-0.18, -0.06, -0.02, 0.0, 0.02, 0.06, 0.18]) {
+                assert!((c - want).abs() < 1e-12, "{changes:?}");
+            }
+            assert_eq!((l.next(v, 0, 0.1), l.next(v, 6, 0.9)), (0.0, 1.0));
+            // pumps: off stays off or starts at n_min; below n_min stops; n_max caps
+            assert_eq!((l.next(p, 2, 0.0), l.next(p, 3, 0.0), l.next(p, 4, 0.0)), (0.0, 0.0, lo));
+            assert_eq!(l.next(p, 2, lo + 0.01), 0.0);
+            assert!((l.next(p, 4, lo) - (lo + 0.02)).abs() < 1e-12);
+            assert_eq!(l.next(p, 6, hi - 0.01), hi);
+            assert!(ActionLevels::delta(net, &agents, 6, 0.02).is_err());
+            assert!(ActionLevels::delta(net, &agents, 5, 0.0).is_err());
+        };
+        check(&hydraulics::booster_station());
+        check(&hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap());
     }
 }

@@ -46,6 +46,13 @@ pub struct EnvConfig {
     pub dt: f64,
     /// Demands are drawn from U(0, max_demand) (m³/h).
     pub max_demand: f64,
+    /// How the demands of an episode vary: 0 — each drawn anew from U(0, `max_demand`) every
+    /// `hold` seconds (the paper's training profile); w > 0 — day-like, slowly varying
+    /// demands ([`day_like_demands`]): a random walk with steps U(−w, w) (m³/h) every `hold`.
+    pub walk: f64,
+    /// Action space: 0 — M levels (the paper's); δ > 0 — M Δ-actions with smallest step δ
+    /// ([`ActionLevels::delta`]).
+    pub delta: f64,
     pub weights: CostWeights,
 }
 
@@ -59,6 +66,8 @@ impl Default for EnvConfig {
             control_period: 0.5,
             dt: hydraulics::DEFAULT_DT,
             max_demand: 0.8,
+            walk: 0.0,
+            delta: 0.0,
             weights: CostWeights::default(),
         }
     }
@@ -98,6 +107,26 @@ pub fn training_demands(valves: usize, rows: usize, max_demand: f64, rng: &mut C
     (0..rows).map(|_| (0..valves).map(|_| max_demand * rng.random::<f64>()).collect()).collect()
 }
 
+/// Day-like demands of one episode: `rows` rows of one demand per valve (m³/h), slowly
+/// varying as on a day profile. A common level L ~ U(0, `max_demand`) is drawn, each valve starts
+/// at d_j = L·(1 + 0.4·(u_j − ½)), u_j ~ U(0, 1) (the day's zones differ by about ±20 %), and
+/// every row moves each demand by a step from U(−`walk`, `walk`), clamped to [0, `max_demand`].
+/// On `data/profiles/day30min.csv` a demand moves by 0.01 m³/h per 0.5 s on average (0.05 at
+/// most): `walk` = 0.02 m³/h with `hold` = 0.5 s has the same mean step.
+pub fn day_like_demands(valves: usize, rows: usize, max_demand: f64, walk: f64, rng: &mut ChaCha8Rng) -> Vec<Vec<f64>> {
+    let level = max_demand * rng.random::<f64>();
+    let mut demand: Vec<f64> =
+        (0..valves).map(|_| (level * (1.0 + 0.4 * (rng.random::<f64>() - 0.5))).min(max_demand)).collect();
+    let mut out = Vec::with_capacity(rows);
+    for _ in 0..rows {
+        out.push(demand.clone());
+        for d in &mut demand {
+            *d = (*d + walk * (2.0 * rng.random::<f64>() - 1.0)).clamp(0.0, max_demand);
+        }
+    }
+    out
+}
+
 /// The environment: one plant, its agents, their bus.
 #[derive(Debug, Clone)]
 pub struct MultiAgentEnv {
@@ -123,7 +152,8 @@ pub struct MultiAgentEnv {
     /// What the sensors read (the faulted `observed`; unused without faults).
     sensed: Vec<Observation>,
     costs: Vec<f64>,
-    /// The commands of the step being taken, one per agent.
+    /// The commands of the last step (at a reset: the start's), one per agent: what Δ-actions
+    /// change.
     commands: Vec<f64>,
     substeps: usize,
     steps_per_episode: usize,
@@ -149,11 +179,18 @@ impl MultiAgentEnv {
         if !(config.max_demand.is_finite() && config.max_demand >= 0.0) {
             return Err(bad("max_demand", config.max_demand, "must be a flow ≥ 0 (m³/h)"));
         }
+        if !(config.walk.is_finite() && config.walk >= 0.0) {
+            return Err(bad("walk", config.walk, "must be a flow step ≥ 0 (m³/h)"));
+        }
         let agents = Agents::from_network(&network, &config.weights);
         if agents.len() < 2 {
             return Err(bad("agents", agents.len() as f64, "MADRL needs at least two agents (pumps and valves)"));
         }
-        let levels = ActionLevels::new(&network, &agents, config.levels)?;
+        let levels = if config.delta > 0.0 {
+            ActionLevels::delta(&network, &agents, config.levels, config.delta)?
+        } else {
+            ActionLevels::new(&network, &agents, config.levels)?
+        };
         let quantities =
             agents.list.iter().map(|a| network.links[a.link].kind.settable()).collect::<Option<Vec<_>>>().ok_or(
                 EnvError::Config {
@@ -267,6 +304,8 @@ impl MultiAgentEnv {
         for (i, &u) in commands.iter().enumerate() {
             self.sim.set_command(self.agents.list[i].link, self.quantities[i], u)?;
         }
+        self.commands.clear();
+        self.commands.extend_from_slice(commands);
         self.advance()
     }
 
@@ -339,11 +378,17 @@ impl Task for MultiAgentEnv {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let valves = self.column.iter().flatten().count();
         let rows = (self.config.episode / self.config.hold).ceil() as usize + 1;
-        self.rows = training_demands(valves, rows, self.config.max_demand, &mut rng);
+        let c = &self.config;
+        self.rows = if c.walk > 0.0 {
+            day_like_demands(valves, rows, c.max_demand, c.walk, &mut rng)
+        } else {
+            training_demands(valves, rows, c.max_demand, &mut rng)
+        };
         let mut settings = self.network.initial_settings();
         for (i, a) in self.agents.list.iter().enumerate() {
             let level = rng.random_range(0..self.levels.levels());
             settings[a.link] = self.levels.command(i, level);
+            self.commands[i] = settings[a.link];
         }
         self.bus = Bus::new(&self.ids, Topology::AllToAll, &self.disruptions, seed)?;
         self.sim = Simulator::with_settings(self.network.clone(), &settings, self.config.dt)?;
@@ -368,7 +413,7 @@ impl Task for MultiAgentEnv {
         }
         let mut commands = std::mem::take(&mut self.commands);
         for (i, (u, &a)) in commands.iter_mut().zip(actions).enumerate() {
-            *u = self.levels.command(i, a);
+            *u = self.levels.next(i, a, *u);
         }
         let outcome = self.step_commands(&commands);
         self.commands = commands;
@@ -554,11 +599,45 @@ mod tests {
     }
 
     #[test]
+    fn day_like_demands_start_near_a_common_level_and_move_by_small_steps() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        for _ in 0..50 {
+            let rows = day_like_demands(5, 9, 0.8, 0.02, &mut rng);
+            assert_eq!(rows.len(), 9);
+            let (lo, hi) = rows[0].iter().fold((f64::MAX, 0.0f64), |(lo, hi), &d| (lo.min(d), hi.max(d)));
+            // d_j = L (1 ± 0.2): the largest start is at most 1.5 times the smallest
+            assert!(hi <= 1.5 * lo + 1e-12, "{:?}", rows[0]);
+            for w in rows.windows(2) {
+                for (a, b) in w[0].iter().zip(&w[1]) {
+                    assert!((a - b).abs() <= 0.02 + 1e-12 && (0.0..=0.8).contains(b));
+                }
+            }
+        }
+        // the environment draws them with walk > 0, on the booster station and a generated building
+        for net in [
+            hydraulics::booster_station(),
+            hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap(),
+        ] {
+            let config = EnvConfig { walk: 0.02, ..EnvConfig::default() };
+            let mut e = MultiAgentEnv::new(net, config).unwrap();
+            e.reset(2).unwrap();
+            let start = e.demands().to_vec();
+            let actions = vec![3; Task::agents(&e)];
+            while !e.step(&actions).unwrap().done {}
+            for (a, b) in start.iter().zip(e.demands()) {
+                assert!((a - b).abs() <= 8.0 * 0.02 + 1e-12, "{start:?} → {:?}", e.demands());
+            }
+        }
+    }
+
+    #[test]
     fn bad_settings_are_named() {
         let e = MultiAgentEnv::new(hydraulics::booster_station(), EnvConfig { levels: 1, ..EnvConfig::default() });
         assert!(e.unwrap_err().to_string().contains("levels"));
         let e = MultiAgentEnv::new(hydraulics::booster_station(), EnvConfig { episode: 4.2, ..EnvConfig::default() });
         assert!(e.unwrap_err().to_string().contains("episode"));
+        let e = MultiAgentEnv::new(hydraulics::booster_station(), EnvConfig { walk: -1.0, ..EnvConfig::default() });
+        assert!(e.unwrap_err().to_string().contains("walk"));
         let mut e = env(ObservationSet::Partial);
         e.reset(0).unwrap();
         assert!(matches!(e.step(&[1, 2]), Err(EnvError::Actions { expected: 7, got: 2 })));

@@ -155,11 +155,33 @@ pub struct PolicyMeta {
 pub struct Policy {
     pub meta: PolicyMeta,
     actors: Actors,
+    /// The step δ of Δ-actions ([`crate::env::ActionLevels::delta`]); 0: the actions are levels
+    /// (metadata `delta`, absent for levels).
+    pub delta: f64,
 }
 
 impl Policy {
+    /// Actors whose actions are levels.
     pub fn new(meta: PolicyMeta, actors: Actors) -> Self {
-        Policy { meta, actors }
+        Policy { meta, actors, delta: 0.0 }
+    }
+
+    /// The same actors, their actions Δ-actions of smallest step `delta` (0: levels).
+    pub fn with_delta(self, delta: f64) -> Self {
+        Policy { delta, ..self }
+    }
+
+    /// The action space the actors were trained on, for `network` and `agents`.
+    pub fn action_levels(
+        &self,
+        network: &hydraulics::Network,
+        agents: &agents::Agents,
+    ) -> Result<crate::env::ActionLevels, crate::env::EnvError> {
+        if self.delta > 0.0 {
+            crate::env::ActionLevels::delta(network, agents, self.meta.levels, self.delta)
+        } else {
+            crate::env::ActionLevels::new(network, agents, self.meta.levels)
+        }
     }
 
     pub fn save(&self, path: &Path) -> Result<(), PolicyError> {
@@ -178,6 +200,9 @@ impl Policy {
         f.meta("note", &self.meta.note);
         if let Some(print) = &self.meta.network_fingerprint {
             f.meta("network_fingerprint", print);
+        }
+        if self.delta > 0.0 {
+            f.meta("delta", self.delta);
         }
         f.write(path)
     }
@@ -222,7 +247,15 @@ impl Policy {
         let actors = Actors::new(shape, meta.actor_hidden, &mut ChaCha8Rng::seed_from_u64(0))
             .map_err(|error| PolicyError::Net { path: path.to_path_buf(), error })?;
         f.load_params(path, "", &actors.params)?;
-        Ok(Policy { meta, actors })
+        let delta = match f.metadata.get("delta") {
+            None => 0.0,
+            Some(text) => text
+                .parse::<f64>()
+                .ok()
+                .filter(|d| d.is_finite() && *d > 0.0 && *d <= 1.0)
+                .ok_or_else(|| bad("delta", text, "must be a step in (0, 1]"))?,
+        };
+        Ok(Policy { meta, actors, delta })
     }
 
     /// Check that the policy was trained for `network` with exactly these agents, in this order,
@@ -389,6 +422,11 @@ mod tests {
         std::fs::remove_file(&path).unwrap();
         let policy = policy.unwrap();
         assert_eq!(policy.meta.network_fingerprint, Some(net.fingerprint()), "read back");
+        assert_eq!(policy.delta, 0.0, "actions are levels unless the file says delta");
+        policy.clone().with_delta(0.05).save(&path).unwrap();
+        let delta = Policy::load(&path).map(|p| p.delta);
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(delta.unwrap(), 0.05, "Δ-actions read back");
         assert!(policy.check(&net, &agents).is_ok());
         // One pipe resistance changed.
         let mut defs = net.link_defs();

@@ -51,15 +51,33 @@ pub struct CurvePoint {
     pub wall_s: f64,
     pub critic_loss: f64,
     pub policy_loss: f64,
+    /// Total cost of the actors on the evaluation day, where evaluated after this round (set by
+    /// the caller, e.g. `experiments::madrl`; training never reads it).
+    #[serde(default)]
+    pub day_cost: Option<f64>,
+    /// Mean flow deviation |Q − d| on the evaluation day (m³/h), where evaluated.
+    #[serde(default)]
+    pub day_flow_deviation: Option<f64>,
 }
 
 impl CurvePoint {
     /// The columns of the curve's CSV file.
-    pub const CSV_HEADER: [&str; 7] =
-        ["episode", "reward", "env_steps", "updates", "wall_s", "critic_loss", "policy_loss"];
+    pub const CSV_HEADER: [&str; 9] = [
+        "episode",
+        "reward",
+        "env_steps",
+        "updates",
+        "wall_s",
+        "critic_loss",
+        "policy_loss",
+        "day_cost",
+        "day_flow_deviation",
+    ];
 
-    /// The point as the fields of a CSV record (columns: [`Self::CSV_HEADER`]).
-    pub fn csv_record(&self) -> [String; 7] {
+    /// The point as the fields of a CSV record (columns: [`Self::CSV_HEADER`]; the day's
+    /// columns empty where not evaluated).
+    pub fn csv_record(&self) -> [String; 9] {
+        let or_empty = |x: Option<f64>| x.map_or_else(String::new, |x| format!("{x:.6}"));
         [
             self.episode.to_string(),
             format!("{:.6}", self.reward),
@@ -68,6 +86,8 @@ impl CurvePoint {
             format!("{:.3}", self.wall_s),
             format!("{:.6}", self.critic_loss),
             format!("{:.6}", self.policy_loss),
+            or_empty(self.day_cost),
+            or_empty(self.day_flow_deviation),
         ]
     }
 }
@@ -216,6 +236,8 @@ impl<T: Task> Trainer<T> {
             wall_s: self.wall_s,
             critic_loss: losses.critic / k,
             policy_loss: losses.policy / k,
+            day_cost: None,
+            day_flow_deviation: None,
         };
         self.curve.push(point);
         Ok(point)
