@@ -469,8 +469,9 @@ enum SurrogateAction {
 
 #[derive(Subcommand)]
 enum Train {
-    /// MAAC agents on the training profile (4-s episodes, random demands held 0.5 s); writes
-    /// DIR/policy.safetensors, curve.csv, curve.svg/.png, checkpoint.safetensors, training.json.
+    /// MAAC agents on the training profile (4-s episodes, random demands held 0.5 s), evaluated
+    /// on the 30-min day every 120 episodes; writes DIR/policy.safetensors (the best evaluated
+    /// actors), last.safetensors, curve.csv, curve.svg/.png, checkpoint.safetensors, training.json.
     Madrl {
         /// Observation set: central (all agents' outputs) or partial (own outputs); both see
         /// every valve's demand.

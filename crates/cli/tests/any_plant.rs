@@ -128,18 +128,29 @@ fn madrl_trains_for_a_generated_building_runs_there_and_is_refused_on_another_pl
     ok(&fluidmas(&[&generate[..], &["--out", path(&plant)]].concat()));
     let (network, scenario) = (plant.join("network.toml"), plant.join("scenario.toml"));
     let madrl = root.join("madrl");
-    let train = ["train", "madrl", "--observation", "central", "--episodes", "40", "--seed", "1"];
-    ok(&fluidmas(&[&train[..], &["--network", path(&network), "--out", path(&madrl)]].concat()));
+    // Δ-actions on day-like demands, evaluated on the plant's own scenario every 2 rounds.
+    let train = ["train", "madrl", "--observation", "central", "--episodes", "48", "--seed", "1"];
+    let settings = ["--param", "levels=5", "--param", "delta=0.05", "--param", "walk=0.02"];
+    let evaluate = ["--evaluate", path(&scenario), "--evaluate-every", "24"];
+    ok(&fluidmas(&[&train[..], &settings, &evaluate, &["--network", path(&network), "--out", path(&madrl)]].concat()));
     let training = json(&madrl.join("training.json"));
     assert!(training["updates"].as_u64().is_some_and(|u| u > 0), "no update: {training}");
+    assert_eq!((training["delta"].as_f64(), training["walk"].as_f64()), (Some(0.05), Some(0.02)));
+    let best = training["best_day_cost"].as_f64().unwrap();
+    let curve = std::fs::read_to_string(madrl.join("curve.csv")).unwrap();
+    let evaluated: Vec<f64> =
+        curve.lines().skip(1).filter_map(|l| l.split(',').nth(7).and_then(|x| x.parse().ok())).collect();
+    assert_eq!(evaluated.len(), 2, "episodes 24 and 48: {curve}");
+    assert!((best - evaluated.iter().copied().fold(f64::INFINITY, f64::min)).abs() < 1e-5, "{best} {curve}");
     let policy = format!("policy={}", path(&madrl.join("policy.safetensors")));
 
-    // On its own plant: it runs, every agent's command within its range.
+    // On its own plant: it runs, and the policy kept is the best evaluated, cost for cost.
     let out = root.join("run");
     let run = ["run", path(&scenario), "--controller", "madrl-central", "--param", &policy, "--out", path(&out)];
     ok(&fluidmas(&run));
     let summary = json(&out.join("summary.json"));
-    assert!(summary["total_cost"].as_f64().is_some_and(f64::is_finite), "{summary}");
+    assert!((summary["total_cost"].as_f64().unwrap() - best).abs() <= 1e-4 * best.abs(), "{summary} vs {best}");
+    assert_eq!(summary["parameters"]["delta"].as_f64(), Some(0.05), "{summary}");
 
     // A policy of another plant: refused, saying how to train one.
     let other = root.join("other");

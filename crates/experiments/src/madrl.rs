@@ -229,7 +229,7 @@ pub fn train(
     let mut trainer = if options.resume { Trainer::resume(envs, &checkpoint)? } else { Trainer::new(envs, maac)? };
     let day = options.evaluation.as_ref().map(|e| DayEvaluation::new(e, options.observation, out)).transpose()?;
     let policy_path = out.join("policy.safetensors");
-    let policy = |trainer: &Trainer<MultiAgentEnv>, note: String| {
+    let policy = |trainer: &Trainer<MultiAgentEnv>, actors: &learning::maac::nets::Actors, note: String| {
         let meta = PolicyMeta {
             observation: options.observation,
             levels: env.levels,
@@ -239,7 +239,7 @@ pub fn train(
             note,
             network_fingerprint: Some(network.fingerprint()),
         };
-        Policy::new(meta, trainer.maac.actors.clone()).with_delta(env.delta)
+        Policy::new(meta, actors.clone()).with_delta(env.delta)
     };
     let recipe = |trainer: &Trainer<MultiAgentEnv>| {
         format!(
@@ -250,8 +250,12 @@ pub fn train(
             params.iter().map(|p| format!(" --param {p}")).collect::<String>(),
         )
     };
-    let mut best =
-        trainer.curve.iter().filter_map(|p| Some((p.day_cost?, p.episode))).min_by(|a, b| a.0.total_cmp(&b.0));
+    let mut best = trainer
+        .curve
+        .iter()
+        .flat_map(|p| [p.day_cost, p.target_day_cost].map(|c| c.map(|c| (c, p.episode))))
+        .flatten()
+        .min_by(|a, b| a.0.total_cmp(&b.0));
     let mut evaluation_s = 0.0;
     while trainer.episodes() < options.episodes {
         let point = trainer.round()?;
@@ -260,15 +264,23 @@ pub fn train(
             let due = now / e.every.max(1) > now.saturating_sub(width) / e.every.max(1);
             if due || now >= options.episodes {
                 let started = std::time::Instant::now();
-                let note = format!("{} — actors of episode {now}", recipe(&trainer));
-                let (cost, deviation) = day.evaluate(&policy(&trainer, note))?;
-                if let Some(p) = trainer.curve.last_mut() {
-                    (p.day_cost, p.day_flow_deviation) = (Some(cost), Some(deviation));
-                }
-                if best.is_none_or(|(c, _)| cost < c) {
-                    best = Some((cost, now));
-                    std::fs::copy(&day.candidate, &policy_path)
-                        .map_err(|e| MadrlError::Io { path: policy_path.clone(), message: e.to_string() })?;
+                // the actors, then their soft-updated average (the target actors)
+                for (k, which) in ["actors", "target actors"].into_iter().enumerate() {
+                    let actors = if k == 0 { &trainer.maac.actors } else { &trainer.maac.target_actors };
+                    let note = format!("{} — {which} of episode {now}", recipe(&trainer));
+                    let (cost, deviation) = day.evaluate(&policy(&trainer, actors, note))?;
+                    if let Some(p) = trainer.curve.last_mut() {
+                        if k == 0 {
+                            (p.day_cost, p.day_flow_deviation) = (Some(cost), Some(deviation));
+                        } else {
+                            p.target_day_cost = Some(cost);
+                        }
+                    }
+                    if best.is_none_or(|(c, _)| cost < c) {
+                        best = Some((cost, now));
+                        std::fs::copy(&day.candidate, &policy_path)
+                            .map_err(|e| MadrlError::Io { path: policy_path.clone(), message: e.to_string() })?;
+                    }
                 }
                 evaluation_s += started.elapsed().as_secs_f64();
             }
@@ -314,7 +326,7 @@ pub fn train(
             summary.threads,
             final_reward
         );
-        policy(&trainer, note).save(&policy_path).map_err(TrainError::from)?;
+        policy(&trainer, &trainer.maac.actors, note).save(&policy_path).map_err(TrainError::from)?;
     }
     let json = serde_json::to_string_pretty(&summary)
         .map_err(|e| MadrlError::Io { path: out.clone(), message: e.to_string() })?;
@@ -380,7 +392,14 @@ fn write_curve(curve: &[CurvePoint], set: ObservationSet, out: &Path) -> Result<
             Panel {
                 title: "total cost of the actors on the evaluation day".into(),
                 y_label: "day cost".into(),
-                series: vec![Series { label: "day cost".into(), points: evaluated, reference: false }],
+                series: vec![
+                    Series { label: "actors".into(), points: evaluated, reference: false },
+                    Series {
+                        label: "target actors".into(),
+                        points: curve.iter().filter_map(|p| Some((p.episode as f64, p.target_day_cost?))).collect(),
+                        reference: false,
+                    },
+                ],
             },
         );
     }

@@ -1,6 +1,8 @@
 //! Environment throughput: agent-steps per second of the MADRL environment on the booster
 //! station (7 agents, one step = one 0.5 s control period = 20 physics steps), one environment
-//! and a set stepped in parallel with rayon as training does; and one MAAC update.
+//! and a set stepped in parallel with rayon as training does; and policy inference: one agent's
+//! greedy action from its observation with a shipped policy (`policy/act/…`, the time per agent
+//! and control period; target ≤ 20 µs).
 //! Run: `cargo bench -p learning --bench env`.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -43,6 +45,18 @@ fn bench(c: &mut Criterion) {
         g.bench_function(format!("parallel{k}/{}", set.name()), |b| {
             b.iter(|| many.par_iter_mut().zip(rngs.par_iter_mut()).for_each(|(e, r)| step(e, r)))
         });
+    }
+    g.finish();
+    let mut g = c.benchmark_group("policy");
+    for set in ["partial", "central"] {
+        let file = format!(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/policies/madrl-{}.safetensors"), set);
+        let policy = learning::maac::policy::Policy::load(std::path::Path::new(&file)).expect("shipped policy");
+        let actor = policy.actor(0).expect("actor");
+        let mut env = envs(1, policy.meta.observation).remove(0);
+        env.step(&[5; 7]).expect("step");
+        let obs = env.observations()[..policy.meta.obs_dim].to_vec();
+        g.throughput(Throughput::Elements(1));
+        g.bench_function(format!("act/{set}"), |b| b.iter(|| actor.act(std::hint::black_box(&obs)).expect("act")));
     }
     g.finish();
 }

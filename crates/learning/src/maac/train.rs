@@ -58,11 +58,15 @@ pub struct CurvePoint {
     /// Mean flow deviation |Q − d| on the evaluation day (m³/h), where evaluated.
     #[serde(default)]
     pub day_flow_deviation: Option<f64>,
+    /// Total cost of the target actors (the soft-updated average of the actors) on the
+    /// evaluation day, where evaluated.
+    #[serde(default)]
+    pub target_day_cost: Option<f64>,
 }
 
 impl CurvePoint {
     /// The columns of the curve's CSV file.
-    pub const CSV_HEADER: [&str; 9] = [
+    pub const CSV_HEADER: [&str; 10] = [
         "episode",
         "reward",
         "env_steps",
@@ -72,11 +76,12 @@ impl CurvePoint {
         "policy_loss",
         "day_cost",
         "day_flow_deviation",
+        "target_day_cost",
     ];
 
     /// The point as the fields of a CSV record (columns: [`Self::CSV_HEADER`]; the day's
     /// columns empty where not evaluated).
-    pub fn csv_record(&self) -> [String; 9] {
+    pub fn csv_record(&self) -> [String; 10] {
         let or_empty = |x: Option<f64>| x.map_or_else(String::new, |x| format!("{x:.6}"));
         [
             self.episode.to_string(),
@@ -88,6 +93,7 @@ impl CurvePoint {
             format!("{:.6}", self.policy_loss),
             or_empty(self.day_cost),
             or_empty(self.day_flow_deviation),
+            or_empty(self.target_day_cost),
         ]
     }
 }
@@ -238,6 +244,7 @@ impl<T: Task> Trainer<T> {
             policy_loss: losses.policy / k,
             day_cost: None,
             day_flow_deviation: None,
+            target_day_cost: None,
         };
         self.curve.push(point);
         Ok(point)
