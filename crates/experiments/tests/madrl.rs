@@ -22,11 +22,14 @@ fn scenario(controller: &str, text: &[(&str, &str)]) -> Scenario {
 fn end_to_end_madrl_agents_meet_the_demands_far_better_than_doing_nothing_and_talk_over_the_bus() {
     let day = "scenarios/day30min.toml";
     let none = run(&scenario_on(day, "uncontrolled", &[]), &mut |_| {}).unwrap().summary;
-    for (name, per_step) in [("madrl-central", 42), ("madrl-partial", 30)] {
+    // The shipped policies (docs/madrl.md): central 154.99, partial 169.68 (the best evaluated
+    // checkpoints of their runs), mean flow deviation 0.056 m³/h each, against 1631 uncontrolled
+    // and proportional pressure S = 1.0's 76.6 and 0.012, which they do not reach; 2 % margin.
+    for (name, per_step, cost) in [("madrl-central", 42, 154.99), ("madrl-partial", 30, 169.68)] {
         let r = run(&scenario_on(day, name, &[]), &mut |_| {}).unwrap().summary;
-        // The shipped policies: 162.4 (central) and 186.0 (partial) against 1631 uncontrolled,
-        // docs/madrl.md.
-        assert!(r.total_cost < 0.15 * none.total_cost, "{name}: {} vs uncontrolled {}", r.total_cost, none.total_cost);
+        assert!(r.total_cost < 1.02 * cost, "{name}: {} vs {cost} shipped", r.total_cost);
+        assert!(r.flow_deviation_mean < 1.02 * 0.056, "{name}: {}", r.flow_deviation_mean);
+        assert!(r.total_cost < 0.11 * none.total_cost, "{name}: {} vs uncontrolled {}", r.total_cost, none.total_cost);
         // every 0.5 s: central agents send their outputs (and demands) to all six others;
         // partial ones only the five valves their demand
         assert_eq!(r.messages, per_step * 3600, "{name}");
