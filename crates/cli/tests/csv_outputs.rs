@@ -212,14 +212,27 @@ fn end_to_end_training_writes_parseable_data_and_its_policy_runs() {
     assert_eq!(read_numbers(&dataset, &header).len(), 200);
 
     let madrl = dir.join("madrl");
+    let scenario = dir.join("startup.toml");
+    // one round, evaluated on the start-up: every field of the curve is a number
     let train = ["train", "madrl", "--observation", "partial", "--episodes", "12", "--seed", "1"];
-    fluidmas(&[&train[..], &["--network", arg(&net), "--out", arg(&madrl)]].concat());
-    let columns = ["episode", "reward", "env_steps", "updates", "wall_s", "critic_loss", "policy_loss"];
+    let evaluate = ["--evaluate", arg(&scenario), "--evaluate-every", "12"];
+    fluidmas(&[&train[..], &evaluate, &["--network", arg(&net), "--out", arg(&madrl)]].concat());
+    let columns = [
+        "episode",
+        "reward",
+        "env_steps",
+        "updates",
+        "wall_s",
+        "critic_loss",
+        "policy_loss",
+        "day_cost",
+        "day_flow_deviation",
+        "target_day_cost",
+    ];
     assert!(!read_numbers(&madrl.join("curve.csv"), &owned(&columns)).is_empty());
     // The policy file keeps the ids: the controller accepts it for the renamed station.
     let policy = format!("policy={}", arg(&madrl.join("policy.safetensors")));
     let out = dir.join("run");
-    let scenario = dir.join("startup.toml");
     fluidmas(&["run", arg(&scenario), "--controller", "madrl-partial", "--param", &policy, "--out", arg(&out)]);
     check_timeseries(&out.join("timeseries.csv"));
     std::fs::remove_dir_all(&dir).unwrap();
