@@ -425,6 +425,8 @@ mod tests {
         let params = ["levels=20", "hold = 2", "batch=256", "gamma=0.95", "reward_scale=30"].map(String::from);
         apply_params(&mut env, &mut maac, &params).unwrap();
         assert_eq!((env.levels, env.hold), (20, 2.0));
+        apply_params(&mut env, &mut maac, &["walk=0.02".into(), "delta=0.05".into()]).unwrap();
+        assert_eq!((env.walk, env.delta), (0.02, 0.05));
         assert_eq!((maac.batch, maac.gamma, maac.reward_scale), (256, 0.95, 30.0));
         let mut error = |p: &str| apply_params(&mut env, &mut maac, &[p.to_string()]).unwrap_err().to_string();
         let e = error("bogus=1");
@@ -432,6 +434,7 @@ mod tests {
         assert!(error("batch=2.5").contains("whole number"));
         assert!(error("gamma=2").contains("gamma"));
         assert!(error("hold=-1").contains("hold"));
+        assert!(error("walk=-0.1").contains("walk") && error("delta=x").contains("delta"));
         assert!(error("seed=3").contains("--seed"));
         assert!(error("tau").contains("KEY=VALUE"));
         assert!(error("critic_hidden=30").contains("multiple of heads"));

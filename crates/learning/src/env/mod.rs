@@ -304,8 +304,10 @@ impl MultiAgentEnv {
         for (i, &u) in commands.iter().enumerate() {
             self.sim.set_command(self.agents.list[i].link, self.quantities[i], u)?;
         }
-        self.commands.clear();
-        self.commands.extend_from_slice(commands);
+        // (from `step`, `commands` is the taken-out `self.commands`, which it puts back)
+        if self.commands.len() == commands.len() {
+            self.commands.copy_from_slice(commands);
+        }
         self.advance()
     }
 
