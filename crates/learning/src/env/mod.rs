@@ -633,6 +633,24 @@ mod tests {
     }
 
     #[test]
+    fn delta_actions_accumulate_on_the_present_command() {
+        let config = EnvConfig { levels: 5, delta: 0.05, ..EnvConfig::default() };
+        let mut e = MultiAgentEnv::new(hydraulics::booster_station(), config).unwrap();
+        e.reset(9).unwrap();
+        let start = e.commands.clone();
+        let v = e.agents().valves().next().unwrap();
+        // action 3 of 5 is +δ for everyone, action 2 holds
+        let mut actions = vec![2; 7];
+        actions[v] = 3;
+        e.step(&actions).unwrap();
+        e.step(&actions).unwrap();
+        for (i, (&now, &was)) in e.commands.iter().zip(&start).enumerate() {
+            let want = if i == v { (was + 0.1).min(1.0) } else { was };
+            assert!((now - want).abs() < 1e-12, "agent {i}: {was} → {now}");
+        }
+    }
+
+    #[test]
     fn bad_settings_are_named() {
         let e = MultiAgentEnv::new(hydraulics::booster_station(), EnvConfig { levels: 1, ..EnvConfig::default() });
         assert!(e.unwrap_err().to_string().contains("levels"));
