@@ -51,15 +51,38 @@ pub struct CurvePoint {
     pub wall_s: f64,
     pub critic_loss: f64,
     pub policy_loss: f64,
+    /// Total cost of the actors on the evaluation day, where evaluated after this round (set by
+    /// the caller, e.g. `experiments::madrl`; training never reads it).
+    #[serde(default)]
+    pub day_cost: Option<f64>,
+    /// Mean flow deviation |Q − d| on the evaluation day (m³/h), where evaluated.
+    #[serde(default)]
+    pub day_flow_deviation: Option<f64>,
+    /// Total cost of the target actors (the soft-updated average of the actors) on the
+    /// evaluation day, where evaluated.
+    #[serde(default)]
+    pub target_day_cost: Option<f64>,
 }
 
 impl CurvePoint {
     /// The columns of the curve's CSV file.
-    pub const CSV_HEADER: [&str; 7] =
-        ["episode", "reward", "env_steps", "updates", "wall_s", "critic_loss", "policy_loss"];
+    pub const CSV_HEADER: [&str; 10] = [
+        "episode",
+        "reward",
+        "env_steps",
+        "updates",
+        "wall_s",
+        "critic_loss",
+        "policy_loss",
+        "day_cost",
+        "day_flow_deviation",
+        "target_day_cost",
+    ];
 
-    /// The point as the fields of a CSV record (columns: [`Self::CSV_HEADER`]).
-    pub fn csv_record(&self) -> [String; 7] {
+    /// The point as the fields of a CSV record (columns: [`Self::CSV_HEADER`]; the day's
+    /// columns empty where not evaluated).
+    pub fn csv_record(&self) -> [String; 10] {
+        let or_empty = |x: Option<f64>| x.map_or_else(String::new, |x| format!("{x:.6}"));
         [
             self.episode.to_string(),
             format!("{:.6}", self.reward),
@@ -68,6 +91,9 @@ impl CurvePoint {
             format!("{:.3}", self.wall_s),
             format!("{:.6}", self.critic_loss),
             format!("{:.6}", self.policy_loss),
+            or_empty(self.day_cost),
+            or_empty(self.day_flow_deviation),
+            or_empty(self.target_day_cost),
         ]
     }
 }
@@ -216,6 +242,9 @@ impl<T: Task> Trainer<T> {
             wall_s: self.wall_s,
             critic_loss: losses.critic / k,
             policy_loss: losses.policy / k,
+            day_cost: None,
+            day_flow_deviation: None,
+            target_day_cost: None,
         };
         self.curve.push(point);
         Ok(point)
