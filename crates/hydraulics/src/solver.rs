@@ -777,6 +777,14 @@ impl Solver {
     /// w (H'_r − T_r) = −Σ demand, 0 without demand.
     fn hold_sealed_zones(&mut self, network: &Network, settings: &[f64], state: &HydraulicState) {
         let n = self.junction_of.len();
+        // Only a zone whose reference junction lies beyond the margin is held, so where no
+        // junction does (nearly every trial) there is nothing to find: the union–find over every
+        // link below was 8 % of a 30-minute run of the 1,000-agent district
+        // (`cargo bench -p experiments --bench scale_constant_pressure -- district`, perf).
+        let range = self.fixed_range;
+        if !self.junction_of.iter().any(|&node| beyond_margin(state.heads[node], range)) {
+            return;
+        }
         self.sealed.reset();
         for (plan, &p) in self.plans.iter().zip(&self.conductance) {
             if p > 0.0 {
@@ -840,9 +848,7 @@ impl Solver {
                 continue;
             }
             let (lo, hi) = self.sealed.bounds[root];
-            let head = state.heads[self.junction_of[j]];
-            let (low, high) = self.fixed_range;
-            if head >= low - SEALED_HEAD_MARGIN && head <= high + SEALED_HEAD_MARGIN {
+            if !beyond_margin(state.heads[self.junction_of[j]], range) {
                 continue;
             }
             let target = self.start_heads[self.junction_of[j]].min(hi).max(lo);
@@ -1012,6 +1018,12 @@ fn virtual_base(network: &Network, v: &VirtualLink) -> f64 {
 /// above any head a rigid-column transient of a real plant reaches, and where a head's ulp
 /// (1.4·10⁻¹⁴ bar) times a floored conductance (10⁴ m³/h per bar) is still 10⁻¹⁰ m³/h.
 const SEALED_HEAD_MARGIN: f64 = 100.0;
+
+/// Whether `head` (bar) is not within [`SEALED_HEAD_MARGIN`] of the range (low, high) of the
+/// fixed heads (a head that is not a number is not within it).
+fn beyond_margin(head: f64, (low, high): (f64, f64)) -> bool {
+    !(head >= low - SEALED_HEAD_MARGIN && head <= high + SEALED_HEAD_MARGIN)
+}
 
 /// The junction rows joined by conducting links (union–find with path halving); row `n`, the
 /// scratch row of the fixed-head ends, stands for every fixed head and stays its set's root.
