@@ -25,6 +25,9 @@
 //! plan with it stopped and their offsets learn the flows they get without it — the surrogate
 //! predicts them 25 % low on the district's ring main (docs/families.md).
 
+use std::collections::HashMap;
+use std::sync::Arc;
+
 use agents::{Action, AgentKind, Agents, Message, Observation, Topology, bus::decode_values, bus::encode_values};
 use hydraulics::Network;
 use learning::Surrogate;
@@ -85,10 +88,12 @@ impl Agency<DmpcAgent> {
     /// DMPC's agents on `surrogate`, `rounds` rounds of proposals per control step.
     pub fn new(network: &Network, agents: &Agents, surrogate: Surrogate, params: MpcParams, rounds: usize) -> Self {
         let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let index: Arc<HashMap<String, usize>> = Arc::new(ids.iter().cloned().zip(0..).collect());
         let supply = supply_chains(network, agents);
         let logics = (0..agents.len())
             .map(|i| {
-                DmpcAgent::new(i, ids.clone(), supply[i].clone(), network, agents, surrogate.clone(), &params, rounds)
+                let ids = (ids.clone(), index.clone());
+                DmpcAgent::new(i, ids, supply[i].clone(), network, agents, surrogate.clone(), &params, rounds)
             })
             .collect();
         let p = &params;
@@ -124,6 +129,9 @@ pub struct DmpcAgent {
     /// Its index among the agents.
     i: usize,
     ids: Vec<String>,
+    /// Each agent's index by its id: a lookup per message heard (n − 1 a round), where a search
+    /// of `ids` made hearing O(n²) per agent.
+    index: Arc<HashMap<String, usize>>,
     objective: PlanObjective,
     nlp: Nlp,
     params: MpcParams,
@@ -146,7 +154,7 @@ impl DmpcAgent {
     #[allow(clippy::too_many_arguments)]
     fn new(
         i: usize,
-        ids: Vec<String>,
+        (ids, index): (Vec<String>, Arc<HashMap<String, usize>>),
         supply: Vec<usize>,
         network: &Network,
         agents: &Agents,
@@ -161,6 +169,7 @@ impl DmpcAgent {
         DmpcAgent {
             i,
             ids,
+            index,
             watch: PumpWatch::new(&objective),
             objective,
             nlp: Nlp::new(params.solver, params.horizon, params.max_iterations),
@@ -333,7 +342,7 @@ impl DmpcAgent {
     fn hear(&self, view: &mut View, topic: &str, inbox: &[Message]) {
         let n = self.ids.len();
         for m in inbox {
-            let (Some(j), Some(v)) = (self.ids.iter().position(|id| *id == m.from), decode_values(&m.payload)) else {
+            let (Some(j), Some(v)) = (self.index.get(&m.from).copied(), decode_values(&m.payload)) else {
                 continue;
             };
             let extra = if self.params.release { 3 } else { 0 };

@@ -11,6 +11,7 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
+use std::sync::Arc;
 
 use agents::{AgentKind, Agents};
 use hydraulics::Network;
@@ -115,9 +116,12 @@ pub struct Surrogate {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub network_fingerprint: Option<String>,
     /// The network with the scalings folded in, laid out for [`Surrogate::predict`]; made from
-    /// the fields above by [`Surrogate::fit`] and [`Surrogate::from_json`].
+    /// the fields above by [`Surrogate::fit`] and [`Surrogate::from_json`]. Shared by every
+    /// clone (it is never changed after): DMPC's agents each hold a clone, and at 100 agents
+    /// 100 copies of its matrices (0.5 MB each) did not fit the cache that one copy fits
+    /// (`cargo bench -p experiments --bench scale`, docs/scale.md).
     #[serde(skip)]
-    inference: Inference,
+    inference: Arc<Inference>,
 }
 
 /// Scratch space for [`Surrogate::predict`] and [`Surrogate::input_gradient`]: the network's,
@@ -237,7 +241,7 @@ impl Surrogate {
             training: options.clone(),
             gated,
             network_fingerprint: Some(network.fingerprint()),
-            inference: Inference::default(),
+            inference: Arc::default(),
         }
         .compiled();
         let r2 = surrogate.r2(&validation);
@@ -277,8 +281,11 @@ impl Surrogate {
 
     /// Lay out the network for evaluation (after its fields were set or read).
     fn compiled(mut self) -> Self {
-        self.inference =
-            Inference::new(&self.mlp, (&self.input_mean, &self.input_std), (&self.output_mean, &self.output_std));
+        self.inference = Arc::new(Inference::new(
+            &self.mlp,
+            (&self.input_mean, &self.input_std),
+            (&self.output_mean, &self.output_std),
+        ));
         self
     }
 
@@ -452,6 +459,18 @@ mod tests {
         }
         assert!(s.check(&net, &agents, "shipped").is_ok());
         assert_eq!(output_names(&agents)[0], "pump1.power");
+    }
+
+    #[test]
+    fn clones_share_one_compiled_network_and_predict_alike() {
+        let (net, _) = agents::booster_station();
+        let s = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
+        let copy = s.clone();
+        assert!(Arc::ptr_eq(&s.inference, &copy.inference), "a clone shares the compiled network");
+        let u = [0.8, 0.6, 0.5, 0.1, 0.9, 0.7, 0.2];
+        let (mut a, mut b) = (s.workspace(), copy.workspace());
+        assert_eq!(s.predict(&u, &mut a), copy.predict(&u, &mut b));
+        assert_eq!(s, copy);
     }
 
     #[test]
