@@ -117,9 +117,8 @@ pub struct Surrogate {
     pub network_fingerprint: Option<String>,
     /// The network with the scalings folded in, laid out for [`Surrogate::predict`]; made from
     /// the fields above by [`Surrogate::fit`] and [`Surrogate::from_json`]. Shared by every
-    /// clone (it is never changed after): DMPC's agents each hold a clone, and at 100 agents
-    /// 100 copies of its matrices (0.5 MB each) did not fit the cache that one copy fits
-    /// (`cargo bench -p experiments --bench scale`, docs/scale.md).
+    /// clone (it is never changed after): DMPC's agents each hold a clone, which at 100 agents
+    /// made 100 copies of its matrices (0.5 MB each) where one serves.
     #[serde(skip)]
     inference: Arc<Inference>,
 }
