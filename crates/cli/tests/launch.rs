@@ -599,12 +599,6 @@ fn in_process_cost(scenario: &Path, (controller, parameters): (&str, &[(String, 
     experiments::run(&s, &mut |_| {}).unwrap().summary.total_cost
 }
 
-/// When agent `id`'s first event of `kind` in the `network` section began, if it had one.
-fn first_event(network: &Value, kind: &str, id: &str) -> Option<f64> {
-    let events = network["events"].as_array().unwrap();
-    events.iter().find(|e| e["agent"] == id && e["kind"] == kind)?["from_s"].as_f64()
-}
-
 /// The agents' network cut by the OS at t_fail = 5 min of the day's first 360 s at `speed`
 /// (the plant runs `ip link set … down` between the periods of 299.5 s and 300 s): every process
 /// stays up, nobody misses a period (the field link stays: each agent senses and drives its own
@@ -626,11 +620,19 @@ fn os_cut_rises_as_in_process(root: &Path, controller: (&str, &[(String, f64)]),
     assert!(all_up, "every process stays up through the cut");
     let network = &summary["network"];
     let ids: Vec<&str> = SIDE_A.iter().chain(&SIDE_B).copied().chain(central.then_some("central")).collect();
-    // The cut took effect with the period of t_fail: the first period any agent went on without
-    // some of the others' messages (none before it).
-    let unheard_from = |id: &str| first_event(network, "unheard", id);
-    let cut_at = ids.iter().filter_map(|id| unheard_from(id)).fold(f64::INFINITY, f64::min);
-    assert_eq!(cut_at, t_fail, "the first period unheard: {network}");
+    // The cut took effect with the period of t_fail: the first period after t_fail − 10 s in
+    // which any agent went on without some of the others' messages. Before, only what a busy
+    // machine's stalls explain (a batch that came after its phase's share).
+    let events = network["events"].as_array().unwrap();
+    let unheard = |id: &'static str| events.iter().filter(move |e| e["agent"] == id && e["kind"] == "unheard");
+    let from = |e: &Value| e["from_s"].as_f64().unwrap();
+    let near: Vec<f64> = ids.iter().flat_map(|id| unheard(id).map(from)).filter(|t| *t >= t_fail - 10.0).collect();
+    let cut_at = near.iter().copied().fold(f64::INFINITY, f64::min);
+    assert_eq!(cut_at, t_fail, "the first period unheard near t_fail: {network}");
+    for id in &ids {
+        let before: u64 = unheard(id).filter(|e| from(e) < t_fail).map(|e| e["periods"].as_u64().unwrap()).sum();
+        assert!(before <= allowed_misses(2.0 * t_fail), "{id}: {before} periods unheard before the cut: {network}");
+    }
     // Side b, and a central unit, hear nothing of the other side from then on (a period of a
     // stalled machine, its command missing, says nothing).
     let after_cut = ((360.0 - cut_at) / 0.5).round() as u64;

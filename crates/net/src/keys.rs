@@ -7,6 +7,10 @@
 /// The plant's address.
 pub const PLANT: &str = "_plant";
 
+/// Every agent's address: what is published to it reaches every agent (not the plant), e.g. an
+/// exchange round's batch of one agent, from which each takes the messages to itself.
+pub const AGENTS: &str = "_agents";
+
 /// A name that cannot be one chunk of a key expression: empty, or with `/`, `*`, `$`, `?`, `#`
 /// or whitespace.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -40,10 +44,19 @@ pub fn recipient(key: &str) -> Option<&str> {
     key.strip_prefix("fluidmas/")?.split('/').nth(1)
 }
 
-/// Whether `key` is in `me`'s inbox of run `run` (the in-memory link's matching; Zenoh matches
-/// the same way).
+/// What every agent subscribes to in run `run`, besides its inbox: what is sent to [`AGENTS`].
+pub fn to_agents(run: &str) -> String {
+    inbox(run, AGENTS)
+}
+
+/// Whether `key` is for `me` in run `run`: in its inbox, or (an agent's) sent to [`AGENTS`] (the
+/// in-memory link's matching; Zenoh matches the same way).
 pub fn in_inbox(key: &str, run: &str, me: &str) -> bool {
-    key.strip_prefix(&format!("fluidmas/{run}/{me}/")).is_some_and(|topic| !topic.is_empty() && !topic.contains('/'))
+    let of = |to: &str| {
+        key.strip_prefix(&format!("fluidmas/{run}/{to}/"))
+            .is_some_and(|topic| !topic.is_empty() && !topic.contains('/'))
+    };
+    of(me) || (me != PLANT && of(AGENTS))
 }
 
 #[cfg(test)]
@@ -61,6 +74,9 @@ mod tests {
         assert_eq!(recipient(&k), Some("pump1"));
         assert_eq!(recipient("other/r1/pump1/x"), None);
         assert_eq!(inbox("r1", PLANT), "fluidmas/r1/_plant/*");
+        let all = key("r1", AGENTS, "batch");
+        assert!(in_inbox(&all, "r1", "pump1") && !in_inbox(&all, "r1", PLANT), "every agent's, not the plant's");
+        assert_eq!(to_agents("r1"), "fluidmas/r1/_agents/*");
         assert!(check_chunk("run id", "run-42").is_ok());
         for bad in ["", "a/b", "a*", "$x", "a b"] {
             assert!(check_chunk("component id", bad).is_err(), "{bad:?}");

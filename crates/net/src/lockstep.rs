@@ -45,15 +45,15 @@ use control::central::{decode_action, encode_action};
 use control::{Agency, AgentLogic, ControlInput, ControlOutput, Controller, Outgoing, Sensors};
 
 use crate::clock::{Clock, EventKind, Timeliness, until};
-use crate::keys::PLANT;
+use crate::keys::{AGENTS, PLANT};
 use crate::link::{Link, LinkError};
 use crate::transport::NetTransport;
 use crate::wire::Envelope;
 
 pub const HELLO: &str = "hello";
 pub const SENSORS: &str = "sensors";
-/// An agent's messages of one exchange round to one other agent, in one envelope (none: an
-/// empty batch, which says it has none).
+/// An agent's messages of one exchange round to the other agents, in one envelope to every
+/// agent ([`AGENTS`]; none: an empty batch, which says it has none).
 pub const BATCH: &str = "batch";
 pub const COMMAND: &str = "command";
 pub const STOP: &str = "stop";
@@ -171,11 +171,13 @@ fn split_count(payload: &[u8]) -> Option<(usize, &[u8])> {
     (n >= 0.0 && n.fract() == 0.0).then_some((n as usize, rest))
 }
 
-/// An exchange round's messages to one agent as a payload: their number (u32), then each one's
-/// topic (u16 length + UTF-8) and payload (u32 length + bytes), little-endian.
-fn encode_batch(messages: &[(String, Vec<u8>)]) -> Vec<u8> {
+/// An exchange round's messages as a payload: their number (u32), then each one's recipient and
+/// topic (u16 length + UTF-8 each) and payload (u32 length + bytes), little-endian.
+fn encode_batch(messages: &[Outgoing]) -> Vec<u8> {
     let mut v = (messages.len() as u32).to_le_bytes().to_vec();
-    for (topic, payload) in messages {
+    for Outgoing { to, topic, payload } in messages {
+        v.extend((to.len() as u16).to_le_bytes());
+        v.extend(to.as_bytes());
         v.extend((topic.len() as u16).to_le_bytes());
         v.extend(topic.as_bytes());
         v.extend((payload.len() as u32).to_le_bytes());
@@ -185,7 +187,7 @@ fn encode_batch(messages: &[(String, Vec<u8>)]) -> Vec<u8> {
 }
 
 /// The messages of a payload made by [`encode_batch`]; `None` if it does not read.
-fn decode_batch(payload: &[u8]) -> Option<Vec<(String, Vec<u8>)>> {
+fn decode_batch(payload: &[u8]) -> Option<Vec<Outgoing>> {
     fn take<'a>(rest: &mut &'a [u8], n: usize) -> Option<&'a [u8]> {
         let (head, tail) = rest.split_at_checked(n)?;
         *rest = tail;
@@ -194,11 +196,14 @@ fn decode_batch(payload: &[u8]) -> Option<Vec<(String, Vec<u8>)>> {
     let mut rest = payload;
     let count = u32::from_le_bytes(take(&mut rest, 4)?.try_into().ok()?);
     let mut messages = Vec::new();
+    let text = |rest: &mut &[u8]| -> Option<String> {
+        let length = u16::from_le_bytes(take(rest, 2)?.try_into().ok()?);
+        String::from_utf8(take(rest, usize::from(length))?.to_vec()).ok()
+    };
     for _ in 0..count {
-        let length = u16::from_le_bytes(take(&mut rest, 2)?.try_into().ok()?);
-        let topic = String::from_utf8(take(&mut rest, usize::from(length))?.to_vec()).ok()?;
+        let (to, topic) = (text(&mut rest)?, text(&mut rest)?);
         let length = u32::from_le_bytes(take(&mut rest, 4)?.try_into().ok()?);
-        messages.push((topic, take(&mut rest, length as usize)?.to_vec()));
+        messages.push(Outgoing { to, topic, payload: take(&mut rest, length as usize)?.to_vec() });
     }
     rest.is_empty().then_some(messages)
 }
@@ -732,12 +737,7 @@ impl<L: Link> AgentSide<'_, L> {
         // The period being decided: the inbox (phase 0) is the last period's.
         let deciding = if round == 0 { period + 1 } else { period };
         let of = |e: &Envelope| e.period == period && e.round == round;
-        if self.period_wall.is_some() {
-            let before = self.held.len();
-            let now = phase_order(period, round);
-            self.held.retain(|e| phase_order(e.period, e.round) >= now);
-            self.log.late += (before - self.held.len()) as u64;
-        }
+        self.drop_late(period, round);
         while self.held.iter().filter(|e| of(e)).count() < expected {
             if deadline.is_none() && started.elapsed() >= self.options.period_timeout {
                 let got = self.held.iter().filter(|e| of(e)).count();
@@ -764,6 +764,24 @@ impl<L: Link> AgentSide<'_, L> {
         Ok(mine.into_iter().map(|e| self.transport.message(e)).collect())
     }
 
+    /// Real time: drop (and count) the held messages of the phases before `round` of `period`;
+    /// an agent whose batch came late is up and is waited for again (a slow one, not gone).
+    fn drop_late(&mut self, period: u64, round: u16) {
+        if self.period_wall.is_none() {
+            return;
+        }
+        let now = phase_order(period, round);
+        let (late, kept): (Vec<Envelope>, Vec<Envelope>) =
+            std::mem::take(&mut self.held).into_iter().partition(|e| phase_order(e.period, e.round) < now);
+        self.held = kept;
+        self.log.late += late.len() as u64;
+        for e in late.iter().filter(|e| e.topic == BATCH) {
+            if let Some(i) = self.ids.iter().position(|id| *id == e.from) {
+                self.expected[i] = true;
+            }
+        }
+    }
+
     /// Every other agent's batch of exchange round `round` (phase) of period `period`, their
     /// messages in agent order of their senders; in real time those in by `deadline`, waiting
     /// only for the agents [`AgentSide::expected`]. Whether every other agent's came.
@@ -776,12 +794,7 @@ impl<L: Link> AgentSide<'_, L> {
         let started = Instant::now();
         let me = self.transport.address().to_string();
         let of = |e: &Envelope| e.topic == BATCH && e.period == period && e.round == round;
-        if self.period_wall.is_some() {
-            let before = self.held.len();
-            let now = phase_order(period, round);
-            self.held.retain(|e| phase_order(e.period, e.round) >= now);
-            self.log.late += (before - self.held.len()) as u64;
-        }
+        self.drop_late(period, round);
         let index = |ids: &[String], e: &Envelope| ids.iter().position(|id| *id == e.from);
         loop {
             let mut got = vec![false; self.ids.len()];
@@ -821,8 +834,9 @@ impl<L: Link> AgentSide<'_, L> {
             let Some(i) = index(self.ids, &e) else { continue };
             let batch = decode_batch(&e.payload).ok_or(LockstepError::Malformed { period, topic: BATCH })?;
             heard[i] = true;
-            for (topic, payload) in batch {
-                messages.push(self.transport.message(Envelope { topic, payload, ..e.clone() }));
+            for m in batch.into_iter().filter(|m| m.to == me) {
+                let (to, topic, payload) = (me.clone(), m.topic, m.payload);
+                messages.push(self.transport.message(Envelope { to, topic, payload, ..e.clone() }));
             }
         }
         for (i, id) in self.ids.iter().enumerate() {
@@ -836,26 +850,22 @@ impl<L: Link> AgentSide<'_, L> {
     }
 
     /// Send `outgoing` of exchange round `round` (phase) of period `period` as one batch to
-    /// every other agent, empty where it has nothing for one; what went to each agent.
+    /// every agent (empty if it has nothing for anyone); what went to each agent.
     fn send_batches(&mut self, outgoing: Vec<Outgoing>, period: u64, round: u16) -> Vec<Count> {
         let me = self.transport.address().to_string();
-        let mut batches: Vec<Vec<(String, Vec<u8>)>> = vec![Vec::new(); self.ids.len()];
+        let mut batch = Vec::with_capacity(outgoing.len());
         let mut counts = vec![Count::default(); self.ids.len()];
         for m in outgoing {
             // Only to the other agents: anything else would never be awaited.
             let Some(j) = self.ids.iter().position(|id| *id == m.to && *id != me) else { continue };
             counts[j].messages += 1;
             counts[j].bytes += m.topic.len() + m.payload.len();
-            batches[j].push((m.topic, m.payload));
+            batch.push(m);
         }
-        for (j, batch) in batches.iter().enumerate().filter(|(j, _)| self.ids[*j] != me) {
-            let to = self.ids[j].clone();
-            if self.transport.post(&to, BATCH, period, round, encode_batch(batch)).is_ok() {
-                self.log.messages += counts[j].messages as u64;
-            } else {
-                counts[j] = Count::default();
-            }
+        if self.transport.post(AGENTS, BATCH, period, round, encode_batch(&batch)).is_err() {
+            return vec![Count::default(); self.ids.len()];
         }
+        self.log.messages += batch.len() as u64;
         counts
     }
 
@@ -1012,7 +1022,9 @@ mod tests {
         let (back, rest) = decode_counts(&counted, 3).unwrap();
         assert_eq!((back, decode_action(rest)), (counts.to_vec(), Some(Action::Flow(0.25))));
         assert_eq!(split_count(&with_count(7, &[1, 2])), Some((7, &[1u8, 2][..])));
-        let batch = vec![("plan".to_string(), vec![1, 2, 3]), ("proposal".to_string(), Vec::new())];
+        let message =
+            |to: &str, topic: &str, payload: Vec<u8>| Outgoing { to: to.into(), topic: topic.into(), payload };
+        let batch = vec![message("valve1", "plan", vec![1, 2, 3]), message("pump2", "proposal", Vec::new())];
         assert_eq!(decode_batch(&encode_batch(&batch)), Some(batch.clone()));
         assert_eq!(decode_batch(&encode_batch(&[])), Some(Vec::new()));
         let bytes = encode_batch(&batch);

@@ -26,7 +26,9 @@ pub enum ProcessError {
     NotAgents(String),
     #[error("no agent '{id}' in the scenario's network (agents: {known})")]
     UnknownAgent { id: String, known: String },
-    #[error("component id '{0}' is the plant's address: rename the component")]
+    #[error(
+        "component id '{0}' is an address of the protocol's own (the plant's, or every agent's): rename the component"
+    )]
     Reserved(String),
     #[error("the run failed: {0}")]
     Failed(String),
@@ -37,7 +39,7 @@ fn agents_of(scenario: &Scenario) -> Result<Agents, ProcessError> {
     let agents = Agents::from_network(&scenario.network, &scenario.weights);
     for a in &agents.list {
         keys::check_chunk("component id", &a.id)?;
-        if a.id == PLANT {
+        if a.id == PLANT || a.id == keys::AGENTS {
             return Err(ProcessError::Reserved(a.id.clone()));
         }
     }

@@ -107,10 +107,13 @@ impl ZenohLink {
         let peers = (!networks.peers.is_empty()).then(|| session(&networks.peers)).transpose()?;
         let (tx, inbox) = mpsc::channel();
         let mut inboxes = Vec::new();
-        for s in std::iter::once(&field).chain(&peers) {
+        // An agent gets what is sent to every agent on the network the agents talk on.
+        let to_agents = (me != keys::PLANT).then(|| (peers.as_ref().unwrap_or(&field), keys::to_agents(run)));
+        let inbox_keys = std::iter::once(&field).chain(&peers).map(|s| (s, keys::inbox(run, me)));
+        for (s, key) in inbox_keys.chain(to_agents) {
             let tx = tx.clone();
             let subscriber = s
-                .declare_subscriber(keys::inbox(run, me))
+                .declare_subscriber(key)
                 .callback(move |sample| {
                     // The link dropped: nobody reads the queue any more.
                     let _ = tx.send(sample.payload().to_bytes().into_owned());
