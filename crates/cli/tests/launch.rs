@@ -425,7 +425,7 @@ fn a_restarted_plant_begins_a_new_run_that_its_waiting_agents_rejoin_with_the_co
 }
 
 // Faults of the network made by the operating system: two network namespaces joined by two
-// veth pairs (root and iproute2 needed: `ip netns`, `tc`), one the plant's field link, the other
+// veth pairs (root and iproute2 needed: `ip netns`), one the plant's field link, the other
 // the agents' own network; the plant's router in the first, agents in both, with a router of
 // the agents' network on each side (docs/net.md, "Topology"). Each test names its namespaces and
 // addresses after its process id and a tag, and removes them when it ends, whatever happened.
@@ -440,8 +440,7 @@ struct Namespaces {
     veth: (String, String),
     /// Their addresses: in `a`, in `b`.
     address: (String, String),
-    /// The field link's veth end in `b`, and its address in `a` (the plant's).
-    field_veth_b: String,
+    /// The field link's address in `a` (the plant's).
     field_address_a: String,
 }
 
@@ -458,7 +457,7 @@ fn ip(args: &[&str]) -> Result<(), String> {
 impl Namespaces {
     fn new(tag: &str) -> Namespaces {
         let pid = std::process::id();
-        let how = "this test needs root and iproute2 (`ip netns`, `tc`): run it as root on Linux \
+        let how = "this test needs root and iproute2 (`ip netns`): run it as root on Linux \
                    (`sudo -E cargo test --release -p fluidmas --features zenoh --test launch netns`), \
                    with `apt-get install iproute2` where `ip` is missing";
         let tag_index = tag.bytes().fold(0u32, |h, b| h.wrapping_mul(31).wrapping_add(u32::from(b))) % 5;
@@ -468,13 +467,12 @@ impl Namespaces {
             b: format!("fm{tag}{pid}b"),
             veth: (format!("fm{tag}{pid}a"), format!("fm{tag}{pid}b")),
             address: (format!("10.{x}.{y}.1"), format!("10.{x}.{y}.2")),
-            field_veth_b: format!("fm{tag}{pid}fb"),
             field_address_a: format!("10.{x}.{y}.129"),
         };
-        assert!(n.field_veth_b.len() <= 15, "interface name {} too long", n.field_veth_b);
+        let (fa, fb) = (format!("fm{tag}{pid}fa"), format!("fm{tag}{pid}fb"));
+        assert!(fb.len() <= 15, "interface name {fb} too long");
         let (a, b, va, vb) = (n.a.clone(), n.b.clone(), n.veth.0.clone(), n.veth.1.clone());
         let (a, b, va, vb) = (a.as_str(), b.as_str(), va.as_str(), vb.as_str());
-        let (fa, fb) = (format!("fm{tag}{pid}fa"), n.field_veth_b.clone());
         let (fa, fb) = (fa.as_str(), fb.as_str());
         let (ia, ib) = (format!("{}/25", n.address.0), format!("{}/25", n.address.1));
         let (ifa, ifb) = (format!("{}/25", n.field_address_a), format!("10.{x}.{y}.130/25"));
@@ -511,15 +509,6 @@ impl Namespaces {
     /// the field link stays.
     fn cut_at(&self, at: f64) -> String {
         format!("{at} ip -n {} link set {} down", self.b, self.veth.1)
-    }
-
-    /// `tc qdisc add dev <field veth in b> root netem delay <ms>ms` inside `b` (the plant's
-    /// sensors and `b`'s commands delayed); why not, where the kernel has no netem (module
-    /// `sch_netem`).
-    fn delay(&self, ms: u32) -> Result<(), String> {
-        let delay = format!("{ms}ms");
-        let dev = self.field_veth_b.as_str();
-        ip(&["netns", "exec", &self.b, "tc", "qdisc", "add", "dev", dev, "root", "netem", "delay", &delay])
     }
 }
 
@@ -674,38 +663,178 @@ fn slow_netns_a_partition_of_the_agents_network_cut_by_the_os_at_5_min_raises_th
     let _ = std::fs::remove_dir_all(&root);
 }
 
+// A delay of the field link without netem (this machine's kernel, like CI's, has no sch_netem
+// and loads no modules): a TCP proxy between the agents and the plant's router, still a real
+// network path (the loopback, through the kernel's TCP), holding every chunk 100 ms.
+
+/// A TCP proxy on the loopback that forwards every connection it accepts to `upstream`, each
+/// chunk written no earlier than `delay` after it was read (order kept, no throughput limit):
+/// per connection and direction a reader thread that stamps the chunks and a writer thread that
+/// holds each until its stamp + `delay`. Stopped, its connections shut and its threads joined,
+/// when dropped.
+struct DelayingProxy {
+    address: std::net::SocketAddr,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    acceptor: Option<std::thread::JoinHandle<()>>,
+    /// Every connection's two streams (to shut them at the end) and forwarding threads.
+    connections: std::sync::Arc<std::sync::Mutex<Vec<ProxiedConnection>>>,
+}
+
+struct ProxiedConnection {
+    streams: [std::net::TcpStream; 2],
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl DelayingProxy {
+    fn start(upstream: std::net::SocketAddr, delay: std::time::Duration) -> DelayingProxy {
+        use std::sync::atomic::Ordering;
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let address = listener.local_addr().unwrap();
+        listener.set_nonblocking(true).unwrap();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let connections = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let (stopped, accepted) = (stop.clone(), connections.clone());
+        let acceptor = std::thread::spawn(move || {
+            while !stopped.load(Ordering::Relaxed) {
+                let Ok((agent_side, _)) = listener.accept() else {
+                    std::thread::sleep(std::time::Duration::from_millis(2));
+                    continue;
+                };
+                // A connection the plant's router refuses is dropped: the agent tries again.
+                let Ok(plant_side) = std::net::TcpStream::connect(upstream) else { continue };
+                agent_side.set_nonblocking(false).unwrap();
+                for stream in [&agent_side, &plant_side] {
+                    stream.set_nodelay(true).unwrap();
+                }
+                let mut threads = Vec::from(forward(&agent_side, &plant_side, delay));
+                threads.extend(forward(&plant_side, &agent_side, delay));
+                let connection = ProxiedConnection { streams: [agent_side, plant_side], threads };
+                accepted.lock().unwrap_or_else(|e| e.into_inner()).push(connection);
+            }
+        });
+        DelayingProxy { address, stop, acceptor: Some(acceptor), connections }
+    }
+
+    /// The proxy's Zenoh endpoint, for the agents' `--connect`.
+    fn endpoint(&self) -> String {
+        format!("tcp/{}", self.address)
+    }
+}
+
+/// `from`'s bytes onto `to`, each chunk held until `delay` after it was read: a reader and a
+/// writer thread; the writer shuts `to`'s sending half once `from` has ended and all is written.
+fn forward(
+    from: &std::net::TcpStream,
+    to: &std::net::TcpStream,
+    delay: std::time::Duration,
+) -> [std::thread::JoinHandle<()>; 2] {
+    use std::io::{Read, Write};
+    let (mut from, mut to) = (from.try_clone().unwrap(), to.try_clone().unwrap());
+    let (chunks, held) = std::sync::mpsc::channel::<(std::time::Instant, Vec<u8>)>();
+    let reader = std::thread::spawn(move || {
+        let mut buffer = vec![0; 1 << 16];
+        while let Ok(n @ 1..) = from.read(&mut buffer) {
+            if chunks.send((std::time::Instant::now(), buffer[..n].to_vec())).is_err() {
+                break;
+            }
+        }
+    });
+    let writer = std::thread::spawn(move || {
+        for (read_at, chunk) in held {
+            std::thread::sleep((read_at + delay).saturating_duration_since(std::time::Instant::now()));
+            if to.write_all(&chunk).is_err() {
+                break;
+            }
+        }
+        let _ = to.shutdown(std::net::Shutdown::Write);
+    });
+    [reader, writer]
+}
+
+impl Drop for DelayingProxy {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(acceptor) = self.acceptor.take() {
+            let _ = acceptor.join();
+        }
+        let connections = std::mem::take(&mut *self.connections.lock().unwrap_or_else(|e| e.into_inner()));
+        for connection in connections {
+            for stream in &connection.streams {
+                let _ = stream.shutdown(std::net::Shutdown::Both);
+            }
+            for thread in connection.threads {
+                let _ = thread.join();
+            }
+        }
+    }
+}
+
+/// A real-time run by hand of `scenario` at `--speed 10` with `controller` (the booster's
+/// agents), every agent connected to the plant's router through a [`DelayingProxy`] of
+/// `delay`: the plant's sensors and the agents' commands and messages to each other (through
+/// the plant's router: no agents' network of their own here) all delayed. Every process ends
+/// well; the plant's summary.
+fn through_a_delaying_proxy(root: &Path, scenario: &Path, controller: &[&str], delay: std::time::Duration) -> Value {
+    let (endpoint, run) = (free_endpoint(), format!("delay-{}-{}", std::process::id(), controller[1]));
+    let upstream = endpoint.trim_start_matches("tcp/").parse().unwrap();
+    let proxy = DelayingProxy::start(upstream, delay);
+    let common = by_hand(scenario, controller, &run);
+    let mut processes = Processes::default();
+    let out = root.join("out");
+    let plant = [&["plant"][..], &strs(&common), &["--listen", &endpoint, "--out", path(&out)]].concat();
+    processes.start("plant", &plant, &root.join("plant.log"));
+    let proxied = proxy.endpoint();
+    for id in DAY_AGENTS {
+        let agent = [&["agent", "--id", id][..], &strs(&common), &["--connect", &proxied]].concat();
+        processes.start(id, &agent, &root.join(format!("{id}.log")));
+    }
+    assert!(processes.ends_well("plant", 60.0), "{}", std::fs::read_to_string(root.join("plant.log")).unwrap());
+    for id in DAY_AGENTS {
+        assert!(
+            processes.ends_well(id, 10.0),
+            "{id}: {}",
+            std::fs::read_to_string(root.join(format!("{id}.log"))).unwrap()
+        );
+    }
+    json(&out.join("summary.json"))
+}
+
 #[test]
-fn netns_a_netem_delay_of_100_ms_in_one_namespace_makes_its_commands_late_and_the_cost_rise_is_reported() {
+fn a_field_link_delayed_100_ms_by_a_tcp_proxy_at_speed_10_counts_late_commands_and_reports_the_cost_rise() {
     let _one = real_time();
-    let root = scratch("netns-delay");
-    let namespaces = Namespaces::new("d");
+    let root = scratch("delay");
     let scenario = day_cut_to(&root, 60);
-    let dmpc = ["--controller", "dmpc", "--param", "rounds=2"];
-    // Periods of 50 ms at speed 10: every command from side b, 100 ms on its way, comes late.
-    if let Err(e) = namespaces.delay(100) {
-        // This machine's kernel (and CI's, like it) has no netem: nothing to measure.
-        eprintln!("SKIPPED, no netem delay here ({e}): load the kernel module sch_netem (modprobe sch_netem)");
-        return;
+    let constant_pressure = ["--controller", "constant-pressure"];
+    for (args, parameters) in [(&constant_pressure[..], vec![]), (&DMPC_2[..], vec![("rounds".to_string(), 2.0)])] {
+        let name = args[1];
+        let dir = root.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        // Periods of 50 ms at speed 10: sensors 100 ms on their way out, commands 100 ms back.
+        let summary = through_a_delaying_proxy(&dir, &scenario, args, std::time::Duration::from_millis(100));
+        let network = &summary["network"];
+        let [late, missing, rounds_missed, unheard] =
+            ["late_total", "missing_total", "rounds_missed_total", "unheard_total"]
+                .map(|f| network[f].as_u64().unwrap());
+        assert!(late + missing + unheard > 0, "{name}: nothing late through the delay: {network}");
+        // A round trip of 200 ms is 4 periods: no command but the first period's (in lockstep)
+        // comes in time, whatever the load.
+        for id in DAY_AGENTS {
+            let periods = network["missing"][id].as_u64().unwrap();
+            assert!(periods >= 110, "{name}: {id} missing only {periods} of 120 periods: {network}");
+        }
+        let undelayed = in_process_cost(&scenario, (name, &parameters), None);
+        let delayed = summary["total_cost"].as_f64().unwrap();
+        let rise = delayed - undelayed;
+        eprintln!(
+            "{name}, 60 s at speed 10, field link delayed 100 ms (load {:.1}): {late} late, {missing} missing, \
+             {rounds_missed} rounds missed, {unheard} unheard of {} agent-periods; cost {delayed:.6} vs {undelayed:.6} \
+             undelayed (rise {rise:+.6}, {:+.2} %)",
+            load_average(),
+            DAY_AGENTS.len() * 120,
+            100.0 * rise / undelayed
+        );
+        assert!(rise.is_finite() && rise >= -1e-9, "{name}: no gain from the delay: {delayed} vs {undelayed}");
     }
-    // The delay is in place from the start.
-    let (all_up, summary) = across_namespaces(&root, &scenario, (&dmpc, false), "10", &[], &namespaces);
-    assert!(all_up, "every process stays up");
-    let network = &summary["network"];
-    for id in SIDE_B {
-        let late = network["late"][id].as_u64().unwrap();
-        assert!(late >= 100, "{id}: {late} of 120 commands late: {network}");
-    }
-    for id in SIDE_A {
-        assert!(network["late"][id].as_u64().unwrap() <= 2, "{id}: {network}");
-    }
-    let whole = in_process_cost(&scenario, ("dmpc", &[("rounds".into(), 2.0)]), None);
-    let delayed = summary["total_cost"].as_f64().unwrap();
-    eprintln!(
-        "DMPC, 60 s at speed 10, side b delayed 100 ms: {} late commands; cost {delayed:.4} vs {whole:.4} in lockstep \
-         ({:+.1} %)",
-        network["late_total"],
-        100.0 * (delayed - whole) / whole
-    );
     let _ = std::fs::remove_dir_all(&root);
 }
 
