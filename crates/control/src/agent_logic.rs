@@ -168,16 +168,20 @@ impl<L: AgentLogic> Agency<L> {
     }
 
     /// One control period, in which exchange round r concerns only the logics `roster(r)`
-    /// names (indices in agent order; `None`: every logic with that round): only they propose
-    /// and receive in it, and what reaches another logic waits on the bus for its next receive.
-    /// For a strategy whose rounds each concern a few agents (the market's schedule), so that a
-    /// round costs what its own agents do; the processes run every logic every round, which
-    /// comes to the same for a logic that does nothing in a round it is not named for.
+    /// names (`None`: every logic with that round, each proposing and receiving): only its
+    /// senders propose in it, and of its receivers only those that something was sent to since
+    /// they last received are called to receive; what reaches another logic waits on the bus
+    /// for its next receive. For a strategy whose rounds each concern a few agents (the
+    /// market's schedule), so that a round costs what its own agents do, and an empty round
+    /// next to nothing. The processes run every logic every round, which comes to the same for
+    /// a logic that sends nothing in a round it is not a sender of and does nothing with an
+    /// empty inbox: within a period the in-process bus's clock stands still, so that only what
+    /// is sent in the period (without delay) can reach a logic before the next.
     pub fn control_with<'r>(
         &mut self,
         input: &ControlInput,
         bus: &mut dyn Transport,
-        roster: &dyn Fn(usize) -> Option<&'r [usize]>,
+        roster: &dyn Fn(usize) -> Option<Roster<'r>>,
     ) -> ControlOutput {
         let sensors = self.sensors(input);
         for (logic, s) in self.logics.iter_mut().zip(&sensors) {
@@ -186,20 +190,30 @@ impl<L: AgentLogic> Agency<L> {
         }
         let rounds = self.logics.iter().map(|l| l.rounds()).max().unwrap_or(0);
         let every: Vec<usize> = (0..self.logics.len()).collect();
+        // Whether something was sent to logic i since it last received.
+        let mut pending = vec![false; self.logics.len()];
         for round in 0..rounds {
-            let members = roster(round).unwrap_or(&every);
+            let (members, all) = match roster(round) {
+                Some(r) => (r, false),
+                None => (Roster { senders: &every, receivers: &every }, true),
+            };
             // Each proposes in agent order, its messages sent before the next proposes; nobody
             // receives before all have sent.
-            for &i in members {
-                let logic = &mut self.logics[i];
-                if round < logic.rounds() {
-                    let outgoing = logic.propose(round);
-                    send_all(bus, logic.id(), outgoing);
+            for &i in members.senders {
+                if round < self.logics[i].rounds() {
+                    let outgoing = self.logics[i].propose(round);
+                    for m in outgoing.iter().filter(|_| !all) {
+                        if let Some(to) = self.index_of(&m.to, members.receivers) {
+                            pending[to] = true;
+                        }
+                    }
+                    send_all(bus, self.logics[i].id(), outgoing);
                 }
             }
-            for &i in members {
+            for &i in members.receivers {
                 let logic = &mut self.logics[i];
-                if round < logic.rounds() {
+                if round < logic.rounds() && (all || pending[i]) {
+                    pending[i] = false;
                     let inbox = bus.receive(logic.id());
                     logic.receive(round, &inbox);
                 }
@@ -215,6 +229,20 @@ impl<L: AgentLogic> Agency<L> {
         actions.truncate(input.observations.len());
         ControlOutput { actions }
     }
+
+    /// The index of the logic at address `to`, looked for first among `likely` (indices).
+    fn index_of(&self, to: &str, likely: &[usize]) -> Option<usize> {
+        let at = |&i: &usize| self.logics[i].id() == to;
+        likely.iter().copied().find(|i| at(i)).or_else(|| (0..self.logics.len()).find(at))
+    }
+}
+
+/// The logics that take part in one exchange round (indices in agent order): those that may
+/// send in it, and those that may receive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Roster<'r> {
+    pub senders: &'r [usize],
+    pub receivers: &'r [usize],
 }
 
 impl AgentLogic for Box<dyn AgentLogic> {

@@ -41,7 +41,7 @@ pub mod release;
 
 use agents::{Action, Observation, Topology, Transport};
 
-pub use agent_logic::{Agency, AgentLogic, Decision, Outgoing, Sensors};
+pub use agent_logic::{Agency, AgentLogic, Decision, Outgoing, Roster, Sensors};
 pub use applicability::applicability;
 pub use central::CentralUnit;
 pub use registry::{

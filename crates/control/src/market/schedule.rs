@@ -28,6 +28,8 @@
 
 use agents::AgentKind;
 
+use crate::Roster;
+
 /// Why a pump is asked for offers, which says what it does before it answers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Purpose {
@@ -94,8 +96,9 @@ pub struct Schedule {
     pub slots: Vec<Slot>,
     /// Each agent's upstream neighbours (its sellers).
     pub upstream: Vec<Vec<usize>>,
-    /// For each of [`Self::slots`], the agents that send or receive in it (agent order).
-    rosters: Vec<Vec<usize>>,
+    /// For each of [`Self::slots`], the agents that may send in it and those that may receive
+    /// (agent order).
+    rosters: Vec<(Vec<usize>, Vec<usize>)>,
 }
 
 impl Schedule {
@@ -153,24 +156,32 @@ impl Schedule {
             }
             at
         };
+        let members = |at: Vec<bool>| (0..n).filter(|&i| at[i]).collect::<Vec<usize>>();
         let rosters = schedule
             .slots
             .iter()
             .map(|&slot| match slot {
-                Slot::Stale { turn, hop } => {
-                    let (from, to) = (hops(turn, hop - 1), hops(turn, hop));
-                    (0..n).filter(|&i| from[i] || to[i]).collect()
+                Slot::Request(a) => (vec![schedule.asks[a].asker], vec![schedule.asks[a].asked]),
+                Slot::Offers(a) => (vec![schedule.asks[a].asked], vec![schedule.asks[a].asker]),
+                Slot::Accept(t) => {
+                    let buyer = schedule.turns[t].buyer;
+                    let mut sellers = schedule.upstream[buyer].clone();
+                    sellers.sort_unstable();
+                    (vec![buyer], sellers)
                 }
-                _ => (0..n).filter(|&i| schedule.involves(slot, i)).collect(),
+                Slot::Stale { turn, hop } => (members(hops(turn, hop - 1)), members(hops(turn, hop))),
             })
             .collect();
         schedule.rosters = rosters;
         schedule
     }
 
-    /// The agents that send or receive in round `round` of a negotiation (agent order).
-    pub fn roster(&self, round: usize) -> &[usize] {
-        &self.rosters[round % self.rosters.len()]
+    /// The agents that may send in round `round` of a negotiation, and those that may receive
+    /// (agent order): an ask's asker and the one asked, a buyer and its sellers, the pumps a
+    /// sale's news reaches in a stale round's hop and those it reaches in the next.
+    pub fn roster(&self, round: usize) -> Roster<'_> {
+        let (senders, receivers) = &self.rosters[round % self.rosters.len()];
+        Roster { senders, receivers }
     }
 
     /// Add the rounds of `asker` asking `asked`, and of the asks it makes before it answers.
@@ -183,19 +194,6 @@ impl Schedule {
             self.ask(asked, u, next, Some(index), turn);
         }
         self.slots.push(Slot::Offers(index));
-    }
-
-    /// Whether agent `me` sends or receives anything in `slot`.
-    fn involves(&self, slot: Slot, me: usize) -> bool {
-        match slot {
-            Slot::Request(a) | Slot::Offers(a) => self.asks[a].asker == me || self.asks[a].asked == me,
-            Slot::Accept(t) => {
-                let buyer = self.turns[t].buyer;
-                buyer == me || self.upstream[buyer].contains(&me)
-            }
-            // (a stale round's agents follow the news of the turn's sale: see `new`)
-            Slot::Stale { .. } => false,
-        }
     }
 }
 
@@ -230,8 +228,9 @@ mod tests {
         let turn = s.turns.iter().position(|t| t.buyer == pumps[1]).unwrap();
         let stale: Vec<usize> =
             (0..s.slots.len()).filter(|&r| matches!(s.slots[r], Slot::Stale { turn: t, .. } if t == turn)).collect();
-        let rosters: Vec<&[usize]> = stale.iter().map(|&r| s.roster(r)).collect();
-        assert_eq!(rosters, [&pumps[0..2], &pumps[1..3]]);
+        let rosters: Vec<(&[usize], &[usize])> =
+            stale.iter().map(|&r| (s.roster(r).senders, s.roster(r).receivers)).collect();
+        assert_eq!(rosters, [(&pumps[0..1], &pumps[1..2]), (&pumps[1..2], &pumps[2..3])]);
         // the top valve's ask: its pump, forwarded to pump 3, which fetches pump 2's curve,
         // which fetches pump 1's: 2 + (2 + (2 + 2)) rounds, then the acceptance
         let top = agents.valves().last().unwrap();
@@ -254,7 +253,8 @@ mod tests {
         // Σ over the zones k = 1 … 20 of 4 valves × (2k + 1 + the 19 − k holders below pump k
         // up to k = 18), and the pumps' purchases: 2,444 + 570
         assert_eq!((s.slots.len(), stale), (3014, 855));
-        let longest = s.rosters.iter().map(Vec::len).max().unwrap_or(0);
+        let longest = s.rosters.iter().map(|(from, to)| from.len() + to.len()).max().unwrap_or(0);
         assert!(longest <= 2, "a round concerns two agents, or a buyer and its sellers: {longest}");
+        assert!(s.rosters.iter().all(|(from, _)| from.len() == 1), "one sender a round on a chain");
     }
 }
