@@ -207,13 +207,7 @@ pub fn supply_loop(network: &Network) -> Option<Vec<usize>> {
 pub struct Market {
     agency: Agency<MarketAgent>,
     plan: Arc<Plan>,
-    max_rows: usize,
-    /// Every offer seen and every purchase made in the rounds the log keeps, formatted only for
-    /// the report.
-    log: Vec<LogRow>,
-    /// The log keeps the rounds 1 + k · `log_stride` (`log_stride` a multiple of
-    /// [`LogSampling::every`]; 0 for none).
-    log_stride: u64,
+    log: NegotiationLog,
     sold_series: Vec<Vec<(f64, f64)>>,
     price_series: Vec<(f64, f64)>,
 }
@@ -248,9 +242,7 @@ impl Market {
         Market {
             agency,
             plan,
-            max_rows: params.log.max_rows,
-            log: Vec::new(),
-            log_stride: params.log.every,
+            log: NegotiationLog { rows: Vec::new(), stride: params.log.every, max_rows: params.log.max_rows },
             sold_series: vec![Vec::new(); n],
             price_series: Vec::new(),
         }
@@ -260,12 +252,28 @@ impl Market {
     /// wrote them (one agent writes in a round), and each pump's sales and the valves' payments
     /// into the report's series.
     fn record(&mut self, time: f64) {
-        let mut rows: Vec<(usize, LogRow)> = self.agency.logics_mut().iter_mut().flat_map(|l| l.take_rows()).collect();
-        rows.sort_by_key(|(round, _)| *round);
-        for (_, row) in rows {
-            self.write_log(row);
+        let logics = self.agency.logics();
+        // A counting sort of the rows over their rounds: where each round's rows start, then
+        // each row (agent, index) in its place, in the order its agent wrote them.
+        let rounds = logics.iter().flat_map(|l| l.rows()).map(|(round, _)| round + 1).max().unwrap_or(0);
+        let mut start = vec![0; rounds + 1];
+        for (round, _) in logics.iter().flat_map(|l| l.rows()) {
+            start[round + 1] += 1;
         }
-        let (logics, kinds) = (self.agency.logics(), &self.plan.kinds);
+        for r in 0..rounds {
+            start[r + 1] += start[r];
+        }
+        let mut order = vec![(0, 0); start[rounds]];
+        for (a, l) in logics.iter().enumerate() {
+            for (k, &(round, _)) in l.rows().iter().enumerate() {
+                order[start[round]] = (a, k);
+                start[round] += 1;
+            }
+        }
+        for (a, k) in order {
+            self.log.write(logics[a].rows()[k].1);
+        }
+        let kinds = &self.plan.kinds;
         for (i, l) in logics.iter().enumerate() {
             if kinds[i] == AgentKind::Pump {
                 self.sold_series[i].push((time, l.sold()));
@@ -273,23 +281,6 @@ impl Market {
         }
         let paid: f64 = (0..logics.len()).filter(|&i| kinds[i] == AgentKind::Valve).map(|i| logics[i].spent()).sum();
         self.price_series.push((time, paid));
-    }
-
-    /// Add `row` to the log if its round is kept; past [`LogSampling::max_rows`] double the
-    /// stride and drop the rows of the rounds no longer kept (never those of the first round,
-    /// so that a log too small for one round holds that round).
-    fn write_log(&mut self, row: LogRow) {
-        let kept = |round: u64, stride: u64| stride > 0 && (round - 1).is_multiple_of(stride);
-        if !kept(row.round, self.log_stride) {
-            return;
-        }
-        self.log.push(row);
-        let rounds = |log: &[LogRow]| (log.first().map(|r| r.round), log.last().map(|r| r.round));
-        while self.log.len() > self.max_rows && matches!(rounds(&self.log), (Some(a), Some(b)) if a != b) {
-            self.log_stride *= 2;
-            let stride = self.log_stride;
-            self.log.retain(|r| kept(r.round, stride));
-        }
     }
 
     /// The negotiation log as CSV: one row per offer seen (empty `bidding_round`, accepted 0)
@@ -300,9 +291,9 @@ impl Market {
         // The ids as CSV fields, quoted once; the numbers need no quoting. Writing into a String
         // cannot fail.
         let ids: Vec<String> = self.plan.ids.iter().map(|id| csv_field(id)).collect();
-        let mut out = String::with_capacity(64 * (self.log.len() + 1));
+        let mut out = String::with_capacity(64 * (self.log.rows.len() + 1));
         out.push_str("time_s,round,bidding_round,buyer,seller,flow_m3h,price,budget,accepted\n");
-        for r in &self.log {
+        for r in &self.log.rows {
             let _ = write!(out, "{},{},", r.time, r.round);
             if r.bidding > 0 {
                 let _ = write!(out, "{}", r.bidding);
@@ -319,6 +310,35 @@ impl Market {
             );
         }
         out
+    }
+}
+
+/// The negotiation log: every offer seen and every purchase made in the rounds it keeps,
+/// formatted only for the report.
+struct NegotiationLog {
+    rows: Vec<LogRow>,
+    /// It keeps the rounds 1 + k · `stride` (`stride` a multiple of [`LogSampling::every`]; 0
+    /// for none).
+    stride: u64,
+    max_rows: usize,
+}
+
+impl NegotiationLog {
+    /// Add `row` if its round is kept; past [`LogSampling::max_rows`] double the stride and
+    /// drop the rows of the rounds no longer kept (never those of the first round, so that a
+    /// log too small for one round holds that round).
+    fn write(&mut self, row: LogRow) {
+        let kept = |round: u64, stride: u64| stride > 0 && (round - 1).is_multiple_of(stride);
+        if !kept(row.round, self.stride) {
+            return;
+        }
+        self.rows.push(row);
+        let rounds = |log: &[LogRow]| (log.first().map(|r| r.round), log.last().map(|r| r.round));
+        while self.rows.len() > self.max_rows && matches!(rounds(&self.rows), (Some(a), Some(b)) if a != b) {
+            self.stride *= 2;
+            let stride = self.stride;
+            self.rows.retain(|r| kept(r.round, stride));
+        }
     }
 }
 
@@ -343,6 +363,38 @@ fn best_offer(offers: &[(usize, Offer)], need: f64, budget: f64) -> Option<(usiz
 /// is no offer; compared as it is, a NaN flow would be the largest of all).
 fn valid(offers: &[(usize, Offer)]) -> impl Iterator<Item = &(usize, Offer)> {
     offers.iter().filter(|(_, o)| o.flow.is_finite() && o.price.is_finite())
+}
+
+/// The least price of the offers covering each flow, for pricing many flows on the same offers
+/// (a pump's offer curve on its upstream neighbours' offers): the valid offers by flow, each
+/// with the least price of it and of those of more flow, so that a flow's price is found in
+/// O(log n) rather than by a pass over all the offers.
+struct PriceLadder {
+    /// (flow m³/h, the least price of the offers of at least this flow), by flow.
+    rungs: Vec<(f64, f64)>,
+}
+
+impl PriceLadder {
+    fn new(offers: &[(usize, Offer)]) -> Self {
+        let mut rungs: Vec<(f64, f64)> = valid(offers).map(|(_, o)| (o.flow, o.price)).collect();
+        rungs.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        // The least price from each rung up, ordered as `cheapest_covering` orders prices.
+        let mut least: Option<f64> = None;
+        for rung in rungs.iter_mut().rev() {
+            let p = least.filter(|l| l.total_cmp(&rung.1).is_le()).unwrap_or(rung.1);
+            (rung.1, least) = (p, Some(p));
+        }
+        PriceLadder { rungs }
+    }
+
+    /// The price of the cheapest offer of at least `flow` (m³/h): that of
+    /// [`cheapest_covering`] without a budget.
+    fn cheapest_covering(&self, flow: f64) -> Option<f64> {
+        // The rungs below `need` come first (all of them where `need` is not a number).
+        let need = flow - MET;
+        let first = self.rungs.partition_point(|&(q, _)| q.partial_cmp(&need).is_none_or(|o| o.is_lt()));
+        self.rungs.get(first).map(|&(_, price)| price)
+    }
 }
 
 /// The cheapest offer (with its seller) of at least `flow` within `budget`; of equal prices the
@@ -553,6 +605,28 @@ mod tests {
             }
             assert!(offers.iter().any(|o| (o.flow - 0.5).abs() < 1e-12), "an offer for exactly what was asked");
         }
+    }
+
+    #[test]
+    fn the_price_ladder_gives_the_price_of_the_cheapest_covering_offer() {
+        let offer = |flow, price| Offer { flow, price };
+        // offers out of order, two of one flow, a falling price, and ones that are not numbers
+        let offers: Vec<(usize, Offer)> =
+            [(0.4, 2.0), (0.1, 3.0), (0.4, 1.5), (0.8, 1.7), (f64::NAN, 0.0), (0.6, f64::NAN), (1.2, 4.0)]
+                .into_iter()
+                .enumerate()
+                .map(|(i, (q, p))| (i, offer(q, p)))
+                .collect();
+        let ladder = PriceLadder::new(&offers);
+        for k in 0..=14 {
+            let flow = 0.1 * k as f64;
+            let expected = cheapest_covering(&offers, flow, f64::INFINITY).map(|(_, o)| o.price);
+            assert_eq!(ladder.cheapest_covering(flow), expected, "flow {flow}");
+        }
+        assert_eq!(ladder.cheapest_covering(0.3), Some(1.5));
+        assert_eq!(ladder.cheapest_covering(1.0), Some(4.0));
+        assert_eq!(ladder.cheapest_covering(1.3), None);
+        assert_eq!(ladder.cheapest_covering(f64::NAN), None);
     }
 
     #[test]

@@ -20,7 +20,7 @@ use agents::{Action, AgentKind, Message};
 use hydraulics::Pump;
 
 use super::schedule::{Purpose, Schedule, Slot};
-use super::{LogRow, MET, MarketParams, NO_FLOW, Offer, best_offer, cheapest_covering};
+use super::{LogRow, MET, MarketParams, NO_FLOW, Offer, PriceLadder, best_offer};
 use crate::{AgentLogic, Decision, Outgoing, Sensors};
 
 const REQUEST: &str = "request";
@@ -86,6 +86,8 @@ pub struct MarketAgent {
     /// λ_valve of a valve.
     weight: f64,
     pump: Option<PumpSelf>,
+    /// A pump's flow levels j · Q_max / n_offers (m³/h), j = 1 … n_offers; none for a valve.
+    levels: Vec<f64>,
     next_round: f64,
     /// Whether this period negotiates.
     negotiating: bool,
@@ -114,11 +116,19 @@ pub struct MarketAgent {
 
 impl MarketAgent {
     pub(super) fn new(me: usize, plan: Arc<Plan>, weight: f64, pump: Option<PumpSelf>) -> Self {
+        let levels = match &pump {
+            Some(p) => {
+                let n = plan.params.n_offers.max(1);
+                (1..=n).map(|j| j as f64 * p.q_max / n as f64).collect()
+            }
+            None => Vec::new(),
+        };
         MarketAgent {
             me,
             plan,
             weight,
             pump,
+            levels,
             next_round: 0.0,
             negotiating: false,
             round: 0,
@@ -156,9 +166,9 @@ impl MarketAgent {
         self.spent
     }
 
-    /// This negotiation's log rows, each with the round that wrote it, taken out.
-    pub fn take_rows(&mut self) -> Vec<(usize, LogRow)> {
-        std::mem::take(&mut self.rows)
+    /// This negotiation's log rows, each with the round that wrote it (in the order written).
+    pub fn rows(&self) -> &[(usize, LogRow)] {
+        &self.rows
     }
 
     /// The slot of round `round` and its bidding round (1, 2, …).
@@ -179,10 +189,11 @@ impl MarketAgent {
         Outgoing { to: to.to_string(), topic: topic.to_string(), payload: encode_values(&v) }
     }
 
-    /// The values of `m` after the negotiation's number, if it is `topic` of this negotiation.
+    /// The values of `m`, the negotiation's number first, if it is `topic` of this negotiation
+    /// (the values after the number are `[1..]`).
     fn of_now(&self, m: &Message, topic: &str) -> Option<Vec<f64>> {
         let v = decode_values(&m.payload)?;
-        (m.topic == topic && v.first() == Some(&(self.round as f64))).then(|| v[1..].to_vec())
+        (m.topic == topic && v.first() == Some(&(self.round as f64))).then_some(v)
     }
 
     /// Individual cost b_ind = d_power · P_est of delivering `total` (m³/h) in all, by the
@@ -214,19 +225,12 @@ impl MarketAgent {
         Some(self.plan.params.d_power * power.max(p.power_min))
     }
 
-    /// Its flow levels j · Q_max / n_offers (m³/h), j = 1 … n_offers; none for a valve.
-    fn levels(&self) -> Vec<f64> {
-        let Some(q_max) = self.pump.as_ref().map(|p| p.q_max) else { return Vec::new() };
-        let levels = self.plan.params.n_offers.max(1);
-        (1..=levels).map(|j| j as f64 * q_max / levels as f64).collect()
-    }
-
     /// The flows (m³/h) for which it asks its upstream neighbours' offer curve: its levels, and
     /// below the first level the finer steps j · Q_max / n_offers², where the valves' demands
     /// lie and the price (the pumps' base power) hardly depends on the flow; a flow between two
     /// of them is priced at the next one up, the cheapest covering offer.
     fn curve_flows(&self) -> Vec<f64> {
-        let mut flows = self.levels();
+        let mut flows = self.levels.clone();
         if let Some(&first) = flows.first() {
             let levels = self.plan.params.n_offers.max(1);
             flows.extend((1..levels).map(|j| j as f64 * first / levels as f64));
@@ -238,9 +242,12 @@ impl MarketAgent {
     /// deliver (above nothing, up to Q_max), in order.
     pub(super) fn priced_flows(&self, wanted: &[f64]) -> Vec<f64> {
         let Some(q_max) = self.pump.as_ref().map(|p| p.q_max) else { return Vec::new() };
-        let mut flows = self.levels();
+        let mut flows = Vec::with_capacity(self.levels.len() + wanted.len());
+        flows.extend_from_slice(&self.levels);
         flows.extend(wanted.iter().copied().filter(|&q| q > MET && q <= q_max));
-        flows.sort_by(f64::total_cmp);
+        // (flows equal by `total_cmp` are the same number: an unstable sort orders them as a
+        // stable one would)
+        flows.sort_unstable_by(f64::total_cmp);
         flows.dedup();
         flows
     }
@@ -253,13 +260,14 @@ impl MarketAgent {
     /// cannot buy upstream, gets no offer.
     pub fn price(&self, flows: &[f64], from_upstream: Option<&[(usize, Offer)]>) -> Vec<Offer> {
         let mut floor: f64 = 0.0;
+        let upstream = from_upstream.map(PriceLadder::new);
         flows
             .iter()
             .filter_map(|&q| {
                 let own = self.individual_cost(self.sold + q)?;
-                let purchase = match from_upstream {
+                let purchase = match &upstream {
                     None => 0.0,
-                    Some(o) => cheapest_covering(o, q, f64::INFINITY)?.1.price,
+                    Some(ladder) => ladder.cheapest_covering(q)?,
                 };
                 floor = floor.max(own + purchase - self.earned).max(0.0);
                 Some(Offer { flow: q, price: floor })
@@ -401,7 +409,7 @@ impl AgentLogic for MarketAgent {
                     let Some(wanted) = self.of_now(m, REQUEST) else { continue };
                     let fetch =
                         ask.purpose.on_held_curves() && self.curves.is_none() && !schedule.upstream[self.me].is_empty();
-                    let flows = self.priced_flows(&wanted);
+                    let flows = self.priced_flows(&wanted[1..]);
                     self.serving = Some(Serving { ask: a, to: m.from.clone(), flows, gathered: Vec::new(), fetch });
                 }
             }
@@ -413,7 +421,7 @@ impl AgentLogic for MarketAgent {
                 };
                 for m in inbox {
                     let Some(v) = self.of_now(m, OFFERS) else { continue };
-                    for pair in v.chunks_exact(2) {
+                    for pair in v[1..].chunks_exact(2) {
                         let offer = Offer { flow: pair[0], price: pair[1] };
                         self.log(round, 0, ask.asked, offer, budget);
                         match (ask.parent, &mut self.buying, &mut self.serving) {
@@ -426,9 +434,9 @@ impl AgentLogic for MarketAgent {
             }
             Slot::Accept(t) if schedule.turns[t].buyer != self.me => {
                 for m in inbox {
-                    let Some(v) = self.of_now(m, ACCEPT).filter(|v| v.len() == 2) else { continue };
-                    self.sold += v[0];
-                    self.earned += v[1];
+                    let Some(v) = self.of_now(m, ACCEPT).filter(|v| v.len() == 3) else { continue };
+                    self.sold += v[1];
+                    self.earned += v[2];
                     self.stale_due |= !self.holders.is_empty();
                 }
             }
