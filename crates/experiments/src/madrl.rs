@@ -26,7 +26,8 @@ use serde::Serialize;
 
 use crate::output::write_csv;
 use crate::plot::{Panel, PlotError, Series, draw_lines};
-use crate::{Scenario, run};
+use crate::runner::run;
+use crate::scenario::Scenario;
 
 /// The scenario `fluidmas train madrl` evaluates on by default (booster station), relative to
 /// the workspace.
