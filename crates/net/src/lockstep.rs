@@ -649,6 +649,25 @@ impl<L: Link> AgentSide<'_, L> {
         }
     }
 
+    /// Wait (up to `deadline`, in steps of the resend interval) for the next message while
+    /// collecting phase messages of `period`: another agent's is held, the plant's stop ends the
+    /// run; in real time the plant's sensors of another period than `deciding` mean it has moved
+    /// on. Whether to go on waiting (false: the deadline passed or the plant moved on).
+    fn hold_next(&mut self, deadline: Option<Instant>, period: u64, deciding: u64) -> Result<bool, LockstepError> {
+        let Some(wait) = self.wait_until(deadline) else { return Ok(false) };
+        match self.transport.wait(wait)? {
+            Some(e) if e.from != PLANT => self.held.push(e),
+            Some(e) if e.topic == STOP => return Err(LockstepError::Stopped(period)),
+            Some(e) if self.period_wall.is_some() && e.topic == SENSORS && e.period != deciding => {
+                // The plant has moved on: what came is all there is.
+                self.transport.unread(e);
+                return Ok(false);
+            }
+            _ => {}
+        }
+        Ok(true)
+    }
+
     /// The plant's next message of `topic` (or `stop`); the others' messages are held, a
     /// repeated period answered (lockstep). In real time `None` once `deadline` has passed or
     /// the plant has moved on to other sensors (left to be read next).
@@ -744,16 +763,8 @@ impl<L: Link> AgentSide<'_, L> {
                 let seconds = self.options.period_timeout.as_secs_f64();
                 return Err(LockstepError::Missing { period, round, got, expected, seconds });
             }
-            let Some(wait) = self.wait_until(deadline) else { break };
-            match self.transport.wait(wait)? {
-                Some(e) if e.from != PLANT => self.held.push(e),
-                Some(e) if e.topic == STOP => return Err(LockstepError::Stopped(period)),
-                Some(e) if self.period_wall.is_some() && e.topic == SENSORS && e.period != deciding => {
-                    // The plant has moved on: what came is all there is.
-                    self.transport.unread(e);
-                    break;
-                }
-                _ => {}
+            if !self.hold_next(deadline, period, deciding)? {
+                break;
             }
         }
         let (mine, rest): (Vec<Envelope>, Vec<Envelope>) = std::mem::take(&mut self.held).into_iter().partition(of);
@@ -812,16 +823,8 @@ impl<L: Link> AgentSide<'_, L> {
                 let seconds = self.options.period_timeout.as_secs_f64();
                 return Err(LockstepError::Missing { period, round, got, expected, seconds });
             }
-            let Some(wait) = self.wait_until(deadline) else { break };
-            match self.transport.wait(wait)? {
-                Some(e) if e.from != PLANT => self.held.push(e),
-                Some(e) if e.topic == STOP => return Err(LockstepError::Stopped(period)),
-                Some(e) if self.period_wall.is_some() && e.topic == SENSORS && e.period != period => {
-                    // The plant has moved on: what came is all there is.
-                    self.transport.unread(e);
-                    break;
-                }
-                _ => {}
+            if !self.hold_next(deadline, period, period)? {
+                break;
             }
         }
         let (mut mine, rest): (Vec<Envelope>, Vec<Envelope>) = std::mem::take(&mut self.held).into_iter().partition(of);

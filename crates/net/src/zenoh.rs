@@ -9,7 +9,7 @@
 //! - the **field link**, plant ↔ agent (sensors, commands, the protocol's own messages): the
 //!   plant's session is its router, each agent's field session a client of it;
 //! - the **agents' network**, agent ↔ agent (the logics' proposals and plans), if the agent is
-//!   given one ([`Endpoints::peers`]): a second session, through routers of the agents' own
+//!   given one ([`Endpoints::peers`]): a second Zenoh session, through routers of the agents' own
 //!   (one per side of a cut, the routers connected to each other). Without it the agents'
 //!   messages go through the plant's router.
 //!
