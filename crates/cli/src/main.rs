@@ -511,6 +511,12 @@ enum Train {
         /// Do not evaluate: keep the last actors.
         #[arg(long, conflicts_with = "evaluate")]
         no_evaluate: bool,
+        /// A hyperparameter search of N trials within --episodes, each evaluated on --evaluate:
+        /// --param KEY=a|b, KEY=LO..HI or KEY=log:LO..HI searches a key, KEY=VALUE fixes it;
+        /// writes DIR/search.csv, search.svg/.png, policy.safetensors (the best trial's) and
+        /// trials/K/ (docs/madrl.md).
+        #[arg(long, value_name = "N", conflicts_with_all = ["resume", "no_evaluate"])]
+        search: Option<usize>,
     },
 }
 
@@ -773,6 +779,7 @@ fn run(cli: Cli) -> Result<()> {
                     evaluate,
                     evaluate_every,
                     no_evaluate,
+                    search,
                 },
         } => {
             let evaluate = match (evaluate, &network, no_evaluate) {
@@ -783,7 +790,10 @@ fn run(cli: Cli) -> Result<()> {
             let evaluation =
                 evaluate.map(|scenario| experiments::madrl::Evaluation { scenario, every: evaluate_every });
             let options = TrainArgs { observation, episodes, seed, network, out, force, resume, param, evaluation };
-            train_madrl(&options)
+            match search {
+                Some(trials) => search_madrl(&options, trials),
+                None => train_madrl(&options),
+            }
         }
     }
 }
@@ -1208,25 +1218,34 @@ struct TrainArgs {
     evaluation: Option<experiments::madrl::Evaluation>,
 }
 
+impl TrainArgs {
+    /// The training options these arguments give, writing into `out`.
+    fn options(&self, out: &Path) -> Result<experiments::madrl::TrainOptions> {
+        use learning::env::ObservationSet;
+        let observation =
+            ObservationSet::parse(&self.observation).context("--observation must be central or partial")?;
+        Ok(experiments::madrl::TrainOptions {
+            observation,
+            episodes: self.episodes,
+            seed: self.seed,
+            out: out.to_path_buf(),
+            resume: self.resume,
+            checkpoint_every: 25,
+            env: learning::env::EnvConfig::default(),
+            maac: experiments::madrl::default_maac(self.seed),
+            params: self.param.clone(),
+            evaluation: self.evaluation.clone(),
+        })
+    }
+}
+
 /// Train MADRL: a new training into a staged `--out`, or `--resume` in place.
 fn train_madrl(args: &TrainArgs) -> Result<()> {
-    use learning::env::{EnvConfig, ObservationSet};
-    let observation = ObservationSet::parse(&args.observation).context("--observation must be central or partial")?;
+    use learning::env::EnvConfig;
     let net = network_or_booster(args.network.as_ref())?;
-    let options = |out: &Path| experiments::madrl::TrainOptions {
-        observation,
-        episodes: args.episodes,
-        seed: args.seed,
-        out: out.to_path_buf(),
-        resume: args.resume,
-        checkpoint_every: 25,
-        env: EnvConfig::default(),
-        maac: experiments::madrl::default_maac(args.seed),
-        params: args.param.clone(),
-        evaluation: args.evaluation.clone(),
-    };
+    let options = |out: &Path| args.options(out);
     let train = |out: &Path| -> Result<experiments::madrl::TrainSummary> {
-        let options = options(out);
+        let options = options(out)?;
         let bar = indicatif::ProgressBar::new(args.episodes);
         bar.set_style(
             indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} episodes, {elapsed} (eta {eta}) {msg}")
@@ -1261,6 +1280,44 @@ fn train_madrl(args: &TrainArgs) -> Result<()> {
         s.wall_s,
         s.evaluation_s,
         s.final_reward,
+        args.out.join("policy.safetensors").display()
+    );
+    Ok(())
+}
+
+/// A hyperparameter search of `trials` trials (`fluidmas train madrl --search N`) into a staged
+/// `--out`: every trial's settings are drawn and checked before anything is trained.
+fn search_madrl(args: &TrainArgs, trials: usize) -> Result<()> {
+    use experiments::madrl_search::{SearchPlan, search};
+    let net = network_or_booster(args.network.as_ref())?;
+    if args.evaluation.is_none() {
+        bail!("--search ranks its trials on an evaluation scenario: give --evaluate SCENARIO with --network");
+    }
+    let plan = SearchPlan::new(&args.options(&args.out)?, trials)?;
+    let s = staging::staged(&args.out, args.force, |dir| {
+        let options = args.options(dir)?;
+        let bar = indicatif::ProgressBar::new(plan.episodes_per_trial * trials as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} episodes, {elapsed} (eta {eta}) {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        let summary = search(&net, &options, &plan, &mut |p| {
+            bar.set_position(p.trial as u64 * plan.episodes_per_trial + p.point.episode);
+            let best = p.best_day_cost.map_or_else(String::new, |c| format!(", best day cost {c:.1}"));
+            bar.set_message(format!("trial {}/{trials}{best}", p.trial + 1));
+        });
+        bar.finish();
+        Ok(summary?)
+    })?;
+    let best = &s.trials[s.best];
+    let settings: Vec<String> = s.keys.iter().zip(&best.values).map(|(k, v)| format!("--param {k}={v}")).collect();
+    eprintln!(
+        "searched {trials} trials of {} episodes: best trial {} (day cost {:.2}, seed {}, {}) → {}",
+        plan.episodes_per_trial,
+        best.trial,
+        best.best_day_cost,
+        best.seed,
+        settings.join(" "),
         args.out.join("policy.safetensors").display()
     );
     Ok(())

@@ -13,6 +13,7 @@ pub mod claims;
 pub mod faults;
 pub mod figures;
 pub mod madrl;
+pub mod madrl_search;
 pub mod markdown;
 pub mod output;
 pub mod plot;

@@ -186,6 +186,9 @@ pub struct TrainSummary {
     /// policy kept), where evaluated.
     pub best_day_cost: Option<f64>,
     pub best_episode: Option<u64>,
+    /// The mean flow deviation (m³/h) of that policy on the evaluation scenario, where it was
+    /// evaluated in this run (not after `--resume`).
+    pub best_day_flow_deviation: Option<f64>,
     /// Wall time of the evaluations (s), besides `wall_s` of training.
     pub evaluation_s: f64,
     /// The `--param` settings this run was made with.
@@ -257,6 +260,7 @@ pub fn train(
         .flat_map(|p| [p.day_cost, p.target_day_cost].map(|c| c.map(|c| (c, p.episode))))
         .flatten()
         .min_by(|a, b| a.0.total_cmp(&b.0));
+    let mut best_deviation = None;
     let mut evaluation_s = 0.0;
     while trainer.episodes() < options.episodes {
         let point = trainer.round()?;
@@ -278,7 +282,7 @@ pub fn train(
                         }
                     }
                     if best.is_none_or(|(c, _)| cost < c) {
-                        best = Some((cost, now));
+                        (best, best_deviation) = (Some((cost, now)), Some(deviation));
                         std::fs::copy(&day.candidate, &policy_path)
                             .map_err(|e| MadrlError::Io { path: policy_path.clone(), message: e.to_string() })?;
                     }
@@ -314,6 +318,7 @@ pub fn train(
         delta: env.delta,
         best_day_cost: best.map(|b| b.0),
         best_episode: best.map(|b| b.1),
+        best_day_flow_deviation: best_deviation,
         evaluation_s,
         params: params.clone(),
         threads: rayon::current_num_threads(),
