@@ -23,7 +23,9 @@
 //! down the whole chain of pumps in series, and a purchase costs the same however many pumps lie
 //! below (on the booster station, whose pump 1 has nothing upstream, every price is exact). A flow whose
 //! pressure lies beyond n_max on the estimated curve is priced at n_max (the curve is that of the
-//! valves as they throttle now; they open as the pump delivers less than sold). Flows above its
+//! valves as they throttle now; they open as the pump delivers less than sold). Without an
+//! operating point a pump keeps its present pressure, but a member of a parallel set prices at
+//! n_max: the pressure it measures is the set's, which a running member holds. Flows above its
 //! flow at n_max against no head, or that it cannot buy upstream, get no offer.
 //!
 //! Between rounds the local PI loops drive each valve to what it bought and each pump to what it
@@ -201,6 +203,17 @@ pub fn supply_loop(network: &Network) -> Option<Vec<usize>> {
     None
 }
 
+/// Whether pump link `link` is a member of a parallel set: another pump joins the same two
+/// nodes.
+fn in_parallel_set(network: &Network, link: usize) -> bool {
+    let me = &network.links[link];
+    network
+        .links
+        .iter()
+        .enumerate()
+        .any(|(k, l)| k != link && matches!(l.kind, LinkKind::Pump(_)) && l.from == me.from && l.to == me.to)
+}
+
 /// The market controller: one [`MarketAgent`] per pump and valve, composed over the bus
 /// ([`Agency`]) on the round schedule of [`schedule`]; it keeps the negotiation log and the
 /// report's series from what the agents did.
@@ -231,7 +244,7 @@ impl Market {
             .enumerate()
             .map(|(i, a)| {
                 let pump = match &network.links[a.link].kind {
-                    LinkKind::Pump(p) => Some(PumpSelf::new(p)),
+                    LinkKind::Pump(p) => Some(PumpSelf::new(p, in_parallel_set(network, a.link))),
                     _ => None,
                 };
                 MarketAgent::new(i, plan.clone(), a.weight, pump)
@@ -605,6 +618,31 @@ mod tests {
             }
             assert!(offers.iter().any(|o| (o.flow - 0.5).abs() < 1e-12), "an offer for exactly what was asked");
         }
+    }
+
+    #[test]
+    fn a_stopped_member_of_a_parallel_set_never_undercuts_the_running_one() {
+        // One zone of 3 valves fed by 2 pumps in parallel: pump 1 runs at the start-up's
+        // (0.55 m³/h, 0.17 bar), pump 2 is stopped and measures the set's 0.17 bar.
+        let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(1, 3, 2)).unwrap();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let m = Market::new(&net, &agents, MarketParams::default());
+        let logic = |id: &str| m.agency.logics()[agents.index(id).unwrap()].clone();
+        let (mut running, mut stopped) = (logic("zone1.pump1"), logic("zone1.pump2"));
+        running.set_operating((0.55, 0.17));
+        stopped.set_operating((0.0, 0.17));
+        let flows = running.priced_flows(&[0.3, 1.1]);
+        let (a, b) = (running.price(&flows, None), stopped.price(&flows, None));
+        assert_eq!(a.len(), b.len());
+        for (r, s) in a.iter().zip(&b) {
+            assert!(s.price >= r.price, "flow {}: stopped {} < running {}", r.flow, s.price, r.price);
+        }
+        // "Keep the present pressure" (the rule of a pump of no set) would have priced 1.1 m³/h
+        // far below the running pump: the stopped one's offer is that of n_max.
+        assert!(b.iter().find(|o| o.flow == 1.1).unwrap().price > 2.0 * a[0].price, "{a:?} {b:?}");
+        // a pump of no set is not a member
+        let (booster, _) = setup();
+        assert!(booster.pumps().all(|(k, _)| !in_parallel_set(&booster, k)));
     }
 
     #[test]

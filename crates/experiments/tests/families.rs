@@ -7,8 +7,7 @@
 //! which plan their moves within a rate limit δ per control step, keep it; no message breaks a
 //! controller's own topology. The cost bound: the optimal benchmark at or below every other, and
 //! MPC, DMPC and the market below the best of constant and proportional pressure at S ∈ {1.0, 1.2}
-//! — asserted where it holds; where it does not, the measured ratio (+ 0.05) is asserted, and
-//! docs/families.md says why. The market, where it applies (a tree-fed building, pumps in series
+//! on every family where they apply. The market, where it applies (a tree-fed building, pumps in series
 //! or in parallel), has every valve with a demand buy at every negotiation; on the district's ring
 //! main it is refused by name; the MADRL controllers, without a policy trained for the plant, are
 //! refused with how to train one.
@@ -22,7 +21,7 @@
 //! | plant | conventional | optimal | mpc | dmpc | market | uncontrolled |
 //! |---|---|---|---|---|---|---|
 //! | building 3 × 3 | 3.749 | 2.543 | 3.457 | 3.420 | 3.458 | 90.16 |
-//! | building 2 × 3, 2 pumps in parallel | 4.377 | 3.160 | 4.234 | 4.333 | 4.654 | 83.04 |
+//! | building 2 × 3, 2 pumps in parallel | 4.377 | 3.160 | 4.234 | 4.333 | 4.059 | 83.04 |
 //! | district 3 × 1 × 3 (ring main) | 0.6601 | 0.2775 | 0.2903 | 0.5525 | refused | 55.12 |
 
 use std::collections::BTreeMap;
@@ -270,12 +269,9 @@ fn every_controller_on_a_building_of_three_zones_of_three() {
 #[test]
 fn every_controller_on_a_building_with_two_pumps_in_parallel_per_zone() {
     let c = every_controller(&building_plant(2, 3, 2), &[]);
-    for (name, cost) in [("mpc", c.mpc), ("dmpc", c.dmpc)] {
+    for (name, cost) in [("mpc", c.mpc), ("dmpc", c.dmpc), ("market", c.market.unwrap())] {
         assert!(cost < c.conventional, "{name} {cost} ≥ conventional {}: {c:?}", c.conventional);
     }
-    // Known shortfall (docs/families.md): the market (its flow loops overshoot at start-up).
-    let ratio = c.market.unwrap() / c.conventional;
-    assert!(ratio < 1.063 + 0.05, "market: {ratio:.3} × conventional, measured 1.063: {c:?}");
 }
 
 #[test]

@@ -44,16 +44,19 @@ pub struct PumpSelf {
     pub pump: Pump,
     /// Largest flow it would offer: its flow at n_max against no head (m³/h).
     pub q_max: f64,
+    /// Whether it is a member of a parallel set (another pump joins the same two nodes).
+    pub in_parallel_set: bool,
 }
 
 impl PumpSelf {
     /// The pump's curves, and its flow at n_max against no head: the larger root Q of
-    /// α1 Q² + α2 n Q + α3 n² = 0 at n = n_max (m³/h).
-    pub fn new(pump: &Pump) -> Self {
+    /// α1 Q² + α2 n Q + α3 n² = 0 at n = n_max (m³/h); `in_parallel_set` as the plant's
+    /// structure says.
+    pub fn new(pump: &Pump, in_parallel_set: bool) -> Self {
         let [a1, a2, a3] = pump.alpha;
         let n = pump.speed_max;
         let q_max = (-a2 * n - ((a2 * n).powi(2) - 4.0 * a1 * a3 * n * n).sqrt()) / (2.0 * a1);
-        PumpSelf { pump: pump.clone(), q_max }
+        PumpSelf { pump: pump.clone(), q_max, in_parallel_set }
     }
 }
 
@@ -200,7 +203,8 @@ impl MarketAgent {
     /// rule-based estimate from its operating point; `None` where its curves give no speed for
     /// the pressure needed.
     fn individual_cost(&self, total: f64) -> Option<f64> {
-        let p = &self.pump.as_ref()?.pump;
+        let me = self.pump.as_ref()?;
+        let p = &me.pump;
         let [a1, a2, a3] = p.alpha;
         let (q, dp) = self.operating;
         // The pressure the offered total needs: on the system curve l_est = Δp/Q² through the
@@ -219,6 +223,14 @@ impl MarketAgent {
         // less than they bought (the artificial scarcity), which lowers the curve. Refusing it
         // would leave the valve asking without any offer, and, closed, unable to lower the curve.
         let n_est = ((-b + disc.sqrt()) / (2.0 * a3)).clamp(p.speed_min, p.speed_max);
+        // A member of a parallel set without an operating point of its own measures the set's
+        // pressure, which a running member holds at the flow that member delivers: "keep the
+        // present pressure" would price any flow at that member's pressure and undercut it, the
+        // sales would pass to the stopped member at the next negotiation and back (each time a
+        // pump restarting from rest). It prices at n_max instead, as a flow beyond n_max is
+        // priced: a running member, on its own estimate, is never dearer, so the set runs on
+        // one pump until that one's estimate reaches n_max (docs/families.md).
+        let n_est = if !known && me.in_parallel_set { p.speed_max } else { n_est };
         let [b1, b2, b3, b4, b5] = p.beta;
         let power =
             b1 * total.powi(3) + b2 * total * total * n_est + b3 * total * n_est * n_est + b4 * n_est.powi(3) + b5;
