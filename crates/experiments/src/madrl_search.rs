@@ -53,6 +53,15 @@ pub const DEFAULT_SPACE: [&str; 9] = [
     "critic_hidden=32|64|128",
 ];
 
+/// Why a search could not run: a setting (`--param`), a training, or the search's own arguments.
+#[derive(Debug, thiserror::Error)]
+pub enum SearchError {
+    #[error(transparent)]
+    Madrl(#[from] MadrlError),
+    #[error("--search {trials}: {message}")]
+    Search { trials: usize, message: String },
+}
+
 /// How one key of the space is drawn.
 #[derive(Debug, Clone, PartialEq)]
 enum Range {
@@ -133,8 +142,8 @@ impl SearchPlan {
     /// Draw `trials` sets of settings from [`DEFAULT_SPACE`] changed by `template.params`, with
     /// `template.seed`, within `template.episodes`; every trial's settings are checked as
     /// `fluidmas train madrl` checks them, so that nothing is trained if one is wrong.
-    pub fn new(template: &TrainOptions, trials: usize) -> Result<Self, MadrlError> {
-        let budget_error = |message: String| MadrlError::Param { param: format!("--search {trials}"), message };
+    pub fn new(template: &TrainOptions, trials: usize) -> Result<Self, SearchError> {
+        let budget_error = |message: String| SearchError::Search { trials, message };
         if trials == 0 {
             return Err(budget_error("a search needs at least one trial".into()));
         }
@@ -142,7 +151,7 @@ impl SearchPlan {
         let mut fixed: Vec<(String, String)> = Vec::new();
         for param in DEFAULT_SPACE.iter().map(|p| p.to_string()).chain(template.params.iter().cloned()) {
             let Some((key, text)) = param.split_once('=') else {
-                return Err(MadrlError::Param { param, message: "expected KEY=VALUE".into() });
+                return Err(MadrlError::Param { param, message: "expected KEY=VALUE".into() }.into());
             };
             let (key, text) = (key.trim().to_string(), text.trim().to_string());
             space.retain(|(k, _)| *k != key);
@@ -248,11 +257,11 @@ pub fn search(
     template: &TrainOptions,
     plan: &SearchPlan,
     progress: &mut dyn FnMut(&SearchProgress),
-) -> Result<SearchSummary, MadrlError> {
+) -> Result<SearchSummary, SearchError> {
     let out = &template.out;
     if template.evaluation.is_none() {
         let message = "a search ranks its trials on an evaluation scenario: give --evaluate SCENARIO".into();
-        return Err(MadrlError::Param { param: format!("--search {}", plan.trials.len()), message });
+        return Err(SearchError::Search { trials: plan.trials.len(), message });
     }
     let mut results: Vec<TrialResult> = Vec::with_capacity(plan.trials.len());
     let mut best: Option<usize> = None;
@@ -440,8 +449,11 @@ mod tests {
         assert!(error(&["gamma=a..b"], 2).contains("numbers"));
         assert!(error(&["bogus=1|2"], 2).contains("unknown hyperparameter"));
         assert!(error(&["gamma=1..3"], 2).contains("gamma"), "every trial checked");
-        assert!(error(&[], 101).contains("too few"));
+        assert!(error(&[], 101).contains("--search 101") && error(&[], 101).contains("too few"));
         assert!(error(&[], 0).contains("at least one trial"));
+        let unevaluated = TrainOptions { evaluation: None, ..base.clone() };
+        let e = search(&hydraulics::booster_station(), &unevaluated, &plan, &mut |_| {}).unwrap_err();
+        assert!(e.to_string().contains("--evaluate"), "{e}");
     }
 
     #[test]
@@ -486,9 +498,12 @@ mod tests {
 
     #[test]
     fn a_tiny_search_on_the_booster_station_records_every_trial() {
-        let day = control::madrl::resolve(madrl::EVALUATION_DAY);
+        // The first 60 s of the 30-min day (the whole day takes most of the test's time).
         let dir = fresh("booster");
-        let options = template(day, dir.join("search"), 3 * 12, &["critic_hidden=32"]);
+        let mut day = Scenario::load(control::madrl::resolve(madrl::EVALUATION_DAY)).unwrap();
+        day.duration = 60.0;
+        std::fs::write(dir.join("day.toml"), day.to_toml(&day.network_path, &day.profile_path)).unwrap();
+        let options = template(dir.join("day.toml"), dir.join("search"), 3 * 12, &["critic_hidden=32"]);
         let s = search_and_check(&hydraulics::booster_station(), &options, 3);
         assert!(s.trials.iter().all(|t| t.best_day_cost > 0.0 && t.episodes == 12), "{:?}", s.trials);
         let _ = std::fs::remove_dir_all(&dir);
