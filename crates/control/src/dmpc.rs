@@ -228,45 +228,29 @@ impl DmpcAgent {
             // alone. A running pump below the lift threshold of an open valve sits on the same
             // flat (up to the surrogate's noise); moving up shows it what lifting gains.
             let valve = self.objective.kind(i) == AgentKind::Valve;
-            let mut starts = vec![own_set(&view.plan, i, n, None), own_set(&view.plan, i, n, Some(0.0))];
+            // Every evaluation below moves only its own increments: the others' are held.
+            self.objective.hold_others(i, &view.plan);
+            let horizon = self.params.horizon;
+            let own_index = |j: usize| j * n + i;
+            let mut starts = vec![own_of(&view.plan, i, n), vec![0.0; horizon]];
             if own {
-                starts.push(own_set(&view.plan, i, n, Some(self.params.delta)));
+                starts.push(vec![self.params.delta; horizon]);
             }
             let mut chosen: Option<(f64, Vec<f64>)> = None;
             for (s, x) in starts.into_iter().enumerate() {
-                let v = cost_or_infinity(self.objective.value(&x, None));
+                let v = cost_or_infinity(self.objective.value_along(&x, None));
                 let opening = valve && s == 2;
                 if chosen.as_ref().is_none_or(|c| if opening { v <= c.0 + FLAT } else { v < c.0 }) {
                     chosen = Some((v, x));
                 }
             }
-            let Some((_, mut plan)) = chosen else { continue };
+            let Some((_, mut x)) = chosen else { continue };
             // The search is over the agent's own L increments only; the others' stay in `plan`.
-            let horizon = self.params.horizon;
-            let own_index = |j: usize| j * n + i;
-            let mut x: Vec<f64> = (0..horizon).map(|j| plan[own_index(j)]).collect();
             let lower: Vec<f64> = (0..horizon).map(|j| self.lower[own_index(j)]).collect();
             let upper: Vec<f64> = (0..horizon).map(|j| self.upper[own_index(j)]).collect();
             let objective = &mut self.objective;
-            let mut full_gradient = vec![0.0; plan.len()];
-            let mut full = plan.clone();
-            let v = self.nlp.minimise(
-                &mut |x, g| {
-                    for (j, &xj) in x.iter().enumerate() {
-                        full[own_index(j)] = xj;
-                    }
-                    let v = objective.value(&full, g.is_some().then_some(&mut full_gradient[..]));
-                    if let Some(g) = g {
-                        for (j, gj) in g.iter_mut().enumerate() {
-                            *gj = full_gradient[own_index(j)];
-                        }
-                    }
-                    v
-                },
-                &mut x,
-                &lower,
-                &upper,
-            );
+            let v = self.nlp.minimise(&mut |x, g| objective.value_along(x, g), &mut x, &lower, &upper);
+            let mut plan = view.plan.clone();
             for (j, &xj) in x.iter().enumerate() {
                 plan[own_index(j)] = xj;
             }
@@ -500,15 +484,9 @@ impl AgentLogic for DmpcAgent {
     }
 }
 
-/// `plan` with agent i's increments set to `step` each (`None`: as they are).
-fn own_set(plan: &[f64], i: usize, n: usize, step: Option<f64>) -> Vec<f64> {
-    let mut x = plan.to_vec();
-    if let Some(step) = step {
-        for j in 0..plan.len() / n {
-            x[j * n + i] = step;
-        }
-    }
-    x
+/// Agent i's increments of `plan` (n agents, step-major).
+fn own_of(plan: &[f64], i: usize, n: usize) -> Vec<f64> {
+    plan.iter().skip(i).step_by(n).copied().collect()
 }
 
 /// Copy agent i's increments of `from` into `to`.

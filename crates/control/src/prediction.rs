@@ -29,6 +29,10 @@ use agents::{AgentKind, Agents, pump_cost, valve_cost};
 use hydraulics::Network;
 use learning::{Surrogate, SurrogateWorkspace};
 
+mod held;
+
+pub use held::HeldOthers;
+
 /// κ of the range penalty (cost units per unit of command squared).
 const RANGE_PENALTY: f64 = 1e3;
 
@@ -79,6 +83,8 @@ pub struct PlanObjective {
     gu: Vec<f64>,
     /// Evaluations of V since the counter was last reset (diagnostics).
     pub evaluations: usize,
+    /// The others' plans held for [`PlanObjective::value_along`].
+    held: Option<HeldOthers>,
 }
 
 impl PlanObjective {
@@ -109,6 +115,7 @@ impl PlanObjective {
             du: vec![0.0; n],
             gu: vec![0.0; n * horizon],
             evaluations: 0,
+            held: None,
         };
         objective.unpenalised_when_stopped = vec![false; n];
         for &i in objective.sets.iter().flatten() {
@@ -163,18 +170,7 @@ impl PlanObjective {
     fn set_speed_penalty(&self, u: &[f64], mut grad: Option<&mut [f64]>) -> f64 {
         let mut total = 0.0;
         for set in &self.sets {
-            let running: Vec<usize> = set.iter().copied().filter(|&i| u[i] > 0.0).collect();
-            if running.len() < 2 {
-                continue;
-            }
-            let mean = running.iter().map(|&i| u[i]).sum::<f64>() / running.len() as f64;
-            for &i in &running {
-                let deviation = u[i] - mean;
-                total += SET_SPEED_PENALTY * deviation * deviation;
-                if let Some(g) = grad.as_deref_mut() {
-                    g[i] += 2.0 * SET_SPEED_PENALTY * deviation;
-                }
-            }
+            add_set_speed_penalty(set, u, grad.as_deref_mut(), &mut total);
         }
         total
     }
@@ -224,7 +220,20 @@ impl PlanObjective {
     /// Σ_i ρ_i c_i(g(u) + d) for commands `u` at step `j` of the horizon; with `grad`, also its
     /// gradient w.r.t. u.
     fn stage_cost(&mut self, j: usize, u: &[f64], grad: Option<&mut [f64]>) -> f64 {
-        let y = self.surrogate.predict(u, &mut self.stages[j]);
+        let (mut stage, mut dy) = (std::mem::take(&mut self.stages[j]), std::mem::take(&mut self.dy));
+        let y = self.surrogate.predict(u, &mut stage);
+        let cost = self.output_costs(u, y, &mut dy);
+        if let Some(g) = grad {
+            self.surrogate.input_gradient(&mut stage, &dy, g);
+        }
+        (self.stages[j], self.dy) = (stage, dy);
+        cost
+    }
+
+    /// Σ_i ρ_i c_i(ŷ_i + d_i) for the outputs `y` at commands `u`, and ∂/∂ŷ_i into `dy`: a
+    /// running pump's cost of its power, a valve's of its flow against its demand; nothing for a
+    /// stopped pump or a `lost` agent.
+    fn output_costs(&self, u: &[f64], y: &[f64], dy: &mut [f64]) -> f64 {
         let mut cost = 0.0;
         for i in 0..self.kinds.len() {
             let (c, slope) = match self.kinds[i] {
@@ -243,12 +252,16 @@ impl PlanObjective {
                 }
             };
             cost += c;
-            self.dy[i] = slope;
-        }
-        if let Some(g) = grad {
-            self.surrogate.input_gradient(&mut self.stages[j], &self.dy, g);
+            dy[i] = slope;
         }
         cost
+    }
+
+    /// κ (u_i − clamp(u_i))² of agent i's cumulative command `cumulative` clamped to `clamped`
+    /// (none for a fixed agent, [`PlanObjective::is_fixed`]): (the penalty, u_i − clamp(u_i)).
+    fn range_penalty(&self, i: usize, cumulative: f64, clamped: f64) -> (f64, f64) {
+        let outside = if self.is_fixed(i) { 0.0 } else { cumulative - clamped };
+        (RANGE_PENALTY * outside * outside, outside)
     }
 
     /// V for the increments `x` (step-major: x[j·n + i] = Δu_i(j)); with `grad`, ∇V.
@@ -267,8 +280,8 @@ impl PlanObjective {
             total += self.stage_cost(j, &clamped, grad.is_some().then_some(&mut du[..]));
             total += self.set_speed_penalty(&clamped, grad.is_some().then_some(&mut du[..]));
             for i in 0..n {
-                let outside = if self.is_fixed(i) { 0.0 } else { self.cumulative[i] - clamped[i] };
-                total += RANGE_PENALTY * outside * outside;
+                let (penalty, outside) = self.range_penalty(i, self.cumulative[i], clamped[i]);
+                total += penalty;
                 if grad.is_some() {
                     self.gu[j * n + i] = if outside == 0.0 { du[i] } else { 2.0 * RANGE_PENALTY * outside };
                 }
@@ -300,6 +313,24 @@ impl PlanObjective {
             }
         }
         u
+    }
+}
+
+/// κ_s Σ_{running i} (u_i − ū_set)² of one parallel set for commands `u` (a pump runs where
+/// u_i > 0), added term by term to `total`; its gradient added to `grad`.
+fn add_set_speed_penalty(set: &[usize], u: &[f64], mut grad: Option<&mut [f64]>, total: &mut f64) {
+    let running = || set.iter().copied().filter(|&i| u[i] > 0.0);
+    let count = running().count();
+    if count < 2 {
+        return;
+    }
+    let mean = running().map(|i| u[i]).sum::<f64>() / count as f64;
+    for i in running() {
+        let deviation = u[i] - mean;
+        *total += SET_SPEED_PENALTY * deviation * deviation;
+        if let Some(g) = grad.as_deref_mut() {
+            g[i] += 2.0 * SET_SPEED_PENALTY * deviation;
+        }
     }
 }
 

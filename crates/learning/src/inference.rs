@@ -92,13 +92,17 @@ pub struct Inference {
 pub type Scaling<'a> = (&'a [f64], &'a [f64]);
 
 /// Activations and back-propagated signals of one evaluation, padded.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct InferenceWorkspace {
     /// a[0] = input, a[l] = output of layer l.
     a: Vec<Vec<f64>>,
     /// δ[l] = ∂(output signal)/∂z of layer l.
     delta: Vec<Vec<f64>>,
     dx: Vec<f64>,
+    /// The first layer's sum before the held input's block of rows ([`Inference::hold`]).
+    held: Vec<f64>,
+    /// The sums of the blocks of rows after it, one padded row each.
+    later: Vec<f64>,
 }
 
 impl Inference {
@@ -159,20 +163,82 @@ impl Inference {
             a: std::iter::once(vec![0.0; p_in]).chain(widths()).collect(),
             delta: widths().collect(),
             dx: vec![0.0; p_in],
+            held: self.layers.first().map_or_else(Vec::new, |l| vec![0.0; padded(l.n_out)]),
+            later: Vec::new(),
         }
     }
 
     /// y = f(x); the activations stay in `ws` for [`Inference::input_gradient`].
     pub fn forward<'w>(&self, x: &[f64], ws: &'w mut InferenceWorkspace) -> &'w [f64] {
         ws.a[0][..x.len()].copy_from_slice(x);
+        let first = &self.layers[0];
+        let z = &mut ws.a[1];
+        z.copy_from_slice(&first.bias);
+        accumulate_rows(first.forward.as_slice(), z.len(), &x[..first.n_in], z);
+        self.forward_from_first(ws)
+    }
+
+    /// Hold every input at `x` but input i, for [`Inference::forward_along`]. [`accumulate_rows`]
+    /// sums the first layer's rows four at a time, block after block, then the rows past the
+    /// last block: what comes before input i's block (from b₁) and the sums of the blocks after
+    /// it do not depend on x_i, and are kept in `ws` (one product of the first layer).
+    pub fn hold(&self, x: &[f64], i: usize, ws: &mut InferenceWorkspace) {
+        let first = &self.layers[0];
+        let (stride, blocks_end) = (padded(first.n_out), first.n_in - first.n_in % 4);
+        ws.a[0][..first.n_in].copy_from_slice(&x[..first.n_in]);
+        let m = first.forward.as_slice();
+        let start = i - i % 4;
+        ws.held.copy_from_slice(&first.bias);
+        accumulate_rows(m, stride, &x[..start], &mut ws.held);
+        // −0 + s = s for every s, so each kept sum is the block's sum to the bit.
+        let later = ((start + 4)..blocks_end).step_by(4);
+        ws.later.resize(later.len() * stride, 0.0);
+        for (sum, row) in ws.later.chunks_exact_mut(stride).zip(later) {
+            sum.fill(-0.0);
+            accumulate_rows(&m[row * stride..], stride, &x[row..row + 4], sum);
+        }
+    }
+
+    /// y = f(x⁰ + (t − x⁰_i) e_i) for the inputs x⁰ held by [`Inference::hold`] with input i:
+    /// the first layer's pre-activation from what `hold` kept, input i's block (4 rows) and the
+    /// kept sums of the blocks after it (one addition per block and unit) — the same operations
+    /// in the same order as [`Inference::forward`], so the same result to the bit, at 4 + n_in / 4
+    /// operations per unit at most instead of n_in. The other layers as in `forward`; the
+    /// activations stay in `ws` for [`Inference::input_gradient_along`].
+    pub fn forward_along<'w>(&self, i: usize, t: f64, ws: &'w mut InferenceWorkspace) -> &'w [f64] {
+        let first = &self.layers[0];
+        let (stride, blocks_end) = (padded(first.n_out), first.n_in - first.n_in % 4);
+        let m = first.forward.as_slice();
+        let start = i - i % 4;
+        let end = (start + 4).min(first.n_in);
+        let (x, after) = ws.a.split_at_mut(1);
+        let (x, z) = (&mut x[0], &mut after[0]);
+        x[i] = t;
+        z.copy_from_slice(&ws.held);
+        accumulate_rows(&m[start * stride..], stride, &x[start..end], z);
+        for sum in ws.later.chunks_exact(stride) {
+            for (z, s) in z.iter_mut().zip(sum) {
+                *z += s;
+            }
+        }
+        if end <= blocks_end {
+            accumulate_rows(&m[blocks_end * stride..], stride, &x[blocks_end..first.n_in], z);
+        }
+        self.forward_from_first(ws)
+    }
+
+    /// The layers after the first, from its pre-activation in `ws.a[1]`.
+    fn forward_from_first<'w>(&self, ws: &'w mut InferenceWorkspace) -> &'w [f64] {
         let count = self.layers.len();
         for (l, layer) in self.layers.iter().enumerate() {
-            let (before, after) = ws.a.split_at_mut(l + 1);
-            let z = &mut after[0];
-            z.copy_from_slice(&layer.bias);
-            accumulate_rows(layer.forward.as_slice(), z.len(), &before[l][..layer.n_in], z);
+            if l > 0 {
+                let (before, after) = ws.a.split_at_mut(l + 1);
+                let z = &mut after[0];
+                z.copy_from_slice(&layer.bias);
+                accumulate_rows(layer.forward.as_slice(), z.len(), &before[l][..layer.n_in], z);
+            }
             if l + 1 < count {
-                sigmoid_in_place(z);
+                sigmoid_in_place(&mut ws.a[l + 1]);
             }
         }
         &ws.a[count][..self.layers[count - 1].n_out]
@@ -181,6 +247,27 @@ impl Inference {
     /// dx = (∂y/∂x)ᵀ dy at the point of the last [`Inference::forward`]: the gradient w.r.t. the
     /// input of any scalar L(y) whose ∂L/∂y is `dy`.
     pub fn input_gradient(&self, ws: &mut InferenceWorkspace, dy: &[f64], dx: &mut [f64]) {
+        self.backward_to_first(ws, dy);
+        let first = &self.layers[0];
+        ws.dx.fill(0.0);
+        accumulate_rows(first.backward.as_slice(), ws.dx.len(), &ws.delta[0][..first.n_out], &mut ws.dx);
+        dx.copy_from_slice(&ws.dx[..first.n_in]);
+    }
+
+    /// ∂L/∂x_i = W₁[:, i] · δ₁ at the point of the last [`Inference::forward_along`] (or
+    /// [`Inference::forward`]) for ∂L/∂y = `dy`: entry i of [`Inference::input_gradient`]'s dx
+    /// (to the bit), without the product of the whole first layer.
+    pub fn input_gradient_along(&self, ws: &mut InferenceWorkspace, dy: &[f64], i: usize) -> f64 {
+        self.backward_to_first(ws, dy);
+        let first = &self.layers[0];
+        // Column i of [`Inference::input_gradient`]'s product alone: the same sum to the bit.
+        let mut dx = [0.0];
+        accumulate_rows(&first.backward.as_slice()[i..], padded(first.n_in), &ws.delta[0][..first.n_out], &mut dx);
+        dx[0]
+    }
+
+    /// δ of every layer for ∂L/∂y = `dy`, back to the first layer's δ₁ = ∂L/∂z₁.
+    fn backward_to_first(&self, ws: &mut InferenceWorkspace, dy: &[f64]) {
         let count = self.layers.len();
         let last = &mut ws.delta[count - 1];
         last.fill(0.0);
@@ -196,10 +283,6 @@ impl Inference {
                 *d *= a * (1.0 - a);
             }
         }
-        let first = &self.layers[0];
-        ws.dx.fill(0.0);
-        accumulate_rows(first.backward.as_slice(), ws.dx.len(), &ws.delta[0][..first.n_out], &mut ws.dx);
-        dx.copy_from_slice(&ws.dx[..first.n_in]);
     }
 }
 
@@ -239,6 +322,32 @@ mod tests {
             for j in 0..2 {
                 let expected = OUTPUT.0[j] + OUTPUT.1[j] * y[j];
                 assert!((fast_y[j] - expected).abs() < 1e-12 * (1.0 + expected.abs()), "{j}: {}", fast_y[j]);
+            }
+        }
+    }
+
+    #[test]
+    fn forward_along_one_input_equals_the_full_forward_pass_to_the_bit() {
+        // 11 inputs: two blocks of four rows in the first layer's sums, then three rows.
+        let n = 11;
+        let mlp = Mlp::new(&[n, 13, 9, 5], 7);
+        let mean: Vec<f64> = (0..n).map(|k| 0.1 * k as f64).collect();
+        let std: Vec<f64> = (0..n).map(|k| 0.5 + 0.1 * k as f64).collect();
+        let fast = Inference::new(&mlp, (&mean, &std), (&[1.0, -2.0, 0.5, 3.0, 0.0], &[2.0, 0.5, 1.0, 4.0, 1.5]));
+        let (mut ws, mut held) = (fast.workspace(), fast.workspace());
+        let x: Vec<f64> = (0..n).map(|k| (k as f64 * 0.9).sin()).collect();
+        let dy = [0.6, -1.3, 0.2, 1.1, -0.4];
+        for i in 0..n {
+            fast.hold(&x, i, &mut held);
+            for t in [-0.4, 0.0, 2.5] {
+                let mut moved = x.clone();
+                moved[i] = t;
+                let y = fast.forward(&moved, &mut ws).to_vec();
+                let along = fast.forward_along(i, t, &mut held);
+                assert_eq!(along, &y[..], "input {i} at {t}");
+                let mut dx = vec![0.0; n];
+                fast.input_gradient(&mut ws, &dy, &mut dx);
+                assert_eq!(fast.input_gradient_along(&mut held, &dy, i), dx[i], "input {i} at {t}");
             }
         }
     }

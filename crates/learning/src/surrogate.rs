@@ -124,8 +124,9 @@ pub struct Surrogate {
 }
 
 /// Scratch space for [`Surrogate::predict`] and [`Surrogate::input_gradient`]: the network's,
-/// the last commands, the network's outputs r̂, the gated outputs ŷ and ∂L/∂r̂.
-#[derive(Debug, Clone)]
+/// the last commands, the network's outputs r̂, the gated outputs ŷ and ∂L/∂r̂ (empty by
+/// default: [`Surrogate::workspace`] makes one to size).
+#[derive(Debug, Clone, Default)]
 pub struct SurrogateWorkspace {
     inference: InferenceWorkspace,
     u: Vec<f64>,
@@ -314,25 +315,66 @@ impl Surrogate {
         }
         ws.r.copy_from_slice(self.inference.forward(u, &mut ws.inference));
         ws.u.copy_from_slice(u);
-        for (j, (y, &r)) in ws.y.iter_mut().zip(&ws.r).enumerate() {
-            *y = if self.is_gated(j) { u[j] * r } else { r };
-        }
+        self.gate(ws);
         &ws.y
+    }
+
+    /// ŷ from the network's outputs r̂ at the commands u of `ws`: u_j r̂_j for a gated output.
+    fn gate(&self, ws: &mut SurrogateWorkspace) {
+        for (j, ((y, &r), &u)) in ws.y.iter_mut().zip(&ws.r).zip(&ws.u).enumerate() {
+            *y = if self.is_gated(j) { u * r } else { r };
+        }
+    }
+
+    /// ∂L/∂r̂ into `ws.dr` from ∂L/∂ŷ = `dy`: u_j dy_j for a gated output.
+    fn ungate(&self, ws: &mut SurrogateWorkspace, dy: &[f64]) {
+        for (j, (d, &g)) in ws.dr.iter_mut().zip(dy).enumerate() {
+            *d = if self.is_gated(j) { ws.u[j] * g } else { g };
+        }
     }
 
     /// du = (∂g/∂u)ᵀ dy at the point of the last [`Surrogate::predict`]: the gradient w.r.t. the
     /// commands of any scalar L(ŷ) whose ∂L/∂ŷ is `dy`. For a gated output, ∂(u_j r̂_j)/∂u =
     /// u_j ∂r̂_j/∂u + r̂_j e_j.
     pub fn input_gradient(&self, ws: &mut SurrogateWorkspace, dy: &[f64], du: &mut [f64]) {
-        for (j, (d, &g)) in ws.dr.iter_mut().zip(dy).enumerate() {
-            *d = if self.is_gated(j) { ws.u[j] * g } else { g };
-        }
+        self.ungate(ws, dy);
         self.inference.input_gradient(&mut ws.inference, &ws.dr, du);
         for (j, &g) in dy.iter().enumerate() {
             if self.is_gated(j) {
                 du[j] += g * ws.r[j];
             }
         }
+    }
+
+    /// Hold every command at `u` but command i, for [`Surrogate::predict_along`]: a search that
+    /// moves only agent i's command (a DMPC agent's local solve) then pays a few rows of the
+    /// first layer per prediction, not the whole layer ([`Inference::hold`]).
+    pub fn hold(&self, u: &[f64], i: usize, ws: &mut SurrogateWorkspace) {
+        self.inference.hold(u, i, &mut ws.inference);
+        ws.u.copy_from_slice(u);
+        // (No prediction along i yet: NaN equals nothing.)
+        ws.u[i] = f64::NAN;
+    }
+
+    /// ŷ = g(u⁰ + (t − u⁰_i) e_i), the commands u⁰ held by [`Surrogate::hold`] with command i
+    /// set to `t`: [`Surrogate::predict`] at that point, to the bit. Its last result stands
+    /// while `t` does not change.
+    pub fn predict_along<'w>(&self, i: usize, t: f64, ws: &'w mut SurrogateWorkspace) -> &'w [f64] {
+        if ws.u[i] == t {
+            return &ws.y;
+        }
+        ws.r.copy_from_slice(self.inference.forward_along(i, t, &mut ws.inference));
+        ws.u[i] = t;
+        self.gate(ws);
+        &ws.y
+    }
+
+    /// ∂L/∂u_i at the point of the last [`Surrogate::predict_along`] for ∂L/∂ŷ = `dy`: entry i of
+    /// [`Surrogate::input_gradient`]'s du, to the bit.
+    pub fn input_gradient_along(&self, ws: &mut SurrogateWorkspace, dy: &[f64], i: usize) -> f64 {
+        self.ungate(ws, dy);
+        let along = self.inference.input_gradient_along(&mut ws.inference, &ws.dr, i);
+        if self.is_gated(i) { along + dy[i] * ws.r[i] } else { along }
     }
 
     /// Parse a surrogate file's text; `origin` names it in errors.
