@@ -75,8 +75,8 @@ impl PlanObjective {
         let mut dy = std::mem::take(&mut self.dy);
         let mut total = 0.0;
         let mut cumulative = self.start[i];
-        for j in 0..self.horizon {
-            cumulative += own[j];
+        for (j, &step) in own.iter().enumerate().take(self.horizon) {
+            cumulative += step;
             let clamped = cumulative.clamp(self.lower[i], self.upper[i]);
             let u = &mut held.commands[j];
             u[i] = clamped;
