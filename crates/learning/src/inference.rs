@@ -202,8 +202,8 @@ impl Inference {
     /// y = f(x⁰ + (t − x⁰_i) e_i) for the inputs x⁰ held by [`Inference::hold`] with input i:
     /// the first layer's pre-activation from what `hold` kept, input i's block (4 rows) and the
     /// kept sums of the blocks after it (one addition per block and unit) — the same operations
-    /// in the same order as [`Inference::forward`], so the same result to the bit, at 4 + n_in / 4
-    /// operations per unit at most instead of n_in. The other layers as in `forward`; the
+    /// in the same order as [`Inference::forward`], so the same result to the bit, at most
+    /// n_in / 4 + 7 operations per unit instead of n_in. The other layers as in `forward`; the
     /// activations stay in `ws` for [`Inference::input_gradient_along`].
     pub fn forward_along<'w>(&self, i: usize, t: f64, ws: &'w mut InferenceWorkspace) -> &'w [f64] {
         let first = &self.layers[0];
