@@ -440,7 +440,7 @@ impl AgentLogic for DmpcAgent {
         view.measured.clone_from(&heard.measured);
         // Jacobi step towards every proposal, the longest of w = 1, ½, 1/A that does not
         // raise the common cost (none if all do).
-        let now = self.value(&view.clone());
+        let now = self.value(&view);
         for step in [1.0, 0.5, w] {
             let mut next = view.clone();
             for k in 0..size {
