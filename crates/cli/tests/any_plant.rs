@@ -120,28 +120,29 @@ fn a_run_warns_when_a_pump_pulls_a_junction_below_zero() {
     std::fs::remove_dir_all(&root).ok();
 }
 
-#[test]
-fn madrl_trains_for_a_generated_building_runs_there_and_is_refused_on_another_plant() {
-    let root = scratch("madrl");
+/// Train a central MADRL policy with `settings` for a generated building (1 zone, 2 valves),
+/// evaluated on its own scenario every 2 rounds, and run it there: the training record, the
+/// run's summary (whose cost is the best evaluated one, checked here) and the policy parameter.
+fn train_and_run_on_a_building(root: &Path, settings: &[&str]) -> (serde_json::Value, serde_json::Value, String) {
     let plant = root.join("plant");
     let generate = ["generate", "building", "--zones", "1", "--valves-per-zone", "2", "--duration", "10"];
     ok(&fluidmas(&[&generate[..], &["--out", path(&plant)]].concat()));
     let (network, scenario) = (plant.join("network.toml"), plant.join("scenario.toml"));
     let madrl = root.join("madrl");
-    // Δ-actions on day-like demands, evaluated on the plant's own scenario every 2 rounds.
     let train = ["train", "madrl", "--observation", "central", "--episodes", "48", "--seed", "1"];
-    let settings = ["--param", "levels=5", "--param", "delta=0.05", "--param", "walk=0.02"];
     let evaluate = ["--evaluate", path(&scenario), "--evaluate-every", "24"];
-    ok(&fluidmas(&[&train[..], &settings, &evaluate, &["--network", path(&network), "--out", path(&madrl)]].concat()));
+    ok(&fluidmas(&[&train[..], settings, &evaluate, &["--network", path(&network), "--out", path(&madrl)]].concat()));
     let training = json(&madrl.join("training.json"));
     assert!(training["updates"].as_u64().is_some_and(|u| u > 0), "no update: {training}");
-    assert_eq!((training["delta"].as_f64(), training["walk"].as_f64()), (Some(0.05), Some(0.02)));
     let best = training["best_day_cost"].as_f64().unwrap();
     let curve = std::fs::read_to_string(madrl.join("curve.csv")).unwrap();
     let evaluated: Vec<f64> =
         curve.lines().skip(1).filter_map(|l| l.split(',').nth(7).and_then(|x| x.parse().ok())).collect();
     assert_eq!(evaluated.len(), 2, "episodes 24 and 48: {curve}");
-    assert!((best - evaluated.iter().copied().fold(f64::INFINITY, f64::min)).abs() < 1e-5, "{best} {curve}");
+    // the best of the actors (column 7) and the target actors (column 9)
+    let targets = curve.lines().skip(1).filter_map(|l| l.split(',').nth(9).and_then(|x| x.parse::<f64>().ok()));
+    let lowest = evaluated.iter().copied().chain(targets).fold(f64::INFINITY, f64::min);
+    assert!((best - lowest).abs() < 1e-5, "{best} {curve}");
     let policy = format!("policy={}", path(&madrl.join("policy.safetensors")));
 
     // On its own plant: it runs, and the policy kept is the best evaluated, cost for cost.
@@ -150,6 +151,16 @@ fn madrl_trains_for_a_generated_building_runs_there_and_is_refused_on_another_pl
     ok(&fluidmas(&run));
     let summary = json(&out.join("summary.json"));
     assert!((summary["total_cost"].as_f64().unwrap() - best).abs() <= 1e-4 * best.abs(), "{summary} vs {best}");
+    (training, summary, policy)
+}
+
+#[test]
+fn madrl_trains_for_a_generated_building_runs_there_and_is_refused_on_another_plant() {
+    let root = scratch("madrl");
+    // Δ-actions on day-like demands.
+    let settings = ["--param", "levels=5", "--param", "delta=0.05", "--param", "walk=0.02"];
+    let (training, summary, policy) = train_and_run_on_a_building(&root, &settings);
+    assert_eq!((training["delta"].as_f64(), training["walk"].as_f64()), (Some(0.05), Some(0.02)));
     assert_eq!(summary["parameters"]["delta"].as_f64(), Some(0.05), "{summary}");
 
     // A policy of another plant: refused, saying how to train one.
@@ -160,5 +171,16 @@ fn madrl_trains_for_a_generated_building_runs_there_and_is_refused_on_another_pl
     let run = ["run", path(&other_scenario), "--controller", "madrl-central", "--param", &policy];
     let err = failed(&fluidmas(&[&run[..], &["--out", path(&refused)]].concat()));
     assert!(err.contains("train madrl") && err.contains("--network"), "{err}");
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn madrl_on_set_points_trains_for_a_generated_building_and_runs_its_local_loops_there() {
+    let root = scratch("madrl-set-points");
+    let (training, summary, _) =
+        train_and_run_on_a_building(&root, &["--param", "levels=6", "--param", "actions=setpoint"]);
+    assert_eq!(training["set_points"].as_bool(), Some(true), "{training}");
+    assert_eq!(summary["parameters"]["set_points"].as_f64(), Some(1.0), "{summary}");
+    assert!(summary["parameters"].get("delta").is_none(), "{summary}");
     std::fs::remove_dir_all(&root).unwrap();
 }

@@ -1,5 +1,8 @@
 //! MADRL controllers (paper §2.3.2): trained MAAC actors, one per agent, each choosing its own
-//! speed or opening level every control period from its observation — its own sensors and what
+//! action every control period — a speed or opening level ([`Action::Direct`]), or, for a policy
+//! trained on set points, a set point of its local loop ([`Action::Flow`] f·d for a valve,
+//! [`Action::PressureCurve`] for a pump, [`learning::env::ActionLevels::set_points`]) — from its
+//! observation — its own sensors and what
 //! the others sent it over the bus ([`learning::env::exchange`]): everything, for
 //! `madrl-central`, or only the valve demands, for `madrl-partial`. Execution is decentralised:
 //! no central unit, no command messages. Under a partition an agent acts on the last values it
@@ -33,6 +36,8 @@ pub struct MadrlAgent {
     command: Option<f64>,
     /// Its actuator's setting, as last sensed.
     setting: f64,
+    /// Its own demand, as last sensed (m³/h; 0 for pumps): what a valve's set point scales.
+    demand: f64,
     /// What it tells the others this period.
     message: Option<Vec<u8>>,
 }
@@ -52,6 +57,9 @@ impl Agency<MadrlAgent> {
         if policy.delta > 0.0 {
             parameters.push(("delta".to_string(), policy.delta));
         }
+        if policy.set_points {
+            parameters.push(("set_points".to_string(), 1.0));
+        }
         let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
         let logics = (0..agents.len())
             .map(|i| {
@@ -64,6 +72,7 @@ impl Agency<MadrlAgent> {
                     levels: levels.clone(),
                     command: None,
                     setting: 0.0,
+                    demand: 0.0,
                     message: None,
                 })
             })
@@ -83,6 +92,7 @@ impl AgentLogic for MadrlAgent {
         self.message = self.view.message(&sensors.observation, sensors.demand);
         self.view.sense(&sensors.observation, sensors.demand);
         self.setting = sensors.observation.setting;
+        self.demand = sensors.demand;
         self.view.hear(inbox);
     }
     fn propose(&mut self, _round: usize) -> Vec<Outgoing> {
@@ -99,10 +109,12 @@ impl AgentLogic for MadrlAgent {
     fn decide(&mut self) -> Decision {
         let action = match self.actor.act(self.view.observation()) {
             Ok(a) => {
-                // Δ-actions change the last command, levels ignore it
-                let u = self.levels.next(self.index, a, self.command.unwrap_or(self.setting));
-                self.command = Some(u);
-                Action::Direct(u)
+                // Δ-actions change the last command, levels and set points ignore it
+                let action = self.levels.action(self.index, a, self.demand, self.command.unwrap_or(self.setting));
+                if let Action::Direct(u) = action {
+                    self.command = Some(u);
+                }
+                action
             }
             // The actor is plain matrix products on checked shapes; should it fail, the agent
             // keeps its last command.

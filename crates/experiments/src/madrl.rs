@@ -131,6 +131,13 @@ pub fn apply_params(env: &mut EnvConfig, maac: &mut MaacConfig, params: &[String
             "max_demand" => env.max_demand = positive()?,
             "walk" => env.walk = non_negative("walk must be a flow step ≥ 0 (m³/h)")?,
             "delta" => env.delta = non_negative("delta must be a step ≥ 0 (0: levels)")?,
+            "actions" => {
+                env.set_points = match text {
+                    "levels" => false,
+                    "setpoint" => true,
+                    _ => return Err(fail("actions must be levels or setpoint".into())),
+                }
+            }
             "seed" => return Err(fail("the seed is set with --seed".into())),
             _ => {
                 let mut fields = serde_json::to_value(*maac).map_err(|e| fail(e.to_string()))?;
@@ -159,7 +166,7 @@ pub fn apply_params(env: &mut EnvConfig, maac: &mut MaacConfig, params: &[String
 }
 
 /// The environment's settings that `--param` takes besides the fields of [`MaacConfig`].
-const ENV_PARAMS: [&str; 6] = ["levels", "episode", "hold", "max_demand", "walk", "delta"];
+const ENV_PARAMS: [&str; 7] = ["levels", "episode", "hold", "max_demand", "walk", "delta", "actions"];
 
 /// The record of a training run (`training.json`).
 #[derive(Debug, Clone, Serialize)]
@@ -182,6 +189,8 @@ pub struct TrainSummary {
     pub walk: f64,
     /// Smallest step of Δ-actions (0: levels).
     pub delta: f64,
+    /// The actions are set points of the local loops (`--param actions=setpoint`).
+    pub set_points: bool,
     /// The lowest total cost on the evaluation scenario and the episode it was reached at (the
     /// policy kept), where evaluated.
     pub best_day_cost: Option<f64>,
@@ -240,7 +249,7 @@ pub fn train(
             note,
             network_fingerprint: Some(network.fingerprint()),
         };
-        Policy::new(meta, actors.clone()).with_delta(env.delta)
+        Policy::new(meta, actors.clone()).with_delta(env.delta).with_set_points(env.set_points)
     };
     let recipe = |trainer: &Trainer<MultiAgentEnv>| {
         format!(
@@ -312,6 +321,7 @@ pub fn train(
         max_demand: env.max_demand,
         walk: env.walk,
         delta: env.delta,
+        set_points: env.set_points,
         best_day_cost: best.map(|b| b.0),
         best_episode: best.map(|b| b.1),
         evaluation_s,
@@ -428,6 +438,8 @@ mod tests {
         assert_eq!((env.levels, env.hold), (20, 2.0));
         apply_params(&mut env, &mut maac, &["walk=0.02".into(), "delta=0.05".into()]).unwrap();
         assert_eq!((env.walk, env.delta), (0.02, 0.05));
+        apply_params(&mut env, &mut maac, &["actions=setpoint".into()]).unwrap();
+        assert!(env.set_points);
         assert_eq!((maac.batch, maac.gamma, maac.reward_scale), (256, 0.95, 30.0));
         let mut error = |p: &str| apply_params(&mut env, &mut maac, &[p.to_string()]).unwrap_err().to_string();
         let e = error("bogus=1");
@@ -437,6 +449,7 @@ mod tests {
         assert!(error("hold=-1").contains("hold"));
         assert!(error("walk=-0.1").contains("walk") && error("delta=x").contains("delta"));
         assert!(error("seed=3").contains("--seed"));
+        assert!(error("actions=speed").contains("levels or setpoint"));
         assert!(error("tau").contains("KEY=VALUE"));
         assert!(error("critic_hidden=30").contains("multiple of heads"));
     }

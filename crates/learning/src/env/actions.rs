@@ -8,8 +8,16 @@
 //!   {−0.18, −0.06, −0.02, 0, +0.02, +0.06, +0.18}. A valve's opening is clamped to [0, 1]. A pump
 //!   is off (0) or runs in [n_min, n_max]: from off, any Δ > 0 starts it at n_min; running, a
 //!   speed that would fall below n_min stops it. The levels serve to draw start states.
+//! - **Set points** (M ≥ 3) for the agents' local loops ([`agents::LocalLoops`], as the runner
+//!   runs them): a valve's action a is the flow set point Q_set = f_a·d (m³/h) of its k_valve PI
+//!   loop, d its own demand, with f_0 = 0 and f_j = 1 + ½·x_j·|x_j|, x_j evenly spaced in
+//!   [−1, 1] for j = 1 … M − 1 (finer near 1; M = 10: 0.5, 0.72, 0.875, 0.97, 1, 1.03, 1.125,
+//!   1.28, 1.5); a pump's action 0 stops it, action j ≥ 1 is the constant Δp set point (bar) of
+//!   its pressure loop Δp_j = Δp(0, n_j), the shut-off head at the speed n_j of level j (so the
+//!   set points are spaced like the levels' speeds, finer at low pressure). The levels serve to
+//!   draw start states.
 
-use agents::{AgentKind, Agents};
+use agents::{Action, AgentKind, Agents};
 use hydraulics::{LinkKind, Network};
 
 use super::error::EnvError;
@@ -26,6 +34,9 @@ pub struct ActionLevels {
     /// Each agent's speed range [n_min, n_max] (pumps) or [0, 1] (valves), and whether it is a
     /// pump.
     range: Vec<(f64, f64, bool)>,
+    /// Set points (set-point actions): `set_points[i][a]` is agent i's Δp set point (bar; pumps,
+    /// unused for a = 0: off) or demand factor f_a (valves) of action a; empty otherwise.
+    set_points: Vec<Vec<f64>>,
 }
 
 impl ActionLevels {
@@ -53,7 +64,63 @@ impl ActionLevels {
                 },
             )
             .collect();
-        Ok(ActionLevels { values, steps: Vec::new(), delta: 0.0, range })
+        Ok(ActionLevels { values, steps: Vec::new(), delta: 0.0, range, set_points: Vec::new() })
+    }
+
+    /// Set-point actions: `m` ≥ 3 set points for each agent's local loop (the module's f_a and
+    /// Δp_j); start states are drawn from `m` levels. A pump whose shut-off head is not finite
+    /// (a constant-power pump) has no set-point grid and is refused, naming it.
+    pub fn set_points(network: &Network, agents: &Agents, m: usize) -> Result<Self, EnvError> {
+        if m < 3 {
+            return Err(EnvError::Config { field: "levels", value: m.to_string(), rule: "set points need M ≥ 3" });
+        }
+        let mut levels = ActionLevels::new(network, agents, m)?;
+        let factors: Vec<f64> = std::iter::once(0.0)
+            .chain((1..m).map(|j| {
+                let x = -1.0 + 2.0 * (j - 1) as f64 / (m - 2) as f64;
+                1.0 + 0.5 * x * x.abs()
+            }))
+            .collect();
+        let mut set_points = Vec::with_capacity(agents.len());
+        for (i, a) in agents.list.iter().enumerate() {
+            set_points.push(match (&network.links[a.link].kind, a.kind) {
+                (LinkKind::Pump(p), AgentKind::Pump) => {
+                    let heads: Vec<f64> = levels.values[i].iter().map(|&n| p.shutoff_head(n)).collect();
+                    if heads.iter().any(|h| !h.is_finite()) {
+                        return Err(EnvError::Config {
+                            field: "actions",
+                            value: a.id.clone(),
+                            rule: "set points need pumps of finite shut-off head",
+                        });
+                    }
+                    heads
+                }
+                _ => factors.clone(),
+            });
+        }
+        levels.set_points = set_points;
+        Ok(levels)
+    }
+
+    /// Whether the actions are set points of the local loops.
+    pub fn is_set_points(&self) -> bool {
+        !self.set_points.is_empty()
+    }
+
+    /// What agent `agent` does for action `action`, given its own demand `demand` (m³/h) and its
+    /// present command `present`: set points — a valve's flow set point f_a·d, a pump's stop or
+    /// Δp set point ([`Action::Flow`], [`Action::PressureCurve`] of slope 0, [`Action::Direct`]
+    /// 0); levels and Δ-actions — the command of [`ActionLevels::next`] ([`Action::Direct`]).
+    pub fn action(&self, agent: usize, action: usize, demand: f64, present: f64) -> Action {
+        let Some(points) = self.set_points.get(agent) else {
+            return Action::Direct(self.next(agent, action, present));
+        };
+        let a = action.min(points.len() - 1);
+        match (self.range[agent].2, a) {
+            (true, 0) => Action::Direct(0.0),
+            (true, _) => Action::PressureCurve { constant: points[a], slope: 0.0 },
+            (false, _) => Action::Flow(points[a] * demand.max(0.0)),
+        }
     }
 
     /// Δ-actions: `m` (odd, ≥ 3) changes of the present command with smallest step `delta` > 0
@@ -165,6 +232,36 @@ mod tests {
             assert_eq!(l.next(p, 6, hi - 0.01), hi);
             assert!(ActionLevels::delta(net, &agents, 6, 0.02).is_err());
             assert!(ActionLevels::delta(net, &agents, 5, 0.0).is_err());
+        };
+        check(&hydraulics::booster_station());
+        check(&hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap());
+    }
+
+    #[test]
+    fn set_points_scale_a_valves_demand_and_give_pumps_the_shut_off_heads_of_the_speed_levels() {
+        let check = |net: &Network| {
+            let agents = Agents::from_network(net, &agents::CostWeights::default());
+            let l = ActionLevels::set_points(net, &agents, 10).unwrap();
+            assert!(l.is_set_points() && !ActionLevels::new(net, &agents, 10).unwrap().is_set_points());
+            let (p, v) = (agents.pumps().next().unwrap(), agents.valves().next().unwrap());
+            let LinkKind::Pump(pump) = &net.links[agents.list[p].link].kind else { panic!("not a pump") };
+            let flows: Vec<f64> = (0..10)
+                .map(|a| match l.action(v, a, 0.4, 0.3) {
+                    Action::Flow(q) => q / 0.4,
+                    other => panic!("{other:?}"),
+                })
+                .collect();
+            let want = [0.0, 0.5, 0.71875, 0.875, 0.96875, 1.0, 1.03125, 1.125, 1.28125, 1.5];
+            for (f, w) in flows.iter().zip(want) {
+                assert!((f - w).abs() < 1e-12, "{flows:?}");
+            }
+            assert_eq!(l.action(p, 0, 0.0, 0.7), Action::Direct(0.0), "action 0 stops the pump");
+            for a in 1..10 {
+                let Action::PressureCurve { constant, slope } = l.action(p, a, 0.0, 0.7) else { panic!("{a}") };
+                let n = l.command(p, a);
+                assert!((constant - pump.shutoff_head(n)).abs() < 1e-12 && slope == 0.0);
+            }
+            assert!(ActionLevels::set_points(net, &agents, 2).is_err());
         };
         check(&hydraulics::booster_station());
         check(&hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap());

@@ -20,7 +20,7 @@ pub mod error;
 pub mod exchange;
 pub mod faults;
 
-use agents::{Agents, Bus, CostWeights, Disruption, Observation, Topology};
+use agents::{Action, Agents, Bus, CostWeights, Disruption, LocalGains, LocalLoops, Observation, Topology};
 use hydraulics::{Network, Quantity, Simulator};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -53,6 +53,12 @@ pub struct EnvConfig {
     /// Action space: 0 — M levels (the paper's); δ > 0 — M Δ-actions with smallest step δ
     /// ([`ActionLevels::delta`]).
     pub delta: f64,
+    /// Action space: set points of the agents' local loops ([`ActionLevels::set_points`])
+    /// instead of levels (not with δ > 0).
+    pub set_points: bool,
+    /// The local loops that set points act through, run every `local.period` as the runner
+    /// runs them (a scenario's `[local]`; the default is the scenarios' default).
+    pub local: LocalGains,
     pub weights: CostWeights,
 }
 
@@ -68,6 +74,8 @@ impl Default for EnvConfig {
             max_demand: 0.8,
             walk: 0.0,
             delta: 0.0,
+            set_points: false,
+            local: LocalGains::default(),
             weights: CostWeights::default(),
         }
     }
@@ -155,6 +163,14 @@ pub struct MultiAgentEnv {
     /// The commands of the last step (at a reset: the start's), one per agent: what Δ-actions
     /// change.
     commands: Vec<f64>,
+    /// The agents' local loops (set-point actions), restarted at every reset.
+    loops: LocalLoops,
+    /// Each agent's action for its local loop this period (set-point actions).
+    actions: Vec<Action>,
+    /// What the local loops sense at each local period (set-point actions).
+    local_sensed: Vec<Observation>,
+    /// Physics steps per local period.
+    local_every: usize,
     substeps: usize,
     steps_per_episode: usize,
     step: usize,
@@ -182,11 +198,27 @@ impl MultiAgentEnv {
         if !(config.walk.is_finite() && config.walk >= 0.0) {
             return Err(bad("walk", config.walk, "must be a flow step ≥ 0 (m³/h)"));
         }
+        if config.set_points {
+            if config.delta > 0.0 {
+                return Err(bad("delta", config.delta, "set points and Δ-actions are two action spaces: pick one"));
+            }
+            let period = config.local.period;
+            if !(period.is_finite() && whole(period, config.dt) && period <= config.control_period + 1e-12) {
+                return Err(bad("local.period", period, "must be a whole multiple of dt, at most the control period"));
+            }
+            config.local.check().map_err(|e| EnvError::Config {
+                field: "local",
+                value: e.to_string(),
+                rule: "gains",
+            })?;
+        }
         let agents = Agents::from_network(&network, &config.weights);
         if agents.len() < 2 {
             return Err(bad("agents", agents.len() as f64, "MADRL needs at least two agents (pumps and valves)"));
         }
-        let levels = if config.delta > 0.0 {
+        let levels = if config.set_points {
+            ActionLevels::set_points(&network, &agents, config.levels)?
+        } else if config.delta > 0.0 {
             ActionLevels::delta(&network, &agents, config.levels, config.delta)?
         } else {
             ActionLevels::new(&network, &agents, config.levels)?
@@ -211,7 +243,12 @@ impl MultiAgentEnv {
         let bus = Bus::new(&ids, Topology::AllToAll, &[], 0)?;
         let sim = Simulator::new(network.clone(), config.dt)?;
         let n = agents.len();
+        let loops = LocalLoops::new(&network, &agents, config.local, &network.initial_settings());
         Ok(MultiAgentEnv {
+            loops,
+            actions: vec![Action::Hold; n],
+            local_sensed: Vec::with_capacity(n),
+            local_every: ((config.local.period / config.dt).round() as usize).max(1),
             exchange: Exchange::new(&agents, config.observation),
             substeps: (config.control_period / config.dt).round() as usize,
             steps_per_episode: (config.episode / config.control_period).round() as usize,
@@ -288,6 +325,28 @@ impl MultiAgentEnv {
         &self.observed
     }
 
+    /// Replace the demands of the present episode (after [`Task::reset`]) with `rows`, one row
+    /// every `hold` seconds from the episode's start, one demand per valve (m³/h) — e.g. a day
+    /// profile, to run the environment through it; past the last row the last holds. A row of
+    /// another length than the valves' count is refused.
+    pub fn set_demand_rows(&mut self, rows: Vec<Vec<f64>>) -> Result<(), EnvError> {
+        let valves = self.column.iter().flatten().count();
+        if let Some(row) = rows.iter().find(|r| r.len() != valves) {
+            return Err(EnvError::Config {
+                field: "rows",
+                value: format!("{} demands", row.len()),
+                rule: "each row needs one demand per valve",
+            });
+        }
+        if rows.is_empty() {
+            return Err(EnvError::Config { field: "rows", value: "0".into(), rule: "need at least one row" });
+        }
+        self.rows = rows;
+        self.fill_demands(self.time());
+        self.exchange_observations();
+        Ok(())
+    }
+
     /// Each agent's cost c_i of the last step taken, whose sum is minus its reward (empty before
     /// any; a reset leaves it as it was).
     pub fn costs(&self) -> &[f64] {
@@ -308,16 +367,36 @@ impl MultiAgentEnv {
         if self.commands.len() == commands.len() {
             self.commands.copy_from_slice(commands);
         }
-        self.advance()
+        if self.levels.is_set_points() {
+            // the local loops continue from these commands when set points come back
+            self.actions.clear();
+            self.actions.extend(commands.iter().map(|&u| Action::Direct(u)));
+            self.loops.set_actions(&self.actions);
+        }
+        self.advance(false)
     }
 
-    /// Advance the plant one control period under the commands set (each physics step after
-    /// the plant's faults at its time), then reward and observe.
-    fn advance(&mut self) -> Result<Outcome, EnvError> {
+    /// Advance the plant one control period (each physics step after the plant's faults at its
+    /// time), then reward and observe. Under the commands set, or — `local` — under the local
+    /// loops, which every local period observe the plant (through the sensor faults) and set
+    /// every agent's command, as the runner does.
+    fn advance(&mut self, local: bool) -> Result<Outcome, EnvError> {
         let start = self.time();
         for k in 0..self.substeps {
+            let t = start + k as f64 * self.config.dt;
+            if local && k % self.local_every == 0 {
+                self.agents.observe(&self.sim, &mut self.local_sensed);
+                if let Some(faults) = &mut self.faults {
+                    faults.sense(t, &mut self.local_sensed);
+                }
+                let commands = self.loops.step(&self.agents, &self.local_sensed);
+                for ((a, &q), &u) in self.agents.list.iter().zip(&self.quantities).zip(commands) {
+                    self.sim.set_command(a.link, q, u)?;
+                }
+                self.commands.copy_from_slice(commands);
+            }
             if let Some(faults) = &mut self.faults {
-                faults.plant(start + k as f64 * self.config.dt, &mut self.sim)?;
+                faults.plant(t, &mut self.sim)?;
             }
             self.sim.step().map_err(|error| EnvError::Solve { time: self.sim.time(), error })?;
         }
@@ -394,6 +473,7 @@ impl Task for MultiAgentEnv {
         }
         self.bus = Bus::new(&self.ids, Topology::AllToAll, &self.disruptions, seed)?;
         self.sim = Simulator::with_settings(self.network.clone(), &settings, self.config.dt)?;
+        self.loops = LocalLoops::new(&self.network, &self.agents, self.config.local, &settings);
         self.step = 0;
         self.exchange.clear();
         if let Some(faults) = &mut self.faults {
@@ -412,6 +492,13 @@ impl Task for MultiAgentEnv {
     fn step(&mut self, actions: &[usize]) -> Result<Outcome, EnvError> {
         if actions.len() != self.agents.len() {
             return Err(EnvError::Actions { expected: self.agents.len(), got: actions.len() });
+        }
+        if self.levels.is_set_points() {
+            for (i, &a) in actions.iter().enumerate() {
+                self.actions[i] = self.levels.action(i, a, self.demands[i], self.commands[i]);
+            }
+            self.loops.set_actions(&self.actions);
+            return self.advance(true);
         }
         let mut commands = std::mem::take(&mut self.commands);
         for (i, (u, &a)) in commands.iter_mut().zip(actions).enumerate() {
@@ -647,6 +734,60 @@ mod tests {
         for (i, (&now, &was)) in e.commands.iter().zip(&start).enumerate() {
             let want = if i == v { (was + 0.1).min(1.0) } else { was };
             assert!((now - want).abs() < 1e-12, "agent {i}: {was} → {now}");
+        }
+    }
+
+    /// Set points reach the agents' local loops, which run every local period inside the control
+    /// period as the runner runs them: the same plant stepped by hand with [`LocalLoops`] ends
+    /// bit for bit where the environment does (booster station and a generated building).
+    #[test]
+    fn set_points_act_through_the_local_loops_every_local_period() {
+        for net in [
+            hydraulics::booster_station(),
+            hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap(),
+        ] {
+            let config = EnvConfig { set_points: true, ..EnvConfig::default() };
+            let mut e = MultiAgentEnv::new(net.clone(), config).unwrap();
+            e.reset(6).unwrap();
+            let mut settings = net.initial_settings();
+            for (a, &u) in e.agents().list.iter().zip(&e.commands) {
+                settings[a.link] = u;
+            }
+            let agents = e.agents().clone();
+            let mut sim = e.simulator().clone();
+            let mut loops = LocalLoops::new(&net, &agents, config.local, &settings);
+            // valves at f = 1 (action 5 of 10), pumps at their 4th set point
+            let actions: Vec<usize> =
+                agents.list.iter().map(|a| if a.kind == agents::AgentKind::Pump { 4 } else { 5 }).collect();
+            let mut observed = Vec::new();
+            for _ in 0..3 {
+                let wanted: Vec<Action> =
+                    (0..agents.len()).map(|i| e.levels().action(i, actions[i], e.demands()[i], 0.0)).collect();
+                for (i, w) in wanted.iter().enumerate() {
+                    match agents.list[i].kind {
+                        agents::AgentKind::Valve => assert_eq!(*w, Action::Flow(e.demands()[i])),
+                        agents::AgentKind::Pump => assert!(matches!(w, Action::PressureCurve { slope: 0.0, .. })),
+                    }
+                }
+                loops.set_actions(&wanted);
+                for k in 0..20 {
+                    if k % 4 == 0 {
+                        agents.observe(&sim, &mut observed);
+                        for ((a, q), &u) in agents.list.iter().zip(&e.quantities).zip(loops.step(&agents, &observed)) {
+                            sim.set_command(a.link, *q, u).unwrap();
+                        }
+                    }
+                    sim.step().unwrap();
+                }
+                e.step(&actions).unwrap();
+                agents.observe(&sim, &mut observed);
+                assert_eq!(observed, e.observed, "{}", net.name);
+                assert_eq!(loops.actions(), &wanted[..]);
+            }
+            // the loops move the commands within a period: not a level's command
+            assert!(e.commands.iter().any(|&u| (0..10).all(|a| (u - e.levels().command(0, a)).abs() > 1e-9)));
+            let e = MultiAgentEnv::new(net, EnvConfig { delta: 0.05, ..config });
+            assert!(e.unwrap_err().to_string().contains("delta"));
         }
     }
 

@@ -5,7 +5,9 @@
 //! `fluidmas-maac-policy`, `version`, `observation` (`central` | `partial`), `levels` (M),
 //! `agents` (ids in agent order as one CSV record: an id holding a comma or a double quote is
 //! quoted), `obs_dim`, `actor_hidden`, `note` (how it was made) and `network_fingerprint`
-//! ([`hydraulics::Network::fingerprint`] of the plant trained on; absent in older files). Checkpoints use the same container with more tensors.
+//! ([`hydraulics::Network::fingerprint`] of the plant trained on; absent in older files), and
+//! the action space where it is not the levels: `delta` (Δ-actions) or `actions` = `setpoint`
+//! (set points of the local loops; absent in older files, which are levels). Checkpoints use the same container with more tensors.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -20,6 +22,8 @@ use crate::env::ObservationSet;
 
 pub const POLICY_FORMAT: &str = "fluidmas-maac-policy";
 pub const POLICY_VERSION: &str = "1";
+/// Metadata `actions` of a policy whose actions are set points of the local loops.
+pub const SET_POINT_ACTIONS: &str = "setpoint";
 
 /// A file that cannot be used: names the file, the field and the value.
 #[derive(Debug, thiserror::Error)]
@@ -158,17 +162,25 @@ pub struct Policy {
     /// The step δ of Δ-actions ([`crate::env::ActionLevels::delta`]); 0: the actions are levels
     /// (metadata `delta`, absent for levels).
     pub delta: f64,
+    /// The actions are set points of the agents' local loops
+    /// ([`crate::env::ActionLevels::set_points`]; metadata `actions` = `setpoint`).
+    pub set_points: bool,
 }
 
 impl Policy {
     /// Actors whose actions are levels.
     pub fn new(meta: PolicyMeta, actors: Actors) -> Self {
-        Policy { meta, actors, delta: 0.0 }
+        Policy { meta, actors, delta: 0.0, set_points: false }
     }
 
     /// The same actors, their actions Δ-actions of smallest step `delta` (0: levels).
     pub fn with_delta(self, delta: f64) -> Self {
         Policy { delta, ..self }
+    }
+
+    /// The same actors, their actions set points of the local loops (`true`) or not.
+    pub fn with_set_points(self, set_points: bool) -> Self {
+        Policy { set_points, ..self }
     }
 
     /// The action space the actors were trained on, for `network` and `agents`.
@@ -177,7 +189,9 @@ impl Policy {
         network: &hydraulics::Network,
         agents: &agents::Agents,
     ) -> Result<crate::env::ActionLevels, crate::env::EnvError> {
-        if self.delta > 0.0 {
+        if self.set_points {
+            crate::env::ActionLevels::set_points(network, agents, self.meta.levels)
+        } else if self.delta > 0.0 {
             crate::env::ActionLevels::delta(network, agents, self.meta.levels, self.delta)
         } else {
             crate::env::ActionLevels::new(network, agents, self.meta.levels)
@@ -203,6 +217,9 @@ impl Policy {
         }
         if self.delta > 0.0 {
             f.meta("delta", self.delta);
+        }
+        if self.set_points {
+            f.meta("actions", SET_POINT_ACTIONS);
         }
         f.write(path)
     }
@@ -255,7 +272,14 @@ impl Policy {
                 .filter(|d| d.is_finite() && *d > 0.0 && *d <= 1.0)
                 .ok_or_else(|| bad("delta", text, "must be a step in (0, 1]"))?,
         };
-        Ok(Policy { meta, actors, delta })
+        let set_points = match f.metadata.get("actions").map(String::as_str) {
+            None | Some("levels") => false,
+            Some(SET_POINT_ACTIONS) if delta == 0.0 => true,
+            Some(text) => {
+                return Err(bad("actions", text, "must be levels or setpoint (set points take no delta)"));
+            }
+        };
+        Ok(Policy { meta, actors, delta, set_points })
     }
 
     /// Check that the policy was trained for `network` with exactly these agents, in this order,
@@ -427,6 +451,26 @@ mod tests {
         let delta = Policy::load(&path).map(|p| p.delta);
         std::fs::remove_file(&path).unwrap();
         assert_eq!(delta.unwrap(), 0.05, "Δ-actions read back");
+        assert!(!policy.set_points, "an older file (no `actions`) is levels");
+        policy.clone().with_set_points(true).save(&path).unwrap();
+        let loaded = Policy::load(&path);
+        std::fs::remove_file(&path).unwrap();
+        let loaded = loaded.unwrap();
+        assert!(loaded.set_points && loaded.delta == 0.0, "set points read back");
+        assert!(loaded.action_levels(&net, &agents).unwrap().is_set_points());
+        let mut f = TensorFile::default();
+        f.insert_params("", &policy.actors.params).unwrap();
+        for (k, v) in [("format", POLICY_FORMAT), ("version", POLICY_VERSION), ("observation", "partial")] {
+            f.meta(k, v);
+        }
+        for (k, v) in [("levels", "3"), ("obs_dim", "4"), ("actor_hidden", "8"), ("actions", "bogus")] {
+            f.meta(k, v);
+        }
+        f.meta("agents", agents_record(&policy.meta.agents).unwrap());
+        f.write(&path).unwrap();
+        let e = Policy::load(&path).unwrap_err().to_string();
+        std::fs::remove_file(&path).unwrap();
+        assert!(e.contains("actions") && e.contains("bogus"), "{e}");
         assert!(policy.check(&net, &agents).is_ok());
         // One pipe resistance changed.
         let mut defs = net.link_defs();
