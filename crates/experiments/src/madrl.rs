@@ -85,9 +85,9 @@ pub fn default_maac(seed: u64) -> MaacConfig {
 }
 
 /// The `--param` settings of the shipped policies (`docs/madrl.md`), which `fluidmas reproduce
-/// --retrain` trains with.
+/// --retrain` trains with: set points of the local loops, on day-like demands.
 pub fn shipped_params(_set: ObservationSet) -> Vec<String> {
-    Vec::new()
+    ["actions=setpoint", "walk=0.02"].map(String::from).to_vec()
 }
 
 /// Why training failed.
@@ -229,6 +229,11 @@ pub fn train(
     if !options.resume {
         write(&params_file, &params.iter().map(|p| format!("{p}\n")).collect::<String>())?;
     }
+    let day = options.evaluation.as_ref().map(|e| DayEvaluation::new(e, options.observation, out)).transpose()?;
+    if let Some(day) = &day {
+        // set points act through the local loops the evaluation (and `fluidmas run`) runs
+        env.local = day.scenario.local;
+    }
     let envs = (0..options.maac.envs)
         .map(|_| MultiAgentEnv::new(network.clone(), env))
         .collect::<Result<Vec<_>, _>>()
@@ -237,7 +242,6 @@ pub fn train(
     let ids: Vec<String> = agents.map(|a| a.list.iter().map(|x| x.id.clone()).collect()).unwrap_or_default();
     let checkpoint = out.join("checkpoint.safetensors");
     let mut trainer = if options.resume { Trainer::resume(envs, &checkpoint)? } else { Trainer::new(envs, maac)? };
-    let day = options.evaluation.as_ref().map(|e| DayEvaluation::new(e, options.observation, out)).transpose()?;
     let policy_path = out.join("policy.safetensors");
     let policy = |trainer: &Trainer<MultiAgentEnv>, actors: &learning::maac::nets::Actors, note: String| {
         let meta = PolicyMeta {

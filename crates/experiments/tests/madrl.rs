@@ -19,17 +19,31 @@ fn scenario(controller: &str, text: &[(&str, &str)]) -> Scenario {
 }
 
 #[test]
-fn end_to_end_madrl_agents_meet_the_demands_far_better_than_doing_nothing_and_talk_over_the_bus() {
+fn end_to_end_madrl_agents_on_set_points_beat_the_levels_and_talk_over_the_bus() {
     let day = "scenarios/day30min.toml";
     let none = run(&scenario_on(day, "uncontrolled", &[]), &mut |_| {}).unwrap().summary;
-    // The shipped policies (docs/madrl.md): central 154.99, partial 169.68 (the best evaluated
-    // checkpoints of their runs), mean flow deviation 0.056 m³/h each, against 1631 uncontrolled
-    // and proportional pressure S = 1.0's 76.6 and 0.012, which they do not reach; 2 % margin.
-    for (name, per_step, cost) in [("madrl-central", 42, 154.99), ("madrl-partial", 30, 169.68)] {
+    let pp = run(&scenario_on(day, "proportional-pressure", &[]), &mut |_| {}).unwrap().summary;
+    // Proportional pressure S = 1.0: 76.59, mean flow deviation 0.0115 m³/h.
+    assert!((pp.total_cost - 76.59).abs() < 0.01 && (pp.flow_deviation_mean - 0.0115).abs() < 1e-4, "{pp:?}");
+    // The shipped policies (docs/madrl.md), set points of the local loops: central 100.90 and
+    // 0.0255 m³/h, partial 76.08 and 0.0217 (the best evaluated checkpoints of their runs); 2 %
+    // margin. Both cost less than the level policies they replace (155.0, 169.7, 0.056 m³/h);
+    // partial costs less than proportional pressure (135 % of MPC 56.25), central more (179 %);
+    // both have a larger flow deviation: the aim of #22 is met by neither in full.
+    for (name, per_step, cost, deviation, below_pp) in
+        [("madrl-central", 42, 100.90, 0.0255, false), ("madrl-partial", 30, 76.08, 0.0217, true)]
+    {
         let r = run(&scenario_on(day, name, &[]), &mut |_| {}).unwrap().summary;
-        assert!(r.total_cost < 1.02 * cost, "{name}: {} vs {cost} shipped", r.total_cost);
-        assert!(r.flow_deviation_mean < 1.02 * 0.056, "{name}: {}", r.flow_deviation_mean);
-        assert!(r.total_cost < 0.11 * none.total_cost, "{name}: {} vs uncontrolled {}", r.total_cost, none.total_cost);
+        assert!((r.total_cost / cost - 1.0).abs() < 0.02, "{name}: {} vs {cost} shipped", r.total_cost);
+        assert!((r.flow_deviation_mean / deviation - 1.0).abs() < 0.02, "{name}: {}", r.flow_deviation_mean);
+        assert!(r.total_cost < 0.7 * 155.0 && r.flow_deviation_mean < 0.5 * 0.056, "{name}: not below the levels");
+        assert_eq!(r.total_cost < pp.total_cost, below_pp, "{name}: {} vs {}", r.total_cost, pp.total_cost);
+        assert!(
+            r.flow_deviation_mean > pp.flow_deviation_mean,
+            "{name}: below proportional pressure now: update the docs"
+        );
+        assert!(r.total_cost < 0.07 * none.total_cost, "{name}: {} vs uncontrolled {}", r.total_cost, none.total_cost);
+        assert_eq!(r.parameters.get("set_points"), Some(&1.0), "{name}");
         // every 0.5 s: central agents send their outputs (and demands) to all six others;
         // partial ones only the five valves their demand
         assert_eq!(r.messages, per_step * 3600, "{name}");
