@@ -16,6 +16,7 @@
 //! [`train::Trainer`] trains on any [`Task`](crate::env::Task) (the environment API of [`crate::env`]): it
 //! collects experience from many copies in parallel and updates.
 
+pub mod actor;
 pub mod adam;
 pub mod buffer;
 pub mod nets;

@@ -89,12 +89,6 @@ impl Stacked {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         x.matmul(self.w.as_tensor())?.broadcast_add(self.b.as_tensor())
     }
-
-    /// Agent i's layer alone (`[1, in, out]`, `[1, 1, out]`).
-    fn member(&self, i: usize) -> Result<Self> {
-        let own = |v: &Var| Var::from_tensor(&v.as_tensor().narrow(0, i, 1)?.contiguous()?);
-        Ok(Stacked { w: own(&self.w)?, b: own(&self.b)? })
-    }
 }
 
 /// Sizes of the networks.
@@ -122,14 +116,6 @@ impl Actors {
             Stacked::new(&mut p, "actor.out", n, hidden, actions, rng)?,
         ];
         Ok(Actors { params: p, layers })
-    }
-
-    /// Agent i's policy network alone, its own weights, for acting (no parameters to train):
-    /// its logits `[1, B, M]` of its observations `[1, B, D]` are those of row i of all the
-    /// agents' (the same products, one agent's batch).
-    pub fn member(&self, i: usize) -> Result<Actors> {
-        let [a, b, c] = &self.layers;
-        Ok(Actors { params: Params::default(), layers: [a.member(i)?, b.member(i)?, c.member(i)?] })
     }
 
     /// Action logits `[n, B, M]` of observations `[n, B, D]`.

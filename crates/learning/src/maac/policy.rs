@@ -15,6 +15,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use safetensors::tensor::{Dtype, TensorView};
 
+use super::actor::ActorNet;
 use super::nets::{Actors, Params, Shape, greedy};
 use crate::env::ObservationSet;
 
@@ -287,7 +288,7 @@ impl Policy {
 
     /// Agent `i`'s own actor (index in [`PolicyMeta::agents`]), for its own program.
     pub fn actor(&self, i: usize) -> candle_core::Result<AgentActor> {
-        Ok(AgentActor { actor: self.actors.member(i)?, obs_dim: self.meta.obs_dim })
+        Ok(AgentActor { actor: ActorNet::of_agent(&self.actors.params, i)? })
     }
 
     /// Each agent's most probable action for observations `agents × obs_dim`.
@@ -298,18 +299,16 @@ impl Policy {
     }
 }
 
-/// One agent's actor of a [`Policy`] ([`Policy::actor`]).
+/// One agent's actor of a [`Policy`] ([`Policy::actor`]): its weights copied out of the
+/// policy's tensors once, its forward pass hand-written ([`ActorNet`], on the caller's thread).
 pub struct AgentActor {
-    actor: Actors,
-    obs_dim: usize,
+    actor: ActorNet,
 }
 
 impl AgentActor {
     /// Its most probable action for its observation (`obs_dim` numbers).
     pub fn act(&self, observation: &[f32]) -> candle_core::Result<usize> {
-        let obs = Tensor::from_slice(observation, (1, 1, self.obs_dim), &Device::Cpu)?;
-        let chosen = greedy(&self.actor.logits(&obs)?)?;
-        chosen.first().map(|&a| a as usize).ok_or_else(|| candle_core::Error::Msg("no action".into()))
+        self.actor.act(observation)
     }
 }
 
@@ -342,6 +341,8 @@ fn parse_agents_record(text: &str) -> Option<Vec<String>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::env::{EnvConfig, MultiAgentEnv, Task};
+    use rand::RngExt;
 
     #[test]
     fn a_long_agent_list_is_shortened_in_messages() {
@@ -447,5 +448,62 @@ mod tests {
         let chain_agents = agents::Agents::from_network(&chain, &agents::CostWeights::default());
         let e = old.check(&chain, &chain_agents).unwrap_err();
         assert!(e.contains("another plant") && e.contains("fluidmas train madrl --network NET"), "{e}");
+    }
+
+    /// On both shipped policies: observations of the booster station under the policy itself
+    /// (each agent's own, 240 control periods = 2 min) and seeded perturbations of them.
+    #[test]
+    fn the_hand_written_actor_gives_the_candle_actors_logits_and_actions_on_the_shipped_policies() {
+        for set in ["partial", "central"] {
+            let file = format!(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/policies/madrl-{}.safetensors"), set);
+            let policy = Policy::load(std::path::Path::new(&file)).unwrap();
+            let n = policy.meta.agents.len();
+            let d = policy.meta.obs_dim;
+            let own: Vec<ActorNet> = (0..n).map(|i| ActorNet::of_agent(&policy.actors.params, i).unwrap()).collect();
+            let config = EnvConfig { observation: policy.meta.observation, ..EnvConfig::default() };
+            let mut env = MultiAgentEnv::new(hydraulics::booster_station(), config).unwrap();
+            env.reset(3).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(7);
+            let (mut compared, mut worst, mut ties) = (0, 0.0f32, 0);
+            for period in 0..240 {
+                let seen = env.observations().to_vec();
+                for case in 0..4 {
+                    let obs: Vec<f32> = if case == 0 {
+                        seen.clone()
+                    } else {
+                        seen.iter().map(|o| o + 0.2 * (2.0 * rng.random::<f32>() - 1.0)).collect()
+                    };
+                    let tensor = Tensor::from_slice(&obs, (n, 1, d), &Device::Cpu).unwrap();
+                    let candle: Vec<f32> =
+                        policy.actors.logits(&tensor).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+                    let chosen = policy.act(&obs).unwrap();
+                    for i in 0..n {
+                        let z = own[i].logits(&obs[i * d..][..d]).unwrap();
+                        let reference = &candle[i * z.len()..][..z.len()];
+                        for (a, b) in z.iter().zip(reference) {
+                            worst = worst.max((a - b).abs() / b.abs().max(1.0));
+                        }
+                        let mine = own[i].act(&obs[i * d..][..d]).unwrap();
+                        if mine != chosen[i] {
+                            // Only where the two best logits are within rounding.
+                            let gap = (reference[mine] - reference[chosen[i]]).abs();
+                            assert!(
+                                gap < 1e-5,
+                                "{set}, period {period}, agent {i}: {mine} ≠ {} (gap {gap})",
+                                chosen[i]
+                            );
+                            ties += 1;
+                        }
+                        compared += 1;
+                    }
+                }
+                let done = env.step(&policy.act(&seen).unwrap()).unwrap().done;
+                if done {
+                    env.reset(period as u64).unwrap();
+                }
+            }
+            assert!(worst < 1e-5, "{set}: logits differ by {worst} (relative to max(1, |z|))");
+            assert_eq!(ties, 0, "{set}: {ties} of {compared} argmax ties flipped");
+        }
     }
 }
