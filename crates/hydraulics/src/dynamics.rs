@@ -50,14 +50,15 @@ impl Simulator {
         if commands.len() != network.links.len() {
             return Err(ModelError::new("simulation", "settings", "need one setting per link").into());
         }
+        let links = network.links.len();
         let mut sim = Simulator {
             solver: Solver::with_options(&network, SolverOptions::for_network(&network)),
-            commands: commands.to_vec(),
-            actual: vec![1.0; network.links.len()],
+            commands: Vec::with_capacity(links),
+            actual: vec![1.0; links],
             state: HydraulicState::cold(&network),
-            saved_actual: vec![1.0; network.links.len()],
+            saved_actual: vec![1.0; links],
             saved_state: HydraulicState::cold(&network),
-            previous_flows: vec![0.0; network.links.len()],
+            previous_flows: vec![0.0; links],
             older_flows: None,
             last_stats: SolveStats { iterations: 0, residual: 0.0 },
             time: 0.0,
@@ -65,14 +66,50 @@ impl Simulator {
             steps: 0,
             network,
         };
+        sim.start_at(commands)?;
+        Ok(sim)
+    }
+
+    /// Start again at the steady state of `commands` on `network`, at time 0: what
+    /// [`Simulator::with_settings`]`(network.clone(), commands, dt)` gives, bit for bit, without
+    /// setting up the solver again where `network` is the one simulated (a training environment
+    /// restarts every few seconds of simulated time: `cargo bench -p learning --bench env`).
+    pub fn restart(&mut self, network: &Network, commands: &[f64]) -> Result<(), SimulationError> {
+        if commands.len() != network.links.len() {
+            return Err(ModelError::new("simulation", "settings", "need one setting per link").into());
+        }
+        if *network == self.network {
+            self.solver.forget(&self.network);
+        } else {
+            self.network = network.clone();
+            self.solver = Solver::with_options(network, SolverOptions::for_network(network));
+        }
+        let links = network.links.len();
+        self.actual.clear();
+        self.actual.resize(links, 1.0);
+        self.saved_actual.clone_from(&self.actual);
+        self.state = HydraulicState::cold(network);
+        self.saved_state.clone_from(&self.state);
+        self.previous_flows.clear();
+        self.previous_flows.resize(links, 0.0);
+        self.older_flows = None;
+        (self.time, self.steps) = (0.0, 0);
+        self.start_at(commands)
+    }
+
+    /// Commands and actuators at `commands` (one per link), at rest there, and the state the
+    /// steady state of them, from the present (cold) state.
+    fn start_at(&mut self, commands: &[f64]) -> Result<(), SimulationError> {
+        self.commands.clear();
+        self.commands.extend_from_slice(commands);
         for (k, &command) in commands.iter().enumerate() {
-            if let Some(q) = sim.network.links[k].kind.settable() {
-                sim.set_command(k, q, command)?;
-                sim.actual[k] = sim.target(k);
+            if let Some(q) = self.network.links[k].kind.settable() {
+                self.set_command(k, q, command)?;
+                self.actual[k] = self.target(k);
             }
         }
-        sim.last_stats = sim.solver.solve_steady(&sim.network, &sim.actual, &mut sim.state)?;
-        Ok(sim)
+        self.last_stats = self.solver.solve_steady(&self.network, &self.actual, &mut self.state)?;
+        Ok(())
     }
 
     pub fn network(&self) -> &Network {
@@ -571,5 +608,45 @@ opening = 0.0
         assert!(sim.state().mass_imbalance(sim.network()) < 1e-9);
         // Pump 1 stops lifting: no flow through it, nor through valve 1.
         assert!(sim.state().flows[0].abs() < 1e-9 && sim.state().flows[7].abs() < 1e-9, "{:?}", sim.state().flows);
+    }
+
+    /// A restarted simulator runs as a new one, bit for bit: on the booster station and on a
+    /// generated district (a ring main, 2 buildings of 2 zones), each with its pumps stopped in
+    /// the first run (statuses that a solve leaves behind), and on another network (set up anew).
+    #[test]
+    fn a_restarted_simulator_runs_as_a_new_one_bit_for_bit() {
+        let spec = crate::generate::BuildingSpec::new(2, 2, 1);
+        let district = crate::generate::district(2, &spec).unwrap();
+        let run = |sim: &mut Simulator, net: &Network, scale: f64| {
+            let mut states = Vec::new();
+            for step in 0..30 {
+                for (k, link) in net.links.iter().enumerate() {
+                    if let Some(q) = link.kind.settable() {
+                        let value = (scale * (0.3 + 0.7 * ((step * 7 + k * 3) % 11) as f64 / 10.0)).min(1.0);
+                        sim.set_command(k, q, value).unwrap();
+                    }
+                }
+                sim.step().unwrap();
+                states.push(sim.state().clone());
+            }
+            states
+        };
+        for net in [booster(), district] {
+            let first: Vec<f64> =
+                net.links.iter().map(|l| if l.kind.settable().is_some() { 0.0 } else { 1.0 }).collect();
+            let mut reused = Simulator::with_settings(net.clone(), &first, DEFAULT_DT).unwrap();
+            run(&mut reused, &net, 0.0);
+            let second = net.initial_settings();
+            reused.restart(&net, &second).unwrap();
+            let mut fresh = Simulator::with_settings(net.clone(), &second, DEFAULT_DT).unwrap();
+            assert_eq!((reused.state(), reused.time(), reused.steps()), (fresh.state(), 0.0, 0), "{}", net.name);
+            assert_eq!(run(&mut reused, &net, 1.0), run(&mut fresh, &net, 1.0), "{}", net.name);
+        }
+        let mut sim = Simulator::new(booster(), DEFAULT_DT).unwrap();
+        let chain = crate::generate::booster_chain(3, 2, 1.0);
+        sim.restart(&chain, &chain.initial_settings()).unwrap();
+        let fresh = Simulator::new(chain.clone(), DEFAULT_DT).unwrap();
+        assert_eq!((sim.network(), sim.state()), (fresh.network(), fresh.state()), "another network");
+        assert!(sim.restart(&chain, &[1.0]).is_err(), "one setting per link");
     }
 }

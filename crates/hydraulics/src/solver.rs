@@ -448,6 +448,16 @@ impl Solver {
         }
     }
 
+    /// Forget what one solve leaves to the next — the fixed status each link had (a valve that
+    /// regulated keeps its warm start) and the flow directions at full or empty tanks — so that
+    /// the next solve is that of a solver new for `network`, the network it was made for.
+    pub fn forget(&mut self, network: &Network) {
+        self.fixed.fill(ControlStatus::Active);
+        for &k in &self.at_tanks {
+            self.direction[k] = if network.links[k].one_way { Direction::Forward } else { Direction::Both };
+        }
+    }
+
     pub fn options(&self) -> &SolverOptions {
         &self.options
     }

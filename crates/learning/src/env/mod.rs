@@ -393,7 +393,7 @@ impl Task for MultiAgentEnv {
             self.commands[i] = settings[a.link];
         }
         self.bus = Bus::new(&self.ids, Topology::AllToAll, &self.disruptions, seed)?;
-        self.sim = Simulator::with_settings(self.network.clone(), &settings, self.config.dt)?;
+        self.sim.restart(&self.network, &settings)?;
         self.step = 0;
         self.exchange.clear();
         if let Some(faults) = &mut self.faults {
