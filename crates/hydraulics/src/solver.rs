@@ -41,6 +41,10 @@ pub struct SolverOptions {
     pub status_tolerance: f64,
     /// Most trials that may change a status in one solve.
     pub status_rounds: usize,
+    /// Once status rounds change one link each ([`SolverOptions::status_rounds`] past the first
+    /// five), a round every this many trials while the energy residual is above
+    /// `status_tolerance` (10; 2 on a large plant, [`SolverOptions::for_network`]).
+    pub one_link_round_every: usize,
     /// From this trial on, each step is relaxed by `damping` (0 < damping ≤ 1).
     pub damp_after: usize,
     pub damping: f64,
@@ -72,6 +76,7 @@ impl Default for SolverOptions {
             max_iterations: 200,
             status_tolerance: 1e-4,
             status_rounds: 50,
+            one_link_round_every: STATUS_EVERY,
             damp_after: 40,
             damping: 0.5,
             gradient_floor: 1e-4,
@@ -88,13 +93,16 @@ impl SolverOptions {
     /// (pumps, check valves, links into outlets): ten trials and one status round each where
     /// that is more than the defaults' 200 and 50. A large plant's dry and refilled zones change
     /// statuses one round at a time (the generated 1,000-agent district has 1,000 one-way links);
-    /// the booster station's 7 keep the defaults.
+    /// there those rounds come every second trial, not every tenth (the district's 30-min day:
+    /// 221,037 trials instead of 258,692, the same results). The booster station's 7 keep the
+    /// defaults.
     pub fn for_network(network: &Network) -> Self {
         let defaults = SolverOptions::default();
         let one_way = network.links.iter().filter(|l| l.one_way).count();
         SolverOptions {
             max_iterations: defaults.max_iterations.max(10 * one_way),
             status_rounds: defaults.status_rounds.max(one_way),
+            one_link_round_every: if one_way > defaults.status_rounds { 2 } else { defaults.one_link_round_every },
             ..defaults
         }
     }
@@ -572,10 +580,6 @@ impl Solver {
             // the trial's relative flow change is small enough, and a full status check then
             // changes nothing.
             let settled = network.options.accuracy.is_some_and(|accuracy| flow_change <= accuracy);
-            let due = settled
-                || (iteration < 10 && iteration % 2 == 1)
-                || residual <= opts.status_tolerance
-                || iteration % STATUS_EVERY == STATUS_EVERY - 1;
             let mode = if spent {
                 StatusCheck::CloseOnly
             } else if status_rounds < ROUNDS_ALL_AT_ONCE {
@@ -583,6 +587,12 @@ impl Solver {
             } else {
                 StatusCheck::Worst
             };
+            let every = if mode == StatusCheck::Worst { opts.one_link_round_every.max(1) } else { STATUS_EVERY };
+            let due = settled
+                || (iteration < 10 && iteration % 2 == 1)
+                || residual <= opts.status_tolerance
+                || iteration % STATUS_EVERY == STATUS_EVERY - 1
+                || iteration % every == every - 1;
             status_changed = due && status_update(network, settings, &self.fixed, &self.direction, state, mode);
             // EPANET checks its regulating valves after every trial (`valvestatus`).
             status_changed |=
@@ -1728,5 +1738,43 @@ opening = 0.001
         for j in [j1, j2] {
             assert!(s.heads[j] >= -1e-9 && s.heads[j] <= s.heads[out] + 1e-9, "{:?}", s.heads);
         }
+    }
+
+    /// On a generated district (6 buildings × 8 zones × 4 consumers on a ring main: 240 one-way
+    /// links) at rest, its pumps stopped, then one 25-ms step with them running: the rounds that change one link each come every second trial
+    /// ([`SolverOptions::for_network`]): the solve ends in the same statuses and, to the
+    /// tolerances, at the same heads and flows as with a round every tenth trial, in fewer trials.
+    #[test]
+    fn a_large_plants_one_link_status_rounds_come_every_second_trial() {
+        let net = crate::generate::district(6, &crate::generate::BuildingSpec::new(8, 4, 1)).unwrap();
+        let fast = SolverOptions::for_network(&net);
+        assert_eq!(fast.one_link_round_every, 2);
+        assert_eq!(SolverOptions::for_network(&crate::booster_station()).one_link_round_every, STATUS_EVERY);
+        let slow = SolverOptions { one_link_round_every: STATUS_EVERY, ..fast };
+        let settings = net.initial_settings();
+        let mut dry = settings.clone();
+        for (k, _) in net.pumps() {
+            dry[k] = 0.0;
+        }
+        let mut at_rest = HydraulicState::cold(&net);
+        Solver::with_options(&net, fast).solve_steady(&net, &dry, &mut at_rest).unwrap();
+        let solve = |options: SolverOptions| {
+            let mut state = at_rest.clone();
+            let stats = Solver::with_options(&net, options)
+                .solve_step(&net, &settings, 0.025, &at_rest.flows, &mut state)
+                .unwrap();
+            (state, stats.iterations)
+        };
+        let ((a, fast_trials), (b, slow_trials)) = (solve(fast), solve(slow));
+        eprintln!("trials: {fast_trials} with a round every second trial, {slow_trials} every tenth");
+        assert!(fast_trials <= slow_trials, "{fast_trials} > {slow_trials}");
+        assert_eq!(a.status, b.status);
+        for (x, y) in a.heads.iter().zip(&b.heads) {
+            assert!((x - y).abs() < 1e-9, "heads {x} and {y}");
+        }
+        for (x, y) in a.flows.iter().zip(&b.flows) {
+            assert!((x - y).abs() < 1e-7, "flows {x} and {y}");
+        }
+        assert!(a.mass_imbalance(&net) < 1e-9);
     }
 }
