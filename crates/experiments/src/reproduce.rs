@@ -91,13 +91,13 @@ pub struct Retrain {
 
 impl Retrain {
     /// The recipes of the shipped models (docs/mpc.md, docs/madrl.md): about 2 minutes for the
-    /// surrogate, then the policies one after the other (partial 6,000 episodes, central 3,000).
+    /// surrogate, then the policies one after the other (6,000 episodes each).
     pub fn shipped() -> Self {
         Retrain {
             surrogate_samples: 150_000,
             surrogate_epochs: 150,
             partial_episodes: 6_000,
-            central_episodes: 3_000,
+            central_episodes: 6_000,
             seed: 1,
         }
     }

@@ -25,13 +25,13 @@ fn end_to_end_madrl_agents_on_set_points_beat_the_levels_and_talk_over_the_bus()
     let pp = run(&scenario_on(day, "proportional-pressure", &[]), &mut |_| {}).unwrap().summary;
     // Proportional pressure S = 1.0: 76.59, mean flow deviation 0.0115 m³/h.
     assert!((pp.total_cost - 76.59).abs() < 0.01 && (pp.flow_deviation_mean - 0.0115).abs() < 1e-4, "{pp:?}");
-    // The shipped policies (docs/madrl.md), set points of the local loops: central 100.90 and
-    // 0.0255 m³/h, partial 76.08 and 0.0217 (the best evaluated checkpoints of their runs); 2 %
+    // The shipped policies (docs/madrl.md), set points of the local loops: central 76.79 and
+    // 0.0180 m³/h, partial 76.08 and 0.0217 (the best evaluated checkpoints of their runs); 2 %
     // margin. Both cost less than the level policies they replace (155.0, 169.7, 0.056 m³/h);
-    // partial costs less than proportional pressure (135 % of MPC 56.25), central more (179 %);
-    // both have a larger flow deviation: the aim of #22 is met by neither in full.
+    // partial costs less than proportional pressure (135 % of MPC 56.25), central 0.3 % more
+    // (137 %); both have a larger flow deviation: the aim of #22 is met by neither in full.
     for (name, per_step, cost, deviation, below_pp) in
-        [("madrl-central", 42, 100.90, 0.0255, false), ("madrl-partial", 30, 76.08, 0.0217, true)]
+        [("madrl-central", 42, 76.79, 0.0180, false), ("madrl-partial", 30, 76.08, 0.0217, true)]
     {
         let r = run(&scenario_on(day, name, &[]), &mut |_| {}).unwrap().summary;
         assert!((r.total_cost / cost - 1.0).abs() < 0.02, "{name}: {} vs {cost} shipped", r.total_cost);
