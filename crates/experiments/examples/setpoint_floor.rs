@@ -55,7 +55,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             / e.agents().valves().count() as f64
     };
     let clock = std::time::Instant::now();
-    let mut best_trivial = (f64::MAX, vec![], 0.0);
+    // every pair held all day: (total cost, mean |ΔQ|, pair)
+    let mut trivial = Vec::with_capacity(pairs.len());
     for pair in &pairs {
         let mut e = start.clone();
         let (mut cost, mut dev) = (0.0, 0.0);
@@ -63,14 +64,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             cost -= e.step(&actions_of(pair))?.reward;
             dev += deviation(&e);
         }
-        if cost < best_trivial.0 {
-            best_trivial = (cost, pair.clone(), dev / periods as f64);
+        trivial.push((cost, dev / periods as f64, pair.clone()));
+    }
+    trivial.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (cost, dev, pair) = &trivial[0];
+    println!("trivial (f = 1, pumps at {pair:?} all day): cost {cost:.2}, mean |ΔQ| {dev:.4} m³/h");
+    // the pairs no other pair beats on both cost and flow deviation, cheapest first
+    let mut least_deviation = f64::MAX;
+    for (cost, dev, pair) in &trivial {
+        if *dev < least_deviation {
+            least_deviation = *dev;
+            println!("  Pareto front of the trivial policies: {pair:?} cost {cost:.2}, mean |ΔQ| {dev:.4} m³/h");
         }
     }
-    println!(
-        "trivial (f = 1, pumps at {:?} all day): cost {:.2}, mean |ΔQ| {:.4} m³/h",
-        best_trivial.1, best_trivial.0, best_trivial.2
-    );
     let mut e = start.clone();
     let (mut cost, mut dev) = (0.0, 0.0);
     let mut used = vec![0usize; m * m];
