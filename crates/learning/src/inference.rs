@@ -156,6 +156,38 @@ impl Inference {
         Inference { layers }
     }
 
+    /// The same network with only the outputs `outputs` (indices, in the order given) of its
+    /// last layer: y′_k = y_{outputs[k]}, each to the bit of [`Inference::forward`]'s (the same
+    /// sums in the same order), the last layer's product k rows long instead of n_out. A DMPC
+    /// agent whose objective counts its neighbourhood's outputs only pays for those
+    /// (docs/scale.md). An index past the outputs is left out.
+    pub fn with_outputs(&self, outputs: &[usize]) -> Inference {
+        let mut layers = self.layers.clone();
+        if let Some(last) = layers.last_mut() {
+            let kept: Vec<usize> = outputs.iter().copied().filter(|&j| j < last.n_out).collect();
+            let (p_in, p_old, p_new) = (padded(last.n_in), padded(last.n_out), padded(kept.len()));
+            let (old_forward, old_backward) = (last.forward.as_slice(), last.backward.as_slice());
+            let mut forward = vec![0.0; last.n_in * p_new];
+            let mut backward = vec![0.0; kept.len() * p_in];
+            let mut bias = vec![0.0; p_new];
+            for (k, &j) in kept.iter().enumerate() {
+                for i in 0..last.n_in {
+                    forward[i * p_new + k] = old_forward[i * p_old + j];
+                }
+                backward[k * p_in..k * p_in + last.n_in].copy_from_slice(&old_backward[j * p_in..j * p_in + last.n_in]);
+                bias[k] = last.bias[j];
+            }
+            *last = Layer {
+                n_in: last.n_in,
+                n_out: kept.len(),
+                forward: Aligned::new(&forward),
+                backward: Aligned::new(&backward),
+                bias,
+            };
+        }
+        Inference { layers }
+    }
+
     pub fn workspace(&self) -> InferenceWorkspace {
         let widths = || self.layers.iter().map(|l| vec![0.0; padded(l.n_out)]);
         let p_in = padded(self.layers.first().map_or(0, |l| l.n_in));
@@ -350,6 +382,22 @@ mod tests {
                 assert_eq!(fast.input_gradient_along(&mut held, &dy, i), dx[i], "input {i} at {t}");
             }
         }
+    }
+
+    #[test]
+    fn a_network_with_some_outputs_gives_those_outputs_and_their_gradient_to_the_bit() {
+        let (_, full) = network();
+        let some = full.with_outputs(&[1, 5]);
+        let (mut ws, mut ws_some) = (full.workspace(), some.workspace());
+        let x = [0.3, -0.7, 2.1];
+        let y = full.forward(&x, &mut ws).to_vec();
+        let y_some = some.forward(&x, &mut ws_some).to_vec();
+        // Index 5 is past the two outputs: left out.
+        assert_eq!(y_some, vec![y[1]]);
+        let (mut dx, mut dx_some) = ([0.0; 3], [0.0; 3]);
+        full.input_gradient(&mut ws, &[0.0, 1.5], &mut dx);
+        some.input_gradient(&mut ws_some, &[1.5], &mut dx_some);
+        assert_eq!(dx, dx_some);
     }
 
     #[test]

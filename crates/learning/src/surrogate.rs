@@ -121,6 +121,10 @@ pub struct Surrogate {
     /// made 100 copies of its matrices (0.5 MB each) where one serves.
     #[serde(skip)]
     inference: Arc<Inference>,
+    /// The agents whose outputs it predicts, in this order ([`Surrogate::with_outputs`]); `None`:
+    /// every agent's, in agent order.
+    #[serde(skip)]
+    outputs: Option<Arc<[usize]>>,
 }
 
 /// Scratch space for [`Surrogate::predict`] and [`Surrogate::input_gradient`]: the network's,
@@ -242,6 +246,7 @@ impl Surrogate {
             gated,
             network_fingerprint: Some(network.fingerprint()),
             inference: Arc::default(),
+            outputs: None,
         }
         .compiled();
         let r2 = surrogate.r2(&validation);
@@ -289,20 +294,58 @@ impl Surrogate {
         self
     }
 
+    /// The same surrogate predicting only the outputs of the agents `agents` (agent indices, in
+    /// that order; inputs still every agent's command): ŷ′_k = ŷ_{outputs[k]}, to the bit, its
+    /// last layer k rows instead of n ([`Inference::with_outputs`]). A DMPC agent's objective
+    /// over its neighbourhood (docs/mpc.md) needs no other output. Indices
+    /// past the agents are left out. Its clones share one compiled network.
+    pub fn with_outputs(&self, agents: &[usize]) -> Surrogate {
+        let (positions, kept): (Vec<usize>, Vec<usize>) =
+            agents.iter().filter_map(|&a| self.output_of_agent(a).map(|k| (k, a))).unzip();
+        Surrogate {
+            inference: Arc::new(self.inference.with_outputs(&positions)),
+            outputs: Some(kept.into()),
+            ..self.clone()
+        }
+    }
+
+    /// The agents whose outputs [`Surrogate::predict`] gives, in its order.
+    pub fn output_agents(&self) -> Vec<usize> {
+        (0..self.output_count()).map(|k| self.agent_of_output(k)).collect()
+    }
+
+    fn output_count(&self) -> usize {
+        self.outputs.as_ref().map_or(self.agents.len(), |o| o.len())
+    }
+
+    /// The agent of output k.
+    fn agent_of_output(&self, k: usize) -> usize {
+        self.outputs.as_ref().map_or(k, |o| o.get(k).copied().unwrap_or(usize::MAX))
+    }
+
+    /// The output that is agent i's, if it predicts it.
+    pub fn output_of_agent(&self, i: usize) -> Option<usize> {
+        match &self.outputs {
+            None => (i < self.agents.len()).then_some(i),
+            Some(o) => o.iter().position(|&a| a == i),
+        }
+    }
+
     pub fn workspace(&self) -> SurrogateWorkspace {
-        let n = self.agents.len();
+        let (n, m) = (self.agents.len(), self.output_count());
         SurrogateWorkspace {
             inference: self.inference.workspace(),
             // (No input yet: NaN equals nothing.)
             u: vec![f64::NAN; n],
-            r: vec![0.0; n],
-            y: vec![0.0; n],
-            dr: vec![0.0; n],
+            r: vec![0.0; m],
+            y: vec![0.0; m],
+            dr: vec![0.0; m],
         }
     }
 
-    fn is_gated(&self, j: usize) -> bool {
-        self.gated.get(j).copied().unwrap_or(false)
+    /// Whether output k is gated (its agent's command times the network's output).
+    fn is_gated(&self, k: usize) -> bool {
+        self.gated.get(self.agent_of_output(k)).copied().unwrap_or(false)
     }
 
     /// ŷ = g(u): pump powers (W) and valve flows (m³/h) for commands `u`, one per agent; a gated
@@ -321,15 +364,15 @@ impl Surrogate {
 
     /// ŷ from the network's outputs r̂ at the commands u of `ws`: u_j r̂_j for a gated output.
     fn gate(&self, ws: &mut SurrogateWorkspace) {
-        for (j, ((y, &r), &u)) in ws.y.iter_mut().zip(&ws.r).zip(&ws.u).enumerate() {
-            *y = if self.is_gated(j) { u * r } else { r };
+        for (k, (y, &r)) in ws.y.iter_mut().zip(&ws.r).enumerate() {
+            *y = if self.is_gated(k) { ws.u[self.agent_of_output(k)] * r } else { r };
         }
     }
 
     /// ∂L/∂r̂ into `ws.dr` from ∂L/∂ŷ = `dy`: u_j dy_j for a gated output.
     fn ungate(&self, ws: &mut SurrogateWorkspace, dy: &[f64]) {
-        for (j, (d, &g)) in ws.dr.iter_mut().zip(dy).enumerate() {
-            *d = if self.is_gated(j) { ws.u[j] * g } else { g };
+        for (k, (d, &g)) in ws.dr.iter_mut().zip(dy).enumerate() {
+            *d = if self.is_gated(k) { ws.u[self.agent_of_output(k)] * g } else { g };
         }
     }
 
@@ -339,9 +382,9 @@ impl Surrogate {
     pub fn input_gradient(&self, ws: &mut SurrogateWorkspace, dy: &[f64], du: &mut [f64]) {
         self.ungate(ws, dy);
         self.inference.input_gradient(&mut ws.inference, &ws.dr, du);
-        for (j, &g) in dy.iter().enumerate() {
-            if self.is_gated(j) {
-                du[j] += g * ws.r[j];
+        for (k, &g) in dy.iter().enumerate() {
+            if self.is_gated(k) {
+                du[self.agent_of_output(k)] += g * ws.r[k];
             }
         }
     }
@@ -374,7 +417,10 @@ impl Surrogate {
     pub fn input_gradient_along(&self, ws: &mut SurrogateWorkspace, dy: &[f64], i: usize) -> f64 {
         self.ungate(ws, dy);
         let along = self.inference.input_gradient_along(&mut ws.inference, &ws.dr, i);
-        if self.is_gated(i) { along + dy[i] * ws.r[i] } else { along }
+        match self.output_of_agent(i) {
+            Some(k) if self.is_gated(k) => along + dy[k] * ws.r[k],
+            _ => along,
+        }
     }
 
     /// Parse a surrogate file's text; `origin` names it in errors.
@@ -512,6 +558,36 @@ mod tests {
         let (mut a, mut b) = (s.workspace(), copy.workspace());
         assert_eq!(s.predict(&u, &mut a), copy.predict(&u, &mut b));
         assert_eq!(s, copy);
+    }
+
+    #[test]
+    fn a_surrogate_of_some_outputs_predicts_those_and_their_gradients_to_the_bit() {
+        let (net, _) = agents::booster_station();
+        let s = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
+        // pump2 and valves 4, 5 (gated), in that order; agent 9 does not exist: left out.
+        let some = s.with_outputs(&[1, 5, 6, 9]);
+        assert_eq!(some.output_agents(), vec![1, 5, 6]);
+        assert_eq!((some.output_of_agent(5), some.output_of_agent(0)), (Some(1), None));
+        let u = [0.8, 0.6, 0.5, 0.1, 0.9, 0.7, 0.2];
+        let (mut a, mut b) = (s.workspace(), some.workspace());
+        let y = s.predict(&u, &mut a).to_vec();
+        assert_eq!(some.predict(&u, &mut b), &[y[1], y[5], y[6]]);
+        let dy = [0.0, 0.3, 0.0, 0.0, 0.0, -1.2, 0.7];
+        let (mut du, mut du_some) = ([0.0; 7], [0.0; 7]);
+        s.input_gradient(&mut a, &dy, &mut du);
+        some.input_gradient(&mut b, &[0.3, -1.2, 0.7], &mut du_some);
+        assert_eq!(du, du_some);
+        // Along one command: the same as in full.
+        some.hold(&u, 5, &mut b);
+        assert_eq!(some.predict_along(5, 0.4, &mut b)[1], {
+            let mut v = u;
+            v[5] = 0.4;
+            s.predict(&v, &mut a)[5]
+        });
+        assert_eq!(some.input_gradient_along(&mut b, &[0.3, -1.2, 0.7], 5), {
+            s.input_gradient(&mut a, &dy, &mut du);
+            du[5]
+        });
     }
 
     #[test]
