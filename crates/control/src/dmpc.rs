@@ -17,6 +17,15 @@
 //! With 0 rounds an agent answers the others' plans of the last step. Messages cut by a
 //! partition leave the receiver with what it heard before.
 //!
+//! With a neighbourhood ([`Neighbourhood::Zones`], docs/mpc.md "Neighbourhood DMPC"), each
+//! agent's V counts only the costs of its neighbourhood N(i) ([`zone_neighbourhoods`]: its
+//! zone and the zones hydraulically adjacent), on the surrogate's outputs of N(i) alone
+//! ([`learning::Surrogate::with_outputs`], one per distinct neighbourhood, shared), and it sends
+//! its proposals and plans to N(i) only: per agent and round O(|N|) messages and an objective
+//! whose cost does not grow with the plant. The others' commands stay in its view as it last
+//! heard them (the start's, for an agent it never hears); its offset, filtered from its own
+//! measurement, takes up what they move.
+//!
 //! With `release` on, a pump agent applies MPC's rule on measurements ([`crate::release`]) to
 //! itself: at n_min with its measured rise below the least measured drop of the valves it
 //! serves (each valve's plan message carries its measured drop and flow then), it stops, and
@@ -39,6 +48,10 @@ use crate::nlp::{Nlp, cost_or_infinity};
 use crate::prediction::PlanObjective;
 use crate::release::{Consumer, PumpRelease, supply_chains};
 
+mod neighbourhood;
+
+pub use neighbourhood::zone_neighbourhoods;
+
 const PROPOSAL: &str = "proposal";
 const PLAN: &str = "plan";
 /// Cost differences below this count as none (the surrogate's flat regions are not exactly flat).
@@ -48,6 +61,15 @@ const FLAT: f64 = 1e-5;
 /// solve against PANOC's 61 (docs/mpc.md).
 pub fn default_params() -> MpcParams {
     MpcParams { solver: crate::nlp::NlpSolver::Slsqp, ..MpcParams::default() }
+}
+
+/// Whose costs a DMPC agent's objective counts, and whom it tells its proposals.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Neighbourhood {
+    /// Every agent's (the plant-wide V), all-to-all.
+    Plant,
+    /// The agents of the zones within `hops` steps of its own ([`zone_neighbourhoods`]).
+    Zones { hops: usize },
 }
 
 /// What one agent believes about every agent (itself included).
@@ -85,20 +107,48 @@ impl Measured {
 pub type Dmpc = Agency<DmpcAgent>;
 
 impl Agency<DmpcAgent> {
-    /// DMPC's agents on `surrogate`, `rounds` rounds of proposals per control step.
+    /// DMPC's agents on `surrogate`, `rounds` rounds of proposals per control step, each on the
+    /// plant-wide V.
     pub fn new(network: &Network, agents: &Agents, surrogate: Surrogate, params: MpcParams, rounds: usize) -> Self {
+        Self::with_neighbourhood(network, agents, surrogate, params, rounds, Neighbourhood::Plant)
+    }
+
+    /// DMPC's agents, each on the V of its `neighbourhood` and exchanging with it.
+    pub fn with_neighbourhood(
+        network: &Network,
+        agents: &Agents,
+        surrogate: Surrogate,
+        params: MpcParams,
+        rounds: usize,
+        neighbourhood: Neighbourhood,
+    ) -> Self {
         let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
         let index: Arc<HashMap<String, usize>> = Arc::new(ids.iter().cloned().zip(0..).collect());
         let supply = supply_chains(network, agents);
+        let (groups, hops) = match neighbourhood {
+            Neighbourhood::Plant => (vec![(0..agents.len()).collect(); agents.len()], 0.0),
+            Neighbourhood::Zones { hops } => (zone_neighbourhoods(network, agents, hops), hops as f64),
+        };
+        // One surrogate of a neighbourhood's outputs per distinct neighbourhood, shared.
+        let mut models: HashMap<Vec<usize>, Surrogate> = HashMap::new();
         let logics = (0..agents.len())
             .map(|i| {
                 let ids = (ids.clone(), index.clone());
-                DmpcAgent::new(i, ids, supply[i].clone(), network, agents, surrogate.clone(), &params, rounds)
+                let model = match neighbourhood {
+                    Neighbourhood::Plant => surrogate.clone(),
+                    Neighbourhood::Zones { .. } => {
+                        models.entry(groups[i].clone()).or_insert_with(|| surrogate.with_outputs(&groups[i])).clone()
+                    }
+                };
+                let others = groups[i].iter().copied().filter(|&j| j != i).collect();
+                DmpcAgent::new(i, ids, others, supply[i].clone(), network, agents, model, &params, rounds)
             })
             .collect();
         let p = &params;
         let parameters = vec![
             ("rounds".into(), rounds as f64),
+            // 0: the whole plant; h: the zones within h steps (the registry's parameter).
+            ("neighbourhood".into(), hops),
             ("horizon".into(), p.horizon as f64),
             ("delta".into(), p.delta),
             ("offset_gain".into(), p.offset_gain),
@@ -129,6 +179,8 @@ pub struct DmpcAgent {
     /// Its index among the agents.
     i: usize,
     ids: Vec<String>,
+    /// The agents it tells its proposals and plans (its neighbourhood but itself, ascending).
+    neighbours: Vec<usize>,
     /// Each agent's index by its id: a lookup per message heard (n − 1 a round), where a search
     /// of `ids` made hearing O(n²) per agent.
     index: Arc<HashMap<String, usize>>,
@@ -155,6 +207,7 @@ impl DmpcAgent {
     fn new(
         i: usize,
         (ids, index): (Vec<String>, Arc<HashMap<String, usize>>),
+        neighbours: Vec<usize>,
         supply: Vec<usize>,
         network: &Network,
         agents: &Agents,
@@ -169,6 +222,7 @@ impl DmpcAgent {
         DmpcAgent {
             i,
             ids,
+            neighbours,
             index,
             watch: PumpWatch::new(&objective),
             objective,
@@ -351,11 +405,11 @@ impl DmpcAgent {
         }
     }
 
-    /// `view`'s own part, sent to every other agent.
+    /// `view`'s own part, sent to its neighbours (every other agent on the plant-wide V).
     fn broadcast(&self, view: &View, topic: &str) -> Vec<Outgoing> {
         let payload = self.payload(view);
-        let others = self.ids.iter().enumerate().filter(|&(j, _)| j != self.i);
-        others.map(|(_, to)| Outgoing { to: to.clone(), topic: topic.into(), payload: payload.clone() }).collect()
+        let to = |j: usize| Outgoing { to: self.ids[j].clone(), topic: topic.into(), payload: payload.clone() };
+        self.neighbours.iter().map(|&j| to(j)).collect()
     }
 
     /// Its view; the first is made from the start's settings (every agent's, common to all).
@@ -428,7 +482,8 @@ impl AgentLogic for DmpcAgent {
         let (Some(mut view), Some((on, plan))) = (self.view.take(), self.proposal.take()) else { return };
         let (i, n) = (self.i, self.ids.len());
         let size = n * self.params.horizon;
-        let w = 1.0 / n as f64;
+        // Stewart's convex weight 1/A, A the agents that share the objective.
+        let w = 1.0 / (self.neighbours.len() + 1) as f64;
         let mut heard = view.clone();
         heard.on[i] = on;
         copy_own(&mut heard.plan, &plan, i, n);
@@ -512,7 +567,7 @@ fn update_own_offset(
     }
     let mut u = view.command.clone();
     u[i] = observation.setting;
-    let predicted = objective.predict(&u)[i];
+    let predicted = objective.predict_agent(&u, i);
     view.bias[i] = filtered_offset(view.bias[i], beta, measured, predicted);
 }
 

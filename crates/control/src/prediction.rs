@@ -85,11 +85,26 @@ pub struct PlanObjective {
     pub evaluations: usize,
     /// The others' plans held for [`PlanObjective::value_along`].
     held: Option<HeldOthers>,
+    /// The agents whose costs and range penalties V counts, ascending: those whose outputs the
+    /// surrogate predicts (every agent, or a neighbourhood: [`Surrogate::with_outputs`]).
+    counted: Vec<usize>,
+    /// Per agent: whether it is among `counted`.
+    is_counted: Vec<bool>,
 }
 
 impl PlanObjective {
+    /// V on `surrogate` over `horizon` steps, counting the agents whose outputs it predicts
+    /// (every agent's, or those of a surrogate [`Surrogate::with_outputs`] a neighbourhood N,
+    /// listed ascending): then
+    ///
+    /// V_N = Σ_j Σ_{i ∈ N} ρ_i c_i(ŷ_i(j)) + κ Σ_j Σ_{i ∈ N} dist(u_i(j), [lo_i, hi_i])²
+    ///     + κ_s Σ_j Σ_{sets with a member in N} Σ_{i running} (u_i(j) − ū_set(j))²,
+    ///
+    /// every agent's command still an input: a DMPC agent's objective over its neighbourhood
+    /// (docs/mpc.md, "Neighbourhood DMPC").
     pub fn new(surrogate: Surrogate, network: &Network, agents: &Agents, horizon: usize) -> Self {
         let n = agents.len();
+        let counted: Vec<usize> = surrogate.output_agents().into_iter().filter(|&i| i < n).collect();
         let ws = surrogate.workspace();
         let mut objective = PlanObjective {
             stages: (0..horizon).map(|_| surrogate.workspace()).collect(),
@@ -111,17 +126,26 @@ impl PlanObjective {
             bias: vec![0.0; n],
             cumulative: vec![0.0; n],
             clamped: vec![0.0; n],
-            dy: vec![0.0; n],
             du: vec![0.0; n],
             gu: vec![0.0; n * horizon],
             evaluations: 0,
             held: None,
+            is_counted: (0..n).map(|i| counted.contains(&i)).collect(),
+            dy: vec![0.0; counted.len()],
+            counted,
         };
+        let counted = &objective.counted;
+        objective.sets.retain(|set| set.iter().any(|p| counted.contains(p)));
         objective.unpenalised_when_stopped = vec![false; n];
         for &i in objective.sets.iter().flatten() {
             objective.unpenalised_when_stopped[i] = true;
         }
         objective
+    }
+
+    /// The agents whose costs V counts, ascending: those whose outputs the surrogate predicts.
+    pub fn counted(&self) -> &[usize] {
+        &self.counted
     }
 
     pub fn agents(&self) -> usize {
@@ -212,9 +236,17 @@ impl PlanObjective {
         self.lost[i] || (self.lower[i] == self.upper[i] && self.unpenalised_when_stopped[i])
     }
 
-    /// The surrogate's outputs for commands `u`, without the offset.
+    /// The surrogate's outputs for commands `u`, without the offset: those of the counted
+    /// agents, in their order ([`PlanObjective::counted`]).
     pub fn predict(&mut self, u: &[f64]) -> Vec<f64> {
         self.surrogate.predict(u, &mut self.ws).to_vec()
+    }
+
+    /// The surrogate's output of agent i for commands `u`, without the offset (NaN where it is
+    /// not counted).
+    pub fn predict_agent(&mut self, u: &[f64], i: usize) -> f64 {
+        let y = self.surrogate.predict(u, &mut self.ws);
+        self.surrogate.output_of_agent(i).map_or(f64::NAN, |k| y[k])
     }
 
     /// Σ_i ρ_i c_i(g(u) + d) for commands `u` at step `j` of the horizon; with `grad`, also its
@@ -230,37 +262,39 @@ impl PlanObjective {
         cost
     }
 
-    /// Σ_i ρ_i c_i(ŷ_i + d_i) for the outputs `y` at commands `u`, and ∂/∂ŷ_i into `dy`: a
+    /// Σ_{counted i} ρ_i c_i(ŷ_i + d_i) for the outputs `y` (in the order of
+    /// [`PlanObjective::counted`]) at commands `u`, and ∂/∂ŷ_i into `dy` (the same order): a
     /// running pump's cost of its power, a valve's of its flow against its demand; nothing for a
     /// stopped pump or a `lost` agent.
     fn output_costs(&self, u: &[f64], y: &[f64], dy: &mut [f64]) -> f64 {
         let mut cost = 0.0;
-        for i in 0..self.kinds.len() {
+        for (k, &i) in self.counted.iter().enumerate() {
             let (c, slope) = match self.kinds[i] {
                 _ if self.lost[i] => (0.0, 0.0),
                 AgentKind::Pump if u[i] <= 0.0 => (0.0, 0.0),
                 AgentKind::Pump => {
-                    let p = y[i] + self.bias[i];
+                    let p = y[k] + self.bias[i];
                     let w = self.weights[i];
                     let slope = 2.0 * w * (p - self.power_min[i]) / (self.power_max[i] * self.power_max[i]);
                     (pump_cost(w, p, self.power_min[i], self.power_max[i]), slope)
                 }
                 AgentKind::Valve => {
-                    let q = y[i] + self.bias[i];
+                    let q = y[k] + self.bias[i];
                     let w = self.weights[i];
                     (valve_cost(w, self.demands[i], q), -2.0 * w * (self.demands[i] - q))
                 }
             };
             cost += c;
-            dy[i] = slope;
+            dy[k] = slope;
         }
         cost
     }
 
     /// κ (u_i − clamp(u_i))² of agent i's cumulative command `cumulative` clamped to `clamped`
-    /// (none for a fixed agent, [`PlanObjective::is_fixed`]): (the penalty, u_i − clamp(u_i)).
+    /// (none for a fixed agent, [`PlanObjective::is_fixed`], or one not counted): (the penalty,
+    /// u_i − clamp(u_i)).
     fn range_penalty(&self, i: usize, cumulative: f64, clamped: f64) -> (f64, f64) {
-        let outside = if self.is_fixed(i) { 0.0 } else { cumulative - clamped };
+        let outside = if self.is_fixed(i) || !self.is_counted[i] { 0.0 } else { cumulative - clamped };
         (RANGE_PENALTY * outside * outside, outside)
     }
 

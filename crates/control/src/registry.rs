@@ -399,6 +399,11 @@ pub fn catalogue() -> Vec<ControllerInfo> {
                 default: 4.0,
                 description: "communication rounds per control step, 0 … 9 typical",
             })
+            .chain(std::iter::once(ParameterInfo {
+                name: "neighbourhood",
+                default: 0.0,
+                description: "0: every agent on the plant-wide cost, all-to-all; h ≥ 1: each agent on the cost of the zones within h steps of its own, exchanging with them only (docs/mpc.md)",
+            }))
             .chain(
                 mpc_parameters(crate::dmpc::default_params())
                     .into_iter()
@@ -670,12 +675,17 @@ pub fn build_with(
             };
             let params = mpc_params(name, &value)?;
             let rounds = whole(name, "rounds", value("rounds"), 0.0, 100.0)?;
-            Ok(Box::new(crate::dmpc::Dmpc::new(
+            let neighbourhood = match whole(name, "neighbourhood", value("neighbourhood"), 0.0, 1000.0)? {
+                0 => crate::dmpc::Neighbourhood::Plant,
+                hops => crate::dmpc::Neighbourhood::Zones { hops },
+            };
+            Ok(Box::new(crate::dmpc::Dmpc::with_neighbourhood(
                 ctx.network,
                 ctx.agents,
                 surrogate_for(name, &get_text("surrogate"), ctx, OnMiss::Train)?,
                 params,
                 rounds,
+                neighbourhood,
             )))
         }
         "market" => {

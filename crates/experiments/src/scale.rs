@@ -89,7 +89,8 @@ pub const MODEL_BASED: [&str; 5] = ["optimal", "mpc", "dmpc", "madrl-central", "
 #[derive(Debug, Clone, PartialEq)]
 pub struct Options {
     pub plants: Vec<Plant>,
-    /// Controller names of [`control::catalogue`].
+    /// Controllers: names of [`control::catalogue`], each with parameters of its own after
+    /// colons where given ([`controller_spec`]: `dmpc:neighbourhood=1`).
     pub controllers: Vec<String>,
     /// Simulated time per run (s).
     pub duration: f64,
@@ -232,6 +233,8 @@ pub enum ScaleError {
     Plant { spec: String, message: String },
     #[error("unknown controller '{name}'; available: {available}")]
     UnknownController { name: String, available: String },
+    #[error("controller '{spec}': {message} (NAME or NAME:KEY=VALUE:…)")]
+    BadController { spec: String, message: String },
     #[error("--{field} {value}: {rule}")]
     BadOption { field: &'static str, value: f64, rule: &'static str },
     #[error(transparent)]
@@ -250,9 +253,12 @@ impl Options {
     /// Refuse unknown controllers, plants given twice and durations outside the day profile.
     pub fn check(&self) -> Result<(), ScaleError> {
         let catalogue = control::catalogue();
-        if let Some(name) = self.controllers.iter().find(|n| !catalogue.iter().any(|c| c.name == n.as_str())) {
-            let available = catalogue.iter().map(|c| c.name).collect::<Vec<_>>().join(", ");
-            return Err(ScaleError::UnknownController { name: name.clone(), available });
+        for spec in &self.controllers {
+            let (name, _) = controller_spec(spec)?;
+            if !catalogue.iter().any(|c| c.name == name) {
+                let available = catalogue.iter().map(|c| c.name).collect::<Vec<_>>().join(", ");
+                return Err(ScaleError::UnknownController { name: name.to_string(), available });
+            }
         }
         if let Some(p) = self.plants.iter().enumerate().find(|(k, p)| self.plants[k + 1..].contains(p)).map(|(_, p)| p)
         {
@@ -276,6 +282,22 @@ impl Options {
         }
         Ok(())
     }
+}
+
+/// A controller of the study, `NAME` or `NAME:KEY=VALUE:…` (`dmpc:neighbourhood=1`): its
+/// registry name and the parameters it runs with (the rest at their defaults).
+pub fn controller_spec(spec: &str) -> Result<(&str, Vec<(String, f64)>), ScaleError> {
+    let mut parts = spec.split(':');
+    let name = parts.next().unwrap_or_default();
+    let bad = |message: String| ScaleError::BadController { spec: spec.to_string(), message };
+    let parameters = parts
+        .map(|p| {
+            let (key, value) = p.split_once('=').ok_or_else(|| bad(format!("'{p}' is not KEY=VALUE")))?;
+            let value: f64 = value.parse().map_err(|_| bad(format!("'{value}' of {key} is not a number")))?;
+            Ok((key.to_string(), value))
+        })
+        .collect::<Result<_, ScaleError>>()?;
+    Ok((name, parameters))
 }
 
 /// The scenario of `plant` for the study: as `fluidmas generate` makes it (the day profile at
@@ -364,7 +386,7 @@ pub fn scale_sweep(
     for plant in &options.plants {
         let scenario = plant_scenario(plant, options)?;
         let agents = Agents::from_network(&scenario.network, &scenario.weights);
-        let needs_surrogate = options.controllers.iter().any(|c| matches!(c.as_str(), "mpc" | "dmpc"))
+        let needs_surrogate = options.controllers.iter().any(|c| matches!(controller_spec(c), Ok(("mpc" | "dmpc", _))))
             && agents.len() <= options.max_agents;
         if needs_surrogate {
             progress(&Progress { done: rows.len(), total, next: format!("{plant}: the surrogate for MPC and DMPC") });
@@ -404,10 +426,12 @@ fn run_case(
     plant: &Plant,
     scenario: &Scenario,
     agents: &Agents,
-    name: &str,
+    spec: &str,
     surrogate: Result<Option<&Path>, &str>,
     options: &Options,
 ) -> ScaleRow {
+    // (Checked by [`Options::check`].)
+    let (name, parameters) = controller_spec(spec).unwrap_or((spec, Vec::new()));
     let count = |kind: AgentKind| agents.list.iter().filter(|a| a.kind == kind).count();
     let (pumps, valves) = (count(AgentKind::Pump), count(AgentKind::Valve));
     let row = ScaleRow {
@@ -416,7 +440,7 @@ fn run_case(
         agents: agents.len(),
         pumps,
         valves,
-        controller: name.to_string(),
+        controller: spec.to_string(),
         status: Status::Ran,
         reason: None,
         control_steps: None,
@@ -463,7 +487,7 @@ fn run_case(
         };
         return not(Status::NotApplicable, reason);
     }
-    let case = match scenario.clone().with_controller(name, &[]) {
+    let case = match scenario.clone().with_controller(name, &parameters) {
         Ok(s) => s.with_text_parameters(&text),
         Err(e) => return not(Status::Failed, e.to_string()),
     };

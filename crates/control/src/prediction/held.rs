@@ -88,8 +88,9 @@ impl PlanObjective {
             total += self.set_speed_penalty(u, grad.is_some().then_some(&mut held.du[..]));
             let (penalty, outside) = self.range_penalty(i, cumulative, clamped);
             held.penalties[j][i] = penalty;
-            for p in &held.penalties[j] {
-                total += p;
+            // (Those of the agents not counted are 0: left out, an O(n) loop less.)
+            for &k in &self.counted {
+                total += held.penalties[j][k];
             }
             held.slopes[j] = if outside == 0.0 { held.du[i] } else { 2.0 * super::RANGE_PENALTY * outside };
         }
