@@ -85,6 +85,9 @@ struct View {
     bias: Vec<f64>,
     /// What each measured of itself as it last reported it, with `release` on (NaN where not heard).
     measured: Vec<Measured>,
+    /// The control step each agent's command in force is from, as far as this agent knows
+    /// (−1: the start's); relayed with a neighbourhood ([`DmpcAgent::relay`]).
+    stamp: Vec<f64>,
 }
 
 /// What an agent measured at a control step: what the rule on measurements ([`crate::release`])
@@ -141,7 +144,8 @@ impl Agency<DmpcAgent> {
                     }
                 };
                 let others = groups[i].iter().copied().filter(|&j| j != i).collect();
-                DmpcAgent::new(i, ids, others, supply[i].clone(), network, agents, model, &params, rounds)
+                let relay = neighbourhood != Neighbourhood::Plant;
+                DmpcAgent::new(i, ids, (others, relay), supply[i].clone(), network, agents, model, &params, rounds)
             })
             .collect();
         let p = &params;
@@ -196,6 +200,13 @@ pub struct DmpcAgent {
     /// Whether it follows its command, for a pump, as it sees from its own command and speed;
     /// one that does not plans itself stopped ([`PumpWatch`]).
     watch: PumpWatch,
+    /// With a neighbourhood: whether its plan messages relay what it knows of every agent's
+    /// command in force and the step it is from, newest kept — how a command reaches the agents
+    /// beyond its sender's neighbourhood (one zone further a step), without which they plan
+    /// with the start's.
+    relay: bool,
+    /// Control steps so far.
+    step: u64,
     /// This round's proposal: its on/off and the full plan vector with its own increments.
     proposal: Option<(bool, Vec<f64>)>,
     /// The rule on measurements, for a pump with `release` on ([`crate::release`]).
@@ -207,7 +218,7 @@ impl DmpcAgent {
     fn new(
         i: usize,
         (ids, index): (Vec<String>, Arc<HashMap<String, usize>>),
-        neighbours: Vec<usize>,
+        (neighbours, relay): (Vec<usize>, bool),
         supply: Vec<usize>,
         network: &Network,
         agents: &Agents,
@@ -223,6 +234,8 @@ impl DmpcAgent {
             i,
             ids,
             neighbours,
+            relay,
+            step: 0,
             index,
             watch: PumpWatch::new(&objective),
             objective,
@@ -375,6 +388,17 @@ impl DmpcAgent {
         encode_values(&v)
     }
 
+    /// A plan message's payload: its own part, and with [`DmpcAgent::relay`] every agent's
+    /// command in force and stamp as it knows them (2n numbers more).
+    fn plan_payload(&self, view: &View) -> Vec<u8> {
+        let mut payload = self.payload(view);
+        if self.relay {
+            let known = view.command.iter().zip(&view.stamp).flat_map(|(&u, &t)| [u, t]);
+            payload.extend(encode_values(&known.collect::<Vec<f64>>()));
+        }
+        payload
+    }
+
     /// Read the messages of `inbox` into `view` (`topic` only; a message with a number that is
     /// not finite is ignored).
     fn hear(&self, view: &mut View, topic: &str, inbox: &[Message]) {
@@ -384,12 +408,19 @@ impl DmpcAgent {
                 continue;
             };
             let extra = if self.params.release { 3 } else { 0 };
-            if m.topic != topic
-                || v.len() != 4 + extra + self.params.horizon
-                || j == self.i
-                || !v.iter().all(|x| x.is_finite())
-            {
+            let own = 4 + extra + self.params.horizon;
+            let relayed = if self.relay && topic == PLAN { 2 * n } else { 0 };
+            if m.topic != topic || v.len() != own + relayed || j == self.i || !v[..own].iter().all(|x| x.is_finite()) {
                 continue;
+            }
+            // Commands it relays, newer than those known (its own first): kept where finite.
+            for (k, pair) in v[own..].chunks_exact(2).enumerate() {
+                if k != self.i && pair[0].is_finite() && pair[1] > view.stamp[k] {
+                    (view.command[k], view.stamp[k]) = (pair[0], pair[1]);
+                    if self.objective.kind(k) == AgentKind::Pump && !self.neighbours.contains(&k) {
+                        view.on[k] = pair[0] > 0.0;
+                    }
+                }
             }
             view.on[j] = v[0] > 0.0;
             view.out[j] = v[0] < 0.0;
@@ -405,9 +436,8 @@ impl DmpcAgent {
         }
     }
 
-    /// `view`'s own part, sent to its neighbours (every other agent on the plant-wide V).
-    fn broadcast(&self, view: &View, topic: &str) -> Vec<Outgoing> {
-        let payload = self.payload(view);
+    /// `payload`, sent to its neighbours (every other agent on the plant-wide V).
+    fn broadcast(&self, payload: Vec<u8>, topic: &str) -> Vec<Outgoing> {
         let to = |j: usize| Outgoing { to: self.ids[j].clone(), topic: topic.into(), payload: payload.clone() };
         self.neighbours.iter().map(|&j| to(j)).collect()
     }
@@ -431,6 +461,7 @@ impl DmpcAgent {
                 demands: vec![0.0; n],
                 bias: vec![0.0; n],
                 measured: vec![Measured::UNKNOWN; n],
+                stamp: vec![-1.0; n],
             }
         })
     }
@@ -472,7 +503,7 @@ impl AgentLogic for DmpcAgent {
         let mut mine = view;
         mine.on[i] = on;
         copy_own(&mut mine.plan, &plan, i, n);
-        let outgoing = self.broadcast(&mine, PROPOSAL);
+        let outgoing = self.broadcast(self.payload(&mine), PROPOSAL);
         self.proposal = Some((on, plan));
         outgoing
     }
@@ -529,11 +560,13 @@ impl AgentLogic for DmpcAgent {
             let mut own = view.plan.clone();
             copy_own(&mut own, &shifted(&plan, n), i, n);
             v.plan = own;
+            v.stamp[i] = self.step as f64;
             Action::Direct(u)
         } else {
             Action::Hold
         };
-        let outgoing = self.broadcast(&v, PLAN);
+        let outgoing = self.broadcast(self.plan_payload(&v), PLAN);
+        self.step += 1;
         self.view = Some(v);
         Decision { action, outgoing }
     }
@@ -590,6 +623,7 @@ mod tests {
             demands: vec![0.0; n],
             bias: vec![0.0; n],
             measured: vec![Measured::UNKNOWN; n],
+            stamp: vec![-1.0; n],
         };
         // Both running: the first may not stop while the second runs; the second may.
         assert_eq!(dmpc.logics()[0].switch_options(&view(true, true)), vec![true]);
@@ -626,6 +660,7 @@ mod tests {
             demands: vec![0.0; m],
             bias: vec![0.0; m],
             measured: vec![Measured::UNKNOWN; m],
+            stamp: vec![-1.0; m],
         };
         assert_eq!(single.logics()[0].switch_options(&all_on), vec![true, false]);
     }
@@ -650,6 +685,7 @@ mod tests {
             demands: vec![1.0; n],
             bias: vec![0.0; n],
             measured: vec![Measured { pressure_difference: 0.3, flow: 1.0, setting: 0.5 }; n],
+            stamp: vec![-1.0; n],
         };
         view.command[pump] = n_min;
         view.measured[pump].pressure_difference = 0.2;
@@ -669,6 +705,77 @@ mod tests {
         let numbers = decode_values(&agent.payload(&view)).unwrap();
         assert_eq!(numbers.len(), 7 + params.horizon);
         assert_eq!(&numbers[4..7], &[0.2, 1.0, 0.5]);
+    }
+
+    /// `steps` control steps of `dmpc` on `net` from its steady state at pumps 0.8, valves half
+    /// open, demand 0.4 m³/h at every valve: the actions of each and the messages sent.
+    fn steps_of(dmpc: &mut Dmpc, net: &Network, agents: &Agents, steps: usize) -> (Vec<Vec<Action>>, u64) {
+        let commands: Vec<f64> =
+            agents.list.iter().map(|a| if a.kind == AgentKind::Pump { 0.8 } else { 0.5 }).collect();
+        let obs = agents.observe_steady(net, &commands).expect("at rest");
+        let demands: Vec<f64> =
+            agents.list.iter().map(|a| if a.kind == AgentKind::Valve { 0.4 } else { 0.0 }).collect();
+        let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
+        let mut bus = agents::Bus::new(&ids, Topology::AllToAll, &[], 0).unwrap();
+        let actions = (0..steps)
+            .map(|k| {
+                let time = 0.5 * k as f64;
+                bus.set_time(time);
+                dmpc.control(&ControlInput { time, observations: &obs, demands: &demands }, &mut bus).actions
+            })
+            .collect();
+        (actions, bus.stats().messages())
+    }
+
+    #[test]
+    fn on_the_booster_station_the_neighbourhood_of_one_zone_step_is_the_plant_wide_dmpc() {
+        // Its two zones meet: every neighbourhood is the plant, so the same actions to the bit.
+        let (net, agents) = agents::booster_station();
+        let surrogate = Surrogate::shipped(&net.name).unwrap().expect("shipped surrogate");
+        let mut plant = Dmpc::new(&net, &agents, surrogate.clone(), default_params(), 2);
+        let zones = Neighbourhood::Zones { hops: 1 };
+        let mut local = Dmpc::with_neighbourhood(&net, &agents, surrogate, default_params(), 2, zones);
+        let (a, messages) = steps_of(&mut plant, &net, &agents, 3);
+        assert_eq!((a.clone(), messages), steps_of(&mut local, &net, &agents, 3));
+        // 7 agents, 6 others each, 2 rounds and the plans, 3 steps.
+        assert_eq!(messages, 7 * 6 * 3 * 3);
+        assert!(a.iter().flatten().all(|x| matches!(x, Action::Direct(u) if u.is_finite())), "{a:?}");
+    }
+
+    #[test]
+    fn on_a_building_the_messages_per_step_grow_with_the_agents_and_the_commands_stay_in_range() {
+        // Buildings of 4 and 8 zones of 3 valves (16 and 32 agents), a tiny surrogate each.
+        let mut per_step = Vec::new();
+        for zones in [4, 8] {
+            let net = hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(zones, 3, 1)).unwrap();
+            let agents = Agents::from_network(&net, &agents::CostWeights::default());
+            let sampling = learning::Sampling { samples: 300, seed: 5, ..learning::Sampling::default() };
+            let options = learning::TrainOptions { hidden: vec![8], epochs: 2, seed: 5, ..Default::default() };
+            let surrogate = Surrogate::fit(&net, &agents, &sampling, &options, &mut |_, _| {}).unwrap();
+            let zones_rule = Neighbourhood::Zones { hops: 1 };
+            let mut dmpc = Dmpc::with_neighbourhood(&net, &agents, surrogate, default_params(), 2, zones_rule);
+            let (actions, messages) = steps_of(&mut dmpc, &net, &agents, 2);
+            // Each agent tells the others of its zone and of the zones below and above (4 agents
+            // a zone): 7 in an end zone, 11 in the others; 2 rounds and the plans a step.
+            let told = 4 * (7 + 7 + 11 * (zones - 2)) as u64;
+            assert_eq!(messages, 2 * 3 * told, "{zones} zones");
+            per_step.push(messages as f64 / 2.0);
+            let ranges = learning::dataset::command_ranges(&net, &agents);
+            for (i, a) in actions.iter().flatten().enumerate() {
+                let Action::Direct(u) = *a else { panic!("agent {i}: {a:?}") };
+                let (lo, hi) = ranges[i % agents.len()];
+                assert!(u == 0.0 || (lo - 1e-9..=hi + 1e-9).contains(&u), "agent {i}: {u} outside [{lo}, {hi}]");
+                // From the steady state at 0.8 / 0.5, one step: within δ (a pump may stop).
+                let start = if agents.list[i % agents.len()].kind == AgentKind::Pump { 0.8 } else { 0.5 };
+                assert!(
+                    i >= agents.len() || u == 0.0 || (u - start).abs() <= default_params().delta + 1e-9,
+                    "agent {i}: {u}"
+                );
+            }
+        }
+        // Twice the agents: 320 / 144 = 2.22 times the messages (the two end zones tell fewer
+        // than the rest), not the 4 times of all-to-all.
+        assert!((per_step[1] / per_step[0] - 320.0 / 144.0).abs() < 1e-9, "{per_step:?}");
     }
 
     #[test]
