@@ -1,11 +1,12 @@
 //! Benchmark [issue targets: DMPC's and the market's per-agent compute within 2× from 7 to 100
-//! agents; MPC's step at 50 agents ≤ 100 ms median]: DMPC's, MPC's and the market's compute per
+//! agents; MPC's step at 50 agents ≤ 100 ms median]: DMPC's (plant-wide, and over each agent's
+//! neighbourhood: `dmpc:neighbourhood=1`, docs/mpc.md), MPC's and the market's compute per
 //! agent per control step — the median wall time of a control step over the number of agents —
 //! on the booster station (7 agents) and generated buildings of 5, 10 and 20 zones × 4 consumers
 //! (25, 50, 100 agents), `DURATION` s each (default 60) of the day profile from 750 s, one run at
 //! a time (DMPC and MPC on a surrogate trained for each building first, as `fluidmas sweep scale`
 //! does). Prints a table per controller, the ratio max / min of DMPC's and the market's per-agent
-//! compute, and MPC's median step at 50 agents.
+//! compute (each DMPC mode's), and MPC's median step at 50 agents.
 //!
 //! Run: `cargo bench -p experiments --bench scale` (`DURATION=20` for a shorter one).
 
@@ -19,7 +20,7 @@ fn main() {
     let duration = std::env::var("DURATION").ok().and_then(|d| d.parse().ok()).unwrap_or(60.0);
     let options = Options {
         plants: ["booster", "5x4", "10x4", "20x4"].iter().map(|p| Plant::parse(p).expect("valid")).collect(),
-        controllers: vec!["dmpc".into(), "mpc".into(), "market".into()],
+        controllers: ["dmpc", "dmpc:neighbourhood=1", "mpc", "market"].map(String::from).to_vec(),
         duration,
         ..Options::default()
     };

@@ -23,6 +23,9 @@
 //! | building 3 × 3 | 3.749 | 2.543 | 3.457 | 3.420 | 3.458 | 90.16 |
 //! | building 2 × 3, 2 pumps in parallel | 4.377 | 3.160 | 4.234 | 4.333 | 4.059 | 83.04 |
 //! | district 3 × 1 × 3 (ring main) | 0.6601 | 0.2775 | 0.2903 | 0.5525 | refused | 55.12 |
+//!
+//! DMPC over neighbourhoods (`neighbourhood=1`, docs/mpc.md) on the building 4 × 3: 3.631
+//! (plant-wide DMPC 3.229, conventional 3.784), 720 messages a step against 1,200.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -282,4 +285,29 @@ fn every_controller_on_a_district_of_three_buildings_on_a_ring_main() {
     for (name, cost) in [("mpc", c.mpc), ("dmpc", c.dmpc)] {
         assert!(cost < c.conventional, "{name} {cost} ≥ conventional {}: {c:?}", c.conventional);
     }
+}
+
+#[test]
+fn dmpc_over_neighbourhoods_on_a_building_of_four_zones_of_three() {
+    // 16 agents in zones of 4: with `neighbourhood=1` an agent of an end zone counts and tells
+    // 2 zones (8 agents), the others 3 (12). Its cost: below the best conventional strategy, and
+    // within 15 % of plant-wide DMPC's (measured: 3.631 against 3.229, 1.125 ×; conventional
+    // 3.784); its messages 8 · 7 + 8 · 11 = 144 a round where
+    // plant-wide DMPC's are 16 · 15 = 240: with 4 rounds and the plans, 720 against 1,200 a step.
+    let plant = building_plant(4, 3, 1);
+    let surrogate = vec![("surrogate", surrogate_file(&plant.network).display().to_string())];
+    let conventional = ["constant-pressure", "proportional-pressure"]
+        .iter()
+        .flat_map(|c| [1.0, 1.2].map(|s| checked_run(&plant, c, &[("safety_factor", s)], &[]).summary.total_cost))
+        .fold(f64::INFINITY, f64::min);
+    let plant_wide = checked_run(&plant, "dmpc", &[], &surrogate).summary;
+    let local = checked_run(&plant, "dmpc", &[("neighbourhood", 1.0)], &surrogate).summary;
+    let steps = (WINDOW_S / control::DEFAULT_CONTROL_PERIOD).round() as u64;
+    eprintln!(
+        "conventional {conventional:.4}, dmpc {:.4} ({} messages), neighbourhood=1 {:.4} ({} messages)",
+        plant_wide.total_cost, plant_wide.messages, local.total_cost, local.messages
+    );
+    assert_eq!((plant_wide.messages, local.messages), (1_200 * steps, 720 * steps));
+    assert!(local.total_cost < conventional, "{} ≥ conventional {conventional}", local.total_cost);
+    assert!(local.total_cost <= 1.15 * plant_wide.total_cost, "{} > 1.15 × {}", local.total_cost, plant_wide.total_cost);
 }
