@@ -774,7 +774,20 @@ mod tests {
         assert!(bad(Options { duration: 0.0, ..tiny() }).contains("--duration 0"));
         assert!(bad(Options { start: 1795.0, ..tiny() }).contains("--duration 10"));
         assert!(bad(Options { start: -1.0, ..tiny() }).contains("--start -1"));
+        let err = bad(Options { controllers: vec!["dmpc:neighbourhood".into()], ..tiny() });
+        assert!(err.contains("'neighbourhood' is not KEY=VALUE"), "{err}");
+        let err = bad(Options { controllers: vec!["pid:rounds=2".into()], ..tiny() });
+        assert!(err.contains("unknown controller 'pid'"), "{err}");
         assert!(!out.exists(), "nothing was written");
+    }
+
+    #[test]
+    fn a_controller_of_the_study_takes_parameters_after_colons() {
+        assert_eq!(controller_spec("market").unwrap(), ("market", vec![]));
+        let (name, parameters) = controller_spec("dmpc:neighbourhood=1:rounds=2").unwrap();
+        assert_eq!((name, parameters), ("dmpc", vec![("neighbourhood".into(), 1.0), ("rounds".into(), 2.0)]));
+        let err = controller_spec("dmpc:rounds=two").unwrap_err().to_string();
+        assert!(err.contains("'two' of rounds is not a number"), "{err}");
     }
 
     #[test]

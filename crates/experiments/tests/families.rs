@@ -309,5 +309,10 @@ fn dmpc_over_neighbourhoods_on_a_building_of_four_zones_of_three() {
     );
     assert_eq!((plant_wide.messages, local.messages), (1_200 * steps, 720 * steps));
     assert!(local.total_cost < conventional, "{} ≥ conventional {conventional}", local.total_cost);
-    assert!(local.total_cost <= 1.15 * plant_wide.total_cost, "{} > 1.15 × {}", local.total_cost, plant_wide.total_cost);
+    assert!(
+        local.total_cost <= 1.15 * plant_wide.total_cost,
+        "{} > 1.15 × {}",
+        local.total_cost,
+        plant_wide.total_cost
+    );
 }
