@@ -284,9 +284,12 @@ impl Options {
     }
 }
 
+/// A controller's parameters, (key, value) in the order given.
+pub type Parameters = Vec<(String, f64)>;
+
 /// A controller of the study, `NAME` or `NAME:KEY=VALUE:…` (`dmpc:neighbourhood=1`): its
 /// registry name and the parameters it runs with (the rest at their defaults).
-pub fn controller_spec(spec: &str) -> Result<(&str, Vec<(String, f64)>), ScaleError> {
+pub fn controller_spec(spec: &str) -> Result<(&str, Parameters), ScaleError> {
     let mut parts = spec.split(':');
     let name = parts.next().unwrap_or_default();
     let bad = |message: String| ScaleError::BadController { spec: spec.to_string(), message };
