@@ -9,13 +9,13 @@
 //! the action space where it is not the levels: `delta` (Δ-actions) or `actions` = `setpoint`
 //! (set points of the local loops; absent in older files, which are levels). Checkpoints use the same container with more tensors.
 
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use candle_core::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use safetensors::tensor::{Dtype, TensorView};
+use safetensors::tensor::Dtype;
 
 use super::actor::ActorNet;
 use super::nets::{Actors, Params, Shape, greedy};
@@ -37,11 +37,13 @@ pub enum PolicyError {
     Net { path: PathBuf, error: candle_core::Error },
 }
 
-/// Named f32 tensors and string metadata, as read from a file.
+/// Named f32 tensors and string metadata, as read from a file. Both are kept sorted by name,
+/// and [`TensorFile::write`] writes them in that order, so that the same content gives the same
+/// bytes (a retrained policy is byte-identical).
 #[derive(Debug, Clone, Default)]
 pub struct TensorFile {
-    pub tensors: HashMap<String, (Vec<usize>, Vec<f32>)>,
-    pub metadata: HashMap<String, String>,
+    pub tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+    pub metadata: BTreeMap<String, String>,
 }
 
 impl TensorFile {
@@ -62,24 +64,45 @@ impl TensorFile {
         self.metadata.insert(key.to_string(), value.to_string());
     }
 
+    /// Writes the safetensors file: an 8-byte little-endian header length N, N bytes of JSON
+    /// header (`__metadata__` first, then the tensors, every key in sorted order, padded with
+    /// spaces to a multiple of 8), then the tensors' f32 data in the header's order. (The
+    /// safetensors crate writes its metadata from a `HashMap`, in an order that changes from
+    /// one process to the next.)
     pub fn write(&self, path: &Path) -> Result<(), PolicyError> {
         let io = |message: String| PolicyError::Io { path: path.to_path_buf(), message };
-        let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = self
-            .tensors
-            .iter()
-            .map(|(k, (shape, data))| (k.clone(), shape.clone(), data.iter().flat_map(|x| x.to_le_bytes()).collect()))
-            .collect();
-        let views = bytes
-            .iter()
-            .map(|(k, shape, b)| TensorView::new(Dtype::F32, shape.clone(), b).map(|v| (k.clone(), v)))
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| io(format!("cannot encode: {e}")))?;
+        let mut header = serde_json::Map::new();
+        if !self.metadata.is_empty() {
+            let meta: serde_json::Map<String, serde_json::Value> =
+                self.metadata.iter().map(|(k, v)| (k.clone(), serde_json::Value::from(v.as_str()))).collect();
+            header.insert("__metadata__".into(), serde_json::Value::Object(meta));
+        }
+        let mut offset = 0usize;
+        for (name, (shape, data)) in &self.tensors {
+            if shape.iter().product::<usize>() != data.len() {
+                return Err(io(format!("cannot encode tensor '{name}': shape {shape:?} ≠ {} values", data.len())));
+            }
+            let end = offset + 4 * data.len();
+            header.insert(
+                name.clone(),
+                serde_json::json!({ "dtype": "F32", "shape": shape, "data_offsets": [offset, end] }),
+            );
+            offset = end;
+        }
+        let mut head = serde_json::to_vec(&serde_json::Value::Object(header))
+            .map_err(|e| io(format!("cannot encode the header: {e}")))?;
+        head.resize(head.len().next_multiple_of(8), b' ');
+        let mut bytes = Vec::with_capacity(8 + head.len() + offset);
+        bytes.extend_from_slice(&(head.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(&head);
+        for (_, data) in self.tensors.values() {
+            bytes.extend(data.iter().flat_map(|x| x.to_le_bytes()));
+        }
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| io(format!("cannot create the folder: {e}")))?;
         }
         let tmp = path.with_extension("partial");
-        safetensors::serialize_to_file(views, Some(self.metadata.clone()), &tmp)
-            .map_err(|e| io(format!("cannot write: {e}")))?;
+        std::fs::write(&tmp, &bytes).map_err(|e| io(format!("cannot write: {e}")))?;
         std::fs::rename(&tmp, path).map_err(|e| io(format!("cannot write: {e}")))
     }
 
@@ -90,7 +113,8 @@ impl TensorFile {
             safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| io(format!("not a safetensors file: {e}")))?;
         let st =
             safetensors::SafeTensors::deserialize(&bytes).map_err(|e| io(format!("not a safetensors file: {e}")))?;
-        let mut out = TensorFile { metadata: header.metadata().clone().unwrap_or_default(), ..Default::default() };
+        let metadata = header.metadata().clone().unwrap_or_default().into_iter().collect();
+        let mut out = TensorFile { metadata, ..Default::default() };
         for (name, view) in st.tensors() {
             if view.dtype() != Dtype::F32 {
                 return Err(PolicyError::Field {
@@ -367,6 +391,35 @@ mod tests {
     use super::*;
     use crate::env::{EnvConfig, MultiAgentEnv, Task};
     use rand::RngExt;
+
+    #[test]
+    fn two_writes_of_the_same_content_give_the_same_bytes_and_read_back() {
+        let dir = std::env::temp_dir().join(format!("fluidmas-tensorfile-{}", std::process::id()));
+        let (a, b) = (dir.join("a.safetensors"), dir.join("b.safetensors"));
+        let fill = |keys: &[&str]| {
+            let mut f = TensorFile::default();
+            for (k, key) in keys.iter().enumerate() {
+                f.tensors.insert(format!("t.{key}"), (vec![2, 3], (0..6).map(|x| (x + k) as f32 * 0.5).collect()));
+                f.meta(key, format!("value {k}"));
+            }
+            f
+        };
+        // the same content inserted in two orders
+        fill(&["zeta", "alpha", "mid", "beta", "omega"]).write(&a).unwrap();
+        let mut g = fill(&["zeta", "alpha", "mid", "beta", "omega"]);
+        g.metadata = g.metadata.into_iter().rev().collect();
+        g.write(&b).unwrap();
+        let (x, y) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        assert_eq!(x, y, "same content, same bytes");
+        let back = TensorFile::read(&a).unwrap();
+        assert_eq!(back.tensors, g.tensors);
+        assert_eq!(back.metadata, g.metadata);
+        assert_eq!(back.tensors["t.mid"].1, vec![1.0, 1.5, 2.0, 2.5, 3.0, 3.5]);
+        // the safetensors crate reads it
+        let st = safetensors::SafeTensors::deserialize(&x).unwrap();
+        assert_eq!(st.tensor("t.beta").unwrap().shape(), &[2, 3]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn a_long_agent_list_is_shortened_in_messages() {
