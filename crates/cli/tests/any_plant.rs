@@ -184,3 +184,27 @@ fn madrl_on_set_points_trains_for_a_generated_building_and_runs_its_local_loops_
     assert!(summary["parameters"].get("delta").is_none(), "{summary}");
     std::fs::remove_dir_all(&root).unwrap();
 }
+
+#[test]
+fn madrl_on_pump_curves_trains_for_a_generated_building_on_the_curves_proportional_pressure_designs_there() {
+    let root = scratch("madrl-curves");
+    let (training, summary, _) =
+        train_and_run_on_a_building(&root, &["--param", "levels=6", "--param", "actions=curves"]);
+    assert_eq!(training["set_points"].as_bool(), Some(true), "{training}");
+    // the curves recorded are proportional pressure's on the evaluation scenario, S = 1.0
+    let scenario = root.join("plant").join("scenario.toml");
+    let out = root.join("pp");
+    ok(&fluidmas(&["run", path(&scenario), "--controller", "proportional-pressure", "--out", path(&out)]));
+    let pp = json(&out.join("summary.json"));
+    let curves = training["pump_curves"].as_array().unwrap();
+    let pumps: Vec<&String> =
+        pp["parameters"].as_object().unwrap().keys().filter(|k| k.ends_with(".dp_const_bar")).collect();
+    assert!(!curves.is_empty() && curves.len() == pumps.len(), "{training} {pp}");
+    for key in pumps {
+        let slope = key.replace(".dp_const_bar", ".l_prop_bar_per_m3h");
+        for k in [key.as_str(), slope.as_str()] {
+            assert_eq!(summary["parameters"][k], pp["parameters"][k], "{k}: {summary} {pp}");
+        }
+    }
+    std::fs::remove_dir_all(&root).unwrap();
+}

@@ -1,7 +1,9 @@
 //! MADRL controllers (paper §2.3.2): trained MAAC actors, one per agent, each choosing its own
 //! action every control period — a speed or opening level ([`Action::Direct`]), or, for a policy
 //! trained on set points, a set point of its local loop ([`Action::Flow`] f·d for a valve,
-//! [`Action::PressureCurve`] for a pump, [`learning::env::ActionLevels::set_points`]) — from its
+//! [`Action::PressureCurve`] for a pump, [`learning::env::ActionLevels::set_points`]; with pump
+//! curves, g·(Δp_0 + l_prop·Q) on the designed curve the policy file records,
+//! [`learning::env::ActionLevels::pressure_curves`]) — from its
 //! observation — its own sensors and what
 //! the others sent it over the bus ([`learning::env::exchange`]): everything, for
 //! `madrl-central`, or only the valve demands, for `madrl-partial`. Execution is decentralised:
@@ -59,6 +61,11 @@ impl Agency<MadrlAgent> {
         }
         if policy.set_points {
             parameters.push(("set_points".to_string(), 1.0));
+        }
+        // the designed pump curves that the pumps' actions scale, as the file records them
+        for (p, &(constant, slope)) in agents.pumps().zip(&policy.pump_curves) {
+            parameters.push((format!("{}.dp_const_bar", agents.list[p].id), constant));
+            parameters.push((format!("{}.l_prop_bar_per_m3h", agents.list[p].id), slope));
         }
         let ids: Vec<String> = agents.list.iter().map(|a| a.id.clone()).collect();
         let logics = (0..agents.len())

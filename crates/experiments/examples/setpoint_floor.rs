@@ -3,8 +3,11 @@
 //! period's cost, found by trying every pair on a copy of the environment (M² trials per
 //! period, myopic); and the trivial policies — both pumps at one pair of actions all day, the
 //! best pair. Costs are Σ c_global at the end of each 0.5-s period (the runner's samples).
+//! With `curves`, the pumps' set points are proportional pressure curves g·(Δp_0 + l_prop·Q)
+//! on the curves that `proportional-pressure` designs for the scenario (`--param
+//! actions=curves`): the pair of g = 1 is proportional pressure at S = 1.0.
 //!
-//! `cargo run --release -p experiments --example setpoint_floor -- [M] [scenario]`
+//! `cargo run --release -p experiments --example setpoint_floor -- [M] [scenario] [constant|curves]`
 
 use learning::env::{EnvConfig, MultiAgentEnv, ObservationSet, Task};
 
@@ -12,6 +15,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
     let m: usize = args.get(1).map_or(Ok(10), |a| a.parse())?;
     let path = args.get(2).cloned().unwrap_or_else(|| "data/scenarios/day30min.toml".into());
+    let curves = match args.get(3).map(String::as_str) {
+        None | Some("constant") => false,
+        Some("curves") => true,
+        Some(other) => return Err(format!("mode '{other}': constant or curves").into()),
+    };
     let scenario = experiments::scenario::Scenario::load(&path)?;
     let config = EnvConfig {
         observation: ObservationSet::Partial,
@@ -21,11 +29,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         control_period: scenario.control_period,
         dt: scenario.dt,
         set_points: true,
+        pump_curves: curves,
         local: scenario.local,
         weights: scenario.weights,
         ..EnvConfig::default()
     };
-    let mut start = MultiAgentEnv::new(scenario.network.clone(), config)?;
+    let mut start = if curves {
+        let agents = agents::Agents::from_network(&scenario.network, &scenario.weights);
+        let peaks = experiments::madrl::valve_peaks(&scenario, &agents);
+        let designed = experiments::madrl::design_pump_curves(&scenario.network, &agents, &peaks)?;
+        println!("pump curves (Δp_0 bar, l_prop bar per m³/h): {designed:?}");
+        MultiAgentEnv::with_pump_curves(scenario.network.clone(), config, &designed)?
+    } else {
+        MultiAgentEnv::new(scenario.network.clone(), config)?
+    };
     start.reset(0)?;
     // the profile's columns in the agents' valve order
     let agents = start.agents().clone();
@@ -65,6 +82,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             dev += deviation(&e);
         }
         trivial.push((cost, dev / periods as f64, pair.clone()));
+    }
+    if let Some((cost, dev, _)) = trivial.iter().find(|t| t.2.iter().all(|&a| a == one)) {
+        println!("every pump at action {one} all day: cost {cost:.2}, mean |ΔQ| {dev:.4} m³/h");
     }
     trivial.sort_by(|a, b| a.0.total_cmp(&b.0));
     let (cost, dev, pair) = &trivial[0];

@@ -17,6 +17,7 @@
 
 use std::path::{Path, PathBuf};
 
+use agents::{AgentKind, Agents};
 use hydraulics::Network;
 use learning::env::{EnvConfig, MultiAgentEnv, ObservationSet};
 use learning::maac::MaacConfig;
@@ -85,9 +86,15 @@ pub fn default_maac(seed: u64) -> MaacConfig {
 }
 
 /// The `--param` settings of the shipped policies (`docs/madrl.md`), which `fluidmas reproduce
-/// --retrain` trains with: set points of the local loops, on day-like demands.
-pub fn shipped_params(_set: ObservationSet) -> Vec<String> {
-    ["actions=setpoint", "walk=0.02"].map(String::from).to_vec()
+/// --retrain` trains with: set points of the local loops with the pumps on scaled proportional
+/// pressure curves, on day-like demands, the reward shaped by the flow deviation (W = 1 for
+/// partial, 0.5 for central).
+pub fn shipped_params(set: ObservationSet) -> Vec<String> {
+    let weight = match set {
+        ObservationSet::Partial => "deviation_weight=1",
+        ObservationSet::Central => "deviation_weight=0.5",
+    };
+    ["actions=curves", "walk=0.02", weight].map(String::from).to_vec()
 }
 
 /// Why training failed.
@@ -132,12 +139,14 @@ pub fn apply_params(env: &mut EnvConfig, maac: &mut MaacConfig, params: &[String
             "walk" => env.walk = non_negative("walk must be a flow step ≥ 0 (m³/h)")?,
             "delta" => env.delta = non_negative("delta must be a step ≥ 0 (0: levels)")?,
             "actions" => {
-                env.set_points = match text {
-                    "levels" => false,
-                    "setpoint" => true,
-                    _ => return Err(fail("actions must be levels or setpoint".into())),
+                (env.set_points, env.pump_curves) = match text {
+                    "levels" => (false, false),
+                    "setpoint" => (true, false),
+                    "curves" => (true, true),
+                    _ => return Err(fail("actions must be levels, setpoint or curves".into())),
                 }
             }
+            "deviation_weight" => env.deviation_weight = non_negative("deviation_weight must be a weight ≥ 0")?,
             "seed" => return Err(fail("the seed is set with --seed".into())),
             _ => {
                 let mut fields = serde_json::to_value(*maac).map_err(|e| fail(e.to_string()))?;
@@ -166,7 +175,8 @@ pub fn apply_params(env: &mut EnvConfig, maac: &mut MaacConfig, params: &[String
 }
 
 /// The environment's settings that `--param` takes besides the fields of [`MaacConfig`].
-const ENV_PARAMS: [&str; 7] = ["levels", "episode", "hold", "max_demand", "walk", "delta", "actions"];
+const ENV_PARAMS: [&str; 8] =
+    ["levels", "episode", "hold", "max_demand", "walk", "delta", "actions", "deviation_weight"];
 
 /// The record of a training run (`training.json`).
 #[derive(Debug, Clone, Serialize)]
@@ -189,8 +199,13 @@ pub struct TrainSummary {
     pub walk: f64,
     /// Smallest step of Δ-actions (0: levels).
     pub delta: f64,
-    /// The actions are set points of the local loops (`--param actions=setpoint`).
+    /// The actions are set points of the local loops (`--param actions=setpoint` or `curves`).
     pub set_points: bool,
+    /// The pumps' designed proportional pressure curves (Δp_0 bar, l_prop bar per m³/h) that
+    /// their set points scale (`--param actions=curves`; empty otherwise).
+    pub pump_curves: Vec<(f64, f64)>,
+    /// Reward shaping weight W of the flow deviation (`--param deviation_weight`; 0: none).
+    pub deviation_weight: f64,
     /// The lowest total cost on the evaluation scenario and the episode it was reached at (the
     /// policy kept), where evaluated.
     pub best_day_cost: Option<f64>,
@@ -237,8 +252,25 @@ pub fn train(
         // set points act through the local loops the evaluation (and `fluidmas run`) runs
         env.local = day.scenario.local;
     }
+    let curves = if env.pump_curves {
+        let agents = agents::Agents::from_network(network, &env.weights);
+        // the peaks of the evaluation day, else `max_demand` at every valve
+        let peaks = match &day {
+            Some(day) => valve_peaks(&day.scenario, &agents),
+            None => agents.list.iter().map(|a| if a.kind == AgentKind::Valve { env.max_demand } else { 0.0 }).collect(),
+        };
+        design_pump_curves(network, &agents, &peaks)?
+    } else {
+        Vec::new()
+    };
     let envs = (0..options.maac.envs)
-        .map(|_| MultiAgentEnv::new(network.clone(), env))
+        .map(|_| {
+            if env.pump_curves {
+                MultiAgentEnv::with_pump_curves(network.clone(), env, &curves)
+            } else {
+                MultiAgentEnv::new(network.clone(), env)
+            }
+        })
         .collect::<Result<Vec<_>, _>>()
         .map_err(TrainError::from)?;
     let agents = envs.first().map(|e| e.agents().clone());
@@ -256,7 +288,10 @@ pub fn train(
             note,
             network_fingerprint: Some(network.fingerprint()),
         };
-        Policy::new(meta, actors.clone()).with_delta(env.delta).with_set_points(env.set_points)
+        Policy::new(meta, actors.clone())
+            .with_delta(env.delta)
+            .with_set_points(env.set_points)
+            .with_pump_curves(curves.clone())
     };
     let recipe = |trainer: &Trainer<MultiAgentEnv>| {
         format!(
@@ -274,6 +309,9 @@ pub fn train(
         .flatten()
         .min_by(|a, b| a.0.total_cmp(&b.0));
     let mut best_deviation = None;
+    // the lowest day score so far (the cost where there is no shaping; a resumed run with
+    // shaping starts afresh, its curve holding no summed deviations)
+    let mut best_score = if env.deviation_weight > 0.0 { None } else { best.map(|b| b.0) };
     let mut evaluation_s = 0.0;
     while trainer.episodes() < options.episodes {
         let point = trainer.round()?;
@@ -286,7 +324,9 @@ pub fn train(
                 for (k, which) in ["actors", "target actors"].into_iter().enumerate() {
                     let actors = if k == 0 { &trainer.maac.actors } else { &trainer.maac.target_actors };
                     let note = format!("{} — {which} of episode {now}", recipe(&trainer));
-                    let (cost, deviation) = day.evaluate(&policy(&trainer, actors, note))?;
+                    let (cost, deviation, summed) = day.evaluate(&policy(&trainer, actors, note))?;
+                    // the day measure trained on: the cost, plus the shaping's W·Σ|ΔQ|
+                    let score = cost + env.deviation_weight * summed;
                     if let Some(p) = trainer.curve.last_mut() {
                         if k == 0 {
                             (p.day_cost, p.day_flow_deviation) = (Some(cost), Some(deviation));
@@ -294,8 +334,8 @@ pub fn train(
                             p.target_day_cost = Some(cost);
                         }
                     }
-                    if best.is_none_or(|(c, _)| cost < c) {
-                        (best, best_deviation) = (Some((cost, now)), Some(deviation));
+                    if best_score.is_none_or(|c| score < c) {
+                        (best, best_deviation, best_score) = (Some((cost, now)), Some(deviation), Some(score));
                         std::fs::copy(&day.candidate, &policy_path)
                             .map_err(|e| MadrlError::Io { path: policy_path.clone(), message: e.to_string() })?;
                     }
@@ -330,6 +370,8 @@ pub fn train(
         walk: env.walk,
         delta: env.delta,
         set_points: env.set_points,
+        pump_curves: curves.clone(),
+        deviation_weight: env.deviation_weight,
         best_day_cost: best.map(|b| b.0),
         best_episode: best.map(|b| b.1),
         best_day_flow_deviation: best_deviation,
@@ -354,6 +396,35 @@ pub fn train(
     Ok(summary)
 }
 
+/// Each agent's peak demand on `scenario`'s profile (m³/h; 0 for pumps and valves without a
+/// column): the design flows of proportional pressure at S = 1.0, as `fluidmas run` designs it.
+pub fn valve_peaks(scenario: &Scenario, agents: &Agents) -> Vec<f64> {
+    let peak = scenario.profile.max_per_valve();
+    agents
+        .list
+        .iter()
+        .map(|a| match a.kind {
+            AgentKind::Valve => scenario.profile.valves.iter().position(|v| *v == a.id).map_or(0.0, |j| peak[j]),
+            AgentKind::Pump => 0.0,
+        })
+        .collect()
+}
+
+/// The pumps' proportional pressure curves (Δp_0 bar, l_prop bar per m³/h), in agent order,
+/// designed for the valves' design flows `design_flows` (m³/h per agent) as the controller
+/// `proportional-pressure` designs them ([`control::design::design_pressure_curves`]): the
+/// curves that `--param actions=curves` scales.
+pub fn design_pump_curves(
+    network: &Network,
+    agents: &Agents,
+    design_flows: &[f64],
+) -> Result<Vec<(f64, f64)>, MadrlError> {
+    let designed = control::design::design_pressure_curves(network, agents, design_flows, true).map_err(|e| {
+        MadrlError::Param { param: "actions=curves".into(), message: format!("pump curve design: {e}") }
+    })?;
+    Ok(designed.into_iter().map(|(c, _)| (c.constant, c.slope)).collect())
+}
+
 /// The evaluation scenario with the MADRL controller of the observation set, and the file the
 /// actors under evaluation are written to (`last.safetensors`).
 struct DayEvaluation {
@@ -370,15 +441,18 @@ impl DayEvaluation {
         Ok(DayEvaluation { scenario, candidate: out.join("last.safetensors") })
     }
 
-    /// Total cost and mean flow deviation (m³/h) of `policy` on the scenario, run as
-    /// `fluidmas run SCENARIO --controller madrl-SET --param policy=FILE` runs it.
-    fn evaluate(&self, policy: &Policy) -> Result<(f64, f64), MadrlError> {
+    /// Total cost, mean flow deviation (m³/h) and the flow deviation summed over valves and
+    /// samples, Σ|ΔQ| (m³/h), of `policy` on the scenario, run as `fluidmas run SCENARIO
+    /// --controller madrl-SET --param policy=FILE` runs it.
+    fn evaluate(&self, policy: &Policy) -> Result<(f64, f64, f64), MadrlError> {
         policy.save(&self.candidate).map_err(TrainError::from)?;
         let scenario =
             self.scenario.clone().with_text_parameters(&[("policy".into(), self.candidate.display().to_string())]);
         let r = run(&scenario, &mut |_| {})
             .map_err(|err| MadrlError::Evaluate { scenario: self.scenario.path.clone(), message: err.to_string() })?;
-        Ok((r.summary.total_cost, r.summary.flow_deviation_mean))
+        let valves = r.agents.valves().count();
+        let summed = r.summary.flow_deviation_mean * (valves * r.record.time.len()) as f64;
+        Ok((r.summary.total_cost, r.summary.flow_deviation_mean, summed))
     }
 }
 
@@ -448,7 +522,9 @@ mod tests {
         apply_params(&mut env, &mut maac, &["walk=0.02".into(), "delta=0.05".into()]).unwrap();
         assert_eq!((env.walk, env.delta), (0.02, 0.05));
         apply_params(&mut env, &mut maac, &["actions=setpoint".into()]).unwrap();
-        assert!(env.set_points);
+        assert!(env.set_points && !env.pump_curves);
+        apply_params(&mut env, &mut maac, &["actions=curves".into(), "deviation_weight=0.5".into()]).unwrap();
+        assert!(env.set_points && env.pump_curves && env.deviation_weight == 0.5);
         assert_eq!((maac.batch, maac.gamma, maac.reward_scale), (256, 0.95, 30.0));
         let mut error = |p: &str| apply_params(&mut env, &mut maac, &[p.to_string()]).unwrap_err().to_string();
         let e = error("bogus=1");
@@ -458,7 +534,8 @@ mod tests {
         assert!(error("hold=-1").contains("hold"));
         assert!(error("walk=-0.1").contains("walk") && error("delta=x").contains("delta"));
         assert!(error("seed=3").contains("--seed"));
-        assert!(error("actions=speed").contains("levels or setpoint"));
+        assert!(error("actions=speed").contains("levels, setpoint or curves"));
+        assert!(error("deviation_weight=-1").contains("deviation_weight"));
         assert!(error("tau").contains("KEY=VALUE"));
         assert!(error("critic_hidden=30").contains("multiple of heads"));
     }

@@ -16,6 +16,12 @@
 //!   its pressure loop Δp_j = Δp(0, n_j), the shut-off head at the speed n_j of level j (so the
 //!   set points are spaced like the levels' speeds, finer at low pressure). The levels serve to
 //!   draw start states.
+//! - **Pressure curves** (set points with proportional pump curves, M ≥ 3): the valves as for
+//!   set points; a pump's action 0 stops it, action j ≥ 1 is the proportional pressure curve
+//!   Δp_set = g_j·(Δp_0 + l_prop·Q) (bar, Q the pump's own flow in m³/h) of its pressure loop,
+//!   (Δp_0, l_prop) a designed curve given per pump (proportional pressure's, from
+//!   `control::design`) and g_j the valves' factors f_j (M = 10: 0.5 … 1.5, g_5 = 1: the
+//!   designed curve itself).
 
 use agents::{Action, AgentKind, Agents};
 use hydraulics::{LinkKind, Network};
@@ -37,6 +43,9 @@ pub struct ActionLevels {
     /// Set points (set-point actions): `set_points[i][a]` is agent i's Δp set point (bar; pumps,
     /// unused for a = 0: off) or demand factor f_a (valves) of action a; empty otherwise.
     set_points: Vec<Vec<f64>>,
+    /// Pressure curves: `slopes[i][a]` is pump i's slope (bar per m³/h) of action a (0 for
+    /// valves and constant set points); empty otherwise.
+    slopes: Vec<Vec<f64>>,
 }
 
 impl ActionLevels {
@@ -64,7 +73,7 @@ impl ActionLevels {
                 },
             )
             .collect();
-        Ok(ActionLevels { values, steps: Vec::new(), delta: 0.0, range, set_points: Vec::new() })
+        Ok(ActionLevels { values, steps: Vec::new(), delta: 0.0, range, set_points: Vec::new(), slopes: Vec::new() })
     }
 
     /// Set-point actions: `m` ≥ 3 set points for each agent's local loop (the module's f_a and
@@ -75,12 +84,7 @@ impl ActionLevels {
             return Err(EnvError::Config { field: "levels", value: m.to_string(), rule: "set points need M ≥ 3" });
         }
         let mut levels = ActionLevels::new(network, agents, m)?;
-        let factors: Vec<f64> = std::iter::once(0.0)
-            .chain((1..m).map(|j| {
-                let x = -1.0 + 2.0 * (j - 1) as f64 / (m - 2) as f64;
-                1.0 + 0.5 * x * x.abs()
-            }))
-            .collect();
+        let factors = set_point_factors(m);
         let mut set_points = Vec::with_capacity(agents.len());
         for (i, a) in agents.list.iter().enumerate() {
             set_points.push(match (&network.links[a.link].kind, a.kind) {
@@ -102,6 +106,46 @@ impl ActionLevels {
         Ok(levels)
     }
 
+    /// Set points whose pump actions are pressure curves (the module's g_j·(Δp_0 + l_prop·Q)):
+    /// `curves[p]` = (Δp_0 bar, l_prop bar per m³/h) of the p-th pump in agent order, both
+    /// finite and ≥ 0; `m` ≥ 3.
+    pub fn pressure_curves(
+        network: &Network,
+        agents: &Agents,
+        m: usize,
+        curves: &[(f64, f64)],
+    ) -> Result<Self, EnvError> {
+        let pumps: Vec<usize> = agents.pumps().collect();
+        if curves.len() != pumps.len() {
+            return Err(EnvError::Config {
+                field: "pump_curves",
+                value: format!("{} curves", curves.len()),
+                rule: "one (Δp_0, l_prop) per pump",
+            });
+        }
+        if let Some((k, _)) =
+            curves.iter().enumerate().find(|(_, (c, l))| !(c.is_finite() && l.is_finite() && *c >= 0.0 && *l >= 0.0))
+        {
+            return Err(EnvError::Config {
+                field: "pump_curves",
+                value: agents.list[pumps[k]].id.clone(),
+                rule: "Δp_0 and l_prop must be finite and ≥ 0",
+            });
+        }
+        if m < 3 {
+            return Err(EnvError::Config { field: "levels", value: m.to_string(), rule: "set points need M ≥ 3" });
+        }
+        let mut levels = ActionLevels::new(network, agents, m)?;
+        let factors = set_point_factors(m);
+        levels.set_points = vec![factors.clone(); agents.len()];
+        levels.slopes = vec![vec![0.0; m]; agents.len()];
+        for (&i, &(constant, slope)) in pumps.iter().zip(curves) {
+            levels.set_points[i] = factors.iter().map(|g| g * constant).collect();
+            levels.slopes[i] = factors.iter().map(|g| g * slope).collect();
+        }
+        Ok(levels)
+    }
+
     /// Whether the actions are set points of the local loops.
     pub fn is_set_points(&self) -> bool {
         !self.set_points.is_empty()
@@ -118,7 +162,9 @@ impl ActionLevels {
         let a = action.min(points.len() - 1);
         match (self.range[agent].2, a) {
             (true, 0) => Action::Direct(0.0),
-            (true, _) => Action::PressureCurve { constant: points[a], slope: 0.0 },
+            (true, _) => {
+                Action::PressureCurve { constant: points[a], slope: self.slopes.get(agent).map_or(0.0, |s| s[a]) }
+            }
             (false, _) => Action::Flow(points[a] * demand.max(0.0)),
         }
     }
@@ -187,6 +233,17 @@ impl ActionLevels {
         let v = &self.values[agent];
         (0..v.len()).min_by(|&a, &b| (v[a] - u).abs().total_cmp(&(v[b] - u).abs())).unwrap_or(0)
     }
+}
+
+/// The valves' demand factors f_a of set points (and the pumps' curve gains g_a): f_0 = 0,
+/// f_j = 1 + ½·x_j·|x_j|, x_j evenly spaced in [−1, 1] for j = 1 … m − 1; `m` ≥ 3.
+fn set_point_factors(m: usize) -> Vec<f64> {
+    std::iter::once(0.0)
+        .chain((1..m).map(|j| {
+            let x = -1.0 + 2.0 * (j - 1) as f64 / (m - 2) as f64;
+            1.0 + 0.5 * x * x.abs()
+        }))
+        .collect()
 }
 
 #[cfg(test)]
@@ -262,6 +319,38 @@ mod tests {
                 assert!((constant - pump.shutoff_head(n)).abs() < 1e-12 && slope == 0.0);
             }
             assert!(ActionLevels::set_points(net, &agents, 2).is_err());
+        };
+        check(&hydraulics::booster_station());
+        check(&hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap());
+    }
+
+    #[test]
+    fn pressure_curves_scale_the_designed_curve_and_keep_the_valves_set_points() {
+        let check = |net: &Network| {
+            let agents = Agents::from_network(net, &agents::CostWeights::default());
+            let pumps: Vec<usize> = agents.pumps().collect();
+            let curves: Vec<(f64, f64)> = (0..pumps.len()).map(|k| (0.1 + 0.01 * k as f64, 0.05)).collect();
+            let l = ActionLevels::pressure_curves(net, &agents, 10, &curves).unwrap();
+            let constant = ActionLevels::set_points(net, &agents, 10).unwrap();
+            assert!(l.is_set_points());
+            let v = agents.valves().next().unwrap();
+            for a in 0..10 {
+                assert_eq!(l.action(v, a, 0.4, 0.3), constant.action(v, a, 0.4, 0.3));
+            }
+            let gains = [0.5, 0.71875, 0.875, 0.96875, 1.0, 1.03125, 1.125, 1.28125, 1.5];
+            for (&p, &(c, s)) in pumps.iter().zip(&curves) {
+                assert_eq!(l.action(p, 0, 0.0, 0.7), Action::Direct(0.0), "action 0 stops the pump");
+                for (a, g) in (1..10).zip(gains) {
+                    let Action::PressureCurve { constant, slope } = l.action(p, a, 0.0, 0.7) else { panic!("{a}") };
+                    assert!((constant - g * c).abs() < 1e-15 && (slope - g * s).abs() < 1e-15, "{a}");
+                }
+                assert_eq!(l.action(p, 5, 0.0, 0.7), Action::PressureCurve { constant: c, slope: s }, "g = 1");
+            }
+            assert!(ActionLevels::pressure_curves(net, &agents, 10, &curves[1..]).is_err(), "one curve per pump");
+            let mut bad = curves.clone();
+            bad[0].1 = f64::NAN;
+            assert!(ActionLevels::pressure_curves(net, &agents, 10, &bad).is_err());
+            assert!(ActionLevels::pressure_curves(net, &agents, 2, &curves).is_err());
         };
         check(&hydraulics::booster_station());
         check(&hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap());

@@ -56,6 +56,14 @@ pub struct EnvConfig {
     /// Action space: set points of the agents' local loops ([`ActionLevels::set_points`])
     /// instead of levels (not with δ > 0).
     pub set_points: bool,
+    /// With `set_points`: the pumps' set points are proportional pressure curves
+    /// ([`ActionLevels::pressure_curves`]), given to [`MultiAgentEnv::with_pump_curves`]
+    /// (which builds such an environment; [`MultiAgentEnv::new`] refuses it).
+    pub pump_curves: bool,
+    /// Reward shaping (training only; the reported cost stays the paper's): the reward is
+    /// r = −(Σ_i c_i + W·Σ_valves |Q_i − d_i|) (Q, d in m³/h), W this weight (0: the paper's
+    /// r = −Σ_i c_i).
+    pub deviation_weight: f64,
     /// The local loops that set points act through, run every `local.period` as the runner
     /// runs them (a scenario's `[local]`; the default is the scenarios' default).
     pub local: LocalGains,
@@ -75,6 +83,8 @@ impl Default for EnvConfig {
             walk: 0.0,
             delta: 0.0,
             set_points: false,
+            pump_curves: false,
+            deviation_weight: 0.0,
             local: LocalGains::default(),
             weights: CostWeights::default(),
         }
@@ -177,7 +187,20 @@ pub struct MultiAgentEnv {
 }
 
 impl MultiAgentEnv {
+    /// The environment of `config` on `network` (not for pump curves: see
+    /// [`MultiAgentEnv::with_pump_curves`]).
     pub fn new(network: Network, config: EnvConfig) -> Result<Self, EnvError> {
+        Self::build(network, config, None)
+    }
+
+    /// The environment of `config` (`set_points` and `pump_curves` set) on `network`, the pumps'
+    /// set points the pressure curves g_j·(Δp_0 + l_prop·Q) of `curves` ((Δp_0 bar, l_prop bar
+    /// per m³/h) per pump in agent order, [`ActionLevels::pressure_curves`]).
+    pub fn with_pump_curves(network: Network, config: EnvConfig, curves: &[(f64, f64)]) -> Result<Self, EnvError> {
+        Self::build(network, config, Some(curves))
+    }
+
+    fn build(network: Network, config: EnvConfig, curves: Option<&[(f64, f64)]>) -> Result<Self, EnvError> {
         let bad = |field, value: f64, rule| EnvError::Config { field, value: value.to_string(), rule };
         let whole = |a: f64, b: f64| (a / b - (a / b).round()).abs() < 1e-9 && a / b >= 1.0 - 1e-9;
         if !(config.dt.is_finite() && config.dt > 0.0) {
@@ -198,6 +221,16 @@ impl MultiAgentEnv {
         if !(config.walk.is_finite() && config.walk >= 0.0) {
             return Err(bad("walk", config.walk, "must be a flow step ≥ 0 (m³/h)"));
         }
+        if !(config.deviation_weight.is_finite() && config.deviation_weight >= 0.0) {
+            return Err(bad("deviation_weight", config.deviation_weight, "must be a weight ≥ 0"));
+        }
+        if config.pump_curves != curves.is_some() || (config.pump_curves && !config.set_points) {
+            return Err(EnvError::Config {
+                field: "pump_curves",
+                value: config.pump_curves.to_string(),
+                rule: "pump curves are set points (set_points) built with MultiAgentEnv::with_pump_curves",
+            });
+        }
         if config.set_points {
             if config.delta > 0.0 {
                 return Err(bad("delta", config.delta, "set points and Δ-actions are two action spaces: pick one"));
@@ -216,7 +249,9 @@ impl MultiAgentEnv {
         if agents.len() < 2 {
             return Err(bad("agents", agents.len() as f64, "MADRL needs at least two agents (pumps and valves)"));
         }
-        let levels = if config.set_points {
+        let levels = if let Some(curves) = curves {
+            ActionLevels::pressure_curves(&network, &agents, config.levels, curves)?
+        } else if config.set_points {
             ActionLevels::set_points(&network, &agents, config.levels)?
         } else if config.delta > 0.0 {
             ActionLevels::delta(&network, &agents, config.levels, config.delta)?
@@ -402,7 +437,17 @@ impl MultiAgentEnv {
         }
         self.agents.observe(&self.sim, &mut self.observed);
         self.agents.costs(&self.observed, &self.demands, &mut self.costs);
-        let reward = -self.costs.iter().sum::<f64>();
+        let deviation: f64 = match self.config.deviation_weight {
+            0.0 => 0.0,
+            w => {
+                let valves = self.agents.list.iter().zip(&self.observed).zip(&self.demands);
+                w * valves
+                    .filter(|((a, _), _)| a.kind == agents::AgentKind::Valve)
+                    .map(|((_, o), d)| (o.flow - d).abs())
+                    .sum::<f64>()
+            }
+        };
+        let reward = -self.costs.iter().sum::<f64>() - deviation;
         self.step += 1;
         self.fill_demands(self.time());
         self.exchange_observations();
@@ -740,6 +785,43 @@ mod tests {
     /// Set points reach the agents' local loops, which run every local period inside the control
     /// period as the runner runs them: the same plant stepped by hand with [`LocalLoops`] ends
     /// bit for bit where the environment does (booster station and a generated building).
+    #[test]
+    fn pump_curves_act_through_the_pressure_loops_and_the_shaped_reward_adds_the_flow_deviation() {
+        for net in [
+            hydraulics::booster_station(),
+            hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap(),
+        ] {
+            let config = EnvConfig { set_points: true, pump_curves: true, walk: 0.02, ..EnvConfig::default() };
+            assert!(MultiAgentEnv::new(net.clone(), config).unwrap_err().to_string().contains("pump_curves"));
+            let agents = Agents::from_network(&net, &config.weights);
+            let curves: Vec<(f64, f64)> = agents.pumps().map(|_| (0.15, 0.04)).collect();
+            let plain = EnvConfig { pump_curves: false, ..config };
+            assert!(MultiAgentEnv::with_pump_curves(net.clone(), plain, &curves).is_err(), "curves need the flag");
+            let mut e = MultiAgentEnv::with_pump_curves(net.clone(), config, &curves).unwrap();
+            let shaped = EnvConfig { deviation_weight: 2.0, ..config };
+            let mut w = MultiAgentEnv::with_pump_curves(net.clone(), shaped, &curves).unwrap();
+            e.reset(3).unwrap();
+            w.reset(3).unwrap();
+            // valves at f = 1, pumps on the designed curve (g = 1, action 5 of 10)
+            let actions: Vec<usize> = vec![5; agents.len()];
+            for _ in 0..4 {
+                // the demands in force during the period (the step draws the next ones)
+                let demands = e.demands.clone();
+                let (a, b) = (e.step(&actions).unwrap(), w.step(&actions).unwrap());
+                assert_eq!(e.observed, w.observed, "shaping changes the reward only");
+                let deviation: f64 = agents.valves().map(|v| (e.observed[v].flow - demands[v]).abs()).sum();
+                let cost: f64 = e.costs().iter().sum();
+                assert!((a.reward + cost).abs() < 1e-12 && (b.reward + cost + 2.0 * deviation).abs() < 1e-12);
+                assert!(deviation > 0.0, "{}", net.name);
+            }
+            for p in agents.pumps() {
+                assert_eq!(e.loops.actions()[p], Action::PressureCurve { constant: 0.15, slope: 0.04 }, "{}", net.name);
+            }
+            let bad = EnvConfig { deviation_weight: -1.0, ..config };
+            assert!(MultiAgentEnv::with_pump_curves(net, bad, &curves).is_err());
+        }
+    }
+
     #[test]
     fn set_points_act_through_the_local_loops_every_local_period() {
         for net in [

@@ -25,6 +25,9 @@ pub const POLICY_FORMAT: &str = "fluidmas-maac-policy";
 pub const POLICY_VERSION: &str = "1";
 /// Metadata `actions` of a policy whose actions are set points of the local loops.
 pub const SET_POINT_ACTIONS: &str = "setpoint";
+/// Metadata `actions` of a policy whose actions are set points with proportional pump curves
+/// (recorded in metadata `pump_curves`: `Δp_0,l_prop` per pump in agent order, `;`-separated).
+pub const CURVE_ACTIONS: &str = "curves";
 
 /// A file that cannot be used: names the file, the field and the value.
 #[derive(Debug, thiserror::Error)]
@@ -190,12 +193,16 @@ pub struct Policy {
     /// The actions are set points of the agents' local loops
     /// ([`crate::env::ActionLevels::set_points`]; metadata `actions` = `setpoint`).
     pub set_points: bool,
+    /// With `set_points`: the pumps' designed pressure curves (Δp_0 bar, l_prop bar per m³/h)
+    /// that their actions scale ([`crate::env::ActionLevels::pressure_curves`]; metadata
+    /// `actions` = `curves`, `pump_curves`); empty for constant set points.
+    pub pump_curves: Vec<(f64, f64)>,
 }
 
 impl Policy {
     /// Actors whose actions are levels.
     pub fn new(meta: PolicyMeta, actors: Actors) -> Self {
-        Policy { meta, actors, delta: 0.0, set_points: false }
+        Policy { meta, actors, delta: 0.0, set_points: false, pump_curves: Vec::new() }
     }
 
     /// The same actors, their actions Δ-actions of smallest step `delta` (0: levels).
@@ -208,13 +215,21 @@ impl Policy {
         Policy { set_points, ..self }
     }
 
+    /// The same actors, their actions set points with the pumps on the pressure curves `curves`
+    /// (empty: constant set points).
+    pub fn with_pump_curves(self, curves: Vec<(f64, f64)>) -> Self {
+        Policy { pump_curves: curves, ..self }
+    }
+
     /// The action space the actors were trained on, for `network` and `agents`.
     pub fn action_levels(
         &self,
         network: &hydraulics::Network,
         agents: &agents::Agents,
     ) -> Result<crate::env::ActionLevels, crate::env::EnvError> {
-        if self.set_points {
+        if self.set_points && !self.pump_curves.is_empty() {
+            crate::env::ActionLevels::pressure_curves(network, agents, self.meta.levels, &self.pump_curves)
+        } else if self.set_points {
             crate::env::ActionLevels::set_points(network, agents, self.meta.levels)
         } else if self.delta > 0.0 {
             crate::env::ActionLevels::delta(network, agents, self.meta.levels, self.delta)
@@ -243,7 +258,10 @@ impl Policy {
         if self.delta > 0.0 {
             f.meta("delta", self.delta);
         }
-        if self.set_points {
+        if self.set_points && !self.pump_curves.is_empty() {
+            f.meta("actions", CURVE_ACTIONS);
+            f.meta("pump_curves", curves_text(&self.pump_curves));
+        } else if self.set_points {
             f.meta("actions", SET_POINT_ACTIONS);
         }
         f.write(path)
@@ -297,14 +315,27 @@ impl Policy {
                 .filter(|d| d.is_finite() && *d > 0.0 && *d <= 1.0)
                 .ok_or_else(|| bad("delta", text, "must be a step in (0, 1]"))?,
         };
-        let set_points = match f.metadata.get("actions").map(String::as_str) {
-            None | Some("levels") => false,
-            Some(SET_POINT_ACTIONS) if delta == 0.0 => true,
+        let (set_points, curves) = match f.metadata.get("actions").map(String::as_str) {
+            None | Some("levels") => (false, false),
+            Some(SET_POINT_ACTIONS) if delta == 0.0 => (true, false),
+            Some(CURVE_ACTIONS) if delta == 0.0 => (true, true),
             Some(text) => {
-                return Err(bad("actions", text, "must be levels or setpoint (set points take no delta)"));
+                return Err(bad("actions", text, "must be levels, setpoint or curves (set points take no delta)"));
             }
         };
-        Ok(Policy { meta, actors, delta, set_points })
+        let pump_curves = if curves {
+            let text: String = f.field(path, "pump_curves")?;
+            parse_curves(&text).ok_or_else(|| {
+                bad(
+                    "pump_curves",
+                    &text,
+                    "must be Δp_0,l_prop (bar, bar per m³/h; finite, ≥ 0) per pump, ';'-separated",
+                )
+            })?
+        } else {
+            Vec::new()
+        };
+        Ok(Policy { meta, actors, delta, set_points, pump_curves })
     }
 
     /// Check that the policy was trained for `network` with exactly these agents, in this order,
@@ -362,6 +393,23 @@ impl AgentActor {
 
 /// Agent ids for a message: all of them up to 8, else the first 4, `…` and the last 2 with the
 /// count (a 1,000-agent plant's ids do not fit an error line).
+/// Pump curves as metadata text: `Δp_0,l_prop` per pump, `;`-separated (shortest round-trip
+/// decimals, so that they read back bit for bit).
+fn curves_text(curves: &[(f64, f64)]) -> String {
+    curves.iter().map(|(c, s)| format!("{c},{s}")).collect::<Vec<_>>().join(";")
+}
+
+/// The pump curves of [`curves_text`]; `None` where one is not two finite numbers ≥ 0.
+fn parse_curves(text: &str) -> Option<Vec<(f64, f64)>> {
+    text.split(';')
+        .map(|pair| {
+            let (c, s) = pair.split_once(',')?;
+            let (c, s): (f64, f64) = (c.trim().parse().ok()?, s.trim().parse().ok()?);
+            (c.is_finite() && s.is_finite() && c >= 0.0 && s >= 0.0).then_some((c, s))
+        })
+        .collect()
+}
+
 fn id_list(ids: &[String]) -> String {
     if ids.len() <= 8 {
         ids.join(",")
@@ -512,6 +560,20 @@ mod tests {
         let loaded = loaded.unwrap();
         assert!(loaded.set_points && loaded.delta == 0.0, "set points read back");
         assert!(loaded.action_levels(&net, &agents).unwrap().is_set_points());
+        // pump curves read back bit for bit and give the same action space
+        let curves = vec![(0.137_065_32, 0.058_174_509_570_621_626), (0.156_646_08, 7.915e-4)];
+        policy.clone().with_set_points(true).with_pump_curves(curves.clone()).save(&path).unwrap();
+        let loaded = Policy::load(&path);
+        let text = TensorFile::read(&path).unwrap().metadata;
+        std::fs::remove_file(&path).unwrap();
+        let loaded = loaded.unwrap();
+        assert_eq!((text["actions"].as_str(), loaded.pump_curves.clone()), (CURVE_ACTIONS, curves.clone()));
+        assert_eq!(
+            loaded.action_levels(&net, &agents).unwrap(),
+            crate::env::ActionLevels::pressure_curves(&net, &agents, 3, &curves).unwrap()
+        );
+        assert_eq!(parse_curves("0.1,0.05;-1,0"), None, "a negative Δp_0");
+        assert_eq!(parse_curves("0.1"), None, "one number");
         let mut f = TensorFile::default();
         f.insert_params("", &policy.actors.params).unwrap();
         for (k, v) in [("format", POLICY_FORMAT), ("version", POLICY_VERSION), ("observation", "partial")] {
@@ -525,6 +587,12 @@ mod tests {
         let e = Policy::load(&path).unwrap_err().to_string();
         std::fs::remove_file(&path).unwrap();
         assert!(e.contains("actions") && e.contains("bogus"), "{e}");
+        // curves without their `pump_curves` field: an error naming it
+        f.meta("actions", CURVE_ACTIONS);
+        f.write(&path).unwrap();
+        let e = Policy::load(&path).unwrap_err().to_string();
+        std::fs::remove_file(&path).unwrap();
+        assert!(e.contains("pump_curves"), "{e}");
         assert!(policy.check(&net, &agents).is_ok());
         // One pipe resistance changed.
         let mut defs = net.link_defs();
