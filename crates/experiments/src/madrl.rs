@@ -87,12 +87,12 @@ pub fn default_maac(seed: u64) -> MaacConfig {
 
 /// The `--param` settings of the shipped policies (`docs/madrl.md`), which `fluidmas reproduce
 /// --retrain` trains with: set points of the local loops with the pumps on scaled proportional
-/// pressure curves, on day-like demands, the reward shaped by the flow deviation (W = 1 for
-/// partial, 0.5 for central).
+/// pressure curves (`actions=curves`), on day-like demands, the reward shaped by the flow
+/// deviation (W = 0.1 for partial, 0.2 for central).
 pub fn shipped_params(set: ObservationSet) -> Vec<String> {
     let weight = match set {
-        ObservationSet::Partial => "deviation_weight=1",
-        ObservationSet::Central => "deviation_weight=0.5",
+        ObservationSet::Partial => "deviation_weight=0.1",
+        ObservationSet::Central => "deviation_weight=0.2",
     };
     ["actions=curves", "walk=0.02", weight].map(String::from).to_vec()
 }

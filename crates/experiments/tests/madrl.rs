@@ -19,29 +19,35 @@ fn scenario(controller: &str, text: &[(&str, &str)]) -> Scenario {
 }
 
 #[test]
-fn end_to_end_madrl_agents_on_set_points_beat_the_levels_and_talk_over_the_bus() {
+fn end_to_end_madrl_agents_on_pump_curves_cost_less_than_proportional_pressure_and_talk_over_the_bus() {
     let day = "scenarios/day30min.toml";
     let none = run(&scenario_on(day, "uncontrolled", &[]), &mut |_| {}).unwrap().summary;
     let pp = run(&scenario_on(day, "proportional-pressure", &[]), &mut |_| {}).unwrap().summary;
     // Proportional pressure S = 1.0: 76.59, mean flow deviation 0.0115 m³/h.
     assert!((pp.total_cost - 76.59).abs() < 0.01 && (pp.flow_deviation_mean - 0.0115).abs() < 1e-4, "{pp:?}");
-    // The shipped policies (docs/madrl.md), set points of the local loops: central 76.79 and
-    // 0.0180 m³/h, partial 76.08 and 0.0217 (the best evaluated checkpoints of their runs); 2 %
-    // margin. Both cost less than the level policies they replace (155.0, 169.7, 0.056 m³/h);
-    // partial costs less than proportional pressure (135 % of MPC 56.25), central 0.3 % more
-    // (137 %); both have a larger flow deviation: the aim of #22 is met by neither in full.
-    for (name, per_step, cost, deviation, below_pp) in
-        [("madrl-central", 42, 76.79, 0.0180, false), ("madrl-partial", 30, 76.08, 0.0217, true)]
+    // The shipped policies (docs/madrl.md), set points of the local loops with the pumps on
+    // scaled proportional pressure curves: central 66.16 and 0.0151 m³/h, partial 68.13 and
+    // 0.0159 (the best evaluated checkpoints of their runs); 2 % margin. Both cost less than the
+    // constant set points they replace (76.79 / 0.0180, 76.08 / 0.0217) and than proportional
+    // pressure (118 % and 121 % of MPC 56.25 against 136 %), with a larger flow deviation
+    // than proportional pressure: the aim of #22 (below it on both) is not met.
+    for (name, per_step, cost, deviation) in
+        [("madrl-central", 42, 66.16, 0.0151), ("madrl-partial", 30, 68.13, 0.0159)]
     {
         let r = run(&scenario_on(day, name, &[]), &mut |_| {}).unwrap().summary;
         assert!((r.total_cost / cost - 1.0).abs() < 0.02, "{name}: {} vs {cost} shipped", r.total_cost);
         assert!((r.flow_deviation_mean / deviation - 1.0).abs() < 0.02, "{name}: {}", r.flow_deviation_mean);
-        assert!(r.total_cost < 0.7 * 155.0 && r.flow_deviation_mean < 0.5 * 0.056, "{name}: not below the levels");
-        assert_eq!(r.total_cost < pp.total_cost, below_pp, "{name}: {} vs {}", r.total_cost, pp.total_cost);
+        assert!(r.total_cost < 0.5 * 155.0 && r.flow_deviation_mean < 0.5 * 0.056, "{name}: not below the levels");
+        assert!(r.total_cost < 76.08 && r.flow_deviation_mean < 0.0180, "{name}: not below the constant set points");
+        assert!(r.total_cost < 0.92 * pp.total_cost, "{name}: {} vs {}", r.total_cost, pp.total_cost);
         assert!(
             r.flow_deviation_mean > pp.flow_deviation_mean,
-            "{name}: below proportional pressure now: update the docs"
+            "{name}: below proportional pressure on deviation now: update the docs and this test"
         );
+        for pump in ["pump1", "pump2"] {
+            let designed = pp.parameters.get(&format!("{pump}.l_prop_bar_per_m3h"));
+            assert_eq!(r.parameters.get(&format!("{pump}.l_prop_bar_per_m3h")), designed, "{name}: the curve of PP");
+        }
         assert!(r.total_cost < 0.07 * none.total_cost, "{name}: {} vs uncontrolled {}", r.total_cost, none.total_cost);
         assert_eq!(r.parameters.get("set_points"), Some(&1.0), "{name}");
         // every 0.5 s: central agents send their outputs (and demands) to all six others;
