@@ -80,7 +80,8 @@ fn train_madrl_search_keeps_the_cheapest_trial_whose_policy_runs_at_its_cost() {
 
     // Without an evaluation scenario there is nothing to rank the trials by: refused, nothing written.
     let refused = root.join("refused");
-    let bare = ["train", "madrl", "--search", "2", "--episodes", "48", "--network", path(&network)];
+    let bare = ["train", "madrl", "--observation", "central", "--search", "2", "--episodes", "48"];
+    let bare = [&bare[..], &["--network", path(&network)]].concat();
     let out = fluidmas(&[&bare[..], &["--out", path(&refused)]].concat());
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
