@@ -16,6 +16,7 @@
 use crate::error::ModelError;
 use crate::file::booster_station;
 use crate::network::{LinkDef, LinkKind, Network, Node, NodeKind};
+use crate::units::bar_to_metres;
 use crate::valves::ControlStatus;
 
 /// Height of one riser segment between two consumers (m): as risers 2 and 3 of the reference
@@ -57,6 +58,36 @@ impl BuildingSpec {
         }
         if !(self.step_m.is_finite() && self.step_m > 0.0) {
             return Err(ModelError::new("building", "step_m", format!("must be > 0 (m), got {}", self.step_m)));
+        }
+        Ok(())
+    }
+
+    /// Height of one zone (m): z_zone = valves_per_zone · step_m, from its pump's header to its
+    /// top consumer.
+    pub fn zone_height_m(&self) -> f64 {
+        self.valves_per_zone as f64 * self.step_m
+    }
+
+    /// A zone its pump cannot lift is refused: the zone's height must not exceed the pump's
+    /// shut-off head at its highest speed, H₀ = Δp(0, n_max) / (ρ g) (m), or the top consumers
+    /// sit above the head the pump can hold even at zero flow (below atmospheric pressure in
+    /// every state).
+    fn check_lift(&self, pump: &LinkKind) -> Result<(), ModelError> {
+        let LinkKind::Pump(pump) = pump else { unreachable!("the reference pump is a pump") };
+        let shutoff_m = bar_to_metres(pump.shutoff_head(pump.speed_max));
+        let height_m = self.zone_height_m();
+        if height_m > shutoff_m {
+            let most = (shutoff_m / self.step_m).floor();
+            return Err(ModelError::new(
+                "building",
+                "valves_per_zone",
+                format!(
+                    "{} consumers of {} m each make a zone {height_m:.2} m tall, above its pump's shut-off head \
+                     at full speed ({shutoff_m:.2} m): the top consumers cannot be fed; use more zones with fewer \
+                     consumers each (at most {most} per zone)",
+                    self.valves_per_zone, self.step_m
+                ),
+            ));
         }
         Ok(())
     }
@@ -112,10 +143,6 @@ struct Builder {
 }
 
 impl Builder {
-    fn new() -> Self {
-        Builder { parts: Parts::reference(), nodes: Vec::new(), links: Vec::new() }
-    }
-
     fn node(&mut self, id: String, elevation: f64, kind: NodeKind) -> String {
         self.nodes.push(Node { id: id.clone(), elevation, kind });
         id
@@ -134,6 +161,14 @@ impl Builder {
             initial_setting: 1.0,
             initial_status: ControlStatus::Active,
         });
+    }
+
+    /// A builder for `spec`'s plant: its components, once `spec` is found buildable.
+    fn for_spec(spec: &BuildingSpec) -> Result<Self, ModelError> {
+        spec.check()?;
+        let parts = Parts::reference();
+        spec.check_lift(&parts.pump)?;
+        Ok(Builder { parts, nodes: Vec::new(), links: Vec::new() })
     }
 
     /// A building whose zone-1 pumps draw from `suction` (at elevation `z0`); ids start with
@@ -174,8 +209,7 @@ impl Builder {
 /// the valve `zoneZ.valveV` and the consumer resistance `zoneZ.consumerV` into the outlet
 /// `zoneZ.outV`. The next zone's pumps take suction at the zone's top junction.
 pub fn building(spec: &BuildingSpec) -> Result<Network, ModelError> {
-    spec.check()?;
-    let mut b = Builder::new();
+    let mut b = Builder::for_spec(spec)?;
     let tank = b.node("tank".into(), 0.0, NodeKind::Reservoir { pressure: 0.0 });
     b.building(spec, "", &tank, 0.0);
     let BuildingSpec { zones, valves_per_zone: v, parallel_pumps: k, .. } = *spec;
@@ -191,7 +225,6 @@ pub fn building(spec: &BuildingSpec) -> Result<Network, ModelError> {
 /// main is sized for the booster station's design flow of 3 m³/h, so a district's demands are
 /// scaled to its whole number of consumers (`fluidmas generate` does).
 pub fn district(buildings: usize, spec: &BuildingSpec) -> Result<Network, ModelError> {
-    spec.check()?;
     if buildings < 2 {
         return Err(ModelError::new(
             "district",
@@ -200,7 +233,7 @@ pub fn district(buildings: usize, spec: &BuildingSpec) -> Result<Network, ModelE
         ));
     }
     const MAIN_SEGMENT_M: f64 = 5.0;
-    let mut b = Builder::new();
+    let mut b = Builder::for_spec(spec)?;
     let source = b.node("source".into(), 0.0, NodeKind::Reservoir { pressure: DISTRICT_SUPPLY_PRESSURE });
     let ring: Vec<String> = (1..=buildings).map(|n| b.junction(format!("main.n{n}"), 0.0)).collect();
     let main = b.parts.pipe(MAIN_SEGMENT_M);
@@ -333,6 +366,32 @@ mod tests {
         assert_eq!(e.field, "parallel_pumps");
         let e = district(1, &BuildingSpec::new(2, 4, 1)).unwrap_err();
         assert_eq!((e.component.as_str(), e.field.as_str()), ("district", "buildings"));
+    }
+
+    #[test]
+    fn a_zone_taller_than_its_pump_can_lift_is_refused() {
+        // The reference pump holds 8.16 m at zero flow, full speed: 16 consumers of 0.5 m make
+        // an 8 m zone (allowed), 17 make 8.5 m (refused), in a building and in a district.
+        let shutoff_m = match &Parts::reference().pump {
+            LinkKind::Pump(p) => bar_to_metres(p.shutoff_head(p.speed_max)),
+            _ => unreachable!(),
+        };
+        assert!((shutoff_m - 8.1602).abs() < 1e-3, "{shutoff_m}");
+        assert_eq!(BuildingSpec::new(3, 16, 1).zone_height_m(), 8.0);
+        let tallest = building(&BuildingSpec::new(1, 16, 1)).unwrap();
+        let top = &tallest.nodes[tallest.node("zone1.j16").unwrap()];
+        assert!((top.elevation - 8.0).abs() < 1e-12);
+        let e = building(&BuildingSpec::new(20, 17, 1)).unwrap_err();
+        assert_eq!((e.component.as_str(), e.field.as_str()), ("building", "valves_per_zone"));
+        for part in ["8.50 m tall", "8.16 m", "use more zones with fewer consumers each", "at most 16 per zone"] {
+            assert!(e.message.contains(part), "{part} in {}", e.message);
+        }
+        let e = district(3, &BuildingSpec::new(1, 17, 1)).unwrap_err();
+        assert_eq!(e.field, "valves_per_zone");
+        // Smaller steps allow more consumers: 81 of 0.1 m = 8.1 m.
+        let steps = BuildingSpec { step_m: 0.1, ..BuildingSpec::new(1, 81, 1) };
+        assert!(building(&steps).is_ok());
+        assert!(building(&BuildingSpec { valves_per_zone: 82, ..steps }).is_err());
     }
 
     #[test]
