@@ -543,6 +543,18 @@ mod tests {
         design_generated(&net, 0.0375, 20, 4);
     }
 
+    /// Tall buildings, their zone-1 pump carrying the booster station's 3 m³/h: 50 zones of 9
+    /// consumers (4.5 m each, 500 agents) and the 1,000-agent building of the scaling study,
+    /// 200 zones of 4 consumers (2 m each). Every valve gets its design flow below full speed.
+    #[test]
+    fn tall_buildings_are_designed_for_both_strategies() {
+        use hydraulics::generate::{BuildingSpec, building};
+        for (zones, v) in [(50, 9), (200, 4)] {
+            let q = 3.0 / (zones * v) as f64;
+            design_generated(&building(&BuildingSpec::new(zones, v, 1)).unwrap(), q, zones, v);
+        }
+    }
+
     /// The 1,000-agent district of the scaling study (25 buildings × 8 zones × 4 consumers),
     /// its main carrying the booster station's 3 m³/h: 800 consumers at 0.00375 m³/h.
     #[test]
