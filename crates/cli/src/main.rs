@@ -368,7 +368,7 @@ enum Sweep {
         #[arg(long)]
         force: bool,
         /// Plants, comma separated: `booster` or ZONESxVALVES_PER_ZONE (a generated building).
-        #[arg(long, value_delimiter = ',', default_value = "booster,1x4,2x4,4x4,10x4,20x4,20x9,20x24,20x49")]
+        #[arg(long, value_delimiter = ',', default_value = "booster,1x4,2x4,4x4,10x4,20x4,50x4,100x4,200x4")]
         sizes: Vec<String>,
         /// Controllers, comma separated; every controller of `fluidmas controllers` if absent.
         #[arg(long, value_delimiter = ',')]

@@ -117,7 +117,7 @@ impl Default for Options {
     /// The ranges: 5 to 100 agents for every controller, to 1,000 for the conventional
     /// ones and the market; 60 s from 10 h of the day (750 s, near the morning peak).
     fn default() -> Self {
-        let plants = ["booster", "1x4", "2x4", "4x4", "10x4", "20x4", "20x9", "20x24", "20x49"];
+        let plants = ["booster", "1x4", "2x4", "4x4", "10x4", "20x4", "50x4", "100x4", "200x4"];
         Options {
             plants: plants.iter().map(|p| Plant::parse(p).expect("valid plant specs")).collect(),
             controllers: control::catalogue().iter().map(|c| c.name.to_string()).collect(),
