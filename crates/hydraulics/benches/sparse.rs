@@ -83,10 +83,11 @@ fn city_mesh(side: usize, seed: u64) -> Case {
 
 fn cases() -> Vec<Case> {
     let generated = [
-        building(&BuildingSpec::new(10, 50, 1)),
-        building(&BuildingSpec::new(20, 500, 2)),
+        // zones of many consumers on short riser steps, within the pump's reach
+        building(&BuildingSpec { step_m: 0.1, ..BuildingSpec::new(10, 50, 1) }),
+        building(&BuildingSpec { step_m: 0.01, ..BuildingSpec::new(20, 500, 2) }),
         district(20, &BuildingSpec::new(5, 10, 1)),
-        district(100, &BuildingSpec::new(5, 20, 1)),
+        district(100, &BuildingSpec { step_m: 0.1, ..BuildingSpec::new(5, 20, 1) }),
     ];
     let mut cases: Vec<Case> =
         generated.iter().map(|net| head_matrix(net.as_ref().expect("generated networks are valid"))).collect();
