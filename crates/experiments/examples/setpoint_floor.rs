@@ -36,7 +36,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let mut start = if curves {
         let agents = agents::Agents::from_network(&scenario.network, &scenario.weights);
-        let peaks = experiments::madrl::valve_peaks(&scenario, &agents);
+        let peaks = experiments::runner::peak_demands(&scenario, &agents);
         let designed = experiments::madrl::design_pump_curves(&scenario.network, &agents, &peaks)?;
         println!("pump curves (Δp_0 bar, l_prop bar per m³/h): {designed:?}");
         MultiAgentEnv::with_pump_curves(scenario.network.clone(), config, &designed)?

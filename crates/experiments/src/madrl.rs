@@ -256,7 +256,7 @@ pub fn train(
         let agents = agents::Agents::from_network(network, &env.weights);
         // the peaks of the evaluation day, else `max_demand` at every valve
         let peaks = match &day {
-            Some(day) => valve_peaks(&day.scenario, &agents),
+            Some(day) => crate::runner::peak_demands(&day.scenario, &agents),
             None => agents.list.iter().map(|a| if a.kind == AgentKind::Valve { env.max_demand } else { 0.0 }).collect(),
         };
         design_pump_curves(network, &agents, &peaks)?
@@ -394,20 +394,6 @@ pub fn train(
         .map_err(|e| MadrlError::Io { path: out.clone(), message: e.to_string() })?;
     write(&out.join("training.json"), &json)?;
     Ok(summary)
-}
-
-/// Each agent's peak demand on `scenario`'s profile (m³/h; 0 for pumps and valves without a
-/// column): the design flows of proportional pressure at S = 1.0, as `fluidmas run` designs it.
-pub fn valve_peaks(scenario: &Scenario, agents: &Agents) -> Vec<f64> {
-    let peak = scenario.profile.max_per_valve();
-    agents
-        .list
-        .iter()
-        .map(|a| match a.kind {
-            AgentKind::Valve => scenario.profile.valves.iter().position(|v| *v == a.id).map_or(0.0, |j| peak[j]),
-            AgentKind::Pump => 0.0,
-        })
-        .collect()
 }
 
 /// The pumps' proportional pressure curves (Δp_0 bar, l_prop bar per m³/h), in agent order,

@@ -374,12 +374,17 @@ fn demand_columns(scenario: &Scenario, agents: &Agents) -> Vec<Option<usize>> {
         .collect()
 }
 
+/// Each agent's peak demand on the scenario's profile (m³/h; 0 for a pump or a valve without a
+/// column): the design flows the controllers are designed for.
+pub fn peak_demands(scenario: &Scenario, agents: &Agents) -> Vec<f64> {
+    let peak = scenario.profile.max_per_valve();
+    demand_columns(scenario, agents).iter().map(|c| c.map_or(0.0, |j| peak[j])).collect()
+}
+
 /// The scenario's controller as [`run`] builds it, designed for `agents` (of the scenario's
 /// network) and the profile's peak demands: the agent processes build theirs the same way.
 pub fn build_controller(scenario: &Scenario, agents: &Agents) -> Result<Box<dyn Controller>, RunError> {
-    let column = demand_columns(scenario, agents);
-    let peak = scenario.profile.max_per_valve();
-    let max_demands: Vec<f64> = column.iter().map(|c| c.map_or(0.0, |j| peak[j])).collect();
+    let max_demands = peak_demands(scenario, agents);
     Ok(control::build_with(
         &scenario.controller,
         &scenario.parameters,

@@ -475,12 +475,7 @@ fn run_case(
         Ok(Some(path)) if needs_surrogate => vec![("surrogate".into(), path.display().to_string())],
         _ => Vec::new(),
     };
-    let peak = scenario.profile.max_per_valve();
-    let max_demands: Vec<f64> = agents
-        .list
-        .iter()
-        .map(|a| scenario.profile.valves.iter().position(|v| *v == a.id).map_or(0.0, |j| peak[j]))
-        .collect();
+    let max_demands = crate::runner::peak_demands(scenario, agents);
     let ctx = DesignContext::new(&scenario.network, agents, &max_demands);
     if let Err(e) = control::applicability(name, &text, &ctx) {
         let reason = if needs_surrogate && options.surrogate_samples_per_agent == 0 {
