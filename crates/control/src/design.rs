@@ -294,7 +294,53 @@ impl<'a> DesignPlant<'a> {
     /// is left across it) or is fully open and passes less. Its opening follows from its flow
     /// Q and head loss Δh as Kv = Q / √Δh, inverted by [`hydraulics::Valve::opening_for_kv`];
     /// the design needs only the pump heads and flows, so none is computed.
+    ///
+    /// A solve that does not converge from the last state (a cold start on a plant whose pumps
+    /// fall short at the design flows: a tall stack of zones stalls with pumps closed and
+    /// valves swinging between regulating and open) is reached by continuation in the flows
+    /// instead: from the last state, each FCV at λ times its design flow, λ raised toward 1 in
+    /// steps that double after a converged solve and halve after a failed one (restarting from
+    /// the last converged state), down to [`CONTINUATION_STEP_MIN`]. Every λ < 1 solve only
+    /// prepares the start; the result is the solve at λ = 1, as without continuation.
     fn solve(&mut self) -> Result<(), SolveError> {
+        let before = self.state.clone();
+        let Err(error) = self.solve_at_flows() else { return Ok(()) };
+        self.state = before;
+        let targets: Vec<(usize, f64)> = self
+            .agents
+            .valves()
+            .map(|i| self.agents.list[i].link)
+            .filter(|&link| self.statuses[link] != ControlStatus::Closed)
+            .map(|link| (link, self.settings[link]))
+            .collect();
+        let (mut reached, mut step) = (0.0_f64, 0.5_f64);
+        let mut converged = self.state.clone();
+        let result = loop {
+            let lambda = (reached + step).min(1.0);
+            for &(link, q) in &targets {
+                self.settings[link] = lambda * q;
+            }
+            if self.solve_at_flows().is_ok() {
+                if lambda >= 1.0 {
+                    break Ok(());
+                }
+                (reached, step, converged) = (lambda, 2.0 * step, self.state.clone());
+            } else {
+                self.state = converged.clone();
+                step = 0.5 * (lambda - reached);
+                if step < CONTINUATION_STEP_MIN {
+                    break Err(error);
+                }
+            }
+        };
+        for &(link, q) in &targets {
+            self.settings[link] = q;
+        }
+        result
+    }
+
+    /// One steady solve at the present speeds and FCV settings, from the present state.
+    fn solve_at_flows(&mut self) -> Result<(), SolveError> {
         let conditions = Conditions { settings: &self.settings, statuses: Some(&self.statuses), demands: None };
         self.solver.solve_steady_with(&self.network, &conditions, &mut self.state).map(|_| ())
     }
@@ -393,6 +439,10 @@ const SPEED_TOLERANCE: f64 = 1e-9;
 /// that it regulates at the design point rather than standing on the edge of fully open: 1e-8
 /// bar, 0.1 mm of water, ten times the solver's energy tolerance.
 const HEAD_MARGIN: f64 = 1e-8;
+
+/// The smallest step of the design flows' continuation ([`DesignPlant::solve`]) before a
+/// solve that does not converge is reported as such.
+const CONTINUATION_STEP_MIN: f64 = 1.0 / 64.0;
 
 /// Most steps of a group's speed search ([`DesignPlant::least_speed`]).
 const DESIGN_STEPS: usize = 60;
@@ -552,6 +602,32 @@ mod tests {
         for (zones, v) in [(50, 9), (200, 4)] {
             let q = 3.0 / (zones * v) as f64;
             design_generated(&building(&BuildingSpec::new(zones, v, 1)).unwrap(), q, zones, v);
+        }
+    }
+
+    /// A building whose lower pumps cannot lift its design flows: 50 zones of 9 consumers, the
+    /// zone-1 pump carrying 3.2 and 3.4 m³/h. From a cold start the design's first solve
+    /// at 3.4 m³/h stalls (pumps closed, valves swinging between regulating and open);
+    /// reached by continuation in the flows, the design reports the lowest pumps short at
+    /// full speed and the others feasible below it, more of them short as the flow grows.
+    #[test]
+    fn a_building_short_of_head_is_designed_with_its_short_pumps_at_full_speed() {
+        use hydraulics::generate::{BuildingSpec, building};
+        let net = building(&BuildingSpec::new(50, 9, 1)).unwrap();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let mut short_before = 0;
+        for total in [3.2, 3.4] {
+            let design = flows(&agents, total / 450.0);
+            let designed =
+                design_pressure_curves(&net, &agents, &design, false).unwrap_or_else(|e| panic!("{total} m³/h: {e}"));
+            let short = designed.iter().take_while(|(_, d)| !d.feasible).count();
+            assert!(short > short_before && short < 50, "{total} m³/h: {short} short");
+            assert!(designed[0].1.pump == "zone1.pump", "{:?}", designed[0].1);
+            for (k, (_, d)) in designed.iter().enumerate() {
+                assert_eq!(d.feasible, k >= short, "{total} m³/h: {d:?}");
+                if d.feasible { assert!(d.speed < 1.0, "{d:?}") } else { assert_eq!(d.speed, 1.0, "{d:?}") }
+            }
+            short_before = short;
         }
     }
 

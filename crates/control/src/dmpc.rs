@@ -72,6 +72,26 @@ pub enum Neighbourhood {
     Zones { hops: usize },
 }
 
+impl Neighbourhood {
+    /// What `dmpc` plans over unless told: plant-wide on a plant of at most
+    /// [`PLANT_WIDE_ZONES_MAX`] zones (pumps with the valves they serve,
+    /// `Agents::subsystems`), the zone and those next to it (`hops = 1`) on a larger one.
+    pub fn for_plant(network: &Network, agents: &Agents) -> Neighbourhood {
+        if agents.subsystems(network).len() <= PLANT_WIDE_ZONES_MAX {
+            Neighbourhood::Plant
+        } else {
+            Neighbourhood::Zones { hops: 1 }
+        }
+    }
+}
+
+/// The most zones on which DMPC plans plant-wide by default. Measured (docs/mpc.md,
+/// docs/scale.md): on a building of 4 zones of 3 valves from rest plant-wide DMPC costs 3.229
+/// against 3.631 over neighbourhoods of one hop; from 5 zones of 4 on, a quiet 30-s run costs
+/// less over neighbourhoods (7.118 against 8.345 at 25 agents, 8.612 against 14.333 at 50),
+/// with a per-agent step that stays within 2× to 100 agents where plant-wide DMPC's grows 3.5×.
+pub const PLANT_WIDE_ZONES_MAX: usize = 4;
+
 /// What one agent believes about every agent (itself included).
 #[derive(Debug, Clone, PartialEq)]
 struct View {
@@ -609,6 +629,17 @@ mod tests {
     use super::*;
     use crate::testing::{booster_at_rest, finite};
     use crate::{ControlInput, Controller};
+
+    #[test]
+    fn dmpc_plans_plant_wide_on_small_plants_and_over_neighbourhoods_on_larger_ones() {
+        use hydraulics::generate::{BuildingSpec, building};
+        let weights = agents::CostWeights::default();
+        let on = |net: &Network| Neighbourhood::for_plant(net, &Agents::from_network(net, &weights));
+        assert_eq!(on(&hydraulics::booster_station()), Neighbourhood::Plant);
+        assert_eq!(on(&building(&BuildingSpec::new(4, 3, 1)).unwrap()), Neighbourhood::Plant);
+        assert_eq!(on(&building(&BuildingSpec::new(2, 3, 2)).unwrap()), Neighbourhood::Plant);
+        assert_eq!(on(&building(&BuildingSpec::new(5, 4, 1)).unwrap()), Neighbourhood::Zones { hops: 1 });
+    }
 
     #[test]
     fn the_pumps_of_a_parallel_set_switch_in_the_sets_order() {

@@ -160,6 +160,10 @@ fn mpc_parameters(d: crate::mpc::MpcParams) -> Vec<ParameterInfo> {
 }
 
 /// A parameter that must be a whole number in lo … hi.
+/// `dmpc`'s `neighbourhood` when not given: the plant decides
+/// ([`crate::dmpc::Neighbourhood::for_plant`]).
+const NEIGHBOURHOOD_FOR_PLANT: f64 = -1.0;
+
 fn whole(controller: &str, key: &str, value: f64, lo: f64, hi: f64) -> Result<usize, ControlError> {
     if value.fract() == 0.0 && (lo..=hi).contains(&value) {
         Ok(value as usize)
@@ -401,8 +405,8 @@ pub fn catalogue() -> Vec<ControllerInfo> {
             })
             .chain(std::iter::once(ParameterInfo {
                 name: "neighbourhood",
-                default: 0.0,
-                description: "0: every agent on the plant-wide cost, all-to-all; h ≥ 1: each agent on the cost of the zones within h steps of its own, exchanging with them only (docs/mpc.md)",
+                default: NEIGHBOURHOOD_FOR_PLANT,
+                description: "-1: 0 on plants of up to 4 pump zones, 1 on larger ones; 0: every agent on the plant-wide cost, all-to-all; h ≥ 1: each agent on the cost of the zones within h steps of its own, exchanging with them only (docs/mpc.md)",
             }))
             .chain(
                 mpc_parameters(crate::dmpc::default_params())
@@ -675,9 +679,12 @@ pub fn build_with(
             };
             let params = mpc_params(name, &value)?;
             let rounds = whole(name, "rounds", value("rounds"), 0.0, 100.0)?;
-            let neighbourhood = match whole(name, "neighbourhood", value("neighbourhood"), 0.0, 1000.0)? {
-                0 => crate::dmpc::Neighbourhood::Plant,
-                hops => crate::dmpc::Neighbourhood::Zones { hops },
+            let neighbourhood = match value("neighbourhood") {
+                v if v == NEIGHBOURHOOD_FOR_PLANT => crate::dmpc::Neighbourhood::for_plant(ctx.network, ctx.agents),
+                v => match whole(name, "neighbourhood", v, 0.0, 1000.0)? {
+                    0 => crate::dmpc::Neighbourhood::Plant,
+                    hops => crate::dmpc::Neighbourhood::Zones { hops },
+                },
             };
             Ok(Box::new(crate::dmpc::Dmpc::with_neighbourhood(
                 ctx.network,

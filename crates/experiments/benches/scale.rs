@@ -20,7 +20,7 @@ fn main() {
     let duration = std::env::var("DURATION").ok().and_then(|d| d.parse().ok()).unwrap_or(60.0);
     let options = Options {
         plants: ["booster", "5x4", "10x4", "20x4"].iter().map(|p| Plant::parse(p).expect("valid")).collect(),
-        controllers: ["dmpc", "dmpc:neighbourhood=1", "mpc", "market"].map(String::from).to_vec(),
+        controllers: ["dmpc:neighbourhood=0", "dmpc:neighbourhood=1", "mpc", "market"].map(String::from).to_vec(),
         duration,
         ..Options::default()
     };

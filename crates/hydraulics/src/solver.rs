@@ -653,13 +653,16 @@ impl Solver {
             }
         }
         // A valve regulating since the last solve keeps its state (a warm start); one that was
-        // fixed then starts active.
+        // fixed then starts active. One active that does not hold its setting in the state
+        // given (a new setting, or a state from elsewhere) is restarted too.
         let mut restarted = false;
         for (&k, was) in self.regulating.iter().zip(was_regulating) {
             if self.fixed[k] == ControlStatus::Active && was != ControlStatus::Active {
                 restarted |= state.status[k] != LinkStatus::Active;
                 state.status[k] = LinkStatus::Active;
             }
+            restarted |=
+                state.status[k] == LinkStatus::Active && !holds_setting(network, k, conditions.settings[k], state);
         }
         for &k in &self.at_tanks {
             let link = &network.links[k];
@@ -1246,6 +1249,32 @@ fn status_update(
     }
     changed
 }
+
+/// Whether active EPANET valve `k` holds its `setting` in `state`: a PRV the head at its
+/// downstream end, z₂ + setting (bar), a PSV at its upstream end, z₁ + setting, each within
+/// [`HELD_HEAD_TOLERANCE`]; an FCV its flow, within [`HELD_FLOW_TOLERANCE`] of it. Other valves
+/// hold no setting of their own.
+fn holds_setting(network: &Network, k: usize, setting: f64, state: &HydraulicState) -> bool {
+    let link = &network.links[k];
+    let Some(valve) = link.kind.epanet_valve() else { return true };
+    let held_head = |node: usize| (state.heads[node] - network.nodes[node].elevation * BAR_PER_METRE - setting).abs();
+    match valve.kind {
+        EpanetValveKind::PressureReducing => held_head(link.to) <= HELD_HEAD_TOLERANCE,
+        EpanetValveKind::PressureSustaining => held_head(link.from) <= HELD_HEAD_TOLERANCE,
+        EpanetValveKind::FlowControl => {
+            (state.flows[k] - setting).abs() <= HELD_FLOW_TOLERANCE * setting.abs().max(1.0)
+        }
+        _ => true,
+    }
+}
+
+/// How near (bar) an active PRV or PSV must hold its head to count as holding it at the start
+/// of a solve ([`holds_setting`]); a nearer one only costs the solve a trial.
+const HELD_HEAD_TOLERANCE: f64 = 1e-6;
+
+/// How near, relative to the setting (or in m³/h below 1 m³/h), an active FCV must pass its
+/// setting to count as holding it at the start of a solve.
+const HELD_FLOW_TOLERANCE: f64 = 1e-6;
 
 /// EPANET 2.2's status check of the PRVs, PSVs and FCVs that regulate (not fixed open or
 /// closed): [`prv_status`], [`psv_status`], [`fcv_status`]. True if a status is (`test`) or

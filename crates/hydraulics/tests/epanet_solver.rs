@@ -347,6 +347,36 @@ fn a_valve_closed_then_set_active_regulates_again() {
     }
 }
 
+#[test]
+fn an_active_valve_given_a_new_setting_regulates_to_it() {
+    // Warm from a solve where it regulated, a valve whose setting changes must hold the new one:
+    // its held head or flow shows in no residual of the first trial, which is otherwise already
+    // converged (a line of flows that all halve stays mass-balanced). PRV 2 → 1.5 → 2.5 bar
+    // downstream, PSV 4 → 3 → 5 bar upstream, FCV 30 → 15 → 40 m³/h.
+    let cases = [
+        (EpanetValveKind::PressureReducing, [2.0, 1.5, 2.5], 5.0, 20.0),
+        (EpanetValveKind::PressureSustaining, [4.0, 3.0, 5.0], 0.0, 0.0),
+        (EpanetValveKind::FlowControl, [30.0, 15.0, 40.0], 0.0, 0.0),
+    ];
+    for (kind, settings_in_turn, outlet, demand) in cases {
+        let net = valve_line(60.0, kind.clone(), settings_in_turn[0], outlet, demand);
+        let (mut solver, mut s) = (Solver::new(&net), HydraulicState::cold(&net));
+        let mut settings = net.initial_settings();
+        for setting in settings_in_turn {
+            settings[1] = setting;
+            solver.solve_steady(&net, &settings, &mut s).unwrap_or_else(|e| panic!("{}: {e}", kind.code()));
+            assert_eq!(s.status[1], LinkStatus::Active, "{} at {setting}", kind.code());
+            let held = match kind {
+                EpanetValveKind::PressureReducing => pressure(&net, &s, "j2"),
+                EpanetValveKind::PressureSustaining => pressure(&net, &s, "j1"),
+                _ => flow(&net, &s, "v"),
+            };
+            assert!((held - setting).abs() < 1e-6, "{}: holds {held}, setting {setting}", kind.code());
+            assert_balanced(&net, &s);
+        }
+    }
+}
+
 fn tank(id: &str, z: f64, level: f64) -> Node {
     let t = hydraulics::Tank {
         initial_level: level,
