@@ -1267,10 +1267,16 @@ fn train_madrl(args: &TrainArgs) -> Result<()> {
         experiments::madrl::apply_params(&mut env, &mut maac, &args.param)?;
         staging::staged(&args.out, args.force, |dir| train(dir))?
     };
-    let best = match (s.best_day_cost, s.best_episode) {
+    let mut best = match (s.best_day_cost, s.best_episode) {
         (Some(cost), Some(episode)) => format!(", best day cost {cost:.2} at episode {episode}"),
         _ => String::new(),
     };
+    if let (Some(cost), Some(deviation), Some(below)) =
+        (s.reference_day_cost, s.reference_day_flow_deviation, s.best_below_reference)
+    {
+        let relation = if below { "below" } else { "not below" };
+        best += &format!(" ({relation} proportional pressure's {cost:.2} and {deviation:.4} m³/h on both)");
+    }
     eprintln!(
         "trained {} MADRL: {} episodes, {} updates, {:.0} s wall ({:.0} s training, {:.0} s evaluating), final episode reward {:.4}{best} → {}",
         s.observation,

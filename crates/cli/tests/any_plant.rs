@@ -142,7 +142,14 @@ fn train_and_run_on_a_building(root: &Path, settings: &[&str]) -> (serde_json::V
     // the best of the actors (column 7) and the target actors (column 9)
     let targets = curve.lines().skip(1).filter_map(|l| l.split(',').nth(9).and_then(|x| x.parse::<f64>().ok()));
     let lowest = evaluated.iter().copied().chain(targets).fold(f64::INFINITY, f64::min);
-    assert!((best - lowest).abs() < 1e-5, "{best} {curve}");
+    // a checkpoint below proportional pressure (run on the same scenario) on both measures is
+    // preferred; else the lowest cost
+    let reference = training["reference_day_cost"].as_f64().unwrap();
+    match training["best_below_reference"].as_bool() {
+        Some(false) => assert!((best - lowest).abs() < 1e-5, "{best} {curve}"),
+        Some(true) => assert!(best < reference, "{best} vs {reference}"),
+        None => panic!("no reference: {training}"),
+    }
     let policy = format!("policy={}", path(&madrl.join("policy.safetensors")));
 
     // On its own plant: it runs, and the policy kept is the best evaluated, cost for cost.
@@ -188,9 +195,11 @@ fn madrl_on_set_points_trains_for_a_generated_building_and_runs_its_local_loops_
 #[test]
 fn madrl_on_pump_curves_trains_for_a_generated_building_on_the_curves_proportional_pressure_designs_there() {
     let root = scratch("madrl-curves");
-    let (training, summary, _) =
-        train_and_run_on_a_building(&root, &["--param", "levels=6", "--param", "actions=curves"]);
+    let settings = ["levels=6", "actions=curves", "valve_span=0.1", "pump_span=0.25"].map(|p| ["--param", p]);
+    let (training, summary, _) = train_and_run_on_a_building(&root, settings.as_flattened());
     assert_eq!(training["set_points"].as_bool(), Some(true), "{training}");
+    assert_eq!((training["valve_span"].as_f64(), training["pump_span"].as_f64()), (Some(0.1), Some(0.25)));
+    assert_eq!(summary["parameters"]["valve_span"].as_f64(), Some(0.1), "the run acts on the spans trained with");
     // the curves recorded are proportional pressure's on the evaluation scenario, S = 1.0
     let scenario = root.join("plant").join("scenario.toml");
     let out = root.join("pp");
@@ -200,6 +209,9 @@ fn madrl_on_pump_curves_trains_for_a_generated_building_on_the_curves_proportion
     let pumps: Vec<&String> =
         pp["parameters"].as_object().unwrap().keys().filter(|k| k.ends_with(".dp_const_bar")).collect();
     assert!(!curves.is_empty() && curves.len() == pumps.len(), "{training} {pp}");
+    // the reference of the checkpoint rule is that run
+    assert_eq!(training["reference_day_cost"], pp["total_cost"], "{training} {pp}");
+    assert_eq!(training["reference_day_flow_deviation"], pp["flow_deviation_mean"], "{training} {pp}");
     for key in pumps {
         let slope = key.replace(".dp_const_bar", ".l_prop_bar_per_m3h");
         for k in [key.as_str(), slope.as_str()] {

@@ -61,6 +61,9 @@ impl Agency<MadrlAgent> {
         }
         if policy.set_points {
             parameters.push(("set_points".to_string(), 1.0));
+            // the spans of the factors' grid, as the file records them
+            parameters.push(("valve_span".to_string(), policy.spans.valve));
+            parameters.push(("pump_span".to_string(), policy.spans.pump));
         }
         // the designed pump curves that the pumps' actions scale, as the file records them
         for (p, &(constant, slope)) in agents.pumps().zip(&policy.pump_curves) {

@@ -7,7 +7,11 @@
 //! on the curves that `proportional-pressure` designs for the scenario (`--param
 //! actions=curves`): the pair of g = 1 is proportional pressure at S = 1.0.
 //!
-//! `cargo run --release -p experiments --example setpoint_floor -- [M] [scenario] [constant|curves]`
+//! The factors' spans (`--param valve_span`, `pump_span`) are the 4th and 5th arguments (default
+//! 0.5); `trivial` as the 6th skips the per-period search.
+//!
+//! `cargo run --release -p experiments --example setpoint_floor -- [M] [scenario] [constant|curves]
+//! [valve span] [pump span] [trivial]`
 
 use learning::env::{EnvConfig, MultiAgentEnv, ObservationSet, Task};
 
@@ -20,6 +24,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Some("curves") => true,
         Some(other) => return Err(format!("mode '{other}': constant or curves").into()),
     };
+    let span = |k: usize| args.get(k).map_or(Ok(0.5), |a| a.parse::<f64>());
+    let spans = learning::env::FactorSpans { valve: span(4)?, pump: span(5)? };
+    let search = args.get(6).map(String::as_str) != Some("trivial");
     let scenario = experiments::scenario::Scenario::load(&path)?;
     let config = EnvConfig {
         observation: ObservationSet::Partial,
@@ -30,6 +37,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         dt: scenario.dt,
         set_points: true,
         pump_curves: curves,
+        spans,
         local: scenario.local,
         weights: scenario.weights,
         ..EnvConfig::default()
@@ -96,6 +104,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             least_deviation = *dev;
             println!("  Pareto front of the trivial policies: {pair:?} cost {cost:.2}, mean |ΔQ| {dev:.4} m³/h");
         }
+    }
+    if !search {
+        return Ok(());
     }
     let mut e = start.clone();
     let (mut cost, mut dev) = (0.0, 0.0);

@@ -5,7 +5,9 @@
 //! With an [`Evaluation`] the actors are run through the evaluation scenario (the 30-min day)
 //! every so many episodes, by the same controller (`madrl-central`/`madrl-partial`) and runner
 //! as `fluidmas run`; the day's total cost and flow deviation go into the curve, and the policy
-//! kept is the checkpoint with the lowest day cost. The evaluation reads the actors only, so
+//! kept is the checkpoint with the lowest day cost (with shaping: cost + W·Σ|ΔQ|), preferring
+//! any checkpoint below proportional pressure (run once on the same day) on both the cost and
+//! the mean flow deviation. The evaluation reads the actors only, so
 //! training itself is as without it (same seed, same curve and networks).
 //!
 //! Files in the output folder: `checkpoint.safetensors` (everything to resume), `curve.csv`
@@ -88,13 +90,14 @@ pub fn default_maac(seed: u64) -> MaacConfig {
 /// The `--param` settings of the shipped policies (`docs/madrl.md`), which `fluidmas reproduce
 /// --retrain` trains with: set points of the local loops with the pumps on scaled proportional
 /// pressure curves (`actions=curves`), on day-like demands, the reward shaped by the flow
-/// deviation (W = 0.1 for partial, 0.2 for central).
+/// deviation (W = 0.1 for partial, 0.2 for central); partial's factors closer to 1 (valve span
+/// 0.03, pump span 0.25; central keeps ½).
 pub fn shipped_params(set: ObservationSet) -> Vec<String> {
-    let weight = match set {
-        ObservationSet::Partial => "deviation_weight=0.1",
-        ObservationSet::Central => "deviation_weight=0.2",
+    let variant: &[&str] = match set {
+        ObservationSet::Partial => &["deviation_weight=0.1", "valve_span=0.03", "pump_span=0.25"],
+        ObservationSet::Central => &["deviation_weight=0.2"],
     };
-    ["actions=curves", "walk=0.02", weight].map(String::from).to_vec()
+    ["actions=curves", "walk=0.02"].iter().chain(variant).map(|p| p.to_string()).collect()
 }
 
 /// Why training failed.
@@ -147,6 +150,14 @@ pub fn apply_params(env: &mut EnvConfig, maac: &mut MaacConfig, params: &[String
                 }
             }
             "deviation_weight" => env.deviation_weight = non_negative("deviation_weight must be a weight ≥ 0")?,
+            "valve_span" | "pump_span" => {
+                let span = text
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|s| s.is_finite() && *s > 0.0 && *s < 1.0)
+                    .ok_or_else(|| fail(format!("{key} must be a span in (0, 1)")))?;
+                *(if key == "valve_span" { &mut env.spans.valve } else { &mut env.spans.pump }) = span;
+            }
             "seed" => return Err(fail("the seed is set with --seed".into())),
             _ => {
                 let mut fields = serde_json::to_value(*maac).map_err(|e| fail(e.to_string()))?;
@@ -175,8 +186,18 @@ pub fn apply_params(env: &mut EnvConfig, maac: &mut MaacConfig, params: &[String
 }
 
 /// The environment's settings that `--param` takes besides the fields of [`MaacConfig`].
-const ENV_PARAMS: [&str; 8] =
-    ["levels", "episode", "hold", "max_demand", "walk", "delta", "actions", "deviation_weight"];
+const ENV_PARAMS: [&str; 10] = [
+    "levels",
+    "episode",
+    "hold",
+    "max_demand",
+    "walk",
+    "delta",
+    "actions",
+    "deviation_weight",
+    "valve_span",
+    "pump_span",
+];
 
 /// The record of a training run (`training.json`).
 #[derive(Debug, Clone, Serialize)]
@@ -201,6 +222,10 @@ pub struct TrainSummary {
     pub delta: f64,
     /// The actions are set points of the local loops (`--param actions=setpoint` or `curves`).
     pub set_points: bool,
+    /// Spans of the valves' factors and of the pumps' gains (`--param valve_span`, `pump_span`;
+    /// set points only).
+    pub valve_span: f64,
+    pub pump_span: f64,
     /// The pumps' designed proportional pressure curves (Δp_0 bar, l_prop bar per m³/h) that
     /// their set points scale (`--param actions=curves`; empty otherwise).
     pub pump_curves: Vec<(f64, f64)>,
@@ -213,6 +238,13 @@ pub struct TrainSummary {
     /// The mean flow deviation (m³/h) of that policy on the evaluation scenario, where it was
     /// evaluated in this run (not after `--resume`).
     pub best_day_flow_deviation: Option<f64>,
+    /// The reference controller's total cost and mean flow deviation (m³/h) on the evaluation
+    /// scenario (`proportional-pressure`, S = 1.0), where evaluated.
+    pub reference_day_cost: Option<f64>,
+    pub reference_day_flow_deviation: Option<f64>,
+    /// Whether the policy kept is below the reference on both measures (the selection rule
+    /// prefers such a checkpoint), where evaluated.
+    pub best_below_reference: Option<bool>,
     /// Wall time of the evaluations (s), besides `wall_s` of training.
     pub evaluation_s: f64,
     /// The `--param` settings this run was made with.
@@ -292,6 +324,7 @@ pub fn train(
             .with_delta(env.delta)
             .with_set_points(env.set_points)
             .with_pump_curves(curves.clone())
+            .with_spans(env.spans)
     };
     let recipe = |trainer: &Trainer<MultiAgentEnv>| {
         format!(
@@ -310,8 +343,10 @@ pub fn train(
         .min_by(|a, b| a.0.total_cmp(&b.0));
     let mut best_deviation = None;
     // the lowest day score so far (the cost where there is no shaping; a resumed run with
-    // shaping starts afresh, its curve holding no summed deviations)
+    // shaping starts afresh, its curve holding no summed deviations), and whether that
+    // checkpoint is below the reference on both measures (unknown after a resume: no)
     let mut best_score = if env.deviation_weight > 0.0 { None } else { best.map(|b| b.0) };
+    let mut best_below = false;
     let mut evaluation_s = 0.0;
     while trainer.episodes() < options.episodes {
         let point = trainer.round()?;
@@ -334,8 +369,10 @@ pub fn train(
                             p.target_day_cost = Some(cost);
                         }
                     }
-                    if best_score.is_none_or(|c| score < c) {
+                    let below = day.below_reference(cost, deviation);
+                    if replaces((below, score), best_score.map(|c| (best_below, c))) {
                         (best, best_deviation, best_score) = (Some((cost, now)), Some(deviation), Some(score));
+                        best_below = below;
                         std::fs::copy(&day.candidate, &policy_path)
                             .map_err(|e| MadrlError::Io { path: policy_path.clone(), message: e.to_string() })?;
                     }
@@ -370,11 +407,16 @@ pub fn train(
         walk: env.walk,
         delta: env.delta,
         set_points: env.set_points,
+        valve_span: env.spans.valve,
+        pump_span: env.spans.pump,
         pump_curves: curves.clone(),
         deviation_weight: env.deviation_weight,
         best_day_cost: best.map(|b| b.0),
         best_episode: best.map(|b| b.1),
         best_day_flow_deviation: best_deviation,
+        reference_day_cost: day.as_ref().map(|d| d.reference.0),
+        reference_day_flow_deviation: day.as_ref().map(|d| d.reference.1),
+        best_below_reference: day.as_ref().map(|_| best_below),
         evaluation_s,
         params: params.clone(),
         threads: rayon::current_num_threads(),
@@ -396,6 +438,16 @@ pub fn train(
     Ok(summary)
 }
 
+/// The checkpoint rule: whether an evaluated checkpoint (below the reference on both measures,
+/// its score) replaces the best so far (the same, none before the first): one below the
+/// reference beats one that is not; between two alike, the lower score.
+fn replaces(candidate: (bool, f64), best: Option<(bool, f64)>) -> bool {
+    match best {
+        None => true,
+        Some((below, score)) => (candidate.0 && !below) || (candidate.0 == below && candidate.1 < score),
+    }
+}
+
 /// The pumps' proportional pressure curves (Δp_0 bar, l_prop bar per m³/h), in agent order,
 /// designed for the valves' design flows `design_flows` (m³/h per agent) as the controller
 /// `proportional-pressure` designs them ([`control::design::design_pressure_curves`]): the
@@ -411,20 +463,42 @@ pub fn design_pump_curves(
     Ok(designed.into_iter().map(|(c, _)| (c.constant, c.slope)).collect())
 }
 
-/// The evaluation scenario with the MADRL controller of the observation set, and the file the
-/// actors under evaluation are written to (`last.safetensors`).
+/// The controller whose day a checkpoint should beat on both measures: proportional pressure at
+/// S = 1.0 (the `proportional-pressure` defaults).
+pub const REFERENCE_CONTROLLER: &str = "proportional-pressure";
+
+/// The evaluation scenario with the MADRL controller of the observation set, the file the
+/// actors under evaluation are written to (`last.safetensors`), and the reference controller's
+/// total cost and mean flow deviation (m³/h) on the same scenario.
 struct DayEvaluation {
     scenario: Scenario,
     candidate: PathBuf,
+    reference: (f64, f64),
 }
 
 impl DayEvaluation {
     fn new(e: &Evaluation, set: ObservationSet, out: &Path) -> Result<Self, MadrlError> {
         let fail = |message: String| MadrlError::Evaluate { scenario: e.scenario.clone(), message };
-        let scenario = Scenario::load(&e.scenario)
-            .and_then(|s| s.with_controller(&format!("madrl-{}", set.name()), &[]))
-            .map_err(|err| fail(err.to_string()))?;
-        Ok(DayEvaluation { scenario, candidate: out.join("last.safetensors") })
+        let loaded = Scenario::load(&e.scenario).map_err(|err| fail(err.to_string()))?;
+        let reference = loaded
+            .clone()
+            .with_controller(REFERENCE_CONTROLLER, &[])
+            .map_err(|err| fail(err.to_string()))
+            .and_then(|s| run(&s, &mut |_| {}).map_err(|err| fail(format!("{REFERENCE_CONTROLLER}: {err}"))))?
+            .summary;
+        let scenario =
+            loaded.with_controller(&format!("madrl-{}", set.name()), &[]).map_err(|err| fail(err.to_string()))?;
+        Ok(DayEvaluation {
+            scenario,
+            candidate: out.join("last.safetensors"),
+            reference: (reference.total_cost, reference.flow_deviation_mean),
+        })
+    }
+
+    /// Whether a day of total cost `cost` and mean flow deviation `deviation` (m³/h) is below
+    /// the reference's on both.
+    fn below_reference(&self, cost: f64, deviation: f64) -> bool {
+        cost < self.reference.0 && deviation < self.reference.1
     }
 
     /// Total cost, mean flow deviation (m³/h) and the flow deviation summed over valves and
@@ -500,6 +574,15 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_checkpoint_below_the_reference_on_both_measures_is_kept_before_a_cheaper_one() {
+        assert!(replaces((false, 90.0), None), "the first is kept");
+        assert!(replaces((false, 70.0), Some((false, 80.0))) && !replaces((false, 85.0), Some((false, 80.0))));
+        assert!(replaces((true, 75.0), Some((false, 66.0))), "below the reference beats a lower score");
+        assert!(!replaces((false, 60.0), Some((true, 75.0))));
+        assert!(replaces((true, 72.0), Some((true, 75.0))) && !replaces((true, 76.0), Some((true, 75.0))));
+    }
+
+    #[test]
     fn params_set_environment_and_maac_settings_or_name_what_is_wrong() {
         let (mut env, mut maac) = (EnvConfig::default(), default_maac(1));
         let params = ["levels=20", "hold = 2", "batch=256", "gamma=0.95", "reward_scale=30"].map(String::from);
@@ -511,6 +594,8 @@ mod tests {
         assert!(env.set_points && !env.pump_curves);
         apply_params(&mut env, &mut maac, &["actions=curves".into(), "deviation_weight=0.5".into()]).unwrap();
         assert!(env.set_points && env.pump_curves && env.deviation_weight == 0.5);
+        apply_params(&mut env, &mut maac, &["valve_span=0.1".into(), "pump_span=0.25".into()]).unwrap();
+        assert_eq!((env.spans.valve, env.spans.pump), (0.1, 0.25));
         assert_eq!((maac.batch, maac.gamma, maac.reward_scale), (256, 0.95, 30.0));
         let mut error = |p: &str| apply_params(&mut env, &mut maac, &[p.to_string()]).unwrap_err().to_string();
         let e = error("bogus=1");
@@ -522,6 +607,7 @@ mod tests {
         assert!(error("seed=3").contains("--seed"));
         assert!(error("actions=speed").contains("levels, setpoint or curves"));
         assert!(error("deviation_weight=-1").contains("deviation_weight"));
+        assert!(error("valve_span=1").contains("valve_span") && error("pump_span=0").contains("pump_span"));
         assert!(error("tau").contains("KEY=VALUE"));
         assert!(error("critic_hidden=30").contains("multiple of heads"));
     }

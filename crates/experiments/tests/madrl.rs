@@ -26,13 +26,14 @@ fn end_to_end_madrl_agents_on_pump_curves_cost_less_than_proportional_pressure_a
     // Proportional pressure S = 1.0: 76.59, mean flow deviation 0.0115 m³/h.
     assert!((pp.total_cost - 76.59).abs() < 0.01 && (pp.flow_deviation_mean - 0.0115).abs() < 1e-4, "{pp:?}");
     // The shipped policies (docs/madrl.md), set points of the local loops with the pumps on
-    // scaled proportional pressure curves: central 66.16 and 0.0151 m³/h, partial 68.13 and
-    // 0.0159 (the best evaluated checkpoints of their runs); 2 % margin. Both cost less than the
-    // constant set points they replace (76.79 / 0.0180, 76.08 / 0.0217) and than proportional
-    // pressure (118 % and 121 % of MPC 56.25 against 136 %), with a larger flow deviation
-    // than proportional pressure: the aim of #22 (below it on both) is not met.
-    for (name, per_step, cost, deviation) in
-        [("madrl-central", 42, 66.16, 0.0151), ("madrl-partial", 30, 68.13, 0.0159)]
+    // scaled proportional pressure curves: central 66.16 and 0.0151 m³/h (factor spans ½),
+    // partial 65.38 and 0.0139 (valve span 0.03, pump span 0.25), the best evaluated checkpoints
+    // of their runs; 2 % margin. Both cost less than the constant set points they replace
+    // (76.79 / 0.0180, 76.08 / 0.0217), less than 120 % of MPC (56.25) and less than
+    // proportional pressure (118 % and 116 % against 136 %), with a larger flow deviation than
+    // proportional pressure: the aim of #22 (below it on both) is not met.
+    for (name, per_step, cost, deviation, spans) in
+        [("madrl-central", 42, 66.16, 0.0151, (0.5, 0.5)), ("madrl-partial", 30, 65.38, 0.0139, (0.03, 0.25))]
     {
         let r = run(&scenario_on(day, name, &[]), &mut |_| {}).unwrap().summary;
         assert!((r.total_cost / cost - 1.0).abs() < 0.02, "{name}: {} vs {cost} shipped", r.total_cost);
@@ -40,6 +41,7 @@ fn end_to_end_madrl_agents_on_pump_curves_cost_less_than_proportional_pressure_a
         assert!(r.total_cost < 0.5 * 155.0 && r.flow_deviation_mean < 0.5 * 0.056, "{name}: not below the levels");
         assert!(r.total_cost < 76.08 && r.flow_deviation_mean < 0.0180, "{name}: not below the constant set points");
         assert!(r.total_cost < 0.92 * pp.total_cost, "{name}: {} vs {}", r.total_cost, pp.total_cost);
+        assert!(r.total_cost < 1.2 * 56.25, "{name}: {} above 120 % of MPC", r.total_cost);
         assert!(
             r.flow_deviation_mean > pp.flow_deviation_mean,
             "{name}: below proportional pressure on deviation now: update the docs and this test"
@@ -50,6 +52,8 @@ fn end_to_end_madrl_agents_on_pump_curves_cost_less_than_proportional_pressure_a
         }
         assert!(r.total_cost < 0.07 * none.total_cost, "{name}: {} vs uncontrolled {}", r.total_cost, none.total_cost);
         assert_eq!(r.parameters.get("set_points"), Some(&1.0), "{name}");
+        let grid = (r.parameters.get("valve_span").copied(), r.parameters.get("pump_span").copied());
+        assert_eq!(grid, (Some(spans.0), Some(spans.1)), "{name}: the factor spans of its file");
         // every 0.5 s: central agents send their outputs (and demands) to all six others;
         // partial ones only the five valves their demand
         assert_eq!(r.messages, per_step * 3600, "{name}");

@@ -22,11 +22,43 @@
 //!   (Δp_0, l_prop) a designed curve given per pump (proportional pressure's, from
 //!   `control::design`) and g_j the valves' factors f_j (M = 10: 0.5 … 1.5, g_5 = 1: the
 //!   designed curve itself).
+//! - **Spans** ([`FactorSpans`]): the factors are f_j = 1 + s·x_j·|x_j| with a span s of their
+//!   own for the valves and for the pumps' gains (default s = ½, the grid above). A smaller span
+//!   puts the same M actions closer to 1: s = 0.1 gives the valves 0.9, 0.944, 0.975, 0.994, 1,
+//!   1.006, 1.025, 1.056, 1.1 (M = 10), s = 0.25 the pumps 0.75, 0.859, 0.938, 0.984, 1, 1.016,
+//!   1.063, 1.141, 1.25.
 
 use agents::{Action, AgentKind, Agents};
 use hydraulics::{LinkKind, Network};
 
 use super::error::EnvError;
+
+/// The spans s of the set points' factors f_j = 1 + s·x_j·|x_j| (module doc): the valves'
+/// demand factors and the pumps' curve gains, each in (0, 1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FactorSpans {
+    pub valve: f64,
+    pub pump: f64,
+}
+
+impl Default for FactorSpans {
+    /// s = ½ for both: factors 0.5 … 1.5.
+    fn default() -> Self {
+        FactorSpans { valve: 0.5, pump: 0.5 }
+    }
+}
+
+impl FactorSpans {
+    /// Both spans in (0, 1) (so that every factor but f_0 is > 0), else the field that is not.
+    pub fn check(&self) -> Result<(), EnvError> {
+        for (field, s) in [("valve_span", self.valve), ("pump_span", self.pump)] {
+            if !(s.is_finite() && s > 0.0 && s < 1.0) {
+                return Err(EnvError::Config { field, value: s.to_string(), rule: "must be in (0, 1)" });
+            }
+        }
+        Ok(())
+    }
+}
 
 /// The command (relative speed or opening) of every level of every agent.
 #[derive(Debug, Clone, PartialEq)]
@@ -76,15 +108,17 @@ impl ActionLevels {
         Ok(ActionLevels { values, steps: Vec::new(), delta: 0.0, range, set_points: Vec::new(), slopes: Vec::new() })
     }
 
-    /// Set-point actions: `m` ≥ 3 set points for each agent's local loop (the module's f_a and
-    /// Δp_j); start states are drawn from `m` levels. A pump whose shut-off head is not finite
-    /// (a constant-power pump) has no set-point grid and is refused, naming it.
-    pub fn set_points(network: &Network, agents: &Agents, m: usize) -> Result<Self, EnvError> {
+    /// Set-point actions: `m` ≥ 3 set points for each agent's local loop (the module's f_a of
+    /// span `spans.valve`, and Δp_j); start states are drawn from `m` levels. A pump whose
+    /// shut-off head is not finite (a constant-power pump) has no set-point grid and is
+    /// refused, naming it.
+    pub fn set_points(network: &Network, agents: &Agents, m: usize, spans: FactorSpans) -> Result<Self, EnvError> {
         if m < 3 {
             return Err(EnvError::Config { field: "levels", value: m.to_string(), rule: "set points need M ≥ 3" });
         }
+        spans.check()?;
         let mut levels = ActionLevels::new(network, agents, m)?;
-        let factors = set_point_factors(m);
+        let factors = set_point_factors(m, spans.valve);
         let mut set_points = Vec::with_capacity(agents.len());
         for (i, a) in agents.list.iter().enumerate() {
             set_points.push(match (&network.links[a.link].kind, a.kind) {
@@ -106,14 +140,15 @@ impl ActionLevels {
         Ok(levels)
     }
 
-    /// Set points whose pump actions are pressure curves (the module's g_j·(Δp_0 + l_prop·Q)):
-    /// `curves[p]` = (Δp_0 bar, l_prop bar per m³/h) of the p-th pump in agent order, both
-    /// finite and ≥ 0; `m` ≥ 3.
+    /// Set points whose pump actions are pressure curves (the module's g_j·(Δp_0 + l_prop·Q),
+    /// g of span `spans.pump`, the valves' f of span `spans.valve`): `curves[p]` = (Δp_0 bar,
+    /// l_prop bar per m³/h) of the p-th pump in agent order, both finite and ≥ 0; `m` ≥ 3.
     pub fn pressure_curves(
         network: &Network,
         agents: &Agents,
         m: usize,
         curves: &[(f64, f64)],
+        spans: FactorSpans,
     ) -> Result<Self, EnvError> {
         let pumps: Vec<usize> = agents.pumps().collect();
         if curves.len() != pumps.len() {
@@ -135,13 +170,14 @@ impl ActionLevels {
         if m < 3 {
             return Err(EnvError::Config { field: "levels", value: m.to_string(), rule: "set points need M ≥ 3" });
         }
+        spans.check()?;
         let mut levels = ActionLevels::new(network, agents, m)?;
-        let factors = set_point_factors(m);
-        levels.set_points = vec![factors.clone(); agents.len()];
+        levels.set_points = vec![set_point_factors(m, spans.valve); agents.len()];
         levels.slopes = vec![vec![0.0; m]; agents.len()];
+        let gains = set_point_factors(m, spans.pump);
         for (&i, &(constant, slope)) in pumps.iter().zip(curves) {
-            levels.set_points[i] = factors.iter().map(|g| g * constant).collect();
-            levels.slopes[i] = factors.iter().map(|g| g * slope).collect();
+            levels.set_points[i] = gains.iter().map(|g| g * constant).collect();
+            levels.slopes[i] = gains.iter().map(|g| g * slope).collect();
         }
         Ok(levels)
     }
@@ -236,12 +272,12 @@ impl ActionLevels {
 }
 
 /// The valves' demand factors f_a of set points (and the pumps' curve gains g_a): f_0 = 0,
-/// f_j = 1 + ½·x_j·|x_j|, x_j evenly spaced in [−1, 1] for j = 1 … m − 1; `m` ≥ 3.
-fn set_point_factors(m: usize) -> Vec<f64> {
+/// f_j = 1 + s·x_j·|x_j|, x_j evenly spaced in [−1, 1] for j = 1 … m − 1, s the span; `m` ≥ 3.
+fn set_point_factors(m: usize, span: f64) -> Vec<f64> {
     std::iter::once(0.0)
         .chain((1..m).map(|j| {
             let x = -1.0 + 2.0 * (j - 1) as f64 / (m - 2) as f64;
-            1.0 + 0.5 * x * x.abs()
+            1.0 + span * x * x.abs()
         }))
         .collect()
 }
@@ -298,7 +334,7 @@ mod tests {
     fn set_points_scale_a_valves_demand_and_give_pumps_the_shut_off_heads_of_the_speed_levels() {
         let check = |net: &Network| {
             let agents = Agents::from_network(net, &agents::CostWeights::default());
-            let l = ActionLevels::set_points(net, &agents, 10).unwrap();
+            let l = ActionLevels::set_points(net, &agents, 10, FactorSpans::default()).unwrap();
             assert!(l.is_set_points() && !ActionLevels::new(net, &agents, 10).unwrap().is_set_points());
             let (p, v) = (agents.pumps().next().unwrap(), agents.valves().next().unwrap());
             let LinkKind::Pump(pump) = &net.links[agents.list[p].link].kind else { panic!("not a pump") };
@@ -318,7 +354,7 @@ mod tests {
                 let n = l.command(p, a);
                 assert!((constant - pump.shutoff_head(n)).abs() < 1e-12 && slope == 0.0);
             }
-            assert!(ActionLevels::set_points(net, &agents, 2).is_err());
+            assert!(ActionLevels::set_points(net, &agents, 2, FactorSpans::default()).is_err());
         };
         check(&hydraulics::booster_station());
         check(&hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap());
@@ -330,8 +366,8 @@ mod tests {
             let agents = Agents::from_network(net, &agents::CostWeights::default());
             let pumps: Vec<usize> = agents.pumps().collect();
             let curves: Vec<(f64, f64)> = (0..pumps.len()).map(|k| (0.1 + 0.01 * k as f64, 0.05)).collect();
-            let l = ActionLevels::pressure_curves(net, &agents, 10, &curves).unwrap();
-            let constant = ActionLevels::set_points(net, &agents, 10).unwrap();
+            let l = ActionLevels::pressure_curves(net, &agents, 10, &curves, FactorSpans::default()).unwrap();
+            let constant = ActionLevels::set_points(net, &agents, 10, FactorSpans::default()).unwrap();
             assert!(l.is_set_points());
             let v = agents.valves().next().unwrap();
             for a in 0..10 {
@@ -346,11 +382,51 @@ mod tests {
                 }
                 assert_eq!(l.action(p, 5, 0.0, 0.7), Action::PressureCurve { constant: c, slope: s }, "g = 1");
             }
-            assert!(ActionLevels::pressure_curves(net, &agents, 10, &curves[1..]).is_err(), "one curve per pump");
+            assert!(
+                ActionLevels::pressure_curves(net, &agents, 10, &curves[1..], FactorSpans::default()).is_err(),
+                "one curve per pump"
+            );
             let mut bad = curves.clone();
             bad[0].1 = f64::NAN;
-            assert!(ActionLevels::pressure_curves(net, &agents, 10, &bad).is_err());
-            assert!(ActionLevels::pressure_curves(net, &agents, 2, &curves).is_err());
+            assert!(ActionLevels::pressure_curves(net, &agents, 10, &bad, FactorSpans::default()).is_err());
+            assert!(ActionLevels::pressure_curves(net, &agents, 2, &curves, FactorSpans::default()).is_err());
+        };
+        check(&hydraulics::booster_station());
+        check(&hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap());
+    }
+
+    #[test]
+    fn spans_put_the_valves_factors_and_the_pumps_gains_closer_to_one() {
+        let check = |net: &Network| {
+            let agents = Agents::from_network(net, &agents::CostWeights::default());
+            let pumps: Vec<usize> = agents.pumps().collect();
+            let curves: Vec<(f64, f64)> = (0..pumps.len()).map(|k| (0.1 + 0.01 * k as f64, 0.05)).collect();
+            let spans = FactorSpans { valve: 0.1, pump: 0.25 };
+            let l = ActionLevels::pressure_curves(net, &agents, 10, &curves, spans).unwrap();
+            let v = agents.valves().next().unwrap();
+            let factors: Vec<f64> = (0..10)
+                .map(|a| match l.action(v, a, 0.4, 0.3) {
+                    Action::Flow(q) => q / 0.4,
+                    other => panic!("{other:?}"),
+                })
+                .collect();
+            let want = [0.0, 0.9, 0.94375, 0.975, 0.99375, 1.0, 1.00625, 1.025, 1.05625, 1.1];
+            for (f, w) in factors.iter().zip(want) {
+                assert!((f - w).abs() < 1e-12, "{factors:?}");
+            }
+            let gains = [0.75, 0.859375, 0.9375, 0.984375, 1.0, 1.015625, 1.0625, 1.140625, 1.25];
+            for (&p, &(c, s)) in pumps.iter().zip(&curves) {
+                for (a, g) in (1..10).zip(gains) {
+                    let Action::PressureCurve { constant, slope } = l.action(p, a, 0.0, 0.7) else { panic!("{a}") };
+                    assert!((constant - g * c).abs() < 1e-15 && (slope - g * s).abs() < 1e-15, "{a}");
+                }
+            }
+            let constant = ActionLevels::set_points(net, &agents, 10, spans).unwrap();
+            assert_eq!(constant.action(v, 3, 0.4, 0.3), l.action(v, 3, 0.4, 0.3), "the valves' span alone");
+            for bad in [FactorSpans { valve: 0.0, pump: 0.5 }, FactorSpans { valve: 0.5, pump: 1.0 }] {
+                let e = ActionLevels::pressure_curves(net, &agents, 10, &curves, bad).unwrap_err().to_string();
+                assert!(e.contains("span"), "{e}");
+            }
         };
         check(&hydraulics::booster_station());
         check(&hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap());

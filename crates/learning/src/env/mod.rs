@@ -25,7 +25,7 @@ use hydraulics::{Network, Quantity, Simulator};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-pub use actions::ActionLevels;
+pub use actions::{ActionLevels, FactorSpans};
 pub use error::EnvError;
 pub use exchange::{Exchange, ObservationSet};
 pub use faults::EnvFaults;
@@ -64,6 +64,9 @@ pub struct EnvConfig {
     /// r = −(Σ_i c_i + W·Σ_valves |Q_i − d_i|) (Q, d in m³/h), W this weight (0: the paper's
     /// r = −Σ_i c_i).
     pub deviation_weight: f64,
+    /// With `set_points`: the spans of the valves' factors and the pumps' curve gains
+    /// ([`FactorSpans`]; default ½, factors 0.5 … 1.5).
+    pub spans: FactorSpans,
     /// The local loops that set points act through, run every `local.period` as the runner
     /// runs them (a scenario's `[local]`; the default is the scenarios' default).
     pub local: LocalGains,
@@ -85,6 +88,7 @@ impl Default for EnvConfig {
             set_points: false,
             pump_curves: false,
             deviation_weight: 0.0,
+            spans: FactorSpans::default(),
             local: LocalGains::default(),
             weights: CostWeights::default(),
         }
@@ -250,9 +254,9 @@ impl MultiAgentEnv {
             return Err(bad("agents", agents.len() as f64, "MADRL needs at least two agents (pumps and valves)"));
         }
         let levels = if let Some(curves) = curves {
-            ActionLevels::pressure_curves(&network, &agents, config.levels, curves)?
+            ActionLevels::pressure_curves(&network, &agents, config.levels, curves, config.spans)?
         } else if config.set_points {
-            ActionLevels::set_points(&network, &agents, config.levels)?
+            ActionLevels::set_points(&network, &agents, config.levels, config.spans)?
         } else if config.delta > 0.0 {
             ActionLevels::delta(&network, &agents, config.levels, config.delta)?
         } else {

@@ -197,12 +197,16 @@ pub struct Policy {
     /// that their actions scale ([`crate::env::ActionLevels::pressure_curves`]; metadata
     /// `actions` = `curves`, `pump_curves`); empty for constant set points.
     pub pump_curves: Vec<(f64, f64)>,
+    /// With `set_points`: the spans of the valves' factors and the pumps' gains
+    /// ([`crate::env::FactorSpans`]; metadata `valve_span`, `pump_span`, written where not the
+    /// default ½, which a file without them holds).
+    pub spans: crate::env::FactorSpans,
 }
 
 impl Policy {
     /// Actors whose actions are levels.
     pub fn new(meta: PolicyMeta, actors: Actors) -> Self {
-        Policy { meta, actors, delta: 0.0, set_points: false, pump_curves: Vec::new() }
+        Policy { meta, actors, delta: 0.0, set_points: false, pump_curves: Vec::new(), spans: Default::default() }
     }
 
     /// The same actors, their actions Δ-actions of smallest step `delta` (0: levels).
@@ -221,6 +225,11 @@ impl Policy {
         Policy { pump_curves: curves, ..self }
     }
 
+    /// The same actors, their set points' factors of spans `spans`.
+    pub fn with_spans(self, spans: crate::env::FactorSpans) -> Self {
+        Policy { spans, ..self }
+    }
+
     /// The action space the actors were trained on, for `network` and `agents`.
     pub fn action_levels(
         &self,
@@ -228,9 +237,9 @@ impl Policy {
         agents: &agents::Agents,
     ) -> Result<crate::env::ActionLevels, crate::env::EnvError> {
         if self.set_points && !self.pump_curves.is_empty() {
-            crate::env::ActionLevels::pressure_curves(network, agents, self.meta.levels, &self.pump_curves)
+            crate::env::ActionLevels::pressure_curves(network, agents, self.meta.levels, &self.pump_curves, self.spans)
         } else if self.set_points {
-            crate::env::ActionLevels::set_points(network, agents, self.meta.levels)
+            crate::env::ActionLevels::set_points(network, agents, self.meta.levels, self.spans)
         } else if self.delta > 0.0 {
             crate::env::ActionLevels::delta(network, agents, self.meta.levels, self.delta)
         } else {
@@ -263,6 +272,13 @@ impl Policy {
             f.meta("pump_curves", curves_text(&self.pump_curves));
         } else if self.set_points {
             f.meta("actions", SET_POINT_ACTIONS);
+        }
+        let default = crate::env::FactorSpans::default();
+        if self.set_points && self.spans.valve != default.valve {
+            f.meta("valve_span", self.spans.valve);
+        }
+        if self.set_points && self.spans.pump != default.pump {
+            f.meta("pump_span", self.spans.pump);
         }
         f.write(path)
     }
@@ -335,7 +351,17 @@ impl Policy {
         } else {
             Vec::new()
         };
-        Ok(Policy { meta, actors, delta, set_points, pump_curves })
+        let mut spans = crate::env::FactorSpans::default();
+        for (field, slot) in [("valve_span", &mut spans.valve), ("pump_span", &mut spans.pump)] {
+            if let Some(text) = f.metadata.get(field) {
+                *slot = text
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|s| s.is_finite() && *s > 0.0 && *s < 1.0)
+                    .ok_or_else(|| bad(field, text, "must be a span in (0, 1)"))?;
+            }
+        }
+        Ok(Policy { meta, actors, delta, set_points, pump_curves, spans })
     }
 
     /// Check that the policy was trained for `network` with exactly these agents, in this order,
@@ -570,7 +596,19 @@ mod tests {
         assert_eq!((text["actions"].as_str(), loaded.pump_curves.clone()), (CURVE_ACTIONS, curves.clone()));
         assert_eq!(
             loaded.action_levels(&net, &agents).unwrap(),
-            crate::env::ActionLevels::pressure_curves(&net, &agents, 3, &curves).unwrap()
+            crate::env::ActionLevels::pressure_curves(&net, &agents, 3, &curves, Default::default()).unwrap()
+        );
+        assert!(!text.contains_key("valve_span") && !text.contains_key("pump_span"), "default spans: no field");
+        // spans read back and give the same action space
+        let spans = crate::env::FactorSpans { valve: 0.1, pump: 0.25 };
+        policy.clone().with_set_points(true).with_pump_curves(curves.clone()).with_spans(spans).save(&path).unwrap();
+        let loaded = Policy::load(&path);
+        std::fs::remove_file(&path).unwrap();
+        let loaded = loaded.unwrap();
+        assert_eq!(loaded.spans, spans);
+        assert_eq!(
+            loaded.action_levels(&net, &agents).unwrap(),
+            crate::env::ActionLevels::pressure_curves(&net, &agents, 3, &curves, spans).unwrap()
         );
         assert_eq!(parse_curves("0.1,0.05;-1,0"), None, "a negative Δp_0");
         assert_eq!(parse_curves("0.1"), None, "one number");
@@ -587,6 +625,13 @@ mod tests {
         let e = Policy::load(&path).unwrap_err().to_string();
         std::fs::remove_file(&path).unwrap();
         assert!(e.contains("actions") && e.contains("bogus"), "{e}");
+        f.meta("actions", SET_POINT_ACTIONS);
+        f.meta("valve_span", "1.5");
+        f.write(&path).unwrap();
+        let e = Policy::load(&path).unwrap_err().to_string();
+        std::fs::remove_file(&path).unwrap();
+        assert!(e.contains("valve_span") && e.contains("1.5"), "{e}");
+        f.metadata.remove("valve_span");
         // curves without their `pump_curves` field: an error naming it
         f.meta("actions", CURVE_ACTIONS);
         f.write(&path).unwrap();
