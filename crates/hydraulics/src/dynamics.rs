@@ -610,6 +610,56 @@ opening = 0.0
         assert!(sim.state().flows[0].abs() < 1e-9 && sim.state().flows[7].abs() < 1e-9, "{:?}", sim.state().flows);
     }
 
+    /// On a generated 20-zone building (20 pumps, 80 valves) whose consumers draw a trickle,
+    /// every valve's command swings between 0 and 2.6·10⁻⁶ every 4 steps, as the valve-flow
+    /// loops do on the 200-zone building: the actual openings cross
+    /// [`crate::components::Valve::MIN_OPENING`], so valves close and open again step after
+    /// step. A reopened valve starts at the flow its head difference drives, and no step takes
+    /// more than 6 trials (from zero flow, or from an extrapolated guess run backwards: mean
+    /// 4.72, most 9; on the 200-zone building up to 20). Each step ends where a solve from the
+    /// previous step's own flows ends, to the solver's tolerances.
+    #[test]
+    fn valves_closing_and_reopening_at_their_least_opening_take_few_trials() {
+        let net = crate::generate::building(&crate::generate::BuildingSpec::new(20, 4, 1)).unwrap();
+        let valves: Vec<usize> = net.valves().map(|(k, _)| k).collect();
+        let mut settings = net.initial_settings();
+        for &k in &valves {
+            settings[k] = 2e-6;
+        }
+        let mut sim = Simulator::with_settings(net.clone(), &settings, DEFAULT_DT).unwrap();
+        let (mut trials, mut most, mut reopened) = (0, 0, 0);
+        let steps = 200;
+        for step in 0..steps {
+            if step % 4 == 0 {
+                for (i, &k) in valves.iter().enumerate() {
+                    let open = (step / 4 + i) % 2 == 0;
+                    sim.set_command(k, Quantity::Opening, if open { 2.6e-6 } else { 0.0 }).unwrap();
+                }
+            }
+            let closed: Vec<bool> = valves.iter().map(|&k| sim.state().flows[k] == 0.0).collect();
+            let mut again = sim.solver.clone();
+            let (start, previous) = (sim.state().clone(), sim.state().flows.clone());
+            let stats = sim.step().unwrap();
+            reopened += valves.iter().zip(&closed).filter(|&(&k, &c)| c && sim.state().flows[k] > 0.0).count();
+            trials += stats.iterations;
+            most = most.max(stats.iterations);
+            // The same step from the previous flows (no extrapolation): the same end.
+            let mut check = start;
+            again.solve_step(&net, sim.actual_settings(), DEFAULT_DT, &previous, &mut check).unwrap();
+            assert_eq!(check.status, sim.state().status, "step {step}");
+            for (a, b) in check.flows.iter().zip(&sim.state().flows) {
+                assert!((a - b).abs() < 1e-9, "step {step}: flows {a} and {b}");
+            }
+            for (a, b) in check.heads.iter().zip(&sim.state().heads) {
+                assert!((a - b).abs() < 1e-7, "step {step}: heads {a} and {b}");
+            }
+        }
+        let mean = trials as f64 / steps as f64;
+        eprintln!("{reopened} reopenings; trials per step: mean {mean:.2}, most {most}");
+        assert!(reopened >= 1000, "{reopened} valves reopened");
+        assert!(mean < 4.2 && most <= 6, "mean {mean}, most {most}");
+    }
+
     /// A restarted simulator runs as a new one, bit for bit: on the booster station and on a
     /// generated district (a ring main, 2 buildings of 2 zones), each with its pumps stopped in
     /// the first run (statuses that a solve leaves behind), and on another network (set up anew).

@@ -296,6 +296,10 @@ pub struct Solver {
     at_tanks: Vec<usize>,
     regulating: Vec<usize>,
     epanet_pumps: Vec<usize>,
+    /// The links whose law h = l |Q|^m has no slope at zero flow and that have no water column
+    /// to give them one: the paper's control valves and its lumped resistances without
+    /// inertance (a consumer's tap), started by [`Solver::start_still_links`].
+    still_links: Vec<usize>,
 }
 
 /// Which way a link may carry flow in a solve.
@@ -453,6 +457,9 @@ impl Solver {
                 network,
                 |l| matches!(&l.kind, LinkKind::Pump(p) if p.head != crate::pump_curve::PumpHead::Quadratic),
             ),
+            still_links: links_where(network, |l| {
+                !l.kind.is_epanet() && !matches!(l.kind, LinkKind::Pump(_)) && l.kind.inertance() == 0.0
+            }),
         }
     }
 
@@ -520,6 +527,7 @@ impl Solver {
         // A valve restarted active has no residual to show that its held head or flow is not
         // yet met: the first trial is then never taken as converged.
         let restarted = self.take_conditions(network, conditions, state);
+        self.start_still_links(network, settings, state);
         self.start_heads.copy_from_slice(&state.heads);
         let fixed_heads = network.nodes.iter().zip(&state.heads).filter(|(n, _)| n.fixed_head().is_some());
         self.fixed_range =
@@ -692,6 +700,34 @@ impl Solver {
             }
         }
         restarted
+    }
+
+    /// Start each open link of [`Solver::still_links`] whose flow is exactly zero or runs
+    /// against its present head difference — a control valve opened again past
+    /// [`crate::components::Valve::MIN_OPENING`] (a closed valve passes Q = 0), or one whose
+    /// extrapolated first guess 2 Q(t) − Q(t − Δt) ran backwards because it was closed at t —
+    /// at the flow that head difference drives, Q = (|ΔH| / l)^(1/m) sign ΔH
+    /// (`LinkKind::flow_for_head_loss`), as a reopened one-way link starts. Without a water
+    /// column such a link's flow follows its head difference at once, so no other sign can be
+    /// its solution; and from Q = 0, where h = l |Q|^m has no slope, or from the wrong side,
+    /// Newton's step overshoots by orders of magnitude and each trial after only halves it
+    /// back: on the 200-zone building (valves of l ≈ 10¹¹ bar/(m³/h)², 10⁻⁵ m³/h, 15 bar across)
+    /// such a step took 20 trials instead of 5. Only the first guess changes: the solve ends at
+    /// the same solution, to its tolerances.
+    fn start_still_links(&self, network: &Network, settings: &[f64], state: &mut HydraulicState) {
+        for &k in &self.still_links {
+            let link = &network.links[k];
+            let dh = state.heads[link.from] - state.heads[link.to];
+            let q = state.flows[k];
+            if q * dh > 0.0 || (q != 0.0 && dh == 0.0) || state.status[k] == LinkStatus::Closed {
+                continue;
+            }
+            // A lumped resistance of l = 0 has no flow for its head difference: it keeps its own.
+            let driven = link.kind.flow_for_head_loss(settings[k], dh);
+            if driven.is_finite() {
+                state.flows[k] = self.direction[k].clamp(driven);
+            }
+        }
     }
 
     /// Assemble A and F about the current flows; return the largest energy residual of an open
