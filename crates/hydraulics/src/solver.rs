@@ -296,10 +296,11 @@ pub struct Solver {
     at_tanks: Vec<usize>,
     regulating: Vec<usize>,
     epanet_pumps: Vec<usize>,
-    /// The links whose law h = l |Q|^m has no slope at zero flow and that have no water column
-    /// to give them one: the paper's control valves and its lumped resistances without
-    /// inertance (a consumer's tap), started by [`Solver::start_still_links`].
-    still_links: Vec<usize>,
+    /// The paper's control valves, each with whether the last solve's setting had it shut
+    /// (below [`crate::components::Valve::MIN_OPENING`]) and the flow (m³/h, its magnitude) it
+    /// passed at the end of the last solve in which it was open, for
+    /// [`Solver::start_reopened_valves`].
+    control_valves: Vec<(usize, bool, f64)>,
 }
 
 /// Which way a link may carry flow in a solve.
@@ -457,9 +458,13 @@ impl Solver {
                 network,
                 |l| matches!(&l.kind, LinkKind::Pump(p) if p.head != crate::pump_curve::PumpHead::Quadratic),
             ),
-            still_links: links_where(network, |l| {
-                !l.kind.is_epanet() && !matches!(l.kind, LinkKind::Pump(_)) && l.kind.inertance() == 0.0
-            }),
+            control_valves: links_where(
+                network,
+                |l| matches!(&l.kind, LinkKind::Valve(v) if v.function == crate::valves::ValveFunction::Control),
+            )
+            .into_iter()
+            .map(|k| (k, false, 0.0))
+            .collect(),
         }
     }
 
@@ -468,6 +473,9 @@ impl Solver {
     /// the next solve is that of a solver new for `network`, the network it was made for.
     pub fn forget(&mut self, network: &Network) {
         self.fixed.fill(ControlStatus::Active);
+        for (_, was_shut, last_flow) in &mut self.control_valves {
+            (*was_shut, *last_flow) = (false, 0.0);
+        }
         for &k in &self.at_tanks {
             self.direction[k] = if network.links[k].one_way { Direction::Forward } else { Direction::Both };
         }
@@ -527,7 +535,7 @@ impl Solver {
         // A valve restarted active has no residual to show that its held head or flow is not
         // yet met: the first trial is then never taken as converged.
         let restarted = self.take_conditions(network, conditions, state);
-        self.start_still_links(network, settings, state);
+        self.start_reopened_valves(network, settings, state);
         self.start_heads.copy_from_slice(&state.heads);
         let fixed_heads = network.nodes.iter().zip(&state.heads).filter(|(n, _)| n.fixed_head().is_some());
         self.fixed_range =
@@ -623,7 +631,12 @@ impl Solver {
 
     /// The end of a converged solve after `iterations` trials: a flow within the status
     /// check's hysteresis that runs a way its link may not is set to 0.
-    fn finish(&self, state: &mut HydraulicState, iterations: usize, residual: f64) -> SolveStats {
+    fn finish(&mut self, state: &mut HydraulicState, iterations: usize, residual: f64) -> SolveStats {
+        for (k, shut, last_flow) in &mut self.control_valves {
+            if !*shut {
+                *last_flow = state.flows[*k].abs();
+            }
+        }
         // Within the hysteresis: no flow the wrong way (a closed link's leak aside).
         for ((q, d), &status) in state.flows.iter_mut().zip(&self.direction).zip(&state.status) {
             if status != LinkStatus::Closed {
@@ -702,31 +715,31 @@ impl Solver {
         restarted
     }
 
-    /// Start each open link of [`Solver::still_links`] whose flow is exactly zero or runs
-    /// against its present head difference — a control valve opened again past
-    /// [`crate::components::Valve::MIN_OPENING`] (a closed valve passes Q = 0), or one whose
-    /// extrapolated first guess 2 Q(t) − Q(t − Δt) ran backwards because it was closed at t —
-    /// at the flow that head difference drives, Q = (|ΔH| / l)^(1/m) sign ΔH
-    /// (`LinkKind::flow_for_head_loss`), as a reopened one-way link starts. Without a water
-    /// column such a link's flow follows its head difference at once, so no other sign can be
-    /// its solution; and from Q = 0, where h = l |Q|^m has no slope, or from the wrong side,
-    /// Newton's step overshoots by orders of magnitude and each trial after only halves it
-    /// back: on the 200-zone building (valves of l ≈ 10¹¹ bar/(m³/h)², 10⁻⁵ m³/h, 15 bar across)
-    /// such a step took 20 trials instead of 5. Only the first guess changes: the solve ends at
-    /// the same solution, to its tolerances.
-    fn start_still_links(&self, network: &Network, settings: &[f64], state: &mut HydraulicState) {
-        for &k in &self.still_links {
-            let link = &network.links[k];
-            let dh = state.heads[link.from] - state.heads[link.to];
-            let q = state.flows[k];
-            if q * dh > 0.0 || (q != 0.0 && dh == 0.0) || state.status[k] == LinkStatus::Closed {
-                continue;
+    /// Start each control valve that the last solve's setting had shut and this one's opens at
+    /// the flow its present head difference drives, Q = √(|ΔH| / l) sign ΔH
+    /// (`LinkKind::flow_for_head_loss`), as a reopened one-way link starts. A shut valve passes
+    /// Q = 0 (and the extrapolated first guess 2 Q(t) − Q(t − Δt) of a valve shut at t runs
+    /// backwards); from there, where h = l |Q| Q has no slope, Newton's step overshoots by
+    /// orders of magnitude and each trial after only halves it back. On the 200-zone building,
+    /// whose valves swing about their least opening (l ≈ 10¹¹ bar/(m³/h)², 10⁻⁵ m³/h, 15 bar
+    /// across), such a step took 20 trials instead of 5. Only the first guess changes: the
+    /// solve ends at the same solution, to its tolerances. The start is at most
+    /// [`REOPENED_FLOW_RATIO`] times the flow the valve passed before it shut (none for a valve
+    /// shut since the solver's first solve): where every valve of a plant at rest opens at
+    /// once (the 1,000-agent district's first step), the heads at rest would drive flows that
+    /// no pump delivers, and that start cost 2,000 trials a step instead of 3.
+    fn start_reopened_valves(&mut self, network: &Network, settings: &[f64], state: &mut HydraulicState) {
+        for (k, was_shut, last_flow) in &mut self.control_valves {
+            let link = &network.links[*k];
+            let LinkKind::Valve(valve) = &link.kind else { continue };
+            let shut = valve.valve_resistance(settings[*k]).is_none();
+            if *was_shut && !shut && state.status[*k] != LinkStatus::Closed {
+                let dh = state.heads[link.from] - state.heads[link.to];
+                let driven = link.kind.flow_for_head_loss(settings[*k], dh);
+                let most = REOPENED_FLOW_RATIO * *last_flow;
+                state.flows[*k] = self.direction[*k].clamp(driven.clamp(-most, most));
             }
-            // A lumped resistance of l = 0 has no flow for its head difference: it keeps its own.
-            let driven = link.kind.flow_for_head_loss(settings[k], dh);
-            if driven.is_finite() {
-                state.flows[k] = self.direction[k].clamp(driven);
-            }
+            *was_shut = shut;
         }
     }
 
@@ -1069,6 +1082,10 @@ impl Solver {
 fn virtual_base(network: &Network, v: &VirtualLink) -> f64 {
     network.nodes[v.node].elevation * BAR_PER_METRE
 }
+
+/// A reopened control valve starts at no more than this times the flow it passed before it
+/// shut ([`Solver::start_reopened_valves`]).
+const REOPENED_FLOW_RATIO: f64 = 2.0;
 
 /// How far beyond the range of the fixed heads (bar) a sealed zone's level may be left: far
 /// above any head a rigid-column transient of a real plant reaches, and where a head's ulp
