@@ -535,7 +535,7 @@ impl Solver {
         // A valve restarted active has no residual to show that its held head or flow is not
         // yet met: the first trial is then never taken as converged.
         let restarted = self.take_conditions(network, conditions, state);
-        self.start_reopened_valves(network, settings, state);
+        self.start_reopened_valves(network, settings, inertia.is_some(), state);
         self.start_heads.copy_from_slice(&state.heads);
         let fixed_heads = network.nodes.iter().zip(&state.heads).filter(|(n, _)| n.fixed_head().is_some());
         self.fixed_range =
@@ -727,13 +727,15 @@ impl Solver {
     /// [`REOPENED_FLOW_RATIO`] times the flow the valve passed before it shut (none for a valve
     /// shut since the solver's first solve): where every valve of a plant at rest opens at
     /// once (the 1,000-agent district's first step), the heads at rest would drive flows that
-    /// no pump delivers, and that start cost 2,000 trials a step instead of 3.
-    fn start_reopened_valves(&mut self, network: &Network, settings: &[f64], state: &mut HydraulicState) {
+    /// no pump delivers, and that start cost 2,000 trials a step instead of 3. Time steps
+    /// only (`step`): a steady solve — the optimal benchmark's searches, the design's — starts
+    /// as it always has, and so finds the same optimum to the last digits.
+    fn start_reopened_valves(&mut self, network: &Network, settings: &[f64], step: bool, state: &mut HydraulicState) {
         for (k, was_shut, last_flow) in &mut self.control_valves {
             let link = &network.links[*k];
             let LinkKind::Valve(valve) = &link.kind else { continue };
             let shut = valve.valve_resistance(settings[*k]).is_none();
-            if *was_shut && !shut && state.status[*k] != LinkStatus::Closed {
+            if step && *was_shut && !shut && state.status[*k] != LinkStatus::Closed {
                 let dh = state.heads[link.from] - state.heads[link.to];
                 let driven = link.kind.flow_for_head_loss(settings[*k], dh);
                 let most = REOPENED_FLOW_RATIO * *last_flow;
