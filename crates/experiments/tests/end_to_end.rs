@@ -186,7 +186,7 @@ fn slow_end_to_end_model_based_controllers_rank_as_in_the_paper_on_the_day_profi
     }
     // The benchmark is the optimum among the settings the actuators reach by each sample
     // (docs/mpc.md); jumping to each steady optimum instead is dearer than MPC (the first
-    // seconds of the day alone cost 2.1). Measured: optimal 55.68, MPC 56.25.
+    // seconds of the day alone cost 2.1). Measured: optimal 55.68, MPC 56.31.
     assert!(optimal.total_cost <= mpc.total_cost, "optimal {} vs mpc {}", optimal.total_cost, mpc.total_cost);
     assert!(mpc.total_cost <= dmpc0.total_cost, "mpc {} vs dmpc(0) {}", mpc.total_cost, dmpc0.total_cost);
 }

@@ -29,7 +29,7 @@ fn end_to_end_madrl_agents_on_pump_curves_cost_less_than_proportional_pressure_a
     // scaled proportional pressure curves: central 66.16 and 0.0151 m³/h (factor spans ½),
     // partial 65.38 and 0.0139 (valve span 0.03, pump span 0.25), the best evaluated checkpoints
     // of their runs; 2 % margin. Both cost less than the constant set points they replace
-    // (76.79 / 0.0180, 76.08 / 0.0217), less than 120 % of MPC (56.25) and less than
+    // (76.79 / 0.0180, 76.08 / 0.0217), less than 120 % of MPC (56.31) and less than
     // proportional pressure (118 % and 116 % against 136 %), with a larger flow deviation than
     // proportional pressure: the aim of #22 (below it on both) is not met.
     for (name, per_step, cost, deviation, spans) in
@@ -41,7 +41,7 @@ fn end_to_end_madrl_agents_on_pump_curves_cost_less_than_proportional_pressure_a
         assert!(r.total_cost < 0.5 * 155.0 && r.flow_deviation_mean < 0.5 * 0.056, "{name}: not below the levels");
         assert!(r.total_cost < 76.08 && r.flow_deviation_mean < 0.0180, "{name}: not below the constant set points");
         assert!(r.total_cost < 0.92 * pp.total_cost, "{name}: {} vs {}", r.total_cost, pp.total_cost);
-        assert!(r.total_cost < 1.2 * 56.25, "{name}: {} above 120 % of MPC", r.total_cost);
+        assert!(r.total_cost < 1.2 * 56.31, "{name}: {} above 120 % of MPC", r.total_cost);
         assert!(
             r.flow_deviation_mean > pp.flow_deviation_mean,
             "{name}: below proportional pressure on deviation now: update the docs and this test"
