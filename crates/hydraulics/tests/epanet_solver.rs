@@ -337,14 +337,20 @@ fn a_valve_closed_then_set_active_regulates_again() {
             solver.solve_steady_with(&net, &c, &mut s).unwrap_or_else(|e| panic!("{}: {e}", kind.code()));
         }
         assert_eq!(s.status[1], LinkStatus::Active, "{}", kind.code());
-        let held = match kind {
-            EpanetValveKind::PressureReducing => pressure(&net, &s, "j2"),
-            EpanetValveKind::PressureSustaining => pressure(&net, &s, "j1"),
-            _ => flow(&net, &s, "v"),
-        };
-        assert!((held - setting).abs() < 1e-6, "{}: holds {held}, setting {setting}", kind.code());
-        assert_balanced(&net, &s);
+        assert_holds(&net, &s, &kind, setting);
     }
+}
+
+/// The valve of a [`valve_line`] holds `setting`: a PRV the downstream pressure, a PSV the
+/// upstream one, an FCV the flow; mass balances.
+fn assert_holds(net: &Network, s: &HydraulicState, kind: &EpanetValveKind, setting: f64) {
+    let held = match kind {
+        EpanetValveKind::PressureReducing => pressure(net, s, "j2"),
+        EpanetValveKind::PressureSustaining => pressure(net, s, "j1"),
+        _ => flow(net, s, "v"),
+    };
+    assert!((held - setting).abs() < 1e-6, "{}: holds {held}, setting {setting}", kind.code());
+    assert_balanced(net, s);
 }
 
 #[test]
@@ -366,13 +372,7 @@ fn an_active_valve_given_a_new_setting_regulates_to_it() {
             settings[1] = setting;
             solver.solve_steady(&net, &settings, &mut s).unwrap_or_else(|e| panic!("{}: {e}", kind.code()));
             assert_eq!(s.status[1], LinkStatus::Active, "{} at {setting}", kind.code());
-            let held = match kind {
-                EpanetValveKind::PressureReducing => pressure(&net, &s, "j2"),
-                EpanetValveKind::PressureSustaining => pressure(&net, &s, "j1"),
-                _ => flow(&net, &s, "v"),
-            };
-            assert!((held - setting).abs() < 1e-6, "{}: holds {held}, setting {setting}", kind.code());
-            assert_balanced(&net, &s);
+            assert_holds(&net, &s, &kind, setting);
         }
     }
 }
