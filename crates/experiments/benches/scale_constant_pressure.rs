@@ -1,12 +1,12 @@
 //! Scaling benchmark [issue targets: 100 agents ≤ 5 s, 1,000 agents ≤ 60 s]: a 30-minute day
 //! scenario under constant pressure on generated plants — a 20-zone building of 4 consumers a
-//! zone (20 pumps, 80 valves) and a district of 25 buildings × 8 zones × 4 consumers on a ring
-//! main (200 pumps, 800 valves) — each generated as `fluidmas generate` does (day profile with
+//! zone (20 pumps, 80 valves), a 200-zone one (200 pumps, 800 valves) and a district of 25
+//! buildings × 8 zones × 4 consumers on a ring main (200 pumps, 800 valves) — each generated as `fluidmas generate` does (day profile with
 //! the peak scaled to the plant, seed 2024), then designed and simulated (72,000 physics steps).
 //! Prints the wall time of the design and run per plant; no files are written.
 //!
-//! Run: `cargo bench -p experiments --bench scale_constant_pressure` (add `-- building` or
-//! `-- district` for one of them).
+//! Run: `cargo bench -p experiments --bench scale_constant_pressure` (add `-- building`,
+//! `-- tall-building` or `-- district` for one of them).
 
 use std::time::Instant;
 
@@ -42,6 +42,10 @@ fn main() {
     let mut plants = Vec::new();
     if wanted("building") {
         let spec = BuildingSpec::new(20, 4, 1);
+        plants.push((building(&spec).expect("valid"), spec.consumers_per_pump()));
+    }
+    if wanted("tall-building") {
+        let spec = BuildingSpec::new(200, 4, 1);
         plants.push((building(&spec).expect("valid"), spec.consumers_per_pump()));
     }
     if wanted("district") {
