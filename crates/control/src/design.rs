@@ -60,7 +60,7 @@ pub fn design_pressure_curves(
     agents: &Agents,
     design_flows: &[f64],
     proportional: bool,
-) -> Result<Vec<(PressureCurve, PumpDesign)>, SolveError> {
+) -> Result<Vec<(PressureCurve, PumpDesign)>, DesignError> {
     let mut plant = DesignPlant::new(network, agents);
     let full = plant.design(design_flows)?;
     if !proportional {
@@ -80,6 +80,24 @@ pub fn design_pressure_curves(
             (PressureCurve { constant: dp0, slope }, d)
         })
         .collect())
+}
+
+/// Why a design failed: the steady solve at the design flows of a pump set's valves did not
+/// converge. Where the plant with every consumer valve fully open and the set at full speed
+/// leaves some of its valves short of their design flow, the design flows are more than its
+/// pumps can deliver, and the error says so, naming the pumps and the valves.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DesignError {
+    #[error(
+        "pump set {pumps}: the design flows are more than it delivers: at full speed, with every consumer valve \
+         fully open, {short} of its valves get less than their design flow (the worst, {valve}: {flow:.4} of \
+         {design_flow:.4} m³/h), and the steady solve with every valve at its design flow did not converge \
+         ({error}); lower the design flows (the controller's safety_factor or the scenario's demands) or give the \
+         plant more lift (pumps in parallel, zones of fewer consumers)"
+    )]
+    Infeasible { pumps: String, short: usize, valve: String, flow: f64, design_flow: f64, error: SolveError },
+    #[error("pump set {pumps}: {error}")]
+    Solve { pumps: String, error: SolveError },
 }
 
 /// The network as the design solves it, with its solver, and which pump serves which valve.
@@ -135,7 +153,7 @@ impl<'a> DesignPlant<'a> {
         }
     }
 
-    fn design(&mut self, design_flows: &[f64]) -> Result<Vec<PumpDesign>, SolveError> {
+    fn design(&mut self, design_flows: &[f64]) -> Result<Vec<PumpDesign>, DesignError> {
         let agents = self.agents;
         for i in agents.pumps() {
             self.settings[agents.list[i].link] = self.speed_max(i);
@@ -166,9 +184,13 @@ impl<'a> DesignPlant<'a> {
                     .valves()
                     .any(|i| plant.served_by[i] == Some(g) && plant.shortfall(i, design_flows) > SHORTFALL))
             };
-            let feasible = !short(self, 1.0)?;
+            let feasible = match short(self, 1.0) {
+                Ok(short) => !short,
+                Err(error) => return Err(self.diagnose(group, g, design_flows, error)),
+            };
             if feasible {
-                self.least_speed(group, g, design_flows, short)?;
+                self.least_speed(group, g, design_flows, short)
+                    .map_err(|error| self.diagnose(group, g, design_flows, error))?;
             }
             for &p in group {
                 let link = agents.list[p].link;
@@ -337,6 +359,52 @@ impl<'a> DesignPlant<'a> {
             self.settings[link] = q;
         }
         result
+    }
+
+    /// What a design solve of group `g` that failed with `error` says: with the group at full
+    /// speed and every consumer valve fully open (its FCV fixed open: a plain network, whose
+    /// only statuses are the pumps' and outlets' non-return valves), a solve from rest; the
+    /// group's valves that then pass less than their design flow make the design
+    /// [`DesignError::Infeasible`]. Throttling the other valves to their design flows would
+    /// leave more head to these, so a shortfall here is a likely, not a certain, verdict: the
+    /// message says how it was found.
+    fn diagnose(&mut self, group: &[usize], g: usize, design_flows: &[f64], error: SolveError) -> DesignError {
+        let agents = self.agents;
+        let pumps = group.iter().map(|&p| agents.list[p].id.as_str()).collect::<Vec<_>>().join(", ");
+        let mut statuses = self.statuses.clone();
+        for i in agents.valves() {
+            let link = agents.list[i].link;
+            if statuses[link] != ControlStatus::Closed {
+                statuses[link] = ControlStatus::Open;
+            }
+        }
+        let mut settings = self.settings.clone();
+        for &p in group {
+            settings[agents.list[p].link] = self.speed_max(p);
+        }
+        let mut state = HydraulicState::cold(&self.network);
+        let conditions = Conditions { settings: &settings, statuses: Some(&statuses), demands: None };
+        if self.solver.solve_steady_with(&self.network, &conditions, &mut state).is_err() {
+            return DesignError::Solve { pumps, error };
+        }
+        let short: Vec<(usize, f64)> = agents
+            .valves()
+            .filter(|&i| self.served_by[i] == Some(g) && design_flows[i] > 0.0)
+            .map(|i| (i, state.flows[agents.list[i].link]))
+            .filter(|&(i, q)| q < design_flows[i] * (1.0 - SHORTFALL))
+            .collect();
+        let worst = short.iter().min_by(|a, b| (a.1 / design_flows[a.0]).total_cmp(&(b.1 / design_flows[b.0])));
+        match worst {
+            Some(&(i, flow)) => DesignError::Infeasible {
+                pumps,
+                short: short.len(),
+                valve: agents.list[i].id.clone(),
+                flow: flow.max(0.0),
+                design_flow: design_flows[i],
+                error,
+            },
+            None => DesignError::Solve { pumps, error },
+        }
     }
 
     /// One steady solve at the present speeds and FCV settings, from the present state.
@@ -628,6 +696,26 @@ mod tests {
                 if d.feasible { assert!(d.speed < 1.0, "{d:?}") } else { assert_eq!(d.speed, 1.0, "{d:?}") }
             }
             short_before = short;
+        }
+    }
+
+    /// Past what continuation reaches (50 zones × 9 consumers, 3.6 m³/h in all: the lower
+    /// zones' pumps fall short), the design is an error that names the pump set whose solve
+    /// failed and its valves that get less than their design flow, and says what to change.
+    #[test]
+    fn a_design_the_pumps_cannot_deliver_is_an_error_naming_the_pumps_and_valves() {
+        use hydraulics::generate::{BuildingSpec, building};
+        let net = building(&BuildingSpec::new(50, 9, 1)).unwrap();
+        let agents = Agents::from_network(&net, &CostWeights::default());
+        let error = design_pressure_curves(&net, &agents, &flows(&agents, 3.6 / 450.0), false).unwrap_err();
+        let DesignError::Infeasible { pumps, short, valve, flow, design_flow, .. } = &error else { panic!("{error}") };
+        assert!(pumps.starts_with("zone") && pumps.ends_with(".pump"), "{error}");
+        let zone = pumps.trim_end_matches(".pump");
+        assert!(valve.starts_with(&format!("{zone}.valve")) && *short >= 1 && *short <= 9, "{error}");
+        assert!(*flow < *design_flow && (*design_flow - 0.008).abs() < 1e-12, "{error}");
+        let text = error.to_string();
+        for part in ["less than their design flow", "safety_factor", "did not converge"] {
+            assert!(text.contains(part), "{text}");
         }
     }
 

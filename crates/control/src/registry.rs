@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use agents::{AgentKind, Agents};
-use hydraulics::{LinkKind, Network, SolveError};
+use hydraulics::{LinkKind, Network};
 
 use crate::Controller;
 use crate::conventional::{PumpMode, conventional};
@@ -91,7 +91,7 @@ pub enum ControlError {
     #[error("controller '{controller}', parameter '{name}': {rule}, got {value}")]
     BadParameter { controller: String, name: String, value: f64, rule: String },
     #[error("designing controller '{controller}': {error}")]
-    Design { controller: String, error: SolveError },
+    Design { controller: String, error: crate::design::DesignError },
     #[error("controller '{controller}': {error}")]
     Model { controller: String, error: String },
     #[error("controller '{controller}', parameter '{name}' = '{value}': {message}")]
