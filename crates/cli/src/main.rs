@@ -1147,8 +1147,9 @@ fn profile(
 }
 
 /// `fluidmas generate`: the plant's network, its day profile (every consumer, the peak scaled so
-/// that no pump or feed main carries more at the peak than the booster station's pump 1) and a
-/// scenario.
+/// that no pump or feed main carries more at the peak than the booster station's pump 1, and
+/// lowered further where constant pressure's design finds it more than the pumps deliver:
+/// [`experiments::profile::servable_plant_day_profile`]) and a scenario.
 fn generate(plant: Plant) -> Result<()> {
     use hydraulics::generate::{BuildingSpec, building, district};
     let spec = |b: &BuildingArgs| BuildingSpec::new(b.zones, b.valves_per_zone, b.parallel_pumps);
@@ -1172,7 +1173,15 @@ fn generate(plant: Plant) -> Result<()> {
             (district(buildings, &spec)?, buildings as f64 * (b.zones * b.valves_per_zone) as f64, text, output)
         }
     };
-    let profile = experiments::profile::plant_day_profile(&net, consumers, output.seed);
+    let (profile, lowered) = experiments::profile::servable_plant_day_profile(&net, consumers, output.seed);
+    if let Some(l) = &lowered {
+        eprintln!(
+            "note: consumer peak lowered from {:.4} to {:.4} m³/h, so that constant pressure's design at S = 1.0 \
+             serves every consumer; at {:.4}, {}",
+            l.from, l.to, l.from, l.reason
+        );
+    }
+    let peak = lowered.as_ref().map_or(experiments::profile::scaled_peak(consumers), |l| l.to);
     let (network_file, profile_file) = (Path::new("network.toml"), Path::new("profile.csv"));
     let scenario = experiments::Scenario::for_plant(
         &net.name.clone(),
@@ -1199,7 +1208,7 @@ fn generate(plant: Plant) -> Result<()> {
         scenario.network.name,
         scenario.network.pumps().count(),
         scenario.network.valves().count(),
-        experiments::profile::scaled_peak(consumers),
+        peak,
         output.out.join("scenario.toml").display()
     );
     Ok(())

@@ -289,6 +289,79 @@ pub fn plant_day_profile(network: &hydraulics::Network, consumers_per_pump: f64,
     day_profile(&DayProfileParams::for_network(network, scaled_peak(consumers_per_pump), seed))
 }
 
+/// Where [`servable_plant_day_profile`] lowered a plant's peak: from and to (m³/h, an average
+/// consumer's), and what constant pressure's design said of the first.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PeakLowered {
+    pub from: f64,
+    pub to: f64,
+    pub reason: String,
+}
+
+/// Most cuts of 10 % that [`servable_plant_day_profile`] makes to a peak (to 0.9¹⁰ ≈ 35 %).
+const PEAK_CUTS: usize = 10;
+
+/// [`plant_day_profile`], its peak lowered by 10 % at a time while constant pressure's design
+/// at S = 1.0 ([`control::design::design_pressure_curves`], each valve designed for its peak on
+/// the profile) finds the peaks more than a pump set delivers (a pump set short at full speed,
+/// or [`control::design::DesignError::Infeasible`]), so that a generated plant's scenario is one
+/// its pumps can serve: the reference pump that [`scaled_peak`] sizes the flow for lifts a zone
+/// of 9 consumers (4.5 m) with little to spare, and a tall stack of such zones falls short at
+/// the peak (50 zones × 9: 10 % lower). `None` where the first profile serves (every plant of
+/// the scaling study and the families); a design that fails otherwise keeps the profile, for
+/// the controller to report. A lowered profile says so in a note (a comment of its CSV).
+pub fn servable_plant_day_profile(
+    network: &hydraulics::Network,
+    consumers_per_pump: f64,
+    seed: u64,
+) -> (DemandProfile, Option<PeakLowered>) {
+    let agents = agents::Agents::from_network(network, &agents::CostWeights::default());
+    let peak = scaled_peak(consumers_per_pump);
+    let (mut to, mut cuts, mut reason) = (peak, 0, None);
+    loop {
+        let profile = day_profile(&DayProfileParams::for_network(network, to, seed));
+        let max = profile.max_per_valve();
+        let design_flows: Vec<f64> = agents
+            .list
+            .iter()
+            .map(|a| profile.valves.iter().position(|v| *v == a.id).map_or(0.0, |j| max[j]))
+            .collect();
+        let short = match control::design::design_pressure_curves(network, &agents, &design_flows, false) {
+            Err(infeasible @ control::design::DesignError::Infeasible { .. }) => Some(infeasible.to_string()),
+            Ok(designs) => {
+                let short: Vec<&str> =
+                    designs.iter().filter(|(_, d)| !d.feasible).map(|(_, d)| d.pump.as_str()).collect();
+                (!short.is_empty()).then(|| {
+                    format!(
+                        "{} pump set(s) ({}) leave valves short of their peak at full speed",
+                        short.len(),
+                        short.iter().take(3).copied().collect::<Vec<_>>().join(", ")
+                            + if short.len() > 3 { ", …" } else { "" }
+                    )
+                })
+            }
+            Err(_) => None,
+        };
+        match short {
+            Some(short) if cuts < PEAK_CUTS => {
+                reason.get_or_insert(short);
+                (to, cuts) = (0.9 * to, cuts + 1);
+            }
+            _ => {
+                let lowered = reason.map(|reason| PeakLowered { from: peak, to, reason });
+                let mut profile = profile;
+                if let Some(l) = &lowered {
+                    profile.notes.push(format!(
+                        "peak lowered from {:.4} to {:.4} m³/h: at {:.4}, {}",
+                        l.from, l.to, l.from, l.reason
+                    ));
+                }
+                return (profile, lowered);
+            }
+        }
+    }
+}
+
 /// The KY4 diurnal curve at hour `h` (periodic, smooth): a Catmull-Rom spline through the hourly
 /// factors placed at the middle of each hour.
 pub fn ky4_factor(h: f64) -> f64 {
@@ -558,6 +631,37 @@ mod tests {
         assert_eq!(p.rows.len(), 24);
         assert!((p.duration() - 12.0).abs() < 1e-12);
         assert_eq!(p, training_profile(&v, 3, 4.0, 0.5, 0.8, 1));
+    }
+
+    /// A building whose reference pumps fall short at the scaled peak (50 zones × 9 consumers)
+    /// gets a lower one, by 10 % steps, at which constant pressure's design has every pump set
+    /// serving its valves below full speed, and its profile says so; one that serves at the
+    /// scaled peak (3 × 4, 200 × 4) keeps the profile of [`plant_day_profile`].
+    #[test]
+    fn a_generated_plants_peak_is_lowered_only_where_its_pumps_fall_short() {
+        use hydraulics::generate::{BuildingSpec, building};
+        for spec in [BuildingSpec::new(3, 4, 1), BuildingSpec::new(200, 4, 1)] {
+            let net = building(&spec).unwrap();
+            let (profile, lowered) = servable_plant_day_profile(&net, spec.consumers_per_pump(), 9);
+            assert_eq!((profile, lowered), (plant_day_profile(&net, spec.consumers_per_pump(), 9), None));
+        }
+        let spec = BuildingSpec::new(50, 9, 1);
+        let net = building(&spec).unwrap();
+        let (profile, lowered) = servable_plant_day_profile(&net, spec.consumers_per_pump(), 9);
+        let l = lowered.expect("lowered");
+        assert!((l.from - 3.0 / 450.0).abs() < 1e-12 && l.reason.contains("zone1.pump"), "{l:?}");
+        let cuts = (l.to / l.from).ln() / 0.9f64.ln();
+        assert!((cuts - cuts.round()).abs() < 1e-9 && (1.0..=3.0).contains(&cuts.round()), "{l:?}");
+        assert!(profile.notes.iter().any(|n| n.starts_with("peak lowered from 0.0067")), "{:?}", profile.notes);
+        let agents = agents::Agents::from_network(&net, &agents::CostWeights::default());
+        let max = profile.max_per_valve();
+        let flows: Vec<f64> = agents
+            .list
+            .iter()
+            .map(|a| profile.valves.iter().position(|v| *v == a.id).map_or(0.0, |j| max[j]))
+            .collect();
+        let designs = control::design::design_pressure_curves(&net, &agents, &flows, false).unwrap();
+        assert!(designs.iter().all(|(_, d)| d.feasible && d.speed < 1.0), "{designs:?}");
     }
 }
 

@@ -146,7 +146,7 @@ pub fn generate_building(
         let description = format!(
             "Generated building: {zones} zones of {valves_per_zone} consumers, {parallel_pumps} pump(s) per zone, pumps in series"
         );
-        let profile = experiments::profile::plant_day_profile(&net, spec.consumers_per_pump(), seed);
+        let (profile, _) = experiments::profile::servable_plant_day_profile(&net, spec.consumers_per_pump(), seed);
         let (network_file, profile_file, scenario_file) =
             (Path::new("network.toml"), Path::new("profile.csv"), out.join("scenario.toml"));
         let scenario = Scenario::for_plant(
