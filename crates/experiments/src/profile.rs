@@ -320,12 +320,7 @@ pub fn servable_plant_day_profile(
     let (mut to, mut cuts, mut reason) = (peak, 0, None);
     loop {
         let profile = day_profile(&DayProfileParams::for_network(network, to, seed));
-        let max = profile.max_per_valve();
-        let design_flows: Vec<f64> = agents
-            .list
-            .iter()
-            .map(|a| profile.valves.iter().position(|v| *v == a.id).map_or(0.0, |j| max[j]))
-            .collect();
+        let design_flows = peak_design_flows(&agents, &profile);
         let short = match control::design::design_pressure_curves(network, &agents, &design_flows, false) {
             Err(infeasible @ control::design::DesignError::Infeasible { .. }) => Some(infeasible.to_string()),
             Ok(designs) => {
@@ -360,6 +355,12 @@ pub fn servable_plant_day_profile(
             }
         }
     }
+}
+
+/// Each agent's peak demand on `profile` (m³/h; 0 for a pump or a valve without a column).
+fn peak_design_flows(agents: &agents::Agents, profile: &DemandProfile) -> Vec<f64> {
+    let max = profile.max_per_valve();
+    agents.list.iter().map(|a| profile.valves.iter().position(|v| *v == a.id).map_or(0.0, |j| max[j])).collect()
 }
 
 /// The KY4 diurnal curve at hour `h` (periodic, smooth): a Catmull-Rom spline through the hourly
@@ -654,12 +655,7 @@ mod tests {
         assert!((cuts - cuts.round()).abs() < 1e-9 && (1.0..=3.0).contains(&cuts.round()), "{l:?}");
         assert!(profile.notes.iter().any(|n| n.starts_with("peak lowered from 0.0067")), "{:?}", profile.notes);
         let agents = agents::Agents::from_network(&net, &agents::CostWeights::default());
-        let max = profile.max_per_valve();
-        let flows: Vec<f64> = agents
-            .list
-            .iter()
-            .map(|a| profile.valves.iter().position(|v| *v == a.id).map_or(0.0, |j| max[j]))
-            .collect();
+        let flows = peak_design_flows(&agents, &profile);
         let designs = control::design::design_pressure_curves(&net, &agents, &flows, false).unwrap();
         assert!(designs.iter().all(|(_, d)| d.feasible && d.speed < 1.0), "{designs:?}");
     }
