@@ -91,7 +91,7 @@ pub enum ControlError {
     #[error("controller '{controller}', parameter '{name}': {rule}, got {value}")]
     BadParameter { controller: String, name: String, value: f64, rule: String },
     #[error("designing controller '{controller}': {error}")]
-    Design { controller: String, error: crate::design::DesignError },
+    Design { controller: String, error: Box<crate::design::DesignError> },
     #[error("controller '{controller}': {error}")]
     Model { controller: String, error: String },
     #[error("controller '{controller}', parameter '{name}' = '{value}': {message}")]
@@ -619,7 +619,7 @@ pub fn build_with(
                 .collect();
             let proportional = name == "proportional-pressure";
             let designed = design_pressure_curves(ctx.network, ctx.agents, &design_flows, proportional)
-                .map_err(|error| ControlError::Design { controller: name.to_string(), error })?;
+                .map_err(|error| ControlError::Design { controller: name.to_string(), error: Box::new(error) })?;
             let mut params = values;
             for (curve, d) in &designed {
                 params.push((format!("{}.dp_const_bar", d.pump), curve.constant));

@@ -360,12 +360,37 @@ mod tests {
         check(&hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap());
     }
 
+    /// The plants the pump-curve tests run on: the booster station and a 2 × 2 building.
+    fn curve_plants() -> [Network; 2] {
+        [
+            hydraulics::booster_station(),
+            hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap(),
+        ]
+    }
+
+    /// The agents of `net`, its pump agents, and one test curve per pump: Δp₀ = 0.1 + 0.01 k bar,
+    /// slope 0.05 bar/(m³/h).
+    fn with_test_curves(net: &Network) -> (Agents, Vec<usize>, Vec<(f64, f64)>) {
+        let agents = Agents::from_network(net, &agents::CostWeights::default());
+        let pumps: Vec<usize> = agents.pumps().collect();
+        let curves = (0..pumps.len()).map(|k| (0.1 + 0.01 * k as f64, 0.05)).collect();
+        (agents, pumps, curves)
+    }
+
+    /// Actions 1 … 9 of every pump scale its curve by `gains`.
+    fn assert_gains(l: &ActionLevels, pumps: &[usize], curves: &[(f64, f64)], gains: [f64; 9]) {
+        for (&p, &(c, s)) in pumps.iter().zip(curves) {
+            for (a, g) in (1..10).zip(gains) {
+                let Action::PressureCurve { constant, slope } = l.action(p, a, 0.0, 0.7) else { panic!("{a}") };
+                assert!((constant - g * c).abs() < 1e-15 && (slope - g * s).abs() < 1e-15, "{a}");
+            }
+        }
+    }
+
     #[test]
     fn pressure_curves_scale_the_designed_curve_and_keep_the_valves_set_points() {
-        let check = |net: &Network| {
-            let agents = Agents::from_network(net, &agents::CostWeights::default());
-            let pumps: Vec<usize> = agents.pumps().collect();
-            let curves: Vec<(f64, f64)> = (0..pumps.len()).map(|k| (0.1 + 0.01 * k as f64, 0.05)).collect();
+        for net in &curve_plants() {
+            let (agents, pumps, curves) = with_test_curves(net);
             let l = ActionLevels::pressure_curves(net, &agents, 10, &curves, FactorSpans::default()).unwrap();
             let constant = ActionLevels::set_points(net, &agents, 10, FactorSpans::default()).unwrap();
             assert!(l.is_set_points());
@@ -373,13 +398,9 @@ mod tests {
             for a in 0..10 {
                 assert_eq!(l.action(v, a, 0.4, 0.3), constant.action(v, a, 0.4, 0.3));
             }
-            let gains = [0.5, 0.71875, 0.875, 0.96875, 1.0, 1.03125, 1.125, 1.28125, 1.5];
+            assert_gains(&l, &pumps, &curves, [0.5, 0.71875, 0.875, 0.96875, 1.0, 1.03125, 1.125, 1.28125, 1.5]);
             for (&p, &(c, s)) in pumps.iter().zip(&curves) {
                 assert_eq!(l.action(p, 0, 0.0, 0.7), Action::Direct(0.0), "action 0 stops the pump");
-                for (a, g) in (1..10).zip(gains) {
-                    let Action::PressureCurve { constant, slope } = l.action(p, a, 0.0, 0.7) else { panic!("{a}") };
-                    assert!((constant - g * c).abs() < 1e-15 && (slope - g * s).abs() < 1e-15, "{a}");
-                }
                 assert_eq!(l.action(p, 5, 0.0, 0.7), Action::PressureCurve { constant: c, slope: s }, "g = 1");
             }
             assert!(
@@ -390,17 +411,13 @@ mod tests {
             bad[0].1 = f64::NAN;
             assert!(ActionLevels::pressure_curves(net, &agents, 10, &bad, FactorSpans::default()).is_err());
             assert!(ActionLevels::pressure_curves(net, &agents, 2, &curves, FactorSpans::default()).is_err());
-        };
-        check(&hydraulics::booster_station());
-        check(&hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap());
+        }
     }
 
     #[test]
     fn spans_put_the_valves_factors_and_the_pumps_gains_closer_to_one() {
-        let check = |net: &Network| {
-            let agents = Agents::from_network(net, &agents::CostWeights::default());
-            let pumps: Vec<usize> = agents.pumps().collect();
-            let curves: Vec<(f64, f64)> = (0..pumps.len()).map(|k| (0.1 + 0.01 * k as f64, 0.05)).collect();
+        for net in &curve_plants() {
+            let (agents, pumps, curves) = with_test_curves(net);
             let spans = FactorSpans { valve: 0.1, pump: 0.25 };
             let l = ActionLevels::pressure_curves(net, &agents, 10, &curves, spans).unwrap();
             let v = agents.valves().next().unwrap();
@@ -414,21 +431,18 @@ mod tests {
             for (f, w) in factors.iter().zip(want) {
                 assert!((f - w).abs() < 1e-12, "{factors:?}");
             }
-            let gains = [0.75, 0.859375, 0.9375, 0.984375, 1.0, 1.015625, 1.0625, 1.140625, 1.25];
-            for (&p, &(c, s)) in pumps.iter().zip(&curves) {
-                for (a, g) in (1..10).zip(gains) {
-                    let Action::PressureCurve { constant, slope } = l.action(p, a, 0.0, 0.7) else { panic!("{a}") };
-                    assert!((constant - g * c).abs() < 1e-15 && (slope - g * s).abs() < 1e-15, "{a}");
-                }
-            }
+            assert_gains(
+                &l,
+                &pumps,
+                &curves,
+                [0.75, 0.859375, 0.9375, 0.984375, 1.0, 1.015625, 1.0625, 1.140625, 1.25],
+            );
             let constant = ActionLevels::set_points(net, &agents, 10, spans).unwrap();
             assert_eq!(constant.action(v, 3, 0.4, 0.3), l.action(v, 3, 0.4, 0.3), "the valves' span alone");
             for bad in [FactorSpans { valve: 0.0, pump: 0.5 }, FactorSpans { valve: 0.5, pump: 1.0 }] {
                 let e = ActionLevels::pressure_curves(net, &agents, 10, &curves, bad).unwrap_err().to_string();
                 assert!(e.contains("span"), "{e}");
             }
-        };
-        check(&hydraulics::booster_station());
-        check(&hydraulics::generate::building(&hydraulics::generate::BuildingSpec::new(2, 2, 1)).unwrap());
+        }
     }
 }
