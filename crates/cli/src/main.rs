@@ -470,7 +470,7 @@ enum SurrogateAction {
 #[derive(Subcommand)]
 enum Train {
     /// MAAC agents on the training profile (4-s episodes, random demands held 0.5 s), evaluated
-    /// on the 30-min day every 120 episodes; writes DIR/policy.safetensors (the best evaluated
+    /// on the 30-min day every 60 episodes; writes DIR/policy.safetensors (the best evaluated
     /// actors), last.safetensors, curve.csv, curve.svg/.png, checkpoint.safetensors, training.json.
     Madrl {
         /// Observation set: central (all agents' outputs) or partial (own outputs); both see
@@ -1271,10 +1271,14 @@ fn train_madrl(args: &TrainArgs) -> Result<()> {
         (Some(cost), Some(episode)) => format!(", best day cost {cost:.2} at episode {episode}"),
         _ => String::new(),
     };
-    if let (Some(cost), Some(deviation), Some(below)) =
-        (s.reference_day_cost, s.reference_day_flow_deviation, s.best_below_reference)
+    if let (Some(cost), Some(deviation), Some(below), Some(by_margin)) =
+        (s.reference_day_cost, s.reference_day_flow_deviation, s.best_below_reference, s.best_below_reference_by_margin)
     {
-        let relation = if below { "below" } else { "not below" };
+        let relation = match (below, by_margin) {
+            (_, true) => format!("below by {:.0} %", 100.0 * experiments::madrl::REFERENCE_MARGIN),
+            (true, false) => "below".to_string(),
+            (false, false) => "not below".to_string(),
+        };
         best += &format!(" ({relation} proportional pressure's {cost:.2} and {deviation:.4} m³/h on both)");
     }
     eprintln!(

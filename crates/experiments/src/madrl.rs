@@ -5,9 +5,11 @@
 //! With an [`Evaluation`] the actors are run through the evaluation scenario (the 30-min day)
 //! every so many episodes, by the same controller (`madrl-central`/`madrl-partial`) and runner
 //! as `fluidmas run`; the day's total cost and flow deviation go into the curve, and the policy
-//! kept is the checkpoint with the lowest day cost (with shaping: cost + W·Σ|ΔQ|), preferring
-//! any checkpoint below proportional pressure (run once on the same day) on both the cost and
-//! the mean flow deviation. The evaluation reads the actors only, so
+//! kept is, among the checkpoints below proportional pressure (run once on the same day) on
+//! both the cost and the mean flow deviation by [`REFERENCE_MARGIN`], the one of the lowest day
+//! cost; else, among those below it on both, the one farthest below it on the nearer of the two
+//! measures; where none is below, the one of the lowest day score (with shaping: cost +
+//! W·Σ|ΔQ|). The evaluation reads the actors only, so
 //! training itself is as without it (same seed, same curve and networks).
 //!
 //! Files in the output folder: `checkpoint.safetensors` (everything to resume), `curve.csv`
@@ -35,9 +37,13 @@ use crate::scenario::Scenario;
 /// The scenario `fluidmas train madrl` evaluates on by default (booster station), relative to
 /// the workspace.
 pub const EVALUATION_DAY: &str = "data/scenarios/day30min.toml";
-/// How often it evaluates by default (episodes): every 10 rounds of 12 episodes, each
-/// evaluation one 30-min day (about 0.5 s).
-pub const EVALUATE_EVERY: u64 = 120;
+/// How often it evaluates by default (episodes): every 5 rounds of 12 episodes, each
+/// evaluation one 30-min day (about 0.5 s) for the actors and one for the target actors.
+pub const EVALUATE_EVERY: u64 = 60;
+
+/// How far below the reference a checkpoint must be on both measures, as a fraction of the
+/// reference's, to be preferred before one that is below it by less (2 %).
+pub const REFERENCE_MARGIN: f64 = 0.02;
 
 /// Evaluation during training: the actors on a scenario (the network must be the one trained
 /// on), every `every` episodes (at the end of the round that reaches a multiple) and at the end.
@@ -90,14 +96,17 @@ pub fn default_maac(seed: u64) -> MaacConfig {
 /// The `--param` settings of the shipped policies (`docs/madrl.md`), which `fluidmas reproduce
 /// --retrain` trains with: set points of the local loops with the pumps on scaled proportional
 /// pressure curves (`actions=curves`), on day-like demands, the reward shaped by the flow
-/// deviation (W = 0.1 for partial, 0.2 for central); partial's factors closer to 1 (valve span
-/// 0.03, pump span 0.25; central keeps ½).
+/// deviation (W = 0.3), the valves' factors within 0.5 % of 1 (valve span 0.005) and the pumps'
+/// gains within 12.5 % (partial) or 6.25 % (central) of the designed curve.
 pub fn shipped_params(set: ObservationSet) -> Vec<String> {
-    let variant: &[&str] = match set {
-        ObservationSet::Partial => &["deviation_weight=0.1", "valve_span=0.03", "pump_span=0.25"],
-        ObservationSet::Central => &["deviation_weight=0.2"],
+    let pump_span = match set {
+        ObservationSet::Partial => "pump_span=0.125",
+        ObservationSet::Central => "pump_span=0.0625",
     };
-    ["actions=curves", "walk=0.02"].iter().chain(variant).map(|p| p.to_string()).collect()
+    ["actions=curves", "walk=0.02", "deviation_weight=0.3", "valve_span=0.005", pump_span]
+        .iter()
+        .map(|p| p.to_string())
+        .collect()
 }
 
 /// Why training failed.
@@ -243,8 +252,10 @@ pub struct TrainSummary {
     pub reference_day_cost: Option<f64>,
     pub reference_day_flow_deviation: Option<f64>,
     /// Whether the policy kept is below the reference on both measures (the selection rule
-    /// prefers such a checkpoint), where evaluated.
+    /// prefers such a checkpoint), and whether by [`REFERENCE_MARGIN`] on both (preferred
+    /// before that), where evaluated.
     pub best_below_reference: Option<bool>,
+    pub best_below_reference_by_margin: Option<bool>,
     /// Wall time of the evaluations (s), besides `wall_s` of training.
     pub evaluation_s: f64,
     /// The `--param` settings this run was made with.
@@ -342,11 +353,10 @@ pub fn train(
         .flatten()
         .min_by(|a, b| a.0.total_cmp(&b.0));
     let mut best_deviation = None;
-    // the lowest day score so far (the cost where there is no shaping; a resumed run with
-    // shaping starts afresh, its curve holding no summed deviations), and whether that
-    // checkpoint is below the reference on both measures (unknown after a resume: no)
-    let mut best_score = if env.deviation_weight > 0.0 { None } else { best.map(|b| b.0) };
-    let mut best_below = false;
+    // the standing and the day score of the best so far (the cost where there is no shaping;
+    // a resumed run with shaping starts afresh, its curve holding no summed deviations; its
+    // standing against the reference is unknown after a resume: not below)
+    let mut best_rank = if env.deviation_weight > 0.0 { None } else { best.map(|b| (Standing::Above, b.0)) };
     let mut evaluation_s = 0.0;
     while trainer.episodes() < options.episodes {
         let point = trainer.round()?;
@@ -369,10 +379,9 @@ pub fn train(
                             p.target_day_cost = Some(cost);
                         }
                     }
-                    let below = day.below_reference(cost, deviation);
-                    if replaces((below, score), best_score.map(|c| (best_below, c))) {
-                        (best, best_deviation, best_score) = (Some((cost, now)), Some(deviation), Some(score));
-                        best_below = below;
+                    let rank = Standing::rank(cost, deviation, score, day.reference);
+                    if replaces(rank, best_rank) {
+                        (best, best_deviation, best_rank) = (Some((cost, now)), Some(deviation), Some(rank));
                         std::fs::copy(&day.candidate, &policy_path)
                             .map_err(|e| MadrlError::Io { path: policy_path.clone(), message: e.to_string() })?;
                     }
@@ -416,7 +425,8 @@ pub fn train(
         best_day_flow_deviation: best_deviation,
         reference_day_cost: day.as_ref().map(|d| d.reference.0),
         reference_day_flow_deviation: day.as_ref().map(|d| d.reference.1),
-        best_below_reference: day.as_ref().map(|_| best_below),
+        best_below_reference: day.as_ref().map(|_| best_rank.is_some_and(|r| r.0 >= Standing::Below)),
+        best_below_reference_by_margin: day.as_ref().map(|_| best_rank.is_some_and(|r| r.0 == Standing::ByMargin)),
         evaluation_s,
         params: params.clone(),
         threads: rayon::current_num_threads(),
@@ -438,14 +448,37 @@ pub fn train(
     Ok(summary)
 }
 
-/// The checkpoint rule: whether an evaluated checkpoint (below the reference on both measures,
-/// its score) replaces the best so far (the same, none before the first): one below the
-/// reference beats one that is not; between two alike, the lower score.
-fn replaces(candidate: (bool, f64), best: Option<(bool, f64)>) -> bool {
-    match best {
-        None => true,
-        Some((below, score)) => (candidate.0 && !below) || (candidate.0 == below && candidate.1 < score),
+/// An evaluated checkpoint against the reference: above it on cost or deviation, below it on
+/// both, or below it on both by [`REFERENCE_MARGIN`] of the reference's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Standing {
+    Above,
+    Below,
+    ByMargin,
+}
+
+impl Standing {
+    /// How a day of total cost `cost`, mean flow deviation `deviation` (m³/h) and score `score`
+    /// stands against the reference's `(cost, deviation)`, and the measure it is ranked by
+    /// within its standing (lower is better): by the margin, the cost; below, minus the smaller
+    /// of its two relative margins; above, the score.
+    fn rank(cost: f64, deviation: f64, score: f64, reference: (f64, f64)) -> (Standing, f64) {
+        let margin = (1.0 - cost / reference.0).min(1.0 - deviation / reference.1);
+        if margin > REFERENCE_MARGIN {
+            (Standing::ByMargin, cost)
+        } else if margin > 0.0 {
+            (Standing::Below, -margin)
+        } else {
+            (Standing::Above, score)
+        }
     }
+}
+
+/// The checkpoint rule: whether an evaluated checkpoint (its standing and the measure it is
+/// ranked by within it, [`Standing::rank`]) replaces the best so far (the same, none before the first): the better standing wins;
+/// between two alike, the lower measure.
+fn replaces(candidate: (Standing, f64), best: Option<(Standing, f64)>) -> bool {
+    best.is_none_or(|(standing, measure)| candidate.0 > standing || (candidate.0 == standing && candidate.1 < measure))
 }
 
 /// The pumps' proportional pressure curves (Δp_0 bar, l_prop bar per m³/h), in agent order,
@@ -493,12 +526,6 @@ impl DayEvaluation {
             candidate: out.join("last.safetensors"),
             reference: (reference.total_cost, reference.flow_deviation_mean),
         })
-    }
-
-    /// Whether a day of total cost `cost` and mean flow deviation `deviation` (m³/h) is below
-    /// the reference's on both.
-    fn below_reference(&self, cost: f64, deviation: f64) -> bool {
-        cost < self.reference.0 && deviation < self.reference.1
     }
 
     /// Total cost, mean flow deviation (m³/h) and the flow deviation summed over valves and
@@ -574,12 +601,25 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_checkpoint_below_the_reference_on_both_measures_is_kept_before_a_cheaper_one() {
-        assert!(replaces((false, 90.0), None), "the first is kept");
-        assert!(replaces((false, 70.0), Some((false, 80.0))) && !replaces((false, 85.0), Some((false, 80.0))));
-        assert!(replaces((true, 75.0), Some((false, 66.0))), "below the reference beats a lower score");
-        assert!(!replaces((false, 60.0), Some((true, 75.0))));
-        assert!(replaces((true, 72.0), Some((true, 75.0))) && !replaces((true, 76.0), Some((true, 75.0))));
+    fn a_checkpoint_below_the_reference_on_both_measures_by_the_margin_is_kept_before_a_cheaper_one() {
+        use Standing::{Above, Below, ByMargin};
+        assert!(replaces((Above, 90.0), None), "the first is kept");
+        assert!(replaces((Above, 70.0), Some((Above, 80.0))) && !replaces((Above, 85.0), Some((Above, 80.0))));
+        assert!(replaces((Below, -0.001), Some((Above, 66.0))), "below the reference beats a lower score");
+        assert!(!replaces((Above, 60.0), Some((Below, -0.001))));
+        assert!(replaces((ByMargin, 74.0), Some((Below, -0.015))), "by the margin beats one below by less");
+        assert!(!replaces((Below, -0.015), Some((ByMargin, 74.0))));
+        assert!(
+            replaces((ByMargin, 70.0), Some((ByMargin, 74.0))) && !replaces((ByMargin, 75.0), Some((ByMargin, 74.0)))
+        );
+        // against proportional pressure's 76.59 and 0.01147 m³/h on the day (score 100)
+        let day = |cost, deviation| Standing::rank(cost, deviation, 100.0, (76.59, 0.01147));
+        assert_eq!(day(74.0, 0.0112), (ByMargin, 74.0), "2.1 % and 2.4 % below: ranked by cost");
+        assert_eq!(day(74.0, 0.0115), (Above, 100.0), "above on deviation: ranked by score");
+        // below by 0.1 % and 0.3 %, and by 4 % and 1 %: the latter is farther below on the nearer
+        let (near, far) = (day(76.51, 0.01144), day(73.5, 0.011355));
+        assert!(near.0 == Below && far.0 == Below && replaces(far, Some(near)) && !replaces(near, Some(far)));
+        assert!((far.1 + 0.01).abs() < 1e-3, "{far:?}");
     }
 
     #[test]

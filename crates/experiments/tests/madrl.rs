@@ -19,33 +19,36 @@ fn scenario(controller: &str, text: &[(&str, &str)]) -> Scenario {
 }
 
 #[test]
-fn end_to_end_madrl_agents_on_pump_curves_cost_less_than_proportional_pressure_and_talk_over_the_bus() {
+fn end_to_end_madrl_agents_on_pump_curves_are_below_proportional_pressure_on_cost_and_deviation_and_talk_over_the_bus()
+{
     let day = "scenarios/day30min.toml";
     let none = run(&scenario_on(day, "uncontrolled", &[]), &mut |_| {}).unwrap().summary;
     let pp = run(&scenario_on(day, "proportional-pressure", &[]), &mut |_| {}).unwrap().summary;
-    // Proportional pressure S = 1.0: 76.59, mean flow deviation 0.0115 m³/h.
-    assert!((pp.total_cost - 76.59).abs() < 0.01 && (pp.flow_deviation_mean - 0.0115).abs() < 1e-4, "{pp:?}");
+    // Proportional pressure S = 1.0: 76.59, mean flow deviation 0.01147 m³/h.
+    assert!((pp.total_cost - 76.59).abs() < 0.01 && (pp.flow_deviation_mean - 0.01147).abs() < 1e-5, "{pp:?}");
     // The shipped policies (docs/madrl.md), set points of the local loops with the pumps on
-    // scaled proportional pressure curves: central 66.16 and 0.0151 m³/h (factor spans ½),
-    // partial 65.38 and 0.0139 (valve span 0.03, pump span 0.25), the best evaluated checkpoints
-    // of their runs; 2 % margin. Both cost less than the constant set points they replace
-    // (76.79 / 0.0180, 76.08 / 0.0217), less than 120 % of MPC (56.31) and less than
-    // proportional pressure (118 % and 116 % against 136 %), with a larger flow deviation than
-    // proportional pressure: the aim of #22 (below it on both) is not met.
+    // scaled proportional pressure curves, valve span 0.005: central 75.93 and
+    // 0.01138 m³/h (pump span 0.0625), partial 75.67 and 0.01135 (pump span 0.125), the
+    // best evaluated checkpoints of their runs; 2 % margin. Both are below proportional
+    // pressure on total cost and on mean flow deviation (central by 0.9 % and 0.9 %, partial by
+    // 1.2 % and 1.1 %), below the constant set points they replace (76.79 / 0.0180, 76.08 /
+    // 0.0217) and within 140 % of MPC (56.31; 135 % and 134 %).
     for (name, per_step, cost, deviation, spans) in
-        [("madrl-central", 42, 66.16, 0.0151, (0.5, 0.5)), ("madrl-partial", 30, 65.38, 0.0139, (0.03, 0.25))]
+        [("madrl-central", 42, 75.93, 0.01138, (0.005, 0.0625)), ("madrl-partial", 30, 75.67, 0.01135, (0.005, 0.125))]
     {
         let r = run(&scenario_on(day, name, &[]), &mut |_| {}).unwrap().summary;
         assert!((r.total_cost / cost - 1.0).abs() < 0.02, "{name}: {} vs {cost} shipped", r.total_cost);
         assert!((r.flow_deviation_mean / deviation - 1.0).abs() < 0.02, "{name}: {}", r.flow_deviation_mean);
         assert!(r.total_cost < 0.5 * 155.0 && r.flow_deviation_mean < 0.5 * 0.056, "{name}: not below the levels");
         assert!(r.total_cost < 76.08 && r.flow_deviation_mean < 0.0180, "{name}: not below the constant set points");
-        assert!(r.total_cost < 0.92 * pp.total_cost, "{name}: {} vs {}", r.total_cost, pp.total_cost);
-        assert!(r.total_cost < 1.2 * 56.31, "{name}: {} above 120 % of MPC", r.total_cost);
+        assert!(r.total_cost < pp.total_cost, "{name}: {} vs proportional pressure {}", r.total_cost, pp.total_cost);
         assert!(
-            r.flow_deviation_mean > pp.flow_deviation_mean,
-            "{name}: below proportional pressure on deviation now: update the docs and this test"
+            r.flow_deviation_mean < pp.flow_deviation_mean,
+            "{name}: flow deviation {} vs proportional pressure {}",
+            r.flow_deviation_mean,
+            pp.flow_deviation_mean
         );
+        assert!(r.total_cost < 1.4 * 56.31, "{name}: {} above 140 % of MPC", r.total_cost);
         for pump in ["pump1", "pump2"] {
             let designed = pp.parameters.get(&format!("{pump}.l_prop_bar_per_m3h"));
             assert_eq!(r.parameters.get(&format!("{pump}.l_prop_bar_per_m3h")), designed, "{name}: the curve of PP");
