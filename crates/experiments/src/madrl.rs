@@ -475,8 +475,8 @@ impl Standing {
 }
 
 /// The checkpoint rule: whether an evaluated checkpoint (its standing and the measure it is
-/// ranked by within it, [`Standing::rank`]) replaces the best so far (the same, none before the first): the better standing wins;
-/// between two alike, the lower measure.
+/// ranked by within it, [`Standing::rank`]) replaces the best so far (the same, none before the
+/// first): the better standing wins; between two alike, the lower measure.
 fn replaces(candidate: (Standing, f64), best: Option<(Standing, f64)>) -> bool {
     best.is_none_or(|(standing, measure)| candidate.0 > standing || (candidate.0 == standing && candidate.1 < measure))
 }
