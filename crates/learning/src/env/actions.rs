@@ -338,16 +338,7 @@ mod tests {
             assert!(l.is_set_points() && !ActionLevels::new(net, &agents, 10).unwrap().is_set_points());
             let (p, v) = (agents.pumps().next().unwrap(), agents.valves().next().unwrap());
             let LinkKind::Pump(pump) = &net.links[agents.list[p].link].kind else { panic!("not a pump") };
-            let flows: Vec<f64> = (0..10)
-                .map(|a| match l.action(v, a, 0.4, 0.3) {
-                    Action::Flow(q) => q / 0.4,
-                    other => panic!("{other:?}"),
-                })
-                .collect();
-            let want = [0.0, 0.5, 0.71875, 0.875, 0.96875, 1.0, 1.03125, 1.125, 1.28125, 1.5];
-            for (f, w) in flows.iter().zip(want) {
-                assert!((f - w).abs() < 1e-12, "{flows:?}");
-            }
+            assert_valve_factors(&l, v, [0.0, 0.5, 0.71875, 0.875, 0.96875, 1.0, 1.03125, 1.125, 1.28125, 1.5]);
             assert_eq!(l.action(p, 0, 0.0, 0.7), Action::Direct(0.0), "action 0 stops the pump");
             for a in 1..10 {
                 let Action::PressureCurve { constant, slope } = l.action(p, a, 0.0, 0.7) else { panic!("{a}") };
@@ -375,6 +366,19 @@ mod tests {
         let pumps: Vec<usize> = agents.pumps().collect();
         let curves = (0..pumps.len()).map(|k| (0.1 + 0.01 * k as f64, 0.05)).collect();
         (agents, pumps, curves)
+    }
+
+    /// Actions 0 … 9 of valve agent `v` set its flow to `factors` times its demand (0.4 m³/h).
+    fn assert_valve_factors(l: &ActionLevels, v: usize, factors: [f64; 10]) {
+        let got: Vec<f64> = (0..10)
+            .map(|a| match l.action(v, a, 0.4, 0.3) {
+                Action::Flow(q) => q / 0.4,
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        for (f, w) in got.iter().zip(factors) {
+            assert!((f - w).abs() < 1e-12, "{got:?}");
+        }
     }
 
     /// Actions 1 … 9 of every pump scale its curve by `gains`.
@@ -421,16 +425,7 @@ mod tests {
             let spans = FactorSpans { valve: 0.1, pump: 0.25 };
             let l = ActionLevels::pressure_curves(net, &agents, 10, &curves, spans).unwrap();
             let v = agents.valves().next().unwrap();
-            let factors: Vec<f64> = (0..10)
-                .map(|a| match l.action(v, a, 0.4, 0.3) {
-                    Action::Flow(q) => q / 0.4,
-                    other => panic!("{other:?}"),
-                })
-                .collect();
-            let want = [0.0, 0.9, 0.94375, 0.975, 0.99375, 1.0, 1.00625, 1.025, 1.05625, 1.1];
-            for (f, w) in factors.iter().zip(want) {
-                assert!((f - w).abs() < 1e-12, "{factors:?}");
-            }
+            assert_valve_factors(&l, v, [0.0, 0.9, 0.94375, 0.975, 0.99375, 1.0, 1.00625, 1.025, 1.05625, 1.1]);
             assert_gains(
                 &l,
                 &pumps,
